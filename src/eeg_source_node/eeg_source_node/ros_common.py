@@ -82,13 +82,14 @@ def array_to_neuroframe(data: np.ndarray, *, first_sample: int, sampling_rate: f
     return msg
 
 
-def diagnostic_array(node, name: str, values: Mapping[str, object], *, level: int = DiagnosticStatus.OK,
+def diagnostic_array(node, name: str, values: Mapping[str, object], *, level=DiagnosticStatus.OK,
                      message: str = "ok", hardware_id: str = "") -> DiagnosticArray:
     """A DiagnosticArray with one status named `name` holding `values` as key/value strings."""
     arr = DiagnosticArray()
     arr.header.stamp = node.get_clock().now().to_msg()
     st = DiagnosticStatus()
-    st.level = bytes([int(level)]) if isinstance(st.level, bytes) else int(level)
+    # DiagnosticStatus.level is a byte: OK, WARN, ERROR, STALE are b'\x00'..b'\x03'
+    st.level = level if isinstance(level, bytes) else bytes([int(level)])
     st.name = name
     st.message = message
     st.hardware_id = hardware_id or name
