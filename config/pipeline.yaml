@@ -1,0 +1,44 @@
+# Parameters of the whole graph, read by run_pipeline.py. Every value can be overridden on the command
+# line, e.g. `--set decoder.step=25` or the named options (--participant, --speed, --emg, ...).
+
+ros:
+  domain_id: auto          # auto = a free ROS_DOMAIN_ID chosen for this run (isolated from other runs)
+  localhost_only: true     # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: a demo never reaches a lab's network
+
+source:
+  kind: replay             # replay (WAY-EEG-GAL files) or lsl (live amplifier over Lab Streaming Layer)
+  data_folder: ""          # folder holding P1..P12 as distributed; empty = the embedded synthetic stand-in
+  participant: 1
+  series: [1]
+  lifts: [1, 2, 3]         # 1-based lifts of the series; [] = all
+  speed: 1.0               # replay speed factor; 0 = as fast as reliable delivery allows
+  chunk_ms: 20.0           # ms of signal per published chunk
+  lsl_eeg: "type='EEG'"    # lsl: how to resolve the EEG outlet (name='...' or type='...')
+  lsl_emg: ""              # lsl: how to resolve the EMG outlet; empty = no EMG
+
+decoder:
+  checkpoint: ""           # empty = the default model trained on the stand-in (EEG or EEG+EMG per use_emg)
+  use_emg: false           # fuse EMG with EEG
+  step: 50                 # samples between decoded windows (at 500 Hz)
+  threads: 1               # torch threads
+
+copilot:
+  enabled: true            # false: the arm follows /decoder/midpoint directly
+  checkpoint: ""           # empty = the default copilot of the default decoder
+  target_retained_fraction: 0.8
+  use_sensors: true        # drive the state machine from /sensors/grasp and /trial/events
+
+sim:
+  enabled: true
+  render: false            # write an MP4 clip and PNG stills of the arm to the run folder
+  realtime: true           # step physics in real time (false: as fast as possible)
+
+record: ""                 # path of an MCAP file to record every topic to; empty = no recording
+
+run:
+  out_dir: runs/latest     # the run's artifacts: report.txt/json, plots, clip, parameters
+  on_node_death: stop      # stop (end the graph, exit 3) or restart (restart that node, up to max_restarts)
+  max_restarts: 2
+  startup_timeout_s: 60    # s to wait for every node to come up and be discovered
+  drain_timeout_s: 20      # s to wait after the source ends for the last windows to pass the graph
+  shutdown_timeout_s: 4    # s each node gets to exit after SIGINT before it is terminated

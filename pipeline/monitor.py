@@ -1,0 +1,151 @@
+"""pipeline_monitor: the run's own rclpy node. Watches the graph come up and records what it produced.
+
+It subscribes to the graph's outputs (and the true kinematics), so run_pipeline.py can report online
+accuracy, the copilot's retained fraction, latency and counters without touching any other node.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import rclpy
+from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from eeg_source_node.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
+                                        time_msg_to_ns)
+
+MIDPOINT_CHANNELS = (("Px2", "Px3"), ("Py2", "Py3"), ("Pz2", "Pz3"))
+
+
+@dataclass
+class Recording:
+    """Everything the monitor saw, as plain arrays and lists (thread-safe snapshot via copy())."""
+
+    eeg_samples: int = 0
+    eeg_chunks: int = 0
+    eeg_gaps: int = 0
+    eeg_next_sample: int | None = None
+    true_mid: dict = field(default_factory=dict)          # EEG sample index -> (x, y, z) m
+    hands: list = field(default_factory=list)             # dicts, one per /decoder/hand
+    verdicts: list = field(default_factory=list)          # dicts, one per /copilot/verdict
+    targets: int = 0
+    joint_states: list = field(default_factory=list)      # (wall_s, positions)
+    diagnostics: dict = field(default_factory=dict)       # status name -> {key: value}
+    diagnostics_level: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+    first_wall_s: float | None = None
+
+
+class PipelineMonitor(Node):
+    def __init__(self, name: str = "pipeline_monitor"):
+        super().__init__(name)
+        self.rec = Recording()
+        self._lock = threading.Lock()
+        self.create_subscription(NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
+        self.create_subscription(NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
+        self.create_subscription(HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
+        self.create_subscription(CopilotVerdict, "/copilot/verdict", self._on_verdict, RESULT_QOS)
+        self.create_subscription(PointStamped, "/copilot/target", self._on_target, RESULT_QOS)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, STATE_QOS)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATE_QOS)
+        self.create_subscription(TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
+        self._kin_idx = None
+
+    # ---- callbacks -------------------------------------------------------------------------------
+    def _on_eeg(self, msg):
+        with self._lock:
+            r = self.rec
+            if r.first_wall_s is None:
+                r.first_wall_s = time.time()
+            if r.eeg_next_sample is not None and msg.first_sample != r.eeg_next_sample:
+                r.eeg_gaps += 1
+            r.eeg_next_sample = int(msg.first_sample) + int(msg.n_samples)
+            r.eeg_samples += int(msg.n_samples)
+            r.eeg_chunks += 1
+
+    def _on_kin(self, msg):
+        names = list(msg.channel_names)
+        try:
+            cols = [(names.index(a), names.index(b)) for a, b in MIDPOINT_CHANNELS]
+        except ValueError:
+            return
+        data = neuroframe_to_array(msg)
+        mid = np.stack([(data[:, a] + data[:, b]) / 2.0 for a, b in cols], axis=1)
+        with self._lock:
+            for i, row in enumerate(mid):
+                self.rec.true_mid[int(msg.first_sample) + i] = row
+
+    def _on_hand(self, msg):
+        with self._lock:
+            self.rec.hands.append(dict(
+                last=int(msg.window_last_sample), delay_s=float(msg.delay_s),
+                mid=(msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
+                index=(msg.index.x, msg.index.y, msg.index.z), thumb=(msg.thumb.x, msg.thumb.y, msg.thumb.z),
+                latency_s=float(msg.latency_s), stamp_ns=time_msg_to_ns(msg.header.stamp),
+                source_wall_ns=time_msg_to_ns(msg.source_wall_time), recv_wall_ns=time.time_ns()))
+
+    def _on_verdict(self, msg):
+        with self._lock:
+            self.rec.verdicts.append(dict(
+                last=int(msg.window_last_sample), state=int(msg.state), state_name=msg.state_name,
+                classifier_state=int(msg.classifier_state), confidence=float(msg.confidence),
+                threshold=float(msg.threshold), accepted=bool(msg.accepted), unrely=bool(msg.unrely),
+                mid=(msg.midpoint.x, msg.midpoint.y, msg.midpoint.z), latency_s=float(msg.latency_s),
+                stamp_ns=time_msg_to_ns(msg.header.stamp), recv_wall_ns=time.time_ns()))
+
+    def _on_target(self, msg):
+        with self._lock:
+            self.rec.targets += 1
+
+    def _on_joints(self, msg):
+        with self._lock:
+            self.rec.joint_states.append((time.time(), list(msg.position)))
+            del self.rec.joint_states[:-20000]
+
+    def _on_diag(self, msg):
+        with self._lock:
+            for st in msg.status:
+                self.rec.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+                lvl = st.level
+                self.rec.diagnostics_level[st.name] = lvl[0] if isinstance(lvl, (bytes, bytearray)) else int(lvl)
+
+    def _on_event(self, msg):
+        with self._lock:
+            self.rec.events.append(dict(event=msg.event_name, sample=int(msg.sample_index),
+                                        participant=int(msg.participant), series=int(msg.series),
+                                        lift=int(msg.lift)))
+
+    # ---- queries --------------------------------------------------------------------------------
+    def counts(self) -> dict:
+        with self._lock:
+            r = self.rec
+            return dict(eeg_samples=r.eeg_samples, hands=len(r.hands), verdicts=len(r.verdicts),
+                        targets=r.targets, joint_states=len(r.joint_states))
+
+    def snapshot(self) -> Recording:
+        import copy
+
+        with self._lock:
+            return copy.deepcopy(self.rec)
+
+    def node_names(self) -> set[str]:
+        return {n for n, _ns in self.get_node_names_and_namespaces()}
+
+    def subscriber_nodes(self, topic: str) -> set[str]:
+        return {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
+
+
+def spin_until(node, predicate, timeout_s: float, period_s: float = 0.05) -> bool:
+    """Spin `node` until predicate() is true or the timeout passes; returns predicate()."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        rclpy.spin_once(node, timeout_sec=period_s)
+    return bool(predicate())

@@ -1,0 +1,155 @@
+"""Child processes of the graph: start, prefix their log lines, watch, stop in order. ROS-free."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+
+@dataclass
+class NodeSpec:
+    """How to start one node: its name (log prefix), command line, and whether it must stay up."""
+
+    name: str
+    argv: Sequence[str]
+    essential: bool = True          # its death is a failure of the graph (the source's normal exit is not)
+    finishes: bool = False          # it is expected to exit by itself (the replay with exit_when_done)
+    env: dict | None = None
+
+
+@dataclass
+class ManagedProcess:
+    spec: NodeSpec
+    popen: subprocess.Popen
+    started_at: float
+    restarts: int = 0
+    log_tail: list = field(default_factory=list)
+    _threads: list = field(default_factory=list)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def poll(self):
+        return self.popen.poll()
+
+
+_COLOURS = ["\033[36m", "\033[33m", "\033[35m", "\033[32m", "\033[34m", "\033[31m"]
+
+
+class ProcessGroup:
+    """Starts nodes as separate processes (own process group each), prefixes their output, stops them.
+
+    Parameters
+    ----------
+    log : callable
+        Receives each prefixed line (default: print to stdout).
+    colour : bool
+        Colour the prefixes (only when stdout is a terminal).
+    """
+
+    def __init__(self, log: Callable[[str], None] | None = None, colour: bool | None = None,
+                 log_file=None):
+        self._log = log or (lambda line: print(line, flush=True))
+        self._colour = sys.stdout.isatty() if colour is None else colour
+        self._log_file = log_file
+        self._lock = threading.Lock()
+        self.procs: dict[str, ManagedProcess] = {}
+        self._order: list[str] = []
+
+    def emit(self, name: str, line: str):
+        prefix = f"[{name}]"
+        if self._colour:
+            c = _COLOURS[hash(name) % len(_COLOURS)]
+            prefix = f"{c}{prefix}\033[0m"
+        with self._lock:
+            self._log(f"{prefix} {line}")
+            if self._log_file is not None:
+                self._log_file.write(f"[{name}] {line}\n")
+                self._log_file.flush()
+
+    def start(self, spec: NodeSpec, restarts: int = 0) -> ManagedProcess:
+        env = dict(os.environ if spec.env is None else spec.env)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+        popen = subprocess.Popen(list(spec.argv), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+                                 text=True, bufsize=1, errors="replace")
+        mp = ManagedProcess(spec=spec, popen=popen, started_at=time.monotonic(), restarts=restarts)
+        t = threading.Thread(target=self._pump, args=(mp,), daemon=True, name=f"log-{spec.name}")
+        t.start()
+        mp._threads.append(t)
+        self.procs[spec.name] = mp
+        if spec.name not in self._order:
+            self._order.append(spec.name)
+        self.emit("pipeline", f"started {spec.name} (pid {popen.pid})")
+        return mp
+
+    def _pump(self, mp: ManagedProcess):
+        for raw in mp.popen.stdout:
+            line = raw.rstrip("\n")
+            mp.log_tail.append(line)
+            del mp.log_tail[:-40]
+            self.emit(mp.spec.name, line)
+
+    def restart(self, name: str) -> ManagedProcess:
+        old = self.procs[name]
+        return self.start(old.spec, restarts=old.restarts + 1)
+
+    def dead(self) -> list[ManagedProcess]:
+        """Processes that exited."""
+        return [p for p in self.procs.values() if p.poll() is not None]
+
+    def stop(self, names: Sequence[str] | None = None, timeout_s: float = 4.0) -> dict[str, int]:
+        """Stop nodes in the given order (default: start order): SIGINT, then SIGTERM, then SIGKILL.
+
+        Returns each node's exit code. Every process group is gone when this returns.
+        """
+        codes = {}
+        for name in (names or list(self._order)):
+            mp = self.procs.get(name)
+            if mp is None:
+                continue
+            codes[name] = self._stop_one(mp, timeout_s)
+        return codes
+
+    def _stop_one(self, mp: ManagedProcess, timeout_s: float) -> int:
+        pgid = mp.pid
+        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            if mp.poll() is not None:
+                break
+            try:
+                os.killpg(pgid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                mp.popen.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                if sig != signal.SIGKILL:
+                    self.emit("pipeline", f"{mp.spec.name} did not exit on {signal.Signals(sig).name} "
+                                          f"within {wait:.0f} s")
+        # whatever the node left in its process group goes too
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        for t in mp._threads:
+            t.join(timeout=1.0)
+        return mp.popen.returncode if mp.popen.returncode is not None else -9
+
+
+def describe_exit(code: int | None) -> str:
+    """'exit code 1', 'killed by SIGKILL', ..."""
+    if code is None:
+        return "running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"

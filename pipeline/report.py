@@ -1,0 +1,250 @@
+"""The run's report: online accuracy, copilot retention, latency and counters; text, JSON and plots. ROS-free."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+EEG_RATE_HZ = 500.0
+
+
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    a = np.asarray(a, float).ravel()
+    b = np.asarray(b, float).ravel()
+    if a.size < 3 or np.std(a) == 0 or np.std(b) == 0:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def accuracy(pred: np.ndarray, true: np.ndarray) -> dict:
+    """PCC per axis and overall (axes concatenated) and RMSE in cm, of midpoints (N, 3) in m."""
+    pred = np.asarray(pred, float).reshape(-1, 3)
+    true = np.asarray(true, float).reshape(-1, 3)
+    if len(pred) == 0:
+        return dict(n=0, pcc_x=float("nan"), pcc_y=float("nan"), pcc_z=float("nan"),
+                    pcc_overall=float("nan"), rmse_cm=float("nan"))
+    # overall PCC: each axis centred on its own mean, then concatenated (as in the paper's tables)
+    out = dict(n=int(len(pred)))
+    for i, ax in enumerate("xyz"):
+        out[f"pcc_{ax}"] = pearson(pred[:, i], true[:, i])
+    out["pcc_overall"] = pearson(pred.T.ravel(), true.T.ravel())
+    out["rmse_cm"] = float(np.sqrt(np.mean((pred - true) ** 2)) * 100.0)
+    return out
+
+
+def percentiles_ms(values_s) -> dict:
+    v = np.asarray([x for x in values_s if np.isfinite(x)], float) * 1000.0
+    if v.size == 0:
+        return dict(n=0, p50_ms=float("nan"), p99_ms=float("nan"), max_ms=float("nan"))
+    return dict(n=int(v.size), p50_ms=float(np.percentile(v, 50)), p99_ms=float(np.percentile(v, 99)),
+                max_ms=float(v.max()))
+
+
+def match_truth(items: list[dict], true_mid: dict) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Decoded midpoints and the true midpoint at the sample each refers to (last sample + delay)."""
+    pred, true, keep = [], [], []
+    for k, it in enumerate(items):
+        delay = int(round(it.get("delay_s", 0.2) * EEG_RATE_HZ))
+        t = true_mid.get(it["last"] + delay)
+        if t is None:
+            continue
+        pred.append(it["mid"])
+        true.append(t)
+        keep.append(k)
+    return np.asarray(pred, float).reshape(-1, 3), np.asarray(true, float).reshape(-1, 3), keep
+
+
+def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str], wall_s: float,
+                 expected_windows: int | None) -> dict:
+    """The report's figures from a monitor Recording."""
+    hands = rec.hands
+    delays = {h["last"]: h["delay_s"] for h in hands}
+    verdicts = [dict(v, delay_s=delays.get(v["last"], 0.2)) for v in rec.verdicts]
+    pred, true, _ = match_truth(hands, rec.true_mid)
+    decoded = accuracy(pred, true)
+    accepted_items = [v for v in verdicts if v["accepted"]]
+    apred, atrue, _ = match_truth(accepted_items, rec.true_mid)
+    accepted = accuracy(apred, atrue)
+    per_state = {}
+    for v in verdicts:
+        s = per_state.setdefault(v["state_name"] or str(v["state"]), dict(points=0, accepted=0))
+        s["points"] += 1
+        s["accepted"] += int(v["accepted"])
+    for s in per_state.values():
+        s["retained_fraction"] = s["accepted"] / s["points"] if s["points"] else float("nan")
+
+    diag = rec.diagnostics
+    sim_diag = next((d for n, d in diag.items() if "sim" in n), {})
+    dec_diag = next((d for n, d in diag.items() if "decoder" in n), {})
+    cop_diag = next((d for n, d in diag.items() if "copilot" in n), {})
+    src_diag = next((d for n, d in diag.items() if "source" in n or "replay" in n or "lsl" in n), {})
+
+    def num(d, *keys):
+        for k in keys:
+            if k in d:
+                try:
+                    return float(d[k])
+                except ValueError:
+                    pass
+        return float("nan")
+
+    arm_motion_rad = float("nan")
+    if rec.joint_states:
+        q = np.asarray([p for _t, p in rec.joint_states if len(p) >= 7], float)[:, :7]
+        if len(q):
+            arm_motion_rad = float(np.max(np.abs(q - q[0])))
+
+    report = dict(
+        config=config,
+        wall_time_s=wall_s,
+        counts=dict(eeg_samples=rec.eeg_samples, eeg_chunks=rec.eeg_chunks, windows_expected=expected_windows,
+                    windows_decoded=len(hands), verdicts=len(verdicts), targets_accepted=rec.targets,
+                    joint_state_messages=len(rec.joint_states), trial_events=len(rec.events)),
+        decoded=decoded,
+        accepted=accepted,
+        copilot=dict(retained_fraction=(len(accepted_items) / len(verdicts)) if verdicts else float("nan"),
+                     per_state=per_state),
+        latency=dict(source_to_decoder=percentiles_ms([h["latency_s"] for h in hands]),
+                     source_to_copilot=percentiles_ms([v["latency_s"] for v in verdicts]),
+                     source_to_joint_command=dict(p50_ms=num(sim_diag, "command_latency_p50_ms"),
+                                                  p99_ms=num(sim_diag, "command_latency_p99_ms"))),
+        losses=dict(windows_dropped=(expected_windows - len(hands)) if expected_windows is not None else None,
+                    gaps_seen_by_monitor=rec.eeg_gaps,
+                    decoder_gaps=num(dec_diag, "gaps"), decoder_nan_windows=num(dec_diag, "nan_windows"),
+                    copilot_unmatched=num(cop_diag, "unmatched_windows", "unmatched"),
+                    copilot_refused_transitions=num(cop_diag, "refused_transitions"),
+                    sim_rejected_targets=num(sim_diag, "rejected_targets", "targets_rejected"),
+                    source_nan_samples=num(src_diag, "nan_samples", "flagged_samples")),
+        arm=dict(max_joint_displacement_rad=arm_motion_rad,
+                 tracking_error_cm=num(sim_diag, "tracking_error_cm", "tracking_error_rms_cm")),
+        diagnostics=diag,
+        exit_codes=exit_codes,
+        node_failures=node_failures,
+    )
+    return report
+
+
+def _f(x, fmt="{:.3f}"):
+    return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else fmt.format(x)
+
+
+def format_report(rep: dict) -> str:
+    c, d, a, cp, lat, lo = (rep["counts"], rep["decoded"], rep["accepted"], rep["copilot"], rep["latency"],
+                            rep["losses"])
+    lines = [
+        "=" * 72,
+        "Run report",
+        "=" * 72,
+        f"wall time {rep['wall_time_s']:.1f} s;  EEG samples {c['eeg_samples']};  windows decoded "
+        f"{c['windows_decoded']} of {c['windows_expected'] if c['windows_expected'] is not None else '?'} expected;"
+        f"  verdicts {c['verdicts']};  accepted targets {c['targets_accepted']}",
+        "",
+        f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'PCC all':>9}{'RMSE cm':>9}",
+    ]
+    for label, m in (("decoded", d), ("accepted (copilot)", a)):
+        lines.append(f"{label:<22}{m['n']:>6}{_f(m['pcc_x']):>9}{_f(m['pcc_y']):>9}{_f(m['pcc_z']):>9}"
+                     f"{_f(m['pcc_overall']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}")
+    lines += ["", f"copilot retained fraction: {_f(cp['retained_fraction'])}"]
+    for s, v in cp["per_state"].items():
+        lines.append(f"    {s:<12} {v['accepted']:>5} / {v['points']:<5} retained {_f(v['retained_fraction'])}")
+    lines += ["", f"{'latency (wall clock)':<36}{'p50 ms':>10}{'p99 ms':>10}"]
+    for k, label in (("source_to_decoder", "window's last sample -> decoded"),
+                     ("source_to_copilot", "window's last sample -> verdict"),
+                     ("source_to_joint_command", "window's last sample -> joint command")):
+        lines.append(f"{label:<36}{_f(lat[k]['p50_ms'], '{:.1f}'):>10}{_f(lat[k]['p99_ms'], '{:.1f}'):>10}")
+    lines += ["", "losses and rejects: " + ", ".join(f"{k} {_f(v, '{:g}') if not isinstance(v, int) else v}"
+                                                   for k, v in lo.items())]
+    lines.append(f"arm: max joint displacement {_f(rep['arm']['max_joint_displacement_rad'])} rad, "
+                 f"tracking error {_f(rep['arm']['tracking_error_cm'], '{:.2f}')} cm")
+    if rep["node_failures"]:
+        lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
+    lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))
+    return "\n".join(lines)
+
+
+def write_artifacts(rep: dict, rec, out_dir: Path) -> list[Path]:
+    """report.txt, report.json, trajectories.png, copilot_states.png in out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    (out_dir / "report.txt").write_text(format_report(rep) + "\n")
+    (out_dir / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default))
+    written += [out_dir / "report.txt", out_dir / "report.json"]
+    try:
+        written += _plots(rec, out_dir)
+    except Exception as e:  # noqa: BLE001 - a plot must never lose the report
+        (out_dir / "plot_error.txt").write_text(f"{type(e).__name__}: {e}\n")
+    return written
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    return str(o)
+
+
+def _plots(rec, out_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    hands = rec.hands
+    if hands:
+        delays = {h["last"]: h["delay_s"] for h in hands}
+        t_h = np.array([(h["last"] + h["delay_s"] * EEG_RATE_HZ) / EEG_RATE_HZ for h in hands])
+        m_h = np.array([h["mid"] for h in hands])
+        acc = [v for v in rec.verdicts if v["accepted"]]
+        t_a = np.array([(v["last"] + delays.get(v["last"], 0.2) * EEG_RATE_HZ) / EEG_RATE_HZ for v in acc])
+        m_a = np.array([v["mid"] for v in acc]).reshape(-1, 3)
+        ks = sorted(rec.true_mid)
+        t_t = np.array(ks) / EEG_RATE_HZ
+        m_t = np.array([rec.true_mid[k] for k in ks]).reshape(-1, 3)
+        fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
+        for i, ax in enumerate(axes):
+            if len(m_t):
+                ax.plot(t_t, m_t[:, i] * 100, color="0.2", lw=1.2, label="true")
+            ax.plot(t_h, m_h[:, i] * 100, color="tab:blue", lw=0.9, alpha=0.8, label="decoded")
+            if len(m_a):
+                ax.plot(t_a, m_a[:, i] * 100, "o", ms=2.5, color="tab:orange", label="accepted by copilot")
+            ax.set_ylabel(f"midpoint {'xyz'[i]} (cm)")
+            ax.grid(alpha=0.3)
+        axes[0].legend(loc="upper right", fontsize=8, ncol=3)
+        axes[-1].set_xlabel("stream time (s)")
+        fig.suptitle("Index-thumb midpoint: true, decoded and accepted")
+        fig.tight_layout()
+        p = out_dir / "trajectories.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    if rec.verdicts:
+        v = rec.verdicts
+        delays = {h["last"]: h["delay_s"] for h in hands}
+        t = np.array([(x["last"] + delays.get(x["last"], 0.2) * EEG_RATE_HZ) / EEG_RATE_HZ for x in v])
+        names = ["SEARCHING", "LIFTING", "HOLDING", "PUTTING", "RETURNING"]
+        fig, axes = plt.subplots(2, 1, figsize=(11, 5), sharex=True)
+        axes[0].step(t, [x["state"] for x in v], where="post", label="state machine", color="tab:blue")
+        axes[0].plot(t, [x["classifier_state"] for x in v], ".", ms=3, color="tab:green", label="classifier")
+        axes[0].set_yticks(range(5), names)
+        axes[0].legend(fontsize=8, loc="upper right")
+        axes[0].grid(alpha=0.3)
+        conf = np.array([x["confidence"] for x in v])
+        thr = np.array([x["threshold"] for x in v])
+        ok = np.array([x["accepted"] for x in v])
+        axes[1].plot(t, conf, color="0.3", lw=0.8, label="confidence")
+        axes[1].step(t, thr, where="post", color="tab:red", lw=0.8, label="threshold")
+        axes[1].plot(t[ok], conf[ok], ".", ms=3, color="tab:orange", label="accepted")
+        axes[1].set_ylabel("confidence")
+        axes[1].set_xlabel("stream time (s)")
+        axes[1].legend(fontsize=8, loc="upper right", ncol=3)
+        axes[1].grid(alpha=0.3)
+        fig.suptitle("Copilot: motion state and confidence over time")
+        fig.tight_layout()
+        p = out_dir / "copilot_states.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        written.append(p)
+    return written

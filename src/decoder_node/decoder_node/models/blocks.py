@@ -1,0 +1,293 @@
+"""Building blocks shared by the decoder's networks.
+
+Every block works on EEG laid out as ``(batch, filters, electrodes, time)`` (the braindecode convention
+for 2-D temporal/spatial convolutions) or on tokens ``(batch, tokens, features)``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import torch
+from torch import nn
+
+
+def pooled_length(n_samples: int, pool_length: int, *, ceil_mode: bool = False) -> int:
+    """Length of a time axis after a non-overlapping pooling of ``pool_length`` samples.
+
+    Parameters
+    ----------
+    n_samples : int
+        Length of the time axis before pooling, in samples.
+    pool_length : int
+        Pooling kernel (and stride), in samples.
+    ceil_mode : bool
+        True when a partial last window is kept (``torch.nn.AvgPool2d(ceil_mode=True)``).
+
+    Returns
+    -------
+    int
+        Length after pooling (0 when the input is shorter than one pooling window and ceil_mode is False).
+    """
+    if ceil_mode:
+        return -(-n_samples // pool_length) if n_samples > 0 else 0
+    return n_samples // pool_length
+
+
+def conv_length(n_samples: int, kernel_length: int, *, stride: int = 1, padding: int = 0, dilation: int = 1) -> int:
+    """Length of a time axis after a 1-D convolution, as PyTorch computes it (0 when nothing is left)."""
+    out = (n_samples + 2 * padding - dilation * (kernel_length - 1) - 1) // stride + 1
+    return max(out, 0)
+
+
+def min_valid_n_samples(is_valid: Callable[[int], bool], *, upper: int = 100_000) -> int:
+    """Smallest window length (samples) that an architecture accepts, found by bisection.
+
+    ``is_valid`` must be monotonic: once a length is accepted, every longer one is.
+    """
+    if not is_valid(upper):
+        raise ValueError(f"no window length up to {upper} samples fits this architecture")
+    lo, hi = 1, upper
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if is_valid(mid):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+def check_window_fits(model_name: str, n_samples: int, is_valid: Callable[[int], bool], why: str) -> None:
+    """Raise a ValueError naming the model, the window and the shortest window it accepts."""
+    if not is_valid(n_samples):
+        shortest = min_valid_n_samples(is_valid)
+        raise ValueError(
+            f"n_samples={n_samples} is too short for model '{model_name}': it needs at least {shortest} "
+            f"samples ({why})"
+        )
+
+
+def check_inputs(
+    model_name: str,
+    eeg: torch.Tensor,
+    emg: torch.Tensor | None,
+    n_eeg_channels: int,
+    n_emg_channels: int,
+    n_samples: int,
+) -> None:
+    """Validate the shapes of a forward call; the error says what was expected and what came.
+
+    Parameters
+    ----------
+    model_name : str
+        Name used in the message.
+    eeg : torch.Tensor
+        Expected shape ``(batch, n_eeg_channels, n_samples)``.
+    emg : torch.Tensor or None
+        Expected shape ``(batch, n_emg_channels, n_samples)``, or None when ``n_emg_channels == 0``.
+    """
+    if not isinstance(eeg, torch.Tensor) or eeg.dim() != 3 or eeg.shape[1] != n_eeg_channels or eeg.shape[2] != n_samples:
+        shape = tuple(eeg.shape) if isinstance(eeg, torch.Tensor) else type(eeg).__name__
+        raise ValueError(
+            f"{model_name}: eeg must have shape (batch, {n_eeg_channels}, {n_samples}) "
+            f"(batch, EEG channels, samples); got {shape}"
+        )
+    if n_emg_channels == 0:
+        if emg is not None:
+            raise ValueError(
+                f"{model_name}: this model was built without EMG (n_emg_channels=0) but an emg tensor of "
+                f"shape {tuple(emg.shape)} was given; build it with n_emg_channels>0 or pass emg=None"
+            )
+        return
+    if emg is None:
+        raise ValueError(
+            f"{model_name}: this model was built for EEG+EMG (n_emg_channels={n_emg_channels}); "
+            f"emg of shape (batch, {n_emg_channels}, {n_samples}) is required, got None"
+        )
+    if emg.dim() != 3 or emg.shape[0] != eeg.shape[0] or emg.shape[1] != n_emg_channels or emg.shape[2] != n_samples:
+        raise ValueError(
+            f"{model_name}: emg must have shape ({eeg.shape[0]}, {n_emg_channels}, {n_samples}) "
+            f"(batch, EMG channels at the EEG rate, samples); got {tuple(emg.shape)}"
+        )
+
+
+class Conv2dWithMaxNorm(nn.Conv2d):
+    """2-D convolution whose kernels are renormalised to an L2 norm of at most ``max_norm``.
+
+    The constraint of Lawhern et al. (2018) on EEGNet's depthwise spatial filters, applied at each
+    forward pass as braindecode does.
+    """
+
+    def __init__(self, *args, max_norm: float = 1.0, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.max_norm = float(max_norm)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        if self.training:
+            with torch.no_grad():
+                self.weight.data = torch.renorm(self.weight.data, p=2, dim=0, maxnorm=self.max_norm)
+        return super().forward(x)
+
+
+class ElectrodeSqueezeExcitation(nn.Module):
+    """Squeeze-and-excitation over electrodes (Hu et al. 2018, applied to the electrode axis).
+
+    Each electrode's feature maps are averaged over filters and time (squeeze), a two-layer bottleneck
+    turns the per-electrode summaries into per-electrode gains in (0, 1) (excitation), and every feature
+    map of that electrode is scaled by its gain.
+
+    Parameters
+    ----------
+    n_electrodes : int
+        Number of electrodes (the axis the gains act on).
+    reduction : int
+        Bottleneck reduction ratio; the hidden layer has ``max(1, n_electrodes // reduction)`` units.
+    """
+
+    def __init__(self, n_electrodes: int, reduction: int):
+        super().__init__()
+        n_hidden = max(1, n_electrodes // reduction)
+        self.fc_squeeze = nn.Linear(n_electrodes, n_hidden)
+        self.fc_excite = nn.Linear(n_hidden, n_electrodes)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, F, E, L)
+        summary = x.mean(dim=(1, 3))  # (B, E)
+        gains = torch.sigmoid(self.fc_excite(torch.relu(self.fc_squeeze(summary))))  # (B, E)
+        return x * gains[:, None, :, None]  # (B, F, E, L)
+
+
+class MultiConvBlock(nn.Module):
+    """Multi-convolution block: a long temporal convolution, parallel temporal convolutions, fusion, pooling.
+
+    Every convolution acts along time only and is shared by all electrodes, so the electrode axis is kept
+    for the squeeze-and-excitation block and the spatial embedding that follow.
+
+    Parameters
+    ----------
+    n_filters_time : int
+        Filters of the long temporal convolution.
+    kernel_length_time : int
+        Its length, in input samples.
+    time_stride : int
+        Its stride, in input samples (1 keeps the input rate; 4 at 500 Hz gives 125 Hz feature maps).
+    branch_kernels : sequence of int
+        Kernel lengths of the parallel temporal convolutions, in samples of the strided feature maps.
+    n_filters_branch : int
+        Filters of each parallel convolution (their outputs are concatenated).
+    n_filters_fusion : int
+        Output filters of the 1x1 convolution that fuses the concatenated branches.
+    pool_length : int
+        Average-pooling length (and stride) after the fusion, in samples of the strided feature maps.
+    separable : bool
+        Branches as depthwise-separable convolutions (a depthwise temporal kernel, then a 1x1 mixing).
+    drop_prob : float
+        Dropout after the pooling.
+    """
+
+    def __init__(
+        self,
+        n_filters_time: int,
+        kernel_length_time: int,
+        time_stride: int,
+        branch_kernels: Sequence[int],
+        n_filters_branch: int,
+        n_filters_fusion: int,
+        pool_length: int,
+        separable: bool,
+        drop_prob: float,
+    ):
+        super().__init__()
+        self.kernel_length_time = kernel_length_time
+        self.time_stride = time_stride
+        self.time_padding = (kernel_length_time - 1) // 2
+        self.pool_length = pool_length
+        self.conv_time = nn.Conv2d(
+            1, n_filters_time, (1, kernel_length_time), stride=(1, time_stride),
+            padding=(0, self.time_padding), bias=False,
+        )
+        self.bn_time = nn.BatchNorm2d(n_filters_time)
+        branches = []
+        for k in branch_kernels:
+            if separable:
+                branch = nn.Sequential(
+                    nn.Conv2d(n_filters_time, n_filters_time, (1, k), padding="same", groups=n_filters_time, bias=False),
+                    nn.Conv2d(n_filters_time, n_filters_branch, 1, bias=False),
+                )
+            else:
+                branch = nn.Conv2d(n_filters_time, n_filters_branch, (1, k), padding="same", bias=False)
+            branches.append(branch)
+        self.branches = nn.ModuleList(branches)
+        n_concat = n_filters_branch * len(branch_kernels)
+        self.bn_branches = nn.BatchNorm2d(n_concat)
+        self.conv_fusion = nn.Conv2d(n_concat, n_filters_fusion, 1, bias=False)
+        self.bn_fusion = nn.BatchNorm2d(n_filters_fusion)
+        self.pool = nn.AvgPool2d((1, pool_length), stride=(1, pool_length))
+        self.drop = nn.Dropout(drop_prob)
+
+    def output_length(self, n_samples: int) -> int:
+        """Number of time steps (tokens) left from a window of ``n_samples``."""
+        strided = conv_length(n_samples, self.kernel_length_time, stride=self.time_stride, padding=self.time_padding)
+        return pooled_length(strided, self.pool_length)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, 1, E, T)
+        x = self.bn_time(self.conv_time(x))  # (B, F_time, E, T1), T1 = ceil(T / time_stride)
+        x = torch.cat([branch(x) for branch in self.branches], dim=1)  # (B, n_branches * F_branch, E, T1)
+        x = nn.functional.elu(self.bn_branches(x))  # (B, n_branches * F_branch, E, T1)
+        x = nn.functional.elu(self.bn_fusion(self.conv_fusion(x)))  # (B, F_fusion, E, T1)
+        x = self.drop(self.pool(x))  # (B, F_fusion, E, L), L = T1 // pool_length
+        return x
+
+
+class SinusoidalPositionalEncoding(nn.Module):
+    """Adds the fixed sine/cosine position code of Vaswani et al. (2017) to tokens ``(B, L, D)``.
+
+    Has no parameters, so it fits any number of tokens; computed once per length and cached.
+    """
+
+    def __init__(self, embed_dim: int):
+        super().__init__()
+        self.embed_dim = embed_dim
+        self._cache: dict[tuple[int, torch.device, torch.dtype], torch.Tensor] = {}
+
+    def _code(self, n_tokens: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+        key = (n_tokens, device, dtype)
+        if key not in self._cache:
+            position = torch.arange(n_tokens, dtype=torch.float64)[:, None]  # (L, 1)
+            n_pairs = (self.embed_dim + 1) // 2
+            freq = torch.exp(torch.arange(n_pairs, dtype=torch.float64) * (-2.0 * math.log(10000.0) / self.embed_dim))
+            code = torch.zeros(n_tokens, 2 * n_pairs, dtype=torch.float64)
+            code[:, 0::2] = torch.sin(position * freq)
+            code[:, 1::2] = torch.cos(position * freq)
+            self._cache[key] = code[:, : self.embed_dim].to(device=device, dtype=dtype)
+        return self._cache[key]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, L, D)
+        return x + self._code(x.shape[1], x.device, x.dtype)  # (B, L, D)
+
+
+class SelfAttentionBlock(nn.Module):
+    """Multi-head self-attention with a residual connection and LayerNorm (post-norm).
+
+    Parameters
+    ----------
+    embed_dim : int
+        Token size D.
+    n_heads : int
+        Attention heads; must divide ``embed_dim``.
+    drop_prob : float
+        Dropout on the attention weights and on the attention output.
+    """
+
+    def __init__(self, embed_dim: int, n_heads: int, drop_prob: float):
+        super().__init__()
+        self.attention = nn.MultiheadAttention(embed_dim, n_heads, dropout=drop_prob, batch_first=True)
+        self.drop = nn.Dropout(drop_prob)
+        self.norm = nn.LayerNorm(embed_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, L, D)
+        attended, _ = self.attention(x, x, x, need_weights=False)  # (B, L, D)
+        return self.norm(x + self.drop(attended))  # (B, L, D)

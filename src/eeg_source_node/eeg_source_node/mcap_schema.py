@@ -1,0 +1,84 @@
+"""ROS 2 message definitions in the form MCAP files (and `ros2 bag`, Foxglove) expect. ROS-free.
+
+A schema of encoding `ros2msg` is the type's .msg text followed, for each nested type, by a line of 80
+'=' and `MSG: pkg/Type` and that type's text, as rosbag2 writes them.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+PRIMITIVES = {
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+    "int64", "uint64", "string", "wstring",
+}
+_SEPARATOR = "=" * 80
+
+
+def _share_dirs() -> list[Path]:
+    dirs = []
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / "share")
+    return dirs
+
+
+def find_msg_file(type_name: str) -> Path:
+    """The .msg file of `pkg/msg/Type` (or `pkg/Type`) found through AMENT_PREFIX_PATH."""
+    pkg, _, name = _split(type_name)
+    for share in _share_dirs():
+        path = share / pkg / "msg" / f"{name}.msg"
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f"no definition of {pkg}/msg/{name} under AMENT_PREFIX_PATH "
+                            f"({os.environ.get('AMENT_PREFIX_PATH', '')!r}); is the workspace sourced?")
+
+
+def _split(type_name: str) -> tuple[str, str, str]:
+    parts = type_name.strip("/").split("/")
+    if len(parts) == 3:
+        return parts[0], parts[1], parts[2]
+    if len(parts) == 2:
+        return parts[0], "msg", parts[1]
+    raise ValueError(f"message type {type_name!r} is not of the form pkg/msg/Type")
+
+
+def _field_types(text: str, own_pkg: str) -> list[str]:
+    """Nested (non-primitive) types referenced by the fields of a .msg text, as pkg/Type."""
+    out = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        tokens = line.split(None, 1)
+        if len(tokens) < 2 or "=" in tokens[1]:
+            continue  # blank line, or a constant ("uint8 A = 1"): references no type
+        base = re.sub(r"\[.*\]$", "", tokens[0])      # arrays: T[], T[3], T[<=3]
+        base = re.sub(r"<=\d+$", "", base)             # bounded strings: string<=10
+        if base in PRIMITIVES:
+            continue
+        if base == "Header":
+            out.append("std_msgs/Header")
+        elif "/" in base:
+            p, _, n = _split(base)
+            out.append(f"{p}/{n}")
+        else:
+            out.append(f"{own_pkg}/{base}")
+    return out
+
+
+def message_definition(type_name: str) -> str:
+    """The full `ros2msg` schema text of a message type, nested definitions appended once each."""
+    pkg, _, name = _split(type_name)
+    top = find_msg_file(type_name).read_text()
+    seen: set[str] = set()
+    parts = [top.rstrip("\n")]
+    queue = _field_types(top, pkg)
+    while queue:
+        dep = queue.pop(0)
+        if dep in seen:
+            continue
+        seen.add(dep)
+        text = find_msg_file(dep).read_text()
+        parts.append(f"{_SEPARATOR}\nMSG: {dep}\n{text.rstrip(chr(10))}")
+        queue.extend(_field_types(text, dep.split("/")[0]))
+    return "\n".join(parts) + "\n"
