@@ -2,6 +2,7 @@
 # the virtual environment, the built colcon workspace and safe ROS defaults.
 _bci_root="$(cd "$(dirname "${BASH_SOURCE[0]:-$0}")/.." && pwd)"
 _bci_venv="${BCI_VENV:-$_bci_root/.venv}"
+if [ "${BCI_SYSTEM_ROS:-0}" = "1" ]; then . /opt/ros/jazzy/setup.bash; fi
 export VIRTUAL_ENV="$_bci_venv"
 export PATH="$_bci_venv/bin:$PATH"
 export AMENT_PREFIX_PATH="$_bci_venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"

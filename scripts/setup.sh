@@ -5,6 +5,9 @@
 #   2. the Debian libraries offscreen rendering needs (libosmesa6), when missing and apt-get is usable;
 #   3. the colcon workspace ros_ws (bci_interfaces and the four node packages, --symlink-install).
 # Each step is skipped when what it depends on has not changed, so a second run takes seconds.
+#
+# BCI_SYSTEM_ROS=1 (the docker image): ROS 2 Jazzy comes from /opt/ros/jazzy instead of PyPI; the virtual
+# environment then sees the system packages and only the non-ROS requirements are installed into it.
 # Afterwards `source scripts/env.sh` puts the environment in the current shell.
 set -euo pipefail
 
@@ -21,12 +24,22 @@ if [ "$pyver" != "3.11" ] && [ "$pyver" != "3.12" ]; then
 fi
 
 # ---- 1. virtual environment -------------------------------------------------------------------
-req_hash="$(cat "$ROOT/requirements.txt" "$ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)"
+SYSTEM_ROS="${BCI_SYSTEM_ROS:-0}"
+REQS="$ROOT/requirements.txt"
+VENV_ARGS=()
+if [ "$SYSTEM_ROS" = "1" ]; then
+  # shellcheck disable=SC1091
+  set +u; . /opt/ros/jazzy/setup.bash; set -u
+  REQS="$(mktemp)"
+  grep -vE '^(ros-jazzy-|colcon-|catkin-pkg)' "$ROOT/requirements.txt" > "$REQS"
+  VENV_ARGS=(--system-site-packages)
+fi
+req_hash="$(cat "$REQS" "$ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.requirements.sha256" 2>/dev/null)" != "$req_hash" ]; then
   log "creating the virtual environment in $VENV (first time: about 2 minutes)"
-  [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
-      -r "$ROOT/requirements.txt" -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
+  [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "${VENV_ARGS[@]}" "$VENV"
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check ${BCI_PIP_ARGS:-} \
+      -r "$REQS" -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
   echo "$req_hash" > "$VENV/.requirements.sha256"
 else
   log "virtual environment up to date ($VENV)"
@@ -52,11 +65,15 @@ if [ ! -f "$WS/install/local_setup.sh" ] || [ "$(cat "$WS/install/.workspace.sha
   log "building ros_ws with colcon (about 20 s)"
   (
     cd "$WS"
-    export PATH="$VENV/bin:$PATH" AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
     rm -rf build install log
-    "$VENV/bin/colcon" --log-base log build --symlink-install --event-handlers console_direct- \
-      --cmake-args -DCMAKE_PROJECT_INCLUDE="$WS/cmake/fix_wheel_include_dirs.cmake" \
-                   -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
+    if [ "$SYSTEM_ROS" = "1" ]; then
+      COLCON=colcon; EXTRA=()   # a real ROS install: the wheel include rewrite is not needed
+    else
+      export PATH="$VENV/bin:$PATH" AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV"
+      COLCON="$VENV/bin/colcon"; EXTRA=(-DCMAKE_PROJECT_INCLUDE="$WS/cmake/fix_wheel_include_dirs.cmake")
+    fi
+    "$COLCON" --log-base log build --symlink-install --event-handlers console_direct- \
+      --cmake-args "${EXTRA[@]}" -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
       > "$WS/colcon-build.log" 2>&1 || { tail -40 "$WS/colcon-build.log" >&2; log "colcon build failed (full log: ros_ws/colcon-build.log)"; exit 1; }
   )
   echo "$ws_hash" > "$WS/install/.workspace.sha256"
