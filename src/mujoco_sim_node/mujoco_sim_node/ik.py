@@ -1,0 +1,242 @@
+"""Inverse kinematics of the Panda's tool centre point with Pinocchio.
+
+Damped least squares with three prioritised tasks (Siciliano & Slotine's task-priority scheme):
+
+1. the end-effector (``panda_hand_tcp``) position, in ``panda_link0`` (3 rows, primary);
+2. the hand pointing down: the hand's z axis onto ``-z`` of the base (rank 2, in the null space of 1);
+3. a pull toward the ready pose (in the null space of 1 and 2), which keeps the elbow up and the
+   redundancy resolved the same way from one target to the next.
+
+Joint limits are enforced by clamping each iterate and by freezing, for that iteration, a joint that sits
+at a limit and is pushed further out (an active set), so the solution stays inside the limits and the
+remaining joints still converge. A solve starts from the given configuration (warm start: the current
+or last commanded configuration) or from the ready pose. A target farther than ``tolerance_m`` after
+``max_iterations`` is reported as unreachable, and the closest configuration found is returned.
+
+The finger joints are locked (Pinocchio's reduced model): they do not move the tool centre point.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .robot import ARM_JOINTS, EE_FRAME, FINGER_JOINTS, READY_POSE_RAD, panda_urdf_path
+
+
+@dataclass
+class IKConfig:
+    """Gains and tolerances of :class:`PandaIK`.
+
+    Attributes
+    ----------
+    tolerance_m : float
+        Position error under which a target counts as reached, m.
+    max_iterations : int
+        Iteration budget per solve.
+    damping : float
+        Damping of the position task's least squares (m); larger is more robust near singularities.
+    orientation_gain : float
+        Fraction of the pointing error corrected per iteration (0 turns the secondary task off).
+    posture_gain : float
+        Fraction of the distance to the ready pose corrected per iteration (0 turns it off).
+    max_step_rad : float
+        Largest joint change per iteration, rad.
+    joint_limit_margin_rad : float
+        Solutions stay this far inside the joint limits, rad.
+    """
+
+    tolerance_m: float = 1e-4
+    max_iterations: int = 200
+    damping: float = 1e-3
+    orientation_gain: float = 0.5
+    posture_gain: float = 0.1
+    max_step_rad: float = 0.25
+    joint_limit_margin_rad: float = 0.005
+
+    def validate(self) -> "IKConfig":
+        for name in ("tolerance_m", "damping", "max_step_rad"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"IKConfig.{name} must be a positive number, got {v!r}")
+        for name in ("orientation_gain", "posture_gain", "joint_limit_margin_rad"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"IKConfig.{name} must be >= 0, got {v!r}")
+        if int(self.max_iterations) < 1:
+            raise ValueError(f"IKConfig.max_iterations must be >= 1, got {self.max_iterations!r}")
+        return self
+
+
+@dataclass
+class IKResult:
+    """Outcome of one solve.
+
+    Attributes
+    ----------
+    q_rad : ndarray, shape (7,)
+        Arm configuration (the closest found when not reachable), inside the joint limits.
+    position_m : ndarray, shape (3,)
+        End-effector position at ``q_rad`` (Pinocchio forward kinematics), m.
+    position_error_m : float
+        Distance from the target, m.
+    pointing_error_rad : float
+        Angle between the hand's z axis and straight down, rad.
+    iterations : int
+    reachable : bool
+        ``position_error_m <= tolerance_m``.
+    solve_time_s : float
+    """
+
+    q_rad: np.ndarray
+    position_m: np.ndarray
+    position_error_m: float
+    pointing_error_rad: float
+    iterations: int
+    reachable: bool
+    solve_time_s: float
+
+
+def _damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+    """J^T (J J^T + damping^2 I)^-1."""
+    JJt = J @ J.T
+    JJt[np.diag_indices_from(JJt)] += damping * damping
+    return np.linalg.solve(JJt, J).T
+
+
+class PandaIK:
+    """Position IK of the Panda's tool centre point (see the module docstring).
+
+    Parameters
+    ----------
+    config : IKConfig, optional
+    urdf_path : path, optional
+        Defaults to example-robot-data's ``panda_collision.urdf``.
+    ee_frame : str
+        The controlled frame.
+    ready_pose_rad : array-like, shape (7,)
+        The posture task's target and the cold-start configuration.
+    """
+
+    def __init__(self, config: IKConfig | None = None, *, urdf_path=None, ee_frame: str = EE_FRAME,
+                 ready_pose_rad=READY_POSE_RAD):
+        self.config = (config or IKConfig()).validate()
+        full = pin.buildModelFromUrdf(str(urdf_path or panda_urdf_path()))
+        lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
+        q_ref = pin.neutral(full)
+        self.model = pin.buildReducedModel(full, lock, q_ref)
+        names = [self.model.names[i] for i in range(1, self.model.njoints)]
+        if tuple(names) != ARM_JOINTS:
+            raise ValueError(f"URDF {urdf_path} has arm joints {names}, expected {list(ARM_JOINTS)}")
+        if not self.model.existFrame(ee_frame):
+            raise ValueError(f"URDF has no frame {ee_frame!r}")
+        self.data = self.model.createData()
+        self.frame_id = self.model.getFrameId(ee_frame)
+        self.ee_frame = ee_frame
+        m = self.config.joint_limit_margin_rad
+        self.lower_rad = self.model.lowerPositionLimit.copy() + m
+        self.upper_rad = self.model.upperPositionLimit.copy() - m
+        self.ready_pose_rad = np.clip(np.asarray(ready_pose_rad, float).reshape(7), self.lower_rad, self.upper_rad)
+        self._down = np.array([0.0, 0.0, -1.0])
+
+    def forward(self, q_rad) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector position (m) and rotation matrix in ``panda_link0`` at ``q_rad`` (7,)."""
+        q = np.asarray(q_rad, float).reshape(7)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        M = self.data.oMf[self.frame_id]
+        return M.translation.copy(), M.rotation.copy()
+
+    def solve(self, target_m, q_init_rad=None) -> IKResult:
+        """Solve for the tool centre point at ``target_m``.
+
+        Parameters
+        ----------
+        target_m : array-like, shape (3,)
+            Target in ``panda_link0``, m.
+        q_init_rad : array-like, shape (7,), optional
+            Warm start; the ready pose when omitted.
+
+        Returns
+        -------
+        IKResult
+        """
+        t0 = time.perf_counter()
+        target = np.asarray(target_m, float).reshape(-1)
+        if target.shape != (3,) or not np.all(np.isfinite(target)):
+            raise ValueError(f"target_m must be 3 finite numbers (m, panda_link0), got {target_m!r}")
+        cfg = self.config
+        q = self.ready_pose_rad.copy() if q_init_rad is None else np.asarray(q_init_rad, float).reshape(7).copy()
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"q_init_rad must be 7 finite joint angles, got {q_init_rad!r}")
+        q = np.clip(q, self.lower_rad, self.upper_rad)
+        q, best_err, it = self._iterate(target, q, cfg.orientation_gain, int(cfg.max_iterations))
+        if best_err > cfg.tolerance_m and cfg.orientation_gain > 0:
+            # the hand cannot point down there: drop the secondary task so the position (primary) is met
+            q, best_err, it2 = self._iterate(target, q, 0.0, int(cfg.max_iterations))
+            it += it2
+        pos, R = self.forward(q)
+        err = float(np.linalg.norm(target - pos))
+        pointing = float(np.arccos(np.clip(-R[2, 2], -1.0, 1.0)))
+        return IKResult(q_rad=q, position_m=pos, position_error_m=err, pointing_error_rad=pointing,
+                        iterations=it, reachable=err <= cfg.tolerance_m * 1.0000001 or err <= cfg.tolerance_m,
+                        solve_time_s=time.perf_counter() - t0)
+
+    def _iterate(self, target: np.ndarray, q: np.ndarray, orientation_gain: float,
+                 max_iterations: int) -> tuple[np.ndarray, float, int]:
+        """Run the task-priority iteration; returns the best configuration, its error (m), iterations."""
+        cfg = self.config
+        model, data, fid = self.model, self.data, self.frame_id
+        eye = np.eye(7)
+        best_q, best_err = q.copy(), np.inf
+        it = 0
+        for it in range(1, max_iterations + 1):
+            pin.computeJointJacobians(model, data, q)
+            pin.updateFramePlacements(model, data)
+            M = data.oMf[fid]
+            e_pos = target - M.translation
+            err = float(np.linalg.norm(e_pos))
+            if err < best_err:
+                best_err, best_q = err, q.copy()
+            J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            Jp, Jw = J[:3], J[3:]
+            z = M.rotation[:, 2]
+            # d(z)/dt = w x z = -[z]_x w: the pointing task's Jacobian and error
+            zx = np.array([[0.0, -z[2], z[1]], [z[2], 0.0, -z[0]], [-z[1], z[0], 0.0]])
+            Jo = -zx @ Jw
+            e_o = self._down - z
+            # cap the position step so one iteration never asks for more than the linearisation holds
+            if err > 0.1:
+                e_pos = e_pos * (0.1 / err)
+            dq = None
+            active = np.ones(7)
+            for _ in range(3):  # active set: freeze joints pushed past their limits
+                W = np.diag(active)
+                Jpw = Jp @ W
+                Jp_pinv = _damped_pinv(Jpw, cfg.damping)
+                dq1 = Jp_pinv @ e_pos
+                N1 = eye - np.linalg.pinv(Jpw, rcond=1e-4) @ Jpw
+                dq = dq1
+                Jon = Jo @ W @ N1
+                if orientation_gain > 0:
+                    dq = dq + W @ N1 @ _damped_pinv(Jon, 0.05) @ (orientation_gain * e_o - Jo @ W @ dq)
+                if cfg.posture_gain > 0:
+                    J12 = np.vstack([Jpw, Jo @ W])
+                    N12 = eye - np.linalg.pinv(J12, rcond=1e-3) @ J12
+                    dq = dq + W @ N12 @ (cfg.posture_gain * (self.ready_pose_rad - q))
+                dq = W @ dq
+                q_next = q + dq
+                out = ((q_next < self.lower_rad) & (dq < 0)) | ((q_next > self.upper_rad) & (dq > 0))
+                at_limit = out & ((q <= self.lower_rad + 1e-9) | (q >= self.upper_rad - 1e-9))
+                if not at_limit.any():
+                    break
+                active[at_limit] = 0.0
+            step = np.max(np.abs(dq))
+            if step > cfg.max_step_rad:
+                dq = dq * (cfg.max_step_rad / step)
+                step = cfg.max_step_rad
+            if err <= cfg.tolerance_m and step < 1e-3:
+                break  # position reached and the secondary tasks have settled
+            q = np.clip(q + dq, self.lower_rad, self.upper_rad)
+        return best_q, best_err, it

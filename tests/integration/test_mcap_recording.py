@@ -1,0 +1,70 @@
+"""The MCAP recorder: a separate process records what this test publishes; the mcap ROS 2 reader reads it back."""
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_exe):
+    import rclpy
+    from geometry_msgs.msg import PointStamped
+
+    from bci_interfaces.msg import NeuroFrame
+    from eeg_source_node.ros_common import RESULT_QOS, SIGNAL_QOS, array_to_neuroframe
+
+    out = tmp_path / "run.mcap"
+    rec = subprocess.Popen([python_exe, "-m", "eeg_source_node.mcap_recorder_node", "--ros-args",
+                            "-p", f"output:={out}", "-p", "topics:=['/eeg/raw','/decoder/midpoint']"],
+                           env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("mcap_test_publisher")
+    try:
+        eeg_pub = node.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_QOS)
+        mid_pub = node.create_publisher(PointStamped, "/decoder/midpoint", RESULT_QOS)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and (eeg_pub.get_subscription_count() < 1
+                                               or mid_pub.get_subscription_count() < 1):
+            rclpy.spin_once(node, timeout_sec=0.1)
+        assert eeg_pub.get_subscription_count() >= 1, "the recorder never subscribed to /eeg/raw"
+        rng = np.random.default_rng(0)
+        sent = []
+        for k in range(25):
+            data = rng.standard_normal((10, 32)).astype(np.float32)
+            sent.append(data)
+            eeg_pub.publish(array_to_neuroframe(data, first_sample=10 * k, sampling_rate=500.0,
+                                                channel_names=[f"ch{i}" for i in range(32)], unit="uV",
+                                                stamp_ns=k * 20_000_000))
+        for k in range(7):
+            p = PointStamped()
+            p.header.frame_id = "way_eeg_gal"
+            p.point.x = float(k)
+            mid_pub.publish(p)
+        assert eeg_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        assert mid_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        time.sleep(0.5)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        rec.send_signal(signal.SIGINT)
+        log = rec.communicate(timeout=20)[0]
+    assert rec.returncode == 0, log
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    got = {}
+    eeg_back = []
+    with open(out, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, _message, ros_msg in reader.iter_decoded_messages():
+            got[channel.topic] = got.get(channel.topic, 0) + 1
+            if channel.topic == "/eeg/raw":
+                eeg_back.append(np.asarray(ros_msg.data, np.float32).reshape(ros_msg.n_samples, -1))
+                assert schema.name == "bci_interfaces/NeuroFrame"
+    assert got == {"/eeg/raw": 25, "/decoder/midpoint": 7}
+    np.testing.assert_array_equal(np.concatenate(eeg_back), np.concatenate(sent))
+    assert "/eeg/raw: 25" in log

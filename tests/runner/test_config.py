@@ -1,0 +1,54 @@
+"""run_pipeline.py's configuration: overrides, and clear errors for bad values."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import run_pipeline as rp
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cfg(*argv):
+    return rp.load_config(rp.build_arg_parser().parse_args(list(argv)))
+
+
+def test_lifts_ranges():
+    assert rp.parse_lifts("1-3,7") == [1, 2, 3, 7]
+    assert rp.parse_lifts("all") == []
+
+
+def test_overrides_reach_the_config():
+    cfg = _cfg("--participant", "4", "--series", "2,3", "--lifts", "1-2", "--speed", "5", "--emg",
+               "--no-copilot", "--set", "decoder.step=25", "--record", "x.mcap")
+    assert cfg["source"]["participant"] == 4 and cfg["source"]["series"] == [2, 3]
+    assert cfg["source"]["lifts"] == [1, 2] and cfg["source"]["speed"] == 5.0
+    assert cfg["decoder"]["use_emg"] is True and cfg["decoder"]["step"] == 25
+    assert cfg["copilot"]["enabled"] is False and cfg["record"] == "x.mcap"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "decoder.stpe=25"], "unknown parameter 'decoder.stpe'"),
+    (["--set", "nosuch.x=1"], "no section 'nosuch'"),
+    (["--set", "decoder.step"], "expected KEY=VALUE"),
+    (["--speed", "-1"], "expected >= 0"),
+    (["--set", "run.on_node_death=ignore"], "expected stop or restart"),
+])
+def test_bad_configuration_is_refused_with_its_reason(argv, message):
+    with pytest.raises((KeyError, ValueError)) as e:
+        _cfg(*argv)
+    assert message in str(e.value)
+
+
+def test_cli_exits_2_and_names_the_problem(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "run_pipeline.py"), "--data-folder", str(tmp_path / "nope"),
+                        "--prepare-only"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "nope is not a folder" in r.stderr
+
+
+def test_expected_windows():
+    assert rp.expected_window_count(249, 250, 50) == 0
+    assert rp.expected_window_count(250, 250, 50) == 1
+    assert rp.expected_window_count(1000, 250, 50) == 16
