@@ -45,20 +45,20 @@ evidence:
     description: grip force above contact level
     sensor: grip_force_n
     test: above
-    level: 0.25            # N; the noise floor of the plates is a few hundredths of a newton
+    level: 0.10            # N; the plates' noise floor is a few hundredths of a newton
     min_duration_s: 0.010
   load_rising:
     description: load force rising
     sensor: load_force_n
     test: slope_above
-    level: 2.0             # N/s; peak dLF/dt is about 17 N/s in the load phase
+    level: 5.0             # N/s; peak dLF/dt is about 17 N/s in the load phase
     slope_window_s: 0.020
     min_duration_s: 0.020
   object_above_table:
     description: object height above the table
     sensor: object_height_m
     test: above_table
-    level: 0.003           # m above the table; the table is the object's height at rest (learned causally)
+    level: 0.002           # m above the table; the table is the object's height at rest (learned causally)
     min_duration_s: 0.010
   led_off:
     description: LED cue off (the cue to replace the object)
@@ -68,7 +68,7 @@ evidence:
     description: release (grip force dropped below release level)
     sensor: grip_force_n
     test: below
-    level: 0.25            # N
+    level: 0.05            # N; below the contact level (hysteresis), so a light hold is not a release
     min_duration_s: 0.020
   new_reach:
     description: a new lift begins (trial start or LED on)

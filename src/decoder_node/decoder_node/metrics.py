@@ -66,6 +66,11 @@ def pcc_overall(pred, true) -> float:
     return _pearson(p.T.ravel(), t.T.ravel())
 
 
+def mean_axis_pcc(pred, true) -> float:
+    """Mean over columns of the per-column Pearson correlation (insensitive to offsets between axes)."""
+    return float(np.mean(pcc_per_axis(pred, true)))
+
+
 def pcc(pred, true, axes: Sequence[str] = AXES) -> dict:
     """PCC per axis and overall: ``{'x': .., 'y': .., 'z': .., 'overall': ..}``.
 
@@ -117,6 +122,7 @@ def regression_metrics(pred_m, true_m, *, target_std_m: Sequence[float] | None =
     for a in AXES:
         out[f"pcc_{a}"] = c[a]
     out["pcc_overall"] = c["overall"]
+    out["pcc_mean_axis"] = float(np.mean([c[a] for a in AXES]))
     r = rmse(mp, mt) * 100.0
     for j, a in enumerate(AXES):
         out[f"rmse_cm_{a}"] = float(r[j])

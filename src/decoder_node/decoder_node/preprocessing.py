@@ -379,7 +379,7 @@ class FilterSettings:
     car: bool = True
     emg_l_freq_hz: float = EMG_BAND_HZ[0]
     emg_h_freq_hz: float = EMG_BAND_HZ[1]
-    emg_rectify: bool = False
+    emg_rectify: bool = True
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)

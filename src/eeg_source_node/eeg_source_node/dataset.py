@@ -391,7 +391,10 @@ def _loadmat(path: Path, var: str) -> Any:
                            f"({type(exc).__name__}: {exc})",
                            "a complete MATLAB 5 MAT-file") from exc
     if var not in mat:
-        present = sorted(k for k in mat if not k.startswith("__"))
+        try:
+            present = sorted(w[0] for w in scipy.io.whosmat(str(path)))
+        except Exception:  # noqa: BLE001 - only used to enrich the message
+            present = []
         raise DatasetError(path, var, f"struct missing (variables present: {present})",
                            f"a struct named '{var}'")
     return mat[var]
@@ -514,7 +517,8 @@ def _short_kin_names(full: Sequence[str], path: Path, where: str,
     missing = [e for e in expected if e not in pos]
     if missing or len(shorts) != len(expected):
         raise DatasetError(path, where, f"{len(shorts)} names, missing {missing}",
-                           f"{len(expected)} kinematic names starting with {list(expected[:3])}...")
+                           f"{len(expected)} kinematic names ({expected[0]} .. {expected[-1]}, "
+                           f"e.g. '{kin_full_name(expected[18])}')")
     return [pos[e] for e in expected], tuple(expected)
 
 

@@ -10,8 +10,8 @@ Damped least squares with three prioritised tasks (Siciliano & Slotine's task-pr
 Joint limits are enforced by clamping each iterate and by freezing, for that iteration, a joint that sits
 at a limit and is pushed further out (an active set), so the solution stays inside the limits and the
 remaining joints still converge. A solve starts from the given configuration (warm start: the current
-or last commanded configuration) or from the ready pose. A target farther than ``tolerance_m`` after
-``max_iterations`` is reported as unreachable, and the closest configuration found is returned.
+or last commanded configuration) or from the ready pose. A target still farther than
+``max_iterations`` (``reach_tolerance_m``, 1 mm by default) is reported as unreachable, and the closest configuration found is returned.
 
 The finger joints are locked (Pinocchio's reduced model): they do not move the tool centre point.
 """
@@ -33,7 +33,9 @@ class IKConfig:
     Attributes
     ----------
     tolerance_m : float
-        Position error under which a target counts as reached, m.
+        Position error at which the iteration stops refining the position, m.
+    reach_tolerance_m : float
+        Position error above which a target is reported unreachable, m.
     max_iterations : int
         Iteration budget per solve.
     damping : float
@@ -49,6 +51,7 @@ class IKConfig:
     """
 
     tolerance_m: float = 1e-4
+    reach_tolerance_m: float = 1e-3
     max_iterations: int = 200
     damping: float = 1e-3
     orientation_gain: float = 0.5
@@ -57,7 +60,7 @@ class IKConfig:
     joint_limit_margin_rad: float = 0.005
 
     def validate(self) -> "IKConfig":
-        for name in ("tolerance_m", "damping", "max_step_rad"):
+        for name in ("tolerance_m", "reach_tolerance_m", "damping", "max_step_rad"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"IKConfig.{name} must be a positive number, got {v!r}")
@@ -86,7 +89,7 @@ class IKResult:
         Angle between the hand's z axis and straight down, rad.
     iterations : int
     reachable : bool
-        ``position_error_m <= tolerance_m``.
+        ``position_error_m <= reach_tolerance_m``.
     solve_time_s : float
     """
 
@@ -180,7 +183,7 @@ class PandaIK:
         err = float(np.linalg.norm(target - pos))
         pointing = float(np.arccos(np.clip(-R[2, 2], -1.0, 1.0)))
         return IKResult(q_rad=q, position_m=pos, position_error_m=err, pointing_error_rad=pointing,
-                        iterations=it, reachable=err <= cfg.tolerance_m * 1.0000001 or err <= cfg.tolerance_m,
+                        iterations=it, reachable=err <= cfg.reach_tolerance_m,
                         solve_time_s=time.perf_counter() - t0)
 
     def _iterate(self, target: np.ndarray, q: np.ndarray, orientation_gain: float,
@@ -197,7 +200,7 @@ class PandaIK:
             M = data.oMf[fid]
             e_pos = target - M.translation
             err = float(np.linalg.norm(e_pos))
-            if err < best_err:
+            if err < best_err or err <= cfg.tolerance_m:
                 best_err, best_q = err, q.copy()
             J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
             Jp, Jw = J[:3], J[3:]

@@ -1,18 +1,24 @@
 """The map from the dataset's tracker frame to the robot's base frame.
 
 The WAY-EEG-GAL tracker gives hand positions in its own frame (``way_eeg_gal``, metres after the
-reader's cm-to-m conversion); a human hand's reach does not fit the Panda's workspace as it is. The
-simulator therefore maps each point with a per-axis affine map
+reader's cm-to-m conversion); a human hand's reach does not sit in the Panda's workspace as it is. The
+simulator maps each point with an affine map that sends the range the training kinematics cover
+``[src_lo, src_hi]`` into a box ``[box_min, box_max]`` in ``panda_link0``:
 
-    p_base[i] = box_min[i] + (s[i] - src_lo[i]) / (src_hi[i] - src_lo[i]) * (box_max[i] - box_min[i])
+    s = R_z(yaw) P p_source                          (signed axis permutation ``axes``, then a yaw)
+    p_base[i] = c_box[i] + k[i] (s[i] - c_src[i])    (c: centres of the box and of the source range)
 
-where ``s = P p_source`` is the source point after an optional signed axis permutation ``P`` (``axes``,
-e.g. ``("-y", "x", "z")``: base x is minus the tracker's y). ``[src_lo, src_hi]`` is the range the
-training kinematics cover (fitted with :meth:`WorkspaceMap.fit` from percentiles of the training
-lifts' index, thumb and midpoint positions, or given explicitly), and ``[box_min, box_max]`` a box in
-``panda_link0`` that the Panda reaches with its hand pointing down. With ``uniform_scale`` one scale (the
-smallest axis ratio) is used for all three axes, centred in the box, so shapes are not distorted.
-Mapped points are clamped into the box (``clamp=True``), so an outlier never drives the arm outside it.
+With ``uniform_scale`` (the default) one scale ``k = min_i (box width_i / source width_i)`` serves all
+three axes, so a path keeps its shape and the whole range fits in the box; otherwise each axis fills its
+box width. Either way the scale is capped at ``max_scale`` (default 1: a human reach is followed at its
+own size, which the Panda's joint limits allow at 1x; a reach magnified further outruns them), and the
+source centre goes to the box centre. ``axes`` such as ``("-y", "x", "z")`` (base x is minus the tracker's
+y) turn the tracker's axes into the robot's, and ``yaw_rad`` turns them about the vertical; by default
+:meth:`WorkspaceMap.fit` chooses the yaw that lays the reach's dominant horizontal direction along the
+robot's y axis (``align_reach``), where the Panda moves fastest. The range is fitted with :meth:`WorkspaceMap.fit` from
+percentiles of the training lifts' index, thumb and midpoint positions (robust to tracker outliers), or
+given explicitly. Mapped points are clamped into the box (``clamp=True``), so an outlier never drives
+the arm outside it.
 
 The map is a plain JSON-able object (:meth:`to_dict`, :meth:`save`, :meth:`load`).
 """
@@ -28,10 +34,12 @@ import numpy as np
 SOURCE_FRAME = "way_eeg_gal"
 TARGET_FRAME = "panda_link0"
 
-#: Default box in panda_link0, m (x forward, y left, z up): in front of and to the left of the base,
-#: the side the seed authors' scene used.
-DEFAULT_BOX_MIN_M = (0.30, 0.03, 0.20)
-DEFAULT_BOX_MAX_M = (0.70, 0.60, 0.55)
+#: Default box in panda_link0, m (x forward, y left, z up), centred in front of the base. The seed
+#: authors used the same size shifted to the left (y 0.03-0.6 m); there, a lateral reach also swings
+#: the radius from the base, and a 0.7 m/s reach asks joint 4 for 1.2x its velocity limit and joint 2
+#: for 2x its acceleration limit, against 0.25x and 1.3x here (IK of a minimum-jerk lift, 500 Hz).
+DEFAULT_BOX_MIN_M = (0.30, -0.285, 0.20)
+DEFAULT_BOX_MAX_M = (0.70, 0.285, 0.55)
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -75,6 +83,24 @@ def parse_axes(axes: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(index), np.array(sign)
 
 
+def aligned_rotation(axes: Sequence[str], yaw_rad: float) -> np.ndarray:
+    """The rotation ``R_z(yaw) P`` from source coordinates to aligned ones (3x3).
+
+    Parameters
+    ----------
+    axes : sequence of 3 str
+        Signed axis permutation P (see :func:`parse_axes`).
+    yaw_rad : float
+        Rotation about z applied after P, rad.
+    """
+    idx, sign = parse_axes(axes)
+    P = np.zeros((3, 3))
+    P[np.arange(3), idx] = sign
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return Rz @ P
+
+
 @dataclass
 class WorkspaceMap:
     """Affine map from ``way_eeg_gal`` (m) to a box in ``panda_link0`` (m); see the module docstring.
@@ -82,13 +108,20 @@ class WorkspaceMap:
     Parameters
     ----------
     source_min_m, source_max_m : array-like, shape (3,)
-        Range of the source coordinates that fills the box, m, in the source frame's own axes.
+        Range of the aligned source coordinates ``s = R_z(yaw) P p`` that goes into the box, m (with the
+        defaults ``axes`` and ``yaw_rad``, simply the tracker's own coordinates).
     box_min_m, box_max_m : array-like, shape (3,)
         The box in the base frame, m.
     axes : sequence of 3 str
-        Signed axis permutation (see :func:`parse_axes`); default identity.
+        Signed axis permutation P (see :func:`parse_axes`); default identity.
+    yaw_rad : float
+        Rotation about z applied after ``axes``, rad (``fit(align_reach=True)`` chooses it).
     uniform_scale : bool
-        One scale for all axes (shape-preserving) instead of one per axis.
+        One scale for all axes (shape-preserving, the default) instead of one per axis.
+    max_scale : float
+        Largest scale (base metres per source metre). At 1 (the default) a human reach is followed at
+        its own size: the Panda's joint velocity and acceleration limits let it keep up with a
+        0.7 m/s reach at 1x, not with one magnified further.
     clamp : bool
         Clamp mapped points into the box.
     """
@@ -98,7 +131,9 @@ class WorkspaceMap:
     box_min_m: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_BOX_MIN_M))
     box_max_m: np.ndarray = field(default_factory=lambda: np.array(DEFAULT_BOX_MAX_M))
     axes: tuple[str, str, str] = ("x", "y", "z")
-    uniform_scale: bool = False
+    yaw_rad: float = 0.0
+    uniform_scale: bool = True
+    max_scale: float = 1.0
     clamp: bool = True
     fitted_on: str = ""
 
@@ -114,20 +149,21 @@ class WorkspaceMap:
             raise ValueError(f"box_max_m {self.box_max_m.tolist()} must be >= box_min_m "
                              f"{self.box_min_m.tolist()} on every axis")
         self.axes = tuple(str(a) for a in self.axes)
-        idx, sign = parse_axes(self.axes)
-        # linear part A (3x3) and offset b: p_base = A p_source + b (before clamping)
-        lo = np.where(sign > 0, self.source_min_m[idx], -self.source_max_m[idx])
-        hi = np.where(sign > 0, self.source_max_m[idx], -self.source_min_m[idx])
+        if not np.isfinite(self.yaw_rad):
+            raise ValueError(f"yaw_rad must be finite, got {self.yaw_rad!r}")
+        self.yaw_rad = float(self.yaw_rad)
+        # s = R P p: the aligned source point; source_min_m/source_max_m are its range
+        self._R = aligned_rotation(self.axes, self.yaw_rad)
+        lo, hi = self.source_min_m, self.source_max_m
+        if not (np.isfinite(self.max_scale) and self.max_scale > 0):
+            raise ValueError(f"max_scale must be a positive number, got {self.max_scale!r}")
         ratio = (self.box_max_m - self.box_min_m) / (hi - lo)
-        if self.uniform_scale:
-            scale = np.full(3, ratio.min())
-            offset = 0.5 * (self.box_min_m + self.box_max_m) - scale * 0.5 * (lo + hi)
-        else:
-            scale = ratio
-            offset = self.box_min_m - scale * lo
-        A = np.zeros((3, 3))
-        A[np.arange(3), idx] = sign * scale
-        self._A = A
+        scale = np.full(3, ratio.min()) if self.uniform_scale else ratio
+        scale = np.minimum(scale, self.max_scale)
+        # the source range's centre goes to the box's centre (a range that fills the box fills it exactly)
+        offset = 0.5 * (self.box_min_m + self.box_max_m) - scale * 0.5 * (lo + hi)
+        self._scale = scale
+        self._A = scale[:, None] * self._R
         self._b = offset
 
     @property
@@ -142,8 +178,8 @@ class WorkspaceMap:
 
     @property
     def scale(self) -> np.ndarray:
-        """Absolute scale per base axis (base metres per source metre)."""
-        return np.abs(self._A).sum(axis=1)
+        """Scale per base axis (base metres per source metre)."""
+        return self._scale.copy()
 
     def apply(self, points_m) -> tuple[np.ndarray, np.ndarray]:
         """Map source points into the base frame.
@@ -178,7 +214,8 @@ class WorkspaceMap:
     @classmethod
     def fit(cls, points_m, *, box_min_m=DEFAULT_BOX_MIN_M, box_max_m=DEFAULT_BOX_MAX_M,
             percentiles=(0.5, 99.5), margin_fraction: float = 0.0, axes=("x", "y", "z"),
-            uniform_scale: bool = False, clamp: bool = True, fitted_on: str = "") -> "WorkspaceMap":
+            align_reach: bool = True, uniform_scale: bool = True, max_scale: float = 1.0,
+            clamp: bool = True, fitted_on: str = "") -> "WorkspaceMap":
         """Fit the source range to the points the training kinematics cover.
 
         Parameters
@@ -191,7 +228,12 @@ class WorkspaceMap:
             Lower and upper percentile of the points taken as the range (robust to tracker outliers).
         margin_fraction : float
             Widen the range by this fraction of its width on each side (>= 0).
-        axes, uniform_scale, clamp, fitted_on
+        align_reach : bool
+            Turn the points' dominant horizontal direction (first principal component of x, y after
+            ``axes``) onto the robot's y axis, so a reach sweeps the base joint, the Panda's fastest
+            way across its workspace (a forward reach at human speed needs the elbow to move faster than
+            its 2.175 rad/s). The direction's sign is chosen so that its largest component is positive.
+        axes, uniform_scale, max_scale, clamp, fitted_on
             As in :class:`WorkspaceMap`; ``fitted_on`` records what the range came from.
         """
         pts = np.asarray(points_m, dtype=float)
@@ -205,12 +247,22 @@ class WorkspaceMap:
             raise ValueError(f"percentiles must satisfy 0 <= lower < upper <= 100, got {percentiles!r}")
         if margin_fraction < 0:
             raise ValueError(f"margin_fraction must be >= 0, got {margin_fraction}")
-        lo = np.percentile(pts, lo_p, axis=0)
-        hi = np.percentile(pts, hi_p, axis=0)
+        yaw = 0.0
+        if align_reach:
+            P = aligned_rotation(axes, 0.0)
+            xy = (pts @ P.T)[:, :2]
+            xy = xy - xy.mean(axis=0)
+            _, _, vt = np.linalg.svd(xy, full_matrices=False)
+            u = vt[0] * np.sign(vt[0][np.argmax(np.abs(vt[0]))])
+            yaw = float(np.pi / 2 - np.arctan2(u[1], u[0]))  # rotate u onto +y
+            yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+        s_pts = pts @ aligned_rotation(axes, yaw).T
+        lo = np.percentile(s_pts, lo_p, axis=0)
+        hi = np.percentile(s_pts, hi_p, axis=0)
         width = np.maximum(hi - lo, 1e-3)  # a flat axis still gets a 1 mm range
         lo, hi = lo - margin_fraction * width, lo + width + margin_fraction * width
         return cls(source_min_m=lo, source_max_m=hi, box_min_m=box_min_m, box_max_m=box_max_m,
-                   axes=tuple(axes), uniform_scale=uniform_scale, clamp=clamp,
+                   axes=tuple(axes), yaw_rad=yaw, uniform_scale=uniform_scale, max_scale=max_scale, clamp=clamp,
                    fitted_on=fitted_on or f"{pts.shape[0]} points, percentiles {lo_p}-{hi_p}")
 
     @classmethod
@@ -229,7 +281,8 @@ class WorkspaceMap:
         return {"source_frame": SOURCE_FRAME, "target_frame": TARGET_FRAME,
                 "source_min_m": self.source_min_m.tolist(), "source_max_m": self.source_max_m.tolist(),
                 "box_min_m": self.box_min_m.tolist(), "box_max_m": self.box_max_m.tolist(),
-                "axes": list(self.axes), "uniform_scale": bool(self.uniform_scale),
+                "axes": list(self.axes), "yaw_rad": self.yaw_rad, "uniform_scale": bool(self.uniform_scale),
+                "max_scale": float(self.max_scale),
                 "clamp": bool(self.clamp), "fitted_on": self.fitted_on,
                 "linear": self._A.tolist(), "offset_m": self._b.tolist()}
 
@@ -242,7 +295,9 @@ class WorkspaceMap:
                              "source_max_m and optionally box_min_m, box_max_m, axes, uniform_scale, clamp")
         return cls(source_min_m=d["source_min_m"], source_max_m=d["source_max_m"],
                    box_min_m=d.get("box_min_m", DEFAULT_BOX_MIN_M), box_max_m=d.get("box_max_m", DEFAULT_BOX_MAX_M),
-                   axes=tuple(d.get("axes", ("x", "y", "z"))), uniform_scale=bool(d.get("uniform_scale", False)),
+                   axes=tuple(d.get("axes", ("x", "y", "z"))), yaw_rad=float(d.get("yaw_rad", 0.0)),
+                   uniform_scale=bool(d.get("uniform_scale", True)),
+                   max_scale=float(d.get("max_scale", 1.0)),
                    clamp=bool(d.get("clamp", True)), fitted_on=str(d.get("fitted_on", "")))
 
     def save(self, path) -> Path:

@@ -111,6 +111,30 @@ def check_inputs(
         )
 
 
+class SameTemporalConv2d(nn.Conv2d):
+    """Convolution along time (kernel ``(1, kernel_length)``) whose output keeps the input's length.
+
+    Zero-pads ``(kernel_length - 1) // 2`` samples before and the rest after. Odd lengths use the
+    convolution's own symmetric padding; even ones (EEGNet's 64) an explicit pad, which avoids the
+    warning and implicit copy of ``padding='same'``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_length: int, *, groups: int = 1, bias: bool = True):
+        symmetric = kernel_length % 2 == 1
+        super().__init__(
+            in_channels, out_channels, (1, kernel_length), groups=groups, bias=bias,
+            padding=(0, kernel_length // 2) if symmetric else 0,
+        )
+        self.pad_before = 0 if symmetric else (kernel_length - 1) // 2
+        self.pad_after = 0 if symmetric else kernel_length - 1 - self.pad_before
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, C_in, E, T)
+        if self.pad_before or self.pad_after:
+            x = nn.functional.pad(x, (self.pad_before, self.pad_after))  # (B, C_in, E, T + k - 1)
+        return super().forward(x)  # (B, C_out, E, T)
+
+
 class Conv2dWithMaxNorm(nn.Conv2d):
     """2-D convolution whose kernels are renormalised to an L2 norm of at most ``max_norm``.
 
@@ -211,11 +235,11 @@ class MultiConvBlock(nn.Module):
         for k in branch_kernels:
             if separable:
                 branch = nn.Sequential(
-                    nn.Conv2d(n_filters_time, n_filters_time, (1, k), padding="same", groups=n_filters_time, bias=False),
+                    SameTemporalConv2d(n_filters_time, n_filters_time, k, groups=n_filters_time, bias=False),
                     nn.Conv2d(n_filters_time, n_filters_branch, 1, bias=False),
                 )
             else:
-                branch = nn.Conv2d(n_filters_time, n_filters_branch, (1, k), padding="same", bias=False)
+                branch = SameTemporalConv2d(n_filters_time, n_filters_branch, k, bias=False)
             branches.append(branch)
         self.branches = nn.ModuleList(branches)
         n_concat = n_filters_branch * len(branch_kernels)

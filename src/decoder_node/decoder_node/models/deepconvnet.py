@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import check_inputs, check_window_fits, pooled_length
+from .blocks import SameTemporalConv2d, check_inputs, check_window_fits, pooled_length
 
 
 class DeepConvNet(nn.Module):
@@ -97,7 +97,7 @@ class DeepConvNet(nn.Module):
         def pool() -> nn.Module:
             return nn.MaxPool2d((1, pool_time_length), stride=(1, pool_time_stride), ceil_mode=True)
 
-        self.conv_time = nn.Conv2d(1, n_filters_time, (1, filter_time_length), padding="same")
+        self.conv_time = SameTemporalConv2d(1, n_filters_time, filter_time_length)
         self.conv_spat = nn.Conv2d(n_filters_time, n_filters_spat, (n_electrodes, 1), bias=False)
         self.bn_1 = nn.BatchNorm2d(n_filters_spat)
         self.pool_1 = pool()
@@ -106,7 +106,7 @@ class DeepConvNet(nn.Module):
         for n_out, length in ((n_filters_2, filter_length_2), (n_filters_3, filter_length_3), (n_filters_4, filter_length_4)):
             blocks.append(nn.Sequential(
                 nn.Dropout(drop_prob),
-                nn.Conv2d(n_in, n_out, (1, length), padding="same", bias=False),
+                SameTemporalConv2d(n_in, n_out, length, bias=False),
                 nn.BatchNorm2d(n_out),
                 nn.ELU(),
                 pool(),

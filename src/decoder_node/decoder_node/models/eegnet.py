@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import Conv2dWithMaxNorm, check_inputs, check_window_fits, pooled_length
+from .blocks import Conv2dWithMaxNorm, SameTemporalConv2d, check_inputs, check_window_fits, pooled_length
 
 
 class EEGNet(nn.Module):
@@ -80,7 +80,7 @@ class EEGNet(nn.Module):
 
         check_window_fits(model_name, n_samples, lambda t: final_length(t) >= 1, "at least one time step")
         self.n_final_samples = final_length(n_samples)
-        self.conv_temporal = nn.Conv2d(1, F1, (1, kernel_length), padding="same", bias=False)
+        self.conv_temporal = SameTemporalConv2d(1, F1, kernel_length, bias=False)
         self.bn_temporal = nn.BatchNorm2d(F1)
         self.conv_spatial = Conv2dWithMaxNorm(
             F1, F1 * D, (n_electrodes, 1), groups=F1, bias=False, max_norm=max_norm_spatial
@@ -88,9 +88,7 @@ class EEGNet(nn.Module):
         self.bn_spatial = nn.BatchNorm2d(F1 * D)
         self.pool1 = nn.AvgPool2d((1, pool1_length), ceil_mode=True)
         self.drop1 = nn.Dropout(drop_prob)
-        self.conv_separable_depth = nn.Conv2d(
-            F1 * D, F1 * D, (1, separable_kernel_length), padding="same", groups=F1 * D, bias=False
-        )
+        self.conv_separable_depth = SameTemporalConv2d(F1 * D, F1 * D, separable_kernel_length, groups=F1 * D, bias=False)
         self.conv_separable_point = nn.Conv2d(F1 * D, F2, 1, bias=False)
         self.bn_separable = nn.BatchNorm2d(F2)
         self.pool2 = nn.AvgPool2d((1, pool2_length), ceil_mode=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import Conv2dWithMaxNorm, check_inputs, check_window_fits, pooled_length
+from .blocks import Conv2dWithMaxNorm, SameTemporalConv2d, check_inputs, check_window_fits, pooled_length
 
 
 class _CausalConv1d(nn.Conv1d):
@@ -120,14 +120,12 @@ class EEGTCNet(nn.Module):
         check_window_fits(model_name, n_samples, lambda t: final_length(t) >= 1, "at least one time step")
         self.n_tcn_steps = final_length(n_samples)
         # EEGNet front
-        self.conv_temporal = nn.Conv2d(1, F1, (1, kernel_length), padding="same", bias=False)
+        self.conv_temporal = SameTemporalConv2d(1, F1, kernel_length, bias=False)
         self.bn_temporal = nn.BatchNorm2d(F1)
         self.conv_spatial = Conv2dWithMaxNorm(F1, F2, (n_electrodes, 1), groups=F1, bias=False, max_norm=1.0)
         self.bn_spatial = nn.BatchNorm2d(F2)
         self.pool1 = nn.AvgPool2d((1, pool1_length), ceil_mode=True)
-        self.conv_separable_depth = nn.Conv2d(
-            F2, F2, (1, separable_kernel_length), padding="same", groups=F2, bias=False
-        )
+        self.conv_separable_depth = SameTemporalConv2d(F2, F2, separable_kernel_length, groups=F2, bias=False)
         self.conv_separable_point = nn.Conv2d(F2, F2, 1, bias=False)
         self.bn_separable = nn.BatchNorm2d(F2)
         self.pool2 = nn.AvgPool2d((1, pool2_length), ceil_mode=True)

@@ -1,0 +1,392 @@
+"""Gating of decoded points and the calibration of its thresholds on validation lifts.
+
+A point is accepted when the critic's confidence (0..1) clears the threshold of the machine's state,
+or the UNRELY threshold when the label model puts the point in another state than the machine's. The
+UNRELY threshold is never below any state's threshold.
+
+Calibration (``calibrate``) runs on validation points (confidence, machine state, UNRELY flag,
+decoded and true midpoint). Starting from "accept everything", it raises one group's threshold at a
+time (the five states and UNRELY), always taking the raise that gives the highest midpoint PCC, in
+steps of ``step_fraction`` of the points, down to ``min_retained`` of them. Every threshold set met on
+the way (plus one global threshold at every step, as a baseline family) is a candidate; the curve
+kept is their upper envelope: for every retained fraction, the best PCC of any candidate that keeps at
+least that fraction. So the curve never falls when the retained fraction asked for is lowered, and
+``CalibrationCurve.select(target)`` re-selects thresholds for any target from the stored curve alone.
+
+PCC here is the overall Pearson correlation of the midpoint with x, y and z concatenated (as
+``decoder_node.metrics.pcc``'s overall value; DESIGN.md's evaluation protocol). ROS-free, numpy only.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .states import N_STATES, STATE_NAMES, UNRELY
+
+__all__ = ["Thresholds", "CalibrationCurve", "gate", "point_thresholds", "calibrate", "midpoint_pcc",
+           "retained_by_state", "N_GROUPS", "GROUP_NAMES", "REJECT_ALL"]
+
+#: Threshold groups: the five states, then UNRELY.
+N_GROUPS = N_STATES + 1
+GROUP_NAMES: tuple[str, ...] = STATE_NAMES + ("UNRELY",)
+#: A threshold above every possible confidence: the group's points are all rejected.
+REJECT_ALL = 1.0 + 1e-6
+
+
+def midpoint_pcc(pred_m: np.ndarray, true_m: np.ndarray) -> float:
+    """Overall Pearson correlation of two (N, 3) midpoint arrays, axes concatenated (NaN with < 3 points)."""
+    pred_m = np.asarray(pred_m, dtype=np.float64)
+    true_m = np.asarray(true_m, dtype=np.float64)
+    if pred_m.shape != true_m.shape or pred_m.ndim != 2:
+        raise ValueError(f"pred_m and true_m must have one shape (N, 3), got {pred_m.shape} and {true_m.shape}")
+    if pred_m.shape[0] < 3:
+        return float("nan")
+    a = pred_m.T.ravel()
+    b = true_m.T.ravel()
+    a = a - a.mean()
+    b = b - b.mean()
+    den = math.sqrt(float(a @ a) * float(b @ b))
+    return float(a @ b) / den if den > 0 else float("nan")
+
+
+@dataclass
+class Thresholds:
+    """Per-state thresholds and the UNRELY threshold (confidence units, 0..1; above 1 rejects all).
+
+    Attributes
+    ----------
+    per_state : numpy.ndarray of shape (5,)
+        Threshold for SEARCHING..RETURNING.
+    unrely : float
+        Threshold for points whose classifier state differs from the machine's.
+    """
+
+    per_state: np.ndarray
+    unrely: float
+
+    def __post_init__(self):
+        self.per_state = np.asarray(self.per_state, dtype=np.float64).reshape(-1)
+        if self.per_state.shape != (N_STATES,) or not np.all(np.isfinite(self.per_state)):
+            raise ValueError(f"per_state must hold {N_STATES} finite thresholds, got {self.per_state!r}")
+        self.unrely = float(self.unrely)
+        if not math.isfinite(self.unrely):
+            raise ValueError(f"unrely threshold must be finite, got {self.unrely!r}")
+
+    @classmethod
+    def accept_all(cls) -> "Thresholds":
+        return cls(np.zeros(N_STATES), 0.0)
+
+    @classmethod
+    def from_vector(cls, v: Sequence[float]) -> "Thresholds":
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        if v.shape != (N_GROUPS,):
+            raise ValueError(f"a threshold vector has {N_GROUPS} values (5 states, UNRELY), got {v.shape}")
+        return cls(v[:N_STATES], float(v[N_STATES]))
+
+    def vector(self) -> np.ndarray:
+        return np.concatenate([self.per_state, [self.unrely]])
+
+    def to_dict(self) -> dict:
+        d = {n: float(t) for n, t in zip(STATE_NAMES, self.per_state)}
+        d["UNRELY"] = float(self.unrely)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Thresholds":
+        try:
+            return cls([float(d[n]) for n in STATE_NAMES], float(d["UNRELY"]))
+        except KeyError as e:
+            raise ValueError(f"thresholds lack {e.args[0]!r}; expected keys {list(GROUP_NAMES)}") from e
+
+    def for_point(self, state: int, unrely: bool) -> float:
+        """Threshold that applies to one point."""
+        return self.unrely if unrely else float(self.per_state[int(state)])
+
+
+def _groups(state: np.ndarray, unrely: np.ndarray) -> np.ndarray:
+    state = np.asarray(state, dtype=np.int64).reshape(-1)
+    unrely = np.asarray(unrely, dtype=bool).reshape(-1)
+    if state.shape != unrely.shape:
+        raise ValueError(f"state and unrely must have one length, got {state.shape} and {unrely.shape}")
+    if state.size and (state.min() < 0 or state.max() >= N_STATES):
+        raise ValueError(f"state ids must be 0..{N_STATES - 1}, got {state.min()}..{state.max()}")
+    return np.where(unrely, UNRELY, state)
+
+
+def point_thresholds(state: np.ndarray, unrely: np.ndarray, thresholds: Thresholds) -> np.ndarray:
+    """Threshold applying to each point (N,)."""
+    return thresholds.vector()[_groups(state, unrely)]
+
+
+def gate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, thresholds: Thresholds) -> np.ndarray:
+    """Accept (True) each point whose confidence clears its threshold.
+
+    Parameters
+    ----------
+    confidence : (N,) float, the critic's confidence 0..1
+    state : (N,) int, the machine's state per point (SEARCHING..RETURNING)
+    unrely : (N,) bool, True where the classifier's state differs from the machine's
+    thresholds : Thresholds
+
+    Returns
+    -------
+    numpy.ndarray (N,) bool
+    """
+    confidence = np.asarray(confidence, dtype=np.float64).reshape(-1)
+    thr = point_thresholds(state, unrely, thresholds)
+    if confidence.shape != thr.shape:
+        raise ValueError(f"confidence has {confidence.shape[0]} points, state/unrely {thr.shape[0]}")
+    return confidence >= thr
+
+
+def retained_by_state(accepted: np.ndarray, state: np.ndarray, unrely: np.ndarray) -> dict[str, dict]:
+    """Retained fraction per group (five states by the machine's state, then UNRELY points)."""
+    g = _groups(state, unrely)
+    accepted = np.asarray(accepted, dtype=bool)
+    out = {}
+    for k, name in enumerate(GROUP_NAMES):
+        m = g == k
+        n = int(m.sum())
+        out[name] = {"points": n, "accepted": int(accepted[m].sum()),
+                     "retained_fraction": float(accepted[m].mean()) if n else float("nan")}
+    return out
+
+
+@dataclass
+class CalibrationCurve:
+    """Best validation PCC against retained fraction, with the thresholds that reach each point.
+
+    Attributes
+    ----------
+    retained : (K,) float, decreasing retained fractions
+    pcc : (K,) float, PCC at each (non-decreasing as retained falls)
+    thresholds : (K, 6) float, the threshold vector (5 states, UNRELY) of each point
+    ungated_pcc : float, PCC with every point accepted
+    n_points : int, validation points it was fitted on
+    path_retained, path_pcc : (M,) float, the greedy path as walked (for plotting)
+    """
+
+    retained: np.ndarray
+    pcc: np.ndarray
+    thresholds: np.ndarray
+    ungated_pcc: float
+    n_points: int
+    path_retained: np.ndarray | None = None
+    path_pcc: np.ndarray | None = None
+
+    def select(self, target_retained_fraction: float, margin: float = 0.0) -> tuple[Thresholds, float, float]:
+        """Thresholds that maximise validation PCC while keeping at least ``target + margin`` of the points.
+
+        Returns
+        -------
+        (Thresholds, retained fraction on validation, PCC on validation)
+        """
+        t = float(target_retained_fraction)
+        if not (0.0 < t <= 1.0):
+            raise ValueError(f"target_retained_fraction must be in (0, 1], got {target_retained_fraction!r}")
+        if not (0.0 <= margin < 1.0):
+            raise ValueError(f"margin must be in [0, 1), got {margin!r}")
+        need = min(1.0, t + margin)
+        ok = np.flatnonzero(self.retained >= need - 1e-12)
+        if ok.size == 0:  # the accept-all point always qualifies
+            ok = np.array([0])
+        best = ok[np.argmax(np.where(np.isfinite(self.pcc[ok]), self.pcc[ok], -np.inf))]
+        return Thresholds.from_vector(self.thresholds[best]), float(self.retained[best]), float(self.pcc[best])
+
+    def to_dict(self) -> dict:
+        d = {"retained": self.retained.tolist(), "pcc": self.pcc.tolist(),
+             "thresholds": self.thresholds.tolist(), "groups": list(GROUP_NAMES),
+             "ungated_pcc": self.ungated_pcc, "n_points": self.n_points}
+        if self.path_retained is not None:
+            d["path_retained"] = self.path_retained.tolist()
+            d["path_pcc"] = self.path_pcc.tolist()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CalibrationCurve":
+        try:
+            c = cls(np.asarray(d["retained"], float), np.asarray(d["pcc"], float),
+                    np.asarray(d["thresholds"], float).reshape(-1, N_GROUPS), float(d["ungated_pcc"]),
+                    int(d["n_points"]),
+                    np.asarray(d["path_retained"], float) if "path_retained" in d else None,
+                    np.asarray(d["path_pcc"], float) if "path_pcc" in d else None)
+        except KeyError as e:
+            raise ValueError(f"calibration curve lacks field {e.args[0]!r}") from e
+        if not (c.retained.shape == c.pcc.shape and c.thresholds.shape[0] == c.retained.shape[0]
+                and c.retained.size > 0):
+            raise ValueError(f"calibration curve fields disagree in length: retained {c.retained.shape}, "
+                             f"pcc {c.pcc.shape}, thresholds {c.thresholds.shape}")
+        return c
+
+    def plot(self, path: str | Path, *, test_points: Sequence[tuple[float, float]] | None = None,
+             selected: tuple[float, float] | None = None, target: float | None = None,
+             title: str = "Copilot calibration: PCC against retained fraction") -> Path:
+        """Draw the curve as PNG; optionally the same thresholds' (retained, PCC) on test lifts."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig, ax = plt.subplots(figsize=(7.5, 5))
+        if self.path_retained is not None:
+            ax.plot(self.path_retained, self.path_pcc, color="#9bb7d4", lw=1, label="greedy path (validation)")
+        ax.step(self.retained, self.pcc, where="post", color="#1a4d8f", lw=2,
+                label="best PCC at >= retained (validation)")
+        if test_points:
+            tp = np.asarray(test_points, dtype=float)
+            ax.plot(tp[:, 0], tp[:, 1], "o-", ms=3, color="#c0392b", lw=1, label="same thresholds on test lifts")
+        ax.axhline(self.ungated_pcc, color="#777777", ls=":", label=f"ungated (validation) {self.ungated_pcc:.3f}")
+        if target is not None:
+            ax.axvline(target, color="#2e7d32", ls="--", lw=1, label=f"target retained {target:.2f}")
+        if selected is not None:
+            ax.plot([selected[0]], [selected[1]], "*", ms=14, color="#2e7d32", label="selected (validation)")
+        ax.set_xlabel("retained fraction of decoded points")
+        ax.set_ylabel("midpoint PCC (x, y, z concatenated)")
+        ax.set_xlim(0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower left")
+        ax.set_title(title)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+
+def _envelope(cands_r: np.ndarray, cands_p: np.ndarray, cands_t: np.ndarray):
+    """Upper envelope: keep candidates whose PCC beats every candidate retaining more points."""
+    order = np.lexsort((-np.nan_to_num(cands_p, nan=-np.inf), -cands_r))  # retained desc, then pcc desc
+    keep = []
+    best = -np.inf
+    for i in order:
+        p = cands_p[i]
+        if np.isfinite(p) and p > best + 1e-12:
+            keep.append(i)
+            best = p
+        elif not keep:  # the accept-all point stays first even when its PCC is NaN
+            keep.append(i)
+    keep = np.asarray(keep)
+    return cands_r[keep], cands_p[keep], cands_t[keep]
+
+
+def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pred_mid_m: np.ndarray,
+              true_mid_m: np.ndarray, *, min_retained: float = 0.2, step_fraction: float = 0.005,
+              progress: bool = False) -> CalibrationCurve:
+    """Calibrate the gating thresholds on validation points (see the module docstring).
+
+    Parameters
+    ----------
+    confidence : (N,) float, critic confidence 0..1
+    state : (N,) int, the machine's state per point
+    unrely : (N,) bool, the classifier disagrees with the machine
+    pred_mid_m, true_mid_m : (N, 3) float, decoded and true midpoint (m)
+    min_retained : float
+        Lowest retained fraction explored (0..1).
+    step_fraction : float
+        Fraction of the points dropped per greedy step.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    CalibrationCurve
+    """
+    conf = np.asarray(confidence, dtype=np.float64).reshape(-1)
+    groups = _groups(state, unrely)
+    pred = np.asarray(pred_mid_m, dtype=np.float64)
+    true = np.asarray(true_mid_m, dtype=np.float64)
+    n = conf.shape[0]
+    if groups.shape[0] != n or pred.shape != (n, 3) or true.shape != (n, 3):
+        raise ValueError(f"calibrate needs N points everywhere: confidence {conf.shape}, state/unrely "
+                         f"{groups.shape}, pred {pred.shape}, true {true.shape} (expected (N, 3))")
+    if n < 10:
+        raise ValueError(f"calibrate needs at least 10 validation points, got {n}")
+    if not np.all(np.isfinite(conf)) or not np.all(np.isfinite(pred)) or not np.all(np.isfinite(true)):
+        raise ValueError("calibrate needs finite confidence, pred_mid_m and true_mid_m")
+    if not (0.0 < min_retained < 1.0):
+        raise ValueError(f"min_retained must be in (0, 1), got {min_retained!r}")
+    if not (0.0 < step_fraction <= 0.2):
+        raise ValueError(f"step_fraction must be in (0, 0.2], got {step_fraction!r}")
+
+    # per group, confidences sorted ascending; a group's threshold sits between its last dropped and
+    # its first kept point (or at REJECT_ALL when all are dropped, 0 when none is)
+    sorted_conf = [np.sort(conf[groups == g]) for g in range(N_GROUPS)]
+    sizes = np.array([s.size for s in sorted_conf])
+
+    def thr_for(g: int, k: int) -> float:
+        s = sorted_conf[g]
+        if k <= 0:
+            return 0.0
+        if k >= s.size:
+            return REJECT_ALL
+        return 0.5 * (s[k - 1] + s[k])
+
+    def n_below(g: int, t: float) -> int:
+        return int(np.searchsorted(sorted_conf[g], t, side="left"))
+
+    def evaluate(thr_vec: np.ndarray) -> tuple[float, float]:
+        m = conf >= thr_vec[groups]
+        r = float(m.mean())
+        return r, midpoint_pcc(pred[m], true[m]) if m.sum() >= 3 else float("nan")
+
+    step = max(1, int(round(step_fraction * n)))
+    thr = np.zeros(N_GROUPS)
+    r0, p0 = evaluate(thr)
+    cand_r, cand_p, cand_t = [r0], [p0], [thr.copy()]
+    path_r, path_p = [r0], [p0]
+
+    n_steps = int(math.ceil((1.0 - min_retained) * n / step))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_steps, desc="calibrating thresholds", unit="step")
+    retained = r0
+    while retained > min_retained:
+        best = None
+        for g in range(N_GROUPS):
+            k_now = n_below(g, thr[g])
+            if k_now >= sizes[g]:
+                continue
+            t_new = thr.copy()
+            t_new[g] = thr_for(g, min(sizes[g], k_now + step))
+            if g < N_STATES:  # UNRELY stays at least as strict as every state
+                t_new[UNRELY] = max(t_new[UNRELY], t_new[g])
+            r, p = evaluate(t_new)
+            cand_r.append(r)
+            cand_p.append(p)
+            cand_t.append(t_new)
+            score = p if np.isfinite(p) else -np.inf
+            if best is None or score > best[0]:
+                best = (score, t_new, r, p)
+        if best is None:
+            break
+        thr = best[1]
+        retained = best[2]
+        path_r.append(best[2])
+        path_p.append(best[3])
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    # baseline family: one global threshold for every group
+    for q in np.linspace(0.0, 1.0 - min_retained, max(2, n_steps + 1)):
+        t = float(np.quantile(conf, q)) if q > 0 else 0.0
+        tv = np.full(N_GROUPS, t)
+        r, p = evaluate(tv)
+        cand_r.append(r)
+        cand_p.append(p)
+        cand_t.append(tv)
+    R, P, T = _envelope(np.asarray(cand_r), np.asarray(cand_p), np.asarray(cand_t))
+    return CalibrationCurve(retained=R, pcc=P, thresholds=T, ungated_pcc=float(p0), n_points=int(n),
+                            path_retained=np.asarray(path_r), path_pcc=np.asarray(path_p))
+
+
+def curve_json(curve: CalibrationCurve) -> str:
+    """The curve as JSON text."""
+    return json.dumps(curve.to_dict())

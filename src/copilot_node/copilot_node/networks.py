@@ -1,0 +1,145 @@
+"""The copilot's networks: the label model (the decoder's architecture, 5 outputs) and the critic.
+
+* The label model is ``decoder_node.models.build_model`` with the decoder's configuration and
+  ``n_outputs=5``: logits over SEARCHING..RETURNING for the window's last sample. It reads EEG only
+  (the copilot node subscribes to /eeg/raw, not /emg/raw), so an EEG+EMG decoder's copilot has an
+  EEG-only label model of the same architecture. A ridge decoder's copilot uses the default network.
+* The critic (:class:`CriticNet`) scores how far a decoded point can be trusted from three inputs:
+  the EEG window, the decoder's output for it (normalised as the decoder's targets) and the state
+  machine's state (one-hot). The window passes through a shallow filter bank in the manner of
+  Schirrmeister et al. (2017, "Deep learning with convolutional neural networks for EEG decoding and
+  visualization", Shallow ConvNet): a temporal convolution, a spatial convolution over electrodes,
+  squaring, average pooling and a logarithm (log band power per filter and time slice); its features
+  join the decoder output and the state in a two-layer perceptron with one logit. The logit's sigmoid
+  is the confidence that the point's midpoint error is under the critic's tolerance (see
+  ``copilot_node.training``).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+from .states import N_STATES
+
+__all__ = ["CriticNet", "critic_config", "build_critic", "label_model_config", "build_label_model"]
+
+_CRITIC_DEFAULTS: dict[str, Any] = dict(n_eeg_channels=32, n_samples=250, n_decoder_outputs=6, n_states=N_STATES,
+                                        n_filters=8, kernel_length=25, pool_length=75, pool_stride=25,
+                                        hidden=32, dropout=0.25)
+
+
+class CriticNet(nn.Module):
+    """Confidence logit for one decoded point.
+
+    Parameters
+    ----------
+    n_eeg_channels, n_samples : int
+        Window shape (electrodes, samples).
+    n_decoder_outputs : int
+        Decoder outputs per point (6: index then thumb, normalised).
+    n_states : int
+        States in the one-hot state input (5).
+    n_filters : int
+        Temporal and spatial filters of the filter bank.
+    kernel_length : int
+        Temporal kernel, samples (25 = 50 ms at 500 Hz).
+    pool_length, pool_stride : int
+        Average pooling of the squared filter outputs, samples.
+    hidden : int
+        Width of the perceptron's hidden layer.
+    dropout : float
+    """
+
+    def __init__(self, *, n_eeg_channels: int = 32, n_samples: int = 250, n_decoder_outputs: int = 6,
+                 n_states: int = N_STATES, n_filters: int = 8, kernel_length: int = 25, pool_length: int = 75,
+                 pool_stride: int = 25, hidden: int = 32, dropout: float = 0.25):
+        super().__init__()
+        for name, v in (("n_eeg_channels", n_eeg_channels), ("n_samples", n_samples), ("n_filters", n_filters),
+                        ("kernel_length", kernel_length), ("pool_length", pool_length),
+                        ("pool_stride", pool_stride), ("hidden", hidden), ("n_states", n_states)):
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"CriticNet: {name} must be an integer >= 1, got {v!r}")
+        if n_samples < kernel_length + pool_length - 1:
+            raise ValueError(f"CriticNet: n_samples ({n_samples}) must be >= kernel_length + pool_length - 1 "
+                             f"({kernel_length + pool_length - 1})")
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"CriticNet: dropout must be in [0, 1), got {dropout!r}")
+        self.n_eeg_channels, self.n_samples = n_eeg_channels, n_samples
+        self.n_decoder_outputs, self.n_states = n_decoder_outputs, n_states
+        self.temporal = nn.Conv2d(1, n_filters, (1, kernel_length), bias=False)
+        self.spatial = nn.Conv2d(n_filters, n_filters, (n_eeg_channels, 1), bias=False)
+        self.bn = nn.BatchNorm2d(n_filters)
+        self.pool = nn.AvgPool2d((1, pool_length), stride=(1, pool_stride))
+        n_t = (n_samples - kernel_length + 1 - pool_length) // pool_stride + 1
+        self.n_eeg_features = n_filters * n_t
+        self.eeg_proj = nn.Linear(self.n_eeg_features, hidden)
+        self.head = nn.Sequential(
+            nn.Linear(hidden + n_decoder_outputs + n_states, hidden), nn.ELU(), nn.Dropout(dropout),
+            nn.Linear(hidden, 1))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, eeg: torch.Tensor, decoder_out: torch.Tensor, state_onehot: torch.Tensor) -> torch.Tensor:
+        """eeg (B, C, T) normalised; decoder_out (B, 6) normalised; state_onehot (B, 5) -> logits (B,)."""
+        x = eeg.unsqueeze(1)                       # (B, 1, C, T)
+        x = self.spatial(self.temporal(x))         # (B, F, 1, T - k + 1)
+        x = self.bn(x)
+        x = self.pool(x * x)                       # (B, F, 1, n_t)
+        x = torch.log(torch.clamp(x, min=1e-6))
+        x = self.drop(x.flatten(1))                # (B, F * n_t)
+        h = torch.nn.functional.elu(self.eeg_proj(x))  # (B, hidden)
+        z = torch.cat([h, decoder_out, state_onehot], dim=1)
+        return self.head(z).squeeze(1)             # (B,)
+
+
+def critic_config(**overrides: Any) -> dict:
+    """The critic's full configuration (JSON-able); ``build_critic(**config)`` rebuilds it."""
+    unknown = set(overrides) - set(_CRITIC_DEFAULTS) - {"name"}
+    if unknown:
+        raise ValueError(f"unknown critic settings {sorted(unknown)}; allowed: {sorted(_CRITIC_DEFAULTS)}")
+    cfg = dict(_CRITIC_DEFAULTS)
+    cfg.update({k: v for k, v in overrides.items() if k != "name"})
+    cfg["name"] = "critic_shallow"
+    return cfg
+
+
+def build_critic(**config: Any) -> CriticNet:
+    """A :class:`CriticNet` from its configuration (see :func:`critic_config`)."""
+    cfg = critic_config(**config)
+    cfg.pop("name")
+    return CriticNet(**cfg)
+
+
+def label_model_config(decoder_model_config: dict, **overrides: Any) -> dict:
+    """Configuration of the label model: the decoder's architecture, EEG only, 5 outputs.
+
+    Parameters
+    ----------
+    decoder_model_config : dict
+        The decoder checkpoint's ``meta['model']``.
+    **overrides
+        Architecture overrides (e.g. smaller sizes for tests).
+    """
+    from decoder_node.models import MODEL_NAMES, DEFAULT_MODEL, model_config
+
+    if not isinstance(decoder_model_config, dict) or "name" not in decoder_model_config:
+        raise ValueError(f"decoder_model_config must be a checkpoint's meta['model'] dict with a 'name', "
+                         f"got {decoder_model_config!r}")
+    name = decoder_model_config["name"]
+    if name in MODEL_NAMES:
+        base = {k: v for k, v in decoder_model_config.items() if k != "name"}
+    else:  # e.g. ridge: no network to copy, use the default architecture
+        name, base = DEFAULT_MODEL, {"n_eeg_channels": decoder_model_config.get("n_eeg_channels", 32),
+                                     "n_samples": decoder_model_config.get("n_samples", 250)}
+    base.update(overrides)
+    base["n_outputs"] = N_STATES
+    base["n_emg_channels"] = 0
+    return model_config(name, **base)
+
+
+def build_label_model(config: dict) -> nn.Module:
+    """The label model from its configuration (:func:`label_model_config`)."""
+    from decoder_node.models import build_model
+
+    return build_model(**config)

@@ -1,0 +1,436 @@
+"""Training and calibration of a copilot for one trained decoder, on the decoder's own split.
+
+:func:`train_copilot` runs four stages, none of which sees a test lift:
+
+1. **Label model** (the decoder's architecture, 5 outputs, EEG only): trained on the training lifts'
+   windows, each labelled with the motion state at the window's last sample; class-weighted
+   cross-entropy (weights inversely proportional to each state's share of the training windows, so
+   the short LIFTING phase counts); early stopping and selection on the validation lifts' balanced
+   accuracy (mean per-state recall).
+2. **Cross-fitted decoder errors**: the training lifts are dealt into ``n_folds`` folds; for each fold
+   a decoder of the same recipe (``decoder_node.training.train_decoder``, early-stopped on the
+   validation lifts) is trained on the other folds and predicts the held-out fold. Every training
+   lift thus gets predictions from a decoder that never saw it: errors of the kind the real decoder
+   makes on new lifts, not its (much smaller) training-set errors.
+3. **Critic**: inputs are the window, the (cross-fitted) decoder output and the state machine's state
+   (sensor-driven); target: whether the point's midpoint error (Euclidean, m) is under the
+   tolerance ``tolerance_m``, the ``tolerance_quantile`` (default median) of the cross-fitted errors;
+   loss: binary cross-entropy on the logit. Early stopping and selection on the validation lifts,
+   scored with the real decoder's predictions there (ROC AUC of confidence against "error under the
+   tolerance").
+4. **Calibration** on the validation lifts with the real decoder: the state machine runs once driven
+   by the sensors and once following the label model alone; for each, ``copilot_node.gating.calibrate``
+   gives the PCC-against-retained-fraction curve and thresholds are selected for
+   ``target_retained_fraction`` (+ ``retained_margin``, headroom so unseen lifts keep the target).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from .copilot import (COPILOT_FORMAT_VERSION, MODES, Copilot, CopilotLift, gate_lift, lift_windows,
+                      run_machine)
+from .gating import CalibrationCurve, Thresholds, calibrate
+from .knowledge_graph import load_knowledge_graph
+from .networks import build_critic, build_label_model, critic_config, label_model_config
+from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
+from .states import N_STATES, STATE_NAMES, UNLABELLED
+
+__all__ = ["CopilotTrainConfig", "train_copilot", "roc_auc", "balanced_accuracy", "confusion_matrix"]
+
+
+@dataclass
+class CopilotTrainConfig:
+    """Settings of one copilot training run (stored in the checkpoint's metadata).
+
+    Attributes
+    ----------
+    n_folds : int
+        Folds of the training lifts for the cross-fitted decoder errors (>= 2).
+    fold_max_epochs, fold_max_time_s : int / float or None
+        Budget of each fold decoder (None: the decoder's own recipe).
+    fold_overrides : dict
+        Other ``decoder_node.training.TrainConfig`` fields for the fold decoders.
+    label_overrides : dict
+        Architecture overrides for the label model (default: exactly the decoder's sizes).
+    label_max_epochs, label_patience, label_batch_size : int
+    label_lr, label_weight_decay : float
+    label_max_time_s : float or None
+    critic_overrides : dict
+        ``copilot_node.networks.critic_config`` overrides.
+    critic_max_epochs, critic_patience, critic_batch_size : int
+    critic_lr, critic_weight_decay : float
+    critic_max_time_s : float or None
+    tolerance_quantile : float
+        Quantile of the cross-fitted midpoint errors that defines a trustworthy point (0..1).
+    target_retained_fraction : float
+        Fraction of points to keep (0..1], default 0.8.
+    retained_margin : float
+        Extra fraction kept on validation when selecting thresholds.
+    min_retained : float
+        Lowest retained fraction the calibration curve explores.
+    step_fraction : float
+        Greedy calibration step (fraction of the points).
+    seed : int
+    graph_path : str or None
+        Knowledge graph file (default: the packaged one).
+    """
+
+    n_folds: int = 3
+    fold_max_epochs: int | None = None
+    fold_max_time_s: float | None = None
+    fold_overrides: dict = field(default_factory=dict)
+    label_overrides: dict = field(default_factory=dict)
+    label_max_epochs: int = 15
+    label_patience: int = 4
+    label_batch_size: int = 64
+    label_lr: float = 1e-3
+    label_weight_decay: float = 1e-4
+    label_max_time_s: float | None = None
+    critic_overrides: dict = field(default_factory=dict)
+    critic_max_epochs: int = 40
+    critic_patience: int = 6
+    critic_batch_size: int = 128
+    critic_lr: float = 1e-3
+    critic_weight_decay: float = 1e-4
+    critic_max_time_s: float | None = None
+    tolerance_quantile: float = 0.5
+    target_retained_fraction: float = 0.8
+    retained_margin: float = 0.02
+    min_retained: float = 0.2
+    step_fraction: float = 0.005
+    seed: int = 0
+    graph_path: str | None = None
+
+    def __post_init__(self):
+        if int(self.n_folds) < 2:
+            raise ValueError(f"n_folds must be >= 2, got {self.n_folds!r}")
+        if not 0.0 < float(self.tolerance_quantile) < 1.0:
+            raise ValueError(f"tolerance_quantile must be in (0, 1), got {self.tolerance_quantile!r}")
+        if not 0.0 < float(self.target_retained_fraction) <= 1.0:
+            raise ValueError(f"target_retained_fraction must be in (0, 1], got {self.target_retained_fraction!r}")
+        if not 0.0 <= float(self.retained_margin) < 0.5:
+            raise ValueError(f"retained_margin must be in [0, 0.5), got {self.retained_margin!r}")
+
+    def to_dict(self) -> dict:
+        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.__dict__.items()}
+
+
+# ---------------------------------------------------------------------------------------------------
+# Scores
+# ---------------------------------------------------------------------------------------------------
+def roc_auc(score: np.ndarray, positive: np.ndarray) -> float:
+    """Area under the ROC curve of ``score`` for the boolean ``positive`` (ties get average ranks)."""
+    from scipy.stats import rankdata
+
+    score = np.asarray(score, np.float64).ravel()
+    positive = np.asarray(positive, bool).ravel()
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    r = rankdata(score)
+    return float((r[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def confusion_matrix(true: np.ndarray, pred: np.ndarray, n_classes: int = N_STATES) -> np.ndarray:
+    """Counts (n_classes, n_classes): row = true state, column = predicted; unlabelled (-1) left out."""
+    true = np.asarray(true, np.int64).ravel()
+    pred = np.asarray(pred, np.int64).ravel()
+    ok = (true >= 0) & (true < n_classes)
+    cm = np.zeros((n_classes, n_classes), np.int64)
+    np.add.at(cm, (true[ok], pred[ok]), 1)
+    return cm
+
+
+def balanced_accuracy(true: np.ndarray, pred: np.ndarray, n_classes: int = N_STATES) -> float:
+    """Mean per-class recall over the classes present."""
+    cm = confusion_matrix(true, pred, n_classes)
+    n = cm.sum(axis=1)
+    rec = np.diag(cm)[n > 0] / n[n > 0]
+    return float(rec.mean()) if rec.size else float("nan")
+
+
+# ---------------------------------------------------------------------------------------------------
+# Batches
+# ---------------------------------------------------------------------------------------------------
+class _Batches:
+    """Re-iterable batches over rows of a decoder WindowIndex: ((eeg, *extra), target) as tensors."""
+
+    def __init__(self, index, rows: np.ndarray, target: np.ndarray, extra: Sequence[np.ndarray] = (),
+                 batch_size: int = 64, shuffle: bool = False, seed: int = 0, none_second: bool = False):
+        if len(rows) == 0:
+            raise ValueError("no windows to batch")
+        self.index, self.rows = index, np.asarray(rows, np.int64)
+        self.target = torch.from_numpy(np.ascontiguousarray(target))
+        self.extra = [torch.from_numpy(np.ascontiguousarray(e, dtype=np.float32)) for e in extra]
+        self.batch_size, self.shuffle = int(batch_size), bool(shuffle)
+        self.none_second = none_second
+        self._rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return -(-len(self.rows) // self.batch_size)
+
+    def __iter__(self):
+        order = self._rng.permutation(len(self.rows)) if self.shuffle else np.arange(len(self.rows))
+        for a in range(0, len(order), self.batch_size):
+            sel = order[a:a + self.batch_size]
+            x, _, _ = self.index.batch(self.rows[sel])
+            xt = torch.from_numpy(x)
+            if self.none_second:
+                inputs = (xt, None)
+            else:
+                inputs = (xt, *[e[sel] for e in self.extra])
+            yield inputs, self.target[sel]
+
+
+def _window_table(index, lifts_by_key: dict) -> dict:
+    """Per window of a WindowIndex: its lift key, last sample and label at the last sample."""
+    keys = [index.lift_keys[i] for i in index.lift_of]
+    labels = np.array([lifts_by_key[k].labels[s] for k, s in zip(keys, index.last_sample)], np.int64)
+    return {"keys": keys, "labels": labels}
+
+
+def _mid(y6: np.ndarray) -> np.ndarray:
+    return 0.5 * (y6[:, :3] + y6[:, 3:])
+
+
+def _log(msg: str, progress: bool) -> None:
+    if progress:
+        import sys
+
+        print(f"[copilot_node] {msg}", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------------------
+def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig | None = None, *,
+                  split=None, progress: bool = True, data_description: dict | None = None
+                  ) -> tuple[Copilot, dict]:
+    """Train the label model and the critic and calibrate the thresholds for ``decoder``.
+
+    Parameters
+    ----------
+    lifts : sequence of CopilotLift
+        At least the decoder's training and validation lifts (preprocessed as for the decoder; with
+        EMG when the decoder uses it).
+    decoder : decoder_node.checkpoint.Decoder
+        The trained decoder the copilot belongs to.
+    cfg : CopilotTrainConfig, optional
+    split : decoder_node.data.Split, optional
+        Default: the split stored in the decoder's metadata (the copilot must use the decoder's).
+    progress : bool
+    data_description : dict, optional
+        Stored in the metadata.
+
+    Returns
+    -------
+    copilot : Copilot
+    report : dict
+        Figures of each stage (label model accuracy, fold decoders, critic AUC, calibration).
+    """
+    from decoder_node.data import Normalisation, Split, build_window_index, lift_key
+    from decoder_node.training import TrainConfig, accuracy_score, fit, train_decoder
+
+    cfg = cfg or CopilotTrainConfig()
+    t_start = time.perf_counter()
+    meta_d = decoder.meta
+    if split is None:
+        try:
+            split = Split.from_dict(meta_d["training"]["split"])
+        except KeyError:
+            raise ValueError(f"decoder {decoder.model_id} stores no split in meta['training']['split']; "
+                             "pass split=") from None
+    by_key = {l.key: l for l in lifts}
+    missing = [lift_key(k) for k in list(split.train) + list(split.val) if k not in by_key]
+    if missing:
+        raise ValueError(f"the decoder's split names lifts not given to train_copilot: {missing[:6]}"
+                         f"{' ...' if len(missing) > 6 else ''}")
+    if decoder.uses_emg and any(by_key[k].emg is None for k in split.train):
+        raise ValueError(f"decoder {decoder.model_id} fuses EMG: load the lifts with use_emg=True")
+    tr = [by_key[k] for k in split.train]
+    va = [by_key[k] for k in split.val]
+    window, delay, step = decoder.window, decoder.delay_samples, decoder.step
+    norm: Normalisation = decoder.normalisation
+    graph = load_knowledge_graph(cfg.graph_path)
+    rate = decoder.eeg_rate_hz
+    report: dict = {"n_train_lifts": len(tr), "n_val_lifts": len(va)}
+
+    # ---------------------------------------------------------------- 1. label model
+    kw = dict(window=window, delay_samples=delay, step=step, use_emg=False)
+    idx_tr = build_window_index([l.record for l in tr], norm, **kw)
+    idx_va = build_window_index([l.record for l in va], norm, **kw)
+    tab_tr = _window_table(idx_tr, by_key)
+    tab_va = _window_table(idx_va, by_key)
+    lab_rows_tr = np.flatnonzero(tab_tr["labels"] != UNLABELLED)
+    lab_rows_va = np.flatnonzero(tab_va["labels"] != UNLABELLED)
+    if lab_rows_tr.size == 0 or lab_rows_va.size == 0:
+        raise ValueError("no labelled windows: the lifts' event times give no motion states")
+    counts = np.bincount(tab_tr["labels"][lab_rows_tr], minlength=N_STATES).astype(np.float64)
+    weights = np.where(counts > 0, counts.sum() / (N_STATES * np.maximum(counts, 1)), 0.0)
+    report["label_train_counts"] = dict(zip(STATE_NAMES, counts.astype(int).tolist()))
+    report["label_class_weights"] = dict(zip(STATE_NAMES, weights.round(4).tolist()))
+    lab_cfg = label_model_config(meta_d["model"], **cfg.label_overrides)
+    torch.manual_seed(cfg.seed)
+    label_net = build_label_model(lab_cfg)
+    w_t = torch.tensor(weights, dtype=torch.float32)
+    ce = lambda out, y: torch.nn.functional.cross_entropy(out, y, weight=w_t)  # noqa: E731
+    bal = lambda out, y: balanced_accuracy(y.numpy(), out.argmax(dim=1).numpy())  # noqa: E731
+    _log(f"label model ({lab_cfg['name']}, 5 states) on {lab_rows_tr.size} training windows", progress)
+    res_l = fit(label_net,
+                _Batches(idx_tr, lab_rows_tr, tab_tr["labels"][lab_rows_tr], batch_size=cfg.label_batch_size,
+                         shuffle=True, seed=cfg.seed, none_second=True),
+                _Batches(idx_va, lab_rows_va, tab_va["labels"][lab_rows_va], batch_size=512, none_second=True),
+                loss_fn=ce, score_fn=bal, max_epochs=cfg.label_max_epochs, patience=cfg.label_patience,
+                lr=cfg.label_lr, weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s,
+                seed=cfg.seed, progress=progress, desc="label model", score_name="val_bal_acc")
+    label_net.eval()
+    report["label_model"] = {"best_epoch": res_l.best_epoch, "val_balanced_accuracy": res_l.best_score,
+                             "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
+
+    # ---------------------------------------------------------------- 2. cross-fitted decoder errors
+    dec_cfg = dict(meta_d["training"]["config"])
+    if cfg.fold_max_epochs is not None:
+        dec_cfg["max_epochs"] = int(cfg.fold_max_epochs)
+    if cfg.fold_max_time_s is not None:
+        dec_cfg["max_time_s"] = float(cfg.fold_max_time_s)
+    dec_cfg.update(cfg.fold_overrides)
+    known = set(TrainConfig.__dataclass_fields__)
+    tcfg = TrainConfig(**{k: v for k, v in dec_cfg.items() if k in known})
+    rng = np.random.default_rng([cfg.seed, 7])
+    order = rng.permutation(len(tr))
+    folds = [sorted(int(i) for i in order[k::cfg.n_folds]) for k in range(cfg.n_folds)]
+    oof: dict = {}
+    fold_info = []
+    for k, held in enumerate(folds):
+        held_keys = [tr[i].key for i in held]
+        rest_keys = [tr[i].key for i in range(len(tr)) if i not in set(held)]
+        _log(f"fold decoder {k + 1}/{cfg.n_folds}: trained on {len(rest_keys)} lifts, predicts {len(held_keys)}",
+             progress)
+        fold_dec, fold_res = train_decoder([by_key[x].record for x in rest_keys + list(split.val)], tcfg,
+                                           split=Split(rest_keys, list(split.val), [], split.seed),
+                                           progress=progress, desc=f"fold decoder {k + 1}/{cfg.n_folds}")
+        errs = []
+        for key in held_keys:
+            ws = lift_windows(by_key[key], window, delay, step)
+            pred = fold_dec.predict_m(ws.eeg, ws.emg)
+            oof[key] = dict(zip(ws.last_sample.tolist(), pred))
+            errs.append(np.linalg.norm(_mid(pred) - _mid(ws.y), axis=1))
+        fold_info.append({"held_out": [lift_key(x) for x in held_keys],
+                          "val_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
+                          "held_out_median_error_m": float(np.median(np.concatenate(errs)))})
+        del fold_dec
+    report["fold_decoders"] = fold_info
+
+    # ---------------------------------------------------------------- 3. critic
+    def machine_states(lift: CopilotLift, last_samples: np.ndarray) -> np.ndarray:
+        m = StateMachine(graph, rate_hz=rate, use_sensors=True, keep_history=False)
+        return run_machine(m, lift, last_samples)[0]
+
+    pred_tr = np.stack([oof[k][int(s)] for k, s in zip(tab_tr["keys"], idx_tr.last_sample)])
+    st_tr = np.zeros(len(idx_tr), np.int64)
+    for i, k in enumerate(idx_tr.lift_keys):
+        sel = idx_tr.lift_of == i
+        st_tr[sel] = machine_states(by_key[k], idx_tr.last_sample[sel])
+    err_tr = np.linalg.norm(_mid(pred_tr) - _mid(idx_tr.y_m), axis=1)
+    tol = float(np.quantile(err_tr, cfg.tolerance_quantile))
+    pred_va = np.zeros((len(idx_va), 6))
+    st_va = np.zeros(len(idx_va), np.int64)
+    for i, k in enumerate(idx_va.lift_keys):
+        sel = np.flatnonzero(idx_va.lift_of == i)
+        ws = lift_windows(by_key[k], window, delay, step)
+        pos = {int(s): j for j, s in enumerate(ws.last_sample)}
+        p = decoder.predict_m(ws.eeg, ws.emg)
+        pred_va[sel] = p[[pos[int(s)] for s in idx_va.last_sample[sel]]]
+        st_va[sel] = machine_states(by_key[k], idx_va.last_sample[sel])
+    err_va = np.linalg.norm(_mid(pred_va) - _mid(idx_va.y_m), axis=1)
+
+    def dec_in(y):
+        return ((y - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
+
+    eye = np.eye(N_STATES, dtype=np.float32)
+    crit_cfg = critic_config(n_eeg_channels=len(meta_d["eeg_channels"]), n_samples=window, **cfg.critic_overrides)
+    torch.manual_seed(cfg.seed + 1)
+    critic = build_critic(**crit_cfg)
+    y_tr = (err_tr < tol).astype(np.float32)
+    y_va = (err_va < tol).astype(np.float32)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits
+    auc = lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5)  # noqa: E731
+    _log(f"critic on {len(idx_tr)} cross-fitted points (tolerance {tol * 100:.2f} cm, "
+         f"{y_tr.mean():.0%} under it); validation: real decoder, {y_va.mean():.0%} under it", progress)
+    res_c = fit(critic,
+                _Batches(idx_tr, np.arange(len(idx_tr)), y_tr, (dec_in(pred_tr), eye[st_tr]),
+                         batch_size=cfg.critic_batch_size, shuffle=True, seed=cfg.seed + 1),
+                _Batches(idx_va, np.arange(len(idx_va)), y_va, (dec_in(pred_va), eye[st_va]), batch_size=512),
+                loss_fn=bce, score_fn=auc, max_epochs=cfg.critic_max_epochs, patience=cfg.critic_patience,
+                lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay, max_time_s=cfg.critic_max_time_s,
+                seed=cfg.seed + 1, progress=progress, desc="critic", score_name="val_auc")
+    critic.eval()
+    report["critic"] = {"tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
+                        "train_fraction_under_tolerance": float(y_tr.mean()),
+                        "val_fraction_under_tolerance": float(y_va.mean()),
+                        "val_auc": res_c.best_score, "best_epoch": res_c.best_epoch,
+                        "epochs_run": res_c.epochs_run, "train_seconds": res_c.train_seconds}
+
+    # ---------------------------------------------------------------- 4. calibration on validation
+    accept_all = Thresholds.accept_all().to_dict()
+    placeholder_curve = CalibrationCurve(np.array([1.0]), np.array([np.nan]), np.zeros((1, N_STATES + 1)),
+                                         float("nan"), 0).to_dict()
+    meta = {
+        "format_version": COPILOT_FORMAT_VERSION,
+        "decoder_id": decoder.model_id,
+        "decoder_model": meta_d["model"].get("name"),
+        "decoder_uses_emg": decoder.uses_emg,
+        "window": window, "step": step, "delay_samples": delay,
+        "eeg_channels": list(meta_d["eeg_channels"]), "eeg_rate_hz": rate,
+        "filters": meta_d.get("filters", {}),
+        "normalisation": norm.to_dict(),
+        "label_model": lab_cfg, "critic": crit_cfg,
+        "critic_target": {"kind": "P(midpoint error < tolerance)", "loss": "binary cross-entropy",
+                          "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
+                          "error": "Euclidean distance of decoded and recorded midpoint, m",
+                          "trained_on": f"{cfg.n_folds}-fold cross-fitted decoder predictions on the training lifts"},
+        "label_target": "motion state at the window's last sample (copilot_node.states)",
+        "knowledge_graph": graph.to_dict(),
+        "curves": {m: placeholder_curve for m in MODES},
+        "thresholds": {m: accept_all for m in MODES},
+        "target_retained_fraction": cfg.target_retained_fraction,
+        "retained_margin": cfg.retained_margin,
+        "training": {"config": cfg.to_dict(), "split": split.to_dict(), "data": data_description or {},
+                     "decoder_checkpoint_meta": {k: meta_d.get(k) for k in ("model_id", "weights_file")}},
+    }
+    copilot = Copilot(label_net, critic, meta)
+    calib: dict = {}
+    for mode in MODES:
+        gated = [gate_lift(copilot, l, decoder=decoder, use_sensors=(mode == MODE_SENSORS)) for l in va]
+        conf = np.concatenate([g.confidence for g in gated])
+        st = np.concatenate([g.state for g in gated])
+        un = np.concatenate([g.unrely for g in gated])
+        pm = np.concatenate([g.pred_mid_m for g in gated])
+        tm = np.concatenate([g.true_mid_m for g in gated])
+        curve = calibrate(conf, st, un, pm, tm, min_retained=cfg.min_retained, step_fraction=cfg.step_fraction)
+        meta["curves"][mode] = curve.to_dict()
+        thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin)
+        meta["thresholds"][mode] = thr.to_dict()
+        calib[mode] = {"val_points": int(conf.size), "val_ungated_pcc": curve.ungated_pcc,
+                       "val_retained": r, "val_pcc": p, "thresholds": thr.to_dict(),
+                       "val_unrely_fraction": float(un.mean())}
+        if mode == MODE_SENSORS:
+            cls = np.concatenate([g.classifier_state for g in gated])
+            ts = np.concatenate([g.true_state for g in gated])
+            report["label_model"]["val_confusion"] = confusion_matrix(ts, cls).tolist()
+            report["label_model"]["val_machine_agreement"] = float(np.mean(st[ts >= 0] == ts[ts >= 0]))
+    report["calibration"] = calib
+    report["train_seconds"] = time.perf_counter() - t_start
+    meta["metrics"] = {"val": report}
+    copilot = Copilot(label_net, critic, meta)
+    _log(f"copilot ready in {report['train_seconds']:.0f} s: validation PCC "
+         f"{calib[MODE_SENSORS]['val_ungated_pcc']:.3f} -> {calib[MODE_SENSORS]['val_pcc']:.3f} keeping "
+         f"{calib[MODE_SENSORS]['val_retained']:.0%} (sensors); label model alone: "
+         f"{calib[MODE_LABEL_MODEL]['val_ungated_pcc']:.3f} -> {calib[MODE_LABEL_MODEL]['val_pcc']:.3f} keeping "
+         f"{calib[MODE_LABEL_MODEL]['val_retained']:.0%}", progress)
+    return copilot, report

@@ -1,0 +1,288 @@
+"""Checkpoints: a torch ``state_dict`` (``.pt``) plus JSON metadata (``.json``) beside it.
+
+The metadata holds everything needed to use the model on a stream without the training code:
+architecture config (``build_model(**meta['model'])`` rebuilds it), channel names, sampling rates,
+window, delay, step, filters, normalisation, the data it was trained on and its metrics. Weights are
+loaded with ``torch.load(weights_only=True)``: a checkpoint can never execute code.
+
+:func:`check_stream_fits` compares a checkpoint with a stream and raises :class:`CheckpointMismatch`
+saying what differs (channels, sampling rate, window).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from .data import Normalisation
+
+__all__ = ["FORMAT_VERSION", "CheckpointError", "CheckpointMismatch", "make_meta", "save_checkpoint",
+           "load_checkpoint", "load_decoder", "check_stream_fits", "build_net", "Decoder", "meta_path"]
+
+FORMAT_VERSION = 1
+_REQUIRED = ("format_version", "model", "eeg_channels", "eeg_rate_hz", "window", "delay_samples", "step",
+             "normalisation", "uses_emg")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is missing, unreadable or inconsistent."""
+
+
+class CheckpointMismatch(ValueError):
+    """A checkpoint does not fit the stream it is asked to decode; the message says what differs."""
+
+
+def meta_path(path) -> Path:
+    """The JSON metadata file of checkpoint `path` (same name, ``.json``)."""
+    return Path(path).with_suffix(".json")
+
+
+def make_meta(*, model_config: dict, eeg_names: Sequence[str], emg_names: Sequence[str], eeg_rate_hz: float,
+              emg_rate_hz: float | None, window: int, delay_samples: int, step: int, filters: dict,
+              normalisation: dict, training: dict, metrics: dict | None = None) -> dict:
+    """Assemble checkpoint metadata (JSON-able)."""
+    emg_names = tuple(emg_names or ())
+    return {
+        "format_version": FORMAT_VERSION,
+        "model": dict(model_config),
+        "uses_emg": bool(emg_names),
+        "eeg_channels": list(eeg_names),
+        "emg_channels": list(emg_names),
+        "eeg_rate_hz": float(eeg_rate_hz),
+        "emg_rate_hz": float(emg_rate_hz) if emg_names and emg_rate_hz else None,
+        "window": int(window),
+        "window_s": int(window) / float(eeg_rate_hz),
+        "delay_samples": int(delay_samples),
+        "delay_s": int(delay_samples) / float(eeg_rate_hz),
+        "step": int(step),
+        "targets": ["Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3"],
+        "target_unit": "m",
+        "frame_id": "way_eeg_gal",
+        "filters": filters,
+        "normalisation": normalisation,
+        "training": training,
+        "metrics": metrics or {},
+    }
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        v = float(o)
+        return v if math.isfinite(v) else None
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def save_checkpoint(path, model: torch.nn.Module, meta: dict) -> Path:
+    """Write ``path`` (state_dict) and ``path.with_suffix('.json')`` (metadata).
+
+    Parameters
+    ----------
+    path : path ending in ``.pt``
+    model : torch.nn.Module
+    meta : dict
+        Metadata (see :func:`make_meta`); a ``model_id`` (hash of the weights) is added.
+
+    Returns
+    -------
+    Path of the ``.pt`` file.
+    """
+    path = Path(path)
+    if path.suffix != ".pt":
+        raise ValueError(f"checkpoint path must end in .pt, got {path}")
+    missing = [k for k in _REQUIRED if k not in meta]
+    if missing:
+        raise CheckpointError(f"metadata for {path} lacks {missing}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    tmp = path.with_suffix(".pt.tmp")
+    torch.save(state, tmp)
+    digest = hashlib.sha256(tmp.read_bytes()).hexdigest()[:12]
+    meta = dict(meta)
+    meta["model_id"] = f"{meta['model'].get('name', 'model')}-{digest}"
+    meta["weights_file"] = path.name
+    mtmp = meta_path(path).with_suffix(".json.tmp")
+    mtmp.write_text(json.dumps(_jsonable(meta), indent=1, allow_nan=False))
+    tmp.replace(path)
+    mtmp.replace(meta_path(path))
+    return path
+
+
+def build_net(model_config: dict) -> torch.nn.Module:
+    """Rebuild the network a checkpoint describes (``meta['model']``)."""
+    cfg = dict(model_config)
+    name = cfg.get("name")
+    if name == "ridge":
+        from .ridge import RidgeDecoder
+
+        return RidgeDecoder.from_config(cfg)
+    from .models import build_model
+
+    return build_model(**cfg)
+
+
+def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:
+    """Load a checkpoint: (model in eval mode on CPU, metadata dict).
+
+    Raises
+    ------
+    CheckpointError
+        When the weights or the metadata file is missing or malformed, or the weights do not fit
+        the architecture the metadata describes.
+    """
+    path = Path(path)
+    mp = meta_path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    if not mp.is_file():
+        raise CheckpointError(f"checkpoint metadata {mp} does not exist (expected beside {path.name})")
+    try:
+        meta = json.loads(mp.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"checkpoint metadata {mp} is not valid JSON: {e}") from e
+    missing = [k for k in _REQUIRED if k not in meta]
+    if missing:
+        raise CheckpointError(f"checkpoint metadata {mp} lacks the fields {missing}")
+    if meta["format_version"] != FORMAT_VERSION:
+        raise CheckpointError(f"checkpoint metadata {mp}: format_version is {meta['format_version']}, "
+                              f"expected {FORMAT_VERSION}")
+    try:
+        net = build_net(meta["model"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint metadata {mp}: cannot build model {meta['model'].get('name')!r}: {e}") from e
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises several types for a bad file
+        raise CheckpointError(f"checkpoint {path} cannot be read as a weights-only state_dict: {e}") from e
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as e:
+        raise CheckpointError(f"checkpoint {path}: weights do not fit the architecture in {mp.name}: {e}") from e
+    net.eval()
+    return net, meta
+
+
+def check_stream_fits(meta: dict, channel_names: Sequence[str], fs_hz: float, window: int | None = None, *,
+                      stream: str = "EEG") -> None:
+    """Raise :class:`CheckpointMismatch` when a stream does not fit a checkpoint.
+
+    Parameters
+    ----------
+    meta : dict
+        Checkpoint metadata.
+    channel_names : sequence of str
+        The stream's channel names, in order.
+    fs_hz : float
+        The stream's sampling rate, Hz.
+    window : int, optional
+        The window (samples) the caller will cut; must equal the checkpoint's.
+    stream : {'EEG', 'EMG'}
+        Which of the checkpoint's streams to compare with.
+    """
+    if stream not in ("EEG", "EMG"):
+        raise ValueError(f"stream must be 'EEG' or 'EMG', got {stream!r}")
+    model_id = meta.get("model_id", "checkpoint")
+    if stream == "EEG":
+        want_names, want_fs = list(meta["eeg_channels"]), float(meta["eeg_rate_hz"])
+    else:
+        if not meta.get("uses_emg"):
+            raise CheckpointMismatch(f"{model_id} is EEG-only: it takes no EMG stream")
+        want_names, want_fs = list(meta["emg_channels"]), float(meta["emg_rate_hz"])
+    got = list(channel_names)
+    problems = []
+    if len(got) != len(want_names):
+        problems.append(f"{stream} channel count: stream has {len(got)}, checkpoint expects {len(want_names)}")
+    elif got != want_names:
+        diff = [f"#{i}: stream '{g}' vs checkpoint '{w}'" for i, (g, w) in enumerate(zip(got, want_names)) if g != w]
+        more = f" (and {len(diff) - 5} more)" if len(diff) > 5 else ""
+        problems.append(f"{stream} channel names differ: " + "; ".join(diff[:5]) + more)
+    if not (isinstance(fs_hz, (int, float)) and math.isfinite(fs_hz)) or abs(float(fs_hz) - want_fs) > 1e-6 * want_fs:
+        problems.append(f"{stream} sampling rate: stream has {fs_hz} Hz, checkpoint expects {want_fs} Hz")
+    if window is not None and int(window) != int(meta["window"]):
+        problems.append(f"window: {window} samples requested, checkpoint was trained on {meta['window']}")
+    if problems:
+        raise CheckpointMismatch(f"{model_id} does not fit the {stream} stream: " + "; ".join(problems))
+
+
+class Decoder:
+    """A trained network with its normalisation and metadata: preprocessed windows in, metres out.
+
+    Parameters
+    ----------
+    net : torch.nn.Module
+        ``forward(eeg (B, C, T), emg or None) -> (B, 6)`` in normalised target units.
+    meta : dict
+        Checkpoint metadata.
+    """
+
+    def __init__(self, net: torch.nn.Module, meta: dict):
+        self.net = net.eval()
+        self.meta = meta
+        self.normalisation = Normalisation.from_dict(meta["normalisation"])
+        if meta["uses_emg"] and self.normalisation.emg_scale is None:
+            raise CheckpointError("checkpoint uses EMG but its normalisation has no EMG scale")
+
+    window = property(lambda self: int(self.meta["window"]))
+    delay_samples = property(lambda self: int(self.meta["delay_samples"]))
+    step = property(lambda self: int(self.meta["step"]))
+    uses_emg = property(lambda self: bool(self.meta["uses_emg"]))
+    eeg_rate_hz = property(lambda self: float(self.meta["eeg_rate_hz"]))
+    model_id = property(lambda self: str(self.meta.get("model_id", self.meta["model"].get("name", "model"))))
+
+    @torch.no_grad()
+    def predict_m(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None = None,
+                  batch_size: int = 512) -> np.ndarray:
+        """Predict index and thumb positions (N, 6) in metres from preprocessed windows.
+
+        Parameters
+        ----------
+        eeg_windows : ndarray (N, C, window), preprocessed EEG (uV)
+        emg_windows : ndarray (N, C_emg, window) or None, preprocessed EMG
+        """
+        eeg_windows = np.asarray(eeg_windows, dtype=np.float32)
+        if eeg_windows.ndim != 3 or eeg_windows.shape[2] != self.window:
+            raise ValueError(f"eeg_windows must be (N, C, {self.window}), got {eeg_windows.shape}")
+        if self.uses_emg and emg_windows is None:
+            raise ValueError("this decoder fuses EMG: emg_windows are required")
+        x = self.normalisation.eeg_in(eeg_windows)
+        xe = self.normalisation.emg_in(np.asarray(emg_windows, dtype=np.float32)) if self.uses_emg else None
+        device = next(self.net.parameters()).device
+        outs = []
+        for a in range(0, x.shape[0], batch_size):
+            xt = torch.from_numpy(x[a:a + batch_size]).to(device)
+            et = None if xe is None else torch.from_numpy(xe[a:a + batch_size]).to(device)
+            outs.append(self.net(xt, et).cpu().numpy())
+        y = np.concatenate(outs) if outs else np.zeros((0, 6), np.float32)
+        return self.normalisation.y_m(y)
+
+    def save(self, path) -> Path:
+        p = save_checkpoint(path, self.net, self.meta)
+        self.meta = json.loads(meta_path(p).read_text())
+        return p
+
+    def to(self, device) -> "Decoder":
+        self.net.to(device)
+        return self
+
+
+def load_decoder(path) -> Decoder:
+    """Load a checkpoint as a :class:`Decoder`."""
+    net, meta = load_checkpoint(path)
+    try:
+        return Decoder(net, meta)
+    except ValueError as e:
+        raise CheckpointError(f"checkpoint {path}: {e}") from e

@@ -1,0 +1,266 @@
+"""Decoder node: decodes the hand (index, thumb, midpoint) from streamed EEG (and EMG) in real time.
+
+Run::
+
+    python -m decoder_node.decoder_node --ros-args -p checkpoint:=/path/model.pt -p threads:=1
+
+With no checkpoint it uses the default model trained on the embedded stand-in (trained on first
+use, cached afterwards; ``use_emg`` picks the EEG-only or the EEG+EMG one).
+
+=================  ===============================  ===========  ===========================================
+topic              type                             QoS          what
+=================  ===============================  ===========  ===========================================
+/eeg/raw (sub)     bci_interfaces/NeuroFrame        SIGNAL_QOS   raw EEG chunks (uV, the checkpoint's channels and rate)
+/emg/raw (sub)     bci_interfaces/NeuroFrame        SIGNAL_QOS   raw EMG chunks, only when the checkpoint fuses EMG
+/decoder/hand      bci_interfaces/HandEstimate      RESULT_QOS   one per window (every `step` EEG samples)
+/decoder/midpoint  geometry_msgs/PointStamped       RESULT_QOS   the same window's midpoint, frame way_eeg_gal
+/diagnostics       diagnostic_msgs/DiagnosticArray  STATE_QOS    windows, gaps, NaN windows, rejected frames, latency p50/p99
+=================  ===============================  ===========  ===========================================
+
+Stamps: ``header.stamp`` = stream time of the window's last sample (the frame's stamp + sample
+offset / rate) + the checkpoint's delay; ``source_wall_time`` = the ``source_wall_time`` of the EEG
+frame that held the window's last sample; ``latency_s`` = wall clock at publication minus it.
+
+All the signal processing is in :mod:`decoder_node.streaming` (ROS-free, the same code as
+:func:`decoder_node.streaming.decode_offline`); this file is ROS glue.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import deque
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from eeg_source_node.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array, neuroframe_to_array,
+                                        ns_to_time_msg, run_node, time_msg_to_ns)
+
+_PARAMS = {
+    "checkpoint": ("", "Path of the decoder checkpoint (.pt with its .json beside it); empty = the default "
+                       "model trained on the embedded stand-in (trained on first use into $BCI_CACHE_DIR/models)"),
+    "use_emg": (False, "Fuse EMG (/emg/raw) with EEG: selects the default EEG+EMG model; with an explicit "
+                       "checkpoint it must agree with whether that checkpoint uses EMG"),
+    "step": (0, "Hop between decoded windows, EEG samples (0 = the checkpoint's step, 50 = every 100 ms at 500 Hz)"),
+    "device": ("cpu", "Torch device for inference ('cpu', 'cuda', 'cuda:0')"),
+    "threads": (1, "Torch CPU threads for inference (>= 1)"),
+    "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind"),
+    "frame_id": ("way_eeg_gal", "frame_id of the published estimates (the dataset's tracker frame)"),
+    "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
+}
+
+
+class DecoderNode(Node):
+    """ROS glue around :class:`decoder_node.streaming.StreamingDecoder`."""
+
+    def __init__(self):
+        super().__init__("decoder_node")
+        import torch
+        from bci_interfaces.msg import HandEstimate, NeuroFrame
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+
+        from .checkpoint import CheckpointError, load_decoder
+        from .streaming import StreamingDecoder
+
+        for name, (default, desc) in _PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        p = {name: self.get_parameter(name).value for name in _PARAMS}
+        threads, step, max_batch = p["threads"], p["step"], p["max_batch"]
+        if not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"parameter 'threads' must be an integer >= 1, got {threads!r}")
+        if not isinstance(step, int) or step < 0:
+            raise ValueError(f"parameter 'step' must be an integer >= 0 (0 = the checkpoint's), got {step!r}")
+        if not isinstance(max_batch, int) or max_batch < 1:
+            raise ValueError(f"parameter 'max_batch' must be an integer >= 1, got {max_batch!r}")
+        if not p["diagnostics_period_s"] > 0:
+            raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {p['diagnostics_period_s']!r}")
+        torch.set_num_threads(threads)
+        try:
+            device = torch.device(p["device"])
+        except RuntimeError as e:
+            raise ValueError(f"parameter 'device' {p['device']!r} is not a torch device: {e}") from e
+        path = p["checkpoint"]
+        if not path:
+            from .default_models import ensure_default_decoder
+
+            self.get_logger().info(f"no checkpoint given: using the default {'EEG+EMG' if p['use_emg'] else 'EEG'} "
+                                   "model (trained on the embedded stand-in on first use)")
+            path = str(ensure_default_decoder(use_emg=bool(p["use_emg"])))
+        decoder = load_decoder(path)
+        if decoder.uses_emg != bool(p["use_emg"]):
+            raise CheckpointError(
+                f"parameter use_emg is {str(bool(p['use_emg'])).lower()} but checkpoint {path} "
+                f"{'fuses EMG' if decoder.uses_emg else 'is EEG-only'}; set use_emg:="
+                f"{str(decoder.uses_emg).lower()} or choose another checkpoint")
+        decoder.to(device)
+        self.checkpoint_path = str(path)
+        self.stream = StreamingDecoder(decoder, step=step or None)
+        self.decoder = decoder
+        self.frame_id = p["frame_id"]
+        self.max_batch = max_batch
+        self._HandEstimate, self._PointStamped = HandEstimate, PointStamped
+        self.hand_pub = self.create_publisher(HandEstimate, "decoder/hand", RESULT_QOS)
+        self.mid_pub = self.create_publisher(PointStamped, "decoder/midpoint", RESULT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", STATE_QOS)
+        self.create_subscription(NeuroFrame, "eeg/raw", self._on_eeg, SIGNAL_QOS)
+        if decoder.uses_emg:
+            self.create_subscription(NeuroFrame, "emg/raw", self._on_emg, SIGNAL_QOS)
+        self._jobs: queue.Queue = queue.Queue()
+        self._latency_s: deque = deque(maxlen=5000)
+        self._published = 0
+        self._batches = 0
+        self._max_batch_seen = 0
+        self._last_error_log: dict[str, float] = {}
+        self._rejections_at_last_diag = 0
+        self._gaps_at_last_diag = 0
+        self._nan_at_last_diag = 0
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._infer_loop, name="decoder_inference", daemon=True)
+        self._worker.start()
+        self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics)
+        self.get_logger().info(
+            f"decoding with {decoder.model_id} ({'EEG+EMG' if decoder.uses_emg else 'EEG'}; window "
+            f"{decoder.window} samples, delay {decoder.meta['delay_s']:.3f} s, step {self.stream.step}) on {device}")
+
+    # ------------------------------------------------------------------ input
+    def _refuse(self, topic: str, err: Exception) -> None:
+        msg = f"{topic}: frame refused: {err}"
+        now = time.monotonic()
+        if now - self._last_error_log.get(msg, -1e9) > 5.0:
+            self._last_error_log[msg] = now
+            self.get_logger().error(msg)
+
+    def _on_eeg(self, msg) -> None:
+        from .checkpoint import CheckpointMismatch
+
+        try:
+            data = neuroframe_to_array(msg)
+        except ValueError as e:
+            self.stream.reject(f"/eeg/raw: {e}")
+            self._refuse("/eeg/raw", e)
+            return
+        try:
+            jobs = self.stream.push_eeg(data, int(msg.first_sample), stamp_ns=time_msg_to_ns(msg.header.stamp),
+                                        source_wall_ns=time_msg_to_ns(msg.source_wall_time),
+                                        channel_names=msg.channel_names, fs_hz=float(msg.sampling_rate))
+        except (CheckpointMismatch, ValueError) as e:
+            self._refuse("/eeg/raw", e)
+            return
+        if jobs:
+            self._jobs.put(jobs)
+
+    def _on_emg(self, msg) -> None:
+        from .checkpoint import CheckpointMismatch
+
+        try:
+            data = neuroframe_to_array(msg)
+        except ValueError as e:
+            self.stream.reject(f"/emg/raw: {e}")
+            self._refuse("/emg/raw", e)
+            return
+        try:
+            jobs = self.stream.push_emg(data, int(msg.first_sample), channel_names=msg.channel_names,
+                                        fs_hz=float(msg.sampling_rate))
+        except (CheckpointMismatch, ValueError) as e:
+            self._refuse("/emg/raw", e)
+            return
+        if jobs:
+            self._jobs.put(jobs)
+
+    # ------------------------------------------------------------------ inference and output
+    def _infer_loop(self) -> None:
+        pending: list = []
+        while not self._stop.is_set():
+            if not pending:
+                try:
+                    pending.extend(self._jobs.get(timeout=0.1))
+                except queue.Empty:
+                    continue
+            while True:  # take everything that is waiting: one batch when behind
+                try:
+                    pending.extend(self._jobs.get_nowait())
+                except queue.Empty:
+                    break
+            batch, pending = pending[:self.max_batch], pending[self.max_batch:]
+            try:
+                estimates = self.stream.infer(batch)
+            except Exception as e:  # noqa: BLE001 - keep the node alive, report it
+                self.stream.reject(f"inference failed: {type(e).__name__}: {e}")
+                self.get_logger().error(f"inference failed on {len(batch)} windows: {e}")
+                continue
+            self._batches += 1
+            self._max_batch_seen = max(self._max_batch_seen, len(batch))
+            for est in estimates:
+                self._publish(est)
+
+    def _publish(self, est) -> None:
+        from geometry_msgs.msg import Point
+
+        j = est.job
+        hand = self._HandEstimate()
+        hand.header.stamp = ns_to_time_msg(j.stamp_ns)
+        hand.header.frame_id = self.frame_id
+        i, t, m = (float(v) for v in est.index_m), (float(v) for v in est.thumb_m), (float(v) for v in est.midpoint_m)
+        hand.index = Point(x=next(i), y=next(i), z=next(i))
+        hand.thumb = Point(x=next(t), y=next(t), z=next(t))
+        hand.midpoint = Point(x=next(m), y=next(m), z=next(m))
+        hand.window_first_sample = int(j.first_sample)
+        hand.window_last_sample = int(j.last_sample)
+        hand.delay_s = float(self.decoder.meta["delay_s"])
+        hand.source_wall_time = ns_to_time_msg(j.source_wall_ns)
+        hand.model_id = self.decoder.model_id
+        hand.uses_emg = self.decoder.uses_emg
+        latency_s = (time.time_ns() - j.source_wall_ns) / 1e9
+        hand.latency_s = float(latency_s)
+        pt = self._PointStamped()
+        pt.header = hand.header
+        pt.point = hand.midpoint
+        self.hand_pub.publish(hand)
+        self.mid_pub.publish(pt)
+        self._latency_s.append(latency_s)
+        self._published += 1
+
+    def _publish_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        c = self.stream.counters
+        lat = np.asarray(self._latency_s) if self._latency_s else None
+        values = {
+            "model_id": self.decoder.model_id, "checkpoint": self.checkpoint_path,
+            "uses_emg": self.decoder.uses_emg, "step": self.stream.step,
+            "windows": self._published, "windows_pending": self._jobs.qsize(),
+            "windows_nan_skipped": c.windows_nan_skipped, "windows_dropped_overflow": c.windows_dropped_overflow,
+            "gaps": c.gaps_eeg + c.gaps_emg, "gaps_eeg": c.gaps_eeg, "gaps_emg": c.gaps_emg,
+            "eeg_samples_missing": c.eeg_samples_missing,
+            "rejected_frames": c.rejected_frames, "last_rejection": c.last_rejection,
+            "eeg_frames": c.eeg_frames, "emg_frames": c.emg_frames, "eeg_samples": c.eeg_samples,
+            "inference_batches": self._batches, "max_batch": self._max_batch_seen,
+            "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat is not None else float("nan"),
+            "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat is not None else float("nan"),
+        }
+        level, message = DiagnosticStatus.OK, "ok"
+        if c.rejected_frames > self._rejections_at_last_diag:
+            level, message = DiagnosticStatus.ERROR, f"frames refused: {c.last_rejection}"
+        elif c.gaps_eeg + c.gaps_emg > self._gaps_at_last_diag or c.windows_nan_skipped > self._nan_at_last_diag:
+            level, message = DiagnosticStatus.WARN, "gap or NaN samples in the input (see counters)"
+        self._rejections_at_last_diag = c.rejected_frames
+        self._gaps_at_last_diag = c.gaps_eeg + c.gaps_emg
+        self._nan_at_last_diag = c.windows_nan_skipped
+        self.diag_pub.publish(diagnostic_array(self, "decoder_node", values, level=level, message=message))
+
+    def close(self) -> None:
+        """Stop the inference thread (called by run_node before destroying the node)."""
+        self._stop.set()
+        self._worker.join(timeout=2.0)
+
+
+def main(args=None) -> int:
+    return run_node(DecoderNode, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

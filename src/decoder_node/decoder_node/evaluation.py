@@ -1,0 +1,185 @@
+"""Result tables (printed, CSV, JSON) and plots (PNG) of the decoding experiments.
+
+The metrics themselves are in :mod:`decoder_node.metrics`.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .metrics import AXES, midpoint
+
+__all__ = ["TABLE_COLUMNS", "metrics_row", "format_table", "write_table", "plot_trajectories", "plot_sweep"]
+
+#: Columns of the standard result table (midpoint PCC and RMSE).
+TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_overall", "rmse_cm_overall", "rmse_norm_overall")
+
+
+def metrics_row(label: Mapping, metrics: Mapping, extra: Mapping | None = None) -> dict:
+    """One table row: the label fields, the standard columns from `metrics`, then `extra`."""
+    row = dict(label)
+    for k in TABLE_COLUMNS:
+        row[k] = metrics.get(k, float("nan"))
+    row["n_windows"] = metrics.get("n_windows", 0)
+    if extra:
+        row.update(extra)
+    return row
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (float, np.floating)):
+        if not math.isfinite(v):
+            return "-"
+        a = abs(v)
+        if a != 0 and (a >= 1e5 or a < 1e-3):
+            return f"{v:.3g}"
+        return f"{v:.3f}" if a < 100 else f"{v:.1f}"
+    return str(v)
+
+
+def format_table(rows: Sequence[Mapping], columns: Sequence[str] | None = None, title: str | None = None) -> str:
+    """A fixed-width text table of `rows` (dicts); `columns` default to the keys of the first row."""
+    if not rows:
+        return (title + "\n" if title else "") + "(no rows)"
+    columns = list(columns or rows[0].keys())
+    cells = [[_fmt(r.get(c, "")) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
+    line = "  ".join(c.rjust(w) for c, w in zip(columns, widths))
+    out = [title] if title else []
+    out += [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in cells]
+    return "\n".join(out)
+
+
+def _json_safe(o):
+    if isinstance(o, dict):
+        return {str(k): _json_safe(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_json_safe(v) for v in o]
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.ndarray):
+        return _json_safe(o.tolist())
+    if isinstance(o, Path):
+        return str(o)
+    return o
+
+
+def write_table(rows: Sequence[Mapping], out_dir, name: str, *, extra_json: Mapping | None = None) -> tuple[Path, Path]:
+    """Write `rows` as ``out_dir/name.csv`` and ``out_dir/name.json`` (with `extra_json` merged in)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, json_path = out_dir / f"{name}.csv", out_dir / f"{name}.json"
+    cols: list = []
+    for r in rows:
+        cols += [k for k in r.keys() if k not in cols and not isinstance(r[k], (dict, list))]
+    with open(csv_path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in cols})
+    payload = {"rows": list(rows), **(extra_json or {})}
+    json_path.write_text(json.dumps(_json_safe(payload), indent=1))
+    return csv_path, json_path
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_trajectories(pred_m: np.ndarray, true_m: np.ndarray, lift_of: np.ndarray, lift_names: Sequence[str],
+                      path, *, step_s: float, max_lifts: int = 6, title: str = "") -> Path:
+    """Predicted against recorded midpoint, per axis (cm), for the first `max_lifts` lifts end to end.
+
+    Parameters
+    ----------
+    pred_m, true_m : (N, 6) index then thumb, m
+    lift_of : (N,) lift position of each window
+    lift_names : names of the lifts (by position)
+    path : PNG file
+    step_s : time between windows, s (x axis)
+    """
+    plt = _plt()
+    mp, mt = midpoint(pred_m) * 100, midpoint(true_m) * 100
+    lifts = list(dict.fromkeys(lift_of.tolist()))[:max_lifts]
+    sel = np.isin(lift_of, lifts)
+    mp, mt, lo = mp[sel], mt[sel], lift_of[sel]
+    t = np.arange(mp.shape[0]) * step_s
+    fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
+    bounds = np.flatnonzero(np.diff(lo)) + 1
+    for j, ax in enumerate(axes):
+        ax.plot(t, mt[:, j], color="k", lw=1.4, label="recorded")
+        ax.plot(t, mp[:, j], color="tab:red", lw=1.0, label="decoded")
+        for b in bounds:
+            ax.axvline(t[b], color="0.7", lw=0.6, ls="--")
+        ax.set_ylabel(f"midpoint {AXES[j]} (cm)")
+        ax.grid(alpha=0.3)
+    for k, lf in enumerate(lifts):
+        idx = np.flatnonzero(lo == lf)
+        if idx.size:
+            axes[0].text(t[idx[0]], axes[0].get_ylim()[1], str(lift_names[lf]), fontsize=7, va="top")
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time over the concatenated test lifts (s)")
+    fig.suptitle(title or "decoded vs recorded index-thumb midpoint (test lifts)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_sweep(x: Sequence[float], series: Mapping[str, Sequence[float]], path, *, xlabel: str,
+               ylabel: str = "midpoint PCC (overall)", title: str = "") -> Path:
+    """Curves of a sweep (one line per series), as PNG."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, ys in series.items():
+        ax.plot(list(x), list(ys), marker="o", label=name)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_bars(labels: Sequence[str], values: Sequence[float], path, *, ylabel: str = "midpoint PCC (overall)",
+              title: str = "", baseline: float | None = None) -> Path:
+    """A bar chart (model comparison, ablation), as PNG; `baseline` draws a horizontal reference line."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(5, 0.9 * len(labels) + 2), 4))
+    ax.bar(range(len(labels)), list(values), color="tab:blue")
+    ax.set_xticks(range(len(labels)))
+    ax.set_xticklabels(list(labels), rotation=30, ha="right", fontsize=8)
+    if baseline is not None:
+        ax.axhline(baseline, color="k", ls="--", lw=0.8, label="training-mean predictor")
+        ax.legend(fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

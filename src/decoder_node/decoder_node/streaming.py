@@ -1,0 +1,455 @@
+"""The streaming decoder (ROS-free): chunks in, one estimate per scheduled window out.
+
+This is the code path of the decoder node, and of :func:`decode_offline`, which replays a recording
+through it chunk by chunk. It
+
+* filters each EEG (and EMG) chunk as it arrives with the stateful causal preprocessors of
+  :mod:`decoder_node.preprocessing` (EMG decimated to the EEG rate, aligned by sample index);
+* keeps the filtered samples in a buffer indexed by absolute sample index;
+* cuts a window ending at every scheduled sample (``(last_sample + 1) % step == 0``, see
+  :mod:`decoder_node.windows`) once both streams have reached it, so windows never depend on
+  arrival times or chunk sizes;
+* treats a jump in ``first_sample`` as a gap: counts it, resets that stream's filter state and
+  buffer, and cuts no window across it;
+* skips (and counts) windows holding a non-finite sample;
+* runs the model on every pending window in one batch (:meth:`StreamingDecoder.infer`), so a caller
+  that fell behind catches up without dropping windows.
+"""
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .checkpoint import CheckpointMismatch, Decoder, check_stream_fits
+from .preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
+
+__all__ = ["WindowJob", "Estimate", "StreamCounters", "StreamingDecoder", "OfflineResult", "decode_offline",
+           "decode_lift"]
+
+
+@dataclass
+class WindowJob:
+    """A window ready for the model.
+
+    Attributes
+    ----------
+    first_sample, last_sample : int
+        Absolute EEG sample indices of the window's first and last sample.
+    eeg : float32 (C, window), preprocessed uV;  emg : float32 (C_emg, window) or None
+    stamp_ns : int
+        Time the estimate refers to: time of the last sample (stream clock) + delay, ns.
+    source_wall_ns : int
+        Wall-clock time at which the source published the chunk holding the last sample, ns.
+    """
+
+    first_sample: int
+    last_sample: int
+    eeg: np.ndarray
+    emg: np.ndarray | None
+    stamp_ns: int
+    source_wall_ns: int
+
+
+@dataclass
+class Estimate:
+    """One decoded hand position: index then thumb (m) and their midpoint, for the window of `job`."""
+
+    job: WindowJob
+    y_m: np.ndarray  # (6,)
+
+    @property
+    def index_m(self) -> np.ndarray:
+        return self.y_m[:3]
+
+    @property
+    def thumb_m(self) -> np.ndarray:
+        return self.y_m[3:]
+
+    @property
+    def midpoint_m(self) -> np.ndarray:
+        return 0.5 * (self.y_m[:3] + self.y_m[3:])
+
+
+@dataclass
+class StreamCounters:
+    """What the streaming decoder counted (published on /diagnostics by the node)."""
+
+    eeg_frames: int = 0
+    emg_frames: int = 0
+    eeg_samples: int = 0
+    emg_samples: int = 0
+    windows: int = 0
+    windows_nan_skipped: int = 0
+    windows_dropped_overflow: int = 0
+    gaps_eeg: int = 0
+    gaps_emg: int = 0
+    eeg_samples_missing: int = 0
+    rejected_frames: int = 0
+    last_rejection: str = ""
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class _Chunk:
+    first_sample: int
+    n: int
+    stamp_ns: int
+    source_wall_ns: int
+
+
+class _Buffer:
+    """Rows of one filtered stream with absolute indices [start, end)."""
+
+    def __init__(self, n_channels: int):
+        self.n_channels = n_channels
+        self.clear(0)
+
+    def clear(self, start: int) -> None:
+        self.start = int(start)
+        self.data = np.zeros((0, self.n_channels), np.float32)
+
+    @property
+    def end(self) -> int:
+        return self.start + self.data.shape[0]
+
+    def append(self, first: int, rows: np.ndarray) -> None:
+        if self.data.shape[0] == 0:
+            self.start = int(first)
+            self.data = np.array(rows, np.float32)
+        else:
+            if first != self.end:
+                raise AssertionError(f"buffer append at {first}, expected {self.end}")
+            self.data = np.concatenate([self.data, rows.astype(np.float32)])
+
+    def trim_before(self, index: int) -> None:
+        k = int(index) - self.start
+        if k > 0:
+            self.data = self.data[k:]
+            self.start += k
+
+    def get(self, first: int, last: int) -> np.ndarray:
+        a, b = first - self.start, last + 1 - self.start
+        if a < 0 or b > self.data.shape[0]:
+            raise AssertionError(f"rows {first}..{last} not in buffer [{self.start}, {self.end})")
+        return self.data[a:b]
+
+
+class StreamingDecoder:
+    """Causal streaming inference of one :class:`~decoder_node.checkpoint.Decoder`.
+
+    Parameters
+    ----------
+    decoder : Decoder
+    step : int, optional
+        Hop between windows, EEG samples (default: the checkpoint's step).
+    max_buffer_s : float
+        Longest stretch (s) one stream may run ahead of the other (waiting for the other) before its
+        oldest pending windows are dropped and counted (``windows_dropped_overflow``).
+
+    Notes
+    -----
+    Not thread-safe: call ``push_*`` from one thread (the node's executor), :meth:`infer` from any.
+    """
+
+    def __init__(self, decoder: Decoder, *, step: int | None = None, max_buffer_s: float = 30.0):
+        if not isinstance(decoder, Decoder):
+            raise TypeError(f"decoder must be a decoder_node.checkpoint.Decoder, got {type(decoder).__name__}")
+        self.decoder = decoder
+        meta = decoder.meta
+        self.window = decoder.window
+        self.step = int(step) if step else decoder.step
+        if self.step < 1:
+            raise ValueError(f"step must be >= 1 sample, got {step!r}")
+        if not (max_buffer_s > 0):
+            raise ValueError(f"max_buffer_s must be > 0, got {max_buffer_s!r}")
+        self.delay_ns = int(round(decoder.delay_samples / decoder.eeg_rate_hz * 1e9))
+        self.eeg_rate_hz = decoder.eeg_rate_hz
+        self.eeg_names = tuple(meta["eeg_channels"])
+        self.uses_emg = decoder.uses_emg
+        self.emg_names = tuple(meta.get("emg_channels") or ())
+        self.emg_rate_hz = float(meta["emg_rate_hz"]) if self.uses_emg else None
+        settings = FilterSettings.from_dict((meta.get("filters") or {}).get("settings"))
+        self._eeg_pre = make_eeg_preprocessor(len(self.eeg_names), self.eeg_rate_hz, settings)
+        self._emg_pre = (make_emg_preprocessor(len(self.emg_names), self.emg_rate_hz, self.eeg_rate_hz, settings)
+                         if self.uses_emg else None)
+        self._max_rows = int(max_buffer_s * self.eeg_rate_hz) + self.window
+        self.counters = StreamCounters()
+        self._lock = threading.Lock()
+        self._eeg_buf = _Buffer(len(self.eeg_names))
+        self._emg_buf = _Buffer(len(self.emg_names)) if self.uses_emg else None
+        self._chunks: deque[_Chunk] = deque()
+        self._eeg_next: int | None = None  # next expected EEG first_sample
+        self._emg_next: int | None = None  # next expected EMG first_sample (input rate)
+        self._eeg_seg = 0  # first EEG index of the current EEG segment
+        self._emg_seg = 0  # first (decimated) index of the current EMG segment
+        self._next_last: int | None = None  # next scheduled window end not yet cut
+
+    # ------------------------------------------------------------------ input
+    def check_eeg(self, channel_names: Sequence[str], fs_hz: float) -> None:
+        """Raise CheckpointMismatch when an EEG frame's channels or rate do not fit the checkpoint."""
+        check_stream_fits(self.decoder.meta, channel_names, fs_hz, self.window, stream="EEG")
+
+    def check_emg(self, channel_names: Sequence[str], fs_hz: float) -> None:
+        """Raise CheckpointMismatch when an EMG frame's channels or rate do not fit the checkpoint."""
+        check_stream_fits(self.decoder.meta, channel_names, fs_hz, None, stream="EMG")
+
+    def reject(self, reason: str) -> None:
+        """Count a frame refused by the caller (malformed, mismatching) with its reason."""
+        self.counters.rejected_frames += 1
+        self.counters.last_rejection = reason
+
+    def push_eeg(self, data_uv: np.ndarray, first_sample: int, *, stamp_ns: int, source_wall_ns: int,
+                 channel_names: Sequence[str] | None = None, fs_hz: float | None = None) -> list[WindowJob]:
+        """Take the next EEG chunk; return the windows it completes.
+
+        Parameters
+        ----------
+        data_uv : ndarray (n, C), raw EEG in uV
+        first_sample : int, absolute index of the chunk's first sample
+        stamp_ns : int, time of the chunk's first sample (stream clock), ns
+        source_wall_ns : int, wall-clock time at which the source published the chunk, ns
+        channel_names, fs_hz : optional; when given they are checked against the checkpoint
+            (raises CheckpointMismatch, and the chunk is not used)
+
+        Raises
+        ------
+        CheckpointMismatch, ValueError
+            The chunk does not fit (it is counted as rejected and nothing else changes).
+        """
+        try:
+            if channel_names is not None or fs_hz is not None:
+                self.check_eeg(channel_names if channel_names is not None else self.eeg_names,
+                               fs_hz if fs_hz is not None else self.eeg_rate_hz)
+            data = np.asarray(data_uv, dtype=np.float32)
+            if data.ndim != 2 or data.shape[1] != len(self.eeg_names):
+                raise ValueError(f"EEG chunk has shape {data.shape}, expected (n_samples, {len(self.eeg_names)})")
+            if int(first_sample) < 0:
+                raise ValueError(f"EEG first_sample must be >= 0, got {first_sample}")
+        except (CheckpointMismatch, ValueError) as e:
+            self.reject(str(e))
+            raise
+        first_sample = int(first_sample)
+        n = data.shape[0]
+        self.counters.eeg_frames += 1
+        if n == 0:
+            return []
+        if self._eeg_next is not None and first_sample != self._eeg_next:
+            self.counters.gaps_eeg += 1
+            self.counters.eeg_samples_missing += max(0, first_sample - self._eeg_next)
+            self._reset_eeg(first_sample)
+        elif self._eeg_next is None:
+            self._reset_eeg(first_sample)
+        self._eeg_next = first_sample + n
+        self.counters.eeg_samples += n
+        filtered = self._eeg_pre.process(data)
+        self._eeg_buf.append(first_sample, filtered)
+        self._chunks.append(_Chunk(first_sample, n, int(stamp_ns), int(source_wall_ns)))
+        return self._cut()
+
+    def push_emg(self, data: np.ndarray, first_sample: int, *, channel_names: Sequence[str] | None = None,
+                 fs_hz: float | None = None) -> list[WindowJob]:
+        """Take the next EMG chunk (input rate, e.g. 4 kHz); return the windows it completes.
+
+        Raises CheckpointMismatch / ValueError like :meth:`push_eeg`; an EEG-only decoder refuses EMG.
+        """
+        try:
+            if not self.uses_emg:
+                raise CheckpointMismatch(f"{self.decoder.model_id} is EEG-only: it takes no EMG stream")
+            if channel_names is not None or fs_hz is not None:
+                self.check_emg(channel_names if channel_names is not None else self.emg_names,
+                               fs_hz if fs_hz is not None else self.emg_rate_hz)
+            data = np.asarray(data, dtype=np.float32)
+            if data.ndim != 2 or data.shape[1] != len(self.emg_names):
+                raise ValueError(f"EMG chunk has shape {data.shape}, expected (n_samples, {len(self.emg_names)})")
+            if int(first_sample) < 0:
+                raise ValueError(f"EMG first_sample must be >= 0, got {first_sample}")
+        except (CheckpointMismatch, ValueError) as e:
+            self.reject(str(e))
+            raise
+        first_sample = int(first_sample)
+        m = data.shape[0]
+        self.counters.emg_frames += 1
+        if m == 0:
+            return []
+        if self._emg_next is not None and first_sample != self._emg_next:
+            self.counters.gaps_emg += 1
+            self._reset_emg(first_sample)
+        elif self._emg_next is None:
+            self._reset_emg(first_sample)
+        self._emg_next = first_sample + m
+        self.counters.emg_samples += m
+        first_out, rows = self._emg_pre.process_indexed(data, first_sample)
+        if rows.shape[0]:
+            if self._emg_buf.data.shape[0] == 0:
+                self._emg_buf.clear(first_out)
+            self._emg_buf.append(first_out, rows)
+        return self._cut()
+
+    def _reset_eeg(self, first_sample: int) -> None:
+        self._eeg_pre.reset()
+        self._eeg_buf.clear(first_sample)
+        self._chunks.clear()
+        self._eeg_seg = first_sample
+        self._next_last = None
+
+    def _reset_emg(self, first_sample: int) -> None:
+        self._emg_pre.reset()
+        f = self._emg_pre.factor
+        first_out = -(-first_sample // f)
+        self._emg_buf.clear(first_out)
+        self._emg_seg = first_out
+        self._next_last = None
+
+    # ------------------------------------------------------------------ windows
+    def _first_scheduled(self, lo: int) -> int:
+        r = (lo + 1) % self.step
+        return lo if r == 0 else lo + (self.step - r)
+
+    def _stamp_and_wall(self, sample: int) -> tuple[int, int]:
+        for c in reversed(self._chunks):
+            if c.first_sample <= sample < c.first_sample + c.n:
+                t = c.stamp_ns + int(round((sample - c.first_sample) * 1e9 / self.eeg_rate_hz))
+                return t, c.source_wall_ns
+        raise AssertionError(f"no EEG chunk holds sample {sample}")
+
+    def _cut(self) -> list[WindowJob]:
+        seg = self._eeg_seg if not self.uses_emg else max(self._eeg_seg, self._emg_seg)
+        lo = seg + self.window - 1
+        if self._next_last is None or self._next_last < lo:
+            self._next_last = self._first_scheduled(lo)
+        avail = self._eeg_buf.end
+        if self.uses_emg:
+            avail = min(avail, self._emg_buf.end)
+        jobs: list[WindowJob] = []
+        while self._next_last < avail:
+            last = self._next_last
+            first = last - self.window + 1
+            lo_buf = self._eeg_buf.start if not self.uses_emg else max(self._eeg_buf.start, self._emg_buf.start)
+            if first < lo_buf:  # rows before a buffer's start are gone (a stream restarted): no window there
+                self._next_last = self._first_scheduled(lo_buf + self.window - 1)
+                continue
+            x = self._eeg_buf.get(first, last).T
+            xe = self._emg_buf.get(first, last).T if self.uses_emg else None
+            self._next_last = last + self.step
+            if not np.isfinite(x).all() or (xe is not None and not np.isfinite(xe).all()):
+                self.counters.windows_nan_skipped += 1
+                continue
+            stamp, wall = self._stamp_and_wall(last)
+            jobs.append(WindowJob(first, last, np.ascontiguousarray(x), None if xe is None else np.ascontiguousarray(xe),
+                                  stamp + self.delay_ns, wall))
+        # keep only what the next window needs; bound a stream that runs far ahead of the other
+        keep_from = self._next_last - self.window + 1
+        if self.uses_emg:
+            ahead = max(self._eeg_buf.end, self._emg_buf.end) - keep_from
+            if ahead > self._max_rows:
+                new_next = self._first_scheduled(max(self._eeg_buf.end, self._emg_buf.end) - self._max_rows
+                                                 + self.window - 1)
+                self.counters.windows_dropped_overflow += max(0, (new_next - self._next_last) // self.step)
+                self._next_last = new_next
+                keep_from = self._next_last - self.window + 1
+        self._eeg_buf.trim_before(keep_from)
+        if self.uses_emg:
+            self._emg_buf.trim_before(keep_from)
+        while self._chunks and self._chunks[0].first_sample + self._chunks[0].n <= keep_from:
+            self._chunks.popleft()
+        return jobs
+
+    # ------------------------------------------------------------------ model
+    def infer(self, jobs: Sequence[WindowJob]) -> list[Estimate]:
+        """Run the model on `jobs` in one batch; returns one Estimate per job, in order."""
+        if not jobs:
+            return []
+        x = np.stack([j.eeg for j in jobs])
+        xe = np.stack([j.emg for j in jobs]) if self.uses_emg else None
+        with self._lock:
+            y = self.decoder.predict_m(x, xe)
+        self.counters.windows += len(jobs)
+        return [Estimate(j, y[i]) for i, j in enumerate(jobs)]
+
+
+@dataclass
+class OfflineResult:
+    """Predictions of :func:`decode_offline`, one row per window, in window order."""
+
+    last_sample: np.ndarray  # (N,) absolute EEG index of each window's last sample
+    y_m: np.ndarray  # (N, 6) index then thumb, m
+    stamp_ns: np.ndarray  # (N,) time the estimate refers to
+    counters: StreamCounters = field(default_factory=StreamCounters)
+
+    @property
+    def midpoint_m(self) -> np.ndarray:
+        return 0.5 * (self.y_m[:, :3] + self.y_m[:, 3:])
+
+
+def decode_offline(decoder: Decoder, eeg_uv: np.ndarray, emg: np.ndarray | None = None, *,
+                   first_sample: int = 0, eeg_chunk: int = 10, emg_chunk: int | None = None,
+                   step: int | None = None, stamp0_ns: int = 0) -> OfflineResult:
+    """Replay a recording through the streaming code path (the node's) and return its predictions.
+
+    Chunks are pushed in time order, EEG and EMG interleaved as a source would publish them.
+
+    Parameters
+    ----------
+    decoder : Decoder
+    eeg_uv : ndarray (n, C), raw EEG (uV)
+    emg : ndarray (m, C_emg), raw EMG at its own rate, or None (needed when the decoder uses EMG)
+    first_sample : int
+        Absolute EEG index of row 0 (EMG row 0 is EMG index ``first_sample * factor``).
+    eeg_chunk : int
+        EEG samples per chunk (default 10 = 20 ms at 500 Hz).
+    emg_chunk : int, optional
+        EMG samples per chunk (default ``eeg_chunk * factor``).
+    step : int, optional
+        Hop (default the checkpoint's).
+    stamp0_ns : int
+        Stream time of row 0, ns.
+
+    Returns
+    -------
+    OfflineResult
+    """
+    if int(eeg_chunk) < 1:
+        raise ValueError(f"eeg_chunk must be >= 1, got {eeg_chunk!r}")
+    eeg_uv = np.asarray(eeg_uv, dtype=np.float32)
+    sd = StreamingDecoder(decoder, step=step)
+    if sd.uses_emg and emg is None:
+        raise ValueError(f"{decoder.model_id} fuses EMG: pass the recording's EMG")
+    factor = 1 if not sd.uses_emg else int(round(sd.emg_rate_hz / sd.eeg_rate_hz))
+    emg_chunk = int(emg_chunk or eeg_chunk * factor)
+    if emg_chunk < 1:
+        raise ValueError(f"emg_chunk must be >= 1, got {emg_chunk!r}")
+    period_ns = 1e9 / sd.eeg_rate_hz
+    events = []  # (time of the chunk's last sample in EEG samples, kind, start, stop)
+    n = eeg_uv.shape[0]
+    for a in range(0, n, int(eeg_chunk)):
+        b = min(n, a + int(eeg_chunk))
+        events.append(((b - 1), 1, "eeg", a, b))
+    if sd.uses_emg:
+        emg = np.asarray(emg, dtype=np.float32)
+        m = emg.shape[0]
+        for a in range(0, m, emg_chunk):
+            b = min(m, a + emg_chunk)
+            events.append(((b - 1) / factor, 0, "emg", a, b))
+    events.sort(key=lambda e: (e[0], e[1]))
+    jobs: list[WindowJob] = []
+    for _, _, kind, a, b in events:
+        if kind == "eeg":
+            stamp = stamp0_ns + int(round(a * period_ns))
+            jobs += sd.push_eeg(eeg_uv[a:b], first_sample + a, stamp_ns=stamp, source_wall_ns=stamp)
+        else:
+            jobs += sd.push_emg(emg[a:b], first_sample * factor + a)
+    est = sd.infer(jobs)
+    return OfflineResult(np.array([e.job.last_sample for e in est], np.int64),
+                         np.array([e.y_m for e in est]).reshape(-1, 6),
+                         np.array([e.job.stamp_ns for e in est], np.int64), sd.counters)
+
+
+def decode_lift(decoder: Decoder, lift, **kw) -> OfflineResult:
+    """:func:`decode_offline` on one :class:`eeg_source_node.dataset.Lift` (raw EEG and, if used, EMG)."""
+    return decode_offline(decoder, lift.eeg_uv, lift.emg if decoder.uses_emg else None, **kw)

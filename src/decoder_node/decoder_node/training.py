@@ -1,0 +1,460 @@
+"""Training: a generic, reusable fit loop, and the within-participant training of a hand decoder.
+
+:func:`fit` trains any ``torch.nn.Module`` on any batches (regression or classification: the loss
+and the validation score are arguments), with Adam, a fixed seed, early stopping and model selection
+on the validation score only, and a progress bar showing the loss, the validation score and the ETA.
+:func:`train_decoder` applies it to hand-position decoding: preprocessed lifts, the protocol's split,
+normalisation fitted on the training lifts, MSE on normalised targets, selection on the validation
+MSE (the bar shows the validation midpoint PCC), and returns a :class:`~decoder_node.checkpoint.Decoder` with full metadata.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+import torch
+
+from .data import BatchLoader, LiftRecord, Normalisation, Split, build_window_index, lift_key
+from .metrics import mean_axis_pcc, midpoint, regression_metrics
+
+__all__ = ["FitResult", "fit", "predict", "seed_everything", "TrainConfig", "train_decoder",
+           "midpoint_pcc_score", "hand_validation_score", "neg_loss_score", "accuracy_score"]
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and torch (CPU) generators."""
+    import random
+
+    random.seed(seed)
+    np.random.seed(seed % (2 ** 32))
+    torch.manual_seed(seed)
+
+
+def _call(model, inputs):
+    if isinstance(inputs, (tuple, list)):
+        return model(*inputs)
+    return model(inputs)
+
+
+def _to(x, device):
+    if x is None:
+        return None
+    if isinstance(x, (tuple, list)):
+        return type(x)(_to(v, device) for v in x)
+    return x.to(device)
+
+
+@torch.no_grad()
+def predict(model: torch.nn.Module, batches: Iterable, device: str | torch.device = "cpu"
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Run `model` in eval mode over ``(inputs, target)`` batches; returns (outputs, targets) concatenated on CPU."""
+    was_training = model.training
+    model.eval()
+    outs, tgts = [], []
+    for inputs, target in batches:
+        outs.append(_call(model, _to(inputs, device)).detach().cpu())
+        tgts.append(target.detach().cpu())
+    model.train(was_training)
+    if not outs:
+        raise ValueError("no batches to predict")
+    return torch.cat(outs), torch.cat(tgts)
+
+
+def midpoint_pcc_score(pred: torch.Tensor, target: torch.Tensor) -> float:
+    """Mean over x, y, z of the PCC of the index-thumb midpoint (6-output hand regression)."""
+    p = pred.double().numpy()
+    t = target.double().numpy()
+    return mean_axis_pcc(midpoint(p), midpoint(t))
+
+
+def hand_validation_score(pred: torch.Tensor, target: torch.Tensor) -> dict:
+    """Selection score for hand regression: minus the validation MSE (normalised targets), shown with
+    the validation midpoint PCC (mean over axes).
+
+    The MSE is what training minimises and punishes both poor tracking and wrong scale; the
+    "overall" PCC (axes concatenated) would not do for selection, as the offsets between the axes'
+    means alone give it a high value.
+    """
+    mse = float(torch.mean((pred.double() - target.double()) ** 2))
+    return {"score": -mse, "val_mse": mse, "val_pcc": midpoint_pcc_score(pred, target)}
+
+
+def neg_loss_score(loss_fn: Callable) -> Callable:
+    """A score that is minus the loss (for selection on validation loss)."""
+    def score(pred, target):
+        return -float(loss_fn(pred, target))
+    return score
+
+
+def accuracy_score(pred: torch.Tensor, target: torch.Tensor) -> float:
+    """Classification accuracy from logits (N, K) and integer labels (N,)."""
+    return float((pred.argmax(dim=1) == target).double().mean())
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit` returns. The model itself is left holding the best (selected) weights.
+
+    Attributes
+    ----------
+    best_epoch : int (1-based; 0 when the untrained model was never beaten)
+    best_score : float, validation score of the selected weights
+    history : list of dicts (epoch, train_loss, val_score, seconds)
+    epochs_run : int
+    stopped_early : bool
+    train_seconds : float
+    windows_per_s : float, training throughput (samples seen per second of training)
+    """
+
+    best_epoch: int
+    best_score: float
+    history: list
+    epochs_run: int
+    stopped_early: bool
+    train_seconds: float
+    windows_per_s: float
+    best_state: dict = field(repr=False, default_factory=dict)
+
+
+def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, *,
+        loss_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+        score_fn: Callable[[torch.Tensor, torch.Tensor], float],
+        max_epochs: int = 30, patience: int = 5, lr: float = 1e-3, weight_decay: float = 0.0,
+        optimizer: torch.optim.Optimizer | None = None, grad_clip_norm: float | None = 1.0,
+        max_time_s: float | None = None, seed: int = 0, device: str | torch.device = "cpu",
+        progress: bool = True, desc: str = "train", evals_per_epoch: int = 1,
+        score_name: str = "val_score") -> FitResult:
+    """Train `model` with early stopping and model selection on the validation score.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        Called as ``model(*inputs)`` when a batch's inputs are a tuple, else ``model(inputs)``.
+    train_batches, val_batches : re-iterable of ``(inputs, target)``
+        Iterated once per epoch (e.g. :class:`~decoder_node.data.BatchLoader`, a torch DataLoader).
+    loss_fn : callable(output, target) -> scalar tensor
+        E.g. ``torch.nn.functional.mse_loss`` (regression) or ``cross_entropy`` (classification).
+    score_fn : callable(outputs, targets) -> float or dict
+        Validation score over the whole validation set, higher is better (e.g.
+        :func:`accuracy_score`, ``neg_loss_score(loss_fn)``, :func:`hand_validation_score`). A dict
+        holds the score under ``'score'`` and other figures to show on the bar and keep in the history.
+    max_epochs : int
+    patience : int
+        Stop after this many evaluations without a better validation score.
+    lr, weight_decay : float
+        Adam's learning rate and (L2) weight decay; ignored when `optimizer` is given.
+    optimizer : torch.optim.Optimizer, optional
+    grad_clip_norm : float or None
+        Clip the gradient norm (default 1.0; None: no clipping).
+    max_time_s : float, optional
+        Wall-clock budget; training stops after the evaluation that exceeds it.
+    seed : int
+        Seeds torch, NumPy and Python before training (initial weights are the caller's).
+    device : str
+    progress : bool
+        Show a tqdm bar (loss, validation score, ETA for `max_epochs`).
+    desc : str
+        The bar's label.
+    evals_per_epoch : int
+        Validation evaluations per epoch (more for tiny datasets or slow models).
+    score_name : str
+        The score's label on the bar.
+
+    Returns
+    -------
+    FitResult
+        `model` holds the selected weights on return.
+    """
+    from tqdm.auto import tqdm
+
+    if int(max_epochs) < 1:
+        raise ValueError(f"max_epochs must be >= 1, got {max_epochs!r}")
+    if int(patience) < 1:
+        raise ValueError(f"patience must be >= 1, got {patience!r}")
+    if int(evals_per_epoch) < 1:
+        raise ValueError(f"evals_per_epoch must be >= 1, got {evals_per_epoch!r}")
+    seed_everything(seed)
+    model.to(device)
+    opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
+    try:
+        n_batches = len(train_batches)  # type: ignore[arg-type]
+    except TypeError:
+        n_batches = None
+    eval_at = set()
+    if n_batches:
+        eval_at = {max(1, round(n_batches * (k + 1) / evals_per_epoch)) for k in range(evals_per_epoch)}
+
+    shown: dict = {}
+
+    def evaluate() -> float:
+        pred, tgt = predict(model, val_batches, device)
+        r = score_fn(pred, tgt)
+        if isinstance(r, dict):
+            shown.clear()
+            shown.update({k: float(v) for k, v in r.items() if k != "score"})
+            r = r["score"]
+        s = float(r)
+        return s if math.isfinite(s) else -math.inf
+
+    def postfix(loss) -> dict:
+        d = {"loss": loss}
+        d.update({k: f"{v:.3f}" for k, v in shown.items()})
+        return d
+
+    best_score = evaluate()
+    best_state = copy.deepcopy(model.state_dict())
+    best_epoch = 0
+    history: list[dict] = [{"epoch": 0, "train_loss": float("nan"), score_name: best_score, **shown, "seconds": 0.0}]
+    since_best = 0
+    t0 = time.perf_counter()
+    seen = 0
+    stopped_early = False
+    epochs_run = 0
+    bar = tqdm(total=(n_batches or 0) * int(max_epochs) or None, desc=desc, unit="batch", dynamic_ncols=True,
+               mininterval=0.5, disable=not progress)
+    bar.set_postfix(postfix("-"))
+    stop = False
+    for epoch in range(1, int(max_epochs) + 1):
+        model.train()
+        losses = []
+        epochs_run = epoch
+        for b, (inputs, target) in enumerate(train_batches, start=1):
+            inputs, target = _to(inputs, device), target.to(device)
+            opt.zero_grad(set_to_none=True)
+            out = _call(model, inputs)
+            loss = loss_fn(out, target)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"training loss became {float(loss)} at epoch {epoch}, batch {b}; "
+                                         "lower the learning rate")
+            loss.backward()
+            if grad_clip_norm:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip_norm)
+            opt.step()
+            losses.append(loss.detach().item())
+            seen += int(target.shape[0])
+            bar.update(1)
+            last_of_epoch = n_batches is not None and b == n_batches
+            if b in eval_at:
+                score = evaluate()
+                frac = epoch - 1 + b / (n_batches or 1)
+                history.append({"epoch": round(frac, 3), "train_loss": float(np.mean(losses)), score_name: score,
+                                **shown, "seconds": time.perf_counter() - t0})
+                if score > best_score:
+                    best_score, best_epoch, since_best = score, epoch, 0
+                    best_state = copy.deepcopy(model.state_dict())
+                else:
+                    since_best += 1
+                bar.set_postfix(postfix(f"{np.mean(losses):.4f}"))
+                if since_best >= patience:
+                    stopped_early, stop = True, True
+                if max_time_s is not None and time.perf_counter() - t0 > max_time_s:
+                    stop = True
+                if stop and not last_of_epoch:
+                    break
+        if n_batches is None:  # unknown length: evaluate once per epoch
+            score = evaluate()
+            history.append({"epoch": epoch, "train_loss": float(np.mean(losses)) if losses else float("nan"),
+                            score_name: score, **shown, "seconds": time.perf_counter() - t0})
+            if score > best_score:
+                best_score, best_epoch, since_best = score, epoch, 0
+                best_state = copy.deepcopy(model.state_dict())
+            else:
+                since_best += 1
+            stop = since_best >= patience or (max_time_s is not None and time.perf_counter() - t0 > max_time_s)
+            stopped_early = since_best >= patience
+        if stop:
+            break
+    bar.close()
+    train_s = time.perf_counter() - t0
+    model.load_state_dict(best_state)
+    model.eval()
+    return FitResult(best_epoch, best_score, history, epochs_run, stopped_early, train_s,
+                     seen / train_s if train_s > 0 else float("nan"), best_state)
+
+
+@dataclass
+class TrainConfig:
+    """Settings of one decoder training run (all stored in the checkpoint's metadata).
+
+    Attributes
+    ----------
+    model : str
+        A name of :data:`decoder_node.models.MODEL_NAMES`, or 'ridge'.
+    model_overrides : dict
+        Keyword overrides for :func:`decoder_node.models.build_model`.
+    use_emg : bool
+    window, delay_samples, step : int
+        Window length, target delay and hop, samples at the EEG rate.
+    n_val, n_test : int
+        Validation and test lifts per participant.
+    split_seed, seed : int
+        Seeds of the lift shuffle and of training.
+    max_epochs, patience, batch_size : int
+    lr, weight_decay : float
+    max_time_s : float or None
+    evals_per_epoch : int
+    device : str
+    """
+
+    model: str = "cnn_attention"
+    model_overrides: dict = field(default_factory=dict)
+    use_emg: bool = False
+    window: int = 250
+    delay_samples: int = 100
+    step: int = 50
+    n_val: int = 30
+    n_test: int = 30
+    split_seed: int = 0
+    seed: int = 0
+    max_epochs: int = 30
+    patience: int = 5
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    max_time_s: float | None = None
+    evals_per_epoch: int = 1
+    device: str = "cpu"
+
+    def to_dict(self) -> dict:
+        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.__dict__.items()}
+
+
+def _records_by_key(records: Sequence[LiftRecord]) -> dict:
+    return {r.key: r for r in records}
+
+
+def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Split | None = None,
+                  data_description: dict | None = None, filters: dict | None = None, progress: bool = True,
+                  desc: str | None = None):
+    """Train one hand decoder on preprocessed lifts under the protocol, and score it on the test lifts.
+
+    Parameters
+    ----------
+    records : sequence of LiftRecord
+        All lifts of the participants to train on (preprocessed with the same filters).
+    cfg : TrainConfig
+    split : Split, optional
+        Default: :func:`~decoder_node.data.split_lifts` with ``cfg.n_val``, ``cfg.n_test``, ``cfg.split_seed``.
+    data_description : dict, optional
+        Stored as ``meta['training']['data']`` (dataset root, participants, series).
+    filters : dict, optional
+        Filter description for the metadata (default: the settings' description).
+    progress : bool
+    desc : str, optional
+        Progress bar label.
+
+    Returns
+    -------
+    decoder : decoder_node.checkpoint.Decoder
+        The selected model with its normalisation and metadata (``meta['metrics']`` holds the
+        validation and test figures, and those of the training-mean predictor).
+    result : FitResult or None (None for ridge)
+    """
+    from .checkpoint import Decoder, make_meta
+    from .data import split_lifts
+    from .preprocessing import FilterSettings, filter_description
+
+    if not records:
+        raise ValueError("no lifts to train on")
+    if cfg.use_emg and any(r.emg is None for r in records):
+        raise ValueError("cfg.use_emg is True but the lifts were loaded without EMG (load_lifts(use_emg=True))")
+    split = split or split_lifts(records, n_val=cfg.n_val, n_test=cfg.n_test, seed=cfg.split_seed)
+    by_key = _records_by_key(records)
+    try:
+        tr = [by_key[k] for k in split.train]
+        va = [by_key[k] for k in split.val]
+        te = [by_key[k] for k in split.test]
+    except KeyError as e:
+        raise ValueError(f"split names lift {e.args[0]} that is not among the records") from None
+    norm = Normalisation.fit(tr, use_emg=cfg.use_emg)
+    kw = dict(window=cfg.window, delay_samples=cfg.delay_samples, step=cfg.step, use_emg=cfg.use_emg)
+    idx_tr = build_window_index(tr, norm, **kw)
+    idx_va = build_window_index(va, norm, **kw)
+    r0 = records[0]
+    n_emg = len(r0.emg_names) if cfg.use_emg else 0
+    seed_everything(cfg.seed)
+    result = None
+    if cfg.model == "ridge":
+        from .ridge import fit_ridge
+
+        net, ridge_info = fit_ridge(idx_tr, idx_va, window=cfg.window, use_emg=cfg.use_emg,
+                                    n_eeg_channels=len(r0.eeg_names), n_emg_channels=n_emg,
+                                    **cfg.model_overrides)
+        model_config = net.config()
+        train_info = {"ridge": ridge_info}
+    else:
+        from .models import build_model, model_config as _model_config
+
+        overrides = dict(cfg.model_overrides)
+        model_config = _model_config(cfg.model, n_eeg_channels=len(r0.eeg_names), n_samples=cfg.window,
+                                     n_outputs=6, n_emg_channels=n_emg, **overrides)
+        net = build_model(**model_config)
+        train_loader = BatchLoader(idx_tr, cfg.batch_size, shuffle=True, seed=cfg.seed)
+        val_loader = BatchLoader(idx_va, 512, shuffle=False)
+        result = fit(net, train_loader, val_loader, loss_fn=torch.nn.functional.mse_loss,
+                     score_fn=hand_validation_score, max_epochs=cfg.max_epochs, patience=cfg.patience, lr=cfg.lr,
+                     weight_decay=cfg.weight_decay, max_time_s=cfg.max_time_s, seed=cfg.seed, device=cfg.device,
+                     progress=progress, desc=desc or f"{cfg.model}{'+emg' if cfg.use_emg else ''}",
+                     evals_per_epoch=cfg.evals_per_epoch, score_name="val_score")
+        net.to("cpu")
+        best = next((h for h in result.history if h["val_score"] == result.best_score), {})
+        train_info = {"best_epoch": result.best_epoch, "best_val_mse": -result.best_score,
+                      "best_val_pcc": best.get("val_pcc", float("nan")),
+                      "epochs_run": result.epochs_run, "stopped_early": result.stopped_early,
+                      "train_seconds": result.train_seconds, "train_windows_per_s": result.windows_per_s,
+                      "history": result.history}
+    settings = FilterSettings()
+    meta = make_meta(model_config=model_config, eeg_names=r0.eeg_names, emg_names=r0.emg_names if cfg.use_emg else (),
+                     eeg_rate_hz=r0.eeg_rate_hz, emg_rate_hz=r0.emg_rate_hz if cfg.use_emg else None,
+                     window=cfg.window, delay_samples=cfg.delay_samples, step=cfg.step,
+                     filters=filters or filter_description(settings, r0.eeg_rate_hz,
+                                                          r0.emg_rate_hz if cfg.use_emg else None),
+                     normalisation=norm.to_dict(),
+                     training={"config": cfg.to_dict(), "split": split.to_dict(), "data": data_description or {},
+                               "n_train_windows": len(idx_tr), "n_val_windows": len(idx_va), **train_info})
+    decoder = Decoder(net, meta)
+    # scores: validation (selection) and test (scored once)
+    metrics = {"val": evaluate_records(decoder, va, progress=False)}
+    if te:
+        metrics["test"] = evaluate_records(decoder, te, progress=False)
+        metrics["test_mean_predictor"] = mean_predictor_on(decoder, te)
+    decoder.meta["metrics"] = metrics
+    return decoder, result
+
+
+def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool = False, return_predictions: bool = False):
+    """Score `decoder` on the scheduled windows of `records` (metres; midpoint PCC/RMSE, per output).
+
+    Returns
+    -------
+    metrics : dict (see :func:`decoder_node.metrics.regression_metrics`)
+    (pred_m, true_m, index) when `return_predictions`: predictions and truth (N, 6) in m and the WindowIndex.
+    """
+    norm = decoder.normalisation
+    idx = build_window_index(records, norm, window=decoder.window, delay_samples=decoder.delay_samples,
+                             step=decoder.step, use_emg=decoder.uses_emg)
+    if len(idx) < 2:
+        raise ValueError(f"only {len(idx)} scored windows in {len(records)} lifts; need at least 2")
+    pred_norm, _ = predict(decoder.net, BatchLoader(idx, 512, shuffle=False))
+    pred_m = norm.y_m(pred_norm.numpy())
+    m = regression_metrics(pred_m, idx.y_m, target_std_m=norm.target_std_m, midpoint_std_m=norm.midpoint_std_m)
+    m["n_lifts"] = len(records)
+    m["lifts"] = [lift_key(r.key) for r in records]
+    if return_predictions:
+        return m, pred_m, idx.y_m, idx
+    return m
+
+
+def mean_predictor_on(decoder, records: Sequence[LiftRecord]) -> dict:
+    """Metrics of the training-mean predictor on the windows of `records`."""
+    from .metrics import mean_predictor_metrics
+
+    norm = decoder.normalisation
+    idx = build_window_index(records, norm, window=decoder.window, delay_samples=decoder.delay_samples,
+                             step=decoder.step, use_emg=decoder.uses_emg)
+    return mean_predictor_metrics(idx.y_m, norm.target_mean_m, target_std_m=norm.target_std_m,
+                                  midpoint_std_m=norm.midpoint_std_m)

@@ -1,0 +1,547 @@
+"""Replay node: streams lifts of WAY-EEG-GAL (or the stand-in) onto the graph's topics, paced in real time.
+
+Run::
+
+    python -m eeg_source_node.replay_node --ros-args -p participant:=1 -p series:=[1] -p lifts:=[1,2] \\
+        -p speed:=1.0 -p data_folder:=/data/way-eeg-gal
+
+Publishes (QoS from :mod:`eeg_source_node.ros_common`):
+
+================  ===============================  ===========  =================================
+topic             type                             QoS          what
+================  ===============================  ===========  =================================
+/eeg/raw          bci_interfaces/NeuroFrame        SIGNAL_QOS   32 EEG channels, uV, 500 Hz
+/emg/raw          bci_interfaces/NeuroFrame        SIGNAL_QOS   5 EMG channels, as stored, 4 kHz
+/kinematics/true  bci_interfaces/NeuroFrame        SIGNAL_QOS   45 kin columns, SI, 500 Hz, way_eeg_gal
+/sensors/grasp    bci_interfaces/NeuroFrame        SIGNAL_QOS   grip_force_n, load_force_n, object_height_m
+/trial/events     bci_interfaces/TrialEvent        EVENT_QOS    trial start/end, LED on/off
+/clock            rosgraph_msgs/Clock              reliable, 10 replay time (for use_sim_time)
+/diagnostics      diagnostic_msgs/DiagnosticArray  STATE_QOS    counters, NaN-flagged samples, lateness
+================  ===============================  ===========  =================================
+
+SIGNAL_QOS is reliable, volatile, keep-last 2000 chunks (40 s of EEG at 20 ms a chunk), so a
+subscriber that is briefly slow loses nothing. Every published sample is the file's sample, in order;
+``first_sample`` counts each stream's samples from the start of the replay, contiguous across lifts and
+repeats. ``header.stamp`` is the replay time of the chunk's first sample (``start_time_s`` +
+sample / rate); ``source_wall_time`` is the wall clock at publication. A chunk is published when its
+last sample is due (as an amplifier sends it), so at 1x the replay behaves like live acquisition.
+
+Services: ``~/start`` (Trigger: start, or start again after a stop, the sample counters continuing),
+``~/stop`` (Trigger), ``~/pause`` (SetBool: true pauses, false resumes), ``~/resume`` (Trigger).
+
+Speed 0 plays as fast as possible without outrunning reliable delivery: every ``ack_every_chunks``
+chunks the node waits until every matched subscriber has acknowledged all it was sent.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from eeg_source_node.pacing import PlayerClock, validate_speed
+from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
+                                        diagnostic_array, ns_to_time_msg, run_node)
+from eeg_source_node.streams import ReplayPlan, chunk_samples_for
+
+#: /clock: reliable (works with best-effort and reliable subscribers), the latest value matters.
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                       history=HistoryPolicy.KEEP_LAST, depth=10)
+
+#: stream name in streams.ReplayPlan -> topic (relative, so a namespace or remapping applies)
+TOPICS = {"eeg": "eeg/raw", "emg": "emg/raw", "kinematics": "kinematics/true", "sensors": "sensors/grasp"}
+
+_PARAMS = {
+    "data_folder": ("", "Folder of the WAY-EEG-GAL dataset (P1/ .. P12/ with WS_Px_Sy.mat, "
+                        "Px_AllLifts.mat); empty = the embedded synthetic stand-in, generated on first use"),
+    "participant": (1, "Participant to replay (1..12)"),
+    "series": ([1], "Series to replay, in order (integer or list, 1..9)"),
+    "lifts": ([], "Lifts (1-based within each series) to replay, in order; empty = all lifts"),
+    "speed": (1.0, "Speed factor: 1 = real time, 10 = ten times faster, 0.5 = half; 0 = as fast as "
+                   "possible without outrunning reliable delivery. Can be changed while running"),
+    "chunk_ms": (20.0, "Chunk length, ms (rounded to whole EEG samples: 20 ms = 10 samples at 500 Hz; "
+                       "EMG chunks hold 8 x as many samples)"),
+    "repeat": (1, "Passes over the selection (0 = forever); sample counters continue across passes"),
+    "start_paused": (False, "Wait for ~/start (or ~/pause false) before streaming"),
+    "wait_for_subscribers": (1, "Subscribers each topic of wait_for_topics must have before streaming "
+                                "starts (0 = do not wait)"),
+    "wait_for_topics": (["eeg/raw"], "Topics whose subscribers are waited for before streaming"),
+    "wait_timeout_s": (0.0, "s; stop waiting for subscribers after this and stream anyway with a warning "
+                            "(0 = wait as long as it takes)"),
+    "exit_when_done": (True, "Exit (code 0) when the replay is done or stopped"),
+    "start_time_s": (-1.0, "s since the epoch; replay time of the first sample (header stamps, /clock); "
+                           "negative = the wall clock when streaming starts"),
+    "publish_clock": (True, "Publish the replay time on /clock"),
+    "ack_every_chunks": (100, "As fast as possible (speed 0): wait for the subscribers' acknowledgements "
+                             "every this many chunks"),
+    "ack_timeout_s": (10.0, "s; a subscriber that has not acknowledged after this is reported on "
+                            "/diagnostics (and waited for again)"),
+    "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
+}
+
+
+def _descriptor(name: str) -> ParameterDescriptor:
+    return ParameterDescriptor(description=_PARAMS[name][1], dynamic_typing=True)
+
+
+def _as_int(name, value, lo=None, hi=None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
+        raise ValueError(f"parameter {name!r} must be an integer, got {value!r}")
+    value = int(value)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ValueError(f"parameter {name!r} must be in [{lo}, {hi if hi is not None else 'inf'}], "
+                         f"got {value}")
+    return value
+
+
+def _as_int_list(name, value) -> list[int]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = [value]
+    if value is None or isinstance(value, (str, bytes)):
+        raise ValueError(f"parameter {name!r} must be an integer or a list of integers, got {value!r}")
+    return [_as_int(name, v, 1) for v in list(value)]
+
+
+def _as_float(name, value, lo=None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"parameter {name!r} must be a number, got {value!r}")
+    value = float(value)
+    if value != value or (lo is not None and value < lo):
+        raise ValueError(f"parameter {name!r} must be a number >= {lo}, got {value!r}")
+    return value
+
+
+def _as_bool(name, value) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"parameter {name!r} must be true or false, got {value!r}")
+    return value
+
+
+class ReplayNode(Node):
+    """Streams the selected lifts; see the module docstring for topics, parameters and services."""
+
+    def __init__(self):
+        super().__init__("replay_node")
+        for name, (default, _) in _PARAMS.items():
+            self.declare_parameter(name, default, _descriptor(name))
+        p = {name: self.get_parameter(name).value for name in _PARAMS}
+        self.data_folder = str(p["data_folder"] or "")
+        self.participant = _as_int("participant", p["participant"], 1)
+        self.series = _as_int_list("series", p["series"])
+        if not self.series:
+            raise ValueError("parameter 'series' is empty: give at least one series (e.g. [1])")
+        self.lift_numbers = _as_int_list("lifts", p["lifts"]) if p["lifts"] is not None else []
+        self.chunk_ms = _as_float("chunk_ms", p["chunk_ms"], 0.0)
+        if self.chunk_ms <= 0:
+            raise ValueError(f"parameter 'chunk_ms' must be > 0 ms, got {self.chunk_ms}")
+        self.repeat = _as_int("repeat", p["repeat"], 0)
+        try:
+            speed = validate_speed(_as_float("speed", p["speed"]))
+        except ValueError as e:
+            raise ValueError(f"parameter 'speed': {e}") from None
+        self.start_paused = _as_bool("start_paused", p["start_paused"])
+        self.min_subscribers = _as_int("wait_for_subscribers", p["wait_for_subscribers"], 0)
+        self.wait_topics = [str(t) for t in (p["wait_for_topics"] or [])]
+        self.wait_timeout_s = _as_float("wait_timeout_s", p["wait_timeout_s"], 0.0)
+        self.exit_when_done = _as_bool("exit_when_done", p["exit_when_done"])
+        self.start_time_s = _as_float("start_time_s", p["start_time_s"])
+        self.publish_clock = _as_bool("publish_clock", p["publish_clock"])
+        self.ack_every = _as_int("ack_every_chunks", p["ack_every_chunks"], 1)
+        self.ack_timeout_s = _as_float("ack_timeout_s", p["ack_timeout_s"], 0.0)
+        diag_period_s = _as_float("diagnostics_period_s", p["diagnostics_period_s"], 0.0)
+        if diag_period_s <= 0:
+            raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {diag_period_s}")
+
+        lifts = self._load_lifts()
+        from eeg_source_node.dataset import EEG_RATE_HZ
+        rate = float(getattr(lifts[0], "eeg_rate_hz", EEG_RATE_HZ))
+        self.plan = ReplayPlan(lifts, chunk_samples_for(self.chunk_ms, rate), self.repeat)
+        del lifts
+        for msg in self.plan.emg_misaligned_lifts:
+            self.get_logger().warning(f"EMG not 8 x EEG samples (all EMG samples are published): {msg}")
+
+        from bci_interfaces.msg import TrialEvent
+        from rosgraph_msgs.msg import Clock
+        from std_srvs.srv import SetBool, Trigger
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._TrialEvent, self._Clock = TrialEvent, Clock
+        from bci_interfaces.msg import NeuroFrame
+        self.pubs = {s: self.create_publisher(NeuroFrame, t, SIGNAL_QOS) for s, t in TOPICS.items()}
+        self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
+        self.clock_pub = self.create_publisher(Clock, "clock", CLOCK_QOS) if self.publish_clock else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", STATE_QOS)
+        self._wait_pubs = []
+        by_topic = {t: pub for t, pub in zip(TOPICS.values(), self.pubs.values())}
+        by_topic["trial/events"] = self.event_pub
+        for t in self.wait_topics:
+            key = t.lstrip("/")
+            if key not in by_topic:
+                raise ValueError(f"parameter 'wait_for_topics': {t!r} is not published by this node; "
+                                 f"expected some of {sorted(by_topic)}")
+            self._wait_pubs.append((t, by_topic[key]))
+
+        # streaming state, shared with the streaming thread (guarded by _cond)
+        self._cond = threading.Condition()
+        self._wake = threading.Event()  # interrupts a pacing sleep
+        self._paused = self.start_paused
+        self._stop_requested = False
+        self._start_requested = not self.start_paused
+        self._shutdown = False
+        self.state = "waiting for subscribers" if self.min_subscribers else "ready"
+        self.clock = PlayerClock(speed, sleep=self._interruptible_sleep)
+        self.counts = {s: 0 for s in TOPICS}
+        self.next_sample = {"eeg": 0, "emg": 0}
+        self.flagged = {s: 0 for s in TOPICS}
+        self.chunks_published = 0
+        self.events_published = 0
+        self.ack_waits_slow = 0
+        self.passes_started = 0
+        self.current_lift = (0, 0, 0)
+        self.replay_time_s = 0.0
+        self.origin_ns = 0
+        self.exit_code = 0
+        self.done = False
+
+        self.create_service(Trigger, "~/start", self._srv_start)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_service(SetBool, "~/pause", self._srv_pause)
+        self.create_service(Trigger, "~/resume", self._srv_resume)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(diag_period_s, self._publish_diagnostics)
+
+        per_pass = self.plan.samples_per_pass()
+        self.get_logger().info(
+            f"replaying participant {self.participant}, series {self.series}, "
+            f"{self.plan.n_lifts} lift(s) ({self.plan.duration_per_pass_s():.1f} s, {per_pass['eeg']} EEG / "
+            f"{per_pass['emg']} EMG samples a pass) x {self.repeat or 'forever'} at "
+            f"{'as fast as possible' if speed == 0 else f'{speed:g}x'}, "
+            f"{self.plan.chunk_samples} EEG samples a chunk")
+        self._thread = threading.Thread(target=self._stream_loop, name="replay", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ set-up
+    def _load_lifts(self):
+        from eeg_source_node.dataset import WayEegGal
+
+        if self.data_folder:
+            root = self.data_folder
+        else:
+            from eeg_source_node.standin import default_dataset
+            root = default_dataset()
+        ds = WayEegGal(root)
+        lifts = []
+        for s in self.series:
+            lifts.extend(ds.lifts(self.participant, s, self.lift_numbers or None))
+        if not lifts:
+            raise ValueError(f"no lift selected in {root}: participant {self.participant}, series "
+                             f"{self.series}, lifts {self.lift_numbers or 'all'}")
+        return lifts
+
+    # ------------------------------------------------------------------ services and parameters
+    def _srv_start(self, request, response):
+        with self._cond:
+            if self._shutdown or self.done and self.exit_when_done:
+                response.success, response.message = False, "the replay has finished"
+            elif self.state in ("streaming", "paused") and not self._stop_requested:
+                response.success, response.message = False, f"already {self.state}"
+            else:
+                self._start_requested, self._paused, self._stop_requested = True, False, False
+                response.success, response.message = True, "started"
+            self._cond.notify_all()
+        self._wake.set()
+        return response
+
+    def _srv_stop(self, request, response):
+        with self._cond:
+            self._stop_requested = True
+            self._cond.notify_all()
+        self._wake.set()
+        response.success, response.message = True, "stopping"
+        return response
+
+    def _srv_pause(self, request, response):
+        with self._cond:
+            self._paused = bool(request.data)
+            if not self._paused:
+                self._start_requested = True
+            self._cond.notify_all()
+        self._wake.set()
+        response.success, response.message = True, "paused" if request.data else "resumed"
+        return response
+
+    def _srv_resume(self, request, response):
+        with self._cond:
+            self._paused, self._start_requested = False, True
+            self._cond.notify_all()
+        self._wake.set()
+        response.success, response.message = True, "resumed"
+        return response
+
+    def _on_set_parameters(self, params):
+        for prm in params:
+            if prm.name == "speed":
+                try:
+                    speed = validate_speed(_as_float("speed", prm.value))
+                except ValueError as e:
+                    return SetParametersResult(successful=False, reason=str(e))
+                with self._cond:
+                    self.clock.set_speed(speed)
+                self._wake.set()
+            elif prm.name in _PARAMS:
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter {prm.name!r} is read at start-up only")
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ streaming thread
+    def _interruptible_sleep(self, seconds: float) -> bool:
+        """Sleep for `seconds`; True when woken early by a service call."""
+        return self._wake.wait(seconds)
+
+    def _wait_for_subscribers(self) -> None:
+        if self.min_subscribers <= 0 or not self._wait_pubs:
+            return
+        t0 = time.monotonic()
+        last_log = t0
+        while not self._shutdown:
+            missing = [(t, pub.get_subscription_count()) for t, pub in self._wait_pubs
+                       if pub.get_subscription_count() < self.min_subscribers]
+            if not missing:
+                return
+            now = time.monotonic()
+            if self.wait_timeout_s > 0 and now - t0 >= self.wait_timeout_s:
+                self.get_logger().warning(
+                    f"streaming without the awaited subscribers after {self.wait_timeout_s:g} s: "
+                    + ", ".join(f"{t} has {n} of {self.min_subscribers}" for t, n in missing))
+                return
+            if now - last_log >= 5.0:
+                self.get_logger().info("waiting for subscribers: " + ", ".join(
+                    f"{t} has {n} of {self.min_subscribers}" for t, n in missing))
+                last_log = now
+            time.sleep(0.02)
+
+    def _stream_loop(self) -> None:
+        try:
+            self._wait_for_subscribers()
+            while not self._shutdown:
+                with self._cond:
+                    self.state = "waiting for ~/start" if not self._start_requested else self.state
+                    while not self._start_requested and not self._shutdown:
+                        self._cond.wait(0.5)
+                    if self._shutdown:
+                        return
+                    self._start_requested = False
+                    self._stop_requested = False
+                stopped = self._play_once()
+                self.state = "stopped" if stopped else "done"
+                self._finish()
+                if self.exit_when_done or self._shutdown:
+                    break
+                self.get_logger().info(f"replay {self.state}; ~/start plays it again")
+        except Exception as e:  # noqa: BLE001 - a failure in the thread must end the node visibly
+            if self._shutdown or not self.context.ok():
+                return  # the node is shutting down (Ctrl-C): publishers are gone, nothing failed
+            self.get_logger().error(f"replay failed: {type(e).__name__}: {e}")
+            self.exit_code = 1
+        finally:
+            if self.exit_when_done or self.exit_code:
+                self._shutdown = True
+                rclpy.try_shutdown(context=self.context)
+
+    def _play_once(self) -> bool:
+        """Publish the selection once (all its repeats); True when stopped early."""
+        self.passes_started += 1
+        if self.start_time_s >= 0:
+            self.origin_ns = int(round(self.start_time_s * 1e9))
+        elif self.passes_started == 1:
+            self.origin_ns = time.time_ns()
+        start_eeg = self.next_sample["eeg"]
+        # replay time continues across ~/start; the clock anchors the next chunk to now
+        self.clock.start(start_eeg / self.plan.eeg_rate_hz)
+        self.state = "streaming"
+        since_ack = 0
+        for step in self.plan.iter_steps(dict(self.next_sample)):
+            while True:  # wait until this chunk is due, honouring pause and stop
+                with self._cond:
+                    if self._stop_requested or self._shutdown:
+                        return True
+                    if self._paused:
+                        self.state = "paused"
+                        self.clock.pause()
+                        while self._paused and not (self._stop_requested or self._shutdown):
+                            self._cond.wait(0.5)
+                        self.clock.resume()
+                        self.state = "streaming"
+                        continue
+                    self._wake.clear()
+                lateness = self.clock.wait_until(step.end_time_s)
+                if lateness is not None:
+                    break
+            self._publish_step(step)
+            if self.clock.speed == 0.0:
+                since_ack += 1
+                if since_ack >= self.ack_every:
+                    since_ack = 0
+                    self._wait_acked()
+        return False
+
+    def _publish_step(self, step) -> None:
+        wall_ns = time.time_ns()
+        for stream, chunk in step.chunks.items():
+            spec = self.plan.streams[stream]
+            stamp_ns = self.origin_ns + int(round(chunk.first_sample * 1e9 / spec.rate_hz))
+            msg = array_to_neuroframe(chunk.data, first_sample=chunk.first_sample, sampling_rate=spec.rate_hz,
+                                      channel_names=spec.channel_names, unit=spec.unit, stamp_ns=stamp_ns,
+                                      frame_id=spec.frame_id, source_wall_ns=wall_ns)
+            self.pubs[stream].publish(msg)
+            self.counts[stream] += chunk.n_samples
+            self.flagged[stream] += len(msg.flagged_samples)
+        self.next_sample["eeg"] = step.eeg_first_sample + step.eeg_n_samples
+        if "emg" in step.chunks:
+            c = step.chunks["emg"]
+            self.next_sample["emg"] = c.first_sample + c.n_samples
+        for ev in step.events:
+            msg = self._TrialEvent()
+            msg.header.stamp = ns_to_time_msg(self.origin_ns + int(round(ev.sample_index * 1e9
+                                                                         / self.plan.eeg_rate_hz)))
+            msg.header.frame_id = ""
+            msg.event = ev.event
+            msg.event_name = ev.event_name
+            msg.sample_index = ev.sample_index
+            msg.participant, msg.series, msg.lift = ev.participant, ev.series, ev.lift
+            msg.weight_id, msg.weight_kg, msg.surface_id = ev.weight_id, ev.weight_kg, ev.surface_id
+            msg.source_wall_time = ns_to_time_msg(wall_ns)
+            self.event_pub.publish(msg)
+            self.events_published += 1
+            self.current_lift = (ev.participant, ev.series, ev.lift)
+        self.replay_time_s = step.end_time_s
+        if self.clock_pub is not None:
+            self.clock_pub.publish(self._Clock(clock=ns_to_time_msg(
+                self.origin_ns + int(round(step.end_time_s * 1e9)))))
+        self.chunks_published += 1
+
+    def _wait_acked(self, timeout_s: float | None = None) -> bool:
+        """Block until every matched subscriber of each signal publisher acknowledged what it was sent."""
+        timeout_s = self.ack_timeout_s if timeout_s is None else timeout_s
+        all_ok = True
+        for pub in list(self.pubs.values()) + [self.event_pub]:
+            while not self._shutdown and pub.get_subscription_count() > 0:
+                if pub.wait_for_all_acked(Duration(seconds=timeout_s)):
+                    break
+                self.ack_waits_slow += 1
+                all_ok = False
+                if self._stop_requested:
+                    break
+        return all_ok
+
+    def _finish(self) -> None:
+        self._wait_acked(timeout_s=max(self.ack_timeout_s, 1.0))
+        self.done = True
+        self._publish_diagnostics(final=True)
+        self.get_logger().info(
+            f"replay {self.state}: {self.chunks_published} chunks, {self.counts['eeg']} EEG and "
+            f"{self.counts['emg']} EMG samples, {sum(self.flagged.values())} NaN-flagged samples, lateness "
+            f"mean {1e3 * self.clock.stats.mean_s:.3f} ms, worst {self._worst_ms():.3f} ms")
+        if self.exit_when_done:
+            # let the last diagnostics reach their subscribers before the process ends
+            self.diag_pub.wait_for_all_acked(Duration(seconds=2.0))
+
+    # ------------------------------------------------------------------ diagnostics
+    def _worst_ms(self) -> float:
+        return 1e3 * self.clock.stats.worst_s if self.clock.stats.n_chunks else 0.0
+
+    def _publish_diagnostics(self, final: bool = False) -> None:
+        if self._shutdown and not final:
+            return
+        values = {
+            "state": self.state,
+            "participant": self.participant,
+            "series": ",".join(str(s) for s in self.series),
+            "current_lift": "%d/%d/%d" % self.current_lift,
+            "speed": self.clock.speed,
+            "chunks_published": self.chunks_published,
+            "eeg_samples": self.counts["eeg"],
+            "emg_samples": self.counts["emg"],
+            "kinematics_samples": self.counts["kinematics"],
+            "sensors_samples": self.counts["sensors"],
+            "events_published": self.events_published,
+            "nan_flagged_samples": sum(self.flagged.values()),
+            "nan_flagged_eeg_samples": self.flagged["eeg"],
+            "nan_flagged_emg_samples": self.flagged["emg"],
+            "nan_flagged_kinematics_samples": self.flagged["kinematics"],
+            "nan_flagged_sensors_samples": self.flagged["sensors"],
+            "replay_time_s": self.replay_time_s,
+            "lateness_mean_ms": 1e3 * self.clock.stats.mean_s,
+            "lateness_worst_ms": self._worst_ms(),
+            "lateness_last_ms": 1e3 * self.clock.stats.last_s,
+            "slow_acknowledgements": self.ack_waits_slow,
+            "eeg_subscribers": self.pubs["eeg"].get_subscription_count(),
+        }
+        from diagnostic_msgs.msg import DiagnosticStatus
+        nan = values["nan_flagged_samples"]
+        level = DiagnosticStatus.WARN if nan or self.ack_waits_slow else DiagnosticStatus.OK
+        message = self.state if not final else f"{self.state}: {self.counts['eeg']} EEG samples published"
+        if nan:
+            message += f"; {nan} samples with NaN flagged"
+        self.diag_pub.publish(diagnostic_array(self, "eeg_source_node: replay", values, level=level,
+                                               message=message))
+
+    def close(self) -> None:
+        """Stop the streaming thread (called by run_node before the node is destroyed)."""
+        with self._cond:
+            self._shutdown = True
+            self._cond.notify_all()
+        self._wake.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+
+
+#: Fast DDS sends its reliable writers' heartbeats every 3 s by default, and a subscriber acknowledges
+#: only on a heartbeat, so waiting for acknowledgements (as fast as possible) would stall for up to 3 s
+#: at a time. The replay's writers announce every 10 ms instead.
+_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="bci_replay_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>10000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
+
+
+def _use_fast_heartbeats() -> None:
+    """Point Fast DDS at a profile with 10 ms heartbeats, unless the user configured Fast DDS already."""
+    import os
+    import tempfile
+
+    if os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") not in ("rmw_fastrtps_cpp",
+                                                                          "rmw_fastrtps_dynamic_cpp"):
+        return
+    if os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE"):
+        return
+    path = os.path.join(tempfile.gettempdir(), f"bci_replay_fastdds_{os.getuid()}.xml")
+    try:
+        with open(path, encoding="utf-8") as f:
+            current = f.read()
+    except OSError:
+        current = None
+    if current != _FASTDDS_PROFILE:
+        tmp = f"{path}.{os.getpid()}"
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(_FASTDDS_PROFILE)
+        os.replace(tmp, path)
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
+
+
+def main(args=None) -> int:
+    """Entry point: ``python -m eeg_source_node.replay_node --ros-args -p ...``."""
+    _use_fast_heartbeats()
+    return run_node(ReplayNode, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

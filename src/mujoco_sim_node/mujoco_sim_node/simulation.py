@@ -1,0 +1,363 @@
+"""The simulator's core: targets in, physics stepped, state out (no ROS).
+
+:class:`PandaSimulation` takes targets (points in ``way_eeg_gal``, mapped through a
+:class:`~mujoco_sim_node.workspace.WorkspaceMap`, or points already in ``panda_link0``), solves the IK
+(warm-started from the previous goal), re-plans the joint trajectory from the arm's commanded state,
+and steps MuJoCo at its physics rate, feeding the Panda's position servos the trajectory (with velocity
+feed-forward: ``tau = kp (q_d - q) + kv (qdot_d - qdot)``, as a joint impedance controller does; the
+servo's ``kv qdot_d`` term is passed through its command ``q_d + (kv/kp) qdot_d``). The gripper's
+opening follows the decoded index-thumb aperture when one is given and stays open otherwise.
+
+Bad targets never stop it: a non-finite point, a point in another frame, or a point the arm cannot
+reach is counted; the first two leave the arm on its current goal (it holds), the third sends it to
+the closest reachable point. Every outcome says what was wrong in words a user can act on.
+
+Time is the simulation's own (``time_s``, starting at 0); callers convert their clock to it.
+"""
+from __future__ import annotations
+
+import collections
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .ik import IKConfig, PandaIK
+from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, JOINT_VELOCITY_LIMIT_RAD_S,
+                    READY_POSE_RAD)
+from .scene import PandaScene, SceneConfig, build_scene
+from .trajectory import JointTrajectory
+from .workspace import SOURCE_FRAME, WorkspaceMap
+
+ACCEPTED, REJECTED_NAN, REJECTED_FRAME, UNREACHABLE = "accepted", "nan", "wrong_frame", "unreachable"
+
+
+@dataclass
+class SimConfig:
+    """Parameters of :class:`PandaSimulation`.
+
+    Attributes
+    ----------
+    scene : SceneConfig
+    ik : IKConfig
+    target_period_s : float
+        Expected time between targets, s: a target whose stamp is not in the future is due this long
+        after it arrives. Refined online from the arrivals (``adapt_period``).
+    adapt_period : bool
+        Track the targets' inter-arrival time (exponential average) instead of the fixed period.
+    min_segment_s : float
+        Shortest trajectory segment, s.
+    waypoint_velocity_gain : float
+        0: stop at each target (rest-to-rest minimum jerk); 1: pass through it with the target stream's
+        velocity (estimated from the last two goals).
+    limit_fraction : float
+        Fraction of the joint velocity and acceleration limits the trajectory plans with.
+    velocity_feedforward : bool
+        Add the servo's ``kv qdot_d`` term (else a plain position servo, which lags ``kv/kp`` = 0.1 s).
+    aperture_closed_m, aperture_open_m : float
+        Index-thumb aperture mapped to a closed and a fully open gripper, m (linear in between).
+    record_period_s : float
+        Period of the recorded paths (target, true hand, end effector), s.
+    history_s : float
+        How much of the paths is kept, s.
+    """
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    ik: IKConfig = field(default_factory=IKConfig)
+    target_period_s: float = 0.1
+    adapt_period: bool = True
+    min_segment_s: float = 0.05
+    waypoint_velocity_gain: float = 1.0
+    limit_fraction: float = 0.9
+    velocity_feedforward: bool = True
+    aperture_closed_m: float = 0.04
+    aperture_open_m: float = 0.10
+    record_period_s: float = 0.01
+    history_s: float = 600.0
+
+    def validate(self) -> "SimConfig":
+        for name in ("target_period_s", "min_segment_s", "record_period_s", "history_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"SimConfig.{name} must be a positive number of seconds, got {v!r}")
+        if not 0.0 <= self.waypoint_velocity_gain <= 1.0:
+            raise ValueError(f"waypoint_velocity_gain must be in [0, 1], got {self.waypoint_velocity_gain}")
+        if not self.aperture_open_m > self.aperture_closed_m >= 0:
+            raise ValueError(f"need aperture_open_m > aperture_closed_m >= 0 (m), got "
+                             f"{self.aperture_open_m}, {self.aperture_closed_m}")
+        return self
+
+
+@dataclass
+class TargetOutcome:
+    """What happened to one target."""
+
+    status: str  # ACCEPTED, REJECTED_NAN, REJECTED_FRAME or UNREACHABLE
+    message: str
+    target_base_m: np.ndarray | None = None  # the point in panda_link0 (after mapping and clamping)
+    clamped: bool = False  # the map clamped it into the box
+    goal_position_m: np.ndarray | None = None  # where the arm is sent (closest point when unreachable)
+    ik_error_m: float = float("nan")
+    ik_time_s: float = float("nan")
+    due_s: float = float("nan")  # simulation time the goal is due
+    segment_s: float = float("nan")  # planned duration of the segment, s
+
+    @property
+    def accepted(self) -> bool:
+        return self.status == ACCEPTED
+
+
+class PandaSimulation:
+    """The Panda in MuJoCo following targets (see the module docstring).
+
+    Parameters
+    ----------
+    workspace_map : WorkspaceMap
+        Maps ``way_eeg_gal`` points into ``panda_link0``.
+    config : SimConfig, optional
+    """
+
+    def __init__(self, workspace_map: WorkspaceMap, config: SimConfig | None = None):
+        if not isinstance(workspace_map, WorkspaceMap):
+            raise TypeError(f"workspace_map must be a WorkspaceMap, got {type(workspace_map).__name__}")
+        self.config = (config or SimConfig()).validate()
+        self.map = workspace_map
+        self.scene: PandaScene = build_scene(self.config.scene)
+        self.model = self.scene.model
+        self.data = mujoco.MjData(self.model)
+        self.ik = PandaIK(self.config.ik)
+        self.scene.reset(self.data, READY_POSE_RAD)
+        self.dt_s = float(self.model.opt.timestep)
+        self.traj = JointTrajectory(READY_POSE_RAD, limit_fraction=self.config.limit_fraction,
+                                    min_duration_s=self.config.min_segment_s)
+        self._ff = ARM_KV / ARM_KP if self.config.velocity_feedforward else np.zeros(7)
+        self.period_s = float(self.config.target_period_s)
+        self._last_arrival_s: float | None = None
+        self._last_goal: tuple[float, np.ndarray] | None = None  # (due time, q) of the last accepted goal
+        self.q_goal_rad = READY_POSE_RAD.copy()
+        self.target_base_m: np.ndarray | None = None
+        self.true_base_m: np.ndarray | None = None
+        self.aperture_m: float | None = None
+        self.finger_command_m = FINGER_OPENING_MAX_M
+        self.counters = collections.Counter({k: 0 for k in (
+            "targets_received", ACCEPTED, REJECTED_NAN, REJECTED_FRAME, UNREACHABLE, "clamped",
+            "segments_stretched", "physics_steps", "rate_limited_steps")})
+        self._q_cmd = READY_POSE_RAD.copy()
+        self.max_speed_ratio = 0.0  # max over steps of |qdot| / velocity limit, any arm joint
+        n_hist = int(self.config.history_s / self.config.record_period_s) + 1
+        self.history = {k: collections.deque(maxlen=n_hist) for k in ("target", "true", "ee")}
+        self._record_every = max(1, int(round(self.config.record_period_s / self.dt_s)))
+        self.step_wall_s = 0.0  # wall time spent stepping physics
+        self._record()
+
+    # --- state ------------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulation time, s."""
+        return float(self.data.time)
+
+    @property
+    def arm_q_rad(self) -> np.ndarray:
+        return self.data.qpos[self.scene.arm_qpos_adr].copy()
+
+    @property
+    def arm_qdot_rad_s(self) -> np.ndarray:
+        return self.data.qvel[self.scene.arm_dof_adr].copy()
+
+    @property
+    def finger_q_m(self) -> np.ndarray:
+        return self.data.qpos[self.scene.finger_qpos_adr].copy()
+
+    @property
+    def finger_qdot_m_s(self) -> np.ndarray:
+        return self.data.qvel[self.scene.finger_dof_adr].copy()
+
+    @property
+    def ee_position_m(self) -> np.ndarray:
+        """Tool centre point in ``panda_link0``, m (MuJoCo's forward kinematics)."""
+        return self.data.xpos[self.scene.ee_body_id].copy()
+
+    @property
+    def ee_quaternion_wxyz(self) -> np.ndarray:
+        return self.data.xquat[self.scene.ee_body_id].copy()
+
+    @property
+    def object_position_m(self) -> np.ndarray:
+        return self.data.xpos[self.scene.object_body_id].copy()
+
+    @property
+    def tracking_error_m(self) -> float:
+        """Distance from the current target (in ``panda_link0``) to the end effector, m (NaN before any)."""
+        if self.target_base_m is None:
+            return float("nan")
+        return float(np.linalg.norm(self.target_base_m - self.ee_position_m))
+
+    # --- inputs -----------------------------------------------------------------------------------
+    def to_base(self, point_m, frame_id: str) -> tuple[np.ndarray | None, bool, str]:
+        """A point in ``frame_id`` as a point in ``panda_link0``: (point or None, clamped, problem)."""
+        p = np.asarray(point_m, dtype=float).reshape(-1)
+        if p.shape != (3,):
+            return None, False, f"point has {p.size} coordinates, expected 3 (x, y, z in m)"
+        if not np.all(np.isfinite(p)):
+            return None, False, f"point {p.tolist()} is not finite (NaN or inf)"
+        if frame_id == SOURCE_FRAME:
+            q, clamped = self.map.apply(p)
+            return q, bool(clamped), ""
+        if frame_id == BASE_FRAME:
+            return p, False, ""
+        return None, False, (f"frame_id {frame_id!r} is neither {SOURCE_FRAME!r} (the dataset's tracker frame, "
+                             f"mapped into the workspace box) nor {BASE_FRAME!r} (the robot's base frame)")
+
+    def submit_target(self, point_m, frame_id: str = SOURCE_FRAME, stamp_s: float | None = None) -> TargetOutcome:
+        """Send the arm toward a new target.
+
+        Parameters
+        ----------
+        point_m : array-like, shape (3,)
+            The target, m.
+        frame_id : str
+            ``way_eeg_gal`` (mapped and clamped into the box) or ``panda_link0`` (used as is).
+        stamp_s : float, optional
+            Simulation time the point refers to. A stamp in the future makes the goal due then (a
+            decoder that predicts ahead is followed on time); otherwise the goal is due one target
+            period after now.
+
+        Returns
+        -------
+        TargetOutcome
+        """
+        now = self.time_s
+        self.counters["targets_received"] += 1
+        p = np.asarray(point_m, dtype=float).reshape(-1)
+        if p.size == 3 and not np.all(np.isfinite(p)):
+            self.counters[REJECTED_NAN] += 1
+            return TargetOutcome(REJECTED_NAN, f"target {p.tolist()} is not finite (NaN or inf): ignored, "
+                                 "the arm holds its current goal")
+        base, clamped, problem = self.to_base(p, frame_id)
+        if base is None:
+            self.counters[REJECTED_FRAME if "frame_id" in problem else REJECTED_NAN] += 1
+            status = REJECTED_FRAME if "frame_id" in problem else REJECTED_NAN
+            return TargetOutcome(status, f"target rejected: {problem}; the arm holds its current goal")
+        self.counters["clamped"] += int(clamped)
+        q_start = self.q_goal_rad if self._last_goal is not None else self.arm_q_rad
+        res = self.ik.solve(base, q_start)
+        status = ACCEPTED if res.reachable else UNREACHABLE
+        self.counters[status] += 1
+        # when is it due, and how fast does the target stream move?
+        if self._last_arrival_s is not None and self.config.adapt_period:
+            gap = now - self._last_arrival_s
+            if 0.0 < gap < 1.0:
+                self.period_s = float(np.clip(0.8 * self.period_s + 0.2 * gap, self.config.min_segment_s, 1.0))
+        self._last_arrival_s = now
+        due = now + self.period_s
+        if stamp_s is not None and np.isfinite(stamp_s) and stamp_s > now + self.config.min_segment_s:
+            due = float(stamp_s)
+        v_goal = None
+        if self._last_goal is not None and self.config.waypoint_velocity_gain > 0:
+            t_prev, q_prev = self._last_goal
+            dt = due - t_prev
+            if 0.5 * self.period_s < dt < 2.5 * self.period_s:
+                v_goal = self.config.waypoint_velocity_gain * (res.q_rad - q_prev) / dt
+        n_stretched = self.traj.stretched_count
+        seg = self.traj.retarget(now, res.q_rad, due, v_goal)
+        self.counters["segments_stretched"] += self.traj.stretched_count - n_stretched
+        self._last_goal = (seg.t_end_s, res.q_rad.copy())
+        self.q_goal_rad = res.q_rad.copy()
+        self.target_base_m = base.copy()
+        self.data.mocap_pos[self.scene.target_mocap_id] = base
+        if status == ACCEPTED:
+            msg = "target accepted" + (" (clamped into the workspace box)" if clamped else "")
+        else:
+            msg = (f"target {np.round(base, 4).tolist()} m in {BASE_FRAME} is out of the arm's reach "
+                   f"(closest point {res.position_error_m * 1000:.1f} mm away): going to the closest point")
+        return TargetOutcome(status, msg, target_base_m=base.copy(), clamped=clamped,
+                             goal_position_m=res.position_m.copy(), ik_error_m=res.position_error_m,
+                             ik_time_s=res.solve_time_s, due_s=seg.t_end_s, segment_s=seg.duration_s)
+
+    def set_true_hand(self, point_m, frame_id: str = SOURCE_FRAME) -> bool:
+        """Place the recorded-hand marker (mapped like the targets); False when the point is unusable."""
+        base, _, problem = self.to_base(point_m, frame_id)
+        if base is None:
+            return False
+        self.true_base_m = base
+        self.data.mocap_pos[self.scene.true_mocap_id] = base
+        return True
+
+    def set_aperture(self, aperture_m: float | None) -> float:
+        """Command the gripper from an index-thumb aperture (m); None opens it. Returns the finger opening (m)."""
+        cfg = self.config
+        if aperture_m is None or not np.isfinite(aperture_m):
+            self.aperture_m = None
+            opening = FINGER_OPENING_MAX_M
+        else:
+            self.aperture_m = float(aperture_m)
+            frac = (aperture_m - cfg.aperture_closed_m) / (cfg.aperture_open_m - cfg.aperture_closed_m)
+            opening = float(np.clip(frac, 0.0, 1.0)) * FINGER_OPENING_MAX_M
+        self.finger_command_m = opening
+        return opening
+
+    # --- stepping ---------------------------------------------------------------------------------
+    def step(self, n_steps: int = 1) -> None:
+        """Advance the physics by ``n_steps`` steps of ``dt_s``."""
+        m, d, sc = self.model, self.data, self.scene
+        vlim = JOINT_VELOCITY_LIMIT_RAD_S
+        t0 = time.perf_counter()
+        step_max = vlim * self.dt_s
+        for _ in range(int(n_steps)):
+            q_d, qd_d, _ = self.traj.sample(d.time + self.dt_s)
+            # safety net: the command never moves faster than the joint velocity limits
+            dq = q_d - self._q_cmd
+            if np.any(np.abs(dq) > step_max):
+                dq = np.clip(dq, -step_max, step_max)
+                q_d = self._q_cmd + dq
+                qd_d = np.clip(qd_d, -vlim, vlim)
+                self.counters["rate_limited_steps"] += 1
+            self._q_cmd = q_d
+            d.ctrl[sc.arm_actuator_ids] = q_d + self._ff * qd_d
+            d.ctrl[sc.gripper_actuator_id] = self.finger_command_m
+            mujoco.mj_step(m, d)
+            self.counters["physics_steps"] += 1
+            r = float(np.max(np.abs(d.qvel[sc.arm_dof_adr]) / vlim))
+            if r > self.max_speed_ratio:
+                self.max_speed_ratio = r
+            if self.counters["physics_steps"] % self._record_every == 0:
+                self._record()
+        self.step_wall_s += time.perf_counter() - t0
+
+    def advance_to(self, t_s: float, max_steps: int | None = None) -> int:
+        """Step until the simulation time reaches ``t_s`` (at most ``max_steps``); returns the steps taken."""
+        n = int(np.floor((float(t_s) - self.time_s) / self.dt_s + 1e-9))
+        if max_steps is not None:
+            n = min(n, int(max_steps))
+        if n > 0:
+            self.step(n)
+        return max(n, 0)
+
+    def _record(self) -> None:
+        t = self.time_s
+        self.history["ee"].append((t, *self.ee_position_m))
+        if self.target_base_m is not None:
+            self.history["target"].append((t, *self.target_base_m))
+        if self.true_base_m is not None:
+            self.history["true"].append((t, *self.true_base_m))
+
+    def path(self, name: str) -> np.ndarray:
+        """Recorded path ``name`` ('target', 'true' or 'ee') as an (N, 4) array of t_s, x, y, z (m)."""
+        if name not in self.history:
+            raise KeyError(f"no path {name!r}; paths are {sorted(self.history)}")
+        h = self.history[name]
+        return np.array(h, dtype=float).reshape(len(h), 4)
+
+    def diagnostics(self) -> dict:
+        """Counters and figures for /diagnostics."""
+        c = self.counters
+        return {"sim_time_s": self.time_s, "tracking_error_m": self.tracking_error_m,
+                "targets_received": c["targets_received"], "targets_accepted": c[ACCEPTED],
+                "rejected_nan": c[REJECTED_NAN], "rejected_wrong_frame": c[REJECTED_FRAME],
+                "unreachable": c[UNREACHABLE], "clamped_to_box": c["clamped"],
+                "segments_stretched_for_limits": c["segments_stretched"],
+                "target_period_s": self.period_s, "max_joint_speed_ratio": self.max_speed_ratio,
+                "physics_steps": c["physics_steps"], "rate_limited_steps": c["rate_limited_steps"],
+                "gripper_opening_m": float(np.mean(self.finger_q_m)),
+                "aperture_source": "decoded" if self.aperture_m is not None else "none (open)"}

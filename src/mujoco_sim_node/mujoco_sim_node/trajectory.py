@@ -1,0 +1,186 @@
+"""Joint-space trajectories between targets: quintic (minimum-jerk) segments re-planned on the fly.
+
+Each new goal configuration starts a quintic segment from the *current* position, velocity and
+acceleration of the trajectory (so a goal that arrives early never makes the command jump: position,
+velocity and acceleration stay continuous) to the goal at the time it is due. A segment from rest to
+rest is exactly the minimum-jerk profile (Flash & Hogan 1985); with a non-zero end velocity (the goal
+stream's own velocity, estimated from the last two goals) the arm passes through the goals instead of
+stopping at each, which a decoder's 10-20 Hz stream would otherwise cause. When no further goal comes,
+a stopping segment brings the arm to rest smoothly.
+
+A segment keeps to the Panda's joint velocity and acceleration limits: when the requested duration
+would not, it is stretched (the goal is then reached later than due) until every joint is within them.
+The simulator adds a velocity rate limiter on the command as a last safety net.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .robot import JOINT_ACCELERATION_LIMIT_RAD_S2, JOINT_VELOCITY_LIMIT_RAD_S
+
+_SAMPLES = np.linspace(0.0, 1.0, 41)
+
+
+@dataclass
+class QuinticSegment:
+    """p(t) = sum c_k (t - t0)^k for t in [t0, t0 + duration], per joint; constant afterwards."""
+
+    t0_s: float
+    duration_s: float
+    coeffs: np.ndarray  # (6, n_joints), c0..c5
+
+    @classmethod
+    def plan(cls, t0_s: float, duration_s: float, p0, v0, a0, p1, v1, a1) -> "QuinticSegment":
+        """The quintic matching position, velocity and acceleration at both ends."""
+        T = float(duration_s)
+        p0, v0, a0, p1, v1, a1 = (np.asarray(x, float) for x in (p0, v0, a0, p1, v1, a1))
+        T2, T3, T4, T5 = T * T, T ** 3, T ** 4, T ** 5
+        c0, c1, c2 = p0, v0, 0.5 * a0
+        dp = p1 - p0 - v0 * T - 0.5 * a0 * T2
+        dv = v1 - v0 - a0 * T
+        da = a1 - a0
+        c3 = (10 * dp - 4 * dv * T + 0.5 * da * T2) / T3
+        c4 = (-15 * dp + 7 * dv * T - da * T2) / T4
+        c5 = (6 * dp - 3 * dv * T + 0.5 * da * T2) / T5
+        return cls(float(t0_s), T, np.stack([c0, c1, c2, c3, c4, c5]))
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t0_s + self.duration_s
+
+    def sample(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity, acceleration at time ``t_s`` (clamped to the segment)."""
+        tau = min(max(float(t_s) - self.t0_s, 0.0), self.duration_s)
+        c = self.coeffs
+        p = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        v = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
+        a = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
+        return p, v, a
+
+    def peaks(self) -> tuple[np.ndarray, np.ndarray]:
+        """Largest |velocity| and |acceleration| per joint over the segment."""
+        tau = _SAMPLES * self.duration_s
+        c = self.coeffs
+        T = tau[:, None]
+        v = c[1] + T * (2 * c[2] + T * (3 * c[3] + T * (4 * c[4] + T * 5 * c[5])))
+        a = 2 * c[2] + T * (6 * c[3] + T * (12 * c[4] + T * 20 * c[5]))
+        return np.abs(v).max(axis=0), np.abs(a).max(axis=0)
+
+
+class JointTrajectory:
+    """The commanded joint trajectory of the arm (see the module docstring).
+
+    Parameters
+    ----------
+    q0_rad : array-like, shape (n,)
+        Initial (resting) configuration.
+    velocity_limit_rad_s, acceleration_limit_rad_s2 : array-like, shape (n,)
+        Limits the segments keep to (Franka's by default).
+    limit_fraction : float
+        Fraction of the limits planned with (headroom for the servo's tracking), in (0, 1].
+    min_duration_s : float
+        Shortest segment.
+    stop_duration_s : float
+        Duration of the stopping segment when the goal stream ends with the arm moving.
+    """
+
+    def __init__(self, q0_rad, *, velocity_limit_rad_s=JOINT_VELOCITY_LIMIT_RAD_S,
+                 acceleration_limit_rad_s2=JOINT_ACCELERATION_LIMIT_RAD_S2, limit_fraction: float = 0.9,
+                 min_duration_s: float = 0.02, stop_duration_s: float = 0.2):
+        q0 = np.asarray(q0_rad, float).reshape(-1)
+        if not np.all(np.isfinite(q0)):
+            raise ValueError(f"q0_rad must be finite, got {q0_rad!r}")
+        if not 0 < limit_fraction <= 1:
+            raise ValueError(f"limit_fraction must be in (0, 1], got {limit_fraction}")
+        if min_duration_s <= 0 or stop_duration_s <= 0:
+            raise ValueError("min_duration_s and stop_duration_s must be positive, got "
+                             f"{min_duration_s}, {stop_duration_s}")
+        self.n = q0.size
+        self.vmax = np.asarray(velocity_limit_rad_s, float).reshape(self.n) * limit_fraction
+        self.amax = np.asarray(acceleration_limit_rad_s2, float).reshape(self.n) * limit_fraction
+        self.min_duration_s = float(min_duration_s)
+        self.stop_duration_s = float(stop_duration_s)
+        z = np.zeros(self.n)
+        self.segment = QuinticSegment.plan(0.0, 1.0, q0, z, z, q0, z, z)
+        self._stopping = True
+        self.stretched_count = 0  # segments made longer than asked to respect the limits
+
+    def sample(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Commanded position, velocity and acceleration at ``t_s``.
+
+        Past the end of a segment that ends moving, a stopping segment is planned from its end state.
+        """
+        seg = self.segment
+        if t_s > seg.t_end_s:
+            p, v, a = seg.sample(seg.t_end_s)
+            if not self._stopping and (np.any(np.abs(v) > 1e-9) or np.any(np.abs(a) > 1e-9)):
+                # the stream ended with the arm moving: brake to rest, moving on by about v T / 2
+                T = self.stop_duration_s
+                self._plan_limited(seg.t_end_s, T, p, v, a, p + 0.5 * v * T, np.zeros(self.n))
+                self._stopping = True
+                return self.segment.sample(t_s)
+            return p, np.zeros(self.n), np.zeros(self.n)
+        return seg.sample(t_s)
+
+    def retarget(self, t_now_s: float, q_goal_rad, t_due_s: float, v_goal_rad_s=None) -> QuinticSegment:
+        """Plan from the trajectory's state at ``t_now_s`` to ``q_goal_rad`` at ``t_due_s``.
+
+        Parameters
+        ----------
+        t_now_s : float
+            Now, s (the time base of :meth:`sample`).
+        q_goal_rad : array-like, shape (n,)
+        t_due_s : float
+            When the goal should be reached, s; at least ``min_duration_s`` after now.
+        v_goal_rad_s : array-like, shape (n,), optional
+            Velocity to pass through the goal with (zero: stop there).
+
+        Returns
+        -------
+        QuinticSegment
+            The new segment (longer than asked when the limits required it).
+        """
+        qg = np.asarray(q_goal_rad, float).reshape(self.n)
+        if not np.all(np.isfinite(qg)):
+            raise ValueError(f"q_goal_rad must be finite, got {q_goal_rad!r}")
+        vg = np.zeros(self.n) if v_goal_rad_s is None else np.clip(
+            np.asarray(v_goal_rad_s, float).reshape(self.n), -self.vmax, self.vmax)
+        p, v, a = self.sample(t_now_s)
+        T = max(float(t_due_s) - float(t_now_s), self.min_duration_s)
+        self._stopping = not np.any(vg)
+        return self._plan_limited(t_now_s, T, p, v, a, qg, vg)
+
+    def _plan_limited(self, t0, T, p, v, a, qg, vg) -> QuinticSegment:
+        """The shortest segment of at least ``T`` (on a 15 % geometric grid up to 16 T) within the limits.
+
+        The start state is given, so a longer segment is not always slower (an initial acceleration
+        keeps acting); when no duration on the grid fits, the pass-through velocity is dropped and the
+        duration with the smallest excess is taken. A limit the start state already exceeds (it never
+        should) is taken as the start's own value.
+        """
+        z = np.zeros(self.n)
+        vlim = np.maximum(self.vmax, np.abs(v) * 1.001)
+        alim = np.maximum(self.amax, np.abs(a) * 1.001)
+        best = None
+        for v_end in (vg, z) if np.any(vg) else (z,):
+            for k in range(21):
+                Tk = T * 1.15 ** k
+                seg = QuinticSegment.plan(t0, Tk, p, v, a, qg, v_end, z)
+                vpk, apk = seg.peaks()
+                ratio = max(float(np.max(vpk / vlim)), float(np.max(apk / alim)))
+                if ratio <= 1.0:
+                    self.stretched_count += int(k > 0)
+                    self.segment = seg
+                    return seg
+                if best is None or ratio < best[0]:
+                    best = (ratio, seg)
+        self.stretched_count += 1
+        self.segment = best[1]
+        return best[1]
+
+    @property
+    def goal_rad(self) -> np.ndarray:
+        """Where the current segment ends."""
+        return self.segment.sample(self.segment.t_end_s)[0]
