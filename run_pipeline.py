@@ -196,13 +196,18 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path) -> dict:
     s, d, c, m = cfg["source"], cfg["decoder"], cfg["copilot"], cfg["sim"]
     params = {}
     if s["kind"] == "replay":
-        params[NODE_NAMES["source"]] = dict(
-            data_folder=prepared["data_folder"], participant=int(s["participant"]),
-            series=[int(x) for x in s["series"]], lifts=[int(x) for x in s["lifts"]] or [0],
-            speed=float(s["speed"]), chunk_ms=float(s["chunk_ms"]), start_paused=True,
-            exit_when_done=True)
+        src = dict(data_folder=prepared["data_folder"], participant=int(s["participant"]),
+                   series=[int(x) for x in s["series"]], speed=float(s["speed"]), chunk_ms=float(s["chunk_ms"]),
+                   start_paused=True, exit_when_done=True, wait_for_subscribers=0)
+        if s["lifts"]:
+            src["lifts"] = [int(x) for x in s["lifts"]]
+        params[NODE_NAMES["source"]] = src
     else:
-        params[NODE_NAMES["source"]] = dict(eeg_stream=str(s["lsl_eeg"]), emg_stream=str(s["lsl_emg"]))
+        src = dict(eeg_stream_name=str(s["lsl_eeg_name"]), eeg_stream_type=str(s["lsl_eeg_type"]),
+                   chunk_ms=float(s["chunk_ms"]), wait_for_subscribers=1)
+        if s["lsl_emg_name"] or s["lsl_emg_type"]:
+            src.update(emg_stream_name=str(s["lsl_emg_name"]), emg_stream_type=str(s["lsl_emg_type"]))
+        params[NODE_NAMES["source"]] = src
     params[NODE_NAMES["decoder"]] = dict(checkpoint=prepared["decoder_checkpoint"], use_emg=bool(d["use_emg"]),
                                          step=int(d["step"]), threads=int(d["threads"]))
     if c["enabled"]:

@@ -13,8 +13,10 @@ source:
   lifts: [1, 2, 3]         # 1-based lifts of the series; [] = all
   speed: 1.0               # replay speed factor; 0 = as fast as reliable delivery allows
   chunk_ms: 20.0           # ms of signal per published chunk
-  lsl_eeg: "type='EEG'"    # lsl: how to resolve the EEG outlet (name='...' or type='...')
-  lsl_emg: ""              # lsl: how to resolve the EMG outlet; empty = no EMG
+  lsl_eeg_name: ""         # lsl: name of the EEG outlet ('' = any name)
+  lsl_eeg_type: EEG        # lsl: type of the EEG outlet
+  lsl_emg_name: ""         # lsl: name of the EMG outlet; with lsl_emg_type both empty = no EMG
+  lsl_emg_type: ""
 
 decoder:
   checkpoint: ""           # empty = the default model trained on the stand-in (EEG or EEG+EMG per use_emg)

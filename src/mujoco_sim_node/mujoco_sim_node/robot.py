@@ -86,3 +86,8 @@ def panda_urdf_path() -> Path:
 def panda_mesh_dir() -> Path:
     """Folder of the Panda's STL link meshes (used as the rendered shape of each link)."""
     return example_robot_data_dir() / "panda_description" / "meshes" / "collision"
+
+#: The posture the simulator's IK pulls toward: the ready pose with the hand turned 90 degrees
+#: (joint 7 at -pi/4), so the fingers close along the base's x axis, across a reach that the workspace
+#: map lays along the base's y axis (see workspace.py); at the ready pose they close along y.
+GRASP_POSTURE_RAD = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, -np.pi / 4])

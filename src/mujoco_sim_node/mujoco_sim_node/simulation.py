@@ -24,8 +24,8 @@ import mujoco
 import numpy as np
 
 from .ik import IKConfig, PandaIK
-from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, JOINT_VELOCITY_LIMIT_RAD_S,
-                    READY_POSE_RAD)
+from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, GRASP_POSTURE_RAD,
+                    JOINT_VELOCITY_LIMIT_RAD_S)
 from .scene import PandaScene, SceneConfig, build_scene
 from .trajectory import JointTrajectory
 from .workspace import SOURCE_FRAME, WorkspaceMap
@@ -41,6 +41,9 @@ class SimConfig:
     ----------
     scene : SceneConfig
     ik : IKConfig
+    posture_rad : sequence of 7 float
+        Where the arm starts and what the IK's null space pulls toward (default
+        :data:`~mujoco_sim_node.robot.GRASP_POSTURE_RAD`).
     target_period_s : float
         Expected time between targets, s: a target whose stamp is not in the future is due this long
         after it arrives. Refined online from the arrivals (``adapt_period``).
@@ -65,6 +68,7 @@ class SimConfig:
 
     scene: SceneConfig = field(default_factory=SceneConfig)
     ik: IKConfig = field(default_factory=IKConfig)
+    posture_rad: tuple = tuple(GRASP_POSTURE_RAD)
     target_period_s: float = 0.1
     adapt_period: bool = True
     min_segment_s: float = 0.05
@@ -81,6 +85,9 @@ class SimConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"SimConfig.{name} must be a positive number of seconds, got {v!r}")
+        p = np.asarray(self.posture_rad, float)
+        if p.shape != (7,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"posture_rad must be 7 finite joint angles (rad), got {self.posture_rad!r}")
         if not 0.0 <= self.waypoint_velocity_gain <= 1.0:
             raise ValueError(f"waypoint_velocity_gain must be in [0, 1], got {self.waypoint_velocity_gain}")
         if not self.aperture_open_m > self.aperture_closed_m >= 0:
@@ -126,16 +133,17 @@ class PandaSimulation:
         self.scene: PandaScene = build_scene(self.config.scene)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
-        self.ik = PandaIK(self.config.ik)
-        self.scene.reset(self.data, READY_POSE_RAD)
+        self.ik = PandaIK(self.config.ik, ready_pose_rad=self.config.posture_rad)
+        posture = self.ik.ready_pose_rad.copy()
+        self.scene.reset(self.data, posture)
         self.dt_s = float(self.model.opt.timestep)
-        self.traj = JointTrajectory(READY_POSE_RAD, limit_fraction=self.config.limit_fraction,
+        self.traj = JointTrajectory(posture, limit_fraction=self.config.limit_fraction,
                                     min_duration_s=self.config.min_segment_s)
         self._ff = ARM_KV / ARM_KP if self.config.velocity_feedforward else np.zeros(7)
         self.period_s = float(self.config.target_period_s)
         self._last_arrival_s: float | None = None
         self._last_goal: tuple[float, np.ndarray] | None = None  # (due time, q) of the last accepted goal
-        self.q_goal_rad = READY_POSE_RAD.copy()
+        self.q_goal_rad = posture.copy()
         self.target_base_m: np.ndarray | None = None
         self.true_base_m: np.ndarray | None = None
         self.aperture_m: float | None = None
@@ -143,7 +151,7 @@ class PandaSimulation:
         self.counters = collections.Counter({k: 0 for k in (
             "targets_received", ACCEPTED, REJECTED_NAN, REJECTED_FRAME, UNREACHABLE, "clamped",
             "segments_stretched", "physics_steps", "rate_limited_steps")})
-        self._q_cmd = READY_POSE_RAD.copy()
+        self._q_cmd = posture.copy()
         self.max_speed_ratio = 0.0  # max over steps of |qdot| / velocity limit, any arm joint
         n_hist = int(self.config.history_s / self.config.record_period_s) + 1
         self.history = {k: collections.deque(maxlen=n_hist) for k in ("target", "true", "ee")}

@@ -1,0 +1,151 @@
+"""The user's main job: the whole graph as separate processes, end to end."""
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def _pids(output: str) -> list[int]:
+    return [int(p) for p in re.findall(r"started \w+ \(pid (\d+)\)", output)]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def _start(args, env, out):
+    return subprocess.Popen([sys.executable, str(ROOT / "run_pipeline.py"), "--out", str(out), *args], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+
+
+def _read_until(proc, pattern: str, timeout_s: float) -> str:
+    """Read the runner's output until a line matches; returns what was read."""
+    seen = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line)
+        if re.search(pattern, line):
+            return "".join(seen)
+    raise AssertionError(f"no line matching {pattern!r} within {timeout_s} s:\n" + "".join(seen[-60:]))
+
+
+def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
+    out = tmp_path / "run"
+    mcap = tmp_path / "graph.mcap"
+    r = subprocess.run([sys.executable, str(ROOT / "run_pipeline.py"), "--lifts", "1-2", "--speed", "10",
+                        "--out", str(out), "--record", str(mcap)], env=prepared_env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    rep = json.loads((out / "report.json").read_text())
+    c = rep["counts"]
+    assert c["windows_expected"] and c["windows_expected"] > 100
+    assert c["windows_decoded"] == c["windows_expected"], "a window was lost"
+    assert c["verdicts"] == c["windows_decoded"], "a decoded point got no verdict"
+    assert 0 < c["targets_accepted"] <= c["verdicts"]
+    assert rep["arm"]["max_joint_displacement_rad"] > 0.05, "the arm did not move"
+    for key in ("decoded", "accepted"):
+        m = rep[key]
+        assert -1 <= m["pcc_overall"] <= 1 and 0 < m["rmse_cm"] < 50
+    assert 0 < rep["copilot"]["retained_fraction"] <= 1
+    lat = rep["latency"]["source_to_decoder"]
+    assert 0 < lat["p50_ms"] < 2000
+    for f in ("report.txt", "trajectories.png", "copilot_states.png", "graph.log", "parameters.yaml"):
+        assert (out / f).stat().st_size > 0, f
+    assert "Run report" in r.stdout
+
+    # the recording holds every topic of the graph, with the counts the monitor saw
+    from mcap.reader import make_reader
+
+    with open(mcap, "rb") as f:
+        summary = make_reader(f).get_summary()
+    per_topic = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    for topic in ("/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp", "/trial/events", "/clock",
+                  "/decoder/hand", "/decoder/midpoint", "/copilot/verdict", "/copilot/target",
+                  "/joint_states", "/arm/ee_pose", "/diagnostics"):
+        assert per_topic.get(topic, 0) > 0, f"{topic} missing from the recording ({sorted(per_topic)})"
+    assert per_topic["/decoder/hand"] == c["windows_decoded"]
+    assert per_topic["/copilot/verdict"] == c["verdicts"]
+    assert per_topic["/copilot/target"] == c["targets_accepted"]
+
+
+def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
+    proc = _start(["--lifts", "1-3", "--speed", "1"], prepared_env, tmp_path / "run")
+    try:
+        seen = _read_until(proc, r"graph up in", 120)
+        time.sleep(3.0)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        rest = proc.communicate(timeout=30)[0]
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, rest[-3000:]
+    assert took < 15, f"shutdown took {took:.1f} s"
+    pids = _pids(seen + rest)
+    assert len(pids) >= 4
+    left = [p for p in pids if _alive(p)]
+    assert not left, f"processes left behind: {left}"
+    assert "interrupted by SIGINT" in rest
+    assert (tmp_path / "run" / "report.json").exists()
+
+
+@pytest.mark.parametrize("policy", ["stop", "restart"])
+def test_a_killed_node_is_named_and_handled_as_configured(prepared_env, tmp_path, policy):
+    proc = _start(["--lifts", "1-2", "--speed", "2", "--on-node-death", policy], prepared_env, tmp_path / "run")
+    try:
+        seen = _read_until(proc, r"graph up in", 120)
+        decoder_pid = int(re.search(r"started decoder \(pid (\d+)\)", seen).group(1))
+        time.sleep(2.0)
+        os.kill(decoder_pid, signal.SIGKILL)
+        rest = proc.communicate(timeout=300)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    rep = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert any(f.startswith("decoder") and "SIGKILL" in f for f in rep["node_failures"]), rep["node_failures"]
+    if policy == "stop":
+        assert proc.returncode == 3, rest[-3000:]
+        assert "decoder died (killed by SIGKILL); stopping the graph" in rest
+    else:
+        assert proc.returncode == 0, rest[-3000:]
+        assert "restarting it (1 of 2)" in rest
+        assert rep["counts"]["windows_decoded"] > 0
+    left = [p for p in _pids(seen + rest) if _alive(p)]
+    assert not left, f"processes left behind: {left}"
+
+
+def test_readme_run_command_on_a_clean_clone(prepared_env, tmp_path):
+    """As a new user: clone, then the README's run command (it sets itself up)."""
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True, timeout=120)
+    readme = (clone / "README.md").read_text()
+    m = re.search(r"^\s*(bash scripts/run\.sh[^\n]*)$", readme, re.M)
+    assert m, "README has no run command"
+    env = dict(prepared_env)
+    for k in ("VIRTUAL_ENV", "BCI_VENV", "PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH",
+              "LD_LIBRARY_PATH", "COLCON_PREFIX_PATH", "BCI_ROOT"):
+        env.pop(k, None)
+    env["PATH"] = ":".join(p for p in env["PATH"].split(":") if ".venv" not in p)
+    cmd = m.group(1) + " --lifts 1 --speed 10 --out run"
+    r = subprocess.run(["bash", "-c", cmd], cwd=clone, env=env, capture_output=True, text=True, timeout=1200)
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
+    assert "Run report" in r.stdout
+    rep = json.loads((clone / "run" / "report.json").read_text())
+    assert rep["counts"]["windows_decoded"] == rep["counts"]["windows_expected"]

@@ -1,0 +1,302 @@
+"""The replay node: sample-exact, paced without drift, and clear about bad input.
+
+ROS tests run the node and a capturing subscriber (``python -m eeg_source_node.capture``) as separate
+processes over DDS, in this test's own ROS domain.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+
+from eeg_source_node.dataset import EEG_UNIT_UV, WayEegGal
+from eeg_source_node.streams import LED_OFF, LED_ON, TRIAL_END, TRIAL_START, ReplayPlan
+
+SIGNAL_TOPICS = ["/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"]
+WAIT_ALL = "wait_for_topics:=[eeg/raw,emg/raw,kinematics/true,sensors/grasp,trial/events]"
+NAN_EEG_ROWS = (100, 101, 102, 2000)  # rows of lift 2 given a NaN in one EEG channel
+NAN_EMG_ROWS = tuple(range(800, 810))  # rows of lift 2 given a NaN in one EMG channel
+
+
+# ------------------------------------------------------------------------------------------ helpers
+def _write_ws(src: Path, dst: Path, n_lifts: int, edit=None) -> None:
+    """Write a copy of WS file `src` with its first `n_lifts` windows, after `edit(win)`."""
+    ws = scipy.io.loadmat(src)["ws"]
+    win = ws["win"][0, 0][:, :n_lifts].copy()
+    if edit is not None:
+        win = edit(win)
+    ws["win"][0, 0] = win
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    scipy.io.savemat(dst, {"ws": ws}, do_compression=False)
+
+
+def _drop_field(name):
+    def edit(win):
+        names = [n for n in win.dtype.names if n != name]
+        out = np.empty(win.shape, dtype=[(n, object) for n in names])
+        for n in names:
+            out[n] = win[n]
+        return out
+    return edit
+
+
+def _eeg_31_channels(win):
+    win[0, 0]["eeg"] = win[0, 0]["eeg"][:, :31]
+    return win
+
+
+def _inject_nan(win):
+    eeg = win[0, 1]["eeg"].copy()
+    eeg[list(NAN_EEG_ROWS), 5] = np.nan
+    win[0, 1]["eeg"] = eeg
+    emg = win[0, 1]["emg"].copy()
+    emg[list(NAN_EMG_ROWS), 2] = np.nan
+    win[0, 1]["emg"] = emg
+    return win
+
+
+@pytest.fixture(scope="module")
+def datasets(standin_root, tmp_path_factory) -> dict:
+    """Small dataset folders of two lifts each: one with NaN samples, and one per kind of bad file."""
+    src = standin_root / "P1" / "WS_P1_S1.mat"
+    base = tmp_path_factory.mktemp("replay_sets")
+    out = {}
+    for key, edit in (("nan", _inject_nan), ("no_ledon", _drop_field("LEDon")),
+                      ("eeg31", _eeg_31_channels)):
+        _write_ws(src, base / key / "P1" / "WS_P1_S1.mat", 2, edit)
+        out[key] = base / key
+    trunc = base / "truncated" / "P1" / "WS_P1_S1.mat"
+    trunc.parent.mkdir(parents=True)
+    data = (base / "nan" / "P1" / "WS_P1_S1.mat").read_bytes()
+    trunc.write_bytes(data[: len(data) // 2])
+    out["truncated"] = base / "truncated"
+    return out
+
+
+def _node_cmd(python_exe, *params) -> list[str]:
+    cmd = [python_exe, "-m", "eeg_source_node.replay_node", "--ros-args"]
+    for p in params:
+        cmd += ["-p", p]
+    return cmd
+
+
+def _capture_cmd(python_exe, out: Path, *extra) -> list[str]:
+    return [python_exe, "-m", "eeg_source_node.capture", "--out", str(out), *extra]
+
+
+@contextmanager
+def _processes(*cmds, env):
+    """Start each command; on exit, stop whichever still runs (SIGINT, then SIGKILL) by its pid."""
+    procs = [subprocess.Popen(c, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for c in cmds]
+    try:
+        yield procs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def _finish(p, timeout):
+    out, _ = p.communicate(timeout=timeout)
+    return p.returncode, out
+
+
+def _final_diagnostics(z) -> dict:
+    finals = [json.loads(d) for d in z["diagnostics_json"]]
+    finals = [d for d in finals if d["message"].startswith("done")]
+    assert finals, "no final diagnostics"
+    return finals[-1]
+
+
+# ------------------------------------------------------------------------------------------ ROS-free plan
+def test_plan_is_contiguous_across_lifts_and_repeats(standin_root):
+    lifts = WayEegGal(standin_root).lifts(1, 1, [1, 2])
+    n = [lf.n_samples for lf in lifts]
+    plan = ReplayPlan(lifts, chunk_samples=13, repeat=2)
+    assert any(k % 13 for k in n)
+    steps = list(plan.iter_steps())
+    assert len(steps) == 2 * plan.steps_per_pass()
+    for stream in ("eeg", "emg", "kinematics", "sensors"):
+        firsts = [s.chunks[stream].first_sample for s in steps]
+        sizes = [s.chunks[stream].n_samples for s in steps]
+        assert firsts[0] == 0
+        assert all(b == a + k for a, b, k in zip(firsts, firsts[1:], sizes)), stream
+    eeg = np.concatenate([s.chunks["eeg"].data for s in steps])
+    np.testing.assert_array_equal(eeg, np.concatenate([lf.eeg_uv for lf in lifts] * 2))
+    emg_sizes = [s.chunks["emg"].n_samples for s in steps]
+    assert all(e == 8 * s.eeg_n_samples for e, s in zip(emg_sizes, steps))  # 8 EMG samples per EEG sample
+    # events: trial start / LED on / LED off / trial end of each lift, at the right sample indices
+    events = [e for s in steps for e in s.events]
+    assert [e.event for e in events] == [TRIAL_START, LED_ON, LED_OFF, TRIAL_END] * 4
+    starts = np.cumsum([0] + n * 2)[:-1]
+    assert [e.sample_index for e in events if e.event == TRIAL_START] == list(starts)
+    led_on = [e for e in events if e.event == LED_ON][1]
+    assert led_on.sample_index == n[0] + round((lifts[1].events.led_on_s - lifts[1].eeg_t_s[0]) * 500)
+    assert led_on.lift == 2 and led_on.weight_kg == pytest.approx(lifts[1].weight_kg)
+    # start_samples continues the counters (a replay started again)
+    again = next(plan.iter_steps({"eeg": 9644, "emg": 77152}))
+    assert again.chunks["eeg"].first_sample == 9644 and again.chunks["emg"].first_sample == 77152
+    with pytest.raises(ValueError, match="chunk_samples"):
+        ReplayPlan(lifts, chunk_samples=0)
+    with pytest.raises(ValueError, match="lifts is empty"):
+        ReplayPlan([], chunk_samples=10)
+
+
+# ------------------------------------------------------------------------------------------ ROS
+@pytest.mark.ros
+def test_replayed_lifts_equal_the_file_sample_for_sample_and_nan_is_flagged(datasets, ros_env, python_exe,
+                                                                            tmp_path):
+    """Two lifts, twice, as fast as possible, in 22 ms chunks (11 samples: divides neither lift)."""
+    folder = datasets["nan"]
+    lifts = WayEegGal(folder).lifts(1, 1)
+    assert len(lifts) == 2 and all(lf.n_samples % 11 for lf in lifts)
+    n_eeg = 2 * sum(lf.n_samples for lf in lifts)
+    n_emg = 2 * sum(lf.emg.shape[0] for lf in lifts)
+    out = tmp_path / "cap.npz"
+    cap = _capture_cmd(python_exe, out, "--topics", *SIGNAL_TOPICS, "--events", "--until-done",
+                       "--until-samples", f"/eeg/raw={n_eeg}", f"/emg/raw={n_emg}", "--timeout", "90")
+    node = _node_cmd(python_exe, f"data_folder:={folder}", "participant:=1", "series:=[1]", "lifts:=[1,2]",
+                     "speed:=0.0", "chunk_ms:=22.0", "repeat:=2", WAIT_ALL, "wait_timeout_s:=60.0")
+    with _processes(cap, node, env=ros_env) as (pc, pn):
+        rc_node, out_node = _finish(pn, 120)
+        rc_cap, out_cap = _finish(pc, 120)
+    assert rc_node == 0, out_node
+    assert rc_cap == 0, out_cap
+    z = np.load(out)
+
+    def expected(attr, rows=None):
+        return np.concatenate([np.asarray(getattr(lf, attr), dtype=np.float32) for lf in lifts] * 2)
+
+    # every sample is the file's sample, in order (NaN compared as equal), nothing lost or repeated
+    np.testing.assert_array_equal(z["eeg_raw_data"], expected("eeg_uv"))
+    np.testing.assert_array_equal(z["emg_raw_data"], expected("emg"))
+    np.testing.assert_array_equal(z["kinematics_true_data"], expected("kin"))
+    sensors = np.concatenate([np.column_stack([lf.grip_force_n, lf.load_force_n, lf.object_height_m])
+                              for lf in lifts] * 2).astype(np.float32)
+    np.testing.assert_array_equal(z["sensors_grasp_data"], sensors)
+    # ...and the file's raw values: EEG stored in 0.1 uV units
+    raw = scipy.io.loadmat(folder / "P1" / "WS_P1_S1.mat")["ws"]["win"][0, 0]
+    raw_eeg = np.concatenate([raw[0, i]["eeg"] for i in range(2)]).astype(np.float64) * EEG_UNIT_UV
+    np.testing.assert_allclose(z["eeg_raw_data"][: raw_eeg.shape[0]], raw_eeg, rtol=1e-6, atol=1e-6)
+    # contiguous first_sample on every stream, no gap, across the lift boundary and the repeat
+    for key in ("eeg_raw", "emg_raw", "kinematics_true", "sensors_grasp"):
+        first, size = z[f"{key}_first_sample"], z[f"{key}_n_samples"]
+        assert first[0] == 0 and np.all(first[1:] == first[:-1] + size[:-1]), key
+    assert set(z["eeg_raw_n_samples"][:-1]) >= {11} and z["eeg_raw_n_samples"].max() == 11
+    assert set(z["emg_raw_n_samples"]) <= {88, 8 * (lifts[0].n_samples % 11), 8 * (lifts[1].n_samples % 11)}
+    assert list(z["eeg_raw_channel_names"]) == list(lifts[0].eeg_names)
+    assert str(z["eeg_raw_unit"]) == "uV" and float(z["emg_raw_rate_hz"]) == 4000.0
+    assert str(z["kinematics_true_frame_id"]) == "way_eeg_gal"
+    # stamps: replay time of each chunk's first sample, 2 ms per EEG sample
+    stamps = z["eeg_raw_stamp_ns"] - z["eeg_raw_stamp_ns"][0]
+    np.testing.assert_allclose(stamps, z["eeg_raw_first_sample"] * 2_000_000, atol=1)
+    # NaN samples: flagged at their sample index, counted in /diagnostics, and nothing else lost
+    n1 = lifts[0].n_samples
+    m1 = lifts[0].emg.shape[0]
+    per_pass_eeg = n_eeg // 2
+    per_pass_emg = n_emg // 2
+    want_eeg = [r + n1 + k * per_pass_eeg for k in range(2) for r in NAN_EEG_ROWS]
+    want_emg = [r + m1 + k * per_pass_emg for k in range(2) for r in NAN_EMG_ROWS]
+    assert sorted(z["eeg_raw_flagged"].tolist()) == want_eeg
+    assert sorted(z["emg_raw_flagged"].tolist()) == want_emg
+    final = _final_diagnostics(z)["values"]
+    assert int(final["nan_flagged_eeg_samples"]) == len(want_eeg)
+    assert int(final["nan_flagged_emg_samples"]) == len(want_emg)
+    assert int(final["nan_flagged_samples"]) == len(want_eeg) + len(want_emg)
+    assert int(final["eeg_samples"]) == n_eeg and int(final["emg_samples"]) == n_emg
+    # trial events of the four lifts played, with their facts
+    assert z["events_event"].tolist() == [TRIAL_START, LED_ON, LED_OFF, TRIAL_END] * 4
+    assert z["events_lift"].tolist() == [1] * 4 + [2] * 4 + [1] * 4 + [2] * 4
+    assert z["events_sample_index"][4] == n1 and z["events_sample_index"][-1] == n_eeg - 1
+    assert z["events_weight_id"][4] == lifts[1].weight_id
+    assert "NaN" in out_node or "NaN-flagged" in out_node
+
+
+def _pacing_run(python_exe, ros_env, tmp_path, standin_root, speed, n_eeg, repeat, name):
+    out = tmp_path / f"{name}.npz"
+    cap = _capture_cmd(python_exe, out, "--topics", "/eeg/raw", "--until-samples", f"/eeg/raw={n_eeg}",
+                       "--timeout", "90")
+    node = _node_cmd(python_exe, f"data_folder:={standin_root}", "lifts:=[1,2]", f"speed:={speed}",
+                     f"repeat:={repeat}", "wait_timeout_s:=60.0")
+    with _processes(cap, node, env=ros_env) as (pc, pn):
+        rc_cap, out_cap = _finish(pc, 120)
+        pn.send_signal(signal.SIGINT)
+        rc_node, out_node = _finish(pn, 30)
+    assert rc_cap == 0, out_cap
+    assert rc_node == 0, out_node
+    return np.load(out)
+
+
+@pytest.mark.ros
+def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root, ros_env, python_exe,
+                                                                    tmp_path):
+    # 1x: 11 s of EEG, received by a separate process, timed on its own clock
+    z = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 1.0, 5600, 1, "x1")
+    first, size = z["eeg_raw_first_sample"], z["eeg_raw_n_samples"]
+    recv_s = (z["eeg_raw_recv_wall_ns"] - z["eeg_raw_recv_wall_ns"][0]) / 1e9
+    assert np.all(first[1:] == first[:-1] + size[:-1])
+    in_10_s = recv_s <= 10.0
+    samples_10_s = int(size[1:][in_10_s[1:]].sum())  # samples that arrived within 10 s of the first chunk
+    assert samples_10_s == pytest.approx(5000, rel=0.01)
+    # lateness of each chunk (arrival minus due time, relative to the first) does not grow
+    due_s = (first + size - first[0] - size[0]) / 500.0
+    late_s = recv_s - due_s
+    third = len(late_s) // 3
+    assert abs(np.median(late_s[-third:]) - np.median(late_s[:third])) < 0.005
+    slope = np.polyfit(due_s, late_s, 1)[0]
+    assert abs(slope) < 1e-3  # under 1 ms of drift per second
+    # header stamps advance by exactly the samples' time
+    stamps_s = (z["eeg_raw_stamp_ns"] - z["eeg_raw_stamp_ns"][0]) / 1e9
+    np.testing.assert_allclose(stamps_s, (first - first[0]) / 500.0, atol=1e-6)
+
+    # 10x: ten times as many samples per second of wall time
+    z10 = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 10.0, 28000, 3, "x10")
+    size10 = z10["eeg_raw_n_samples"]
+    recv10 = z10["eeg_raw_recv_wall_ns"] / 1e9
+    rate10 = size10[1:].sum() / (recv10[-1] - recv10[0])
+    assert rate10 == pytest.approx(10 * 500.0, rel=0.01)
+
+
+@pytest.mark.ros
+def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, ros_env, python_exe,
+                                                        tmp_path):
+    ws = "WS_P1_S1.mat"
+    cases = {
+        # (parameters, strings the error must contain)
+        "missing folder": ([f"data_folder:={tmp_path / 'nowhere'}"], [str(tmp_path / "nowhere"), "root",
+                                                                     "does not exist"]),
+        "missing participant": ([f"data_folder:={standin_root}", "participant:=3"],
+                                [str(standin_root), "P3", "participants present: [1]"]),
+        "missing series": ([f"data_folder:={standin_root}", "series:=[7]"], ["WS_P1_S7.mat", "series present: [1]"]),
+        "missing lift": ([f"data_folder:={datasets['nan']}", "lifts:=[5]"], [ws, "ws.win(5)", "1..2"]),
+        "truncated file": ([f"data_folder:={datasets['truncated']}"], [ws]),
+        "missing field": ([f"data_folder:={datasets['no_ledon']}"], [ws, "LEDon"]),
+        "wrong channel count": ([f"data_folder:={datasets['eeg31']}"], [ws, "ws.win(1).eeg", "31", "32"]),
+        "negative speed": ([f"data_folder:={datasets['nan']}", "speed:=-1.0"], ["speed", "-1"]),
+        "zero chunk": ([f"data_folder:={datasets['nan']}", "chunk_ms:=0.0"], ["chunk_ms", "> 0"]),
+    }
+    cmds = {k: _node_cmd(python_exe, *params) for k, (params, _) in cases.items()}
+    with _processes(*cmds.values(), env=ros_env) as procs:
+        results = {k: _finish(p, 120) for k, p in zip(cmds, procs)}
+    for k, (rc, out) in results.items():
+        assert rc != 0, f"{k}: exit code {rc}\n{out}"
+        for needle in cases[k][1]:
+            assert needle in out, f"{k}: {needle!r} not in the error:\n{out}"
+        assert "fatal" in out, out
