@@ -234,7 +234,7 @@ def _pacing_run(python_exe, ros_env, tmp_path, standin_root, speed, n_eeg, repea
     cap = _capture_cmd(python_exe, out, "--topics", "/eeg/raw", "--until-samples", f"/eeg/raw={n_eeg}",
                        "--timeout", "90")
     node = _node_cmd(python_exe, f"data_folder:={standin_root}", "lifts:=[1,2]", f"speed:={speed}",
-                     f"repeat:={repeat}", "wait_timeout_s:=60.0")
+                     f"repeat:={repeat}", "wait_timeout_s:=60.0", "exit_when_done:=false")
     with _processes(cap, node, env=ros_env) as (pc, pn):
         rc_cap, out_cap = _finish(pc, 120)
         pn.send_signal(signal.SIGINT)
@@ -300,3 +300,74 @@ def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, 
         for needle in cases[k][1]:
             assert needle in out, f"{k}: {needle!r} not in the error:\n{out}"
         assert "fatal" in out, out
+
+
+@pytest.mark.ros
+def test_start_pause_resume_stop_services(standin_root, ros_env, python_exe):
+    """start_paused waits for ~/start; ~/pause holds the stream; ~/stop then ~/start continues the counters."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import SetBool, Trigger
+
+    from eeg_source_node.ros_common import SIGNAL_QOS
+
+    node_cmd = _node_cmd(python_exe, f"data_folder:={standin_root}", "lifts:=[1]", "repeat:=0",
+                         "start_paused:=true", "exit_when_done:=false")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    test_node = rclpy.create_node("replay_services_test", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(test_node)
+    from bci_interfaces.msg import NeuroFrame
+    chunks = []
+    test_node.create_subscription(NeuroFrame, "/eeg/raw", lambda m: chunks.append((m.first_sample, m.n_samples)),
+                                  SIGNAL_QOS)
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+
+    def call(srv_type, name, **fields):
+        cli = test_node.create_client(srv_type, f"/replay_node/{name}")
+        assert cli.wait_for_service(timeout_sec=30.0), name
+        fut = cli.call_async(srv_type.Request(**fields))
+        end = time.monotonic() + 10.0
+        while not fut.done() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert fut.done(), name
+        return fut.result()
+
+    try:
+        with _processes(node_cmd, env=ros_env) as (pn,):
+            cli = test_node.create_client(Trigger, "/replay_node/start")
+            assert cli.wait_for_service(timeout_sec=30.0)
+            spin(1.0)
+            assert chunks == []  # start_paused: nothing until ~/start
+            assert call(Trigger, "start").success
+            spin(1.0)
+            n_started = len(chunks)
+            assert 25 <= n_started <= 75  # about 50 chunks a second at 1x
+            assert call(SetBool, "pause", data=True).success
+            spin(0.3)
+            n_paused = len(chunks)
+            spin(1.0)
+            assert len(chunks) == n_paused  # paused: nothing more
+            assert call(SetBool, "pause", data=False).success
+            spin(1.0)
+            assert len(chunks) - n_paused >= 25
+            assert call(Trigger, "stop").success
+            spin(0.3)
+            n_stopped = len(chunks)
+            spin(0.7)
+            assert len(chunks) == n_stopped
+            assert call(Trigger, "start").success  # starts the selection again...
+            spin(1.0)
+            assert len(chunks) - n_stopped >= 25
+            assert pn.poll() is None
+    finally:
+        test_node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    first = np.array([c[0] for c in chunks])
+    size = np.array([c[1] for c in chunks])
+    assert first[0] == 0 and np.all(first[1:] == first[:-1] + size[:-1])  # ...with the counters continuing

@@ -230,7 +230,11 @@ def test_eeg_amplitude_blinks_alpha_and_mains(lifts):
     std = eeg.std(axis=0)
     assert 10.0 < np.median(std) < 60.0  # tens of microvolts
     fp1, o1, oz = (EEG_CHANNELS.index(c) for c in ("Fp1", "O1", "Oz"))
-    assert np.percentile(np.abs(eeg[:, fp1]), 99.9) > 2.0 * np.percentile(np.abs(eeg[:, o1]), 99.9)
+    # blinks: large deflections at Fp1, not at O1 (in the blinks' band, 0.5-4 Hz)
+    sos = scipy.signal.butter(2, [0.5, 4.0], btype="band", fs=500.0, output="sos")
+    bp = scipy.signal.sosfiltfilt(sos, eeg, axis=0)
+    assert np.percentile(np.abs(bp[:, fp1]), 99.9) > 60.0
+    assert np.percentile(np.abs(bp[:, fp1]), 99.9) > 1.5 * np.percentile(np.abs(bp[:, o1]), 99.9)
     f, p = scipy.signal.welch(eeg, fs=500.0, nperseg=1000, axis=0)
     band = (f > 4) & (f < 40)
     peak = f[band][np.argmax(p[band, oz])]
@@ -277,12 +281,15 @@ def simulated():
 
 
 def _lagged_fit_r(x: np.ndarray, y: np.ndarray, lag: int) -> float:
-    """Correlation of y(t + lag) with its least-squares fit from x(t), fitted on the first half."""
+    """Mean correlation of y(t + lag) (each column) with its least-squares fit from x(t), fitted
+    on the first half of the samples and scored on the second."""
+    y = y.reshape(len(y), -1)
     xs, ys = (x[:len(x) - lag], y[lag:]) if lag >= 0 else (x[-lag:], y[:len(y) + lag])
     half = len(ys) // 2
     a = np.c_[xs, np.ones(len(xs))]
     w = np.linalg.lstsq(a[:half], ys[:half], rcond=None)[0]
-    return float(np.corrcoef(a[half:] @ w, ys[half:])[0, 1])
+    pred = a[half:] @ w
+    return float(np.mean([np.corrcoef(pred[:, j], ys[half:, j])[0, 1] for j in range(y.shape[1])]))
 
 
 def test_movement_component_is_small_and_leads_the_hand(simulated):
@@ -296,13 +303,13 @@ def test_movement_component_is_small_and_leads_the_hand(simulated):
     hand = 0.5 * (kin[:, [19, 23, 27]] + kin[:, [20, 24, 28]])[::5]
     vel = np.gradient(hand, 0.01, axis=0)
     lags = np.arange(-10, 41, 2)  # -100 .. 400 ms at 100 Hz
-    r = np.array([np.mean([_lagged_fit_r(mov, vel[:, j], lag) for j in range(3)]) for lag in lags])
+    r = np.array([_lagged_fit_r(mov, vel, lag) for lag in lags])
     best_s = lags[np.argmax(r)] / 100.0
     print(f"\nmovement component: best lead {best_s * 1000:.0f} ms (model lead {pm.lead_s * 1000:.0f} ms),"
           f" r alone {r.max():.2f}")
     assert 0.1 <= best_s <= 0.3 and abs(best_s - pm.lead_s) <= 0.05
     assert r.max() > 0.5  # the component itself tracks the hand
-    r_full = np.mean([_lagged_fit_r(eeg, vel[:, j], int(pm.lead_s * 100)) for j in range(3)])
+    r_full = _lagged_fit_r(eeg, vel, int(pm.lead_s * 100))
     print(f"linear read-out of hand velocity from the full EEG: r = {r_full:.2f}")
     assert 0.02 < r_full < 0.6  # present in the real EEG, but weak
 
@@ -324,7 +331,7 @@ def test_emg_follows_each_muscles_role(simulated):
     assert r(env[:, 3], dap) > 0.3                               # extensor: hand opening
     assert r(env[:, 1], kin[:, 38]) > 0.4                        # brachioradialis: load (lift)
     grip = gf > 2.0
-    rest = speed < 1.0
+    rest = speed < 5.0
     assert env[grip, 4].mean() > 3.0 * env[rest & (gf < 0.05), 4].mean()
     # EMG tells more about the hand than EEG does
     sos = scipy.signal.butter(2, [0.1, 3.0], btype="band", fs=500.0, output="sos")

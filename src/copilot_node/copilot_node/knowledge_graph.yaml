@@ -14,12 +14,12 @@
 # Levels are physiological, fixed from the dataset's figures (WAY-EEG-GAL.md), never tuned to a score.
 name: way_eeg_gal_grasp_and_lift
 version: 1
-initial_state: SEARCHING
+initial_state: RETURNING
 
 states:
   - name: SEARCHING
     id: 0
-    description: at rest, then reaching for the object (window start to first digit touch)
+    description: cued, then reaching for the object (LED on to first digit touch)
   - name: LIFTING
     id: 1
     description: grasping and loading the object (first digit touch to lift-off)
@@ -31,7 +31,7 @@ states:
     description: moving the object down, replacing and releasing it (LED off to both digits released)
   - name: RETURNING
     id: 4
-    description: hand moving back to rest, then at rest (released to window end)
+    description: hand moving back to rest, then at rest until the next cue (released to the next LED on)
 
 sensors:
   grip_force_n: {unit: N, description: grip force GF, mean normal force of the two contact plates}
@@ -70,9 +70,9 @@ evidence:
     test: below
     level: 0.05            # N; below the contact level (hysteresis), so a light hold is not a release
     min_duration_s: 0.020
-  new_reach:
-    description: a new lift begins (trial start or LED on)
-    event: [trial_start, led_on]
+  led_on:
+    description: LED cue on (the cue to reach)
+    event: led_on
     pulse: true
 
 transitions:
@@ -80,16 +80,17 @@ transitions:
   - {from: LIFTING, to: HOLDING, all_of: [grip_contact, object_above_table]}
   - {from: HOLDING, to: PUTTING, all_of: [led_off]}
   - {from: PUTTING, to: RETURNING, all_of: [release]}
-  - {from: RETURNING, to: SEARCHING, all_of: [new_reach]}
+  - {from: RETURNING, to: SEARCHING, all_of: [led_on]}
 
 reset:
+  # a lift's window begins with the hand at rest
   event: trial_start
-  to: SEARCHING
+  to: RETURNING
 
 table:
   # the table's height is the object's height while the hand is off it (no grip contact) in these
   # states, averaged with this time constant
-  learn_in: [SEARCHING, RETURNING]
+  learn_in: [RETURNING, SEARCHING]
   time_constant_s: 0.5
 
 label_model:
@@ -99,4 +100,5 @@ label_model:
   min_probability: 0.5
   # the machine may move along at most this many allowed transitions at once (1 = only direct moves;
   # 2 = it may pass through one state the classifier did not report, e.g. a short LIFTING)
+  # a trial_start still resets the machine to RETURNING: it marks a lift's window, not a sensor
   max_transitions_per_move: 2

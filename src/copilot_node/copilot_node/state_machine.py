@@ -21,7 +21,7 @@ Two modes:
   there along allowed moves (at most ``max_transitions_per_move`` of them); a state that cannot be
   reached so is refused and counted, once per run of proposals.
 
-In both modes the graph's reset event (trial_start: a new lift) returns the machine to SEARCHING from
+In both modes the graph's reset event (trial_start: a new lift) returns the machine to its reset state (RETURNING: at rest) from
 any state. ROS-free.
 """
 from __future__ import annotations

@@ -4,28 +4,35 @@ The five states follow the task's phases (bci_interfaces/CopilotVerdict holds th
 Each sample of a lift is labelled from the lift's event times (seconds of window time, LED on = 2 s;
 see WAY-EEG-GAL.md and ``eeg_source_node.dataset.LiftEvents``):
 
-=========  ======================================  ==========================================
-state      from (inclusive)                        to (exclusive)
-=========  ======================================  ==========================================
-SEARCHING  start of the window                     first digit touch (tFirstDigitTouch)
-LIFTING    first digit touch                       lift-off (tLiftOff)
-HOLDING    lift-off                                LED off (the cue to replace, LEDOff)
-PUTTING    LED off                                 both digits released (tBothReleased)
-RETURNING  both digits released                    end of the window
-=========  ======================================  ==========================================
+=========  ==========================================  ==========================================
+state      from (inclusive)                            to (exclusive)
+=========  ==========================================  ==========================================
+RETURNING  start of the window                         LED on (the cue to reach, LEDOn)
+SEARCHING  LED on                                      first digit touch (tFirstDigitTouch)
+LIFTING    first digit touch                           lift-off (tLiftOff)
+HOLDING    lift-off                                    LED off (the cue to replace, LEDOff)
+PUTTING    LED off                                     both digits released (tBothReleased)
+RETURNING  both digits released                        end of the window
+=========  ==========================================  ==========================================
 
-* Before hand start (tHandStart) the hand rests while the participant waits for, and reacts to, the
-  LED cue. That rest is labelled SEARCHING: waiting at rest is the start of the search for the object,
-  and the task's next movement from there is always the reach.
-* After hand stop (tHandStop) the hand rests again at the end of the return. That rest is labelled
-  RETURNING: it is where the return ends, and it lasts until the next lift's window begins.
-* LIFTING covers the grasp (first touch, preload, load phase), ending when the object leaves the
-  table. HOLDING covers the lift of the object and the static hold. PUTTING covers the transport down
-  from the LED-off cue (including the reaction time to it), the replacement and the release.
-* Fallbacks for unknown (NaN) boundaries: first digit touch falls back to both-digit touch, then to
-  the start of the load phase; both digits released falls back to the replacement (tReplace). A lift
-  whose boundaries remain unknown, or are not in time order, is not labelled: every sample gets
-  ``UNLABELLED`` (-1) and the lift is left out of training and of per-state scores.
+* **Before hand start** (tHandStart): from the window's start to the LED cue the hand rests where the
+  previous lift's return left it, waiting for the cue; that rest is RETURNING (the return ends at
+  rest, and rest lasts until the next cue). From the cue to hand start (the reaction time, about
+  0.34 s, while the reach is being prepared) is SEARCHING: the search for the object starts with
+  the cue.
+* **After hand stop** (tHandStop): the hand rests at the end of its return; that rest is RETURNING,
+  until the next lift's cue.
+* So every stretch of rest is RETURNING and every lift runs RETURNING -> SEARCHING -> LIFTING ->
+  HOLDING -> PUTTING -> RETURNING. (Rest before and after a lift looks alike in the EEG and in the
+  hand's position, so giving them one state keeps the classes separable.) LIFTING covers the grasp
+  (first touch, preload, load phase) until the object leaves the table; HOLDING covers the lift of
+  the object and the static hold; PUTTING covers the transport down from the LED-off cue (with the
+  reaction time to it), the replacement and the release.
+* Fallbacks for unknown (NaN) boundaries: LED on falls back to hand start; first digit touch falls
+  back to both-digit touch, then to the start of the load phase; both digits released falls back to
+  the replacement (tReplace). A lift whose boundaries remain unknown, or are not in time order, is
+  not labelled: every sample gets ``UNLABELLED`` (-1) and the lift is left out of training and of
+  per-state scores.
 
 All functions here are ROS-free and work on numpy arrays.
 """
@@ -61,9 +68,12 @@ N_STATES: int = len(STATE_NAMES)
 UNRELY: int = 5
 #: Label of a sample whose state cannot be derived from its lift's events.
 UNLABELLED: int = -1
+#: State of the samples after the k-th boundary (k = 0: before the LED cue).
+_STATE_AFTER = np.array([4, 0, 1, 2, 3, 4], dtype=np.int8)
 
-#: Event fields (LiftEvents attribute names) that open each state after SEARCHING, with fallbacks.
+#: Event fields (LiftEvents attribute names) that open each state, in order, with fallbacks.
 _BOUNDARY_FIELDS: tuple[tuple[str, ...], ...] = (
+    ("led_on_s", "hand_start_s"),                                          # -> SEARCHING
     ("first_digit_touch_s", "both_digit_touch_s", "load_phase_start_s"),  # -> LIFTING
     ("lift_off_s",),                                                       # -> HOLDING
     ("led_off_s",),                                                        # -> PUTTING
@@ -100,9 +110,10 @@ def state_boundaries_s(events) -> np.ndarray | None:
 
     Returns
     -------
-    numpy.ndarray of shape (4,) or None
-        Start times (s) of LIFTING, HOLDING, PUTTING and RETURNING, non-decreasing; None when a
-        boundary is unknown after the documented fallbacks or the boundaries are out of time order.
+    numpy.ndarray of shape (5,) or None
+        Start times (s) of SEARCHING, LIFTING, HOLDING, PUTTING and RETURNING, non-decreasing; None
+        when a boundary is unknown after the documented fallbacks or the boundaries are out of time
+        order. Samples before the first boundary are RETURNING (rest before the cue).
     """
     out = []
     for fields in _BOUNDARY_FIELDS:
@@ -142,8 +153,8 @@ def motion_state_labels(events, t_s: np.ndarray) -> np.ndarray:
     b = state_boundaries_s(events)
     if b is None:
         return np.full(t_s.shape, UNLABELLED, dtype=np.int8)
-    # a sample at time t is in state k = number of boundaries <= t
-    return np.searchsorted(b, t_s, side="right").astype(np.int8)
+    # a sample at time t lies after k = (number of boundaries <= t) boundaries
+    return _STATE_AFTER[np.searchsorted(b, t_s, side="right")]
 
 
 def lift_state_labels(lift) -> np.ndarray:

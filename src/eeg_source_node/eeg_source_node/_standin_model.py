@@ -85,15 +85,22 @@ def _bump(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
     return 64.0 * tau ** 3 * (1.0 - tau) ** 3
 
 
-def _spectral_noise(rng: np.random.Generator, n: int, n_ch: int, fs: float, shape) -> np.ndarray:
-    """Gaussian noise with the amplitude spectrum ``shape(f)``, each channel unit variance."""
-    f = np.fft.rfftfreq(n, 1.0 / fs)
-    amp = shape(f)
+def _spectral_noise(rng: np.random.Generator, n: int, n_ch: int, fs: float, shape,
+                    dtype=np.float64) -> np.ndarray:
+    """Gaussian noise with the amplitude spectrum ``shape(f)``, each channel unit variance.
+
+    Made in the frequency domain on a fast FFT length and cut to ``n`` samples (float32 inside).
+    """
+    n_fft = scipy.fft.next_fast_len(n, real=True)
+    f = np.fft.rfftfreq(n_fft, 1.0 / fs)
+    amp = np.asarray(shape(f), dtype=np.float32)
     amp[0] = 0.0
-    spec = (rng.standard_normal((f.size, n_ch)) + 1j * rng.standard_normal((f.size, n_ch)))
+    spec = np.empty((f.size, n_ch), dtype=np.complex64)
+    spec.real = rng.standard_normal((f.size, n_ch), dtype=np.float32)
+    spec.imag = rng.standard_normal((f.size, n_ch), dtype=np.float32)
     spec *= amp[:, None]
-    x = scipy.fft.irfft(spec, n=n, axis=0)
-    x /= np.maximum(x.std(axis=0), 1e-12)
+    x = scipy.fft.irfft(spec, n=n_fft, axis=0, overwrite_x=True)[:n].astype(dtype)
+    x /= np.maximum(x[::7].std(axis=0), 1e-12)
     return x
 
 
@@ -272,8 +279,8 @@ def make_participant(participant: int, seed: int) -> ParticipantModel:
         angle_grasp_deg=angle_grasp,
         bg_rms_uv=scaled(20.0, 0.2), bg_exponent=rng.uniform(1.0, 1.4), bg_mixing=bg_mixing,
         alpha_hz=rng.uniform(9.0, 11.5), alpha_uv=scaled(10.0, 0.35), alpha_topo=alpha_topo,
-        mu_hz=rng.uniform(10.0, 12.5), mu_uv=scaled(5.0, 0.3), beta_hz=rng.uniform(18.0, 24.0),
-        beta_uv=scaled(3.0, 0.3), mu_left_topo=mu_left, mu_right_topo=mu_right,
+        mu_hz=rng.uniform(10.0, 12.5), mu_uv=scaled(7.0, 0.3), beta_hz=rng.uniform(18.0, 24.0),
+        beta_uv=scaled(4.0, 0.3), mu_left_topo=mu_left, mu_right_topo=mu_right,
         erd_depth=rng.uniform(0.35, 0.6), blink_uv=scaled(100.0, 0.25), blink_topo=blink_topo,
         line_uv=line_uv, line_phase=line_phase, lead_s=rng.uniform(0.1, 0.3) if other else 0.2,
         lf_feature_weights=weights, lf_topos=np.array(topos).T, mrcp_uv=scaled(4.0, 0.3),
@@ -356,7 +363,8 @@ def _draw_events(rng: np.random.Generator, pm: ParticipantModel, w: int, w_prev:
     e["_down_dur"] = clip(rng.normal(0.45, 0.07), 0.3, 0.62)
     e["_retract0"] = e["tBothReleased"] - 0.10
     e["_retract1"] = e["tHandStop"] + 0.12
-    e["_unload_dur"] = clip(rng.normal(0.10, 0.02), 0.05, 0.16)
+    # load and grip forces decline together once the object touches the table (release phase)
+    e["_unload_dur"] = clip(0.7 * rel * math.exp(rng.normal(0.0, 0.1)), 0.05, 0.4)
     return e
 
 
@@ -495,7 +503,8 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
         ld = lo - ls
         sl = _segment(t, e["tFirstDigitTouch"] - 0.02, e["tBothReleased"] + 0.02)
         tt = t[sl]
-        ramp0 = ls - 0.25 * ld  # the force starts rising just before the detected load phase
+        # the force starts rising just before the detected load phase, once both digits touch
+        ramp0 = max(ls - 0.25 * ld, e["tBothDigitTouch"] + 0.005)
         lf_seg = w_n * min_jerk(tt, ramp0, lo)
         in_lift = (tt >= lo) & (tt < rp)
         if in_lift.any():
@@ -546,8 +555,9 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
     # forces on the plates (plate 1 index, plate 2 thumb): FZ normal (-grip), FX load, FY tangential
     ind_gf = gf * ind_gate * (1.0 + 0.02)
     thu_gf = gf * thu_gate * (1.0 - 0.02)
-    ind_lf = lf * share * np.minimum(ind_gate * 1.0, 1.0) * (thu_gate > 0.5)
-    thu_lf = lf * (1.0 - share) * np.minimum(thu_gate, 1.0) * (ind_gate > 0.5)
+    both = ind_gate * thu_gate  # the object is loaded only through both digits
+    ind_lf = lf * share * both
+    thu_lf = lf * (1.0 - share) * both
     fnoise = lambda: rng.normal(0.0, 0.006, n)  # noqa: E731
     kin[:, _K["FZ1"]] = -ind_gf + fnoise()
     kin[:, _K["FZ2"]] = -thu_gf + fnoise()
@@ -751,19 +761,22 @@ def simulate_emg(pm: ParticipantModel, kin: np.ndarray, aperture: np.ndarray,
     m = n * EMG_FACTOR
     t_in = np.arange(n, dtype=np.float64)
     t_out = np.arange(m, dtype=np.float64) / EMG_FACTOR
-    env4k = np.empty((m, 5))
-    for j in range(5):
-        env4k[:, j] = np.interp(t_out, t_in, env[:, j])
+    amp = pm.emg_amp_uv.astype(np.float32)
     fl, fh = rng.uniform(40.0, 70.0), rng.uniform(140.0, 220.0)
     carrier = _spectral_noise(
         rng, m, 5, EMG_RATE_HZ,
-        lambda f: (f / fl) ** 2 / (1.0 + (f / fl) ** 2) / np.sqrt(1.0 + (f / fh) ** 4) * (f > 10.0))
-    active = env4k * carrier * pm.emg_amp_uv[None, :]
-    emg = active @ pm.emg_crosstalk.T
-    floor = _spectral_noise(rng, m, 5, EMG_RATE_HZ, lambda f: (f < 1500.0).astype(float))
-    emg += floor * pm.emg_floor_uv[None, :]
-    t_s = np.arange(m) / EMG_RATE_HZ
-    emg += rng.uniform(0.3, 1.5, 5)[None, :] * np.sin(2 * np.pi * 50.0 * t_s[:, None] + rng.uniform(0, 6.3, 5))
+        lambda f: (f / fl) ** 2 / (1.0 + (f / fl) ** 2) / np.sqrt(1.0 + (f / fh) ** 4) * (f > 10.0),
+        dtype=np.float32)
+    for j in range(5):  # in place: carrier becomes the active EMG of each muscle
+        carrier[:, j] *= np.interp(t_out, t_in, env[:, j]).astype(np.float32) * amp[j]
+    emg = carrier @ pm.emg_crosstalk.T.astype(np.float32)
+    emg += rng.standard_normal((m, 5), dtype=np.float32) * pm.emg_floor_uv.astype(np.float32)[None, :]
+    mains_uv, mains_phase = rng.uniform(0.3, 1.5, 5), rng.uniform(0, 6.3, 5)
+    wt = 2 * np.pi * 50.0 * np.arange(m) / EMG_RATE_HZ
+    sin_wt, cos_wt = np.sin(wt).astype(np.float32), np.cos(wt).astype(np.float32)
+    for j in range(5):
+        emg[:, j] += (mains_uv[j] * math.cos(mains_phase[j])) * sin_wt
+        emg[:, j] += (mains_uv[j] * math.sin(mains_phase[j])) * cos_wt
     return emg
 
 

@@ -190,6 +190,7 @@ class ReplayNode(Node):
         self._paused = self.start_paused
         self._stop_requested = False
         self._start_requested = not self.start_paused
+        self._playing = False
         self._shutdown = False
         self.state = "waiting for subscribers" if self.min_subscribers else "ready"
         self.clock = PlayerClock(speed, sleep=self._interruptible_sleep)
@@ -244,12 +245,15 @@ class ReplayNode(Node):
     # ------------------------------------------------------------------ services and parameters
     def _srv_start(self, request, response):
         with self._cond:
-            if self._shutdown or self.done and self.exit_when_done:
+            if self._shutdown or (self.done and self.exit_when_done):
                 response.success, response.message = False, "the replay has finished"
-            elif self.state in ("streaming", "paused") and not self._stop_requested:
-                response.success, response.message = False, f"already {self.state}"
+            elif self._playing and not self._paused:
+                response.success, response.message = False, "already streaming"
+            elif self._playing:
+                self._paused = False
+                response.success, response.message = True, "resumed"
             else:
-                self._start_requested, self._paused, self._stop_requested = True, False, False
+                self._start_requested, self._paused = True, False
                 response.success, response.message = True, "started"
             self._cond.notify_all()
         self._wake.set()
@@ -257,27 +261,32 @@ class ReplayNode(Node):
 
     def _srv_stop(self, request, response):
         with self._cond:
-            self._stop_requested = True
+            if self._playing:
+                self._stop_requested = True
+                response.message = "stopping"
+            else:
+                self._start_requested = False
+                response.message = "not streaming"
             self._cond.notify_all()
         self._wake.set()
-        response.success, response.message = True, "stopping"
+        response.success = True
         return response
 
-    def _srv_pause(self, request, response):
+    def _set_paused(self, paused: bool) -> None:
         with self._cond:
-            self._paused = bool(request.data)
-            if not self._paused:
-                self._start_requested = True
+            self._paused = paused
+            if not paused and not self._playing:
+                self._start_requested = True  # resuming a replay that waits for ~/start starts it
             self._cond.notify_all()
         self._wake.set()
+
+    def _srv_pause(self, request, response):
+        self._set_paused(bool(request.data))
         response.success, response.message = True, "paused" if request.data else "resumed"
         return response
 
     def _srv_resume(self, request, response):
-        with self._cond:
-            self._paused, self._start_requested = False, True
-            self._cond.notify_all()
-        self._wake.set()
+        self._set_paused(False)
         response.success, response.message = True, "resumed"
         return response
 
@@ -326,6 +335,7 @@ class ReplayNode(Node):
     def _stream_loop(self) -> None:
         try:
             self._wait_for_subscribers()
+            self.state = "ready"
             while not self._shutdown:
                 with self._cond:
                     self.state = "waiting for ~/start" if not self._start_requested else self.state
@@ -335,7 +345,12 @@ class ReplayNode(Node):
                         return
                     self._start_requested = False
                     self._stop_requested = False
-                stopped = self._play_once()
+                    self._playing = True
+                try:
+                    stopped = self._play_once()
+                finally:
+                    with self._cond:
+                        self._playing = False
                 self.state = "stopped" if stopped else "done"
                 self._finish()
                 if self.exit_when_done or self._shutdown:

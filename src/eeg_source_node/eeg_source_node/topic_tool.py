@@ -381,9 +381,14 @@ def cmd_info(args) -> int:
     node = _node("_topic_tool_info")
     try:
         topic = _full_name(args.topic_name)
+        # wait for the topic to be discovered (at most --spin-time), then a little more for its other endpoints
         deadline = time.monotonic() + args.spin_time
+        found_at = None
         while time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
+            if found_at is None and topic in dict(node.get_topic_names_and_types()):
+                found_at = time.monotonic()
+                deadline = min(deadline, found_at + 0.5)
         types = dict(node.get_topic_names_and_types()).get(topic)
         if not types:
             print(f"Unknown topic '{topic}'", file=sys.stderr)
@@ -466,7 +471,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="Print information about a topic")
     p.add_argument("topic_name", help="Name of the ROS topic")
     p.add_argument("-v", "--verbose", action="store_true", help="Node names, GIDs and QoS of the endpoints")
-    p.add_argument("--spin-time", type=float, default=1.0, help="s to wait for discovery (default 1.0)")
+    p.add_argument("--spin-time", type=float, default=2.0,
+                   help="s to wait at most for the topic to be discovered (default 2.0)")
     p.set_defaults(func=cmd_info)
     return ap
 

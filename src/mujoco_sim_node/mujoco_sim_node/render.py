@@ -94,7 +94,8 @@ class SceneRenderer:
         r = self._renderer
         r.update_scene(data, camera=self.camera)
         frame = r.render().copy()
-        drawn = [k for k in PATH_STYLE if paths and paths.get(k) is not None and len(paths[k]) >= 2]
+        # end effector first, the target last (on top)
+        drawn = [k for k in ("ee", "true", "target") if paths and paths.get(k) is not None and len(paths[k]) >= 2]
         if drawn or self.legend:
             frame = self._overlay(frame, data, {k: paths[k] for k in drawn}, time_s)
         return frame
@@ -131,7 +132,7 @@ class SceneRenderer:
                 col = tuple(int(255 * c) for c in PATH_STYLE[name][0][:3])
                 draw.line([tuple(x) for x in uv], fill=col, width=width, joint="curve")
         if self.legend:
-            self._draw_legend(draw, list(paths), time_s)
+            self._draw_legend(draw, [k for k in PATH_STYLE if k in paths], time_s)
         return np.asarray(img)
 
     def _draw_legend(self, draw, names, time_s) -> None:

@@ -42,11 +42,13 @@ ARM_KV = np.array([450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0])
 #: Joint armature (kg m^2) and viscous damping (N m s/rad) of Menagerie's Panda.
 ARM_ARMATURE = 0.1
 ARM_DAMPING = 1.0
-#: Gripper: opening per finger, m; the servo on the fingers' mean opening (Menagerie: 100 N/m, 10 N s/m).
+#: Gripper: opening per finger, m, and the servo on the fingers' mean opening. Menagerie's 100 N/m
+#: squeezes a 5 cm object with about 2.5 N, which lets a 0.33 kg object slip; 800 N/m gives about 20 N,
+#: within the Franka Hand's 70 N continuous force.
 FINGER_OPENING_MAX_M = 0.04
-GRIPPER_KP = 100.0
-GRIPPER_KV = 10.0
-GRIPPER_FORCE_LIMIT_N = 100.0
+GRIPPER_KP = 800.0
+GRIPPER_KV = 40.0
+GRIPPER_FORCE_LIMIT_N = 70.0
 
 
 def example_robot_data_dir() -> Path:

@@ -31,6 +31,8 @@ from .workspace import DEFAULT_BOX_MAX_M, DEFAULT_BOX_MIN_M
 #: Contact bits: the arm touches the world (floor, table, object) but not itself.
 _ARM_CONTYPE, _ARM_CONAFFINITY = 2, 1
 _WORLD_CONTYPE, _WORLD_CONAFFINITY = 1, 3
+#: The grasp point lies this far below the object's top, m.
+GRASP_BELOW_TOP_M = 0.015
 #: Extra command range beyond the joint limits, rad: room for the velocity feed-forward term.
 CTRL_MARGIN_RAD = 0.3
 
@@ -46,7 +48,9 @@ class SceneConfig:
     box_min_m, box_max_m : sequence of 3 float
         The workspace box in ``panda_link0`` (m): the table and camera are placed around it.
     object_position_m : sequence of 3 float or None
-        Centre of the grasp object (m); default the box's centre in x and y, at the box's lowest z.
+        The grasp point on the object (m): where the tool centre point is when the hand holds it, 1.5 cm
+        below the object's top (the fingers are 5 cm long); default the box's centre in x and y, at the
+        box's lowest z. The table's top is put under the object.
     object_half_size_m : sequence of 3 float
         Half extents of the box-shaped object, m.
     object_mass_kg : float
@@ -239,6 +243,7 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
         obj = np.array([centre[0], centre[1], box_min[2]])
     else:
         obj = np.asarray(cfg.object_position_m, float).reshape(3)
+    obj[2] -= half[2] - GRASP_BELOW_TOP_M  # object centre from the grasp point
     table_top = max(float(obj[2] - half[2]), 0.01)
     obj[2] = table_top + half[2]
     wb = spec.worldbody

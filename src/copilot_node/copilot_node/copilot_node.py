@@ -1,0 +1,244 @@
+"""copilot_node: a second thought on every decoded point (ROS glue around copilot_node.stream).
+
+Subscribes
+    /decoder/hand   bci_interfaces/HandEstimate  (RESULT_QOS)  the points to judge
+    /eeg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  the copilot's own causally filtered EEG
+    /sensors/grasp  bci_interfaces/NeuroFrame    (SIGNAL_QOS)  grip_force_n, load_force_n, object_height_m
+                                                               (not subscribed when use_sensors is false)
+    /trial/events   bci_interfaces/TrialEvent    (EVENT_QOS)   trial start/end, LED on/off
+Publishes
+    /copilot/verdict  bci_interfaces/CopilotVerdict  (RESULT_QOS)  one per decoded point
+    /copilot/target   geometry_msgs/PointStamped     (RESULT_QOS)  accepted points only (stamp and frame
+                                                                   of the HandEstimate)
+    /diagnostics      diagnostic_msgs/DiagnosticArray (STATE_QOS)  state, mode, counters, latency
+Parameters: see ``_PARAMS``.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from eeg_source_node.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
+                                        neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
+
+from .copilot import load_copilot
+from .state_machine import MODE_LABEL_MODEL
+from .stream import REASON_FOREIGN_DECODER, CopilotStream, DecodedPoint
+
+_EVENT_NAMES = {TrialEvent.TRIAL_START: "trial_start", TrialEvent.LED_ON: "led_on",
+                TrialEvent.LED_OFF: "led_off", TrialEvent.TRIAL_END: "trial_end"}
+
+_PARAMS = {
+    "checkpoint": ("", "copilot checkpoint (.pt with its .json); empty: the embedded default copilot for the "
+                       "default decoder, trained on first use"),
+    "use_emg": (False, "with checkpoint empty: the default copilot of the EEG+EMG default decoder"),
+    "target_retained_fraction": (0.8, "fraction (0..1] of points to keep; thresholds are re-selected from the "
+                                      "checkpoint's validation curve"),
+    "use_sensors": (True, "drive the state machine with /sensors/grasp and the LED events; false: the label "
+                          "model alone"),
+    "sensor_timeout_s": (0.5, "s a point waits for sensor samples up to its window before the machine falls back "
+                              "to the label model"),
+    "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched"),
+    "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
+                               "at start"),
+    "max_buffer_s": (10.0, "s of filtered EEG kept for matching windows"),
+    "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
+    "threads": (1, "torch CPU threads"),
+}
+
+
+class CopilotNode(Node):
+    """The copilot node (see the module docstring)."""
+
+    def __init__(self):
+        super().__init__("copilot_node")
+        for name, (default, desc) in _PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        p = {name: self.get_parameter(name).value for name in _PARAMS}
+        for name in ("sensor_timeout_s", "window_match_timeout_s", "max_buffer_s", "diagnostics_period_s"):
+            if not float(p[name]) > 0:
+                raise ValueError(f"parameter {name} must be > 0 s, got {p[name]!r}")
+        if not 0.0 < float(p["target_retained_fraction"]) <= 1.0:
+            raise ValueError(f"parameter target_retained_fraction must be in (0, 1], got "
+                             f"{p['target_retained_fraction']!r}")
+        if int(p["threads"]) < 1:
+            raise ValueError(f"parameter threads must be >= 1, got {p['threads']!r}")
+        import torch
+
+        torch.set_num_threads(int(p["threads"]))
+        ckpt = str(p["checkpoint"])
+        if not ckpt:
+            from .default_models import ensure_default_copilot
+
+            self.get_logger().info("no checkpoint given: using the embedded default copilot "
+                                   "(trained on the stand-in on first use)")
+            ckpt = str(ensure_default_copilot(use_emg=bool(p["use_emg"])))
+        copilot = load_copilot(ckpt)
+        if p["decoder_checkpoint"]:
+            dmeta_path = Path(str(p["decoder_checkpoint"])).with_suffix(".json")
+            try:
+                decoder_id = json.loads(dmeta_path.read_text())["model_id"]
+            except (OSError, ValueError, KeyError) as e:
+                raise ValueError(f"parameter decoder_checkpoint: cannot read the model_id from {dmeta_path}: {e}") \
+                    from e
+            copilot.check_decoder(decoder_id)  # raises DecoderMismatch naming both ids
+        sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
+        self.sensor_timeout_s = float(p["sensor_timeout_s"])
+        self.match_timeout_s = float(p["window_match_timeout_s"])
+        self.use_sensors = bool(p["use_sensors"])
+        self._last_log: dict[str, float] = {}
+        self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
+                                  log=self._log)
+        self._pending: collections.deque = collections.deque()
+        self._latency_e2e = collections.deque(maxlen=1000)
+        self._latency_proc = collections.deque(maxlen=1000)
+        self._foreign_ids: set[str] = set()
+        self.pub_verdict = self.create_publisher(CopilotVerdict, "/copilot/verdict", RESULT_QOS)
+        self.pub_target = self.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        self.create_subscription(HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
+        self.create_subscription(NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
+        if self.use_sensors:
+            self.create_subscription(NeuroFrame, "/sensors/grasp", self._on_sensors, SIGNAL_QOS)
+        self.create_subscription(TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
+        self.create_timer(0.01, self._process)
+        self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics)
+        s = sel["sensors"] if self.use_sensors else sel["label_model"]
+        self.get_logger().info(
+            f"copilot {copilot.copilot_id} for decoder {copilot.decoder_id} from {ckpt}; "
+            f"{'sensors drive the state machine' if self.use_sensors else 'no sensors: the label model alone drives the state machine'}; "
+            f"target retained {float(p['target_retained_fraction']):.2f} (validation: {s['val_retained']:.2f} "
+            f"retained, PCC {s['val_pcc']:.3f}); thresholds {s['thresholds']}")
+
+    # ------------------------------------------------------------------ logging
+    def _log(self, level: str, message: str) -> None:
+        key = level + message[:28]
+        now = time.monotonic()
+        if now - self._last_log.get(key, -1e9) < 2.0:
+            return  # the counters on /diagnostics carry the rest
+        self._last_log[key] = now
+        log = self.get_logger()
+        {"info": log.info, "warn": log.warning, "error": log.error}.get(level, log.info)(message)
+
+    # ------------------------------------------------------------------ inputs
+    def _on_eeg(self, msg: NeuroFrame) -> None:
+        try:
+            data = neuroframe_to_array(msg)
+        except ValueError as e:
+            self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
+            return
+        self.core.push_eeg(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        self._process()
+
+    def _on_sensors(self, msg: NeuroFrame) -> None:
+        try:
+            data = neuroframe_to_array(msg)
+        except ValueError as e:
+            self.core._bad(f"/sensors/grasp frame at sample {msg.first_sample}: {e}")
+            return
+        self.core.push_sensors(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        self._process()
+
+    def _on_event(self, msg: TrialEvent) -> None:
+        name = _EVENT_NAMES.get(int(msg.event), msg.event_name)
+        self.core.push_event(name, int(msg.sample_index))
+        self._process()
+
+    def _on_hand(self, msg: HandEstimate) -> None:
+        y = np.array([msg.index.x, msg.index.y, msg.index.z, msg.thumb.x, msg.thumb.y, msg.thumb.z], np.float64)
+        pt = DecodedPoint(int(msg.window_first_sample), int(msg.window_last_sample), y, str(msg.model_id),
+                          time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time))
+        self._pending.append((pt, msg.header, time.monotonic(), time.perf_counter()))
+        self._process()
+
+    # ------------------------------------------------------------------ judging
+    def _process(self) -> None:
+        now = time.monotonic()
+        while self._pending:
+            pt, header, t_arrival, t_perf = self._pending[0]
+            eeg_ok, sens_ok = self.core.ready(pt)
+            waited = now - t_arrival
+            if not eeg_ok and waited < self.match_timeout_s:
+                return
+            stale = False
+            if not sens_ok and self.core.machine.sensors_live:
+                if waited < self.sensor_timeout_s:
+                    return
+                stale = True
+            self._pending.popleft()
+            verdict = self.core.judge(pt, sensors_stale=stale)
+            if verdict.reason == REASON_FOREIGN_DECODER and pt.model_id not in self._foreign_ids:
+                self._foreign_ids.add(pt.model_id)
+                self.get_logger().error(
+                    f"points from decoder {pt.model_id}, but copilot {self.core.copilot.copilot_id} belongs to "
+                    f"decoder {self.core.copilot.decoder_id}: none of them is accepted; start the copilot with a "
+                    f"checkpoint trained for {pt.model_id}")
+            self._publish(verdict, header, t_perf)
+
+    def _publish(self, v, header, t_perf: float) -> None:
+        msg = CopilotVerdict()
+        msg.header = header
+        msg.state = int(v.state)
+        msg.state_name = v.state_name
+        msg.classifier_state = int(v.classifier_state)
+        probs = np.asarray(v.probabilities, np.float32)
+        msg.state_probabilities = probs.tolist() if np.isfinite(probs).all() else []
+        msg.unrely = bool(v.unrely)
+        msg.confidence = float(v.confidence)
+        msg.threshold = float(v.threshold)
+        msg.accepted = bool(v.accepted)
+        mid = v.point.midpoint_m
+        msg.midpoint.x, msg.midpoint.y, msg.midpoint.z = float(mid[0]), float(mid[1]), float(mid[2])
+        msg.window_last_sample = int(v.point.window_last_sample)
+        msg.source_wall_time = ns_to_time_msg(v.point.source_wall_ns)
+        now_ns = time.time_ns()
+        msg.latency_s = float((now_ns - v.point.source_wall_ns) * 1e-9) if v.point.source_wall_ns else float("nan")
+        if v.accepted:
+            tgt = PointStamped()
+            tgt.header = header
+            if not tgt.header.frame_id:
+                tgt.header.frame_id = "way_eeg_gal"
+            tgt.point = msg.midpoint
+            self.pub_target.publish(tgt)
+        self.pub_verdict.publish(msg)
+        self._latency_proc.append(time.perf_counter() - t_perf)
+        if v.point.source_wall_ns:
+            self._latency_e2e.append(msg.latency_s)
+
+    # ------------------------------------------------------------------ diagnostics
+    def _publish_diagnostics(self) -> None:
+        d = self.core.diagnostics()
+        d["pending_points"] = len(self._pending)
+        d["use_sensors"] = self.use_sensors
+        for name, q in (("latency_copilot_s", self._latency_proc), ("latency_end_to_end_s", self._latency_e2e)):
+            if q:
+                a = np.asarray(q)
+                d[f"{name}_p50"] = float(np.percentile(a, 50))
+                d[f"{name}_p99"] = float(np.percentile(a, 99))
+        level, message = DiagnosticStatus.OK, "following the sensors" if self.use_sensors else \
+            "no sensors: following the label model alone"
+        if self.use_sensors and self.core.mode == MODE_LABEL_MODEL:
+            level, message = DiagnosticStatus.WARN, "sensors silent: following the label model alone"
+        if self._foreign_ids:
+            level = DiagnosticStatus.ERROR
+            message = (f"points from decoder {sorted(self._foreign_ids)} rejected: this copilot belongs to decoder "
+                       f"{self.core.copilot.decoder_id}")
+        self.pub_diag.publish(diagnostic_array(self, "copilot_node", d, level=level, message=message))
+
+
+def main(args=None) -> int:
+    return run_node(CopilotNode, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

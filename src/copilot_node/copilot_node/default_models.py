@@ -1,0 +1,155 @@
+"""The default copilots: trained for the default decoders on the embedded stand-in on first use, then reused.
+
+:func:`ensure_default_copilot` returns the checkpoint of the copilot of
+``decoder_node.default_models.ensure_default_decoder(use_emg)`` under ``$BCI_CACHE_DIR/models/``
+(default ``~/.cache/bci_copilot/models/``). When it is missing, or when the decoder, the recipe or
+the knowledge graph changed, it is trained on the decoder's own split of the stand-in (training and
+validation lifts only) within a fixed time budget (a few minutes on 2 CPU cores). A file lock makes
+concurrent first uses train it once.
+
+CLI::
+
+    python -m copilot_node.default_models [--emg] [--force]
+"""
+from __future__ import annotations
+
+import argparse
+import fcntl
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+from .copilot import COPILOT_FORMAT_VERSION, copilot_meta_path
+
+__all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_copilot"]
+
+#: How the default copilots are trained (part of the cache key: a change retrains them).
+DEFAULT_COPILOT_RECIPE = {
+    "version": 1,
+    "n_folds": 3,
+    "fold_max_epochs": 8,
+    "fold_max_time_s": 30.0,
+    "label_max_epochs": 10,
+    "label_patience": 3,
+    "label_max_time_s": 60.0,
+    "critic_max_epochs": 30,
+    "critic_patience": 5,
+    "critic_max_time_s": 25.0,
+    "target_retained_fraction": 0.8,
+    "retained_margin": 0.02,
+    "seed": 0,
+    "threads": 2,
+}
+
+
+def _graph_stamp() -> str:
+    from .knowledge_graph import DEFAULT_GRAPH_PATH
+
+    return hashlib.sha256(DEFAULT_GRAPH_PATH.read_bytes()).hexdigest()[:12]
+
+
+def default_copilot_path(decoder_checkpoint: str | Path) -> Path:
+    """Where the default copilot of a decoder checkpoint lives (it may not exist yet)."""
+    from decoder_node.default_models import cache_dir
+
+    dmeta = json.loads(Path(decoder_checkpoint).with_suffix(".json").read_text())
+    key = hashlib.sha256(json.dumps({"recipe": DEFAULT_COPILOT_RECIPE, "decoder": dmeta["model_id"],
+                                     "graph": _graph_stamp(), "format": COPILOT_FORMAT_VERSION},
+                                    sort_keys=True).encode()).hexdigest()[:10]
+    return cache_dir() / "models" / f"default_copilot_{'eeg_emg' if dmeta.get('uses_emg') else 'eeg'}_{key}.pt"
+
+
+def ensure_default_copilot(use_emg: bool = False, *, force: bool = False, progress: bool = True) -> Path:
+    """The checkpoint of the default copilot (for the default decoder), training it first if needed.
+
+    Parameters
+    ----------
+    use_emg : bool
+        For the EEG+EMG default decoder (True) or the EEG-only one (False).
+    force : bool
+        Retrain even when a checkpoint exists.
+    progress : bool
+        Show progress while training.
+
+    Returns
+    -------
+    Path of the ``.pt`` checkpoint (its ``.json`` metadata beside it).
+    """
+    if not isinstance(use_emg, bool):
+        raise TypeError(f"use_emg must be True or False, got {use_emg!r}")
+    from decoder_node.default_models import ensure_default_decoder
+
+    dec_path = ensure_default_decoder(use_emg, progress=progress)
+    path = default_copilot_path(dec_path)
+    if path.is_file() and copilot_meta_path(path).is_file() and not force:
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)  # a concurrent first use waits here, then finds the file
+        try:
+            if path.is_file() and copilot_meta_path(path).is_file() and not force:
+                return path
+            _train_default(dec_path, path, progress)
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+    return path
+
+
+def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
+    import torch
+
+    from decoder_node.checkpoint import load_decoder
+    from decoder_node.data import Split
+    from decoder_node.preprocessing import FilterSettings
+    from eeg_source_node.standin import default_dataset
+
+    from .copilot import load_copilot_lifts, save_copilot
+    from .training import CopilotTrainConfig, train_copilot
+
+    r = DEFAULT_COPILOT_RECIPE
+    prev = torch.get_num_threads()
+    torch.set_num_threads(int(r["threads"]))
+    t0 = time.perf_counter()
+    try:
+        decoder = load_decoder(dec_path)
+        split = Split.from_dict(decoder.meta["training"]["split"])
+        root = Path(default_dataset())
+        keys = list(split.train) + list(split.val)
+        print(f"[copilot_node] training the default copilot for decoder {decoder.model_id} on the stand-in "
+              f"({root}); this happens once", file=sys.stderr, flush=True)
+        settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
+        lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
+                                   settings=settings, progress=progress)
+        cfg = CopilotTrainConfig(
+            n_folds=r["n_folds"], fold_max_epochs=r["fold_max_epochs"], fold_max_time_s=r["fold_max_time_s"],
+            label_max_epochs=r["label_max_epochs"], label_patience=r["label_patience"],
+            label_max_time_s=r["label_max_time_s"], critic_max_epochs=r["critic_max_epochs"],
+            critic_patience=r["critic_patience"], critic_max_time_s=r["critic_max_time_s"],
+            target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
+            seed=r["seed"])
+        copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=progress,
+                                        data_description={"dataset": "embedded stand-in", "root": str(root),
+                                                          "recipe": r, "decoder_checkpoint": str(dec_path)})
+        save_copilot(path, copilot)
+    finally:
+        torch.set_num_threads(prev)
+    c = report["calibration"]["sensors"]
+    print(f"[copilot_node] default copilot saved to {path} in {time.perf_counter() - t0:.0f} s; validation PCC "
+          f"{c['val_ungated_pcc']:.3f} -> {c['val_pcc']:.3f} keeping {c['val_retained']:.0%}",
+          file=sys.stderr, flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m copilot_node.default_models",
+                                 description="Train (if needed) the default copilots and print their paths.")
+    ap.add_argument("--emg", action="store_true", help="the copilot of the EEG+EMG default decoder")
+    ap.add_argument("--force", action="store_true", help="retrain even when cached")
+    args = ap.parse_args(argv)
+    print(ensure_default_copilot(args.emg, force=args.force))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,338 @@
+"""ROS 2 node: the Panda in MuJoCo following targets (ROS glue only; the core is simulation.py).
+
+Subscribes  <target_topic> (default /copilot/target; geometry_msgs/PointStamped, or with
+            target_type 'neuroframe_midpoint' a bci_interfaces/NeuroFrame whose Px2..Pz3 channels give the
+            index-thumb midpoint, e.g. /kinematics/true), /decoder/hand (bci_interfaces/HandEstimate:
+            gripper aperture, and the source wall time for latency), optionally /kinematics/true
+            (recorded hand marker). Publishes /joint_states (sensor_msgs/JointState), /arm/ee_pose
+            (geometry_msgs/PoseStamped, panda_link0) and /diagnostics. See src/mujoco_sim_node/README.md.
+"""
+from __future__ import annotations
+
+import collections
+import time
+from pathlib import Path
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PointStamped, PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from eeg_source_node.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
+                                        neuroframe_to_array, run_node, time_msg_to_ns)
+
+from .ik import IKConfig
+from .robot import ARM_JOINTS, BASE_FRAME, FINGER_JOINTS
+from .scene import SceneConfig
+from .simulation import ACCEPTED, PandaSimulation, SimConfig
+from .workspace import DEFAULT_BOX_MAX_M, DEFAULT_BOX_MIN_M, WorkspaceMap
+
+#: Default source range and yaw: fitted on the embedded stand-in's participant 1 (series 1 lifts).
+DEFAULT_SOURCE_MIN_M = [-0.076, 0.059, 0.013]
+DEFAULT_SOURCE_MAX_M = [0.025, 0.408, 0.123]
+DEFAULT_YAW_DEG = 4.4
+#: The stand-in participant 1's mean grasp midpoint (first digit touch), way_eeg_gal, m.
+DEFAULT_GRASP_POINT_M = [0.0, 0.388, 0.045]
+MIDPOINT_CHANNELS = ("Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3")
+
+PARAMS = {
+    "target_topic": ("/copilot/target", "topic the arm follows"),
+    "target_type": ("point", "'point' (geometry_msgs/PointStamped) or 'neuroframe_midpoint' "
+                    "(bci_interfaces/NeuroFrame with Px2..Pz3: the index-thumb midpoint of its last sample)"),
+    "hand_topic": ("/decoder/hand", "bci_interfaces/HandEstimate: gripper aperture and source wall time; '' = none"),
+    "true_topic": ("/kinematics/true", "bci_interfaces/NeuroFrame of recorded kinematics for the true-hand "
+                   "marker and path; '' = none"),
+    "map_file": ("", "JSON workspace map (WorkspaceMap.save); overrides the source_* parameters"),
+    "map_fit_dataset": ("", "WAY-EEG-GAL folder to fit the map on (its map_fit_participant's lifts); '' = off"),
+    "map_fit_participant": (1, "participant whose lifts the map is fitted on"),
+    "source_min_m": (DEFAULT_SOURCE_MIN_M, "m, way_eeg_gal range mapped into the box (after axes and yaw)"),
+    "source_max_m": (DEFAULT_SOURCE_MAX_M, "m, upper end of that range"),
+    "axes": (["x", "y", "z"], "signed source axis for base x, y, z (e.g. ['-y', 'x', 'z'])"),
+    "yaw_deg": (DEFAULT_YAW_DEG, "deg, rotation of the source about z after axes"),
+    "box_min_m": (list(DEFAULT_BOX_MIN_M), "m, workspace box in panda_link0 (lower corner)"),
+    "box_max_m": (list(DEFAULT_BOX_MAX_M), "m, workspace box in panda_link0 (upper corner)"),
+    "uniform_scale": (True, "one scale for all axes (keeps shapes)"),
+    "max_scale": (1.0, "largest map scale (base m per source m)"),
+    "clamp": (True, "clamp mapped targets into the box"),
+    "grasp_point_m": (DEFAULT_GRASP_POINT_M, "m, way_eeg_gal: where the object is grasped (placed on the table)"),
+    "physics_timestep_s": (0.001, "s, MuJoCo step (1 kHz or finer)"),
+    "control_period_s": (0.005, "s, period of the timer that steps the physics up to now"),
+    "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)"),
+    "publish_rate_hz": (100.0, "Hz, /joint_states and /arm/ee_pose"),
+    "diagnostics_period_s": (1.0, "s, /diagnostics"),
+    "ik_tolerance_m": (1e-4, "m, IK convergence"),
+    "ik_reach_tolerance_m": (1e-3, "m, IK error above which a target is unreachable"),
+    "ik_max_iterations": (200, "IK iteration budget"),
+    "ik_damping": (1e-3, "damped least squares damping"),
+    "ik_orientation_gain": (0.5, "hand-pointing-down secondary task gain (0 = off)"),
+    "ik_posture_gain": (0.1, "null-space pull toward the posture"),
+    "target_period_s": (0.1, "s, expected time between targets (a target not stamped in the future is due then)"),
+    "waypoint_velocity_gain": (1.0, "0 = stop at each target, 1 = pass through with the stream's velocity"),
+    "limit_fraction": (0.9, "fraction of the joint velocity/acceleration limits planned with"),
+    "aperture_closed_m": (0.04, "m, index-thumb aperture that closes the gripper"),
+    "aperture_open_m": (0.10, "m, aperture that opens it fully"),
+    "render_path": ("", "clip written while running (.mp4 or .gif), with a PNG still beside it; '' = off"),
+    "render_fps": (10.0, "frames per second of simulation time"),
+    "render_width": (480, "pixels"),
+    "render_height": (360, "pixels"),
+}
+
+
+class MujocoSimNode(Node):
+    """The simulator node (see the module docstring)."""
+
+    def __init__(self):
+        super().__init__("mujoco_sim_node")
+        for name, (default, desc) in PARAMS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        P = lambda n: self.get_parameter(n).value  # noqa: E731
+        target_type = str(P("target_type"))
+        if target_type not in ("point", "neuroframe_midpoint"):
+            raise ValueError(f"parameter target_type is {target_type!r}; expected 'point' or 'neuroframe_midpoint'")
+        self.map = self._make_map(P)
+        grasp, _ = self.map.apply(np.asarray(P("grasp_point_m"), float))
+        scene = SceneConfig(timestep_s=float(P("physics_timestep_s")), box_min_m=tuple(self.map.box_min_m),
+                            box_max_m=tuple(self.map.box_max_m), object_position_m=tuple(grasp))
+        ik = IKConfig(tolerance_m=float(P("ik_tolerance_m")), reach_tolerance_m=float(P("ik_reach_tolerance_m")),
+                      max_iterations=int(P("ik_max_iterations")), damping=float(P("ik_damping")),
+                      orientation_gain=float(P("ik_orientation_gain")), posture_gain=float(P("ik_posture_gain")))
+        cfg = SimConfig(scene=scene, ik=ik, target_period_s=float(P("target_period_s")),
+                        waypoint_velocity_gain=float(P("waypoint_velocity_gain")),
+                        limit_fraction=float(P("limit_fraction")), aperture_closed_m=float(P("aperture_closed_m")),
+                        aperture_open_m=float(P("aperture_open_m")))
+        self.sim = PandaSimulation(self.map, cfg)
+        self.max_lag_s = float(P("max_lag_s"))
+        #: hook: maps a target's stamp (ns) to the wall time (ns) its source published the data; filled
+        #: from /decoder/hand, replaceable by a user's own lookup
+        self.source_wall_lookup = lambda stamp_ns: self._source_wall.get(stamp_ns)
+        self._source_wall: collections.OrderedDict[int, int] = collections.OrderedDict()
+        self._t0_ns: int | None = None
+        self._last_clock_ns: int | None = None
+        self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0)
+        self._cmd_latency_s = collections.deque(maxlen=500)
+        self._e2e_latency_s = collections.deque(maxlen=500)
+        self._lead_s = collections.deque(maxlen=500)
+        self._rtf_mark = (time.monotonic(), self.sim.time_s)
+        self.rtf = float("nan")
+        self._aperture_warned = False
+        self._last_warn_s: dict[str, float] = {}
+        self._have_aperture = False
+
+        self.js_pub = self.create_publisher(JointState, "/joint_states", STATE_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, "/arm/ee_pose", STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        topic = str(P("target_topic"))
+        if target_type == "point":
+            self.create_subscription(PointStamped, topic, self._on_point, RESULT_QOS)
+        else:
+            from bci_interfaces.msg import NeuroFrame
+            self.create_subscription(NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
+        if str(P("hand_topic")):
+            from bci_interfaces.msg import HandEstimate
+            self.create_subscription(HandEstimate, str(P("hand_topic")), self._on_hand, RESULT_QOS)
+        if str(P("true_topic")):
+            from bci_interfaces.msg import NeuroFrame
+            self.create_subscription(NeuroFrame, str(P("true_topic")), self._on_true_frame, SIGNAL_QOS)
+        self.create_timer(float(P("control_period_s")), self._on_control)
+        self.create_timer(1.0 / float(P("publish_rate_hz")), self._publish_state)
+        self.create_timer(float(P("diagnostics_period_s")), self._publish_diagnostics)
+
+        self.renderer = self.writer = None
+        self.render_path = str(P("render_path"))
+        if self.render_path:
+            from .render import ClipWriter, SceneRenderer
+            self.renderer = SceneRenderer(self.sim.model, int(P("render_width")), int(P("render_height")))
+            self.writer = ClipWriter(self.render_path, fps=float(P("render_fps")))
+            self._render_dt_s = 1.0 / float(P("render_fps"))
+            self._next_frame_s = 0.0
+        self.get_logger().info(
+            f"following {topic} ({target_type}); map {self.map.fitted_on or 'from parameters'}: scale "
+            f"{np.round(self.map.scale, 3).tolist()}, box {self.map.box_min_m.tolist()}..{self.map.box_max_m.tolist()} m "
+            f"in {BASE_FRAME}; physics {1.0 / self.sim.dt_s:.0f} Hz" + (f"; rendering to {self.render_path}"
+                                                                        if self.render_path else ""))
+
+    # --- set-up -------------------------------------------------------------------------------
+    def _make_map(self, P) -> WorkspaceMap:
+        box = dict(box_min_m=P("box_min_m"), box_max_m=P("box_max_m"))
+        opts = dict(uniform_scale=bool(P("uniform_scale")), max_scale=float(P("max_scale")), clamp=bool(P("clamp")))
+        if str(P("map_file")):
+            return WorkspaceMap.load(str(P("map_file")))
+        if str(P("map_fit_dataset")):
+            from eeg_source_node.dataset import WayEegGal
+            lifts = WayEegGal(str(P("map_fit_dataset"))).lifts(int(P("map_fit_participant")))
+            return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts)
+        return WorkspaceMap(source_min_m=P("source_min_m"), source_max_m=P("source_max_m"), axes=tuple(P("axes")),
+                            yaw_rad=np.radians(float(P("yaw_deg"))), **box, **opts,
+                            fitted_on="parameters source_min_m/source_max_m")
+
+    # --- time ---------------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _sim_time_of(self, t_ns: int) -> float | None:
+        if self._t0_ns is None or t_ns <= 0:
+            return None
+        return (t_ns - self._t0_ns) * 1e-9
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def _on_control(self) -> None:
+        now = self._now_ns()
+        if now <= 0:
+            return  # use_sim_time and no /clock yet
+        if self._t0_ns is None or (self._last_clock_ns is not None and now < self._last_clock_ns):
+            if self._t0_ns is not None:
+                self._stats["clock_resets"] += 1
+                self.get_logger().warning("the clock went backwards (a replay restarted?): re-basing the "
+                                          "simulation time; the arm keeps its state")
+            self._t0_ns = now - int(self.sim.time_s * 1e9)
+        self._last_clock_ns = now
+        target = (now - self._t0_ns) * 1e-9
+        lag = target - self.sim.time_s
+        if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind
+            self._stats["skipped_ahead"] += 1
+            self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
+            target = self.sim.time_s + self.sim.dt_s
+        self.sim.advance_to(target)
+        if self.writer is not None and self.sim.time_s >= self._next_frame_s:
+            self._render_frame()
+            self._next_frame_s = self.sim.time_s + self._render_dt_s
+
+    def _submit(self, point, frame_id: str, stamp_ns: int, receipt_wall_ns: int) -> None:
+        if self._t0_ns is not None:  # bring the physics up to now before planning from its state
+            self.sim.advance_to((self._now_ns() - self._t0_ns) * 1e-9, max_steps=int(self.max_lag_s / self.sim.dt_s))
+        out = self.sim.submit_target(point, frame_id, self._sim_time_of(stamp_ns))
+        issued_wall_ns = time.time_ns()
+        if out.status in (ACCEPTED, "unreachable"):
+            self._cmd_latency_s.append((issued_wall_ns - receipt_wall_ns) * 1e-9)
+            src = self.source_wall_lookup(stamp_ns)
+            if src is not None:
+                self._e2e_latency_s.append((issued_wall_ns - src) * 1e-9)
+            if np.isfinite(out.due_s):
+                self._lead_s.append(out.due_s - self.sim.time_s)
+            if not self._have_aperture and not self._aperture_warned:
+                self._aperture_warned = True
+                self.get_logger().info("no aperture received on the hand topic yet: the gripper stays open")
+        if out.status != ACCEPTED:  # one warning per kind of problem per second at most (all are counted)
+            now_s = time.monotonic()
+            if now_s - self._last_warn_s.get(out.status, -1e9) >= 1.0:
+                self._last_warn_s[out.status] = now_s
+                self.get_logger().warning(f"{out.message} [{self.sim.counters[out.status]} so far]")
+
+    def _on_point(self, msg: PointStamped) -> None:
+        receipt = time.time_ns()
+        p = (msg.point.x, msg.point.y, msg.point.z)
+        self._submit(p, msg.header.frame_id, time_msg_to_ns(msg.header.stamp), receipt)
+
+    def _frame_midpoint(self, msg):
+        """(midpoint (3,), stamp_ns of that sample) of a NeuroFrame's last finite sample, or None."""
+        names = list(msg.channel_names)
+        missing = [c for c in MIDPOINT_CHANNELS if c not in names]
+        if missing:
+            self._stats["bad_messages"] += 1
+            self.get_logger().warning(f"NeuroFrame lacks channels {missing}; need {list(MIDPOINT_CHANNELS)} (m) "
+                                      "for the index-thumb midpoint", throttle_duration_sec=5.0)
+            return None
+        try:
+            data = neuroframe_to_array(msg)
+        except ValueError as e:
+            self._stats["bad_messages"] += 1
+            self.get_logger().warning(f"bad NeuroFrame: {e}", throttle_duration_sec=5.0)
+            return None
+        cols = [names.index(c) for c in MIDPOINT_CHANNELS]
+        six = data[:, cols].astype(float)
+        mid = 0.5 * (six[:, :3] + six[:, 3:])
+        i = len(mid) - 1
+        stamp = time_msg_to_ns(msg.header.stamp) + int(round(i / max(msg.sampling_rate, 1e-9) * 1e9))
+        return mid[i], stamp, six[i]
+
+    def _on_target_frame(self, msg) -> None:
+        receipt = time.time_ns()
+        r = self._frame_midpoint(msg)
+        if r is not None:
+            self._submit(r[0], msg.header.frame_id, r[1], receipt)
+
+    def _on_true_frame(self, msg) -> None:
+        r = self._frame_midpoint(msg)
+        if r is not None:
+            self.sim.set_true_hand(r[0], msg.header.frame_id)
+
+    def _on_hand(self, msg) -> None:
+        idx = np.array([msg.index.x, msg.index.y, msg.index.z])
+        thb = np.array([msg.thumb.x, msg.thumb.y, msg.thumb.z])
+        ap = float(np.linalg.norm(idx - thb))
+        if np.isfinite(ap):
+            self.sim.set_aperture(ap)
+            self._have_aperture = True
+        src = time_msg_to_ns(msg.source_wall_time)
+        if src > 0:
+            self._source_wall[time_msg_to_ns(msg.header.stamp)] = src
+            while len(self._source_wall) > 2000:
+                self._source_wall.popitem(last=False)
+
+    # --- outputs ------------------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        sim = self.sim
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = list(ARM_JOINTS) + list(FINGER_JOINTS)
+        js.position = np.concatenate([sim.arm_q_rad, sim.finger_q_m]).tolist()
+        js.velocity = np.concatenate([sim.arm_qdot_rad_s, sim.finger_qdot_m_s]).tolist()
+        f = sim.data.actuator_force
+        js.effort = np.concatenate([f[sim.scene.arm_actuator_ids], np.full(2, 0.5 * f[sim.scene.gripper_actuator_id])]).tolist()
+        self.js_pub.publish(js)
+        ps = PoseStamped()
+        ps.header.stamp = stamp
+        ps.header.frame_id = BASE_FRAME
+        p, q = sim.ee_position_m, sim.ee_quaternion_wxyz
+        ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = (float(v) for v in p)
+        ps.pose.orientation.w, ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z = (float(v) for v in q)
+        self.pose_pub.publish(ps)
+
+    def _publish_diagnostics(self) -> None:
+        wall, simt = time.monotonic(), self.sim.time_s
+        w0, s0 = self._rtf_mark
+        if wall - w0 > 0:
+            self.rtf = (simt - s0) / (wall - w0)
+        self._rtf_mark = (wall, simt)
+        d = self.sim.diagnostics()
+        d["real_time_factor"] = self.rtf
+        d.update(self._stats)
+        for name, q in (("command_latency_s", self._cmd_latency_s), ("end_to_end_latency_s", self._e2e_latency_s),
+                        ("target_lead_s", self._lead_s)):
+            if q:
+                d[f"{name}_p50"] = float(np.percentile(q, 50))
+                d[f"{name}_max"] = float(np.max(q))
+        if self.writer is not None:
+            d["frames_rendered"] = self.writer.frames_written
+        rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]
+        level = DiagnosticStatus.WARN if rejected or self._stats["skipped_ahead"] else DiagnosticStatus.OK
+        msg = "ok" if level == DiagnosticStatus.OK else f"{rejected} targets rejected or unreachable"
+        self.diag_pub.publish(diagnostic_array(self, "mujoco_sim_node", d, level=level, message=msg))
+
+    def _render_frame(self) -> None:
+        paths = {k: self.sim.path(k) for k in ("target", "true", "ee")}
+        self._last_frame = self.renderer.render(self.sim.data, paths, self.sim.time_s)
+        self.writer.append(self._last_frame)
+
+    def close(self) -> None:
+        """Finish the clip and its PNG still, release the renderer."""
+        if self.writer is not None:
+            from .render import save_png
+            try:
+                self._render_frame()
+                save_png(Path(self.render_path).with_suffix(".png"), self._last_frame)
+            finally:
+                self.writer.close()
+                self.renderer.close()
+                self.writer = self.renderer = None
+
+
+def main(args=None) -> int:
+    return run_node(MujocoSimNode, args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,147 @@
+"""The topic tool lists, echoes and measures the replay's topics (separate processes, real DDS)."""
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+
+import numpy as np
+import pytest
+import yaml
+
+from eeg_source_node.dataset import WayEegGal
+from eeg_source_node.topic_tool import RateStats, message_to_yaml
+
+TOOL = ["-m", "eeg_source_node.topic_tool"]
+
+
+def _docs(text: str) -> list:
+    """The YAML documents of an echo's output (separated by '---' lines)."""
+    parts = [p for p in re.split(r"^---$", text, flags=re.M) if p.strip()]
+    return [yaml.safe_load(p) for p in parts]
+
+
+def test_yaml_is_that_of_ros2_topic_echo():
+    from bci_interfaces.msg import NeuroFrame, TrialEvent
+
+    msg = NeuroFrame(sampling_rate=500.0, first_sample=7, n_samples=2, channel_names=["Fp1", "Fp2"],
+                     unit="uV", data=[1.5, -2.0, 3.25, 0.1], flagged_samples=[1])
+    msg.header.stamp.sec, msg.header.frame_id = 3, "way_eeg_gal"
+    text = message_to_yaml(msg)
+    assert text.startswith("header:\n  stamp:\n    sec: 3\n    nanosec: 0\n  frame_id: way_eeg_gal\n"
+                           "sampling_rate: 500.0\nfirst_sample: 7\nn_samples: 2\nchannel_names:\n- Fp1\n- Fp2\n"
+                           "unit: uV\ndata:\n- 1.5\n- -2.0\n- 3.25\n- 0.10000000149011612\n"
+                           "flagged_samples:\n- 1\n")
+    assert "data: '<sequence type: float, length: 4>'" in message_to_yaml(msg, no_arr=True)
+    # arrays and strings longer than truncate_length are cut, as rosidl_runtime_py does
+    assert "channel_names:\n- F...\n- '...'\nunit: u...\n" in message_to_yaml(msg, truncate_length=1)
+    assert message_to_yaml(TrialEvent(event_name="led_on"), no_str=True).count("<string length: <6>>") == 1
+    stats = RateStats(window_size=3)
+    for t in (0.0, 0.02, 0.04, 0.07, 0.09):
+        stats.add(t)
+    s = stats.summary()
+    assert s["window"] == 3 and s["rate_hz"] == pytest.approx(3 / 0.07)
+    assert RateStats.format(s).startswith("average rate: 42.857\n\tmin: 0.020s max: 0.030s std dev: 0.00471s")
+
+
+@pytest.mark.ros
+def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python_exe):
+    lift = WayEegGal(standin_root).lifts(1, 1, [1])[0]
+    replay = [python_exe, "-m", "eeg_source_node.replay_node", "--ros-args", "-p", f"data_folder:={standin_root}",
+              "-p", "lifts:=[1]", "-p", "repeat:=0", "-p", "wait_for_subscribers:=0", "-p", "exit_when_done:=false"]
+    node = subprocess.Popen(replay, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    tools = {}
+    try:
+        def run(*args, timeout=60):
+            return subprocess.run([python_exe, *TOOL, *args], env=ros_env, capture_output=True, text=True,
+                                  timeout=timeout)
+
+        listing = run("list", "-t", "--spin-time", "3.0")
+        assert listing.returncode == 0, listing.stderr
+        lines = set(listing.stdout.splitlines())
+        for topic in ("/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"):
+            assert f"{topic} [bci_interfaces/msg/NeuroFrame]" in lines, listing.stdout
+        assert "/trial/events [bci_interfaces/msg/TrialEvent]" in lines
+        assert "/clock [rosgraph_msgs/msg/Clock]" in lines
+        assert "/diagnostics [diagnostic_msgs/msg/DiagnosticArray]" in lines
+        plain = run("list")
+        assert "/eeg/raw" in plain.stdout.split() and "[" not in plain.stdout
+        info = run("info", "/eeg/raw", "-v", "--spin-time", "20.0")
+        assert info.returncode == 0, info.stderr
+        info = info.stdout
+
+        # the rest run side by side
+        cmds = {
+            "hz": ["hz", "/eeg/raw", "--window", "150", "--duration", "4"],
+            "eeg": ["echo", "/eeg/raw", "--once"],
+            "eeg_no_arr": ["echo", "/eeg/raw", "-n", "2", "--no-arr"],
+            "sensors": ["echo", "/sensors/grasp", "--once"],
+            "events": ["echo", "/trial/events", "-n", "1"],
+            "clock": ["echo", "clock", "--once"],
+            "stamp": ["echo", "/eeg/raw", "--once", "--field", "header.stamp"],
+        }
+        tools = {k: subprocess.Popen([python_exe, *TOOL, *a], env=ros_env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True) for k, a in cmds.items()}
+        res = {}
+        for k, p in tools.items():
+            out, err = p.communicate(timeout=60)
+            res[k] = (p.returncode, out, err)
+            assert p.returncode == 0, f"{k}: {err}\n{out}"
+    finally:
+        for p in list(tools.values()) + [node]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+    # echo: YAML as ros2 prints it, with arrays truncated at 128 values
+    (eeg,) = _docs(res["eeg"][1])
+    assert eeg["sampling_rate"] == 500.0 and eeg["n_samples"] == 10 and eeg["unit"] == "uV"
+    assert eeg["channel_names"] == list(lift.eeg_names)
+    assert len(eeg["data"]) == 129 and eeg["data"][-1] == "..."
+    row = eeg["first_sample"] % lift.n_samples  # repeat: the counter runs on across passes
+    want = lift.eeg_uv[row:row + 4].ravel()
+    assert np.array_equal(np.asarray(eeg["data"][:128], dtype=np.float32), want)
+    no_arr = _docs(res["eeg_no_arr"][1])
+    assert len(no_arr) == 2
+    assert no_arr[0]["data"] == "<sequence type: float, length: 320>"
+    assert no_arr[0]["channel_names"] == "<sequence type: string, length: 32>"
+    assert no_arr[1]["first_sample"] == no_arr[0]["first_sample"] + 10
+    (sensors,) = _docs(res["sensors"][1])
+    assert sensors["channel_names"] == ["grip_force_n", "load_force_n", "object_height_m"]
+    assert sensors["header"]["frame_id"] == "way_eeg_gal" and len(sensors["data"]) == 30
+    (event,) = _docs(res["events"][1])
+    assert event["event_name"] == "trial_start" and event["sample_index"] == 0
+    assert (event["participant"], event["series"], event["lift"]) == (1, 1, 1)
+    assert event["weight_kg"] == pytest.approx(lift.weight_kg)
+    (clock,) = _docs(res["clock"][1])
+    assert set(clock["clock"]) == {"sec", "nanosec"} and clock["clock"]["sec"] > 1_600_000_000
+    (stamp,) = _docs(res["stamp"][1])
+    assert set(stamp) == {"sec", "nanosec"}
+    # hz: 10-sample chunks at 500 Hz = 50 messages a second (arrival times: 10% for a loaded machine)
+    text = res["hz"][1]
+    blocks = re.findall(r"average rate: ([\d.]+)\n\tmin: ([\d.]+)s max: ([\d.]+)s std dev: ([\d.]+)s window: (\d+)",
+                        text)
+    assert len(blocks) >= 3, text
+    rate, mn, mx, sd, window = blocks[-1]
+    assert float(rate) == pytest.approx(50.0, rel=0.10)
+    assert float(mn) <= 0.020 <= float(mx) and int(window) == 150
+    assert float(sd) < 0.020
+    # info
+    assert info.startswith("Type: bci_interfaces/msg/NeuroFrame")
+    assert "Publisher count: 1" in info and "Node name: replay_node" in info
+    assert "Reliability: RELIABLE" in info and "Durability: VOLATILE" in info
+
+
+@pytest.mark.ros
+def test_tool_reports_an_unknown_topic(ros_env, python_exe):
+    p = subprocess.run([python_exe, *TOOL, "echo", "/no/such/topic", "--wait", "1.0"], env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1
+    assert "topic [/no/such/topic] does not appear to be published yet" in p.stderr
+    p = subprocess.run([python_exe, *TOOL, "echo", "/x", "not_a_type"], env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2 and "'not_a_type' is not of the form 'pkg/msg/Type'" in p.stderr

@@ -1,0 +1,146 @@
+"""IK, workspace map and trajectory of the simulated Panda (no ROS)."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from mujoco_sim_node.ik import IKConfig, PandaIK
+from mujoco_sim_node.robot import (JOINT_ACCELERATION_LIMIT_RAD_S2, JOINT_LOWER_RAD, JOINT_UPPER_RAD,
+                                   JOINT_VELOCITY_LIMIT_RAD_S, READY_POSE_RAD)
+from mujoco_sim_node.scene import build_scene
+from mujoco_sim_node.trajectory import JointTrajectory, QuinticSegment
+from mujoco_sim_node.workspace import DEFAULT_BOX_MAX_M, DEFAULT_BOX_MIN_M, WorkspaceMap
+
+
+@pytest.fixture(scope="module")
+def ik():
+    return PandaIK()
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return build_scene()
+
+
+def _mujoco_fk(scene, q):
+    d = mujoco.MjData(scene.model)
+    d.qpos[scene.arm_qpos_adr] = q
+    mujoco.mj_kinematics(scene.model, d)
+    return d.xpos[scene.ee_body_id].copy()
+
+
+@pytest.mark.parametrize("box", [(DEFAULT_BOX_MIN_M, DEFAULT_BOX_MAX_M),
+                                 ((0.30, 0.03, 0.20), (0.70, 0.60, 0.55))], ids=["default_box", "seed_authors_box"])
+def test_ik_reaches_targets_across_the_box_checked_by_mujoco_fk(ik, scene, box):
+    lo, hi = np.asarray(box[0]), np.asarray(box[1])
+    grid = np.stack(np.meshgrid(*[np.linspace(lo[i], hi[i], 4) for i in range(3)], indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(0)
+    targets = np.concatenate([grid, lo + rng.random((16, 3)) * (hi - lo)])
+    errors, pointing = [], []
+    for t in targets:  # cold start from the ready pose
+        r = ik.solve(t)
+        assert r.reachable, f"target {t} reported unreachable ({r.position_error_m * 1000:.2f} mm)"
+        assert np.all(r.q_rad >= JOINT_LOWER_RAD) and np.all(r.q_rad <= JOINT_UPPER_RAD), r.q_rad
+        errors.append(np.linalg.norm(_mujoco_fk(scene, r.q_rad) - t))
+        pointing.append(r.pointing_error_rad)
+    errors = np.array(errors)
+    assert errors.max() < 1e-3, f"worst MuJoCo-FK error {errors.max() * 1000:.3f} mm"
+    # the secondary task: the hand points down (within 5 deg) over most of the box; only the high far
+    # corners need it to tilt
+    share_down = np.mean(np.degrees(pointing) < 5.0)
+    assert share_down >= (0.9 if box[0] == DEFAULT_BOX_MIN_M else 0.6), share_down
+
+
+def test_ik_warm_start_follows_a_path_within_1mm(ik, scene):
+    s = np.linspace(0, 1, 60)
+    path = np.column_stack([0.45 + 0.1 * np.cos(2 * np.pi * s), 0.2 * np.sin(2 * np.pi * s), 0.35 + 0.1 * s])
+    q = None
+    iters = []
+    for p in path:
+        r = ik.solve(p, q)
+        if q is not None:
+            assert np.max(np.abs(r.q_rad - q)) < 0.3, "warm-started solution jumped to another branch"
+        q = r.q_rad
+        iters.append(r.iterations)
+        assert np.linalg.norm(_mujoco_fk(scene, q) - p) < 1e-3
+    assert np.median(iters) < 30, f"warm start does not help: median {np.median(iters)} iterations"
+
+
+def test_ik_unreachable_returns_closest_point_inside_limits(ik):
+    target = np.array([1.6, 0.0, 0.4])  # the Panda reaches about 0.95 m from its shoulder
+    r = ik.solve(target)
+    assert not r.reachable
+    assert np.all(r.q_rad >= JOINT_LOWER_RAD) and np.all(r.q_rad <= JOINT_UPPER_RAD)
+    # closest: the arm is stretched toward it, about 1.6 - 0.95 m away, not left at the ready pose
+    assert 0.55 < r.position_error_m < 0.75, r.position_error_m
+    p_ready, _ = ik.forward(READY_POSE_RAD)
+    assert r.position_error_m < np.linalg.norm(target - p_ready) - 0.3
+    with pytest.raises(ValueError, match="target_m must be 3 finite"):
+        ik.solve([np.nan, 0.0, 0.3])
+    with pytest.raises(ValueError, match="tolerance_m"):
+        IKConfig(tolerance_m=-1).validate()
+
+
+def test_workspace_map_fits_range_into_box_and_clamps():
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-0.05, 0.05, 500), rng.uniform(0.05, 0.40, 500), rng.uniform(0.0, 0.12, 500)])
+    wm = WorkspaceMap.fit(pts)
+    mapped, clamped = wm.apply(pts)
+    assert np.all(mapped >= wm.box_min_m - 1e-12) and np.all(mapped <= wm.box_max_m + 1e-12)
+    assert clamped.mean() < 0.02  # only the 1 % beyond the fitted percentiles
+    # a reach along the tracker's y lands along the robot's y, at human scale (max_scale 1)
+    assert np.allclose(wm.scale, 1.0)
+    span = mapped.max(0) - mapped.min(0)
+    assert span[1] > 0.3 and span[0] < 0.12, span
+    # shape preserved: distances scale uniformly
+    d_src = np.linalg.norm(pts[1] - pts[0])
+    d_dst = np.linalg.norm(wm.apply(pts[1])[0] - wm.apply(pts[0])[0]) if not clamped[:2].any() else d_src
+    assert abs(d_dst - d_src) < 1e-9
+    far, c = wm.apply(np.array([5.0, 5.0, 5.0]))
+    assert c and np.allclose(far, wm.box_max_m)
+    # round trip through JSON, inverse
+    wm2 = WorkspaceMap.from_dict(wm.to_dict())
+    assert np.allclose(wm2.apply(pts)[0], mapped)
+    assert np.allclose(wm.inverse(wm.apply(pts[:5])[0]), pts[:5], atol=1e-9) or clamped[:5].any()
+    with pytest.raises(ValueError, match="positive width"):
+        WorkspaceMap(source_min_m=(0, 0, 0), source_max_m=(1, 0, 1))
+    with pytest.raises(ValueError, match="axes"):
+        WorkspaceMap(source_min_m=(0, 0, 0), source_max_m=(1, 1, 1), axes=("x", "x", "z"))
+
+
+def test_per_axis_map_fills_the_box():
+    wm = WorkspaceMap(source_min_m=(0, 0, 0), source_max_m=(0.1, 0.2, 0.4), uniform_scale=False, max_scale=100)
+    lo, _ = wm.apply(np.zeros(3))
+    hi, _ = wm.apply(np.array([0.1, 0.2, 0.4]))
+    assert np.allclose(lo, wm.box_min_m) and np.allclose(hi, wm.box_max_m)
+
+
+def test_quintic_rest_to_rest_is_minimum_jerk():
+    seg = QuinticSegment.plan(0.0, 2.0, [0.0], [0.0], [0.0], [1.0], [0.0], [0.0])
+    for s in (0.25, 0.5, 0.75):
+        p, v, _ = seg.sample(2.0 * s)
+        assert p[0] == pytest.approx(10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5, abs=1e-12)
+    assert seg.peaks()[0][0] == pytest.approx(1.875 / 2.0, rel=1e-3)  # peak speed 1.875 x mean
+
+
+def test_trajectory_retarget_early_has_no_jump_and_keeps_limits():
+    q0 = READY_POSE_RAD.copy()
+    tr = JointTrajectory(q0)
+    tr.retarget(0.0, q0 + 0.6, 1.0)
+    rng = np.random.default_rng(2)
+    t = 0.0
+    for k in range(40):  # a new goal every 50 ms, long before the last one is reached
+        t_new = t + 0.05
+        before = tr.sample(t_new)
+        tr.retarget(t_new, q0 + rng.uniform(-0.8, 0.8, 7), t_new + 0.3, v_goal_rad_s=rng.uniform(-0.5, 0.5, 7))
+        after = tr.sample(t_new)
+        for a, b in zip(before, after):
+            assert np.allclose(a, b, atol=1e-9), "position, velocity or acceleration jumped at a re-plan"
+        ts = np.linspace(t_new, t_new + 0.05, 11)
+        vs = np.array([tr.sample(x)[1] for x in ts])
+        acc = np.array([tr.sample(x)[2] for x in ts])
+        assert np.all(np.abs(vs) <= JOINT_VELOCITY_LIMIT_RAD_S * 1.001)
+        assert np.all(np.abs(acc) <= JOINT_ACCELERATION_LIMIT_RAD_S2 * 1.001)
+        t = t_new
+    assert tr.stretched_count > 0  # such goals are too fast: segments were stretched to keep the limits

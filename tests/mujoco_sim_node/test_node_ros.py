@@ -1,0 +1,171 @@
+"""mujoco_sim_node as a separate process over DDS: it follows targets, reports bad ones, keeps running."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+
+def _spin_until(node, cond, timeout_s):
+    import rclpy
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if cond():
+            return True
+    return cond()
+
+
+def _diag_values(msg) -> dict:
+    for st in msg.status:
+        if st.name == "mujoco_sim_node":
+            return {kv.key: kv.value for kv in st.values}
+    return {}
+
+
+def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from sensor_msgs.msg import JointState
+
+    from eeg_source_node.ros_common import RESULT_QOS, STATE_QOS, wait_for_subscribers
+    from mujoco_sim_node.mujoco_sim_node import DEFAULT_SOURCE_MAX_M, DEFAULT_SOURCE_MIN_M, DEFAULT_YAW_DEG
+    from mujoco_sim_node.workspace import WorkspaceMap
+
+    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
+                             "-p", "diagnostics_period_s:=0.5", "-p", "publish_rate_hz:=50.0"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("sim_node_test")
+    try:
+        pub = node.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)
+        got = {"js": [], "pose": [], "diag": []}
+        node.create_subscription(JointState, "/joint_states", lambda m: got["js"].append(m), STATE_QOS)
+        node.create_subscription(PoseStamped, "/arm/ee_pose", lambda m: got["pose"].append(m), STATE_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diag"].append(m), STATE_QOS)
+        assert wait_for_subscribers(node, [pub], timeout_s=60.0), "the node never subscribed to /copilot/target"
+        assert _spin_until(node, lambda: len(got["js"]) > 5 and len(got["pose"]) > 5, 30.0), "no state published"
+        js0 = np.array(got["js"][-1].position)
+        assert list(got["js"][-1].name[:7]) == [f"panda_joint{i}" for i in range(1, 8)]
+        assert got["pose"][-1].header.frame_id == "panda_link0"
+
+        wm = WorkspaceMap(source_min_m=DEFAULT_SOURCE_MIN_M, source_max_m=DEFAULT_SOURCE_MAX_M,
+                          yaw_rad=np.radians(DEFAULT_YAW_DEG))
+
+        def send(xyz, frame="way_eeg_gal"):
+            msg = PointStamped()
+            msg.header.frame_id = frame
+            msg.header.stamp = node.get_clock().now().to_msg()
+            msg.point.x, msg.point.y, msg.point.z = (float(v) for v in xyz)
+            pub.publish(msg)
+
+        def ee():
+            p = got["pose"][-1].pose.position
+            return np.array([p.x, p.y, p.z])
+
+        targets = [np.array([0.0, 0.15, 0.05]), np.array([-0.03, 0.35, 0.09])]
+        for tgt in targets:
+            goal = wm.apply(tgt)[0]
+            start_err = np.linalg.norm(ee() - goal)
+            send(tgt)
+            ok = _spin_until(node, lambda: np.linalg.norm(ee() - goal) < 0.01, 20.0)
+            assert ok, f"end effector {ee()} did not reach {goal} (started {start_err:.3f} m away)"
+        assert np.max(np.abs(np.array(got["js"][-1].position) - js0)) > 0.05, "joints did not move"
+
+        _spin_until(node, lambda: False, 1.5)  # let it settle on the last goal
+        held = ee()
+        send([float("nan"), 0.2, 0.05])
+        send([0.0, 0.2, 0.05], frame="map")
+        ok = _spin_until(node, lambda: got["diag"] and _diag_values(got["diag"][-1]).get("rejected_nan") == "1"
+                         and _diag_values(got["diag"][-1]).get("rejected_wrong_frame") == "1", 20.0)
+        assert ok, f"rejects not counted: {_diag_values(got['diag'][-1]) if got['diag'] else 'no diagnostics'}"
+        d = _diag_values(got["diag"][-1])
+        assert float(d["real_time_factor"]) == pytest.approx(1.0, abs=0.25), d["real_time_factor"]
+        assert float(d["tracking_error_m"]) < 0.01
+        assert proc.poll() is None, "the node died on a bad target"
+        assert np.linalg.norm(ee() - held) < 0.003, "the arm moved on rejected targets"
+        # and it keeps following
+        goal = wm.apply(targets[0])[0]
+        send(targets[0])
+        assert _spin_until(node, lambda: np.linalg.norm(ee() - goal) < 0.01, 20.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    out = proc.stdout.read()
+    assert "not finite" in out and "'map'" in out, out[-2000:]
+    assert proc.returncode == 0, out[-2000:]
+
+
+def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_path):
+    """target_type neuroframe_midpoint on /kinematics/true; the clip and its still are written at exit."""
+    import imageio_ffmpeg
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+
+    from bci_interfaces.msg import NeuroFrame
+    from eeg_source_node.ros_common import SIGNAL_QOS, STATE_QOS, array_to_neuroframe, wait_for_subscribers
+    from mujoco_sim_node.mujoco_sim_node import DEFAULT_SOURCE_MAX_M, DEFAULT_SOURCE_MIN_M, DEFAULT_YAW_DEG
+    from mujoco_sim_node.workspace import WorkspaceMap
+
+    clip = tmp_path / "node.mp4"
+    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
+                             "-p", "target_topic:=/kinematics/true", "-p", "target_type:=neuroframe_midpoint",
+                             "-p", f"render_path:={clip}", "-p", "render_fps:=4.0", "-p", "render_width:=160",
+                             "-p", "render_height:=120"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("sim_node_kin_test")
+    try:
+        pub = node.create_publisher(NeuroFrame, "/kinematics/true", SIGNAL_QOS)
+        poses = []
+        node.create_subscription(PoseStamped, "/arm/ee_pose", lambda m: poses.append(m), STATE_QOS)
+        # the node subscribes twice (target and true-hand marker)
+        assert wait_for_subscribers(node, [pub], timeout_s=60.0, min_count=2)
+        assert _spin_until(node, lambda: len(poses) > 2, 30.0)
+        names = ["Px1", "Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3"]
+        index, thumb = np.array([0.0, 0.30, 0.07]), np.array([-0.02, 0.32, 0.05])
+        row = np.concatenate([[0.5], index, thumb])
+        data = np.tile(row, (10, 1)).astype(np.float32)
+        data[:5, 1:] = np.nan  # only the last sample counts; earlier NaN rows must not matter
+        msg = array_to_neuroframe(data, first_sample=0, sampling_rate=500.0, channel_names=names, unit="m",
+                                  stamp_ns=node.get_clock().now().nanoseconds, frame_id="way_eeg_gal")
+        pub.publish(msg)
+        wm = WorkspaceMap(source_min_m=DEFAULT_SOURCE_MIN_M, source_max_m=DEFAULT_SOURCE_MAX_M,
+                          yaw_rad=np.radians(DEFAULT_YAW_DEG))
+        goal = wm.apply(0.5 * (index + thumb))[0]
+
+        def ee():
+            p = poses[-1].pose.position
+            return np.array([p.x, p.y, p.z])
+
+        assert _spin_until(node, lambda: np.linalg.norm(ee() - goal) < 0.01, 20.0), (ee(), goal)
+        _spin_until(node, lambda: False, 1.0)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    out = proc.stdout.read()
+    assert proc.returncode == 0, out[-2000:]
+    assert clip.is_file() and clip.with_suffix(".png").is_file(), out[-2000:]
+    n_frames, _ = imageio_ffmpeg.count_frames_and_secs(str(clip))
+    assert n_frames >= 8, n_frames  # at least 2 s of simulation at 4 fps
