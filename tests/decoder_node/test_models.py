@@ -169,17 +169,32 @@ def test_wrong_inputs_are_refused_with_the_expected_shape():
         eeg_only(eeg, emg)
 
 
-@pytest.mark.parametrize("name", [n for n in MODEL_NAMES if n != "paper"])
+# (learning rate, Adam steps) per model; 'paper' shares cnn_attention's code and is too slow for CI
+_OPTIMISATION = {
+    "cnn_attention": (3e-3, 25),
+    "eegnet": (1e-2, 25),
+    "deepconvnet": (3e-3, 25),
+    "eegtcnet": (1e-2, 40),
+    "transformer": (3e-3, 25),
+}
+
+
+def test_every_model_but_paper_has_an_optimisation_check():
+    assert set(_OPTIMISATION) == set(MODEL_NAMES) - {"paper"}
+
+
+@pytest.mark.parametrize("name", sorted(_OPTIMISATION))
 def test_a_few_adam_steps_reduce_the_error(name):
-    # targets: fixed linear maps of each channel's mean over the last fifth of the window
+    # targets: fixed linear maps of each EEG and EMG channel's mean over the last fifth of the window
+    lr, n_steps = _OPTIMISATION[name]
     torch.manual_seed(0)
     n_samples = 100
-    eeg, emg = _inputs(48, n_samples, N_EMG, seed=3)
+    eeg, emg = _inputs(32, n_samples, N_EMG, seed=3)
     weights = torch.randn(N_EEG + N_EMG, 6, generator=torch.Generator().manual_seed(4)) / 4
     target = torch.cat([eeg, emg], 1)[:, :, -20:].mean(-1) @ weights
     target = (target - target.mean(0)) / target.std(0)
     model = build_model(name, n_samples=n_samples, n_emg_channels=N_EMG)
-    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    optimiser = torch.optim.Adam(model.parameters(), lr=lr)
 
     def mse() -> float:
         model.eval()
@@ -187,11 +202,10 @@ def test_a_few_adam_steps_reduce_the_error(name):
             return float(torch.nn.functional.mse_loss(model(eeg, emg), target))
 
     before = mse()
-    for _ in range(40):
+    for _ in range(n_steps):
         model.train()
         optimiser.zero_grad()
-        loss = torch.nn.functional.mse_loss(model(eeg, emg), target)
-        loss.backward()
+        torch.nn.functional.mse_loss(model(eeg, emg), target).backward()
         optimiser.step()
     after = mse()
     assert after < 0.6 * before, (before, after)

@@ -49,10 +49,12 @@ def test_sleep_is_corrected_by_the_last_wake_ups_lateness():
     ft = FakeTime(oversleep_s=lambda: 0.0008)
     pc = PlayerClock(1.0, clock=ft.clock, sleep=ft.sleep)
     pc.start(0.0)
-    late, _ = run_chunks(pc, ft, 200, work_s=lambda k: 0.002)
+    late, _ = run_chunks(pc, ft, 300, work_s=lambda k: 0.002)
     assert late[0] == pytest.approx(0.0008, abs=1e-9)  # the first wake-up is late: nothing learnt yet
     assert late[1] < late[0]  # the next sleep is shortened by what the first one overslept
-    assert max(abs(x) for x in late[20:]) < 1e-6  # then chunks leave on time
+    assert all(b <= a for a, b in zip(late, late[1:]))  # and so on, never overshooting to early
+    assert min(late) >= 0.0
+    assert max(abs(x) for x in late[150:]) < 1e-6  # then chunks leave on time
     assert pc.correction_s == pytest.approx(0.0008, abs=1e-6)
     # each sleep ends early by the learnt oversleep: 20 ms - 2 ms of work - 0.8 ms
     assert ft.sleeps[-1] == pytest.approx(DT_S - 0.002 - 0.0008, abs=1e-6)
@@ -75,6 +77,7 @@ def test_no_drift_with_jittery_sleeps_and_work():
     mean_last = sum(late[-3000:]) / 3000
     assert abs(mean_last - mean_first) < 2e-4  # lateness does not grow over the run
     assert abs(pc.stats.mean_s) < 7e-4  # on average on time (the correction absorbs the mean oversleep)
+    assert pc.correction_s == pytest.approx(0.001, abs=3e-4)  # the mean of the oversleeps
 
 
 @pytest.mark.parametrize("speed", [0.5, 1.0, 10.0])
@@ -116,15 +119,17 @@ def test_a_stall_is_caught_up_without_skipping_and_schedule_resumes():
     assert pc.stats.worst_s == pytest.approx(0.085, abs=1e-9)
 
 
-def test_one_long_oversleep_does_not_teach_the_clock_to_wake_far_too_early():
-    sleeps = iter([0.0] * 5 + [0.050] + [0.0] * 100)
+def test_one_long_oversleep_does_not_teach_the_clock_to_wake_early():
+    # a sleep that lasted 50 ms too long (the thread was descheduled) is learnt as at most 2 ms
+    sleeps = iter([0.0] * 5 + [0.050] + [0.0] * 300)
     ft = FakeTime(oversleep_s=lambda: next(sleeps))
-    pc = PlayerClock(1.0, clock=ft.clock, sleep=ft.sleep, max_correction_s=0.005)
+    pc = PlayerClock(1.0, clock=ft.clock, sleep=ft.sleep)
     pc.start(0.0)
-    late, _ = run_chunks(pc, ft, 60)
-    assert pc.correction_s <= 0.005
-    assert min(late) >= -0.005  # never more than the bound early
-    assert all(abs(x) < 1e-6 for x in late[40:])
+    late, _ = run_chunks(pc, ft, 250)
+    assert late[5] == pytest.approx(0.050, abs=1e-9)
+    assert pc.stats.worst_s == pytest.approx(0.050, abs=1e-9)
+    assert min(late) >= -0.0002  # the next chunks leave at most 0.2 ms early
+    assert all(abs(x) < 1e-6 for x in late[200:])
 
 
 def test_pause_is_not_made_up_for_and_resume_continues():

@@ -472,7 +472,8 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
         sway = np.zeros((tl.size, 3))
         for _ in range(3):
             f = rng.uniform(0.3, 2.0)
-            sway += rng.normal(0.0, 0.08, 3)[None, :] * np.sin(2 * np.pi * f * tl + rng.uniform(0, 6.3))[:, None]
+            wave = np.sin(2 * np.pi * f * tl + rng.uniform(0, 6.3))
+            sway += rng.normal(0.0, 0.08, 3)[None, :] * wave[:, None]
         lift[sl_l] = prof[:, None] * hvec + sway * sway_w[:, None]
         # retract
         sl = _segment(t, q0, q1)

@@ -115,8 +115,9 @@ class PlayerClock:
         Fraction (0..1] of each measured oversleep folded into the wake-up correction (an exponential
         average; 1 = use the last wake-up's lateness as it is).
     max_correction_s : float
-        Upper bound of the wake-up correction, s (a descheduled thread must not teach the clock to
-        wake far too early).
+        Upper bound of the wake-up correction, s, and of each oversleep it learns from: a thread that
+        was descheduled for long is not a sleep that overshoots, and must not teach the clock to wake
+        early (a chunk leaves at most this much before it is due).
     keep_history : bool
         Keep every chunk's lateness in :attr:`stats` ``.history_s`` (for benchmarks).
 
@@ -126,8 +127,8 @@ class PlayerClock:
     """
 
     def __init__(self, speed: float = 1.0, *, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], object] = time.sleep, correction_gain: float = 0.5,
-                 max_correction_s: float = 0.005, keep_history: bool = False):
+                 sleep: Callable[[float], object] = time.sleep, correction_gain: float = 0.1,
+                 max_correction_s: float = 0.002, keep_history: bool = False):
         self._speed = validate_speed(speed)
         if not callable(clock) or not callable(sleep):
             raise TypeError("clock and sleep must be callables")
@@ -254,7 +255,7 @@ class PlayerClock:
             if interrupted:
                 return None
             # learn from this wake-up: how much later than asked the thread came back
-            oversleep_s = (woke - now) - request_s
+            oversleep_s = min(max((woke - now) - request_s, 0.0), self._max_correction_s)
             self._correction_s += self._gain * (oversleep_s - self._correction_s)
             self._correction_s = min(max(self._correction_s, 0.0), self._max_correction_s)
         else:

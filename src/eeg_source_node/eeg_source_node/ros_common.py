@@ -4,6 +4,7 @@ This module imports rclpy; the ROS-free cores of the packages never import it.
 """
 from __future__ import annotations
 
+import array
 import time
 from typing import Callable, Iterable, Mapping, Sequence
 
@@ -75,7 +76,10 @@ def array_to_neuroframe(data: np.ndarray, *, first_sample: int, sampling_rate: f
     msg.n_samples = int(data.shape[0])
     msg.channel_names = list(channel_names)
     msg.unit = unit
-    msg.data = data.ravel()  # rosidl accepts a float32 numpy array for float32[]
+    # an array.array('f') is taken as it is; a numpy array would be checked value by value (~20x slower)
+    flat = array.array("f")
+    flat.frombytes(data.tobytes())
+    msg.data = flat
     bad = ~np.isfinite(data).all(axis=1)
     msg.flagged_samples = np.flatnonzero(bad).astype(np.uint32).tolist()
     msg.source_wall_time = ns_to_time_msg(time.time_ns() if source_wall_ns is None else source_wall_ns)

@@ -21,7 +21,6 @@ import argparse
 import contextlib
 import hashlib
 import json
-import math
 import os
 import shutil
 import sys
@@ -237,9 +236,12 @@ def generator_stamp() -> str:
     """Hash of the generator's code: a changed generator gives a different stamp."""
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
-    for name in sorted(["standin.py", "dataset.py"] + [p.name for p in here.glob("_standin_*.py")]):
+    for name in sorted(["standin.py"] + [p.name for p in here.glob("_standin_*.py")]):
         h.update(name.encode())
         h.update((here / name).read_bytes())
+    # the format constants the writer takes from the reader's module
+    h.update(repr((EEG_CHANNELS, EMG_CHANNELS, KIN_COLUMNS, HS_KIN_COLUMNS, ALL_LIFTS_COLUMNS,
+                   WIN_FIELDS, EEG_UNIT_UV, [kin_full_name(c) for c in KIN_COLUMNS])).encode())
     return h.hexdigest()[:16]
 
 

@@ -194,6 +194,7 @@ class PandaIK:
         eye = np.eye(7)
         best_q, best_err = q.copy(), np.inf
         it = 0
+        mark_it, mark_err = 0, np.inf  # for stagnation: the best error 20 iterations ago
         for it in range(1, max_iterations + 1):
             pin.computeJointJacobians(model, data, q)
             pin.updateFramePlacements(model, data)
@@ -202,6 +203,10 @@ class PandaIK:
             err = float(np.linalg.norm(e_pos))
             if err < best_err or err <= cfg.tolerance_m:
                 best_err, best_q = err, q.copy()
+            if orientation_gain > 0 and it - mark_it >= 20:
+                if best_err > cfg.tolerance_m and best_err > 0.9 * mark_err:
+                    break  # the secondary task holds the position back: let the caller drop it
+                mark_it, mark_err = it, best_err
             J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
             Jp, Jw = J[:3], J[3:]
             z = M.rotation[:, 2]

@@ -266,9 +266,9 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     wb.add_light(name="fill", pos=(centre[0], centre[1] + 1.0, 1.8), dir=(0.0, -0.5, -1.0),
                  castshadow=False, diffuse=(0.3, 0.3, 0.3))
     cam_pos = np.asarray(cfg.camera_position_m if cfg.camera_position_m is not None
-                         else (centre[0] + 0.85, centre[1] - 0.85, centre[2] + 0.45), float)
+                         else (centre[0] + 0.7, centre[1] - 0.75, centre[2] + 0.4), float)
     cam_look = np.asarray(cfg.camera_lookat_m if cfg.camera_lookat_m is not None
-                          else (centre[0] - 0.12, centre[1], centre[2] - 0.08), float)
+                          else (centre[0] - 0.1, centre[1], centre[2]), float)
     wb.add_camera(name="workspace", pos=tuple(cam_pos), quat=tuple(_look_at_quat(cam_pos, cam_look)),
                   fovy=float(cfg.camera_fovy_deg))
     for name, rgba in (("target_marker", (0.1, 0.85, 0.25, 0.75)), ("true_marker", (0.2, 0.45, 1.0, 0.75))):
