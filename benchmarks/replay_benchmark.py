@@ -187,7 +187,8 @@ def main(argv=None) -> int:
             ("  all streams, samples/s", f"{a['all_samples_per_s']:.0f}"),
             ("  speed factor (x real time)", f"{a['speed_factor']:.1f}"),
             ("  every sample delivered", str(a["complete"])),
-            ("1x: node lateness mean / worst (ms)", f"{p['node_lateness_mean_ms']:.3f} / {p['node_lateness_worst_ms']:.2f}"),
+            ("1x: node lateness mean / worst (ms)",
+             f"{p['node_lateness_mean_ms']:.3f} / {p['node_lateness_worst_ms']:.2f}"),
             ("  publication lateness mean / p99 / worst (ms)",
              f"{p['publication_lateness_mean_ms']:.3f} / {p['publication_lateness_p99_ms']:.2f} / "
              f"{p['publication_lateness_worst_ms']:.2f}"),

@@ -66,7 +66,7 @@ def test_default_is_much_smaller_than_the_paper_configuration():
     paper = count_parameters(build_model("paper"))
     assert default * 20 < paper, (default, paper)
     cfg = model_config("cnn_attention")
-    assert cfg["time_stride"] > 1 and cfg["embed_dim"] <= 48
+    assert cfg["input_pool_length"] > 1 and cfg["embed_dim"] <= 48
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -127,6 +127,25 @@ def test_ablations_change_the_structure():
         assert model.eval()(eeg, emg).shape == (2, 6)
 
 
+def test_parallel_convolutions_run_as_one_equal_the_separate_branches():
+    from decoder_node.models.blocks import MultiConvBlock
+
+    torch.manual_seed(0)
+    block = MultiConvBlock(4, 15, 4, "pool", (3, 4, 7), 5, 6, 2, False, 0.0).eval()
+    x = torch.randn(2, 4, 3, 40)
+    separate = torch.cat([branch(x) for branch in block.branches], dim=1)
+    torch.testing.assert_close(block._parallel_convolutions(x), separate, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("n_samples", [50, 51, 250, 1003])
+def test_eeg_and_emg_paths_give_the_same_number_of_tokens(n_samples):
+    model = build_model("cnn_attention", n_samples=n_samples, n_emg_channels=N_EMG).eval()
+    with torch.no_grad():
+        eeg_maps = model.eeg_multi_conv(torch.randn(1, 1, N_EEG, n_samples))
+        emg_maps = model.emg_multi_conv(torch.randn(1, 1, N_EMG, n_samples))
+    assert eeg_maps.shape[-1] == emg_maps.shape[-1] == model.n_tokens == n_samples // 4 // 2
+
+
 def test_unknown_name_lists_the_allowed_names():
     with pytest.raises(ValueError, match=r"unknown model name 'eegnet2'.*cnn_attention, paper, eegnet"):
         build_model("eegnet2")
@@ -135,12 +154,12 @@ def test_unknown_name_lists_the_allowed_names():
 
 
 def test_too_short_window_says_how_long_it_must_be():
-    with pytest.raises(ValueError, match=r"n_samples=4 is too short for model 'cnn_attention'.*at least 5 samples"):
-        build_model("cnn_attention", n_samples=4)
+    with pytest.raises(ValueError, match=r"n_samples=7 is too short for model 'cnn_attention'.*at least 8 samples"):
+        build_model("cnn_attention", n_samples=7)
     with pytest.raises(ValueError, match=r"n_samples=1 is too short for model 'paper'.*at least 2 samples"):
         build_model("paper", n_samples=1)
-    # stride 4 leaves ceil(T / 4) steps; one token of pooling 8 needs 8 of them: T >= 29
-    with pytest.raises(ValueError, match=r"too short for model 'cnn_attention'.*at least 29 samples"):
+    # input pooling by 4 leaves T // 4 steps; one token of pooling 8 needs 8 of them: T >= 32
+    with pytest.raises(ValueError, match=r"too short for model 'cnn_attention'.*at least 32 samples"):
         build_model("cnn_attention", n_samples=20, pool_length=8)
 
 

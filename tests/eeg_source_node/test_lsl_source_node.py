@@ -108,7 +108,8 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
     tag = uuid.uuid4().hex[:8]
     # channels in another order than the graph's, plus an extra trigger channel; EMG in volts
     eeg_labels = list(reversed(EEG_CHANNELS[:16])) + ["TRIG"] + list(reversed(EEG_CHANNELS[16:]))
-    emg_labels = [EMG_CHANNELS[i] for i in (3, 0, 4, 1, 2)]
+    # the EMG amplifier names its channels EMG1..EMG5: emg_stream_channels maps them onto the graph's names
+    emg_labels = ["EMG4", "EMG1", "EMG5", "EMG2", "EMG3"]
     eeg_out = _outlet(f"eeg-{tag}", "EEG", eeg_labels, 500.0)
     emg_out = _outlet(f"emg-{tag}", "EMG", emg_labels, 4000.0, unit="volts")
     mk_info = pylsl.StreamInfo(f"mk-{tag}", "Markers", 1, 0.0, "string", f"mk-{tag}")
@@ -123,6 +124,7 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
     env = dict(ros_env, LSLAPICFG=str(lsl_env))
     procs = [subprocess.Popen(cap, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True),
              subprocess.Popen(_node(python_exe, f"eeg_stream_name:=eeg-{tag}", f"emg_stream_name:=emg-{tag}",
+                                    "emg_stream_channels:=[EMG1,EMG2,EMG3,EMG4,EMG5]",
                                     f"markers_stream_name:=mk-{tag}", "wait_timeout_s:=60.0"),
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
     try:
@@ -147,7 +149,7 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
     z = np.load(out)
     cols = [eeg_labels.index(c) for c in EEG_CHANNELS]
     np.testing.assert_array_equal(z["eeg_raw_data"], eeg[:, cols])  # by name, in the graph's order
-    emg_cols = [emg_labels.index(c) for c in EMG_CHANNELS]
+    emg_cols = [emg_labels.index(f"EMG{i + 1}") for i in range(len(EMG_CHANNELS))]
     np.testing.assert_array_equal(z["emg_raw_data"], emg[:, emg_cols] * np.float32(1e6))  # volts -> uV
     for key in ("eeg_raw", "emg_raw"):
         first, size = z[f"{key}_first_sample"], z[f"{key}_n_samples"]

@@ -6,9 +6,6 @@ processes over DDS, in this test's own ROS domain.
 from __future__ import annotations
 
 import json
-import math
-import os
-import shutil
 import signal
 import subprocess
 import time

@@ -4,6 +4,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -138,6 +139,10 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
 
 @pytest.mark.ros
 def test_tool_reports_an_unknown_topic(ros_env, python_exe):
+    script = Path(__file__).resolve().parents[2] / "scripts" / "bci-topic"
+    p = subprocess.run([str(script), "info", "/no/such/topic", "--spin-time", "0.5"], env=ros_env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1 and "Unknown topic '/no/such/topic'" in p.stderr
     p = subprocess.run([python_exe, *TOOL, "echo", "/no/such/topic", "--wait", "1.0"], env=ros_env,
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 1

@@ -35,9 +35,9 @@ from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
 from .states import N_STATES, UNLABELLED, motion_state_labels
 
 __all__ = ["COPILOT_FORMAT_VERSION", "CopilotError", "DecoderMismatch", "Copilot", "CopilotLift", "copilot_lift",
-           "load_copilot_lifts", "lift_event_samples", "GatedLift", "gate_lift", "feed_machine_until", "run_machine",
-           "lift_windows",
-           "save_copilot", "load_copilot", "copilot_meta_path", "SENSOR_CHANNELS", "MODES"]
+           "load_copilot_lifts", "recording_of_lifts", "lift_event_samples", "lift_windows", "GatedLift",
+           "gate_lift", "feed_machine_until", "run_machine", "save_copilot", "load_copilot", "copilot_meta_path",
+           "SENSOR_CHANNELS", "MODES"]
 
 COPILOT_FORMAT_VERSION = 1
 #: Channels of /sensors/grasp the copilot reads, in the order CopilotLift.sensors holds them.
@@ -120,6 +120,39 @@ def copilot_lift(lift, *, use_emg: bool = False, settings=None) -> CopilotLift:
                        events=lift_event_samples(lift))
 
 
+def recording_of_lifts(lifts: Sequence, *, use_emg: bool = False, settings=None) -> CopilotLift:
+    """Lifts laid end to end as one recording, as a replay streams them (``eeg_source_node.streams``).
+
+    The raw EEG (and EMG) of the lifts is concatenated and filtered in one pass, as a streaming node
+    filters it; sample indices count from the first lift's first sample; each lift's events are
+    shifted by the samples before it. The result is gated like one long lift (``gate_lift``), which
+    is what the copilot node sees on a replay of these lifts.
+    """
+    from decoder_node.data import LiftRecord
+    from decoder_node.preprocessing import preprocess_arrays
+
+    lifts = list(lifts)
+    if not lifts:
+        raise ValueError("recording_of_lifts needs at least one lift")
+    first = lifts[0]
+    eeg_raw = np.concatenate([np.asarray(l.eeg_uv) for l in lifts])
+    emg_raw = np.concatenate([np.asarray(l.emg) for l in lifts]) if use_emg else None
+    eeg, emg = preprocess_arrays(eeg_raw, first.eeg_rate_hz, emg_raw, first.emg_rate_hz, settings)
+    events, offset = [], 0
+    for l in lifts:
+        events += [(s + offset, name) for s, name in lift_event_samples(l)]
+        offset += int(l.n_samples)
+    record = LiftRecord(int(first.participant), int(first.series), int(first.lift), eeg, emg,
+                        np.concatenate([np.asarray(l.targets_m, np.float64) for l in lifts]),
+                        tuple(first.eeg_names), tuple(first.emg_names), float(first.eeg_rate_hz),
+                        float(first.emg_rate_hz))
+    sensors = np.concatenate([np.column_stack([np.asarray(l.grip_force_n, np.float32),
+                                               np.asarray(l.load_force_n, np.float32),
+                                               np.asarray(l.object_height_m, np.float32)]) for l in lifts])
+    labels = np.concatenate([motion_state_labels(l.events, l.eeg_t_s) for l in lifts])
+    return CopilotLift(record=record, labels=labels, sensors=sensors, events=events)
+
+
 def load_copilot_lifts(root, participants: Sequence[int], *, series: Sequence[int] | None = None,
                        keys: Sequence[tuple] | None = None, use_emg: bool = False, settings=None,
                        progress: bool = True) -> list[CopilotLift]:
@@ -183,6 +216,10 @@ class Copilot:
         self.meta = meta
         norm = meta["normalisation"]
         self.eeg_scale_uv = np.asarray(norm["eeg_scale_uv"], np.float32)
+        self.uses_emg = bool(meta.get("uses_emg", False))
+        self.emg_scale = np.asarray(norm["emg_scale"], np.float32) if self.uses_emg else None
+        if self.uses_emg and (self.emg_scale is None or self.emg_scale.ndim != 1):
+            raise CopilotError("copilot uses EMG but its normalisation has no EMG scale")
         self.target_mean_m = np.asarray(norm["target_mean_m"], np.float64)
         self.target_std_m = np.asarray(norm["target_std_m"], np.float64)
         self.graph: KnowledgeGraph = graph_from_dict(meta["knowledge_graph"], source="copilot checkpoint")
@@ -196,6 +233,8 @@ class Copilot:
     delay_samples = property(lambda self: int(self.meta["delay_samples"]))
     eeg_rate_hz = property(lambda self: float(self.meta["eeg_rate_hz"]))
     eeg_channels = property(lambda self: tuple(self.meta["eeg_channels"]))
+    emg_channels = property(lambda self: tuple(self.meta.get("emg_channels") or ()))
+    emg_rate_hz = property(lambda self: float(self.meta["emg_rate_hz"]) if self.meta.get("emg_rate_hz") else None)
     target_retained_fraction = property(lambda self: float(self.meta["target_retained_fraction"]))
     retained_margin = property(lambda self: float(self.meta["retained_margin"]))
 
@@ -231,18 +270,30 @@ class Copilot:
         return out
 
     # ------------------------------------------------------------------ networks
-    def _eeg_in(self, eeg_windows: np.ndarray) -> torch.Tensor:
+    def _inputs(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None) -> tuple:
+        """Normalised network inputs: (eeg (N, C, T), emg (N, C_emg, T) or None) as tensors."""
         x = np.asarray(eeg_windows, dtype=np.float32)
-        if x.ndim != 3 or x.shape[1] != self.eeg_scale_uv.shape[0] or x.shape[2] != self.window:
-            raise ValueError(f"eeg_windows must be (N, {self.eeg_scale_uv.shape[0]}, {self.window}), got {x.shape}")
-        return torch.from_numpy(np.ascontiguousarray(x / self.eeg_scale_uv[None, :, None]))
+        c = self.eeg_scale_uv.shape[0]
+        if x.ndim != 3 or x.shape[1] != c or x.shape[2] != self.window:
+            raise ValueError(f"eeg_windows must be (N, {c}, {self.window}), got {x.shape}")
+        xt = torch.from_numpy(np.ascontiguousarray(x / self.eeg_scale_uv[None, :, None]))
+        if not self.uses_emg:
+            return xt, None
+        if emg_windows is None:
+            raise ValueError("this copilot's networks read EMG (its decoder fuses EMG): emg_windows are required")
+        e = np.asarray(emg_windows, dtype=np.float32)
+        if e.shape != (x.shape[0], self.emg_scale.shape[0], self.window):
+            raise ValueError(f"emg_windows must be ({x.shape[0]}, {self.emg_scale.shape[0]}, {self.window}), "
+                             f"got {e.shape}")
+        return xt, torch.from_numpy(np.ascontiguousarray(e / self.emg_scale[None, :, None]))
 
     @torch.no_grad()
-    def label_probabilities(self, eeg_windows: np.ndarray, batch_size: int = 512) -> np.ndarray:
-        """Label model's state probabilities (N, 5) for preprocessed EEG windows (N, C, T) in uV."""
-        x = self._eeg_in(eeg_windows)
-        out = [torch.softmax(self.label_net(x[a:a + batch_size], None), dim=1)
-               for a in range(0, x.shape[0], batch_size)]
+    def label_probabilities(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None = None,
+                            batch_size: int = 512) -> np.ndarray:
+        """Label model's state probabilities (N, 5) for preprocessed windows (N, C, T) (EEG in uV)."""
+        x, xe = self._inputs(eeg_windows, emg_windows)
+        out = [torch.softmax(self.label_net(x[a:a + batch_size], None if xe is None else xe[a:a + batch_size]),
+                             dim=1) for a in range(0, x.shape[0], batch_size)]
         return torch.cat(out).numpy().astype(np.float64) if out else np.zeros((0, N_STATES))
 
     def decoder_out_in(self, y_pred_m: np.ndarray) -> np.ndarray:
@@ -253,25 +304,27 @@ class Copilot:
         return ((y - self.target_mean_m) / self.target_std_m).astype(np.float32)
 
     @torch.no_grad()
-    def confidence(self, eeg_windows: np.ndarray, y_pred_m: np.ndarray, state: np.ndarray,
-                   batch_size: int = 512) -> np.ndarray:
+    def confidence(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None, y_pred_m: np.ndarray,
+                   state: np.ndarray, batch_size: int = 512) -> np.ndarray:
         """Critic's confidence (N,) in 0..1 for each decoded point.
 
         Parameters
         ----------
         eeg_windows : (N, C, T) preprocessed EEG, uV
+        emg_windows : (N, C_emg, T) preprocessed EMG, or None for an EEG-only copilot
         y_pred_m : (N, 6) the decoder's output, m
         state : (N,) the machine's state per point
         """
-        x = self._eeg_in(eeg_windows)
+        x, xe = self._inputs(eeg_windows, emg_windows)
+        w = x if xe is None else torch.cat([x, xe], dim=1)
         d = torch.from_numpy(self.decoder_out_in(y_pred_m))
         st = np.asarray(state, dtype=np.int64).reshape(-1)
-        if st.shape[0] != x.shape[0] or d.shape[0] != x.shape[0]:
-            raise ValueError(f"confidence needs N of everything: windows {x.shape[0]}, outputs {d.shape[0]}, "
+        if st.shape[0] != w.shape[0] or d.shape[0] != w.shape[0]:
+            raise ValueError(f"confidence needs N of everything: windows {w.shape[0]}, outputs {d.shape[0]}, "
                              f"states {st.shape[0]}")
         oh = torch.nn.functional.one_hot(torch.from_numpy(st), N_STATES).float()
-        out = [torch.sigmoid(self.critic_net(x[a:a + batch_size], d[a:a + batch_size], oh[a:a + batch_size]))
-               for a in range(0, x.shape[0], batch_size)]
+        out = [torch.sigmoid(self.critic_net(w[a:a + batch_size], d[a:a + batch_size], oh[a:a + batch_size]))
+               for a in range(0, w.shape[0], batch_size)]
         return torch.cat(out).numpy().astype(np.float64) if out else np.zeros(0)
 
     def decide(self, confidence: np.ndarray, state: np.ndarray, classifier_state: np.ndarray,
@@ -296,7 +349,8 @@ class Copilot:
 
     def describe(self) -> dict:
         """Headline facts (for logs and /diagnostics)."""
-        return {"copilot_id": self.copilot_id, "decoder_id": self.decoder_id, "window": self.window,
+        return {"copilot_id": self.copilot_id, "decoder_id": self.decoder_id, "uses_emg": self.uses_emg,
+                "window": self.window,
                 "step": self.step, "target_retained_fraction": self.target_retained_fraction,
                 "thresholds": {m: self.thresholds[m].to_dict() for m in MODES}}
 
@@ -449,10 +503,11 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
     if pred_m.shape != (len(ws), 6):
         raise ValueError(f"pred_m must be ({len(ws)}, 6) for the lift's {len(ws)} windows, got {pred_m.shape}")
     n = len(ws)
-    probs = copilot.label_probabilities(ws.eeg) if n else np.zeros((0, N_STATES))
+    emg = ws.emg if copilot.uses_emg else None
+    probs = copilot.label_probabilities(ws.eeg, emg) if n else np.zeros((0, N_STATES))
     machine = copilot.new_machine(use_sensors=use_sensors, keep_history=False)
     state, cls, modes = run_machine(machine, lift, ws.last_sample, probs)
-    conf = copilot.confidence(ws.eeg, pred_m, state) if (confidence and n) else np.zeros(n)
+    conf = copilot.confidence(ws.eeg, emg, pred_m, state) if (confidence and n) else np.zeros(n)
     unrely, thr, acc = copilot.decide(conf, state, cls, modes)
     if not confidence:
         acc = np.zeros(n, bool)

@@ -3,6 +3,7 @@
 Subscribes
     /decoder/hand   bci_interfaces/HandEstimate  (RESULT_QOS)  the points to judge
     /eeg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  the copilot's own causally filtered EEG
+    /emg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  only for a copilot of an EEG+EMG decoder
     /sensors/grasp  bci_interfaces/NeuroFrame    (SIGNAL_QOS)  grip_force_n, load_force_n, object_height_m
                                                                (not subscribed when use_sensors is false)
     /trial/events   bci_interfaces/TrialEvent    (EVENT_QOS)   trial start/end, LED on/off
@@ -108,6 +109,8 @@ class CopilotNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         self.create_subscription(HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
         self.create_subscription(NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
+        if copilot.uses_emg:
+            self.create_subscription(NeuroFrame, "/emg/raw", self._on_emg, SIGNAL_QOS)
         if self.use_sensors:
             self.create_subscription(NeuroFrame, "/sensors/grasp", self._on_sensors, SIGNAL_QOS)
         self.create_subscription(TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
@@ -115,7 +118,8 @@ class CopilotNode(Node):
         self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics)
         s = sel["sensors"] if self.use_sensors else sel["label_model"]
         self.get_logger().info(
-            f"copilot {copilot.copilot_id} for decoder {copilot.decoder_id} from {ckpt}; "
+            f"copilot {copilot.copilot_id} for decoder {copilot.decoder_id} "
+            f"({'EEG+EMG' if copilot.uses_emg else 'EEG'}) from {ckpt}; "
             f"{'sensors drive the state machine' if self.use_sensors else 'no sensors: the label model alone drives the state machine'}; "
             f"target retained {float(p['target_retained_fraction']):.2f} (validation: {s['val_retained']:.2f} "
             f"retained, PCC {s['val_pcc']:.3f}); thresholds {s['thresholds']}")
@@ -138,6 +142,15 @@ class CopilotNode(Node):
             self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
             return
         self.core.push_eeg(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        self._process()
+
+    def _on_emg(self, msg: NeuroFrame) -> None:
+        try:
+            data = neuroframe_to_array(msg)
+        except ValueError as e:
+            self.core._bad(f"/emg/raw frame at sample {msg.first_sample}: {e}")
+            return
+        self.core.push_emg(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
         self._process()
 
     def _on_sensors(self, msg: NeuroFrame) -> None:

@@ -1,12 +1,13 @@
 """The copilot's networks: the label model (the decoder's architecture, 5 outputs) and the critic.
 
 * The label model is ``decoder_node.models.build_model`` with the decoder's configuration and
-  ``n_outputs=5``: logits over SEARCHING..RETURNING for the window's last sample. It reads EEG only
-  (the copilot node subscribes to /eeg/raw, not /emg/raw), so an EEG+EMG decoder's copilot has an
-  EEG-only label model of the same architecture. A ridge decoder's copilot uses the default network.
+  ``n_outputs=5``: logits over SEARCHING..RETURNING for the window's last sample, from the same
+  inputs as the decoder (EEG, and EMG when the decoder fuses it). A ridge decoder's copilot uses the
+  default network on the same inputs.
 * The critic (:class:`CriticNet`) scores how far a decoded point can be trusted from three inputs:
-  the EEG window, the decoder's output for it (normalised as the decoder's targets) and the state
-  machine's state (one-hot). The window passes through a shallow filter bank in the manner of
+  the window (EEG, with the EMG channels appended when the decoder uses EMG), the decoder's output
+  for it (normalised as the decoder's targets) and the state machine's state (one-hot). The window
+  passes through a shallow filter bank in the manner of
   Schirrmeister et al. (2017, "Deep learning with convolutional neural networks for EEG decoding and
   visualization", Shallow ConvNet): a temporal convolution, a spatial convolution over electrodes,
   squaring, average pooling and a logarithm (log band power per filter and time slice); its features
@@ -25,7 +26,7 @@ from .states import N_STATES
 
 __all__ = ["CriticNet", "critic_config", "build_critic", "label_model_config", "build_label_model"]
 
-_CRITIC_DEFAULTS: dict[str, Any] = dict(n_eeg_channels=32, n_samples=250, n_decoder_outputs=6, n_states=N_STATES,
+_CRITIC_DEFAULTS: dict[str, Any] = dict(n_channels=32, n_samples=250, n_decoder_outputs=6, n_states=N_STATES,
                                         n_filters=8, kernel_length=25, pool_length=75, pool_stride=25,
                                         hidden=32, dropout=0.25)
 
@@ -35,8 +36,8 @@ class CriticNet(nn.Module):
 
     Parameters
     ----------
-    n_eeg_channels, n_samples : int
-        Window shape (electrodes, samples).
+    n_channels, n_samples : int
+        Window shape (channels: EEG electrodes, then EMG channels if any; samples).
     n_decoder_outputs : int
         Decoder outputs per point (6: index then thumb, normalised).
     n_states : int
@@ -52,11 +53,11 @@ class CriticNet(nn.Module):
     dropout : float
     """
 
-    def __init__(self, *, n_eeg_channels: int = 32, n_samples: int = 250, n_decoder_outputs: int = 6,
+    def __init__(self, *, n_channels: int = 32, n_samples: int = 250, n_decoder_outputs: int = 6,
                  n_states: int = N_STATES, n_filters: int = 8, kernel_length: int = 25, pool_length: int = 75,
                  pool_stride: int = 25, hidden: int = 32, dropout: float = 0.25):
         super().__init__()
-        for name, v in (("n_eeg_channels", n_eeg_channels), ("n_samples", n_samples), ("n_filters", n_filters),
+        for name, v in (("n_channels", n_channels), ("n_samples", n_samples), ("n_filters", n_filters),
                         ("kernel_length", kernel_length), ("pool_length", pool_length),
                         ("pool_stride", pool_stride), ("hidden", hidden), ("n_states", n_states)):
             if not isinstance(v, int) or v < 1:
@@ -66,10 +67,10 @@ class CriticNet(nn.Module):
                              f"({kernel_length + pool_length - 1})")
         if not 0.0 <= dropout < 1.0:
             raise ValueError(f"CriticNet: dropout must be in [0, 1), got {dropout!r}")
-        self.n_eeg_channels, self.n_samples = n_eeg_channels, n_samples
+        self.n_channels, self.n_samples = n_channels, n_samples
         self.n_decoder_outputs, self.n_states = n_decoder_outputs, n_states
         self.temporal = nn.Conv2d(1, n_filters, (1, kernel_length), bias=False)
-        self.spatial = nn.Conv2d(n_filters, n_filters, (n_eeg_channels, 1), bias=False)
+        self.spatial = nn.Conv2d(n_filters, n_filters, (n_channels, 1), bias=False)
         self.bn = nn.BatchNorm2d(n_filters)
         self.pool = nn.AvgPool2d((1, pool_length), stride=(1, pool_stride))
         n_t = (n_samples - kernel_length + 1 - pool_length) // pool_stride + 1
@@ -80,9 +81,9 @@ class CriticNet(nn.Module):
             nn.Linear(hidden, 1))
         self.drop = nn.Dropout(dropout)
 
-    def forward(self, eeg: torch.Tensor, decoder_out: torch.Tensor, state_onehot: torch.Tensor) -> torch.Tensor:
-        """eeg (B, C, T) normalised; decoder_out (B, 6) normalised; state_onehot (B, 5) -> logits (B,)."""
-        x = eeg.unsqueeze(1)                       # (B, 1, C, T)
+    def forward(self, window: torch.Tensor, decoder_out: torch.Tensor, state_onehot: torch.Tensor) -> torch.Tensor:
+        """window (B, C, T) normalised; decoder_out (B, 6) normalised; state_onehot (B, 5) -> logits (B,)."""
+        x = window.unsqueeze(1)                    # (B, 1, C, T)
         x = self.spatial(self.temporal(x))         # (B, F, 1, T - k + 1)
         x = self.bn(x)
         x = self.pool(x * x)                       # (B, F, 1, n_t)
@@ -112,12 +113,12 @@ def build_critic(**config: Any) -> CriticNet:
 
 
 def label_model_config(decoder_model_config: dict, **overrides: Any) -> dict:
-    """Configuration of the label model: the decoder's architecture, EEG only, 5 outputs.
+    """Configuration of the label model: the decoder's architecture and inputs, 5 outputs.
 
     Parameters
     ----------
     decoder_model_config : dict
-        The decoder checkpoint's ``meta['model']``.
+        The decoder checkpoint's ``meta['model']`` (its inputs, EEG and EMG channels, are kept).
     **overrides
         Architecture overrides (e.g. smaller sizes for tests).
     """
@@ -129,12 +130,12 @@ def label_model_config(decoder_model_config: dict, **overrides: Any) -> dict:
     name = decoder_model_config["name"]
     if name in MODEL_NAMES:
         base = {k: v for k, v in decoder_model_config.items() if k != "name"}
-    else:  # e.g. ridge: no network to copy, use the default architecture
-        name, base = DEFAULT_MODEL, {"n_eeg_channels": decoder_model_config.get("n_eeg_channels", 32),
-                                     "n_samples": decoder_model_config.get("n_samples", 250)}
+    else:  # e.g. ridge: no network to copy, use the default architecture on the same inputs
+        name, base = DEFAULT_MODEL, {k: decoder_model_config[k] for k in ("n_eeg_channels", "n_samples",
+                                                                          "n_emg_channels")
+                                     if k in decoder_model_config}
     base.update(overrides)
     base["n_outputs"] = N_STATES
-    base["n_emg_channels"] = 0
     return model_config(name, **base)
 
 

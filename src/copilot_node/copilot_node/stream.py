@@ -3,10 +3,11 @@
 Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decoded points
 (/decoder/hand) are judged one by one, in order:
 
-1. The EEG is filtered as it arrives with the decoder's causal preprocessing
-   (``decoder_node.preprocessing``, same filter settings as the decoder's checkpoint) into a buffer
-   indexed by absolute sample index. A point's window is the rows ``window_first_sample ..
-   window_last_sample`` of that buffer: matched by sample index, never by arrival time. A point whose
+1. The EEG (and, for a copilot of an EEG+EMG decoder, the EMG, decimated to the EEG rate and
+   aligned sample for sample) is filtered as it arrives with the decoder's causal preprocessing
+   (``decoder_node.preprocessing``, same filter settings as the decoder's checkpoint) into buffers
+   indexed by absolute EEG sample index. A point's window is the rows ``window_first_sample ..
+   window_last_sample`` of those buffers: matched by sample index, never by arrival time. A point whose
    window is not there (never received, gone from the buffer, across a gap, wrong length) or holds
    a non-finite sample is an *unmatched window*: it gets a verdict with ``accepted = False``, is
    counted and logged, and the stream goes on.
@@ -109,6 +110,9 @@ class StreamCounters:
     eeg_frames: int = 0
     eeg_samples: int = 0
     eeg_gaps: int = 0
+    emg_frames: int = 0
+    emg_samples: int = 0
+    emg_gaps: int = 0
     stream_restarts: int = 0
     sensor_frames: int = 0
     sensor_samples: int = 0
@@ -170,7 +174,7 @@ class CopilotStream:
 
     def __init__(self, copilot: Copilot, *, use_sensors: bool = True, max_buffer_s: float = 10.0,
                  log: Callable[[str, str], None] | None = None):
-        from decoder_node.preprocessing import FilterSettings, make_eeg_preprocessor
+        from decoder_node.preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
 
         if not isinstance(copilot, Copilot):
             raise TypeError(f"copilot must be a Copilot, got {type(copilot).__name__}")
@@ -182,6 +186,11 @@ class CopilotStream:
         self._log = log or (lambda level, msg: None)
         settings = FilterSettings.from_dict((copilot.meta.get("filters") or {}).get("settings"))
         self._make_pre = lambda: make_eeg_preprocessor(len(copilot.eeg_channels), copilot.eeg_rate_hz, settings)
+        self.uses_emg = copilot.uses_emg
+        if self.uses_emg:
+            self._make_emg_pre = lambda: make_emg_preprocessor(len(copilot.emg_channels), copilot.emg_rate_hz,
+                                                               copilot.eeg_rate_hz, settings)
+            self._emg_factor = int(round(copilot.emg_rate_hz / copilot.eeg_rate_hz))
         self._max_rows = int(max_buffer_s * copilot.eeg_rate_hz)
         self.counters = StreamCounters()
         self.last_reason = ""
@@ -192,6 +201,10 @@ class CopilotStream:
         self._pre = self._make_pre()
         self._buf = _RowBuffer(len(self.copilot.eeg_channels), self._max_rows)
         self._eeg_next: int | None = None
+        if self.uses_emg:
+            self._emg_pre = self._make_emg_pre()
+            self._emg_buf = _RowBuffer(len(self.copilot.emg_channels), self._max_rows)
+            self._emg_next: int | None = None  # next expected EMG input sample (EMG rate)
         self.machine = self.copilot.new_machine(use_sensors=self.use_sensors, log=self._log, keep_history=True)
         self._sensor_q: collections.deque = collections.deque()  # (first_sample, float64 array (n, 3))
         self._sensor_next: int | None = None
@@ -212,9 +225,11 @@ class CopilotStream:
         return self.machine.mode
 
     def ready(self, point: DecodedPoint) -> tuple[bool, bool]:
-        """(EEG reaches the point's window, sensors reach it or are not needed)."""
+        """(EEG (and EMG) reach the point's window, sensors reach it or are not needed)."""
         last = int(point.window_last_sample)
         eeg_ok = self._eeg_next is not None and self._eeg_next > last
+        if self.uses_emg:
+            eeg_ok = eeg_ok and self._emg_next is not None and self._emg_buf.end > last
         sens_ok = (not self.use_sensors) or (self._sensor_next is not None and self._sensor_next > last)
         return eeg_ok, sens_ok
 
@@ -253,6 +268,42 @@ class CopilotStream:
         if data.shape[0]:
             self._buf.append(self._pre.process(data))
         self._eeg_next = first_sample + data.shape[0]
+
+    def push_emg(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str] | None = None,
+                 rate_hz: float | None = None) -> None:
+        """An EMG chunk (m x C_emg, as recorded) starting at ``first_sample`` counted at the EMG rate.
+
+        Ignored by a copilot whose networks read no EMG.
+        """
+        if not self.uses_emg:
+            return
+        c = self.copilot
+        data = np.asarray(data, dtype=np.float32)
+        if channel_names is not None and tuple(channel_names) != c.emg_channels:
+            self._bad(f"EMG frame channels {list(channel_names)} differ from the copilot's {list(c.emg_channels)}")
+            return
+        if rate_hz is not None and abs(float(rate_hz) - c.emg_rate_hz) > 1e-6:
+            self._bad(f"EMG frame at {rate_hz} Hz, the copilot expects {c.emg_rate_hz} Hz")
+            return
+        if data.ndim != 2 or data.shape[1] != len(c.emg_channels):
+            self._bad(f"EMG frame has shape {data.shape}, expected (n, {len(c.emg_channels)})")
+            return
+        first_sample = int(first_sample)
+        if self._emg_next is None or first_sample != self._emg_next:
+            if self._emg_next is not None:
+                self.counters.emg_gaps += 1
+                self._log("warn", f"EMG gap: expected sample {self._emg_next}, got {first_sample}; EMG filter and "
+                          "buffer reset")
+            self._emg_pre = self._make_emg_pre()
+            self._emg_buf.clear(-(-first_sample // self._emg_factor))
+        self.counters.emg_frames += 1
+        self.counters.emg_samples += data.shape[0]
+        first_out, rows = self._emg_pre.process_indexed(data, first_sample)
+        if rows.shape[0]:
+            if self._emg_buf.data.shape[0] == 0:
+                self._emg_buf.clear(first_out)
+            self._emg_buf.append(rows)
+        self._emg_next = first_sample + data.shape[0]
 
     def push_sensors(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str],
                      rate_hz: float | None = None) -> None:
@@ -366,21 +417,28 @@ class CopilotStream:
                                 f"point from decoder {point.model_id}, but this copilot belongs to decoder "
                                 f"{c.decoder_id}: not judged, not accepted")
         win = self._buf.get(first, last) if last - first + 1 == c.window else None
+        ewin = None
+        if win is not None and self.uses_emg:
+            ewin = self._emg_buf.get(first, last)
+            if ewin is None:
+                win = None
         if win is None:
             self.counters.unmatched_windows += 1
             return self._reject(point, REASON_UNMATCHED,
                                 f"no EEG window {first}..{last} ({last - first + 1} samples; copilot window "
-                                f"{c.window}) in the buffer [{self._buf.start}, {self._buf.end}): not accepted")
-        if not np.isfinite(win).all():
+                                f"{c.window}) in the EEG{'/EMG' if self.uses_emg else ''} buffer "
+                                f"[{self._buf.start}, {self._buf.end}): not accepted")
+        if not np.isfinite(win).all() or (ewin is not None and not np.isfinite(ewin).all()):
             self.counters.nan_windows += 1
             return self._reject(point, REASON_NAN_WINDOW,
                                 f"EEG window {first}..{last} holds non-finite samples: not accepted")
         x = np.ascontiguousarray(win.T[None])  # (1, C, T)
-        probs = c.label_probabilities(x)[0]
+        xe = None if ewin is None else np.ascontiguousarray(ewin.T[None])  # (1, C_emg, T)
+        probs = c.label_probabilities(x, xe)[0]
         cls = self.machine.on_label(last, probs)
         state = self.machine.state
         y = np.asarray(point.y_m, np.float64).reshape(1, 6)
-        conf = float(c.confidence(x, y, np.array([state]))[0])
+        conf = float(c.confidence(x, xe, y, np.array([state]))[0])
         unrely, thr, acc = c.decide(np.array([conf]), np.array([state]), np.array([cls]), [self.mode])
         v = Verdict(point, int(state), int(cls), probs, bool(unrely[0]), conf, float(thr[0]), bool(acc[0]),
                     self.mode)

@@ -2,7 +2,7 @@
 
 :func:`train_copilot` runs four stages, none of which sees a test lift:
 
-1. **Label model** (the decoder's architecture, 5 outputs, EEG only): trained on the training lifts'
+1. **Label model** (the decoder's architecture and inputs, 5 outputs): trained on the training lifts'
    windows, each labelled with the motion state at the window's last sample; class-weighted
    cross-entropy (weights inversely proportional to each state's share of the training windows, so
    the short LIFTING phase counts); early stopping and selection on the validation lifts' balanced
@@ -158,17 +158,22 @@ def balanced_accuracy(true: np.ndarray, pred: np.ndarray, n_classes: int = N_STA
 # Batches
 # ---------------------------------------------------------------------------------------------------
 class _Batches:
-    """Re-iterable batches over rows of a decoder WindowIndex: ((eeg, *extra), target) as tensors."""
+    """Re-iterable batches over rows of a decoder WindowIndex, as tensors.
+
+    ``kind='label'``: ``((eeg, emg or None), target)``; ``kind='critic'``: ``((window, decoder_out,
+    state_onehot), target)`` with the EMG channels appended to the EEG ones in ``window``.
+    """
 
     def __init__(self, index, rows: np.ndarray, target: np.ndarray, extra: Sequence[np.ndarray] = (),
-                 batch_size: int = 64, shuffle: bool = False, seed: int = 0, none_second: bool = False):
+                 batch_size: int = 64, shuffle: bool = False, seed: int = 0, kind: str = "label"):
         if len(rows) == 0:
             raise ValueError("no windows to batch")
+        if kind not in ("label", "critic"):
+            raise ValueError(f"kind must be 'label' or 'critic', got {kind!r}")
         self.index, self.rows = index, np.asarray(rows, np.int64)
         self.target = torch.from_numpy(np.ascontiguousarray(target))
         self.extra = [torch.from_numpy(np.ascontiguousarray(e, dtype=np.float32)) for e in extra]
-        self.batch_size, self.shuffle = int(batch_size), bool(shuffle)
-        self.none_second = none_second
+        self.batch_size, self.shuffle, self.kind = int(batch_size), bool(shuffle), kind
         self._rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
@@ -178,12 +183,14 @@ class _Batches:
         order = self._rng.permutation(len(self.rows)) if self.shuffle else np.arange(len(self.rows))
         for a in range(0, len(order), self.batch_size):
             sel = order[a:a + self.batch_size]
-            x, _, _ = self.index.batch(self.rows[sel])
+            x, xe, _ = self.index.batch(self.rows[sel])
             xt = torch.from_numpy(x)
-            if self.none_second:
-                inputs = (xt, None)
+            et = None if xe is None else torch.from_numpy(xe)
+            if self.kind == "label":
+                inputs = (xt, et)
             else:
-                inputs = (xt, *[e[sel] for e in self.extra])
+                w = xt if et is None else torch.cat([xt, et], dim=1)
+                inputs = (w, *[e[sel] for e in self.extra])
             yield inputs, self.target[sel]
 
 
@@ -234,7 +241,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         Figures of each stage (label model accuracy, fold decoders, critic AUC, calibration).
     """
     from decoder_node.data import Normalisation, Split, build_window_index, lift_key
-    from decoder_node.training import TrainConfig, accuracy_score, fit, train_decoder
+    from decoder_node.training import TrainConfig, fit, train_decoder
 
     cfg = cfg or CopilotTrainConfig()
     t_start = time.perf_counter()
@@ -261,7 +268,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report: dict = {"n_train_lifts": len(tr), "n_val_lifts": len(va)}
 
     # ---------------------------------------------------------------- 1. label model
-    kw = dict(window=window, delay_samples=delay, step=step, use_emg=False)
+    use_emg = decoder.uses_emg
+    kw = dict(window=window, delay_samples=delay, step=step, use_emg=use_emg)
     idx_tr = build_window_index([l.record for l in tr], norm, **kw)
     idx_va = build_window_index([l.record for l in va], norm, **kw)
     tab_tr = _window_table(idx_tr, by_key)
@@ -283,8 +291,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     _log(f"label model ({lab_cfg['name']}, 5 states) on {lab_rows_tr.size} training windows", progress)
     res_l = fit(label_net,
                 _Batches(idx_tr, lab_rows_tr, tab_tr["labels"][lab_rows_tr], batch_size=cfg.label_batch_size,
-                         shuffle=True, seed=cfg.seed, none_second=True),
-                _Batches(idx_va, lab_rows_va, tab_va["labels"][lab_rows_va], batch_size=512, none_second=True),
+                         shuffle=True, seed=cfg.seed),
+                _Batches(idx_va, lab_rows_va, tab_va["labels"][lab_rows_va], batch_size=512),
                 loss_fn=ce, score_fn=bal, max_epochs=cfg.label_max_epochs, patience=cfg.label_patience,
                 lr=cfg.label_lr, weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s,
                 seed=cfg.seed, progress=progress, desc="label model", score_name="val_bal_acc")
@@ -353,7 +361,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         return ((y - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
 
     eye = np.eye(N_STATES, dtype=np.float32)
-    crit_cfg = critic_config(n_eeg_channels=len(meta_d["eeg_channels"]), n_samples=window, **cfg.critic_overrides)
+    n_ch = len(meta_d["eeg_channels"]) + (len(meta_d.get("emg_channels") or ()) if use_emg else 0)
+    crit_cfg = critic_config(n_channels=n_ch, n_samples=window, **cfg.critic_overrides)
     torch.manual_seed(cfg.seed + 1)
     critic = build_critic(**crit_cfg)
     y_tr = (err_tr < tol).astype(np.float32)
@@ -364,8 +373,9 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
          f"{y_tr.mean():.0%} under it); validation: real decoder, {y_va.mean():.0%} under it", progress)
     res_c = fit(critic,
                 _Batches(idx_tr, np.arange(len(idx_tr)), y_tr, (dec_in(pred_tr), eye[st_tr]),
-                         batch_size=cfg.critic_batch_size, shuffle=True, seed=cfg.seed + 1),
-                _Batches(idx_va, np.arange(len(idx_va)), y_va, (dec_in(pred_va), eye[st_va]), batch_size=512),
+                         batch_size=cfg.critic_batch_size, shuffle=True, seed=cfg.seed + 1, kind="critic"),
+                _Batches(idx_va, np.arange(len(idx_va)), y_va, (dec_in(pred_va), eye[st_va]), batch_size=512,
+                         kind="critic"),
                 loss_fn=bce, score_fn=auc, max_epochs=cfg.critic_max_epochs, patience=cfg.critic_patience,
                 lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay, max_time_s=cfg.critic_max_time_s,
                 seed=cfg.seed + 1, progress=progress, desc="critic", score_name="val_auc")
@@ -385,6 +395,9 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         "decoder_id": decoder.model_id,
         "decoder_model": meta_d["model"].get("name"),
         "decoder_uses_emg": decoder.uses_emg,
+        "uses_emg": use_emg,
+        "emg_channels": list(meta_d.get("emg_channels") or []) if use_emg else [],
+        "emg_rate_hz": meta_d.get("emg_rate_hz") if use_emg else None,
         "window": window, "step": step, "delay_samples": delay,
         "eeg_channels": list(meta_d["eeg_channels"]), "eeg_rate_hz": rate,
         "filters": meta_d.get("filters", {}),

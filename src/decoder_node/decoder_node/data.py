@@ -7,7 +7,7 @@ input scale, target mean and standard deviation) are fitted on the training lift
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator, Sequence
 

@@ -32,7 +32,6 @@ import time
 from collections import deque
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 

@@ -5,7 +5,8 @@ under ``$BCI_CACHE_DIR/models/`` (default ``~/.cache/bci_copilot/models/``). Whe
 when the recipe or the stand-in changed, it trains it on participant 1 of
 :func:`eeg_source_node.standin.default_dataset` under the evaluation protocol (30 validation and 30
 test lifts, the rest for training), within a fixed time budget (a few minutes on 2 CPU cores), and
-stores the test figures in the checkpoint's metadata. A file lock makes concurrent first uses (two
+stores the test figures in the checkpoint's metadata. The cache key covers the recipe, the network's
+architecture and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes concurrent first uses (two
 nodes starting at once) train it once.
 
 CLI::
@@ -37,12 +38,12 @@ DEFAULT_RECIPE = {
     "n_test": 30,
     "split_seed": 0,
     "seed": 0,
-    "max_epochs": 12,
-    "patience": 4,
+    "max_epochs": 8,
+    "patience": 3,
     "batch_size": 64,
     "lr": 2e-3,
     "weight_decay": 1e-4,
-    "max_time_s": 150.0,
+    "max_time_s": 240.0,
     "threads": 2,
 }
 
@@ -67,7 +68,11 @@ def default_checkpoint_path(use_emg: bool, dataset_root: Path | None = None) -> 
         from eeg_source_node.standin import default_dataset
 
         dataset_root = Path(default_dataset())
-    key = hashlib.sha256(json.dumps({"recipe": DEFAULT_RECIPE, "use_emg": bool(use_emg),
+    from .models import model_config
+
+    architecture = model_config(DEFAULT_RECIPE["model"], n_samples=DEFAULT_RECIPE["window"],
+                                n_emg_channels=5 if use_emg else 0)
+    key = hashlib.sha256(json.dumps({"recipe": DEFAULT_RECIPE, "use_emg": bool(use_emg), "model": architecture,
                                      "data": _dataset_stamp(Path(dataset_root))}, sort_keys=True).encode()
                          ).hexdigest()[:10]
     return cache_dir() / "models" / f"default_{DEFAULT_RECIPE['model']}_{'eeg_emg' if use_emg else 'eeg'}_{key}.pt"
@@ -95,19 +100,32 @@ def ensure_default_decoder(use_emg: bool = False, *, force: bool = False, progre
 
     root = Path(default_dataset())
     path = default_checkpoint_path(use_emg, root)
-    if path.is_file() and path.with_suffix(".json").is_file() and not force:
+    if _usable(path) and not force:
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
     lock = path.with_suffix(".lock")
     with open(lock, "w") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)  # a concurrent first use waits here, then finds the file
         try:
-            if path.is_file() and path.with_suffix(".json").is_file() and not force:
+            if _usable(path) and not force:
                 return path
             _train_default(root, path, use_emg, progress)
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
     return path
+
+
+def _usable(path: Path) -> bool:
+    """The checkpoint exists and loads (a cache written by an older code version may not)."""
+    if not (path.is_file() and path.with_suffix(".json").is_file()):
+        return False
+    from .checkpoint import CheckpointError, load_checkpoint
+
+    try:
+        load_checkpoint(path)
+    except CheckpointError:
+        return False
+    return True
 
 
 def _train_default(root: Path, path: Path, use_emg: bool, progress: bool) -> None:

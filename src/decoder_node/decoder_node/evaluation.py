@@ -1,6 +1,9 @@
 """Result tables (printed, CSV, JSON) and plots (PNG) of the decoding experiments.
 
-The metrics themselves are in :mod:`decoder_node.metrics`.
+The metrics themselves are in :mod:`decoder_node.metrics`. Tables give the midpoint PCC per axis,
+their mean (``pcc_mean_axis``) and the paper's "overall" PCC (x, y and z concatenated, which the
+offsets between the axes' means inflate: even the training-mean predictor scores high on it), and
+RMSE in cm and in normalised units.
 """
 from __future__ import annotations
 
@@ -17,7 +20,7 @@ from .metrics import AXES, midpoint
 __all__ = ["TABLE_COLUMNS", "metrics_row", "format_table", "write_table", "plot_trajectories", "plot_sweep"]
 
 #: Columns of the standard result table (midpoint PCC and RMSE).
-TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_overall", "rmse_cm_overall", "rmse_norm_overall")
+TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_overall", "rmse_cm_overall", "rmse_norm_overall")
 
 
 def metrics_row(label: Mapping, metrics: Mapping, extra: Mapping | None = None) -> dict:
@@ -172,7 +175,7 @@ def plot_bars(labels: Sequence[str], values: Sequence[float], path, *, ylabel: s
     ax.set_xticks(range(len(labels)))
     ax.set_xticklabels(list(labels), rotation=30, ha="right", fontsize=8)
     if baseline is not None:
-        ax.axhline(baseline, color="k", ls="--", lw=0.8, label="training-mean predictor")
+        ax.axhline(baseline, color="k", ls="--", lw=0.8, label=f"training-mean predictor ({baseline:.2f})")
         ax.legend(fontsize=8)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -18,14 +18,12 @@ on MSE; early stopping and model selection on the validation midpoint PCC; test 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
 
 from .data import LiftRecord, Split, load_lifts, lift_key, split_lifts
 from .evaluation import format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
@@ -43,7 +41,7 @@ ABLATIONS = {
     "single_kernel": {"branch_kernels": [7]},
 }
 
-_COLUMNS = ("participant", "model", "pcc_x", "pcc_y", "pcc_z", "pcc_overall", "rmse_cm_overall",
+_COLUMNS = ("participant", "model", "pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_overall", "rmse_cm_overall",
             "rmse_norm_overall", "mean_pred_rmse_cm", "n_windows")
 
 
@@ -70,8 +68,8 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
     tr = decoder.meta["training"]
     row = metrics_row(label, test, {
         "mean_pred_rmse_cm": metrics["test_mean_predictor"]["rmse_cm_overall"],
-        "mean_pred_pcc": metrics["test_mean_predictor"]["pcc_overall"],
-        "val_pcc": metrics["val"]["pcc_overall"],
+        "mean_pred_pcc_overall": metrics["test_mean_predictor"]["pcc_overall"],
+        "val_pcc_mean_axis": metrics["val"]["pcc_mean_axis"],
         "n_params": _n_params(decoder),
         "train_windows": tr["n_train_windows"],
         "epochs": tr.get("epochs_run", 0), "best_epoch": tr.get("best_epoch", 0),
@@ -89,7 +87,8 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
         _, pred, true, idx = evaluate_records(decoder, recs, return_predictions=True)
         plot_trajectories(pred, true, idx.lift_of, [lift_key(k) for k in idx.lift_keys],
                           out_dir / f"trajectories_{tag}.png", step_s=cfg.step / recs[0].eeg_rate_hz,
-                          title=f"{tag}: test midpoint PCC {test['pcc_overall']:.3f}, RMSE {test['rmse_cm_overall']:.2f} cm")
+                          title=f"{tag}: test midpoint PCC x/y/z {test['pcc_x']:.2f}/{test['pcc_y']:.2f}/{test['pcc_z']:.2f}, "
+                                f"RMSE {test['rmse_cm_overall']:.2f} cm")
     return row
 
 
@@ -289,9 +288,9 @@ def main(argv=None) -> int:
                 columns=_COLUMNS + ("n_params", "train_windows_per_s", "epochs"), extra_json=extra)
         ok = [r for r in rows if "error" not in r]
         if ok:
-            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_overall"] for r in ok],
+            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_mean_axis"] for r in ok],
                       out_dir / "comparison.png", title="model comparison (test lifts)",
-                      baseline=float(np.mean([r["mean_pred_pcc"] for r in ok])))
+                      ylabel="midpoint PCC (mean of x, y, z)", baseline=0.0)
     elif a.command == "window-sweep":
         variants = [(f"window{w}", _config_from_args(a, rate, window=w)) for w in a.windows]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
@@ -313,8 +312,9 @@ def main(argv=None) -> int:
         _finish(rows, out_dir, f"ablation of {a.model}", columns=_COLUMNS + ("n_params",), extra_json=extra)
         ok = [r for r in rows if "error" not in r]
         if ok:
-            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_overall"] for r in ok],
-                      out_dir / "ablation.png", title=f"ablation of {a.model} (test lifts)")
+            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_mean_axis"] for r in ok],
+                      out_dir / "ablation.png", title=f"ablation of {a.model} (test lifts)",
+                      ylabel="midpoint PCC (mean of x, y, z)")
     return 0
 
 
@@ -322,10 +322,11 @@ def _sweep_plot(rows, key, path, xlabel, participants) -> None:
     series = {}
     xs = sorted({r[key] for r in rows if "error" not in r})
     for p in participants:
-        by_x = {r[key]: r["pcc_overall"] for r in rows if r["participant"] == p and "error" not in r}
+        by_x = {r[key]: r["pcc_mean_axis"] for r in rows if r["participant"] == p and "error" not in r}
         series[f"P{p}"] = [by_x.get(x, float("nan")) for x in xs]
     if xs:
-        plot_sweep(xs, series, path, xlabel=xlabel, title="test midpoint PCC")
+        plot_sweep(xs, series, path, xlabel=xlabel, ylabel="midpoint PCC (mean of x, y, z)",
+                   title="test midpoint PCC")
 
 
 def _cmd_evaluate(a, out_dir: Path) -> int:
@@ -360,7 +361,8 @@ def _cmd_evaluate(a, out_dir: Path) -> int:
                                 {"mean_pred_rmse_cm": mp["rmse_cm_overall"], "per_output": m["per_output"]}))
         plot_trajectories(pred, true, idx.lift_of, [lift_key(k) for k in idx.lift_keys],
                           out_dir / f"trajectories_P{p}.png", step_s=decoder.step / decoder.eeg_rate_hz,
-                          title=f"{decoder.model_id} on P{p} ({which}): PCC {m['pcc_overall']:.3f}")
+                          title=f"{decoder.model_id} on P{p} ({which}): PCC x/y/z {m['pcc_x']:.2f}/{m['pcc_y']:.2f}/"
+                                f"{m['pcc_z']:.2f}, RMSE {m['rmse_cm_overall']:.2f} cm")
     _finish(rows, out_dir, f"evaluation of {a.checkpoint} on {which}",
             extra_json={"checkpoint": str(a.checkpoint), "data": str(root)})
     return 0

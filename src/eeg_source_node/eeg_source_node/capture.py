@@ -7,8 +7,8 @@ Run::
 
 For each NeuroFrame topic ``T`` (``/eeg/raw`` -> key prefix ``eeg_raw``) the file holds
 ``{prefix}_data`` (all samples, n x channels, float32, in arrival order), ``{prefix}_first_sample``,
-``{prefix}_n_samples``, ``{prefix}_stamp_ns``, ``{prefix}_source_wall_ns`` and ``{prefix}_recv_wall_ns``
-(one per message), ``{prefix}_flagged`` (sample indices, since the stream began, of flagged samples),
+``{prefix}_n_samples``, ``{prefix}_stamp_ns``, ``{prefix}_source_wall_ns`` and
+``{prefix}_recv_wall_ns`` (one per message), ``{prefix}_flagged`` (sample indices, since the stream began, of flagged samples),
 ``{prefix}_channel_names``, ``{prefix}_unit``, ``{prefix}_rate_hz``, ``{prefix}_frame_id``. With
 ``--events``: ``events_event``, ``events_sample_index``, ``events_participant``, ``events_series``,
 ``events_lift``, ``events_weight_id``, ``events_weight_kg``, ``events_surface_id``, ``events_stamp_ns``.

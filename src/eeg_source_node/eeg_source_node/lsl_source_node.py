@@ -7,16 +7,21 @@ Run (an amplifier's LSL outlet of type EEG; optionally an EMG outlet and a marke
 
 Swapping the replay for this node is all a lab changes to run the graph live: it publishes
 
-================  ==========================  ==========  ======================================
-topic             type                        QoS         what
-================  ==========================  ==========  ======================================
-/eeg/raw          bci_interfaces/NeuroFrame   SIGNAL_QOS  the 32 EEG channels by name, uV, 500 Hz
-/emg/raw          bci_interfaces/NeuroFrame   SIGNAL_QOS  the 5 EMG channels by name, 4 kHz (optional)
-/kinematics/true  bci_interfaces/NeuroFrame   SIGNAL_QOS  a tracker stream's channels (optional)
-/sensors/grasp    bci_interfaces/NeuroFrame   SIGNAL_QOS  grip_force_n, load_force_n, object_height_m (optional)
-/trial/events     bci_interfaces/TrialEvent   EVENT_QOS   from a marker stream (optional)
-/diagnostics      diagnostic_msgs/...         STATE_QOS   samples, gaps, NaN-flagged samples, latency
-================  ==========================  ==========  ======================================
+================  ==========================  ==============  ==================================
+topic             type                        QoS             what
+================  ==========================  ==============  ==================================
+/eeg/raw          bci_interfaces/NeuroFrame   SIGNAL_PUB_QOS  the 32 EEG channels by name, uV,
+                                                              500 Hz
+/emg/raw          bci_interfaces/NeuroFrame   SIGNAL_PUB_QOS  the 5 EMG channels by name, 4 kHz
+                                                              (optional)
+/kinematics/true  bci_interfaces/NeuroFrame   SIGNAL_PUB_QOS  a tracker stream's channels, 500 Hz
+                                                              (optional; default Px1..Pz4, m)
+/sensors/grasp    bci_interfaces/NeuroFrame   SIGNAL_PUB_QOS  grip_force_n, load_force_n,
+                                                              object_height_m, 500 Hz (optional)
+/trial/events     bci_interfaces/TrialEvent   EVENT_QOS       from a marker stream (optional)
+/diagnostics      diagnostic_msgs/...         STATE_QOS       samples, gaps, NaN-flagged samples,
+                                                              latency
+================  ==========================  ==============  ==================================
 
 Each stream is resolved by name and/or type, and must have the expected nominal rate and a channel
 label (``desc/channels/channel/label``) for each expected channel; channels are taken by name in the
@@ -45,7 +50,7 @@ from rclpy.node import Node
 
 from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirement, check_stream,
                                        lsl_to_wall_offset_s, resolve_stream)
-from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
+from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                         diagnostic_array, ns_to_time_msg, run_node)
 from eeg_source_node.streams import DATASET_FRAME, EVENT_NAMES, SENSOR_CHANNELS
 
@@ -83,8 +88,8 @@ class LslSourceNode(Node):
                     f"LSL type of the {label} stream" + (" (a stream is required)" if kind == "eeg" else
                                                          "; the stream is used when its name or type is set"))
             declare(f"{kind}_channels", channels, f"Channel names published on /{TOPICS[kind]}, in order")
-            declare(f"{kind}_stream_channels", [""],
-                    f"Labels in the LSL stream carrying {kind}_channels, in the same order ([''] = the same names)")
+            declare(f"{kind}_stream_channels", [],
+                    f"Labels in the LSL stream carrying {kind}_channels, in the same order ([] = the same names)")
             declare(f"{kind}_rate_hz", rate, f"Hz; nominal rate the {label} stream must have")
             declare(f"{kind}_unit_scale", 0.0, f"Factor from the stream's values to the published unit "
                                                f"(0 = from the channels' unit metadata: V, mV or uV to uV)")
@@ -129,7 +134,7 @@ class LslSourceNode(Node):
                 "inlet": inlet, "layout": layout, "unit": unit, "frame": frame,
                 "rechunker": Rechunker(n_chunk, layout.rate_hz, gap_threshold_s=gap_s,
                                        max_wait_s=2 * chunk_ms * 1e-3),
-                "pub": self.create_publisher(NeuroFrame, TOPICS[kind], SIGNAL_QOS),
+                "pub": self.create_publisher(NeuroFrame, TOPICS[kind], SIGNAL_PUB_QOS),
                 "samples": 0, "chunks": 0, "flagged": 0, "last_rx": None, "latency_s": float("nan"),
             }
             self.get_logger().info(
@@ -149,7 +154,7 @@ class LslSourceNode(Node):
                                      f"expected string markers such as 'led_on'")
             self.markers = {"inlet": inlet, "events": 0, "unknown": 0}
         self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         self.create_timer(self._float(g("diagnostics_period_s"), "diagnostics_period_s", positive=True),
                           self._publish_diagnostics)
         self.offset_s = lsl_to_wall_offset_s()

@@ -7,30 +7,40 @@ Run::
 
 Publishes (QoS from :mod:`eeg_source_node.ros_common`):
 
-================  ===============================  ===========  =================================
-topic             type                             QoS          what
-================  ===============================  ===========  =================================
-/eeg/raw          bci_interfaces/NeuroFrame        SIGNAL_QOS   32 EEG channels, uV, 500 Hz
-/emg/raw          bci_interfaces/NeuroFrame        SIGNAL_QOS   5 EMG channels, as stored, 4 kHz
-/kinematics/true  bci_interfaces/NeuroFrame        SIGNAL_QOS   45 kin columns, SI, 500 Hz, way_eeg_gal
-/sensors/grasp    bci_interfaces/NeuroFrame        SIGNAL_QOS   grip_force_n, load_force_n, object_height_m
-/trial/events     bci_interfaces/TrialEvent        EVENT_QOS    trial start/end, LED on/off
-/clock            rosgraph_msgs/Clock              reliable, 10 replay time (for use_sim_time)
-/diagnostics      diagnostic_msgs/DiagnosticArray  STATE_QOS    counters, NaN-flagged samples, lateness
-================  ===============================  ===========  =================================
+================  ===============================  ==============  ==============================
+topic             type                             QoS             what
+================  ===============================  ==============  ==============================
+/eeg/raw          bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  32 EEG channels, uV, 500 Hz
+/emg/raw          bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  5 EMG channels, as stored, 4 kHz
+/kinematics/true  bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  45 kin columns, SI, 500 Hz
+/sensors/grasp    bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  grip_force_n, load_force_n,
+                                                                   object_height_m, 500 Hz
+/trial/events     bci_interfaces/TrialEvent        EVENT_QOS       trial start/end, LED on/off
+/clock            rosgraph_msgs/Clock              reliable, 10    replay time (for use_sim_time)
+/diagnostics      diagnostic_msgs/DiagnosticArray  STATE_QOS       counters, NaN-flagged samples,
+                                                                   lateness
+================  ===============================  ==============  ==============================
 
-SIGNAL_QOS is reliable, volatile, keep-last 2000 chunks (40 s of EEG at 20 ms a chunk), so a
-subscriber that is briefly slow loses nothing. Every published sample is the file's sample, in order;
-``first_sample`` counts each stream's samples from the start of the replay, contiguous across lifts and
-repeats. ``header.stamp`` is the replay time of the chunk's first sample (``start_time_s`` +
-sample / rate); ``source_wall_time`` is the wall clock at publication. A chunk is published when its
-last sample is due (as an amplifier sends it), so at 1x the replay behaves like live acquisition.
+Signal streams are reliable and volatile; the publishers keep the last 2000 chunks (40 s of EEG at
+20 ms a chunk) for retransmission, and subscribers use SIGNAL_QOS (keep-all), so a subscriber that is
+slow loses nothing. Every published sample is the file's sample, in order; ``first_sample`` counts each
+stream's samples from the start of the replay, contiguous across lifts and repeats. ``header.stamp`` is
+the replay time of the chunk's first sample (``start_time_s`` + sample / rate); ``source_wall_time`` is
+the wall clock at publication. A chunk is published when its last sample is due (as an amplifier sends
+it), so at 1x the replay behaves like live acquisition. Kinematics and sensors have frame_id
+``way_eeg_gal``. A sample holding NaN is published as it is, its row listed in ``flagged_samples`` and
+counted on /diagnostics.
 
 Services: ``~/start`` (Trigger: start, or start again after a stop, the sample counters continuing),
 ``~/stop`` (Trigger), ``~/pause`` (SetBool: true pauses, false resumes), ``~/resume`` (Trigger).
+The ``speed`` parameter can be changed while the replay runs.
 
 Speed 0 plays as fast as possible without outrunning reliable delivery: every ``ack_every_chunks``
-chunks the node waits until every matched subscriber has acknowledged all it was sent.
+chunks the node waits until every matched subscriber has acknowledged all it was sent, so no chunk
+leaves the publisher's history unacknowledged; a keep-all subscriber that falls behind stops
+acknowledging once its queue is full, which holds the replay back to its pace. (With Fast DDS the node
+sets its writers' heartbeat to 10 ms, through a profile file, unless one is configured already:
+acknowledgements then come within 10 ms instead of the default 3 s.)
 """
 from __future__ import annotations
 
@@ -38,14 +48,20 @@ import threading
 import time
 
 import rclpy
+from bci_interfaces.msg import NeuroFrame, TrialEvent
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import SetBool, Trigger
 
+from eeg_source_node.dataset import WayEegGal
 from eeg_source_node.pacing import PlayerClock, validate_speed
-from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
+from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                         diagnostic_array, ns_to_time_msg, run_node)
+from eeg_source_node.standin import default_dataset
 from eeg_source_node.streams import ReplayPlan, chunk_samples_for
 
 #: /clock: reliable (works with best-effort and reliable subscribers), the latest value matters.
@@ -157,23 +173,15 @@ class ReplayNode(Node):
             raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {diag_period_s}")
 
         lifts = self._load_lifts()
-        from eeg_source_node.dataset import EEG_RATE_HZ
-        rate = float(getattr(lifts[0], "eeg_rate_hz", EEG_RATE_HZ))
-        self.plan = ReplayPlan(lifts, chunk_samples_for(self.chunk_ms, rate), self.repeat)
+        self.plan = ReplayPlan(lifts, chunk_samples_for(self.chunk_ms, lifts[0].eeg_rate_hz), self.repeat)
         del lifts
         for msg in self.plan.emg_misaligned_lifts:
             self.get_logger().warning(f"EMG not 8 x EEG samples (all EMG samples are published): {msg}")
 
-        from bci_interfaces.msg import TrialEvent
-        from rosgraph_msgs.msg import Clock
-        from std_srvs.srv import SetBool, Trigger
-        from diagnostic_msgs.msg import DiagnosticArray
-        self._TrialEvent, self._Clock = TrialEvent, Clock
-        from bci_interfaces.msg import NeuroFrame
-        self.pubs = {s: self.create_publisher(NeuroFrame, t, SIGNAL_QOS) for s, t in TOPICS.items()}
+        self.pubs = {s: self.create_publisher(NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()}
         self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
-        self.clock_pub = self.create_publisher(Clock, "clock", CLOCK_QOS) if self.publish_clock else None
-        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", STATE_QOS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         self._wait_pubs = []
         by_topic = {t: pub for t, pub in zip(TOPICS.values(), self.pubs.values())}
         by_topic["trial/events"] = self.event_pub
@@ -226,12 +234,9 @@ class ReplayNode(Node):
 
     # ------------------------------------------------------------------ set-up
     def _load_lifts(self):
-        from eeg_source_node.dataset import WayEegGal
-
         if self.data_folder:
             root = self.data_folder
         else:
-            from eeg_source_node.standin import default_dataset
             root = default_dataset()
         ds = WayEegGal(root)
         lifts = []
@@ -419,7 +424,7 @@ class ReplayNode(Node):
             c = step.chunks["emg"]
             self.next_sample["emg"] = c.first_sample + c.n_samples
         for ev in step.events:
-            msg = self._TrialEvent()
+            msg = TrialEvent()
             msg.header.stamp = ns_to_time_msg(self.origin_ns + int(round(ev.sample_index * 1e9
                                                                          / self.plan.eeg_rate_hz)))
             msg.header.frame_id = ""
@@ -434,7 +439,7 @@ class ReplayNode(Node):
             self.current_lift = (ev.participant, ev.series, ev.lift)
         self.replay_time_s = step.end_time_s
         if self.clock_pub is not None:
-            self.clock_pub.publish(self._Clock(clock=ns_to_time_msg(
+            self.clock_pub.publish(Clock(clock=ns_to_time_msg(
                 self.origin_ns + int(round(step.end_time_s * 1e9)))))
         self.chunks_published += 1
 
@@ -495,7 +500,6 @@ class ReplayNode(Node):
             "slow_acknowledgements": self.ack_waits_slow,
             "eeg_subscribers": self.pubs["eeg"].get_subscription_count(),
         }
-        from diagnostic_msgs.msg import DiagnosticStatus
         nan = values["nan_flagged_samples"]
         level = DiagnosticStatus.WARN if nan or self.ack_waits_slow else DiagnosticStatus.OK
         message = self.state if not final else f"{self.state}: {self.counts['eeg']} EEG samples published"

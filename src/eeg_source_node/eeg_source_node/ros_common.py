@@ -15,10 +15,17 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-#: Signal streams (/eeg/raw, /emg/raw, /kinematics/true, /sensors/grasp): reliable, deep queue, so a
-#: subscriber that is briefly slow loses nothing. Depth 2000 chunks = 40 s of EEG at 20 ms per chunk.
+#: Signal streams (/eeg/raw, /emg/raw, /kinematics/true, /sensors/grasp), for subscriptions: reliable and
+#: keep-all, so a subscriber that is slower than the source loses nothing: samples wait in its queue, and
+#: when that is full (Fast DDS: 5000 chunks) it refuses more, which holds back a replay played as fast as
+#: possible until the subscriber catches up (a keep-last queue would drop the oldest chunks instead).
 SIGNAL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                        history=HistoryPolicy.KEEP_LAST, depth=2000)
+                        history=HistoryPolicy.KEEP_ALL)
+#: Signal streams, for the sources' publishers: reliable, keep-last 2000 chunks (40 s of EEG at 20 ms a
+#: chunk) kept for retransmission. A live source never blocks on a stuck subscriber; the replay, played as
+#: fast as possible, waits for acknowledgements well before 2000 chunks are in flight.
+SIGNAL_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                            history=HistoryPolicy.KEEP_LAST, depth=2000)
 #: Derived per-window outputs (/decoder/hand, /copilot/verdict, /copilot/target, ...): reliable, deep.
 RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_LAST, depth=1000)

@@ -111,8 +111,8 @@ class MujocoSimNode(Node):
         self._t0_ns: int | None = None
         self._last_clock_ns: int | None = None
         self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0)
-        self._cmd_latency_s = collections.deque(maxlen=500)
-        self._e2e_latency_s = collections.deque(maxlen=500)
+        self._cmd_latency_s = collections.deque(maxlen=20000)
+        self._e2e_latency_s = collections.deque(maxlen=20000)
         self._lead_s = collections.deque(maxlen=500)
         self._rtf_mark = (time.monotonic(), self.sim.time_s)
         self.rtf = float("nan")
@@ -304,6 +304,7 @@ class MujocoSimNode(Node):
                         ("target_lead_s", self._lead_s)):
             if q:
                 d[f"{name}_p50"] = float(np.percentile(q, 50))
+                d[f"{name}_p99"] = float(np.percentile(q, 99))
                 d[f"{name}_max"] = float(np.max(q))
         if self.writer is not None:
             d["frames_rendered"] = self.writer.frames_written

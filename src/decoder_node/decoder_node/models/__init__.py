@@ -39,7 +39,7 @@ __all__ = [
 
 #: Sizes of the seed authors' CNN-attention network (input 32 x 250 at 500 Hz).
 PAPER_SIZES: dict[str, Any] = dict(
-    n_filters_time=16, kernel_length_time=63, time_stride=1, branch_kernels=(5, 7, 9, 11),
+    n_filters_time=16, kernel_length_time=63, input_pool_length=1, branch_kernels=(5, 7, 9, 11),
     n_filters_branch=32, n_filters_fusion=128, pool_length=2, separable=False, se_reduction=4,
     embed_dim=256, n_heads=8, n_attention_layers=1, positional_encoding="none", n_hidden=128,
 )

@@ -187,22 +187,38 @@ class MultiConvBlock(nn.Module):
     Every convolution acts along time only and is shared by all electrodes, so the electrode axis is kept
     for the squeeze-and-excitation block and the spatial embedding that follow.
 
+    With ``input_pool_length`` p > 1 the block first brings the signal to 1/p of its rate, in one of two
+    ways that give the same number of time steps, aligned sample for sample:
+
+    - ``downsampling='pool'`` (EEG): average pooling over p samples, then the long convolution of
+      ``kernel_length_time`` samples at the lower rate. Cheap, and lossless for EEG low-passed well
+      below the new Nyquist frequency (40 Hz against 62.5 Hz for 500 Hz / 4).
+    - ``downsampling='stride'`` (EMG): the long convolution itself, ``kernel_length_time * p`` input
+      samples long, strided by p. It is a learned filter at the full rate, so EMG power above the new
+      Nyquist frequency is not averaged away before the nonlinearity can turn it into an envelope.
+
+    The parallel convolutions run as one convolution whose kernel holds every branch's kernel centred
+    in the longest one (zeros around): the same function and the same parameters per branch as
+    separate convolutions, in one call.
+
     Parameters
     ----------
     n_filters_time : int
         Filters of the long temporal convolution.
     kernel_length_time : int
-        Its length, in input samples.
-    time_stride : int
-        Its stride, in input samples (1 keeps the input rate; 4 at 500 Hz gives 125 Hz feature maps).
+        Its length, in samples after the input pooling.
+    input_pool_length : int
+        Rate reduction p before the parallel convolutions (1 keeps the input rate).
+    downsampling : {'pool', 'stride'}
+        How the rate is reduced (see above); irrelevant when ``input_pool_length == 1``.
     branch_kernels : sequence of int
-        Kernel lengths of the parallel temporal convolutions, in samples of the strided feature maps.
+        Kernel lengths of the parallel temporal convolutions, in samples after the input pooling.
     n_filters_branch : int
         Filters of each parallel convolution (their outputs are concatenated).
     n_filters_fusion : int
         Output filters of the 1x1 convolution that fuses the concatenated branches.
     pool_length : int
-        Average-pooling length (and stride) after the fusion, in samples of the strided feature maps.
+        Average-pooling length (and stride) after the fusion, in samples after the input pooling.
     separable : bool
         Branches as depthwise-separable convolutions (a depthwise temporal kernel, then a 1x1 mixing).
     drop_prob : float
@@ -213,7 +229,8 @@ class MultiConvBlock(nn.Module):
         self,
         n_filters_time: int,
         kernel_length_time: int,
-        time_stride: int,
+        input_pool_length: int,
+        downsampling: str,
         branch_kernels: Sequence[int],
         n_filters_branch: int,
         n_filters_fusion: int,
@@ -222,14 +239,27 @@ class MultiConvBlock(nn.Module):
         drop_prob: float,
     ):
         super().__init__()
-        self.kernel_length_time = kernel_length_time
-        self.time_stride = time_stride
-        self.time_padding = (kernel_length_time - 1) // 2
+        if downsampling not in ("pool", "stride"):
+            raise ValueError(f"downsampling must be 'pool' or 'stride', got {downsampling!r}")
+        self.input_pool_length = input_pool_length
+        self.strided = downsampling == "stride" and input_pool_length > 1
         self.pool_length = pool_length
-        self.conv_time = nn.Conv2d(
-            1, n_filters_time, (1, kernel_length_time), stride=(1, time_stride),
-            padding=(0, self.time_padding), bias=False,
-        )
+        self.separable = separable
+        self.branch_kernels = tuple(branch_kernels)
+        if self.strided:
+            p = input_pool_length
+            self.conv_time = nn.Conv2d(
+                1, n_filters_time, (1, kernel_length_time * p), stride=(1, p), bias=False
+            )
+            # pad so that output step t spans the input samples of pooled steps t - (k-1)//2 ...
+            self.time_padding = (p * ((kernel_length_time - 1) // 2), p * (kernel_length_time - 1 - (kernel_length_time - 1) // 2))
+            self.input_pool = None
+        else:
+            self.conv_time = SameTemporalConv2d(1, n_filters_time, kernel_length_time, bias=False)
+            self.time_padding = (0, 0)
+            self.input_pool = (
+                nn.AvgPool2d((1, input_pool_length), stride=(1, input_pool_length)) if input_pool_length > 1 else None
+            )
         self.bn_time = nn.BatchNorm2d(n_filters_time)
         branches = []
         for k in branch_kernels:
@@ -242,6 +272,7 @@ class MultiConvBlock(nn.Module):
                 branch = SameTemporalConv2d(n_filters_time, n_filters_branch, k, bias=False)
             branches.append(branch)
         self.branches = nn.ModuleList(branches)
+        self.longest_kernel = max(self.branch_kernels)
         n_concat = n_filters_branch * len(branch_kernels)
         self.bn_branches = nn.BatchNorm2d(n_concat)
         self.conv_fusion = nn.Conv2d(n_concat, n_filters_fusion, 1, bias=False)
@@ -251,13 +282,32 @@ class MultiConvBlock(nn.Module):
 
     def output_length(self, n_samples: int) -> int:
         """Number of time steps (tokens) left from a window of ``n_samples``."""
-        strided = conv_length(n_samples, self.kernel_length_time, stride=self.time_stride, padding=self.time_padding)
-        return pooled_length(strided, self.pool_length)
+        return pooled_length(pooled_length(n_samples, self.input_pool_length), self.pool_length)
+
+    def _parallel_convolutions(self, x: torch.Tensor) -> torch.Tensor:
+        # x: (B, F_time, E, T1) -> (B, n_branches * F_branch, E, T1)
+        if self.separable:
+            return torch.cat([branch(x) for branch in self.branches], dim=1)
+        longest = self.longest_kernel
+        before_longest = (longest - 1) // 2
+        kernels = []
+        for branch, k in zip(self.branches, self.branch_kernels):
+            before = before_longest - (k - 1) // 2
+            kernels.append(nn.functional.pad(branch.weight, (before, longest - k - before)))
+        weight = torch.cat(kernels, dim=0)  # (n_branches * F_branch, F_time, 1, longest)
+        x = nn.functional.pad(x, (before_longest, longest - 1 - before_longest))  # (B, F_time, E, T1 + longest - 1)
+        return nn.functional.conv2d(x, weight)  # (B, n_branches * F_branch, E, T1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # x: (B, 1, E, T)
-        x = self.bn_time(self.conv_time(x))  # (B, F_time, E, T1), T1 = ceil(T / time_stride)
-        x = torch.cat([branch(x) for branch in self.branches], dim=1)  # (B, n_branches * F_branch, E, T1)
+        if self.strided:
+            x = self.conv_time(nn.functional.pad(x, self.time_padding))  # (B, F_time, E, T1), T1 = T // p
+        else:
+            if self.input_pool is not None:
+                x = self.input_pool(x)  # (B, 1, E, T1), T1 = T // p
+            x = self.conv_time(x)  # (B, F_time, E, T1)
+        x = self.bn_time(x)  # (B, F_time, E, T1)
+        x = self._parallel_convolutions(x)  # (B, n_branches * F_branch, E, T1)
         x = nn.functional.elu(self.bn_branches(x))  # (B, n_branches * F_branch, E, T1)
         x = nn.functional.elu(self.bn_fusion(self.conv_fusion(x)))  # (B, F_fusion, E, T1)
         x = self.drop(self.pool(x))  # (B, F_fusion, E, L), L = T1 // pool_length

@@ -32,8 +32,9 @@ class CNNAttention(nn.Module):
     them into one token per time step.
 
     The ``paper`` configuration reproduces the authors' sizes (~1.38 M parameters at 32 x 250). The
-    default configuration is designed for a CPU: the long temporal convolution is strided (500 Hz -> 125
-    Hz feature maps, the EEG being low-passed at 40 Hz), with few filters and a small token size.
+    default configuration is designed for a CPU: the input is brought from 500 Hz to 125 Hz before the
+    convolutions (the EEG is low-passed at 40 Hz), with few filters and a small token size; its long
+    temporal kernel spans 120 ms, as the paper's 63 samples at 500 Hz do.
 
     Parameters
     ----------
@@ -48,17 +49,20 @@ class CNNAttention(nn.Module):
     n_filters_time : int
         Filters of the long temporal convolution.
     kernel_length_time : int
-        Length of the long temporal convolution, in input samples.
-    time_stride : int
-        Stride of the long temporal convolution, in input samples.
+        Length of the long temporal convolution, in samples after the input pooling.
+    input_pool_length : int
+        Rate reduction before the parallel convolutions: the EEG is average-pooled over this many
+        samples before its long convolution; the EMG's long convolution (``kernel_length_time *
+        input_pool_length`` samples) is strided by it instead, which keeps EMG power above the new
+        Nyquist frequency. 1 keeps the input rate (the paper).
     branch_kernels : sequence of int
-        Kernel lengths of the parallel temporal convolutions (samples of the strided maps).
+        Kernel lengths of the parallel temporal convolutions (samples after the input pooling).
     n_filters_branch : int
         Filters per parallel convolution.
     n_filters_fusion : int
         Filters after the 1x1 fusion.
     pool_length : int
-        Average pooling after the fusion (samples of the strided maps).
+        Average pooling after the fusion (samples after the input pooling).
     separable : bool
         Depthwise-separable parallel convolutions.
     se_reduction : int
@@ -96,8 +100,8 @@ class CNNAttention(nn.Module):
         n_emg_channels: int = 0,
         *,
         n_filters_time: int = 8,
-        kernel_length_time: int = 63,
-        time_stride: int = 4,
+        kernel_length_time: int = 15,
+        input_pool_length: int = 4,
         branch_kernels: Sequence[int] = (3, 5, 7, 9),
         n_filters_branch: int = 8,
         n_filters_fusion: int = 16,
@@ -127,20 +131,21 @@ class CNNAttention(nn.Module):
         self.n_samples = n_samples
         self.n_outputs = n_outputs
         multi_conv_args = dict(
-            n_filters_time=n_filters_time, kernel_length_time=kernel_length_time, time_stride=time_stride,
+            n_filters_time=n_filters_time, kernel_length_time=kernel_length_time,
+            input_pool_length=input_pool_length,
             branch_kernels=tuple(branch_kernels), n_filters_branch=n_filters_branch,
             n_filters_fusion=n_filters_fusion, pool_length=pool_length, separable=separable, drop_prob=drop_prob,
         )
-        self.eeg_multi_conv = MultiConvBlock(**multi_conv_args)
+        self.eeg_multi_conv = MultiConvBlock(downsampling="pool", **multi_conv_args)
         check_window_fits(
             model_name, n_samples, lambda t: self.eeg_multi_conv.output_length(t) >= 1,
-            f"the long temporal convolution strides by {time_stride} and the pooling by {pool_length}; "
+            f"the input is pooled by {input_pool_length} and the features by {pool_length}; "
             "at least one token must be left",
         )
         self.n_tokens = self.eeg_multi_conv.output_length(n_samples)
         self.eeg_se = ElectrodeSqueezeExcitation(n_eeg_channels, se_reduction) if use_se else None
         if n_emg_channels > 0:
-            self.emg_multi_conv = MultiConvBlock(**multi_conv_args)
+            self.emg_multi_conv = MultiConvBlock(downsampling="stride", **multi_conv_args)
             self.emg_se = ElectrodeSqueezeExcitation(n_emg_channels, se_reduction) if use_se else None
         else:
             self.emg_multi_conv = None

@@ -1,0 +1,203 @@
+"""Decoder benchmark: the decoder node's latency on a live graph, and the within-participant table.
+
+Parts (``--parts``, default both):
+
+``node``
+    The replay node and the decoder node run as separate processes over DDS (this run's own ROS
+    domain); this process captures /decoder/hand. Reported: windows decoded against windows expected,
+    and the latency from the source's publication of the chunk holding a window's last sample to the
+    decoder's publication of its estimate (``HandEstimate.latency_s``; p50, p95, p99, max, ms), and to
+    its arrival here. Default checkpoint: the default model (trained on the stand-in on first use).
+``table``
+    The within-participant table on the stand-in (or ``--data``): the default model, the ``paper``
+    configuration, each baseline and ridge regression, trained and tested under the protocol
+    (``python -m decoder_node.experiments compare`` does the same), with parameters and training
+    throughput. Long: use ``--max-time-s`` to bound each model's training.
+
+Per-model costs (batch-1 inference latency, training throughput on synthetic batches) are measured
+by ``benchmarks/decoder_models_benchmark.py``.
+
+Usage::
+
+    python benchmarks/decoder_benchmark.py --parts node --lifts 1 2 3 [--emg]
+    python benchmarks/decoder_benchmark.py --parts table --participants 1 2 --epochs 20 --max-time-s 600
+
+Prints a readable table and JSON (also written to ``--out``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _percentiles_ms(x) -> dict:
+    x = np.asarray(x, dtype=np.float64) * 1e3
+    if x.size == 0:
+        return {"p50_ms": None, "p95_ms": None, "p99_ms": None, "max_ms": None}
+    return {"p50_ms": float(np.percentile(x, 50)), "p95_ms": float(np.percentile(x, 95)),
+            "p99_ms": float(np.percentile(x, 99)), "max_ms": float(x.max())}
+
+
+def bench_node(a) -> dict:
+    """Replay -> decoder node -> this process; latency of every decoded window."""
+    import rclpy
+    from bci_interfaces.msg import HandEstimate
+
+    from decoder_node.checkpoint import load_decoder
+    from decoder_node.streaming import decode_offline
+    from eeg_source_node.dataset import WayEegGal
+    from eeg_source_node.ros_common import RESULT_QOS, time_msg_to_ns
+
+    checkpoint = a.checkpoint
+    if not checkpoint:
+        from decoder_node.default_models import ensure_default_decoder
+
+        checkpoint = str(ensure_default_decoder(use_emg=a.emg))
+    data = a.data
+    if not data:
+        from eeg_source_node.standin import default_dataset
+
+        data = str(default_dataset())
+    dec = load_decoder(checkpoint)
+    lifts = WayEegGal(data).lifts(a.participant, a.series, a.lifts)
+    eeg = np.concatenate([lf.eeg_uv for lf in lifts])
+    emg = np.concatenate([lf.emg for lf in lifts]) if dec.uses_emg else None
+    expected = len(decode_offline(dec, eeg, emg).last_sample)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.Random(os.getpid()).randint(1, 101)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    py = sys.executable
+    dec_cmd = [py, "-m", "decoder_node.decoder_node", "--ros-args", "-p", f"checkpoint:={checkpoint}",
+               "-p", f"use_emg:={'true' if dec.uses_emg else 'false'}", "-p", f"threads:={a.threads}"]
+    topics = "[eeg/raw,emg/raw]" if dec.uses_emg else "[eeg/raw]"
+    rep_cmd = [py, "-m", "eeg_source_node.replay_node", "--ros-args", "-p", f"data_folder:={data}",
+               "-p", f"participant:={a.participant}", "-p", f"series:=[{a.series}]",
+               "-p", f"lifts:=[{','.join(map(str, a.lifts))}]", "-p", f"speed:={a.speed}",
+               "-p", f"wait_for_topics:={topics}", "-p", "wait_timeout_s:=120.0"]
+    rclpy.init()
+    node = rclpy.create_node("decoder_benchmark")
+    hands, recv_latency = [], []
+
+    def on_hand(msg):
+        recv_latency.append((time.time_ns() - time_msg_to_ns(msg.source_wall_time)) / 1e9)
+        hands.append(msg)
+
+    node.create_subscription(HandEstimate, "decoder/hand", on_hand, RESULT_QOS)
+    procs = []
+    try:
+        procs.append(subprocess.Popen(dec_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        deadline = time.monotonic() + 120
+        while node.count_publishers("/decoder/hand") == 0 and time.monotonic() < deadline:
+            if procs[0].poll() is not None:
+                raise SystemExit(f"decoder node exited: {procs[0].stderr.read()[-2000:]}")
+            rclpy.spin_once(node, timeout_sec=0.1)
+        procs.append(subprocess.Popen(rep_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        duration_s = eeg.shape[0] / 500.0 / (a.speed or 10.0)
+        deadline = time.monotonic() + duration_s + 60
+        while len(hands) < expected and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    lat = [h.latency_s for h in hands]
+    return {"checkpoint": checkpoint, "model_id": dec.model_id, "uses_emg": dec.uses_emg, "speed": a.speed,
+            "lifts": a.lifts, "windows_expected": expected, "windows_received": len(hands),
+            "decoder_latency": _percentiles_ms(lat), "delivered_latency": _percentiles_ms(recv_latency)}
+
+
+def bench_table(a) -> dict:
+    from decoder_node.data import load_lifts
+    from decoder_node.evaluation import format_table
+    from decoder_node.experiments import ALL_MODELS, run_within
+    from decoder_node.training import TrainConfig
+
+    data = a.data
+    if not data:
+        from eeg_source_node.standin import default_dataset
+
+        data = str(default_dataset())
+    out = Path(a.out) / "table"
+    recs = load_lifts(data, a.participants, use_emg=a.emg, progress=True)
+    models = a.models or list(ALL_MODELS)
+    variants = [(m, TrainConfig(model=m, use_emg=a.emg, max_epochs=a.epochs, patience=a.patience, lr=a.lr,
+                                max_time_s=a.max_time_s, evals_per_epoch=a.evals_per_epoch)) for m in models]
+    rows = run_within(recs, a.participants, variants, out, data_desc={"root": data, "participants": a.participants},
+                      save_checkpoints=False, progress=True)
+    cols = ["participant", "model", "pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_overall", "rmse_cm_overall",
+            "mean_pred_rmse_cm", "n_params", "train_windows_per_s", "epochs", "train_s"]
+    print(format_table(rows, cols, title=f"within-participant, {'EEG+EMG' if a.emg else 'EEG'} (test lifts)"))
+    from decoder_node.evaluation import write_table
+
+    write_table(rows, out, "results")
+    return {"data": data, "participants": a.participants, "uses_emg": a.emg, "epochs": a.epochs,
+            "max_time_s": a.max_time_s, "rows": [{k: v for k, v in r.items() if k != "per_output"} for r in rows]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--parts", nargs="+", default=["node", "table"], choices=["node", "table"])
+    ap.add_argument("--data", default="", help="dataset folder (default: the embedded stand-in)")
+    ap.add_argument("--checkpoint", default="", help="node part: checkpoint (default: the default model)")
+    ap.add_argument("--emg", action="store_true", help="EEG+EMG models")
+    ap.add_argument("--participant", type=int, default=1, help="node part: participant replayed")
+    ap.add_argument("--series", type=int, default=1, help="node part: series replayed")
+    ap.add_argument("--lifts", type=int, nargs="+", default=[1, 2, 3], help="node part: lifts replayed")
+    ap.add_argument("--speed", type=float, default=1.0, help="node part: replay speed (0 = as fast as possible)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the decoder node / training")
+    ap.add_argument("--participants", type=int, nargs="+", default=[1, 2], help="table part")
+    ap.add_argument("--models", nargs="+", default=None, help="table part (default: all, and ridge)")
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--patience", type=int, default=4)
+    ap.add_argument("--evals-per-epoch", type=int, default=1)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--max-time-s", type=float, default=None, help="table part: training budget per model, s")
+    ap.add_argument("--out", default="runs/decoder_benchmark")
+    a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(a.threads)
+    Path(a.out).mkdir(parents=True, exist_ok=True)
+    result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__,
+                          "threads": a.threads, "load_avg": os.getloadavg()}}
+    if "node" in a.parts:
+        r = bench_node(a)
+        result["node"] = r
+        d, w = r["decoder_latency"], r["delivered_latency"]
+        print(f"decoder node ({r['model_id']}, {'EEG+EMG' if r['uses_emg'] else 'EEG'}, replay speed {r['speed']}): "
+              f"{r['windows_received']}/{r['windows_expected']} windows")
+        print(f"  source publication -> decoder output:  p50 {d['p50_ms']:.2f} ms  p95 {d['p95_ms']:.2f} ms  "
+              f"p99 {d['p99_ms']:.2f} ms  max {d['max_ms']:.2f} ms")
+        print(f"  source publication -> arrival here:    p50 {w['p50_ms']:.2f} ms  p95 {w['p95_ms']:.2f} ms  "
+              f"p99 {w['p99_ms']:.2f} ms  max {w['max_ms']:.2f} ms")
+    if "table" in a.parts:
+        result["table"] = bench_table(a)
+    (Path(a.out) / "decoder_benchmark.json").write_text(json.dumps(result, indent=1, default=str))
+    print(json.dumps(result, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

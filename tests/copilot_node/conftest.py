@@ -1,0 +1,49 @@
+"""A small decoder and its copilot, trained once per session on the stand-in (participant 1, series 1)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+#: Split of the 34 stand-in lifts: 8 validation, 8 test, 18 training.
+N_VAL = N_TEST = 8
+
+
+@dataclass
+class Bundle:
+    lifts: list
+    by_key: dict
+    decoder: object
+    decoder_path: Path
+    copilot: object
+    copilot_path: Path
+    report: dict
+    split: object
+    root: Path
+
+
+@pytest.fixture(scope="session")
+def bundle(standin_root, tmp_path_factory) -> Bundle:
+    """Ridge decoder (closed form, seconds) and a copilot with a short training of its networks."""
+    import torch
+
+    torch.set_num_threads(1)
+    from copilot_node.copilot import load_copilot, load_copilot_lifts, save_copilot
+    from copilot_node.training import CopilotTrainConfig, train_copilot
+    from decoder_node.checkpoint import load_decoder
+    from decoder_node.data import Split
+    from decoder_node.training import TrainConfig, train_decoder
+
+    lifts = load_copilot_lifts(standin_root, [1], progress=False)
+    decoder, _ = train_decoder([l.record for l in lifts], TrainConfig(model="ridge", n_val=N_VAL, n_test=N_TEST),
+                               progress=False)
+    d = tmp_path_factory.mktemp("copilot")
+    dec_path = decoder.save(d / "decoder.pt")
+    decoder = load_decoder(dec_path)
+    cfg = CopilotTrainConfig(n_folds=2, label_max_epochs=3, label_patience=3, critic_max_epochs=12,
+                             critic_patience=4)
+    copilot, report = train_copilot(lifts, decoder, cfg, progress=False)
+    cop_path = save_copilot(d / "copilot.pt", copilot)
+    return Bundle(lifts, {l.key: l for l in lifts}, decoder, dec_path, load_copilot(cop_path), cop_path, report,
+                  Split.from_dict(decoder.meta["training"]["split"]), Path(standin_root))

@@ -1,0 +1,84 @@
+"""Gating and the calibration of its thresholds (copilot_node.gating)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from copilot_node.gating import (REJECT_ALL, CalibrationCurve, Thresholds, calibrate, gate, midpoint_pcc,
+                                 retained_by_state)
+
+
+def _points(n=3000, seed=0):
+    """Synthetic validation points: the error grows as confidence falls, and HOLDING is worse."""
+    rng = np.random.default_rng(seed)
+    true = rng.normal(size=(n, 3)) * [0.03, 0.12, 0.02] + [0.0, 0.3, 0.1]
+    conf = rng.uniform(size=n)
+    state = rng.integers(0, 5, n)
+    unrely = rng.uniform(size=n) < 0.15
+    scale = 0.08 * (1.1 - conf) * np.where(state == 2, 2.0, 1.0) * np.where(unrely, 1.5, 1.0)
+    pred = true + rng.normal(size=(n, 3)) * scale[:, None]
+    return conf, state, unrely, pred, true
+
+
+def test_midpoint_pcc_is_the_decoders_overall_pcc():
+    from decoder_node.metrics import pcc
+
+    _, _, _, pred, true = _points(500)
+    assert midpoint_pcc(pred, true) == pytest.approx(pcc(pred, true)["overall"], abs=1e-12)
+
+
+def test_gate_applies_the_state_or_unrely_threshold():
+    thr = Thresholds([0.1, 0.2, 0.3, 0.4, 0.5], 0.6)
+    conf = np.array([0.15, 0.15, 0.35, 0.35, 0.55, 0.55])
+    state = np.array([0, 1, 2, 2, 4, 4])
+    unrely = np.array([False, False, False, True, False, True])
+    assert gate(conf, state, unrely, thr).tolist() == [True, False, True, False, True, False]
+    r = retained_by_state(gate(conf, state, unrely, thr), state, unrely)
+    assert r["HOLDING"] == {"points": 1, "accepted": 1, "retained_fraction": 1.0}
+    assert r["UNRELY"]["points"] == 2 and r["UNRELY"]["accepted"] == 0
+    with pytest.raises(ValueError, match="state ids must be 0..4"):
+        gate(conf, state + 3, unrely, thr)
+
+
+def test_calibration_curve_is_monotone_and_meets_the_target():
+    conf, state, unrely, pred, true = _points()
+    curve = calibrate(conf, state, unrely, pred, true)
+    assert curve.retained[0] == 1.0 and curve.pcc[0] == pytest.approx(midpoint_pcc(pred, true))
+    assert np.all(np.diff(curve.retained) < 0) and np.all(np.diff(curve.pcc) > 0)
+    # every stored threshold set reproduces its (retained, PCC) point, and UNRELY is the strictest
+    for r, p, tv in zip(curve.retained, curve.pcc, curve.thresholds):
+        m = gate(conf, state, unrely, Thresholds.from_vector(tv))
+        assert m.mean() == pytest.approx(r) and midpoint_pcc(pred[m], true[m]) == pytest.approx(p)
+        assert tv[5] >= tv[:5].max() - 1e-12
+    pccs = []
+    for target in (1.0, 0.95, 0.9, 0.8, 0.7, 0.5, 0.3):
+        thr, r, p = curve.select(target)
+        m = gate(conf, state, unrely, thr)
+        assert m.mean() >= target - 1e-12 and m.mean() == pytest.approx(r)
+        pccs.append(midpoint_pcc(pred[m], true[m]))
+    assert np.all(np.diff(pccs) >= -1e-12)  # a lower target never gives a lower PCC
+    assert pccs[3] > pccs[0] + 0.01
+    # the bad state (HOLDING) and UNRELY get the highest thresholds at 80 %
+    thr, _, _ = curve.select(0.8)
+    assert thr.per_state[2] == thr.per_state.max() and thr.unrely >= thr.per_state[2]
+    # re-selection from the stored curve alone, after a JSON round trip
+    again = CalibrationCurve.from_dict(curve.to_dict())
+    for target in (0.9, 0.6):
+        assert np.allclose(again.select(target)[0].vector(), curve.select(target)[0].vector())
+    assert curve.select(0.8, margin=0.05)[1] >= 0.85
+
+
+def test_calibration_rejects_bad_input():
+    conf, state, unrely, pred, true = _points(100)
+    with pytest.raises(ValueError, match=r"expected \(N, 3\)"):
+        calibrate(conf, state, unrely, pred[:, :2], true)
+    with pytest.raises(ValueError, match="finite"):
+        calibrate(np.where(np.arange(100) == 3, np.nan, conf), state, unrely, pred, true)
+    with pytest.raises(ValueError, match="min_retained"):
+        calibrate(conf, state, unrely, pred, true, min_retained=1.5)
+    curve = calibrate(conf, state, unrely, pred, true)
+    with pytest.raises(ValueError, match="target_retained_fraction"):
+        curve.select(0.0)
+    assert Thresholds.from_dict(Thresholds([0.1] * 5, REJECT_ALL).to_dict()).unrely == REJECT_ALL
+    with pytest.raises(ValueError, match="lack 'UNRELY'"):
+        Thresholds.from_dict({"SEARCHING": 0, "LIFTING": 0, "HOLDING": 0, "PUTTING": 0, "RETURNING": 0})

@@ -1,0 +1,96 @@
+"""The experiment commands: tables printed and written (CSV, JSON), plots (PNG), checkpoints that
+re-evaluate to the same figures, cross-participant runs."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from decoder_node.experiments import main
+
+N_LIFTS = 12
+
+
+def _write_ws(src: Path, dst: Path, n_lifts: int) -> None:
+    """A copy of WS file `src` with only its first `n_lifts` windows (small files load fast)."""
+    import scipy.io
+
+    ws = scipy.io.loadmat(src)["ws"]
+    ws["win"][0, 0] = ws["win"][0, 0][:, :n_lifts].copy()
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    scipy.io.savemat(dst, {"ws": ws}, do_compression=False)
+
+
+@pytest.fixture(scope="module")
+def small_root(standin_root, tmp_path_factory) -> Path:
+    """Participants 1 and 2, 12 lifts each (participant 2 generated here with its own seed)."""
+    from eeg_source_node.standin import generate_dataset
+
+    gen = tmp_path_factory.mktemp("p2")
+    generate_dataset(gen, participants=[2], series=[1], seed=99, with_hs=False, progress=False)
+    root = tmp_path_factory.mktemp("small")
+    _write_ws(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", N_LIFTS)
+    _write_ws(gen / "P2" / "WS_P2_S1.mat", root / "P2" / "WS_P2_S1.mat", N_LIFTS)
+    return root
+
+
+def _rows(out: Path) -> list[dict]:
+    with open(out / "results.csv") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _png(path: Path) -> bool:
+    return path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+
+
+@pytest.mark.slow
+def test_compare_writes_tables_plots_and_checkpoints_that_re_evaluate(small_root, tmp_path, capsys):
+    out = tmp_path / "cmp"
+    quick = ["--data", str(small_root), "--participants", "1", "--n-val", "3",
+             "--n-test", "3", "--epochs", "1", "--no-progress"]
+    assert main(["compare", *quick, "--emg", "--models", "ridge", "eegnet", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "model comparison" in printed and "pcc_overall" in printed and "eegnet" in printed
+    rows = _rows(out)
+    assert [r["model"] for r in rows] == ["ridge", "eegnet"]
+    for r in rows:
+        assert -1.0 <= float(r["pcc_overall"]) <= 1.0 and float(r["rmse_cm_overall"]) > 0
+        assert int(r["n_windows"]) > 200 and int(r["n_params"]) > 0
+    payload = json.loads((out / "results.json").read_text())
+    assert set(payload["rows"][0]["per_output"]) == {"Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3"}
+    assert _png(out / "comparison.png") and _png(out / "trajectories_P1_ridge.png")
+    # the ridge decoder with EMG beats the training mean on held-out lifts (the EMG envelope is linear enough)
+    ridge = rows[0]
+    assert float(ridge["rmse_cm_overall"]) < float(ridge["mean_pred_rmse_cm"])
+    # a saved checkpoint re-evaluates to the same figures on its own test lifts
+    ev = tmp_path / "ev"
+    assert main(["evaluate", "--checkpoint", str(out / "checkpoints" / "P1_ridge.pt"), "--data", str(small_root),
+                 "--out", str(ev), "--no-progress"]) == 0
+    again = _rows(ev)[0]
+    assert float(again["pcc_overall"]) == pytest.approx(float(ridge["pcc_overall"]), abs=1e-6)
+    assert float(again["rmse_cm_overall"]) == pytest.approx(float(ridge["rmse_cm_overall"]), abs=1e-6)
+    assert _png(ev / "trajectories_P1.png")
+
+
+def test_sweeps_and_cross_participant(small_root, tmp_path, capsys):
+    quick = ["--data", str(small_root), "--n-val", "3", "--n-test", "3", "--no-progress", "--no-checkpoints",
+             "--emg"]
+    out = tmp_path / "win"
+    assert main(["window-sweep", *quick, "--participants", "1", "--model", "ridge", "--windows", "100", "250",
+                 "--out", str(out)]) == 0
+    assert [int(r["window"]) for r in _rows(out)] == [100, 250] and _png(out / "window_sweep.png")
+    out = tmp_path / "delay"
+    assert main(["delay-sweep", *quick, "--participants", "1", "--model", "ridge", "--delays-ms", "100", "400",
+                 "--out", str(out)]) == 0
+    assert [float(r["delay_ms"]) for r in _rows(out)] == [100.0, 400.0] and _png(out / "delay_sweep.png")
+    out = tmp_path / "cross"
+    assert main(["cross", *quick, "--train-participants", "1", "--test-participants", "2", "--model", "ridge",
+                 "--out", str(out)]) == 0
+    row = _rows(out)[0]
+    assert row["train_participants"] == "1" and row["participant"] == "2" and int(row["n_windows"]) > 600
+    assert "cross-participant" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="both trained and tested on"):
+        main(["cross", *quick, "--train-participants", "1", "--test-participants", "1", "--model", "ridge",
+              "--out", str(tmp_path / "bad")])
