@@ -9,27 +9,25 @@ import numpy as np
 EEG_RATE_HZ = 500.0
 
 
-def pearson(a: np.ndarray, b: np.ndarray) -> float:
-    a = np.asarray(a, float).ravel()
-    b = np.asarray(b, float).ravel()
-    if a.size < 3 or np.std(a) == 0 or np.std(b) == 0:
-        return float("nan")
-    return float(np.corrcoef(a, b)[0, 1])
-
-
 def accuracy(pred: np.ndarray, true: np.ndarray) -> dict:
-    """PCC per axis and overall (axes concatenated) and RMSE in cm, of midpoints (N, 3) in m."""
+    """PCC per axis, overall (axes concatenated, as the paper reports), mean of axes, and RMSE in cm.
+
+    Midpoints (N, 3) in m; the metrics are decoder_node.metrics', so offline and online figures agree.
+    """
+    from decoder_node.metrics import mean_axis_pcc, pcc_overall, pcc_per_axis, rmse
+
     pred = np.asarray(pred, float).reshape(-1, 3)
     true = np.asarray(true, float).reshape(-1, 3)
-    if len(pred) == 0:
-        return dict(n=0, pcc_x=float("nan"), pcc_y=float("nan"), pcc_z=float("nan"),
-                    pcc_overall=float("nan"), rmse_cm=float("nan"))
-    # overall PCC: each axis centred on its own mean, then concatenated (as in the paper's tables)
+    if len(pred) < 3:
+        nan = float("nan")
+        return dict(n=int(len(pred)), pcc_x=nan, pcc_y=nan, pcc_z=nan, pcc_overall=nan, pcc_mean_axes=nan,
+                    rmse_cm=nan)
     out = dict(n=int(len(pred)))
-    for i, ax in enumerate("xyz"):
-        out[f"pcc_{ax}"] = pearson(pred[:, i], true[:, i])
-    out["pcc_overall"] = pearson(pred.T.ravel(), true.T.ravel())
-    out["rmse_cm"] = float(np.sqrt(np.mean((pred - true) ** 2)) * 100.0)
+    for ax, v in zip("xyz", pcc_per_axis(pred, true)):
+        out[f"pcc_{ax}"] = float(v)
+    out["pcc_overall"] = float(pcc_overall(pred, true))
+    out["pcc_mean_axes"] = float(mean_axis_pcc(pred, true))
+    out["rmse_cm"] = float(rmse(pred, true, axis=None) * 100.0)
     return out
 
 
@@ -144,11 +142,13 @@ def format_report(rep: dict) -> str:
         f"{c['windows_decoded']} of {c['windows_expected'] if c['windows_expected'] is not None else '?'} expected;"
         f"  verdicts {c['verdicts']};  accepted targets {c['targets_accepted']}",
         "",
-        f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'PCC all':>9}{'RMSE cm':>9}",
+        f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'PCC all':>9}{'mean xyz':>9}"
+        f"{'RMSE cm':>9}",
     ]
     for label, m in (("decoded", d), ("accepted (copilot)", a)):
         lines.append(f"{label:<22}{m['n']:>6}{_f(m['pcc_x']):>9}{_f(m['pcc_y']):>9}{_f(m['pcc_z']):>9}"
-                     f"{_f(m['pcc_overall']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}")
+                     f"{_f(m['pcc_overall']):>9}{_f(m['pcc_mean_axes']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}")
+    lines.append("(PCC all: x, y and z concatenated, as the paper reports; mean xyz: the mean of the per-axis PCCs)")
     lines += ["", f"copilot retained fraction: {_f(cp['retained_fraction'])}"]
     for s, v in cp["per_state"].items():
         lines.append(f"    {s:<12} {v['accepted']:>5} / {v['points']:<5} retained {_f(v['retained_fraction'])}")
@@ -160,7 +160,8 @@ def format_report(rep: dict) -> str:
     lines += ["", "losses and rejects: " + ", ".join(f"{k} {_f(v, '{:g}') if not isinstance(v, int) else v}"
                                                    for k, v in lo.items())]
     lines.append(f"arm: max joint displacement {_f(rep['arm']['max_joint_displacement_rad'])} rad, "
-                 f"tracking error {_f(rep['arm']['tracking_error_cm'], '{:.2f}')} cm")
+                 f"tracking error at the end {_f(rep['arm']['tracking_error_cm'], '{:.2f}')} cm, "
+                 f"real-time factor {_f(rep['arm']['real_time_factor'], '{:.2f}')}")
     if rep["node_failures"]:
         lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
     lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))

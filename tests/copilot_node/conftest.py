@@ -21,11 +21,13 @@ class Bundle:
     report: dict
     split: object
     root: Path
+    settings: object
 
 
 @pytest.fixture(scope="session")
 def bundle(standin_root, tmp_path_factory) -> Bundle:
-    """Ridge decoder (closed form, seconds) and a copilot with a short training of its networks."""
+    """An EEG+EMG ridge decoder (closed form, seconds; EMG envelopes, which carry the stand-in's
+    movement clearly) and its copilot, with a short training of the copilot's networks."""
     import torch
 
     torch.set_num_threads(1)
@@ -33,11 +35,14 @@ def bundle(standin_root, tmp_path_factory) -> Bundle:
     from copilot_node.training import CopilotTrainConfig, train_copilot
     from decoder_node.checkpoint import load_decoder
     from decoder_node.data import Split
+    from decoder_node.preprocessing import FilterSettings, filter_description
     from decoder_node.training import TrainConfig, train_decoder
 
-    lifts = load_copilot_lifts(standin_root, [1], progress=False)
-    decoder, _ = train_decoder([l.record for l in lifts], TrainConfig(model="ridge", n_val=N_VAL, n_test=N_TEST),
-                               progress=False)
+    settings = FilterSettings(emg_rectify=True)
+    lifts = load_copilot_lifts(standin_root, [1], use_emg=True, settings=settings, progress=False)
+    decoder, _ = train_decoder([l.record for l in lifts],
+                               TrainConfig(model="ridge", use_emg=True, n_val=N_VAL, n_test=N_TEST), progress=False,
+                               filters=filter_description(settings, 500.0, 4000.0))
     d = tmp_path_factory.mktemp("copilot")
     dec_path = decoder.save(d / "decoder.pt")
     decoder = load_decoder(dec_path)
@@ -46,4 +51,4 @@ def bundle(standin_root, tmp_path_factory) -> Bundle:
     copilot, report = train_copilot(lifts, decoder, cfg, progress=False)
     cop_path = save_copilot(d / "copilot.pt", copilot)
     return Bundle(lifts, {l.key: l for l in lifts}, decoder, dec_path, load_copilot(cop_path), cop_path, report,
-                  Split.from_dict(decoder.meta["training"]["split"]), Path(standin_root))
+                  Split.from_dict(decoder.meta["training"]["split"]), Path(standin_root), settings)

@@ -15,7 +15,7 @@ def _points(n=3000, seed=0):
     conf = rng.uniform(size=n)
     state = rng.integers(0, 5, n)
     unrely = rng.uniform(size=n) < 0.15
-    scale = 0.08 * (1.1 - conf) * np.where(state == 2, 2.0, 1.0) * np.where(unrely, 1.5, 1.0)
+    scale = 0.08 * (1.1 - conf) * np.where(state == 2, 2.0, 1.0) * np.where(unrely, 3.0, 1.0)
     pred = true + rng.normal(size=(n, 3)) * scale[:, None]
     return conf, state, unrely, pred, true
 
@@ -27,15 +27,17 @@ def test_midpoint_pcc_is_the_decoders_overall_pcc():
     assert midpoint_pcc(pred, true) == pytest.approx(pcc(pred, true)["overall"], abs=1e-12)
 
 
-def test_gate_applies_the_state_or_unrely_threshold():
-    thr = Thresholds([0.1, 0.2, 0.3, 0.4, 0.5], 0.6)
-    conf = np.array([0.15, 0.15, 0.35, 0.35, 0.55, 0.55])
-    state = np.array([0, 1, 2, 2, 4, 4])
-    unrely = np.array([False, False, False, True, False, True])
-    assert gate(conf, state, unrely, thr).tolist() == [True, False, True, False, True, False]
+def test_gate_applies_the_state_and_unrely_thresholds():
+    thr = Thresholds([0.1, 0.2, 0.3, 0.4, 0.7], 0.6)
+    conf = np.array([0.15, 0.15, 0.35, 0.35, 0.65, 0.65, 0.75])
+    state = np.array([0, 1, 2, 2, 4, 4, 4])
+    unrely = np.array([False, False, False, True, False, True, True])
+    # an UNRELY point must clear max(its state's threshold, UNRELY's)
+    assert gate(conf, state, unrely, thr).tolist() == [True, False, True, False, False, False, True]
+    assert thr.for_point(2, True) == 0.6 and thr.for_point(4, True) == 0.7 and thr.for_point(4, False) == 0.7
     r = retained_by_state(gate(conf, state, unrely, thr), state, unrely)
     assert r["HOLDING"] == {"points": 1, "accepted": 1, "retained_fraction": 1.0}
-    assert r["UNRELY"]["points"] == 2 and r["UNRELY"]["accepted"] == 0
+    assert r["UNRELY"]["points"] == 3 and r["UNRELY"]["accepted"] == 1
     with pytest.raises(ValueError, match="state ids must be 0..4"):
         gate(conf, state + 3, unrely, thr)
 
@@ -49,7 +51,6 @@ def test_calibration_curve_is_monotone_and_meets_the_target():
     for r, p, tv in zip(curve.retained, curve.pcc, curve.thresholds):
         m = gate(conf, state, unrely, Thresholds.from_vector(tv))
         assert m.mean() == pytest.approx(r) and midpoint_pcc(pred[m], true[m]) == pytest.approx(p)
-        assert tv[5] >= tv[:5].max() - 1e-12
     pccs = []
     for target in (1.0, 0.95, 0.9, 0.8, 0.7, 0.5, 0.3):
         thr, r, p = curve.select(target)
@@ -58,9 +59,11 @@ def test_calibration_curve_is_monotone_and_meets_the_target():
         pccs.append(midpoint_pcc(pred[m], true[m]))
     assert np.all(np.diff(pccs) >= -1e-12)  # a lower target never gives a lower PCC
     assert pccs[3] > pccs[0] + 0.01
-    # the bad state (HOLDING) and UNRELY get the highest thresholds at 80 %
+    # the bad state (HOLDING) gets the highest threshold at 80 %, and the worse UNRELY points lose more
     thr, _, _ = curve.select(0.8)
-    assert thr.per_state[2] == thr.per_state.max() and thr.unrely >= thr.per_state[2]
+    assert thr.per_state[2] == thr.per_state.max()
+    kept = gate(conf, state, unrely, thr)
+    assert kept[unrely].mean() < kept[~unrely].mean() - 0.05
     # re-selection from the stored curve alone, after a JSON round trip
     again = CalibrationCurve.from_dict(curve.to_dict())
     for target in (0.9, 0.6):

@@ -119,7 +119,9 @@ def test_frames_that_do_not_fit_are_refused_with_the_reason(make_decoder):
         sd.push_emg(emg[:80, :4], 0, channel_names=EMG_NAMES[:4], fs_hz=4000.0)
     with pytest.raises(ValueError, match="EEG chunk has shape \\(10, 30\\), expected \\(n_samples, 32\\)"):
         sd.push_eeg(eeg[:10, :30], 0, stamp_ns=0, source_wall_ns=0)
-    assert sd.counters.rejected_frames == 4 and "EEG chunk has shape" in sd.counters.last_rejection
+    with pytest.raises(CheckpointMismatch, match="EEG unit: stream has 'mV', checkpoint expects 'uV'"):
+        sd.push_eeg(eeg[:10], 0, stamp_ns=0, source_wall_ns=0, unit="mV")
+    assert sd.counters.rejected_frames == 5 and "EEG unit" in sd.counters.last_rejection
     # refused frames changed nothing: the stream decodes as if they had never come
     jobs = []
     for a in range(0, 600, 10):

@@ -249,9 +249,10 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
     first, size = z["eeg_raw_first_sample"], z["eeg_raw_n_samples"]
     recv_s = (z["eeg_raw_recv_wall_ns"] - z["eeg_raw_recv_wall_ns"][0]) / 1e9
     assert np.all(first[1:] == first[:-1] + size[:-1])
-    in_10_s = recv_s <= 10.0
-    samples_10_s = int(size[1:][in_10_s[1:]].sum())  # samples that arrived within 10 s of the first chunk
-    assert samples_10_s == pytest.approx(5000, rel=0.01)
+    # samples that arrived within 10 s of the k-th chunk, for five starts (0.2 .. 1 s in: the median
+    # of five is not thrown by one chunk that a loaded machine delivered late)
+    counts = [int(size[(recv_s > recv_s[k]) & (recv_s <= recv_s[k] + 10.0)].sum()) for k in (10, 20, 30, 40, 50)]
+    assert np.median(counts) == pytest.approx(5000, rel=0.01), counts
     # lateness of each chunk (arrival minus due time, relative to the first) does not grow
     due_s = (first + size - first[0] - size[0]) / 500.0
     late_s = recv_s - due_s

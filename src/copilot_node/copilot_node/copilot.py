@@ -237,6 +237,7 @@ class Copilot:
     emg_rate_hz = property(lambda self: float(self.meta["emg_rate_hz"]) if self.meta.get("emg_rate_hz") else None)
     target_retained_fraction = property(lambda self: float(self.meta["target_retained_fraction"]))
     retained_margin = property(lambda self: float(self.meta["retained_margin"]))
+    retained_z = property(lambda self: float(self.meta.get("retained_z", 0.0)))
 
     # ------------------------------------------------------------------ decoder binding
     def check_decoder(self, decoder_id: str) -> None:
@@ -248,8 +249,11 @@ class Copilot:
                 f"(copilot_node.training) or use the decoder {self.decoder_id}")
 
     # ------------------------------------------------------------------ thresholds
-    def set_target_retained_fraction(self, fraction: float, margin: float | None = None) -> dict:
+    def set_target_retained_fraction(self, fraction: float, margin: float | None = None,
+                                     z: float | None = None) -> dict:
         """Re-select both modes' thresholds from the stored curves for another retained fraction.
+
+        ``margin`` and ``z`` (headroom, see ``CalibrationCurve.select``) default to the checkpoint's.
 
         Returns
         -------
@@ -259,13 +263,15 @@ class Copilot:
         if not (0.0 < fraction <= 1.0):
             raise ValueError(f"target_retained_fraction must be in (0, 1], got {fraction!r}")
         margin = self.retained_margin if margin is None else float(margin)
+        z = self.retained_z if z is None else float(z)
         out = {}
         for m in MODES:
-            thr, r, p = self.curves[m].select(fraction, margin)
+            thr, r, p = self.curves[m].select(fraction, margin, z)
             self.thresholds[m] = thr
             out[m] = {"thresholds": thr.to_dict(), "val_retained": r, "val_pcc": p}
         self.meta["target_retained_fraction"] = fraction
         self.meta["retained_margin"] = margin
+        self.meta["retained_z"] = z
         self.meta["thresholds"] = {m: self.thresholds[m].to_dict() for m in MODES}
         return out
 

@@ -38,7 +38,8 @@ DEFAULT_COPILOT_RECIPE = {
     "critic_patience": 5,
     "critic_max_time_s": 25.0,
     "target_retained_fraction": 0.8,
-    "retained_margin": 0.02,
+    "retained_margin": 0.0,
+    "retained_z": 2.0,
     "seed": 0,
     "threads": 2,
 }
@@ -128,6 +129,7 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
             label_max_time_s=r["label_max_time_s"], critic_max_epochs=r["critic_max_epochs"],
             critic_patience=r["critic_patience"], critic_max_time_s=r["critic_max_time_s"],
             target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
+            retained_z=r["retained_z"],
             seed=r["seed"])
         copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=progress,
                                         data_description={"dataset": "embedded stand-in", "root": str(root),

@@ -217,7 +217,8 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
                     w.writerow([mode, g, r["points"], r["accepted"], f"{r['retained_fraction']:.4f}",
                                 f"{s['thresholds'][g]:.4f}", f"{acc:.4f}"])
         mode = MODE_SENSORS
-        thr, r_val, p_val = copilot.curves[mode].select(copilot.target_retained_fraction, copilot.retained_margin)
+        thr, r_val, p_val = copilot.curves[mode].select(copilot.target_retained_fraction, copilot.retained_margin,
+                                                         copilot.retained_z)
         copilot.curves[mode].plot(d / "curve.png", test_points=out[mode]["test_curve"], selected=(r_val, p_val),
                                   target=copilot.target_retained_fraction,
                                   title="Copilot: midpoint PCC against retained fraction (sensors)")

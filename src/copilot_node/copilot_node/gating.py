@@ -1,8 +1,10 @@
 """Gating of decoded points and the calibration of its thresholds on validation lifts.
 
-A point is accepted when the critic's confidence (0..1) clears the threshold of the machine's state,
-or the UNRELY threshold when the label model puts the point in another state than the machine's. The
-UNRELY threshold is never below any state's threshold.
+A point is accepted when the critic's confidence (0..1) clears the threshold of the machine's state;
+when the label model puts the point in another state than the machine's (UNRELY), it must clear the
+UNRELY threshold as well: an UNRELY point's threshold is ``max(threshold of its state, UNRELY
+threshold)``, never lower than its state's. (A single UNRELY threshold that had to stay above every
+state's would tie all the states together through the UNRELY points.)
 
 Calibration (``calibrate``) runs on validation points (confidence, machine state, UNRELY flag,
 decoded and true midpoint). Starting from "accept everything", it raises one group's threshold at a
@@ -12,6 +14,12 @@ the way (plus one global threshold at every step, as a baseline family) is a can
 kept is their upper envelope: for every retained fraction, the best PCC of any candidate that keeps at
 least that fraction. So the curve never falls when the retained fraction asked for is lowered, and
 ``CalibrationCurve.select(target)`` re-selects thresholds for any target from the stored curve alone.
+
+Headroom for unseen lifts: the retained fraction varies from lift to lift, so a set of thresholds that
+keeps exactly the target on validation keeps less on about half of the possible test sets. With the
+points' lifts given, each curve point also stores the standard error of its retained fraction across
+validation lifts (``retained_se``), and ``select(target, z=2)`` asks for ``retained - z * se >=
+target`` (two standard errors by default), as well as an optional fixed ``margin``.
 
 PCC here is the overall Pearson correlation of the midpoint with x, y and z concatenated (as
 ``decoder_node.metrics.pcc``'s overall value; DESIGN.md's evaluation protocol). ROS-free, numpy only.
@@ -104,8 +112,9 @@ class Thresholds:
             raise ValueError(f"thresholds lack {e.args[0]!r}; expected keys {list(GROUP_NAMES)}") from e
 
     def for_point(self, state: int, unrely: bool) -> float:
-        """Threshold that applies to one point."""
-        return self.unrely if unrely else float(self.per_state[int(state)])
+        """Threshold that applies to one point (see the module docstring)."""
+        t = float(self.per_state[int(state)])
+        return max(t, self.unrely) if unrely else t
 
 
 def _groups(state: np.ndarray, unrely: np.ndarray) -> np.ndarray:
@@ -119,8 +128,15 @@ def _groups(state: np.ndarray, unrely: np.ndarray) -> np.ndarray:
 
 
 def point_thresholds(state: np.ndarray, unrely: np.ndarray, thresholds: Thresholds) -> np.ndarray:
-    """Threshold applying to each point (N,)."""
-    return thresholds.vector()[_groups(state, unrely)]
+    """Threshold applying to each point (N,): its state's, or max(its state's, UNRELY's) when UNRELY."""
+    return _point_thresholds(thresholds.vector(), np.asarray(state, np.int64).reshape(-1), _groups(state, unrely))
+
+
+def _point_thresholds(thr_vec: np.ndarray, state: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    t = thr_vec[state]
+    u = groups == UNRELY
+    t[u] = np.maximum(t[u], thr_vec[UNRELY])
+    return t
 
 
 def gate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, thresholds: Thresholds) -> np.ndarray:
@@ -169,6 +185,8 @@ class CalibrationCurve:
     ungated_pcc : float, PCC with every point accepted
     n_points : int, validation points it was fitted on
     path_retained, path_pcc : (M,) float, the greedy path as walked (for plotting)
+    retained_se : (K,) float or None, standard error of each retained fraction across validation lifts
+    n_lifts : int, validation lifts (0 when unknown)
     """
 
     retained: np.ndarray
@@ -178,9 +196,21 @@ class CalibrationCurve:
     n_points: int
     path_retained: np.ndarray | None = None
     path_pcc: np.ndarray | None = None
+    retained_se: np.ndarray | None = None
+    n_lifts: int = 0
 
-    def select(self, target_retained_fraction: float, margin: float = 0.0) -> tuple[Thresholds, float, float]:
-        """Thresholds that maximise validation PCC while keeping at least ``target + margin`` of the points.
+    def select(self, target_retained_fraction: float, margin: float = 0.0, z: float = 0.0
+               ) -> tuple[Thresholds, float, float]:
+        """Thresholds that maximise validation PCC while keeping at least the target on validation.
+
+        Parameters
+        ----------
+        target_retained_fraction : float in (0, 1]
+        margin : float
+            Fixed headroom: keep at least ``target + margin``.
+        z : float
+            Headroom in standard errors across validation lifts: ``retained - z * retained_se`` must
+            reach ``target + margin`` (ignored when the curve has no ``retained_se``).
 
         Returns
         -------
@@ -191,8 +221,11 @@ class CalibrationCurve:
             raise ValueError(f"target_retained_fraction must be in (0, 1], got {target_retained_fraction!r}")
         if not (0.0 <= margin < 1.0):
             raise ValueError(f"margin must be in [0, 1), got {margin!r}")
+        if not (0.0 <= z <= 10.0):
+            raise ValueError(f"z must be in [0, 10] standard errors, got {z!r}")
         need = min(1.0, t + margin)
-        ok = np.flatnonzero(self.retained >= need - 1e-12)
+        low = self.retained if self.retained_se is None else self.retained - z * self.retained_se
+        ok = np.flatnonzero(low >= need - 1e-12)
         if ok.size == 0:  # the accept-all point always qualifies
             ok = np.array([0])
         best = ok[np.argmax(np.where(np.isfinite(self.pcc[ok]), self.pcc[ok], -np.inf))]
@@ -205,6 +238,9 @@ class CalibrationCurve:
         if self.path_retained is not None:
             d["path_retained"] = self.path_retained.tolist()
             d["path_pcc"] = self.path_pcc.tolist()
+        if self.retained_se is not None:
+            d["retained_se"] = self.retained_se.tolist()
+        d["n_lifts"] = self.n_lifts
         return d
 
     @classmethod
@@ -214,7 +250,9 @@ class CalibrationCurve:
                     np.asarray(d["thresholds"], float).reshape(-1, N_GROUPS), float(d["ungated_pcc"]),
                     int(d["n_points"]),
                     np.asarray(d["path_retained"], float) if "path_retained" in d else None,
-                    np.asarray(d["path_pcc"], float) if "path_pcc" in d else None)
+                    np.asarray(d["path_pcc"], float) if "path_pcc" in d else None,
+                    np.asarray(d["retained_se"], float) if d.get("retained_se") is not None else None,
+                    int(d.get("n_lifts", 0)))
         except KeyError as e:
             raise ValueError(f"calibration curve lacks field {e.args[0]!r}") from e
         if not (c.retained.shape == c.pcc.shape and c.thresholds.shape[0] == c.retained.shape[0]
@@ -276,8 +314,8 @@ def _envelope(cands_r: np.ndarray, cands_p: np.ndarray, cands_t: np.ndarray):
 
 
 def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pred_mid_m: np.ndarray,
-              true_mid_m: np.ndarray, *, min_retained: float = 0.2, step_fraction: float = 0.005,
-              progress: bool = False) -> CalibrationCurve:
+              true_mid_m: np.ndarray, *, lift_index: np.ndarray | None = None, min_retained: float = 0.2,
+              step_fraction: float = 0.005, progress: bool = False) -> CalibrationCurve:
     """Calibrate the gating thresholds on validation points (see the module docstring).
 
     Parameters
@@ -286,6 +324,9 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
     state : (N,) int, the machine's state per point
     unrely : (N,) bool, the classifier disagrees with the machine
     pred_mid_m, true_mid_m : (N, 3) float, decoded and true midpoint (m)
+    lift_index : (N,) int, optional
+        Which validation lift each point comes from, for the standard error of the retained
+        fraction across lifts (``retained_se``).
     min_retained : float
         Lowest retained fraction explored (0..1).
     step_fraction : float
@@ -314,8 +355,9 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
     if not (0.0 < step_fraction <= 0.2):
         raise ValueError(f"step_fraction must be in (0, 0.2], got {step_fraction!r}")
 
-    # per group, confidences sorted ascending; a group's threshold sits between its last dropped and
-    # its first kept point (or at REJECT_ALL when all are dropped, 0 when none is)
+    # per group (agreeing points by state, then the UNRELY points), confidences sorted ascending; a
+    # group's threshold sits between its last dropped and its first kept point (or at REJECT_ALL when
+    # all are dropped, 0 when none is)
     sorted_conf = [np.sort(conf[groups == g]) for g in range(N_GROUPS)]
     sizes = np.array([s.size for s in sorted_conf])
 
@@ -330,8 +372,10 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
     def n_below(g: int, t: float) -> int:
         return int(np.searchsorted(sorted_conf[g], t, side="left"))
 
+    states = np.asarray(state, np.int64).reshape(-1)
+
     def evaluate(thr_vec: np.ndarray) -> tuple[float, float]:
-        m = conf >= thr_vec[groups]
+        m = conf >= _point_thresholds(thr_vec, states, groups)
         r = float(m.mean())
         return r, midpoint_pcc(pred[m], true[m]) if m.sum() >= 3 else float("nan")
 
@@ -355,8 +399,6 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
                 continue
             t_new = thr.copy()
             t_new[g] = thr_for(g, min(sizes[g], k_now + step))
-            if g < N_STATES:  # UNRELY stays at least as strict as every state
-                t_new[UNRELY] = max(t_new[UNRELY], t_new[g])
             r, p = evaluate(t_new)
             cand_r.append(r)
             cand_p.append(p)
@@ -383,8 +425,23 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
         cand_p.append(p)
         cand_t.append(tv)
     R, P, T = _envelope(np.asarray(cand_r), np.asarray(cand_p), np.asarray(cand_t))
+    se, n_lifts = None, 0
+    if lift_index is not None:
+        lift_index = np.asarray(lift_index).reshape(-1)
+        if lift_index.shape != (n,):
+            raise ValueError(f"lift_index must give one lift per point ({n}), got shape {lift_index.shape}")
+        lifts, inv = np.unique(lift_index, return_inverse=True)
+        n_lifts = int(lifts.size)
+        if n_lifts >= 2:
+            counts = np.bincount(inv, minlength=n_lifts)
+            se = np.zeros(R.shape[0])
+            for k, tv in enumerate(T):
+                m = conf >= _point_thresholds(tv, states, groups)
+                per_lift = np.bincount(inv, weights=m, minlength=n_lifts) / counts
+                se[k] = per_lift.std(ddof=1) / np.sqrt(n_lifts)
     return CalibrationCurve(retained=R, pcc=P, thresholds=T, ungated_pcc=float(p0), n_points=int(n),
-                            path_retained=np.asarray(path_r), path_pcc=np.asarray(path_p))
+                            path_retained=np.asarray(path_r), path_pcc=np.asarray(path_p), retained_se=se,
+                            n_lifts=n_lifts)
 
 
 def curve_json(curve: CalibrationCurve) -> str:

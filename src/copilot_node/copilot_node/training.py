@@ -21,7 +21,8 @@
 4. **Calibration** on the validation lifts with the real decoder: the state machine runs once driven
    by the sensors and once following the label model alone; for each, ``copilot_node.gating.calibrate``
    gives the PCC-against-retained-fraction curve and thresholds are selected for
-   ``target_retained_fraction`` (+ ``retained_margin``, headroom so unseen lifts keep the target).
+   ``target_retained_fraction`` with headroom (``retained_z`` standard errors of the retained fraction
+   across validation lifts, plus ``retained_margin``) so that unseen lifts keep the target.
 """
 from __future__ import annotations
 
@@ -70,7 +71,10 @@ class CopilotTrainConfig:
     target_retained_fraction : float
         Fraction of points to keep (0..1], default 0.8.
     retained_margin : float
-        Extra fraction kept on validation when selecting thresholds.
+        Fixed extra fraction kept on validation when selecting thresholds.
+    retained_z : float
+        Headroom in standard errors (across validation lifts) of the retained fraction: thresholds
+        keep ``retained - retained_z * se >= target + retained_margin`` on validation.
     min_retained : float
         Lowest retained fraction the calibration curve explores.
     step_fraction : float
@@ -100,7 +104,8 @@ class CopilotTrainConfig:
     critic_max_time_s: float | None = None
     tolerance_quantile: float = 0.5
     target_retained_fraction: float = 0.8
-    retained_margin: float = 0.02
+    retained_margin: float = 0.0
+    retained_z: float = 2.0
     min_retained: float = 0.2
     step_fraction: float = 0.005
     seed: int = 0
@@ -413,6 +418,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         "thresholds": {m: accept_all for m in MODES},
         "target_retained_fraction": cfg.target_retained_fraction,
         "retained_margin": cfg.retained_margin,
+        "retained_z": cfg.retained_z,
         "training": {"config": cfg.to_dict(), "split": split.to_dict(), "data": data_description or {},
                      "decoder_checkpoint_meta": {k: meta_d.get(k) for k in ("model_id", "weights_file")}},
     }
@@ -425,9 +431,11 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         un = np.concatenate([g.unrely for g in gated])
         pm = np.concatenate([g.pred_mid_m for g in gated])
         tm = np.concatenate([g.true_mid_m for g in gated])
-        curve = calibrate(conf, st, un, pm, tm, min_retained=cfg.min_retained, step_fraction=cfg.step_fraction)
+        lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
+        curve = calibrate(conf, st, un, pm, tm, lift_index=lift_of, min_retained=cfg.min_retained,
+                          step_fraction=cfg.step_fraction)
         meta["curves"][mode] = curve.to_dict()
-        thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin)
+        thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
         meta["thresholds"][mode] = thr.to_dict()
         calib[mode] = {"val_points": int(conf.size), "val_ungated_pcc": curve.ungated_pcc,
                        "val_retained": r, "val_pcc": p, "thresholds": thr.to_dict(),

@@ -145,7 +145,8 @@ class DecoderNode(Node):
         try:
             jobs = self.stream.push_eeg(data, int(msg.first_sample), stamp_ns=time_msg_to_ns(msg.header.stamp),
                                         source_wall_ns=time_msg_to_ns(msg.source_wall_time),
-                                        channel_names=msg.channel_names, fs_hz=float(msg.sampling_rate))
+                                        channel_names=msg.channel_names, fs_hz=float(msg.sampling_rate),
+                                        unit=msg.unit)
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/eeg/raw", e)
             return
@@ -163,7 +164,7 @@ class DecoderNode(Node):
             return
         try:
             jobs = self.stream.push_emg(data, int(msg.first_sample), channel_names=msg.channel_names,
-                                        fs_hz=float(msg.sampling_rate))
+                                        fs_hz=float(msg.sampling_rate), unit=msg.unit)
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/emg/raw", e)
             return

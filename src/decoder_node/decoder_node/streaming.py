@@ -204,8 +204,14 @@ class StreamingDecoder:
         self.counters.rejected_frames += 1
         self.counters.last_rejection = reason
 
+    def _check_unit(self, stream: str, unit: str | None) -> None:
+        if unit is not None and unit != "" and unit != "uV":
+            raise CheckpointMismatch(f"{self.decoder.model_id} does not fit the {stream} stream: {stream} unit: stream "
+                                     f"has '{unit}', checkpoint expects 'uV'")
+
     def push_eeg(self, data_uv: np.ndarray, first_sample: int, *, stamp_ns: int, source_wall_ns: int,
-                 channel_names: Sequence[str] | None = None, fs_hz: float | None = None) -> list[WindowJob]:
+                 channel_names: Sequence[str] | None = None, fs_hz: float | None = None,
+                 unit: str | None = None) -> list[WindowJob]:
         """Take the next EEG chunk; return the windows it completes.
 
         Parameters
@@ -214,8 +220,9 @@ class StreamingDecoder:
         first_sample : int, absolute index of the chunk's first sample
         stamp_ns : int, time of the chunk's first sample (stream clock), ns
         source_wall_ns : int, wall-clock time at which the source published the chunk, ns
-        channel_names, fs_hz : optional; when given they are checked against the checkpoint
-            (raises CheckpointMismatch, and the chunk is not used)
+        channel_names, fs_hz, unit : optional; when given they are checked against the checkpoint
+            (channel names and order, rate; unit 'uV') and a chunk that does not fit raises
+            CheckpointMismatch and is not used
 
         Raises
         ------
@@ -226,6 +233,7 @@ class StreamingDecoder:
             if channel_names is not None or fs_hz is not None:
                 self.check_eeg(channel_names if channel_names is not None else self.eeg_names,
                                fs_hz if fs_hz is not None else self.eeg_rate_hz)
+            self._check_unit("EEG", unit)
             data = np.asarray(data_uv, dtype=np.float32)
             if data.ndim != 2 or data.shape[1] != len(self.eeg_names):
                 raise ValueError(f"EEG chunk has shape {data.shape}, expected (n_samples, {len(self.eeg_names)})")
@@ -253,7 +261,7 @@ class StreamingDecoder:
         return self._cut()
 
     def push_emg(self, data: np.ndarray, first_sample: int, *, channel_names: Sequence[str] | None = None,
-                 fs_hz: float | None = None) -> list[WindowJob]:
+                 fs_hz: float | None = None, unit: str | None = None) -> list[WindowJob]:
         """Take the next EMG chunk (input rate, e.g. 4 kHz); return the windows it completes.
 
         Raises CheckpointMismatch / ValueError like :meth:`push_eeg`; an EEG-only decoder refuses EMG.
@@ -264,6 +272,7 @@ class StreamingDecoder:
             if channel_names is not None or fs_hz is not None:
                 self.check_emg(channel_names if channel_names is not None else self.emg_names,
                                fs_hz if fs_hz is not None else self.emg_rate_hz)
+            self._check_unit("EMG", unit)
             data = np.asarray(data, dtype=np.float32)
             if data.ndim != 2 or data.shape[1] != len(self.emg_names):
                 raise ValueError(f"EMG chunk has shape {data.shape}, expected (n_samples, {len(self.emg_names)})")

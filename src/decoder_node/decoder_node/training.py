@@ -106,8 +106,9 @@ class FitResult:
     history : list of dicts (epoch, train_loss, val_score, seconds)
     epochs_run : int
     stopped_early : bool
-    train_seconds : float
-    windows_per_s : float, training throughput (samples seen per second of training)
+    train_seconds : float, wall time of the whole fit (validation included)
+    windows_per_s : float, training throughput: samples per second of training steps (forward,
+        loss, backward, optimiser step; validation excluded)
     """
 
     best_epoch: int
@@ -212,6 +213,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     since_best = 0
     t0 = time.perf_counter()
     seen = 0
+    step_s = 0.0
     stopped_early = False
     epochs_run = 0
     bar = tqdm(total=(n_batches or 0) * int(max_epochs) or None, desc=desc, unit="batch", dynamic_ncols=True,
@@ -223,6 +225,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
         losses = []
         epochs_run = epoch
         for b, (inputs, target) in enumerate(train_batches, start=1):
+            t_step = time.perf_counter()
             inputs, target = _to(inputs, device), target.to(device)
             opt.zero_grad(set_to_none=True)
             out = _call(model, inputs)
@@ -236,6 +239,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
             opt.step()
             losses.append(loss.detach().item())
             seen += int(target.shape[0])
+            step_s += time.perf_counter() - t_step
             bar.update(1)
             last_of_epoch = n_batches is not None and b == n_batches
             if b in eval_at:
@@ -273,7 +277,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     model.load_state_dict(best_state)
     model.eval()
     return FitResult(best_epoch, best_score, history, epochs_run, stopped_early, train_s,
-                     seen / train_s if train_s > 0 else float("nan"), best_state)
+                     seen / step_s if step_s > 0 else float("nan"), best_state)
 
 
 @dataclass

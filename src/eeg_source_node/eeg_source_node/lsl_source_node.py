@@ -37,7 +37,8 @@ LSL timestamps by more than ``gap_threshold_s`` is a gap, counted on /diagnostic
 Marker strings are ``trial_start``, ``led_on``, ``led_off`` or ``trial_end``, optionally followed by
 ``key=value`` pairs (``participant``, ``series``, ``lift``, ``weight_id``, ``surface_id``), e.g.
 ``"trial_start participant=1 series=2 lift=3 weight_id=2 surface_id=1"``; the event's ``sample_index``
-is the EEG sample nearest to the marker's timestamp.
+is the EEG sample nearest to the marker's timestamp, and it is published once the EEG stream has reached
+that time (at most 2 s after the marker arrived).
 """
 from __future__ import annotations
 
@@ -153,6 +154,7 @@ class LslSourceNode(Node):
                 raise LslStreamError(f"markers stream {full.name()!r}: channel format is not string; "
                                      f"expected string markers such as 'led_on'")
             self.markers = {"inlet": inlet, "events": 0, "unknown": 0}
+        self._pending_markers: list = []  # (text, LSL time, arrival): published once the EEG reaches them
         self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
         self.create_timer(self._float(g("diagnostics_period_s"), "diagnostics_period_s", positive=True),
@@ -208,9 +210,11 @@ class LslSourceNode(Node):
                     self._publish_chunk(kind, s, c)
             if self.markers:
                 samples, ts = self.markers["inlet"].pull_chunk(timeout=0.0)
+                now = time.monotonic()
                 for sample, t in zip(samples, ts):
                     busy = True
-                    self._publish_marker(str(sample[0]), t)
+                    self._pending_markers.append((str(sample[0]), float(t), now))
+                self._publish_due_markers(now)
             if time.monotonic() - last_offset > 1.0:  # follow the wall clock's adjustments
                 self.offset_s = 0.9 * self.offset_s + 0.1 * lsl_to_wall_offset_s()
                 last_offset = time.monotonic()
@@ -229,6 +233,17 @@ class LslSourceNode(Node):
         s["flagged"] += len(msg.flagged_samples)
         last_sample_time_s = chunk.first_timestamp_s + (chunk.data.shape[0] - 1) / lay.rate_hz + self.offset_s
         s["latency_s"] = time.time() - last_sample_time_s
+
+    def _publish_due_markers(self, now: float) -> None:
+        """Publish the markers whose time the EEG stream has reached (or that waited over 2 s)."""
+        eeg_ts = self.streams["eeg"]["rechunker"].last_timestamp_s
+        keep = []
+        for text, t, arrived in self._pending_markers:
+            if (eeg_ts is not None and eeg_ts >= t) or now - arrived > 2.0:
+                self._publish_marker(text, t)
+            else:
+                keep.append((text, t, arrived))
+        self._pending_markers = keep
 
     def _publish_marker(self, text: str, lsl_ts: float) -> None:
         parts = text.split()

@@ -429,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-t", "--show-types", action="store_true", help="Additionally show the topic type")
     p.add_argument("-c", "--count-topics", action="store_true", help="Only display the number of topics")
     p.add_argument("--include-hidden-topics", action="store_true", help="Consider hidden topics as well")
-    p.add_argument("--spin-time", type=float, default=1.0, help="s to wait for discovery (default 1.0)")
+    p.add_argument("--spin-time", type=float, default=1.5, help="s to wait for discovery (default 1.5)")
     p.set_defaults(func=cmd_list)
 
     def add_sub_args(p):

@@ -223,6 +223,9 @@ class MultiConvBlock(nn.Module):
         Branches as depthwise-separable convolutions (a depthwise temporal kernel, then a 1x1 mixing).
     drop_prob : float
         Dropout after the pooling.
+    activation : {'elu', 'none'}
+        Nonlinearity after the concatenated branches and after the fusion ('none': the block is a
+        linear filter bank, BatchNorm aside).
     """
 
     def __init__(
@@ -237,10 +240,14 @@ class MultiConvBlock(nn.Module):
         pool_length: int,
         separable: bool,
         drop_prob: float,
+        activation: str = "elu",
     ):
         super().__init__()
         if downsampling not in ("pool", "stride"):
             raise ValueError(f"downsampling must be 'pool' or 'stride', got {downsampling!r}")
+        if activation not in ("elu", "none"):
+            raise ValueError(f"activation must be 'elu' or 'none', got {activation!r}")
+        self.activation = nn.ELU() if activation == "elu" else nn.Identity()
         self.input_pool_length = input_pool_length
         self.strided = downsampling == "stride" and input_pool_length > 1
         self.pool_length = pool_length
@@ -308,8 +315,8 @@ class MultiConvBlock(nn.Module):
             x = self.conv_time(x)  # (B, F_time, E, T1)
         x = self.bn_time(x)  # (B, F_time, E, T1)
         x = self._parallel_convolutions(x)  # (B, n_branches * F_branch, E, T1)
-        x = nn.functional.elu(self.bn_branches(x))  # (B, n_branches * F_branch, E, T1)
-        x = nn.functional.elu(self.bn_fusion(self.conv_fusion(x)))  # (B, F_fusion, E, T1)
+        x = self.activation(self.bn_branches(x))  # (B, n_branches * F_branch, E, T1)
+        x = self.activation(self.bn_fusion(self.conv_fusion(x)))  # (B, F_fusion, E, T1)
         x = self.drop(self.pool(x))  # (B, F_fusion, E, L), L = T1 // pool_length
         return x
 

@@ -65,6 +65,9 @@ class CNNAttention(nn.Module):
         Average pooling after the fusion (samples after the input pooling).
     separable : bool
         Depthwise-separable parallel convolutions.
+    multi_conv_activation : {'elu', 'none'}
+        Nonlinearity inside the multi-convolution blocks, after the concatenated branches and after
+        the fusion.
     se_reduction : int
         Reduction ratio of the squeeze-and-excitation bottleneck.
     embed_dim : int
@@ -107,6 +110,7 @@ class CNNAttention(nn.Module):
         n_filters_fusion: int = 16,
         pool_length: int = 2,
         separable: bool = False,
+        multi_conv_activation: str = "elu",
         se_reduction: int = 4,
         embed_dim: int = 32,
         n_heads: int = 4,
@@ -135,6 +139,7 @@ class CNNAttention(nn.Module):
             input_pool_length=input_pool_length,
             branch_kernels=tuple(branch_kernels), n_filters_branch=n_filters_branch,
             n_filters_fusion=n_filters_fusion, pool_length=pool_length, separable=separable, drop_prob=drop_prob,
+            activation=multi_conv_activation,
         )
         self.eeg_multi_conv = MultiConvBlock(downsampling="pool", **multi_conv_args)
         check_window_fits(
