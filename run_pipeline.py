@@ -212,11 +212,15 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path) -> dict:
                                          step=int(d["step"]), threads=int(d["threads"]))
     if c["enabled"]:
         params[NODE_NAMES["copilot"]] = dict(checkpoint=prepared["copilot_checkpoint"],
+                                             decoder_checkpoint=prepared["decoder_checkpoint"],
                                              target_retained_fraction=float(c["target_retained_fraction"]),
                                              use_sensors=bool(c["use_sensors"]))
     if m["enabled"]:
-        params[NODE_NAMES["sim"]] = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "",
-                                         realtime=bool(m["realtime"]))
+        sim = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "")
+        if s["kind"] == "replay":
+            # the workspace map is fitted on the replayed participant's recorded hand range
+            sim.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))
+        params[NODE_NAMES["sim"]] = sim
     if cfg.get("record"):
         params[NODE_NAMES["recorder"]] = dict(output=str(Path(cfg["record"]).expanduser().resolve()))
     return {name: {"ros__parameters": p} for name, p in params.items()}

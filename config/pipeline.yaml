@@ -33,7 +33,6 @@ copilot:
 sim:
   enabled: true
   render: false            # write an MP4 clip and PNG stills of the arm to the run folder
-  realtime: true           # step physics in real time (false: as fast as possible)
 
 record: ""                 # path of an MCAP file to record every topic to; empty = no recording
 

@@ -1,0 +1,162 @@
+"""Label model, critic, calibration, evaluation, checkpoints and the streaming core on the stand-in."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from copilot_node.copilot import (CopilotError, DecoderMismatch, gate_lift, lift_windows, load_copilot,
+                                  recording_of_lifts)
+from copilot_node.gating import gate, midpoint_pcc
+from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS
+from copilot_node.states import N_STATES
+
+TARGET = 0.8
+
+
+def test_training_report(bundle):
+    rep = bundle.report
+    assert rep["n_train_lifts"] == 18 and rep["n_val_lifts"] == 8
+    lm = rep["label_model"]
+    cm = np.asarray(lm["val_confusion"])
+    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 600
+    assert lm["val_balanced_accuracy"] > 0.4  # chance is 0.2
+    assert lm["val_machine_agreement"] > 0.95  # the sensor-driven machine follows the labelled states
+    # the critic learned from cross-fitted errors (folds never saw their held-out lifts)
+    folds = rep["fold_decoders"]
+    held = [k for f in folds for k in f["held_out"]]
+    assert len(folds) == 2 and len(held) == len(set(held)) == 18
+    assert not set(held) & {f"P{p}-S{s}-L{l}" for p, s, l in bundle.split.val + bundle.split.test}
+    c = rep["critic"]
+    assert c["train_fraction_under_tolerance"] == pytest.approx(0.5, abs=0.01)
+    assert c["val_auc"] > 0.6
+    meta = bundle.copilot.meta
+    assert meta["decoder_id"] == bundle.decoder.model_id
+    assert meta["critic_target"]["kind"] == "P(midpoint error < tolerance)"
+    assert meta["critic_target"]["tolerance_m"] == pytest.approx(c["tolerance_m"])
+
+
+def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path):
+    from copilot_node.evaluate import evaluate_copilot, format_table
+
+    test_lifts = [bundle.by_key[k] for k in bundle.split.test]
+    res = evaluate_copilot(bundle.copilot, bundle.decoder, test_lifts, out_dir=tmp_path, plot_lifts=3,
+                           progress=False)
+    s = res[MODE_SENSORS]
+    print(format_table(res))
+    assert s["n_lifts"] == 8 and s["n_points"] > 700
+    assert s["retained_fraction"] >= TARGET
+    assert s["after"]["pcc_overall"] > s["before"]["pcc_overall"] + 0.005
+    assert s["after"]["rmse_cm_overall"] < s["before"]["rmse_cm_overall"]
+    for axis in "xyz":  # every axis gains, not only the concatenation
+        assert s["after"][f"pcc_{axis}"] > s["before"][f"pcc_{axis}"]
+    # per state: every group reported, points add up
+    groups = s["retained_by_machine_state"]
+    assert sum(g["points"] for g in groups.values()) == s["n_points"]
+    assert sum(g["accepted"] for g in groups.values()) == s["n_accepted"]
+    # the label model alone also keeps the target, and does not lower the PCC
+    lm = res[MODE_LABEL_MODEL]
+    assert lm["retained_fraction"] >= TARGET and lm["after"]["pcc_overall"] >= lm["before"]["pcc_overall"]
+    # what the command writes
+    for name in ("copilot_eval.json", "copilot_eval.csv", "per_state.csv", "curve.png", "curve_label_model.png",
+                 "confusion.png", "trajectories.png"):
+        assert (tmp_path / name).stat().st_size > 200, name
+    table = json.loads((tmp_path / "copilot_eval.json").read_text())
+    assert table["sensors"]["after"]["pcc_overall"] == pytest.approx(s["after"]["pcc_overall"])
+    rows = (tmp_path / "copilot_eval.csv").read_text().splitlines()
+    assert rows[0].startswith("mode,gating,retained_fraction") and len(rows) == 5
+
+
+def test_lower_target_never_gives_lower_pcc_on_validation(bundle):
+    cop = load_copilot(bundle.copilot_path)
+    val = [gate_lift(cop, bundle.by_key[k], decoder=bundle.decoder) for k in bundle.split.val]
+    conf = np.concatenate([g.confidence for g in val])
+    st = np.concatenate([g.state for g in val])
+    un = np.concatenate([g.unrely for g in val])
+    pm = np.concatenate([g.pred_mid_m for g in val])
+    tm = np.concatenate([g.true_mid_m for g in val])
+    pcc_at, kept_at = [], []
+    targets = (1.0, 0.95, 0.9, 0.85, 0.8, 0.7, 0.6, 0.5, 0.4)
+    for t in targets:
+        sel = cop.set_target_retained_fraction(t)
+        m = gate(conf, st, un, cop.thresholds[MODE_SENSORS])
+        assert m.mean() == pytest.approx(sel[MODE_SENSORS]["val_retained"], abs=1e-9)
+        assert m.mean() >= t
+        pcc_at.append(midpoint_pcc(pm[m], tm[m]))
+        kept_at.append(m.mean())
+    assert np.all(np.diff(pcc_at) >= -1e-12), list(zip(targets, pcc_at))
+    assert np.all(np.diff(kept_at) <= 1e-12)
+    assert pcc_at[-1] > pcc_at[0] + 0.01
+
+
+def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
+    import shutil
+
+    cop = load_copilot(bundle.copilot_path)
+    lift = bundle.by_key[bundle.split.test[0]]
+    a = gate_lift(bundle.copilot, lift, decoder=bundle.decoder)
+    b = gate_lift(cop, lift, decoder=bundle.decoder)
+    assert np.array_equal(a.accepted, b.accepted) and np.allclose(a.confidence, b.confidence)
+    meta = json.loads(bundle.copilot_path.with_suffix(".json").read_text())
+    for key in ("decoder_id", "thresholds", "curves", "knowledge_graph", "label_model", "critic", "copilot_id"):
+        assert key in meta
+    assert set(meta["curves"]) == {"sensors", "label_model"}
+    # a copilot from another decoder refuses that decoder's points, naming both ids
+    with pytest.raises(DecoderMismatch) as e:
+        cop.check_decoder("cnn_attention-0123456789ab")
+    assert cop.decoder_id in str(e.value) and "cnn_attention-0123456789ab" in str(e.value)
+    # a decoder checkpoint is not a copilot checkpoint
+    with pytest.raises(CopilotError, match="lacks the fields"):
+        load_copilot(bundle.decoder_path)
+    # weights that do not fit the architecture
+    bad = tmp_path / "bad.pt"
+    shutil.copy(bundle.decoder_path, bad)
+    shutil.copy(bundle.copilot_path.with_suffix(".json"), bad.with_suffix(".json"))
+    with pytest.raises(CopilotError, match="cannot be loaded"):
+        load_copilot(bad)
+    with pytest.raises(CopilotError, match="does not exist"):
+        load_copilot(tmp_path / "none.pt")
+
+
+def test_streaming_core_equals_offline_gating(bundle):
+    """Two lifts replayed end to end in 20 ms chunks give the same verdicts as gating the recording at once."""
+    from copilot_node.stream import CopilotStream, DecodedPoint
+    from eeg_source_node.dataset import WayEegGal
+    from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
+
+    cop = load_copilot(bundle.copilot_path)
+    keys = bundle.split.test[:2]
+    raw = [WayEegGal(bundle.root).lifts(1, 1, lifts=[k[2]])[0] for k in keys]
+    rec = recording_of_lifts(raw, use_emg=True, settings=bundle.settings)
+    ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
+    pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
+    offline = gate_lift(cop, rec, pred_m=pred)
+    core = CopilotStream(cop)
+    points = [DecodedPoint(int(l - cop.window + 1), int(l), pred[i], cop.decoder_id) for i, l in
+              enumerate(ws.last_sample)]
+    verdicts = []
+    for step in ReplayPlan(raw, chunk_samples=10).iter_steps():
+        c = step.chunks
+        # arrival order differs from sample order on purpose: sensors and events first, EEG last
+        core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)
+        for ev in step.events:
+            core.push_event(ev.event_name, ev.sample_index)
+        if "emg" in c:
+            core.push_emg(c["emg"].first_sample, c["emg"].data)
+        core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
+        while len(verdicts) < len(points) and all(core.ready(points[len(verdicts)])):
+            verdicts.append(core.judge(points[len(verdicts)]))
+    assert len(verdicts) == len(points) == len(offline) > 150
+    assert [v.state for v in verdicts] == offline.state.tolist()
+    assert [v.classifier_state for v in verdicts] == offline.classifier_state.tolist()
+    conf = np.array([v.confidence for v in verdicts])
+    assert np.allclose(conf, offline.confidence, atol=1e-4)
+    thr = np.array([v.threshold for v in verdicts])
+    assert np.allclose(thr, offline.threshold)
+    acc = np.array([v.accepted for v in verdicts])
+    near = np.abs(offline.confidence - offline.threshold) < 1e-4
+    assert np.array_equal(acc[~near], offline.accepted[~near])
+    assert 0.5 < acc.mean() < 1.0
+    assert core.counters.unmatched_windows == 0 and core.counters.points == len(points)
+    assert core.machine.counters.refused_transitions == 0
