@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     rows = [b.result() for b in benches]
     if "ridge" in args.models:
-        ridge = _ridge_result(args.n_samples, args.rounds * args.latency_calls, n_fit_windows=4096)
+        ridge = _ridge_result(args.n_samples, args.rounds * args.latency_calls, n_fit_windows=2048)
         if ridge is not None:
             rows.append(ridge)
     by_label = {r["model"]: r for r in rows}

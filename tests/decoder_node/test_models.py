@@ -241,3 +241,29 @@ def test_eegnet_keeps_spatial_filters_within_max_norm():
     model(eeg)  # the constraint is applied at the start of a training forward pass
     norms = model.conv_spatial.weight.detach().flatten(1).norm(dim=1)
     assert float(norms.max()) <= 1.0 + 1e-5
+
+
+def test_benchmark_script_reports_every_requested_model(tmp_path, python_exe):
+    import subprocess
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "decoder_models_benchmark.py"
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [python_exe, str(script), "--models", "eegnet", "cnn_attention+emg", "ridge", "--rounds", "1",
+         "--latency-calls", "3", "--train-budget-s", "0", "--threads", "1", "--n-samples", "100", "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(out.read_text())
+    rows = {r["model"]: r for r in result["models"]}
+    assert {"eegnet", "cnn_attention+emg"} <= set(rows)
+    import importlib.util
+
+    assert ("ridge" in rows) == (importlib.util.find_spec("decoder_node.ridge") is not None)
+    assert rows["cnn_attention+emg"]["n_emg_channels"] == N_EMG
+    for row in rows.values():
+        assert row["parameters"] > 0 and row["latency_p50_ms"] > 0 and row["train_windows_per_s"] > 0
+        assert row["latency_p99_ms"] >= row["latency_p50_ms"]
+    assert rows["eegnet"]["parameters"] == count_parameters(build_model("eegnet", n_samples=100))
+    assert "eegnet" in proc.stdout and "train win/s" in proc.stdout

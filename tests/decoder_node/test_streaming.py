@@ -143,3 +143,18 @@ def test_a_stream_waiting_for_the_other_is_bounded(make_decoder):
         sd.push_eeg(eeg[a:a + 10], a, stamp_ns=0, source_wall_ns=0)
     assert sd._eeg_buf.data.shape[0] <= 2.0 * 500 + 250 + 10
     assert sd.counters.windows_dropped_overflow > 0
+
+
+def test_reset_starts_afresh_without_counting_a_gap(make_decoder):
+    dec = make_decoder()
+    eeg, _ = _recording(1200)
+    sd = StreamingDecoder(dec)
+    for a in range(0, 600, 10):
+        sd.push_eeg(eeg[a:a + 10], 5000 + a, stamp_ns=0, source_wall_ns=0)
+    sd.reset()
+    jobs = []
+    for a in range(0, 1200, 10):
+        jobs += sd.push_eeg(eeg[a:a + 10], a, stamp_ns=a * 2_000_000, source_wall_ns=0)
+    ref = decode_offline(dec, eeg)
+    np.testing.assert_allclose(np.array([e.y_m for e in sd.infer(jobs)]), ref.y_m, rtol=1e-5, atol=1e-6)
+    assert sd.counters.gaps_eeg == 0

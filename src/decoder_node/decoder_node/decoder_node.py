@@ -133,6 +133,11 @@ class DecoderNode(Node):
             self._last_error_log[msg] = now
             self.get_logger().error(msg)
 
+    def _internal_error(self, topic: str, err: Exception) -> None:
+        self.stream.reject(f"{topic}: internal error {type(err).__name__}: {err}; streams reset")
+        self.stream.reset()
+        self.get_logger().error(f"{topic}: internal error {type(err).__name__}: {err}; streams reset")
+
     def _on_eeg(self, msg) -> None:
         from .checkpoint import CheckpointMismatch
 
@@ -149,6 +154,9 @@ class DecoderNode(Node):
                                         unit=msg.unit)
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/eeg/raw", e)
+            return
+        except Exception as e:  # noqa: BLE001 - never die on one frame: report, start afresh
+            self._internal_error("/eeg/raw", e)
             return
         if jobs:
             self._jobs.put(jobs)
@@ -167,6 +175,9 @@ class DecoderNode(Node):
                                         fs_hz=float(msg.sampling_rate), unit=msg.unit)
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/emg/raw", e)
+            return
+        except Exception as e:  # noqa: BLE001 - never die on one frame: report, start afresh
+            self._internal_error("/emg/raw", e)
             return
         if jobs:
             self._jobs.put(jobs)

@@ -43,7 +43,7 @@ DEFAULT_RECIPE = {
     "batch_size": 64,
     "lr": 2e-3,
     "weight_decay": 1e-4,
-    "max_time_s": 240.0,
+    "max_time_s": 180.0,
     "threads": 2,
 }
 

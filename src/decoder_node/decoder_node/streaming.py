@@ -300,6 +300,18 @@ class StreamingDecoder:
             self._emg_buf.append(first_out, rows)
         return self._cut()
 
+    def reset(self) -> None:
+        """Forget both streams' state and buffers: the next chunks start new segments (no gap counted)."""
+        self._eeg_next = None
+        self._emg_next = None
+        self._eeg_pre.reset()
+        self._eeg_buf.clear(0)
+        self._chunks.clear()
+        if self.uses_emg:
+            self._emg_pre.reset()
+            self._emg_buf.clear(0)
+        self._next_last = None
+
     def _reset_eeg(self, first_sample: int) -> None:
         self._eeg_pre.reset()
         self._eeg_buf.clear(first_sample)

@@ -152,7 +152,8 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     grad_clip_norm : float or None
         Clip the gradient norm (default 1.0; None: no clipping).
     max_time_s : float, optional
-        Wall-clock budget; training stops after the evaluation that exceeds it.
+        Wall-clock budget: once exceeded, the weights are evaluated at the end of the current batch
+        and training stops.
     seed : int
         Seeds torch, NumPy and Python before training (initial weights are the caller's).
     device : str
@@ -217,7 +218,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     stopped_early = False
     epochs_run = 0
     bar = tqdm(total=(n_batches or 0) * int(max_epochs) or None, desc=desc, unit="batch", dynamic_ncols=True,
-               mininterval=0.5, disable=not progress)
+               mininterval=1.0, disable=not progress)
     bar.set_postfix(postfix("-"))
     stop = False
     for epoch in range(1, int(max_epochs) + 1):
@@ -242,7 +243,8 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
             step_s += time.perf_counter() - t_step
             bar.update(1)
             last_of_epoch = n_batches is not None and b == n_batches
-            if b in eval_at:
+            out_of_time = max_time_s is not None and time.perf_counter() - t0 > max_time_s
+            if b in eval_at or out_of_time:
                 score = evaluate()
                 frac = epoch - 1 + b / (n_batches or 1)
                 history.append({"epoch": round(frac, 3), "train_loss": float(np.mean(losses)), score_name: score,

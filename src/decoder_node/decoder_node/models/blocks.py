@@ -86,7 +86,8 @@ def check_inputs(
     emg : torch.Tensor or None
         Expected shape ``(batch, n_emg_channels, n_samples)``, or None when ``n_emg_channels == 0``.
     """
-    if not isinstance(eeg, torch.Tensor) or eeg.dim() != 3 or eeg.shape[1] != n_eeg_channels or eeg.shape[2] != n_samples:
+    if (not isinstance(eeg, torch.Tensor) or eeg.dim() != 3 or eeg.shape[1] != n_eeg_channels
+            or eeg.shape[2] != n_samples):
         shape = tuple(eeg.shape) if isinstance(eeg, torch.Tensor) else type(eeg).__name__
         raise ValueError(
             f"{model_name}: eeg must have shape (batch, {n_eeg_channels}, {n_samples}) "
@@ -259,7 +260,8 @@ class MultiConvBlock(nn.Module):
                 1, n_filters_time, (1, kernel_length_time * p), stride=(1, p), bias=False
             )
             # pad so that output step t spans the input samples of pooled steps t - (k-1)//2 ...
-            self.time_padding = (p * ((kernel_length_time - 1) // 2), p * (kernel_length_time - 1 - (kernel_length_time - 1) // 2))
+            steps_before = (kernel_length_time - 1) // 2
+            self.time_padding = (p * steps_before, p * (kernel_length_time - 1 - steps_before))
             self.input_pool = None
         else:
             self.conv_time = SameTemporalConv2d(1, n_filters_time, kernel_length_time, bias=False)

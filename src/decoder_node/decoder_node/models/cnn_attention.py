@@ -129,6 +129,10 @@ class CNNAttention(nn.Module):
             raise ValueError(
                 f"{model_name}: positional_encoding must be 'none' or 'sinusoidal', got {positional_encoding!r}"
             )
+        if multi_conv_activation not in ("elu", "none"):
+            raise ValueError(
+                f"{model_name}: multi_conv_activation must be 'elu' or 'none', got {multi_conv_activation!r}"
+            )
         self.model_name = model_name
         self.n_eeg_channels = n_eeg_channels
         self.n_emg_channels = n_emg_channels

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import SameTemporalConv2d, check_inputs, check_window_fits, pooled_length
+from .blocks import SameTemporalConv2d, check_inputs, check_window_fits
 
 
 class DeepConvNet(nn.Module):
@@ -103,7 +103,8 @@ class DeepConvNet(nn.Module):
         self.pool_1 = pool()
         blocks = []
         n_in = n_filters_spat
-        for n_out, length in ((n_filters_2, filter_length_2), (n_filters_3, filter_length_3), (n_filters_4, filter_length_4)):
+        later_blocks = ((n_filters_2, filter_length_2), (n_filters_3, filter_length_3), (n_filters_4, filter_length_4))
+        for n_out, length in later_blocks:
             blocks.append(nn.Sequential(
                 nn.Dropout(drop_prob),
                 SameTemporalConv2d(n_in, n_out, length, bias=False),

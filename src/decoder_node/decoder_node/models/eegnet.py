@@ -88,7 +88,9 @@ class EEGNet(nn.Module):
         self.bn_spatial = nn.BatchNorm2d(F1 * D)
         self.pool1 = nn.AvgPool2d((1, pool1_length), ceil_mode=True)
         self.drop1 = nn.Dropout(drop_prob)
-        self.conv_separable_depth = SameTemporalConv2d(F1 * D, F1 * D, separable_kernel_length, groups=F1 * D, bias=False)
+        self.conv_separable_depth = SameTemporalConv2d(
+            F1 * D, F1 * D, separable_kernel_length, groups=F1 * D, bias=False
+        )
         self.conv_separable_point = nn.Conv2d(F1 * D, F2, 1, bias=False)
         self.bn_separable = nn.BatchNorm2d(F2)
         self.pool2 = nn.AvgPool2d((1, pool2_length), ceil_mode=True)
