@@ -1,4 +1,4 @@
-"""A small decoder and its copilot, trained once per session on the stand-in (participant 1, series 1)."""
+"""A small decoder and its copilot, trained once per session on the stand-in (participant 1, series 1-2)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-#: Split of the 34 stand-in lifts: 8 validation, 8 test, 18 training.
-N_VAL = N_TEST = 8
+#: Split of the 68 stand-in lifts: 14 validation, 14 test, 40 training (fewer validation and test
+#: lifts make the retained fraction on test swing by several percent from one split to another).
+N_VAL = N_TEST = 14
 
 
 @dataclass
@@ -25,7 +26,17 @@ class Bundle:
 
 
 @pytest.fixture(scope="session")
-def bundle(standin_root, tmp_path_factory) -> Bundle:
+def copilot_standin(tmp_path_factory) -> Path:
+    """Stand-in participant 1, series 1 and 2 (68 lifts)."""
+    from eeg_source_node.standin import generate_dataset
+
+    root = tmp_path_factory.mktemp("copilot_standin")
+    generate_dataset(root, participants=[1], series=[1, 2], seed=1234, with_hs=False)
+    return root
+
+
+@pytest.fixture(scope="session")
+def bundle(copilot_standin, tmp_path_factory) -> Bundle:
     """An EEG+EMG ridge decoder (closed form, seconds; EMG envelopes, which carry the stand-in's
     movement clearly) and its copilot, with a short training of the copilot's networks."""
     import torch
@@ -39,7 +50,7 @@ def bundle(standin_root, tmp_path_factory) -> Bundle:
     from decoder_node.training import TrainConfig, train_decoder
 
     settings = FilterSettings(emg_rectify=True)
-    lifts = load_copilot_lifts(standin_root, [1], use_emg=True, settings=settings, progress=False)
+    lifts = load_copilot_lifts(copilot_standin, [1], use_emg=True, settings=settings, progress=False)
     decoder, _ = train_decoder([l.record for l in lifts],
                                TrainConfig(model="ridge", use_emg=True, n_val=N_VAL, n_test=N_TEST), progress=False,
                                filters=filter_description(settings, 500.0, 4000.0))
@@ -51,4 +62,4 @@ def bundle(standin_root, tmp_path_factory) -> Bundle:
     copilot, report = train_copilot(lifts, decoder, cfg, progress=False)
     cop_path = save_copilot(d / "copilot.pt", copilot)
     return Bundle(lifts, {l.key: l for l in lifts}, decoder, dec_path, load_copilot(cop_path), cop_path, report,
-                  Split.from_dict(decoder.meta["training"]["split"]), Path(standin_root), settings)
+                  Split.from_dict(decoder.meta["training"]["split"]), Path(copilot_standin), settings)

@@ -17,20 +17,20 @@ TARGET = 0.8
 
 def test_training_report(bundle):
     rep = bundle.report
-    assert rep["n_train_lifts"] == 18 and rep["n_val_lifts"] == 8
+    assert rep["n_train_lifts"] == 40 and rep["n_val_lifts"] == 14
     lm = rep["label_model"]
     cm = np.asarray(lm["val_confusion"])
-    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 600
-    assert lm["val_balanced_accuracy"] > 0.4  # chance is 0.2
+    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 1200
+    assert lm["val_balanced_accuracy"] > 0.5  # chance is 0.2
     assert lm["val_machine_agreement"] > 0.95  # the sensor-driven machine follows the labelled states
     # the critic learned from cross-fitted errors (folds never saw their held-out lifts)
     folds = rep["fold_decoders"]
     held = [k for f in folds for k in f["held_out"]]
-    assert len(folds) == 2 and len(held) == len(set(held)) == 18
+    assert len(folds) == 2 and len(held) == len(set(held)) == 40
     assert not set(held) & {f"P{p}-S{s}-L{l}" for p, s, l in bundle.split.val + bundle.split.test}
     c = rep["critic"]
     assert c["train_fraction_under_tolerance"] == pytest.approx(0.5, abs=0.01)
-    assert c["val_auc"] > 0.6
+    assert c["val_auc"] > 0.7
     meta = bundle.copilot.meta
     assert meta["decoder_id"] == bundle.decoder.model_id
     assert meta["critic_target"]["kind"] == "P(midpoint error < tolerance)"
@@ -45,7 +45,7 @@ def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path
                            progress=False)
     s = res[MODE_SENSORS]
     print(format_table(res))
-    assert s["n_lifts"] == 8 and s["n_points"] > 700
+    assert s["n_lifts"] == 14 and s["n_points"] > 1200
     assert s["retained_fraction"] >= TARGET
     assert s["after"]["pcc_overall"] > s["before"]["pcc_overall"] + 0.005
     assert s["after"]["rmse_cm_overall"] < s["before"]["rmse_cm_overall"]
@@ -127,7 +127,7 @@ def test_streaming_core_equals_offline_gating(bundle):
 
     cop = load_copilot(bundle.copilot_path)
     keys = bundle.split.test[:2]
-    raw = [WayEegGal(bundle.root).lifts(1, 1, lifts=[k[2]])[0] for k in keys]
+    raw = [WayEegGal(bundle.root).lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]
     rec = recording_of_lifts(raw, use_emg=True, settings=bundle.settings)
     ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
     pred = bundle.decoder.predict_m(ws.eeg, ws.emg)

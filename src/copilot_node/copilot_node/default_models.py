@@ -39,7 +39,7 @@ DEFAULT_COPILOT_RECIPE = {
     "critic_max_time_s": 25.0,
     "target_retained_fraction": 0.8,
     "retained_margin": 0.0,
-    "retained_z": 2.0,
+    "retained_z": 3.0,
     "seed": 0,
     "threads": 2,
 }

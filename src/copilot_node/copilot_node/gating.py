@@ -18,8 +18,10 @@ least that fraction. So the curve never falls when the retained fraction asked f
 Headroom for unseen lifts: the retained fraction varies from lift to lift, so a set of thresholds that
 keeps exactly the target on validation keeps less on about half of the possible test sets. With the
 points' lifts given, each curve point also stores the standard error of its retained fraction across
-validation lifts (``retained_se``), and ``select(target, z=2)`` asks for ``retained - z * se >=
-target`` (two standard errors by default), as well as an optional fixed ``margin``.
+validation lifts (``retained_se``), and ``select(target, z=3)`` asks for ``retained - z * se >=
+target``, as well as an optional fixed ``margin``. The copilot's default is three standard errors: a
+test set as large as the validation set then keeps less than the target with a probability of about
+2 % (the difference of two such fractions has a standard deviation of about sqrt(2) se).
 
 PCC here is the overall Pearson correlation of the midpoint with x, y and z concatenated (as
 ``decoder_node.metrics.pcc``'s overall value; DESIGN.md's evaluation protocol). ROS-free, numpy only.

@@ -7,13 +7,14 @@
 * The critic (:class:`CriticNet`) scores how far a decoded point can be trusted from three inputs:
   the window (EEG, with the EMG channels appended when the decoder uses EMG), the decoder's output
   for it (normalised as the decoder's targets) and the state machine's state (one-hot). The window
-  passes through a shallow filter bank in the manner of
-  Schirrmeister et al. (2017, "Deep learning with convolutional neural networks for EEG decoding and
-  visualization", Shallow ConvNet): a temporal convolution, a spatial convolution over electrodes,
-  squaring, average pooling and a logarithm (log band power per filter and time slice); its features
-  join the decoder output and the state in a two-layer perceptron with one logit. The logit's sigmoid
-  is the confidence that the point's midpoint error is under the critic's tolerance (see
-  ``copilot_node.training``).
+  passes through a shallow filter bank: spatial filters (a 1 x 1 convolution over the channels, as in
+  common spatial patterns), a temporal filter per spatial filter (a depthwise convolution), squaring,
+  average pooling and a logarithm: the log band power of each filtered component in a few time
+  slices, the features of Ang et al. (2008, filter-bank CSP) and of Schirrmeister et al. (2017,
+  Shallow ConvNet), here with the spatial step first, which is about fifteen times cheaper. Its
+  features join the decoder output and the state in a two-layer perceptron with one logit. The
+  logit's sigmoid is the confidence that the point's midpoint error is under the critic's tolerance
+  (see ``copilot_node.training``).
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ class CriticNet(nn.Module):
     n_states : int
         States in the one-hot state input (5).
     n_filters : int
-        Temporal and spatial filters of the filter bank.
+        Spatial filters (each with its own temporal filter) of the filter bank.
     kernel_length : int
         Temporal kernel, samples (25 = 50 ms at 500 Hz).
     pool_length, pool_stride : int
@@ -69,10 +70,10 @@ class CriticNet(nn.Module):
             raise ValueError(f"CriticNet: dropout must be in [0, 1), got {dropout!r}")
         self.n_channels, self.n_samples = n_channels, n_samples
         self.n_decoder_outputs, self.n_states = n_decoder_outputs, n_states
-        self.temporal = nn.Conv2d(1, n_filters, (1, kernel_length), bias=False)
-        self.spatial = nn.Conv2d(n_filters, n_filters, (n_channels, 1), bias=False)
-        self.bn = nn.BatchNorm2d(n_filters)
-        self.pool = nn.AvgPool2d((1, pool_length), stride=(1, pool_stride))
+        self.spatial = nn.Conv1d(n_channels, n_filters, 1, bias=False)
+        self.bn = nn.BatchNorm1d(n_filters)
+        self.temporal = nn.Conv1d(n_filters, n_filters, kernel_length, groups=n_filters, bias=False)
+        self.pool = nn.AvgPool1d(pool_length, stride=pool_stride)
         n_t = (n_samples - kernel_length + 1 - pool_length) // pool_stride + 1
         self.n_eeg_features = n_filters * n_t
         self.eeg_proj = nn.Linear(self.n_eeg_features, hidden)
@@ -83,10 +84,9 @@ class CriticNet(nn.Module):
 
     def forward(self, window: torch.Tensor, decoder_out: torch.Tensor, state_onehot: torch.Tensor) -> torch.Tensor:
         """window (B, C, T) normalised; decoder_out (B, 6) normalised; state_onehot (B, 5) -> logits (B,)."""
-        x = window.unsqueeze(1)                    # (B, 1, C, T)
-        x = self.spatial(self.temporal(x))         # (B, F, 1, T - k + 1)
-        x = self.bn(x)
-        x = self.pool(x * x)                       # (B, F, 1, n_t)
+        x = self.bn(self.spatial(window))          # (B, F, T) spatially filtered components
+        x = self.temporal(x)                       # (B, F, T - k + 1) each band-passed by its own kernel
+        x = self.pool(x * x)                       # (B, F, n_t) power per time slice
         x = torch.log(torch.clamp(x, min=1e-6))
         x = self.drop(x.flatten(1))                # (B, F * n_t)
         h = torch.nn.functional.elu(self.eeg_proj(x))  # (B, hidden)

@@ -105,7 +105,7 @@ class CopilotTrainConfig:
     tolerance_quantile: float = 0.5
     target_retained_fraction: float = 0.8
     retained_margin: float = 0.0
-    retained_z: float = 2.0
+    retained_z: float = 3.0
     min_retained: float = 0.2
     step_fraction: float = 0.005
     seed: int = 0
@@ -271,12 +271,21 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     graph = load_knowledge_graph(cfg.graph_path)
     rate = decoder.eeg_rate_hz
     report: dict = {"n_train_lifts": len(tr), "n_val_lifts": len(va)}
+    stage_s: dict = {}
+    t_stage = time.perf_counter()
+
+    def stage(name: str) -> None:
+        nonlocal t_stage
+        now = time.perf_counter()
+        stage_s[name] = round(now - t_stage, 2)
+        t_stage = now
 
     # ---------------------------------------------------------------- 1. label model
     use_emg = decoder.uses_emg
     kw = dict(window=window, delay_samples=delay, step=step, use_emg=use_emg)
     idx_tr = build_window_index([l.record for l in tr], norm, **kw)
     idx_va = build_window_index([l.record for l in va], norm, **kw)
+    stage("windows")
     tab_tr = _window_table(idx_tr, by_key)
     tab_va = _window_table(idx_va, by_key)
     lab_rows_tr = np.flatnonzero(tab_tr["labels"] != UNLABELLED)
@@ -302,6 +311,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                 lr=cfg.label_lr, weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s,
                 seed=cfg.seed, progress=progress, desc="label model", score_name="val_bal_acc")
     label_net.eval()
+    stage("label_model")
     report["label_model"] = {"best_epoch": res_l.best_epoch, "val_balanced_accuracy": res_l.best_score,
                              "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
 
@@ -338,6 +348,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                           "held_out_median_error_m": float(np.median(np.concatenate(errs)))})
         del fold_dec
     report["fold_decoders"] = fold_info
+    stage("fold_decoders")
 
     # ---------------------------------------------------------------- 3. critic
     def machine_states(lift: CopilotLift, last_samples: np.ndarray) -> np.ndarray:
@@ -385,6 +396,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                 lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay, max_time_s=cfg.critic_max_time_s,
                 seed=cfg.seed + 1, progress=progress, desc="critic", score_name="val_auc")
     critic.eval()
+    stage("critic")
     report["critic"] = {"tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
                         "train_fraction_under_tolerance": float(y_tr.mean()),
                         "val_fraction_under_tolerance": float(y_va.mean()),
@@ -446,6 +458,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
             report["label_model"]["val_confusion"] = confusion_matrix(ts, cls).tolist()
             report["label_model"]["val_machine_agreement"] = float(np.mean(st[ts >= 0] == ts[ts >= 0]))
     report["calibration"] = calib
+    stage("calibration")
+    report["stage_seconds"] = stage_s
     report["train_seconds"] = time.perf_counter() - t_start
     meta["metrics"] = {"val": report}
     copilot = Copilot(label_net, critic, meta)

@@ -6,7 +6,7 @@ when the recipe or the stand-in changed, it trains it on participant 1 of
 :func:`eeg_source_node.standin.default_dataset` under the evaluation protocol (30 validation and 30
 test lifts, the rest for training), within a fixed time budget (a few minutes on 2 CPU cores), and
 stores the test figures in the checkpoint's metadata. The cache key covers the recipe, the network's
-architecture and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes concurrent first uses (two
+architecture, the filter settings and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes concurrent first uses (two
 nodes starting at once) train it once.
 
 CLI::
@@ -72,7 +72,10 @@ def default_checkpoint_path(use_emg: bool, dataset_root: Path | None = None) -> 
 
     architecture = model_config(DEFAULT_RECIPE["model"], n_samples=DEFAULT_RECIPE["window"],
                                 n_emg_channels=5 if use_emg else 0)
+    from .preprocessing import FilterSettings
+
     key = hashlib.sha256(json.dumps({"recipe": DEFAULT_RECIPE, "use_emg": bool(use_emg), "model": architecture,
+                                     "filters": FilterSettings().to_dict(),
                                      "data": _dataset_stamp(Path(dataset_root))}, sort_keys=True).encode()
                          ).hexdigest()[:10]
     return cache_dir() / "models" / f"default_{DEFAULT_RECIPE['model']}_{'eeg_emg' if use_emg else 'eeg'}_{key}.pt"

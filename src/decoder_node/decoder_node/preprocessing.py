@@ -9,9 +9,10 @@ EMG: band-pass 20-450 Hz (4th-order Butterworth, SOS, forward), then an anti-ali
 :func:`scipy.signal.decimate` uses, designed with MNE too) and decimation by an integer factor
 (4 kHz -> 500 Hz: 8). Decimated sample ``i`` is the filtered EMG sample ``factor * i``, the one
 recorded at the same instant as EEG sample ``i`` (EMG sample 0 and EEG sample 0 are simultaneous in
-WAY-EEG-GAL: ``emg_t[0] == eeg_t[0]`` and ``len(emg) == 8 * len(eeg)``). Optionally the band-passed
-EMG is full-wave rectified before the anti-aliasing filter, which turns the decimated signal into
-the muscle activation envelope (``rectify=True``).
+WAY-EEG-GAL: ``emg_t[0] == eeg_t[0]`` and ``len(emg) == 8 * len(eeg)``). By default the band-passed
+EMG is full-wave rectified before the anti-aliasing filter, which makes the decimated signal the
+muscle activation envelope below 200 Hz (what hand kinematics follow; the band-limited EMG itself
+averages to zero over a window), ``rectify=False`` keeps the band-limited EMG.
 
 Every filter starts from its steady state for the first sample it sees (``sosfilt_zi`` scaled by
 that sample), so the first seconds of a recording are usable, and processing a recording in chunks
@@ -260,11 +261,12 @@ class EMGPreprocessor:
         Band-pass edges, Hz (default 20-450 Hz).
     rectify : bool
         Full-wave rectify the band-passed EMG before the anti-aliasing low-pass, so that the output
-        is the activation envelope (default False: the band-limited EMG itself).
+        is the activation envelope (default True; False gives the band-limited EMG itself, whose
+        mean over any window is about zero).
     """
 
     def __init__(self, n_channels: int = 5, fs_in_hz: float = 4000.0, fs_out_hz: float = 500.0,
-                 l_freq_hz: float = EMG_BAND_HZ[0], h_freq_hz: float = EMG_BAND_HZ[1], rectify: bool = False):
+                 l_freq_hz: float = EMG_BAND_HZ[0], h_freq_hz: float = EMG_BAND_HZ[1], rectify: bool = True):
         if int(n_channels) < 1:
             raise ValueError(f"n_channels must be >= 1, got {n_channels!r}")
         self.n_channels = int(n_channels)

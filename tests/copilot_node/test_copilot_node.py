@@ -1,0 +1,272 @@
+"""The copilot node in its own process, over DDS: verdicts equal offline gating; failures handled."""
+from __future__ import annotations
+
+import json
+import math
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.ros
+
+FOREIGN_ID = "cnn_attention-ffffffffffff"
+
+
+def _start_node(python_exe, env, tmp_path, name, *params):
+    out = open(tmp_path / f"{name}.log", "w")
+    args = [python_exe, "-m", "copilot_node.copilot_node", "--ros-args"]
+    for p in params:
+        args += ["-p", p]
+    return subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT), tmp_path / f"{name}.log"
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+class _Driver:
+    """The test's own node: plays the source and the decoder, records what the copilot publishes."""
+
+    def __init__(self):
+        import rclpy
+        from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+
+        from eeg_source_node.ros_common import EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS
+
+        rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node("copilot_test_driver")
+        n = self.node
+        self.pub = {"eeg": n.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_QOS),
+                    "emg": n.create_publisher(NeuroFrame, "/emg/raw", SIGNAL_QOS),
+                    "sensors": n.create_publisher(NeuroFrame, "/sensors/grasp", SIGNAL_QOS),
+                    "events": n.create_publisher(TrialEvent, "/trial/events", EVENT_QOS),
+                    "hand": n.create_publisher(HandEstimate, "/decoder/hand", RESULT_QOS)}
+        self.verdicts, self.targets, self.diags = [], [], []
+        n.create_subscription(CopilotVerdict, "/copilot/verdict", self.verdicts.append, RESULT_QOS)
+        n.create_subscription(PointStamped, "/copilot/target", self.targets.append, RESULT_QOS)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATE_QOS)
+        self.HandEstimate, self.TrialEvent = HandEstimate, TrialEvent
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name == "copilot_node":
+                self.diags.append((st.level, st.message, {kv.key: kv.value for kv in st.values}))
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.005)
+
+    def spin_until(self, cond, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not cond():
+            self.rclpy.spin_once(self.node, timeout_sec=0.02)
+        return cond()
+
+    def frame(self, stream, chunk, names, rate, unit):
+        from eeg_source_node.ros_common import array_to_neuroframe
+
+        msg = array_to_neuroframe(chunk.data, first_sample=chunk.first_sample, sampling_rate=rate,
+                                  channel_names=names, unit=unit,
+                                  stamp_ns=int(chunk.first_sample / rate * 1e9))
+        self.pub[stream].publish(msg)
+
+    def event(self, ev):
+        m = self.TrialEvent()
+        m.header.stamp.sec = int(ev.sample_index // 500)
+        m.header.stamp.nanosec = int((ev.sample_index % 500) * 2_000_000)
+        m.event, m.event_name, m.sample_index = ev.event, ev.event_name, ev.sample_index
+        m.participant, m.series, m.lift = ev.participant, ev.series, ev.lift
+        m.weight_id, m.weight_kg, m.surface_id = ev.weight_id, ev.weight_kg, ev.surface_id
+        self.pub["events"].publish(m)
+
+    def hand(self, first, last, y, model_id, delay=100):
+        from eeg_source_node.ros_common import ns_to_time_msg
+
+        m = self.HandEstimate()
+        t_ns = int((last + delay) * 2_000_000)
+        m.header.stamp = ns_to_time_msg(t_ns)
+        m.header.frame_id = "way_eeg_gal"
+        m.index.x, m.index.y, m.index.z = (float(v) for v in y[:3])
+        m.thumb.x, m.thumb.y, m.thumb.z = (float(v) for v in y[3:])
+        mid = 0.5 * (np.asarray(y[:3]) + np.asarray(y[3:]))
+        m.midpoint.x, m.midpoint.y, m.midpoint.z = (float(v) for v in mid)
+        m.window_first_sample, m.window_last_sample = int(first), int(last)
+        m.delay_s = delay / 500.0
+        m.source_wall_time = ns_to_time_msg(time.time_ns())
+        m.model_id = model_id
+        m.uses_emg = True
+        self.pub["hand"].publish(m)
+        return t_ns
+
+    def close(self):
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def _play(driver, plan, points, model_id, *, sensors=True, start_samples=None, pace_s=0.005):
+    """Publish a replay plan step by step, each decoded point after the step holding its last sample."""
+    from eeg_source_node.streams import SENSOR_CHANNELS
+
+    spec = plan.streams
+    pi = 0
+    stamps = []
+    for step in plan.iter_steps(start_samples=start_samples):
+        c = step.chunks
+        driver.frame("eeg", c["eeg"], spec["eeg"].channel_names, 500.0, "uV")
+        if "emg" in c:
+            driver.frame("emg", c["emg"], spec["emg"].channel_names, 4000.0, "uV")
+        if sensors:
+            driver.frame("sensors", c["sensors"], SENSOR_CHANNELS, 500.0, "SI")
+        for ev in step.events:
+            driver.event(ev)
+        end = step.eeg_first_sample + step.eeg_n_samples
+        while pi < len(points) and points[pi][1] < end:
+            f, l, y = points[pi]
+            stamps.append(driver.hand(f, l, y, model_id))
+            pi += 1
+        driver.spin(pace_s)
+    return stamps
+
+
+def _diag(driver):
+    return driver.diags[-1] if driver.diags else (None, "", {})
+
+
+def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros_env, python_exe, tmp_path):
+    from copilot_node.copilot import gate_lift, lift_windows, load_copilot, recording_of_lifts
+    from eeg_source_node.dataset import WayEegGal
+    from eeg_source_node.streams import ReplayPlan
+
+    cop = load_copilot(bundle.copilot_path)
+    ds = WayEegGal(bundle.root)
+    keys = bundle.split.test[:3]
+    raw = [ds.lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]
+    rec = recording_of_lifts(raw[:2], use_emg=True, settings=bundle.settings)
+    ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
+    pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
+    offline = gate_lift(cop, rec, pred_m=pred)
+    points = [(int(l - cop.window + 1), int(l), pred[i]) for i, l in enumerate(ws.last_sample)]
+
+    proc, log = _start_node(python_exe, ros_env, tmp_path, "copilot", f"checkpoint:={bundle.copilot_path}",
+                            "threads:=1", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
+                            "diagnostics_period_s:=0.25")
+    driver = _Driver()
+    try:
+        from eeg_source_node.ros_common import wait_for_subscribers
+
+        assert wait_for_subscribers(driver.node, driver.pub.values(), 90.0), \
+            f"copilot node did not subscribe: {log.read_text()[-3000:]}"
+        # ---------------------------------------------------------------- 1. same verdicts as offline
+        stamps = _play(driver, ReplayPlan(raw[:2], chunk_samples=10), points, cop.decoder_id)
+        assert driver.spin_until(lambda: len(driver.verdicts) >= len(points), 60.0), \
+            f"{len(driver.verdicts)} of {len(points)} verdicts; log: {log.read_text()[-3000:]}"
+        v = driver.verdicts[:len(points)]
+        assert [m.window_last_sample for m in v] == [p[1] for p in points]
+        assert [m.state for m in v] == offline.state.tolist()
+        assert [m.state_name for m in v][0] == "RETURNING"
+        assert [m.classifier_state for m in v] == offline.classifier_state.tolist()
+        conf = np.array([m.confidence for m in v])
+        assert np.allclose(conf, offline.confidence, atol=1e-4)
+        assert np.allclose([m.threshold for m in v], offline.threshold, atol=1e-6)
+        acc = np.array([m.accepted for m in v])
+        near = np.abs(offline.confidence - offline.threshold) < 1e-4
+        assert np.array_equal(acc[~near], offline.accepted[~near]) and 0.5 < acc.mean() < 1.0
+        assert np.array_equal([m.unrely for m in v], offline.unrely)
+        assert np.allclose(np.array([list(m.state_probabilities) for m in v]), offline.probabilities, atol=1e-4)
+        # accepted points only on /copilot/target, stamped as the HandEstimate they judge
+        assert driver.spin_until(lambda: len(driver.targets) >= int(acc.sum()), 10.0)
+        acc_stamps = [stamps[i] for i in np.flatnonzero(acc)]
+        got = [t.header.stamp.sec * 1_000_000_000 + t.header.stamp.nanosec for t in driver.targets]
+        assert got == acc_stamps and all(t.header.frame_id == "way_eeg_gal" for t in driver.targets)
+        mid = np.array([[t.point.x, t.point.y, t.point.z] for t in driver.targets])
+        assert np.allclose(mid, offline.pred_mid_m[acc], atol=1e-6)
+        assert all(0 < m.latency_s < 5.0 for m in v)
+        driver.spin(0.6)
+        level, message, d = _diag(driver)
+        assert d["points"] == str(len(points)) and d["accepted"] == str(int(acc.sum()))
+        assert d["unmatched_windows"] == "0" and d["mode"] == "sensors" and level == b"\x00"
+        assert float(d["latency_copilot_s_p50"]) < 0.5
+
+        # ---------------------------------------------------------------- 2. a point with no matching window
+        n0 = len(driver.verdicts)
+        driver.hand(0, cop.window - 1, pred[0], cop.decoder_id)  # 15 s old: left the 10 s buffer long ago
+        assert driver.spin_until(lambda: len(driver.verdicts) > n0, 10.0)
+        bad = driver.verdicts[n0]
+        assert not bad.accepted and math.isnan(bad.confidence) and list(bad.state_probabilities) == []
+        driver.spin(0.6)
+        assert _diag(driver)[2]["unmatched_windows"] == "1"
+        assert "no EEG window 0..249" in log.read_text()
+
+        # ---------------------------------------------------------------- 3. points from another decoder
+        n0 = len(driver.verdicts)
+        f, l, y = points[-1]
+        driver.hand(f, l, y, FOREIGN_ID)
+        assert driver.spin_until(lambda: len(driver.verdicts) > n0, 10.0)
+        assert not driver.verdicts[n0].accepted
+        driver.spin(0.6)
+        level, message, d = _diag(driver)
+        assert level == b"\x02" and FOREIGN_ID in message and cop.decoder_id in message
+        assert d["foreign_decoder_points"] == "1"
+        text = log.read_text()
+        assert FOREIGN_ID in text and cop.decoder_id in text
+
+        # ---------------------------------------------------------------- 4. sensors stop: the label model alone
+        plan3 = ReplayPlan(raw[2:3], chunk_samples=10)
+        from decoder_node.windows import window_last_samples
+
+        n_rec = rec.n_samples
+        last3 = window_last_samples(n_rec + raw[2].n_samples, window=cop.window, step=cop.step,
+                                    limit=n_rec + raw[2].n_samples - cop.delay_samples)
+        last3 = last3[last3 >= n_rec + cop.window]  # windows inside the third lift
+        pts3 = [(int(l - cop.window + 1), int(l), pred[0]) for l in last3]
+        n0 = len(driver.verdicts)
+        _play(driver, plan3, pts3, cop.decoder_id, sensors=False,
+              start_samples={"eeg": n_rec, "emg": sum(r.emg.shape[0] for r in raw[:2])})
+        assert driver.spin_until(lambda: len(driver.verdicts) >= n0 + len(pts3), 60.0), \
+            f"{len(driver.verdicts) - n0} of {len(pts3)} verdicts without sensors"
+        v3 = driver.verdicts[n0:n0 + len(pts3)]
+        assert [m.window_last_sample for m in v3] == [p[1] for p in pts3]
+        lm_thr = cop.thresholds["label_model"]
+        assert all(abs(m.threshold - lm_thr.for_point(m.state, m.unrely)) < 1e-6 for m in v3)
+        assert all(np.isfinite(m.confidence) for m in v3) and any(m.accepted for m in v3)
+        assert len({m.state for m in v3}) >= 3  # the label model moved the machine on
+        driver.spin(0.6)
+        level, message, d = _diag(driver)
+        assert d["mode"] == "label_model" and int(d["sensor_timeouts"]) == 1
+        assert int(d["points"]) == len(points) + 2 + len(pts3)
+        assert "sensors silent" in log.read_text() and "label model alone" in log.read_text()
+        assert proc.poll() is None  # the node ran on through all of it
+    finally:
+        driver.close()
+        code = _stop(proc)
+    assert code == 0, log.read_text()[-3000:]
+
+
+def test_node_refuses_a_copilot_of_another_decoder_at_start(bundle, ros_env, python_exe, tmp_path):
+    other = tmp_path / "other_decoder.pt"
+    meta = json.loads(bundle.decoder_path.with_suffix(".json").read_text())
+    meta["model_id"] = FOREIGN_ID
+    other.with_suffix(".json").write_text(json.dumps(meta))
+    proc, log = _start_node(python_exe, ros_env, tmp_path, "refuse", f"checkpoint:={bundle.copilot_path}",
+                            f"decoder_checkpoint:={other}")
+    try:
+        code = proc.wait(timeout=90)
+    finally:
+        _stop(proc)
+    text = log.read_text()
+    assert code == 1, text
+    assert "DecoderMismatch" in text and FOREIGN_ID in text and bundle.decoder.model_id in text
