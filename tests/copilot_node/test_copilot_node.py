@@ -198,7 +198,8 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         driver.spin(0.6)
         level, message, d = _diag(driver)
         assert d["points"] == str(len(points)) and d["accepted"] == str(int(acc.sum()))
-        assert d["unmatched_windows"] == "0" and d["mode"] == "sensors" and level == b"\x00"
+        assert d["unmatched_windows"] == "0" and d["late_events"] == "0" and d["mode"] == "sensors"
+        assert level == b"\x00"
         assert float(d["latency_copilot_s_p50"]) < 0.5
 
         # ---------------------------------------------------------------- 2. a point with no matching window
@@ -241,7 +242,9 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         v3 = driver.verdicts[n0:n0 + len(pts3)]
         assert [m.window_last_sample for m in v3] == [p[1] for p in pts3]
         lm_thr = cop.thresholds["label_model"]
-        assert all(abs(m.threshold - lm_thr.for_point(m.state, m.unrely)) < 1e-6 for m in v3)
+        wrong = [(m.window_last_sample, m.state, m.unrely, m.threshold, lm_thr.for_point(m.state, m.unrely))
+                 for m in v3 if abs(m.threshold - lm_thr.for_point(m.state, m.unrely)) > 1e-6]
+        assert not wrong, wrong
         assert all(np.isfinite(m.confidence) for m in v3) and any(m.accepted for m in v3)
         assert len({m.state for m in v3}) >= 3  # the label model moved the machine on
         driver.spin(0.6)
@@ -249,6 +252,25 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         assert d["mode"] == "label_model" and int(d["sensor_timeouts"]) == 1
         assert int(d["points"]) == len(points) + 2 + len(pts3)
         assert "sensors silent" in log.read_text() and "label model alone" in log.read_text()
+
+        # ---------------------------------------------------------------- 5. sensors come back
+        n_all = n_rec + raw[2].n_samples
+        raw4 = ds.lifts(*bundle.split.test[3][:2], lifts=[bundle.split.test[3][2]])[0]
+        last4 = window_last_samples(n_all + raw4.n_samples, window=cop.window, step=cop.step,
+                                    limit=n_all + raw4.n_samples - cop.delay_samples)
+        pts4 = [(int(l - cop.window + 1), int(l), pred[0]) for l in last4[last4 >= n_all + cop.window]]
+        n0 = len(driver.verdicts)
+        _play(driver, ReplayPlan([raw4], chunk_samples=10), pts4, cop.decoder_id,
+              start_samples={"eeg": n_all, "emg": sum(r.emg.shape[0] for r in raw[:3])})
+        assert driver.spin_until(lambda: len(driver.verdicts) >= n0 + len(pts4), 60.0)
+        driver.spin(0.6)
+        level, message, d = _diag(driver)
+        assert d["mode"] == "sensors" and level == b"\x02"  # still ERROR: the foreign decoder's points
+        assert "sensors back" in log.read_text()
+        v4 = driver.verdicts[n0:n0 + len(pts4)]
+        sens_thr = cop.thresholds["sensors"]
+        assert all(abs(m.threshold - sens_thr.for_point(m.state, m.unrely)) < 1e-6 for m in v4[5:])
+        assert [m.state_name for m in v4][-1] == "RETURNING" and "PUTTING" in {m.state_name for m in v4}
         assert proc.poll() is None  # the node ran on through all of it
     finally:
         driver.close()

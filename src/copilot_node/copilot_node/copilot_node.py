@@ -50,6 +50,8 @@ _PARAMS = {
     "sensor_timeout_s": (0.5, "s a point waits for sensor samples up to its window before the machine falls back "
                               "to the label model"),
     "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched"),
+    "event_grace_s": (0.02, "s every point waits after it arrives, so that /trial/events published with its samples "
+                            "(on another topic, in no guaranteed order) are in before it is judged"),
     "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
                                "at start"),
     "max_buffer_s": (10.0, "s of filtered EEG kept for matching windows"),
@@ -69,6 +71,9 @@ class CopilotNode(Node):
         for name in ("sensor_timeout_s", "window_match_timeout_s", "max_buffer_s", "diagnostics_period_s"):
             if not float(p[name]) > 0:
                 raise ValueError(f"parameter {name} must be > 0 s, got {p[name]!r}")
+        if not 0.0 <= float(p["event_grace_s"]) < float(p["sensor_timeout_s"]):
+            raise ValueError(f"parameter event_grace_s must be >= 0 s and below sensor_timeout_s, got "
+                             f"{p['event_grace_s']!r}")
         if not 0.0 < float(p["target_retained_fraction"]) <= 1.0:
             raise ValueError(f"parameter target_retained_fraction must be in (0, 1], got "
                              f"{p['target_retained_fraction']!r}")
@@ -96,6 +101,7 @@ class CopilotNode(Node):
         sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
         self.sensor_timeout_s = float(p["sensor_timeout_s"])
         self.match_timeout_s = float(p["window_match_timeout_s"])
+        self.event_grace_s = float(p["event_grace_s"])
         self.use_sensors = bool(p["use_sensors"])
         self._last_log: dict[str, float] = {}
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
@@ -107,15 +113,17 @@ class CopilotNode(Node):
         self.pub_verdict = self.create_publisher(CopilotVerdict, "/copilot/verdict", RESULT_QOS)
         self.pub_target = self.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
-        self.create_subscription(HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
-        self.create_subscription(NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
+        self._callback_errors = 0
+        g = self._guard
+        self.create_subscription(HandEstimate, "/decoder/hand", g(self._on_hand, "/decoder/hand"), RESULT_QOS)
+        self.create_subscription(NeuroFrame, "/eeg/raw", g(self._on_eeg, "/eeg/raw"), SIGNAL_QOS)
         if copilot.uses_emg:
-            self.create_subscription(NeuroFrame, "/emg/raw", self._on_emg, SIGNAL_QOS)
+            self.create_subscription(NeuroFrame, "/emg/raw", g(self._on_emg, "/emg/raw"), SIGNAL_QOS)
         if self.use_sensors:
-            self.create_subscription(NeuroFrame, "/sensors/grasp", self._on_sensors, SIGNAL_QOS)
-        self.create_subscription(TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
-        self.create_timer(0.01, self._process)
-        self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics)
+            self.create_subscription(NeuroFrame, "/sensors/grasp", g(self._on_sensors, "/sensors/grasp"), SIGNAL_QOS)
+        self.create_subscription(TrialEvent, "/trial/events", g(self._on_event, "/trial/events"), EVENT_QOS)
+        self.create_timer(0.005, g(self._process, "judging"))
+        self.create_timer(float(p["diagnostics_period_s"]), g(self._publish_diagnostics, "diagnostics"))
         s = sel["sensors"] if self.use_sensors else sel["label_model"]
         self.get_logger().info(
             f"copilot {copilot.copilot_id} for decoder {copilot.decoder_id} "
@@ -132,9 +140,25 @@ class CopilotNode(Node):
             return  # the counters on /diagnostics carry the rest
         self._last_log[key] = now
         log = self.get_logger()
-        {"info": log.info, "warn": log.warning, "error": log.error}.get(level, log.info)(message)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if level == "error":
+            log.error(message)
+        elif level == "warn":
+            log.warning(message)
+        else:
+            log.info(message)
 
     # ------------------------------------------------------------------ inputs
+    def _guard(self, fn, what: str):
+        """A callback that logs and counts an unexpected error instead of stopping the node."""
+        def cb(msg=None):
+            try:
+                fn(msg) if msg is not None else fn()
+            except Exception as e:  # noqa: BLE001 - the node keeps running; /diagnostics counts it
+                self._callback_errors += 1
+                self._log("error", f"{what}: {type(e).__name__}: {e}")
+        return cb
+
     def _on_eeg(self, msg: NeuroFrame) -> None:
         try:
             data = neuroframe_to_array(msg)
@@ -179,8 +203,10 @@ class CopilotNode(Node):
         now = time.monotonic()
         while self._pending:
             pt, header, t_arrival, t_perf = self._pending[0]
-            eeg_ok, sens_ok = self.core.ready(pt)
             waited = now - t_arrival
+            if waited < self.event_grace_s:
+                return
+            eeg_ok, sens_ok = self.core.ready(pt)
             if not eeg_ok and waited < self.match_timeout_s:
                 return
             stale = False
@@ -232,6 +258,7 @@ class CopilotNode(Node):
     def _publish_diagnostics(self) -> None:
         d = self.core.diagnostics()
         d["pending_points"] = len(self._pending)
+        d["callback_errors"] = self._callback_errors
         d["use_sensors"] = self.use_sensors
         for name, q in (("latency_copilot_s", self._latency_proc), ("latency_end_to_end_s", self._latency_e2e)):
             if q:

@@ -93,7 +93,7 @@ def _test_curve(gated: Sequence[GatedLift], copilot: Copilot, mode: str) -> list
     return pts
 
 
-def _plot_trajectories(gated: Sequence[GatedLift], path: Path, n_lifts: int) -> Path:
+def _plot_trajectories(gated: Sequence[GatedLift], path: Path, n_lifts: int, delay_samples: int = 100) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -103,7 +103,7 @@ def _plot_trajectories(gated: Sequence[GatedLift], path: Path, n_lifts: int) -> 
     sel = list(gated)[:max(1, n_lifts)]
     fig, axes = plt.subplots(3, len(sel), figsize=(4.2 * len(sel), 7.5), squeeze=False, sharex="col")
     for j, g in enumerate(sel):
-        t = g.last_sample / 500.0
+        t = (g.last_sample + delay_samples) / 500.0  # the time each point refers to
         pm, tm = g.pred_mid_m * 100, g.true_mid_m * 100
         for a, axis in enumerate("xyz"):
             ax = axes[a, j]
@@ -121,11 +121,12 @@ def _plot_trajectories(gated: Sequence[GatedLift], path: Path, n_lifts: int) -> 
             if a == 0:
                 ax.set_title(f"P{g.key[0]}-S{g.key[1]}-L{g.key[2]}: kept {g.accepted.mean():.0%}", fontsize=9)
             if a == 2:
-                ax.set_xlabel("window end, s (target 0.2 s later)")
+                ax.set_xlabel("time the point refers to (s in the lift)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
     handles += [Patch(color=c, label=s) for c, s in zip(_STATE_COLOURS, STATE_NAMES)]
     fig.legend(handles=handles, loc="lower center", ncol=9, fontsize=8)
-    fig.suptitle("Decoded midpoint before and after gating (background: state machine)")
+    fig.suptitle("Decoded midpoint before and after gating (background: the state machine's state when the "
+                 "point was judged)")
     fig.tight_layout(rect=(0, 0.05, 1, 0.96))
     fig.savefig(path, dpi=100)
     plt.close(fig)
@@ -229,7 +230,7 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
         _plot_confusion(out[mode]["label_model"]["confusion"], d / "confusion.png",
                         f"Label model on test lifts (balanced accuracy "
                         f"{out[mode]['label_model']['balanced_accuracy']:.2f})")
-        _plot_trajectories(gated_by_mode[mode], d / "trajectories.png", plot_lifts)
+        _plot_trajectories(gated_by_mode[mode], d / "trajectories.png", plot_lifts, copilot.delay_samples)
         out["files"] = sorted(str(p) for p in d.iterdir())
     return out
 

@@ -354,7 +354,10 @@ class CopilotStream:
         sample_index = int(sample_index)
         order = {"trial_start": 0, "led_on": 1, "led_off": 2, "trial_end": 3}[name]
         if sample_index <= self.machine.last_sample:
+            # the machine already judged points past this event: apply it now, count it
             self.counters.late_events += 1
+            self._log("warn", f"trial event {name} at sample {sample_index} arrived after points up to sample "
+                      f"{self.machine.last_sample} were judged; applied now")
             self.machine.on_event(name, max(sample_index, self.machine.last_sample))
             return
         self._event_q.append((sample_index, order, name))
@@ -402,13 +405,15 @@ class CopilotStream:
         self.counters.points += 1
         last = int(point.window_last_sample)
         first = int(point.window_first_sample)
+        if last < self.machine.last_sample:
+            self.counters.late_points += 1
+        # everything received up to the point's last sample goes in first (with the sensors still
+        # live), so that only samples that arrive after a silence bring the sensors back
+        self._advance(last)
         if sensors_stale and self.use_sensors and self.machine.sensors_live:
             self.counters.sensor_timeouts += 1
             self.machine.set_sensors_live(False, f"no sensor sample up to {last} in time; newest is "
                                           f"{self.sensor_end - 1}", last)
-        if last < self.machine.last_sample:
-            self.counters.late_points += 1
-        self._advance(last)
         if self.mode == MODE_LABEL_MODEL:
             self.counters.points_in_label_mode += 1
         if str(point.model_id) != c.decoder_id:

@@ -469,3 +469,59 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
          f"{calib[MODE_LABEL_MODEL]['val_ungated_pcc']:.3f} -> {calib[MODE_LABEL_MODEL]['val_pcc']:.3f} keeping "
          f"{calib[MODE_LABEL_MODEL]['val_retained']:.0%}", progress)
     return copilot, report
+
+
+def main(argv=None) -> int:
+    """Command line: train and calibrate a copilot for a decoder checkpoint."""
+    import argparse
+    import json
+    import sys
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(prog="python -m copilot_node.training",
+                                 description="Train the label model and the critic and calibrate the thresholds of a "
+                                             "copilot for one decoder checkpoint, on the decoder's own split.")
+    ap.add_argument("--decoder", type=Path, required=True, help="decoder checkpoint (.pt with its .json)")
+    ap.add_argument("--root", type=Path, default=None,
+                    help="dataset folder (default: the one named in the decoder's metadata)")
+    ap.add_argument("--out", type=Path, required=True, help="copilot checkpoint to write (.pt; .json beside it)")
+    ap.add_argument("--target", type=float, default=0.8, help="target retained fraction (default 0.8)")
+    ap.add_argument("--folds", type=int, default=3, help="folds for the cross-fitted decoder errors (default 3)")
+    ap.add_argument("--fold-max-time-s", type=float, default=None, help="time budget of each fold decoder")
+    ap.add_argument("--label-max-epochs", type=int, default=15)
+    ap.add_argument("--critic-max-epochs", type=int, default=40)
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = ap.parse_args(argv)
+    from decoder_node.checkpoint import load_decoder
+    from decoder_node.data import Split
+    from decoder_node.preprocessing import FilterSettings
+
+    from .copilot import load_copilot_lifts, save_copilot
+
+    torch.set_num_threads(max(1, args.threads))
+    decoder = load_decoder(args.decoder)
+    split = Split.from_dict(decoder.meta["training"]["split"])
+    root = args.root or decoder.meta["training"].get("data", {}).get("root")
+    if root is None:
+        print(f"the metadata of {args.decoder} names no dataset folder: pass --root", file=sys.stderr)
+        return 2
+    keys = list(split.train) + list(split.val)
+    settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
+    lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
+                               settings=settings, progress=not args.quiet)
+    cfg = CopilotTrainConfig(n_folds=args.folds, fold_max_time_s=args.fold_max_time_s,
+                             label_max_epochs=args.label_max_epochs, critic_max_epochs=args.critic_max_epochs,
+                             target_retained_fraction=args.target)
+    copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=not args.quiet,
+                                    data_description={"root": str(root), "decoder_checkpoint": str(args.decoder)})
+    path = save_copilot(args.out, copilot)
+    print(json.dumps({"copilot": str(path), "copilot_id": copilot.copilot_id, "decoder_id": copilot.decoder_id,
+                      "calibration": report["calibration"], "label_model": {
+                          k: report["label_model"][k] for k in ("val_balanced_accuracy", "val_machine_agreement")},
+                      "critic_val_auc": report["critic"]["val_auc"], "seconds": report["train_seconds"]}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -106,7 +106,7 @@ class CNNAttention(nn.Module):
         kernel_length_time: int = 15,
         input_pool_length: int = 4,
         branch_kernels: Sequence[int] = (3, 5, 7, 9),
-        n_filters_branch: int = 8,
+        n_filters_branch: int = 4,
         n_filters_fusion: int = 16,
         pool_length: int = 2,
         separable: bool = False,
