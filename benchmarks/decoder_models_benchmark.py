@@ -236,7 +236,8 @@ def main(argv: list[str] | None = None) -> dict:
     print(json.dumps(result, indent=2))
     print()
     print(f"window {args.n_samples} samples x {N_EEG_CHANNELS} EEG (+{N_EMG_CHANNELS} EMG where noted), "
-          f"{args.threads} threads, batch {args.batch_size} for training, medians over {args.rounds} rounds")
+          f"{args.threads} thread{'s' if args.threads > 1 else ''}, batch {args.batch_size} for training, "
+          f"medians over {args.rounds} rounds")
     print(_table(rows))
     if speedup:
         print(f"cnn_attention vs paper: {speedup['train_throughput_x']:.1f}x training throughput, "

@@ -6,7 +6,7 @@ import pytest
 
 from copilot_node.copilot import SENSOR_CHANNELS, lift_event_samples
 from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
-from copilot_node.states import STATE_NAMES, MotionState as S, lift_state_labels, state_boundaries_s
+from copilot_node.states import MotionState as S, lift_state_labels, state_boundaries_s
 
 RATE = 500.0
 #: how far (s) a sensor-driven move may sit from the labelled boundary (sensor thresholds and debounce:

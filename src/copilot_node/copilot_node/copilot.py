@@ -32,7 +32,7 @@ from .gating import CalibrationCurve, Thresholds, point_thresholds
 from .knowledge_graph import KnowledgeGraph, graph_from_dict
 from .networks import build_critic, build_label_model
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
-from .states import N_STATES, UNLABELLED, motion_state_labels
+from .states import N_STATES, motion_state_labels
 
 __all__ = ["COPILOT_FORMAT_VERSION", "CopilotError", "DecoderMismatch", "Copilot", "CopilotLift", "copilot_lift",
            "load_copilot_lifts", "recording_of_lifts", "lift_event_samples", "lift_windows", "GatedLift",

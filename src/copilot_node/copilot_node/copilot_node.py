@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped

@@ -234,9 +234,9 @@ class KnowledgeGraph:
             # push the label outwards from the centre
             r = math.hypot(mx, my) or 1.0
             lx, ly = mx * (1 + 0.55 / r), my * (1 + 0.55 / r)
-            rules = [self.evidence[k].short() for k in t.all_of]
+            rules = [f"{k}: {self.evidence[k].short()}" for k in t.all_of]
             if t.any_of:
-                rules.append(" or\n".join(self.evidence[k].short() for k in t.any_of))
+                rules.append(" or\n".join(f"{k}: {self.evidence[k].short()}" for k in t.any_of))
             ax.text(lx, ly, "\n".join(rules), fontsize=8, ha="center", va="center",
                     bbox=dict(boxstyle="round,pad=0.3", fc="#fff8e1", ec="#c9a227", lw=0.8))
         for i, s in enumerate(self.states):
@@ -247,7 +247,7 @@ class KnowledgeGraph:
         ax.text(0, 0, f"{self.reset_event}:\nreset to {self.states[self.reset_to]}\n\n"
                 f"any move not drawn\nis refused and counted", ha="center", va="center", fontsize=9,
                 color="#555555")
-        ax.set_xlim(-4.8, 4.8)
+        ax.set_xlim(-5.4, 5.4)
         ax.set_ylim(-3.6, 3.6)
         ax.set_aspect("equal")
         ax.axis("off")
