@@ -160,3 +160,26 @@ def test_streaming_core_equals_offline_gating(bundle):
     assert 0.5 < acc.mean() < 1.0
     assert core.counters.unmatched_windows == 0 and core.counters.points == len(points)
     assert core.machine.counters.refused_transitions == 0
+
+
+def test_critic_from_validation_lifts(bundle):
+    """critic_data='validation': no fold decoders; the critic learns the real decoder's errors on half
+    of the validation lifts, the other half selects it and calibrates the thresholds."""
+    import torch
+
+    from copilot_node.training import CopilotTrainConfig, train_copilot
+
+    torch.set_num_threads(1)
+    cfg = CopilotTrainConfig(critic_data="validation", label_max_epochs=1, critic_max_epochs=6, critic_patience=3,
+                             label_overrides=dict(n_filters_time=4, branch_kernels=(3,), n_filters_branch=4,
+                                                  n_filters_fusion=8, embed_dim=8, n_heads=2, n_hidden=8))
+    cop, rep = train_copilot(bundle.lifts, bundle.decoder, cfg, progress=False)
+    assert rep["fold_decoders"] == [] and rep["stage_seconds"]["decoder_errors"] < 30
+    a, b = set(rep["critic_lifts"]), set(rep["calibration_lifts"])
+    val = {f"P{p}-S{s}-L{l}" for p, s, l in bundle.split.val}
+    assert len(a) == 7 and len(b) == 7 and not a & b and a | b == val
+    assert rep["critic"]["train_fraction_under_tolerance"] == pytest.approx(0.5, abs=0.01)
+    assert rep["critic"]["val_auc"] > 0.6
+    assert cop.meta["critic_target"]["trained_on"].startswith("the decoder's predictions on 7 validation lifts")
+    cal = rep["calibration"][MODE_SENSORS]
+    assert cal["val_points"] < 700 and cal["val_retained"] >= TARGET and cal["val_pcc"] >= cal["val_ungated_pcc"]

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# the first test also prepares the embedded default (stand-in and models): allow it time
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 def _pids(output: str) -> list[int]:

@@ -4,8 +4,8 @@
 ``decoder_node.default_models.ensure_default_decoder(use_emg)`` under ``$BCI_CACHE_DIR/models/``
 (default ``~/.cache/bci_copilot/models/``). When it is missing, or when the decoder, the recipe or
 the knowledge graph changed, it is trained on the decoder's own split of the stand-in (training and
-validation lifts only) within a fixed time budget (a few minutes on 2 CPU cores). A file lock makes
-concurrent first uses train it once.
+validation lifts only) within a fixed time budget (about a minute on 2 CPU cores, after the default
+decoder's own first training). A file lock makes concurrent first uses train it once.
 
 CLI::
 
@@ -26,17 +26,18 @@ from .copilot import COPILOT_FORMAT_VERSION, copilot_meta_path
 __all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_copilot"]
 
 #: How the default copilots are trained (part of the cache key: a change retrains them).
+#: The critic learns from the default decoder's own predictions on half of the validation lifts
+#: (``critic_data='validation'``): fold decoders of the default recipe would each need the decoder's
+#: full training budget to make errors like it, several minutes on 2 cores.
 DEFAULT_COPILOT_RECIPE = {
-    "version": 1,
-    "n_folds": 3,
-    "fold_max_epochs": 8,
-    "fold_max_time_s": 30.0,
+    "version": 2,
+    "critic_data": "validation",
     "label_max_epochs": 10,
     "label_patience": 3,
     "label_max_time_s": 60.0,
-    "critic_max_epochs": 30,
-    "critic_patience": 5,
-    "critic_max_time_s": 25.0,
+    "critic_max_epochs": 60,
+    "critic_patience": 8,
+    "critic_max_time_s": 30.0,
     "target_retained_fraction": 0.8,
     "retained_margin": 0.0,
     "retained_z": 3.0,
@@ -124,8 +125,7 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
         lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
                                    settings=settings, progress=progress)
         cfg = CopilotTrainConfig(
-            n_folds=r["n_folds"], fold_max_epochs=r["fold_max_epochs"], fold_max_time_s=r["fold_max_time_s"],
-            label_max_epochs=r["label_max_epochs"], label_patience=r["label_patience"],
+            critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"], label_patience=r["label_patience"],
             label_max_time_s=r["label_max_time_s"], critic_max_epochs=r["critic_max_epochs"],
             critic_patience=r["critic_patience"], critic_max_time_s=r["critic_max_time_s"],
             target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],

@@ -7,18 +7,23 @@
    cross-entropy (weights inversely proportional to each state's share of the training windows, so
    the short LIFTING phase counts); early stopping and selection on the validation lifts' balanced
    accuracy (mean per-state recall).
-2. **Cross-fitted decoder errors**: the training lifts are dealt into ``n_folds`` folds; for each fold
-   a decoder of the same recipe (``decoder_node.training.train_decoder``, early-stopped on the
+2. **Decoder errors on unseen lifts**, two ways (``critic_data``):
+   ``'crossfit'`` (default): the training lifts are dealt into ``n_folds`` folds; for each fold a
+   decoder of the same recipe (``decoder_node.training.train_decoder``, early-stopped on the
    validation lifts) is trained on the other folds and predicts the held-out fold. Every training
    lift thus gets predictions from a decoder that never saw it: errors of the kind the real decoder
-   makes on new lifts, not its (much smaller) training-set errors.
+   makes on new lifts, not its (much smaller) training-set errors. ``'validation'``: the real
+   decoder's predictions on a seeded half of the validation lifts (it never trained on them); the
+   other half then selects the critic and calibrates the thresholds. Cheaper (no fold decoders) and
+   exactly the deployed decoder's errors, at the price of fewer lifts for each use.
 3. **Critic**: inputs are the window, the (cross-fitted) decoder output and the state machine's state
    (sensor-driven); target: whether the point's midpoint error (Euclidean, m) is under the
    tolerance ``tolerance_m``, the ``tolerance_quantile`` (default median) of the cross-fitted errors;
-   loss: binary cross-entropy on the logit. Early stopping and selection on the validation lifts,
-   scored with the real decoder's predictions there (ROC AUC of confidence against "error under the
+   loss: binary cross-entropy on the logit. Early stopping and selection on validation lifts, scored
+   with the real decoder's predictions there (ROC AUC of confidence against "error under the
    tolerance").
-4. **Calibration** on the validation lifts with the real decoder: the state machine runs once driven
+4. **Calibration** on the validation lifts (with ``'validation'``: the half the critic did not learn
+   from) with the real decoder: the state machine runs once driven
    by the sensors and once following the label model alone; for each, ``copilot_node.gating.calibrate``
    gives the PCC-against-retained-fraction curve and thresholds are selected for
    ``target_retained_fraction`` with headroom (``retained_z`` standard errors of the retained fraction
@@ -50,6 +55,11 @@ class CopilotTrainConfig:
 
     Attributes
     ----------
+    critic_data : {'crossfit', 'validation'}
+        Where the critic learns the decoder's errors: 'crossfit' (default) from fold decoders of the
+        same recipe on the training lifts they did not see; 'validation' from the decoder itself on
+        one half of the validation lifts, the other half selecting the critic and calibrating the
+        thresholds (no fold decoders: much cheaper, fewer calibration lifts).
     n_folds : int
         Folds of the training lifts for the cross-fitted decoder errors (>= 2).
     fold_max_epochs, fold_max_time_s : int / float or None
@@ -84,6 +94,7 @@ class CopilotTrainConfig:
         Knowledge graph file (default: the packaged one).
     """
 
+    critic_data: str = "crossfit"
     n_folds: int = 3
     fold_max_epochs: int | None = None
     fold_max_time_s: float | None = None
@@ -112,6 +123,8 @@ class CopilotTrainConfig:
     graph_path: str | None = None
 
     def __post_init__(self):
+        if self.critic_data not in ("crossfit", "validation"):
+            raise ValueError(f"critic_data must be 'crossfit' or 'validation', got {self.critic_data!r}")
         if int(self.n_folds) < 2:
             raise ValueError(f"n_folds must be >= 2, got {self.n_folds!r}")
         if not 0.0 < float(self.tolerance_quantile) < 1.0:
@@ -315,63 +328,90 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report["label_model"] = {"best_epoch": res_l.best_epoch, "val_balanced_accuracy": res_l.best_score,
                              "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
 
-    # ---------------------------------------------------------------- 2. cross-fitted decoder errors
-    dec_cfg = dict(meta_d["training"]["config"])
-    if cfg.fold_max_epochs is not None:
-        dec_cfg["max_epochs"] = int(cfg.fold_max_epochs)
-    if cfg.fold_max_time_s is not None:
-        dec_cfg["max_time_s"] = float(cfg.fold_max_time_s)
-    dec_cfg.update(cfg.fold_overrides)
-    known = set(TrainConfig.__dataclass_fields__)
-    tcfg = TrainConfig(**{k: v for k, v in dec_cfg.items() if k in known})
-    rng = np.random.default_rng([cfg.seed, 7])
-    order = rng.permutation(len(tr))
-    folds = [sorted(int(i) for i in order[k::cfg.n_folds]) for k in range(cfg.n_folds)]
-    oof: dict = {}
-    fold_info = []
-    for k, held in enumerate(folds):
-        held_keys = [tr[i].key for i in held]
-        rest_keys = [tr[i].key for i in range(len(tr)) if i not in set(held)]
-        _log(f"fold decoder {k + 1}/{cfg.n_folds}: trained on {len(rest_keys)} lifts, predicts {len(held_keys)}",
-             progress)
-        fold_dec, fold_res = train_decoder([by_key[x].record for x in rest_keys + list(split.val)], tcfg,
-                                           split=Split(rest_keys, list(split.val), [], split.seed),
-                                           progress=progress, desc=f"fold decoder {k + 1}/{cfg.n_folds}")
-        errs = []
-        for key in held_keys:
-            ws = lift_windows(by_key[key], window, delay, step)
-            pred = fold_dec.predict_m(ws.eeg, ws.emg)
-            oof[key] = dict(zip(ws.last_sample.tolist(), pred))
-            errs.append(np.linalg.norm(_mid(pred) - _mid(ws.y), axis=1))
-        fold_info.append({"held_out": [lift_key(x) for x in held_keys],
-                          "val_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
-                          "held_out_median_error_m": float(np.median(np.concatenate(errs)))})
-        del fold_dec
-    report["fold_decoders"] = fold_info
-    stage("fold_decoders")
-
-    # ---------------------------------------------------------------- 3. critic
+    # ---------------------------------------------------------------- 2. decoder errors for the critic
     def machine_states(lift: CopilotLift, last_samples: np.ndarray) -> np.ndarray:
         m = StateMachine(graph, rate_hz=rate, use_sensors=True, keep_history=False)
         return run_machine(m, lift, last_samples)[0]
 
-    pred_tr = np.stack([oof[k][int(s)] for k, s in zip(tab_tr["keys"], idx_tr.last_sample)])
-    st_tr = np.zeros(len(idx_tr), np.int64)
-    for i, k in enumerate(idx_tr.lift_keys):
-        sel = idx_tr.lift_of == i
-        st_tr[sel] = machine_states(by_key[k], idx_tr.last_sample[sel])
-    err_tr = np.linalg.norm(_mid(pred_tr) - _mid(idx_tr.y_m), axis=1)
+    def with_states(idx) -> np.ndarray:
+        st = np.zeros(len(idx), np.int64)
+        for i, k in enumerate(idx.lift_keys):
+            sel = idx.lift_of == i
+            st[sel] = machine_states(by_key[k], idx.last_sample[sel])
+        return st
+
+    def real_predictions(lifts_: Sequence[CopilotLift]):
+        """The decoder's own predictions for lifts it never trained on, in a WindowIndex's order."""
+        idx = build_window_index([l.record for l in lifts_], norm, **kw)
+        pred = np.zeros((len(idx), 6))
+        for i, k in enumerate(idx.lift_keys):
+            sel = np.flatnonzero(idx.lift_of == i)
+            ws = lift_windows(by_key[k], window, delay, step)
+            pos = {int(s): j for j, s in enumerate(ws.last_sample)}
+            p = decoder.predict_m(ws.eeg, ws.emg)
+            pred[sel] = p[[pos[int(s)] for s in idx.last_sample[sel]]]
+        return idx, pred, with_states(idx)
+
+    fold_info = []
+    if cfg.critic_data == "crossfit":
+        dec_cfg = dict(meta_d["training"]["config"])
+        if cfg.fold_max_epochs is not None:
+            dec_cfg["max_epochs"] = int(cfg.fold_max_epochs)
+        if cfg.fold_max_time_s is not None:
+            dec_cfg["max_time_s"] = float(cfg.fold_max_time_s)
+        dec_cfg.update(cfg.fold_overrides)
+        known = set(TrainConfig.__dataclass_fields__)
+        tcfg = TrainConfig(**{k: v for k, v in dec_cfg.items() if k in known})
+        rng = np.random.default_rng([cfg.seed, 7])
+        order = rng.permutation(len(tr))
+        folds = [sorted(int(i) for i in order[k::cfg.n_folds]) for k in range(cfg.n_folds)]
+        oof: dict = {}
+        for k, held in enumerate(folds):
+            held_keys = [tr[i].key for i in held]
+            rest_keys = [tr[i].key for i in range(len(tr)) if i not in set(held)]
+            _log(f"fold decoder {k + 1}/{cfg.n_folds}: trained on {len(rest_keys)} lifts, predicts "
+                 f"{len(held_keys)}", progress)
+            fold_dec, _ = train_decoder([by_key[x].record for x in rest_keys + list(split.val)], tcfg,
+                                        split=Split(rest_keys, list(split.val), [], split.seed),
+                                        progress=progress, desc=f"fold decoder {k + 1}/{cfg.n_folds}")
+            errs = []
+            for key in held_keys:
+                ws = lift_windows(by_key[key], window, delay, step)
+                pred = fold_dec.predict_m(ws.eeg, ws.emg)
+                oof[key] = dict(zip(ws.last_sample.tolist(), pred))
+                errs.append(np.linalg.norm(_mid(pred) - _mid(ws.y), axis=1))
+            fold_info.append({"held_out": [lift_key(x) for x in held_keys],
+                              "val_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
+                              "held_out_median_error_m": float(np.median(np.concatenate(errs)))})
+            del fold_dec
+        idx_ctr = idx_tr
+        pred_ctr = np.stack([oof[k][int(s)] for k, s in zip(tab_tr["keys"], idx_tr.last_sample)])
+        st_ctr = with_states(idx_tr)
+        idx_csel, pred_csel, st_csel = real_predictions(va)
+        calib_lifts = va
+        critic_source = f"{cfg.n_folds}-fold cross-fitted decoder predictions on the training lifts"
+    else:  # 'validation': the real decoder's errors on one half of the validation lifts
+        rng = np.random.default_rng([cfg.seed, 11])
+        order = rng.permutation(len(va))
+        half = (len(va) + 1) // 2
+        va_a = [va[i] for i in sorted(order[:half])]
+        va_b = [va[i] for i in sorted(order[half:])]
+        if len(va_b) < 2:
+            raise ValueError(f"critic_data='validation' needs at least 3 validation lifts, got {len(va)}")
+        idx_ctr, pred_ctr, st_ctr = real_predictions(va_a)
+        idx_csel, pred_csel, st_csel = real_predictions(va_b)
+        calib_lifts = va_b
+        critic_source = (f"the decoder's predictions on {len(va_a)} validation lifts (selection and calibration "
+                         f"on the other {len(va_b)})")
+        report["critic_lifts"] = [lift_key(l.key) for l in va_a]
+        report["calibration_lifts"] = [lift_key(l.key) for l in va_b]
+    report["fold_decoders"] = fold_info
+    stage("decoder_errors")
+
+    # ---------------------------------------------------------------- 3. critic
+    err_tr = np.linalg.norm(_mid(pred_ctr) - _mid(idx_ctr.y_m), axis=1)
     tol = float(np.quantile(err_tr, cfg.tolerance_quantile))
-    pred_va = np.zeros((len(idx_va), 6))
-    st_va = np.zeros(len(idx_va), np.int64)
-    for i, k in enumerate(idx_va.lift_keys):
-        sel = np.flatnonzero(idx_va.lift_of == i)
-        ws = lift_windows(by_key[k], window, delay, step)
-        pos = {int(s): j for j, s in enumerate(ws.last_sample)}
-        p = decoder.predict_m(ws.eeg, ws.emg)
-        pred_va[sel] = p[[pos[int(s)] for s in idx_va.last_sample[sel]]]
-        st_va[sel] = machine_states(by_key[k], idx_va.last_sample[sel])
-    err_va = np.linalg.norm(_mid(pred_va) - _mid(idx_va.y_m), axis=1)
+    err_va = np.linalg.norm(_mid(pred_csel) - _mid(idx_csel.y_m), axis=1)
 
     def dec_in(y):
         return ((y - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
@@ -385,19 +425,20 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     y_va = (err_va < tol).astype(np.float32)
     bce = torch.nn.functional.binary_cross_entropy_with_logits
     auc = lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5)  # noqa: E731
-    _log(f"critic on {len(idx_tr)} cross-fitted points (tolerance {tol * 100:.2f} cm, "
-         f"{y_tr.mean():.0%} under it); validation: real decoder, {y_va.mean():.0%} under it", progress)
+    _log(f"critic on {len(idx_ctr)} points of {critic_source} (tolerance {tol * 100:.2f} cm, "
+         f"{y_tr.mean():.0%} under it); selection: real decoder, {y_va.mean():.0%} under it", progress)
     res_c = fit(critic,
-                _Batches(idx_tr, np.arange(len(idx_tr)), y_tr, (dec_in(pred_tr), eye[st_tr]),
+                _Batches(idx_ctr, np.arange(len(idx_ctr)), y_tr, (dec_in(pred_ctr), eye[st_ctr]),
                          batch_size=cfg.critic_batch_size, shuffle=True, seed=cfg.seed + 1, kind="critic"),
-                _Batches(idx_va, np.arange(len(idx_va)), y_va, (dec_in(pred_va), eye[st_va]), batch_size=512,
-                         kind="critic"),
+                _Batches(idx_csel, np.arange(len(idx_csel)), y_va, (dec_in(pred_csel), eye[st_csel]),
+                         batch_size=512, kind="critic"),
                 loss_fn=bce, score_fn=auc, max_epochs=cfg.critic_max_epochs, patience=cfg.critic_patience,
                 lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay, max_time_s=cfg.critic_max_time_s,
                 seed=cfg.seed + 1, progress=progress, desc="critic", score_name="val_auc")
     critic.eval()
     stage("critic")
-    report["critic"] = {"tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
+    report["critic"] = {"trained_on": critic_source, "n_points": len(idx_ctr),
+                        "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
                         "train_fraction_under_tolerance": float(y_tr.mean()),
                         "val_fraction_under_tolerance": float(y_va.mean()),
                         "val_auc": res_c.best_score, "best_epoch": res_c.best_epoch,
@@ -423,7 +464,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         "critic_target": {"kind": "P(midpoint error < tolerance)", "loss": "binary cross-entropy",
                           "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
                           "error": "Euclidean distance of decoded and recorded midpoint, m",
-                          "trained_on": f"{cfg.n_folds}-fold cross-fitted decoder predictions on the training lifts"},
+                          "trained_on": critic_source},
         "label_target": "motion state at the window's last sample (copilot_node.states)",
         "knowledge_graph": graph.to_dict(),
         "curves": {m: placeholder_curve for m in MODES},
@@ -437,7 +478,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     copilot = Copilot(label_net, critic, meta)
     calib: dict = {}
     for mode in MODES:
-        gated = [gate_lift(copilot, l, decoder=decoder, use_sensors=(mode == MODE_SENSORS)) for l in va]
+        gated = [gate_lift(copilot, l, decoder=decoder, use_sensors=(mode == MODE_SENSORS)) for l in calib_lifts]
         conf = np.concatenate([g.confidence for g in gated])
         st = np.concatenate([g.state for g in gated])
         un = np.concatenate([g.unrely for g in gated])
@@ -486,6 +527,8 @@ def main(argv=None) -> int:
                     help="dataset folder (default: the one named in the decoder's metadata)")
     ap.add_argument("--out", type=Path, required=True, help="copilot checkpoint to write (.pt; .json beside it)")
     ap.add_argument("--target", type=float, default=0.8, help="target retained fraction (default 0.8)")
+    ap.add_argument("--critic-data", choices=("crossfit", "validation"), default="crossfit",
+                    help="where the critic learns the decoder's errors (default crossfit)")
     ap.add_argument("--folds", type=int, default=3, help="folds for the cross-fitted decoder errors (default 3)")
     ap.add_argument("--fold-max-time-s", type=float, default=None, help="time budget of each fold decoder")
     ap.add_argument("--label-max-epochs", type=int, default=15)
@@ -510,7 +553,7 @@ def main(argv=None) -> int:
     settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
     lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
                                settings=settings, progress=not args.quiet)
-    cfg = CopilotTrainConfig(n_folds=args.folds, fold_max_time_s=args.fold_max_time_s,
+    cfg = CopilotTrainConfig(critic_data=args.critic_data, n_folds=args.folds, fold_max_time_s=args.fold_max_time_s,
                              label_max_epochs=args.label_max_epochs, critic_max_epochs=args.critic_max_epochs,
                              target_retained_fraction=args.target)
     copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=not args.quiet,

@@ -19,8 +19,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from eeg_source_node.mcap_schema import message_definition
 from eeg_source_node.ros_common import run_node
 
+#: reliable and keep-all, like the signal subscribers: a recorder that falls behind holds the publisher
+#: back rather than losing messages (it matches transient-local and volatile publishers alike)
 _RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                         history=HistoryPolicy.KEEP_LAST, depth=5000)
+                         history=HistoryPolicy.KEEP_ALL)
 _SKIP = {"/rosout", "/parameter_events"}
 
 

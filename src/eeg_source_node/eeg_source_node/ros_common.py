@@ -155,11 +155,25 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
         print(f"[{name}] fatal: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
         code = 1
     finally:
+        # a second Ctrl-C (or SIGTERM) must not interrupt the clean-up: files are finished, the node
+        # destroyed, and the exit code kept
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, signal.SIG_IGN)
+            except (ValueError, OSError):  # not the main thread
+                pass
         if node is not None:
             try:
                 close = getattr(node, "close", None)
                 if close:
                     close()
+            except Exception as e:  # noqa: BLE001
+                print(f"[{node.get_name()}] error while closing: {type(e).__name__}: {e}", file=sys.stderr,
+                      flush=True)
+                code = code or 1
+            try:
                 node.destroy_node()
             except Exception:  # noqa: BLE001
                 pass
