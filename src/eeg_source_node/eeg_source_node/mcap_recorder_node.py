@@ -93,7 +93,8 @@ class McapRecorderNode(Node):
             self._writer.finish()
             self._file.close()
         summary = ", ".join(f"{t}: {n}" for t, n in sorted(self.counts.items()))
-        self.get_logger().info(f"wrote {self.output} ({summary})")
+        # printed, not logged: after Ctrl-C the ROS context (and /rosout) is already gone
+        print(f"wrote {self.output} ({summary})", flush=True)
 
 
 def _import_type(type_name: str):
