@@ -49,8 +49,9 @@ _PARAMS = {
     "sensor_timeout_s": (0.5, "s a point waits for sensor samples up to its window before the machine falls back "
                               "to the label model"),
     "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched"),
-    "event_grace_s": (0.02, "s every point waits after it arrives, so that /trial/events published with its samples "
-                            "(on another topic, in no guaranteed order) are in before it is judged"),
+    "event_grace_s": (0.02, "s after the EEG chunk holding a point's last sample arrived before the point is judged, "
+                            "so that /trial/events published with those samples (on another topic, in no guaranteed "
+                            "order) are in; a decoder slower than this adds no wait"),
     "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
                                "at start"),
     "max_buffer_s": (10.0, "s of filtered EEG kept for matching windows"),
@@ -106,6 +107,7 @@ class CopilotNode(Node):
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
                                   log=self._log)
         self._pending: collections.deque = collections.deque()
+        self._eeg_arrivals: collections.deque = collections.deque(maxlen=4096)  # (end sample, monotonic s)
         self._latency_e2e = collections.deque(maxlen=1000)
         self._latency_proc = collections.deque(maxlen=1000)
         self._foreign_ids: set[str] = set()
@@ -165,6 +167,7 @@ class CopilotNode(Node):
             self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
             return
         self.core.push_eeg(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        self._eeg_arrivals.append((int(msg.first_sample) + data.shape[0], time.monotonic()))
         self._process()
 
     def _on_emg(self, msg: NeuroFrame) -> None:
@@ -198,14 +201,22 @@ class CopilotNode(Node):
         self._process()
 
     # ------------------------------------------------------------------ judging
+    def _eeg_arrival(self, sample_index: int, default: float) -> float:
+        """Monotonic time at which the EEG chunk holding ``sample_index`` arrived (``default`` if unknown)."""
+        for end, t in reversed(self._eeg_arrivals):
+            if end <= sample_index:
+                break
+            default = t
+        return default
+
     def _process(self) -> None:
         now = time.monotonic()
         while self._pending:
             pt, header, t_arrival, t_perf = self._pending[0]
             waited = now - t_arrival
-            if waited < self.event_grace_s:
-                return
             eeg_ok, sens_ok = self.core.ready(pt)
+            if eeg_ok and now - self._eeg_arrival(pt.window_last_sample, t_arrival) < self.event_grace_s:
+                return
             if not eeg_ok and waited < self.match_timeout_s:
                 return
             stale = False
