@@ -355,7 +355,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
         monitor.destroy_node()
         rclpy.try_shutdown()
         log_file.close()
-    if interrupt.event.is_set() and exit_code == EXIT_OK:
+    if interrupt.event.is_set():
         exit_code = EXIT_INTERRUPTED
         failures.append(f"interrupted by {interrupt.signal_name}: graph stopped in order")
 

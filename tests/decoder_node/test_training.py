@@ -61,6 +61,15 @@ def test_fit_is_reproducible_with_a_seed():
     torch.testing.assert_close(states[0], states[1])
 
 
+def test_fit_stops_within_its_time_budget_after_scoring_the_last_weights():
+    xt, yt = _toy_classes(512, 0)
+    net = torch.nn.Linear(8, 2)
+    res = fit(net, _Batches(xt, yt, bs=16), _Batches(xt, yt), loss_fn=torch.nn.functional.cross_entropy,
+              score_fn=accuracy_score, max_epochs=50, patience=50, max_time_s=0.0, progress=False)
+    assert res.epochs_run == 1 and not res.stopped_early
+    assert len(res.history) == 2 and res.history[1]["epoch"] == round(1 / 32, 3)  # after the first of 32 batches
+
+
 def test_fit_rejects_bad_arguments():
     net = torch.nn.Linear(8, 2)
     with pytest.raises(ValueError, match="patience must be >= 1"):

@@ -126,9 +126,10 @@ class KnowledgeGraph:
     reset_to: int
     table_learn_in: tuple[int, ...]
     table_time_constant_s: float
-    label_min_consecutive_points: int
+    state_mean_duration_s: tuple[float, ...]
     label_min_probability: float
-    label_max_transitions_per_move: int
+    label_unreachable_below: float
+    label_evidence_exponent: float
     source: str = ""
     raw: dict = field(default_factory=dict, repr=False)
 
@@ -186,9 +187,10 @@ class KnowledgeGraph:
         for t in self.transitions:
             lines.append(f"  {self.states[t.src]:>9} -> {self.states[t.dst]:<10} when {t.condition_text()}")
         lines.append(f"reset: on {self.reset_event} -> {self.states[self.reset_to]} from any state")
-        lines.append(f"label model alone: {self.label_min_consecutive_points} consecutive points at p >= "
-                     f"{self.label_min_probability:g}, up to {self.label_max_transitions_per_move} "
-                     f"transition(s) per move")
+        lines.append("label model alone: forward filter (hidden Markov model) over the allowed moves; mean "
+                     "durations " + ", ".join(f"{n} {d:g} s" for n, d in zip(self.states, self.state_mean_duration_s))
+                     + f"; refused when p >= {self.label_min_probability:g} and prior < "
+                       f"{self.label_unreachable_below:g}")
         return "\n".join(lines)
 
     def to_dot(self) -> str:
@@ -319,6 +321,12 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
         raise _err(source, "states", list(zip(names, ids)),
                    f"the motion states {list(enumerate(STATE_NAMES))} (ids as in CopilotVerdict)")
     descriptions = tuple(str(s.get("description", "")) for s in st)
+    try:
+        durations = tuple(float(s.get("mean_duration_s", 1.0)) for s in st)
+    except (TypeError, ValueError) as e:
+        raise _err(source, "states[].mean_duration_s", [s.get("mean_duration_s") for s in st], "numbers (s)") from e
+    if not all(math.isfinite(d) and d > 0 for d in durations):
+        raise _err(source, "states[].mean_duration_s", durations, "> 0 s for every state")
     sensors = dict(raw.get("sensors") or {})
     events = tuple(raw.get("events") or KNOWN_EVENTS)
     for e in events:
@@ -393,18 +401,19 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
     if not tau > 0:
         raise _err(source, "table.time_constant_s", tau, "> 0 (s)")
     lm = raw.get("label_model") or {}
-    n_cons = int(lm.get("min_consecutive_points", 3))
     p_min = float(lm.get("min_probability", 0.5))
-    max_tr = int(lm.get("max_transitions_per_move", 1))
-    if n_cons < 1 or not 0.0 <= p_min <= 1.0 or max_tr < 1:
-        raise _err(source, "label_model", lm,
-                   "min_consecutive_points >= 1, 0 <= min_probability <= 1, max_transitions_per_move >= 1")
+    unreach = float(lm.get("unreachable_below", 1e-3))
+    expo = float(lm.get("evidence_exponent", 1.0))
+    if not 0.0 <= p_min <= 1.0 or not 0.0 < unreach < 1.0 or not 0.0 < expo <= 1.0:
+        raise _err(source, "label_model", lm, "0 <= min_probability <= 1, 0 < unreachable_below < 1 and "
+                                              "0 < evidence_exponent <= 1")
     return KnowledgeGraph(name=str(raw.get("name", "knowledge_graph")), version=int(raw.get("version", 1)),
                           states=STATE_NAMES, state_descriptions=descriptions, initial_state=init,
                           sensors=sensors, events=events, evidence=evidence, transitions=tuple(transitions),
                           reset_event=reset["event"], reset_to=reset_to, table_learn_in=learn_in,
-                          table_time_constant_s=tau, label_min_consecutive_points=n_cons,
-                          label_min_probability=p_min, label_max_transitions_per_move=max_tr,
+                          table_time_constant_s=tau, state_mean_duration_s=durations,
+                          label_min_probability=p_min, label_unreachable_below=unreach,
+                          label_evidence_exponent=expo,
                           source=source, raw=raw)
 
 

@@ -11,6 +11,9 @@
 #              a reset, not as a refused transition).
 # label_model  how the machine follows the label model alone when sensors are off or silent.
 #
+# mean_duration_s of each state: its mean duration in WAY-EEG-GAL (P1's event times, WAY-EEG-GAL.md;
+# RETURNING: from release to the window's end, plus the 2 s before the next lift's LED cue).
+#
 # Levels are physiological, fixed from the dataset's figures (WAY-EEG-GAL.md), never tuned to a score.
 name: way_eeg_gal_grasp_and_lift
 version: 1
@@ -20,18 +23,23 @@ states:
   - name: SEARCHING
     id: 0
     description: cued, then reaching for the object (LED on to first digit touch)
+    mean_duration_s: 1.07
   - name: LIFTING
     id: 1
     description: grasping and loading the object (first digit touch to lift-off)
+    mean_duration_s: 0.28
   - name: HOLDING
     id: 2
     description: object lifted and held in the air (lift-off to LED off)
+    mean_duration_s: 2.26
   - name: PUTTING
     id: 3
     description: moving the object down, replacing and releasing it (LED off to both digits released)
+    mean_duration_s: 0.99
   - name: RETURNING
     id: 4
     description: hand moving back to rest, then at rest until the next cue (released to the next LED on)
+    mean_duration_s: 5.2
 
 sensors:
   grip_force_n: {unit: N, description: grip force GF, mean normal force of the two contact plates}
@@ -94,11 +102,12 @@ table:
   time_constant_s: 0.5
 
 label_model:
-  # the classifier's most probable state must differ from the machine's for this many consecutive
-  # decoded points, each with at least this probability, before the machine moves there
-  min_consecutive_points: 3
+  # with no (live) sensors the machine filters the label model's state probabilities through this
+  # graph as a hidden Markov model (forward filter, causal): between two decoded points dt apart a
+  # state is left with probability 1 - exp(-dt / mean_duration_s), only along the allowed moves; the
+  # classifier's probabilities weigh the states; the machine's state is the most probable one. A
+  # state the classifier reports with at least min_probability while the graph gives it less than
+  # unreachable_below of the prior is an impossible move: refused and counted (once per run).
+  # A trial_start still resets the machine to RETURNING: it marks a lift's window, not a sensor.
   min_probability: 0.5
-  # the machine may move along at most this many allowed transitions at once (1 = only direct moves;
-  # 2 = it may pass through one state the classifier did not report, e.g. a short LIFTING)
-  # a trial_start still resets the machine to RETURNING: it marks a lift's window, not a sensor
-  max_transitions_per_move: 2
+  unreachable_below: 0.001

@@ -16,10 +16,14 @@ Two modes:
   a move *into* another state becomes true (a rising edge) while the graph has no move from the current
   state to that state, the move is refused, counted and logged.
 * **label_model** (sensors off, or silent: ``set_sensors_live(False)``): the machine follows the label
-  model alone. When the classifier's most probable state differs from the machine's for the graph's
-  ``min_consecutive_points`` points in a row (each at ``min_probability`` or more), the machine moves
-  there along allowed moves (at most ``max_transitions_per_move`` of them); a state that cannot be
-  reached so is refused and counted, once per run of proposals.
+  model alone, through the graph taken as a hidden Markov model: a causal forward filter whose
+  transitions are the allowed moves (a state is left with probability ``1 - exp(-dt / mean
+  duration)`` between two points ``dt`` apart; the durations are the graph's) and whose evidence is the
+  classifier's state probabilities (trained class-balanced, so they serve as likelihoods). The
+  machine's state is the most probable state of the filter; it moves along allowed moves only. A
+  state the classifier reports with ``min_probability`` or more while the filter's prior gives it
+  less than ``unreachable_below`` (the graph makes it unreachable from where the machine is) is an
+  impossible move: refused and counted, once per run of such reports.
 
 In both modes the graph's reset event (trial_start: a new lift) returns the machine to its reset state (RETURNING: at rest) from
 any state. ROS-free.
@@ -134,6 +138,10 @@ class StateMachine:
         self._sensor_facts = {n: _SensorFact(e, self.rate_hz) for n, e in graph.evidence.items() if e.is_sensor}
         self._event_facts = {n: e for n, e in graph.evidence.items() if not e.is_sensor}
         self._sensor_channels = graph.sensor_channels()
+        self._succ = [[t.dst for t in graph.transitions_from(i)] for i in range(N_STATES)]
+        self._rate_per_s = 1.0 / np.asarray(graph.state_mean_duration_s, np.float64)
+        self._transitions: dict[float, np.ndarray] = {}
+        self._evidence_exponent = float(graph.label_evidence_exponent)
         self._table_alpha = min(1.0, 1.0 / (graph.table_time_constant_s * self.rate_hz))
         # samples every sensor fact needs after a (re)start before its value means something
         self._warmup_samples = max([max(f.n_required, f.slope_n + 1) for f in self._sensor_facts.values()] or [0])
@@ -153,9 +161,9 @@ class StateMachine:
             f.reset()
         self._prev_cond: dict[tuple[int, int], bool] | None = None
         self._since_restart = 0
-        self._streak_state: int | None = None
-        self._streak = 0
-        self._streak_refused = False
+        self._belief = np.eye(N_STATES)[self.state]
+        self._last_label_sample: int | None = None
+        self._refusing: int | None = None
         self.classifier_state: int | None = None
 
     @property
@@ -227,7 +235,8 @@ class StateMachine:
                           f"{STATE_NAMES[self.graph.reset_to]} at sample {sample_index}")
             self._move(rec, count=False)
         if name == self.graph.reset_event:
-            self._streak_state, self._streak, self._streak_refused = None, 0, False
+            self._belief = np.eye(N_STATES)[self.state]
+            self._refusing = None
         if self._prev_cond is not None:
             self._prev_cond = self._conditions()
 
@@ -291,34 +300,67 @@ class StateMachine:
         In label-model mode this may move the machine. Returns the classifier's state (argmax).
         """
         p = np.asarray(probabilities, dtype=np.float64).ravel()
-        if p.shape != (N_STATES,) or not np.all(np.isfinite(p)):
-            raise ValueError(f"probabilities must be {N_STATES} finite values (one per state), got {p!r}")
+        if p.shape != (N_STATES,) or not np.all(np.isfinite(p)) or np.any(p < 0):
+            raise ValueError(f"probabilities must be {N_STATES} finite values >= 0 (one per state), got {p!r}")
         c = int(np.argmax(p))
         self.classifier_state = c
         sample_index = int(sample_index)
         self.last_sample = max(self.last_sample, sample_index)
+        first = self._last_label_sample is None
+        # the first point after a (re)start has no predecessor: a nominal 0.1 s (the decoder's hop)
+        dt_s = 0.1 if first else max(0, sample_index - self._last_label_sample) / self.rate_hz
+        self._last_label_sample = sample_index
         if self.mode != MODE_LABEL_MODEL:
+            self._belief = np.eye(N_STATES)[self.state]  # the filter starts from the machine's state
+            self._refusing = None
             return c
         g = self.graph
-        if c == self.state or p[c] < g.label_min_probability:
-            self._streak_state, self._streak, self._streak_refused = None, 0, False
-            return c
-        if c == self._streak_state:
-            self._streak += 1
+        prior = self._predict(dt_s)
+        post = prior * np.maximum(p, 1e-6) ** self._evidence_exponent
+        post /= post.sum()
+        if not first and c != self.state and p[c] >= g.label_min_probability and prior[c] < g.label_unreachable_below:
+            if self._refusing != c:
+                self._refuse(MoveRecord(sample_index, self.state, c, "label_model"))
+                self._refusing = c
         else:
-            self._streak_state, self._streak, self._streak_refused = c, 1, False
-        if self._streak >= g.label_min_consecutive_points and not self._streak_refused:
-            path = g.path(self.state, c)
-            if path is not None and len(path) - 1 <= g.label_max_transitions_per_move:
+            self._refusing = None
+        best = int(np.argmax(post))
+        if best != self.state:
+            path = g.path(self.state, best)
+            if path is not None:  # the filter only puts mass on reachable states
                 self.counters.label_moves += 1
                 self.counters.skipped_states += len(path) - 2
                 for a, b in zip(path[:-1], path[1:]):
                     self._move(MoveRecord(sample_index, a, b, "label_model"))
-                self._streak_state, self._streak, self._streak_refused = None, 0, False
-            else:
-                self._refuse(MoveRecord(sample_index, self.state, c, "label_model"))
-                self._streak_refused = True
+        self._belief = post
         return c
+
+    def _predict(self, dt_s: float) -> np.ndarray:
+        """The filter's prior dt_s after the last point: the belief through the graph's transition matrix."""
+        prior = self._belief @ self._transition(dt_s)
+        return prior / prior.sum()
+
+    def _transition(self, dt_s: float) -> np.ndarray:
+        """P(state j at t + dt | state i at t) of the continuous-time chain: expm(Q dt), Q from the graph.
+
+        Q leaves state i at rate 1 / mean duration, split evenly over its allowed moves, so mass can
+        pass a short state (LIFTING) between two points, but only along allowed moves.
+        """
+        key = round(dt_s, 6)
+        m = self._transitions.get(key)
+        if m is None:
+            from scipy.linalg import expm
+
+            q = np.zeros((N_STATES, N_STATES))
+            for i in range(N_STATES):
+                if self._succ[i]:
+                    q[i, i] = -self._rate_per_s[i]
+                    q[i, self._succ[i]] += self._rate_per_s[i] / len(self._succ[i])
+            m = np.clip(expm(q * max(dt_s, 0.0)), 0.0, None)
+            if len(self._transitions) > 64:
+                self._transitions.clear()
+            self._transitions[key] = m
+        return m
 
     # ------------------------------------------------------------------ internals
     def _update_fact(self, f: _SensorFact, v: float) -> None:
