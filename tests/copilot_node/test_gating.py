@@ -51,6 +51,8 @@ def test_calibration_curve_is_monotone_and_meets_the_target():
     for r, p, tv in zip(curve.retained, curve.pcc, curve.thresholds):
         m = gate(conf, state, unrely, Thresholds.from_vector(tv))
         assert m.mean() == pytest.approx(r) and midpoint_pcc(pred[m], true[m]) == pytest.approx(p)
+        for s in range(5):  # no state is muted: each keeps at least a quarter of its agreeing points
+            assert m[(state == s) & ~unrely].mean() >= 0.25 - 1e-9
     pccs = []
     for target in (1.0, 0.95, 0.9, 0.8, 0.7, 0.5, 0.3):
         thr, r, p = curve.select(target)

@@ -28,7 +28,8 @@ def test_packaged_graph_is_a_cycle_with_sensor_evidence():
     assert ev["release"].level < ev["grip_contact"].level  # hysteresis
     assert g.sensor_channels() == ("grip_force_n", "load_force_n", "object_height_m")
     text = g.describe()
-    for name in ("SEARCHING -> LIFTING", "grip_force_n > 0.1 N", "any other move is refused"):
+    assert g.state_mean_duration_s[S.LIFTING] == pytest.approx(0.28)
+    for name in ("SEARCHING -> LIFTING", "grip_force_n > 0.1 N", "any other move is refused", "hidden Markov"):
         assert name in text
 
 

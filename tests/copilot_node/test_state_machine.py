@@ -102,33 +102,37 @@ def test_label_model_alone_follows_the_classifier_and_refuses_impossible_moves(l
         m.on_label(last, eye[lab[last]])
         states.append(m.state)
     truth = lab[249::50]
-    # it follows the classifier 2 points late (3 consecutive points), through every state in order
+    # the forward filter follows the classifier through every state in order, at most a point late
     assert list(dict.fromkeys(states)) == [S.RETURNING, S.SEARCHING, S.LIFTING, S.HOLDING, S.PUTTING]
     assert states[-1] == S.RETURNING
     change_true = np.flatnonzero(np.diff(truth) != 0) + 1
     change_machine = np.flatnonzero(np.diff(states) != 0) + 1
-    assert np.array_equal(change_machine, change_true + 2)
-    assert np.mean(np.array(states) == truth) > 0.85
+    assert np.all((change_machine - change_true >= 0) & (change_machine - change_true <= 1))
+    assert np.mean(np.array(states) == truth) > 0.95
     assert m.counters.refused_transitions == 0
-    # a classifier that jumps back from PUTTING to HOLDING is refused, once per run of proposals
+    # a classifier that jumps back from PUTTING to HOLDING: the graph has no such move, refused
     m2 = StateMachine(use_sensors=False)
+    k = 0
     for s in (S.SEARCHING, S.LIFTING, S.HOLDING, S.PUTTING):
-        for k in range(3):
-            m2.on_label(k, eye[s])
-    assert m2.state == S.PUTTING
-    for k in range(6):
-        m2.on_label(100 + k, eye[S.HOLDING])
+        for _ in range(3):
+            m2.on_label(50 * k, eye[s])
+            k += 1
+    assert m2.state == S.PUTTING and m2.counters.refused_transitions == 0
+    m2.on_label(50 * k, eye[S.HOLDING])
     assert m2.state == S.PUTTING and m2.counters.refused_transitions == 1
-    assert m2.refused[0].src == S.PUTTING and m2.refused[0].dst == S.HOLDING
-    # skipping one unseen state is allowed (a short LIFTING), skipping two is not
+    assert (m2.refused[0].src, m2.refused[0].dst) == (S.PUTTING, S.HOLDING)
+    m2.on_label(50 * (k + 1), eye[S.HOLDING])
+    assert m2.counters.refused_transitions == 1  # once per run of such reports
+    # passing a short state between two points is allowed (LIFTING is 0.28 s on average)
     m3 = StateMachine(use_sensors=False)
     for k in range(3):
-        m3.on_label(k, eye[S.SEARCHING])
-    for k in range(3):
-        m3.on_label(10 + k, eye[S.HOLDING])
-    assert m3.state == S.HOLDING and m3.counters.skipped_states == 1
+        m3.on_label(50 * k, eye[S.SEARCHING])
+    for k in range(3, 5):
+        m3.on_label(50 * k, eye[S.HOLDING])
+    assert m3.state == S.HOLDING and m3.counters.skipped_states == 1 and m3.counters.refused_transitions == 0
+    assert [(r.src, r.dst) for r in m3.history][-2:] == [(S.SEARCHING, S.LIFTING), (S.LIFTING, S.HOLDING)]
     # events still mark the lifts: trial_start resets to rest
-    m3.on_event("trial_start", 50)
+    m3.on_event("trial_start", 400)
     assert m3.state == S.RETURNING and m3.counters.resets == 1
 
 
@@ -149,7 +153,7 @@ def test_silent_sensors_fall_back_to_the_label_model_and_say_so(lifts):
     m.set_sensors_live(False, "no sensor sample for 0.5 s", stop + 250)
     assert m.mode == MODE_LABEL_MODEL
     assert any(level == "warn" and "sensors silent" in msg and "label model alone" in msg for level, msg in logs)
-    eye = np.eye(5)
+    eye = np.eye(5) * 0.9 + 0.02
     for k in range(3):
         m.on_label(stop + 250 + 50 * k, eye[S.LIFTING])
     assert m.state == S.LIFTING  # the label model moved it
@@ -171,7 +175,7 @@ def test_bad_inputs_are_named():
     m.on_sensor_sample(5, dict(zip(SENSOR_CHANNELS, (0.0, 0.0, 0.1))))
     with pytest.raises(ValueError, match="not after the last one"):
         m.on_sensor_sample(5, dict(zip(SENSOR_CHANNELS, (0.0, 0.0, 0.1))))
-    with pytest.raises(ValueError, match="5 finite values"):
+    with pytest.raises(ValueError, match="5 finite values >= 0"):
         m.on_label(10, [0.5, 0.5])
     # a NaN sample is counted and does not move the machine
     m.on_sensor_sample(6, dict(zip(SENSOR_CHANNELS, (np.nan, 0.0, 0.1))))

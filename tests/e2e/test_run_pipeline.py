@@ -139,11 +139,10 @@ def test_readme_run_command_on_a_clean_clone(prepared_env, tmp_path):
     readme = (clone / "README.md").read_text()
     m = re.search(r"^\s*(bash scripts/run\.sh[^\n]*)$", readme, re.M)
     assert m, "README has no run command"
-    env = dict(prepared_env)
-    for k in ("VIRTUAL_ENV", "BCI_VENV", "PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH",
-              "LD_LIBRARY_PATH", "COLCON_PREFIX_PATH", "BCI_ROOT"):
-        env.pop(k, None)
-    env["PATH"] = ":".join(p for p in env["PATH"].split(":") if ".venv" not in p)
+    # a new user's shell: nothing of this session's environment (venv, ROS paths, library paths)
+    env = {k: os.environ[k] for k in ("HOME", "USER", "LANG", "LC_ALL", "TMPDIR", "TERM") if k in os.environ}
+    env["PATH"] = ":".join(p for p in os.environ["PATH"].split(":") if ".venv" not in p and "ros_ws" not in p)
+    env["BCI_CACHE_DIR"] = prepared_env["BCI_CACHE_DIR"]  # the models trained by the first test
     cmd = m.group(1) + " --lifts 1 --speed 10 --out run"
     r = subprocess.run(["bash", "-c", cmd], cwd=clone, env=env, capture_output=True, text=True, timeout=1200)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]

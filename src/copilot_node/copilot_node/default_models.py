@@ -30,7 +30,7 @@ __all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_cop
 #: (``critic_data='validation'``): fold decoders of the default recipe would each need the decoder's
 #: full training budget to make errors like it, several minutes on 2 cores.
 DEFAULT_COPILOT_RECIPE = {
-    "version": 2,
+    "version": 3,
     "critic_data": "validation",
     "label_max_epochs": 10,
     "label_patience": 3,
@@ -39,6 +39,7 @@ DEFAULT_COPILOT_RECIPE = {
     "critic_patience": 8,
     "critic_max_time_s": 30.0,
     "target_retained_fraction": 0.8,
+    "min_state_retained": 0.25,
     "retained_margin": 0.0,
     "retained_z": 3.0,
     "seed": 0,
@@ -129,7 +130,7 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
             label_max_time_s=r["label_max_time_s"], critic_max_epochs=r["critic_max_epochs"],
             critic_patience=r["critic_patience"], critic_max_time_s=r["critic_max_time_s"],
             target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
-            retained_z=r["retained_z"],
+            retained_z=r["retained_z"], min_state_retained=r["min_state_retained"],
             seed=r["seed"])
         copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=progress,
                                         data_description={"dataset": "embedded stand-in", "root": str(root),

@@ -317,7 +317,8 @@ def _envelope(cands_r: np.ndarray, cands_p: np.ndarray, cands_t: np.ndarray):
 
 def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pred_mid_m: np.ndarray,
               true_mid_m: np.ndarray, *, lift_index: np.ndarray | None = None, min_retained: float = 0.2,
-              step_fraction: float = 0.005, progress: bool = False) -> CalibrationCurve:
+              min_state_retained: float = 0.25, step_fraction: float = 0.005,
+              progress: bool = False) -> CalibrationCurve:
     """Calibrate the gating thresholds on validation points (see the module docstring).
 
     Parameters
@@ -331,6 +332,11 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
         fraction across lifts (``retained_se``).
     min_retained : float
         Lowest retained fraction explored (0..1).
+    min_state_retained : float
+        No state's threshold rises above the point where it would keep less than this fraction of
+        that state's (agreeing) validation points: the copilot never mutes a whole phase of the task,
+        and a group's share on new lifts cannot swing the retained fraction by more than it keeps.
+        UNRELY points may all be rejected.
     step_fraction : float
         Fraction of the points dropped per greedy step.
     progress : bool
@@ -356,12 +362,17 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
         raise ValueError(f"min_retained must be in (0, 1), got {min_retained!r}")
     if not (0.0 < step_fraction <= 0.2):
         raise ValueError(f"step_fraction must be in (0, 0.2], got {step_fraction!r}")
+    if not (0.0 <= min_state_retained <= 1.0):
+        raise ValueError(f"min_state_retained must be in [0, 1], got {min_state_retained!r}")
 
     # per group (agreeing points by state, then the UNRELY points), confidences sorted ascending; a
     # group's threshold sits between its last dropped and its first kept point (or at REJECT_ALL when
     # all are dropped, 0 when none is)
     sorted_conf = [np.sort(conf[groups == g]) for g in range(N_GROUPS)]
     sizes = np.array([s.size for s in sorted_conf])
+    # most points each group may drop
+    max_drop = np.array([sizes[g] if g == UNRELY else int(np.floor((1.0 - min_state_retained) * sizes[g]))
+                         for g in range(N_GROUPS)])
 
     def thr_for(g: int, k: int) -> float:
         s = sorted_conf[g]
@@ -397,10 +408,10 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
         best = None
         for g in range(N_GROUPS):
             k_now = n_below(g, thr[g])
-            if k_now >= sizes[g]:
+            if k_now >= max_drop[g]:
                 continue
             t_new = thr.copy()
-            t_new[g] = thr_for(g, min(sizes[g], k_now + step))
+            t_new[g] = thr_for(g, min(max_drop[g], k_now + step))
             r, p = evaluate(t_new)
             cand_r.append(r)
             cand_p.append(p)
@@ -418,10 +429,11 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
             bar.update(1)
     if bar is not None:
         bar.close()
-    # baseline family: one global threshold for every group
+    # baseline family: one global threshold for every group (each state's capped as above)
+    cap = np.array([thr_for(g, max_drop[g]) if max_drop[g] < sizes[g] else REJECT_ALL for g in range(N_GROUPS)])
     for q in np.linspace(0.0, 1.0 - min_retained, max(2, n_steps + 1)):
         t = float(np.quantile(conf, q)) if q > 0 else 0.0
-        tv = np.full(N_GROUPS, t)
+        tv = np.minimum(np.full(N_GROUPS, t), cap)
         r, p = evaluate(tv)
         cand_r.append(r)
         cand_p.append(p)

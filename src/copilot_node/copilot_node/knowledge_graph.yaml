@@ -109,5 +109,8 @@ label_model:
   # state the classifier reports with at least min_probability while the graph gives it less than
   # unreachable_below of the prior is an impossible move: refused and counted (once per run).
   # A trial_start still resets the machine to RETURNING: it marks a lift's window, not a sensor.
+  # evidence_exponent < 1 would temper the classifier's probabilities (successive windows overlap);
+  # 1 followed the labelled states best on the stand-in's validation lifts.
   min_probability: 0.5
   unreachable_below: 0.001
+  evidence_exponent: 1.0

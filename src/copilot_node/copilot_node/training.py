@@ -87,6 +87,8 @@ class CopilotTrainConfig:
         keep ``retained - retained_z * se >= target + retained_margin`` on validation.
     min_retained : float
         Lowest retained fraction the calibration curve explores.
+    min_state_retained : float
+        Each state keeps at least this fraction of its validation points (``gating.calibrate``).
     step_fraction : float
         Greedy calibration step (fraction of the points).
     seed : int
@@ -118,6 +120,7 @@ class CopilotTrainConfig:
     retained_margin: float = 0.0
     retained_z: float = 3.0
     min_retained: float = 0.2
+    min_state_retained: float = 0.25
     step_fraction: float = 0.005
     seed: int = 0
     graph_path: str | None = None
@@ -486,7 +489,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         tm = np.concatenate([g.true_mid_m for g in gated])
         lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
         curve = calibrate(conf, st, un, pm, tm, lift_index=lift_of, min_retained=cfg.min_retained,
-                          step_fraction=cfg.step_fraction)
+                          min_state_retained=cfg.min_state_retained, step_fraction=cfg.step_fraction)
         meta["curves"][mode] = curve.to_dict()
         thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
         meta["thresholds"][mode] = thr.to_dict()
