@@ -365,6 +365,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected)
     rep["exit_code"] = exit_code
+    rep["resources"] = group.resource_summary()
     write_artifacts(rep, rec, out_dir)
     print(format_report(rep), flush=True)
     print(f"artifacts in {out_dir}", flush=True)
@@ -394,7 +395,11 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
 
     source_done_at = None
     last_counts, stable_since = None, time.monotonic()
+    next_sample = 0.0
     while not interrupt.event.is_set():
+        if time.monotonic() >= next_sample:
+            group.sample_resources()
+            next_sample = time.monotonic() + 1.0
         for p in group.dead():
             if p.spec.finishes and p.poll() == 0:
                 if source_done_at is None:

@@ -29,6 +29,7 @@ class ManagedProcess:
     started_at: float
     restarts: int = 0
     log_tail: list = field(default_factory=list)
+    resources: list = field(default_factory=list)   # (s since start, cpu %, rss MiB)
     _threads: list = field(default_factory=list)
 
     @property
@@ -100,6 +101,37 @@ class ProcessGroup:
     def restart(self, name: str) -> ManagedProcess:
         old = self.procs[name]
         return self.start(old.spec, restarts=old.restarts + 1)
+
+    def sample_resources(self) -> None:
+        """Record CPU (% of one core) and resident memory (MiB) of every running node (with children)."""
+        import psutil
+
+        for mp in self.procs.values():
+            if mp.poll() is not None:
+                continue
+            try:
+                proc = mp._psutil if getattr(mp, "_psutil", None) else psutil.Process(mp.pid)
+                mp._psutil = proc
+                procs = [proc] + proc.children(recursive=True)
+                cpu = sum(p.cpu_percent(None) for p in procs)
+                rss = sum(p.memory_info().rss for p in procs) / 2 ** 20
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                continue
+            mp.resources.append((time.monotonic() - mp.started_at, cpu, rss))
+
+    def resource_summary(self) -> dict:
+        """Per node: mean CPU %, RSS (MiB) at the first and last full minute and at peak."""
+        out = {}
+        for name, mp in self.procs.items():
+            r = [x for x in mp.resources[1:]]  # the first cpu_percent reading is always 0
+            if not r:
+                continue
+            cpu = [x[1] for x in r]
+            rss = [x[2] for x in r]
+            n = max(1, len(r) // 5)
+            out[name] = dict(samples=len(r), cpu_mean_pct=sum(cpu) / len(cpu), cpu_max_pct=max(cpu),
+                             rss_first_mib=sum(rss[:n]) / n, rss_last_mib=sum(rss[-n:]) / n, rss_max_mib=max(rss))
+        return out
 
     def dead(self) -> list[ManagedProcess]:
         """Processes that exited."""

@@ -162,6 +162,13 @@ def format_report(rep: dict) -> str:
     lines.append(f"arm: max joint displacement {_f(rep['arm']['max_joint_displacement_rad'])} rad, "
                  f"tracking error at the end {_f(rep['arm']['tracking_error_cm'], '{:.2f}')} cm, "
                  f"real-time factor {_f(rep['arm']['real_time_factor'], '{:.2f}')}")
+    res = rep.get("resources") or {}
+    if res:
+        lines += ["", f"{'node':<10}{'CPU mean %':>12}{'CPU max %':>11}{'RSS first MiB':>15}{'RSS last MiB':>14}"
+                      f"{'RSS max MiB':>13}"]
+        for name, r in res.items():
+            lines.append(f"{name:<10}{r['cpu_mean_pct']:>12.1f}{r['cpu_max_pct']:>11.1f}{r['rss_first_mib']:>15.1f}"
+                         f"{r['rss_last_mib']:>14.1f}{r['rss_max_mib']:>13.1f}")
     if rep["node_failures"]:
         lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
     lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))
