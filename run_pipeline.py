@@ -310,13 +310,17 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
             group.start(spec)
         # ---- wait until every node is up and discovered ------------------------------------------
         want_nodes = {NODE_NAMES[s.name] for s in specs}
-        want_subs = {"/eeg/raw": {NODE_NAMES["decoder"]}}
+        want_subs = {"/eeg/raw": {NODE_NAMES["decoder"], "pipeline_monitor"}}
         if cfg["copilot"]["enabled"]:
+            want_subs["/eeg/raw"].add(NODE_NAMES["copilot"])
             want_subs["/decoder/hand"] = {NODE_NAMES["copilot"]}
             if cfg["copilot"]["use_sensors"]:
                 want_subs["/sensors/grasp"] = {NODE_NAMES["copilot"]}
         if cfg["sim"]["enabled"]:
             want_subs["/copilot/target" if cfg["copilot"]["enabled"] else "/decoder/midpoint"] = {NODE_NAMES["sim"]}
+        if cfg.get("record"):
+            for topic in ("/eeg/raw", "/decoder/hand"):
+                want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
 
         def graph_ready():
             if group.dead():
@@ -340,6 +344,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
                                 f"missing nodes: {sorted(missing) or 'none'}; subscriptions not matched")
             exit_code = EXIT_NODE_FAILED
         elif not interrupt.event.is_set():
+            time.sleep(0.5)  # the publishers' side of the matches settles
             log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
             if cfg["source"]["kind"] == "replay":
                 _call_trigger(monitor, f"/{NODE_NAMES['source']}/start", log)
