@@ -57,8 +57,10 @@ class DecoderMismatch(ValueError):
 
 
 def copilot_meta_path(path) -> Path:
-    """The JSON metadata file of copilot checkpoint ``path``."""
-    return Path(path).with_suffix(".json")
+    """The JSON metadata file of copilot checkpoint ``path`` (as every checkpoint's: same name, ``.json``)."""
+    from decoder_node.checkpoint import meta_path
+
+    return meta_path(path)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -580,22 +582,12 @@ def load_copilot(path) -> Copilot:
     CopilotError
         When a file is missing or malformed, or the weights do not fit the architectures described.
     """
+    from decoder_node.checkpoint import read_metadata
+
     path = Path(path)
-    mp = copilot_meta_path(path)
-    if not path.is_file():
-        raise CopilotError(f"copilot checkpoint {path} does not exist")
-    if not mp.is_file():
-        raise CopilotError(f"copilot checkpoint metadata {mp} does not exist (expected beside {path.name})")
-    try:
-        meta = json.loads(mp.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise CopilotError(f"copilot metadata {mp} is not valid JSON: {e}") from e
-    missing = [k for k in _REQUIRED if k not in meta]
-    if missing:
-        raise CopilotError(f"copilot metadata {mp} lacks the fields {missing} (is it a decoder checkpoint?)")
-    if meta["format_version"] != COPILOT_FORMAT_VERSION:
-        raise CopilotError(f"copilot metadata {mp}: format_version is {meta['format_version']}, "
-                           f"expected {COPILOT_FORMAT_VERSION}")
+    mp, meta = read_metadata(path, required=_REQUIRED, format_version=COPILOT_FORMAT_VERSION, error=CopilotError,
+                             label="copilot checkpoint", meta_label="copilot metadata",
+                             missing_hint=" (is it a decoder checkpoint?)")
     try:
         label_net = build_label_model(meta["label_model"])
         critic = build_critic(**meta["critic"])

@@ -135,6 +135,41 @@ def build_net(model_config: dict) -> torch.nn.Module:
     return build_model(**cfg)
 
 
+def read_metadata(path, *, required: Sequence[str], format_version, error: type[Exception] = None,
+                  label: str = "checkpoint", meta_label: str = "checkpoint metadata",
+                  missing_hint: str = "") -> tuple[Path, dict]:
+    """Check that checkpoint `path` and its JSON metadata exist and read the metadata.
+
+    Shared by every checkpoint of the project (decoder, copilot): both files must exist, the JSON must
+    parse, hold the `required` fields and have `format_version`.
+
+    Returns
+    -------
+    (metadata path, metadata dict)
+
+    Raises
+    ------
+    `error` (default CheckpointError), naming the file and what is wrong.
+    """
+    error = error or CheckpointError
+    path = Path(path)
+    mp = meta_path(path)
+    if not path.is_file():
+        raise error(f"{label} {path} does not exist")
+    if not mp.is_file():
+        raise error(f"{label} metadata {mp} does not exist (expected beside {path.name})")
+    try:
+        meta = json.loads(mp.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise error(f"{meta_label} {mp} is not valid JSON: {e}") from e
+    missing = [k for k in required if k not in meta]
+    if missing:
+        raise error(f"{meta_label} {mp} lacks the fields {missing}{missing_hint}")
+    if meta["format_version"] != format_version:
+        raise error(f"{meta_label} {mp}: format_version is {meta['format_version']}, expected {format_version}")
+    return mp, meta
+
+
 def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:
     """Load a checkpoint: (model in eval mode on CPU, metadata dict).
 
@@ -145,21 +180,7 @@ def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:
         the architecture the metadata describes.
     """
     path = Path(path)
-    mp = meta_path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
-    if not mp.is_file():
-        raise CheckpointError(f"checkpoint metadata {mp} does not exist (expected beside {path.name})")
-    try:
-        meta = json.loads(mp.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"checkpoint metadata {mp} is not valid JSON: {e}") from e
-    missing = [k for k in _REQUIRED if k not in meta]
-    if missing:
-        raise CheckpointError(f"checkpoint metadata {mp} lacks the fields {missing}")
-    if meta["format_version"] != FORMAT_VERSION:
-        raise CheckpointError(f"checkpoint metadata {mp}: format_version is {meta['format_version']}, "
-                              f"expected {FORMAT_VERSION}")
+    mp, meta = read_metadata(path, required=_REQUIRED, format_version=FORMAT_VERSION)
     try:
         net = build_net(meta["model"])
     except (TypeError, ValueError) as e:
