@@ -167,7 +167,7 @@ def prepare(cfg: dict, log) -> dict:
                                         f"P1..P12 as distributed)")
             prepared["data_folder"] = str(folder)
         else:
-            from eeg_source_node.standin import default_dataset
+            from bci_data.standin import default_dataset
 
             log("preparing the embedded stand-in dataset")
             prepared["data_folder"] = str(default_dataset())
@@ -239,7 +239,7 @@ def node_specs(cfg: dict, params_file: Path) -> list:
 
     specs = []
     if cfg.get("record"):
-        specs.append(NodeSpec("recorder", argv("eeg_source_node.mcap_recorder_node", NODE_NAMES["recorder"])))
+        specs.append(NodeSpec("recorder", argv("bci_tools.mcap_recorder_node", NODE_NAMES["recorder"])))
     if cfg["sim"]["enabled"]:
         remap = () if cfg["copilot"]["enabled"] else ("/copilot/target:=/decoder/midpoint",)
         specs.append(NodeSpec("sim", argv("mujoco_sim_node.mujoco_sim_node", NODE_NAMES["sim"], remap)))

@@ -39,8 +39,8 @@ def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
     from decoder_node.checkpoint import load_decoder
     from decoder_node.data import Split
     from decoder_node.default_models import ensure_default_decoder
-    from decoder_node.preprocessing import FilterSettings
-    from eeg_source_node.standin import default_dataset
+    from bci_data.preprocessing import FilterSettings
+    from bci_data.standin import default_dataset
 
     t0 = time.perf_counter()
     dec_path = ensure_default_decoder(use_emg)
@@ -103,7 +103,7 @@ def _node_latency(copilot, cop_path: Path, decoder, raw, pred, ws, speed: float,
     from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from eeg_source_node.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
+    from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
                                             ns_to_time_msg, wait_for_subscribers)
     from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
 
@@ -210,9 +210,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import torch
 
-    from decoder_node.preprocessing import FilterSettings
-    from eeg_source_node.dataset import WayEegGal
-    from eeg_source_node.standin import default_dataset
+    from bci_data.preprocessing import FilterSettings
+    from bci_data.dataset import WayEegGal
+    from bci_data.standin import default_dataset
 
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -57,8 +57,8 @@ def bench_node(a) -> dict:
 
     from decoder_node.checkpoint import load_decoder
     from decoder_node.streaming import decode_offline
-    from eeg_source_node.dataset import WayEegGal
-    from eeg_source_node.ros_common import RESULT_QOS, time_msg_to_ns
+    from bci_data.dataset import WayEegGal
+    from bci_common.ros_common import RESULT_QOS, time_msg_to_ns
 
     checkpoint = a.checkpoint
     if not checkpoint:
@@ -67,7 +67,7 @@ def bench_node(a) -> dict:
         checkpoint = str(ensure_default_decoder(use_emg=a.emg))
     data = a.data
     if not data:
-        from eeg_source_node.standin import default_dataset
+        from bci_data.standin import default_dataset
 
         data = str(default_dataset())
     dec = load_decoder(checkpoint)
@@ -136,7 +136,7 @@ def bench_table(a) -> dict:
 
     data = a.data
     if not data:
-        from eeg_source_node.standin import default_dataset
+        from bci_data.standin import default_dataset
 
         data = str(default_dataset())
     out = Path(a.out) / "table"

@@ -3,7 +3,7 @@
     python benchmarks/replay_benchmark.py [--data-folder DIR] [--afap-lifts 10] [--paced-lifts 3]
                                           [--out benchmarks/results]
 
-Both runs start the replay node and the capturing subscriber (``eeg_source_node.capture``) as separate
+Both runs start the replay node and the capturing subscriber (``bci_tools.capture``) as separate
 processes over DDS, in a ROS domain of their own, on the stand-in (generated once into the cache, or the
 folder given).
 
@@ -51,7 +51,7 @@ def machine() -> dict:
 def dataset(folder: str | None) -> Path:
     if folder:
         return Path(folder)
-    from eeg_source_node.standin import generate_dataset
+    from bci_data.standin import generate_dataset
 
     root = Path(os.environ.get("BCI_CACHE_DIR", Path.home() / ".cache" / "bci_copilot")) / "replay_benchmark"
     stamp = root / ".done"
@@ -64,13 +64,13 @@ def dataset(folder: str | None) -> Path:
 
 def run(data: Path, lifts: list[int], speed: float, out: Path, env: dict) -> tuple[dict, dict]:
     """One replay and one capture; returns (capture npz as dict, final diagnostics values)."""
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
 
     sel = WayEegGal(data).lifts(1, 1, lifts)
     n_eeg = sum(lf.n_samples for lf in sel)
     n_emg = sum(lf.emg.shape[0] for lf in sel)
     topics = ["/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"]
-    cap = [sys.executable, "-m", "eeg_source_node.capture", "--out", str(out), "--topics", *topics,
+    cap = [sys.executable, "-m", "bci_tools.capture", "--out", str(out), "--topics", *topics,
            "--until-done", "--until-samples", f"/eeg/raw={n_eeg}", f"/emg/raw={n_emg}",
            "--timeout", str(60 + 2 * n_eeg / EEG_RATE_HZ)]
     node = [sys.executable, "-m", "eeg_source_node.replay_node", "--ros-args", "-p", f"data_folder:={data}",

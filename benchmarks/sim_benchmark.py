@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     grasp = None
     if args.dataset:
-        from eeg_source_node.dataset import WayEegGal
+        from bci_data.dataset import WayEegGal
         lifts = WayEegGal(args.dataset).lifts(1, 1)
         wm = WorkspaceMap.fit_lifts(lifts)
         path = lift_path_from_dataset(lifts[0])

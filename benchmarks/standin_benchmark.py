@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eeg_source_node import standin
-from eeg_source_node.dataset import EEG_CHANNELS, WayEegGal
+from bci_data import standin
+from bci_data.dataset import EEG_CHANNELS, WayEegGal
 
 # P1 figures from the dataset description: mean (SD)
 P1 = {"tHandStart": (2.34, 0.10), "tGripAparture_Max": (2.88, 0.11), "tFirstDigitTouch": (3.07, 0.12),

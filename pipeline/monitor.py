@@ -17,7 +17,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from eeg_source_node.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
+from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
                                         time_msg_to_ns)
 
 MIDPOINT_CHANNELS = (("Px2", "Px3"), ("Py2", "Py3"), ("Pz2", "Pz3"))

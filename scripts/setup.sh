@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Sets the project up from a fresh clone, idempotently:
 #   1. a virtual environment (.venv, or $BCI_VENV) with the pinned dependencies of requirements.txt
-#      and constraints.txt (torch==2.13.0 is the CPU build);
+#      and constraints.txt (torch==2.13.0, the CPU build where PyTorch's CPU index is reachable);
 #   2. the Debian libraries offscreen rendering needs (libosmesa6), when missing and apt-get is usable;
 #   3. the colcon workspace ros_ws (bci_interfaces and the four node packages, --symlink-install).
 # Each step is skipped when what it depends on has not changed, so a second run takes seconds.
@@ -38,8 +38,24 @@ req_hash="$(cat "$REQS" "$ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.requirements.sha256" 2>/dev/null)" != "$req_hash" ]; then
   log "creating the virtual environment in $VENV (first time: about 2 minutes)"
   [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "${VENV_ARGS[@]}" "$VENV"
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check ${BCI_PIP_ARGS:-} \
+  # torch: the CPU build wherever it can be had. PyPI's torch==2.13.0 is the CUDA build (about 3 GB of
+  # nvidia-* wheels and triton); PyTorch's own CPU index serves 2.13.0+cpu (about 200 MB), which pip
+  # prefers as the higher version once that index is added. BCI_PIP_ARGS (the user's own pip arguments)
+  # or BCI_TORCH_INDEX="" leave the choice to pip's configuration.
+  TORCH_INDEX="${BCI_TORCH_INDEX-https://download.pytorch.org/whl/cpu}"
+  TORCH_ARGS=()
+  if [ -n "${BCI_PIP_ARGS:-}" ]; then
+    torch_why="BCI_PIP_ARGS is set, so pip's own choice"
+  elif [ -z "$TORCH_INDEX" ]; then
+    torch_why="BCI_TORCH_INDEX is empty, so pip's own choice"
+  elif "$VENV/bin/python" -c "import sys, urllib.request; urllib.request.urlopen(sys.argv[1] + '/torch/', timeout=8)" "$TORCH_INDEX" >/dev/null 2>&1; then
+    TORCH_ARGS=(--extra-index-url "$TORCH_INDEX"); torch_why="from PyTorch's CPU index $TORCH_INDEX"
+  else
+    torch_why="$TORCH_INDEX is not reachable, so what pip's configuration gives"
+  fi
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check ${BCI_PIP_ARGS:-} "${TORCH_ARGS[@]}" \
       -r "$REQS" -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
+  log "torch $("$VENV/bin/python" -c 'import torch; v = torch.version.cuda; print(torch.__version__ + (": the CUDA " + v + " build" if v else ": the CPU build"))') ($torch_why)"
   echo "$req_hash" > "$VENV/.requirements.sha256"
 else
   log "virtual environment up to date ($VENV)"

@@ -55,7 +55,7 @@ def python_exe() -> str:
 @pytest.fixture(scope="session")
 def standin_root(tmp_path_factory) -> Path:
     """A small stand-in WAY-EEG-GAL folder (participant 1, series 1), generated once per session."""
-    from eeg_source_node.standin import generate_dataset
+    from bci_data.standin import generate_dataset
 
     root = tmp_path_factory.mktemp("way_eeg_gal")
     generate_dataset(root, participants=[1], series=[1], seed=1234)

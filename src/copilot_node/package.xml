@@ -13,6 +13,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>decoder_node</exec_depend>
 
+  <exec_depend>bci_common</exec_depend>
+  <exec_depend>bci_data</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

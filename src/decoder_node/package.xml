@@ -11,7 +11,9 @@
   <exec_depend>bci_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>eeg_source_node</exec_depend>
+
+  <exec_depend>bci_common</exec_depend>
+  <exec_depend>bci_data</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

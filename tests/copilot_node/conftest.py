@@ -28,7 +28,7 @@ class Bundle:
 @pytest.fixture(scope="session")
 def copilot_standin(tmp_path_factory) -> Path:
     """Stand-in participant 1, series 1 and 2 (68 lifts)."""
-    from eeg_source_node.standin import generate_dataset
+    from bci_data.standin import generate_dataset
 
     root = tmp_path_factory.mktemp("copilot_standin")
     generate_dataset(root, participants=[1], series=[1, 2], seed=1234, with_hs=False)
@@ -46,7 +46,7 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
     from copilot_node.training import CopilotTrainConfig, train_copilot
     from decoder_node.checkpoint import load_decoder
     from decoder_node.data import Split
-    from decoder_node.preprocessing import FilterSettings, filter_description
+    from bci_data.preprocessing import FilterSettings, filter_description
     from decoder_node.training import TrainConfig, train_decoder
 
     settings = FilterSettings(emg_rectify=True)

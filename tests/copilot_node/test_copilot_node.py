@@ -43,7 +43,7 @@ class _Driver:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
 
-        from eeg_source_node.ros_common import EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS
+        from bci_common.ros_common import EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS
 
         rclpy.init()
         self.rclpy = rclpy
@@ -77,7 +77,7 @@ class _Driver:
         return cond()
 
     def frame(self, stream, chunk, names, rate, unit):
-        from eeg_source_node.ros_common import array_to_neuroframe
+        from bci_common.ros_common import array_to_neuroframe
 
         msg = array_to_neuroframe(chunk.data, first_sample=chunk.first_sample, sampling_rate=rate,
                                   channel_names=names, unit=unit,
@@ -94,7 +94,7 @@ class _Driver:
         self.pub["events"].publish(m)
 
     def hand(self, first, last, y, model_id, delay=100):
-        from eeg_source_node.ros_common import ns_to_time_msg
+        from bci_common.ros_common import ns_to_time_msg
 
         m = self.HandEstimate()
         t_ns = int((last + delay) * 2_000_000)
@@ -148,7 +148,7 @@ def _diag(driver):
 
 def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros_env, python_exe, tmp_path):
     from copilot_node.copilot import gate_lift, lift_windows, load_copilot, recording_of_lifts
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
     from eeg_source_node.streams import ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)
@@ -166,7 +166,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
                             "diagnostics_period_s:=0.25")
     driver = _Driver()
     try:
-        from eeg_source_node.ros_common import wait_for_subscribers
+        from bci_common.ros_common import wait_for_subscribers
 
         assert wait_for_subscribers(driver.node, driver.pub.values(), 90.0), \
             f"copilot node did not subscribe: {log.read_text()[-3000:]}"
@@ -227,7 +227,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
 
         # ---------------------------------------------------------------- 4. sensors stop: the label model alone
         plan3 = ReplayPlan(raw[2:3], chunk_samples=10)
-        from decoder_node.windows import window_last_samples
+        from bci_data.windows import window_last_samples
 
         n_rec = rec.n_samples
         last3 = window_last_samples(n_rec + raw[2].n_samples, window=cop.window, step=cop.step,

@@ -122,7 +122,7 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
 def test_streaming_core_equals_offline_gating(bundle):
     """Two lifts replayed end to end in 20 ms chunks give the same verdicts as gating the recording at once."""
     from copilot_node.stream import CopilotStream, DecodedPoint
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
     from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)

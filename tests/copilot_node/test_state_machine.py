@@ -16,7 +16,7 @@ TOLERANCE_S = 0.15
 
 @pytest.fixture(scope="module")
 def lifts(standin_root):
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
 
     return WayEegGal(standin_root).lifts(1, 1)
 

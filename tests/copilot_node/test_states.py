@@ -8,7 +8,7 @@ import pytest
 
 from copilot_node.states import (STATE_NAMES, UNLABELLED, MotionState, motion_state_labels, state_boundaries_s,
                                  state_name)
-from eeg_source_node.dataset import LiftEvents
+from bci_data.dataset import LiftEvents
 
 # P1's mean event times (WAY-EEG-GAL.md), seconds of window time
 EVENTS = LiftEvents(led_on_s=2.0, led_off_s=5.61, hand_start_s=2.34, first_digit_touch_s=3.07,
@@ -68,7 +68,7 @@ def test_fallbacks_and_unlabelled_lifts():
 
 def test_stand_in_lifts_are_all_labelled(standin_root):
     from copilot_node.states import lift_state_labels
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
 
     lifts = WayEegGal(standin_root).lifts(1, 1)
     for lift in lifts:

@@ -5,9 +5,9 @@ import numpy as np
 import torch
 
 from decoder_node.checkpoint import Decoder, make_meta
-from eeg_source_node.dataset import EEG_CHANNELS, EMG_CHANNELS
+from bci_data.dataset import EEG_CHANNELS, EMG_CHANNELS
 from decoder_node.data import Normalisation
-from decoder_node.preprocessing import FilterSettings, filter_description
+from bci_data.preprocessing import FilterSettings, filter_description
 
 EEG_NAMES = tuple(EEG_CHANNELS)
 EMG_NAMES = tuple(EMG_CHANNELS)

@@ -81,7 +81,7 @@ class _Listener:
         from bci_interfaces.msg import HandEstimate, NeuroFrame
         from diagnostic_msgs.msg import DiagnosticArray
 
-        from eeg_source_node.ros_common import RESULT_QOS, SIGNAL_QOS, STATE_QOS
+        from bci_common.ros_common import RESULT_QOS, SIGNAL_QOS, STATE_QOS
 
         rclpy.init()
         self.rclpy = rclpy
@@ -133,7 +133,7 @@ def _hand_arrays(hands):
 
 def _offline(checkpoint, root, lifts):
     from decoder_node.checkpoint import load_decoder
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
 
     dec = load_decoder(checkpoint)
     ls = WayEegGal(root).lifts(1, 1, lifts)
@@ -199,7 +199,7 @@ def _frames(eeg, first, chunk=10):
 @pytest.mark.ros
 def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoints, ros_env, python_exe,
                                                                        tmp_path):
-    from eeg_source_node.ros_common import array_to_neuroframe, wait_for_subscribers
+    from bci_common.ros_common import array_to_neuroframe, wait_for_subscribers
 
     from decoder_node.checkpoint import load_decoder
 

@@ -26,7 +26,7 @@ def _write_ws(src: Path, dst: Path, n_lifts: int) -> None:
 @pytest.fixture(scope="module")
 def small_root(standin_root, tmp_path_factory) -> Path:
     """Participants 1 and 2, 12 lifts each (participant 2 generated here with its own seed)."""
-    from eeg_source_node.standin import generate_dataset
+    from bci_data.standin import generate_dataset
 
     gen = tmp_path_factory.mktemp("p2")
     generate_dataset(gen, participants=[2], series=[1], seed=99, with_hs=False, progress=False)

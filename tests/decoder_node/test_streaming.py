@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from decoder_node.checkpoint import CheckpointMismatch
-from decoder_node.preprocessing import FilterSettings, preprocess_arrays
+from bci_data.preprocessing import FilterSettings, preprocess_arrays
 from decoder_node.streaming import StreamingDecoder, decode_offline
-from decoder_node.windows import make_windows
+from bci_data.windows import make_windows
 
 from decoder_testlib import EEG_NAMES, EMG_NAMES
 

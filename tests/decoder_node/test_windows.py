@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from decoder_node.data import LiftRecord, Normalisation, build_window_index, split_lifts
-from decoder_node.windows import concat_windowsets, delay_to_samples, make_windows, window_last_samples
+from bci_data.windows import concat_windowsets, delay_to_samples, make_windows, window_last_samples
 
 
 def _ramp(n, c=32):

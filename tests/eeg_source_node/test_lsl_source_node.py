@@ -13,7 +13,7 @@ import uuid
 import numpy as np
 import pytest
 
-from eeg_source_node.dataset import EEG_CHANNELS, EMG_CHANNELS
+from bci_data.dataset import EEG_CHANNELS, EMG_CHANNELS
 from eeg_source_node.lsl_inlet import LslStreamError, Rechunker, map_channels, unit_scale_to_uv
 
 
@@ -119,7 +119,7 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
     eeg = rng.normal(0, 20, (n_eeg, len(eeg_labels))).astype(np.float32)
     emg = rng.normal(0, 1e-4, (n_emg, 5)).astype(np.float32)
     out = tmp_path / "cap.npz"
-    cap = [python_exe, "-m", "eeg_source_node.capture", "--out", str(out), "--topics", "/eeg/raw", "/emg/raw",
+    cap = [python_exe, "-m", "bci_tools.capture", "--out", str(out), "--topics", "/eeg/raw", "/emg/raw",
            "--events", "--until-samples", f"/eeg/raw={n_eeg}", f"/emg/raw={n_emg}", "--timeout", "90"]
     env = dict(ros_env, LSLAPICFG=str(lsl_env))
     procs = [subprocess.Popen(cap, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True),

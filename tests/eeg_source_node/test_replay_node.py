@@ -1,6 +1,6 @@
 """The replay node: sample-exact, paced without drift, and clear about bad input.
 
-ROS tests run the node and a capturing subscriber (``python -m eeg_source_node.capture``) as separate
+ROS tests run the node and a capturing subscriber (``python -m bci_tools.capture``) as separate
 processes over DDS, in this test's own ROS domain.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from eeg_source_node.dataset import EEG_UNIT_UV, WayEegGal
+from bci_data.dataset import EEG_UNIT_UV, WayEegGal
 from eeg_source_node.streams import LED_OFF, LED_ON, TRIAL_END, TRIAL_START, ReplayPlan
 
 SIGNAL_TOPICS = ["/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"]
@@ -88,7 +88,7 @@ def _node_cmd(python_exe, *params) -> list[str]:
 
 
 def _capture_cmd(python_exe, out: Path, *extra) -> list[str]:
-    return [python_exe, "-m", "eeg_source_node.capture", "--out", str(out), *extra]
+    return [python_exe, "-m", "bci_tools.capture", "--out", str(out), *extra]
 
 
 @contextmanager
@@ -307,7 +307,7 @@ def test_start_pause_resume_stop_services(standin_root, ros_env, python_exe):
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import SetBool, Trigger
 
-    from eeg_source_node.ros_common import SIGNAL_QOS
+    from bci_common.ros_common import SIGNAL_QOS
 
     node_cmd = _node_cmd(python_exe, f"data_folder:={standin_root}", "lifts:=[1]", "repeat:=0",
                          "start_paused:=true", "exit_when_done:=false")

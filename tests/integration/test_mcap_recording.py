@@ -14,10 +14,10 @@ def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_e
     from geometry_msgs.msg import PointStamped
 
     from bci_interfaces.msg import NeuroFrame
-    from eeg_source_node.ros_common import RESULT_QOS, SIGNAL_QOS, array_to_neuroframe
+    from bci_common.ros_common import RESULT_QOS, SIGNAL_QOS, array_to_neuroframe
 
     out = tmp_path / "run.mcap"
-    rec = subprocess.Popen([python_exe, "-m", "eeg_source_node.mcap_recorder_node", "--ros-args",
+    rec = subprocess.Popen([python_exe, "-m", "bci_tools.mcap_recorder_node", "--ros-args",
                             "-p", f"output:={out}", "-p", "topics:=['/eeg/raw','/decoder/midpoint']"],
                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     rclpy.init()

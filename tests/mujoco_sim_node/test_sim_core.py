@@ -16,7 +16,7 @@ from mujoco_sim_node.workspace import WorkspaceMap
 
 @pytest.fixture(scope="module")
 def standin_lifts(standin_root):
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
 
     return WayEegGal(standin_root).lifts(1, 1)
 

@@ -35,7 +35,7 @@ def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
     from geometry_msgs.msg import PointStamped, PoseStamped
     from sensor_msgs.msg import JointState
 
-    from eeg_source_node.ros_common import RESULT_QOS, STATE_QOS, wait_for_subscribers
+    from bci_common.ros_common import RESULT_QOS, STATE_QOS, wait_for_subscribers
     from mujoco_sim_node.mujoco_sim_node import DEFAULT_SOURCE_MAX_M, DEFAULT_SOURCE_MIN_M, DEFAULT_YAW_DEG
     from mujoco_sim_node.workspace import WorkspaceMap
 
@@ -117,7 +117,7 @@ def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_p
     from geometry_msgs.msg import PoseStamped
 
     from bci_interfaces.msg import NeuroFrame
-    from eeg_source_node.ros_common import SIGNAL_QOS, STATE_QOS, array_to_neuroframe, wait_for_subscribers
+    from bci_common.ros_common import SIGNAL_QOS, STATE_QOS, array_to_neuroframe, wait_for_subscribers
     from mujoco_sim_node.mujoco_sim_node import DEFAULT_SOURCE_MAX_M, DEFAULT_SOURCE_MIN_M, DEFAULT_YAW_DEG
     from mujoco_sim_node.workspace import WorkspaceMap
 

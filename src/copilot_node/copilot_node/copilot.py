@@ -112,7 +112,7 @@ def lift_event_samples(lift) -> list[tuple[int, str]]:
 
 
 def copilot_lift(lift, *, use_emg: bool = False, settings=None) -> CopilotLift:
-    """Preprocess one ``eeg_source_node.dataset.Lift`` (the decoder's causal filters) for the copilot."""
+    """Preprocess one ``bci_data.dataset.Lift`` (the decoder's causal filters) for the copilot."""
     from decoder_node.data import lift_record
 
     sensors = np.column_stack([np.asarray(lift.grip_force_n, np.float32), np.asarray(lift.load_force_n, np.float32),
@@ -131,7 +131,7 @@ def recording_of_lifts(lifts: Sequence, *, use_emg: bool = False, settings=None)
     is what the copilot node sees on a replay of these lifts.
     """
     from decoder_node.data import LiftRecord
-    from decoder_node.preprocessing import preprocess_arrays
+    from bci_data.preprocessing import preprocess_arrays
 
     lifts = list(lifts)
     if not lifts:
@@ -169,10 +169,10 @@ def load_copilot_lifts(root, participants: Sequence[int], *, series: Sequence[in
         Only these lifts.
     use_emg : bool
         Also preprocess EMG (for an EEG+EMG decoder).
-    settings : decoder_node.preprocessing.FilterSettings, optional
+    settings : bci_data.preprocessing.FilterSettings, optional
     progress : bool
     """
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
     from tqdm.auto import tqdm
 
     root = Path(root)
@@ -469,8 +469,8 @@ class GatedLift:
 
 
 def lift_windows(lift: CopilotLift, window: int, delay_samples: int, step: int):
-    """The decoder's scheduled windows of one lift (``decoder_node.windows.make_windows``)."""
-    from decoder_node.windows import make_windows
+    """The decoder's scheduled windows of one lift (``bci_data.windows.make_windows``)."""
+    from bci_data.windows import make_windows
 
     return make_windows(lift.eeg, lift.targets_m, window=window, delay_samples=delay_samples, step=step,
                         emg=lift.emg)
@@ -492,7 +492,7 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
         Drive the machine with the sensors (True) or the label model alone (False).
     confidence : bool
         Run the critic (False: confidence 0 and nothing accepted; for calibration data of other parts).
-    windows : decoder_node.windows.WindowSet, optional
+    windows : bci_data.windows.WindowSet, optional
         Precomputed ``lift_windows`` of the lift.
 
     Returns

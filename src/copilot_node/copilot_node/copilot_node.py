@@ -28,7 +28,7 @@ from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from eeg_source_node.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
+from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
                                         neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot import load_copilot

@@ -105,8 +105,8 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
 
     from decoder_node.checkpoint import load_decoder
     from decoder_node.data import Split
-    from decoder_node.preprocessing import FilterSettings
-    from eeg_source_node.standin import default_dataset
+    from bci_data.preprocessing import FilterSettings
+    from bci_data.standin import default_dataset
 
     from .copilot import load_copilot_lifts, save_copilot
     from .training import CopilotTrainConfig, train_copilot

@@ -288,7 +288,7 @@ def main(argv=None) -> int:
 
     from decoder_node.checkpoint import load_decoder
     from decoder_node.data import Split
-    from decoder_node.preprocessing import FilterSettings
+    from bci_data.preprocessing import FilterSettings
 
     from .copilot import load_copilot_lifts
 
@@ -310,7 +310,7 @@ def main(argv=None) -> int:
         copilot.set_target_retained_fraction(args.target)
     root = args.root or (Path(data["root"]) if data.get("root") else None)
     if root is None:
-        from eeg_source_node.standin import default_dataset
+        from bci_data.standin import default_dataset
 
         root = Path(default_dataset())
     split = Split.from_dict(decoder.meta["training"]["split"])

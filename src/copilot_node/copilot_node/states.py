@@ -2,7 +2,7 @@
 
 The five states follow the task's phases (bci_interfaces/CopilotVerdict holds the same constants).
 Each sample of a lift is labelled from the lift's event times (seconds of window time, LED on = 2 s;
-see WAY-EEG-GAL.md and ``eeg_source_node.dataset.LiftEvents``):
+see WAY-EEG-GAL.md and ``bci_data.dataset.LiftEvents``):
 
 =========  ==========================================  ==========================================
 state      from (inclusive)                            to (exclusive)
@@ -105,7 +105,7 @@ def state_boundaries_s(events) -> np.ndarray | None:
 
     Parameters
     ----------
-    events : eeg_source_node.dataset.LiftEvents
+    events : bci_data.dataset.LiftEvents
         The lift's event times (s, window time; NaN when unknown).
 
     Returns
@@ -136,7 +136,7 @@ def motion_state_labels(events, t_s: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    events : eeg_source_node.dataset.LiftEvents
+    events : bci_data.dataset.LiftEvents
         The lift's event times (s, window time).
     t_s : numpy.ndarray of shape (n,)
         Times of the samples to label (s, window time; e.g. ``lift.eeg_t_s``).
@@ -158,9 +158,9 @@ def motion_state_labels(events, t_s: np.ndarray) -> np.ndarray:
 
 
 def lift_state_labels(lift) -> np.ndarray:
-    """Per-EEG-sample motion-state labels of a ``eeg_source_node.dataset.Lift`` (shape (n_samples,), int8)."""
+    """Per-EEG-sample motion-state labels of a ``bci_data.dataset.Lift`` (shape (n_samples,), int8)."""
     if not hasattr(lift, "events") or not hasattr(lift, "eeg_t_s"):
-        raise TypeError(f"lift must be an eeg_source_node.dataset.Lift, got {type(lift).__name__}")
+        raise TypeError(f"lift must be an bci_data.dataset.Lift, got {type(lift).__name__}")
     return motion_state_labels(lift.events, lift.eeg_t_s)
 
 

@@ -5,7 +5,7 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
 
 1. The EEG (and, for a copilot of an EEG+EMG decoder, the EMG, decimated to the EEG rate and
    aligned sample for sample) is filtered as it arrives with the decoder's causal preprocessing
-   (``decoder_node.preprocessing``, same filter settings as the decoder's checkpoint) into buffers
+   (``bci_data.preprocessing``, same filter settings as the decoder's checkpoint) into buffers
    indexed by absolute EEG sample index. A point's window is the rows ``window_first_sample ..
    window_last_sample`` of those buffers: matched by sample index, never by arrival time. A point whose
    window is not there (never received, gone from the buffer, across a gap, wrong length) or holds
@@ -174,7 +174,7 @@ class CopilotStream:
 
     def __init__(self, copilot: Copilot, *, use_sensors: bool = True, max_buffer_s: float = 10.0,
                  log: Callable[[str, str], None] | None = None):
-        from decoder_node.preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
+        from bci_data.preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
 
         if not isinstance(copilot, Copilot):
             raise TypeError(f"copilot must be a Copilot, got {type(copilot).__name__}")

@@ -541,7 +541,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from decoder_node.checkpoint import load_decoder
     from decoder_node.data import Split
-    from decoder_node.preprocessing import FilterSettings
+    from bci_data.preprocessing import FilterSettings
 
     from .copilot import load_copilot_lifts, save_copilot
 

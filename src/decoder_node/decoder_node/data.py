@@ -13,8 +13,8 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-from .preprocessing import FilterSettings, preprocess_arrays
-from .windows import WindowSet, window_last_samples
+from bci_data.preprocessing import FilterSettings, preprocess_arrays
+from bci_data.windows import WindowSet, window_last_samples
 
 __all__ = ["LiftRecord", "lift_record", "load_lifts", "Split", "split_lifts", "Normalisation",
            "WindowIndex", "build_window_index", "BatchLoader", "lift_key"]
@@ -61,7 +61,7 @@ def lift_key(key) -> str:
 
 
 def lift_record(lift, *, use_emg: bool, settings: FilterSettings | None = None) -> LiftRecord:
-    """Preprocess one :class:`eeg_source_node.dataset.Lift` into a :class:`LiftRecord`."""
+    """Preprocess one :class:`bci_data.dataset.Lift` into a :class:`LiftRecord`."""
     eeg, emg = preprocess_arrays(lift.eeg_uv, lift.eeg_rate_hz, lift.emg if use_emg else None,
                                  lift.emg_rate_hz, settings)
     return LiftRecord(int(lift.participant), int(lift.series), int(lift.lift), eeg, emg,
@@ -90,7 +90,7 @@ def load_lifts(root, participants: Sequence[int], *, series: Sequence[int] | Non
     -------
     list of LiftRecord, ordered by participant, series, lift.
     """
-    from eeg_source_node.dataset import WayEegGal
+    from bci_data.dataset import WayEegGal
 
     root = Path(root)
     if not root.is_dir():
@@ -305,7 +305,7 @@ class WindowIndex:
 
 def build_window_index(records: Sequence[LiftRecord], norm: Normalisation, *, window: int, delay_samples: int,
                        step: int, use_emg: bool) -> WindowIndex:
-    """Index the scheduled windows (see :mod:`decoder_node.windows`) of `records`, with their targets.
+    """Index the scheduled windows (see :mod:`bci_data.windows`) of `records`, with their targets.
 
     Windows holding a non-finite input or target are left out.
     """

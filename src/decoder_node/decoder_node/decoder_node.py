@@ -35,7 +35,7 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from eeg_source_node.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array, neuroframe_to_array,
+from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array, neuroframe_to_array,
                                         ns_to_time_msg, run_node, time_msg_to_ns)
 
 _PARAMS = {

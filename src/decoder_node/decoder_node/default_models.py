@@ -3,7 +3,7 @@
 :func:`ensure_default_decoder` returns the checkpoint of the EEG-only or the EEG+EMG default model
 under ``$BCI_CACHE_DIR/models/`` (default ``~/.cache/bci_copilot/models/``). When it is missing, or
 when the recipe or the stand-in changed, it trains it on participant 1 of
-:func:`eeg_source_node.standin.default_dataset` under the evaluation protocol (30 validation and 30
+:func:`bci_data.standin.default_dataset` under the evaluation protocol (30 validation and 30
 test lifts, the rest for training), within a fixed time budget (a few minutes on 2 CPU cores), and
 stores the test figures in the checkpoint's metadata. The cache key covers the recipe, the network's
 architecture, the filter settings and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes concurrent first uses (two
@@ -65,14 +65,14 @@ def _dataset_stamp(root: Path) -> str:
 def default_checkpoint_path(use_emg: bool, dataset_root: Path | None = None) -> Path:
     """Where the default checkpoint for this recipe and stand-in lives (it may not exist yet)."""
     if dataset_root is None:
-        from eeg_source_node.standin import default_dataset
+        from bci_data.standin import default_dataset
 
         dataset_root = Path(default_dataset())
     from .models import model_config
 
     architecture = model_config(DEFAULT_RECIPE["model"], n_samples=DEFAULT_RECIPE["window"],
                                 n_emg_channels=5 if use_emg else 0)
-    from .preprocessing import FilterSettings
+    from bci_data.preprocessing import FilterSettings
 
     key = hashlib.sha256(json.dumps({"recipe": DEFAULT_RECIPE, "use_emg": bool(use_emg), "model": architecture,
                                      "filters": FilterSettings().to_dict(),
@@ -99,7 +99,7 @@ def ensure_default_decoder(use_emg: bool = False, *, force: bool = False, progre
     """
     if not isinstance(use_emg, bool):
         raise TypeError(f"use_emg must be True or False, got {use_emg!r}")
-    from eeg_source_node.standin import default_dataset
+    from bci_data.standin import default_dataset
 
     root = Path(default_dataset())
     path = default_checkpoint_path(use_emg, root)

@@ -115,7 +115,7 @@ def _config_from_args(a, rate_hz: float, **over) -> TrainConfig:
 def _records(a, participants) -> tuple[list[LiftRecord], dict]:
     root = a.data
     if not root:
-        from eeg_source_node.standin import default_dataset
+        from bci_data.standin import default_dataset
 
         root = str(default_dataset())
     recs = load_lifts(root, participants, series=a.series, use_emg=a.emg, progress=not a.no_progress)
@@ -336,7 +336,7 @@ def _cmd_evaluate(a, out_dir: Path) -> int:
     tr = decoder.meta["training"]
     root = a.data or tr.get("data", {}).get("root") or ""
     if not root:
-        from eeg_source_node.standin import default_dataset
+        from bci_data.standin import default_dataset
 
         root = str(default_dataset())
     if a.participants:

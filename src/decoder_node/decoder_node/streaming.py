@@ -4,10 +4,10 @@ This is the code path of the decoder node, and of :func:`decode_offline`, which 
 through it chunk by chunk. It
 
 * filters each EEG (and EMG) chunk as it arrives with the stateful causal preprocessors of
-  :mod:`decoder_node.preprocessing` (EMG decimated to the EEG rate, aligned by sample index);
+  :mod:`bci_data.preprocessing` (EMG decimated to the EEG rate, aligned by sample index);
 * keeps the filtered samples in a buffer indexed by absolute sample index;
 * cuts a window ending at every scheduled sample (``(last_sample + 1) % step == 0``, see
-  :mod:`decoder_node.windows`) once both streams have reached it, so windows never depend on
+  :mod:`bci_data.windows`) once both streams have reached it, so windows never depend on
   arrival times or chunk sizes;
 * treats a jump in ``first_sample`` as a gap: counts it, resets that stream's filter state and
   buffer, and cuts no window across it;
@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from .checkpoint import CheckpointMismatch, Decoder, check_stream_fits
-from .preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
+from bci_data.preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
 
 __all__ = ["WindowJob", "Estimate", "StreamCounters", "StreamingDecoder", "OfflineResult", "decode_offline",
            "decode_lift"]
@@ -472,5 +472,5 @@ def decode_offline(decoder: Decoder, eeg_uv: np.ndarray, emg: np.ndarray | None 
 
 
 def decode_lift(decoder: Decoder, lift, **kw) -> OfflineResult:
-    """:func:`decode_offline` on one :class:`eeg_source_node.dataset.Lift` (raw EEG and, if used, EMG)."""
+    """:func:`decode_offline` on one :class:`bci_data.dataset.Lift` (raw EEG and, if used, EMG)."""
     return decode_offline(decoder, lift.eeg_uv, lift.emg if decoder.uses_emg else None, **kw)

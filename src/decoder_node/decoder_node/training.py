@@ -362,7 +362,7 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
     """
     from .checkpoint import Decoder, make_meta
     from .data import split_lifts
-    from .preprocessing import FilterSettings, filter_description
+    from bci_data.preprocessing import FilterSettings, filter_description
 
     if not records:
         raise ValueError("no lifts to train on")

@@ -51,7 +51,7 @@ from rclpy.node import Node
 
 from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirement, check_stream,
                                        lsl_to_wall_offset_s, resolve_stream)
-from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
+from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                         diagnostic_array, ns_to_time_msg, run_node)
 from eeg_source_node.streams import DATASET_FRAME, EVENT_NAMES, SENSOR_CHANNELS
 
@@ -60,7 +60,7 @@ _EVENT_CODES = {name: code for code, name in EVENT_NAMES.items()}
 
 
 def _defaults():
-    from eeg_source_node.dataset import (EEG_CHANNELS, EEG_RATE_HZ, EMG_CHANNELS, EMG_RATE_HZ,
+    from bci_data.dataset import (EEG_CHANNELS, EEG_RATE_HZ, EMG_CHANNELS, EMG_RATE_HZ,
                                          KIN_POSITION_COLUMNS, KIN_RATE_HZ)
     return {
         "eeg": ("EEG", list(EEG_CHANNELS), EEG_RATE_HZ, "uV", ""),
@@ -267,7 +267,7 @@ class LslSourceNode(Node):
         msg.series = int(fields.get("series", 0))
         msg.lift = int(fields.get("lift", 0))
         msg.weight_id = int(fields.get("weight_id", 0))
-        from eeg_source_node.dataset import WEIGHT_KG
+        from bci_data.dataset import WEIGHT_KG
         msg.weight_kg = float(fields.get("weight_kg", WEIGHT_KG.get(msg.weight_id, 0.0)))
         msg.surface_id = int(fields.get("surface_id", 0))
         msg.source_wall_time = ns_to_time_msg(time.time_ns())

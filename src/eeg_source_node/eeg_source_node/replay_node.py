@@ -5,7 +5,7 @@ Run::
     python -m eeg_source_node.replay_node --ros-args -p participant:=1 -p series:=[1] -p lifts:=[1,2] \\
         -p speed:=1.0 -p data_folder:=/data/way-eeg-gal
 
-Publishes (QoS from :mod:`eeg_source_node.ros_common`):
+Publishes (QoS from :mod:`bci_common.ros_common`):
 
 ================  ===============================  ==============  ==============================
 topic             type                             QoS             what
@@ -57,11 +57,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
-from eeg_source_node.dataset import WayEegGal
+from bci_data.dataset import WayEegGal
 from eeg_source_node.pacing import PlayerClock, validate_speed
-from eeg_source_node.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
+from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                         diagnostic_array, ns_to_time_msg, run_node)
-from eeg_source_node.standin import default_dataset
+from bci_data.standin import default_dataset
 from eeg_source_node.streams import ReplayPlan, chunk_samples_for
 
 #: /clock: reliable (works with best-effort and reliable subscribers), the latest value matters.

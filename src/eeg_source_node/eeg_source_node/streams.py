@@ -160,7 +160,7 @@ class ReplayPlan:
     Parameters
     ----------
     lifts : sequence of Lift
-        Lifts as :mod:`eeg_source_node.dataset` returns them (``eeg_uv``, ``emg``, ``kin``,
+        Lifts as :mod:`bci_data.dataset` returns them (``eeg_uv``, ``emg``, ``kin``,
         ``kin_names``, rates, ``events``, ``grip_force_n`` ...), all with the same channels and rates.
     chunk_samples : int
         EEG samples per chunk (>= 1); EMG chunks hold ``emg_rate / eeg_rate`` times as many.

@@ -5,7 +5,7 @@ WAY-EEG-GAL event timing of a real participant (shared/WAY-EEG-GAL.md: hand star
 3.07 s, lift-off 3.35 s, LED off 5.61 s, replace 6.38 s, released 6.60 s, hand stop 7.12 s): a minimum-jerk
 reach with a small arc, the grip aperture opening to 12.8 cm and closing on the object, a lift of a few
 centimetres, hold, replace, release and a minimum-jerk return. :func:`lift_path_from_dataset` takes the
-same from a recorded lift (``eeg_source_node.dataset.Lift``).
+same from a recorded lift (``bci_data.dataset.Lift``).
 """
 from __future__ import annotations
 
@@ -121,10 +121,10 @@ def synthetic_lift(rate_hz: float = 500.0, duration_s: float = 8.0, *, rest_m=(0
 
 
 def lift_path_from_dataset(lift) -> LiftPath:
-    """The hand path of a recorded lift (an ``eeg_source_node.dataset.Lift``), m in ``way_eeg_gal``."""
+    """The hand path of a recorded lift (an ``bci_data.dataset.Lift``), m in ``way_eeg_gal``."""
     for attr in ("eeg_t_s", "index_m", "thumb_m", "object_m"):
         if not hasattr(lift, attr):
-            raise TypeError(f"lift has no attribute {attr!r}: expected an eeg_source_node.dataset.Lift")
+            raise TypeError(f"lift has no attribute {attr!r}: expected an bci_data.dataset.Lift")
     index, thumb = np.asarray(lift.index_m, float), np.asarray(lift.thumb_m, float)
     return LiftPath(np.asarray(lift.eeg_t_s, float), index, thumb, 0.5 * (index + thumb),
                     np.asarray(lift.object_m, float),

@@ -20,7 +20,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from eeg_source_node.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
+from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
                                         neuroframe_to_array, run_node, time_msg_to_ns)
 
 from .ik import IKConfig
@@ -160,7 +160,7 @@ class MujocoSimNode(Node):
         if str(P("map_file")):
             return WorkspaceMap.load(str(P("map_file")))
         if str(P("map_fit_dataset")):
-            from eeg_source_node.dataset import WayEegGal
+            from bci_data.dataset import WayEegGal
             lifts = WayEegGal(str(P("map_fit_dataset"))).lifts(int(P("map_fit_participant")))
             return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts)
         return WorkspaceMap(source_min_m=P("source_min_m"), source_max_m=P("source_max_m"), axes=tuple(P("axes")),

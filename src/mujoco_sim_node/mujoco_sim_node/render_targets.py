@@ -223,7 +223,7 @@ def main(argv=None) -> int:
     try:
         grasp = None
         if args.dataset is not None:
-            from eeg_source_node.dataset import WayEegGal
+            from bci_data.dataset import WayEegGal
 
             from .lift_path import lift_path_from_dataset
             ds = WayEegGal(args.dataset)

@@ -445,7 +445,7 @@ def preprocess_arrays(eeg_uv: np.ndarray, eeg_rate_hz: float = 500.0, emg: np.nd
 
 def preprocess_lift(lift: Any, use_emg: bool = False, settings: FilterSettings | None = None
                     ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Preprocess one :class:`eeg_source_node.dataset.Lift` (whole lift, causal, from its first sample).
+    """Preprocess one :class:`bci_data.dataset.Lift` (whole lift, causal, from its first sample).
 
     Returns
     -------
@@ -454,7 +454,7 @@ def preprocess_lift(lift: Any, use_emg: bool = False, settings: FilterSettings |
     """
     for attr in ("eeg_uv", "eeg_rate_hz"):
         if not hasattr(lift, attr):
-            raise TypeError(f"lift must be an eeg_source_node.dataset.Lift (missing {attr!r}), got {type(lift).__name__}")
+            raise TypeError(f"lift must be an bci_data.dataset.Lift (missing {attr!r}), got {type(lift).__name__}")
     return preprocess_arrays(lift.eeg_uv, lift.eeg_rate_hz, lift.emg if use_emg else None,
                              getattr(lift, "emg_rate_hz", 4000.0), settings)
 

@@ -14,7 +14,7 @@ Reads the files exactly as distributed (MATLAB 5 MAT-files, read with :func:`sci
 
 Everything is converted to SI on reading: EEG from the stored 0.1 uV units to microvolts (float32),
 positions from cm to m; forces stay in N. Event times are in seconds of *window time* (the LED cue is
-at 2 s). The synthetic stand-in (:mod:`eeg_source_node.standin`) writes the same files, and this module
+at 2 s). The synthetic stand-in (:mod:`bci_data.standin`) writes the same files, and this module
 reads both through the same code path.
 
 This module imports no ROS package.

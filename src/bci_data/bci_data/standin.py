@@ -2,7 +2,7 @@
 
 For chosen participants and series it writes ``P{p}/WS_P{p}_S{s}.mat``, ``P{p}/HS_P{p}_S{s}.mat`` and
 ``P{p}/P{p}_AllLifts.mat`` (MATLAB 5 MAT-files, the same structs, fields, names and units as the real
-files), deterministic by seed. :mod:`eeg_source_node.dataset` reads them through the same code path as
+files), deterministic by seed. :mod:`bci_data.dataset` reads them through the same code path as
 the real dataset.
 
 The physiology (see ``_standin_model``) follows the published description of the task and the figures of
@@ -13,7 +13,7 @@ hand, and EMG whose envelopes follow each muscle's role.
 
 Command line::
 
-    python -m eeg_source_node.standin --out DIR --participants 1 2 --series 1 2 3 --seed 0
+    python -m bci_data.standin --out DIR --participants 1 2 --series 1 2 3 --seed 0
 """
 from __future__ import annotations
 
@@ -306,7 +306,7 @@ def default_dataset(cache_dir: str | Path | None = None, with_hs: bool = True) -
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: write a stand-in dataset folder."""
     ap = argparse.ArgumentParser(
-        prog="python -m eeg_source_node.standin",
+        prog="python -m bci_data.standin",
         description="Write a synthetic WAY-EEG-GAL folder (WS, HS and AllLifts MAT-files).")
     ap.add_argument("--out", required=True, help="dataset folder to write (P{p}/ inside)")
     ap.add_argument("--participants", type=int, nargs="+", default=[1], help="participant numbers")

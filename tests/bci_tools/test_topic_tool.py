@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
-from eeg_source_node.dataset import WayEegGal
-from eeg_source_node.topic_tool import RateStats, message_to_yaml
+from bci_data.dataset import WayEegGal
+from bci_tools.topic_tool import RateStats, message_to_yaml
 
-TOOL = ["-m", "eeg_source_node.topic_tool"]
+TOOL = ["-m", "bci_tools.topic_tool"]
 
 
 def _docs(text: str) -> list:

@@ -16,8 +16,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from eeg_source_node.mcap_schema import message_definition
-from eeg_source_node.ros_common import run_node
+from bci_tools.mcap_schema import message_definition
+from bci_common.ros_common import run_node
 
 #: reliable and keep-all, like the signal subscribers: a recorder that falls behind holds the publisher
 #: back rather than losing messages (it matches transient-local and volatile publishers alike)

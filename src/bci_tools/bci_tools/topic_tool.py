@@ -2,11 +2,11 @@
 
 Run::
 
-    python -m eeg_source_node.topic_tool list -t
-    python -m eeg_source_node.topic_tool echo /eeg/raw --once --no-arr
-    python -m eeg_source_node.topic_tool echo /trial/events -n 4
-    python -m eeg_source_node.topic_tool hz /eeg/raw --window 100 --duration 5
-    python -m eeg_source_node.topic_tool info /eeg/raw -v
+    python -m bci_tools.topic_tool list -t
+    python -m bci_tools.topic_tool echo /eeg/raw --once --no-arr
+    python -m bci_tools.topic_tool echo /trial/events -n 4
+    python -m bci_tools.topic_tool hz /eeg/raw --window 100 --duration 5
+    python -m bci_tools.topic_tool info /eeg/raw -v
 
 (``scripts/bci-topic`` runs it in the project's environment.) The output follows ``ros2 topic``:
 ``list -t`` prints ``/name [pkg/msg/Type]``; ``echo`` prints each message as the YAML of
@@ -478,7 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point: ``python -m eeg_source_node.topic_tool {list,echo,hz,info} ...``."""
+    """Entry point: ``python -m bci_tools.topic_tool {list,echo,hz,info} ...``."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from eeg_source_node.dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EMG_CHANNELS, HS_KIN_COLUMNS,
+from bci_data.dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EMG_CHANNELS, HS_KIN_COLUMNS,
                                      KIN_COLUMNS, WEIGHT_KG, WIN_FIELDS, DatasetError, WayEegGal,
                                      find_nan_samples, kin_full_name, nan_report, read_all_lifts,
                                      read_hs, read_ws)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from decoder_node.preprocessing import (EEGPreprocessor, EMGPreprocessor, FilterSettings, SOSStream,
+from bci_data.preprocessing import (EEGPreprocessor, EMGPreprocessor, FilterSettings, SOSStream,
                                         design_antialias_sos, design_eeg_sos, design_emg_sos, preprocess_arrays)
 
 CHUNK_SIZES = (1, 7, 20, 333)

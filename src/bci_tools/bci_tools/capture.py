@@ -2,7 +2,7 @@
 
 Run::
 
-    python -m eeg_source_node.capture --topics /eeg/raw /emg/raw --events --out capture.npz \\
+    python -m bci_tools.capture --topics /eeg/raw /emg/raw --events --out capture.npz \\
         --until-samples /eeg/raw=4907 --timeout 60
 
 For each NeuroFrame topic ``T`` (``/eeg/raw`` -> key prefix ``eeg_raw``) the file holds
@@ -30,7 +30,7 @@ import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-from eeg_source_node.ros_common import EVENT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array, time_msg_to_ns
+from bci_common.ros_common import EVENT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array, time_msg_to_ns
 
 
 def topic_key(topic: str) -> str:
@@ -83,7 +83,7 @@ def _parse_until(items) -> dict:
 
 def main(argv=None) -> int:
     """Entry point: see the module docstring."""
-    ap = argparse.ArgumentParser(prog="python -m eeg_source_node.capture", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m bci_tools.capture", description=__doc__.split("\n")[0])
     ap.add_argument("--topics", nargs="*", default=["/eeg/raw"], help="NeuroFrame topics to capture")
     ap.add_argument("--events", action="store_true", help="also capture /trial/events")
     ap.add_argument("--events-topic", default="/trial/events")

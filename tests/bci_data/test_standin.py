@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from eeg_source_node import _standin_model as model
-from eeg_source_node import standin
-from eeg_source_node.dataset import EEG_CHANNELS, WayEegGal, read_all_lifts, read_ws
+from bci_data import _standin_model as model
+from bci_data import standin
+from bci_data.dataset import EEG_CHANNELS, WayEegGal, read_all_lifts, read_ws
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def _win_arrays(ws: dict, field: str) -> list[np.ndarray]:
 def cli_root(tmp_path_factory, python_exe):
     root = tmp_path_factory.mktemp("cli")
     proc = subprocess.run(
-        [python_exe, "-m", "eeg_source_node.standin", "--out", str(root), "--participants", "1",
+        [python_exe, "-m", "bci_data.standin", "--out", str(root), "--participants", "1",
          "--series", "4", "--seed", "3", "--no-hs"],
         capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -98,7 +98,7 @@ def test_all_lifts_rows_of_other_series_are_kept(cli_root):
 
 
 def test_bad_arguments(python_exe, tmp_path):
-    proc = subprocess.run([python_exe, "-m", "eeg_source_node.standin", "--out", str(tmp_path),
+    proc = subprocess.run([python_exe, "-m", "bci_data.standin", "--out", str(tmp_path),
                            "--series", "10"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "series: 10 is not allowed; expected [1, 2, 3, 4, 5, 6, 7, 8, 9]" in proc.stderr

@@ -1,0 +1,1 @@
+"""Topic tool, capturing subscriber and MCAP recorder for the graph's topics."""
