@@ -48,7 +48,14 @@ if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.requirements.sha256" 2>/dev/n
     torch_why="BCI_PIP_ARGS is set, so pip's own choice"
   elif [ -z "$TORCH_INDEX" ]; then
     torch_why="BCI_TORCH_INDEX is empty, so pip's own choice"
-  elif "$VENV/bin/python" -c "import sys, urllib.request; urllib.request.urlopen(sys.argv[1] + '/torch/', timeout=8)" "$TORCH_INDEX" >/dev/null 2>&1; then
+  elif "$VENV/bin/python" - "$TORCH_INDEX" >/dev/null 2>&1 <<'PY'
+import os, sys, urllib.parse, urllib.request
+url = sys.argv[1].rstrip("/")
+if url.startswith("file://"):   # a local copy of the index (PEP 503 folders)
+    sys.exit(0 if os.path.isdir(os.path.join(urllib.parse.urlparse(url).path, "torch")) else 1)
+urllib.request.urlopen(url + "/torch/", timeout=8)
+PY
+  then
     TORCH_ARGS=(--extra-index-url "$TORCH_INDEX"); torch_why="from PyTorch's CPU index $TORCH_INDEX"
   else
     torch_why="$TORCH_INDEX is not reachable, so what pip's configuration gives"

@@ -16,6 +16,9 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+# Before any test module imports mujoco: with torch's CUDA build, triton's LLVM must load before Mesa's
+# (see mujoco_sim_node.offscreen_gl); otherwise the first torch optimiser after `import mujoco` crashes.
+import mujoco_sim_node  # noqa: E402,F401
 
 _used_domains: set[int] = set()
 
