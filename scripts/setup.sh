@@ -69,7 +69,8 @@ else
 fi
 
 # ---- 2. offscreen rendering (OSMesa) ------------------------------------------------------------
-if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then
+LDCONFIG="$(command -v ldconfig || echo /sbin/ldconfig)"   # /sbin is not on every user's PATH
+if ! "$LDCONFIG" -p 2>/dev/null | grep -q libOSMesa; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     log "installing libosmesa6 for offscreen rendering"
     (apt-get install -y -qq libosmesa6 >/dev/null 2>&1 || { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq libosmesa6 >/dev/null 2>&1; }) \
