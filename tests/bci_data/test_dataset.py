@@ -52,7 +52,7 @@ def test_shapes_names_and_dtypes(series1):
         assert lift.eeg_rate_hz == 500.0 and lift.emg_rate_hz == 4000.0
         np.testing.assert_allclose(np.diff(lift.eeg_t_s), 0.002, atol=1e-9)
         np.testing.assert_allclose(np.diff(lift.emg_t_s), 0.00025, atol=1e-9)
-        assert 9.0 < lift.duration_s < 11.0  # windows of about 9.8 s
+        assert 8.0 < lift.duration_s < 9.5  # P1's windows: 8.5-8.7 s (median per series)
         assert lift.targets_m.shape == (n, 6)
         np.testing.assert_allclose(lift.midpoint_m, 0.5 * (lift.index_m + lift.thumb_m))
 
@@ -66,7 +66,12 @@ def test_units_against_the_raw_file(standin_root, series1):
     col = list(KIN_COLUMNS)
     np.testing.assert_allclose(lift.kin_column("Px2"), win.kin[:, col.index("Px2")] / 100.0)
     np.testing.assert_allclose(lift.kin_column("Pz1"), win.kin[:, col.index("Pz1")] / 100.0)
-    np.testing.assert_array_equal(lift.grip_force_n, win.kin[:, col.index("GF")])
+    # GF is stored negative (compression negative), as in the real files; the reader flips it
+    assert lift.grip_force_sign_in_file == -1
+    np.testing.assert_array_equal(lift.grip_force_n, -win.kin[:, col.index("GF")])
+    hold = (lift.eeg_t_s > lift.events.lift_off_s + 0.5) & (lift.eeg_t_s < lift.events.led_off_s)
+    assert np.all(lift.grip_force_n[hold] > 0.5) and np.all(win.kin[hold, col.index("GF")] < 0)
+    assert "compression negative" in lift.metadata["grip_force_convention"]
     # a reach is tens of cm: in metres the hand travels between 0.15 and 0.6
     travel = np.linalg.norm(lift.midpoint_m - lift.midpoint_m[0], axis=1).max()
     assert 0.15 < travel < 0.6
@@ -94,7 +99,10 @@ def test_events_and_conditions(series1):
         assert lift.surface_id == 3
         assert lift.prev_weight_id == prev
         prev = lift.weight_id
-        assert math.isfinite(lift.start_time_in_series_s)
+        # real conventions: trial_start_time is LED-on on the series clock, the window 2 s before
+        assert lift.led_on_series_s == lift.events.trial_start_time_s == lift.start_time_in_series_s
+        assert lift.window_start_sample == int(round(lift.led_on_series_s * 500)) - 1000
+        assert lift.surface_name == "sandpaper"
         assert lift.nan_report() == {"eeg": 0, "emg": 0, "kin": 0}
 
 
@@ -112,20 +120,72 @@ def test_all_lifts_file(standin_root, series1):
 
 
 def test_hs_holds_the_windows_at_their_start_time(ds, series1):
+    assert ds.has_hs(1, 1) and not ds.has_hs(1, 2)
     hs = ds.load_hs(1, 1)
     assert hs.eeg_uv.shape[1] == 32 and hs.kin.shape == (hs.eeg_uv.shape[0], 36)
     assert hs.emg.shape == (8 * hs.eeg_uv.shape[0], 5)
     assert hs.kin_names == HS_KIN_COLUMNS and hs.eeg_names == EEG_CHANNELS
     assert hs.env.shape[1] == 2 and hs.misc.shape[1] == 6
     assert (hs.eeg_rate_hz, hs.emg_rate_hz, hs.kin_rate_hz) == (500.0, 4000.0, 500.0)
-    for lift in series1.lifts[::5]:
-        s0 = int(round(lift.start_time_in_series_s * 500.0))
+    # every series starts its first lift's LED at 2.002 s (P1), the window at sample 1
+    assert series1.lifts[0].led_on_series_s == 2.002 and series1.lifts[0].window_start_sample == 1
+    for lift in series1.lifts:
+        s0 = int(round(lift.events.trial_start_time_s * 500.0)) - 1000
+        assert s0 == lift.window_start_sample
         n = lift.n_samples
         np.testing.assert_array_equal(hs.eeg_uv[s0:s0 + n], lift.eeg_uv)
         np.testing.assert_array_equal(hs.emg[8 * s0:8 * (s0 + n)], lift.emg)
         np.testing.assert_array_equal(hs.kin[s0:s0 + n], lift.kin[:, :36])
         # env follows the object's weight and surface during the lift
         assert hs.env[s0 + 1000, 1] == lift.weight_id and hs.env[s0 + 1000, 0] == lift.surface_id
+        assert lift.events.trial_end_time_s == (s0 + n) / 500.0
+    # consecutive weight-series windows overlap: the same HS samples sit in two windows
+    a, b = series1.lifts[0], series1.lifts[1]
+    assert b.window_start_sample < a.window_stop_sample
+    k = a.window_stop_sample - b.window_start_sample
+    np.testing.assert_array_equal(a.eeg_uv[-k:], b.eeg_uv[:k])
+    # the series' derived signals, with grip force positive like the lifts'
+    assert hs.n_samples == hs.eeg_uv.shape[0] and hs.grip_force_sign_in_file == -1
+    s0, n = a.window_start_sample, a.n_samples
+    np.testing.assert_allclose(hs.grip_force_n[s0:s0 + n], a.grip_force_n, atol=1e-12)
+    np.testing.assert_allclose(hs.load_force_n[s0:s0 + n], a.load_force_n, atol=1e-12)
+    np.testing.assert_array_equal(hs.midpoint_m[s0:s0 + n], a.midpoint_m)
+    np.testing.assert_array_equal(hs.targets_m[s0:s0 + n], a.targets_m)
+    np.testing.assert_array_equal(hs.object_height_m[s0:s0 + n], a.object_height_m)
+    assert hs.index_m.shape == hs.thumb_m.shape == (hs.n_samples, 3)
+
+
+def _flip_grip_sign(src: Path, dst: Path, var: str) -> None:
+    """Rewrite a stand-in file with compression stored positive (FZ1, FZ2 and the GF columns)."""
+    mat = scipy.io.loadmat(str(src), squeeze_me=False, struct_as_record=True)
+    rec = mat[var][0, 0]
+    cols = [HS_KIN_COLUMNS.index(c) for c in ("FZ1", "FZ2")]
+    if var == "ws":
+        cols += [KIN_COLUMNS.index(c) for c in ("IndGF", "ThuGF", "GF")]
+        for w in rec["win"].ravel():
+            w["kin"][:, cols] *= -1.0
+    else:
+        rec["kin"][0, 0]["sig"][:, cols] *= -1.0
+    scipy.io.savemat(str(dst), {var: mat[var]}, format="5", oned_as="column")
+
+
+@pytest.mark.parametrize("flip", [False, True], ids=["stored negative", "stored positive"])
+def test_grip_force_is_positive_whichever_sign_the_file_uses(standin_root, tmp_path, series1, flip):
+    ws_src, hs_src = ws_file(standin_root), standin_root / "P1" / "HS_P1_S1.mat"
+    if flip:
+        _flip_grip_sign(ws_src, tmp_path / "WS_P1_S1.mat", "ws")
+        _flip_grip_sign(hs_src, tmp_path / "HS_P1_S1.mat", "hs")
+        ws_src, hs_src = tmp_path / "WS_P1_S1.mat", tmp_path / "HS_P1_S1.mat"
+    ser, hs = read_ws(ws_src), read_hs(hs_src)
+    expected = 1 if flip else -1
+    assert hs.grip_force_sign_in_file == expected
+    assert f"sign {expected:+d}" in hs.metadata["grip_force_convention"]
+    for lift, ref in zip(ser.lifts, series1.lifts):
+        assert lift.grip_force_sign_in_file == expected
+        assert lift.metadata["grip_force_sign_in_file"] == expected
+        np.testing.assert_allclose(lift.grip_force_n, ref.grip_force_n)
+        assert lift.grip_force_n.max() > 2.0 and lift.grip_force_n.min() > -0.1
+    np.testing.assert_allclose(hs.grip_force_n.max(), max(x.grip_force_n.max() for x in ser.lifts))
 
 
 # ---------------------------------------------------------------------------------------------

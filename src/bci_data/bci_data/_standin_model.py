@@ -24,15 +24,29 @@ EMG_FACTOR = int(round(EMG_RATE_HZ / EEG_RATE_HZ))
 G_MS2 = 9.81
 #: hold load force by weight id (N), P1's figures: the object's effective mass times g
 LF_HOLD_N = {1: 1.72, 2: 3.43, 4: 6.73}
-#: grip-to-load force ratio at hold by surface id, for surfaces 1/2/3 = sandpaper/suede/silk
-#: (a lower friction coefficient needs a larger ratio; Johansson & Westling 1984)
-SURFACE_GF_LF_RATIO = {1: 1.05, 2: 1.30, 3: 1.55}
+#: hold grip force as GF = k_surface * LF + GF_OFFSET_N (Johansson & Westling 1984: the grip force
+#: scales with the load by a factor set by the friction, plus a safety margin). Fitted to P1's figures:
+#: the median GF/LF at hold by surface (silk 2.53, suede 2.32, sandpaper 1.29 at the median load of
+#: 3.43 N) and the median GF_Hold of the heaviest weight (6.3 N at 6.73 N of load, sandpaper only).
+GF_OFFSET_N = 2.48
+SURFACE_GF_PER_LF = {1: 2.53 - GF_OFFSET_N / 3.43, 2: 2.32 - GF_OFFSET_N / 3.43, 3: 1.29 - GF_OFFSET_N / 3.43}
+#: surface names by id, as the forces imply (3 the grippiest)
+SURFACE_NAMES = {1: "silk", 2: "suede", 3: "sandpaper"}
 #: series make-up of the real protocol: block type, weight ids, surface ids, lifts
 SERIES_MAKEUP = {
     **{s: (1, (1, 2, 4), (3,), 34) for s in (1, 4, 7, 8, 9)},
     **{s: (2, (2,), (1, 2, 3), 34) for s in (2, 6)},
     **{s: (3, (1, 2), (1, 3), 28) for s in (3, 5)},
 }
+#: time between consecutive LED-on cues by block type (s): median, log-SD, range. P1: 6.8 s
+#: (5.7-8.6) in the weight series, about 15 s (12.9-19.7) in the friction and mixed series
+LIFT_SPACING_S = {1: (6.8, 0.09, 5.7, 8.6), 2: (15.0, 0.11, 12.9, 19.7), 3: (15.0, 0.11, 12.9, 19.7)}
+#: LED-on of every series' first lift on the series clock (P1's StartTime of lift 1)
+FIRST_LED_ON_S = 2.002
+#: a window starts this long before its LED-on (window time of the LED cue)
+WINDOW_LEAD_S = 2.0
+#: the hand rests at least this long between one lift's hand stop and the next reach
+MIN_REST_S = 0.5
 
 # 10-20 positions on the unit sphere (x right, y front, z up); FCz is the recording reference
 _ELECTRODE_XYZ = {
@@ -139,6 +153,8 @@ class ParticipantModel:
     aperture_object_cm: float
     aperture_release_open_cm: float
     lift_height_cm: float
+    window_tail_s: float          # window end after LED-off (P1: 3.0 s)
+    spacing_scale: float          # participant's pace between lifts (P1: 1)
     grip_ratio_scale: float
     grip_overshoot: float
     index_lf_share: float
@@ -271,6 +287,7 @@ def make_participant(participant: int, seed: int) -> ParticipantModel:
         release_dur_s=release, stop_after_release_s=stop_after, load_dur_s=load_dur,
         aperture_max_cm=ap_max, aperture_rest_cm=ap_rest, aperture_object_cm=ap_obj,
         aperture_release_open_cm=ap_open, lift_height_cm=lift_h,
+        window_tail_s=float(np.clip(around(3.0, 0.45), 2.6, 4.4)), spacing_scale=scaled(1.0, 0.06),
         grip_ratio_scale=scaled(1.0, 0.15), grip_overshoot=rng.uniform(0.05, 0.15),
         index_lf_share=rng.uniform(0.42, 0.58),
         rest_cm=rest, grasp_cm=grasp, object_sensor_cm=obj_sensor, reach_arc_cm=reach_arc,
@@ -382,20 +399,25 @@ def plan_series(pm: ParticipantModel, series: int, seed: int) -> tuple[int, list
     for w, s in seq:
         plan = LiftPlan(weight_id=w, surface_id=s, prev_weight_id=w_prev, prev_surface_id=s_prev)
         plan.t = _draw_events(rng, pm, w, w_prev)
-        plan.n_samples = int(round((plan.t["LEDOff"] + rng.uniform(4.0, 4.4)) * FS))
+        plan.n_samples = int(round((plan.t["LEDOff"] + pm.window_tail_s + rng.normal(0.0, 0.04))
+                                   * FS))
         plans.append(plan)
         w_prev, s_prev = w, s
-    start = 3.0
+    med, sd_log, lo, hi = LIFT_SPACING_S[block]
+    lead = int(round(WINDOW_LEAD_S * FS))
+    led = int(round(FIRST_LED_ON_S * FS))
     for i, plan in enumerate(plans):
-        plan.start_sample = int(round(start * FS))
+        plan.start_sample = led - lead
         if i + 1 < len(plans):
             nxt = plans[i + 1]
-            # the next reach begins after this window has ended and the hand is at rest
-            gap = max(rng.uniform(7.0, 7.8), plan.n_samples / FS + 0.25 - nxt.t["_reach0"],
-                      plan.t["_retract1"] + 0.4 - nxt.t["_reach0"])
-            start = plan.start_sample / FS + gap
+            spacing = med * pm.spacing_scale * math.exp(rng.normal(0.0, sd_log))
+            while not lo <= spacing <= hi:  # a truncated log-normal: P1's range, no pile-up at its ends
+                spacing = med * pm.spacing_scale * math.exp(rng.normal(0.0, sd_log))
+            # the next reach begins once this lift's hand has stopped and rested
+            spacing = max(spacing, plan.t["tHandStop"] + MIN_REST_S - nxt.t["_reach0"])
+            led += int(round(spacing * FS))
     last = plans[-1]
-    n_total = last.start_sample + last.n_samples + int(2.0 * FS)
+    n_total = last.start_sample + last.n_samples + int(round(rng.uniform(2.0, 4.0) * FS))
     return block, plans, n_total
 
 
@@ -422,7 +444,8 @@ def _segment(t_series: np.ndarray, t0: float, t1: float) -> slice:
 
 
 def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
-                        rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                        rng: np.random.Generator, grip_sign: int = -1
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions, angles and forces of a series (45 columns, file units), aperture and hand state.
 
     Returns
@@ -514,12 +537,15 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
             lf_seg = np.where(in_lift, mass * (G_MS2 + acc), lf_seg)
         after = tt >= rp
         lf_seg = np.where(after, w_n * (1.0 - min_jerk(tt, rp, rp + plan.t["_unload_dur"])), lf_seg)
-        ratio = SURFACE_GF_LF_RATIO[plan.surface_id] * pm.grip_ratio_scale * _lognormal(rng, 0.08)
-        pre = max(rng.normal(0.4, 0.1), 0.1)
+        k = SURFACE_GF_PER_LF[plan.surface_id] * pm.grip_ratio_scale * _lognormal(rng, 0.08)
+        c_n = GF_OFFSET_N * pm.grip_ratio_scale * _lognormal(rng, 0.12)
+        pre = min(max(rng.normal(0.4, 0.1), 0.1), c_n)
         over = pm.grip_overshoot * _lognormal(rng, 0.25) * (
             1.3 if plan.prev_weight_id in LF_HOLD_N and LF_HOLD_N[plan.prev_weight_id] > w_n else 1.0)
         ov = over * min_jerk(tt, ramp0, lo + 0.08) * np.exp(-np.maximum(tt - lo - 0.08, 0.0) / 0.5)
-        gf_seg = pre * min_jerk(tt, e["tFirstDigitTouch"], ls) + ratio * lf_seg * (1.0 + ov)
+        margin = (pre * min_jerk(tt, e["tFirstDigitTouch"], ls) + (c_n - pre) * min_jerk(tt, ramp0, lo)) * \
+            (1.0 - min_jerk(tt, rp, rp + plan.t["_unload_dur"]))
+        gf_seg = margin + k * lf_seg * (1.0 + ov)
         lf[sl] = lf_seg
         gf[sl] = gf_seg
         ind_g = min_jerk(tt, e["tIndTouch"], e["tIndTouch"] + 0.02) * \
@@ -560,8 +586,8 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
     ind_lf = lf * share * both
     thu_lf = lf * (1.0 - share) * both
     fnoise = lambda: rng.normal(0.0, 0.006, n)  # noqa: E731
-    kin[:, _K["FZ1"]] = -ind_gf + fnoise()
-    kin[:, _K["FZ2"]] = -thu_gf + fnoise()
+    kin[:, _K["FZ1"]] = grip_sign * ind_gf + fnoise()
+    kin[:, _K["FZ2"]] = grip_sign * thu_gf + fnoise()
     kin[:, _K["FX1"]] = ind_lf + fnoise()
     kin[:, _K["FX2"]] = thu_lf + fnoise()
     tang = _lowpass_noise(rng, n, 2, FS, 1.0) * 0.04
@@ -570,11 +596,11 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
     arm = 0.004  # m, contact point off the plate centre
     kin[:, _K["TX1"]] = arm * kin[:, _K["FY1"]] + rng.normal(0, 2e-4, n)
     kin[:, _K["TX2"]] = arm * kin[:, _K["FY2"]] + rng.normal(0, 2e-4, n)
-    kin[:, _K["TY1"]] = -arm * kin[:, _K["FZ1"]] * 0.3 + rng.normal(0, 2e-4, n)
-    kin[:, _K["TY2"]] = -arm * kin[:, _K["FZ2"]] * 0.3 + rng.normal(0, 2e-4, n)
+    kin[:, _K["TY1"]] = arm * ind_gf * 0.3 + rng.normal(0, 2e-4, n)
+    kin[:, _K["TY2"]] = arm * thu_gf * 0.3 + rng.normal(0, 2e-4, n)
     kin[:, _K["TZ1"]] = arm * kin[:, _K["FX1"]] + rng.normal(0, 2e-4, n)
     kin[:, _K["TZ2"]] = arm * kin[:, _K["FX2"]] + rng.normal(0, 2e-4, n)
-    derive_force_columns(kin)
+    derive_force_columns(kin, grip_sign)
     engaged = np.zeros(n)
     for plan in plans:
         off = plan.start_sample / FS
@@ -582,13 +608,15 @@ def simulate_kinematics(pm: ParticipantModel, plans: list[LiftPlan], n: int,
     return kin, ap, engaged
 
 
-def derive_force_columns(kin: np.ndarray) -> None:
+def derive_force_columns(kin: np.ndarray, grip_sign: int = -1) -> None:
     """Fill the 9 derived columns (36-44) from the plate forces, in place.
 
-    LF = FX1 + FX2, GF = -(FZ1 + FZ2) / 2; ratios are GF / LF where |LF| > 0.2 N, else 0.
+    LF = FX1 + FX2 and GF = (FZ1 + FZ2) / 2, with the sign the plates' normal force is stored with
+    (``grip_sign``: -1, compression negative, as in the real files); the ratios are compression over
+    load, |GF| / LF, where |LF| > 0.2 N, else 0.
     """
     ind_lf, thu_lf = kin[:, _K["FX1"]], kin[:, _K["FX2"]]
-    ind_gf, thu_gf = -kin[:, _K["FZ1"]], -kin[:, _K["FZ2"]]
+    ind_gf, thu_gf = kin[:, _K["FZ1"]], kin[:, _K["FZ2"]]
     lf = ind_lf + thu_lf
     gf = 0.5 * (ind_gf + thu_gf)
     kin[:, _K["IndLF"]] = ind_lf
@@ -597,8 +625,9 @@ def derive_force_columns(kin: np.ndarray) -> None:
     kin[:, _K["IndGF"]] = ind_gf
     kin[:, _K["ThuGF"]] = thu_gf
     kin[:, _K["GF"]] = gf
-    for out, num, den in (("IndRatio", ind_gf, ind_lf), ("ThuRatio", thu_gf, thu_lf),
-                          ("GFLFRatio", gf, lf)):
+    for out, num, den in (("IndRatio", grip_sign * ind_gf, ind_lf),
+                          ("ThuRatio", grip_sign * thu_gf, thu_lf),
+                          ("GFLFRatio", grip_sign * gf, lf)):
         ok = np.abs(den) > 0.2
         kin[:, _K[out]] = np.where(ok, num / np.where(ok, den, 1.0), 0.0)
 
@@ -622,7 +651,7 @@ EEG_COMPONENTS = ("background", "alpha", "mu_beta", "movement", "blinks", "noise
 
 
 def simulate_eeg(pm: ParticipantModel, plans: list[LiftPlan], kin: np.ndarray, aperture: np.ndarray,
-                 engaged: np.ndarray, rng: np.random.Generator,
+                 grip_n: np.ndarray, engaged: np.ndarray, rng: np.random.Generator,
                  components: tuple[str, ...] = EEG_COMPONENTS) -> np.ndarray:
     """EEG of a series in uV, referenced to FCz, shape (n, 32).
 
@@ -678,7 +707,7 @@ def simulate_eeg(pm: ParticipantModel, plans: list[LiftPlan], kin: np.ndarray, a
     hand_s = np.stack([_smooth(hand[:, j], 10) for j in range(3)], axis=1)
     vel = np.gradient(hand_s, 1.0 / FS, axis=0)
     feats = np.column_stack([vel, hand_s - pm.rest_cm[None, :], aperture - pm.aperture_rest_cm,
-                             kin[:, _K["GF"]]])
+                             grip_n])
     feats = (feats - feats.mean(axis=0)) / np.maximum(feats.std(axis=0), 1e-9)
     shift = int(round(pm.lead_s * FS))
     led = np.empty_like(feats)
@@ -728,7 +757,7 @@ def simulate_eeg(pm: ParticipantModel, plans: list[LiftPlan], kin: np.ndarray, a
 # ---------------------------------------------------------------------------------------------
 # EMG
 # ---------------------------------------------------------------------------------------------
-def simulate_emg(pm: ParticipantModel, kin: np.ndarray, aperture: np.ndarray,
+def simulate_emg(pm: ParticipantModel, kin: np.ndarray, aperture: np.ndarray, grip_n: np.ndarray,
                  rng: np.random.Generator) -> np.ndarray:
     """EMG of a series at 4 kHz in uV, shape (8 n, 5): envelopes by muscle role times band-limited
     noise, plus a noise floor. Muscle activity leads the movement by the electromechanical delay."""
@@ -745,7 +774,7 @@ def simulate_emg(pm: ParticipantModel, kin: np.ndarray, aperture: np.ndarray,
     opening = np.clip(dap, 0.0, None) / 30.0
     closing = np.clip(-dap, 0.0, None) / 30.0
     ap_level = np.clip((ap_s - pm.aperture_rest_cm) / max(pm.aperture_max_cm - pm.aperture_rest_cm, 1), 0, 1)
-    gf = np.clip(_smooth(kin[:, _K["GF"]], 10), 0.0, None) / 8.0
+    gf = np.clip(_smooth(grip_n, 10), 0.0, None) / 8.0
     lf = np.clip(_smooth(kin[:, _K["LF"]], 10), 0.0, None) / 6.7
     vz_up = np.clip(vel[:, 2], 0.0, None) / 20.0
     sp = speed / 75.0
@@ -784,17 +813,27 @@ def simulate_emg(pm: ParticipantModel, kin: np.ndarray, aperture: np.ndarray,
 # ---------------------------------------------------------------------------------------------
 # Whole series
 # ---------------------------------------------------------------------------------------------
-def simulate_series(pm: ParticipantModel, series: int, seed: int
-                    ) -> tuple[int, list[LiftPlan], SeriesSignals]:
-    """Simulate one series: plan, kinematics, EEG, EMG, env and misc channels."""
+def simulate_series(pm: ParticipantModel, series: int, seed: int, grip_sign: int = -1,
+                    kinematics_only: bool = False) -> tuple[int, list[LiftPlan], SeriesSignals]:
+    """Simulate one series: plan, kinematics, EEG, EMG, env and misc channels.
+
+    ``kinematics_only`` stops after the kinematics and forces (the same samples as a full run;
+    ``eeg_uv``, ``emg_uv``, ``env`` and ``misc`` are then None).
+    """
     if series not in SERIES_MAKEUP:
         raise ValueError(f"series: {series} is not a series of the protocol; expected one of "
                          f"{sorted(SERIES_MAKEUP)}")
     block, plans, n = plan_series(pm, series, seed)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7003, pm.participant, int(series)]))
-    kin, ap, engaged = simulate_kinematics(pm, plans, n, rng)
-    eeg = simulate_eeg(pm, plans, kin, ap, engaged, rng)
-    emg = simulate_emg(pm, kin, ap, rng)
+    if grip_sign not in (-1, 1):
+        raise ValueError(f"grip_sign: expected -1 (compression stored negative) or +1, got {grip_sign!r}")
+    kin, ap, engaged = simulate_kinematics(pm, plans, n, rng, grip_sign)
+    grip_n = grip_sign * kin[:, _K["GF"]]
+    if kinematics_only:
+        return block, plans, SeriesSignals(kin_cm=kin, eeg_uv=None, emg_uv=None, env=None,
+                                           misc=None, aperture_cm=ap)
+    eeg = simulate_eeg(pm, plans, kin, ap, grip_n, engaged, rng)
+    emg = simulate_emg(pm, kin, ap, grip_n, rng)
     t = np.arange(n) / FS
     env = np.zeros((n, 2))
     misc = np.zeros((n, 6))
@@ -817,7 +856,8 @@ def simulate_series(pm: ParticipantModel, series: int, seed: int
                                        aperture_cm=ap)
 
 
-def lift_measures(plan: LiftPlan, kin_cm: np.ndarray, aperture_cm: np.ndarray) -> dict[str, float]:
+def lift_measures(plan: LiftPlan, kin_cm: np.ndarray, aperture_cm: np.ndarray,
+                  grip_sign: int = -1) -> dict[str, float]:
     """Force, speed and aperture measures of one lift, from its window's signals (AllLifts columns).
 
     ``kin_cm`` and ``aperture_cm`` are the window's rows (window time = row / 500 Hz).
@@ -829,7 +869,7 @@ def lift_measures(plan: LiftPlan, kin_cm: np.ndarray, aperture_cm: np.ndarray) -
     def sel(a, b):
         return (tw >= a) & (tw <= b)
 
-    gf = _smooth(kin_cm[:, _K["GF"]], 5)
+    gf = _smooth(grip_sign * kin_cm[:, _K["GF"]], 5)
     lf = _smooth(kin_cm[:, _K["LF"]], 5)
     dgf = np.gradient(_smooth(gf, 10), 1.0 / FS)
     dlf = np.gradient(_smooth(lf, 10), 1.0 / FS)

@@ -13,9 +13,22 @@ Reads the files exactly as distributed (MATLAB 5 MAT-files, read with :func:`sci
     struct ``P`` with ``AllLifts`` (lifts x 43 double) and ``ColNames`` (43 x 1 cell).
 
 Everything is converted to SI on reading: EEG from the stored 0.1 uV units to microvolts (float32),
-positions from cm to m; forces stay in N. Event times are in seconds of *window time* (the LED cue is
-at 2 s). The synthetic stand-in (:mod:`bci_data.standin`) writes the same files, and this module
-reads both through the same code path.
+positions from cm to m; forces stay in N. The real files' conventions (``../shared/WAY-EEG-GAL.md``,
+"Where a window sits in the series") are kept:
+
+- ``ws.win(k).trial_start_time`` and AllLifts ``StartTime`` are the LED-on time on the continuous
+  (HS) series' clock, in s; window k is the HS samples from ``round(trial_start_time * 500) - 1000``
+  (2 s before LED-on): :attr:`Lift.window_start_sample`, :attr:`Lift.led_on_series_s`.
+- Each window's length is taken from the file; consecutive windows may overlap in the series.
+- Event times (:class:`LiftEvents`, AllLifts LEDOn, tHandStart, ...) are seconds of *window time*
+  (the LED cue at 2 s).
+- Grip force is (FZ1 + FZ2) / 2, stored negative (compression negative) in the real WS/HS files;
+  :attr:`Lift.grip_force_n` and :attr:`HSSeries.grip_force_n` give positive compression whichever
+  sign a file uses, and ``grip_force_sign_in_file`` (also stated in ``metadata``) says which it found.
+- Surface ids as the forces imply: 1 silk (most slippery), 2 suede, 3 sandpaper (:data:`SURFACE_NAMES`).
+
+The synthetic stand-in (:mod:`bci_data.standin`) writes the same files, and this module reads both
+through the same code path.
 
 This module imports no ROS package.
 """
@@ -24,7 +37,7 @@ from __future__ import annotations
 import math
 import re
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -34,9 +47,9 @@ import scipy.io
 __all__ = [
     "EEG_CHANNELS", "EMG_CHANNELS", "KIN_COLUMNS", "HS_KIN_COLUMNS", "KIN_POSITION_COLUMNS",
     "ALL_LIFTS_COLUMNS", "EEG_RATE_HZ", "EMG_RATE_HZ", "KIN_RATE_HZ", "EEG_UNIT_UV",
-    "WEIGHT_KG", "TARGET_COLUMNS", "WIN_FIELDS", "DatasetError", "LiftEvents", "Lift", "Series",
+    "WEIGHT_KG", "SURFACE_NAMES", "WINDOW_LEAD_S", "TARGET_COLUMNS", "WIN_FIELDS", "DatasetError", "LiftEvents", "Lift", "Series",
     "AllLifts", "HSSeries", "read_ws", "read_hs", "read_all_lifts", "WayEegGal",
-    "find_nan_samples", "nan_report", "kin_full_name",
+    "find_nan_samples", "nan_report", "kin_full_name", "grip_force_sign",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -81,6 +94,10 @@ KIN_RATE_HZ = 500.0
 #: microvolts per stored EEG unit
 EEG_UNIT_UV = 0.1
 WEIGHT_KG: dict[int, float] = {1: 0.165, 2: 0.330, 4: 0.660}
+#: surface by id, as the real grip forces imply (P1's median GF/LF at hold: 2.53, 2.32, 1.29)
+SURFACE_NAMES: dict[int, str] = {1: "silk", 2: "suede", 3: "sandpaper"}
+#: a window starts this long before its LED-on (LED-on is at 2.0 s of window time)
+WINDOW_LEAD_S = 2.0
 
 #: fields of one ``ws.win`` element
 WIN_FIELDS: tuple[str, ...] = (
@@ -146,8 +163,9 @@ class DatasetError(ValueError):
 class LiftEvents:
     """Event times of one lift, in seconds of window time (LED on = 2.0 s); NaN when unknown.
 
-    ``trial_start_time_s`` and ``trial_end_time_s`` are the window fields as stored (the stand-in
-    stores them in seconds of the continuous series).
+    ``trial_start_time_s`` and ``trial_end_time_s`` are the window fields as stored, in seconds of
+    the continuous series: ``trial_start_time_s`` is the LED-on time on the series clock (the window
+    starts 2 s earlier), ``trial_end_time_s`` the window's end.
     """
 
     led_on_s: float = math.nan
@@ -187,6 +205,16 @@ class Lift:
         forces in N, angles, torques and ratios as stored.
     eeg_t_s, emg_t_s : ndarray
         Window time of each EEG/kin row and EMG row, s.
+    window_start_sample : int
+        Index of the window's first sample in the continuous (HS) series at 500 Hz:
+        ``round(led_on_series_s * 500) - 1000``; -1 when the file gives no LED-on time.
+    led_on_series_s : float
+        LED-on on the series clock, s (``trial_start_time`` as stored; AllLifts ``StartTime``).
+    grip_force_sign_in_file : int
+        Sign compression has in the file's FZ and GF columns (-1 in the real files); the kin
+        array keeps the stored sign, :attr:`grip_force_n` is positive compression.
+    metadata : dict
+        What the reader found about the file's conventions (grip-force sign, its statement, ...).
     """
 
     participant: int
@@ -210,11 +238,25 @@ class Lift:
     prev_surface_id: int
     source: str
     start_time_in_series_s: float = math.nan
+    window_start_sample: int = -1
+    led_on_series_s: float = math.nan
+    grip_force_sign_in_file: int = -1
+    metadata: dict = field(default_factory=dict)
 
     @property
     def n_samples(self) -> int:
         """Number of EEG (and kinematic) samples."""
         return int(self.eeg_uv.shape[0])
+
+    @property
+    def window_stop_sample(self) -> int:
+        """One past the window's last sample in the continuous series (-1 when unknown)."""
+        return self.window_start_sample + self.n_samples if self.window_start_sample >= 0 else -1
+
+    @property
+    def surface_name(self) -> str:
+        """The surface as the forces imply (:data:`SURFACE_NAMES`), or ``'unknown'``."""
+        return SURFACE_NAMES.get(self.surface_id, "unknown")
 
     @property
     def duration_s(self) -> float:
@@ -264,8 +306,8 @@ class Lift:
 
     @property
     def grip_force_n(self) -> np.ndarray:
-        """Grip force GF, N, shape (n,)."""
-        return self.kin_column("GF")
+        """Grip force GF as positive compression, N, shape (n,), whatever sign the file used."""
+        return self.grip_force_sign_in_file * self.kin_column("GF")
 
     @property
     def load_force_n(self) -> np.ndarray:
@@ -369,6 +411,107 @@ class HSSeries:
     misc_names: tuple[str, ...]
     source: str
     name: str = ""
+    grip_force_sign_in_file: int = -1
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of EEG (and kinematic) samples."""
+        return int(self.eeg_uv.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the series, s."""
+        return self.n_samples / self.eeg_rate_hz
+
+    def _need_kin(self) -> np.ndarray:
+        if self.kin is None:
+            raise DatasetError(self.source, "hs.kin", "no kinematics in this series",
+                               "a series with hs.kin (not the EEG-only HS_P{p}_ST.mat)")
+        return self.kin
+
+    def kin_column(self, name: str) -> np.ndarray:
+        """One kinematic column by short name (e.g. ``'Px2'``), in the reader's units, shape (n,)."""
+        kin = self._need_kin()
+        try:
+            return kin[:, self.kin_names.index(name)]
+        except ValueError:
+            raise KeyError(f"kinematic column {name!r} not in {self.kin_names}") from None
+
+    def _cols(self, names: Sequence[str]) -> np.ndarray:
+        kin = self._need_kin()
+        return kin[:, [self.kin_names.index(n) for n in names]]
+
+    @property
+    def index_m(self) -> np.ndarray:
+        """Index finger sensor (2) position, m, shape (n, 3)."""
+        return self._cols(("Px2", "Py2", "Pz2"))
+
+    @property
+    def thumb_m(self) -> np.ndarray:
+        """Thumb sensor (3) position, m, shape (n, 3)."""
+        return self._cols(("Px3", "Py3", "Pz3"))
+
+    @property
+    def wrist_m(self) -> np.ndarray:
+        """Wrist sensor (4) position, m, shape (n, 3)."""
+        return self._cols(("Px4", "Py4", "Pz4"))
+
+    @property
+    def object_m(self) -> np.ndarray:
+        """Object sensor (1) position, m, shape (n, 3)."""
+        return self._cols(("Px1", "Py1", "Pz1"))
+
+    @property
+    def targets_m(self) -> np.ndarray:
+        """Decoding targets: index then thumb position (:data:`TARGET_COLUMNS`), m, shape (n, 6)."""
+        return self._cols(TARGET_COLUMNS)
+
+    @property
+    def midpoint_m(self) -> np.ndarray:
+        """Midpoint of index and thumb, m, shape (n, 3)."""
+        return 0.5 * (self.index_m + self.thumb_m)
+
+    @property
+    def grip_force_n(self) -> np.ndarray:
+        """Grip force (FZ1 + FZ2) / 2 as positive compression, N, shape (n,)."""
+        fz = self._cols(("FZ1", "FZ2"))
+        return self.grip_force_sign_in_file * 0.5 * (fz[:, 0] + fz[:, 1])
+
+    @property
+    def load_force_n(self) -> np.ndarray:
+        """Load force FX1 + FX2, N, shape (n,)."""
+        fx = self._cols(("FX1", "FX2"))
+        return fx[:, 0] + fx[:, 1]
+
+    @property
+    def object_height_m(self) -> np.ndarray:
+        """Height of the object sensor (Pz1) in the tracker frame, m, shape (n,)."""
+        return self.kin_column("Pz1")
+
+
+def grip_force_sign(gf: np.ndarray) -> int:
+    """The sign compression has in a stored grip-force (or plate normal-force) signal: -1 or +1.
+
+    Decided on the samples of clear contact (magnitude above half the 99.9th percentile of |gf|),
+    which a grasp loads to several N whichever sign the file uses; noise about zero does not vote.
+    Returns -1 (the real files' convention) when the signal holds no contact (below 0.2 N).
+    """
+    x = np.asarray(gf, dtype=np.float64).ravel()
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return -1
+    mag = np.abs(x)
+    top = float(np.percentile(mag, 99.9))
+    if top < 0.2:
+        return -1
+    strong = x[mag > 0.5 * top]
+    return 1 if float(np.sum(strong)) > 0.0 else -1
+
+
+def _sign_statement(sign: int, what: str) -> str:
+    return (f"{what} stored with compression {'negative' if sign < 0 else 'positive'} "
+            f"(sign {sign:+d}); grip_force_n is positive compression")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -537,15 +680,17 @@ _ALL_LIFTS_EVENT_COLUMNS = {
 def _window_led_time(value: float, trial_start: float, t0: float, t1: float) -> float:
     """An LED time stored in a window field, as window time.
 
-    A value inside the window is window time already; one that only fits after subtracting the
-    trial start is taken as series time and converted.
+    A value inside the window is window time already; one that only fits on the series clock
+    (the window starts at ``trial_start - 2 s``, ``trial_start`` being LED-on) is converted.
     """
     if not math.isfinite(value):
         return math.nan
     if t0 - 1.0 <= value <= t1 + 1.0:
         return value
-    if math.isfinite(trial_start) and t0 - 1.0 <= value - trial_start <= t1 + 1.0:
-        return value - trial_start
+    if math.isfinite(trial_start):
+        start = trial_start - WINDOW_LEAD_S
+        if t0 - 1.0 <= value - start <= t1 + 1.0:
+            return value - start
     return value
 
 
@@ -640,6 +785,9 @@ def read_ws(path: str | Path, all_lifts: "AllLifts | None" = None) -> Series:
                 if math.isfinite(v):
                     setattr(ev, attr, v)
             start_in_series = row.get("StartTime", math.nan)
+        led_on_series = trial_start if math.isfinite(trial_start) else start_in_series
+        window_start = (int(round(led_on_series * EEG_RATE_HZ)) - int(round(WINDOW_LEAD_S * EEG_RATE_HZ))
+                        if math.isfinite(led_on_series) else -1)
         lifts.append(Lift(
             participant=participant, series=series, lift=i + 1,
             eeg_uv=eeg_uv, eeg_names=eeg_names,
@@ -650,8 +798,17 @@ def read_ws(path: str | Path, all_lifts: "AllLifts | None" = None) -> Series:
             surface_id=_as_int_id(win["surf_id"], path, f"{where}.surf_id"),
             prev_weight_id=_as_int_id(win["weight_prev_id"], path, f"{where}.weight_prev_id"),
             prev_surface_id=_as_int_id(win["surf_prev_id"], path, f"{where}.surf_prev_id"),
-            source=str(path), start_time_in_series_s=start_in_series,
+            source=str(path), start_time_in_series_s=led_on_series,
+            window_start_sample=window_start, led_on_series_s=led_on_series,
         ))
+    # the sign is a property of the file: decided over every window's GF column
+    sign = grip_force_sign(np.concatenate([lf.kin_column("GF") for lf in lifts]))
+    statement = _sign_statement(sign, f"{path.name}: GF (kin column 42) and FZ1/FZ2")
+    for lf in lifts:
+        lf.grip_force_sign_in_file = sign
+        lf.metadata = {"grip_force_sign_in_file": sign, "grip_force_convention": statement,
+                       "window_start_convention": "round(trial_start_time * 500) - 1000, "
+                                                  "trial_start_time = LED-on on the series clock"}
     return Series(participant=participant, series=series, lifts=lifts, source=str(path),
                   name=_as_str(ws["name"]))
 
@@ -736,6 +893,12 @@ def read_hs(path: str | Path) -> HSSeries:
         series: Any = int(_as_float(hs["series"], path, "hs.series"))
     except DatasetError:
         series = _as_str(hs["series"])
+    sign, metadata = -1, {}
+    if kin is not None:
+        fz = kin[:, [kin_names.index("FZ1"), kin_names.index("FZ2")]]
+        sign = grip_force_sign(0.5 * (fz[:, 0] + fz[:, 1]))
+        metadata = {"grip_force_sign_in_file": sign,
+                    "grip_force_convention": _sign_statement(sign, f"{path.name}: FZ1/FZ2")}
     return HSSeries(
         participant=participant, series=series,
         eeg_uv=np.multiply(eeg, EEG_UNIT_UV, dtype=np.float32), eeg_names=eeg_names,
@@ -743,7 +906,7 @@ def read_hs(path: str | Path) -> HSSeries:
         emg=None if emg is None else np.asarray(emg, dtype=np.float32), emg_names=emg_names,
         emg_rate_hz=emg_rate, kin=kin, kin_names=kin_names, kin_rate_hz=kin_rate,
         env=env, env_names=env_names, misc=misc, misc_names=misc_names, source=str(path),
-        name=_as_str(hs["name"]),
+        name=_as_str(hs["name"]), grip_force_sign_in_file=sign, metadata=metadata,
     )
 
 
@@ -885,8 +1048,13 @@ class WayEegGal:
         path = self.ws_path(participant, series)
         return read_ws(path, all_lifts=self.all_lifts(participant))
 
+    def has_hs(self, participant: int, series: int | str) -> bool:
+        """Whether the continuous series ``HS_P{p}_S{s}.mat`` exists in the folder."""
+        name = f"HS_P{participant}_S{series}.mat"
+        return any((folder / name).is_file() for folder in (self.root / f"P{participant}", self.root))
+
     def load_hs(self, participant: int, series: int | str) -> HSSeries:
-        """Read one continuous series."""
+        """Read one continuous series (EEG, EMG, 36 kinematic columns, env, misc)."""
         return read_hs(self.hs_path(participant, series))
 
     def lifts(self, participant: int, series: int | Iterable[int] | None = None,

@@ -36,7 +36,7 @@ from .dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EEG_RATE_HZ, EEG_UNIT_UV,
                       EMG_RATE_HZ, HS_KIN_COLUMNS, KIN_COLUMNS, KIN_RATE_HZ, WEIGHT_KG, WIN_FIELDS,
                       DatasetError, kin_full_name, read_all_lifts)
 
-__all__ = ["generate_dataset", "generate_series", "default_dataset", "DEFAULT_PARTICIPANTS",
+__all__ = ["generate_dataset", "generate_series", "all_lifts_table", "default_dataset", "DEFAULT_PARTICIPANTS",
            "DEFAULT_SERIES", "DEFAULT_SEED", "SERIES_MAKEUP", "generator_stamp", "main"]
 
 DEFAULT_PARTICIPANTS = (1, 2)
@@ -71,8 +71,60 @@ def _check_ids(name: str, values: Iterable[int], allowed: Iterable[int] | None) 
     return sorted(set(vals))
 
 
-def generate_series(participant: int, series: int, seed: int = DEFAULT_SEED) -> dict:
+def _all_lifts_rows(participant: int, series: int, block: int, plans: list, kin: np.ndarray,
+                    aperture_cm: np.ndarray, grip_sign: int) -> np.ndarray:
+    """Rows of ``P.AllLifts`` for one series: StartTime is LED-on on the series clock, the event
+    times and measures are window time."""
+    rows = np.full((len(plans), len(ALL_LIFTS_COLUMNS)), np.nan)
+    col = {c: i for i, c in enumerate(ALL_LIFTS_COLUMNS)}
+    for i, plan in enumerate(plans):
+        s0, n = plan.start_sample, plan.n_samples
+        led_on_series_s = (s0 + int(round(plan.t["LEDOn"] * EEG_RATE_HZ))) / EEG_RATE_HZ
+        r = rows[i]
+        e = plan.t
+        r[col["Part"]], r[col["Run"]], r[col["Lift"]] = participant, series, i + 1
+        r[col["CurW"]], r[col["CurS"]] = plan.weight_id, plan.surface_id
+        r[col["PrevW"]] = plan.prev_weight_id if plan.prev_weight_id > 0 else np.nan
+        r[col["PrevS"]] = plan.prev_surface_id if plan.prev_surface_id > 0 else np.nan
+        r[col["StartTime"]] = led_on_series_s
+        r[col["BlockType"]] = block
+        for name in ("LEDOn", "LEDOff", "tIndTouch", "tThumbTouch", "tFirstDigitTouch",
+                     "tBothDigitTouch", "tIndStartLoadPhase", "tThuStartLoadPhase",
+                     "tBothStartLoadPhase", "tLiftOff", "tReplace", "tIndRelease", "tThuRelease",
+                     "tBothReleased", "tHandStart", "tHandStop"):
+            r[col[name]] = e[name]
+        for name, v in model.lift_measures(plan, kin[s0:s0 + n], aperture_cm[s0:s0 + n],
+                                                   grip_sign).items():
+            r[col[name]] = v
+        r[col["Dur_Reach"]] = e["tFirstDigitTouch"] - e["tHandStart"]
+        r[col["Dur_Preload"]] = e["tBothStartLoadPhase"] - e["tBothDigitTouch"]
+        r[col["Dur_LoadPhase"]] = e["tLiftOff"] - e["tBothStartLoadPhase"]
+        r[col["Dur_Release"]] = e["tBothReleased"] - e["tReplace"]
+    return rows
+
+
+def all_lifts_table(participant: int, series: int, seed: int = DEFAULT_SEED,
+                    grip_sign: int = -1) -> np.ndarray:
+    """The ``P.AllLifts`` rows :func:`generate_series` writes for one series, from its kinematics
+    and forces alone (no EEG or EMG simulated: a few seconds instead of tens), shape (n_lifts, 43)."""
+    participant = _check_ids("participant", [participant], None)[0]
+    series = _check_ids("series", [series], SERIES_MAKEUP)[0]
+    pm = model.make_participant(participant, seed)
+    block, plans, sig = model.simulate_series(pm, series, seed, grip_sign, kinematics_only=True)
+    return _all_lifts_rows(participant, series, block, plans, sig.kin_cm, sig.aperture_cm, grip_sign)
+
+
+def generate_series(participant: int, series: int, seed: int = DEFAULT_SEED,
+                    grip_sign: int = -1) -> dict:
     """Simulate one series and return the MAT structs to write (no file is written).
+
+    The series is one continuous recording (the ``hs`` struct); each window of ``ws.win`` is a
+    sample-exact copy of it from 2 s before the lift's LED-on, with the real files' conventions:
+    ``trial_start_time`` (and AllLifts ``StartTime``) is the LED-on time on the series clock, so the
+    window starts at sample ``round(trial_start_time * 500) - 1000``; ``LEDon`` and ``LEDoff`` (and
+    every AllLifts event time) are window time (LED-on = 2.0 s); ``trial_end_time`` is the window's
+    end on the series clock. ``grip_sign`` is the sign the plates' normal force (FZ1, FZ2) and the
+    GF columns are stored with: -1 (compression negative, as the real files), or +1.
 
     Returns
     -------
@@ -82,27 +134,25 @@ def generate_series(participant: int, series: int, seed: int = DEFAULT_SEED) -> 
     participant = _check_ids("participant", [participant], None)[0]
     series = _check_ids("series", [series], SERIES_MAKEUP)[0]
     pm = model.make_participant(participant, seed)
-    block, plans, sig = model.simulate_series(pm, series, seed)
+    block, plans, sig = model.simulate_series(pm, series, seed, grip_sign)
     eeg_raw = np.round(sig.eeg_uv / EEG_UNIT_UV).astype(np.float32)  # stored in 0.1 uV units
     emg = sig.emg_uv.astype(np.float32)
     kin = sig.kin_cm
     f = model.EMG_FACTOR
     win = np.empty((1, len(plans)), dtype=[(name, object) for name in WIN_FIELDS])
-    rows = np.full((len(plans), len(ALL_LIFTS_COLUMNS)), np.nan)
-    col = {c: i for i, c in enumerate(ALL_LIFTS_COLUMNS)}
     for i, plan in enumerate(plans):
         s0, n = plan.start_sample, plan.n_samples
-        start_s = s0 / EEG_RATE_HZ
+        led_on_series_s = (s0 + int(round(plan.t["LEDOn"] * EEG_RATE_HZ))) / EEG_RATE_HZ
         w = win[0, i]
         w["eeg"] = eeg_raw[s0:s0 + n]
         w["kin"] = kin[s0:s0 + n]
         w["emg"] = emg[s0 * f:(s0 + n) * f]
         w["eeg_t"] = (np.arange(n) / EEG_RATE_HZ).reshape(-1, 1)
         w["emg_t"] = (np.arange(n * f) / EMG_RATE_HZ).reshape(-1, 1)
-        w["trial_start_time"] = float(start_s)
+        w["trial_start_time"] = float(led_on_series_s)
         w["LEDon"] = float(plan.t["LEDOn"])
         w["LEDoff"] = float(plan.t["LEDOff"])
-        w["trial_end_time"] = float(start_s + n / EEG_RATE_HZ)
+        w["trial_end_time"] = float((s0 + n) / EEG_RATE_HZ)
         w["weight"] = float(WEIGHT_KG[plan.weight_id])
         w["weight_id"] = float(plan.weight_id)
         w["surf"] = float(plan.surface_id)
@@ -111,25 +161,7 @@ def generate_series(participant: int, series: int, seed: int = DEFAULT_SEED) -> 
         w["weight_prev_id"] = float(plan.prev_weight_id)
         w["surf_prev"] = float(plan.prev_surface_id)
         w["surf_prev_id"] = float(plan.prev_surface_id)
-        r = rows[i]
-        e = plan.t
-        r[col["Part"]], r[col["Run"]], r[col["Lift"]] = participant, series, i + 1
-        r[col["CurW"]], r[col["CurS"]] = plan.weight_id, plan.surface_id
-        r[col["PrevW"]] = plan.prev_weight_id if plan.prev_weight_id > 0 else np.nan
-        r[col["PrevS"]] = plan.prev_surface_id if plan.prev_surface_id > 0 else np.nan
-        r[col["StartTime"]] = start_s
-        r[col["BlockType"]] = block
-        for name in ("LEDOn", "LEDOff", "tIndTouch", "tThumbTouch", "tFirstDigitTouch",
-                     "tBothDigitTouch", "tIndStartLoadPhase", "tThuStartLoadPhase",
-                     "tBothStartLoadPhase", "tLiftOff", "tReplace", "tIndRelease", "tThuRelease",
-                     "tBothReleased", "tHandStart", "tHandStop"):
-            r[col[name]] = e[name]
-        for name, v in model.lift_measures(plan, kin[s0:s0 + n], sig.aperture_cm[s0:s0 + n]).items():
-            r[col[name]] = v
-        r[col["Dur_Reach"]] = e["tFirstDigitTouch"] - e["tHandStart"]
-        r[col["Dur_Preload"]] = e["tBothStartLoadPhase"] - e["tBothDigitTouch"]
-        r[col["Dur_LoadPhase"]] = e["tLiftOff"] - e["tBothStartLoadPhase"]
-        r[col["Dur_Release"]] = e["tBothReleased"] - e["tReplace"]
+    rows = _all_lifts_rows(participant, series, block, plans, kin, sig.aperture_cm, grip_sign)
     ws = {
         "name": f"WS_P{participant}_S{series}",
         "participant": float(participant),
@@ -173,7 +205,7 @@ def _write_all_lifts(path: Path, participant: int, new_rows: list[np.ndarray]) -
 
 def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
                      series: Iterable[int] = (1,), seed: int = DEFAULT_SEED, with_hs: bool = True,
-                     progress: bool = True) -> Path:
+                     progress: bool = True, grip_sign: int = -1) -> Path:
     """Write a stand-in WAY-EEG-GAL folder.
 
     Parameters
@@ -192,6 +224,8 @@ def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
         Also write the continuous ``HS_P{p}_S{s}.mat`` files.
     progress : bool
         Show a progress bar.
+    grip_sign : int
+        Sign of compression in the stored FZ and GF columns: -1 as the real files, or +1.
 
     Returns
     -------
@@ -202,6 +236,9 @@ def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
     sers = _check_ids("series", series, SERIES_MAKEUP)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: expected a non-negative int, got {seed!r}")
+    if grip_sign not in (-1, 1) or isinstance(grip_sign, bool):
+        raise ValueError(f"grip_sign: expected -1 (compression stored negative, as the real files) "
+                         f"or +1, got {grip_sign!r}")
     root = Path(root).expanduser()
     root.mkdir(parents=True, exist_ok=True)
     jobs = [(p, s) for p in parts for s in sers]
@@ -214,7 +251,7 @@ def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
     for p, s in jobs:
         folder = root / f"P{p}"
         folder.mkdir(exist_ok=True)
-        out = generate_series(p, s, seed)
+        out = generate_series(p, s, seed, grip_sign)
         scipy.io.savemat(str(folder / f"WS_P{p}_S{s}.mat"), {"ws": out["ws"]}, format="5",
                          do_compression=False, oned_as="column")
         if with_hs:
@@ -313,11 +350,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--series", type=int, nargs="+", default=[1], help="series numbers, 1..9")
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="random seed")
     ap.add_argument("--no-hs", action="store_true", help="do not write the HS (continuous) files")
+    ap.add_argument("--grip-sign", type=int, choices=(-1, 1), default=-1,
+                    help="sign of compression in the stored FZ and GF columns (-1: as the real files)")
     args = ap.parse_args(argv)
     try:
         t0 = time.perf_counter()
         root = generate_dataset(args.out, args.participants, args.series, seed=args.seed,
-                                with_hs=not args.no_hs)
+                                with_hs=not args.no_hs, grip_sign=args.grip_sign)
     except (ValueError, TypeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
