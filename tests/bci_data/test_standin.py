@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from bci_data import _standin_model as model
 from bci_data import standin
-from bci_data.dataset import EEG_CHANNELS, WayEegGal, read_all_lifts, read_ws
+from bci_data.standin import eeg as standin_eeg
+from bci_data.standin import emg as standin_emg
+from bci_data.standin import kinematics, participant, plan, series
+from bci_data.dataset import ALL_LIFTS_COLUMNS, EEG_CHANNELS, WayEegGal, read_all_lifts, read_ws
 
 
 @pytest.fixture(scope="module")
@@ -75,10 +77,10 @@ def test_same_seed_same_data_across_processes(cli_root):
 
 
 def test_different_seed_or_participant_differs():
-    a = model.plan_series(model.make_participant(1, 3), 4, 3)[1]
-    b = model.plan_series(model.make_participant(1, 4), 4, 4)[1]
+    a = plan.plan_series(participant.make_participant(1, 3), 4, 3)[1]
+    b = plan.plan_series(participant.make_participant(1, 4), 4, 4)[1]
     assert [p.t["tLiftOff"] for p in a] != [p.t["tLiftOff"] for p in b]
-    p1, p2 = model.make_participant(1, 0), model.make_participant(2, 0)
+    p1, p2 = participant.make_participant(1, 0), participant.make_participant(2, 0)
     assert np.linalg.norm(p1.rest_cm - p2.rest_cm) > 0.5
     c = np.corrcoef(p1.lf_topos.ravel(), p2.lf_topos.ravel())[0, 1]
     assert abs(c) < 0.9  # a different scalp mixing of the movement-related sources
@@ -88,13 +90,13 @@ def test_different_seed_or_participant_differs():
 
 
 def test_all_lifts_rows_of_other_series_are_kept(cli_root):
-    standin.generate_dataset(cli_root, participants=[1], series=[5], seed=3, with_hs=False,
+    standin.generate_dataset(cli_root, participants=[1], series=[7], seed=3, with_hs=False,
                              progress=False)
     al = read_all_lifts(cli_root / "P1" / "P1_AllLifts.mat")
-    assert al.table.shape == (34 + 28, 43)
-    assert sorted(set(al.column("Run").tolist())) == [4.0, 5.0]
-    assert (al.column("BlockType")[al.column("Run") == 5] == 3).all()
-    assert WayEegGal(cli_root).series(1) == [4, 5]
+    assert al.table.shape == (34 + 34, 43)
+    assert sorted(set(al.column("Run").tolist())) == [4.0, 7.0]
+    assert (al.column("BlockType")[al.column("Run") == 7] == 1).all()
+    assert WayEegGal(cli_root).series(1) == [4, 7]
 
 
 def test_bad_arguments(python_exe, tmp_path):
@@ -109,12 +111,12 @@ def test_bad_arguments(python_exe, tmp_path):
 
 
 def test_default_dataset_is_cached_and_stamped(tmp_path, monkeypatch):
-    monkeypatch.setattr(standin, "DEFAULT_PARTICIPANTS", (2,))
-    monkeypatch.setattr(standin, "DEFAULT_SERIES", (3,))
+    monkeypatch.setattr(standin.cache, "DEFAULT_PARTICIPANTS", (2,))
+    monkeypatch.setattr(standin.cache, "DEFAULT_SERIES", (4,))
     monkeypatch.setenv("BCI_CACHE_DIR", str(tmp_path / "cache"))
     root = standin.default_dataset(with_hs=False)
     assert root == tmp_path / "cache" / "standin"
-    ws = root / "P2" / "WS_P2_S3.mat"
+    ws = root / "P2" / "WS_P2_S4.mat"
     first = ws.stat().st_mtime_ns
     t0 = time.perf_counter()
     assert standin.default_dataset(with_hs=False) == root
@@ -127,13 +129,13 @@ def test_default_dataset_is_cached_and_stamped(tmp_path, monkeypatch):
     standin.default_dataset(with_hs=False)
     assert ws.stat().st_mtime_ns != first  # a changed generator regenerates
     assert json.loads(stamp.read_text())["generator"] == standin.generator_stamp()
-    assert len(WayEegGal(root).lifts(2)) == 28
+    assert len(WayEegGal(root).lifts(2)) == 34
 
 
 def test_series_make_up():
-    pm = model.make_participant(1, 0)
+    pm = participant.make_participant(1, 0)
     for s in range(1, 10):
-        block, plans, _ = model.plan_series(pm, s, 0)
+        block, plans, _ = plan.plan_series(pm, s, 0)
         weights = {p.weight_id for p in plans}
         surfaces = {p.surface_id for p in plans}
         if s in (1, 4, 7, 8, 9):
@@ -145,7 +147,7 @@ def test_series_make_up():
         assert plans[0].prev_weight_id == -1
         assert all(b.prev_weight_id == a.weight_id for a, b in zip(plans, plans[1:]))
     with pytest.raises(ValueError, match="series: 10 is not a series of the protocol"):
-        model.simulate_series(pm, 10, 0)
+        series.simulate_series(pm, 10, 0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -263,19 +265,20 @@ def test_mu_beta_desynchronise_over_left_motor_cortex(lifts):
 @pytest.fixture(scope="module")
 def simulated():
     """One series of participant 1 with EEG components separated (seed of the session fixture)."""
-    pm = model.make_participant(1, 1234)
-    _, plans, n = model.plan_series(pm, 1, 1234)
+    pm = participant.make_participant(1, 1234)
+    _, plans, n = plan.plan_series(pm, 1, 1234)
 
     def run(components):
         rng = np.random.default_rng(np.random.SeedSequence([1234, 7003, 1, 1]))
-        kin, ap, engaged = model.simulate_kinematics(pm, plans, n, rng)
-        return kin, ap, model.simulate_eeg(pm, plans, kin, ap, -kin[:, 41], engaged, rng, components)
+        kin, ap, engaged = kinematics.simulate_kinematics(pm, plans, n, rng)
+        return kin, ap, standin_eeg.simulate_eeg(pm, plans, kin, ap, -kin[:, 41], engaged, rng,
+                                                 components)
 
-    kin, ap, full = run(model.EEG_COMPONENTS)
+    kin, ap, full = run(standin_eeg.EEG_COMPONENTS)
     _, _, movement = run(("movement",))
     rng = np.random.default_rng(5)
-    emg = model.simulate_emg(pm, kin, ap, -kin[:, 41], rng)
-    return pm, plans, kin, ap, full, movement, emg
+    emg, parts = standin_emg.simulate_emg(pm, plans, kin, ap, -kin[:, 41], rng, return_parts=True)
+    return pm, plans, kin, ap, full, movement, emg, parts
 
 
 def _lagged_fit_r(x: np.ndarray, y: np.ndarray, lag: int) -> float:
@@ -291,7 +294,7 @@ def _lagged_fit_r(x: np.ndarray, y: np.ndarray, lag: int) -> float:
 
 
 def test_movement_component_is_small_and_leads_the_hand(simulated):
-    pm, plans, kin, ap, full, movement, _ = simulated
+    pm, plans, kin, ap, full, movement, _, _ = simulated
     sos = scipy.signal.butter(2, [0.1, 3.0], btype="band", fs=500.0, output="sos")
     car = lambda x: x - x.mean(axis=1, keepdims=True)  # noqa: E731
     mov = scipy.signal.sosfiltfilt(sos, car(movement), axis=0)[::5]  # 100 Hz
@@ -312,31 +315,67 @@ def test_movement_component_is_small_and_leads_the_hand(simulated):
     assert 0.02 < r_full < 0.6  # present in the real EEG, but weak
 
 
-def test_emg_follows_each_muscles_role(simulated):
-    pm, plans, kin, ap, full, _, emg = simulated
-    n = kin.shape[0]
+def _envelopes(emg: np.ndarray, n: int) -> np.ndarray:
+    """RMS envelope per 500 Hz sample, smoothed over 100 ms, shape (n, 5)."""
     env = np.sqrt((emg.reshape(n, 8, 5) ** 2).mean(axis=1))
     k = np.ones(50) / 50
-    env = np.stack([np.convolve(env[:, j], k, mode="same") for j in range(5)], axis=1)
+    return np.stack([np.convolve(env[:, j], k, mode="same") for j in range(5)], axis=1)
+
+
+def test_emg_comes_from_what_each_muscle_must_produce(simulated):
+    pm, plans, kin, ap, full, _, emg, parts = simulated
+    n = kin.shape[0]
+    env = _envelopes(emg, n)
     gf = -kin[:, 41]  # stored negative, as in the real files
-    wrist = kin[:, [21, 25, 29]]
-    speed = np.linalg.norm(np.gradient(wrist, 1 / 500.0, axis=0), axis=1)
-    speed = np.convolve(speed, k, mode="same")
-    dap = np.clip(np.gradient(np.convolve(ap, k, mode="same"), 1 / 500.0), 0, None)
     r = lambda a, b: np.corrcoef(a, b)[0, 1]  # noqa: E731
-    assert r(env[:, 4], gf) > 0.6 and r(env[:, 2], gf) > 0.6   # FDI, flexor digitorum: grip
-    assert r(env[:, 0], speed) > 0.4                             # deltoid: reach and transport
-    assert r(env[:, 3], dap) > 0.3                               # extensor: hand opening
-    assert r(env[:, 1], kin[:, 38]) > 0.4                        # brachioradialis: load (lift)
-    grip = gf > 2.0
-    rest = speed < 5.0
-    assert env[grip, 4].mean() > 3.0 * env[rest & (gf < 0.05), 4].mean()
-    # EMG tells more about the hand than EEG does
-    sos = scipy.signal.butter(2, [0.1, 3.0], btype="band", fs=500.0, output="sos")
-    eeg = scipy.signal.sosfiltfilt(sos, full - full.mean(axis=1, keepdims=True), axis=0)[::5]
-    r_eeg = _lagged_fit_r(eeg, speed[::5], int(pm.lead_s * 100))
-    r_emg = _lagged_fit_r(env[::5], speed[::5], 0)
-    assert r_emg > r_eeg + 0.2
+    assert r(env[:, 4], gf) > 0.5 and r(env[:, 2], gf) > 0.5   # FDI, flexor digitorum: grip
+    # holding a heavier object takes more shoulder and elbow torque
+    hold = {1: [], 4: []}
+    for p in plans:
+        if p.weight_id in hold:
+            a = p.start_sample + int((p.t["tLiftOff"] + 0.5) * 500)
+            b = p.start_sample + int(p.t["LEDOff"] * 500)
+            hold[p.weight_id].append(env[a:b].mean(axis=0))
+    h1, h4 = np.mean(hold[1], axis=0), np.mean(hold[4], axis=0)
+    print(f"\nhold EMG, 660 g / 165 g: deltoid {h4[0] / h1[0]:.2f}, brachioradialis {h4[1] / h1[1]:.2f}")
+    assert h4[0] > 1.1 * h1[0] and h4[1] > 1.3 * h1[1]
+    # the arm resting on the table between lifts needs little shoulder torque
+    rest = np.concatenate([np.arange(p.start_sample + 200, p.start_sample + 800) for p in plans[1:]])
+    assert env[rest, 0].mean() < 0.5 * np.mean([h[0] for h in hold[1]])
+
+
+def test_emg_varies_as_real_emg_does(simulated):
+    pm, plans, kin, ap, _, _, emg, parts = simulated
+    n = kin.shape[0]
+    # co-contraction drawn anew for each lift
+    assert np.std(np.log(parts.lift_cocontraction)) > 0.25
+    # the same weight held from lift to lift: the EMG varies much more than the load force does
+    env = _envelopes(emg, n)
+    per_lift_env, per_lift_lf = [], []
+    for p in plans:
+        if p.weight_id == 2:
+            a = p.start_sample + int((p.t["tLiftOff"] + 0.5) * 500)
+            b = p.start_sample + int(p.t["LEDOff"] * 500)
+            per_lift_env.append(env[a:b, 1].mean())
+            per_lift_lf.append(kin[a:b, 38].mean())
+    cv = lambda x: np.std(x) / np.mean(x)  # noqa: E731
+    assert cv(per_lift_env) > 3.0 * cv(per_lift_lf)
+    # signal-dependent noise: the activation's fluctuation about its drive grows with the drive
+    drive = parts.demand + parts.cocontraction
+    resid = parts.activation - drive - pm.tone[None, :]
+    j = 4  # first dorsal interosseus
+    high, low = drive[:, j] > np.percentile(drive[:, j], 90), drive[:, j] < np.percentile(drive[:, j], 30)
+    assert resid[high, j].std() > 3.0 * resid[low, j].std()
+    # each electrode's gain drifts over the series
+    assert np.all(parts.gain.std(axis=0) > 0.01)
+    # crosstalk: the flexor's activity shows on the neighbouring extensor electrode
+    assert pm.emg_crosstalk[3, 2] > 0.0 and pm.emg_crosstalk[0, 4] == 0.0
+
+
+def test_every_participant_lead_is_drawn_from_one_distribution():
+    leads = np.array([participant.make_participant(p, 0).lead_s for p in range(1, 13)])
+    assert np.all((leads >= 0.1) & (leads <= 0.3)) and leads.std() > 0.03
+    assert participant.make_participant(1, 0).lead_s != 0.2
 
 
 # ---------------------------------------------------------------------------------------------
@@ -353,7 +392,7 @@ def tables(all_lifts):
 
 
 def _col(table, name):
-    return table[:, standin.ALL_LIFTS_COLUMNS.index(name)]
+    return table[:, ALL_LIFTS_COLUMNS.index(name)]
 
 
 def test_all_lifts_table_is_what_the_file_holds(all_lifts):
@@ -362,12 +401,12 @@ def test_all_lifts_table_is_what_the_file_holds(all_lifts):
 
 
 def test_spacing_window_length_and_overlap_by_block_type(tables, lifts):
-    pm = model.make_participant(1, SEED)
-    for series, table in tables.items():
+    pm = participant.make_participant(1, SEED)
+    for s_id, table in tables.items():
         start = _col(table, "StartTime")
         assert start[0] == 2.002  # every series' first LED-on, as P1's
         assert np.all(_col(table, "LEDOn") == 2.0)  # event times in window time
-        plans = model.plan_series(pm, series, SEED)[1]
+        plans = plan.plan_series(pm, s_id, SEED)[1]
         w0 = np.array([p.start_sample for p in plans])
         w1 = w0 + np.array([p.n_samples for p in plans])
         np.testing.assert_array_equal(np.round(start * 500).astype(int) - 1000, w0)
@@ -376,7 +415,7 @@ def test_spacing_window_length_and_overlap_by_block_type(tables, lifts):
         spacing = np.diff(start)
         overlap = (w1[:-1] - w0[1:]) / 500.0
         block = int(_col(table, "BlockType")[0])
-        print(f"\nS{series} block {block}: spacing median {np.median(spacing):.2f} s "
+        print(f"\nS{s_id} block {block}: spacing median {np.median(spacing):.2f} s "
               f"({spacing.min():.2f}-{spacing.max():.2f}), window {np.median(length):.2f} s, "
               f"overlapping {np.mean(overlap > 0):.2f}, overlap median {np.median(overlap):.2f} s")
         if block == 1:  # weight series: 6.8 s (5.7-8.6), every pair overlapping by 1.7 s median
@@ -388,7 +427,7 @@ def test_spacing_window_length_and_overlap_by_block_type(tables, lifts):
             assert np.all(overlap < 0) and 5.0 <= np.median(-overlap) <= 11.0
     # the written windows have the planned lengths
     np.testing.assert_array_equal([x.n_samples for x in lifts],
-                                  [p.n_samples for p in model.plan_series(pm, 1, SEED)[1]])
+                                  [p.n_samples for p in plan.plan_series(pm, 1, SEED)[1]])
 
 
 def test_forces_by_surface_and_weight_as_p1(tables):

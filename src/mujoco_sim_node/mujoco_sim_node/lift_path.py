@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bci_data.kinematics import min_jerk
+
 
 @dataclass
 class LiftPath:
@@ -52,15 +54,6 @@ class LiftPath:
                         self.source)
 
 
-def _minjerk(s: np.ndarray) -> np.ndarray:
-    s = np.clip(s, 0.0, 1.0)
-    return s ** 3 * (10 - 15 * s + 6 * s * s)
-
-
-def _ramp(t, t0, t1):
-    return _minjerk((t - t0) / max(t1 - t0, 1e-9))
-
-
 def synthetic_lift(rate_hz: float = 500.0, duration_s: float = 8.0, *, rest_m=(0.0, 0.0, 0.02),
                    object_m=(0.30, 0.10, 0.04), lift_height_m: float = 0.05, arc_height_m: float = 0.06,
                    max_aperture_m: float = 0.128, object_width_m: float = 0.045, seed: int | None = None) -> LiftPath:
@@ -98,21 +91,21 @@ def synthetic_lift(rate_hz: float = 500.0, duration_s: float = 8.0, *, rest_m=(0
     lift_top = ev["lift_off"] + 0.35
     replace_start = ev["replace"] - 0.35
     # midpoint: reach (with an arc), lift, hold, replace, return (with an arc)
-    s_reach = _ramp(t, ev["hand_start"], ev["touch"])
-    s_ret = _ramp(t, ev["released"], ev["hand_stop"])
+    s_reach = min_jerk(t, ev["hand_start"], ev["touch"])
+    s_ret = min_jerk(t, ev["released"], ev["hand_stop"])
     mid = rest + np.outer(s_reach, obj - rest) + np.outer(s_ret, rest - obj)
     arc = arc_height_m * (np.sin(np.pi * np.clip(s_reach, 0, 1)) + np.sin(np.pi * np.clip(s_ret, 0, 1)))
-    lift = lift_height_m * (_ramp(t, ev["lift_off"], lift_top) - _ramp(t, replace_start, ev["replace"]))
+    lift = lift_height_m * (min_jerk(t, ev["lift_off"], lift_top) - min_jerk(t, replace_start, ev["replace"]))
     mid[:, 2] += arc + lift
     # the object: on the table, lifted with the hand
     obj_path = np.tile(obj, (t.size, 1))
     obj_path[:, 2] += lift
     # aperture: open to the maximum, close on the object, hold, open at release, close at rest
     rest_ap = 0.02
-    ap = (rest_ap + (max_aperture_m - rest_ap) * _ramp(t, ev["hand_start"], ev["ap_max"])
-          - (max_aperture_m - object_width_m) * _ramp(t, ev["ap_max"], ev["touch"])
-          + (0.08 - object_width_m) * _ramp(t, ev["replace"], ev["released"])
-          - (0.08 - rest_ap) * _ramp(t, ev["released"], ev["hand_stop"]))
+    ap = (rest_ap + (max_aperture_m - rest_ap) * min_jerk(t, ev["hand_start"], ev["ap_max"])
+          - (max_aperture_m - object_width_m) * min_jerk(t, ev["ap_max"], ev["touch"])
+          + (0.08 - object_width_m) * min_jerk(t, ev["replace"], ev["released"])
+          - (0.08 - rest_ap) * min_jerk(t, ev["released"], ev["hand_stop"]))
     # index and thumb either side of the midpoint, across the object (tracker y)
     across = np.array([0.0, 1.0, 0.0])
     index = mid + 0.5 * ap[:, None] * across

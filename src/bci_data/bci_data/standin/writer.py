@@ -1,51 +1,26 @@
-"""Synthetic stand-in for the WAY-EEG-GAL dataset, written in exactly the distributed format.
-
-For chosen participants and series it writes ``P{p}/WS_P{p}_S{s}.mat``, ``P{p}/HS_P{p}_S{s}.mat`` and
-``P{p}/P{p}_AllLifts.mat`` (MATLAB 5 MAT-files, the same structs, fields, names and units as the real
-files), deterministic by seed. :mod:`bci_data.dataset` reads them through the same code path as
-the real dataset.
-
-The physiology (see ``_standin_model``) follows the published description of the task and the figures of
-one real participant: minimum-jerk reach, grip aperture, lift, hold and replace on the LED cue, grip and
-load forces by weight and surface, EEG with a 1/f background, alpha, mu/beta desynchronisation over the
-left motor cortex, blinks, mains and a weak movement-related low-frequency component that leads the
-hand, and EMG whose envelopes follow each muscle's role.
-
-Command line::
-
-    python -m bci_data.standin --out DIR --participants 1 2 --series 1 2 3 --seed 0
-"""
+"""Writing a stand-in series in the distributed format: the HS struct, WS windows cut from it,
+and the rows of ``P{p}_AllLifts.mat``."""
 from __future__ import annotations
 
-import argparse
-import contextlib
-import hashlib
-import json
-import os
-import shutil
 import sys
-import time
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 import scipy.io
 
-from . import _standin_model as model
-from .dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EEG_RATE_HZ, EEG_UNIT_UV, EMG_CHANNELS,
-                      EMG_RATE_HZ, HS_KIN_COLUMNS, KIN_COLUMNS, KIN_RATE_HZ, WEIGHT_KG, WIN_FIELDS,
-                      DatasetError, kin_full_name, read_all_lifts)
+from ..dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EEG_RATE_HZ, EEG_UNIT_UV, EMG_CHANNELS,
+                       EMG_RATE_HZ, HS_KIN_COLUMNS, KIN_COLUMNS, KIN_RATE_HZ, WEIGHT_KG, WIN_FIELDS,
+                       DatasetError, kin_full_name, read_all_lifts)
+from .measures import lift_measures
+from .participant import make_participant
+from .plan import SERIES_MAKEUP
+from .series import simulate_series
+from .signals import EMG_FACTOR
 
-__all__ = ["generate_dataset", "generate_series", "all_lifts_table", "default_dataset", "DEFAULT_PARTICIPANTS",
-           "DEFAULT_SERIES", "DEFAULT_SEED", "SERIES_MAKEUP", "generator_stamp", "main"]
-
-DEFAULT_PARTICIPANTS = (1, 2)
-DEFAULT_SERIES = (1, 2, 3)
 DEFAULT_SEED = 0
-SERIES_MAKEUP = model.SERIES_MAKEUP
 ENV_NAMES = ("Surface", "Weight")
 MISC_NAMES = ("Button", "Magnet", "SurfaceLED", "ParticipantLED", "Temperature1", "Temperature2")
-_STAMP_NAME = "STANDIN_STAMP.json"
 
 
 def _cell(names: Sequence[str]) -> np.ndarray:
@@ -93,7 +68,7 @@ def _all_lifts_rows(participant: int, series: int, block: int, plans: list, kin:
                      "tBothStartLoadPhase", "tLiftOff", "tReplace", "tIndRelease", "tThuRelease",
                      "tBothReleased", "tHandStart", "tHandStop"):
             r[col[name]] = e[name]
-        for name, v in model.lift_measures(plan, kin[s0:s0 + n], aperture_cm[s0:s0 + n],
+        for name, v in lift_measures(plan, kin[s0:s0 + n], aperture_cm[s0:s0 + n],
                                                    grip_sign).items():
             r[col[name]] = v
         r[col["Dur_Reach"]] = e["tFirstDigitTouch"] - e["tHandStart"]
@@ -109,8 +84,8 @@ def all_lifts_table(participant: int, series: int, seed: int = DEFAULT_SEED,
     and forces alone (no EEG or EMG simulated: a few seconds instead of tens), shape (n_lifts, 43)."""
     participant = _check_ids("participant", [participant], None)[0]
     series = _check_ids("series", [series], SERIES_MAKEUP)[0]
-    pm = model.make_participant(participant, seed)
-    block, plans, sig = model.simulate_series(pm, series, seed, grip_sign, kinematics_only=True)
+    pm = make_participant(participant, seed)
+    block, plans, sig = simulate_series(pm, series, seed, grip_sign, kinematics_only=True)
     return _all_lifts_rows(participant, series, block, plans, sig.kin_cm, sig.aperture_cm, grip_sign)
 
 
@@ -133,12 +108,12 @@ def generate_series(participant: int, series: int, seed: int = DEFAULT_SEED,
     """
     participant = _check_ids("participant", [participant], None)[0]
     series = _check_ids("series", [series], SERIES_MAKEUP)[0]
-    pm = model.make_participant(participant, seed)
-    block, plans, sig = model.simulate_series(pm, series, seed, grip_sign)
+    pm = make_participant(participant, seed)
+    block, plans, sig = simulate_series(pm, series, seed, grip_sign)
     eeg_raw = np.round(sig.eeg_uv / EEG_UNIT_UV).astype(np.float32)  # stored in 0.1 uV units
     emg = sig.emg_uv.astype(np.float32)
     kin = sig.kin_cm
-    f = model.EMG_FACTOR
+    f = EMG_FACTOR
     win = np.empty((1, len(plans)), dtype=[(name, object) for name in WIN_FIELDS])
     for i, plan in enumerate(plans):
         s0, n = plan.start_sample, plan.n_samples
@@ -269,104 +244,3 @@ def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
     return root
 
 
-def generator_stamp() -> str:
-    """Hash of the generator's code: a changed generator gives a different stamp."""
-    h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    for name in sorted(["standin.py"] + [p.name for p in here.glob("_standin_*.py")]):
-        h.update(name.encode())
-        h.update((here / name).read_bytes())
-    # the format constants the writer takes from the reader's module
-    h.update(repr((EEG_CHANNELS, EMG_CHANNELS, KIN_COLUMNS, HS_KIN_COLUMNS, ALL_LIFTS_COLUMNS,
-                   WIN_FIELDS, EEG_UNIT_UV, [kin_full_name(c) for c in KIN_COLUMNS])).encode())
-    return h.hexdigest()[:16]
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path):
-    import fcntl
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def default_dataset(cache_dir: str | Path | None = None, with_hs: bool = True) -> Path:
-    """The embedded default stand-in: participants 1 and 2, series 1, 2 and 3 (96 lifts each).
-
-    Generated on first use under ``cache_dir`` (default ``$BCI_CACHE_DIR``, else
-    ``~/.cache/bci_copilot``) in ``standin/``, with a stamp of the generator's code: a changed
-    generator regenerates it. Safe to call from several processes at once.
-
-    Returns
-    -------
-    Path
-        The dataset root.
-    """
-    base = Path(cache_dir or os.environ.get("BCI_CACHE_DIR") or "~/.cache/bci_copilot").expanduser()
-    root = base / "standin"
-    want = {"generator": generator_stamp(), "participants": list(DEFAULT_PARTICIPANTS),
-            "series": list(DEFAULT_SERIES), "seed": DEFAULT_SEED, "with_hs": bool(with_hs)}
-
-    def fresh() -> bool:
-        try:
-            have = json.loads((root / _STAMP_NAME).read_text())
-        except (OSError, ValueError):
-            return False
-        if not with_hs and have.get("with_hs"):
-            have["with_hs"] = False  # a folder with HS files serves a caller that needs none
-        return have == want
-
-    if fresh():
-        return root
-    with _file_lock(base / "standin.lock"):
-        if fresh():
-            return root
-        tmp = base / f"standin.tmp-{os.getpid()}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        t0 = time.perf_counter()
-        generate_dataset(tmp, DEFAULT_PARTICIPANTS, DEFAULT_SERIES, seed=DEFAULT_SEED,
-                         with_hs=with_hs)
-        (tmp / _STAMP_NAME).write_text(json.dumps(want, indent=1))
-        if root.exists():
-            shutil.rmtree(root)
-        tmp.rename(root)
-        print(f"stand-in dataset generated in {time.perf_counter() - t0:.1f} s: {root}",
-              file=sys.stderr)
-    return root
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: write a stand-in dataset folder."""
-    ap = argparse.ArgumentParser(
-        prog="python -m bci_data.standin",
-        description="Write a synthetic WAY-EEG-GAL folder (WS, HS and AllLifts MAT-files).")
-    ap.add_argument("--out", required=True, help="dataset folder to write (P{p}/ inside)")
-    ap.add_argument("--participants", type=int, nargs="+", default=[1], help="participant numbers")
-    ap.add_argument("--series", type=int, nargs="+", default=[1], help="series numbers, 1..9")
-    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="random seed")
-    ap.add_argument("--no-hs", action="store_true", help="do not write the HS (continuous) files")
-    ap.add_argument("--grip-sign", type=int, choices=(-1, 1), default=-1,
-                    help="sign of compression in the stored FZ and GF columns (-1: as the real files)")
-    args = ap.parse_args(argv)
-    try:
-        t0 = time.perf_counter()
-        root = generate_dataset(args.out, args.participants, args.series, seed=args.seed,
-                                with_hs=not args.no_hs, grip_sign=args.grip_sign)
-    except (ValueError, TypeError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    dt = time.perf_counter() - t0
-    n_lifts = sum(SERIES_MAKEUP[s][3] for s in set(args.series)) * len(set(args.participants))
-    print(json.dumps({"root": str(root), "participants": sorted(set(args.participants)),
-                      "series": sorted(set(args.series)), "seed": args.seed, "lifts": n_lifts,
-                      "seconds": round(dt, 2)}))
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,34 @@
+"""Synthetic stand-in for the WAY-EEG-GAL dataset, written in exactly the distributed format.
+
+For chosen participants and series it writes ``P{p}/WS_P{p}_S{s}.mat``, ``P{p}/HS_P{p}_S{s}.mat`` and
+``P{p}/P{p}_AllLifts.mat`` (MATLAB 5 MAT-files, the same structs, fields, names and units as the real
+files), deterministic by seed. :mod:`bci_data.dataset` reads them through the same code path as
+the real dataset.
+
+The model (``STANDIN.md`` beside this package: each mechanism, its physiological source and its
+parameters) follows the published description of the task and the figures of one real participant:
+each series one continuous recording with the real spacing of lifts by block type, windows cut from
+it with the real files' conventions; minimum-jerk reach, grip aperture, lift, hold and replace on the
+LED cue; grip and load forces by weight and surface; EEG with a 1/f background, alpha, mu/beta
+desynchronisation over the left motor cortex, blinks, mains and a weak movement-related component
+that leads the hand by a lead varying from lift to lift; EMG from what each muscle must produce, with
+co-contraction, signal-dependent noise, gain drift and crosstalk.
+
+Modules: :mod:`.participant`, :mod:`.plan`, :mod:`.kinematics`, :mod:`.forces`, :mod:`.eeg`,
+:mod:`.emg`, :mod:`.series`, :mod:`.measures`, :mod:`.writer`, :mod:`.cache`, :mod:`.cli`.
+
+Command line::
+
+    python -m bci_data.standin --out DIR --participants 1 2 --series 1 2 3 --seed 0
+"""
+from __future__ import annotations
+
+from ..dataset import ALL_LIFTS_COLUMNS
+from .cache import DEFAULT_PARTICIPANTS, DEFAULT_SERIES, default_dataset, generator_stamp
+from .cli import main
+from .plan import SERIES_MAKEUP
+from .writer import DEFAULT_SEED, all_lifts_table, generate_dataset, generate_series
+
+__all__ = ["generate_dataset", "generate_series", "all_lifts_table", "default_dataset",
+           "DEFAULT_PARTICIPANTS", "DEFAULT_SERIES", "DEFAULT_SEED", "SERIES_MAKEUP",
+           "ALL_LIFTS_COLUMNS", "generator_stamp", "main"]

@@ -1,0 +1,211 @@
+"""One simulated participant's fixed properties: timing, hand geometry, EEG mixing, amplitudes.
+
+Participant 1 takes the real P1's published means (shared/WAY-EEG-GAL.md); the others are drawn
+around them, so that participants differ as real ones do.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..dataset import EEG_CHANNELS
+from .scalp import _LEFT_MOTOR, _N_EEG, _POS, _angle, _blob, _jitter_dir, _unit
+from .signals import _lognormal
+
+
+@dataclass
+class ParticipantModel:
+    """Fixed properties of one simulated participant (geometry, timing, EEG mixing, amplitudes)."""
+
+    participant: int
+    # timing (s, window time) and hand
+    hand_start_mean_s: float
+    reach_dur_s: float
+    release_dur_s: float
+    stop_after_release_s: float
+    load_dur_s: float
+    aperture_max_cm: float
+    aperture_rest_cm: float
+    aperture_object_cm: float
+    aperture_release_open_cm: float
+    lift_height_cm: float
+    window_tail_s: float          # window end after LED-off (P1: 3.0 s)
+    spacing_scale: float          # participant's pace between lifts (P1: 1)
+    grip_ratio_scale: float
+    grip_overshoot: float
+    index_lf_share: float
+    # geometry (cm, tracker frame: x right, y forward, z up)
+    rest_cm: np.ndarray
+    grasp_cm: np.ndarray
+    object_sensor_cm: np.ndarray
+    reach_arc_cm: np.ndarray
+    retract_arc_cm: np.ndarray
+    grip_axis_rest: np.ndarray
+    grip_axis_grasp: np.ndarray
+    wrist_rest_cm: np.ndarray
+    wrist_grasp_cm: np.ndarray
+    angle_rest_deg: np.ndarray    # (12,) Ae1..4, Ar1..4, Az1..4
+    angle_grasp_deg: np.ndarray
+    # EEG
+    bg_rms_uv: float
+    bg_exponent: float
+    bg_mixing: np.ndarray         # (33, 33) volume-conduction smoothing
+    alpha_hz: float
+    alpha_uv: float
+    alpha_topo: np.ndarray        # (33,)
+    mu_hz: float
+    mu_uv: float
+    beta_hz: float
+    beta_uv: float
+    mu_left_topo: np.ndarray
+    mu_right_topo: np.ndarray
+    erd_depth: float
+    blink_uv: float
+    blink_topo: np.ndarray
+    line_uv: np.ndarray           # (32,)
+    line_phase: np.ndarray        # (32,)
+    lead_s: float                 # mean lead of the movement component over the hand (s)
+    lead_jitter_s: float          # its SD from lift to lift (s)
+    lf_feature_weights: np.ndarray  # (n_sources, n_features)
+    lf_topos: np.ndarray          # (33, n_sources) uV per unit source
+    mrcp_uv: float
+    mrcp_topo: np.ndarray
+    channel_noise_uv: float
+    # EMG: the arm (for the torques each muscle must produce) and the electrodes
+    emg_mvc_uv: np.ndarray        # (5,) EMG amplitude (rms) at maximal voluntary contraction
+    emg_floor_uv: np.ndarray      # (5,)
+    emg_delay_s: float            # electromechanical delay: activation leads force
+    emg_crosstalk: np.ndarray     # (5, 5) electrode j picks up muscle i with weight [j, i]
+    shoulder_cm: np.ndarray       # (3,) right shoulder joint, tracker frame
+    arm_mass_kg: float            # upper arm + forearm + hand
+    forearm_mass_kg: float        # forearm + hand
+    forearm_len_m: float          # elbow to grip
+    shoulder_mvc_nm: float        # maximal shoulder-flexion torque
+    elbow_mvc_nm: float           # maximal elbow-flexion torque
+    pinch_mvc_n: float            # maximal precision-grip force
+    tone: np.ndarray              # (5,) resting activation (fraction of MVC)
+    cocontraction: float          # mean co-contraction during a lift (fraction of MVC)
+    cocontraction_sd_log: float   # its spread from lift to lift (log SD)
+    sdn_cv: float                 # signal-dependent noise: SD of activation / activation
+    gain_drift_sd: float          # electrode gain drift over a series (log SD)
+
+
+def make_participant(participant: int, seed: int) -> ParticipantModel:
+    """Draw participant ``participant``'s fixed properties from ``seed`` (P1: the real P1's means)."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7001, int(participant)]))
+    other = 0.0 if participant == 1 else 1.0  # P1 keeps the published P1 figures as its means
+
+    def around(mean, sd):
+        v = rng.normal(0.0, sd)
+        return mean + other * v
+
+    def scaled(mean, sd_log):
+        v = rng.normal(0.0, sd_log)
+        return mean * math.exp(other * v)
+
+    # ---- timing and hand -------------------------------------------------------------------
+    hand_start = around(2.34, 0.07)
+    reach_dur = scaled(0.73, 0.10)
+    release = scaled(0.22, 0.15)
+    stop_after = scaled(0.52, 0.10)
+    load_dur = scaled(0.22, 0.2)
+    ap_max = around(12.8, 0.9)
+    ap_rest = rng.uniform(3.0, 4.5)
+    ap_obj = rng.uniform(5.6, 6.4)
+    ap_open = rng.uniform(1.5, 3.0)
+    lift_h = rng.uniform(3.5, 6.5)
+    # ---- geometry --------------------------------------------------------------------------
+    object_base = np.array([rng.normal(0.0, 2.0), rng.normal(40.0, 2.0), 0.0])
+    grasp = object_base + np.array([0.0, 0.0, 4.0]) + rng.normal(0.0, 0.3, 3)
+    reach_dist = scaled(30.0, 0.08)
+    direction = _unit([rng.normal(0.15, 0.08), 1.0, rng.normal(-0.05, 0.05)])
+    rest = grasp - reach_dist * direction
+    obj_sensor = object_base + np.array([0.0, rng.normal(0.0, 0.5), rng.uniform(9.0, 11.0)])
+    reach_arc = np.array([rng.normal(1.5, 1.0), 0.0, rng.uniform(2.0, 5.0)])
+    retract_arc = np.array([rng.normal(1.0, 1.0), 0.0, rng.uniform(1.5, 4.0)])
+    yaw_g = rng.normal(0.25, 0.12)
+    grip_axis_grasp = _unit([math.cos(yaw_g), math.sin(yaw_g), rng.normal(0.1, 0.05)])
+    yaw_r = yaw_g + rng.normal(0.5, 0.15)
+    grip_axis_rest = _unit([math.cos(yaw_r), math.sin(yaw_r), rng.normal(0.3, 0.1)])
+    wrist_grasp = np.array([rng.normal(-3.0, 1.0), rng.normal(-8.0, 1.0), rng.normal(4.0, 1.0)])
+    wrist_rest = wrist_grasp + rng.normal(0.0, 1.0, 3) + np.array([1.0, 1.0, -1.5])
+    angle_rest = rng.uniform(-60.0, 60.0, 12)
+    angle_grasp = angle_rest + rng.normal(0.0, 12.0, 12)
+    angle_grasp[[0, 4, 8]] = angle_rest[[0, 4, 8]]  # the object's sensor does not turn
+    # ---- EEG -------------------------------------------------------------------------------
+    d = _angle(_POS, _POS.T)  # (33, 33)
+    sigma = rng.uniform(0.35, 0.5)
+    bg_mixing = np.exp(-0.5 * (d / sigma) ** 2)
+    bg_mixing /= np.linalg.norm(bg_mixing, axis=1, keepdims=True)
+    occ = _jitter_dir(rng, [0.0, -0.95, 0.25], 0.12)
+    alpha_topo = _blob(occ, rng.uniform(0.45, 0.6))
+    left_m1 = _POS[[EEG_CHANNELS.index(c) for c in _LEFT_MOTOR]].mean(axis=0)
+    mu_left = _blob(_jitter_dir(rng, left_m1, 0.08), rng.uniform(0.35, 0.5))
+    right_m1 = left_m1 * np.array([-1.0, 1.0, 1.0])
+    mu_right = _blob(_jitter_dir(rng, right_m1, 0.08), rng.uniform(0.35, 0.5))
+    eye = _unit([0.0, 0.93, -0.37])
+    de = _angle(_POS, eye)
+    blink_topo = np.minimum(np.exp(-(de - de[0]) / 0.45), 1.0)
+    line_uv = rng.lognormal(math.log(scaled(1.5, 0.4)), 0.6, _N_EEG)
+    line_phase = rng.uniform(0.0, 2 * math.pi, _N_EEG)
+    # movement-related low-frequency sources: left M1, SMA, left dorsal premotor, left parietal
+    centers = [left_m1, [0.0, 0.1, 1.0], [-0.45, 0.45, 0.75], [-0.4, -0.6, 0.7]]
+    n_feat = 8
+    weights = rng.normal(0.0, 1.0, (len(centers), n_feat))
+    weights /= np.linalg.norm(weights, axis=1, keepdims=True)
+    lf_uv = scaled(2.5, 0.3)
+    topos = []
+    for c in centers:
+        c = _jitter_dir(rng, c, 0.1)
+        neg = _jitter_dir(rng, c + rng.normal(0.0, 1.0, 3) * 0.5, 0.05)
+        topo = _blob(c, rng.uniform(0.3, 0.45)) - rng.uniform(0.3, 0.7) * _blob(neg, 0.5)
+        topo /= np.max(np.abs(topo))
+        topos.append(topo * lf_uv * _lognormal(rng, 0.25) * rng.choice([-1.0, 1.0]))
+    mrcp_topo = _blob(_jitter_dir(rng, [-0.2, 0.05, 1.0], 0.08), 0.45)
+    # EMG at MVC: a few hundred uV rms over these muscles (e.g. Merletti & Parker 2004)
+    emg_mvc = np.array([500.0, 400.0, 600.0, 450.0, 700.0]) * np.exp(
+        other * rng.normal(0.0, 0.3, 5) + rng.normal(0.0, 0.1, 5))
+    emg_floor = rng.uniform(1.5, 4.0, 5)
+    crosstalk = np.eye(5)
+    forearm = [1, 2, 3]  # brachioradialis, flexor and extensor digitorum lie side by side
+    for i in forearm:
+        for j in forearm:
+            if i != j:
+                crosstalk[j, i] = rng.uniform(0.05, 0.2)
+    crosstalk[4, 2] = rng.uniform(0.01, 0.05)  # the hand's electrode picks up a little flexor
+    crosstalk[0, 1] = rng.uniform(0.0, 0.03)
+    # the right shoulder: behind, above and to the right of the resting hand
+    shoulder = rest + np.array([rng.normal(12.0, 3.0), rng.normal(-22.0, 3.0), rng.normal(32.0, 3.0)])
+    arm_mass = scaled(3.6, 0.15)  # about 5 % of body mass (Winter 2009)
+    return ParticipantModel(
+        participant=participant, hand_start_mean_s=hand_start, reach_dur_s=reach_dur,
+        release_dur_s=release, stop_after_release_s=stop_after, load_dur_s=load_dur,
+        aperture_max_cm=ap_max, aperture_rest_cm=ap_rest, aperture_object_cm=ap_obj,
+        aperture_release_open_cm=ap_open, lift_height_cm=lift_h,
+        window_tail_s=float(np.clip(around(3.0, 0.45), 2.6, 4.4)), spacing_scale=scaled(1.0, 0.06),
+        grip_ratio_scale=scaled(1.0, 0.15), grip_overshoot=rng.uniform(0.05, 0.15),
+        index_lf_share=rng.uniform(0.42, 0.58),
+        rest_cm=rest, grasp_cm=grasp, object_sensor_cm=obj_sensor, reach_arc_cm=reach_arc,
+        retract_arc_cm=retract_arc, grip_axis_rest=grip_axis_rest, grip_axis_grasp=grip_axis_grasp,
+        wrist_rest_cm=wrist_rest, wrist_grasp_cm=wrist_grasp, angle_rest_deg=angle_rest,
+        angle_grasp_deg=angle_grasp,
+        bg_rms_uv=scaled(20.0, 0.2), bg_exponent=rng.uniform(1.0, 1.4), bg_mixing=bg_mixing,
+        alpha_hz=rng.uniform(9.0, 11.5), alpha_uv=scaled(10.0, 0.35), alpha_topo=alpha_topo,
+        mu_hz=rng.uniform(10.0, 12.5), mu_uv=scaled(7.0, 0.3), beta_hz=rng.uniform(18.0, 24.0),
+        beta_uv=scaled(4.0, 0.3), mu_left_topo=mu_left, mu_right_topo=mu_right,
+        erd_depth=rng.uniform(0.35, 0.6), blink_uv=scaled(100.0, 0.25), blink_topo=blink_topo,
+        line_uv=line_uv, line_phase=line_phase, lead_s=rng.uniform(0.1, 0.3),
+        lead_jitter_s=rng.uniform(0.03, 0.06),
+        lf_feature_weights=weights, lf_topos=np.array(topos).T, mrcp_uv=scaled(4.0, 0.3),
+        mrcp_topo=mrcp_topo, channel_noise_uv=rng.uniform(1.0, 2.5),
+        emg_mvc_uv=emg_mvc, emg_floor_uv=emg_floor, emg_delay_s=rng.uniform(0.03, 0.07),
+        emg_crosstalk=crosstalk, shoulder_cm=shoulder, arm_mass_kg=arm_mass,
+        forearm_mass_kg=arm_mass * rng.uniform(0.42, 0.48), forearm_len_m=scaled(0.33, 0.06),
+        shoulder_mvc_nm=scaled(55.0, 0.25), elbow_mvc_nm=scaled(60.0, 0.25),
+        pinch_mvc_n=scaled(70.0, 0.25), tone=rng.uniform(0.005, 0.015, 5),
+        cocontraction=scaled(0.03, 0.3), cocontraction_sd_log=rng.uniform(0.35, 0.55),
+        sdn_cv=rng.uniform(0.15, 0.25), gain_drift_sd=rng.uniform(0.08, 0.15),
+    )
+
