@@ -67,7 +67,9 @@ def write_plate_forces(kin: np.ndarray, pm: ParticipantModel, plans: list[LiftPl
         over = pm.grip_overshoot * _lognormal(rng, 0.25) * (
             1.3 if plan.prev_weight_id in LF_HOLD_N and LF_HOLD_N[plan.prev_weight_id] > w_n else 1.0)
         ov = over * min_jerk(tt, ramp0, lo + 0.08) * np.exp(-np.maximum(tt - lo - 0.08, 0.0) / 0.5)
-        margin = (pre * min_jerk(tt, e["tFirstDigitTouch"], ls) + (c_n - pre) * min_jerk(tt, ramp0, lo)) * \
+        # the safety margin declines with the load at replace, down to the contact force the digits
+        # keep until they leave the object
+        margin = pre * min_jerk(tt, e["tFirstDigitTouch"], ls) + (c_n - pre) * min_jerk(tt, ramp0, lo) * \
             (1.0 - min_jerk(tt, rp, rp + plan.t["_unload_dur"]))
         gf_seg = margin + k * lf_seg * (1.0 + ov)
         lf[sl] = lf_seg
