@@ -452,3 +452,23 @@ def test_hs_errors(tmp_path, standin_root):
     scipy.io.savemat(str(path), {"hs": hs}, format="5")
     with pytest.raises(DatasetError, match=r"'hs.eeg.sig': shape \(1000, 30\).*expected \(samples, 32\)"):
         read_hs(path)
+
+
+def test_eeg_only_hs_series(tmp_path, standin_root):
+    """HS_P{p}_ST.mat holds EEG only: it reads, and asking it for kinematics names what is missing."""
+    hs = scipy.io.loadmat(str(standin_root / "P1" / "HS_P1_S1.mat"), squeeze_me=False,
+                          struct_as_record=True)["hs"]
+    rec = hs[0, 0]
+    rec["eeg"][0, 0]["sig"] = rec["eeg"][0, 0]["sig"][:1000]
+    for name in ("kin", "emg", "env", "misc"):
+        rec[name] = np.zeros((0, 0))
+    rec["series"] = np.array(["T"])
+    (tmp_path / "P1").mkdir()
+    path = tmp_path / "P1" / "HS_P1_ST.mat"
+    scipy.io.savemat(str(path), {"hs": hs}, format="5")
+    ds = WayEegGal(tmp_path)
+    assert ds.has_hs(1, "T") and not ds.has_hs(1, 1)
+    st = ds.load_hs(1, "T")
+    assert st.series == "T" and st.n_samples == 1000 and st.kin is None and st.emg is None
+    with pytest.raises(DatasetError, match="no kinematics in this series"):
+        st.grip_force_n
