@@ -91,6 +91,40 @@ def plot_lift(lift, path: Path) -> None:
     plt.close(fig)
 
 
+def plot_series_layout(ds: WayEegGal, participant: int, series: int, path: Path,
+                       span_s: float = 60.0) -> None:
+    """The first ``span_s`` seconds of one continuous (HS) series: grip force and hand height, with
+    each WS window's span on the series clock (overlapping windows stacked)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hs = ds.load_hs(participant, series)
+    lifts = ds.load_series(participant, series).lifts
+    n = min(hs.n_samples, int(span_s * hs.eeg_rate_hz))
+    t = np.arange(n) / hs.eeg_rate_hz
+    fig, ax = plt.subplots(2, 1, figsize=(11, 5), sharex=True)
+    ax[0].plot(t, hs.grip_force_n[:n], label="grip force (compression)")
+    ax[0].plot(t, hs.load_force_n[:n], label="load force")
+    ax[0].set_ylabel("force (N)")
+    ax[0].legend(loc="upper right", fontsize=7)
+    ax[1].plot(t, 100 * hs.midpoint_m[:n, 1], label="midpoint y (cm)")
+    for k, lf in enumerate(lifts):
+        a, b = lf.window_start_sample / 500.0, lf.window_stop_sample / 500.0
+        if a > span_s:
+            break
+        y0 = 0.0 if k % 2 == 0 else 5.0
+        ax[1].broken_barh([(a, b - a)], (y0, 4.0), alpha=0.35, color="C1" if k % 2 else "C2")
+        ax[1].text(a + 0.1, y0 + 1.0, f"lift {lf.lift}", fontsize=7)
+        ax[0].axvline(lf.led_on_series_s, color="grey", lw=0.6, ls=":")
+    ax[1].set_ylabel("windows / y (cm)")
+    ax[1].set_xlabel("series time (s); dotted: LED-on (trial_start_time)")
+    fig.suptitle(f"stand-in HS_P{participant}_S{series}: WS windows on the series clock")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def conventions(ds: WayEegGal, participant: int, series: list[int]) -> dict:
     """Spacing, window length and overlap by block type; GF/LF and forces by surface and weight."""
     al = ds.all_lifts(participant)
@@ -197,6 +231,8 @@ def main() -> None:
     ap.add_argument("--participants", type=int, nargs="+", default=[1])
     ap.add_argument("--series", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--png", default="standin_lift.png", help="PNG of one lift")
+    ap.add_argument("--layout-png", default="standin_series_layout.png",
+                    help="PNG of the first minute of the first series with its windows")
     ap.add_argument("--emg-ridge", action="store_true", help="EMG-only quadratic ridge to the midpoint")
     ap.add_argument("--ridge-root", default=None,
                     help="folder to run the EMG ridge on instead of the generated one")
@@ -228,6 +264,8 @@ def main() -> None:
         conv = conventions(ds, args.participants[0], args.series)
         eeg_std = float(np.median([np.median(x.eeg_uv.std(axis=0)) for x in lifts]))
         plot_lift(lifts[0], Path(args.png))
+        if ds.has_hs(args.participants[0], args.series[0]):
+            plot_series_layout(ds, args.participants[0], args.series[0], Path(args.layout_png))
         ridge = None
         if args.emg_ridge:
             rds = WayEegGal(args.ridge_root) if args.ridge_root else ds
@@ -237,7 +275,7 @@ def main() -> None:
     result = {"generate_s": gen_s, "read_s": read_s, "file_sizes": sizes,
               "eeg_median_channel_sd_uv": round(eeg_std, 1), "figures": figures,
               "conventions": conv, "p1_conventions": P1_CONVENTIONS, "emg_ridge": ridge,
-              "png": args.png}
+              "png": args.png, "layout_png": args.layout_png}
     print(json.dumps(result, indent=1))
     print(f"\n{'series':<10}{'generate s':>12}{'read s':>10}")
     for k in gen_s:
