@@ -112,8 +112,9 @@ def _int_list(where: str, v) -> list[int]:
 
 def load_grid(spec, overrides: Sequence[str] = ()) -> dict:
     """Read and check a grid file (name or path, or an already loaded dict); `overrides` are
-    ``key=value`` strings setting a default of every cell (``epochs=2``) or a top-level key
-    (``participants=[3,4]``), the value read as YAML."""
+    ``key=value`` strings setting a default of every cell (``epochs=2``), a top-level key
+    (``participants=[3,4]``), an axis of one experiment (``experiments.models.scope=within``) or a
+    stand-in setting (``standin.series=[1]``), the value read as YAML."""
     import yaml
 
     if isinstance(spec, Mapping):
@@ -135,7 +136,15 @@ def load_grid(spec, overrides: Sequence[str] = ()) -> dict:
         v = yaml.safe_load(v)
         if k.startswith("defaults."):
             k = k[len("defaults."):]
-        if k in _GRID_KEYS:
+        if k.startswith("experiments.") and k.count(".") == 2:  # experiments.NAME.AXIS
+            _, name, axis = k.split(".")
+            exps = g.setdefault("experiments", {}) or {}
+            if name not in exps:
+                raise ValueError(f"--set {k}: the grid has no experiment {name!r}; it has {', '.join(exps)}")
+            exps[name] = {**(exps[name] or {}), axis: v}
+        elif k.startswith("standin.") and k.count(".") == 1:
+            g["standin"] = {**(g.get("standin") or {}), k.split(".")[1]: v}
+        elif k in _GRID_KEYS:
             g[k] = v
         elif k in grid_cell.CELL_FIELDS:
             g["defaults"][k] = v
@@ -572,8 +581,8 @@ def _run_ray(todo, root, with_emg, fingerprints, cache_dir, threads, address, nu
         kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=True, logging_level="warning")
         if address:
             ray.init(address=address, **kw)
-        else:
-            ray.init(num_cpus=num_cpus or os.cpu_count() or 1, **kw)
+        else:  # a new local instance, whatever RAY_ADDRESS says
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1, **kw)
         started_here = True
     try:
         total_cpus = int(ray.cluster_resources().get("CPU", 1))
@@ -785,7 +794,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--grid", required=True, help="a grid name (config/grids/<name>.yaml: paper, small) or a YAML file")
         sp.add_argument("--data", default=None, help="dataset folder (P1/ ..) or 'standin' (default: the grid's)")
         sp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="override a cell default (epochs=2) or a grid key (participants=[3,4]); repeatable")
+                        help="override a cell default (epochs=2), a grid key (participants=[3,4]), an experiment axis "
+                             "(experiments.models.scope=within) or a stand-in setting (standin.series=[1]); repeatable")
         sp.add_argument("--only", nargs="+", default=[], metavar="EXPERIMENT", help="run only these experiments")
 
     sp = sub.add_parser("run", help="run the grid's unfinished cells and write the tables")
