@@ -605,7 +605,11 @@ def _run_ray(todo, root, with_emg, fingerprints, cache_dir, threads, address, nu
                     k, c, e = pending.pop(ref)
                     try:
                         rec = ray.get(ref)
+                    except (ray.exceptions.TaskCancelledError, KeyboardInterrupt):
+                        raise KeyboardInterrupt from None  # stopped, not failed: the cell stays to run
                     except Exception as err:  # noqa: BLE001 - a lost worker or unreadable data fails the cell
+                        if isinstance(getattr(err, "cause", None), KeyboardInterrupt):
+                            raise KeyboardInterrupt from None
                         rec = {"cell": c, "status": "failed", "error": f"{type(err).__name__}: {err}",
                                "wall_s": 0.0}
                     record(k, c, e, rec)
