@@ -673,9 +673,12 @@ def write_tables(g: Mapping, cells, keys, store: ResultStore, out_dir) -> dict:
     except ImportError:
         pass
     else:
-        table = pa.table({c: [None if r.get(c) in ("", None) else r.get(c) for r in rows] for c in cols})
-        pq.write_table(table, out_dir / "results.parquet")
-        out["parquet"] = out_dir / "results.parquet"
+        try:
+            table = pa.table({c: [None if r.get(c) in ("", None) else r.get(c) for r in rows] for c in cols})
+            pq.write_table(table, out_dir / "results.parquet")
+            out["parquet"] = out_dir / "results.parquet"
+        except (pa.ArrowException, TypeError, ValueError) as e:  # the CSV holds the same
+            _log(f"results.parquet not written: {type(e).__name__}: {e}")
     out["md"] = out_dir / "results.md"
     out["md"].write_text(markdown_tables(g, rows))
     try:
