@@ -703,6 +703,35 @@ def _varying(rows: Sequence[dict]) -> list[str]:
     return [f for f in LABEL_FIELDS if len({str(r[f]) for r in rows}) > 1]
 
 
+_WHO = ("scope", "participant", "train_participants", "protocol", "test_series", "split_seed", "seed")
+
+
+def _summary_table(rs: Sequence[dict], var: Sequence[str]) -> list[str]:
+    """Per configuration, the mean over its finished cells (participants, seeds, held-out series) of
+    the headline figures and floors, with the range over cells."""
+    who = [f for f in var if f in _WHO]
+    what = [f for f in var if f not in _WHO]
+    ok = [r for r in rs if r["status"] == "ok"]
+    if not who or not what or not ok:
+        return []
+    lines = [f"Mean over {', '.join(who)} (min to max over cells):", "",
+             "| " + " | ".join(what + ["cells", "PCC mean", "floor", "RMSE cm", "floor RMSE cm"]) + " |",
+             "|" + "---|" * (len(what) + 5)]
+    groups: dict = {}
+    for r in ok:
+        groups.setdefault(tuple(str(r[f]) for f in what), []).append(r)
+    for lab, grp in groups.items():
+        def agg(k, spec=".2f"):
+            v = [float(r[k]) for r in grp if r.get(k) is not None and math.isfinite(float(r[k]))]
+            if not v:
+                return "-"
+            s = _f(sum(v) / len(v), spec)
+            return s + (f" ({_f(min(v), spec)} to {_f(max(v), spec)})" if len(v) > 1 else "")
+        lines.append("| " + " | ".join(list(lab) + [str(len(grp)), agg("pcc_mean_axis"), agg("floor_pcc_mean_axis"),
+                                                   agg("rmse_cm"), agg("floor_rmse_cm")]) + " |")
+    return lines + [""]
+
+
 def markdown_tables(g: Mapping, rows: Sequence[dict]) -> str:
     """README-ready markdown: one table per experiment (a row per cell, its figures beside the
     training-mean floor with 95 % bootstrap intervals over the test lifts), then the failed cells."""
@@ -733,6 +762,7 @@ def markdown_tables(g: Mapping, rows: Sequence[dict]) -> str:
                 _ci(r, "pcc_mean_axis"), _f(r.get("floor_pcc_mean_axis"), ".2f"), _ci(r, "rmse_cm"),
                 _ci(r, "floor_rmse_cm"), str(r.get("n_test_lifts", "")), _f(r.get("wall_s"), ".0f")]) + " |")
         lines.append("")
+        lines += _summary_table(rs, var)
     failed = [r for r in rows if r["status"] == "failed"]
     if failed:
         lines += ["## Failed cells", ""] + [f"- {r['label']}: {r['error']}" for r in failed] + [""]
