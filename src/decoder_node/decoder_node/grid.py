@@ -870,9 +870,14 @@ def main(argv=None) -> int:
             g["experiments"] = {k: v for k, v in g["experiments"].items() if k in a.only}
         participants = grid_participants(g)
         st = g["standin"]
-        root = grid_cell.dataset_root(a.data or g["data"], participants, standin_series=st.get("series", [1, 2, 3]),
-                                      standin_seed=int(st.get("seed", 0)), standin_lifts=int(st.get("lifts", 0)))
-        cells = expand_grid(g, lambda p: grid_cell.participant_series(root, p))
+        data = a.data or g["data"]
+        if a.command == "list" and str(data) == "standin":  # the stand-in's series are known: generate nothing
+            series = [int(s) for s in st.get("series", [1, 2, 3])]
+            root, cells = "standin (not generated)", expand_grid(g, lambda p: series)
+        else:
+            root = grid_cell.dataset_root(data, participants, standin_series=st.get("series", [1, 2, 3]),
+                                          standin_seed=int(st.get("seed", 0)), standin_lifts=int(st.get("lifts", 0)))
+            cells = expand_grid(g, lambda p: grid_cell.participant_series(root, p))
         if a.command == "list":
             per = {}
             for _, exps in cells:
