@@ -19,7 +19,9 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import math
 import random
+import re
 import signal
 import sys
 import threading
@@ -36,18 +38,67 @@ NODE_NAMES = dict(source="eeg_source", decoder="decoder", copilot="copilot", sim
 
 
 # ---- configuration ------------------------------------------------------------------------------
+#: the graph's nodes as --nodes names them, in start order's reverse (the source starts last)
+GRAPH_NODES = ("source", "decoder", "copilot", "sim", "recorder")
+_LIFT_PART = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
+LIFTS_EXAMPLE = "1-3,7 or all"
+
+
 def parse_lifts(text: str) -> list[int]:
-    """'1-3,7' -> [1, 2, 3, 7]; '' or 'all' -> []."""
-    if text in ("", "all"):
+    """'1-3,7' -> [1, 2, 3, 7]; 'all' -> [] (every lift of the series).
+
+    Raises ValueError saying what was wrong and what was expected: an empty entry or selection, a
+    reversed range (3-1 selects no lift), a lift below 1, a non-numeric entry, a lift given twice.
+    """
+    text = str(text).strip()
+    if text.lower() == "all":
         return []
-    out = []
+    if not text:
+        raise ValueError(f"--lifts is empty; expected lift numbers and ranges such as {LIFTS_EXAMPLE}")
+    out: list[int] = []
     for part in text.split(","):
-        if "-" in part:
-            a, b = part.split("-", 1)
-            out.extend(range(int(a), int(b) + 1))
-        else:
-            out.append(int(part))
+        m = _LIFT_PART.match(part)
+        if not part.strip():
+            raise ValueError(f"--lifts {text!r} has an empty entry; expected e.g. {LIFTS_EXAMPLE}")
+        if m is None:
+            raise ValueError(f"--lifts {text!r}: {part.strip()!r} is not a lift number or a range FIRST-LAST; "
+                             f"expected e.g. {LIFTS_EXAMPLE}")
+        a = int(m.group(1))
+        b = int(m.group(2)) if m.group(2) is not None else a
+        if a > b:
+            raise ValueError(f"--lifts {text!r}: the range {part.strip()!r} is reversed and selects no lift; "
+                             f"expected FIRST-LAST with FIRST <= LAST, e.g. {b}-{a}")
+        if a < 1:
+            raise ValueError(f"--lifts {text!r}: lift {a} does not exist; lifts are numbered from 1")
+        for k in range(a, b + 1):
+            if k in out:
+                raise ValueError(f"--lifts {text!r} names lift {k} twice; expected each lift once")
+            out.append(k)
     return out
+
+
+def parse_int_list(text: str, option: str, example: str) -> list[int]:
+    """'1,2' -> [1, 2], each >= 1; ValueError naming the option otherwise."""
+    out = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part.isdigit() or int(part) < 1:
+            raise ValueError(f"{option} {text!r}: {part!r} is not a whole number >= 1; expected e.g. {example}")
+        out.append(int(part))
+    return out
+
+
+def parse_nodes(text: str) -> list[str]:
+    """'decoder,copilot,sim' -> those names; 'all' -> every node of the graph."""
+    text = str(text).strip()
+    if text.lower() in ("all", ""):
+        return list(GRAPH_NODES)
+    names = [n.strip() for n in text.split(",")]
+    bad = [n for n in names if n not in GRAPH_NODES]
+    if bad:
+        raise ValueError(f"--nodes {text!r}: unknown node(s) {bad}; expected a comma-separated subset of "
+                         f"{', '.join(GRAPH_NODES)} (or all)")
+    return names
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
@@ -56,10 +107,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one parameter, e.g. --set decoder.step=25 (repeatable)")
     p.add_argument("--data-folder", help="WAY-EEG-GAL folder holding P1..P12 (default: the stand-in)")
-    p.add_argument("--participant", type=int)
+    p.add_argument("--participant", type=str, help="participant number, e.g. 4")
     p.add_argument("--series", type=str, help="series, e.g. 1 or 1,2")
     p.add_argument("--lifts", type=str, help="lifts of the series, e.g. 1-3,7 or all")
-    p.add_argument("--speed", type=float, help="replay speed factor (0 = as fast as possible)")
+    p.add_argument("--speed", type=str, help="replay speed factor (0 = as fast as possible)")
     p.add_argument("--source", choices=["replay", "lsl"])
     emg = p.add_mutually_exclusive_group()
     emg.add_argument("--emg", dest="emg", action="store_true", default=None, help="decode EEG+EMG")
@@ -75,8 +126,21 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sim", action="store_true", help="leave the simulator out")
     p.add_argument("--record", metavar="FILE.mcap", help="record every topic to an MCAP file")
     p.add_argument("--out", type=Path, help="folder for the run's artifacts")
-    p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a free one)")
-    p.add_argument("--network", action="store_true", help="allow discovery beyond this host")
+    p.add_argument("--domain-id", type=str, help="ROS_DOMAIN_ID (default: a free one)")
+    p.add_argument("--network", action="store_true",
+                   help="discovery and DDS traffic beyond this host (multicast on the subnet); see README")
+    p.add_argument("--peers", metavar="HOST[,HOST]",
+                   help="with --network: discover these hosts by unicast instead of multicast")
+    p.add_argument("--nodes", metavar="NODE[,NODE]",
+                   help="start only these nodes here (of source, decoder, copilot, sim, recorder; default all): "
+                        "the rest of the graph runs on other hosts")
+    mon = p.add_mutually_exclusive_group()
+    mon.add_argument("--monitor", dest="monitor", action="store_true", default=None,
+                     help="run the monitor on this host: wait for the whole graph, start it, report (default)")
+    mon.add_argument("--no-monitor", dest="monitor", action="store_false",
+                     help="only run this host's nodes; the host that runs the monitor starts and reports")
+    p.add_argument("--duration", type=str, metavar="S",
+                   help="end the run after S seconds (a live source runs until then or Ctrl-C; 0 = no limit)")
     p.add_argument("--on-node-death", choices=["stop", "restart"])
     p.add_argument("--prepare-only", action="store_true",
                    help="generate the stand-in and train the default models, then exit")
@@ -96,6 +160,18 @@ def _set_path(cfg: dict, dotted: str, value):
     d[keys[-1]] = value
 
 
+def _number(text, option: str, kind=float):
+    """A command-line number, or a ValueError naming the option and what it expects."""
+    try:
+        value = kind(text)
+    except (TypeError, ValueError):
+        what = "a whole number" if kind is int else "a number"
+        raise ValueError(f"{option} {text!r} is not {what}") from None
+    if kind is float and not math.isfinite(value):
+        raise ValueError(f"{option} {text!r} is not a finite number")
+    return value
+
+
 def load_config(args) -> dict:
     if not args.config.is_file():
         raise FileNotFoundError(f"configuration file {args.config} does not exist")
@@ -109,13 +185,13 @@ def load_config(args) -> dict:
     if args.data_folder is not None:
         s["data_folder"] = args.data_folder
     if args.participant is not None:
-        s["participant"] = args.participant
+        s["participant"] = _number(args.participant, "--participant", int)
     if args.series is not None:
-        s["series"] = [int(x) for x in args.series.split(",")]
+        s["series"] = parse_int_list(args.series, "--series", "1 or 1,2")
     if args.lifts is not None:
         s["lifts"] = parse_lifts(args.lifts)
     if args.speed is not None:
-        s["speed"] = args.speed
+        s["speed"] = _number(args.speed, "--speed")
     if args.source is not None:
         s["kind"] = args.source
     if args.emg is not None:
@@ -131,18 +207,89 @@ def load_config(args) -> dict:
     if args.out is not None:
         cfg["run"]["out_dir"] = str(args.out)
     if args.domain_id is not None:
-        cfg["ros"]["domain_id"] = args.domain_id
+        cfg["ros"]["domain_id"] = _number(args.domain_id, "--domain-id", int)
+    cfg["ros"].setdefault("peers", [])
+    cfg["run"].setdefault("nodes", "all")
+    cfg["run"].setdefault("monitor", True)
+    cfg["run"].setdefault("duration_s", 0)
+    if args.peers is not None:
+        if not args.network:
+            raise ValueError("--peers needs --network: naming peers opens the graph to them")
+        cfg["ros"]["peers"] = args.peers
     if args.network:
         cfg["ros"]["localhost_only"] = False
+    if args.nodes is not None:
+        cfg["run"]["nodes"] = args.nodes
+    if args.monitor is not None:
+        cfg["run"]["monitor"] = args.monitor
+    if args.duration is not None:
+        cfg["run"]["duration_s"] = _number(args.duration, "--duration")
     if args.on_node_death is not None:
         cfg["run"]["on_node_death"] = args.on_node_death
-    if s["kind"] not in ("replay", "lsl"):
-        raise ValueError(f"source.kind is {s['kind']!r}; expected 'replay' or 'lsl'")
-    if cfg["run"]["on_node_death"] not in ("stop", "restart"):
-        raise ValueError(f"run.on_node_death is {cfg['run']['on_node_death']!r}; expected stop or restart")
-    if float(s["speed"]) < 0:
-        raise ValueError(f"source.speed is {s['speed']}; expected >= 0 (0 = as fast as possible)")
+    check_config(cfg)
     return cfg
+
+
+def check_config(cfg: dict) -> None:
+    """Refuse a configuration the graph cannot run, before anything starts.
+
+    Raises ValueError listing every value that is wrong, each with what was given and what is expected.
+    """
+    from pipeline.network import parse_peers
+
+    problems = []
+
+    def integer(v):
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def number(v):
+        return (isinstance(v, (int, float)) and not isinstance(v, bool)) and math.isfinite(float(v))
+
+    def need(ok: bool, key: str, value, expected: str):
+        if not ok:
+            problems.append(f"{key} is {value!r}; expected {expected}")
+
+    s, d, c, r = cfg["source"], cfg["decoder"], cfg["copilot"], cfg["run"]
+    need(s["kind"] in ("replay", "lsl"), "source.kind", s["kind"], "'replay' or 'lsl'")
+    need(integer(s["participant"]) and s["participant"] >= 1, "source.participant", s["participant"],
+         "a participant number >= 1 (WAY-EEG-GAL has 1..12)")
+    series = s["series"] if isinstance(s["series"], list) else [s["series"]]
+    need(bool(series) and all(integer(x) and x >= 1 for x in series), "source.series", s["series"],
+         "a non-empty list of series numbers >= 1, e.g. [1]")
+    lifts = s["lifts"]
+    need(isinstance(lifts, list) and all(integer(x) and x >= 1 for x in lifts), "source.lifts", lifts,
+         "a list of lift numbers >= 1 ([] = all)")
+    need(number(s["speed"]) and float(s["speed"]) >= 0, "source.speed", s["speed"],
+         "a number >= 0 (1 = real time, 0 = as fast as reliable delivery allows)")
+    need(number(s["chunk_ms"]) and 0 < float(s["chunk_ms"]) <= 1000, "source.chunk_ms", s["chunk_ms"],
+         "ms in (0, 1000]")
+    need(integer(d["step"]) and d["step"] >= 1, "decoder.step", d["step"], "a whole number of samples >= 1")
+    need(integer(d["threads"]) and d["threads"] >= 1, "decoder.threads", d["threads"], "a whole number >= 1")
+    need(isinstance(d["use_emg"], bool), "decoder.use_emg", d["use_emg"], "true or false")
+    f = c["target_retained_fraction"]
+    need(number(f) and 0 < float(f) <= 1, "copilot.target_retained_fraction", f, "a fraction in (0, 1]")
+    need(r["on_node_death"] in ("stop", "restart"), "run.on_node_death", r["on_node_death"], "stop or restart")
+    need(integer(r["max_restarts"]) and r["max_restarts"] >= 0, "run.max_restarts", r["max_restarts"],
+         "a whole number >= 0")
+    for key in ("startup_timeout_s", "drain_timeout_s", "shutdown_timeout_s"):
+        need(number(r[key]) and float(r[key]) > 0, f"run.{key}", r[key], "seconds > 0")
+    need(number(r["duration_s"]) and float(r["duration_s"]) >= 0, "run.duration_s", r["duration_s"],
+         "seconds >= 0 (0 = until the source ends)")
+    dom = cfg["ros"]["domain_id"]
+    need(dom in (None, "auto") or (integer(dom) and 0 <= dom <= 232), "ros.domain_id", dom,
+         "auto or a ROS domain id in 0..232")
+    if problems:
+        raise ValueError("; ".join(problems))
+    peers = parse_peers(cfg["ros"]["peers"])
+    if peers and cfg["ros"]["localhost_only"]:
+        raise ValueError("ros.peers is set but ros.localhost_only is true; use --network with --peers")
+    nodes = parse_nodes(",".join(r["nodes"]) if isinstance(r["nodes"], list) else r["nodes"])
+    disabled = {"copilot": not c["enabled"], "sim": not cfg["sim"]["enabled"], "recorder": not cfg.get("record")}
+    explicit = not (isinstance(r["nodes"], str) and r["nodes"].strip().lower() in ("all", ""))
+    off = [n for n in nodes if disabled.get(n)]
+    if explicit and off:
+        raise ValueError(f"--nodes names {off}, which this configuration leaves out of the graph "
+                         f"(--no-copilot, --no-sim, or no --record); expected nodes of the graph")
 
 
 def choose_domain_id(requested) -> int:
@@ -155,11 +302,84 @@ def choose_domain_id(requested) -> int:
 
 
 # ---- preparation: the embedded default ----------------------------------------------------------
-def prepare(cfg: dict, log) -> dict:
-    """Resolve the data folder and the checkpoints, generating and training the defaults on first use."""
+def graph_nodes(cfg: dict) -> list[str]:
+    """The nodes of the whole graph this configuration describes (on whatever hosts they run)."""
+    out = ["source", "decoder"]
+    if cfg["copilot"]["enabled"]:
+        out.append("copilot")
+    if cfg["sim"]["enabled"]:
+        out.append("sim")
+    if cfg.get("record"):
+        out.append("recorder")
+    return out
+
+
+def local_nodes(cfg: dict) -> list[str]:
+    """The nodes this host starts (--nodes), in the graph's order."""
+    want = parse_nodes(",".join(cfg["run"]["nodes"]) if isinstance(cfg["run"]["nodes"], list)
+                       else cfg["run"]["nodes"])
+    return [n for n in graph_nodes(cfg) if n in want]
+
+
+def check_dataset(folder: Path, participant: int, series: list[int], lifts: list[int]) -> dict:
+    """Read what the replay will read and refuse what it could not play, before the graph starts.
+
+    Every MAT file of the selection is read in full (so a truncated or corrupt file is found now),
+    and the participant, series and lifts must exist in the folder.
+
+    Returns
+    -------
+    dict
+        series -> number of lifts in it.
+
+    Raises
+    ------
+    bci_data.dataset.DatasetError (a ValueError)
+        Naming the file or the selection, what was found and what was expected.
+    """
+    from bci_data.dataset import DatasetError, WayEegGal
+
+    ds = WayEegGal(folder)
+    present = ds.participants()
+    if participant not in present:
+        raise DatasetError(folder, f"participant {participant}", f"not in the folder (participants present: "
+                           f"{present or 'none'})", f"one of {present}" if present else
+                           "a folder holding P1/ .. P12/ with WS_P*_S*.mat files")
+    have = ds.series(participant)
+    n_lifts = {}
+    for s in series:
+        if s not in have:
+            raise DatasetError(folder, f"participant {participant} series {s}",
+                               f"not in the folder (series present: {have})", f"one of series {have}")
+        n_lifts[s] = len(ds.load_series(participant, s))
+        try:
+            hs_path = ds.hs_path(participant, s)
+        except DatasetError:
+            hs_path = None  # the replay of lifts needs no HS file
+        if hs_path is not None:
+            ds.load_hs(participant, s)
+        missing = [k for k in lifts if not 1 <= k <= n_lifts[s]]
+        if missing:
+            raise DatasetError(folder, f"participant {participant} series {s} lifts",
+                               f"lift(s) {missing} not in the series (it has lifts 1..{n_lifts[s]})",
+                               f"lifts within 1-{n_lifts[s]}, e.g. --lifts 1-3")
+    return n_lifts
+
+
+def _existing_file(path: str, key: str) -> Path:
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise FileNotFoundError(f"{key} {p} does not exist; expected a checkpoint file (.pt with its .json)")
+    return p
+
+
+def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
+    """Resolve the data folder and the checkpoints the given nodes need (default: the whole graph),
+    generating and training the defaults on first use, and check the replay's selection."""
+    nodes = graph_nodes(cfg) if nodes is None else nodes
     prepared = {}
     s = cfg["source"]
-    if s["kind"] == "replay":
+    if s["kind"] == "replay" and ({"source", "sim"} & set(nodes)):
         if s["data_folder"]:
             folder = Path(s["data_folder"]).expanduser()
             if not folder.is_dir():
@@ -171,17 +391,22 @@ def prepare(cfg: dict, log) -> dict:
 
             log("preparing the embedded stand-in dataset")
             prepared["data_folder"] = str(default_dataset())
+        if "source" in nodes:
+            series = s["series"] if isinstance(s["series"], list) else [s["series"]]
+            check_dataset(Path(prepared["data_folder"]), int(s["participant"]), [int(x) for x in series],
+                          [int(x) for x in s["lifts"]])
     use_emg = bool(cfg["decoder"]["use_emg"])
-    if cfg["decoder"]["checkpoint"]:
-        prepared["decoder_checkpoint"] = str(Path(cfg["decoder"]["checkpoint"]).expanduser())
-    else:
-        from decoder_node.default_models import ensure_default_decoder
+    if {"decoder", "copilot"} & set(nodes):
+        if cfg["decoder"]["checkpoint"]:
+            prepared["decoder_checkpoint"] = str(_existing_file(cfg["decoder"]["checkpoint"], "decoder.checkpoint"))
+        else:
+            from decoder_node.default_models import ensure_default_decoder
 
-        log(f"preparing the default {'EEG+EMG' if use_emg else 'EEG-only'} decoder")
-        prepared["decoder_checkpoint"] = str(ensure_default_decoder(use_emg=use_emg))
-    if cfg["copilot"]["enabled"]:
+            log(f"preparing the default {'EEG+EMG' if use_emg else 'EEG-only'} decoder")
+            prepared["decoder_checkpoint"] = str(ensure_default_decoder(use_emg=use_emg))
+    if cfg["copilot"]["enabled"] and "copilot" in nodes:
         if cfg["copilot"]["checkpoint"]:
-            prepared["copilot_checkpoint"] = str(Path(cfg["copilot"]["checkpoint"]).expanduser())
+            prepared["copilot_checkpoint"] = str(_existing_file(cfg["copilot"]["checkpoint"], "copilot.checkpoint"))
         else:
             from copilot_node.default_models import ensure_default_copilot
 
@@ -191,45 +416,56 @@ def prepare(cfg: dict, log) -> dict:
 
 
 # ---- the graph ----------------------------------------------------------------------------------
-def node_parameters(cfg: dict, prepared: dict, out_dir: Path) -> dict:
-    """ROS parameters of every node, in --params-file form (keyed by node name)."""
+def signal_subscribers(cfg: dict) -> int:
+    """Subscribers of /eeg/raw in the graph besides the monitor (the source waits for them to match)."""
+    return 1 + int(bool(cfg["copilot"]["enabled"])) + int(bool(cfg.get("record")))
+
+
+def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] | None = None) -> dict:
+    """ROS parameters of the given nodes (default: the whole graph), in --params-file form (by node name)."""
     s, d, c, m = cfg["source"], cfg["decoder"], cfg["copilot"], cfg["sim"]
+    nodes = graph_nodes(cfg) if nodes is None else nodes
     params = {}
-    if s["kind"] == "replay":
+    if "source" in nodes and s["kind"] == "replay":
         src = dict(data_folder=prepared["data_folder"], participant=int(s["participant"]),
                    series=[int(x) for x in s["series"]], speed=float(s["speed"]), chunk_ms=float(s["chunk_ms"]),
-                   start_paused=True, exit_when_done=True, wait_for_subscribers=0)
+                   start_paused=True, exit_when_done=True, wait_for_subscribers=signal_subscribers(cfg),
+                   wait_for_topics=["eeg/raw"])
         if s["lifts"]:
             src["lifts"] = [int(x) for x in s["lifts"]]
         params[NODE_NAMES["source"]] = src
-    else:
+    elif "source" in nodes:
         src = dict(eeg_stream_name=str(s["lsl_eeg_name"]), eeg_stream_type=str(s["lsl_eeg_type"]),
-                   chunk_ms=float(s["chunk_ms"]), wait_for_subscribers=1)
+                   chunk_ms=float(s["chunk_ms"]), wait_for_subscribers=signal_subscribers(cfg),
+                   start_paused=True)
         if s["lsl_emg_name"] or s["lsl_emg_type"]:
             src.update(emg_stream_name=str(s["lsl_emg_name"]), emg_stream_type=str(s["lsl_emg_type"]))
         params[NODE_NAMES["source"]] = src
-    params[NODE_NAMES["decoder"]] = dict(checkpoint=prepared["decoder_checkpoint"], use_emg=bool(d["use_emg"]),
-                                         step=int(d["step"]), threads=int(d["threads"]))
-    if c["enabled"]:
+    if "decoder" in nodes:
+        params[NODE_NAMES["decoder"]] = dict(checkpoint=prepared["decoder_checkpoint"], use_emg=bool(d["use_emg"]),
+                                             step=int(d["step"]), threads=int(d["threads"]))
+    if c["enabled"] and "copilot" in nodes:
         params[NODE_NAMES["copilot"]] = dict(checkpoint=prepared["copilot_checkpoint"],
                                              decoder_checkpoint=prepared["decoder_checkpoint"],
                                              target_retained_fraction=float(c["target_retained_fraction"]),
                                              use_sensors=bool(c["use_sensors"]))
-    if m["enabled"]:
+    if m["enabled"] and "sim" in nodes:
         sim = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "")
         if s["kind"] == "replay":
             # the workspace map is fitted on the replayed participant's recorded hand range
             sim.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))
         params[NODE_NAMES["sim"]] = sim
-    if cfg.get("record"):
+    if cfg.get("record") and "recorder" in nodes:
         params[NODE_NAMES["recorder"]] = dict(output=str(Path(cfg["record"]).expanduser().resolve()))
     return {name: {"ros__parameters": p} for name, p in params.items()}
 
 
-def node_specs(cfg: dict, params_file: Path) -> list:
+def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, source_env: dict | None = None) -> list:
+    """How to start each of the given nodes (default: the whole graph); the source last."""
     from pipeline.processes import NodeSpec
 
     py = sys.executable
+    nodes = graph_nodes(cfg) if nodes is None else nodes
 
     def argv(module, name, remaps=()):
         a = [py, "-m", module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
@@ -238,17 +474,38 @@ def node_specs(cfg: dict, params_file: Path) -> list:
         return a
 
     specs = []
-    if cfg.get("record"):
+    if cfg.get("record") and "recorder" in nodes:
         specs.append(NodeSpec("recorder", argv("bci_tools.mcap_recorder_node", NODE_NAMES["recorder"])))
-    if cfg["sim"]["enabled"]:
+    if cfg["sim"]["enabled"] and "sim" in nodes:
         remap = () if cfg["copilot"]["enabled"] else ("/copilot/target:=/decoder/midpoint",)
         specs.append(NodeSpec("sim", argv("mujoco_sim_node.mujoco_sim_node", NODE_NAMES["sim"], remap)))
-    if cfg["copilot"]["enabled"]:
+    if cfg["copilot"]["enabled"] and "copilot" in nodes:
         specs.append(NodeSpec("copilot", argv("copilot_node.copilot_node", NODE_NAMES["copilot"])))
-    specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"])))
-    module = "eeg_source_node.replay_node" if cfg["source"]["kind"] == "replay" else "eeg_source_node.lsl_source_node"
-    specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), finishes=cfg["source"]["kind"] == "replay"))
+    if "decoder" in nodes:
+        specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"])))
+    if "source" in nodes:
+        module = ("eeg_source_node.replay_node" if cfg["source"]["kind"] == "replay"
+                  else "eeg_source_node.lsl_source_node")
+        specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), env=source_env,
+                              finishes=cfg["source"]["kind"] == "replay"))
     return specs
+
+
+def expected_windows_in_segments(segments, window: int, step: int) -> int:
+    """Windows the decoder can cut from contiguous stretches [(first_sample, end_sample), ...] of the stream.
+
+    The schedule is absolute (a window ends at every sample index `last` with (last + 1) % step == 0) and
+    a gap resets the buffers, so each stretch holds the windows that lie wholly inside it.
+    """
+    total = 0
+    for first, end in segments:
+        lo = int(first) + window - 1            # the earliest last sample of a window inside the stretch
+        hi = int(end) - 1                       # the latest
+        if hi < lo:
+            continue
+        # last sample indices k with (k + 1) % step == 0 in [lo, hi]
+        total += (hi + 1) // step - lo // step
+    return total
 
 
 def expected_window_count(n_samples: int, window: int, step: int) -> int:
@@ -276,31 +533,61 @@ class Interrupt:
             raise KeyboardInterrupt
 
 
-def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+SOURCE_STATUS = "eeg_source_node"  # the source's /diagnostics status name starts with this (replay or lsl)
 
-    from pipeline.monitor import PipelineMonitor, spin_until
+
+def readiness(cfg: dict) -> tuple[set, dict]:
+    """The nodes of the whole graph, and each topic's subscriber nodes, that must be up before it starts."""
+    want_nodes = {NODE_NAMES[n] for n in graph_nodes(cfg)}
+    want_subs = {"/eeg/raw": {NODE_NAMES["decoder"], "pipeline_monitor"}}
+    if cfg["copilot"]["enabled"]:
+        want_subs["/eeg/raw"].add(NODE_NAMES["copilot"])
+        want_subs["/decoder/hand"] = {NODE_NAMES["copilot"], "pipeline_monitor"}
+        if cfg["copilot"]["use_sensors"]:
+            want_subs["/sensors/grasp"] = {NODE_NAMES["copilot"]}
+    if cfg["sim"]["enabled"]:
+        want_subs["/copilot/target" if cfg["copilot"]["enabled"] else "/decoder/midpoint"] = {NODE_NAMES["sim"]}
+    if cfg.get("record"):
+        for topic in ("/eeg/raw", "/decoder/hand"):
+            want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
+    return want_nodes, want_subs
+
+
+def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:
+    """Start this host's nodes; with the monitor, wait for the whole graph (on every host), start the
+    source, supervise, and report. Returns the exit code."""
     from pipeline.processes import ProcessGroup, describe_exit
     from pipeline.report import build_report, format_report, write_artifacts
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    params = node_parameters(cfg, prepared, out_dir)
+    nodes = local_nodes(cfg)
+    use_monitor = bool(cfg["run"]["monitor"])
+    params = node_parameters(cfg, prepared, out_dir, nodes)
     params_file = out_dir / "parameters.yaml"
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     (out_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    specs = node_specs(cfg, params_file)
+    specs = node_specs(cfg, params_file, nodes, source_env)
+    if not specs and not use_monitor:
+        log("nothing to run on this host: no node selected and no monitor")
+        return EXIT_CONFIG
 
     interrupt = Interrupt()
     interrupt.install()
     log_file = open(out_dir / "graph.log", "w")
     group = ProcessGroup(log_file=log_file)
-    rclpy.init(args=["--ros-args", "--log-level", "warn"], signal_handler_options=rclpy.SignalHandlerOptions.NO)
-    monitor = PipelineMonitor()
-    executor = SingleThreadedExecutor()
-    executor.add_node(monitor)
-    spinner = threading.Thread(target=executor.spin, daemon=True, name="monitor-spin")
-    spinner.start()
+    monitor = executor = None
+    if use_monitor:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from pipeline.monitor import PipelineMonitor
+
+        rclpy.init(args=["--ros-args", "--log-level", "warn"],
+                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        monitor = PipelineMonitor()
+        executor = SingleThreadedExecutor()
+        executor.add_node(monitor)
+        threading.Thread(target=executor.spin, daemon=True, name="monitor-spin").start()
 
     failures: list[str] = []
     exit_code = EXIT_OK
@@ -308,73 +595,117 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
     try:
         for spec in specs:
             group.start(spec)
-        # ---- wait until every node is up and discovered ------------------------------------------
-        want_nodes = {NODE_NAMES[s.name] for s in specs}
-        want_subs = {"/eeg/raw": {NODE_NAMES["decoder"], "pipeline_monitor"}}
-        if cfg["copilot"]["enabled"]:
-            want_subs["/eeg/raw"].add(NODE_NAMES["copilot"])
-            want_subs["/decoder/hand"] = {NODE_NAMES["copilot"]}
-            if cfg["copilot"]["use_sensors"]:
-                want_subs["/sensors/grasp"] = {NODE_NAMES["copilot"]}
-        if cfg["sim"]["enabled"]:
-            want_subs["/copilot/target" if cfg["copilot"]["enabled"] else "/decoder/midpoint"] = {NODE_NAMES["sim"]}
-        if cfg.get("record"):
-            for topic in ("/eeg/raw", "/decoder/hand"):
-                want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
-
-        def graph_ready():
-            if group.dead():
-                return True
-            names = monitor.node_names()
-            if not want_nodes <= names:
-                return False
-            return all(nodes <= monitor.subscriber_nodes(t) for t, nodes in want_subs.items())
-
-        deadline = time.monotonic() + float(cfg["run"]["startup_timeout_s"])
-        while not graph_ready() and time.monotonic() < deadline and not interrupt.event.is_set():
-            time.sleep(0.1)
-        dead = [p for p in group.dead() if not p.spec.finishes or p.poll() != 0]
-        if dead or not graph_ready():
-            for p in dead:
-                failures.append(f"{p.spec.name} died during start-up ({describe_exit(p.poll())}): "
-                                + " | ".join(p.log_tail[-3:]))
-            if not dead:
-                missing = want_nodes - monitor.node_names()
-                failures.append(f"graph did not come up within {cfg['run']['startup_timeout_s']} s; "
-                                f"missing nodes: {sorted(missing) or 'none'}; subscriptions not matched")
-            exit_code = EXIT_NODE_FAILED
-        elif not interrupt.event.is_set():
-            time.sleep(0.5)  # the publishers' side of the matches settles
-            log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
-            if cfg["source"]["kind"] == "replay":
-                _call_trigger(monitor, f"/{NODE_NAMES['source']}/start", log)
-            exit_code = _supervise(cfg, group, monitor, interrupt, failures, log)
+        if monitor is None:
+            log(f"started {', '.join(nodes)} on this host; the host that runs the monitor starts the graph "
+                f"and reports")
+            exit_code = _supervise(cfg, group, None, interrupt, failures, log)
+        else:
+            exit_code = _bring_up(cfg, group, monitor, interrupt, failures, log, t0)
+            if exit_code == EXIT_OK and not interrupt.event.is_set():
+                exit_code = _supervise(cfg, group, monitor, interrupt, failures, log)
     except KeyboardInterrupt:
         exit_code = EXIT_INTERRUPTED
     finally:
         order = [s.name for s in reversed(specs) if s.name != "recorder"] + ["recorder"]
         order = ["source"] + [n for n in order if n != "source"]
         codes = group.stop(order, timeout_s=float(cfg["run"]["shutdown_timeout_s"]))
-        executor.shutdown(timeout_sec=1.0)
-        rec = monitor.snapshot()
-        monitor.destroy_node()
-        rclpy.try_shutdown()
+        rec = None
+        if monitor is not None:
+            import rclpy
+
+            executor.shutdown(timeout_sec=1.0)
+            rec = monitor.snapshot()
+            monitor.destroy_node()
+            rclpy.try_shutdown()
         log_file.close()
     if interrupt.event.is_set():
         exit_code = EXIT_INTERRUPTED
         failures.append(f"interrupted by {interrupt.signal_name}: graph stopped in order")
 
+    if rec is None:
+        from pipeline.monitor import Recording
+
+        rec = Recording()
     window = 250
     step = int(cfg["decoder"]["step"])
-    expected = expected_window_count(rec.eeg_samples, window, step) if rec.eeg_samples else None
+    expected = expected_windows_in_segments(rec.eeg_segments, window, step) if rec.eeg_samples else None
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected)
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
+    rep["hosts"] = dict(nodes_here=nodes, monitor_here=use_monitor, discovery=cfg["ros"].get("discovery", ""))
     write_artifacts(rep, rec, out_dir)
-    print(format_report(rep), flush=True)
+    if monitor is None:
+        print(f"[pipeline] nodes {', '.join(nodes)} ran here; exit codes: "
+              + ", ".join(f"{k} {describe_exit(v)}" for k, v in codes.items())
+              + "; the host that runs the monitor has the run's report", flush=True)
+    else:
+        print(format_report(rep), flush=True)
     print(f"artifacts in {out_dir}", flush=True)
     return exit_code
+
+
+def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
+    """Wait until every node of the graph (here and on other hosts) is up and its subscriptions are
+    matched, then start the source. Returns EXIT_OK, or EXIT_NODE_FAILED with the reason in failures."""
+    from pipeline.processes import describe_exit
+
+    want_nodes, want_subs = readiness(cfg)
+
+    def graph_ready():
+        names = monitor.node_names()
+        if not want_nodes <= names:
+            return False
+        return all(n <= monitor.subscriber_nodes(t) for t, n in want_subs.items())
+
+    def dead():
+        return [p for p in group.dead() if not p.spec.finishes or p.poll() != 0]
+
+    timeout_s = float(cfg["run"]["startup_timeout_s"])
+    deadline = time.monotonic() + timeout_s
+    while not graph_ready() and not dead() and time.monotonic() < deadline and not interrupt.event.is_set():
+        time.sleep(0.1)
+    if interrupt.event.is_set():
+        return EXIT_INTERRUPTED
+    if dead() or not graph_ready():
+        for p in dead():
+            failures.append(f"{p.spec.name} died during start-up ({describe_exit(p.poll())}): "
+                            + " | ".join(p.log_tail[-3:]))
+        if not dead():
+            missing = want_nodes - monitor.node_names()
+            unmatched = {t: sorted(n - monitor.subscriber_nodes(t)) for t, n in want_subs.items()
+                         if not n <= monitor.subscriber_nodes(t)}
+            here = set(local_nodes(cfg))
+            remote = sorted(NODE_NAMES[n] for n in graph_nodes(cfg) if n not in here and NODE_NAMES[n] in missing)
+            failures.append(f"graph did not come up within {timeout_s:g} s; missing nodes: {sorted(missing) or 'none'}"
+                            + (f" (expected from other hosts: {remote}; are they running, on ROS_DOMAIN_ID "
+                               f"{os.environ.get('ROS_DOMAIN_ID')}, with --network?)" if remote else "")
+                            + f"; subscriptions not matched: {unmatched or 'none'}")
+        return EXIT_NODE_FAILED
+    log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
+    if not _start_source(monitor, log, deadline=time.monotonic() + timeout_s, interrupt=interrupt):
+        failures.append(f"the source did not take ~/start within {timeout_s:g} s")
+        return EXIT_NODE_FAILED
+    return EXIT_OK
+
+
+def _start_source(monitor, log, deadline: float, interrupt=None) -> bool:
+    """Call the source's ~/start once it says it waits for it: its publishers have matched the graph's
+    subscribers, so nothing it sends first is lost (a source of a user's own that publishes no such
+    state is started once its service is there)."""
+    quiet_since = time.monotonic()
+    while time.monotonic() < deadline and not (interrupt is not None and interrupt.event.is_set()):
+        state = monitor.diagnostics_value(SOURCE_STATUS, "state")
+        if state == "waiting for ~/start" or (state is None and time.monotonic() - quiet_since > 5.0):
+            ok = _call_trigger(monitor, f"/{NODE_NAMES['source']}/start", log,
+                               timeout_s=max(1.0, min(10.0, deadline - time.monotonic())))
+            if ok:
+                monitor.forget_diagnostics(SOURCE_STATUS)  # its next status says it streams
+            return ok
+        if state in ("streaming", "acquiring", "paused"):
+            return True
+        time.sleep(0.05)
+    return False
 
 
 def _call_trigger(node, service: str, log, timeout_s: float = 10.0) -> bool:
@@ -395,31 +726,72 @@ def _call_trigger(node, service: str, log, timeout_s: float = 10.0) -> bool:
 
 
 def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
-    """Watch the running graph until the source has finished and the graph drained, or a failure."""
+    """Watch the running graph until the source has finished (here or on another host) and the graph
+    drained, the run's duration is over, or a failure. Without a monitor, until this host's finishing
+    node ends (or an interrupt)."""
     from pipeline.processes import describe_exit
 
+    here = set(local_nodes(cfg))
+    source_here = "source" in here
+    duration_s = float(cfg["run"]["duration_s"])
+    started = last_start = time.monotonic()
     source_done_at = None
+    restart_pending_since = None
     last_counts, stable_since = None, time.monotonic()
     next_sample = 0.0
     while not interrupt.event.is_set():
-        if time.monotonic() >= next_sample:
+        now = time.monotonic()
+        if now >= next_sample:
             group.sample_resources()
-            next_sample = time.monotonic() + 1.0
+            next_sample = now + 1.0
         for p in group.dead():
             if p.spec.finishes and p.poll() == 0:
                 if source_done_at is None:
                     source_done_at = time.monotonic()
                     log(f"{p.spec.name} finished; draining the graph")
                 continue
+            if p.spec.name == "source" and source_done_at is not None:
+                continue  # stopped at the end of the run's duration
             why = " | ".join(p.log_tail[-3:]) or "no output"
             failures.append(f"{p.spec.name} ({NODE_NAMES[p.spec.name]}) died: {describe_exit(p.poll())}: {why}")
             if cfg["run"]["on_node_death"] == "restart" and p.restarts < int(cfg["run"]["max_restarts"]):
                 log(f"{p.spec.name} died ({describe_exit(p.poll())}); restarting it "
                     f"({p.restarts + 1} of {cfg['run']['max_restarts']})")
                 group.restart(p.spec.name)
+                if p.spec.name == "source" and monitor is not None:
+                    monitor.forget_diagnostics(SOURCE_STATUS)
+                    restart_pending_since = time.monotonic()
             else:
                 log(f"{p.spec.name} died ({describe_exit(p.poll())}); stopping the graph")
                 return EXIT_NODE_FAILED
+        if monitor is None:
+            if source_done_at is not None:
+                return EXIT_OK
+            if duration_s > 0 and time.monotonic() - started > duration_s:
+                log(f"duration of {duration_s:g} s reached")
+                return EXIT_OK
+            time.sleep(0.1)
+            continue
+        state = monitor.diagnostics_value(SOURCE_STATUS, "state")
+        if state == "waiting for ~/start" and time.monotonic() - last_start < 3.0:
+            state = None  # a status sent just before the last ~/start
+        if state == "waiting for ~/start" and source_done_at is None:
+            # the source came back (restarted here or on its own host) and waits to be started again
+            if restart_pending_since is None:
+                restart_pending_since = time.monotonic()
+                log("the source restarted; starting it again")
+        if restart_pending_since is not None and state == "waiting for ~/start":
+            if _start_source(monitor, log, deadline=time.monotonic() + 10.0, interrupt=interrupt):
+                restart_pending_since = None
+                last_start = time.monotonic()
+        if not source_here and source_done_at is None and state in ("done", "stopped"):
+            source_done_at = time.monotonic()
+            log(f"the source (on another host) is {state}; draining the graph")
+        if duration_s > 0 and source_done_at is None and time.monotonic() - started > duration_s:
+            log(f"duration of {duration_s:g} s reached; stopping the source, then draining the graph")
+            if source_here:
+                group.stop(["source"], timeout_s=float(cfg["run"]["shutdown_timeout_s"]))
+            source_done_at = time.monotonic()
         if source_done_at is not None:
             counts = monitor.counts()
             if counts != last_counts:
@@ -431,6 +803,41 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
                 return EXIT_OK
         time.sleep(0.1)
     return EXIT_INTERRUPTED
+
+
+def configure_discovery(cfg: dict, domain: int, out_dir: Path, log) -> dict | None:
+    """Set this process's (and so every node's) ROS domain and discovery; returns the source's own
+    environment where it differs (its Fast DDS profile), else None."""
+    from pipeline.network import (PROFILE_ENV, apply_environment, describe_mode, discovery_environment,
+                                  discovery_mode, loopback_profile_xml, parse_peers)
+
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    peers = parse_peers(cfg["ros"]["peers"])
+    mode = discovery_mode(not cfg["ros"]["localhost_only"], peers)
+    cfg["ros"]["discovery"] = mode
+    if mode != "localhost":
+        apply_environment(discovery_environment(mode, peers))
+        return None
+    if os.environ.get(PROFILE_ENV):
+        log(f"{PROFILE_ENV} is set ({os.environ[PROFILE_ENV]}): the nodes use that Fast DDS profile, and its "
+            f"transports decide which interfaces they listen on")
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        return None
+    profiles = out_dir / "fastdds"
+    profiles.mkdir(parents=True, exist_ok=True)
+    base = profiles / "loopback.xml"
+    base.write_text(loopback_profile_xml())
+    apply_environment(discovery_environment(mode, peers, base))
+    source_env = None
+    if cfg["source"]["kind"] == "replay":
+        # the replay keeps its own writer profile (fast heartbeats) beside the loopback transports
+        from eeg_source_node.replay_node import _FASTDDS_PROFILE
+
+        with_writer = profiles / "loopback_replay.xml"
+        with_writer.write_text(loopback_profile_xml(_FASTDDS_PROFILE))
+        source_env = dict(os.environ, **{PROFILE_ENV: str(with_writer)})
+    log(f"discovery: {describe_mode(mode, peers)}")
+    return source_env
 
 
 def main(argv=None) -> int:
@@ -445,23 +852,21 @@ def main(argv=None) -> int:
     except (KeyError, ValueError, FileNotFoundError, yaml.YAMLError) as e:
         print(f"run_pipeline.py: {e}", file=sys.stderr)
         return EXIT_CONFIG
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    if cfg["ros"]["localhost_only"]:
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     out_dir = Path(cfg["run"]["out_dir"])
     if not out_dir.is_absolute():
         out_dir = ROOT / out_dir
     try:
-        prepared = prepare(cfg, log)
+        prepared = prepare(cfg, log, local_nodes(cfg))
     except (FileNotFoundError, ValueError) as e:
         print(f"run_pipeline.py: {e}", file=sys.stderr)
         return EXIT_CONFIG
     if args.prepare_only:
         log("prepared: " + ", ".join(f"{k} {v}" for k, v in prepared.items()))
         return EXIT_OK
-    log(f"ROS_DOMAIN_ID={domain}, discovery {'this host only' if cfg['ros']['localhost_only'] else 'network'}; "
-        f"artifacts in {out_dir}")
-    return run(cfg, prepared, out_dir, log)
+    source_env = configure_discovery(cfg, domain, out_dir, log)
+    log(f"ROS_DOMAIN_ID={domain}, discovery {cfg['ros']['discovery']}; nodes here: "
+        f"{', '.join(local_nodes(cfg))}{' + monitor' if cfg['run']['monitor'] else ''}; artifacts in {out_dir}")
+    return run(cfg, prepared, out_dir, log, source_env)
 
 
 if __name__ == "__main__":

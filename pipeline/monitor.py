@@ -31,6 +31,10 @@ class Recording:
     eeg_chunks: int = 0
     eeg_gaps: int = 0
     eeg_next_sample: int | None = None
+    eeg_segments: list = field(default_factory=list)      # contiguous stretches [first_sample, end_sample)
+    eeg_samples_lost: int = 0                             # samples skipped by forward jumps of first_sample
+    eeg_gap_wall_s: list = field(default_factory=list)    # (wall s of the last chunk before, of the first after)
+    last_eeg_wall_s: float | None = None
     true_mid: dict = field(default_factory=dict)          # EEG sample index -> (x, y, z) m
     hands: list = field(default_factory=list)             # dicts, one per /decoder/hand
     verdicts: list = field(default_factory=list)          # dicts, one per /copilot/verdict
@@ -63,9 +67,19 @@ class PipelineMonitor(Node):
             r = self.rec
             if r.first_wall_s is None:
                 r.first_wall_s = time.time()
-            if r.eeg_next_sample is not None and msg.first_sample != r.eeg_next_sample:
+            first, end = int(msg.first_sample), int(msg.first_sample) + int(msg.n_samples)
+            now = time.time()
+            if r.eeg_next_sample is not None and first != r.eeg_next_sample:
                 r.eeg_gaps += 1
-            r.eeg_next_sample = int(msg.first_sample) + int(msg.n_samples)
+                r.eeg_samples_lost += max(0, first - r.eeg_next_sample)
+                r.eeg_gap_wall_s.append((r.last_eeg_wall_s, now))
+                r.eeg_segments.append([first, end])
+            elif r.eeg_segments:
+                r.eeg_segments[-1][1] = end
+            else:
+                r.eeg_segments.append([first, end])
+            r.last_eeg_wall_s = now
+            r.eeg_next_sample = end
             r.eeg_samples += int(msg.n_samples)
             r.eeg_chunks += 1
 
@@ -133,6 +147,20 @@ class PipelineMonitor(Node):
 
         with self._lock:
             return copy.deepcopy(self.rec)
+
+    def diagnostics_value(self, status_prefix: str, key: str):
+        """The latest value of `key` in the newest status whose name starts with status_prefix (or None)."""
+        with self._lock:
+            for name, values in self.rec.diagnostics.items():
+                if name.startswith(status_prefix) and key in values:
+                    return values[key]
+        return None
+
+    def forget_diagnostics(self, status_prefix: str) -> None:
+        """Drop what a node said last (after it restarted, its old state no longer holds)."""
+        with self._lock:
+            for name in [n for n in self.rec.diagnostics if n.startswith(status_prefix)]:
+                del self.rec.diagnostics[name]
 
     def node_names(self) -> set[str]:
         return {n for n, _ns in self.get_node_names_and_namespaces()}

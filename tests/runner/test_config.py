@@ -32,7 +32,7 @@ def test_overrides_reach_the_config():
     (["--set", "decoder.stpe=25"], "unknown parameter 'decoder.stpe'"),
     (["--set", "nosuch.x=1"], "no section 'nosuch'"),
     (["--set", "decoder.step"], "expected KEY=VALUE"),
-    (["--speed", "-1"], "expected >= 0"),
+    (["--speed", "-1"], "expected a number >= 0"),
     (["--set", "run.on_node_death=ignore"], "expected stop or restart"),
 ])
 def test_bad_configuration_is_refused_with_its_reason(argv, message):

@@ -29,6 +29,13 @@ graph's order (extra channels are ignored), and a stream that does not fit is re
 saying what differs (exit code 1). ``<kind>_stream_channels`` maps other labels onto the graph's names.
 EEG and EMG are scaled to microvolts from the channels' unit metadata (or ``<kind>_unit_scale``).
 
+Acquisition starts once every subscriber of the graph is matched: each publisher must have matched
+as many subscriptions as the ROS graph shows on its topic (and at least ``wait_for_subscribers`` on
+/eeg/raw), so no node's buffer begins later than another's. With ``start_paused`` it first waits for a
+call of ``~/start`` (std_srvs/Trigger), as the replay does; run_pipeline.py calls it once the whole graph
+is up. Until then no sample is pulled from the outlets, and ``first_sample`` 0 is the first sample
+acquired after the match.
+
 ``first_sample`` counts each stream's samples from the first one received, contiguous; a jump of the
 LSL timestamps by more than ``gap_threshold_s`` is a gap, counted on /diagnostics and shown as a jump in
 ``first_sample``. ``header.stamp`` is the sample's LSL timestamp, corrected for the outlet's clock offset
@@ -103,6 +110,7 @@ class LslSourceNode(Node):
         declare("wait_for_subscribers", 1, "Subscribers /eeg/raw must have before acquisition starts "
                                            "(0 = do not wait)")
         declare("wait_timeout_s", 0.0, "s; start anyway after this (0 = wait as long as it takes)")
+        declare("start_paused", False, "Wait for ~/start before acquiring (then for the graph's subscribers)")
         declare("diagnostics_period_s", 1.0, "s between /diagnostics messages")
 
         g = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -112,6 +120,9 @@ class LslSourceNode(Node):
         self.min_subscribers = int(g("wait_for_subscribers"))
         self.wait_timeout_s = self._float(g("wait_timeout_s"), "wait_timeout_s")
         self.default_participant = int(g("participant"))
+        self._start_requested = threading.Event()
+        if not g("start_paused"):
+            self._start_requested.set()
 
         import pylsl
         from bci_interfaces.msg import NeuroFrame, TrialEvent
@@ -160,7 +171,9 @@ class LslSourceNode(Node):
         self.create_timer(self._float(g("diagnostics_period_s"), "diagnostics_period_s", positive=True),
                           self._publish_diagnostics)
         self.offset_s = lsl_to_wall_offset_s()
-        self.state = "waiting for subscribers"
+        from std_srvs.srv import Trigger
+        self.create_service(Trigger, "~/start", self._srv_start)
+        self.state = "waiting for ~/start" if not self._start_requested.is_set() else "waiting for subscribers"
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._run, name="lsl", daemon=True)]
         self._threads[0].start()
@@ -173,17 +186,42 @@ class LslSourceNode(Node):
             raise ValueError(f"parameter {name!r} must be > 0, got {value}")
         return value
 
+    def _srv_start(self, request, response):
+        response.success = not self._start_requested.is_set()
+        response.message = "started" if response.success else "already started"
+        self._start_requested.set()
+        return response
+
+    def _unmatched(self) -> list[str]:
+        """Topics whose publisher has matched fewer subscriptions than the graph shows (or than awaited)."""
+        out = []
+        for kind, s in self.streams.items():
+            pub = s["pub"]
+            want = self.count_subscribers(pub.topic_name)
+            if kind == "eeg":
+                want = max(want, self.min_subscribers)
+            if pub.get_subscription_count() < want:
+                out.append(f"{pub.topic_name} {pub.get_subscription_count()} of {want}")
+        return out
+
     # ------------------------------------------------------------------ acquisition
     def _run(self) -> None:
-        pub = self.streams["eeg"]["pub"]
-        t0 = time.monotonic()
-        while self.min_subscribers > 0 and pub.get_subscription_count() < self.min_subscribers:
+        while not self._start_requested.wait(0.1):
             if self._stop.is_set():
                 return
-            if self.wait_timeout_s > 0 and time.monotonic() - t0 > self.wait_timeout_s:
+        self.state = "waiting for subscribers"
+        t0 = last_log = time.monotonic()
+        while self._unmatched():
+            if self._stop.is_set():
+                return
+            now = time.monotonic()
+            if self.wait_timeout_s > 0 and now - t0 > self.wait_timeout_s:
                 self.get_logger().warning(f"acquiring without the awaited subscribers after "
-                                          f"{self.wait_timeout_s:g} s")
+                                          f"{self.wait_timeout_s:g} s: {', '.join(self._unmatched())}")
                 break
+            if now - last_log > 5.0:
+                self.get_logger().info(f"waiting for subscribers: {', '.join(self._unmatched())}")
+                last_log = now
             time.sleep(0.02)
         for s in self.streams.values():
             s["inlet"].open_stream(timeout=10.0)
