@@ -708,6 +708,39 @@ def _start_source(monitor, log, deadline: float, interrupt=None) -> bool:
     return False
 
 
+def _hold_replay(cfg, monitor, name: str, log):
+    """Pause the replay while `name` restarts; returns what _restarted_node_back waits for."""
+    from std_srvs.srv import SetBool
+
+    _, want_subs = readiness(cfg)
+    node = NODE_NAMES[name]
+    old = {t: monitor.subscription_gids(t, node) for t, nodes in want_subs.items() if node in nodes}
+    client = monitor.create_client(SetBool, f"/{NODE_NAMES['source']}/pause")
+    if client.wait_for_service(timeout_sec=2.0):
+        fut = client.call_async(SetBool.Request(data=True))
+        deadline = time.monotonic() + 5.0
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        log(f"replay paused while {name} restarts")
+    monitor.destroy_client(client)
+    return name, old, time.monotonic()
+
+
+def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
+    """True once the restarted node's new subscriptions are in the graph (then the replay resumes),
+    or after timeout_s (the replay resumes anyway)."""
+    name, old, since = held
+    node = NODE_NAMES[name]
+    back = all(monitor.subscription_gids(t, node) - gids for t, gids in old.items())
+    if not back and time.monotonic() - since < timeout_s:
+        return False
+    time.sleep(0.5)  # the replay's side of the new matches settles
+    _call_trigger(monitor, f"/{NODE_NAMES['source']}/resume", log)
+    log(f"{name} is back after {time.monotonic() - since:.1f} s; replay resumed" if back else
+        f"{name} not back after {timeout_s:g} s; replay resumed without it")
+    return True
+
+
 def _call_trigger(node, service: str, log, timeout_s: float = 10.0) -> bool:
     from std_srvs.srv import Trigger
 
@@ -737,6 +770,7 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
     started = last_start = time.monotonic()
     source_done_at = None
     restart_pending_since = None
+    held = None  # a node being restarted while the replay is paused: (name, {topic: old gids}, since)
     last_counts, stable_since = None, time.monotonic()
     next_sample = 0.0
     while not interrupt.event.is_set():
@@ -757,6 +791,11 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
             if cfg["run"]["on_node_death"] == "restart" and p.restarts < int(cfg["run"]["max_restarts"]):
                 log(f"{p.spec.name} died ({describe_exit(p.poll())}); restarting it "
                     f"({p.restarts + 1} of {cfg['run']['max_restarts']})")
+                if p.spec.name != "source" and monitor is not None and source_here \
+                        and cfg["source"]["kind"] == "replay" and source_done_at is None:
+                    # hold the replay until the restarted node is back and subscribed: it misses only
+                    # what was in flight when it died
+                    held = _hold_replay(cfg, monitor, p.spec.name, log)
                 group.restart(p.spec.name)
                 if p.spec.name == "source" and monitor is not None:
                     monitor.forget_diagnostics(SOURCE_STATUS)
@@ -772,6 +811,8 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
                 return EXIT_OK
             time.sleep(0.1)
             continue
+        if held is not None and _restarted_node_back(monitor, held, float(cfg["run"]["startup_timeout_s"]), log):
+            held = None
         state = monitor.diagnostics_value(SOURCE_STATUS, "state")
         if state == "waiting for ~/start" and time.monotonic() - last_start < 3.0:
             state = None  # a status sent just before the last ~/start

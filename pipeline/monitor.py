@@ -165,6 +165,11 @@ class PipelineMonitor(Node):
     def node_names(self) -> set[str]:
         return {n for n, _ns in self.get_node_names_and_namespaces()}
 
+    def subscription_gids(self, topic: str, node_name: str) -> set[bytes]:
+        """Endpoint ids of `node_name`'s subscriptions on `topic` (a restarted node's are new)."""
+        return {bytes(i.endpoint_gid) for i in self.get_subscriptions_info_by_topic(topic)
+                if i.node_name == node_name}
+
     def subscriber_nodes(self, topic: str) -> set[str]:
         return {i.node_name for i in self.get_subscriptions_info_by_topic(topic)}
 

@@ -110,13 +110,16 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                                                   max_ms=num(sim_diag, "end_to_end_latency_s_max") * 1e3)),
         losses=dict(windows_dropped=(expected_windows - len(hands)) if expected_windows is not None else None,
                     gaps_seen_by_monitor=rec.eeg_gaps,
-                    decoder_gaps=num(dec_diag, "gaps"), decoder_nan_windows=num(dec_diag, "nan_windows"),
+                    eeg_samples_lost=getattr(rec, "eeg_samples_lost", 0),
+                    decoder_gaps=num(dec_diag, "gaps"),
+                    decoder_eeg_samples_missing=num(dec_diag, "eeg_samples_missing"), decoder_nan_windows=num(dec_diag, "nan_windows"),
                     copilot_unmatched=num(cop_diag, "unmatched_windows", "unmatched"),
                     copilot_refused_transitions=num(cop_diag, "refused_transitions"),
                     sim_rejected_nan=num(sim_diag, "rejected_nan"),
                     sim_rejected_wrong_frame=num(sim_diag, "rejected_wrong_frame"),
                     sim_unreachable=num(sim_diag, "unreachable"),
                     source_nan_samples=num(src_diag, "nan_samples", "flagged_samples")),
+        gaps=[dict(after_s=None if a is None else b - a) for a, b in getattr(rec, "eeg_gap_wall_s", [])],
         arm=dict(max_joint_displacement_rad=arm_motion_rad,
                  tracking_error_cm=num(sim_diag, "tracking_error_m") * 100.0,
                  real_time_factor=num(sim_diag, "real_time_factor")),
@@ -169,6 +172,13 @@ def format_report(rep: dict) -> str:
         for name, r in res.items():
             lines.append(f"{name:<10}{r['cpu_mean_pct']:>12.1f}{r['cpu_max_pct']:>11.1f}{r['rss_first_mib']:>15.1f}"
                          f"{r['rss_last_mib']:>14.1f}{r['rss_max_mib']:>13.1f}")
+    if rep.get("hosts"):
+        h = rep["hosts"]
+        lines.append(f"this host ran {', '.join(h['nodes_here']) or 'no node'}"
+                     f"{' and the monitor' if h['monitor_here'] else ''}; discovery {h['discovery']}")
+    if rep.get("gaps"):
+        lines.append("gaps in /eeg/raw (wall s between the chunks either side): "
+                     + ", ".join(_f(g["after_s"], "{:.2f}") for g in rep["gaps"]))
     if rep["node_failures"]:
         lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
     lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import random
+import subprocess
 import sys
 from pathlib import Path
 
@@ -60,3 +61,19 @@ def standin_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("way_eeg_gal")
     generate_dataset(root, participants=[1], series=[1], seed=1234)
     return root
+
+
+@pytest.fixture(scope="session")
+def prepared_env(tmp_path_factory):
+    """Environment with BCI_CACHE_DIR holding the embedded default (stand-in + default models).
+
+    Uses the user's cache when BCI_CACHE_DIR is set (CI sets none: a fresh folder, so the first-run path
+    of generation and training is exercised here).
+    """
+    env = dict(os.environ)
+    env.setdefault("BCI_CACHE_DIR", str(tmp_path_factory.mktemp("bci_cache")))
+    env["PYTHONUNBUFFERED"] = "1"
+    r = subprocess.run([sys.executable, str(REPO_ROOT / "run_pipeline.py"), "--prepare-only"], env=env,
+                       capture_output=True, text=True, timeout=1500)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return env
