@@ -35,6 +35,7 @@ class Recording:
     eeg_samples_lost: int = 0                             # samples skipped by forward jumps of first_sample
     eeg_gap_wall_s: list = field(default_factory=list)    # (wall s of the last chunk before, of the first after)
     last_eeg_wall_s: float | None = None
+    eeg_longest_silence_s: tuple = (0.0, None)            # (longest s between two chunks' arrival, wall s it ended)
     true_mid: dict = field(default_factory=dict)          # EEG sample index -> (x, y, z) m
     hands: list = field(default_factory=list)             # dicts, one per /decoder/hand
     verdicts: list = field(default_factory=list)          # dicts, one per /copilot/verdict
@@ -78,6 +79,8 @@ class PipelineMonitor(Node):
                 r.eeg_segments[-1][1] = end
             else:
                 r.eeg_segments.append([first, end])
+            if r.last_eeg_wall_s is not None and now - r.last_eeg_wall_s > r.eeg_longest_silence_s[0]:
+                r.eeg_longest_silence_s = (now - r.last_eeg_wall_s, now)
             r.last_eeg_wall_s = now
             r.eeg_next_sample = end
             r.eeg_samples += int(msg.n_samples)

@@ -120,6 +120,8 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     sim_unreachable=num(sim_diag, "unreachable"),
                     source_nan_samples=num(src_diag, "nan_samples", "flagged_samples")),
         gaps=[dict(after_s=None if a is None else b - a) for a, b in getattr(rec, "eeg_gap_wall_s", [])],
+        stream=dict(longest_silence_s=getattr(rec, "eeg_longest_silence_s", (0.0, None))[0],
+                    longest_silence_ended_wall_s=getattr(rec, "eeg_longest_silence_s", (0.0, None))[1]),
         arm=dict(max_joint_displacement_rad=arm_motion_rad,
                  tracking_error_cm=num(sim_diag, "tracking_error_m") * 100.0,
                  real_time_factor=num(sim_diag, "real_time_factor")),
@@ -176,6 +178,8 @@ def format_report(rep: dict) -> str:
         h = rep["hosts"]
         lines.append(f"this host ran {', '.join(h['nodes_here']) or 'no node'}"
                      f"{' and the monitor' if h['monitor_here'] else ''}; discovery {h['discovery']}")
+    if rep.get("stream"):
+        lines.append(f"longest pause of /eeg/raw at the monitor: {_f(rep['stream']['longest_silence_s'], '{:.2f}')} s")
     if rep.get("gaps"):
         lines.append("gaps in /eeg/raw (wall s between the chunks either side): "
                      + ", ".join(_f(g["after_s"], "{:.2f}") for g in rep["gaps"]))

@@ -7,6 +7,7 @@ any other address.
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -75,6 +76,11 @@ class TwoHosts:
         if up:
             # a link brought down loses its routes: the multicast route comes back with it
             _ip("-n", self.a.netns, "route", "replace", "224.0.0.0/4", "dev", self.a.veth)
+
+    def bytes_sent(self, host: "Host") -> int:
+        """Bytes `host` has sent over its veth end (the link's traffic, not loopback's or shared memory's)."""
+        info = json.loads(_ip("-j", "-s", "-n", host.netns, "link", "show", "dev", host.veth).stdout)
+        return int(info[0]["stats64"]["tx"]["bytes"])
 
     def close(self) -> None:
         for h in (self.a, self.b):
