@@ -96,7 +96,7 @@ def main(argv=None) -> int:
                               env, hosts.a)
             rest, rest_lines, tr = _run([*common, *net, "--nodes", "decoder,copilot", "--out",
                                          str(work / f"{label}_b")], env, hosts.b,
-                                        on_line=lambda ln: started.set() if "/eeg_source/start: started" in ln else None)
+                                        on_line=lambda ln: "/eeg_source/start: started" in ln and started.set())
             cut_at = restored_at = None
             if cut:
                 if not started.wait(600):

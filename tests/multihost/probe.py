@@ -2,8 +2,9 @@
 
     python probe.py SECONDS    (discovery as the environment says, e.g. ROS_STATIC_PEERS=<graph's host>)
 
-It subscribes /eeg/raw, watches the nodes, topics and /eeg/raw publishers the ROS graph shows, and calls the replay's /eeg_source/start
-(a message into the graph: with it the replay starts streaming). Prints one JSON line.
+It subscribes /eeg/raw, watches the nodes, topics and /eeg/raw publishers the ROS graph shows, and
+calls the replay's /eeg_source/start (a message into the graph: with it the replay starts streaming).
+Prints one JSON line.
 """
 from __future__ import annotations
 
