@@ -275,6 +275,7 @@ def check_config(cfg: dict) -> None:
         need(number(r[key]) and float(r[key]) > 0, f"run.{key}", r[key], "seconds > 0")
     need(number(r["duration_s"]) and float(r["duration_s"]) >= 0, "run.duration_s", r["duration_s"],
          "seconds >= 0 (0 = until the source ends)")
+    need(isinstance(r["monitor"], bool), "run.monitor", r["monitor"], "true or false")
     dom = cfg["ros"]["domain_id"]
     need(dom in (None, "auto") or (integer(dom) and 0 <= dom <= 232), "ros.domain_id", dom,
          "auto or a ROS domain id in 0..232")

@@ -3,7 +3,8 @@
 
 ros:
   domain_id: auto          # auto = a free ROS_DOMAIN_ID chosen for this run (isolated from other runs)
-  localhost_only: true     # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: a demo never reaches a lab's network
+  localhost_only: true     # DDS on loopback only (sockets bound to 127.0.0.1): a demo never reaches a lab's network
+  peers: []                # with localhost_only false: hosts to discover by unicast (ROS_STATIC_PEERS), no multicast
 
 source:
   kind: replay             # replay (WAY-EEG-GAL files) or lsl (live amplifier over Lab Streaming Layer)
@@ -39,6 +40,9 @@ record: ""                 # path of an MCAP file to record every topic to; empt
 run:
   out_dir: runs/latest     # the run's artifacts: report.txt/json, plots, clip, parameters
   on_node_death: stop      # stop (end the graph, exit 3) or restart (restart that node, up to max_restarts)
+  nodes: all               # nodes started on this host (--nodes source / decoder,copilot,sim); the rest run elsewhere
+  monitor: true            # this host waits for the whole graph, starts the source and writes the report
+  duration_s: 0            # s; end the run after this (0 = when the source ends, or Ctrl-C for a live source)
   max_restarts: 2
   startup_timeout_s: 60    # s to wait for every node to come up and be discovered
   drain_timeout_s: 20      # s to wait after the source ends for the last windows to pass the graph
