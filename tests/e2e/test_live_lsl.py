@@ -6,11 +6,10 @@ calls its ~/start once the graph is up), so no window of the live run is lost or
 from __future__ import annotations
 
 import json
-import threading
-import time
+import subprocess
+import sys
 import uuid
 
-import numpy as np
 import pytest
 
 from bci_data.dataset import EEG_CHANNELS
@@ -18,48 +17,48 @@ from bci_data.dataset import EEG_CHANNELS
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(420)]
 
 
-@pytest.fixture
-def lsl_outlet(tmp_path):
-    """A 32-channel EEG outlet (channels in another order than the graph's) pushing 500 Hz in real time."""
-    import pylsl
+AMPLIFIER = """
+import sys, time
+import numpy as np
+import pylsl
+name, labels = sys.argv[1], sys.argv[2].split(",")
+info = pylsl.StreamInfo(name, "EEG", len(labels), 500.0, "float32", name + "-src")
+chans = info.desc().append_child("channels")
+for lab in labels:
+    ch = chans.append_child("channel")
+    ch.append_child_value("label", lab)
+    ch.append_child_value("unit", "microvolts")
+outlet = pylsl.StreamOutlet(info, chunk_size=10, max_buffered=60)
+print("streaming", flush=True)
+rng = np.random.default_rng(3)
+t0, sent = time.monotonic(), 0
+while True:
+    due = int((time.monotonic() - t0) * 500.0)
+    if due > sent:
+        outlet.push_chunk(rng.normal(0, 20, (due - sent, len(labels))).astype(np.float32).tolist())
+        sent = due
+    time.sleep(0.01)
+"""
 
+
+@pytest.fixture
+def lsl_outlet(tmp_path, graph_env):
+    """An amplifier's 32-channel EEG outlet (channels in another order than the graph's) streaming at
+    500 Hz in real time, in a process of its own (liblsl reads its configuration once per process), on
+    this machine only, in an LSL session of its own."""
     cfg = tmp_path / "lsl_api.cfg"
     cfg.write_text(f"[multicast]\nResolveScope = machine\n[lab]\nSessionID = bci-live-{uuid.uuid4().hex}\n"
                    "KnownPeers = {127.0.0.1}\n")
-    import os
-
-    old = os.environ.get("LSLAPICFG")
-    os.environ["LSLAPICFG"] = str(cfg)
     name = f"amp-{uuid.uuid4().hex[:8]}"
-    labels = list(reversed(EEG_CHANNELS))
-    info = pylsl.StreamInfo(name, "EEG", len(labels), 500.0, "float32", f"{name}-src")
-    chans = info.desc().append_child("channels")
-    for lab in labels:
-        ch = chans.append_child("channel")
-        ch.append_child_value("label", lab)
-        ch.append_child_value("unit", "microvolts")
-    outlet = pylsl.StreamOutlet(info, chunk_size=10, max_buffered=60)
-    stop = threading.Event()
-
-    def push():
-        rng = np.random.default_rng(3)
-        t0, sent = time.monotonic(), 0
-        while not stop.is_set():
-            due = int((time.monotonic() - t0) * 500.0)
-            if due > sent:
-                outlet.push_chunk(rng.normal(0, 20, (due - sent, len(labels))).astype(np.float32).tolist())
-                sent = due
-            time.sleep(0.01)
-
-    pusher = threading.Thread(target=push, daemon=True)
-    pusher.start()
-    yield name, str(cfg)
-    stop.set()
-    pusher.join(timeout=2)
-    if old is None:
-        os.environ.pop("LSLAPICFG", None)
-    else:
-        os.environ["LSLAPICFG"] = old
+    env = dict(graph_env, LSLAPICFG=str(cfg))
+    amp = subprocess.Popen([sys.executable, "-c", AMPLIFIER, name, ",".join(reversed(EEG_CHANNELS))], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert amp.stdout.readline().strip() == "streaming", "the test's LSL outlet did not start"
+        yield name, str(cfg)
+    finally:
+        amp.kill()
+        amp.wait()
 
 
 def test_live_run_loses_no_window_and_leaves_none_unmatched(graph_env, runs, tmp_path, lsl_outlet):
