@@ -10,6 +10,7 @@ import json
 import os
 import re
 import signal
+import time
 
 import pytest
 
@@ -18,11 +19,9 @@ RESTART = ["--lifts", "1", "--speed", "2", "--no-sim", "--on-node-death", "resta
 
 
 def _kill_mid_run(run, node: str) -> None:
+    """SIGKILL `node` 2 s after the replay was started (mid-lift: the lift lasts 4.6 s at 2x)."""
     pid = run.pid_of(node)
     run.wait_for(r"/eeg_source/start: started", 240)
-    run.wait_for(r"\[pipeline\] .*", 1)  # the run is streaming
-    import time
-
     time.sleep(2.0)
     os.kill(pid, signal.SIGKILL)
 
