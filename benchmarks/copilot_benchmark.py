@@ -37,7 +37,7 @@ def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
     from copilot_node.default_models import ensure_default_copilot
     from copilot_node.evaluate import evaluate_copilot, format_table
     from decoder_node.checkpoint import load_decoder
-    from decoder_node.data import Split
+    from bci_data.split import Split
     from decoder_node.default_models import ensure_default_decoder
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
@@ -221,7 +221,7 @@ def main(argv=None) -> int:
         key = "eeg_emg" if use_emg else "eeg"
         table, decoder, copilot, cop_path = _table(use_emg, args.out)
         ds = WayEegGal(default_dataset())
-        from decoder_node.data import Split
+        from bci_data.split import Split
 
         keys = Split.from_dict(decoder.meta["training"]["split"]).test[:args.lifts]
         raw = [ds.lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]

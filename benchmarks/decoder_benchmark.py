@@ -129,7 +129,7 @@ def bench_node(a) -> dict:
 
 
 def bench_table(a) -> dict:
-    from decoder_node.data import load_lifts
+    from bci_data.series import load_lifts
     from decoder_node.evaluation import format_table
     from decoder_node.experiments import ALL_MODELS, run_within
     from decoder_node.training import TrainConfig

@@ -45,7 +45,7 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
     from copilot_node.copilot import load_copilot, load_copilot_lifts, save_copilot
     from copilot_node.training import CopilotTrainConfig, train_copilot
     from decoder_node.checkpoint import load_decoder
-    from decoder_node.data import Split
+    from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings, filter_description
     from decoder_node.training import TrainConfig, train_decoder
 

@@ -6,7 +6,7 @@ import torch
 
 from decoder_node.checkpoint import Decoder, make_meta
 from bci_data.dataset import EEG_CHANNELS, EMG_CHANNELS
-from decoder_node.data import Normalisation
+from decoder_node.training_data import Normalisation
 from bci_data.preprocessing import FilterSettings, filter_description
 
 EEG_NAMES = tuple(EEG_CHANNELS)

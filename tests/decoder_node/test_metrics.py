@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from decoder_node.data import LiftRecord, Normalisation, build_window_index
+from bci_data.series import LiftRecord
+from decoder_node.training_data import Normalisation, build_window_index
 from decoder_node.metrics import (mean_predictor_metrics, midpoint, pcc, pcc_overall, pcc_per_axis,
                                   regression_metrics, rmse)
 from decoder_node.ridge import fit_ridge

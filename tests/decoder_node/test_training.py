@@ -78,7 +78,7 @@ def test_fit_rejects_bad_arguments():
 
 @pytest.fixture(scope="module")
 def standin_lifts(standin_root):
-    from decoder_node.data import load_lifts
+    from bci_data.series import load_lifts
 
     return load_lifts(standin_root, [1], use_emg=True, progress=False)
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from decoder_node.data import LiftRecord, Normalisation, build_window_index, split_lifts
+from bci_data.series import LiftRecord
+from bci_data.split import split_lifts
+from decoder_node.training_data import Normalisation, build_window_index
 from bci_data.windows import concat_windowsets, delay_to_samples, make_windows, window_last_samples
 
 

@@ -104,7 +104,7 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
     import torch
 
     from decoder_node.checkpoint import load_decoder
-    from decoder_node.data import Split
+    from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
 

@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     import torch
 
     from decoder_node.checkpoint import load_decoder
-    from decoder_node.data import Split
+    from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
 
     from .copilot import load_copilot_lifts

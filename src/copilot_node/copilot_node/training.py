@@ -249,7 +249,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     decoder : decoder_node.checkpoint.Decoder
         The trained decoder the copilot belongs to.
     cfg : CopilotTrainConfig, optional
-    split : decoder_node.data.Split, optional
+    split : bci_data.split.Split, optional
         Default: the split stored in the decoder's metadata (the copilot must use the decoder's).
     progress : bool
     data_description : dict, optional
@@ -261,7 +261,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report : dict
         Figures of each stage (label model accuracy, fold decoders, critic AUC, calibration).
     """
-    from decoder_node.data import Normalisation, Split, build_window_index, lift_key
+    from bci_data.split import Split, lift_key
+    from decoder_node.training_data import Normalisation, build_window_index
     from decoder_node.training import TrainConfig, fit, train_decoder
 
     cfg = cfg or CopilotTrainConfig()
@@ -540,7 +541,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
     from decoder_node.checkpoint import load_decoder
-    from decoder_node.data import Split
+    from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
 
     from .copilot import load_copilot_lifts, save_copilot

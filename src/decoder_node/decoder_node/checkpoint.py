@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .data import Normalisation
+from .training_data import Normalisation
 
 __all__ = ["FORMAT_VERSION", "CheckpointError", "CheckpointMismatch", "make_meta", "save_checkpoint",
            "load_checkpoint", "load_decoder", "check_stream_fits", "build_net", "Decoder", "meta_path"]

@@ -134,7 +134,7 @@ def _usable(path: Path) -> bool:
 def _train_default(root: Path, path: Path, use_emg: bool, progress: bool) -> None:
     import torch
 
-    from .data import load_lifts
+    from bci_data.series import load_lifts
     from .training import TrainConfig, train_decoder
 
     r = DEFAULT_RECIPE

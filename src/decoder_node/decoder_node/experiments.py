@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Sequence
 
 
-from .data import LiftRecord, Split, load_lifts, lift_key, split_lifts
+from bci_data.series import LiftRecord, load_lifts
+from bci_data.split import Split, lift_key, split_lifts
 from .evaluation import format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
 from .training import TrainConfig, evaluate_records, mean_predictor_on, train_decoder
 

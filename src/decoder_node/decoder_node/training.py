@@ -18,7 +18,10 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 import torch
 
-from .data import BatchLoader, LiftRecord, Normalisation, Split, build_window_index, lift_key
+from bci_data.series import LiftRecord
+from bci_data.split import Split, lift_key
+
+from .training_data import BatchLoader, Normalisation, build_window_index
 from .metrics import mean_axis_pcc, midpoint, regression_metrics
 
 __all__ = ["FitResult", "fit", "predict", "seed_everything", "TrainConfig", "train_decoder",
@@ -136,7 +139,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     model : torch.nn.Module
         Called as ``model(*inputs)`` when a batch's inputs are a tuple, else ``model(inputs)``.
     train_batches, val_batches : re-iterable of ``(inputs, target)``
-        Iterated once per epoch (e.g. :class:`~decoder_node.data.BatchLoader`, a torch DataLoader).
+        Iterated once per epoch (e.g. :class:`~decoder_node.training_data.BatchLoader`, a torch DataLoader).
     loss_fn : callable(output, target) -> scalar tensor
         E.g. ``torch.nn.functional.mse_loss`` (regression) or ``cross_entropy`` (classification).
     score_fn : callable(outputs, targets) -> float or dict
@@ -344,7 +347,7 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
         All lifts of the participants to train on (preprocessed with the same filters).
     cfg : TrainConfig
     split : Split, optional
-        Default: :func:`~decoder_node.data.split_lifts` with ``cfg.n_val``, ``cfg.n_test``, ``cfg.split_seed``.
+        Default: :func:`~bci_data.split.split_lifts` with ``cfg.n_val``, ``cfg.n_test``, ``cfg.split_seed``.
     data_description : dict, optional
         Stored as ``meta['training']['data']`` (dataset root, participants, series).
     filters : dict, optional
@@ -361,7 +364,7 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
     result : FitResult or None (None for ridge)
     """
     from .checkpoint import Decoder, make_meta
-    from .data import split_lifts
+    from bci_data.split import split_lifts
     from bci_data.preprocessing import FilterSettings, filter_description
 
     if not records:

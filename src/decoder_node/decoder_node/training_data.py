@@ -1,186 +1,23 @@
-"""Lifts for training and evaluation: loading and preprocessing, the per-participant split, normalisation,
-and batches of windows cut lazily from continuous arrays.
+"""The decoder's training data: normalisation fitted on training lifts, the window index, batches.
 
-Protocol (DESIGN.md): per participant, a seeded shuffle of the lifts; ``n_val`` (30) for
-validation, ``n_test`` (30) for test, the rest for training. Normalisation statistics (per-channel
-input scale, target mean and standard deviation) are fitted on the training lifts only.
+The lifts come from the shared data layer (``bci_data.series``: each lift's owned samples of the
+continuously filtered series; ``bci_data.split``: the split by lift). Normalisation statistics
+(per-channel input scale, target mean and standard deviation) are fitted on the training lifts only.
+Windows are cut inside each lift's samples, on the series' sample index, so a split by lift is a
+split by sample.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Iterable, Iterator, Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 
-from bci_data.preprocessing import FilterSettings, preprocess_arrays
+from bci_data.series import LiftRecord
+from bci_data.split import lift_key
 from bci_data.windows import WindowSet, window_last_samples
 
-__all__ = ["LiftRecord", "lift_record", "load_lifts", "Split", "split_lifts", "Normalisation",
-           "WindowIndex", "build_window_index", "BatchLoader", "lift_key"]
-
-
-@dataclass
-class LiftRecord:
-    """One preprocessed lift.
-
-    Attributes
-    ----------
-    participant, series, lift : int
-    eeg : ndarray float32 (n, C) preprocessed EEG, uV
-    emg : ndarray float32 (n, C_emg) preprocessed EMG at the EEG rate, or None
-    targets_m : ndarray float64 (n, 6) index then thumb positions, m
-    eeg_names, emg_names : tuple of str
-    eeg_rate_hz, emg_rate_hz : float
-    """
-
-    participant: int
-    series: int
-    lift: int
-    eeg: np.ndarray
-    emg: np.ndarray | None
-    targets_m: np.ndarray
-    eeg_names: tuple
-    emg_names: tuple
-    eeg_rate_hz: float
-    emg_rate_hz: float
-
-    @property
-    def key(self) -> tuple[int, int, int]:
-        return (self.participant, self.series, self.lift)
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.eeg.shape[0])
-
-
-def lift_key(key) -> str:
-    """'P1-S2-L3' for (1, 2, 3)."""
-    p, s, l = key
-    return f"P{p}-S{s}-L{l}"
-
-
-def lift_record(lift, *, use_emg: bool, settings: FilterSettings | None = None) -> LiftRecord:
-    """Preprocess one :class:`bci_data.dataset.Lift` into a :class:`LiftRecord`."""
-    eeg, emg = preprocess_arrays(lift.eeg_uv, lift.eeg_rate_hz, lift.emg if use_emg else None,
-                                 lift.emg_rate_hz, settings)
-    return LiftRecord(int(lift.participant), int(lift.series), int(lift.lift), eeg, emg,
-                      np.asarray(lift.targets_m, dtype=np.float64), tuple(lift.eeg_names), tuple(lift.emg_names),
-                      float(lift.eeg_rate_hz), float(lift.emg_rate_hz))
-
-
-def load_lifts(root, participants: Sequence[int], *, series: Sequence[int] | None = None, use_emg: bool = True,
-               settings: FilterSettings | None = None, progress: bool = True) -> list[LiftRecord]:
-    """Read and preprocess every lift of `participants` (all series, or `series`) from a WAY-EEG-GAL folder.
-
-    Parameters
-    ----------
-    root : path
-        Dataset folder holding P1/, P2/, ... (real data or the stand-in).
-    participants : sequence of int
-    series : sequence of int, optional
-        Series to read (default: all present for each participant).
-    use_emg : bool
-        Also preprocess the EMG (default True; EEG-only models ignore it).
-    settings : FilterSettings, optional
-    progress : bool
-        Show a progress bar.
-
-    Returns
-    -------
-    list of LiftRecord, ordered by participant, series, lift.
-    """
-    from bci_data.dataset import WayEegGal
-
-    root = Path(root)
-    if not root.is_dir():
-        raise FileNotFoundError(f"dataset folder {root} does not exist")
-    participants = [int(p) for p in participants]
-    if not participants:
-        raise ValueError("participants must name at least one participant")
-    ds = WayEegGal(root)
-    jobs = []
-    for p in participants:
-        ser = list(series) if series is not None else ds.series(p)
-        for s in ser:
-            jobs.append((p, int(s)))
-    records: list[LiftRecord] = []
-    bar = _tqdm(total=len(jobs), desc="load+filter", unit="series", disable=not progress)
-    for p, s in jobs:
-        for lift in ds.lifts(p, s):
-            records.append(lift_record(lift, use_emg=use_emg, settings=settings))
-        bar.update(1)
-    bar.close()
-    return records
-
-
-def _tqdm(**kw):
-    from tqdm.auto import tqdm
-
-    return tqdm(dynamic_ncols=True, mininterval=0.5, **kw)
-
-
-@dataclass
-class Split:
-    """Lift keys ``(participant, series, lift)`` of each part."""
-
-    train: list
-    val: list
-    test: list
-    seed: int = 0
-
-    def to_dict(self) -> dict:
-        return {"seed": self.seed, "train": [lift_key(k) for k in self.train],
-                "val": [lift_key(k) for k in self.val], "test": [lift_key(k) for k in self.test]}
-
-    @staticmethod
-    def parse_key(s: str) -> tuple[int, int, int]:
-        p, se, l = s.split("-")
-        return (int(p[1:]), int(se[1:]), int(l[1:]))
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "Split":
-        return cls([cls.parse_key(k) for k in d["train"]], [cls.parse_key(k) for k in d["val"]],
-                   [cls.parse_key(k) for k in d["test"]], int(d.get("seed", 0)))
-
-
-def split_lifts(keys: Iterable, *, n_val: int = 30, n_test: int = 30, seed: int = 0) -> Split:
-    """The per-participant split: a seeded shuffle of each participant's lifts, `n_val` for validation,
-    `n_test` for test, the rest for training.
-
-    Parameters
-    ----------
-    keys : iterable of (participant, series, lift) tuples (or LiftRecords)
-    n_val, n_test : int
-        Lifts per participant for validation and test (30 and 30 in the protocol; smaller for tiny
-        datasets). At least one lift per participant must remain for training.
-    seed : int
-
-    Returns
-    -------
-    Split
-    """
-    keys = [k.key if isinstance(k, LiftRecord) else tuple(int(v) for v in k) for k in keys]
-    if len(set(keys)) != len(keys):
-        raise ValueError("lift keys must be unique")
-    for name, v in (("n_val", n_val), ("n_test", n_test)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-            raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
-    by_p: dict[int, list] = {}
-    for k in sorted(keys):
-        by_p.setdefault(k[0], []).append(k)
-    train, val, test = [], [], []
-    for p, ks in sorted(by_p.items()):
-        if len(ks) < n_val + n_test + 1:
-            raise ValueError(f"participant {p} has {len(ks)} lifts; n_val={n_val} + n_test={n_test} leaves "
-                             "none for training")
-        rng = np.random.default_rng([seed, p])
-        order = rng.permutation(len(ks))
-        sh = [ks[i] for i in order]
-        val += sorted(sh[:n_val])
-        test += sorted(sh[n_val:n_val + n_test])
-        train += sorted(sh[n_val + n_test:])
-    return Split(train, val, test, int(seed))
+__all__ = ["Normalisation", "WindowIndex", "build_window_index", "BatchLoader"]
 
 
 def _finite_rows_all(arrs) -> np.ndarray:
@@ -307,14 +144,16 @@ def build_window_index(records: Sequence[LiftRecord], norm: Normalisation, *, wi
                        step: int, use_emg: bool) -> WindowIndex:
     """Index the scheduled windows (see :mod:`bci_data.windows`) of `records`, with their targets.
 
-    Windows holding a non-finite input or target are left out.
+    Each window lies inside one record (one lift's owned samples), on the series' sample index
+    (``record.series_start``); windows holding a non-finite input or target are left out.
     """
     if not records:
         raise ValueError("no lifts to cut windows from")
     eegs, emgs, ys, ym, starts, lift_of, lasts = [], [], [], [], [], [], []
     offset = 0
     for i, r in enumerate(records):
-        last = window_last_samples(r.n_samples, window=window, step=step, limit=r.n_samples - delay_samples)
+        last = window_last_samples(r.n_samples, window=window, step=step, first_sample=int(r.series_start),
+                                   limit=r.n_samples - delay_samples)
         xin = r.eeg / norm.eeg_scale_uv[None, :].astype(np.float32)
         ein = None
         if use_emg:
