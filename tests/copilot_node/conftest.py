@@ -42,7 +42,8 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
     import torch
 
     torch.set_num_threads(1)
-    from copilot_node.copilot import load_copilot, load_copilot_lifts, save_copilot
+    from copilot_node.copilot_checkpoint import load_copilot, save_copilot
+    from copilot_node.copilot_lifts import load_copilot_lifts
     from copilot_node.training import CopilotTrainConfig, train_copilot
     from decoder_node.checkpoint import load_decoder
     from bci_data.split import Split

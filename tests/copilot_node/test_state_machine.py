@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from copilot_node.copilot import SENSOR_CHANNELS, lift_event_samples
+from copilot_node.copilot import SENSOR_CHANNELS
+from copilot_node.copilot_lifts import window_event_samples as lift_event_samples
 from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
 from copilot_node.states import MotionState as S, lift_state_labels, state_boundaries_s
 

@@ -180,3 +180,92 @@ def test_bad_speed_is_refused_with_its_value(bad):
         validate_speed(bad)
     with pytest.raises(ValueError, match="speed must be"):
         PlayerClock(bad)
+
+
+# ------------------------------------------------------------------------------------------ the player
+class _Plan:
+    """A plan of `n` steps of 10 EEG samples (80 EMG), as ReplayPlan.iter_steps yields them."""
+
+    eeg_rate_hz = 500.0
+
+    def __init__(self, n):
+        self.n = n
+
+    def iter_steps(self, start_samples=None):
+        from eeg_source_node.replay_plan import Chunk, Step
+
+        import numpy as np
+
+        s = dict(start_samples or {"eeg": 0, "emg": 0})
+        for k in range(self.n):
+            e0, m0 = s["eeg"] + 10 * k, s["emg"] + 80 * k
+            yield Step(e0, 10, e0 / 500.0, (e0 + 10) / 500.0,
+                       {"eeg": Chunk("eeg", e0, np.zeros((10, 1), np.float32)),
+                        "emg": Chunk("emg", m0, np.zeros((80, 1), np.float32))})
+
+
+def _wait(cond, timeout_s=5.0):
+    import time
+
+    end = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.002)
+    return cond()
+
+
+def test_player_start_pause_stop_and_start_again_continue_the_counters():
+    from eeg_source_node.player import Player
+
+    published, done = [], []
+    player = Player(_Plan(40), speed=0.0, publish=lambda st: published.append(st.eeg_first_sample),
+                    start_paused=True, exit_when_done=False, on_done=done.append)
+    player.run_in_thread()
+    try:
+        assert _wait(lambda: player.state == "waiting for ~/start")
+        assert published == []  # start_paused: nothing until start
+        assert player.start() == (True, "started")
+        assert _wait(lambda: done == ["done"])
+        assert published == [10 * k for k in range(40)]
+        assert player.next_sample == {"eeg": 400, "emg": 3200}
+        assert player.start() == (True, "started")  # a second pass continues the sample counters
+        assert _wait(lambda: done == ["done", "done"])
+        assert published[40] == 400 and published[-1] == 790
+        assert player.stop() == (True, "not streaming")
+    finally:
+        player.close()
+    assert not player.failed
+
+
+def test_player_pauses_at_real_time_and_a_failure_is_reported():
+    import time
+
+    from eeg_source_node.player import Player
+
+    published, done = [], []
+    player = Player(_Plan(1000), speed=1.0, publish=lambda st: published.append(st.eeg_first_sample),
+                    exit_when_done=False, on_done=done.append)
+    player.run_in_thread()
+    try:
+        assert _wait(lambda: len(published) >= 3)
+        player.set_paused(True)
+        assert _wait(lambda: player.state == "paused")
+        n = len(published)
+        time.sleep(0.1)
+        assert len(published) == n  # paused: nothing more
+        player.set_paused(False)
+        assert _wait(lambda: len(published) > n + 2)
+        assert player.start() == (False, "already streaming")
+        assert player.stop() == (True, "stopping")
+        assert _wait(lambda: done == ["stopped"]) and len(published) < 1000
+    finally:
+        player.close()
+
+    errors, exits = [], []
+
+    def boom(step):
+        raise RuntimeError("publisher gone")
+
+    failing = Player(_Plan(5), speed=0.0, publish=boom, on_error=errors.append, on_exit=lambda: exits.append(1))
+    failing.run_in_thread()
+    assert _wait(lambda: exits == [1])
+    assert failing.failed and errors == ["replay failed: RuntimeError: publisher gone"]

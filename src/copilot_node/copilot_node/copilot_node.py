@@ -31,7 +31,7 @@ from rclpy.node import Node
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
                                         neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
-from .copilot import load_copilot
+from .copilot_checkpoint import load_copilot
 from .state_machine import MODE_LABEL_MODEL
 from .stream import REASON_FOREIGN_DECODER, CopilotStream, DecodedPoint
 

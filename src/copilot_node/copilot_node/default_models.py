@@ -21,7 +21,8 @@ import sys
 import time
 from pathlib import Path
 
-from .copilot import COPILOT_FORMAT_VERSION, copilot_meta_path
+from .copilot import COPILOT_FORMAT_VERSION
+from .copilot_checkpoint import copilot_meta_path
 
 __all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_copilot"]
 
@@ -108,7 +109,8 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
 
-    from .copilot import load_copilot_lifts, save_copilot
+    from .copilot_checkpoint import save_copilot
+    from .copilot_lifts import load_copilot_lifts
     from .training import CopilotTrainConfig, train_copilot
 
     r = DEFAULT_COPILOT_RECIPE

@@ -24,7 +24,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .copilot import MODES, Copilot, CopilotLift, GatedLift, gate_lift, load_copilot
+from .copilot import MODES, Copilot
+from .copilot_checkpoint import load_copilot
+from .copilot_lifts import CopilotLift
+from .offline_gating import GatedLift, gate_lift
 from .gating import GROUP_NAMES, Thresholds, gate, midpoint_pcc, retained_by_state
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 from .states import N_STATES, STATE_NAMES
@@ -290,7 +293,7 @@ def main(argv=None) -> int:
     from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
 
-    from .copilot import load_copilot_lifts
+    from .copilot_lifts import load_copilot_lifts
 
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     if args.copilot is None:

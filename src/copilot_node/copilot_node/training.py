@@ -38,8 +38,9 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .copilot import (COPILOT_FORMAT_VERSION, MODES, Copilot, CopilotLift, gate_lift, lift_windows,
-                      run_machine)
+from .copilot import COPILOT_FORMAT_VERSION, MODES, Copilot
+from .copilot_lifts import CopilotLift
+from .offline_gating import gate_lift, lift_windows, run_machine
 from .gating import CalibrationCurve, Thresholds, calibrate
 from .knowledge_graph import load_knowledge_graph
 from .networks import build_critic, build_label_model, critic_config, label_model_config
@@ -544,7 +545,8 @@ def main(argv=None) -> int:
     from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
 
-    from .copilot import load_copilot_lifts, save_copilot
+    from .copilot_checkpoint import save_copilot
+    from .copilot_lifts import load_copilot_lifts
 
     torch.set_num_threads(max(1, args.threads))
     decoder = load_decoder(args.decoder)

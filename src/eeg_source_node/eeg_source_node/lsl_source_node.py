@@ -53,7 +53,7 @@ from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirem
                                        lsl_to_wall_offset_s, resolve_stream)
 from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                         diagnostic_array, ns_to_time_msg, run_node)
-from eeg_source_node.streams import DATASET_FRAME, EVENT_NAMES, SENSOR_CHANNELS
+from eeg_source_node.replay_plan import DATASET_FRAME, EVENT_NAMES, SENSOR_CHANNELS
 
 TOPICS = {"eeg": "eeg/raw", "emg": "emg/raw", "kinematics": "kinematics/true", "sensors": "sensors/grasp"}
 _EVENT_CODES = {name: code for code, name in EVENT_NAMES.items()}

@@ -1,4 +1,7 @@
-"""Replay node: streams lifts of WAY-EEG-GAL (or the stand-in) onto the graph's topics, paced in real time.
+"""Replay node: streams a span of a WAY-EEG-GAL series (or the stand-in's) onto the graph's topics, paced in
+real time: the continuous series (HS) as an amplifier delivers it, from the first selected lift to
+the last, each sample once (``eeg_source_node.replay_plan``; the playing thread is
+``eeg_source_node.player``).
 
 Run::
 
@@ -24,7 +27,8 @@ topic             type                             QoS             what
 Signal streams are reliable and volatile; the publishers keep the last 2000 chunks (40 s of EEG at
 20 ms a chunk) for retransmission, and subscribers use SIGNAL_QOS (keep-all), so a subscriber that is
 slow loses nothing. Every published sample is the file's sample, in order; ``first_sample`` counts each
-stream's samples from the start of the replay, contiguous across lifts and repeats. ``header.stamp`` is
+stream's samples from the start of the replay, contiguous across lifts, series and repeats (a folder
+with WS files only jumps over the samples no window holds). ``header.stamp`` is
 the replay time of the chunk's first sample (``start_time_s`` + sample / rate); ``source_wall_time`` is
 the wall clock at publication. A chunk is published when its last sample is due (as an amplifier sends
 it), so at 1x the replay behaves like live acquisition. Kinematics and sensors have frame_id
@@ -44,7 +48,6 @@ acknowledgements then come within 10 ms instead of the default 3 s.)
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import rclpy
@@ -58,25 +61,29 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from bci_data.dataset import WayEegGal
-from eeg_source_node.pacing import PlayerClock, validate_speed
+from eeg_source_node.pacing import validate_speed
+from eeg_source_node.player import Player
 from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                         diagnostic_array, ns_to_time_msg, run_node)
+from bci_data.series import recording
 from bci_data.standin import default_dataset
-from eeg_source_node.streams import ReplayPlan, chunk_samples_for
+from eeg_source_node.replay_plan import ReplayPlan, chunk_samples_for
 
 #: /clock: reliable (works with best-effort and reliable subscribers), the latest value matters.
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                        history=HistoryPolicy.KEEP_LAST, depth=10)
 
-#: stream name in streams.ReplayPlan -> topic (relative, so a namespace or remapping applies)
+#: stream name in replay_plan.ReplayPlan -> topic (relative, so a namespace or remapping applies)
 TOPICS = {"eeg": "eeg/raw", "emg": "emg/raw", "kinematics": "kinematics/true", "sensors": "sensors/grasp"}
 
 _PARAMS = {
-    "data_folder": ("", "Folder of the WAY-EEG-GAL dataset (P1/ .. P12/ with WS_Px_Sy.mat, "
-                        "Px_AllLifts.mat); empty = the embedded synthetic stand-in, generated on first use"),
+    "data_folder": ("", "Folder of the WAY-EEG-GAL dataset (P1/ .. P12/ with HS_Px_Sy.mat, WS_Px_Sy.mat, "
+                        "Px_AllLifts.mat; WS files alone also play); empty = the embedded synthetic stand-in, "
+                        "generated on first use"),
     "participant": (1, "Participant to replay (1..12)"),
     "series": ([1], "Series to replay, in order (integer or list, 1..9)"),
-    "lifts": ([], "Lifts (1-based within each series) to replay, in order; empty = all lifts"),
+    "lifts": ([], "Consecutive lifts (1-based within each series): the series is streamed from the first one's "
+                  "first sample to the last one's last, each sample once; empty = the whole series"),
     "speed": (1.0, "Speed factor: 1 = real time, 10 = ten times faster, 0.5 = half; 0 = as fast as "
                    "possible without outrunning reliable delivery. Can be changed while running"),
     "chunk_ms": (20.0, "Chunk length, ms (rounded to whole EEG samples: 20 ms = 10 samples at 500 Hz; "
@@ -172,11 +179,10 @@ class ReplayNode(Node):
         if diag_period_s <= 0:
             raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {diag_period_s}")
 
-        lifts = self._load_lifts()
-        self.plan = ReplayPlan(lifts, chunk_samples_for(self.chunk_ms, lifts[0].eeg_rate_hz), self.repeat)
-        del lifts
-        for msg in self.plan.emg_misaligned_lifts:
-            self.get_logger().warning(f"EMG not 8 x EEG samples (all EMG samples are published): {msg}")
+        rec = self._load_recording()
+        self.plan = ReplayPlan(rec, chunk_samples_for(self.chunk_ms, rec.eeg_rate_hz), self.repeat)
+        self.sources = list(rec.sources)
+        del rec
 
         self.pubs = {s: self.create_publisher(NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()}
         self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
@@ -192,28 +198,22 @@ class ReplayNode(Node):
                                  f"expected some of {sorted(by_topic)}")
             self._wait_pubs.append((t, by_topic[key]))
 
-        # streaming state, shared with the streaming thread (guarded by _cond)
-        self._cond = threading.Condition()
-        self._wake = threading.Event()  # interrupts a pacing sleep
-        self._paused = self.start_paused
-        self._stop_requested = False
-        self._start_requested = not self.start_paused
-        self._playing = False
-        self._shutdown = False
-        self.state = "waiting for subscribers" if self.min_subscribers else "ready"
-        self.clock = PlayerClock(speed, sleep=self._interruptible_sleep)
+        # the streaming thread and its state
+        self.player = Player(self.plan, speed=speed, publish=self._publish_step, start_paused=self.start_paused,
+                             exit_when_done=self.exit_when_done, wait_ready=self._wait_for_subscribers,
+                             wait_acked=self._wait_acked, on_done=self._finish, on_exit=self._on_player_exit,
+                             on_error=self._on_player_error, log=self.get_logger().info,
+                             on_pass_start=self._on_pass_start, ack_every=self.ack_every)
+        self.clock = self.player.clock
         self.counts = {s: 0 for s in TOPICS}
-        self.next_sample = {"eeg": 0, "emg": 0}
         self.flagged = {s: 0 for s in TOPICS}
         self.chunks_published = 0
         self.events_published = 0
         self.ack_waits_slow = 0
-        self.passes_started = 0
         self.current_lift = (0, 0, 0)
         self.replay_time_s = 0.0
         self.origin_ns = 0
         self.exit_code = 0
-        self.done = False
 
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -224,74 +224,34 @@ class ReplayNode(Node):
 
         per_pass = self.plan.samples_per_pass()
         self.get_logger().info(
-            f"replaying participant {self.participant}, series {self.series}, "
+            f"replaying participant {self.participant}, series {self.series} ({', '.join(self.sources)}), "
             f"{self.plan.n_lifts} lift(s) ({self.plan.duration_per_pass_s():.1f} s, {per_pass['eeg']} EEG / "
             f"{per_pass['emg']} EMG samples a pass) x {self.repeat or 'forever'} at "
             f"{'as fast as possible' if speed == 0 else f'{speed:g}x'}, "
             f"{self.plan.chunk_samples} EEG samples a chunk")
-        self._thread = threading.Thread(target=self._stream_loop, name="replay", daemon=True)
-        self._thread.start()
+        self.player.run_in_thread()
 
     # ------------------------------------------------------------------ set-up
-    def _load_lifts(self):
-        if self.data_folder:
-            root = self.data_folder
-        else:
-            root = default_dataset()
-        ds = WayEegGal(root)
-        lifts = []
-        for s in self.series:
-            lifts.extend(ds.lifts(self.participant, s, self.lift_numbers or None))
-        if not lifts:
-            raise ValueError(f"no lift selected in {root}: participant {self.participant}, series "
-                             f"{self.series}, lifts {self.lift_numbers or 'all'}")
-        return lifts
+    def _load_recording(self):
+        root = self.data_folder if self.data_folder else default_dataset()
+        return recording(WayEegGal(root), self.participant, self.series, self.lift_numbers or None)
 
     # ------------------------------------------------------------------ services and parameters
     def _srv_start(self, request, response):
-        with self._cond:
-            if self._shutdown or (self.done and self.exit_when_done):
-                response.success, response.message = False, "the replay has finished"
-            elif self._playing and not self._paused:
-                response.success, response.message = False, "already streaming"
-            elif self._playing:
-                self._paused = False
-                response.success, response.message = True, "resumed"
-            else:
-                self._start_requested, self._paused = True, False
-                response.success, response.message = True, "started"
-            self._cond.notify_all()
-        self._wake.set()
+        response.success, response.message = self.player.start()
         return response
 
     def _srv_stop(self, request, response):
-        with self._cond:
-            if self._playing:
-                self._stop_requested = True
-                response.message = "stopping"
-            else:
-                self._start_requested = False
-                response.message = "not streaming"
-            self._cond.notify_all()
-        self._wake.set()
-        response.success = True
+        response.success, response.message = self.player.stop()
         return response
 
-    def _set_paused(self, paused: bool) -> None:
-        with self._cond:
-            self._paused = paused
-            if not paused and not self._playing:
-                self._start_requested = True  # resuming a replay that waits for ~/start starts it
-            self._cond.notify_all()
-        self._wake.set()
-
     def _srv_pause(self, request, response):
-        self._set_paused(bool(request.data))
+        self.player.set_paused(bool(request.data))
         response.success, response.message = True, "paused" if request.data else "resumed"
         return response
 
     def _srv_resume(self, request, response):
-        self._set_paused(False)
+        self.player.set_paused(False)
         response.success, response.message = True, "resumed"
         return response
 
@@ -302,25 +262,19 @@ class ReplayNode(Node):
                     speed = validate_speed(_as_float("speed", prm.value))
                 except ValueError as e:
                     return SetParametersResult(successful=False, reason=str(e))
-                with self._cond:
-                    self.clock.set_speed(speed)
-                self._wake.set()
+                self.player.set_speed(speed)
             elif prm.name in _PARAMS:
                 return SetParametersResult(successful=False,
                                            reason=f"parameter {prm.name!r} is read at start-up only")
         return SetParametersResult(successful=True)
 
-    # ------------------------------------------------------------------ streaming thread
-    def _interruptible_sleep(self, seconds: float) -> bool:
-        """Sleep for `seconds`; True when woken early by a service call."""
-        return self._wake.wait(seconds)
-
+    # ------------------------------------------------------------------ called by the player's thread
     def _wait_for_subscribers(self) -> None:
         if self.min_subscribers <= 0 or not self._wait_pubs:
             return
         t0 = time.monotonic()
         last_log = t0
-        while not self._shutdown:
+        while not self.player.shutdown:
             missing = [(t, pub.get_subscription_count()) for t, pub in self._wait_pubs
                        if pub.get_subscription_count() < self.min_subscribers]
             if not missing:
@@ -337,76 +291,20 @@ class ReplayNode(Node):
                 last_log = now
             time.sleep(0.02)
 
-    def _stream_loop(self) -> None:
-        try:
-            self._wait_for_subscribers()
-            self.state = "ready"
-            while not self._shutdown:
-                with self._cond:
-                    self.state = "waiting for ~/start" if not self._start_requested else self.state
-                    while not self._start_requested and not self._shutdown:
-                        self._cond.wait(0.5)
-                    if self._shutdown:
-                        return
-                    self._start_requested = False
-                    self._stop_requested = False
-                    self._playing = True
-                try:
-                    stopped = self._play_once()
-                finally:
-                    with self._cond:
-                        self._playing = False
-                self.state = "stopped" if stopped else "done"
-                self._finish()
-                if self.exit_when_done or self._shutdown:
-                    break
-                self.get_logger().info(f"replay {self.state}; ~/start plays it again")
-        except Exception as e:  # noqa: BLE001 - a failure in the thread must end the node visibly
-            if self._shutdown or not self.context.ok():
-                return  # the node is shutting down (Ctrl-C): publishers are gone, nothing failed
-            self.get_logger().error(f"replay failed: {type(e).__name__}: {e}")
-            self.exit_code = 1
-        finally:
-            if self.exit_when_done or self.exit_code:
-                self._shutdown = True
-                rclpy.try_shutdown(context=self.context)
+    def _on_player_error(self, message: str) -> None:
+        if not self.context.ok():
+            return  # the node is shutting down (Ctrl-C): publishers are gone, nothing failed
+        self.get_logger().error(message)
+        self.exit_code = 1
 
-    def _play_once(self) -> bool:
-        """Publish the selection once (all its repeats); True when stopped early."""
-        self.passes_started += 1
+    def _on_pass_start(self, passes_started: int) -> None:
         if self.start_time_s >= 0:
             self.origin_ns = int(round(self.start_time_s * 1e9))
-        elif self.passes_started == 1:
+        elif passes_started == 1:
             self.origin_ns = time.time_ns()
-        start_eeg = self.next_sample["eeg"]
-        # replay time continues across ~/start; the clock anchors the next chunk to now
-        self.clock.start(start_eeg / self.plan.eeg_rate_hz)
-        self.state = "streaming"
-        since_ack = 0
-        for step in self.plan.iter_steps(dict(self.next_sample)):
-            while True:  # wait until this chunk is due, honouring pause and stop
-                with self._cond:
-                    if self._stop_requested or self._shutdown:
-                        return True
-                    if self._paused:
-                        self.state = "paused"
-                        self.clock.pause()
-                        while self._paused and not (self._stop_requested or self._shutdown):
-                            self._cond.wait(0.5)
-                        self.clock.resume()
-                        self.state = "streaming"
-                        continue
-                    self._wake.clear()
-                lateness = self.clock.wait_until(step.end_time_s)
-                if lateness is not None:
-                    break
-            self._publish_step(step)
-            if self.clock.speed == 0.0:
-                since_ack += 1
-                if since_ack >= self.ack_every:
-                    since_ack = 0
-                    self._wait_acked()
-        return False
+
+    def _on_player_exit(self) -> None:
+        rclpy.try_shutdown(context=self.context)
 
     def _publish_step(self, step) -> None:
         wall_ns = time.time_ns()
@@ -419,10 +317,6 @@ class ReplayNode(Node):
             self.pubs[stream].publish(msg)
             self.counts[stream] += chunk.n_samples
             self.flagged[stream] += len(msg.flagged_samples)
-        self.next_sample["eeg"] = step.eeg_first_sample + step.eeg_n_samples
-        if "emg" in step.chunks:
-            c = step.chunks["emg"]
-            self.next_sample["emg"] = c.first_sample + c.n_samples
         for ev in step.events:
             msg = TrialEvent()
             msg.header.stamp = ns_to_time_msg(self.origin_ns + int(round(ev.sample_index * 1e9
@@ -448,21 +342,20 @@ class ReplayNode(Node):
         timeout_s = self.ack_timeout_s if timeout_s is None else timeout_s
         all_ok = True
         for pub in list(self.pubs.values()) + [self.event_pub]:
-            while not self._shutdown and pub.get_subscription_count() > 0:
+            while not self.player.shutdown and pub.get_subscription_count() > 0:
                 if pub.wait_for_all_acked(Duration(seconds=timeout_s)):
                     break
                 self.ack_waits_slow += 1
                 all_ok = False
-                if self._stop_requested:
+                if self.player.stop_requested:
                     break
         return all_ok
 
-    def _finish(self) -> None:
+    def _finish(self, state: str) -> None:
         self._wait_acked(timeout_s=max(self.ack_timeout_s, 1.0))
-        self.done = True
         self._publish_diagnostics(final=True)
         self.get_logger().info(
-            f"replay {self.state}: {self.chunks_published} chunks, {self.counts['eeg']} EEG and "
+            f"replay {state}: {self.chunks_published} chunks, {self.counts['eeg']} EEG and "
             f"{self.counts['emg']} EMG samples, {sum(self.flagged.values())} NaN-flagged samples, lateness "
             f"mean {1e3 * self.clock.stats.mean_s:.3f} ms, worst {self._worst_ms():.3f} ms")
         if self.exit_when_done:
@@ -474,10 +367,11 @@ class ReplayNode(Node):
         return 1e3 * self.clock.stats.worst_s if self.clock.stats.n_chunks else 0.0
 
     def _publish_diagnostics(self, final: bool = False) -> None:
-        if self._shutdown and not final:
+        if self.player.shutdown and not final:
             return
+        state = self.player.state
         values = {
-            "state": self.state,
+            "state": state,
             "participant": self.participant,
             "series": ",".join(str(s) for s in self.series),
             "current_lift": "%d/%d/%d" % self.current_lift,
@@ -502,7 +396,7 @@ class ReplayNode(Node):
         }
         nan = values["nan_flagged_samples"]
         level = DiagnosticStatus.WARN if nan or self.ack_waits_slow else DiagnosticStatus.OK
-        message = self.state if not final else f"{self.state}: {self.counts['eeg']} EEG samples published"
+        message = state if not final else f"{state}: {self.counts['eeg']} EEG samples published"
         if nan:
             message += f"; {nan} samples with NaN flagged"
         self.diag_pub.publish(diagnostic_array(self, "eeg_source_node: replay", values, level=level,
@@ -510,12 +404,7 @@ class ReplayNode(Node):
 
     def close(self) -> None:
         """Stop the streaming thread (called by run_node before the node is destroyed)."""
-        with self._cond:
-            self._shutdown = True
-            self._cond.notify_all()
-        self._wake.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=5.0)
+        self.player.close()
 
 
 #: Fast DDS sends its reliable writers' heartbeats every 3 s by default, and a subscriber acknowledges

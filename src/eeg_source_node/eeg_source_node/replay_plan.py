@@ -1,35 +1,42 @@
-"""What a replay publishes, chunk by chunk: lifts of WAY-EEG-GAL cut into the graph's streams (ROS-free).
+"""What a replay publishes, chunk by chunk: a span of a WAY-EEG-GAL series cut into the graph's streams
+(ROS-free).
 
-A replay plays a selection of lifts (windows of ``WS_Px_Sy.mat``), one after the other, ``repeat``
-times, as one continuous recording. Each stream counts its samples from 0 when the replay begins and
-never restarts: the lifts are laid end to end, so ``first_sample`` is contiguous across lifts and
-repeats (a jump in it would mean a gap). Each step of the replay covers ``chunk_samples`` EEG samples
-(the last chunk of a lift is shorter when the chunk length does not divide the lift's length) and
-carries, for the same stretch of time:
+A replay plays a :class:`bci_data.series.Recording`: the continuous series (HS) as an amplifier
+delivers it, from the first selected lift's first owned sample to the last one's last (the whole
+series when no lift is named; several series one after the other), ``repeat`` times. Every sample of
+the series is played once, in order: where two lifts' windows overlap their samples are not played
+twice, and nothing is stitched. Each stream counts its samples from 0 when the replay begins and
+never restarts (repeats and further series continue the count). A folder with WS files only plays
+its windows merged on the series clock; where no window holds the series' samples (rest between
+non-overlapping windows) ``first_sample`` jumps by the missing samples, which a receiver sees as a
+gap. Each step covers ``chunk_samples`` EEG samples (the last chunk before a jump, or of a pass, is
+shorter when the chunk length does not divide it) and carries, for the same stretch of time:
 
 =============  ================================================  ======  ===============  ============
 stream         channels                                          rate    unit             frame_id
 =============  ================================================  ======  ===============  ============
 ``eeg``        the file's 32 EEG channels                        500 Hz  uV               ""
 ``emg``        the file's 5 EMG channels, 8 x the EEG samples    4 kHz   uV (as stored)   ""
-``kinematics`` the 45 ``kin`` columns (short names: Px2 ...)      500 Hz  SI (see below)   way_eeg_gal
+``kinematics`` the ``kin`` columns (short names: Px2 ...)        500 Hz  SI (see below)   way_eeg_gal
 ``sensors``    grip_force_n, load_force_n, object_height_m       500 Hz  SI (N, N, m)     way_eeg_gal
 =============  ================================================  ======  ===============  ============
 
-Kinematics are as the reader returns them: positions in m (the file's cm / 100), forces and derived
-forces in N, angles, torques and ratios as recorded; ``unit`` says ``SI`` and each channel's name
-says which quantity it is. Trial events (trial start and end, LED on and off) are given with their
-sample index at the EEG rate, in the step whose EEG chunk holds that sample.
+Kinematics are as the reader returns them (36 columns from an HS file, 45 from WS windows):
+positions in m (the file's cm / 100), forces in N, angles, torques and ratios as recorded; ``unit``
+says ``SI`` and each channel's name says which quantity it is. Trial events are on the series clock
+(``bci_data.series.lift_event_samples``): LED on at ``round(trial_start_time * 500)``, LED off
+``LEDoff - LEDon`` later, trial start and end at the first and last sample the lift owns (so two
+lifts' events never interleave), each in the step whose EEG chunk holds its sample.
 
-EMG samples of a lift are cut at 8 x the EEG chunk boundaries (EMG sample ``8 i .. 8 i + 7`` lies
-in the time of EEG sample ``i``); a lift whose EMG is not exactly 8 x its EEG length keeps all its EMG
-samples (the last chunk takes the rest), and :attr:`ReplayPlan.emg_misaligned_lifts` lists it.
+EMG sample ``8 i .. 8 i + 7`` lies in the time of EEG sample ``i``; EMG chunks are cut at 8 x the
+EEG chunk boundaries, and the last chunk of a stretch takes any EMG samples beyond 8 x its EEG
+samples (an HS file's EMG may hold one more).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Iterator, Sequence
+from typing import Iterator
 
 import numpy as np
 
@@ -103,10 +110,10 @@ class Step:
         Stream name -> :class:`Chunk` (a stream with no sample in this step is absent).
     events : list of TrialEventSpec
         Events whose sample lies in this step, in sample order.
-    repeat_index, lift_position : int
-        Which pass over the selection (0-based) and which lift of the selection (0-based).
-    last_of_lift : bool
-        True for the lift's last chunk.
+    repeat_index, segment_index : int
+        Which pass (0-based) and which stretch without a jump in ``first_sample`` (0-based).
+    last_of_segment : bool
+        True for the stretch's last chunk.
     """
 
     eeg_first_sample: int
@@ -116,8 +123,8 @@ class Step:
     chunks: dict
     events: list = field(default_factory=list)
     repeat_index: int = 0
-    lift_position: int = 0
-    last_of_lift: bool = False
+    segment_index: int = 0
+    last_of_segment: bool = False
 
 
 def chunk_samples_for(chunk_ms: float, rate_hz: float) -> int:
@@ -137,137 +144,95 @@ def chunk_samples_for(chunk_ms: float, rate_hz: float) -> int:
     return max(1, int(round(chunk_ms * 1e-3 * rate_hz)))
 
 
-@dataclass
-class _PreparedLift:
-    position: int
-    participant: int
-    series: int
-    lift: int
-    weight_id: int
-    weight_kg: float
-    surface_id: int
-    eeg: np.ndarray
-    emg: np.ndarray
-    kin: np.ndarray
-    sensors: np.ndarray
-    event_offsets: list  # (code, sample offset within the lift)
-    source: str
+_EVENT_CODES = {"trial_start": TRIAL_START, "led_on": LED_ON, "led_off": LED_OFF, "trial_end": TRIAL_END}
 
 
 class ReplayPlan:
-    """The chunk sequence of a replay of ``lifts``, played ``repeat`` times.
+    """The chunk sequence of a replay of ``recording``, played ``repeat`` times.
 
     Parameters
     ----------
-    lifts : sequence of Lift
-        Lifts as :mod:`bci_data.dataset` returns them (``eeg_uv``, ``emg``, ``kin``,
-        ``kin_names``, rates, ``events``, ``grip_force_n`` ...), all with the same channels and rates.
+    recording : bci_data.series.Recording
+        What to stream (``bci_data.series.recording``).
     chunk_samples : int
         EEG samples per chunk (>= 1); EMG chunks hold ``emg_rate / eeg_rate`` times as many.
     repeat : int
-        Passes over the selection (>= 1), or 0 to repeat forever.
+        Passes over the recording (>= 1), or 0 to repeat forever.
 
     Raises
     ------
     ValueError
-        When ``lifts`` is empty, a lift's arrays do not match its channel names or each other, lifts
-        differ in channels or rates, the EMG rate is not an integer multiple of the EEG rate, or
-        ``chunk_samples`` / ``repeat`` is out of range. The message names the lift and the field.
+        When the recording is empty or its arrays do not match its channel names or each other, the
+        EMG rate is not an integer multiple of the EEG rate, or ``chunk_samples`` / ``repeat`` is out of
+        range. The message names the field.
     """
 
-    def __init__(self, lifts: Sequence, chunk_samples: int, repeat: int = 1):
-        lifts = list(lifts)
-        if not lifts:
-            raise ValueError("lifts is empty: a replay needs at least one lift")
+    def __init__(self, recording, chunk_samples: int, repeat: int = 1):
+        if recording is None or int(getattr(recording, "n_samples", 0)) == 0:
+            raise ValueError("the recording is empty: a replay needs at least one sample")
         if isinstance(chunk_samples, bool) or int(chunk_samples) != chunk_samples or chunk_samples < 1:
             raise ValueError(f"chunk_samples must be an integer >= 1, got {chunk_samples!r}")
         if isinstance(repeat, bool) or int(repeat) != repeat or repeat < 0:
             raise ValueError(f"repeat must be an integer >= 0 (0 = forever), got {repeat!r}")
+        rec = recording
+        self.recording = rec
         self.chunk_samples = int(chunk_samples)
         self.repeat = int(repeat)
-        first = lifts[0]
-        self.eeg_rate_hz = float(first.eeg_rate_hz)
-        self.emg_rate_hz = float(first.emg_rate_hz)
+        self.eeg_rate_hz = float(rec.eeg_rate_hz)
+        self.emg_rate_hz = float(rec.emg_rate_hz)
+        where = ", ".join(rec.sources) or "recording"
         ratio = self.emg_rate_hz / self.eeg_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError(f"{_where(first)}: emg rate {self.emg_rate_hz} Hz is not an integer multiple "
+            raise ValueError(f"{where}: emg rate {self.emg_rate_hz} Hz is not an integer multiple "
                              f"of the eeg rate {self.eeg_rate_hz} Hz")
         self.emg_per_eeg = int(round(ratio))
         self.streams = {
-            "eeg": StreamSpec("eeg", tuple(first.eeg_names), self.eeg_rate_hz, "uV"),
-            "emg": StreamSpec("emg", tuple(first.emg_names), self.emg_rate_hz, "uV"),
-            "kinematics": StreamSpec("kinematics", tuple(first.kin_names), self.eeg_rate_hz, "SI",
-                                     DATASET_FRAME),
+            "eeg": StreamSpec("eeg", tuple(rec.eeg_names), self.eeg_rate_hz, "uV"),
+            "emg": StreamSpec("emg", tuple(rec.emg_names), self.emg_rate_hz, "uV"),
+            "kinematics": StreamSpec("kinematics", tuple(rec.kin_names), self.eeg_rate_hz, "SI", DATASET_FRAME),
             "sensors": StreamSpec("sensors", SENSOR_CHANNELS, self.eeg_rate_hz, "SI", DATASET_FRAME),
         }
-        self.emg_misaligned_lifts: list[str] = []
-        self._lifts = [self._prepare(i, lift) for i, lift in enumerate(lifts)]
-
-    # ---------------------------------------------------------------- preparation
-    def _prepare(self, position: int, lift) -> _PreparedLift:
-        where = _where(lift)
-        for name, rate in (("eeg_rate_hz", self.eeg_rate_hz), ("emg_rate_hz", self.emg_rate_hz)):
-            if float(getattr(lift, name)) != rate:
-                raise ValueError(f"{where}: {name} is {getattr(lift, name)}, the other lifts have {rate}")
-        for stream, names_attr in (("eeg", "eeg_names"), ("emg", "emg_names"), ("kinematics", "kin_names")):
-            if tuple(getattr(lift, names_attr)) != self.streams[stream].channel_names:
-                raise ValueError(f"{where}: {names_attr} {tuple(getattr(lift, names_attr))} differ from the "
-                                 f"first lift's {self.streams[stream].channel_names}")
-        eeg = _as_2d(lift.eeg_uv, "eeg_uv", len(self.streams["eeg"].channel_names), where)
-        emg = _as_2d(lift.emg, "emg", len(self.streams["emg"].channel_names), where)
-        kin = _as_2d(lift.kin, "kin", len(self.streams["kinematics"].channel_names), where)
-        n = eeg.shape[0]
-        if n == 0:
-            raise ValueError(f"{where}: eeg_uv has no samples")
-        if kin.shape[0] != n:
-            raise ValueError(f"{where}: kin has {kin.shape[0]} samples, eeg_uv has {n}; expected the same")
-        sensors = np.column_stack([np.asarray(lift.grip_force_n, dtype=np.float32),
-                                   np.asarray(lift.load_force_n, dtype=np.float32),
-                                   np.asarray(lift.object_height_m, dtype=np.float32)])
-        if sensors.shape[0] != n:
-            raise ValueError(f"{where}: grip/load force and object height have {sensors.shape[0]} samples, "
-                             f"eeg_uv has {n}")
-        if emg.shape[0] != self.emg_per_eeg * n:
-            self.emg_misaligned_lifts.append(f"{where}: emg has {emg.shape[0]} samples, "
-                                             f"{self.emg_per_eeg} x eeg = {self.emg_per_eeg * n}")
-        events = [(TRIAL_START, 0)]
-        t0 = float(np.asarray(lift.eeg_t_s)[0]) if len(lift.eeg_t_s) else 0.0
-        for code, attr in ((LED_ON, "led_on_s"), (LED_OFF, "led_off_s")):
-            t = float(getattr(lift.events, attr))
-            if math.isfinite(t):
-                events.append((code, int(min(max(round((t - t0) * self.eeg_rate_hz), 0), n - 1))))
-        events.append((TRIAL_END, n - 1))
-        events.sort(key=lambda e: (e[1], e[0]))
-        return _PreparedLift(position=position, participant=int(lift.participant), series=int(lift.series),
-                             lift=int(lift.lift), weight_id=int(lift.weight_id),
-                             weight_kg=float(lift.weight_kg), surface_id=int(lift.surface_id),
-                             eeg=eeg, emg=emg, kin=kin, sensors=sensors, event_offsets=events,
-                             source=str(getattr(lift, "source", "")))
+        self._eeg = _as_2d(rec.eeg_uv, "eeg_uv", len(rec.eeg_names), where)
+        n = self._eeg.shape[0]
+        self._kin = _as_2d(rec.kin, "kin", len(rec.kin_names), where)
+        self._sensors = _as_2d(rec.sensors, "sensors", len(SENSOR_CHANNELS), where)
+        for name, arr in (("kin", self._kin), ("sensors", self._sensors)):
+            if arr.shape[0] != n:
+                raise ValueError(f"{where}: {name} has {arr.shape[0]} samples, eeg_uv has {n}; expected the same")
+        self._emg = None if rec.emg is None else _as_2d(rec.emg, "emg", len(rec.emg_names), where)
+        self._segments = list(rec.segments())  # (row, n_rows, stream first sample)
+        r = self.emg_per_eeg
+        m = 0 if self._emg is None else self._emg.shape[0]
+        if m and m < r * n:
+            raise ValueError(f"{where}: emg has {m} samples, expected at least {r} x {n} eeg samples")
+        self._emg_tail = m - r * n  # EMG samples beyond 8 x the EEG samples, played with the last chunk
+        last = self._segments[-1]
+        self._pass_samples = int(last[2] + last[1])  # stream samples of one pass (a jump counts its gap)
+        self._events = [(int(e.sample_index), _EVENT_CODES[e.name], e) for e in rec.events]
+        self.lift_keys = list(rec.lift_keys)
 
     # ---------------------------------------------------------------- facts
     @property
     def n_lifts(self) -> int:
-        """Number of lifts in one pass."""
-        return len(self._lifts)
+        """Number of lifts whose owned samples one pass plays."""
+        return len(self.lift_keys)
 
     def samples_per_pass(self) -> dict:
-        """Samples of each stream in one pass over the selection."""
-        return {"eeg": sum(p.eeg.shape[0] for p in self._lifts),
-                "emg": sum(p.emg.shape[0] for p in self._lifts),
-                "kinematics": sum(p.eeg.shape[0] for p in self._lifts),
-                "sensors": sum(p.eeg.shape[0] for p in self._lifts)}
+        """Samples of each stream in one pass."""
+        n = int(self._eeg.shape[0])
+        return {"eeg": n, "emg": 0 if self._emg is None else int(self._emg.shape[0]), "kinematics": n, "sensors": n}
 
     def steps_per_pass(self) -> int:
         """Number of steps (EEG chunks) in one pass."""
-        return sum(-(-p.eeg.shape[0] // self.chunk_samples) for p in self._lifts)
+        return sum(-(-k // self.chunk_samples) for _, k, _ in self._segments)
 
     def duration_per_pass_s(self) -> float:
-        """Replay time of one pass, s."""
-        return self.samples_per_pass()["eeg"] / self.eeg_rate_hz
+        """Replay time of one pass, s (a jump over missing samples counts its time)."""
+        return self._pass_samples / self.eeg_rate_hz
 
     def lift_ids(self) -> list[tuple[int, int, int]]:
-        """(participant, series, lift) of each lift of the selection, in replay order."""
-        return [(p.participant, p.series, p.lift) for p in self._lifts]
+        """(participant, series, lift) of each lift of a pass, in replay order."""
+        return list(self.lift_keys)
 
     # ---------------------------------------------------------------- iteration
     def iter_steps(self, start_samples: dict | None = None) -> Iterator[Step]:
@@ -288,44 +253,36 @@ class ReplayPlan:
             offsets.update({k: int(v) for k, v in start_samples.items() if k in offsets})
         c = self.chunk_samples
         r = self.emg_per_eeg
+        n_rows = int(self._eeg.shape[0])
         repeat_index = 0
         while self.repeat == 0 or repeat_index < self.repeat:
-            for p in self._lifts:
-                n = p.eeg.shape[0]
-                m = p.emg.shape[0]
-                ev_i = 0
-                for a in range(0, n, c):
-                    b = min(a + c, n)
-                    last = b == n
-                    ea, eb = min(r * a, m), (m if last else min(r * b, m))
-                    first = offsets["eeg"] + a
+            ev_i = 0
+            for seg_i, (row, k, first_stream) in enumerate(self._segments):
+                for a in range(row, row + k, c):
+                    b = min(a + c, row + k)
+                    first = offsets["eeg"] + first_stream + (a - row)
                     chunks = {
-                        "eeg": Chunk("eeg", first, p.eeg[a:b]),
-                        "kinematics": Chunk("kinematics", first, p.kin[a:b]),
-                        "sensors": Chunk("sensors", first, p.sensors[a:b]),
+                        "eeg": Chunk("eeg", first, self._eeg[a:b]),
+                        "kinematics": Chunk("kinematics", first, self._kin[a:b]),
+                        "sensors": Chunk("sensors", first, self._sensors[a:b]),
                     }
-                    if eb > ea:
-                        chunks["emg"] = Chunk("emg", offsets["emg"] + ea, p.emg[ea:eb])
+                    if self._emg is not None:
+                        eb = r * b + (self._emg_tail if b == n_rows else 0)
+                        chunks["emg"] = Chunk("emg", offsets["emg"] + r * (first - offsets["eeg"]),
+                                              self._emg[r * a:eb])
+                    end_stream = first - offsets["eeg"] + (b - a)
                     events = []
-                    while ev_i < len(p.event_offsets) and p.event_offsets[ev_i][1] < b:
-                        code, off = p.event_offsets[ev_i]
-                        events.append(TrialEventSpec(code, offsets["eeg"] + off, p.participant, p.series,
-                                                     p.lift, p.weight_id, p.weight_kg, p.surface_id))
+                    while ev_i < len(self._events) and self._events[ev_i][0] < end_stream:
+                        smp, code, e = self._events[ev_i]
+                        events.append(TrialEventSpec(code, offsets["eeg"] + smp, e.participant, e.series, e.lift,
+                                                     e.weight_id, e.weight_kg, e.surface_id))
                         ev_i += 1
-                    yield Step(eeg_first_sample=first, eeg_n_samples=b - a,
-                               start_time_s=first / self.eeg_rate_hz,
-                               end_time_s=(first + b - a) / self.eeg_rate_hz,
-                               chunks=chunks, events=events, repeat_index=repeat_index,
-                               lift_position=p.position, last_of_lift=last)
-                offsets["eeg"] += n
-                offsets["emg"] += m
+                    yield Step(eeg_first_sample=first, eeg_n_samples=b - a, start_time_s=first / self.eeg_rate_hz,
+                               end_time_s=(first + b - a) / self.eeg_rate_hz, chunks=chunks, events=events,
+                               repeat_index=repeat_index, segment_index=seg_i, last_of_segment=b == row + k)
+            offsets["eeg"] += self._pass_samples
+            offsets["emg"] += r * self._pass_samples + self._emg_tail
             repeat_index += 1
-
-
-def _where(lift) -> str:
-    src = getattr(lift, "source", "") or "lift"
-    return (f"{src} (participant {getattr(lift, 'participant', '?')}, series {getattr(lift, 'series', '?')}, "
-            f"lift {getattr(lift, 'lift', '?')})")
 
 
 def _as_2d(a, field_name: str, n_channels: int, where: str) -> np.ndarray:
