@@ -33,7 +33,8 @@ import numpy as np
 
 
 def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
-    from copilot_node.copilot import load_copilot, load_copilot_lifts
+    from copilot_node.copilot_checkpoint import load_copilot
+    from copilot_node.copilot_lifts import load_copilot_lifts
     from copilot_node.default_models import ensure_default_copilot
     from copilot_node.evaluate import evaluate_copilot, format_table
     from decoder_node.checkpoint import load_decoder
@@ -64,15 +65,17 @@ def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
     return res, decoder, copilot, cop_path
 
 
-def _compute_latency(copilot, decoder, raw, settings) -> tuple:
+def _compute_latency(copilot, decoder, sel, settings) -> tuple:
     """In-process time of CopilotStream.judge per point (batch 1); also the predictions and windows."""
     import torch
 
-    from copilot_node.copilot import lift_windows, recording_of_lifts
+    from bci_data.series import recording
+    from copilot_node.copilot_lifts import recording_of_lifts
+    from copilot_node.offline_gating import lift_windows
     from copilot_node.stream import CopilotStream, DecodedPoint
-    from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
+    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
 
-    rec = recording_of_lifts(raw, use_emg=decoder.uses_emg, settings=settings)
+    rec = recording_of_lifts(*sel, use_emg=decoder.uses_emg, settings=settings)
     ws = lift_windows(rec, copilot.window, copilot.delay_samples, copilot.step)
     pred = decoder.predict_m(ws.eeg, ws.emg)
     core = CopilotStream(copilot)
@@ -80,7 +83,7 @@ def _compute_latency(copilot, decoder, raw, settings) -> tuple:
            for i, l in enumerate(ws.last_sample)]
     times, k = [], 0
     with torch.no_grad():
-        for step in ReplayPlan(raw, chunk_samples=10).iter_steps():
+        for step in ReplayPlan(recording(*sel), chunk_samples=10).iter_steps():
             c = step.chunks
             core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
             if "emg" in c:
@@ -98,14 +101,15 @@ def _compute_latency(copilot, decoder, raw, settings) -> tuple:
             "mean_ms": float(a.mean())}, pred, ws
 
 
-def _node_latency(copilot, cop_path: Path, decoder, raw, pred, ws, speed: float, out: Path) -> dict:
+def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float, out: Path) -> dict:
     import rclpy
     from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
     from diagnostic_msgs.msg import DiagnosticArray
 
     from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
                                             ns_to_time_msg, wait_for_subscribers)
-    from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
+    from bci_data.series import recording
+    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 101)), PYTHONUNBUFFERED="1",
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -136,7 +140,7 @@ def _node_latency(copilot, cop_path: Path, decoder, raw, pred, ws, speed: float,
     try:
         if not wait_for_subscribers(node, pubs.values(), 120.0):
             raise RuntimeError(f"copilot node did not subscribe; see {out / 'copilot_node_benchmark.log'}")
-        plan = ReplayPlan(raw, chunk_samples=10)
+        plan = ReplayPlan(recording(*sel), chunk_samples=10)
         k = 0
         t_start = time.perf_counter()
         for step in plan.iter_steps():
@@ -223,11 +227,14 @@ def main(argv=None) -> int:
         ds = WayEegGal(default_dataset())
         from bci_data.split import Split
 
-        keys = Split.from_dict(decoder.meta["training"]["split"]).test[:args.lifts]
-        raw = [ds.lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]
+        # a span of consecutive lifts starting at the first test lift, as a replay plays it
+        p, s, first = Split.from_dict(decoder.meta["training"]["split"]).test[0]
+        n_series = len(ds.lifts(p, s))
+        span = list(range(first, min(first + args.lifts, n_series + 1)))
+        sel = (ds, p, s, span)
         settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
-        compute, pred, ws = _compute_latency(copilot, decoder, raw, settings)
-        node = _node_latency(copilot, cop_path, decoder, raw, pred, ws, args.speed, args.out)
+        compute, pred, ws = _compute_latency(copilot, decoder, sel, settings)
+        node = _node_latency(copilot, cop_path, decoder, sel, pred, ws, args.speed, args.out)
         result[key] = {"table": {m: {k: table[m][k] for k in ("n_lifts", "n_points", "retained_fraction",
                                                               "before", "after", "retained_by_machine_state",
                                                               "unrely_fraction", "refused_transitions",
@@ -237,7 +244,7 @@ def main(argv=None) -> int:
                                  for m in ("sensors", "label_model")},
                        "training_report": table["training_report"], "setup_seconds": table["setup_seconds"],
                        "latency": {"compute": compute, "node": node}}
-        print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}; {len(raw)} test lifts, replay at {args.speed:g}x):")
+        print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}; {len(span)} lifts from a test lift on, replay at {args.speed:g}x):")
         print(f"  compute (judge, in-process)   p50 {compute['p50_ms']:6.2f} ms  p99 {compute['p99_ms']:6.2f} ms "
               f"({compute['points']} points)")
         for name in ("node", "round_trip"):

@@ -119,7 +119,7 @@ class _Driver:
 
 def _play(driver, plan, points, model_id, *, sensors=True, start_samples=None, pace_s=0.005):
     """Publish a replay plan step by step, each decoded point after the step holding its last sample."""
-    from eeg_source_node.streams import SENSOR_CHANNELS
+    from eeg_source_node.replay_plan import SENSOR_CHANNELS
 
     spec = plan.streams
     pi = 0
@@ -147,15 +147,18 @@ def _diag(driver):
 
 
 def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros_env, python_exe, tmp_path):
-    from copilot_node.copilot import gate_lift, lift_windows, load_copilot, recording_of_lifts
+    from copilot_node.copilot_checkpoint import load_copilot
+    from copilot_node.copilot_lifts import recording_of_lifts
+    from copilot_node.offline_gating import gate_lift, lift_windows
     from bci_data.dataset import WayEegGal
-    from eeg_source_node.streams import ReplayPlan
+    from bci_data.series import recording
+    from eeg_source_node.replay_plan import ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)
     ds = WayEegGal(bundle.root)
-    keys = bundle.split.test[:3]
-    raw = [ds.lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]
-    rec = recording_of_lifts(raw[:2], use_emg=True, settings=bundle.settings)
+    p, s, l = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
+    span = [l, l + 1]
+    rec = recording_of_lifts(ds, p, s, span, use_emg=True, settings=bundle.settings)
     ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
     pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
     offline = gate_lift(cop, rec, pred_m=pred)
@@ -171,7 +174,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         assert wait_for_subscribers(driver.node, driver.pub.values(), 90.0), \
             f"copilot node did not subscribe: {log.read_text()[-3000:]}"
         # ---------------------------------------------------------------- 1. same verdicts as offline
-        stamps = _play(driver, ReplayPlan(raw[:2], chunk_samples=10), points, cop.decoder_id)
+        stamps = _play(driver, ReplayPlan(recording(ds, p, s, span), chunk_samples=10), points, cop.decoder_id)
         assert driver.spin_until(lambda: len(driver.verdicts) >= len(points), 60.0), \
             f"{len(driver.verdicts)} of {len(points)} verdicts; log: {log.read_text()[-3000:]}"
         v = driver.verdicts[:len(points)]
@@ -226,17 +229,19 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         assert FOREIGN_ID in text and cop.decoder_id in text
 
         # ---------------------------------------------------------------- 4. sensors stop: the label model alone
-        plan3 = ReplayPlan(raw[2:3], chunk_samples=10)
+        k3 = bundle.split.test[2]
+        plan3 = ReplayPlan(recording(ds, k3[0], k3[1], [k3[2]]), chunk_samples=10)
         from bci_data.windows import window_last_samples
 
         n_rec = rec.n_samples
-        last3 = window_last_samples(n_rec + raw[2].n_samples, window=cop.window, step=cop.step,
-                                    limit=n_rec + raw[2].n_samples - cop.delay_samples)
+        n3 = plan3.samples_per_pass()["eeg"]
+        last3 = window_last_samples(n_rec + n3, window=cop.window, step=cop.step,
+                                    limit=n_rec + n3 - cop.delay_samples)
         last3 = last3[last3 >= n_rec + cop.window]  # windows inside the third lift
         pts3 = [(int(l - cop.window + 1), int(l), pred[0]) for l in last3]
         n0 = len(driver.verdicts)
         _play(driver, plan3, pts3, cop.decoder_id, sensors=False,
-              start_samples={"eeg": n_rec, "emg": sum(r.emg.shape[0] for r in raw[:2])})
+              start_samples={"eeg": n_rec, "emg": 8 * n_rec})
         assert driver.spin_until(lambda: len(driver.verdicts) >= n0 + len(pts3), 60.0), \
             f"{len(driver.verdicts) - n0} of {len(pts3)} verdicts without sensors"
         v3 = driver.verdicts[n0:n0 + len(pts3)]
@@ -254,14 +259,15 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         assert "sensors silent" in log.read_text() and "label model alone" in log.read_text()
 
         # ---------------------------------------------------------------- 5. sensors come back
-        n_all = n_rec + raw[2].n_samples
-        raw4 = ds.lifts(*bundle.split.test[3][:2], lifts=[bundle.split.test[3][2]])[0]
-        last4 = window_last_samples(n_all + raw4.n_samples, window=cop.window, step=cop.step,
-                                    limit=n_all + raw4.n_samples - cop.delay_samples)
+        n_all = n_rec + n3
+        k4 = bundle.split.test[3]
+        plan4 = ReplayPlan(recording(ds, k4[0], k4[1], [k4[2]]), chunk_samples=10)
+        n4 = plan4.samples_per_pass()["eeg"]
+        last4 = window_last_samples(n_all + n4, window=cop.window, step=cop.step,
+                                    limit=n_all + n4 - cop.delay_samples)
         pts4 = [(int(l - cop.window + 1), int(l), pred[0]) for l in last4[last4 >= n_all + cop.window]]
         n0 = len(driver.verdicts)
-        _play(driver, ReplayPlan([raw4], chunk_samples=10), pts4, cop.decoder_id,
-              start_samples={"eeg": n_all, "emg": sum(r.emg.shape[0] for r in raw[:3])})
+        _play(driver, plan4, pts4, cop.decoder_id, start_samples={"eeg": n_all, "emg": 8 * n_all})
         assert driver.spin_until(lambda: len(driver.verdicts) >= n0 + len(pts4), 60.0)
         driver.spin(0.6)
         level, message, d = _diag(driver)

@@ -6,8 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from copilot_node.copilot import (CopilotError, DecoderMismatch, gate_lift, lift_windows, load_copilot,
-                                  recording_of_lifts)
+from copilot_node.copilot import CopilotError, DecoderMismatch
+from copilot_node.copilot_checkpoint import load_copilot
+from copilot_node.copilot_lifts import recording_of_lifts
+from copilot_node.offline_gating import gate_lift, lift_windows
 from copilot_node.gating import gate, midpoint_pcc
 from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 from copilot_node.states import N_STATES
@@ -120,15 +122,15 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
 
 
 def test_streaming_core_equals_offline_gating(bundle):
-    """Two lifts replayed end to end in 20 ms chunks give the same verdicts as gating the recording at once."""
+    """A span of two lifts replayed in 20 ms chunks gives the same verdicts as gating the recording at once."""
     from copilot_node.stream import CopilotStream, DecodedPoint
     from bci_data.dataset import WayEegGal
-    from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
+    from bci_data.series import recording
+    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)
-    keys = bundle.split.test[:2]
-    raw = [WayEegGal(bundle.root).lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]
-    rec = recording_of_lifts(raw, use_emg=True, settings=bundle.settings)
+    p, s, l = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
+    rec = recording_of_lifts(bundle.root, p, s, [l, l + 1], use_emg=True, settings=bundle.settings)
     ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
     pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
     offline = gate_lift(cop, rec, pred_m=pred)
@@ -136,7 +138,7 @@ def test_streaming_core_equals_offline_gating(bundle):
     points = [DecodedPoint(int(l - cop.window + 1), int(l), pred[i], cop.decoder_id) for i, l in
               enumerate(ws.last_sample)]
     verdicts = []
-    for step in ReplayPlan(raw, chunk_samples=10).iter_steps():
+    for step in ReplayPlan(recording(WayEegGal(bundle.root), p, s, [l, l + 1]), chunk_samples=10).iter_steps():
         c = step.chunks
         # arrival order differs from sample order on purpose: sensors and events first, EEG last
         core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)

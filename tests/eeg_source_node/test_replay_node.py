@@ -17,12 +17,14 @@ import pytest
 import scipy.io
 
 from bci_data.dataset import EEG_UNIT_UV, WayEegGal
-from eeg_source_node.streams import LED_OFF, LED_ON, TRIAL_END, TRIAL_START, ReplayPlan
+from bci_data.series import read_series, recording
+from eeg_source_node.replay_plan import LED_OFF, LED_ON, TRIAL_END, TRIAL_START, ReplayPlan
 
 SIGNAL_TOPICS = ["/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"]
 WAIT_ALL = "wait_for_topics:=[eeg/raw,emg/raw,kinematics/true,sensors/grasp,trial/events]"
-NAN_EEG_ROWS = (100, 101, 102, 2000)  # rows of lift 2 given a NaN in one EEG channel
-NAN_EMG_ROWS = tuple(range(800, 810))  # rows of lift 2 given a NaN in one EMG channel
+NAN_EEG_ROWS = (100, 101, 102, 2000)  # rows of the replayed span given a NaN in one EEG channel
+NAN_EMG_ROWS = tuple(range(800, 810))  # rows of the replayed span given a NaN in one EMG channel
+SPAN = [2, 3]  # consecutive lifts of the weight series, their windows overlapping
 
 
 # ------------------------------------------------------------------------------------------ helpers
@@ -52,14 +54,17 @@ def _eeg_31_channels(win):
     return win
 
 
-def _inject_nan(win):
-    eeg = win[0, 1]["eeg"].copy()
-    eeg[list(NAN_EEG_ROWS), 5] = np.nan
-    win[0, 1]["eeg"] = eeg
-    emg = win[0, 1]["emg"].copy()
-    emg[list(NAN_EMG_ROWS), 2] = np.nan
-    win[0, 1]["emg"] = emg
-    return win
+def _write_hs_with_nan(src: Path, dst: Path, first_row: int) -> None:
+    """A copy of HS file `src` with NaN in one EEG and one EMG channel at the span's NAN_*_ROWS."""
+    hs = scipy.io.loadmat(src)["hs"]
+    eeg = hs["eeg"][0, 0]["sig"][0, 0].astype(np.float64)
+    eeg[[first_row + r for r in NAN_EEG_ROWS], 5] = np.nan
+    hs["eeg"][0, 0]["sig"][0, 0] = eeg
+    emg = hs["emg"][0, 0]["sig"][0, 0].astype(np.float64)
+    emg[[8 * first_row + r for r in NAN_EMG_ROWS], 2] = np.nan
+    hs["emg"][0, 0]["sig"][0, 0] = emg
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    scipy.io.savemat(dst, {"hs": hs}, do_compression=False)
 
 
 @pytest.fixture(scope="module")
@@ -68,13 +73,20 @@ def datasets(standin_root, tmp_path_factory) -> dict:
     src = standin_root / "P1" / "WS_P1_S1.mat"
     base = tmp_path_factory.mktemp("replay_sets")
     out = {}
-    for key, edit in (("nan", _inject_nan), ("no_ledon", _drop_field("LEDon")),
-                      ("eeg31", _eeg_31_channels)):
+    for key, edit in (("ws_only", None), ("no_ledon", _drop_field("LEDon")), ("eeg31", _eeg_31_channels)):
         _write_ws(src, base / key / "P1" / "WS_P1_S1.mat", 2, edit)
         out[key] = base / key
+    # the whole series (HS and WS), NaN in the HS samples of the span
+    nan = base / "nan" / "P1"
+    nan.mkdir(parents=True)
+    (nan / "WS_P1_S1.mat").write_bytes(src.read_bytes())
+    span_start = recording(WayEegGal(standin_root), 1, 1, SPAN).pieces[0][1]
+    _write_hs_with_nan(standin_root / "P1" / "HS_P1_S1.mat", nan / "HS_P1_S1.mat", span_start)
+    out["nan"] = base / "nan"
+    out["nan_span_start"] = span_start
     trunc = base / "truncated" / "P1" / "WS_P1_S1.mat"
     trunc.parent.mkdir(parents=True)
-    data = (base / "nan" / "P1" / "WS_P1_S1.mat").read_bytes()
+    data = (base / "ws_only" / "P1" / "WS_P1_S1.mat").read_bytes()
     trunc.write_bytes(data[: len(data) // 2])
     out["truncated"] = base / "truncated"
     return out
@@ -123,94 +135,117 @@ def _final_diagnostics(z) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ ROS-free plan
-def test_plan_is_contiguous_across_lifts_and_repeats(standin_root):
-    lifts = WayEegGal(standin_root).lifts(1, 1, [1, 2])
-    n = [lf.n_samples for lf in lifts]
-    plan = ReplayPlan(lifts, chunk_samples=13, repeat=2)
-    assert any(k % 13 for k in n)
+def _hs_file(folder: Path) -> dict:
+    """The HS file's raw arrays: EEG in uV, EMG as stored."""
+    hs = scipy.io.loadmat(folder / "P1" / "HS_P1_S1.mat")["hs"]
+    return {"eeg": hs["eeg"][0, 0]["sig"][0, 0].astype(np.float64) * EEG_UNIT_UV,
+            "emg": hs["emg"][0, 0]["sig"][0, 0].astype(np.float64)}
+
+
+def test_plan_streams_a_span_of_overlapping_lifts_once_each_sample_as_in_the_hs_file(standin_root):
+    ds = WayEegGal(standin_root)
+    raw = read_series(ds, 1, 1)
+    spans = {s.lift: s for s in raw.lifts}
+    ws = {lf.lift: lf for lf in ds.lifts(1, 1, SPAN)}
+    # the span's windows overlap: laid end to end they would play the shared samples twice
+    assert ws[2].window_start_sample + ws[2].n_samples > ws[3].window_start_sample
+    plan = ReplayPlan(recording(ds, 1, 1, SPAN), chunk_samples=13, repeat=2)
     steps = list(plan.iter_steps())
     assert len(steps) == 2 * plan.steps_per_pass()
     for stream in ("eeg", "emg", "kinematics", "sensors"):
         firsts = [s.chunks[stream].first_sample for s in steps]
         sizes = [s.chunks[stream].n_samples for s in steps]
         assert firsts[0] == 0
-        assert all(b == a + k for a, b, k in zip(firsts, firsts[1:], sizes)), stream
+        assert all(b == a + k for a, b, k in zip(firsts, firsts[1:], sizes)), stream  # no jump, no repeat
+    a, b = spans[2].owned_start, spans[3].owned_end
+    n = b - a
+    assert plan.samples_per_pass()["eeg"] == n
     eeg = np.concatenate([s.chunks["eeg"].data for s in steps])
-    np.testing.assert_array_equal(eeg, np.concatenate([lf.eeg_uv for lf in lifts] * 2))
-    emg_sizes = [s.chunks["emg"].n_samples for s in steps]
-    assert all(e == 8 * s.eeg_n_samples for e, s in zip(emg_sizes, steps))  # 8 EMG samples per EEG sample
-    # events: trial start / LED on / LED off / trial end of each lift, at the right sample indices
+    hs = _hs_file(standin_root)
+    np.testing.assert_allclose(eeg, np.concatenate([hs["eeg"][a:b]] * 2), rtol=1e-6, atol=1e-6)
+    emg = np.concatenate([s.chunks["emg"].data for s in steps])
+    np.testing.assert_array_equal(emg, np.concatenate([hs["emg"][8 * a:8 * b]] * 2).astype(np.float32))
+    # events on the series clock: LED on at round(trial_start_time * 500), trial start/end at the samples
+    # each lift owns, never interleaved
     events = [e for s in steps for e in s.events]
     assert [e.event for e in events] == [TRIAL_START, LED_ON, LED_OFF, TRIAL_END] * 4
-    starts = np.cumsum([0] + n * 2)[:-1]
-    assert [e.sample_index for e in events if e.event == TRIAL_START] == list(starts)
-    led_on = [e for e in events if e.event == LED_ON][1]
-    assert led_on.sample_index == n[0] + round((lifts[1].events.led_on_s - lifts[1].eeg_t_s[0]) * 500)
-    assert led_on.lift == 2 and led_on.weight_kg == pytest.approx(lifts[1].weight_kg)
+    on = [e for e in events if e.event == LED_ON]
+    assert on[1].lift == 3 and on[1].sample_index == round(ws[3].events.trial_start_time_s * 500) - a
+    assert on[2].sample_index == on[0].sample_index + n  # the second pass
+    off = [e for e in events if e.event == LED_OFF][0]
+    assert off.sample_index - on[0].sample_index == round((ws[2].events.led_off_s - ws[2].events.led_on_s) * 500)
+    ts = [e.sample_index for e in events if e.event == TRIAL_START]
+    assert ts[:2] == [0, spans[3].owned_start - a]
+    assert on[1].weight_kg == pytest.approx(ws[3].weight_kg)
     # start_samples continues the counters (a replay started again)
     again = next(plan.iter_steps({"eeg": 9644, "emg": 77152}))
     assert again.chunks["eeg"].first_sample == 9644 and again.chunks["emg"].first_sample == 77152
     with pytest.raises(ValueError, match="chunk_samples"):
-        ReplayPlan(lifts, chunk_samples=0)
-    with pytest.raises(ValueError, match="lifts is empty"):
-        ReplayPlan([], chunk_samples=10)
+        ReplayPlan(recording(ds, 1, 1, SPAN), chunk_samples=0)
+    with pytest.raises(ValueError, match="not consecutive"):
+        recording(ds, 1, 1, [1, 3])
+
+
+def test_plan_of_a_ws_only_folder_merges_the_windows_on_the_series_clock(datasets, standin_root):
+    ds = WayEegGal(datasets["ws_only"])
+    lifts = ds.lifts(1, 1)
+    assert len(lifts) == 2 and lifts[0].window_start_sample + lifts[0].n_samples > lifts[1].window_start_sample
+    plan = ReplayPlan(recording(ds, 1, 1), chunk_samples=11)
+    steps = list(plan.iter_steps())
+    firsts = [s.chunks["eeg"].first_sample for s in steps]
+    sizes = [s.chunks["eeg"].n_samples for s in steps]
+    assert all(b == a + k for a, b, k in zip(firsts, firsts[1:], sizes))
+    a = lifts[0].window_start_sample
+    b = lifts[1].window_start_sample + lifts[1].n_samples
+    eeg = np.concatenate([s.chunks["eeg"].data for s in steps])
+    assert eeg.shape[0] == b - a  # the overlap once
+    np.testing.assert_allclose(eeg, _hs_file(standin_root)["eeg"][a:b], rtol=1e-6, atol=1e-6)
 
 
 # ------------------------------------------------------------------------------------------ ROS
 @pytest.mark.ros
-def test_replayed_lifts_equal_the_file_sample_for_sample_and_nan_is_flagged(datasets, ros_env, python_exe,
-                                                                            tmp_path):
-    """Two lifts, twice, as fast as possible, in 22 ms chunks (11 samples: divides neither lift)."""
+def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(datasets, ros_env, python_exe,
+                                                                               tmp_path):
+    """A span of two overlapping lifts, twice, as fast as possible, in 22 ms chunks (11 samples)."""
     folder = datasets["nan"]
-    lifts = WayEegGal(folder).lifts(1, 1)
-    assert len(lifts) == 2 and all(lf.n_samples % 11 for lf in lifts)
-    n_eeg = 2 * sum(lf.n_samples for lf in lifts)
-    n_emg = 2 * sum(lf.emg.shape[0] for lf in lifts)
+    rec = recording(WayEegGal(folder), 1, 1, SPAN)
+    a = rec.pieces[0][1]
+    n = rec.n_samples
+    assert n % 11 and rec.segments() == [(0, n, 0)]
+    n_eeg, n_emg = 2 * n, 2 * 8 * n
     out = tmp_path / "cap.npz"
     cap = _capture_cmd(python_exe, out, "--topics", *SIGNAL_TOPICS, "--events", "--until-done",
                        "--until-samples", f"/eeg/raw={n_eeg}", f"/emg/raw={n_emg}", "--timeout", "90")
-    node = _node_cmd(python_exe, f"data_folder:={folder}", "participant:=1", "series:=[1]", "lifts:=[1,2]",
-                     "speed:=0.0", "chunk_ms:=22.0", "repeat:=2", WAIT_ALL, "wait_timeout_s:=60.0")
+    node = _node_cmd(python_exe, f"data_folder:={folder}", "participant:=1", "series:=[1]",
+                     f"lifts:=[{','.join(map(str, SPAN))}]", "speed:=0.0", "chunk_ms:=22.0", "repeat:=2", WAIT_ALL,
+                     "wait_timeout_s:=60.0")
     with _processes(cap, node, env=ros_env) as (pc, pn):
         rc_node, out_node = _finish(pn, 120)
         rc_cap, out_cap = _finish(pc, 120)
     assert rc_node == 0, out_node
     assert rc_cap == 0, out_cap
     z = np.load(out)
-
-    def expected(attr, rows=None):
-        return np.concatenate([np.asarray(getattr(lf, attr), dtype=np.float32) for lf in lifts] * 2)
-
-    # every sample is the file's sample, in order (NaN compared as equal), nothing lost or repeated
-    np.testing.assert_array_equal(z["eeg_raw_data"], expected("eeg_uv"))
-    np.testing.assert_array_equal(z["emg_raw_data"], expected("emg"))
-    np.testing.assert_array_equal(z["kinematics_true_data"], expected("kin"))
-    sensors = np.concatenate([np.column_stack([lf.grip_force_n, lf.load_force_n, lf.object_height_m])
-                              for lf in lifts] * 2).astype(np.float32)
-    np.testing.assert_array_equal(z["sensors_grasp_data"], sensors)
-    # ...and the file's raw values: EEG stored in 0.1 uV units
-    raw = scipy.io.loadmat(folder / "P1" / "WS_P1_S1.mat")["ws"]["win"][0, 0]
-    raw_eeg = np.concatenate([raw[0, i]["eeg"] for i in range(2)]).astype(np.float64) * EEG_UNIT_UV
-    np.testing.assert_allclose(z["eeg_raw_data"][: raw_eeg.shape[0]], raw_eeg, rtol=1e-6, atol=1e-6)
-    # contiguous first_sample on every stream, no gap, across the lift boundary and the repeat
+    # every sample is the HS file's sample, once, in order (NaN compared as equal), nothing lost
+    hs = _hs_file(folder)
+    np.testing.assert_allclose(z["eeg_raw_data"], np.concatenate([hs["eeg"][a:a + n]] * 2), rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(z["emg_raw_data"],
+                                  np.concatenate([hs["emg"][8 * a:8 * (a + n)]] * 2).astype(np.float32))
+    np.testing.assert_array_equal(z["kinematics_true_data"], np.concatenate([rec.kin.astype(np.float32)] * 2))
+    np.testing.assert_array_equal(z["sensors_grasp_data"], np.concatenate([rec.sensors.astype(np.float32)] * 2))
+    # contiguous first_sample on every stream: no jump across the lifts' overlap or the repeat
     for key in ("eeg_raw", "emg_raw", "kinematics_true", "sensors_grasp"):
         first, size = z[f"{key}_first_sample"], z[f"{key}_n_samples"]
         assert first[0] == 0 and np.all(first[1:] == first[:-1] + size[:-1]), key
-    assert set(z["eeg_raw_n_samples"][:-1]) >= {11} and z["eeg_raw_n_samples"].max() == 11
-    assert set(z["emg_raw_n_samples"]) <= {88, 8 * (lifts[0].n_samples % 11), 8 * (lifts[1].n_samples % 11)}
-    assert list(z["eeg_raw_channel_names"]) == list(lifts[0].eeg_names)
+    assert z["eeg_raw_n_samples"].max() == 11 and set(z["emg_raw_n_samples"]) <= {88, 8 * (n % 11)}
+    assert list(z["eeg_raw_channel_names"]) == list(rec.eeg_names)
     assert str(z["eeg_raw_unit"]) == "uV" and float(z["emg_raw_rate_hz"]) == 4000.0
     assert str(z["kinematics_true_frame_id"]) == "way_eeg_gal"
     # stamps: replay time of each chunk's first sample, 2 ms per EEG sample
     stamps = z["eeg_raw_stamp_ns"] - z["eeg_raw_stamp_ns"][0]
     np.testing.assert_allclose(stamps, z["eeg_raw_first_sample"] * 2_000_000, atol=1)
     # NaN samples: flagged at their sample index, counted in /diagnostics, and nothing else lost
-    n1 = lifts[0].n_samples
-    m1 = lifts[0].emg.shape[0]
-    per_pass_eeg = n_eeg // 2
-    per_pass_emg = n_emg // 2
-    want_eeg = [r + n1 + k * per_pass_eeg for k in range(2) for r in NAN_EEG_ROWS]
-    want_emg = [r + m1 + k * per_pass_emg for k in range(2) for r in NAN_EMG_ROWS]
+    want_eeg = [r + k * n for k in range(2) for r in NAN_EEG_ROWS]
+    want_emg = [r + k * 8 * n for k in range(2) for r in NAN_EMG_ROWS]
     assert sorted(z["eeg_raw_flagged"].tolist()) == want_eeg
     assert sorted(z["emg_raw_flagged"].tolist()) == want_emg
     final = _final_diagnostics(z)["values"]
@@ -218,11 +253,12 @@ def test_replayed_lifts_equal_the_file_sample_for_sample_and_nan_is_flagged(data
     assert int(final["nan_flagged_emg_samples"]) == len(want_emg)
     assert int(final["nan_flagged_samples"]) == len(want_eeg) + len(want_emg)
     assert int(final["eeg_samples"]) == n_eeg and int(final["emg_samples"]) == n_emg
-    # trial events of the four lifts played, with their facts
+    # trial events of the two lifts, twice, on the series clock, with their facts
     assert z["events_event"].tolist() == [TRIAL_START, LED_ON, LED_OFF, TRIAL_END] * 4
-    assert z["events_lift"].tolist() == [1] * 4 + [2] * 4 + [1] * 4 + [2] * 4
-    assert z["events_sample_index"][4] == n1 and z["events_sample_index"][-1] == n_eeg - 1
-    assert z["events_weight_id"][4] == lifts[1].weight_id
+    assert z["events_lift"].tolist() == ([SPAN[0]] * 4 + [SPAN[1]] * 4) * 2
+    want = [e.sample_index for e in rec.events]
+    assert z["events_sample_index"].tolist() == want + [s + n for s in want]
+    assert z["events_weight_id"][4] == rec.events[4].weight_id
     assert "NaN" in out_node or "NaN-flagged" in out_node
 
 
@@ -265,7 +301,7 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
     np.testing.assert_allclose(stamps_s, (first - first[0]) / 500.0, atol=1e-6)
 
     # 10x: ten times as many samples per second of wall time
-    z10 = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 10.0, 28000, 3, "x10")
+    z10 = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 10.0, 28000, 6, "x10")
     size10 = z10["eeg_raw_n_samples"]
     recv10 = z10["eeg_raw_recv_wall_ns"] / 1e9
     rate10 = size10[1:].sum() / (recv10[-1] - recv10[0])
@@ -283,7 +319,8 @@ def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, 
         "missing participant": ([f"data_folder:={standin_root}", "participant:=3"],
                                 [str(standin_root), "P3", "participants present: [1]"]),
         "missing series": ([f"data_folder:={standin_root}", "series:=[7]"], ["WS_P1_S7.mat", "series present: [1]"]),
-        "missing lift": ([f"data_folder:={datasets['nan']}", "lifts:=[5]"], [ws, "ws.win(5)", "1..2"]),
+        "missing lift": ([f"data_folder:={datasets['ws_only']}", "lifts:=[5]"], [ws, "ws.win(5)", "1..2"]),
+        "lifts not consecutive": ([f"data_folder:={standin_root}", "lifts:=[1,3]"], ["not consecutive", "1..3"]),
         "truncated file": ([f"data_folder:={datasets['truncated']}"], [ws]),
         "missing field": ([f"data_folder:={datasets['no_ledon']}"], [ws, "LEDon"]),
         "wrong channel count": ([f"data_folder:={datasets['eeg31']}"], [ws, "ws.win(1).eeg", "31", "32"]),

@@ -123,11 +123,12 @@ class GatedLift:
 
 
 def lift_windows(lift: CopilotLift, window: int, delay_samples: int, step: int):
-    """The decoder's scheduled windows of one lift (``bci_data.windows.make_windows``)."""
+    """The decoder's scheduled windows of one lift (``bci_data.windows.make_windows``), inside the lift's
+    samples, on the series' sample index (``record.series_start``), as the decoder's training cuts them."""
     from bci_data.windows import make_windows
 
     return make_windows(lift.eeg, lift.targets_m, window=window, delay_samples=delay_samples, step=step,
-                        emg=lift.emg)
+                        emg=lift.emg, first_sample=int(getattr(lift.record, "series_start", 0)))
 
 
 def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.ndarray | None = None,

@@ -11,8 +11,9 @@
    ``'crossfit'`` (default): the training lifts are dealt into ``n_folds`` folds; for each fold a
    decoder of the same recipe (``decoder_node.training.train_decoder``, early-stopped on the
    validation lifts) is trained on the other folds and predicts the held-out fold. Every training
-   lift thus gets predictions from a decoder that never saw it: errors of the kind the real decoder
-   makes on new lifts, not its (much smaller) training-set errors. ``'validation'``: the real
+   lift thus gets predictions from a decoder that never saw it, nor any of its samples (each lift
+   is its own samples of the series, ``bci_data.series``; checked for every fold): errors of the
+   kind the real decoder makes on new lifts, not its (much smaller) training-set errors. ``'validation'``: the real
    decoder's predictions on a seeded half of the validation lifts (it never trained on them); the
    other half then selects the critic and calibrates the thresholds. Cheaper (no fold decoders) and
    exactly the deployed decoder's errors, at the price of fewer lifts for each use.
@@ -262,7 +263,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report : dict
         Figures of each stage (label model accuracy, fold decoders, critic AUC, calibration).
     """
-    from bci_data.split import Split, lift_key
+    from bci_data.split import Split, lift_key, shared_sample_fractions
     from decoder_node.training_data import Normalisation, build_window_index
     from decoder_node.training import TrainConfig, fit, train_decoder
 
@@ -385,9 +386,19 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                 pred = fold_dec.predict_m(ws.eeg, ws.emg)
                 oof[key] = dict(zip(ws.last_sample.tolist(), pred))
                 errs.append(np.linalg.norm(_mid(pred) - _mid(ws.y), axis=1))
+            # each lift's record is its own samples of the series: the held-out windows share none with
+            # the fold decoder's training and validation windows (measured, not assumed)
+            shared = shared_sample_fractions(
+                {"held_out": [by_key[x].record for x in held_keys],
+                 "fold_training": [by_key[x].record for x in rest_keys + list(split.val)]},
+                window=window, delay_samples=delay, step=step)["held_out|fold_training"]
+            if shared["inputs"] or shared["targets"]:
+                raise ValueError(f"fold {k + 1}: {shared['inputs']:.1%} of the held-out input samples lie in the "
+                                 "fold decoder's training lifts; load the lifts through bci_data.series")
             fold_info.append({"held_out": [lift_key(x) for x in held_keys],
                               "val_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
-                              "held_out_median_error_m": float(np.median(np.concatenate(errs)))})
+                              "held_out_median_error_m": float(np.median(np.concatenate(errs))),
+                              "held_out_samples_shared_with_training": shared})
             del fold_dec
         idx_ctr = idx_tr
         pred_ctr = np.stack([oof[k][int(s)] for k, s in zip(tab_tr["keys"], idx_tr.last_sample)])

@@ -28,7 +28,7 @@ __all__ = ["DEFAULT_RECIPE", "cache_dir", "default_checkpoint_path", "ensure_def
 
 #: How the default decoders are trained (part of the cache key: a change retrains them).
 DEFAULT_RECIPE = {
-    "version": 1,
+    "version": 2,  # 2: lifts are their owned samples of the continuously filtered series
     "model": "cnn_attention",
     "participants": [1],
     "window": 250,

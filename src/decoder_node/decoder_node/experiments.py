@@ -10,10 +10,14 @@ Usage (``--data`` defaults to the embedded stand-in; every command prints its ta
     python -m decoder_node.experiments window-sweep --participants 1 --windows 50 100 250 500 1000
     python -m decoder_node.experiments delay-sweep --participants 1 --delays-ms 100 200 300 400 500 600 700
     python -m decoder_node.experiments ablation --participants 1
+    python -m decoder_node.experiments loso --participants 1 --model ridge [--test-series 1 2]
 
 Protocol (DESIGN.md): per participant a seeded shuffle of the lifts, ``--n-val`` (30) validation and
 ``--n-test`` (30) test lifts, the rest for training; normalisation fitted on the training lifts; Adam
 on MSE; early stopping and model selection on the validation midpoint PCC; test lifts scored once.
+Each lift is its owned samples of the continuously filtered series (``bci_data.series``), so no
+sample lies in two sets. ``loso`` is the stricter protocol beside it: leave-one-series-out, each
+series in turn the test set (``bci_data.split.leave_one_series_out``).
 """
 from __future__ import annotations
 
@@ -26,11 +30,11 @@ from typing import Sequence
 
 
 from bci_data.series import LiftRecord, load_lifts
-from bci_data.split import Split, lift_key, split_lifts
+from bci_data.split import Split, leave_one_series_out, lift_key, split_lifts
 from .evaluation import format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
 from .training import TrainConfig, evaluate_records, mean_predictor_on, train_decoder
 
-__all__ = ["ALL_MODELS", "ABLATIONS", "run_within", "run_cross", "main"]
+__all__ = ["ALL_MODELS", "ABLATIONS", "run_within", "run_cross", "run_leave_one_series_out", "main"]
 
 #: The model comparison: the default, the paper's sizes, the baselines and ridge regression.
 ALL_MODELS = ("cnn_attention", "paper", "eegnet", "deepconvnet", "eegtcnet", "transformer", "ridge")
@@ -178,6 +182,30 @@ def run_cross(records: Sequence[LiftRecord], train_participants: Sequence[int], 
     return rows
 
 
+def run_leave_one_series_out(records: Sequence[LiftRecord], participants: Sequence[int], cfg: TrainConfig,
+                             out_dir: Path, *, data_desc: dict, test_series: Sequence[int] | None = None,
+                             save_checkpoints: bool = True, progress: bool = True) -> list[dict]:
+    """Leave-one-series-out within each participant: every lift of one series is the test set, a seeded
+    ``cfg.n_val`` lifts of the other series validate, the rest train; each series in turn (or
+    `test_series`). Returns one row per (participant, test series)."""
+    rows = []
+    for p in participants:
+        recs = [r for r in records if r.participant == p]
+        if not recs:
+            raise ValueError(f"no lifts of participant {p} were loaded")
+        present = sorted({r.series for r in recs})
+        for s in (list(test_series) if test_series else present):
+            if s not in present:
+                raise ValueError(f"participant {p} has no series {s}; series loaded: {present}")
+            split = leave_one_series_out(recs, s, n_val=cfg.n_val, seed=cfg.split_seed)
+            tag = f"P{p}_S{s}_{cfg.model}"
+            _log(f"== {tag}: test series {s} ({len(split.test)} lifts), {len(split.train)} training lifts")
+            lab = {"participant": p, "test_series": s, "model": cfg.model}
+            rows.append(_train_one(recs, cfg, label=lab, out_dir=out_dir, tag=tag, data_desc=data_desc,
+                                   save_checkpoint=save_checkpoints, progress=progress, split=split))
+    return rows
+
+
 def _finish(rows: list[dict], out_dir: Path, title: str, columns=_COLUMNS, extra_json=None) -> None:
     print(format_table(rows, [c for c in columns if any(c in r for r in rows)] + (["error"] if any("error" in r for r in rows) else []),
                        title=title))
@@ -245,6 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(sp)
     sp.add_argument("--model", default="cnn_attention", choices=ALL_MODELS)
     sp.add_argument("--delays-ms", type=float, nargs="+", default=[100, 200, 300, 400, 500, 600, 700])
+    sp = sub.add_parser("loso", help="leave-one-series-out within each participant (the stricter protocol)")
+    _add_common(sp)
+    sp.add_argument("--model", default="cnn_attention", choices=ALL_MODELS)
+    sp.add_argument("--test-series", type=int, nargs="+", default=None,
+                    help="series to leave out, one at a time (default: each series loaded)")
     sp = sub.add_parser("ablation", help="the CNN-attention network without each block")
     _add_common(sp)
     sp.add_argument("--model", default="cnn_attention", choices=("cnn_attention", "paper"))
@@ -306,6 +339,12 @@ def main(argv=None) -> int:
         _finish(rows, out_dir, f"delay sweep, {a.model}", columns=("delay_ms",) + _COLUMNS, extra_json=extra)
         _sweep_plot(rows, "delay_ms", out_dir / "delay_sweep.png", "delay after the window's last sample (ms)",
                     a.participants)
+    elif a.command == "loso":
+        rows = run_leave_one_series_out(records, a.participants, _config_from_args(a, rate), out_dir,
+                                        data_desc=data_desc, test_series=a.test_series, save_checkpoints=save,
+                                        progress=progress)
+        _finish(rows, out_dir, f"leave-one-series-out, {a.model}{' + EMG' if a.emg else ''} (test series)",
+                columns=("test_series",) + _COLUMNS, extra_json=extra)
     elif a.command == "ablation":
         variants = [(v, _config_from_args(a, rate, model=a.model, model_overrides=dict(ABLATIONS[v]))) for v in a.variants]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
