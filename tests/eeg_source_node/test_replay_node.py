@@ -170,7 +170,7 @@ def test_plan_streams_a_span_of_overlapping_lifts_once_each_sample_as_in_the_hs_
     events = [e for s in steps for e in s.events]
     assert [e.event for e in events] == [TRIAL_START, LED_ON, LED_OFF, TRIAL_END] * 4
     on = [e for e in events if e.event == LED_ON]
-    assert on[1].lift == 3 and on[1].sample_index == round(ws[3].events.trial_start_time_s * 500) - a
+    assert on[1].lift == 3 and on[1].sample_index == round(ws[3].led_on_series_s * 500) - a
     assert on[2].sample_index == on[0].sample_index + n  # the second pass
     off = [e for e in events if e.event == LED_OFF][0]
     assert off.sample_index - on[0].sample_index == round((ws[2].events.led_off_s - ws[2].events.led_on_s) * 500)
