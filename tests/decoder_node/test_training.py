@@ -93,7 +93,7 @@ def test_default_model_beats_the_training_mean_and_emg_beats_eeg_only(standin_li
         decoder, fit_result = train_decoder(standin_lifts, cfg, progress=False)
         m = decoder.meta["metrics"]
         results[use_emg] = (m["test"], m["test_mean_predictor"])
-        assert m["test"]["n_lifts"] == 8 and m["test"]["n_windows"] > 600
+        assert m["test"]["n_lifts"] == 8 and m["test"]["n_windows"] > 400  # owned samples: about 6-8 s a lift
         assert set(m["test"]["lifts"]).isdisjoint(decoder.meta["training"]["split"]["train"])
         assert decoder.meta["model"]["name"] == "cnn_attention"
     eeg, eeg_mean = results[False]
