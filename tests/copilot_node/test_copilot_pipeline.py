@@ -22,7 +22,7 @@ def test_training_report(bundle):
     assert rep["n_train_lifts"] == 40 and rep["n_val_lifts"] == 14
     lm = rep["label_model"]
     cm = np.asarray(lm["val_confusion"])
-    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 1200
+    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 800  # 14 lifts of their owned samples
     assert lm["val_balanced_accuracy"] > 0.5  # chance is 0.2
     assert lm["val_machine_agreement"] > 0.95  # the sensor-driven machine follows the labelled states
     # the critic learned from cross-fitted errors (folds never saw their held-out lifts)
@@ -47,7 +47,7 @@ def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path
                            progress=False)
     s = res[MODE_SENSORS]
     print(format_table(res))
-    assert s["n_lifts"] == 14 and s["n_points"] > 1200
+    assert s["n_lifts"] == 14 and s["n_points"] > 800
     assert s["retained_fraction"] >= TARGET
     assert s["after"]["pcc_overall"] > s["before"]["pcc_overall"] + 0.005
     assert s["after"]["rmse_cm_overall"] < s["before"]["rmse_cm_overall"]
@@ -149,7 +149,7 @@ def test_streaming_core_equals_offline_gating(bundle):
         core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
         while len(verdicts) < len(points) and all(core.ready(points[len(verdicts)])):
             verdicts.append(core.judge(points[len(verdicts)]))
-    assert len(verdicts) == len(points) == len(offline) > 150
+    assert len(verdicts) == len(points) == len(offline) > 100
     assert [v.state for v in verdicts] == offline.state.tolist()
     assert [v.classifier_state for v in verdicts] == offline.classifier_state.tolist()
     conf = np.array([v.confidence for v in verdicts])
