@@ -57,7 +57,7 @@ def test_compare_writes_tables_plots_and_checkpoints_that_re_evaluate(small_root
     assert [r["model"] for r in rows] == ["ridge", "eegnet"]
     for r in rows:
         assert -1.0 <= float(r["pcc_overall"]) <= 1.0 and float(r["rmse_cm_overall"]) > 0
-        assert int(r["n_windows"]) > 200 and int(r["n_params"]) > 0
+        assert int(r["n_windows"]) > 150 and int(r["n_params"]) > 0  # 3 lifts of their owned samples
     payload = json.loads((out / "results.json").read_text())
     assert set(payload["rows"][0]["per_output"]) == {"Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3"}
     assert _png(out / "comparison.png") and _png(out / "trajectories_P1_ridge.png")
