@@ -119,8 +119,8 @@ def main(argv=None) -> int:
         names = list(result["splits"])
         x = np.arange(len(names))
         for i, label in enumerate(("before", "after")):
-            ax.bar(x + (i - 0.5) * 0.38, [100 * result["splits"][n][label]["test|train"]["input_samples"] for n in names],
-                   0.38, label=f"{label}: WS windows as lifts" if label == "before" else "after: owned samples")
+            shares = [100 * result["splits"][n][label]["test|train"]["input_samples"] for n in names]
+            ax.bar(x + (i - 0.5) * 0.38, shares, 0.38, label=f"{label}: WS windows as lifts" if label == "before" else "after: owned samples")
         ax.set_xticks(x, names, fontsize=8)
         ax.set_ylabel("test input samples\nalso in training (%)")
         ax.axhline(0, color="k", lw=0.8)
