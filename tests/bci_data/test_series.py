@@ -203,6 +203,7 @@ def test_recording_of_a_span_holds_each_series_sample_once_with_events_on_the_se
     names = [e.name for e in rec.events]
     assert names == ["trial_start", "led_on", "led_off", "trial_end"] * 3
     assert expected_window_count(rec, 250, 50) == (b - a - 250) // 50 + 1
+    assert expected_window_count(rec, 250, 50, repeat=3) == (3 * (b - a) - 250) // 50 + 1  # passes run on
     with pytest.raises(ValueError, match="not consecutive"):
         recording(ds, 1, 1, [1, 3])
     # the whole series when no lift is named

@@ -673,13 +673,27 @@ def recording(ds, participant: int, series: int | Iterable[int], lifts: Sequence
                      lift_rows, [raw.source for raw, *_ in parts])
 
 
-def expected_window_count(rec: Recording, window: int, step: int) -> int:
-    """Decoder windows of ``window`` samples every ``step`` that a replay of ``rec`` yields.
+def expected_window_count(rec: Recording, window: int, step: int, repeat: int = 1) -> int:
+    """Decoder windows of ``window`` samples every ``step`` that a replay of ``rec``, ``repeat`` times, yields.
 
     The decoder's schedule (:func:`bci_data.windows.window_last_samples`) on the stream's absolute
-    sample index, over each stretch without a jump (a jump is a gap: the decoder starts again after it).
+    sample index, over each stretch without a jump (a jump is a gap: the decoder starts again after
+    it); passes follow each other without a jump, as the replay plays them. Take ``window`` and
+    ``step`` from the decoder's checkpoint.
     """
     from bci_data.windows import window_last_samples
 
+    if isinstance(repeat, bool) or int(repeat) != repeat or repeat < 1:
+        raise ValueError(f"repeat must be an integer >= 1, got {repeat!r}")
+    seg = rec.segments()
+    pass_len = seg[-1][2] + seg[-1][1]
+    runs: list[list[int]] = []  # [stream first sample, n]
+    for k in range(int(repeat)):
+        for _, n, first in seg:
+            start = first + k * pass_len
+            if runs and runs[-1][0] + runs[-1][1] == start:
+                runs[-1][1] += n
+            else:
+                runs.append([start, n])
     return int(sum(window_last_samples(n, window=window, step=step, first_sample=first).size
-                   for _, n, first in rec.segments()))
+                   for first, n in runs))
