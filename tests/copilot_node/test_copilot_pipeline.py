@@ -6,8 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from copilot_node.copilot import (CopilotError, DecoderMismatch, gate_lift, lift_windows, load_copilot,
-                                  recording_of_lifts)
+from copilot_node.copilot import CopilotError, DecoderMismatch
+from copilot_node.copilot_checkpoint import load_copilot
+from copilot_node.copilot_lifts import recording_of_lifts
+from copilot_node.offline_gating import gate_lift, lift_windows
 from copilot_node.gating import gate, midpoint_pcc
 from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 from copilot_node.states import N_STATES
@@ -20,7 +22,7 @@ def test_training_report(bundle):
     assert rep["n_train_lifts"] == 40 and rep["n_val_lifts"] == 14
     lm = rep["label_model"]
     cm = np.asarray(lm["val_confusion"])
-    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 1200
+    assert cm.shape == (N_STATES, N_STATES) and cm.sum() > 800  # 14 lifts of their owned samples
     assert lm["val_balanced_accuracy"] > 0.5  # chance is 0.2
     assert lm["val_machine_agreement"] > 0.95  # the sensor-driven machine follows the labelled states
     # the critic learned from cross-fitted errors (folds never saw their held-out lifts)
@@ -45,7 +47,7 @@ def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path
                            progress=False)
     s = res[MODE_SENSORS]
     print(format_table(res))
-    assert s["n_lifts"] == 14 and s["n_points"] > 1200
+    assert s["n_lifts"] == 14 and s["n_points"] > 800
     assert s["retained_fraction"] >= TARGET
     assert s["after"]["pcc_overall"] > s["before"]["pcc_overall"] + 0.005
     assert s["after"]["rmse_cm_overall"] < s["before"]["rmse_cm_overall"]
@@ -120,15 +122,15 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
 
 
 def test_streaming_core_equals_offline_gating(bundle):
-    """Two lifts replayed end to end in 20 ms chunks give the same verdicts as gating the recording at once."""
+    """A span of two lifts replayed in 20 ms chunks gives the same verdicts as gating the recording at once."""
     from copilot_node.stream import CopilotStream, DecodedPoint
     from bci_data.dataset import WayEegGal
-    from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
+    from bci_data.series import recording
+    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)
-    keys = bundle.split.test[:2]
-    raw = [WayEegGal(bundle.root).lifts(k[0], k[1], lifts=[k[2]])[0] for k in keys]
-    rec = recording_of_lifts(raw, use_emg=True, settings=bundle.settings)
+    p, s, l = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
+    rec = recording_of_lifts(bundle.root, p, s, [l, l + 1], use_emg=True, settings=bundle.settings)
     ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
     pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
     offline = gate_lift(cop, rec, pred_m=pred)
@@ -136,7 +138,7 @@ def test_streaming_core_equals_offline_gating(bundle):
     points = [DecodedPoint(int(l - cop.window + 1), int(l), pred[i], cop.decoder_id) for i, l in
               enumerate(ws.last_sample)]
     verdicts = []
-    for step in ReplayPlan(raw, chunk_samples=10).iter_steps():
+    for step in ReplayPlan(recording(WayEegGal(bundle.root), p, s, [l, l + 1]), chunk_samples=10).iter_steps():
         c = step.chunks
         # arrival order differs from sample order on purpose: sensors and events first, EEG last
         core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)
@@ -147,7 +149,7 @@ def test_streaming_core_equals_offline_gating(bundle):
         core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
         while len(verdicts) < len(points) and all(core.ready(points[len(verdicts)])):
             verdicts.append(core.judge(points[len(verdicts)]))
-    assert len(verdicts) == len(points) == len(offline) > 150
+    assert len(verdicts) == len(points) == len(offline) > 100
     assert [v.state for v in verdicts] == offline.state.tolist()
     assert [v.classifier_state for v in verdicts] == offline.classifier_state.tolist()
     conf = np.array([v.confidence for v in verdicts])
