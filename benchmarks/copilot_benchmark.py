@@ -69,7 +69,7 @@ def _compute_latency(copilot, decoder, raw, settings) -> tuple:
     import torch
 
     from copilot_node.copilot import lift_windows, recording_of_lifts
-    from copilot_node.stream import CopilotStream, DecodedPoint
+    from copilot_node.online_copilot import CopilotStream, DecodedPoint
     from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
 
     rec = recording_of_lifts(raw, use_emg=decoder.uses_emg, settings=settings)
@@ -82,9 +82,9 @@ def _compute_latency(copilot, decoder, raw, settings) -> tuple:
     with torch.no_grad():
         for step in ReplayPlan(raw, chunk_samples=10).iter_steps():
             c = step.chunks
-            core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
+            core.push_eeg(c["eeg"].data, c["eeg"].first_sample)
             if "emg" in c:
-                core.push_emg(c["emg"].first_sample, c["emg"].data)
+                core.push_emg(c["emg"].data, c["emg"].first_sample)
             core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)
             for ev in step.events:
                 core.push_event(ev.event_name, ev.sample_index)

@@ -56,7 +56,7 @@ def bench_node(a) -> dict:
     from bci_interfaces.msg import HandEstimate
 
     from decoder_node.checkpoint import load_decoder
-    from decoder_node.streaming import decode_offline
+    from decoder_node.online_decoder import decode_offline
     from bci_data.dataset import WayEegGal
     from bci_common.ros_common import RESULT_QOS, time_msg_to_ns
 

@@ -9,7 +9,8 @@
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- pip (requirements.txt), no rosdep key pinned to the tested version: mne -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -8,9 +8,13 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>bci_interfaces</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>bci_common</exec_depend>
-
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- pip (requirements.txt), no rosdep key pinned to the tested version: mcap, mcap-ros2-support -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

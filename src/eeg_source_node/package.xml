@@ -8,15 +8,15 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>bci_interfaces</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-
   <exec_depend>bci_common</exec_depend>
   <exec_depend>bci_data</exec_depend>
-
+  <exec_depend>python3-numpy</exec_depend>
+  <!-- pip (requirements.txt), no rosdep key pinned to the tested version: pylsl -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

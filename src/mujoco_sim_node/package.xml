@@ -12,10 +12,13 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>bci_interfaces</exec_depend>
-
   <exec_depend>bci_common</exec_depend>
   <exec_depend>bci_data</exec_depend>
-
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
+  <!-- pip (requirements.txt), no rosdep key pinned to the tested version: mujoco, pin (Pinocchio), example-robot-data, imageio-ffmpeg -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

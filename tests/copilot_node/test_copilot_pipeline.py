@@ -121,7 +121,7 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
 
 def test_streaming_core_equals_offline_gating(bundle):
     """Two lifts replayed end to end in 20 ms chunks give the same verdicts as gating the recording at once."""
-    from copilot_node.stream import CopilotStream, DecodedPoint
+    from copilot_node.online_copilot import CopilotStream, DecodedPoint
     from bci_data.dataset import WayEegGal
     from eeg_source_node.streams import SENSOR_CHANNELS, ReplayPlan
 
@@ -143,8 +143,8 @@ def test_streaming_core_equals_offline_gating(bundle):
         for ev in step.events:
             core.push_event(ev.event_name, ev.sample_index)
         if "emg" in c:
-            core.push_emg(c["emg"].first_sample, c["emg"].data)
-        core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
+            core.push_emg(c["emg"].data, c["emg"].first_sample)
+        core.push_eeg(c["eeg"].data, c["eeg"].first_sample)
         while len(verdicts) < len(points) and all(core.ready(points[len(verdicts)])):
             verdicts.append(core.judge(points[len(verdicts)]))
     assert len(verdicts) == len(points) == len(offline) > 150

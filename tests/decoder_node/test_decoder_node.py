@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from decoder_node.streaming import StreamingDecoder, decode_offline
+from decoder_node.online_decoder import StreamingDecoder, decode_offline
 
 from decoder_testlib import EEG_NAMES, build_decoder
 
@@ -185,7 +185,7 @@ def test_node_output_equals_offline_prediction_at_1x_and_fastest(two_lifts, chec
         # the second replay began again at sample 0: one jump (a gap), state reset, nothing else lost
         assert lst.spin_until(lambda: lst.diags and int(lst.diags[-1][2]["windows"]) == total, 5.0)
         values = lst.diags[-1][2]
-        assert values["gaps_eeg"] == "1" and values["gaps_emg"] == "1"
+        assert values["eeg_gaps"] == "1" and values["emg_gaps"] == "1"
         assert values["windows_nan_skipped"] == "0" and values["rejected_frames"] == "0"
         assert float(values["latency_p50_ms"]) > 0 and float(values["latency_p99_ms"]) >= float(values["latency_p50_ms"])
         assert dec_proc.poll() is None
@@ -223,7 +223,7 @@ def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoi
             pass
     expected = sd.infer(jobs)
     exp_last = np.array([e.job.last_sample for e in expected])
-    assert sd.counters.windows_nan_skipped == 5 and sd.counters.gaps_eeg == 1
+    assert sd.counters.windows_nan_skipped == 5 and sd.counters.eeg_gaps == 1
     log = tmp_path / "decoder.log"
     with _listener(eeg_pub=True) as lst, _process(_decoder_cmd(python_exe, ck), ros_env, log) as proc:
         lst.wait_for_decoder(proc)
@@ -240,7 +240,7 @@ def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoi
         np.testing.assert_allclose(y, np.array([e.y_m for e in expected]), rtol=0, atol=2e-6)
         assert (last > 1500).any() and (last > 2400).any()  # decoding went on after every bad input
         level, message, values = lst.diags[-1]
-        assert values["gaps"] == "1" and values["gaps_eeg"] == "1" and values["eeg_samples_missing"] == "100"
+        assert values["gaps"] == "1" and values["eeg_gaps"] == "1" and values["eeg_samples_missing"] == "100"
         assert values["windows_nan_skipped"] == "5" and values["rejected_frames"] == "2"
         assert "EEG sampling rate: stream has 512.0 Hz, checkpoint expects 500.0 Hz" in values["last_rejection"]
         assert any(lvl == b"\x02" and m.startswith("frames refused") for lvl, m, _ in lst.diags)

@@ -1,4 +1,6 @@
-"""The MCAP recorder: a separate process records what this test publishes; the mcap ROS 2 reader reads it back."""
+"""The MCAP recorder: a separate process records what this test publishes; the file is read back as a ROS 2
+tool reads a bag: each message's type looked up by its schema name (``pkg/msg/Type``, as rosbag2 names it),
+decoded by the mcap ROS 2 decoder and deserialized by rclpy from the recorded CDR bytes."""
 import signal
 import subprocess
 import time
@@ -53,18 +55,33 @@ def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_e
         log = rec.communicate(timeout=20)[0]
     assert rec.returncode == 0, log
 
+    import importlib
+    import re
+
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message
+
+    def type_by_name(name):  # how ros2 bag / rosidl look a type up: pkg/msg/Type, nothing else
+        pkg, sub, cls = name.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{sub}"), cls)
 
     got = {}
     eeg_back = []
+    schemas = {}
     with open(out, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for schema, channel, _message, ros_msg in reader.iter_decoded_messages():
+        for schema, channel, message, ros_msg in reader.iter_decoded_messages():
             got[channel.topic] = got.get(channel.topic, 0) + 1
+            schemas[channel.topic] = schema
+            msg = deserialize_message(message.data, type_by_name(schema.name))
             if channel.topic == "/eeg/raw":
                 eeg_back.append(np.asarray(ros_msg.data, np.float32).reshape(ros_msg.n_samples, -1))
-                assert schema.name == "bci_interfaces/NeuroFrame"
+                np.testing.assert_array_equal(np.asarray(msg.data, np.float32), np.asarray(ros_msg.data, np.float32))
     assert got == {"/eeg/raw": 25, "/decoder/midpoint": 7}
+    assert schemas["/eeg/raw"].name == "bci_interfaces/msg/NeuroFrame"
+    assert schemas["/decoder/midpoint"].name == "geometry_msgs/msg/PointStamped"
+    nested = re.findall(r"^MSG: (\S+)$", schemas["/eeg/raw"].data.decode(), flags=re.MULTILINE)
+    assert "std_msgs/msg/Header" in nested and all(n.count("/") == 2 for n in nested), nested
     np.testing.assert_array_equal(np.concatenate(eeg_back), np.concatenate(sent))
     assert "/eeg/raw: 25" in log

@@ -123,7 +123,7 @@ def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_p
 
     clip = tmp_path / "node.mp4"
     proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
-                             "-p", "target_topic:=/kinematics/true", "-p", "target_type:=neuroframe_midpoint",
+                             "-r", "copilot/target:=kinematics/true", "-p", "target_type:=neuroframe_midpoint",
                              "-p", f"render_path:={clip}", "-p", "render_fps:=4.0", "-p", "render_width:=160",
                              "-p", "render_height:=120"],
                             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WindowSet", "window_last_samples", "make_windows", "delay_to_samples", "concat_windowsets"]
+__all__ = ["WindowSet", "window_last_samples", "first_scheduled_last_sample", "scheduled_window_count",
+           "make_windows", "delay_to_samples", "concat_windowsets"]
 
 
 @dataclass
@@ -92,10 +93,24 @@ def window_last_samples(n_samples: int, *, window: int = 250, step: int = 50, fi
     lo = segment_start + window - 1
     if end <= lo:
         return np.zeros(0, np.int64)
-    # smallest l >= lo with (first_sample + l + 1) % step == 0
-    r = (first_sample + lo + 1) % step
-    first = lo if r == 0 else lo + (step - r)
+    first = first_scheduled_last_sample(first_sample + lo, step) - first_sample
     return np.arange(first, end, step, dtype=np.int64)
+
+
+def first_scheduled_last_sample(lo: int, step: int) -> int:
+    """The smallest absolute sample index ``>= lo`` that ends a scheduled window (``(index + 1) % step == 0``).
+
+    The one schedule of the project: offline windows (:func:`window_last_samples`), the online decoder
+    and the runner's count of expected windows all use it.
+    """
+    step = _check_pos_int("step", step)
+    r = (int(lo) + 1) % step
+    return int(lo) if r == 0 else int(lo) + (step - r)
+
+
+def scheduled_window_count(n_samples: int, *, window: int, step: int, first_sample: int = 0) -> int:
+    """How many scheduled windows a contiguous stream of `n_samples` samples from `first_sample` holds."""
+    return int(window_last_samples(int(n_samples), window=window, step=step, first_sample=first_sample).size)
 
 
 def make_windows(eeg: np.ndarray, targets: np.ndarray | None, *, window: int = 250, delay_samples: int = 100,

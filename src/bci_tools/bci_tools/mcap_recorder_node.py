@@ -12,12 +12,11 @@ import time
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from bci_tools.mcap_schema import message_definition
-from bci_common.ros_common import run_node
+from bci_tools.mcap_schema import message_definition, ros2_type_name
+from bci_common.ros_common import declare_parameters, run_node
 
 #: reliable and keep-all, like the signal subscribers: a recorder that falls behind holds the publisher
 #: back rather than losing messages (it matches transient-local and volatile publishers alike)
@@ -25,21 +24,22 @@ _RECORD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Dura
                          history=HistoryPolicy.KEEP_ALL)
 _SKIP = {"/rosout", "/parameter_events"}
 
+PARAMS = {
+    "output": ("graph.mcap", "path of the MCAP file to write (folders are created)"),
+    "topics": ([""], "topics to record (full names); empty or [''] = every topic discovered"),
+    "discovery_period_s": (0.5, "s, how often to look for new topics"),
+}
+
 
 class McapRecorderNode(Node):
     def __init__(self):
         super().__init__("mcap_recorder")
         from mcap.writer import CompressionType, Writer
 
-        self.declare_parameter("output", "graph.mcap", ParameterDescriptor(
-            description="path of the MCAP file to write (folders are created)"))
-        self.declare_parameter("topics", [""], ParameterDescriptor(
-            description="topics to record; empty or [''] = every topic discovered"))
-        self.declare_parameter("discovery_period_s", 0.5, ParameterDescriptor(
-            description="s, how often to look for new topics"))
-        out = Path(self.get_parameter("output").value)
+        p = declare_parameters(self, PARAMS)
+        out = Path(p["output"])
         out.parent.mkdir(parents=True, exist_ok=True)
-        self._wanted = {t for t in self.get_parameter("topics").value if t}
+        self._wanted = {t for t in p["topics"] if t}
         self._file = open(out, "wb")
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="bci-copilot mcap_recorder")
@@ -50,7 +50,7 @@ class McapRecorderNode(Node):
         self.counts: dict[str, int] = {}
         self._closed = False
         self.output = out
-        self.create_timer(float(self.get_parameter("discovery_period_s").value), self._discover)
+        self.create_timer(float(p["discovery_period_s"]), self._discover)
         self._discover()
         self.get_logger().info(f"recording to {out}")
 
@@ -69,7 +69,7 @@ class McapRecorderNode(Node):
             with self._lock:
                 if type_name not in self._schemas:
                     self._schemas[type_name] = self._writer.register_schema(
-                        name=type_name.replace("/msg/", "/"), encoding="ros2msg", data=schema_text.encode())
+                        name=ros2_type_name(type_name), encoding="ros2msg", data=schema_text.encode())
                 self._channels[topic] = self._writer.register_channel(
                     topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name])
             self.counts[topic] = 0

@@ -1,7 +1,9 @@
 """ROS 2 message definitions in the form MCAP files (and `ros2 bag`, Foxglove) expect. ROS-free.
 
-A schema of encoding `ros2msg` is the type's .msg text followed, for each nested type, by a line of 80
-'=' and `MSG: pkg/Type` and that type's text, as rosbag2 writes them.
+A schema of encoding `ros2msg` is named by the type's full name, ``pkg/msg/Type`` (as rosbag2 names it, and
+as ``ros2 bag`` and the bag readers look types up), and holds the type's .msg text followed, for each nested
+type, by a line of 80 '=', a line ``MSG: pkg/msg/Type`` and that type's text (rosbag2's "Message Definition
+Encoding").
 """
 from __future__ import annotations
 
@@ -44,8 +46,14 @@ def _split(type_name: str) -> tuple[str, str, str]:
     raise ValueError(f"message type {type_name!r} is not of the form pkg/msg/Type")
 
 
+def ros2_type_name(type_name: str) -> str:
+    """The full ROS 2 name ``pkg/msg/Type`` of `type_name` (``pkg/msg/Type`` or ``pkg/Type``)."""
+    pkg, sub, name = _split(type_name)
+    return f"{pkg}/{sub}/{name}"
+
+
 def _field_types(text: str, own_pkg: str) -> list[str]:
-    """Nested (non-primitive) types referenced by the fields of a .msg text, as pkg/Type."""
+    """Nested (non-primitive) types referenced by the fields of a .msg text, as pkg/msg/Type."""
     out = []
     for line in text.splitlines():
         line = line.split("#", 1)[0].strip()
@@ -57,12 +65,11 @@ def _field_types(text: str, own_pkg: str) -> list[str]:
         if base in PRIMITIVES:
             continue
         if base == "Header":
-            out.append("std_msgs/Header")
+            out.append("std_msgs/msg/Header")
         elif "/" in base:
-            p, _, n = _split(base)
-            out.append(f"{p}/{n}")
+            out.append(ros2_type_name(base))
         else:
-            out.append(f"{own_pkg}/{base}")
+            out.append(f"{own_pkg}/msg/{base}")
     return out
 
 

@@ -8,7 +8,7 @@
 * :class:`CopilotLift` is one lift as the copilot needs it (preprocessed EEG, targets, per-sample
   motion-state labels, external sensors, events at sample indices), and :func:`gate_lift` is the
   offline gating of one lift: the same decisions, in the same order, as the streaming core
-  (``copilot_node.stream``) that the node runs.
+  (``copilot_node.online_copilot``) that the node runs.
 
 Two thresholds sets are kept, one per machine mode: ``sensors`` (calibrated with the machine driven by
 the sensors) and ``label_model`` (calibrated with the machine following the label model alone), so a
@@ -28,6 +28,8 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from bci_common.graph import SENSOR_CHANNELS  # /sensors/grasp, in the order CopilotLift.sensors holds them
+
 from .gating import CalibrationCurve, Thresholds, point_thresholds
 from .knowledge_graph import KnowledgeGraph, graph_from_dict
 from .networks import build_critic, build_label_model
@@ -40,8 +42,6 @@ __all__ = ["COPILOT_FORMAT_VERSION", "CopilotError", "DecoderMismatch", "Copilot
            "SENSOR_CHANNELS", "MODES"]
 
 COPILOT_FORMAT_VERSION = 1
-#: Channels of /sensors/grasp the copilot reads, in the order CopilotLift.sensors holds them.
-SENSOR_CHANNELS = ("grip_force_n", "load_force_n", "object_height_m")
 MODES = (MODE_SENSORS, MODE_LABEL_MODEL)
 _REQUIRED = ("format_version", "decoder_id", "window", "step", "delay_samples", "eeg_channels", "eeg_rate_hz",
              "normalisation", "label_model", "critic", "knowledge_graph", "curves", "thresholds",

@@ -1,4 +1,6 @@
-"""copilot_node: a second thought on every decoded point (ROS glue around copilot_node.stream).
+"""copilot_node: a second thought on every decoded point (ROS glue around copilot_node.online_copilot).
+
+Topic names are relative (a namespace applies; remap to move one).
 
 Subscribes
     /decoder/hand   bci_interfaces/HandEstimate  (RESULT_QOS)  the points to judge
@@ -25,18 +27,15 @@ import numpy as np
 from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
-                                        neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
+from bci_common.graph import EVENT_NAMES, TOPICS
+from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
+                                   neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot import load_copilot
 from .state_machine import MODE_LABEL_MODEL
-from .stream import REASON_FOREIGN_DECODER, CopilotStream, DecodedPoint
-
-_EVENT_NAMES = {TrialEvent.TRIAL_START: "trial_start", TrialEvent.LED_ON: "led_on",
-                TrialEvent.LED_OFF: "led_off", TrialEvent.TRIAL_END: "trial_end"}
+from .online_copilot import REASON_FOREIGN_DECODER, CopilotStream, DecodedPoint
 
 _PARAMS = {
     "checkpoint": ("", "copilot checkpoint (.pt with its .json); empty: the embedded default copilot for the "
@@ -65,9 +64,7 @@ class CopilotNode(Node):
 
     def __init__(self):
         super().__init__("copilot_node")
-        for name, (default, desc) in _PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
-        p = {name: self.get_parameter(name).value for name in _PARAMS}
+        p = declare_parameters(self, _PARAMS)
         for name in ("sensor_timeout_s", "window_match_timeout_s", "max_buffer_s", "diagnostics_period_s"):
             if not float(p[name]) > 0:
                 raise ValueError(f"parameter {name} must be > 0 s, got {p[name]!r}")
@@ -111,18 +108,19 @@ class CopilotNode(Node):
         self._latency_e2e = collections.deque(maxlen=1000)
         self._latency_proc = collections.deque(maxlen=1000)
         self._foreign_ids: set[str] = set()
-        self.pub_verdict = self.create_publisher(CopilotVerdict, "/copilot/verdict", RESULT_QOS)
-        self.pub_target = self.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        T = TOPICS
+        self.pub_verdict = self.create_publisher(CopilotVerdict, T["verdict"], RESULT_QOS)
+        self.pub_target = self.create_publisher(PointStamped, T["target"], RESULT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, T["diagnostics"], STATE_QOS)
         self._callback_errors = 0
         g = self._guard
-        self.create_subscription(HandEstimate, "/decoder/hand", g(self._on_hand, "/decoder/hand"), RESULT_QOS)
-        self.create_subscription(NeuroFrame, "/eeg/raw", g(self._on_eeg, "/eeg/raw"), SIGNAL_QOS)
+        self.create_subscription(HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_QOS)
+        self.create_subscription(NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
         if copilot.uses_emg:
-            self.create_subscription(NeuroFrame, "/emg/raw", g(self._on_emg, "/emg/raw"), SIGNAL_QOS)
+            self.create_subscription(NeuroFrame, T["emg"], g(self._on_emg, T["emg"]), SIGNAL_QOS)
         if self.use_sensors:
-            self.create_subscription(NeuroFrame, "/sensors/grasp", g(self._on_sensors, "/sensors/grasp"), SIGNAL_QOS)
-        self.create_subscription(TrialEvent, "/trial/events", g(self._on_event, "/trial/events"), EVENT_QOS)
+            self.create_subscription(NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
+        self.create_subscription(TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
         self.create_timer(0.005, g(self._process, "judging"))
         self.create_timer(float(p["diagnostics_period_s"]), g(self._publish_diagnostics, "diagnostics"))
         s = sel["sensors"] if self.use_sensors else sel["label_model"]
@@ -166,7 +164,7 @@ class CopilotNode(Node):
         except ValueError as e:
             self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
             return
-        self.core.push_eeg(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        self.core.push_eeg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
         self._eeg_arrivals.append((int(msg.first_sample) + data.shape[0], time.monotonic()))
         self._process()
 
@@ -176,7 +174,7 @@ class CopilotNode(Node):
         except ValueError as e:
             self.core._bad(f"/emg/raw frame at sample {msg.first_sample}: {e}")
             return
-        self.core.push_emg(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        self.core.push_emg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
         self._process()
 
     def _on_sensors(self, msg: NeuroFrame) -> None:
@@ -189,7 +187,7 @@ class CopilotNode(Node):
         self._process()
 
     def _on_event(self, msg: TrialEvent) -> None:
-        name = _EVENT_NAMES.get(int(msg.event), msg.event_name)
+        name = EVENT_NAMES.get(int(msg.event), msg.event_name)
         self.core.push_event(name, int(msg.sample_index))
         self._process()
 

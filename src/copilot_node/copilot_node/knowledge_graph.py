@@ -21,6 +21,8 @@ from typing import Iterable
 
 import yaml
 
+from bci_common.graph import EVENT_NAMES
+
 from .states import STATE_NAMES
 
 __all__ = ["Evidence", "Transition", "KnowledgeGraph", "KnowledgeGraphError", "DEFAULT_GRAPH_PATH",
@@ -30,7 +32,7 @@ __all__ = ["Evidence", "Transition", "KnowledgeGraph", "KnowledgeGraphError", "D
 DEFAULT_GRAPH_PATH = Path(__file__).with_name("knowledge_graph.yaml")
 
 SENSOR_TESTS = ("above", "below", "slope_above", "above_table")
-KNOWN_EVENTS = ("trial_start", "led_on", "led_off", "trial_end")
+KNOWN_EVENTS = tuple(EVENT_NAMES.values())  # trial_start, led_on, led_off, trial_end
 
 
 class KnowledgeGraphError(ValueError):

@@ -19,6 +19,8 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from bci_data.ingest import stream_mismatches
+
 from .data import Normalisation
 
 __all__ = ["FORMAT_VERSION", "CheckpointError", "CheckpointMismatch", "make_meta", "save_checkpoint",
@@ -223,16 +225,7 @@ def check_stream_fits(meta: dict, channel_names: Sequence[str], fs_hz: float, wi
         if not meta.get("uses_emg"):
             raise CheckpointMismatch(f"{model_id} is EEG-only: it takes no EMG stream")
         want_names, want_fs = list(meta["emg_channels"]), float(meta["emg_rate_hz"])
-    got = list(channel_names)
-    problems = []
-    if len(got) != len(want_names):
-        problems.append(f"{stream} channel count: stream has {len(got)}, checkpoint expects {len(want_names)}")
-    elif got != want_names:
-        diff = [f"#{i}: stream '{g}' vs checkpoint '{w}'" for i, (g, w) in enumerate(zip(got, want_names)) if g != w]
-        more = f" (and {len(diff) - 5} more)" if len(diff) > 5 else ""
-        problems.append(f"{stream} channel names differ: " + "; ".join(diff[:5]) + more)
-    if not (isinstance(fs_hz, (int, float)) and math.isfinite(fs_hz)) or abs(float(fs_hz) - want_fs) > 1e-6 * want_fs:
-        problems.append(f"{stream} sampling rate: stream has {fs_hz} Hz, checkpoint expects {want_fs} Hz")
+    problems = stream_mismatches(stream, channel_names, want_names, fs_hz, want_fs, expected_by="checkpoint")
     if window is not None and int(window) != int(meta["window"]):
         problems.append(f"window: {window} samples requested, checkpoint was trained on {meta['window']}")
     if problems:

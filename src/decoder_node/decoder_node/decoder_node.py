@@ -21,8 +21,8 @@ Stamps: ``header.stamp`` = stream time of the window's last sample (the frame's 
 offset / rate) + the checkpoint's delay; ``source_wall_time`` = the ``source_wall_time`` of the EEG
 frame that held the window's last sample; ``latency_s`` = wall clock at publication minus it.
 
-All the signal processing is in :mod:`decoder_node.streaming` (ROS-free, the same code as
-:func:`decoder_node.streaming.decode_offline`); this file is ROS glue.
+All the signal processing is in :mod:`decoder_node.online_decoder` (ROS-free, the same code as
+:func:`decoder_node.online_decoder.decode_offline`); this file is ROS glue.
 """
 from __future__ import annotations
 
@@ -32,11 +32,11 @@ import time
 from collections import deque
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array, neuroframe_to_array,
-                                        ns_to_time_msg, run_node, time_msg_to_ns)
+from bci_common.graph import DATASET_FRAME, TOPICS
+from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
+                                   neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
 _PARAMS = {
     "checkpoint": ("", "Path of the decoder checkpoint (.pt with its .json beside it); empty = the default "
@@ -47,13 +47,13 @@ _PARAMS = {
     "device": ("cpu", "Torch device for inference ('cpu', 'cuda', 'cuda:0')"),
     "threads": (1, "Torch CPU threads for inference (>= 1)"),
     "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind"),
-    "frame_id": ("way_eeg_gal", "frame_id of the published estimates (the dataset's tracker frame)"),
+    "frame_id": (DATASET_FRAME, "frame_id of the published estimates (the dataset's tracker frame)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
 }
 
 
 class DecoderNode(Node):
-    """ROS glue around :class:`decoder_node.streaming.StreamingDecoder`."""
+    """ROS glue around :class:`decoder_node.online_decoder.StreamingDecoder`."""
 
     def __init__(self):
         super().__init__("decoder_node")
@@ -63,11 +63,9 @@ class DecoderNode(Node):
         from geometry_msgs.msg import PointStamped
 
         from .checkpoint import CheckpointError, load_decoder
-        from .streaming import StreamingDecoder
+        from .online_decoder import StreamingDecoder
 
-        for name, (default, desc) in _PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
-        p = {name: self.get_parameter(name).value for name in _PARAMS}
+        p = declare_parameters(self, _PARAMS)
         threads, step, max_batch = p["threads"], p["step"], p["max_batch"]
         if not isinstance(threads, int) or threads < 1:
             raise ValueError(f"parameter 'threads' must be an integer >= 1, got {threads!r}")
@@ -102,12 +100,12 @@ class DecoderNode(Node):
         self.frame_id = p["frame_id"]
         self.max_batch = max_batch
         self._HandEstimate, self._PointStamped = HandEstimate, PointStamped
-        self.hand_pub = self.create_publisher(HandEstimate, "decoder/hand", RESULT_QOS)
-        self.mid_pub = self.create_publisher(PointStamped, "decoder/midpoint", RESULT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", STATE_QOS)
-        self.create_subscription(NeuroFrame, "eeg/raw", self._on_eeg, SIGNAL_QOS)
+        self.hand_pub = self.create_publisher(HandEstimate, TOPICS["hand"], RESULT_QOS)
+        self.mid_pub = self.create_publisher(PointStamped, TOPICS["midpoint"], RESULT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
+        self.create_subscription(NeuroFrame, TOPICS["eeg"], self._on_eeg, SIGNAL_QOS)
         if decoder.uses_emg:
-            self.create_subscription(NeuroFrame, "emg/raw", self._on_emg, SIGNAL_QOS)
+            self.create_subscription(NeuroFrame, TOPICS["emg"], self._on_emg, SIGNAL_QOS)
         self._jobs: queue.Queue = queue.Queue()
         self._latency_s: deque = deque(maxlen=5000)
         self._published = 0
@@ -245,10 +243,7 @@ class DecoderNode(Node):
             "uses_emg": self.decoder.uses_emg, "step": self.stream.step,
             "windows": self._published, "windows_pending": self._jobs.qsize(),
             "windows_nan_skipped": c.windows_nan_skipped, "windows_dropped_overflow": c.windows_dropped_overflow,
-            "gaps": c.gaps_eeg + c.gaps_emg, "gaps_eeg": c.gaps_eeg, "gaps_emg": c.gaps_emg,
-            "eeg_samples_missing": c.eeg_samples_missing,
-            "rejected_frames": c.rejected_frames, "last_rejection": c.last_rejection,
-            "eeg_frames": c.eeg_frames, "emg_frames": c.emg_frames, "eeg_samples": c.eeg_samples,
+            "gaps": c.eeg_gaps + c.emg_gaps, **c.to_dict(),
             "inference_batches": self._batches, "max_batch": self._max_batch_seen,
             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat is not None else float("nan"),
             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat is not None else float("nan"),
@@ -256,10 +251,10 @@ class DecoderNode(Node):
         level, message = DiagnosticStatus.OK, "ok"
         if c.rejected_frames > self._rejections_at_last_diag:
             level, message = DiagnosticStatus.ERROR, f"frames refused: {c.last_rejection}"
-        elif c.gaps_eeg + c.gaps_emg > self._gaps_at_last_diag or c.windows_nan_skipped > self._nan_at_last_diag:
-            level, message = DiagnosticStatus.WARN, "gap or NaN samples in the input (see counters)"
+        elif c.eeg_gaps + c.emg_gaps + c.stream_restarts > self._gaps_at_last_diag or c.windows_nan_skipped > self._nan_at_last_diag:
+            level, message = DiagnosticStatus.WARN, "gap, restart or NaN samples in the input (see counters)"
         self._rejections_at_last_diag = c.rejected_frames
-        self._gaps_at_last_diag = c.gaps_eeg + c.gaps_emg
+        self._gaps_at_last_diag = c.eeg_gaps + c.emg_gaps + c.stream_restarts
         self._nan_at_last_diag = c.windows_nan_skipped
         self.diag_pub.publish(diagnostic_array(self, "decoder_node", values, level=level, message=message))
 

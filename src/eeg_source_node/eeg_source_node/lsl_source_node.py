@@ -5,7 +5,8 @@ Run (an amplifier's LSL outlet of type EEG; optionally an EMG outlet and a marke
     python -m eeg_source_node.lsl_source_node --ros-args -p eeg_stream_type:=EEG \\
         -p emg_stream_name:=MyEMG -p markers_stream_name:=TaskMarkers
 
-Swapping the replay for this node is all a lab changes to run the graph live: it publishes
+Swapping the replay for this node is all a lab changes to run the graph live: it publishes (relative
+names: a namespace applies, remapping moves one)
 
 ================  ==========================  ==============  ==================================
 topic             type                        QoS             what
@@ -46,17 +47,16 @@ import threading
 import time
 
 import numpy as np
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
 from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirement, check_stream,
                                        lsl_to_wall_offset_s, resolve_stream)
+from bci_common.graph import DATASET_FRAME, EVENT_CODES as _EVENT_CODES, EVENT_NAMES, SENSOR_CHANNELS, SIGNAL_TOPICS
+from bci_common.graph import TOPICS as GRAPH_TOPICS
 from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
-                                        diagnostic_array, ns_to_time_msg, run_node)
-from eeg_source_node.streams import DATASET_FRAME, EVENT_NAMES, SENSOR_CHANNELS
+                                   declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 
-TOPICS = {"eeg": "eeg/raw", "emg": "emg/raw", "kinematics": "kinematics/true", "sensors": "sensors/grasp"}
-_EVENT_CODES = {name: code for code, name in EVENT_NAMES.items()}
+TOPICS = SIGNAL_TOPICS
 
 
 def _defaults():
@@ -70,6 +70,40 @@ def _defaults():
     }
 
 
+def parameters() -> dict:
+    """The node's parameters, ``name -> (default, description[, options])`` (see bci_common.parameters)."""
+    d = _defaults()
+    params = {}
+
+    def declare(name, default, description, type_name=None):
+        params[name] = (default, description) if type_name is None else (default, description, {"type": type_name})
+
+    for kind, (type_default, channels, rate, _, _) in d.items():
+        label = kind.upper() if kind in ("eeg", "emg") else kind
+        declare(f"{kind}_stream_name", "", f"LSL name of the {label} stream ('' = any name)")
+        declare(f"{kind}_stream_type", type_default,
+                f"LSL type of the {label} stream" + (" (a stream is required)" if kind == "eeg" else
+                                                     "; the stream is used when its name or type is set"))
+        declare(f"{kind}_channels", channels, f"Channel names published on /{TOPICS[kind]}, in order")
+        declare(f"{kind}_stream_channels", [],
+                f"Labels in the LSL stream carrying {kind}_channels, in the same order ([] = the same names)",
+                "string[]")
+        declare(f"{kind}_rate_hz", rate, f"Hz; nominal rate the {label} stream must have")
+        declare(f"{kind}_unit_scale", 0.0, f"Factor from the stream's values to the published unit "
+                                           f"(0 = from the channels' unit metadata: V, mV or uV to uV)")
+    declare("markers_stream_name", "", "LSL name of a marker stream for /trial/events ('' = none)")
+    declare("markers_stream_type", "", "LSL type of the marker stream ('' = any, when a name is given)")
+    declare("participant", 0, "Participant reported on /trial/events when the markers do not say")
+    declare("resolve_timeout_s", 10.0, "s to wait for each stream to be found")
+    declare("chunk_ms", 20.0, "ms of samples per published chunk (at most; a late partial chunk goes out)")
+    declare("gap_threshold_s", 0.1, "s; a jump of the LSL timestamps by more than this is a gap")
+    declare("wait_for_subscribers", 1, "Subscribers /eeg/raw must have before acquisition starts "
+                                       "(0 = do not wait)")
+    declare("wait_timeout_s", 0.0, "s; start anyway after this (0 = wait as long as it takes)")
+    declare("diagnostics_period_s", 1.0, "s between /diagnostics messages")
+    return params
+
+
 class LslSourceNode(Node):
     """Resolves the LSL streams, checks them, and publishes them; see the module docstring."""
 
@@ -78,34 +112,8 @@ class LslSourceNode(Node):
         self.streams = {}
         d = _defaults()
 
-        def declare(name, default, description):
-            return self.declare_parameter(name, default, ParameterDescriptor(description=description,
-                                                                             dynamic_typing=True)).value
-
-        for kind, (type_default, channels, rate, _, _) in d.items():
-            label = kind.upper() if kind in ("eeg", "emg") else kind
-            declare(f"{kind}_stream_name", "", f"LSL name of the {label} stream ('' = any name)")
-            declare(f"{kind}_stream_type", type_default,
-                    f"LSL type of the {label} stream" + (" (a stream is required)" if kind == "eeg" else
-                                                         "; the stream is used when its name or type is set"))
-            declare(f"{kind}_channels", channels, f"Channel names published on /{TOPICS[kind]}, in order")
-            declare(f"{kind}_stream_channels", [],
-                    f"Labels in the LSL stream carrying {kind}_channels, in the same order ([] = the same names)")
-            declare(f"{kind}_rate_hz", rate, f"Hz; nominal rate the {label} stream must have")
-            declare(f"{kind}_unit_scale", 0.0, f"Factor from the stream's values to the published unit "
-                                               f"(0 = from the channels' unit metadata: V, mV or uV to uV)")
-        declare("markers_stream_name", "", "LSL name of a marker stream for /trial/events ('' = none)")
-        declare("markers_stream_type", "", "LSL type of the marker stream ('' = any, when a name is given)")
-        declare("participant", 0, "Participant reported on /trial/events when the markers do not say")
-        declare("resolve_timeout_s", 10.0, "s to wait for each stream to be found")
-        declare("chunk_ms", 20.0, "ms of samples per published chunk (at most; a late partial chunk goes out)")
-        declare("gap_threshold_s", 0.1, "s; a jump of the LSL timestamps by more than this is a gap")
-        declare("wait_for_subscribers", 1, "Subscribers /eeg/raw must have before acquisition starts "
-                                           "(0 = do not wait)")
-        declare("wait_timeout_s", 0.0, "s; start anyway after this (0 = wait as long as it takes)")
-        declare("diagnostics_period_s", 1.0, "s between /diagnostics messages")
-
-        g = lambda name: self.get_parameter(name).value  # noqa: E731
+        values = declare_parameters(self, parameters(), dynamic_typing=True)
+        g = values.__getitem__
         timeout_s = self._float(g("resolve_timeout_s"), "resolve_timeout_s", positive=True)
         chunk_ms = self._float(g("chunk_ms"), "chunk_ms", positive=True)
         gap_s = self._float(g("gap_threshold_s"), "gap_threshold_s", positive=True)
@@ -155,8 +163,8 @@ class LslSourceNode(Node):
                                      f"expected string markers such as 'led_on'")
             self.markers = {"inlet": inlet, "events": 0, "unknown": 0}
         self._pending_markers: list = []  # (text, LSL time, arrival): published once the EEG reaches them
-        self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        self.event_pub = self.create_publisher(TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, GRAPH_TOPICS["diagnostics"], STATE_QOS)
         self.create_timer(self._float(g("diagnostics_period_s"), "diagnostics_period_s", positive=True),
                           self._publish_diagnostics)
         self.offset_s = lsl_to_wall_offset_s()

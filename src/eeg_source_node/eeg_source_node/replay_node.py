@@ -5,7 +5,8 @@ Run::
     python -m eeg_source_node.replay_node --ros-args -p participant:=1 -p series:=[1] -p lifts:=[1,2] \\
         -p speed:=1.0 -p data_folder:=/data/way-eeg-gal
 
-Publishes (QoS from :mod:`bci_common.ros_common`):
+Publishes (QoS from :mod:`bci_common.qos`; every name relative, so a namespace applies, except /clock,
+which ROS time sources read by its absolute name):
 
 ================  ===============================  ==============  ==============================
 topic             type                             QoS             what
@@ -50,33 +51,30 @@ import time
 import rclpy
 from bci_interfaces.msg import NeuroFrame, TrialEvent
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from bci_data.dataset import WayEegGal
 from eeg_source_node.pacing import PlayerClock, validate_speed
-from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
-                                        diagnostic_array, ns_to_time_msg, run_node)
+from bci_common.graph import SIGNAL_TOPICS, TOPICS as GRAPH_TOPICS
+from bci_common.ros_common import (CLOCK_QOS, EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
+                                   declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 from bci_data.standin import default_dataset
 from eeg_source_node.streams import ReplayPlan, chunk_samples_for
 
-#: /clock: reliable (works with best-effort and reliable subscribers), the latest value matters.
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                       history=HistoryPolicy.KEEP_LAST, depth=10)
-
 #: stream name in streams.ReplayPlan -> topic (relative, so a namespace or remapping applies)
-TOPICS = {"eeg": "eeg/raw", "emg": "emg/raw", "kinematics": "kinematics/true", "sensors": "sensors/grasp"}
+TOPICS = SIGNAL_TOPICS
 
 _PARAMS = {
     "data_folder": ("", "Folder of the WAY-EEG-GAL dataset (P1/ .. P12/ with WS_Px_Sy.mat, "
                         "Px_AllLifts.mat); empty = the embedded synthetic stand-in, generated on first use"),
     "participant": (1, "Participant to replay (1..12)"),
     "series": ([1], "Series to replay, in order (integer or list, 1..9)"),
-    "lifts": ([], "Lifts (1-based within each series) to replay, in order; empty = all lifts"),
+    "lifts": ([], "Lifts (1-based within each series) to replay, in order; empty = all lifts",
+              {"type": "integer[]"}),
     "speed": (1.0, "Speed factor: 1 = real time, 10 = ten times faster, 0.5 = half; 0 = as fast as "
                    "possible without outrunning reliable delivery. Can be changed while running"),
     "chunk_ms": (20.0, "Chunk length, ms (rounded to whole EEG samples: 20 ms = 10 samples at 500 Hz; "
@@ -98,10 +96,6 @@ _PARAMS = {
                             "/diagnostics (and waited for again)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
 }
-
-
-def _descriptor(name: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=_PARAMS[name][1], dynamic_typing=True)
 
 
 def _as_int(name, value, lo=None, hi=None) -> int:
@@ -142,9 +136,8 @@ class ReplayNode(Node):
 
     def __init__(self):
         super().__init__("replay_node")
-        for name, (default, _) in _PARAMS.items():
-            self.declare_parameter(name, default, _descriptor(name))
-        p = {name: self.get_parameter(name).value for name in _PARAMS}
+        # dynamic typing: 'series' takes an integer or a list, numbers an integer or a double; checked below
+        p = declare_parameters(self, _PARAMS, dynamic_typing=True)
         self.data_folder = str(p["data_folder"] or "")
         self.participant = _as_int("participant", p["participant"], 1)
         self.series = _as_int_list("series", p["series"])
@@ -179,12 +172,12 @@ class ReplayNode(Node):
             self.get_logger().warning(f"EMG not 8 x EEG samples (all EMG samples are published): {msg}")
 
         self.pubs = {s: self.create_publisher(NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()}
-        self.event_pub = self.create_publisher(TrialEvent, "trial/events", EVENT_QOS)
+        self.event_pub = self.create_publisher(TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, GRAPH_TOPICS["diagnostics"], STATE_QOS)
         self._wait_pubs = []
         by_topic = {t: pub for t, pub in zip(TOPICS.values(), self.pubs.values())}
-        by_topic["trial/events"] = self.event_pub
+        by_topic[GRAPH_TOPICS["events"]] = self.event_pub
         for t in self.wait_topics:
             key = t.lstrip("/")
             if key not in by_topic:

@@ -33,16 +33,12 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
+# the graph's constants (sensor channels, trial event codes, the dataset's frame) are defined once there
+from bci_common.graph import DATASET_FRAME, EVENT_NAMES, LED_OFF, LED_ON, SENSOR_CHANNELS, TRIAL_END, TRIAL_START  # noqa: F401
+
 __all__ = ["StreamSpec", "Chunk", "TrialEventSpec", "Step", "ReplayPlan", "SENSOR_CHANNELS",
            "TRIAL_START", "LED_ON", "LED_OFF", "TRIAL_END", "EVENT_NAMES", "chunk_samples_for"]
 
-#: Channels of the ``sensors`` stream (the copilot's external sensors), in order.
-SENSOR_CHANNELS = ("grip_force_n", "load_force_n", "object_height_m")
-#: Trial event codes, as in bci_interfaces/TrialEvent.
-TRIAL_START, LED_ON, LED_OFF, TRIAL_END = 0, 1, 2, 3
-EVENT_NAMES = {TRIAL_START: "trial_start", LED_ON: "led_on", LED_OFF: "led_off", TRIAL_END: "trial_end"}
-#: Frame of the tracker's coordinates (REP-103 metres).
-DATASET_FRAME = "way_eeg_gal"
 
 
 @dataclass(frozen=True)

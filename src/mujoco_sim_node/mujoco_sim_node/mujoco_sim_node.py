@@ -1,11 +1,12 @@
 """ROS 2 node: the Panda in MuJoCo following targets (ROS glue only; the core is simulation.py).
 
-Subscribes  <target_topic> (default /copilot/target; geometry_msgs/PointStamped, or with
-            target_type 'neuroframe_midpoint' a bci_interfaces/NeuroFrame whose Px2..Pz3 channels give the
-            index-thumb midpoint, e.g. /kinematics/true), /decoder/hand (bci_interfaces/HandEstimate:
-            gripper aperture, and the source wall time for latency), optionally /kinematics/true
-            (recorded hand marker). Publishes /joint_states (sensor_msgs/JointState), /arm/ee_pose
-            (geometry_msgs/PoseStamped, panda_link0) and /diagnostics. See src/mujoco_sim_node/README.md.
+Subscribes  copilot/target (geometry_msgs/PointStamped, or with target_type 'neuroframe_midpoint' a
+            bci_interfaces/NeuroFrame whose Px2..Pz3 channels give the index-thumb midpoint: remap it, e.g.
+            ``-r copilot/target:=kinematics/true``), decoder/hand (bci_interfaces/HandEstimate: gripper
+            aperture, and the source wall time for latency), kinematics/true (recorded hand marker).
+            Publishes joint_states (sensor_msgs/JointState), arm/ee_pose (geometry_msgs/PoseStamped,
+            panda_link0) and diagnostics. Every name is relative (a namespace applies) and moved by
+            remapping. See src/mujoco_sim_node/README.md.
 """
 from __future__ import annotations
 
@@ -16,12 +17,12 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, diagnostic_array,
-                                        neuroframe_to_array, run_node, time_msg_to_ns)
+from bci_common.graph import TOPICS
+from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
+                                   neuroframe_to_array, run_node, time_msg_to_ns)
 
 from .ik import IKConfig
 from .robot import ARM_JOINTS, BASE_FRAME, FINGER_JOINTS
@@ -38,12 +39,13 @@ DEFAULT_GRASP_POINT_M = [0.0, 0.388, 0.045]
 MIDPOINT_CHANNELS = ("Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3")
 
 PARAMS = {
-    "target_topic": ("/copilot/target", "topic the arm follows"),
-    "target_type": ("point", "'point' (geometry_msgs/PointStamped) or 'neuroframe_midpoint' "
-                    "(bci_interfaces/NeuroFrame with Px2..Pz3: the index-thumb midpoint of its last sample)"),
-    "hand_topic": ("/decoder/hand", "bci_interfaces/HandEstimate: gripper aperture and source wall time; '' = none"),
-    "true_topic": ("/kinematics/true", "bci_interfaces/NeuroFrame of recorded kinematics for the true-hand "
-                   "marker and path; '' = none"),
+    "target_type": ("point", "type of copilot/target (the topic the arm follows; remap it to follow another): "
+                    "'point' (geometry_msgs/PointStamped) or 'neuroframe_midpoint' (bci_interfaces/NeuroFrame "
+                    "with Px2..Pz3: the index-thumb midpoint of its last sample)"),
+    "use_hand": (True, "subscribe decoder/hand (bci_interfaces/HandEstimate): gripper aperture and source wall "
+                 "time"),
+    "use_true_hand": (True, "subscribe kinematics/true (bci_interfaces/NeuroFrame of recorded kinematics) for the "
+                      "true-hand marker and path"),
     "map_file": ("", "JSON workspace map (WorkspaceMap.save); overrides the source_* parameters"),
     "map_fit_dataset": ("", "WAY-EEG-GAL folder to fit the map on (its map_fit_participant's lifts); '' = off"),
     "map_fit_participant": (1, "participant whose lifts the map is fitted on"),
@@ -85,9 +87,8 @@ class MujocoSimNode(Node):
 
     def __init__(self):
         super().__init__("mujoco_sim_node")
-        for name, (default, desc) in PARAMS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
-        P = lambda n: self.get_parameter(n).value  # noqa: E731
+        values = declare_parameters(self, PARAMS)
+        P = values.__getitem__
         target_type = str(P("target_type"))
         if target_type not in ("point", "neuroframe_midpoint"):
             raise ValueError(f"parameter target_type is {target_type!r}; expected 'point' or 'neuroframe_midpoint'")
@@ -120,21 +121,21 @@ class MujocoSimNode(Node):
         self._last_warn_s: dict[str, float] = {}
         self._have_aperture = False
 
-        self.js_pub = self.create_publisher(JointState, "/joint_states", STATE_QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, "/arm/ee_pose", STATE_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
-        topic = str(P("target_topic"))
+        self.js_pub = self.create_publisher(JointState, TOPICS["joint_states"], STATE_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, TOPICS["ee_pose"], STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
+        topic = TOPICS["target"]
         if target_type == "point":
             self.create_subscription(PointStamped, topic, self._on_point, RESULT_QOS)
         else:
             from bci_interfaces.msg import NeuroFrame
             self.create_subscription(NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
-        if str(P("hand_topic")):
+        if bool(P("use_hand")):
             from bci_interfaces.msg import HandEstimate
-            self.create_subscription(HandEstimate, str(P("hand_topic")), self._on_hand, RESULT_QOS)
-        if str(P("true_topic")):
+            self.create_subscription(HandEstimate, TOPICS["hand"], self._on_hand, RESULT_QOS)
+        if bool(P("use_true_hand")):
             from bci_interfaces.msg import NeuroFrame
-            self.create_subscription(NeuroFrame, str(P("true_topic")), self._on_true_frame, SIGNAL_QOS)
+            self.create_subscription(NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
         self.create_timer(float(P("control_period_s")), self._on_control)
         self.create_timer(1.0 / float(P("publish_rate_hz")), self._publish_state)
         self.create_timer(float(P("diagnostics_period_s")), self._publish_diagnostics)

@@ -1,16 +1,16 @@
-"""The streaming decoder (ROS-free): chunks in, one estimate per scheduled window out.
+"""The online decoder (ROS-free): chunks in, one estimate per scheduled window out.
 
 This is the code path of the decoder node, and of :func:`decode_offline`, which replays a recording
 through it chunk by chunk. It
 
-* filters each EEG (and EMG) chunk as it arrives with the stateful causal preprocessors of
-  :mod:`bci_data.preprocessing` (EMG decimated to the EEG rate, aligned by sample index);
-* keeps the filtered samples in a buffer indexed by absolute sample index;
+* takes each EEG (and EMG) chunk into :class:`bci_data.ingest.StreamIngest` (the ingestion shared with
+  the copilot): filtered as it arrives with the stateful causal preprocessors of
+  :mod:`bci_data.preprocessing` (EMG decimated to the EEG rate, aligned by sample index), kept in a
+  buffer indexed by absolute sample index, a jump in ``first_sample`` counted as a gap (forward) or a
+  restart (back) that resets that stream's filter state and buffer;
 * cuts a window ending at every scheduled sample (``(last_sample + 1) % step == 0``, see
   :mod:`bci_data.windows`) once both streams have reached it, so windows never depend on
-  arrival times or chunk sizes;
-* treats a jump in ``first_sample`` as a gap: counts it, resets that stream's filter state and
-  buffer, and cuts no window across it;
+  arrival times or chunk sizes, and never across a gap;
 * skips (and counts) windows holding a non-finite sample;
 * runs the model on every pending window in one batch (:meth:`StreamingDecoder.infer`), so a caller
   that fell behind catches up without dropping windows.
@@ -24,10 +24,13 @@ from typing import Sequence
 
 import numpy as np
 
-from .checkpoint import CheckpointMismatch, Decoder, check_stream_fits
-from bci_data.preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
+from bci_data.ingest import CONTIGUOUS, IngestCounters, StreamIngest
+from bci_data.preprocessing import FilterSettings
+from bci_data.windows import first_scheduled_last_sample
 
-__all__ = ["WindowJob", "Estimate", "StreamCounters", "StreamingDecoder", "OfflineResult", "decode_offline",
+from .checkpoint import CheckpointMismatch, Decoder, check_stream_fits
+
+__all__ = ["WindowJob", "Estimate", "DecoderCounters", "StreamingDecoder", "OfflineResult", "decode_offline",
            "decode_lift"]
 
 
@@ -75,24 +78,13 @@ class Estimate:
 
 
 @dataclass
-class StreamCounters:
-    """What the streaming decoder counted (published on /diagnostics by the node)."""
+class DecoderCounters(IngestCounters):
+    """What the online decoder counted (published on /diagnostics by the node): the ingestion's
+    counters (:class:`bci_data.ingest.IngestCounters`) and the windows'."""
 
-    eeg_frames: int = 0
-    emg_frames: int = 0
-    eeg_samples: int = 0
-    emg_samples: int = 0
     windows: int = 0
     windows_nan_skipped: int = 0
     windows_dropped_overflow: int = 0
-    gaps_eeg: int = 0
-    gaps_emg: int = 0
-    eeg_samples_missing: int = 0
-    rejected_frames: int = 0
-    last_rejection: str = ""
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 @dataclass
@@ -101,43 +93,6 @@ class _Chunk:
     n: int
     stamp_ns: int
     source_wall_ns: int
-
-
-class _Buffer:
-    """Rows of one filtered stream with absolute indices [start, end)."""
-
-    def __init__(self, n_channels: int):
-        self.n_channels = n_channels
-        self.clear(0)
-
-    def clear(self, start: int) -> None:
-        self.start = int(start)
-        self.data = np.zeros((0, self.n_channels), np.float32)
-
-    @property
-    def end(self) -> int:
-        return self.start + self.data.shape[0]
-
-    def append(self, first: int, rows: np.ndarray) -> None:
-        if self.data.shape[0] == 0:
-            self.start = int(first)
-            self.data = np.array(rows, np.float32)
-        else:
-            if first != self.end:
-                raise AssertionError(f"buffer append at {first}, expected {self.end}")
-            self.data = np.concatenate([self.data, rows.astype(np.float32)])
-
-    def trim_before(self, index: int) -> None:
-        k = int(index) - self.start
-        if k > 0:
-            self.data = self.data[k:]
-            self.start += k
-
-    def get(self, first: int, last: int) -> np.ndarray:
-        a, b = first - self.start, last + 1 - self.start
-        if a < 0 or b > self.data.shape[0]:
-            raise AssertionError(f"rows {first}..{last} not in buffer [{self.start}, {self.end})")
-        return self.data[a:b]
 
 
 class StreamingDecoder:
@@ -175,19 +130,15 @@ class StreamingDecoder:
         self.emg_names = tuple(meta.get("emg_channels") or ())
         self.emg_rate_hz = float(meta["emg_rate_hz"]) if self.uses_emg else None
         settings = FilterSettings.from_dict((meta.get("filters") or {}).get("settings"))
-        self._eeg_pre = make_eeg_preprocessor(len(self.eeg_names), self.eeg_rate_hz, settings)
-        self._emg_pre = (make_emg_preprocessor(len(self.emg_names), self.emg_rate_hz, self.eeg_rate_hz, settings)
-                         if self.uses_emg else None)
         self._max_rows = int(max_buffer_s * self.eeg_rate_hz) + self.window
-        self.counters = StreamCounters()
+        self.counters = DecoderCounters()
+        self.ingest = StreamIngest(self.eeg_names, self.eeg_rate_hz, settings,
+                                   emg_channels=self.emg_names if self.uses_emg else (),
+                                   emg_rate_hz=self.emg_rate_hz, owner=decoder.model_id, expected_by="checkpoint",
+                                   mismatch_error=CheckpointMismatch)
+        self.ingest.counters = self.counters  # one set of counters: the ingestion's and the windows'
         self._lock = threading.Lock()
-        self._eeg_buf = _Buffer(len(self.eeg_names))
-        self._emg_buf = _Buffer(len(self.emg_names)) if self.uses_emg else None
         self._chunks: deque[_Chunk] = deque()
-        self._eeg_next: int | None = None  # next expected EEG first_sample
-        self._emg_next: int | None = None  # next expected EMG first_sample (input rate)
-        self._eeg_seg = 0  # first EEG index of the current EEG segment
-        self._emg_seg = 0  # first (decimated) index of the current EMG segment
         self._next_last: int | None = None  # next scheduled window end not yet cut
 
     # ------------------------------------------------------------------ input
@@ -201,13 +152,7 @@ class StreamingDecoder:
 
     def reject(self, reason: str) -> None:
         """Count a frame refused by the caller (malformed, mismatching) with its reason."""
-        self.counters.rejected_frames += 1
-        self.counters.last_rejection = reason
-
-    def _check_unit(self, stream: str, unit: str | None) -> None:
-        if unit is not None and unit != "" and unit != "uV":
-            raise CheckpointMismatch(f"{self.decoder.model_id} does not fit the {stream} stream: {stream} unit: stream "
-                                     f"has '{unit}', checkpoint expects 'uV'")
+        self.ingest.reject(reason)
 
     def push_eeg(self, data_uv: np.ndarray, first_sample: int, *, stamp_ns: int, source_wall_ns: int,
                  channel_names: Sequence[str] | None = None, fs_hz: float | None = None,
@@ -229,35 +174,14 @@ class StreamingDecoder:
         CheckpointMismatch, ValueError
             The chunk does not fit (it is counted as rejected and nothing else changes).
         """
-        try:
-            if channel_names is not None or fs_hz is not None:
-                self.check_eeg(channel_names if channel_names is not None else self.eeg_names,
-                               fs_hz if fs_hz is not None else self.eeg_rate_hz)
-            self._check_unit("EEG", unit)
-            data = np.asarray(data_uv, dtype=np.float32)
-            if data.ndim != 2 or data.shape[1] != len(self.eeg_names):
-                raise ValueError(f"EEG chunk has shape {data.shape}, expected (n_samples, {len(self.eeg_names)})")
-            if int(first_sample) < 0:
-                raise ValueError(f"EEG first_sample must be >= 0, got {first_sample}")
-        except (CheckpointMismatch, ValueError) as e:
-            self.reject(str(e))
-            raise
-        first_sample = int(first_sample)
-        n = data.shape[0]
-        self.counters.eeg_frames += 1
+        kind = self.ingest.push_eeg(data_uv, first_sample, channel_names=channel_names, rate_hz=fs_hz, unit=unit)
+        n = int(np.shape(data_uv)[0])
         if n == 0:
             return []
-        if self._eeg_next is not None and first_sample != self._eeg_next:
-            self.counters.gaps_eeg += 1
-            self.counters.eeg_samples_missing += max(0, first_sample - self._eeg_next)
-            self._reset_eeg(first_sample)
-        elif self._eeg_next is None:
-            self._reset_eeg(first_sample)
-        self._eeg_next = first_sample + n
-        self.counters.eeg_samples += n
-        filtered = self._eeg_pre.process(data)
-        self._eeg_buf.append(first_sample, filtered)
-        self._chunks.append(_Chunk(first_sample, n, int(stamp_ns), int(source_wall_ns)))
+        if kind != CONTIGUOUS:  # a new EEG segment: no window reaches back before it
+            self._chunks.clear()
+            self._next_last = None
+        self._chunks.append(_Chunk(int(first_sample), n, int(stamp_ns), int(source_wall_ns)))
         return self._cut()
 
     def push_emg(self, data: np.ndarray, first_sample: int, *, channel_names: Sequence[str] | None = None,
@@ -266,72 +190,20 @@ class StreamingDecoder:
 
         Raises CheckpointMismatch / ValueError like :meth:`push_eeg`; an EEG-only decoder refuses EMG.
         """
-        try:
-            if not self.uses_emg:
-                raise CheckpointMismatch(f"{self.decoder.model_id} is EEG-only: it takes no EMG stream")
-            if channel_names is not None or fs_hz is not None:
-                self.check_emg(channel_names if channel_names is not None else self.emg_names,
-                               fs_hz if fs_hz is not None else self.emg_rate_hz)
-            self._check_unit("EMG", unit)
-            data = np.asarray(data, dtype=np.float32)
-            if data.ndim != 2 or data.shape[1] != len(self.emg_names):
-                raise ValueError(f"EMG chunk has shape {data.shape}, expected (n_samples, {len(self.emg_names)})")
-            if int(first_sample) < 0:
-                raise ValueError(f"EMG first_sample must be >= 0, got {first_sample}")
-        except (CheckpointMismatch, ValueError) as e:
-            self.reject(str(e))
-            raise
-        first_sample = int(first_sample)
-        m = data.shape[0]
-        self.counters.emg_frames += 1
-        if m == 0:
+        kind = self.ingest.push_emg(data, first_sample, channel_names=channel_names, rate_hz=fs_hz, unit=unit)
+        if int(np.shape(data)[0]) == 0:
             return []
-        if self._emg_next is not None and first_sample != self._emg_next:
-            self.counters.gaps_emg += 1
-            self._reset_emg(first_sample)
-        elif self._emg_next is None:
-            self._reset_emg(first_sample)
-        self._emg_next = first_sample + m
-        self.counters.emg_samples += m
-        first_out, rows = self._emg_pre.process_indexed(data, first_sample)
-        if rows.shape[0]:
-            if self._emg_buf.data.shape[0] == 0:
-                self._emg_buf.clear(first_out)
-            self._emg_buf.append(first_out, rows)
+        if kind != CONTIGUOUS:
+            self._next_last = None
         return self._cut()
 
     def reset(self) -> None:
         """Forget both streams' state and buffers: the next chunks start new segments (no gap counted)."""
-        self._eeg_next = None
-        self._emg_next = None
-        self._eeg_pre.reset()
-        self._eeg_buf.clear(0)
+        self.ingest.reset()
         self._chunks.clear()
-        if self.uses_emg:
-            self._emg_pre.reset()
-            self._emg_buf.clear(0)
-        self._next_last = None
-
-    def _reset_eeg(self, first_sample: int) -> None:
-        self._eeg_pre.reset()
-        self._eeg_buf.clear(first_sample)
-        self._chunks.clear()
-        self._eeg_seg = first_sample
-        self._next_last = None
-
-    def _reset_emg(self, first_sample: int) -> None:
-        self._emg_pre.reset()
-        f = self._emg_pre.factor
-        first_out = -(-first_sample // f)
-        self._emg_buf.clear(first_out)
-        self._emg_seg = first_out
         self._next_last = None
 
     # ------------------------------------------------------------------ windows
-    def _first_scheduled(self, lo: int) -> int:
-        r = (lo + 1) % self.step
-        return lo if r == 0 else lo + (self.step - r)
-
     def _stamp_and_wall(self, sample: int) -> tuple[int, int]:
         for c in reversed(self._chunks):
             if c.first_sample <= sample < c.first_sample + c.n:
@@ -340,23 +212,21 @@ class StreamingDecoder:
         raise AssertionError(f"no EEG chunk holds sample {sample}")
 
     def _cut(self) -> list[WindowJob]:
-        seg = self._eeg_seg if not self.uses_emg else max(self._eeg_seg, self._emg_seg)
-        lo = seg + self.window - 1
+        ing = self.ingest
+        lo = ing.segment_start + self.window - 1
         if self._next_last is None or self._next_last < lo:
-            self._next_last = self._first_scheduled(lo)
-        avail = self._eeg_buf.end
-        if self.uses_emg:
-            avail = min(avail, self._emg_buf.end)
+            self._next_last = first_scheduled_last_sample(lo, self.step)
+        avail = ing.end
         jobs: list[WindowJob] = []
         while self._next_last < avail:
             last = self._next_last
             first = last - self.window + 1
-            lo_buf = self._eeg_buf.start if not self.uses_emg else max(self._eeg_buf.start, self._emg_buf.start)
+            lo_buf = ing.buffered_start
             if first < lo_buf:  # rows before a buffer's start are gone (a stream restarted): no window there
-                self._next_last = self._first_scheduled(lo_buf + self.window - 1)
+                self._next_last = first_scheduled_last_sample(lo_buf + self.window - 1, self.step)
                 continue
-            x = self._eeg_buf.get(first, last).T
-            xe = self._emg_buf.get(first, last).T if self.uses_emg else None
+            x, xe = ing.window(first, last)
+            x, xe = x.T, (None if xe is None else xe.T)
             self._next_last = last + self.step
             if not np.isfinite(x).all() or (xe is not None and not np.isfinite(xe).all()):
                 self.counters.windows_nan_skipped += 1
@@ -367,16 +237,13 @@ class StreamingDecoder:
         # keep only what the next window needs; bound a stream that runs far ahead of the other
         keep_from = self._next_last - self.window + 1
         if self.uses_emg:
-            ahead = max(self._eeg_buf.end, self._emg_buf.end) - keep_from
-            if ahead > self._max_rows:
-                new_next = self._first_scheduled(max(self._eeg_buf.end, self._emg_buf.end) - self._max_rows
-                                                 + self.window - 1)
+            newest = max(ing.eeg_buffer.end, ing.emg_buffer.end)
+            if newest - keep_from > self._max_rows:
+                new_next = first_scheduled_last_sample(newest - self._max_rows + self.window - 1, self.step)
                 self.counters.windows_dropped_overflow += max(0, (new_next - self._next_last) // self.step)
                 self._next_last = new_next
                 keep_from = self._next_last - self.window + 1
-        self._eeg_buf.trim_before(keep_from)
-        if self.uses_emg:
-            self._emg_buf.trim_before(keep_from)
+        ing.trim_before(keep_from)
         while self._chunks and self._chunks[0].first_sample + self._chunks[0].n <= keep_from:
             self._chunks.popleft()
         return jobs
@@ -401,7 +268,7 @@ class OfflineResult:
     last_sample: np.ndarray  # (N,) absolute EEG index of each window's last sample
     y_m: np.ndarray  # (N, 6) index then thumb, m
     stamp_ns: np.ndarray  # (N,) time the estimate refers to
-    counters: StreamCounters = field(default_factory=StreamCounters)
+    counters: DecoderCounters = field(default_factory=DecoderCounters)
 
     @property
     def midpoint_m(self) -> np.ndarray:

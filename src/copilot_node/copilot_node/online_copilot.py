@@ -1,12 +1,12 @@
-"""The streaming copilot (ROS-free): the code path of the copilot node.
+"""The online copilot (ROS-free): the code path of the copilot node.
 
 Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decoded points
 (/decoder/hand) are judged one by one, in order:
 
 1. The EEG (and, for a copilot of an EEG+EMG decoder, the EMG, decimated to the EEG rate and
-   aligned sample for sample) is filtered as it arrives with the decoder's causal preprocessing
-   (``bci_data.preprocessing``, same filter settings as the decoder's checkpoint) into buffers
-   indexed by absolute EEG sample index. A point's window is the rows ``window_first_sample ..
+   aligned sample for sample) goes into :class:`bci_data.ingest.StreamIngest`, the ingestion the
+   decoder uses too: filtered as it arrives with the decoder's causal preprocessing (same filter
+   settings as the decoder's checkpoint) into buffers indexed by absolute EEG sample index. A point's window is the rows ``window_first_sample ..
    window_last_sample`` of those buffers: matched by sample index, never by arrival time. A point whose
    window is not there (never received, gone from the buffer, across a gap, wrong length) or holds
    a non-finite sample is an *unmatched window*: it gets a verdict with ``accepted = False``, is
@@ -20,8 +20,10 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
    threshold of the machine's state (or UNRELY's) for the machine's current mode decides.
 
 A point from another decoder than the copilot's is not judged: verdict not accepted, counted.
-Gaps in first_sample reset the EEG filter and buffer (no window spans a gap); a stream that starts
-over (first_sample going back) resets everything.
+The ingestion's one policy applies: a gap in first_sample resets that stream's filter and buffer (no
+window spans a gap); an EEG stream that starts over (first_sample going back) is a restart, and the
+copilot resets its state machine, sensor and event queues as well. A frame that does not fit is
+refused, counted (``rejected_frames``) and logged; the stream goes on.
 """
 from __future__ import annotations
 
@@ -32,11 +34,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .copilot import MODES, SENSOR_CHANNELS, Copilot
+from bci_common.graph import EVENT_ORDER, SENSOR_CHANNELS
+from bci_data.ingest import CONTIGUOUS, GAP, RESTART, START, IngestCounters, StreamIngest
+
+from .copilot import MODES, Copilot
 from .state_machine import MODE_LABEL_MODEL
 from .states import N_STATES, STATE_NAMES
 
-__all__ = ["DecodedPoint", "Verdict", "StreamCounters", "CopilotStream", "REASON_OK", "REASON_UNMATCHED",
+__all__ = ["DecodedPoint", "Verdict", "CopilotCounters", "CopilotStream", "REASON_OK", "REASON_UNMATCHED",
            "REASON_NAN_WINDOW", "REASON_FOREIGN_DECODER"]
 
 REASON_OK = "ok"
@@ -97,8 +102,9 @@ class Verdict:
 
 
 @dataclass
-class StreamCounters:
-    """What the streaming copilot counts (published on /diagnostics)."""
+class CopilotCounters(IngestCounters):
+    """What the online copilot counts (published on /diagnostics): the ingestion's counters
+    (:class:`bci_data.ingest.IngestCounters`) and the points', sensors' and events'."""
 
     points: int = 0
     accepted: int = 0
@@ -107,55 +113,13 @@ class StreamCounters:
     nan_windows: int = 0
     foreign_decoder_points: int = 0
     late_points: int = 0
-    eeg_frames: int = 0
-    eeg_samples: int = 0
-    eeg_gaps: int = 0
-    emg_frames: int = 0
-    emg_samples: int = 0
-    emg_gaps: int = 0
-    stream_restarts: int = 0
     sensor_frames: int = 0
     sensor_samples: int = 0
     sensor_samples_dropped: int = 0
     sensor_timeouts: int = 0
-    bad_frames: int = 0
     events: int = 0
     late_events: int = 0
     points_in_label_mode: int = 0
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-class _RowBuffer:
-    """Filtered EEG rows with absolute indices [start, end), trimmed to a maximum length."""
-
-    def __init__(self, n_channels: int, max_rows: int):
-        self.n_channels = n_channels
-        self.max_rows = max_rows
-        self.clear(0)
-
-    def clear(self, start: int) -> None:
-        self.start = int(start)
-        self.data = np.zeros((0, self.n_channels), np.float32)
-
-    @property
-    def end(self) -> int:
-        return self.start + self.data.shape[0]
-
-    def append(self, rows: np.ndarray) -> None:
-        self.data = np.concatenate([self.data, rows.astype(np.float32, copy=False)]) if self.data.size else \
-            np.array(rows, np.float32)
-        extra = self.data.shape[0] - self.max_rows
-        if extra > 0:
-            self.data = self.data[extra:]
-            self.start += extra
-
-    def get(self, first: int, last: int) -> np.ndarray | None:
-        a, b = int(first) - self.start, int(last) + 1 - self.start
-        if a < 0 or b > self.data.shape[0] or b <= a:
-            return None
-        return self.data[a:b]
 
 
 class CopilotStream:
@@ -174,7 +138,7 @@ class CopilotStream:
 
     def __init__(self, copilot: Copilot, *, use_sensors: bool = True, max_buffer_s: float = 10.0,
                  log: Callable[[str, str], None] | None = None):
-        from bci_data.preprocessing import FilterSettings, make_eeg_preprocessor, make_emg_preprocessor
+        from bci_data.preprocessing import FilterSettings
 
         if not isinstance(copilot, Copilot):
             raise TypeError(f"copilot must be a Copilot, got {type(copilot).__name__}")
@@ -185,26 +149,21 @@ class CopilotStream:
         self.use_sensors = bool(use_sensors)
         self._log = log or (lambda level, msg: None)
         settings = FilterSettings.from_dict((copilot.meta.get("filters") or {}).get("settings"))
-        self._make_pre = lambda: make_eeg_preprocessor(len(copilot.eeg_channels), copilot.eeg_rate_hz, settings)
         self.uses_emg = copilot.uses_emg
-        if self.uses_emg:
-            self._make_emg_pre = lambda: make_emg_preprocessor(len(copilot.emg_channels), copilot.emg_rate_hz,
-                                                               copilot.eeg_rate_hz, settings)
-            self._emg_factor = int(round(copilot.emg_rate_hz / copilot.eeg_rate_hz))
         self._max_rows = int(max_buffer_s * copilot.eeg_rate_hz)
-        self.counters = StreamCounters()
+        self.counters = CopilotCounters()
+        self.ingest = StreamIngest(copilot.eeg_channels, copilot.eeg_rate_hz, settings,
+                                   emg_channels=copilot.emg_channels if self.uses_emg else (),
+                                   emg_rate_hz=copilot.emg_rate_hz if self.uses_emg else None,
+                                   max_rows=self._max_rows, owner=f"copilot {copilot.copilot_id}",
+                                   expected_by="copilot")
+        self.ingest.counters = self.counters  # one set of counters
         self.last_reason = ""
-        self._reset_stream()
+        self._reset_state()
 
     # ------------------------------------------------------------------ state
-    def _reset_stream(self) -> None:
-        self._pre = self._make_pre()
-        self._buf = _RowBuffer(len(self.copilot.eeg_channels), self._max_rows)
-        self._eeg_next: int | None = None
-        if self.uses_emg:
-            self._emg_pre = self._make_emg_pre()
-            self._emg_buf = _RowBuffer(len(self.copilot.emg_channels), self._max_rows)
-            self._emg_next: int | None = None  # next expected EMG input sample (EMG rate)
+    def _reset_state(self) -> None:
+        """Forget the state machine, the queued sensor samples and events (a stream that started over)."""
         self.machine = self.copilot.new_machine(use_sensors=self.use_sensors, log=self._log, keep_history=True)
         self._sensor_q: collections.deque = collections.deque()  # (first_sample, float64 array (n, 3))
         self._sensor_next: int | None = None
@@ -213,7 +172,7 @@ class CopilotStream:
     @property
     def eeg_end(self) -> int:
         """One past the newest EEG sample index received (0 before any)."""
-        return self._buf.end if self._eeg_next is not None else 0
+        return self.ingest.eeg_buffer.end if self.ingest.eeg.next is not None else 0
 
     @property
     def sensor_end(self) -> int:
@@ -227,49 +186,31 @@ class CopilotStream:
     def ready(self, point: DecodedPoint) -> tuple[bool, bool]:
         """(EEG (and EMG) reach the point's window, sensors reach it or are not needed)."""
         last = int(point.window_last_sample)
-        eeg_ok = self._eeg_next is not None and self._eeg_next > last
-        if self.uses_emg:
-            eeg_ok = eeg_ok and self._emg_next is not None and self._emg_buf.end > last
+        eeg_ok = self.ingest.end > last
         sens_ok = (not self.use_sensors) or (self._sensor_next is not None and self._sensor_next > last)
         return eeg_ok, sens_ok
 
     # ------------------------------------------------------------------ inputs
-    def push_eeg(self, first_sample: int, data_uv: np.ndarray, channel_names: Sequence[str] | None = None,
+    def push_eeg(self, data_uv: np.ndarray, first_sample: int, channel_names: Sequence[str] | None = None,
                  rate_hz: float | None = None) -> None:
-        """An EEG chunk (n x C, uV) starting at absolute sample ``first_sample``."""
-        data = np.asarray(data_uv, dtype=np.float32)
-        if channel_names is not None and tuple(channel_names) != self.copilot.eeg_channels:
-            self._bad(f"EEG frame channels {list(channel_names)[:4]}... differ from the copilot's "
-                      f"{list(self.copilot.eeg_channels)[:4]}... ({len(self.copilot.eeg_channels)} channels)")
-            return
-        if rate_hz is not None and abs(float(rate_hz) - self.copilot.eeg_rate_hz) > 1e-6:
-            self._bad(f"EEG frame at {rate_hz} Hz, the copilot expects {self.copilot.eeg_rate_hz} Hz")
-            return
-        if data.ndim != 2 or data.shape[1] != len(self.copilot.eeg_channels):
-            self._bad(f"EEG frame has shape {data.shape}, expected (n, {len(self.copilot.eeg_channels)})")
-            return
-        first_sample = int(first_sample)
-        if self._eeg_next is not None and first_sample != self._eeg_next:
-            if first_sample < self._eeg_next:
-                self.counters.stream_restarts += 1
-                self._log("warn", f"EEG first_sample went back from {self._eeg_next} to {first_sample}: "
-                          "the stream started over; copilot state reset")
-                self._reset_stream()
-            else:
-                self.counters.eeg_gaps += 1
-                self._log("warn", f"EEG gap: expected sample {self._eeg_next}, got {first_sample} "
-                          f"({first_sample - self._eeg_next} samples missing); filter and buffer reset")
-                self._pre = self._make_pre()
-                self._buf.clear(first_sample)
-        if self._eeg_next is None or self._buf.data.shape[0] == 0:
-            self._buf.clear(first_sample)
-        self.counters.eeg_frames += 1
-        self.counters.eeg_samples += data.shape[0]
-        if data.shape[0]:
-            self._buf.append(self._pre.process(data))
-        self._eeg_next = first_sample + data.shape[0]
+        """An EEG chunk (n x C, uV) starting at absolute sample ``first_sample``.
 
-    def push_emg(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str] | None = None,
+        A chunk that does not fit is refused, counted and logged (nothing else changes).
+        """
+        try:
+            kind = self.ingest.push_eeg(data_uv, first_sample, channel_names=channel_names, rate_hz=rate_hz)
+        except ValueError as e:
+            self._log("error", str(e))
+            self.last_reason = "bad_frame"
+            return
+        if kind == RESTART:
+            self._log("warn", f"EEG first_sample went back to {first_sample}: the stream started over; copilot "
+                      "state reset")
+            self._reset_state()
+        elif kind == GAP:
+            self._log("warn", f"EEG gap before sample {first_sample}: filter and buffer reset")
+
+    def push_emg(self, data: np.ndarray, first_sample: int, channel_names: Sequence[str] | None = None,
                  rate_hz: float | None = None) -> None:
         """An EMG chunk (m x C_emg, as recorded) starting at ``first_sample`` counted at the EMG rate.
 
@@ -277,33 +218,14 @@ class CopilotStream:
         """
         if not self.uses_emg:
             return
-        c = self.copilot
-        data = np.asarray(data, dtype=np.float32)
-        if channel_names is not None and tuple(channel_names) != c.emg_channels:
-            self._bad(f"EMG frame channels {list(channel_names)} differ from the copilot's {list(c.emg_channels)}")
+        try:
+            kind = self.ingest.push_emg(data, first_sample, channel_names=channel_names, rate_hz=rate_hz)
+        except ValueError as e:
+            self._log("error", str(e))
+            self.last_reason = "bad_frame"
             return
-        if rate_hz is not None and abs(float(rate_hz) - c.emg_rate_hz) > 1e-6:
-            self._bad(f"EMG frame at {rate_hz} Hz, the copilot expects {c.emg_rate_hz} Hz")
-            return
-        if data.ndim != 2 or data.shape[1] != len(c.emg_channels):
-            self._bad(f"EMG frame has shape {data.shape}, expected (n, {len(c.emg_channels)})")
-            return
-        first_sample = int(first_sample)
-        if self._emg_next is None or first_sample != self._emg_next:
-            if self._emg_next is not None:
-                self.counters.emg_gaps += 1
-                self._log("warn", f"EMG gap: expected sample {self._emg_next}, got {first_sample}; EMG filter and "
-                          "buffer reset")
-            self._emg_pre = self._make_emg_pre()
-            self._emg_buf.clear(-(-first_sample // self._emg_factor))
-        self.counters.emg_frames += 1
-        self.counters.emg_samples += data.shape[0]
-        first_out, rows = self._emg_pre.process_indexed(data, first_sample)
-        if rows.shape[0]:
-            if self._emg_buf.data.shape[0] == 0:
-                self._emg_buf.clear(first_out)
-            self._emg_buf.append(rows)
-        self._emg_next = first_sample + data.shape[0]
+        if kind not in (CONTIGUOUS, START):
+            self._log("warn", f"EMG {kind} at sample {first_sample}: EMG filter and buffer reset")
 
     def push_sensors(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str],
                      rate_hz: float | None = None) -> None:
@@ -352,7 +274,7 @@ class CopilotStream:
             return
         self.counters.events += 1
         sample_index = int(sample_index)
-        order = {"trial_start": 0, "led_on": 1, "led_off": 2, "trial_end": 3}[name]
+        order = EVENT_ORDER[name]
         if sample_index <= self.machine.last_sample:
             # the machine already judged points past this event: apply it now, count it
             self.counters.late_events += 1
@@ -421,18 +343,14 @@ class CopilotStream:
             return self._reject(point, REASON_FOREIGN_DECODER,
                                 f"point from decoder {point.model_id}, but this copilot belongs to decoder "
                                 f"{c.decoder_id}: not judged, not accepted")
-        win = self._buf.get(first, last) if last - first + 1 == c.window else None
-        ewin = None
-        if win is not None and self.uses_emg:
-            ewin = self._emg_buf.get(first, last)
-            if ewin is None:
-                win = None
+        got = self.ingest.window(first, last) if last - first + 1 == c.window else None
+        win, ewin = got if got is not None else (None, None)
         if win is None:
             self.counters.unmatched_windows += 1
             return self._reject(point, REASON_UNMATCHED,
                                 f"no EEG window {first}..{last} ({last - first + 1} samples; copilot window "
                                 f"{c.window}) in the EEG{'/EMG' if self.uses_emg else ''} buffer "
-                                f"[{self._buf.start}, {self._buf.end}): not accepted")
+                                f"[{self.ingest.eeg_buffer.start}, {self.ingest.eeg_buffer.end}): not accepted")
         if not np.isfinite(win).all() or (ewin is not None and not np.isfinite(ewin).all()):
             self.counters.nan_windows += 1
             return self._reject(point, REASON_NAN_WINDOW,
@@ -464,7 +382,8 @@ class CopilotStream:
                        False, self.mode, reason)
 
     def _bad(self, message: str) -> None:
-        self.counters.bad_frames += 1
+        """Count a frame or event refused (the node's, or a sensor frame or event here) and log why."""
+        self.ingest.reject(message)
         self.last_reason = "bad_frame"
         self._log("error", message)
 

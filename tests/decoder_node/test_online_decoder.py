@@ -7,7 +7,7 @@ import pytest
 
 from decoder_node.checkpoint import CheckpointMismatch
 from bci_data.preprocessing import FilterSettings, preprocess_arrays
-from decoder_node.streaming import StreamingDecoder, decode_offline
+from decoder_node.online_decoder import StreamingDecoder, decode_offline
 from bci_data.windows import make_windows
 
 from decoder_testlib import EEG_NAMES, EMG_NAMES
@@ -79,7 +79,7 @@ def test_gap_resets_state_and_is_counted(make_decoder):
             continue  # 100 samples never arrive
         jobs += sd.push_eeg(eeg[a:a + 10], a, stamp_ns=a * 2_000_000, source_wall_ns=a)
     est = sd.infer(jobs)
-    assert sd.counters.gaps_eeg == 1 and sd.counters.eeg_samples_missing == 100
+    assert sd.counters.eeg_gaps == 1 and sd.counters.eeg_samples_missing == 100
     last = np.array([e.job.last_sample for e in est])
     assert not ((last >= 1000) & (last - 249 < 1100)).any()  # no window spans the gap
     # after the gap: exactly a fresh stream starting at sample 1100
@@ -141,7 +141,7 @@ def test_a_stream_waiting_for_the_other_is_bounded(make_decoder):
     eeg, emg = _recording(3000)
     for a in range(0, 3000, 10):  # 6 s of EEG, no EMG at all
         sd.push_eeg(eeg[a:a + 10], a, stamp_ns=0, source_wall_ns=0)
-    assert sd._eeg_buf.data.shape[0] <= 2.0 * 500 + 250 + 10
+    assert len(sd.ingest.eeg_buffer) <= 2.0 * 500 + 250 + 10
     assert sd.counters.windows_dropped_overflow > 0
 
 
@@ -157,4 +157,4 @@ def test_reset_starts_afresh_without_counting_a_gap(make_decoder):
         jobs += sd.push_eeg(eeg[a:a + 10], a, stamp_ns=a * 2_000_000, source_wall_ns=0)
     ref = decode_offline(dec, eeg)
     np.testing.assert_allclose(np.array([e.y_m for e in sd.infer(jobs)]), ref.y_m, rtol=1e-5, atol=1e-6)
-    assert sd.counters.gaps_eeg == 0
+    assert sd.counters.eeg_gaps == 0

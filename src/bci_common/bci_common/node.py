@@ -1,0 +1,76 @@
+"""The node main() every node of the graph uses, and waiting for subscribers."""
+from __future__ import annotations
+
+import time
+from typing import Callable, Iterable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+__all__ = ["run_node", "wait_for_subscribers"]
+
+
+def wait_for_subscribers(node, publishers: Iterable, timeout_s: float, min_count: int = 1) -> bool:
+    """Spin `node` until every publisher has at least `min_count` matched subscriptions, or time out."""
+    publishers = list(publishers)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(p.get_subscription_count() >= min_count for p in publishers):
+            return True
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return all(p.get_subscription_count() >= min_count for p in publishers)
+
+
+def run_node(make_node: Callable[[], object], args=None, executor_factory=None) -> int:
+    """The standard main(): init rclpy, build the node, spin, shut down cleanly; returns an exit code.
+
+    A node that fails to start (bad parameter, bad file, checkpoint that does not fit) raises; the
+    error is printed and the exit code is 1. Ctrl-C and external shutdown exit with 0.
+    """
+    import sys
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = make_node()
+        if executor_factory is not None:
+            ex = executor_factory()
+            ex.add_node(node)
+            ex.spin()
+        else:
+            rclpy.spin(node)
+        code = int(getattr(node, "exit_code", 0) or 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = int(getattr(node, "exit_code", 0) or 0) if node is not None else 0
+    except SystemExit as e:  # a node may stop itself with an exit code
+        code = int(e.code or 0)
+    except Exception as e:  # noqa: BLE001 - report any start-up or runtime failure, then exit non-zero
+        name = getattr(node, "get_name", lambda: "node")() if node is not None else "node"
+        print(f"[{name}] fatal: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        # a second Ctrl-C (or SIGTERM) must not interrupt the clean-up: files are finished, the node
+        # destroyed, and the exit code kept
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, signal.SIG_IGN)
+            except (ValueError, OSError):  # not the main thread
+                pass
+        if node is not None:
+            try:
+                close = getattr(node, "close", None)
+                if close:
+                    close()
+            except Exception as e:  # noqa: BLE001
+                print(f"[{node.get_name()}] error while closing: {type(e).__name__}: {e}", file=sys.stderr,
+                      flush=True)
+                code = code or 1
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        rclpy.try_shutdown()
+    return code
