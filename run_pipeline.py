@@ -252,8 +252,10 @@ def node_specs(cfg: dict, params_file: Path) -> list:
 
 
 def expected_window_count(n_samples: int, window: int, step: int) -> int:
-    """Windows of `window` samples every `step` samples over a contiguous stream of n_samples."""
-    return 0 if n_samples < window else (n_samples - window) // step + 1
+    """Scheduled windows (the decoder's schedule, bci_data.windows) over a contiguous stream of n_samples."""
+    from bci_data.windows import scheduled_window_count
+
+    return scheduled_window_count(n_samples, window=window, step=step)
 
 
 class Interrupt:
@@ -364,8 +366,10 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log) -> int:
         exit_code = EXIT_INTERRUPTED
         failures.append(f"interrupted by {interrupt.signal_name}: graph stopped in order")
 
-    window = 250
-    step = int(cfg["decoder"]["step"])
+    from decoder_node.checkpoint import read_decoder_meta
+
+    dmeta = read_decoder_meta(prepared["decoder_checkpoint"])  # the window and step the decoder cuts
+    window, step = int(dmeta["window"]), int(cfg["decoder"]["step"]) or int(dmeta["step"])
     expected = expected_window_count(rec.eeg_samples, window, step) if rec.eeg_samples else None
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected)

@@ -1,10 +1,11 @@
 """The run's report: online accuracy, copilot retention, latency and counters; text, JSON and plots. ROS-free."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
+
+from bci_data.files import write_json
 
 EEG_RATE_HZ = 500.0
 
@@ -180,21 +181,13 @@ def write_artifacts(rep: dict, rec, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     (out_dir / "report.txt").write_text(format_report(rep) + "\n")
-    (out_dir / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default))
+    write_json(out_dir / "report.json", rep, indent=2, default=str)
     written += [out_dir / "report.txt", out_dir / "report.json"]
     try:
         written += _plots(rec, out_dir)
     except Exception as e:  # noqa: BLE001 - a plot must never lose the report
         (out_dir / "plot_error.txt").write_text(f"{type(e).__name__}: {e}\n")
     return written
-
-
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    return str(o)
 
 
 def _plots(rec, out_dir: Path) -> list[Path]:

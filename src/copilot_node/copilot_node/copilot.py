@@ -18,8 +18,6 @@ ROS-free.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +27,8 @@ import numpy as np
 import torch
 
 from bci_common.graph import SENSOR_CHANNELS  # /sensors/grasp, in the order CopilotLift.sensors holds them
+
+from bci_data.checkpoint_files import meta_path, read_metadata, read_weights, write_checkpoint
 
 from .gating import CalibrationCurve, Thresholds, point_thresholds
 from .knowledge_graph import KnowledgeGraph, graph_from_dict
@@ -58,8 +58,6 @@ class DecoderMismatch(ValueError):
 
 def copilot_meta_path(path) -> Path:
     """The JSON metadata file of copilot checkpoint ``path`` (as every checkpoint's: same name, ``.json``)."""
-    from decoder_node.checkpoint import meta_path
-
     return meta_path(path)
 
 
@@ -530,23 +528,6 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
 # ---------------------------------------------------------------------------------------------------
 # Checkpoints
 # ---------------------------------------------------------------------------------------------------
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        v = float(o)
-        return v if math.isfinite(v) else None
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, Path):
-        return str(o)
-    return o
-
-
 def save_copilot(path, copilot: Copilot) -> Path:
     """Write ``path`` (.pt: {'label_model': state_dict, 'critic': state_dict}) and ``path.json`` (metadata).
 
@@ -555,22 +536,12 @@ def save_copilot(path, copilot: Copilot) -> Path:
     path = Path(path)
     if path.suffix != ".pt":
         raise ValueError(f"copilot checkpoint path must end in .pt, got {path}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {"label_model": {k: v.detach().cpu().contiguous() for k, v in copilot.label_net.state_dict().items()},
-             "critic": {k: v.detach().cpu().contiguous() for k, v in copilot.critic_net.state_dict().items()}}
-    tmp = path.with_suffix(".pt.tmp")
-    torch.save(state, tmp)
-    h = hashlib.sha256(tmp.read_bytes())
-    h.update(json.dumps(_jsonable(copilot.meta["curves"]), sort_keys=True).encode())
+    state = {"label_model": copilot.label_net.state_dict(), "critic": copilot.critic_net.state_dict()}
     meta = dict(copilot.meta)
     meta["format_version"] = COPILOT_FORMAT_VERSION
-    meta["copilot_id"] = f"copilot-{h.hexdigest()[:12]}"
-    meta["weights_file"] = path.name
-    mtmp = copilot_meta_path(path).with_suffix(".json.tmp")
-    mtmp.write_text(json.dumps(_jsonable(meta), indent=1, allow_nan=False))
-    tmp.replace(path)
-    mtmp.replace(copilot_meta_path(path))
-    copilot.meta = meta
+    # the id covers the calibration too: the same weights with other thresholds are another copilot
+    copilot.meta = write_checkpoint(path, state, meta, id_key="copilot_id", id_prefix="copilot",
+                                    id_extra=copilot.meta["curves"])
     return path
 
 
@@ -582,8 +553,6 @@ def load_copilot(path) -> Copilot:
     CopilotError
         When a file is missing or malformed, or the weights do not fit the architectures described.
     """
-    from decoder_node.checkpoint import read_metadata
-
     path = Path(path)
     mp, meta = read_metadata(path, required=_REQUIRED, format_version=COPILOT_FORMAT_VERSION, error=CopilotError,
                              label="copilot checkpoint", meta_label="copilot metadata",
@@ -593,8 +562,8 @@ def load_copilot(path) -> Copilot:
         critic = build_critic(**meta["critic"])
     except (TypeError, ValueError) as e:
         raise CopilotError(f"copilot metadata {mp}: cannot build its networks: {e}") from e
+    state = read_weights(path, error=CopilotError, label="copilot checkpoint")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
         label_net.load_state_dict(state["label_model"])
         critic.load_state_dict(state["critic"])
     except Exception as e:  # noqa: BLE001 - torch raises several types for a bad file

@@ -19,9 +19,7 @@ Parameters: see ``_PARAMS``.
 from __future__ import annotations
 
 import collections
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
@@ -88,12 +86,12 @@ class CopilotNode(Node):
             ckpt = str(ensure_default_copilot(use_emg=bool(p["use_emg"])))
         copilot = load_copilot(ckpt)
         if p["decoder_checkpoint"]:
-            dmeta_path = Path(str(p["decoder_checkpoint"])).with_suffix(".json")
+            from decoder_node.checkpoint import read_decoder_id
+
             try:
-                decoder_id = json.loads(dmeta_path.read_text())["model_id"]
-            except (OSError, ValueError, KeyError) as e:
-                raise ValueError(f"parameter decoder_checkpoint: cannot read the model_id from {dmeta_path}: {e}") \
-                    from e
+                decoder_id = read_decoder_id(str(p["decoder_checkpoint"]))
+            except ValueError as e:
+                raise ValueError(f"parameter decoder_checkpoint: {e}") from e
             copilot.check_decoder(decoder_id)  # raises DecoderMismatch naming both ids
         sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
         self.sensor_timeout_s = float(p["sensor_timeout_s"])

@@ -14,12 +14,13 @@ CLI::
 from __future__ import annotations
 
 import argparse
-import fcntl
 import hashlib
 import json
 import sys
 import time
 from pathlib import Path
+
+from bci_data.files import ensure_cached
 
 from .copilot import COPILOT_FORMAT_VERSION, copilot_meta_path
 
@@ -55,9 +56,10 @@ def _graph_stamp() -> str:
 
 def default_copilot_path(decoder_checkpoint: str | Path) -> Path:
     """Where the default copilot of a decoder checkpoint lives (it may not exist yet)."""
+    from decoder_node.checkpoint import read_decoder_meta
     from decoder_node.default_models import cache_dir
 
-    dmeta = json.loads(Path(decoder_checkpoint).with_suffix(".json").read_text())
+    dmeta = read_decoder_meta(decoder_checkpoint)
     key = hashlib.sha256(json.dumps({"recipe": DEFAULT_COPILOT_RECIPE, "decoder": dmeta["model_id"],
                                      "graph": _graph_stamp(), "format": COPILOT_FORMAT_VERSION},
                                     sort_keys=True).encode()).hexdigest()[:10]
@@ -86,18 +88,9 @@ def ensure_default_copilot(use_emg: bool = False, *, force: bool = False, progre
 
     dec_path = ensure_default_decoder(use_emg, progress=progress)
     path = default_copilot_path(dec_path)
-    if path.is_file() and copilot_meta_path(path).is_file() and not force:
-        return path
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_suffix(".lock"), "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)  # a concurrent first use waits here, then finds the file
-        try:
-            if path.is_file() and copilot_meta_path(path).is_file() and not force:
-                return path
-            _train_default(dec_path, path, progress)
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-    return path
+    # a concurrent first use waits for the lock, then finds the checkpoint
+    return ensure_cached(path, lambda: _train_default(dec_path, path, progress),
+                         usable=lambda p: p.is_file() and copilot_meta_path(p).is_file(), force=force)
 
 
 def _train_default(dec_path: Path, path: Path, progress: bool) -> None:

@@ -24,6 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
+from bci_data.files import write_json
+
 from .copilot import MODES, Copilot, CopilotLift, GatedLift, gate_lift, load_copilot
 from .gating import GROUP_NAMES, Thresholds, gate, midpoint_pcc, retained_by_state
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS
@@ -193,7 +195,7 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     if out_dir is not None:
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
-        (d / "copilot_eval.json").write_text(json.dumps(_clean(out), indent=1))
+        write_json(d / "copilot_eval.json", out)
         with open(d / "copilot_eval.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["mode", "gating", "retained_fraction", "pcc_x", "pcc_y", "pcc_z", "pcc_overall",
@@ -233,18 +235,6 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
         _plot_trajectories(gated_by_mode[mode], d / "trajectories.png", plot_lifts, copilot.delay_samples)
         out["files"] = sorted(str(p) for p in d.iterdir())
     return out
-
-
-def _clean(o):
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
-    if isinstance(o, (np.floating, np.integer)):
-        return _clean(o.item())
-    return o
 
 
 def format_table(result: dict) -> str:

@@ -1,4 +1,5 @@
-"""Checkpoints: a torch ``state_dict`` (``.pt``) plus JSON metadata (``.json``) beside it.
+"""Decoder checkpoints: a torch ``state_dict`` (``.pt``) plus JSON metadata (``.json``) beside it, written and
+read by the project's one checkpoint writer and reader (:mod:`bci_data.checkpoint_files`).
 
 The metadata holds everything needed to use the model on a stream without the training code:
 architecture config (``build_model(**meta['model'])`` rebuilds it), channel names, sampling rates,
@@ -10,21 +11,22 @@ saying what differs (channels, sampling rate, window).
 """
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 import torch
 
+from bci_common.graph import DATASET_FRAME
+from bci_data.checkpoint_files import meta_path, read_metadata, read_weights, write_checkpoint
 from bci_data.ingest import stream_mismatches
 
 from .data import Normalisation
 
 __all__ = ["FORMAT_VERSION", "CheckpointError", "CheckpointMismatch", "make_meta", "save_checkpoint",
-           "load_checkpoint", "load_decoder", "check_stream_fits", "build_net", "Decoder", "meta_path"]
+           "load_checkpoint", "load_decoder", "check_stream_fits", "build_net", "Decoder", "meta_path",
+           "read_metadata", "read_decoder_meta", "read_decoder_id"]
 
 FORMAT_VERSION = 1
 _REQUIRED = ("format_version", "model", "eeg_channels", "eeg_rate_hz", "window", "delay_samples", "step",
@@ -37,11 +39,6 @@ class CheckpointError(ValueError):
 
 class CheckpointMismatch(ValueError):
     """A checkpoint does not fit the stream it is asked to decode; the message says what differs."""
-
-
-def meta_path(path) -> Path:
-    """The JSON metadata file of checkpoint `path` (same name, ``.json``)."""
-    return Path(path).with_suffix(".json")
 
 
 def make_meta(*, model_config: dict, eeg_names: Sequence[str], emg_names: Sequence[str], eeg_rate_hz: float,
@@ -64,29 +61,12 @@ def make_meta(*, model_config: dict, eeg_names: Sequence[str], emg_names: Sequen
         "step": int(step),
         "targets": ["Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3"],
         "target_unit": "m",
-        "frame_id": "way_eeg_gal",
+        "frame_id": DATASET_FRAME,
         "filters": filters,
         "normalisation": normalisation,
         "training": training,
         "metrics": metrics or {},
     }
-
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        v = float(o)
-        return v if math.isfinite(v) else None
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, Path):
-        return str(o)
-    return o
 
 
 def save_checkpoint(path, model: torch.nn.Module, meta: dict) -> Path:
@@ -109,18 +89,8 @@ def save_checkpoint(path, model: torch.nn.Module, meta: dict) -> Path:
     missing = [k for k in _REQUIRED if k not in meta]
     if missing:
         raise CheckpointError(f"metadata for {path} lacks {missing}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    tmp = path.with_suffix(".pt.tmp")
-    torch.save(state, tmp)
-    digest = hashlib.sha256(tmp.read_bytes()).hexdigest()[:12]
-    meta = dict(meta)
-    meta["model_id"] = f"{meta['model'].get('name', 'model')}-{digest}"
-    meta["weights_file"] = path.name
-    mtmp = meta_path(path).with_suffix(".json.tmp")
-    mtmp.write_text(json.dumps(_jsonable(meta), indent=1, allow_nan=False))
-    tmp.replace(path)
-    mtmp.replace(meta_path(path))
+    prefix = meta["model"].get("name", "model")
+    write_checkpoint(path, model.state_dict(), meta, id_key="model_id", id_prefix=prefix)
     return path
 
 
@@ -137,39 +107,19 @@ def build_net(model_config: dict) -> torch.nn.Module:
     return build_model(**cfg)
 
 
-def read_metadata(path, *, required: Sequence[str], format_version, error: type[Exception] = None,
-                  label: str = "checkpoint", meta_label: str = "checkpoint metadata",
-                  missing_hint: str = "") -> tuple[Path, dict]:
-    """Check that checkpoint `path` and its JSON metadata exist and read the metadata.
+def read_decoder_meta(path) -> dict:
+    """The metadata of decoder checkpoint `path`, checked as :func:`load_checkpoint` checks it (weights not read).
 
-    Shared by every checkpoint of the project (decoder, copilot): both files must exist, the JSON must
-    parse, hold the `required` fields and have `format_version`.
-
-    Returns
-    -------
-    (metadata path, metadata dict)
-
-    Raises
-    ------
-    `error` (default CheckpointError), naming the file and what is wrong.
+    Raises CheckpointError naming the file and what is wrong (missing, not JSON, fields, format).
     """
-    error = error or CheckpointError
-    path = Path(path)
-    mp = meta_path(path)
-    if not path.is_file():
-        raise error(f"{label} {path} does not exist")
-    if not mp.is_file():
-        raise error(f"{label} metadata {mp} does not exist (expected beside {path.name})")
-    try:
-        meta = json.loads(mp.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise error(f"{meta_label} {mp} is not valid JSON: {e}") from e
-    missing = [k for k in required if k not in meta]
-    if missing:
-        raise error(f"{meta_label} {mp} lacks the fields {missing}{missing_hint}")
-    if meta["format_version"] != format_version:
-        raise error(f"{meta_label} {mp}: format_version is {meta['format_version']}, expected {format_version}")
-    return mp, meta
+    _, meta = read_metadata(path, required=_REQUIRED + ("model_id",), format_version=FORMAT_VERSION,
+                            error=CheckpointError, label="decoder checkpoint", meta_label="decoder metadata")
+    return meta
+
+
+def read_decoder_id(path) -> str:
+    """The ``model_id`` of decoder checkpoint `path` (what a copilot of that decoder is bound to)."""
+    return str(read_decoder_meta(path)["model_id"])
 
 
 def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:
@@ -182,15 +132,12 @@ def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:
         the architecture the metadata describes.
     """
     path = Path(path)
-    mp, meta = read_metadata(path, required=_REQUIRED, format_version=FORMAT_VERSION)
+    mp, meta = read_metadata(path, required=_REQUIRED, format_version=FORMAT_VERSION, error=CheckpointError)
     try:
         net = build_net(meta["model"])
     except (TypeError, ValueError) as e:
         raise CheckpointError(f"checkpoint metadata {mp}: cannot build model {meta['model'].get('name')!r}: {e}") from e
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - torch raises several types for a bad file
-        raise CheckpointError(f"checkpoint {path} cannot be read as a weights-only state_dict: {e}") from e
+    state = read_weights(path, error=CheckpointError)
     try:
         net.load_state_dict(state)
     except RuntimeError as e:

@@ -16,13 +16,14 @@ CLI::
 from __future__ import annotations
 
 import argparse
-import fcntl
 import hashlib
 import json
 import os
 import sys
 import time
 from pathlib import Path
+
+from bci_data.files import ensure_cached
 
 __all__ = ["DEFAULT_RECIPE", "cache_dir", "default_checkpoint_path", "ensure_default_decoder"]
 
@@ -103,19 +104,8 @@ def ensure_default_decoder(use_emg: bool = False, *, force: bool = False, progre
 
     root = Path(default_dataset())
     path = default_checkpoint_path(use_emg, root)
-    if _usable(path) and not force:
-        return path
-    path.parent.mkdir(parents=True, exist_ok=True)
-    lock = path.with_suffix(".lock")
-    with open(lock, "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)  # a concurrent first use waits here, then finds the file
-        try:
-            if _usable(path) and not force:
-                return path
-            _train_default(root, path, use_emg, progress)
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-    return path
+    # a concurrent first use waits for the lock, then finds the checkpoint
+    return ensure_cached(path, lambda: _train_default(root, path, use_emg, progress), usable=_usable, force=force)
 
 
 def _usable(path: Path) -> bool:

@@ -8,12 +8,13 @@ RMSE in cm and in normalised units.
 from __future__ import annotations
 
 import csv
-import json
 import math
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+
+from bci_data.files import write_json
 
 from .metrics import AXES, midpoint
 
@@ -61,22 +62,6 @@ def format_table(rows: Sequence[Mapping], columns: Sequence[str] | None = None, 
     return "\n".join(out)
 
 
-def _json_safe(o):
-    if isinstance(o, dict):
-        return {str(k): _json_safe(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_json_safe(v) for v in o]
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating, float)):
-        return float(o) if math.isfinite(o) else None
-    if isinstance(o, np.ndarray):
-        return _json_safe(o.tolist())
-    if isinstance(o, Path):
-        return str(o)
-    return o
-
-
 def write_table(rows: Sequence[Mapping], out_dir, name: str, *, extra_json: Mapping | None = None) -> tuple[Path, Path]:
     """Write `rows` as ``out_dir/name.csv`` and ``out_dir/name.json`` (with `extra_json` merged in)."""
     out_dir = Path(out_dir)
@@ -91,7 +76,7 @@ def write_table(rows: Sequence[Mapping], out_dir, name: str, *, extra_json: Mapp
         for r in rows:
             w.writerow({k: r.get(k, "") for k in cols})
     payload = {"rows": list(rows), **(extra_json or {})}
-    json_path.write_text(json.dumps(_json_safe(payload), indent=1))
+    write_json(json_path, payload)
     return csv_path, json_path
 
 

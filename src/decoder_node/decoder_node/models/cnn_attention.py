@@ -6,17 +6,17 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from .base import DecoderNet
 from .blocks import (
     ElectrodeSqueezeExcitation,
     MultiConvBlock,
     SelfAttentionBlock,
     SinusoidalPositionalEncoding,
-    check_inputs,
     check_window_fits,
 )
 
 
-class CNNAttention(nn.Module):
+class CNNAttention(DecoderNet):
     """CNN-attention network regressing hand positions from an EEG (and optionally EMG) window.
 
     Architecture of Li, Wang & Liu, "Copilot-Assisted Second-Thought Framework for Brain-to-Robot Hand
@@ -122,7 +122,7 @@ class CNNAttention(nn.Module):
         use_attention: bool = True,
         model_name: str = "cnn_attention",
     ):
-        super().__init__()
+        super().__init__(n_eeg_channels, n_samples, n_outputs, n_emg_channels, model_name)
         if embed_dim % n_heads != 0:
             raise ValueError(f"{model_name}: n_heads={n_heads} must divide embed_dim={embed_dim}")
         if positional_encoding not in ("none", "sinusoidal"):
@@ -133,11 +133,6 @@ class CNNAttention(nn.Module):
             raise ValueError(
                 f"{model_name}: multi_conv_activation must be 'elu' or 'none', got {multi_conv_activation!r}"
             )
-        self.model_name = model_name
-        self.n_eeg_channels = n_eeg_channels
-        self.n_emg_channels = n_emg_channels
-        self.n_samples = n_samples
-        self.n_outputs = n_outputs
         multi_conv_args = dict(
             n_filters_time=n_filters_time, kernel_length_time=kernel_length_time,
             input_pool_length=input_pool_length,
@@ -159,7 +154,7 @@ class CNNAttention(nn.Module):
         else:
             self.emg_multi_conv = None
             self.emg_se = None
-        n_electrodes = n_eeg_channels + n_emg_channels
+        n_electrodes = self.n_electrodes
         # one token per time step: a convolution over every electrode and fused filter
         self.embedding = nn.Conv2d(n_filters_fusion, embed_dim, (n_electrodes, 1))
         self.positional_encoding = (
@@ -189,7 +184,7 @@ class CNNAttention(nn.Module):
         torch.Tensor
             ``(B, n_outputs)``.
         """
-        check_inputs(self.model_name, eeg, emg, self.n_eeg_channels, self.n_emg_channels, self.n_samples)
+        self.check_inputs(eeg, emg)
         x = self.eeg_multi_conv(eeg.unsqueeze(1))  # (B, F_fusion, E_eeg, L)
         if self.eeg_se is not None:
             x = self.eeg_se(x)  # (B, F_fusion, E_eeg, L)

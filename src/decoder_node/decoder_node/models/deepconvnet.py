@@ -4,10 +4,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import SameTemporalConv2d, check_inputs, check_window_fits
+from .base import DecoderNet
+from .blocks import SameTemporalConv2d, check_window_fits
 
 
-class DeepConvNet(nn.Module):
+class DeepConvNet(DecoderNet):
     """Deep ConvNet of Schirrmeister et al. (2017) with a linear regression head.
 
     Block 1: a temporal convolution (``n_filters_time`` of ``filter_time_length``) followed by a spatial
@@ -67,18 +68,13 @@ class DeepConvNet(nn.Module):
         drop_prob: float = 0.5,
         model_name: str = "deepconvnet",
     ):
-        super().__init__()
+        super().__init__(n_eeg_channels, n_samples, n_outputs, n_emg_channels, model_name)
         if pool_time_stride > pool_time_length:
             raise ValueError(
                 f"{model_name}: pool_time_stride={pool_time_stride} must not exceed "
                 f"pool_time_length={pool_time_length}"
             )
-        self.model_name = model_name
-        self.n_eeg_channels = n_eeg_channels
-        self.n_emg_channels = n_emg_channels
-        self.n_samples = n_samples
-        self.n_outputs = n_outputs
-        n_electrodes = n_eeg_channels + n_emg_channels
+        n_electrodes = self.n_electrodes
 
         def pooled(t: int) -> int:
             # MaxPool with ceil_mode: ceil((t - length) / stride) + 1 windows, at least one when t >= 1
@@ -118,7 +114,7 @@ class DeepConvNet(nn.Module):
 
     def forward(self, eeg: torch.Tensor, emg: torch.Tensor | None = None) -> torch.Tensor:
         """``eeg`` (B, C, T) and ``emg`` (B, C_emg, T) or None -> (B, n_outputs)."""
-        check_inputs(self.model_name, eeg, emg, self.n_eeg_channels, self.n_emg_channels, self.n_samples)
+        self.check_inputs(eeg, emg)
         x = eeg if emg is None else torch.cat([eeg, emg], dim=1)  # (B, E, T), EMG as extra electrodes
         x = self.conv_time(x.unsqueeze(1))  # (B, n_filters_time, E, T)
         x = nn.functional.elu(self.bn_1(self.conv_spat(x)))  # (B, n_filters_spat, 1, T)

@@ -4,10 +4,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import Conv2dWithMaxNorm, SameTemporalConv2d, check_inputs, check_window_fits, pooled_length
+from .base import DecoderNet
+from .blocks import Conv2dWithMaxNorm, SameTemporalConv2d, check_window_fits, pooled_length
 
 
-class EEGNet(nn.Module):
+class EEGNet(DecoderNet):
     """EEGNet-4,2 of Lawhern et al. (2018) with a linear regression head.
 
     A temporal convolution (F1 filters of ``kernel_length`` samples), a depthwise spatial convolution
@@ -67,13 +68,8 @@ class EEGNet(nn.Module):
         max_norm_spatial: float = 1.0,
         model_name: str = "eegnet",
     ):
-        super().__init__()
-        self.model_name = model_name
-        self.n_eeg_channels = n_eeg_channels
-        self.n_emg_channels = n_emg_channels
-        self.n_samples = n_samples
-        self.n_outputs = n_outputs
-        n_electrodes = n_eeg_channels + n_emg_channels
+        super().__init__(n_eeg_channels, n_samples, n_outputs, n_emg_channels, model_name)
+        n_electrodes = self.n_electrodes
 
         def final_length(t: int) -> int:
             return pooled_length(pooled_length(t, pool1_length, ceil_mode=True), pool2_length, ceil_mode=True)
@@ -99,7 +95,7 @@ class EEGNet(nn.Module):
 
     def forward(self, eeg: torch.Tensor, emg: torch.Tensor | None = None) -> torch.Tensor:
         """``eeg`` (B, C, T) and ``emg`` (B, C_emg, T) or None -> (B, n_outputs)."""
-        check_inputs(self.model_name, eeg, emg, self.n_eeg_channels, self.n_emg_channels, self.n_samples)
+        self.check_inputs(eeg, emg)
         x = eeg if emg is None else torch.cat([eeg, emg], dim=1)  # (B, E, T), EMG as extra electrodes
         x = self.bn_temporal(self.conv_temporal(x.unsqueeze(1)))  # (B, F1, E, T)
         x = nn.functional.elu(self.bn_spatial(self.conv_spatial(x)))  # (B, F1*D, 1, T)

@@ -4,7 +4,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import Conv2dWithMaxNorm, SameTemporalConv2d, check_inputs, check_window_fits, pooled_length
+from .base import DecoderNet
+from .blocks import Conv2dWithMaxNorm, SameTemporalConv2d, check_window_fits, pooled_length
 
 
 class _CausalConv1d(nn.Conv1d):
@@ -39,7 +40,7 @@ class _TemporalBlock(nn.Module):
         return nn.functional.elu(out + res)  # (B, FT, L)
 
 
-class EEGTCNet(nn.Module):
+class EEGTCNet(DecoderNet):
     """EEG-TCNet of Ingolfsson et al. (2020) with a linear regression head.
 
     An EEGNet front (temporal convolution of F1 filters of ``kernel_length`` samples (KE), depthwise
@@ -105,13 +106,8 @@ class EEGTCNet(nn.Module):
         tcn_drop_prob: float = 0.3,
         model_name: str = "eegtcnet",
     ):
-        super().__init__()
-        self.model_name = model_name
-        self.n_eeg_channels = n_eeg_channels
-        self.n_emg_channels = n_emg_channels
-        self.n_samples = n_samples
-        self.n_outputs = n_outputs
-        n_electrodes = n_eeg_channels + n_emg_channels
+        super().__init__(n_eeg_channels, n_samples, n_outputs, n_emg_channels, model_name)
+        n_electrodes = self.n_electrodes
         F2 = F1 * D
 
         def final_length(t: int) -> int:
@@ -141,7 +137,7 @@ class EEGTCNet(nn.Module):
 
     def forward(self, eeg: torch.Tensor, emg: torch.Tensor | None = None) -> torch.Tensor:
         """``eeg`` (B, C, T) and ``emg`` (B, C_emg, T) or None -> (B, n_outputs)."""
-        check_inputs(self.model_name, eeg, emg, self.n_eeg_channels, self.n_emg_channels, self.n_samples)
+        self.check_inputs(eeg, emg)
         x = eeg if emg is None else torch.cat([eeg, emg], dim=1)  # (B, E, T), EMG as extra electrodes
         x = self.bn_temporal(self.conv_temporal(x.unsqueeze(1)))  # (B, F1, E, T)
         x = nn.functional.elu(self.bn_spatial(self.conv_spatial(x)))  # (B, F2, 1, T)

@@ -4,10 +4,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .blocks import SinusoidalPositionalEncoding, check_inputs, check_window_fits
+from .base import DecoderNet
+from .blocks import SinusoidalPositionalEncoding, check_window_fits
 
 
-class EEGTransformer(nn.Module):
+class EEGTransformer(DecoderNet):
     """Transformer encoder regressing hand positions from linearly embedded EEG patches.
 
     The window is cut into non-overlapping patches of ``patch_length`` samples across all electrodes
@@ -62,19 +63,14 @@ class EEGTransformer(nn.Module):
         drop_prob: float = 0.1,
         model_name: str = "transformer",
     ):
-        super().__init__()
+        super().__init__(n_eeg_channels, n_samples, n_outputs, n_emg_channels, model_name)
         if d_model % n_heads != 0:
             raise ValueError(f"{model_name}: n_heads={n_heads} must divide d_model={d_model}")
-        self.model_name = model_name
-        self.n_eeg_channels = n_eeg_channels
-        self.n_emg_channels = n_emg_channels
-        self.n_samples = n_samples
-        self.n_outputs = n_outputs
         self.patch_length = patch_length
         check_window_fits(model_name, n_samples, lambda t: t >= 1, "at least one sample")
         self.n_tokens = -(-n_samples // patch_length)
         self.left_padding = self.n_tokens * patch_length - n_samples
-        n_electrodes = n_eeg_channels + n_emg_channels
+        n_electrodes = self.n_electrodes
         self.patch_embedding = nn.Linear(n_electrodes * patch_length, d_model)
         self.positional_encoding = SinusoidalPositionalEncoding(d_model)
         layer = nn.TransformerEncoderLayer(
@@ -87,7 +83,7 @@ class EEGTransformer(nn.Module):
 
     def forward(self, eeg: torch.Tensor, emg: torch.Tensor | None = None) -> torch.Tensor:
         """``eeg`` (B, C, T) and ``emg`` (B, C_emg, T) or None -> (B, n_outputs)."""
-        check_inputs(self.model_name, eeg, emg, self.n_eeg_channels, self.n_emg_channels, self.n_samples)
+        self.check_inputs(eeg, emg)
         x = eeg if emg is None else torch.cat([eeg, emg], dim=1)  # (B, E, T), EMG as extra channels
         if self.left_padding:
             x = nn.functional.pad(x, (self.left_padding, 0))  # (B, E, L * P)
