@@ -81,7 +81,10 @@ def parameter_specs(params: Mapping[str, tuple]) -> list[ParameterSpec]:
         unknown = set(options) - {"type", "dynamic_typing"}
         if unknown:
             raise ValueError(f"parameter {name!r}: unknown options {sorted(unknown)}; allowed: type, dynamic_typing")
-        typ = options.get("type") or type_name_of(default)
+        try:
+            typ = options.get("type") or type_name_of(default)
+        except ValueError as e:
+            raise ValueError(f"parameter {name!r}: {e}") from e
         if typ not in _TYPES:
             raise ValueError(f"parameter {name!r}: type {typ!r} is not one of {list(_TYPES)}")
         if isinstance(default, tuple):

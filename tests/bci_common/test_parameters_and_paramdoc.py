@@ -1,0 +1,73 @@
+"""Parameters are declared once with descriptors, and the READMEs' tables are generated from those
+declarations: the tables in the repository match the code, and a stale one is caught."""
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from bci_common.paramdoc import main as paramdoc_main, parameter_table, render_readme
+from bci_common.parameters import parameter_specs
+
+from conftest import REPO_ROOT
+
+
+def test_every_readme_table_matches_the_declared_parameters():
+    assert paramdoc_main(["--check", "--root", str(REPO_ROOT)]) == 0, \
+        "a README's parameter table differs from the code: run python -m bci_common.paramdoc"
+
+
+def test_a_table_that_drifted_is_caught_and_regenerated(tmp_path, capsys):
+    (tmp_path / "src" / "decoder_node").mkdir(parents=True)
+    readme = tmp_path / "src" / "decoder_node" / "README.md"
+    shutil.copy(REPO_ROOT / "src" / "decoder_node" / "README.md", readme)
+    readme.write_text(readme.read_text().replace("| `threads` | integer | `1` |", "| `threads` | integer | `4` |"))
+    assert paramdoc_main(["--check", "--root", str(tmp_path)]) == 1
+    assert "decoder_node.decoder_node:_PARAMS" in capsys.readouterr().err
+    assert paramdoc_main(["--root", str(tmp_path)]) == 0
+    assert paramdoc_main(["--check", "--root", str(tmp_path)]) == 0
+    assert "| `threads` | integer | `1` |" in readme.read_text()
+
+
+def test_specs_say_type_and_unit_and_refuse_what_cannot_be_typed():
+    specs = parameter_specs({"timeout_s": (0.5, "s to wait"), "lifts": ([], "lifts", {"type": "integer[]"}),
+                             "names": (["a", "b"], "names"), "on": (True, "switch")})
+    assert [(s.type, s.unit) for s in specs] == [("double", "s"), ("integer[]", ""), ("string[]", ""), ("bool", "")]
+    with pytest.raises(ValueError, match="cannot infer a parameter type from the default \\[\\]"):
+        parameter_specs({"lifts": ([], "lifts")})
+    with pytest.raises(ValueError, match="parameter 'x': expected \\(default, description"):
+        parameter_specs({"x": 3})
+    table = parameter_table({"rate_hz": (500.0, "Hz, the rate")})
+    assert "| `rate_hz` | double | `500.0` | Hz | Hz, the rate |" in table
+    text = "<!-- parameters: bci_tools.mcap_recorder_node:PARAMS -->\nold\n<!-- end parameters -->"
+    assert "`discovery_period_s` | double | `0.5` | s |" in render_readme(text)
+
+
+@pytest.mark.ros
+def test_declared_parameters_carry_description_and_type(ros_domain):
+    import rclpy
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.exceptions import InvalidParameterTypeException
+    from rclpy.parameter import Parameter
+
+    from bci_common.parameters import declare_parameters
+
+    rclpy.init()
+    try:
+        node = rclpy.create_node("param_test")
+        values = declare_parameters(node, {"timeout_s": (0.5, "s to wait"), "lifts": ([], "lifts", {"type": "integer[]"}),
+                                           "name": ("x", "a name")})
+        assert values == {"timeout_s": 0.5, "lifts": [], "name": "x"}
+        d = node.describe_parameter("timeout_s")
+        assert d.description == "s to wait" and d.type == ParameterType.PARAMETER_DOUBLE
+        assert d.additional_constraints == "unit: s"
+        try:
+            refused = not node.set_parameters([Parameter("timeout_s", Parameter.Type.STRING, "soon")])[0].successful
+        except InvalidParameterTypeException:
+            refused = True
+        assert refused and node.get_parameter("timeout_s").value == 0.5
+        node.set_parameters([Parameter("lifts", Parameter.Type.INTEGER_ARRAY, [1, 2])])
+        assert list(node.get_parameter("lifts").value) == [1, 2]
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
