@@ -18,6 +18,7 @@ Command line::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
@@ -31,7 +32,6 @@ import numpy as np
 import scipy.io
 
 from . import _standin_model as model
-from .files import file_lock
 from .dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EEG_RATE_HZ, EEG_UNIT_UV, EMG_CHANNELS,
                       EMG_RATE_HZ, HS_KIN_COLUMNS, KIN_COLUMNS, KIN_RATE_HZ, WEIGHT_KG, WIN_FIELDS,
                       DatasetError, kin_full_name, read_all_lifts)
@@ -245,6 +245,18 @@ def generator_stamp() -> str:
     return h.hexdigest()[:16]
 
 
+@contextlib.contextmanager
+def _file_lock(path: Path):
+    import fcntl
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def default_dataset(cache_dir: str | Path | None = None, with_hs: bool = True) -> Path:
     """The embedded default stand-in: participants 1 and 2, series 1, 2 and 3 (96 lifts each).
 
@@ -273,7 +285,7 @@ def default_dataset(cache_dir: str | Path | None = None, with_hs: bool = True) -
 
     if fresh():
         return root
-    with file_lock(base / "standin.lock"):
+    with _file_lock(base / "standin.lock"):
         if fresh():
             return root
         tmp = base / f"standin.tmp-{os.getpid()}"
