@@ -71,3 +71,15 @@ def test_declared_parameters_carry_description_and_type(ros_domain):
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+@pytest.mark.ros
+def test_graph_constants_agree_with_the_messages():
+    from bci_interfaces.msg import TrialEvent
+
+    from bci_common import graph
+
+    assert (TrialEvent.TRIAL_START, TrialEvent.LED_ON, TrialEvent.LED_OFF, TrialEvent.TRIAL_END) == \
+        (graph.TRIAL_START, graph.LED_ON, graph.LED_OFF, graph.TRIAL_END)
+    assert all(not t.startswith("/") for t in graph.TOPICS.values())  # relative: a namespace applies
+    assert graph.SIGNAL_TOPICS == {k: graph.TOPICS[k] for k in ("eeg", "emg", "kinematics", "sensors")}

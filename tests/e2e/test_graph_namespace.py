@@ -36,13 +36,23 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
     from sensor_msgs.msg import JointState
 
     env = dict(prepared_env, ROS_DOMAIN_ID=str(ros_domain))
+    # the prepared default stand-in and models, passed to the nodes explicitly
+    where = subprocess.run([sys.executable, "-c", "from bci_data.standin import default_dataset as s; "
+                            "from decoder_node.default_models import ensure_default_decoder as d; "
+                            "from copilot_node.default_models import ensure_default_copilot as c; "
+                            "print(s()); print(d(progress=False)); print(c(progress=False))"],
+                           env=env, capture_output=True, text=True, timeout=600)
+    assert where.returncode == 0, where.stderr[-3000:]
+    data, decoder_ck, copilot_ck = where.stdout.split()[-3:]
     log_path = tmp_path / "graph.log"
     log = open(log_path, "w")
     procs = {
-        "replay": _node("eeg_source_node.replay_node", env, log, "participant:=1", "series:=[1]", "lifts:=[1]",
-                        "speed:=0.0", "start_paused:=true", "wait_for_subscribers:=0", "publish_clock:=false"),
-        "decoder": _node("decoder_node.decoder_node", env, log),
-        "copilot": _node("copilot_node.copilot_node", env, log),
+        "replay": _node("eeg_source_node.replay_node", env, log, f"data_folder:={data}", "participant:=1",
+                        "series:=[1]", "lifts:=[1]", "speed:=0.0", "start_paused:=true", "wait_for_subscribers:=0",
+                        "publish_clock:=false"),
+        "decoder": _node("decoder_node.decoder_node", env, log, f"checkpoint:={decoder_ck}"),
+        "copilot": _node("copilot_node.copilot_node", env, log, f"checkpoint:={copilot_ck}",
+                         f"decoder_checkpoint:={decoder_ck}"),
         "sim": _node("mujoco_sim_node.mujoco_sim_node", env, log),
     }
     rclpy.init()

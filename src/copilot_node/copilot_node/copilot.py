@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from bci_common.graph import SENSOR_CHANNELS  # /sensors/grasp, in the order CopilotLift.sensors holds them
+from bci_common.graph import EVENT_ORDER, SENSOR_CHANNELS  # /sensors/grasp, in the order CopilotLift.sensors holds them
 
 from bci_data.checkpoint_files import meta_path, read_metadata, read_weights, write_checkpoint
 
@@ -98,14 +98,13 @@ def lift_event_samples(lift) -> list[tuple[int, str]]:
     """
     n = int(lift.n_samples)
     t0 = float(np.asarray(lift.eeg_t_s)[0]) if n else 0.0
-    order = {"trial_start": 0, "led_on": 1, "led_off": 2, "trial_end": 3}
     ev = [(0, "trial_start")]
     for name, attr in (("led_on", "led_on_s"), ("led_off", "led_off_s")):
         t = float(getattr(lift.events, attr))
         if math.isfinite(t):
             ev.append((int(min(max(round((t - t0) * float(lift.eeg_rate_hz)), 0), n - 1)), name))
     ev.append((n - 1, "trial_end"))
-    ev.sort(key=lambda e: (e[0], order[e[1]]))
+    ev.sort(key=lambda e: (e[0], EVENT_ORDER[e[1]]))
     return ev
 
 
