@@ -48,7 +48,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
     log = open(log_path, "w")
     procs = {
         "replay": _node("eeg_source_node.replay_node", env, log, f"data_folder:={data}", "participant:=1",
-                        "series:=[1]", "lifts:=[1]", "speed:=0.0", "start_paused:=true", "wait_for_subscribers:=0",
+                        "series:=[1]", "lifts:=[1]", "speed:=1.0", "start_paused:=true", "wait_for_subscribers:=0",
                         "publish_clock:=false"),
         "decoder": _node("decoder_node.decoder_node", env, log, f"checkpoint:={decoder_ck}"),
         "copilot": _node("copilot_node.copilot_node", env, log, f"checkpoint:={copilot_ck}",
@@ -62,10 +62,13 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
     node.create_subscription(CopilotVerdict, f"{NS}/{TOPICS['verdict']}", got["verdict"].append, RESULT_QOS)
     node.create_subscription(JointState, f"{NS}/{TOPICS['joint_states']}", got["joints"].append, STATE_QOS)
 
+    seen: set[str] = set()  # every topic name seen while the graph ran (a topic goes when its nodes exit)
+
     def spin_until(cond, timeout_s):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and not cond():
             rclpy.spin_once(node, timeout_sec=0.1)
+            seen.update(name for name, _ in node.get_topic_names_and_types())
             dead = [k for k, p in procs.items() if p.poll() not in (None, 0)]
             assert not dead, f"{dead} died:\n" + log_path.read_text()[-4000:]
         return cond()
@@ -86,7 +89,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
         assert spin_until(lambda: got["hand"] and len(got["verdict"]) == len(got["hand"]) and got["joints"], 60.0)
         spin_until(lambda: False, 1.0)  # anything late arrives now
         assert len(got["hand"]) > 20 and len(got["verdict"]) == len(got["hand"])
-        names = {name for name, _ in node.get_topic_names_and_types()}
+        names = seen
         graph = {t for k, t in TOPICS.items() if k != "clock"}
         missing = sorted(f"{NS}/{t}" for t in graph if f"{NS}/{t}" not in names)
         assert not missing, f"not under the namespace: {missing}; topics: {sorted(names)}"
