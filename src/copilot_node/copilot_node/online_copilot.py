@@ -197,12 +197,7 @@ class CopilotStream:
 
         A chunk that does not fit is refused, counted and logged (nothing else changes).
         """
-        try:
-            kind = self.ingest.push_eeg(data_uv, first_sample, channel_names=channel_names, rate_hz=rate_hz)
-        except ValueError as e:
-            self._log("error", str(e))
-            self.last_reason = "bad_frame"
-            return
+        kind = self._take(self.ingest.push_eeg, data_uv, first_sample, channel_names, rate_hz)
         if kind == RESTART:
             self._log("warn", f"EEG first_sample went back to {first_sample}: the stream started over; copilot "
                       "state reset")
@@ -218,14 +213,18 @@ class CopilotStream:
         """
         if not self.uses_emg:
             return
+        kind = self._take(self.ingest.push_emg, data, first_sample, channel_names, rate_hz)
+        if kind not in (None, CONTIGUOUS, START):
+            self._log("warn", f"EMG {kind} at sample {first_sample}: EMG filter and buffer reset")
+
+    def _take(self, push, data, first_sample, channel_names, rate_hz) -> str | None:
+        """Push a chunk into the ingestion; None (logged; counted there) when it is refused."""
         try:
-            kind = self.ingest.push_emg(data, first_sample, channel_names=channel_names, rate_hz=rate_hz)
+            return push(data, first_sample, channel_names=channel_names, rate_hz=rate_hz)
         except ValueError as e:
             self._log("error", str(e))
             self.last_reason = "bad_frame"
-            return
-        if kind not in (CONTIGUOUS, START):
-            self._log("warn", f"EMG {kind} at sample {first_sample}: EMG filter and buffer reset")
+            return None
 
     def push_sensors(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str],
                      rate_hz: float | None = None) -> None:
