@@ -3,13 +3,14 @@ declarations: the tables in the repository match the code, and a stale one is ca
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import pytest
 
 from bci_common.paramdoc import main as paramdoc_main, parameter_table, render_readme
 from bci_common.parameters import parameter_specs
 
-from conftest import REPO_ROOT
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_every_readme_table_matches_the_declared_parameters():
