@@ -73,10 +73,11 @@ def write_checkpoint(path, state: dict, meta: dict, *, id_key: str, id_prefix: s
 
 def read_metadata(path, *, required: Sequence[str], format_version, error: type[Exception] = None,
                   label: str = "checkpoint", meta_label: str = "checkpoint metadata",
-                  missing_hint: str = "") -> tuple[Path, dict]:
+                  missing_hint: str = "", weights_required: bool = True) -> tuple[Path, dict]:
     """Check that checkpoint `path` and its JSON metadata exist and read the metadata.
 
-    Both files must exist, the JSON must parse, hold the `required` fields and have `format_version`.
+    Both files must exist (the weights file only when `weights_required`: naming a checkpoint's identity
+    needs its metadata alone), the JSON must parse, hold the `required` fields and have `format_version`.
 
     Returns
     -------
@@ -89,7 +90,7 @@ def read_metadata(path, *, required: Sequence[str], format_version, error: type[
     error = error or CheckpointFileError
     path = Path(path)
     mp = meta_path(path)
-    if not path.is_file():
+    if weights_required and not path.is_file():
         raise error(f"{label} {path} does not exist")
     if not mp.is_file():
         raise error(f"{label} metadata {mp} does not exist (expected beside {path.name})")

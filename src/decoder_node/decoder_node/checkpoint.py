@@ -108,12 +108,14 @@ def build_net(model_config: dict) -> torch.nn.Module:
 
 
 def read_decoder_meta(path) -> dict:
-    """The metadata of decoder checkpoint `path`, checked as :func:`load_checkpoint` checks it (weights not read).
+    """The metadata of decoder checkpoint `path`, checked as :func:`load_checkpoint` checks it (the weights
+    are neither read nor required: the metadata alone says which decoder it is).
 
     Raises CheckpointError naming the file and what is wrong (missing, not JSON, fields, format).
     """
     _, meta = read_metadata(path, required=_REQUIRED + ("model_id",), format_version=FORMAT_VERSION,
-                            error=CheckpointError, label="decoder checkpoint", meta_label="decoder metadata")
+                            error=CheckpointError, label="decoder checkpoint", meta_label="decoder metadata",
+                            weights_required=False)
     return meta
 
 
