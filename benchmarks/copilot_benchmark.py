@@ -72,7 +72,7 @@ def _compute_latency(copilot, decoder, sel, settings) -> tuple:
     from bci_data.series import recording
     from copilot_node.copilot_lifts import recording_of_lifts
     from copilot_node.offline_gating import lift_windows
-    from copilot_node.stream import CopilotStream, DecodedPoint
+    from copilot_node.online_copilot import CopilotStream, DecodedPoint
     from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
 
     rec = recording_of_lifts(*sel, use_emg=decoder.uses_emg, settings=settings)
@@ -85,9 +85,9 @@ def _compute_latency(copilot, decoder, sel, settings) -> tuple:
     with torch.no_grad():
         for step in ReplayPlan(recording(*sel), chunk_samples=10).iter_steps():
             c = step.chunks
-            core.push_eeg(c["eeg"].first_sample, c["eeg"].data)
+            core.push_eeg(c["eeg"].data, c["eeg"].first_sample)
             if "emg" in c:
-                core.push_emg(c["emg"].first_sample, c["emg"].data)
+                core.push_emg(c["emg"].data, c["emg"].first_sample)
             core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)
             for ev in step.events:
                 core.push_event(ev.event_name, ev.sample_index)

@@ -20,6 +20,8 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from bci_common.graph import SENSOR_CHANNELS  # /sensors/grasp, in the order CopilotLift.sensors holds them
+
 from .gating import CalibrationCurve, Thresholds, point_thresholds
 from .knowledge_graph import KnowledgeGraph, graph_from_dict
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
@@ -28,8 +30,6 @@ from .states import N_STATES
 __all__ = ["COPILOT_FORMAT_VERSION", "CopilotError", "DecoderMismatch", "Copilot", "SENSOR_CHANNELS", "MODES"]
 
 COPILOT_FORMAT_VERSION = 1
-#: Channels of /sensors/grasp the copilot reads, in the order CopilotLift.sensors holds them.
-SENSOR_CHANNELS = ("grip_force_n", "load_force_n", "object_height_m")
 MODES = (MODE_SENSORS, MODE_LABEL_MODEL)
 _REQUIRED = ("format_version", "decoder_id", "window", "step", "delay_samples", "eeg_channels", "eeg_rate_hz",
              "normalisation", "label_model", "critic", "knowledge_graph", "curves", "thresholds",

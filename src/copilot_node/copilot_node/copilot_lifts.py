@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
+from bci_common.graph import EVENT_ORDER
 from bci_data.series import LiftRecord
 from bci_data.series import lift_event_samples as series_event_samples
 
@@ -71,14 +72,13 @@ def window_event_samples(lift) -> list[tuple[int, str]]:
 
     n = int(lift.n_samples)
     t0 = float(np.asarray(lift.eeg_t_s)[0]) if n else 0.0
-    order = {"trial_start": 0, "led_on": 1, "led_off": 2, "trial_end": 3}
     ev = [(0, "trial_start")]
     for name, attr in (("led_on", "led_on_s"), ("led_off", "led_off_s")):
         t = float(getattr(lift.events, attr))
         if math.isfinite(t):
             ev.append((int(min(max(round((t - t0) * float(lift.eeg_rate_hz)), 0), n - 1)), name))
     ev.append((n - 1, "trial_end"))
-    ev.sort(key=lambda e: (e[0], order[e[1]]))
+    ev.sort(key=lambda e: (e[0], EVENT_ORDER[e[1]]))
     return ev
 
 
