@@ -52,25 +52,35 @@ def test_compare_writes_tables_plots_and_checkpoints_that_re_evaluate(small_root
              "--n-test", "3", "--epochs", "1", "--no-progress"]
     assert main(["compare", *quick, "--emg", "--models", "ridge", "eegnet", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "model comparison" in printed and "pcc_overall" in printed and "eegnet" in printed
+    assert "model comparison" in printed and "pcc_concat_paper" in printed and "eegnet" in printed
     rows = _rows(out)
-    assert [r["model"] for r in rows] == ["ridge", "eegnet"]
+    # the models, then the baselines on the same test lifts: training mean, ridge on EEG, EMG alone, EEG+EMG
+    assert [r["model"] for r in rows] == ["ridge", "eegnet", "training mean", "ridge", "ridge, EMG alone",
+                                          "ridge, EEG+EMG"]
+    assert [r["inputs"] for r in rows] == ["EEG+EMG", "EEG+EMG", "-", "EEG", "EMG", "EEG+EMG"]
+    assert len({r["n_windows"] for r in rows}) == 1  # every row scored on the same test windows
     for r in rows:
-        assert -1.0 <= float(r["pcc_overall"]) <= 1.0 and float(r["rmse_cm_overall"]) > 0
+        assert -1.0 <= float(r["pcc_mean"]) <= 1.0 and float(r["rmse_cm"]) > 0
+        assert float(r["floor_rmse_cm"]) == pytest.approx(float(rows[2]["rmse_cm"]))
+        assert r["pcc_mean_ci"].startswith("[") and float(r["pcc_mean_lo"]) <= float(r["pcc_mean_hi"])
+    for r in rows[:2]:
         assert int(r["n_windows"]) > 200 and int(r["n_params"]) > 0
+    floor = rows[2]
+    assert float(floor["pcc_mean"]) == 0.0 and float(floor["pcc_concat_paper"]) > 0.3
     payload = json.loads((out / "results.json").read_text())
     assert set(payload["rows"][0]["per_output"]) == {"Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3"}
     assert _png(out / "comparison.png") and _png(out / "trajectories_P1_ridge.png")
     # the ridge decoder with EMG beats the training mean on held-out lifts (the EMG envelope is linear enough)
     ridge = rows[0]
-    assert float(ridge["rmse_cm_overall"]) < float(ridge["mean_pred_rmse_cm"])
+    assert float(ridge["rmse_cm"]) < float(ridge["floor_rmse_cm"])
     # a saved checkpoint re-evaluates to the same figures on its own test lifts
     ev = tmp_path / "ev"
     assert main(["evaluate", "--checkpoint", str(out / "checkpoints" / "P1_ridge.pt"), "--data", str(small_root),
                  "--out", str(ev), "--no-progress"]) == 0
     again = _rows(ev)[0]
-    assert float(again["pcc_overall"]) == pytest.approx(float(ridge["pcc_overall"]), abs=1e-6)
-    assert float(again["rmse_cm_overall"]) == pytest.approx(float(ridge["rmse_cm_overall"]), abs=1e-6)
+    assert float(again["pcc_mean"]) == pytest.approx(float(ridge["pcc_mean"]), abs=1e-6)
+    assert float(again["rmse_cm"]) == pytest.approx(float(ridge["rmse_cm"]), abs=1e-6)
+    assert _rows(ev)[1]["model"] == "training mean"
     assert _png(ev / "trajectories_P1.png")
 
 
@@ -88,8 +98,11 @@ def test_sweeps_and_cross_participant(small_root, tmp_path, capsys):
     out = tmp_path / "cross"
     assert main(["cross", *quick, "--train-participants", "1", "--test-participants", "2", "--model", "ridge",
                  "--out", str(out)]) == 0
-    row = _rows(out)[0]
+    rows = _rows(out)
+    row = rows[0]
     assert row["train_participants"] == "1" and row["participant"] == "2" and int(row["n_windows"]) > 600
+    assert [r["model"] for r in rows[1:]] == ["training mean", "ridge", "ridge, EMG alone", "ridge, EEG+EMG"]
+    assert all(r["participant"] == "2" and r["n_windows"] == row["n_windows"] for r in rows)
     assert "cross-participant" in capsys.readouterr().out
     with pytest.raises(ValueError, match="both trained and tested on"):
         main(["cross", *quick, "--train-participants", "1", "--test-participants", "1", "--model", "ridge",

@@ -70,3 +70,52 @@ def test_ridge_recovers_a_linear_decoder():
     assert min(pcc_per_axis(midpoint(pred), midpoint(idx.y_m))) > 0.9
     assert info["alpha"] in [float(k) for k in info["val_by_alpha"]] or info["alpha"] > 0
     assert info["n_features"] == 32 * 25
+
+
+def _lifts(seed=3, n_lifts=20, n=60):
+    """Lifts of smooth index and thumb paths with different means per axis (as the hand's are)."""
+    rng = np.random.default_rng(seed)
+    offset = np.array([0.05, 0.25, 0.10, 0.07, 0.27, 0.12])
+    return [offset + np.cumsum(rng.normal(0, 0.004, (n, 6)), axis=0) for _ in range(n_lifts)]
+
+
+def test_training_mean_predictor_scores_zero_on_the_headline_pcc():
+    from decoder_node.metrics import headline_metrics
+
+    true = _lifts()
+    train_mean = np.concatenate(_lifts(seed=4)).mean(axis=0)
+    floor = [np.broadcast_to(train_mean, t.shape) for t in true]
+    h = headline_metrics(true, floor, train_mean, n_boot=200)
+    for k in ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_lo", "pcc_mean_hi"):
+        assert h[k] == 0.0, k
+    # ... and the model equals its own floor, while the paper's concatenated PCC calls it a good decoder
+    assert h["rmse_cm"] == pytest.approx(h["floor_rmse_cm"]) and h["rmse_cm_gain"] == pytest.approx(0.0)
+    assert h["pcc_concat_paper"] > 0.5 and h["floor_pcc_concat_paper"] == pytest.approx(h["pcc_concat_paper"])
+
+
+def test_headline_metrics_agree_with_the_pooled_figures_and_give_intervals_over_lifts():
+    from decoder_node.metrics import headline_metrics, headline_point
+
+    true = _lifts()
+    rng = np.random.default_rng(5)
+    pred = [t + rng.normal(0, 0.01, t.shape) for t in true]
+    train_mean = np.concatenate(true).mean(axis=0)
+    h = headline_metrics(true, pred, train_mean, n_boot=500, seed=1)
+    mp, mt = midpoint(np.concatenate(pred)), midpoint(np.concatenate(true))
+    per_axis = pcc_per_axis(mp, mt)
+    for j, a in enumerate("xyz"):
+        assert h[f"pcc_{a}"] == pytest.approx(per_axis[j], abs=1e-9)
+        assert h[f"pcc_{a}_lo"] < h[f"pcc_{a}"] < h[f"pcc_{a}_hi"]
+    assert h["pcc_mean"] == pytest.approx(per_axis.mean(), abs=1e-9)
+    assert h["rmse_cm"] == pytest.approx(float(rmse(mp, mt, axis=None)) * 100, rel=1e-9)
+    assert h["pcc_concat_paper"] == pytest.approx(pcc_overall(mp, mt), abs=1e-9)
+    assert h["rmse_cm_lo"] < h["rmse_cm"] < h["rmse_cm_hi"] and h["rmse_cm_gain_lo"] > 0
+    assert h["n_lifts"] == 20 and h["n_points"] == 1200
+    assert headline_point(mp, mt)["pcc_mean"] == pytest.approx(h["pcc_mean"], abs=1e-9)
+    # a lift-level interval: fewer lifts, wider interval
+    h5 = headline_metrics(true[:5], pred[:5], train_mean, n_boot=500, seed=1)
+    assert h5["pcc_mean_hi"] - h5["pcc_mean_lo"] > h["pcc_mean_hi"] - h["pcc_mean_lo"]
+    with pytest.raises(ValueError, match="train_mean must hold 6"):
+        headline_metrics(true, pred, [0.1, 0.2])
+    with pytest.raises(ValueError, match="lifts of truth"):
+        headline_metrics(true, pred[:3], train_mean)

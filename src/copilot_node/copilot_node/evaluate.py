@@ -1,12 +1,28 @@
-"""Evaluation of a copilot on the test lifts of its decoder's split (scored once).
+"""Evaluation of a copilot on the test lifts of its decoder's split (scored once), against its baselines.
 
-For the test lifts: midpoint PCC (x, y, z, overall) and RMSE (cm) of the decoder before and after
-gating, the retained fraction overall and per state (the machine's state, UNRELY apart), the label
+For the test lifts, per machine mode, the headline figures of DESIGN.md (midpoint PCC per axis,
+their mean, RMSE in cm, with 95 % bootstrap intervals over test lifts; the paper's concatenated PCC
+only under that name) before and after gating, and the baselines a gain must beat:
+
+* **random drop**: the same number of points dropped uniformly at random (mean, standard deviation
+  and 2.5-97.5 % range over ``n_draws`` draws);
+* **state-matched random drop**: the same number of points dropped at random *within each machine
+  state group* (and UNRELY) as the copilot dropped there: what the state thresholds alone give, so
+  the gap to it is what the critic's ranking of points adds;
+* **whole-state drop**: every point of one machine state dropped, for each of the five states.
+
+The modes are labelled for what they use: ``label_model`` is **EEG only (classifier + critic)**, no
+recorded sensor, the BCI headline; ``sensors`` is **external sensors (recorded grasp)**: the state
+machine driven by the recorded grip and load forces and object height, the paper's "external sensor
+information", i.e. the participant's own grasp, not the EEG. A verdict per mode says which gains
+survive the baselines.
+
+Also: the retained fraction overall and per state (the machine's state, UNRELY apart), the label
 model's confusion matrix and per-state accuracy, the state machine's agreement with the labels and
-its refused transitions; for the state machine driven by the sensors and for the label model alone.
-Writes ``copilot_eval.json``, ``copilot_eval.csv`` (one row per mode and gating), ``per_state.csv``,
-``curve.png`` (validation curve with the same thresholds on the test lifts), ``confusion.png`` and
-``trajectories.png`` (decoded points before and after gating for a few lifts) into ``--out``.
+its refused transitions. Writes ``copilot_eval.json``, ``copilot_eval.csv`` (one row per mode and
+gating or baseline), ``per_state.csv``, ``curve.png`` (validation curve with the same thresholds on
+the test lifts), ``confusion.png`` and ``trajectories.png`` (decoded points before and after gating
+for a few lifts) into ``--out``.
 
 Command line (no argument: the default copilot of the default decoder on the embedded stand-in)::
 
@@ -25,12 +41,20 @@ from typing import Sequence
 import numpy as np
 
 from .copilot import MODES, Copilot, CopilotLift, GatedLift, gate_lift, load_copilot
-from .gating import GROUP_NAMES, Thresholds, gate, midpoint_pcc, retained_by_state
+from .gating import GROUP_NAMES, Thresholds, calibration_pcc, gate, retained_by_state
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS
-from .states import N_STATES, STATE_NAMES
+from .states import N_STATES, STATE_NAMES, UNRELY
 from .training import balanced_accuracy, confusion_matrix
 
-__all__ = ["evaluate_copilot", "summarise", "main"]
+__all__ = ["evaluate_copilot", "summarise", "gating_baselines", "MODE_LABELS", "REPORT_MODES", "format_table",
+           "baseline_rows", "main"]
+
+#: What each machine mode uses, as tables name it.
+MODE_LABELS = {MODE_LABEL_MODEL: "EEG only (classifier + critic)",
+               MODE_SENSORS: "external sensors (recorded grasp)"}
+#: Modes in report order: the EEG-only BCI headline first.
+REPORT_MODES = (MODE_LABEL_MODEL, MODE_SENSORS)
+_DIST_KEYS = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "rmse_cm", "pcc_concat_paper")
 
 _STATE_COLOURS = ("#cfe2f3", "#fce5cd", "#d9ead3", "#ead1dc", "#eeeeee")
 
@@ -39,18 +63,152 @@ def _cat(gated: Sequence[GatedLift], name: str) -> np.ndarray:
     return np.concatenate([getattr(g, name) for g in gated])
 
 
-def summarise(gated: Sequence[GatedLift], copilot: Copilot, mode: str) -> dict:
+def _dist(figs: dict) -> dict:
+    """Mean, standard deviation and 2.5-97.5 % range of each figure over draws."""
+    out = {}
+    for k in _DIST_KEYS:
+        v = np.asarray(figs[k], np.float64)
+        v = v[np.isfinite(v)]
+        out[k] = float(v.mean()) if v.size else float("nan")
+        out[f"{k}_sd"] = float(v.std(ddof=1)) if v.size > 1 else float("nan")
+        lo, hi = np.percentile(v, [2.5, 97.5]) if v.size else (float("nan"),) * 2
+        out[f"{k}_lo"], out[f"{k}_hi"] = float(lo), float(hi)
+    return out
+
+
+def gating_baselines(pred_mid_m: np.ndarray, true_mid_m: np.ndarray, accepted: np.ndarray, state: np.ndarray,
+                     unrely: np.ndarray, lift_of: np.ndarray, *, n_draws: int = 200, n_boot: int = 1000,
+                     seed: int = 0) -> dict:
+    """The copilot's gating beside the baselines its gain must beat (see the module docstring).
+
+    Parameters
+    ----------
+    pred_mid_m, true_mid_m : (N, 3) decoded and recorded midpoints, m
+    accepted : (N,) bool, the copilot's decisions
+    state : (N,) int, the machine's state per point;  unrely : (N,) bool
+    lift_of : (N,) int, the test lift of each point (for the paired bootstrap over lifts)
+    n_draws : int, random draws of each random baseline
+    n_boot : int, bootstrap resamples of the lifts for the gain's interval
+    seed : int
+
+    Returns
+    -------
+    dict with ``ungated`` and ``gated`` (headline figures), ``gain`` (gated minus ungated, with its
+    paired bootstrap interval over lifts), ``random`` and ``state_matched_random`` (distributions
+    over draws), ``whole_state`` (one entry per state: retained fraction and figures), ``verdict``.
+    """
+    from decoder_node.metrics import (bootstrap_lift_counts, figures_from_statistics, point_statistics,
+                                      subset_figures)
+
+    acc = np.asarray(accepted, bool).reshape(-1)
+    st = np.asarray(state, np.int64).reshape(-1)
+    un = np.asarray(unrely, bool).reshape(-1)
+    lift_of = np.asarray(lift_of).reshape(-1)
+    n = acc.size
+    if not (st.size == un.size == lift_of.size == n == len(pred_mid_m) == len(true_mid_m)):
+        raise ValueError("gating_baselines needs one accepted/state/unrely/lift_of entry per point")
+    if n < 3:
+        raise ValueError(f"gating_baselines needs at least 3 points, got {n}")
+    stats = point_statistics(pred_mid_m, true_mid_m)
+    k = int(acc.sum())
+    one = lambda m: {key: float(v[0]) for key, v in subset_figures(stats, m[None]).items()}  # noqa: E731
+    out: dict = {"n_points": n, "n_accepted": k, "retained_fraction": k / n, "n_draws": int(n_draws),
+                 "ungated": one(np.ones(n, bool)), "gated": one(acc)}
+    rng = np.random.default_rng(seed)
+    # random drop of the same number of points
+    order = rng.random((int(n_draws), n)).argsort(axis=1)[:, :k]
+    masks = np.zeros((int(n_draws), n), bool)
+    masks[np.arange(int(n_draws))[:, None], order] = True
+    out["random"] = _dist(subset_figures(stats, masks))
+    # the same number dropped at random within each state group (UNRELY apart) as the copilot did
+    groups = np.where(un, UNRELY, st)
+    masks = np.zeros((int(n_draws), n), bool)
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        kg = int(acc[idx].sum())
+        if kg:
+            pick = rng.random((int(n_draws), idx.size)).argsort(axis=1)[:, :kg]
+            masks[np.arange(int(n_draws))[:, None], idx[pick]] = True
+    out["state_matched_random"] = _dist(subset_figures(stats, masks))
+    # every point of one state dropped
+    ws = {}
+    for s_id, name in enumerate(STATE_NAMES):
+        keep = st != s_id
+        if keep.all() or keep.sum() < 3:
+            continue
+        ws[name] = {"retained_fraction": float(keep.mean()), **one(keep)}
+    out["whole_state"] = ws
+    # gain over ungated, paired bootstrap over lifts
+    lifts, inv = np.unique(lift_of, return_inverse=True)
+    per_lift_all = np.zeros((lifts.size, 3, 6))
+    per_lift_acc = np.zeros((lifts.size, 3, 6))
+    np.add.at(per_lift_all, inv, stats)
+    np.add.at(per_lift_acc, inv[acc], stats[acc])
+    gain = {key: out["gated"][key] - out["ungated"][key] for key in _DIST_KEYS}
+    if n_boot and lifts.size >= 2:
+        counts = bootstrap_lift_counts(lifts.size, int(n_boot), seed + 1)
+        fa = figures_from_statistics(np.tensordot(counts, per_lift_all, axes=1))
+        fg = figures_from_statistics(np.tensordot(counts, per_lift_acc, axes=1))
+        for key in _DIST_KEYS:
+            d = fg[key] - fa[key]
+            gain[f"{key}_lo"], gain[f"{key}_hi"] = (float(v) for v in np.nanpercentile(d, [2.5, 97.5]))
+            out["gated"][f"{key}_lo"], out["gated"][f"{key}_hi"] = (float(v) for v in
+                                                                     np.nanpercentile(fg[key], [2.5, 97.5]))
+            out["ungated"][f"{key}_lo"], out["ungated"][f"{key}_hi"] = (float(v) for v in
+                                                                         np.nanpercentile(fa[key], [2.5, 97.5]))
+    out["gain"] = gain
+    out["verdict"] = _verdict(out)
+    return out
+
+
+def _verdict(b: dict) -> dict:
+    """Which of the gating's gains survive its baselines (headline PCC, the mean of the axes)."""
+    g, u = b["gated"]["pcc_mean"], b["ungated"]["pcc_mean"]
+    r, sm = b["random"], b["state_matched_random"]
+    best = max(b["whole_state"].items(), key=lambda kv: kv[1]["pcc_mean"]) if b["whole_state"] else None
+    v = {"gain_pcc_mean": g - u,
+         "gain_significant": bool(b["gain"].get("pcc_mean_lo", float("nan")) > 0),
+         "beats_random": bool(g > r["pcc_mean_hi"]),
+         "gain_over_random": g - r["pcc_mean"],
+         "beats_state_matched_random": bool(g > sm["pcc_mean_hi"]),
+         "gain_over_state_matched_random": g - sm["pcc_mean"],
+         "best_whole_state_drop": best[0] if best else None,
+         "best_whole_state_pcc_mean": best[1]["pcc_mean"] if best else float("nan"),
+         "best_whole_state_retained": best[1]["retained_fraction"] if best else float("nan"),
+         "beats_every_whole_state_drop": bool(best is None or g > best[1]["pcc_mean"])}
+    lines = [f"gating keeps {b['retained_fraction']:.0%}: PCC (mean of x,y,z) {u:.3f} -> {g:.3f} "
+             f"({g - u:+.3f}, 95 % interval over lifts [{b['gain'].get('pcc_mean_lo', float('nan')):+.3f}, "
+             f"{b['gain'].get('pcc_mean_hi', float('nan')):+.3f}])"]
+    lines.append(f"random drop of the same fraction: {r['pcc_mean']:.3f} +- {r['pcc_mean_sd']:.3f}: "
+                 + ("the gain survives it" if v["beats_random"] else "the gain does NOT survive it"))
+    lines.append(f"random drop within the same states (the state thresholds alone): {sm['pcc_mean']:.3f} +- "
+                 f"{sm['pcc_mean_sd']:.3f}: " + ("the critic's choice of points adds to it"
+                                                   if v["beats_state_matched_random"]
+                                                   else "the critic adds nothing over it"))
+    if best:
+        lines.append(f"best whole-state drop ({best[0]}, keeps {best[1]['retained_fraction']:.0%}): "
+                     f"{best[1]['pcc_mean']:.3f}: " + ("gating beats every whole-state drop"
+                                                       if v["beats_every_whole_state_drop"]
+                                                       else f"gating does NOT beat dropping {best[0]}"))
+    v["summary"] = lines
+    return v
+
+
+def summarise(gated: Sequence[GatedLift], copilot: Copilot, mode: str, *, n_draws: int = 200,
+              n_boot: int = 1000, seed: int = 0) -> dict:
     """Figures of one set of gated lifts (see the module docstring)."""
-    from decoder_node.metrics import regression_metrics
+    from decoder_node.metrics import headline_metrics, midpoint, regression_metrics
 
     pred, true = _cat(gated, "pred_m"), _cat(gated, "true_m")
     acc = _cat(gated, "accepted")
     st, un = _cat(gated, "state"), _cat(gated, "unrely")
     ts, cls = _cat(gated, "true_state"), _cat(gated, "classifier_state")
+    lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
     sd = dict(target_std_m=copilot.target_std_m)
     before = regression_metrics(pred, true, **sd)
     after = regression_metrics(pred[acc], true[acc], **sd) if acc.sum() >= 2 else {}
-    keys = ("pcc_x", "pcc_y", "pcc_z", "pcc_overall", "rmse_cm_x", "rmse_cm_y", "rmse_cm_z", "rmse_cm_overall")
+    keys = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_concat_paper", "pcc_overall", "rmse_cm_x",
+            "rmse_cm_y", "rmse_cm_z", "rmse_cm_overall")
     cm = confusion_matrix(ts, cls)
     n_true = cm.sum(axis=1)
     per_state_acc = {STATE_NAMES[k]: (float(cm[k, k] / n_true[k]) if n_true[k] else float("nan"))
@@ -61,14 +219,26 @@ def summarise(gated: Sequence[GatedLift], copilot: Copilot, mode: str) -> dict:
         m = ts == k
         by_true[STATE_NAMES[k]] = {"points": int(m.sum()),
                                    "retained_fraction": float(acc[m].mean()) if m.any() else float("nan")}
+    headline = {"ungated": headline_metrics([g.true_m for g in gated], [g.pred_m for g in gated],
+                                            copilot.target_mean_m, n_boot=n_boot, seed=seed)}
+    if acc.sum() >= 2:
+        headline["gated"] = headline_metrics([g.true_m[g.accepted] for g in gated],
+                                             [g.pred_m[g.accepted] for g in gated], copilot.target_mean_m,
+                                             n_boot=n_boot, seed=seed)
+    baselines = gating_baselines(midpoint(pred), midpoint(true), acc, st, un, lift_of, n_draws=n_draws,
+                                 n_boot=n_boot, seed=seed)
     return {
         "mode": mode,
+        "mode_label": MODE_LABELS.get(mode, mode),
         "n_lifts": len(gated), "n_points": int(acc.size), "n_accepted": int(acc.sum()),
         "retained_fraction": float(acc.mean()) if acc.size else float("nan"),
         "target_retained_fraction": copilot.target_retained_fraction,
         "thresholds": copilot.thresholds[mode].to_dict(),
         "before": {k: before[k] for k in keys},
         "after": {k: after.get(k, float("nan")) for k in keys},
+        "headline": headline,
+        "baselines": baselines,
+        "verdict": baselines["verdict"],
         "retained_by_machine_state": retained_by_state(acc, st, un),
         "retained_by_true_state": by_true,
         "unrely_fraction": float(un.mean()) if un.size else float("nan"),
@@ -81,6 +251,19 @@ def summarise(gated: Sequence[GatedLift], copilot: Copilot, mode: str) -> dict:
     }
 
 
+def baseline_rows(s: dict) -> list[dict]:
+    """Table rows of one mode's summary: ungated, the copilot's gating and each baseline."""
+    b = s["baselines"]
+    rows = [{"gating": "none (all points)", "retained": 1.0, **b["ungated"]},
+            {"gating": "copilot (critic + state thresholds)", "retained": b["retained_fraction"], **b["gated"]},
+            {"gating": "random drop, same fraction", "retained": b["retained_fraction"], **b["random"]},
+            {"gating": "random drop within the same states", "retained": b["retained_fraction"],
+             **b["state_matched_random"]}]
+    for name, w in b["whole_state"].items():
+        rows.append({"gating": f"drop every {name} point", "retained": w["retained_fraction"], **w})
+    return rows
+
+
 def _test_curve(gated: Sequence[GatedLift], copilot: Copilot, mode: str) -> list[tuple[float, float]]:
     conf, st, un = _cat(gated, "confidence"), _cat(gated, "state"), _cat(gated, "unrely")
     pm = np.concatenate([g.pred_mid_m for g in gated])
@@ -89,7 +272,7 @@ def _test_curve(gated: Sequence[GatedLift], copilot: Copilot, mode: str) -> list
     for tv in copilot.curves[mode].thresholds:
         m = gate(conf, st, un, Thresholds.from_vector(tv))
         if m.sum() >= 3:
-            pts.append((float(m.mean()), midpoint_pcc(pm[m], tm[m])))
+            pts.append((float(m.mean()), calibration_pcc(pm[m], tm[m])))
     return pts
 
 
@@ -159,7 +342,8 @@ def _plot_confusion(cm: np.ndarray, path: Path, title: str) -> Path:
 
 
 def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *, out_dir: str | Path | None = None,
-                     plot_lifts: int = 4, progress: bool = True) -> dict:
+                     plot_lifts: int = 4, progress: bool = True, n_draws: int = 200, n_boot: int = 1000,
+                     seed: int = 0) -> dict:
     """Gate the given (test) lifts in both modes and summarise; write tables and figures to ``out_dir``.
 
     Parameters
@@ -171,10 +355,12 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     plot_lifts : int
         Lifts drawn in trajectories.png.
     progress : bool
+    n_draws, n_boot, seed : int
+        Draws of the random baselines, bootstrap resamples of the lifts, their seed.
 
     Returns
     -------
-    dict with 'sensors' and 'label_model' summaries (see :func:`summarise`).
+    dict with 'label_model' (EEG only) and 'sensors' (external sensors) summaries (see :func:`summarise`).
     """
     from tqdm.auto import tqdm
 
@@ -183,12 +369,12 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     copilot.check_decoder(decoder.model_id)
     out: dict = {"copilot_id": copilot.copilot_id, "decoder_id": copilot.decoder_id}
     gated_by_mode = {}
-    for mode in MODES:
+    for mode in REPORT_MODES:
         gated = [gate_lift(copilot, l, decoder=decoder, use_sensors=(mode == MODE_SENSORS))
-                 for l in tqdm(lifts, desc=f"gating ({mode})", unit="lift", disable=not progress,
+                 for l in tqdm(lifts, desc=f"gating ({MODE_LABELS[mode]})", unit="lift", disable=not progress,
                                dynamic_ncols=True)]
         gated_by_mode[mode] = gated
-        out[mode] = summarise(gated, copilot, mode)
+        out[mode] = summarise(gated, copilot, mode, n_draws=n_draws, n_boot=n_boot, seed=seed)
         out[mode]["test_curve"] = _test_curve(gated, copilot, mode)
     if out_dir is not None:
         d = Path(out_dir)
@@ -196,37 +382,34 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
         (d / "copilot_eval.json").write_text(json.dumps(_clean(out), indent=1))
         with open(d / "copilot_eval.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["mode", "gating", "retained_fraction", "pcc_x", "pcc_y", "pcc_z", "pcc_overall",
-                        "rmse_cm_overall", "n_points"])
-            for mode in MODES:
-                s = out[mode]
-                for gating, key, r, n in (("ungated", "before", 1.0, s["n_points"]),
-                                          ("gated", "after", s["retained_fraction"], s["n_accepted"])):
-                    m = s[key]
-                    w.writerow([mode, gating, f"{r:.4f}", *(f"{m[k]:.4f}" for k in
-                                                            ("pcc_x", "pcc_y", "pcc_z", "pcc_overall",
-                                                             "rmse_cm_overall")), n])
+            cols = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_lo", "pcc_mean_hi", "pcc_mean_sd", "rmse_cm",
+                    "rmse_cm_lo", "rmse_cm_hi", "pcc_concat_paper")
+            w.writerow(["mode", "gating", "retained_fraction", *cols])
+            for mode in REPORT_MODES:
+                for row in baseline_rows(out[mode]):
+                    w.writerow([MODE_LABELS[mode], row["gating"], f"{row['retained']:.4f}",
+                                *(f"{row[c]:.4f}" if c in row else "" for c in cols)])
         with open(d / "per_state.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["mode", "group", "points", "accepted", "retained_fraction", "threshold",
                         "label_model_accuracy"])
-            for mode in MODES:
+            for mode in REPORT_MODES:
                 s = out[mode]
                 for g in GROUP_NAMES:
                     r = s["retained_by_machine_state"][g]
                     acc = s["label_model"]["per_state_accuracy"].get(g, float("nan"))
-                    w.writerow([mode, g, r["points"], r["accepted"], f"{r['retained_fraction']:.4f}",
+                    w.writerow([MODE_LABELS[mode], g, r["points"], r["accepted"], f"{r['retained_fraction']:.4f}",
                                 f"{s['thresholds'][g]:.4f}", f"{acc:.4f}"])
         mode = MODE_SENSORS
         thr, r_val, p_val = copilot.curves[mode].select(copilot.target_retained_fraction, copilot.retained_margin,
                                                          copilot.retained_z)
         copilot.curves[mode].plot(d / "curve.png", test_points=out[mode]["test_curve"], selected=(r_val, p_val),
                                   target=copilot.target_retained_fraction,
-                                  title="Copilot: midpoint PCC against retained fraction (sensors)")
+                                  title="Copilot: PCC against retained fraction (external sensors, recorded grasp)")
         copilot.curves[MODE_LABEL_MODEL].plot(d / "curve_label_model.png",
                                               test_points=out[MODE_LABEL_MODEL]["test_curve"],
                                               target=copilot.target_retained_fraction,
-                                              title="Copilot: PCC against retained fraction (label model alone)")
+                                              title="Copilot: PCC against retained fraction (EEG only)")
         _plot_confusion(out[mode]["label_model"]["confusion"], d / "confusion.png",
                         f"Label model on test lifts (balanced accuracy "
                         f"{out[mode]['label_model']['balanced_accuracy']:.2f})")
@@ -247,21 +430,33 @@ def _clean(o):
     return o
 
 
+def _ci(row: dict, key: str, fmt: str = "{:.3f}") -> str:
+    v = row.get(key, float("nan"))
+    if f"{key}_sd" in row:
+        return f"{fmt.format(v)} +- {fmt.format(row[key + '_sd'])}"
+    if f"{key}_lo" in row:
+        return f"{fmt.format(v)} [{fmt.format(row[key + '_lo'])}, {fmt.format(row[key + '_hi'])}]"
+    return fmt.format(v)
+
+
 def format_table(result: dict) -> str:
-    """A readable table of an evaluation."""
+    """A readable table of an evaluation: per mode (EEG only first), gating beside its baselines."""
     lines = []
-    for mode in MODES:
+    for mode in REPORT_MODES:
         s = result[mode]
-        lines.append(f"{mode}: {s['n_lifts']} test lifts, {s['n_points']} points; retained "
+        lines.append(f"{MODE_LABELS[mode]}: {s['n_lifts']} test lifts, {s['n_points']} points; retained "
                      f"{s['retained_fraction']:.3f} (target {s['target_retained_fraction']:.2f}); UNRELY "
                      f"{s['unrely_fraction']:.2f}; label model balanced accuracy "
                      f"{s['label_model']['balanced_accuracy']:.3f}; machine agrees with labels "
                      f"{s['machine_agreement_with_labels']:.3f}; refused transitions {s['refused_transitions']}")
-        lines.append(f"  {'':8} {'PCC x':>7} {'PCC y':>7} {'PCC z':>7} {'PCC all':>8} {'RMSE cm':>8}")
-        for name, key in (("ungated", "before"), ("gated", "after")):
-            m = s[key]
-            lines.append(f"  {name:8} {m['pcc_x']:7.3f} {m['pcc_y']:7.3f} {m['pcc_z']:7.3f} {m['pcc_overall']:8.3f} "
-                         f"{m['rmse_cm_overall']:8.2f}")
+        lines.append(f"  {'gating':38} {'kept':>5} {'PCC x':>6} {'PCC y':>6} {'PCC z':>6} "
+                     f"{'PCC mean of x,y,z (95 % / +-sd)':>32} {'RMSE cm':>20} {'concat. (paper)':>15}")
+        for row in baseline_rows(s):
+            lines.append(f"  {row['gating']:38} {row['retained']:5.2f} {row['pcc_x']:6.3f} {row['pcc_y']:6.3f} "
+                         f"{row['pcc_z']:6.3f} {_ci(row, 'pcc_mean'):>32} {_ci(row, 'rmse_cm', '{:.2f}'):>20} "
+                         f"{row['pcc_concat_paper']:15.3f}")
+        for text in s["verdict"]["summary"]:
+            lines.append(f"  * {text}")
         lines.append(f"  {'group':10} {'points':>6} {'kept':>6} {'thresh':>7} {'label acc':>9}")
         for g in GROUP_NAMES:
             r = s["retained_by_machine_state"][g]
@@ -323,8 +518,10 @@ def main(argv=None) -> int:
     res = evaluate_copilot(copilot, decoder, lifts, out_dir=args.out, plot_lifts=args.plot_lifts,
                            progress=not args.quiet)
     print(format_table(res))
-    print(json.dumps({m: {"retained_fraction": res[m]["retained_fraction"], "before": res[m]["before"],
-                          "after": res[m]["after"]} for m in MODES}, indent=1))
+    print(json.dumps(_clean({MODE_LABELS[m]: {"retained_fraction": res[m]["retained_fraction"],
+                                              "ungated": res[m]["baselines"]["ungated"],
+                                              "gated": res[m]["baselines"]["gated"],
+                                              "verdict": res[m]["verdict"]} for m in REPORT_MODES}), indent=1))
     print(f"wrote {args.out}/")
     return 0
 

@@ -23,8 +23,11 @@ target``, as well as an optional fixed ``margin``. The copilot's default is thre
 test set as large as the validation set then keeps less than the target with a probability of about
 2 % (the difference of two such fractions has a standard deviation of about sqrt(2) se).
 
-PCC here is the overall Pearson correlation of the midpoint with x, y and z concatenated (as
-``decoder_node.metrics.pcc``'s overall value; DESIGN.md's evaluation protocol). ROS-free, numpy only.
+PCC here is the headline PCC of DESIGN.md's evaluation protocol: the mean over x, y and z of the
+midpoint's per-axis Pearson correlation (``decoder_node.metrics.mean_axis_pcc``, the project's one
+PCC). The paper's concatenated PCC is not used for calibration: the offsets between the axes' means
+dominate it, so dropping the points of a phase far from the mean (the rest phase) raises it whether
+or not the kept points are decoded better. ROS-free, numpy only.
 """
 from __future__ import annotations
 
@@ -38,7 +41,7 @@ import numpy as np
 
 from .states import N_STATES, STATE_NAMES, UNRELY
 
-__all__ = ["Thresholds", "CalibrationCurve", "gate", "point_thresholds", "calibrate", "midpoint_pcc",
+__all__ = ["Thresholds", "CalibrationCurve", "gate", "point_thresholds", "calibrate", "calibration_pcc",
            "retained_by_state", "N_GROUPS", "GROUP_NAMES", "REJECT_ALL"]
 
 #: Threshold groups: the five states, then UNRELY.
@@ -48,20 +51,16 @@ GROUP_NAMES: tuple[str, ...] = STATE_NAMES + ("UNRELY",)
 REJECT_ALL = 1.0 + 1e-6
 
 
-def midpoint_pcc(pred_m: np.ndarray, true_m: np.ndarray) -> float:
-    """Overall Pearson correlation of two (N, 3) midpoint arrays, axes concatenated (NaN with < 3 points)."""
+def calibration_pcc(pred_m: np.ndarray, true_m: np.ndarray) -> float:
+    """The headline PCC of two (N, 3) midpoint arrays: the mean of the per-axis PCCs
+    (``decoder_node.metrics.mean_axis_pcc``); NaN with fewer than 3 points."""
+    from decoder_node.metrics import mean_axis_pcc
+
     pred_m = np.asarray(pred_m, dtype=np.float64)
     true_m = np.asarray(true_m, dtype=np.float64)
     if pred_m.shape != true_m.shape or pred_m.ndim != 2:
         raise ValueError(f"pred_m and true_m must have one shape (N, 3), got {pred_m.shape} and {true_m.shape}")
-    if pred_m.shape[0] < 3:
-        return float("nan")
-    a = pred_m.T.ravel()
-    b = true_m.T.ravel()
-    a = a - a.mean()
-    b = b - b.mean()
-    den = math.sqrt(float(a @ a) * float(b @ b))
-    return float(a @ b) / den if den > 0 else float("nan")
+    return mean_axis_pcc(pred_m, true_m, min_points=3)
 
 
 @dataclass
@@ -288,7 +287,7 @@ class CalibrationCurve:
         if selected is not None:
             ax.plot([selected[0]], [selected[1]], "*", ms=14, color="#2e7d32", label="selected (validation)")
         ax.set_xlabel("retained fraction of decoded points")
-        ax.set_ylabel("midpoint PCC (x, y, z concatenated)")
+        ax.set_ylabel("midpoint PCC (mean of x, y, z)")
         ax.set_xlim(0, 1.02)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower left")
@@ -390,7 +389,7 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
     def evaluate(thr_vec: np.ndarray) -> tuple[float, float]:
         m = conf >= _point_thresholds(thr_vec, states, groups)
         r = float(m.mean())
-        return r, midpoint_pcc(pred[m], true[m]) if m.sum() >= 3 else float("nan")
+        return r, calibration_pcc(pred[m], true[m]) if m.sum() >= 3 else float("nan")
 
     step = max(1, int(round(step_fraction * n)))
     thr = np.zeros(N_GROUPS)

@@ -158,9 +158,11 @@ def _train_default(root: Path, path: Path, use_emg: bool, progress: bool) -> Non
         decoder.save(path)
     finally:
         torch.set_num_threads(prev_threads)
+    from .metrics import format_headline
+
     test = decoder.meta["metrics"].get("test", {})
-    print(f"[decoder_node] default decoder saved to {path} in {time.perf_counter() - t0:.0f} s; test midpoint "
-          f"PCC {test.get('pcc_overall', float('nan')):.3f}, RMSE {test.get('rmse_cm_overall', float('nan')):.2f} cm",
+    print(f"[decoder_node] default decoder saved to {path} in {time.perf_counter() - t0:.0f} s; on its test lifts, "
+          f"index-thumb midpoint: {format_headline(test['headline']) if 'headline' in test else '(not scored)'}",
           file=sys.stderr, flush=True)
 
 

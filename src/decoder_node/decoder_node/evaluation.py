@@ -1,9 +1,11 @@
 """Result tables (printed, CSV, JSON) and plots (PNG) of the decoding experiments.
 
-The metrics themselves are in :mod:`decoder_node.metrics`. Tables give the midpoint PCC per axis,
-their mean (``pcc_mean_axis``) and the paper's "overall" PCC (x, y and z concatenated, which the
-offsets between the axes' means inflate: even the training-mean predictor scores high on it), and
-RMSE in cm and in normalised units.
+The metrics themselves are in :mod:`decoder_node.metrics`. Tables give the headline figures on the
+index-thumb midpoint: PCC per axis, their mean (``pcc_mean``) and RMSE in cm (``rmse_cm``), with 95 %
+bootstrap intervals over test lifts (``pcc_mean_ci``, ``rmse_cm_ci``) and the training-mean
+predictor's RMSE beside it (``floor_rmse_cm``; its PCC is 0); the paper's concatenated PCC
+(``pcc_concat_paper``) only under that name, beside the training mean's (``floor_pcc_concat_paper``),
+which the offsets between the axes' means make high.
 """
 from __future__ import annotations
 
@@ -15,23 +17,54 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .metrics import AXES, midpoint
+from .metrics import AXES, HEADLINE, midpoint
 
-__all__ = ["TABLE_COLUMNS", "metrics_row", "format_table", "write_table", "plot_trajectories", "plot_sweep"]
+__all__ = ["TABLE_COLUMNS", "metrics_row", "floor_row", "format_table", "write_table", "plot_trajectories",
+           "plot_sweep"]
 
-#: Columns of the standard result table (midpoint PCC and RMSE).
-TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_overall", "rmse_cm_overall", "rmse_norm_overall")
+#: Columns of the standard result table (headline figures, intervals, floor, the paper's figure).
+TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci", "rmse_cm", "rmse_cm_ci", "floor_rmse_cm",
+                 "pcc_concat_paper", "floor_pcc_concat_paper")
+
+
+def _ci_text(h: Mapping, key: str, fmt: str) -> str:
+    if f"{key}_lo" not in h:
+        return ""
+    return f"[{fmt.format(h[key + '_lo'])}, {fmt.format(h[key + '_hi'])}]"
 
 
 def metrics_row(label: Mapping, metrics: Mapping, extra: Mapping | None = None) -> dict:
-    """One table row: the label fields, the standard columns from `metrics`, then `extra`."""
+    """One table row: the label fields, the headline columns from `metrics` (its ``headline`` dict, see
+    :func:`decoder_node.metrics.headline_metrics`), then `extra`."""
+    h = metrics.get("headline") or metrics
     row = dict(label)
-    for k in TABLE_COLUMNS:
-        row[k] = metrics.get(k, float("nan"))
-    row["n_windows"] = metrics.get("n_windows", 0)
+    for k in HEADLINE:
+        row[k] = h.get(k, float("nan"))
+        for side in ("lo", "hi"):
+            if f"{k}_{side}" in h:
+                row[f"{k}_{side}"] = h[f"{k}_{side}"]
+    row["pcc_mean_ci"] = _ci_text(h, "pcc_mean", "{:.3f}")
+    row["rmse_cm_ci"] = _ci_text(h, "rmse_cm", "{:.2f}")
+    row["floor_rmse_cm"] = h.get("floor_rmse_cm", float("nan"))
+    row["floor_pcc_concat_paper"] = h.get("floor_pcc_concat_paper", float("nan"))
+    row["n_lifts"] = h.get("n_lifts", metrics.get("n_lifts", 0))
+    row["n_windows"] = metrics.get("n_windows", h.get("n_points", 0))
     if extra:
         row.update(extra)
     return row
+
+
+def floor_row(label: Mapping, metrics: Mapping) -> dict:
+    """The training-mean predictor's row on the same test points as `metrics` (a model's scores)."""
+    h = metrics.get("headline") or metrics
+    floor = {k: h.get(f"floor_{k}", float("nan")) for k in HEADLINE}
+    for k in HEADLINE:
+        for side in ("lo", "hi"):
+            if f"floor_{k}_{side}" in h:
+                floor[f"{k}_{side}"] = h[f"floor_{k}_{side}"]
+    floor.update({"floor_rmse_cm": floor["rmse_cm"], "floor_pcc_concat_paper": floor["pcc_concat_paper"],
+                  "n_lifts": h.get("n_lifts", 0), "n_points": h.get("n_points", 0)})
+    return metrics_row(label, {"headline": floor, "n_windows": metrics.get("n_windows", h.get("n_points", 0))})
 
 
 def _fmt(v) -> str:
@@ -147,7 +180,7 @@ def plot_trajectories(pred_m: np.ndarray, true_m: np.ndarray, lift_of: np.ndarra
 
 
 def plot_sweep(x: Sequence[float], series: Mapping[str, Sequence[float]], path, *, xlabel: str,
-               ylabel: str = "midpoint PCC (overall)", title: str = "") -> Path:
+               ylabel: str = "midpoint PCC (mean of x, y, z)", title: str = "") -> Path:
     """Curves of a sweep (one line per series), as PNG."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -166,12 +199,18 @@ def plot_sweep(x: Sequence[float], series: Mapping[str, Sequence[float]], path, 
     return path
 
 
-def plot_bars(labels: Sequence[str], values: Sequence[float], path, *, ylabel: str = "midpoint PCC (overall)",
-              title: str = "", baseline: float | None = None) -> Path:
+def plot_bars(labels: Sequence[str], values: Sequence[float], path, *, ylabel: str = "midpoint PCC (mean of x, y, z)",
+              title: str = "", baseline: float | None = None, errors: Sequence[tuple[float, float]] | None = None
+              ) -> Path:
     """A bar chart (model comparison, ablation), as PNG; `baseline` draws a horizontal reference line."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(max(5, 0.9 * len(labels) + 2), 4))
-    ax.bar(range(len(labels)), list(values), color="tab:blue")
+    yerr = None
+    if errors is not None:
+        v = np.asarray(list(values), float)
+        e = np.asarray(list(errors), float).reshape(-1, 2)
+        yerr = np.abs(np.stack([v - e[:, 0], e[:, 1] - v]))
+    ax.bar(range(len(labels)), list(values), color="tab:blue", yerr=yerr, capsize=3)
     ax.set_xticks(range(len(labels)))
     ax.set_xticklabels(list(labels), rotation=30, ha="right", fontsize=8)
     if baseline is not None:

@@ -13,7 +13,12 @@ Usage (``--data`` defaults to the embedded stand-in; every command prints its ta
 
 Protocol (DESIGN.md): per participant a seeded shuffle of the lifts, ``--n-val`` (30) validation and
 ``--n-test`` (30) test lifts, the rest for training; normalisation fitted on the training lifts; Adam
-on MSE; early stopping and model selection on the validation midpoint PCC; test lifts scored once.
+on MSE; early stopping and model selection on the validation MSE; test lifts scored once.
+
+Every table gives the headline figures on the index-thumb midpoint (PCC per axis, their mean, RMSE in
+cm, with 95 % bootstrap intervals over test lifts; the paper's concatenated PCC only under that name)
+and, per participant, its baselines on the same test lifts: the training-mean predictor, ridge
+regression on EEG alone, on EMG alone and on EEG+EMG (``--no-baselines`` leaves them out).
 """
 from __future__ import annotations
 
@@ -26,10 +31,11 @@ from typing import Sequence
 
 
 from .data import LiftRecord, Split, load_lifts, lift_key, split_lifts
-from .evaluation import format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
+from .evaluation import floor_row, format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
 from .training import TrainConfig, evaluate_records, mean_predictor_on, train_decoder
 
-__all__ = ["ALL_MODELS", "ABLATIONS", "run_within", "run_cross", "main"]
+__all__ = ["ALL_MODELS", "ABLATIONS", "BASELINES", "baseline_variants", "inputs_label", "run_within", "run_cross",
+           "main"]
 
 #: The model comparison: the default, the paper's sizes, the baselines and ridge regression.
 ALL_MODELS = ("cnn_attention", "paper", "eegnet", "deepconvnet", "eegtcnet", "transformer", "ridge")
@@ -41,8 +47,41 @@ ABLATIONS = {
     "single_kernel": {"branch_kernels": [7]},
 }
 
-_COLUMNS = ("participant", "model", "pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_overall", "rmse_cm_overall",
-            "rmse_norm_overall", "mean_pred_rmse_cm", "n_windows")
+#: The baselines of every table: label -> how a ridge baseline differs from the table's config (None:
+#: the training-mean predictor, which needs no training).
+BASELINES = {
+    "training mean": None,
+    "ridge": {"use_emg": False, "model_overrides": {}},
+    "ridge, EMG alone": {"use_emg": True, "model_overrides": {"use_eeg": False, "emg_feature": "rms"}},
+    "ridge, EEG+EMG": {"use_emg": True, "model_overrides": {"emg_feature": "rms"}},
+}
+
+_COLUMNS = ("participant", "model", "inputs", "pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci", "rmse_cm",
+            "rmse_cm_ci", "floor_rmse_cm", "pcc_concat_paper", "floor_pcc_concat_paper", "n_windows")
+
+
+def inputs_label(cfg: TrainConfig) -> str:
+    """'EEG', 'EMG' or 'EEG+EMG': what a configuration's decoder reads."""
+    if not cfg.use_emg:
+        return "EEG"
+    return "EMG" if cfg.model_overrides.get("use_eeg") is False else "EEG+EMG"
+
+
+def baseline_variants(cfg: TrainConfig, *, with_emg: bool = True) -> list[tuple[str, TrainConfig | None]]:
+    """The baselines of a table whose models use `cfg`: (label, config or None for the training mean).
+
+    Ridge variants keep `cfg`'s window, delay, step and split; those reading EMG are left out when
+    `with_emg` is False (lifts loaded without EMG)."""
+    out = []
+    for label, over in BASELINES.items():
+        if over is None:
+            out.append((label, None))
+        elif over["use_emg"] and not with_emg:
+            continue
+        else:
+            out.append((label, replace(cfg, model="ridge", use_emg=over["use_emg"],
+                                       model_overrides=dict(over["model_overrides"]))))
+    return out
 
 
 def _log(msg: str) -> None:
@@ -66,9 +105,7 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
         metrics["test_mean_predictor"] = mean_predictor_on(decoder, test_records)
     test = metrics["test"]
     tr = decoder.meta["training"]
-    row = metrics_row(label, test, {
-        "mean_pred_rmse_cm": metrics["test_mean_predictor"]["rmse_cm_overall"],
-        "mean_pred_pcc_overall": metrics["test_mean_predictor"]["pcc_overall"],
+    row = metrics_row({**label, "inputs": inputs_label(cfg)}, test, {
         "val_pcc_mean_axis": metrics["val"]["pcc_mean_axis"],
         "n_params": _n_params(decoder),
         "train_windows": tr["n_train_windows"],
@@ -77,6 +114,7 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
         "train_s": wall,
     })
     row["per_output"] = test["per_output"]
+    row["headline"] = test["headline"]
     ck = None
     if save_checkpoint:
         ck = decoder.save(out_dir / "checkpoints" / f"{tag}.pt")
@@ -88,7 +126,8 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
         plot_trajectories(pred, true, idx.lift_of, [lift_key(k) for k in idx.lift_keys],
                           out_dir / f"trajectories_{tag}.png", step_s=cfg.step / recs[0].eeg_rate_hz,
                           title=f"{tag}: test midpoint PCC x/y/z {test['pcc_x']:.2f}/{test['pcc_y']:.2f}/{test['pcc_z']:.2f}, "
-                                f"RMSE {test['rmse_cm_overall']:.2f} cm")
+                                f"RMSE {test['rmse_cm_overall']:.2f} cm (training mean "
+                                f"{test['headline']['floor_rmse_cm']:.2f} cm)")
     return row
 
 
@@ -118,7 +157,8 @@ def _records(a, participants) -> tuple[list[LiftRecord], dict]:
         from bci_data.standin import default_dataset
 
         root = str(default_dataset())
-    recs = load_lifts(root, participants, series=a.series, use_emg=a.emg, progress=not a.no_progress)
+    # EMG is always loaded: the EMG-alone and EEG+EMG baselines read it (EEG-only models ignore it)
+    recs = load_lifts(root, participants, series=a.series, use_emg=True, progress=not a.no_progress)
     if a.max_lifts:
         by_p: dict = {}
         for r in recs:
@@ -131,8 +171,9 @@ def _records(a, participants) -> tuple[list[LiftRecord], dict]:
 
 def run_within(records: Sequence[LiftRecord], participants: Sequence[int], variants: Sequence[tuple[str, TrainConfig]],
                out_dir: Path, *, data_desc: dict, save_checkpoints: bool = True, progress: bool = True,
-               extra_label=None) -> list[dict]:
-    """Train and test each (label, config) within each participant; returns one row per pair."""
+               extra_label=None, baselines: bool = True) -> list[dict]:
+    """Train and test each (label, config) within each participant; returns one row per pair, then (with
+    `baselines`) the baselines' rows per participant (:data:`BASELINES`, on the first variant's config)."""
     rows = []
     for p in participants:
         recs = [r for r in records if r.participant == p]
@@ -151,11 +192,40 @@ def run_within(records: Sequence[LiftRecord], participants: Sequence[int], varia
                 _log(f"   {tag} failed: {e}")
                 row = {**lab, "error": str(e)}
             rows.append(row)
+        if baselines and variants:
+            rows += _baseline_rows(recs, p, variants[0][1], out_dir, data_desc=data_desc, progress=progress,
+                                   scored=[r for r in rows if r.get("participant") == p and "headline" in r])
+    return rows
+
+
+def _baseline_rows(recs: Sequence[LiftRecord], p: int, cfg: TrainConfig, out_dir: Path, *, data_desc: dict,
+                   progress: bool, scored: Sequence[dict], split: Split | None = None,
+                   test_records: Sequence[LiftRecord] | None = None, label: dict | None = None) -> list[dict]:
+    """Rows of the baselines of one participant's table (same split and test lifts as its models)."""
+    with_emg = all(r.emg is not None for r in recs)
+    rows = []
+    for name, bcfg in baseline_variants(cfg, with_emg=with_emg):
+        lab = {**(label or {"participant": p}), "model": name}
+        if bcfg is None:
+            continue
+        _log(f"== P{p} baseline: {name}")
+        try:
+            rows.append(_train_one(recs, bcfg, label=lab, out_dir=out_dir,
+                                   tag=f"P{p}_baseline_{name.replace(', ', '_').replace(' ', '_').replace('+', '_')}",
+                                   data_desc=data_desc, save_checkpoint=False, progress=progress, split=split,
+                                   test_records=test_records))
+        except ValueError as e:
+            _log(f"   baseline {name} failed: {e}")
+            rows.append({**lab, "error": str(e)})
+    ref = next((r for r in list(scored) + rows if "headline" in r), None)
+    if ref is not None:  # the training mean on the same test windows as the models
+        rows.insert(0, floor_row({**(label or {"participant": p}), "model": "training mean", "inputs": "-"}, ref))
     return rows
 
 
 def run_cross(records: Sequence[LiftRecord], train_participants: Sequence[int], test_participants: Sequence[int],
-              cfg: TrainConfig, out_dir: Path, *, data_desc: dict, save_checkpoints: bool, progress: bool) -> list[dict]:
+              cfg: TrainConfig, out_dir: Path, *, data_desc: dict, save_checkpoints: bool, progress: bool,
+              baselines: bool = True) -> list[dict]:
     """Train on `train_participants` (their lifts: n_val validation, the rest training), test on each of
     `test_participants` (all their lifts)."""
     overlap = set(train_participants) & set(test_participants)
@@ -171,9 +241,14 @@ def run_cross(records: Sequence[LiftRecord], train_participants: Sequence[int], 
             raise ValueError(f"no lifts of participant {q} were loaded")
         tag = f"train{'-'.join(map(str, train_participants))}_test{q}_{cfg.model}"
         lab = {"train_participants": "+".join(map(str, train_participants)), "participant": q, "model": cfg.model}
-        rows.append(_train_one(train_recs, replace(cfg, n_test=0), label=lab, out_dir=out_dir, tag=tag,
+        model_row = _train_one(train_recs, replace(cfg, n_test=0), label=lab, out_dir=out_dir, tag=tag,
                                data_desc=data_desc, save_checkpoint=save_checkpoints, progress=progress, split=split,
-                               test_records=test_recs))
+                               test_records=test_recs)
+        rows.append(model_row)
+        if baselines:
+            rows += _baseline_rows(train_recs, q, replace(cfg, n_test=0), out_dir, data_desc=data_desc,
+                                   progress=progress, scored=[model_row], split=split, test_records=test_recs,
+                                   label={k: v for k, v in lab.items() if k != "model"})
     return rows
 
 
@@ -209,6 +284,8 @@ def _add_common(sp: argparse.ArgumentParser, participants_default=(1,)) -> None:
     sp.add_argument("--out", default="", help="output folder (default runs/<command>-<time>)")
     sp.add_argument("--no-checkpoints", action="store_true", help="do not save the trained checkpoints")
     sp.add_argument("--no-progress", action="store_true", help="no progress bars")
+    sp.add_argument("--no-baselines", action="store_true",
+                    help="leave out the baselines (training mean, ridge on EEG, EMG alone, EEG+EMG)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -272,47 +349,49 @@ def main(argv=None) -> int:
     extra = {"command": " ".join(sys.argv), "data": data_desc}
     if a.command == "train":
         rows = run_within(records, a.participants, [(a.model, _config_from_args(a, rate))], out_dir, data_desc=data_desc,
-                          save_checkpoints=save, progress=progress)
+                          save_checkpoints=save, progress=progress, baselines=not a.no_baselines)
         _finish(rows, out_dir, f"within-participant, {a.model}{' + EMG' if a.emg else ''} (test lifts)",
                 extra_json=extra)
     elif a.command == "cross":
         rows = run_cross(records, a.train_participants, a.test_participants, _config_from_args(a, rate), out_dir,
-                         data_desc=data_desc, save_checkpoints=save, progress=progress)
+                         data_desc=data_desc, save_checkpoints=save, progress=progress, baselines=not a.no_baselines)
         _finish(rows, out_dir, f"cross-participant, {a.model}", columns=("train_participants",) + _COLUMNS,
                 extra_json=extra)
     elif a.command == "compare":
         variants = [(m, _config_from_args(a, rate, model=m)) for m in a.models]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
-                          progress=progress)
+                          progress=progress, baselines=not a.no_baselines)
         _finish(rows, out_dir, "model comparison, within-participant (test lifts)",
                 columns=_COLUMNS + ("n_params", "train_windows_per_s", "epochs"), extra_json=extra)
-        ok = [r for r in rows if "error" not in r]
+        ok = [r for r in rows if "error" not in r and "pcc_mean" in r]
         if ok:
-            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_mean_axis"] for r in ok],
-                      out_dir / "comparison.png", title="model comparison (test lifts)",
-                      ylabel="midpoint PCC (mean of x, y, z)", baseline=0.0)
+            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_mean"] for r in ok],
+                      out_dir / "comparison.png", title="model comparison (test lifts, 95 % intervals over lifts)",
+                      ylabel="midpoint PCC (mean of x, y, z)", baseline=0.0,
+                      errors=[(r.get("pcc_mean_lo", r["pcc_mean"]), r.get("pcc_mean_hi", r["pcc_mean"])) for r in ok])
     elif a.command == "window-sweep":
         variants = [(f"window{w}", _config_from_args(a, rate, window=w)) for w in a.windows]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
-                          progress=progress, extra_label=lambda lab, cfg: {"window": cfg.window})
+                          progress=progress, extra_label=lambda lab, cfg: {"window": cfg.window}, baselines=False)
         _finish(rows, out_dir, f"window sweep, {a.model}", columns=("window",) + _COLUMNS, extra_json=extra)
         _sweep_plot(rows, "window", out_dir / "window_sweep.png", "window (samples at 500 Hz)", a.participants)
     elif a.command == "delay-sweep":
         variants = [(f"delay{int(d)}ms", _config_from_args(a, rate, delay_samples=_delay_samples(d, rate)))
                     for d in a.delays_ms]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
-                          progress=progress, extra_label=lambda lab, cfg: {"delay_ms": cfg.delay_samples * 1e3 / rate})
+                          progress=progress, extra_label=lambda lab, cfg: {"delay_ms": cfg.delay_samples * 1e3 / rate},
+                          baselines=False)
         _finish(rows, out_dir, f"delay sweep, {a.model}", columns=("delay_ms",) + _COLUMNS, extra_json=extra)
         _sweep_plot(rows, "delay_ms", out_dir / "delay_sweep.png", "delay after the window's last sample (ms)",
                     a.participants)
     elif a.command == "ablation":
         variants = [(v, _config_from_args(a, rate, model=a.model, model_overrides=dict(ABLATIONS[v]))) for v in a.variants]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
-                          progress=progress)
+                          progress=progress, baselines=not a.no_baselines)
         _finish(rows, out_dir, f"ablation of {a.model}", columns=_COLUMNS + ("n_params",), extra_json=extra)
-        ok = [r for r in rows if "error" not in r]
+        ok = [r for r in rows if "error" not in r and "pcc_mean" in r]
         if ok:
-            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_mean_axis"] for r in ok],
+            plot_bars([f"P{r['participant']} {r['model']}" for r in ok], [r["pcc_mean"] for r in ok],
                       out_dir / "ablation.png", title=f"ablation of {a.model} (test lifts)",
                       ylabel="midpoint PCC (mean of x, y, z)")
     return 0
@@ -320,9 +399,9 @@ def main(argv=None) -> int:
 
 def _sweep_plot(rows, key, path, xlabel, participants) -> None:
     series = {}
-    xs = sorted({r[key] for r in rows if "error" not in r})
+    xs = sorted({r[key] for r in rows if "error" not in r and key in r})
     for p in participants:
-        by_x = {r[key]: r["pcc_mean_axis"] for r in rows if r["participant"] == p and "error" not in r}
+        by_x = {r[key]: r["pcc_mean"] for r in rows if r["participant"] == p and "error" not in r and key in r}
         series[f"P{p}"] = [by_x.get(x, float("nan")) for x in xs]
     if xs:
         plot_sweep(xs, series, path, xlabel=xlabel, ylabel="midpoint PCC (mean of x, y, z)",
@@ -356,9 +435,8 @@ def _cmd_evaluate(a, out_dir: Path) -> int:
     for p in participants:
         rp = [r for r in recs if r.participant == p]
         m, pred, true, idx = evaluate_records(decoder, rp, return_predictions=True)
-        mp = mean_predictor_on(decoder, rp)
-        rows.append(metrics_row({"participant": p, "model": decoder.model_id}, m,
-                                {"mean_pred_rmse_cm": mp["rmse_cm_overall"], "per_output": m["per_output"]}))
+        rows.append(metrics_row({"participant": p, "model": decoder.model_id}, m, {"per_output": m["per_output"]}))
+        rows.append(floor_row({"participant": p, "model": "training mean"}, m))
         plot_trajectories(pred, true, idx.lift_of, [lift_key(k) for k in idx.lift_keys],
                           out_dir / f"trajectories_P{p}.png", step_s=decoder.step / decoder.eeg_rate_hz,
                           title=f"{decoder.model_id} on P{p} ({which}): PCC x/y/z {m['pcc_x']:.2f}/{m['pcc_y']:.2f}/"

@@ -1,9 +1,16 @@
 """Decoding metrics: Pearson correlation and RMSE on the index-thumb midpoint, and per output.
 
-Conventions (DESIGN.md, Evaluation protocol): the headline figure is the Pearson correlation
-coefficient (PCC) between predicted and recorded midpoint, per axis and overall, where "overall" is
-the PCC of the x, y and z columns concatenated into one vector; RMSE is given in centimetres and in
-normalised units (divided by the training set's standard deviation of that quantity).
+Conventions (DESIGN.md, Evaluation protocol): the headline figures are, on the index-thumb
+midpoint, the Pearson correlation coefficient (PCC) per axis, the mean of the three axes' PCCs and
+the RMSE in centimetres (over the x, y and z values), each beside the floor of a predictor that
+always outputs the training mean (PCC 0 by definition, since a constant carries no correlation) and
+with a 95 % bootstrap interval over test lifts (:func:`headline_metrics`). The paper's "overall"
+PCC, the x, y and z columns concatenated into one vector, is kept only under the name
+``pcc_concat_paper`` / "concatenated PCC (paper's)": the offsets between the axes' means make it
+high for any predictor, the training mean included.
+
+One PCC (:func:`pearson`: 0 for a constant input, NaN for fewer than ``min_points`` points) and one
+midpoint (:func:`midpoint`) serve the whole project.
 """
 from __future__ import annotations
 
@@ -11,8 +18,10 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["AXES", "TARGET_NAMES", "midpoint", "pcc", "pcc_per_axis", "pcc_overall", "rmse",
-           "regression_metrics", "mean_predictor_metrics"]
+__all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "pcc_overall",
+           "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",
+           "headline_point", "split_by_lift", "format_headline", "bootstrap_lift_counts", "HEADLINE_LABELS",
+           "point_statistics", "figures_from_statistics", "subset_figures"]
 
 AXES = ("x", "y", "z")
 #: The six decoded outputs: index finger (sensor 2) then thumb (sensor 3) positions.
@@ -38,22 +47,39 @@ def _check_pair(pred, true) -> tuple[np.ndarray, np.ndarray]:
 
 
 def midpoint(y6) -> np.ndarray:
-    """Index-thumb midpoint (N, 3) from the six outputs (N, 6) ordered index x,y,z then thumb x,y,z."""
+    """Index-thumb midpoint (N, 3) (or (3,)) from the six outputs (N, 6) (or (6,)) ordered index x,y,z
+    then thumb x,y,z."""
     y6 = np.asarray(y6, dtype=np.float64)
+    if y6.ndim == 1 and y6.shape[0] == 6:
+        return 0.5 * (y6[:3] + y6[3:])
     if y6.ndim != 2 or y6.shape[1] != 6:
         raise ValueError(f"expected (n, 6) index then thumb positions, got shape {y6.shape}")
     return 0.5 * (y6[:, :3] + y6[:, 3:])
 
 
-def _pearson(a: np.ndarray, b: np.ndarray) -> float:
+def pearson(a, b, *, min_points: int = 2) -> float:
+    """Pearson correlation of two vectors: the project's one PCC.
+
+    A constant vector carries no correlation: 0 (so the training-mean predictor scores 0). Fewer
+    than `min_points` points: NaN (nothing to score).
+    """
+    a = np.asarray(a, dtype=np.float64).ravel()
+    b = np.asarray(b, dtype=np.float64).ravel()
+    if a.shape != b.shape:
+        raise ValueError(f"pearson needs two vectors of one length, got {a.shape} and {b.shape}")
+    if a.size < max(2, int(min_points)):
+        return float("nan")
     if np.ptp(a) == 0 or np.ptp(b) == 0:
         return 0.0  # a constant prediction carries no correlation
     a = a - a.mean()
     b = b - b.mean()
     den = np.sqrt((a * a).sum() * (b * b).sum())
     if den == 0 or not np.isfinite(den):
-        return 0.0  # a constant prediction carries no correlation
+        return 0.0
     return float((a * b).sum() / den)
+
+
+_pearson = pearson
 
 
 def pcc_per_axis(pred, true) -> np.ndarray:
@@ -68,9 +94,15 @@ def pcc_overall(pred, true) -> float:
     return _pearson(p.T.ravel(), t.T.ravel())
 
 
-def mean_axis_pcc(pred, true) -> float:
-    """Mean over columns of the per-column Pearson correlation (insensitive to offsets between axes)."""
-    return float(np.mean(pcc_per_axis(pred, true)))
+def mean_axis_pcc(pred, true, *, min_points: int = 2) -> float:
+    """Mean over columns of the per-column Pearson correlation (insensitive to offsets between axes): the
+    headline PCC. NaN with fewer than `min_points` points."""
+    p, t = _as_2d("pred", pred), _as_2d("true", true)
+    if p.shape != t.shape:
+        raise ValueError(f"pred has shape {p.shape} but true has shape {t.shape}")
+    if p.shape[0] < max(2, int(min_points)):
+        return float("nan")
+    return float(np.mean([pearson(p[:, j], t[:, j]) for j in range(p.shape[1])]))
 
 
 def pcc(pred, true, axes: Sequence[str] = AXES) -> dict:
@@ -123,7 +155,8 @@ def regression_metrics(pred_m, true_m, *, target_std_m: Sequence[float] | None =
     c = pcc(mp, mt)
     for a in AXES:
         out[f"pcc_{a}"] = c[a]
-    out["pcc_overall"] = c["overall"]
+    out["pcc_overall"] = c["overall"]  # the paper's concatenated PCC (kept under its old key too)
+    out["pcc_concat_paper"] = c["overall"]
     out["pcc_mean_axis"] = float(np.mean([c[a] for a in AXES]))
     r = rmse(mp, mt) * 100.0
     for j, a in enumerate(AXES):
@@ -159,3 +192,215 @@ def flat_row(metrics: Mapping, keys: Sequence[str] = ("pcc_x", "pcc_y", "pcc_z",
                                                        "rmse_norm_overall")) -> dict:
     """The headline figures of a metrics dict, for a table row."""
     return {k: metrics.get(k, float("nan")) for k in keys}
+
+
+# ---------------------------------------------------------------------------------------------------
+# Headline metrics with the training-mean floor and bootstrap intervals over test lifts
+# ---------------------------------------------------------------------------------------------------
+#: The headline figures, in table order: per-axis PCC, their mean, RMSE (cm), and the paper's
+#: concatenated PCC (shown only under that name).
+HEADLINE = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "rmse_cm", "pcc_concat_paper")
+#: How each headline figure is labelled in tables.
+HEADLINE_LABELS = {"pcc_x": "PCC x", "pcc_y": "PCC y", "pcc_z": "PCC z", "pcc_mean": "PCC mean of x,y,z",
+                   "rmse_cm": "RMSE (cm)", "pcc_concat_paper": "concatenated PCC (paper's)"}
+
+
+def _as_midpoints(name: str, a) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] not in (3, 6):
+        raise ValueError(f"{name}: each lift must be (n, 6) index then thumb, or (n, 3) midpoint positions, "
+                         f"got shape {a.shape}")
+    return midpoint(a) if a.shape[1] == 6 else a
+
+
+def split_by_lift(y, lift_of) -> list[np.ndarray]:
+    """Rows of `y` grouped by `lift_of` (one array per lift, in order of first appearance)."""
+    y = np.asarray(y)
+    lift_of = np.asarray(lift_of).reshape(-1)
+    if lift_of.shape[0] != y.shape[0]:
+        raise ValueError(f"lift_of has {lift_of.shape[0]} entries for {y.shape[0]} rows")
+    order = list(dict.fromkeys(lift_of.tolist()))
+    return [y[lift_of == k] for k in order]
+
+
+def _lift_stats(pred_by_lift: Sequence[np.ndarray], true_by_lift: Sequence[np.ndarray],
+                centre: np.ndarray) -> np.ndarray:
+    """Sufficient statistics per lift and axis (L, 3, 6): n, sum p, sum t, sum p^2, sum t^2, sum p t
+    (positions shifted by the scalar `centre`, which changes no PCC, the concatenated one included, and
+    keeps the sums well conditioned)."""
+    out = np.zeros((len(pred_by_lift), 3, 6))
+    for i, (p, t) in enumerate(zip(pred_by_lift, true_by_lift)):
+        p = p - centre
+        t = t - centre
+        out[i, :, 0] = p.shape[0]
+        out[i, :, 1] = p.sum(axis=0)
+        out[i, :, 2] = t.sum(axis=0)
+        out[i, :, 3] = (p * p).sum(axis=0)
+        out[i, :, 4] = (t * t).sum(axis=0)
+        out[i, :, 5] = (p * t).sum(axis=0)
+    return out
+
+
+def _corr_from_sums(n, sp, st, spp, stt, spt) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        vp = spp - sp * sp / n
+        vt = stt - st * st / n
+        cov = spt - sp * st / n
+        # a constant prediction (variance at rounding level) carries no correlation: 0
+        const = (vp <= 1e-10 * np.maximum(spp, 1e-300)) | (vt <= 1e-10 * np.maximum(stt, 1e-300))
+        r = cov / np.sqrt(vp * vt)
+    r = np.where(const, 0.0, r)
+    return np.where(n >= 2, r, np.nan)
+
+
+def _figures(stats: np.ndarray) -> dict:
+    """Headline figures from summed statistics (..., 3, 6) -> dict of arrays (...)."""
+    n, sp, st, spp, stt, spt = (stats[..., k] for k in range(6))
+    r = _corr_from_sums(n, sp, st, spp, stt, spt)  # (..., 3)
+    sse = spp - 2 * spt + stt  # sum of (p - t)^2 per axis
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rmse_cm = 100.0 * np.sqrt(np.clip(sse.sum(-1), 0, None) / n.sum(-1))
+    concat = _corr_from_sums(n.sum(-1), sp.sum(-1), st.sum(-1), spp.sum(-1), stt.sum(-1), spt.sum(-1))
+    return {"pcc_x": r[..., 0], "pcc_y": r[..., 1], "pcc_z": r[..., 2], "pcc_mean": r.mean(-1),
+            "rmse_cm": rmse_cm, "pcc_concat_paper": concat}
+
+
+def headline_point(pred_mid_m, true_mid_m) -> dict:
+    """The headline figures (no interval) of one set of midpoints (N, 3), m: a dict of floats."""
+    p = _as_midpoints("pred", pred_mid_m)
+    t = _as_midpoints("true", true_mid_m)
+    if p.shape != t.shape:
+        raise ValueError(f"pred has shape {p.shape} but true has shape {t.shape}")
+    f = _figures(_lift_stats([p], [t], float(t.mean()) if t.size else 0.0).sum(0))
+    return {k: float(v) for k, v in f.items()}
+
+
+def bootstrap_lift_counts(n_lifts: int, n_boot: int, seed: int = 0) -> np.ndarray:
+    """(n_boot, n_lifts) counts: how often each lift is drawn in each resample of the lifts (with replacement)."""
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, n_lifts, size=(int(n_boot), int(n_lifts)))
+    counts = np.zeros((int(n_boot), int(n_lifts)))
+    np.add.at(counts, (np.repeat(np.arange(int(n_boot)), n_lifts), draws.ravel()), 1.0)
+    return counts
+
+
+def headline_metrics(y_true_by_lift: Sequence, y_pred_by_lift: Sequence, train_mean, *, n_boot: int = 1000,
+                     ci: float = 0.95, seed: int = 0) -> dict:
+    """Headline figures of a decoder on test lifts, beside the training-mean floor, with bootstrap intervals.
+
+    Parameters
+    ----------
+    y_true_by_lift, y_pred_by_lift : sequences of arrays, one per test lift
+        Recorded and decoded positions, m: (n_i, 6) index then thumb, or (n_i, 3) midpoints.
+    train_mean : array (6,) or (3,)
+        The training targets' mean, m (the floor predictor's constant output).
+    n_boot : int
+        Bootstrap resamples of the lifts (0: no intervals).
+    ci : float
+        Interval level (0.95: the 2.5 and 97.5 percentiles of the resampled figures).
+    seed : int
+        Seed of the resampling.
+
+    Returns
+    -------
+    dict
+        For each figure ``m`` of :data:`HEADLINE`: ``m``, ``m_lo``, ``m_hi`` (the interval over lifts),
+        ``floor_m``, ``floor_m_lo``, ``floor_m_hi`` (the training-mean predictor on the same points);
+        ``rmse_cm_gain`` (floor minus model, cm) with ``rmse_cm_gain_lo`` / ``_hi`` (paired resamples);
+        ``n_lifts``, ``n_points``, ``n_boot``, ``ci``.
+    """
+    if len(y_true_by_lift) != len(y_pred_by_lift):
+        raise ValueError(f"{len(y_true_by_lift)} lifts of truth but {len(y_pred_by_lift)} of predictions")
+    if len(y_true_by_lift) == 0:
+        raise ValueError("headline_metrics needs at least one test lift")
+    if not 0.0 < float(ci) < 1.0:
+        raise ValueError(f"ci must be in (0, 1), got {ci!r}")
+    if isinstance(n_boot, bool) or int(n_boot) < 0:
+        raise ValueError(f"n_boot must be an integer >= 0, got {n_boot!r}")
+    t_l = [_as_midpoints("y_true_by_lift", t) for t in y_true_by_lift]
+    p_l = [_as_midpoints("y_pred_by_lift", p) for p in y_pred_by_lift]
+    for i, (p, t) in enumerate(zip(p_l, t_l)):
+        if p.shape != t.shape:
+            raise ValueError(f"lift {i}: prediction shape {p.shape} differs from truth {t.shape}")
+    m = np.asarray(train_mean, dtype=np.float64).reshape(-1)
+    if m.shape not in ((3,), (6,)):
+        raise ValueError(f"train_mean must hold 6 (index then thumb) or 3 (midpoint) values, got {m.shape}")
+    m = midpoint(m) if m.shape == (6,) else m
+    n_points = int(sum(t.shape[0] for t in t_l))
+    if n_points < 2:
+        raise ValueError(f"headline_metrics needs at least 2 points, got {n_points}")
+    centre = float(np.concatenate(t_l).mean())
+    s_model = _lift_stats(p_l, t_l, centre)
+    s_floor = _lift_stats([np.broadcast_to(m, t.shape) for t in t_l], t_l, centre)
+    out: dict = {"n_lifts": len(t_l), "n_points": n_points, "n_boot": int(n_boot), "ci": float(ci)}
+    fm, ff = _figures(s_model.sum(0)), _figures(s_floor.sum(0))
+    for k in HEADLINE:
+        out[k] = float(fm[k])
+        out[f"floor_{k}"] = float(ff[k])
+    out["rmse_cm_gain"] = out["floor_rmse_cm"] - out["rmse_cm"]
+    if n_boot:
+        counts = bootstrap_lift_counts(len(t_l), int(n_boot), seed)
+        bm = _figures(np.tensordot(counts, s_model, axes=1))
+        bf = _figures(np.tensordot(counts, s_floor, axes=1))
+        lo_q, hi_q = 50 * (1 - ci), 100 - 50 * (1 - ci)
+        for k in HEADLINE:
+            out[f"{k}_lo"], out[f"{k}_hi"] = (float(v) for v in np.nanpercentile(bm[k], [lo_q, hi_q]))
+            out[f"floor_{k}_lo"], out[f"floor_{k}_hi"] = (float(v) for v in np.nanpercentile(bf[k], [lo_q, hi_q]))
+        gain = bf["rmse_cm"] - bm["rmse_cm"]
+        out["rmse_cm_gain_lo"], out["rmse_cm_gain_hi"] = (float(v) for v in np.nanpercentile(gain, [lo_q, hi_q]))
+    return out
+
+
+def format_headline(h: Mapping, *, keys: Sequence[str] = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "rmse_cm"),
+                    floor: bool = True) -> str:
+    """One line of headline figures with their intervals and floors, e.g. for a first-run message:
+    ``PCC x 0.25 [0.18, 0.31] ... RMSE 8.2 cm [7.6, 8.9] (training mean: PCC 0, RMSE 8.5 cm)``."""
+    parts = []
+    for k in keys:
+        v = h.get(k, float("nan"))
+        fmt = "{:.2f}" if k == "rmse_cm" else "{:.3f}"
+        s = f"{HEADLINE_LABELS[k]} {fmt.format(v)}"
+        if f"{k}_lo" in h:
+            s += f" [{fmt.format(h[k + '_lo'])}, {fmt.format(h[k + '_hi'])}]"
+        parts.append(s)
+    line = "; ".join(parts)
+    if floor:
+        line += (f" (training-mean predictor: PCC {h.get('floor_pcc_mean', 0.0):.2f}, RMSE "
+                 f"{h.get('floor_rmse_cm', float('nan')):.2f} cm)")
+    if "pcc_concat_paper" in h:
+        line += (f"; {HEADLINE_LABELS['pcc_concat_paper']} {h['pcc_concat_paper']:.3f} "
+                 f"(training mean {h.get('floor_pcc_concat_paper', float('nan')):.3f})")
+    if "n_lifts" in h:
+        line += f"; {h['n_lifts']} test lifts"
+        if "ci" in h and h.get("n_boot"):
+            line += f", {100 * h['ci']:.0f} % bootstrap intervals over lifts"
+    return line
+
+
+def point_statistics(pred_mid_m, true_mid_m, centre: float | None = None) -> np.ndarray:
+    """Per-point statistics (N, 3, 6) whose sums over any subset give that subset's headline figures
+    (:func:`figures_from_statistics`): 1, p, t, p^2, t^2, p t per axis, positions shifted by `centre`
+    (default: the mean of `true_mid_m`)."""
+    p = _as_midpoints("pred", pred_mid_m)
+    t = _as_midpoints("true", true_mid_m)
+    if p.shape != t.shape:
+        raise ValueError(f"pred has shape {p.shape} but true has shape {t.shape}")
+    c = float(t.mean()) if centre is None and t.size else float(centre or 0.0)
+    p, t = p - c, t - c
+    return np.stack([np.ones_like(p), p, t, p * p, t * t, p * t], axis=-1)
+
+
+def figures_from_statistics(stats) -> dict:
+    """Headline figures (:data:`HEADLINE`) from summed statistics (..., 3, 6): a dict of arrays (...)."""
+    return _figures(np.asarray(stats, dtype=np.float64))
+
+
+def subset_figures(stats: np.ndarray, masks: np.ndarray) -> dict:
+    """Headline figures of many subsets at once: ``stats`` (N, 3, 6) from :func:`point_statistics`,
+    ``masks`` (D, N) bool or weights -> dict of (D,) arrays."""
+    stats = np.asarray(stats, dtype=np.float64)
+    masks = np.asarray(masks, dtype=np.float64)
+    if masks.ndim != 2 or masks.shape[1] != stats.shape[0]:
+        raise ValueError(f"masks must be (D, {stats.shape[0]}), got {masks.shape}")
+    summed = (masks @ stats.reshape(stats.shape[0], -1)).reshape(masks.shape[0], 3, 6)
+    return _figures(summed)

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from .data import BatchLoader, LiftRecord, Normalisation, Split, build_window_index, lift_key
-from .metrics import mean_axis_pcc, midpoint, regression_metrics
+from .metrics import headline_metrics, mean_axis_pcc, midpoint, regression_metrics, split_by_lift
 
 __all__ = ["FitResult", "fit", "predict", "seed_everything", "TrainConfig", "train_decoder",
            "midpoint_pcc_score", "hand_validation_score", "neg_loss_score", "accuracy_score"]
@@ -432,12 +432,15 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
     return decoder, result
 
 
-def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool = False, return_predictions: bool = False):
+def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool = False, return_predictions: bool = False,
+                     n_boot: int = 1000):
     """Score `decoder` on the scheduled windows of `records` (metres; midpoint PCC/RMSE, per output).
 
     Returns
     -------
-    metrics : dict (see :func:`decoder_node.metrics.regression_metrics`)
+    metrics : dict (see :func:`decoder_node.metrics.regression_metrics`), with ``headline``: the
+        headline figures beside the training-mean floor, with `n_boot` bootstrap resamples of the lifts
+        (:func:`decoder_node.metrics.headline_metrics`)
     (pred_m, true_m, index) when `return_predictions`: predictions and truth (N, 6) in m and the WindowIndex.
     """
     norm = decoder.normalisation
@@ -448,6 +451,8 @@ def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool =
     pred_norm, _ = predict(decoder.net, BatchLoader(idx, 512, shuffle=False))
     pred_m = norm.y_m(pred_norm.numpy())
     m = regression_metrics(pred_m, idx.y_m, target_std_m=norm.target_std_m, midpoint_std_m=norm.midpoint_std_m)
+    m["headline"] = headline_metrics(split_by_lift(idx.y_m, idx.lift_of), split_by_lift(pred_m, idx.lift_of),
+                                     norm.target_mean_m, n_boot=n_boot)
     m["n_lifts"] = len(records)
     m["lifts"] = [lift_key(r.key) for r in records]
     if return_predictions:
