@@ -8,7 +8,7 @@ import pytest
 
 from copilot_node.copilot import (CopilotError, DecoderMismatch, gate_lift, lift_windows, load_copilot,
                                   recording_of_lifts)
-from copilot_node.gating import gate, midpoint_pcc
+from copilot_node.gating import gate, calibration_pcc
 from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 from copilot_node.states import N_STATES
 
@@ -37,7 +37,7 @@ def test_training_report(bundle):
     assert meta["critic_target"]["tolerance_m"] == pytest.approx(c["tolerance_m"])
 
 
-def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path):
+def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_path):
     from copilot_node.evaluate import evaluate_copilot, format_table
 
     test_lifts = [bundle.by_key[k] for k in bundle.split.test]
@@ -83,7 +83,7 @@ def test_lower_target_never_gives_lower_pcc_on_validation(bundle):
         m = gate(conf, st, un, cop.thresholds[MODE_SENSORS])
         assert m.mean() == pytest.approx(sel[MODE_SENSORS]["val_retained"], abs=1e-9)
         assert m.mean() >= t
-        pcc_at.append(midpoint_pcc(pm[m], tm[m]))
+        pcc_at.append(calibration_pcc(pm[m], tm[m]))
         kept_at.append(m.mean())
     assert np.all(np.diff(pcc_at) >= -1e-12), list(zip(targets, pcc_at))
     assert np.all(np.diff(kept_at) <= 1e-12)

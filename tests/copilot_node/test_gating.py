@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from copilot_node.gating import (REJECT_ALL, CalibrationCurve, Thresholds, calibrate, gate, midpoint_pcc,
+from copilot_node.gating import (REJECT_ALL, CalibrationCurve, Thresholds, calibrate, gate, calibration_pcc,
                                  retained_by_state)
 
 
@@ -20,11 +20,16 @@ def _points(n=3000, seed=0):
     return conf, state, unrely, pred, true
 
 
-def test_midpoint_pcc_is_the_decoders_overall_pcc():
-    from decoder_node.metrics import pcc
+def test_calibration_pcc_is_the_headline_pcc_not_the_concatenated_one():
+    from decoder_node.metrics import headline_point, pcc
 
     _, _, _, pred, true = _points(500)
-    assert midpoint_pcc(pred, true) == pytest.approx(pcc(pred, true)["overall"], abs=1e-12)
+    assert calibration_pcc(pred, true) == pytest.approx(headline_point(pred, true)["pcc_mean"], abs=1e-12)
+    assert calibration_pcc(pred, true) == pytest.approx(np.mean([pcc(pred, true)[a] for a in "xyz"]), abs=1e-12)
+    # a constant prediction scores 0 (the training-mean floor), not the concatenated PCC's high value
+    const = np.broadcast_to(true.mean(axis=0), true.shape)
+    assert calibration_pcc(const, true) == 0.0 and pcc(const, true)["overall"] > 0.5
+    assert np.isnan(calibration_pcc(pred[:2], true[:2]))
 
 
 def test_gate_applies_the_state_and_unrely_thresholds():
@@ -45,12 +50,12 @@ def test_gate_applies_the_state_and_unrely_thresholds():
 def test_calibration_curve_is_monotone_and_meets_the_target():
     conf, state, unrely, pred, true = _points()
     curve = calibrate(conf, state, unrely, pred, true)
-    assert curve.retained[0] == 1.0 and curve.pcc[0] == pytest.approx(midpoint_pcc(pred, true))
+    assert curve.retained[0] == 1.0 and curve.pcc[0] == pytest.approx(calibration_pcc(pred, true))
     assert np.all(np.diff(curve.retained) < 0) and np.all(np.diff(curve.pcc) > 0)
     # every stored threshold set reproduces its (retained, PCC) point, and UNRELY is the strictest
     for r, p, tv in zip(curve.retained, curve.pcc, curve.thresholds):
         m = gate(conf, state, unrely, Thresholds.from_vector(tv))
-        assert m.mean() == pytest.approx(r) and midpoint_pcc(pred[m], true[m]) == pytest.approx(p)
+        assert m.mean() == pytest.approx(r) and calibration_pcc(pred[m], true[m]) == pytest.approx(p)
         for s in range(5):  # no state is muted: each keeps at least a quarter of its agreeing points
             assert m[(state == s) & ~unrely].mean() >= 0.25 - 1e-9
     pccs = []
@@ -58,7 +63,7 @@ def test_calibration_curve_is_monotone_and_meets_the_target():
         thr, r, p = curve.select(target)
         m = gate(conf, state, unrely, thr)
         assert m.mean() >= target - 1e-12 and m.mean() == pytest.approx(r)
-        pccs.append(midpoint_pcc(pred[m], true[m]))
+        pccs.append(calibration_pcc(pred[m], true[m]))
     assert np.all(np.diff(pccs) >= -1e-12)  # a lower target never gives a lower PCC
     assert pccs[3] > pccs[0] + 0.01
     # the bad state (HOLDING) gets the highest threshold at 80 %, and the worse UNRELY points lose more

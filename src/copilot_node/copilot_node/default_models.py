@@ -30,7 +30,7 @@ __all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_cop
 #: (``critic_data='validation'``): fold decoders of the default recipe would each need the decoder's
 #: full training budget to make errors like it, several minutes on 2 cores.
 DEFAULT_COPILOT_RECIPE = {
-    "version": 3,
+    "version": 4,
     "critic_data": "validation",
     "label_max_epochs": 10,
     "label_patience": 3,
@@ -138,10 +138,11 @@ def _train_default(dec_path: Path, path: Path, progress: bool) -> None:
         save_copilot(path, copilot)
     finally:
         torch.set_num_threads(prev)
-    c = report["calibration"]["sensors"]
-    print(f"[copilot_node] default copilot saved to {path} in {time.perf_counter() - t0:.0f} s; validation PCC "
-          f"{c['val_ungated_pcc']:.3f} -> {c['val_pcc']:.3f} keeping {c['val_retained']:.0%}",
-          file=sys.stderr, flush=True)
+    from .training import describe_calibration
+
+    lines = "; ".join(describe_calibration(report["calibration"][m], m) for m in ("label_model", "sensors"))
+    print(f"[copilot_node] default copilot saved to {path} in {time.perf_counter() - t0:.0f} s; {lines}; test "
+          "figures beside their baselines: python -m copilot_node.evaluate", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> int:

@@ -161,6 +161,10 @@ def gating_baselines(pred_mid_m: np.ndarray, true_mid_m: np.ndarray, accepted: n
     return out
 
 
+#: Differences below this are ties (the same points summed in another order).
+_TIE = 1e-9
+
+
 def _verdict(b: dict) -> dict:
     """Which of the gating's gains survive its baselines (headline PCC, the mean of the axes)."""
     g, u = b["gated"]["pcc_mean"], b["ungated"]["pcc_mean"]
@@ -168,14 +172,14 @@ def _verdict(b: dict) -> dict:
     best = max(b["whole_state"].items(), key=lambda kv: kv[1]["pcc_mean"]) if b["whole_state"] else None
     v = {"gain_pcc_mean": g - u,
          "gain_significant": bool(b["gain"].get("pcc_mean_lo", float("nan")) > 0),
-         "beats_random": bool(g > r["pcc_mean_hi"]),
+         "beats_random": bool(g > r["pcc_mean_hi"] + _TIE),
          "gain_over_random": g - r["pcc_mean"],
-         "beats_state_matched_random": bool(g > sm["pcc_mean_hi"]),
+         "beats_state_matched_random": bool(g > sm["pcc_mean_hi"] + _TIE),
          "gain_over_state_matched_random": g - sm["pcc_mean"],
          "best_whole_state_drop": best[0] if best else None,
          "best_whole_state_pcc_mean": best[1]["pcc_mean"] if best else float("nan"),
          "best_whole_state_retained": best[1]["retained_fraction"] if best else float("nan"),
-         "beats_every_whole_state_drop": bool(best is None or g > best[1]["pcc_mean"])}
+         "beats_every_whole_state_drop": bool(best is None or g > best[1]["pcc_mean"] + _TIE)}
     lines = [f"gating keeps {b['retained_fraction']:.0%}: PCC (mean of x,y,z) {u:.3f} -> {g:.3f} "
              f"({g - u:+.3f}, 95 % interval over lifts [{b['gain'].get('pcc_mean_lo', float('nan')):+.3f}, "
              f"{b['gain'].get('pcc_mean_hi', float('nan')):+.3f}])"]

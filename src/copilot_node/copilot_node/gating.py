@@ -314,10 +314,25 @@ def _envelope(cands_r: np.ndarray, cands_p: np.ndarray, cands_t: np.ndarray):
     return cands_r[keep], cands_p[keep], cands_t[keep]
 
 
+#: Scores the calibration can maximise: the headline PCC (default) or the paper's concatenated PCC
+#: (kept to show what calibrating on it does).
+OBJECTIVES = ("pcc_mean", "pcc_concat_paper")
+
+
+def _objective(name: str):
+    if name == "pcc_mean":
+        return calibration_pcc
+    if name == "pcc_concat_paper":
+        from decoder_node.metrics import pcc_overall
+
+        return lambda p, t: pcc_overall(p, t) if p.shape[0] >= 3 else float("nan")
+    raise ValueError(f"objective must be one of {OBJECTIVES}, got {name!r}")
+
+
 def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pred_mid_m: np.ndarray,
               true_mid_m: np.ndarray, *, lift_index: np.ndarray | None = None, min_retained: float = 0.2,
               min_state_retained: float = 0.25, step_fraction: float = 0.005,
-              progress: bool = False) -> CalibrationCurve:
+              progress: bool = False, objective: str = "pcc_mean") -> CalibrationCurve:
     """Calibrate the gating thresholds on validation points (see the module docstring).
 
     Parameters
@@ -340,11 +355,15 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
         Fraction of the points dropped per greedy step.
     progress : bool
         Show a progress bar.
+    objective : {'pcc_mean', 'pcc_concat_paper'}
+        The score maximised: the headline PCC (mean of the axes; default) or the paper's
+        concatenated PCC, which rewards dropping a phase far from the axes' means.
 
     Returns
     -------
     CalibrationCurve
     """
+    score_fn = _objective(objective)
     conf = np.asarray(confidence, dtype=np.float64).reshape(-1)
     groups = _groups(state, unrely)
     pred = np.asarray(pred_mid_m, dtype=np.float64)
@@ -389,7 +408,7 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
     def evaluate(thr_vec: np.ndarray) -> tuple[float, float]:
         m = conf >= _point_thresholds(thr_vec, states, groups)
         r = float(m.mean())
-        return r, calibration_pcc(pred[m], true[m]) if m.sum() >= 3 else float("nan")
+        return r, score_fn(pred[m], true[m]) if m.sum() >= 3 else float("nan")
 
     step = max(1, int(round(step_fraction * n)))
     thr = np.zeros(N_GROUPS)

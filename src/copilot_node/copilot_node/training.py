@@ -18,16 +18,24 @@
    exactly the deployed decoder's errors, at the price of fewer lifts for each use.
 3. **Critic**: inputs are the window, the (cross-fitted) decoder output and the state machine's state
    (sensor-driven); target: whether the point's midpoint error (Euclidean, m) is under the
-   tolerance ``tolerance_m``, the ``tolerance_quantile`` (default median) of the cross-fitted errors;
-   loss: binary cross-entropy on the logit. Early stopping and selection on validation lifts, scored
-   with the real decoder's predictions there (ROC AUC of confidence against "error under the
-   tolerance").
+   tolerance of its machine state, the ``tolerance_quantile`` (default median) of the cross-fitted
+   errors of that state's points (``tolerance_by_state``, default; False: one tolerance for all
+   points). The thresholds are set per state, so only the critic's ranking of points *within* a
+   state can do more than dropping whole states; with one tolerance for all, the critic mostly
+   learns which states err more (the state machine already knows that), and its confidence ranks
+   few points within a state. Loss: binary cross-entropy on the logit. Early stopping and selection
+   on validation lifts, scored with the real decoder's predictions there (ROC AUC of confidence
+   against "error under the tolerance").
 4. **Calibration** on the validation lifts (with ``'validation'``: the half the critic did not learn
    from) with the real decoder: the state machine runs once driven
    by the sensors and once following the label model alone; for each, ``copilot_node.gating.calibrate``
-   gives the PCC-against-retained-fraction curve and thresholds are selected for
+   gives the PCC-against-retained-fraction curve (the headline PCC, mean of the axes, by default;
+   ``calibration_objective``) and thresholds are selected for
    ``target_retained_fraction`` with headroom (``retained_z`` standard errors of the retained fraction
-   across validation lifts, plus ``retained_margin``) so that unseen lifts keep the target.
+   across validation lifts, plus ``retained_margin``) so that unseen lifts keep the target. The
+   report holds, per mode, the selected gating beside dropping the same fraction of validation points
+   at random and within the same states (``copilot_node.evaluate.gating_baselines``), and the
+   evidence on UNRELY points (their share, and their median error against the agreeing points').
 """
 from __future__ import annotations
 
@@ -46,7 +54,8 @@ from .networks import build_critic, build_label_model, critic_config, label_mode
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
 from .states import N_STATES, STATE_NAMES, UNLABELLED
 
-__all__ = ["CopilotTrainConfig", "train_copilot", "roc_auc", "balanced_accuracy", "confusion_matrix"]
+__all__ = ["CopilotTrainConfig", "train_copilot", "roc_auc", "balanced_accuracy", "confusion_matrix",
+           "describe_calibration"]
 
 
 @dataclass
@@ -78,6 +87,10 @@ class CopilotTrainConfig:
     critic_max_time_s : float or None
     tolerance_quantile : float
         Quantile of the cross-fitted midpoint errors that defines a trustworthy point (0..1).
+    tolerance_by_state : bool
+        One tolerance per machine state (the quantile of that state's errors; default), or one for all.
+    calibration_objective : {'pcc_mean', 'pcc_concat_paper'}
+        What the threshold calibration maximises (``copilot_node.gating.calibrate``).
     target_retained_fraction : float
         Fraction of points to keep (0..1], default 0.8.
     retained_margin : float
@@ -116,6 +129,8 @@ class CopilotTrainConfig:
     critic_weight_decay: float = 1e-4
     critic_max_time_s: float | None = None
     tolerance_quantile: float = 0.5
+    tolerance_by_state: bool = True
+    calibration_objective: str = "pcc_mean"
     target_retained_fraction: float = 0.8
     retained_margin: float = 0.0
     retained_z: float = 3.0
@@ -136,6 +151,10 @@ class CopilotTrainConfig:
             raise ValueError(f"target_retained_fraction must be in (0, 1], got {self.target_retained_fraction!r}")
         if not 0.0 <= float(self.retained_margin) < 0.5:
             raise ValueError(f"retained_margin must be in [0, 0.5), got {self.retained_margin!r}")
+        from .gating import OBJECTIVES
+
+        if self.calibration_objective not in OBJECTIVES:
+            raise ValueError(f"calibration_objective must be one of {OBJECTIVES}, got {self.calibration_objective!r}")
 
     def to_dict(self) -> dict:
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.__dict__.items()}
@@ -223,7 +242,9 @@ def _window_table(index, lifts_by_key: dict) -> dict:
 
 
 def _mid(y6: np.ndarray) -> np.ndarray:
-    return 0.5 * (y6[:, :3] + y6[:, 3:])
+    from decoder_node.metrics import midpoint
+
+    return midpoint(y6)
 
 
 def _log(msg: str, progress: bool) -> None:
@@ -415,6 +436,12 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     err_tr = np.linalg.norm(_mid(pred_ctr) - _mid(idx_ctr.y_m), axis=1)
     tol = float(np.quantile(err_tr, cfg.tolerance_quantile))
     err_va = np.linalg.norm(_mid(pred_csel) - _mid(idx_csel.y_m), axis=1)
+    # one tolerance per machine state (a state without training points takes the global one)
+    tol_by_state = np.full(N_STATES, tol)
+    if cfg.tolerance_by_state:
+        for s_id in range(N_STATES):
+            if np.sum(st_ctr == s_id) >= 10:
+                tol_by_state[s_id] = float(np.quantile(err_tr[st_ctr == s_id], cfg.tolerance_quantile))
 
     def dec_in(y):
         return ((y - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
@@ -424,11 +451,12 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     crit_cfg = critic_config(n_channels=n_ch, n_samples=window, **cfg.critic_overrides)
     torch.manual_seed(cfg.seed + 1)
     critic = build_critic(**crit_cfg)
-    y_tr = (err_tr < tol).astype(np.float32)
-    y_va = (err_va < tol).astype(np.float32)
+    y_tr = (err_tr < tol_by_state[st_ctr]).astype(np.float32)
+    y_va = (err_va < tol_by_state[st_csel]).astype(np.float32)
     bce = torch.nn.functional.binary_cross_entropy_with_logits
     auc = lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5)  # noqa: E731
-    _log(f"critic on {len(idx_ctr)} points of {critic_source} (tolerance {tol * 100:.2f} cm, "
+    _log(f"critic on {len(idx_ctr)} points of {critic_source} (tolerance {tol * 100:.2f} cm"
+         f"{', per state ' + '/'.join(f'{t * 100:.1f}' for t in tol_by_state) + ' cm' if cfg.tolerance_by_state else ''}, "
          f"{y_tr.mean():.0%} under it); selection: real decoder, {y_va.mean():.0%} under it", progress)
     res_c = fit(critic,
                 _Batches(idx_ctr, np.arange(len(idx_ctr)), y_tr, (dec_in(pred_ctr), eye[st_ctr]),
@@ -442,6 +470,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     stage("critic")
     report["critic"] = {"trained_on": critic_source, "n_points": len(idx_ctr),
                         "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
+                        "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
+                        if cfg.tolerance_by_state else None,
                         "train_fraction_under_tolerance": float(y_tr.mean()),
                         "val_fraction_under_tolerance": float(y_va.mean()),
                         "val_auc": res_c.best_score, "best_epoch": res_c.best_epoch,
@@ -466,6 +496,10 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         "label_model": lab_cfg, "critic": crit_cfg,
         "critic_target": {"kind": "P(midpoint error < tolerance)", "loss": "binary cross-entropy",
                           "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
+                          "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
+                          if cfg.tolerance_by_state else None,
+                        "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
+                        if cfg.tolerance_by_state else None,
                           "error": "Euclidean distance of decoded and recorded midpoint, m",
                           "trained_on": critic_source},
         "label_target": "motion state at the window's last sample (copilot_node.states)",
@@ -489,13 +523,26 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         tm = np.concatenate([g.true_mid_m for g in gated])
         lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
         curve = calibrate(conf, st, un, pm, tm, lift_index=lift_of, min_retained=cfg.min_retained,
-                          min_state_retained=cfg.min_state_retained, step_fraction=cfg.step_fraction)
+                          min_state_retained=cfg.min_state_retained, step_fraction=cfg.step_fraction,
+                          objective=cfg.calibration_objective)
         meta["curves"][mode] = curve.to_dict()
         thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
         meta["thresholds"][mode] = thr.to_dict()
-        calib[mode] = {"val_points": int(conf.size), "val_ungated_pcc": curve.ungated_pcc,
-                       "val_retained": r, "val_pcc": p, "thresholds": thr.to_dict(),
-                       "val_unrely_fraction": float(un.mean())}
+        from .evaluate import gating_baselines
+        from .gating import gate
+
+        acc = gate(conf, st, un, thr)
+        b = gating_baselines(pm, tm, acc, st, un, lift_of, n_draws=100, n_boot=0, seed=cfg.seed)
+        err = np.linalg.norm(pm - tm, axis=1)
+        calib[mode] = {"objective": cfg.calibration_objective, "val_points": int(conf.size),
+                       "val_ungated_pcc": curve.ungated_pcc, "val_retained": r, "val_pcc": p,
+                       "thresholds": thr.to_dict(), "val_unrely_fraction": float(un.mean()),
+                       "val_headline_ungated": b["ungated"], "val_headline_gated": b["gated"],
+                       "val_random_drop_pcc_mean": b["random"]["pcc_mean"],
+                       "val_random_drop_pcc_mean_sd": b["random"]["pcc_mean_sd"],
+                       "val_state_matched_random_pcc_mean": b["state_matched_random"]["pcc_mean"],
+                       "val_unrely_median_error_m": float(np.median(err[un])) if un.any() else float("nan"),
+                       "val_agreeing_median_error_m": float(np.median(err[~un])) if (~un).any() else float("nan")}
         if mode == MODE_SENSORS:
             cls = np.concatenate([g.classifier_state for g in gated])
             ts = np.concatenate([g.true_state for g in gated])
@@ -507,12 +554,22 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report["train_seconds"] = time.perf_counter() - t_start
     meta["metrics"] = {"val": report}
     copilot = Copilot(label_net, critic, meta)
-    _log(f"copilot ready in {report['train_seconds']:.0f} s: validation PCC "
-         f"{calib[MODE_SENSORS]['val_ungated_pcc']:.3f} -> {calib[MODE_SENSORS]['val_pcc']:.3f} keeping "
-         f"{calib[MODE_SENSORS]['val_retained']:.0%} (sensors); label model alone: "
-         f"{calib[MODE_LABEL_MODEL]['val_ungated_pcc']:.3f} -> {calib[MODE_LABEL_MODEL]['val_pcc']:.3f} keeping "
-         f"{calib[MODE_LABEL_MODEL]['val_retained']:.0%}", progress)
+    _log(f"copilot ready in {report['train_seconds']:.0f} s; " + "; ".join(
+        describe_calibration(calib[m], m) for m in (MODE_LABEL_MODEL, MODE_SENSORS)), progress)
     return copilot, report
+
+
+def describe_calibration(c: dict, mode: str) -> str:
+    """One line on a mode's validation calibration, beside dropping the same fraction at random."""
+    from .evaluate import MODE_LABELS
+
+    line = (f"{MODE_LABELS.get(mode, mode)}: validation PCC (mean of x,y,z) {c['val_ungated_pcc']:.3f} -> "
+            f"{c['val_pcc']:.3f} keeping {c['val_retained']:.0%}")
+    if "val_random_drop_pcc_mean" in c:
+        line += (f" (random drop of the same fraction {c['val_random_drop_pcc_mean']:.3f} +- "
+                 f"{c['val_random_drop_pcc_mean_sd']:.3f}; within the same states "
+                 f"{c['val_state_matched_random_pcc_mean']:.3f})")
+    return line
 
 
 def main(argv=None) -> int:
