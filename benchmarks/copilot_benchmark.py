@@ -1,21 +1,31 @@
-"""Copilot benchmark: the test table of the default copilot, and the copilot node's per-point latency.
+"""Copilot benchmark: the copilot's test table over three split seeds against its baselines, and the
+copilot node's per-point latency.
 
-1. Test table: the default decoder and its default copilot on the embedded stand-in (trained on first
-   use), scored on the decoder's test lifts: midpoint PCC and RMSE before and after gating, retained
-   fraction overall and per state, for the state machine driven by the sensors and by the label model
-   alone (``copilot_node.evaluate``). ``--emg`` adds the EEG+EMG default decoder.
-2. Latency: the copilot node runs in its own process; this script plays the source (EEG, EMG,
-   sensors, events from a replay plan of test lifts) and the decoder (HandEstimates from the offline
-   predictions of the same checkpoint, each published as soon as the EEG chunk holding its window's
-   last sample is out), at ``--speed`` times real time. Reported, per point:
-   ``node``: from the HandEstimate's arrival to the verdict's publication, as the node measures it
-   (its /diagnostics p50/p99, which include the ``event_grace_s`` wait, 20 ms by default);
-   ``round_trip``: from this script publishing the HandEstimate to receiving the verdict (DDS both
-   ways); ``compute``: one ``CopilotStream.judge`` call (label model + critic + machine), in-process.
+1. Tables (``--parts table``): for each split seed (``--split-seeds``, default 0 1 2), the EEG decoder
+   of that split (from ``decoder_benchmark.py --decoders DIR``'s checkpoints, or trained here with the
+   default recipe) and copilots trained for it on its split (training and validation lifts only), in
+   two versions: ``before`` (thresholds calibrated on the paper's concatenated PCC, one tolerance for
+   the critic: the recipe as it was) and ``now`` (the default: calibration on the headline PCC, a
+   critic tolerance per machine state). Each is scored on the decoder's test lifts, for the EEG-only
+   copilot (classifier + critic, no recorded sensor: the BCI headline) and for the machine driven by
+   the recorded grasp sensors ("external sensors"), beside dropping the same fraction of points at
+   random, at random within the same states, and dropping each whole state
+   (``copilot_node.evaluate``). Writes ``copilot_tables.json`` (``--json``), which
+   ``benchmarks/readme_tables.py`` turns into the README's table.
+2. Latency (``--parts latency``): the default copilot node runs in its own process; this script plays
+   the source (EEG, EMG, sensors, events from a replay plan of test lifts) and the decoder
+   (HandEstimates from the offline predictions of the same checkpoint, each published as soon as the
+   EEG chunk holding its window's last sample is out), at ``--speed`` times real time. Reported, per
+   point: ``node``: from the HandEstimate's arrival to the verdict's publication, as the node
+   measures it (its /diagnostics p50/p99, which include the ``event_grace_s`` wait, 20 ms by
+   default); ``round_trip``: from this script publishing the HandEstimate to receiving the verdict
+   (DDS both ways); ``compute``: one ``CopilotStream.judge`` call (label model + critic + machine),
+   in-process.
 
-Prints a readable table and a JSON document (also written to ``--out``/copilot_benchmark.json).
+Prints readable tables and a JSON document (also written to ``--out``/copilot_benchmark.json).
 
-    python benchmarks/copilot_benchmark.py [--emg] [--lifts 3] [--speed 1.0] [--out DIR]
+    python benchmarks/copilot_benchmark.py --parts table [--split-seeds 0 1 2] [--decoders DIR] [--quick]
+    python benchmarks/copilot_benchmark.py --parts latency [--emg] [--lifts 3] [--speed 1.0] [--out DIR]
 """
 from __future__ import annotations
 
@@ -62,6 +72,116 @@ def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
     res["training_report"]["label_model"] = {k: v for k, v in res["training_report"]["label_model"].items()
                                              if k != "val_confusion"}
     return res, decoder, copilot, cop_path
+
+
+#: The copilot versions compared in the tables: label -> CopilotTrainConfig overrides.
+VERSIONS = {
+    "before": {"calibration_objective": "pcc_concat_paper", "tolerance_by_state": False},
+    "now": {},
+}
+
+
+def _keep_summary(s: dict) -> dict:
+    """What the tables keep of one mode's evaluation."""
+    b = s["baselines"]
+    return {"mode_label": s["mode_label"], "n_lifts": s["n_lifts"], "n_points": s["n_points"],
+            "retained_fraction": s["retained_fraction"], "thresholds": s["thresholds"],
+            "unrely_fraction": s["unrely_fraction"], "ungated": b["ungated"], "gated": b["gated"], "gain": b["gain"],
+            "random": b["random"], "state_matched_random": b["state_matched_random"],
+            "whole_state": b["whole_state"], "verdict": b["verdict"],
+            "label_model_balanced_accuracy": s["label_model"]["balanced_accuracy"],
+            "machine_agreement_with_labels": s["machine_agreement_with_labels"]}
+
+
+def bench_tables(args) -> dict:
+    """Copilots of each split seed's EEG decoder, before and now, against their baselines on the test lifts."""
+    from dataclasses import replace
+
+    from copilot_node.copilot import load_copilot_lifts, save_copilot
+    from copilot_node.default_models import DEFAULT_COPILOT_RECIPE
+    from copilot_node.evaluate import REPORT_MODES, evaluate_copilot, format_table
+    from copilot_node.training import CopilotTrainConfig, train_copilot
+    from decoder_node.checkpoint import load_decoder
+    from decoder_node.data import Split, load_lifts
+    from decoder_node.default_models import DEFAULT_RECIPE
+    from decoder_node.training import TrainConfig, train_decoder
+    from bci_data.preprocessing import FilterSettings
+    from bci_data.standin import default_dataset
+
+    root = Path(default_dataset())
+    r = DEFAULT_COPILOT_RECIPE
+    base = CopilotTrainConfig(
+        critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"], label_patience=r["label_patience"],
+        label_max_time_s=args.quick_label_time_s if args.quick else r["label_max_time_s"],
+        critic_max_epochs=r["critic_max_epochs"], critic_patience=r["critic_patience"],
+        critic_max_time_s=args.quick_critic_time_s if args.quick else r["critic_max_time_s"],
+        target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
+        retained_z=r["retained_z"], min_state_retained=r["min_state_retained"], seed=r["seed"])
+    seeds_out, t0 = [], time.perf_counter()
+    for seed in args.split_seeds:
+        dec_path = None
+        if args.decoders:
+            cands = sorted(Path(args.decoders).glob(f"split_seed{seed}/checkpoints/P1_cnn_attention.pt"))
+            dec_path = cands[0] if cands else None
+        if dec_path is None:
+            d = DEFAULT_RECIPE
+            print(f"[copilot_benchmark] split seed {seed}: training the EEG decoder (default recipe)", file=sys.stderr)
+            recs = load_lifts(root, d["participants"], use_emg=False, progress=False)
+            dec, _ = train_decoder(recs, TrainConfig(
+                model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
+                n_val=d["n_val"], n_test=d["n_test"], split_seed=seed, seed=d["seed"], max_epochs=d["max_epochs"],
+                patience=d["patience"], batch_size=d["batch_size"], lr=d["lr"], weight_decay=d["weight_decay"],
+                max_time_s=args.quick_decoder_time_s if args.quick else d["max_time_s"]), progress=True,
+                data_description={"root": str(root)})
+            dec_path = dec.save(args.out / f"split_seed{seed}" / "decoder_eeg.pt")
+        decoder = load_decoder(dec_path)
+        split = Split.from_dict(decoder.meta["training"]["split"])
+        settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
+        lifts = load_copilot_lifts(root, sorted({k[0] for k in split.train + split.val + split.test}),
+                                   use_emg=decoder.uses_emg, settings=settings, progress=False)
+        by_key = {l.key: l for l in lifts}
+        test = [by_key[k] for k in split.test]
+        entry = {"split_seed": seed, "decoder_id": decoder.model_id, "decoder_checkpoint": Path(dec_path).name,
+                 "versions": {}}
+        for version, over in VERSIONS.items():
+            cfg = replace(base, **over)
+            print(f"[copilot_benchmark] split seed {seed}: copilot '{version}'", file=sys.stderr)
+            copilot, report = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg, split=split,
+                                            progress=True, data_description={"root": str(root),
+                                                                             "decoder_checkpoint": str(dec_path)})
+            save_copilot(args.out / f"split_seed{seed}" / f"copilot_{version}.pt", copilot)
+            res = evaluate_copilot(copilot, decoder, test, out_dir=args.out / f"split_seed{seed}" / f"eval_{version}",
+                                   progress=False, n_draws=args.draws, n_boot=args.boot, seed=seed)
+            print(f"\n=== split seed {seed}, copilot '{version}' ({cfg.calibration_objective} calibration, "
+                  f"{'per-state' if cfg.tolerance_by_state else 'one'} critic tolerance) ===")
+            print(format_table(res))
+            entry["versions"][version] = {
+                "config": {"calibration_objective": cfg.calibration_objective,
+                           "tolerance_by_state": cfg.tolerance_by_state},
+                "critic_val_auc": report["critic"]["val_auc"],
+                "label_val_balanced_accuracy": report["label_model"]["val_balanced_accuracy"],
+                "calibration": report["calibration"],
+                "modes": {m: _keep_summary(res[m]) for m in REPORT_MODES}}
+        seeds_out.append(entry)
+    return {"data": "embedded stand-in", "split_seeds": args.split_seeds, "quick": bool(args.quick),
+            "target_retained_fraction": base.target_retained_fraction, "n_draws": args.draws, "n_boot": args.boot,
+            "versions": {k: dict(v) for k, v in VERSIONS.items()}, "seconds": time.perf_counter() - t0,
+            "seeds": seeds_out}
+
+
+def _clean(o):
+    """JSON-safe: NaN and infinities as null, numpy scalars as numbers."""
+    import math
+
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(float(o)) else None
+    if isinstance(o, (np.integer, np.bool_)):
+        return o.item()
+    return o
 
 
 def _compute_latency(copilot, decoder, raw, settings) -> tuple:
@@ -203,20 +323,52 @@ def _node_latency(copilot, cop_path: Path, decoder, raw, pred, ws, speed: float,
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--emg", action="store_true", help="also the EEG+EMG default decoder and its copilot")
-    ap.add_argument("--lifts", type=int, default=3, help="test lifts replayed for the latency (default 3)")
-    ap.add_argument("--speed", type=float, default=1.0, help="replay speed for the latency (default 1x)")
+    ap.add_argument("--parts", nargs="+", default=["table", "latency"], choices=["table", "latency"])
+    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2], help="table: split seeds")
+    ap.add_argument("--decoders", type=Path, default=None,
+                    help="table: decoder_benchmark.py's table folder (split_seed<N>/checkpoints/P1_cnn_attention.pt); "
+                         "default: train each seed's EEG decoder here")
+    ap.add_argument("--quick", action="store_true", help="table: short training budgets")
+    ap.add_argument("--quick-decoder-time-s", type=float, default=60.0)
+    ap.add_argument("--quick-label-time-s", type=float, default=25.0)
+    ap.add_argument("--quick-critic-time-s", type=float, default=15.0)
+    ap.add_argument("--draws", type=int, default=200, help="table: draws of the random baselines")
+    ap.add_argument("--boot", type=int, default=1000, help="table: bootstrap resamples of the test lifts")
+    ap.add_argument("--json", type=Path, default=None, help="table: also write its JSON here")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    ap.add_argument("--emg", action="store_true", help="latency: also the EEG+EMG default decoder and its copilot")
+    ap.add_argument("--lifts", type=int, default=3, help="latency: test lifts replayed (default 3)")
+    ap.add_argument("--speed", type=float, default=1.0, help="latency: replay speed (default 1x)")
     ap.add_argument("--out", type=Path, default=Path("copilot_benchmark"), help="output folder")
     args = ap.parse_args(argv)
     import torch
 
+    torch.set_num_threads(max(1, args.threads))
+    args.out.mkdir(parents=True, exist_ok=True)
+    result = {"machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()}}
+    if "table" in args.parts:
+        result["tables"] = bench_tables(args)
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(_clean({"machine": result["machine"], **result["tables"]}), indent=1))
+            print(f"wrote {args.json}", file=sys.stderr)
+    if "latency" in args.parts:
+        result.update(bench_latency(args))
+    (args.out / "copilot_benchmark.json").write_text(json.dumps(_clean(result), indent=1, default=float))
+    return 0
+
+
+def bench_latency(args) -> dict:
+    """The default copilot's table and its node's latency (part 2 of the module docstring)."""
     from bci_data.preprocessing import FilterSettings
     from bci_data.dataset import WayEegGal
     from bci_data.standin import default_dataset
 
-    torch.set_num_threads(1)
-    args.out.mkdir(parents=True, exist_ok=True)
-    result = {"machine": {"cpus": os.cpu_count(), "torch_threads": 1}}
+    torch_threads = 1
+    import torch
+
+    torch.set_num_threads(torch_threads)
+    result = {}
     for use_emg in ([False, True] if args.emg else [False]):
         key = "eeg_emg" if use_emg else "eeg"
         table, decoder, copilot, cop_path = _table(use_emg, args.out)
@@ -228,13 +380,7 @@ def main(argv=None) -> int:
         settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
         compute, pred, ws = _compute_latency(copilot, decoder, raw, settings)
         node = _node_latency(copilot, cop_path, decoder, raw, pred, ws, args.speed, args.out)
-        result[key] = {"table": {m: {k: table[m][k] for k in ("n_lifts", "n_points", "retained_fraction",
-                                                              "before", "after", "retained_by_machine_state",
-                                                              "unrely_fraction", "refused_transitions",
-                                                              "machine_agreement_with_labels")}
-                                 | {"label_model": {k: table[m]["label_model"][k] for k in
-                                                    ("accuracy", "balanced_accuracy", "per_state_accuracy")}}
-                                 for m in ("sensors", "label_model")},
+        result[key] = {"table": {m: _keep_summary(table[m]) for m in ("label_model", "sensors")},
                        "training_report": table["training_report"], "setup_seconds": table["setup_seconds"],
                        "latency": {"compute": compute, "node": node}}
         print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}; {len(raw)} test lifts, replay at {args.speed:g}x):")
@@ -247,9 +393,7 @@ def main(argv=None) -> int:
                       f"p50 {p50:6.2f} ms  p99 {p99:6.2f} ms")
         print(f"  verdicts {node['verdicts']} of {node['points_sent']} points; unmatched {node['unmatched_windows']}; "
               f"late events {node['late_events']}")
-    (args.out / "copilot_benchmark.json").write_text(json.dumps(result, indent=1, default=float))
-    print(json.dumps(result, indent=1, default=float))
-    return 0
+    return result
 
 
 if __name__ == "__main__":

@@ -9,10 +9,15 @@ Parts (``--parts``, default both):
     decoder's publication of its estimate (``HandEstimate.latency_s``; p50, p95, p99, max, ms), and to
     its arrival here. Default checkpoint: the default model (trained on the stand-in on first use).
 ``table``
-    The within-participant table on the stand-in (or ``--data``): the default model, the ``paper``
-    configuration, each baseline and ridge regression, trained and tested under the protocol
-    (``python -m decoder_node.experiments compare`` does the same), with parameters and training
-    throughput. Long: use ``--max-time-s`` to bound each model's training.
+    The within-participant table on the stand-in (or ``--data``) for each split seed (``--split-seeds``,
+    default 0 1 2): the default CNN-attention model on EEG alone and on EEG+EMG (``--models`` adds
+    others: ``paper``, the baselines' networks), beside the baselines on the same test lifts (the
+    training-mean predictor, ridge regression on EEG, on EMG alone and on EEG+EMG), with the headline
+    figures (midpoint PCC per axis, their mean, RMSE in cm, 95 % bootstrap intervals over test lifts;
+    the paper's concatenated PCC under its name). Writes ``decoder_tables.json`` (``--json``), which
+    ``benchmarks/readme_tables.py`` turns into the README's table, and the EEG models' checkpoints per
+    seed (for ``copilot_benchmark.py --decoders``). ``--quick`` bounds each network's training to
+    ``--quick-time-s`` (60 s).
 
 Per-model costs (batch-1 inference latency, training throughput on synthetic batches) are measured
 by ``benchmarks/decoder_models_benchmark.py``.
@@ -20,7 +25,7 @@ by ``benchmarks/decoder_models_benchmark.py``.
 Usage::
 
     python benchmarks/decoder_benchmark.py --parts node --lifts 1 2 3 [--emg]
-    python benchmarks/decoder_benchmark.py --parts table --participants 1 2 --epochs 20 --max-time-s 600
+    python benchmarks/decoder_benchmark.py --parts table --split-seeds 0 1 2 [--quick] [--json FILE]
 
 Prints a readable table and JSON (also written to ``--out``).
 """
@@ -40,6 +45,21 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _clean(o):
+    """JSON-safe: NaN and infinities as null, numpy scalars as numbers."""
+    import math
+
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        return float(o) if math.isfinite(float(o)) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    return o
 
 
 def _percentiles_ms(x) -> dict:
@@ -128,10 +148,21 @@ def bench_node(a) -> dict:
             "decoder_latency": _percentiles_ms(lat), "delivered_latency": _percentiles_ms(recv_latency)}
 
 
+#: Columns of the printed table.
+TABLE_COLUMNS = ["split_seed", "participant", "model", "inputs", "pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci",
+                 "rmse_cm", "rmse_cm_ci", "floor_rmse_cm", "pcc_concat_paper", "n_windows", "train_s"]
+#: What every row of the JSON keeps (the headline figures and their intervals; no per-output detail).
+_KEEP = ("split_seed", "participant", "model", "inputs", "n_lifts", "n_windows", "train_s", "epochs", "n_params",
+         "train_windows_per_s", "error")
+
+
 def bench_table(a) -> dict:
+    from dataclasses import replace
+
     from decoder_node.data import load_lifts
-    from decoder_node.evaluation import format_table
-    from decoder_node.experiments import ALL_MODELS, run_within
+    from decoder_node.evaluation import format_table, write_table
+    from decoder_node.experiments import run_within
+    from decoder_node.metrics import HEADLINE
     from decoder_node.training import TrainConfig
 
     data = a.data
@@ -139,21 +170,51 @@ def bench_table(a) -> dict:
         from bci_data.standin import default_dataset
 
         data = str(default_dataset())
-    out = Path(a.out) / "table"
-    recs = load_lifts(data, a.participants, use_emg=a.emg, progress=True)
-    models = a.models or list(ALL_MODELS)
-    variants = [(m, TrainConfig(model=m, use_emg=a.emg, max_epochs=a.epochs, patience=a.patience, lr=a.lr,
-                                max_time_s=a.max_time_s, evals_per_epoch=a.evals_per_epoch)) for m in models]
-    rows = run_within(recs, a.participants, variants, out, data_desc={"root": data, "participants": a.participants},
-                      save_checkpoints=False, progress=True)
-    cols = ["participant", "model", "pcc_x", "pcc_y", "pcc_z", "pcc_mean_axis", "pcc_overall", "rmse_cm_overall",
-            "mean_pred_rmse_cm", "n_params", "train_windows_per_s", "epochs", "train_s"]
-    print(format_table(rows, cols, title=f"within-participant, {'EEG+EMG' if a.emg else 'EEG'} (test lifts)"))
-    from decoder_node.evaluation import write_table
+    recs = load_lifts(data, a.participants, use_emg=True, progress=True)
+    from decoder_node.default_models import DEFAULT_RECIPE as d
 
-    write_table(rows, out, "results")
-    return {"data": data, "participants": a.participants, "uses_emg": a.emg, "epochs": a.epochs,
-            "max_time_s": a.max_time_s, "rows": [{k: v for k, v in r.items() if k != "per_output"} for r in rows]}
+    # the default decoders' recipe (budgets shorter with --quick), unless overridden
+    budget = a.quick_time_s if a.quick else (a.max_time_s if a.max_time_s is not None else d["max_time_s"])
+    epochs = a.epochs if a.epochs is not None else (a.quick_epochs if a.quick else d["max_epochs"])
+    base = TrainConfig(model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
+                       n_val=d["n_val"], n_test=d["n_test"], seed=d["seed"], max_epochs=epochs,
+                       patience=a.patience if a.patience is not None else d["patience"],
+                       batch_size=d["batch_size"], lr=a.lr if a.lr is not None else d["lr"],
+                       weight_decay=d["weight_decay"], max_time_s=budget, evals_per_epoch=a.evals_per_epoch)
+    models = a.models or ["cnn_attention"]
+    rows, t0 = [], time.perf_counter()
+    for seed in a.split_seeds:
+        variants = []
+        for m in models:
+            for use_emg in (False, True):
+                variants.append((f"{m}{'_emg' if use_emg else ''}", replace(base, model=m, use_emg=use_emg,
+                                                                            split_seed=seed)))
+        out = Path(a.out) / "table" / f"split_seed{seed}"
+        seed_rows = run_within(recs, a.participants, variants, out,
+                               data_desc={"root": data, "participants": a.participants, "split_seed": seed},
+                               save_checkpoints=True, progress=True,
+                               extra_label=lambda label, cfg: {"model": cfg.model, "split_seed": cfg.split_seed},
+                               baselines=True, plots=False)
+        for r in seed_rows:
+            r.setdefault("split_seed", seed)
+        write_table(seed_rows, out, "results")
+        rows += seed_rows
+    cols = [c for c in TABLE_COLUMNS if any(c in r for r in rows)]
+    print(format_table(rows, cols, title=f"within-participant decoding, split seeds {a.split_seeds} (test lifts; "
+                                         "95 % intervals over test lifts)"))
+    keep = []
+    for r in rows:
+        d = {k: r[k] for k in _KEEP if k in r}
+        for k in HEADLINE:
+            for suffix in ("", "_lo", "_hi"):
+                if k + suffix in r:
+                    d[k + suffix] = r[k + suffix]
+        h = r.get("headline") or {}
+        d.update({k: v for k, v in h.items() if k.startswith("floor_") or k.startswith("rmse_cm_gain")})
+        keep.append(d)
+    return {"data": "embedded stand-in" if not a.data else str(a.data), "participants": a.participants,
+            "split_seeds": a.split_seeds, "quick": bool(a.quick), "max_time_s": budget, "max_epochs": epochs,
+            "n_val": base.n_val, "n_test": base.n_test, "seconds": time.perf_counter() - t0, "rows": keep}
 
 
 def main(argv=None) -> int:
@@ -167,13 +228,22 @@ def main(argv=None) -> int:
     ap.add_argument("--lifts", type=int, nargs="+", default=[1, 2, 3], help="node part: lifts replayed")
     ap.add_argument("--speed", type=float, default=1.0, help="node part: replay speed (0 = as fast as possible)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the decoder node / training")
-    ap.add_argument("--participants", type=int, nargs="+", default=[1, 2], help="table part")
-    ap.add_argument("--models", nargs="+", default=None, help="table part (default: all, and ridge)")
-    ap.add_argument("--epochs", type=int, default=20)
-    ap.add_argument("--patience", type=int, default=4)
+    ap.add_argument("--participants", type=int, nargs="+", default=[1], help="table part")
+    ap.add_argument("--models", nargs="+", default=None,
+                    help="table part: networks, each on EEG and on EEG+EMG (default cnn_attention); the baselines "
+                         "are always added")
+    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2], help="table part: split seeds")
+    ap.add_argument("--quick", action="store_true", help="table part: bound each network's training to --quick-time-s")
+    ap.add_argument("--quick-time-s", type=float, default=60.0)
+    ap.add_argument("--json", default="", help="table part: also write its JSON here (e.g. "
+                                               "benchmarks/results/decoder_tables.json)")
+    ap.add_argument("--epochs", type=int, default=None, help="table part: most epochs (default: the default recipe's)")
+    ap.add_argument("--patience", type=int, default=None)
     ap.add_argument("--evals-per-epoch", type=int, default=1)
-    ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--max-time-s", type=float, default=None, help="table part: training budget per model, s")
+    ap.add_argument("--lr", type=float, default=None)
+    ap.add_argument("--max-time-s", type=float, default=None,
+                    help="table part: training budget per network, s (default: the default recipe's)")
+    ap.add_argument("--quick-epochs", type=int, default=2, help="table part: most epochs with --quick")
     ap.add_argument("--out", default="runs/decoder_benchmark")
     a = ap.parse_args(argv)
     import torch
@@ -194,8 +264,13 @@ def main(argv=None) -> int:
               f"p99 {w['p99_ms']:.2f} ms  max {w['max_ms']:.2f} ms")
     if "table" in a.parts:
         result["table"] = bench_table(a)
-    (Path(a.out) / "decoder_benchmark.json").write_text(json.dumps(result, indent=1, default=str))
-    print(json.dumps(result, indent=1, default=str))
+        if a.json:
+            Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(a.json).write_text(json.dumps(_clean({"machine": result["machine"], **result["table"]}), indent=1))
+            print(f"wrote {a.json}", file=sys.stderr)
+    (Path(a.out) / "decoder_benchmark.json").write_text(json.dumps(_clean(result), indent=1, default=str))
+    if "table" not in a.parts:
+        print(json.dumps(_clean(result), indent=1, default=str))
     return 0
 
 

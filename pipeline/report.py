@@ -10,25 +10,11 @@ EEG_RATE_HZ = 500.0
 
 
 def accuracy(pred: np.ndarray, true: np.ndarray) -> dict:
-    """PCC per axis, overall (axes concatenated, as the paper reports), mean of axes, and RMSE in cm.
+    """Midpoints (N, 3) in m: PCC per axis, their mean, RMSE in cm and the paper's concatenated PCC,
+    beside a constant predictor's floor (decoder_node.metrics.run_accuracy, so offline and online agree)."""
+    from decoder_node.metrics import run_accuracy
 
-    Midpoints (N, 3) in m; the metrics are decoder_node.metrics', so offline and online figures agree.
-    """
-    from decoder_node.metrics import mean_axis_pcc, pcc_overall, pcc_per_axis, rmse
-
-    pred = np.asarray(pred, float).reshape(-1, 3)
-    true = np.asarray(true, float).reshape(-1, 3)
-    if len(pred) < 3:
-        nan = float("nan")
-        return dict(n=int(len(pred)), pcc_x=nan, pcc_y=nan, pcc_z=nan, pcc_overall=nan, pcc_mean_axes=nan,
-                    rmse_cm=nan)
-    out = dict(n=int(len(pred)))
-    for ax, v in zip("xyz", pcc_per_axis(pred, true)):
-        out[f"pcc_{ax}"] = float(v)
-    out["pcc_overall"] = float(pcc_overall(pred, true))
-    out["pcc_mean_axes"] = float(mean_axis_pcc(pred, true))
-    out["rmse_cm"] = float(rmse(pred, true, axis=None) * 100.0)
-    return out
+    return run_accuracy(pred, true)
 
 
 def percentiles_ms(values_s) -> dict:
@@ -142,13 +128,16 @@ def format_report(rep: dict) -> str:
         f"{c['windows_decoded']} of {c['windows_expected'] if c['windows_expected'] is not None else '?'} expected;"
         f"  verdicts {c['verdicts']};  accepted targets {c['targets_accepted']}",
         "",
-        f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'PCC all':>9}{'mean xyz':>9}"
-        f"{'RMSE cm':>9}",
+        f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'mean xyz':>9}{'RMSE cm':>9}"
+        f"{'floor cm':>9}{'concat.':>9}",
     ]
     for label, m in (("decoded", d), ("accepted (copilot)", a)):
         lines.append(f"{label:<22}{m['n']:>6}{_f(m['pcc_x']):>9}{_f(m['pcc_y']):>9}{_f(m['pcc_z']):>9}"
-                     f"{_f(m['pcc_overall']):>9}{_f(m['pcc_mean_axes']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}")
-    lines.append("(PCC all: x, y and z concatenated, as the paper reports; mean xyz: the mean of the per-axis PCCs)")
+                     f"{_f(m['pcc_mean_axes']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}"
+                     f"{_f(m.get('floor_rmse_cm'), '{:.2f}'):>9}{_f(m['pcc_overall']):>9}")
+    lines.append(f"(mean xyz: the mean of the per-axis PCCs, the headline; floor: RMSE of a constant predictor, the "
+                 f"{d.get('floor', 'recorded mean')}, whose PCC is 0; concat.: x, y and z concatenated, the paper's "
+                 f"figure, {_f(d.get('floor_pcc_concat_paper'))} for that constant; no interval: a run holds few lifts)")
     lines += ["", f"copilot retained fraction: {_f(cp['retained_fraction'])}"]
     for s, v in cp["per_state"].items():
         lines.append(f"    {s:<12} {v['accepted']:>5} / {v['points']:<5} retained {_f(v['retained_fraction'])}")

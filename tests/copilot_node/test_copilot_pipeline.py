@@ -47,7 +47,7 @@ def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_p
     print(format_table(res))
     assert s["n_lifts"] == 14 and s["n_points"] > 1200
     assert s["retained_fraction"] >= TARGET
-    assert s["after"]["pcc_overall"] > s["before"]["pcc_overall"] + 0.005
+    assert s["after"]["pcc_mean_axis"] > s["before"]["pcc_mean_axis"] + 0.005
     assert s["after"]["rmse_cm_overall"] < s["before"]["rmse_cm_overall"]
     for axis in "xyz":  # every axis gains, not only the concatenation
         assert s["after"][f"pcc_{axis}"] > s["before"][f"pcc_{axis}"]
@@ -57,7 +57,19 @@ def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_p
     assert sum(g["accepted"] for g in groups.values()) == s["n_accepted"]
     # the label model alone also keeps the target, and does not lower the PCC
     lm = res[MODE_LABEL_MODEL]
-    assert lm["retained_fraction"] >= TARGET and lm["after"]["pcc_overall"] >= lm["before"]["pcc_overall"]
+    assert lm["retained_fraction"] >= TARGET and lm["after"]["pcc_mean_axis"] >= lm["before"]["pcc_mean_axis"]
+    # the baselines the evaluation computes, on the same test points, for both modes
+    for mode in (MODE_LABEL_MODEL, MODE_SENSORS):
+        b = res[mode]["baselines"]
+        assert b["retained_fraction"] == pytest.approx(res[mode]["retained_fraction"])
+        assert b["gated"]["pcc_mean"] == pytest.approx(res[mode]["after"]["pcc_mean_axis"], abs=1e-9)
+        assert b["random"]["pcc_mean_sd"] > 0 and b["n_draws"] == 200
+        assert set(b["whole_state"]) <= {"SEARCHING", "LIFTING", "HOLDING", "PUTTING", "RETURNING"}
+        assert len(b["whole_state"]) >= 4
+        assert res[mode]["headline"]["ungated"]["floor_pcc_mean"] == 0.0
+        assert res[mode]["verdict"]["summary"]
+    assert res[MODE_LABEL_MODEL]["mode_label"] == "EEG only (classifier + critic)"
+    assert res[MODE_SENSORS]["mode_label"] == "external sensors (recorded grasp)"
     # what the command writes
     for name in ("copilot_eval.json", "copilot_eval.csv", "per_state.csv", "curve.png", "curve_label_model.png",
                  "confusion.png", "trajectories.png"):
@@ -65,7 +77,9 @@ def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_p
     table = json.loads((tmp_path / "copilot_eval.json").read_text())
     assert table["sensors"]["after"]["pcc_overall"] == pytest.approx(s["after"]["pcc_overall"])
     rows = (tmp_path / "copilot_eval.csv").read_text().splitlines()
-    assert rows[0].startswith("mode,gating,retained_fraction") and len(rows) == 5
+    assert rows[0].startswith("mode,gating,retained_fraction")
+    assert len(rows) == 1 + sum(4 + len(res[m]["baselines"]["whole_state"]) for m in (MODE_LABEL_MODEL, MODE_SENSORS))
+    assert rows[1].startswith("EEG only (classifier + critic),none (all points)")
 
 
 def test_lower_target_never_gives_lower_pcc_on_validation(bundle):

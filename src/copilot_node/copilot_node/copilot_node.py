@@ -131,7 +131,7 @@ class CopilotNode(Node):
             f"({'EEG+EMG' if copilot.uses_emg else 'EEG'}) from {ckpt}; "
             f"{'sensors drive the state machine' if self.use_sensors else 'no sensors: the label model alone drives the state machine'}; "
             f"target retained {float(p['target_retained_fraction']):.2f} (validation: {s['val_retained']:.2f} "
-            f"retained, PCC {s['val_pcc']:.3f}); thresholds {s['thresholds']}")
+            f"retained, PCC (mean of x,y,z) {s['val_pcc']:.3f}); thresholds {s['thresholds']}")
 
     # ------------------------------------------------------------------ logging
     def _log(self, level: str, message: str) -> None:

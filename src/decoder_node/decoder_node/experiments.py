@@ -94,7 +94,7 @@ def _n_params(decoder) -> int:
 
 def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, out_dir: Path, tag: str,
                data_desc: dict, save_checkpoint: bool, progress: bool, split: Split | None = None,
-               test_records: Sequence[LiftRecord] | None = None) -> dict:
+               test_records: Sequence[LiftRecord] | None = None, plots: bool = True) -> dict:
     t0 = time.perf_counter()
     decoder, result = train_decoder(records, cfg, split=split, data_description=data_desc, progress=progress,
                                     desc=tag)
@@ -121,7 +121,7 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
         row["checkpoint"] = str(ck)
     # trajectories of the test lifts
     recs = test_records if test_records is not None else [r for r in records if r.key in set(decoder_split(decoder).test)]
-    if recs:
+    if recs and plots:
         _, pred, true, idx = evaluate_records(decoder, recs, return_predictions=True)
         plot_trajectories(pred, true, idx.lift_of, [lift_key(k) for k in idx.lift_keys],
                           out_dir / f"trajectories_{tag}.png", step_s=cfg.step / recs[0].eeg_rate_hz,
@@ -171,7 +171,7 @@ def _records(a, participants) -> tuple[list[LiftRecord], dict]:
 
 def run_within(records: Sequence[LiftRecord], participants: Sequence[int], variants: Sequence[tuple[str, TrainConfig]],
                out_dir: Path, *, data_desc: dict, save_checkpoints: bool = True, progress: bool = True,
-               extra_label=None, baselines: bool = True) -> list[dict]:
+               extra_label=None, baselines: bool = True, plots: bool = True) -> list[dict]:
     """Train and test each (label, config) within each participant; returns one row per pair, then (with
     `baselines`) the baselines' rows per participant (:data:`BASELINES`, on the first variant's config)."""
     rows = []
@@ -187,20 +187,22 @@ def run_within(records: Sequence[LiftRecord], participants: Sequence[int], varia
                 lab.update(extra_label(label, cfg))
             try:
                 row = _train_one(recs, cfg, label=lab, out_dir=out_dir, tag=tag, data_desc=data_desc,
-                                 save_checkpoint=save_checkpoints, progress=progress)
+                                 save_checkpoint=save_checkpoints, progress=progress, plots=plots)
             except ValueError as e:  # e.g. a window too short for an architecture: report it, go on
                 _log(f"   {tag} failed: {e}")
                 row = {**lab, "error": str(e)}
             rows.append(row)
         if baselines and variants:
             rows += _baseline_rows(recs, p, variants[0][1], out_dir, data_desc=data_desc, progress=progress,
-                                   scored=[r for r in rows if r.get("participant") == p and "headline" in r])
+                                   scored=[r for r in rows if r.get("participant") == p and "headline" in r],
+                                   plots=plots)
     return rows
 
 
 def _baseline_rows(recs: Sequence[LiftRecord], p: int, cfg: TrainConfig, out_dir: Path, *, data_desc: dict,
                    progress: bool, scored: Sequence[dict], split: Split | None = None,
-                   test_records: Sequence[LiftRecord] | None = None, label: dict | None = None) -> list[dict]:
+                   test_records: Sequence[LiftRecord] | None = None, label: dict | None = None,
+                   plots: bool = True) -> list[dict]:
     """Rows of the baselines of one participant's table (same split and test lifts as its models)."""
     with_emg = all(r.emg is not None for r in recs)
     rows = []
@@ -213,7 +215,7 @@ def _baseline_rows(recs: Sequence[LiftRecord], p: int, cfg: TrainConfig, out_dir
             rows.append(_train_one(recs, bcfg, label=lab, out_dir=out_dir,
                                    tag=f"P{p}_baseline_{name.replace(', ', '_').replace(' ', '_').replace('+', '_')}",
                                    data_desc=data_desc, save_checkpoint=False, progress=progress, split=split,
-                                   test_records=test_records))
+                                   test_records=test_records, plots=plots))
         except ValueError as e:
             _log(f"   baseline {name} failed: {e}")
             rows.append({**lab, "error": str(e)})

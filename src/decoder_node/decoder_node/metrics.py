@@ -21,7 +21,7 @@ import numpy as np
 __all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "pcc_overall",
            "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",
            "headline_point", "split_by_lift", "format_headline", "bootstrap_lift_counts", "HEADLINE_LABELS",
-           "point_statistics", "figures_from_statistics", "subset_figures"]
+           "point_statistics", "figures_from_statistics", "subset_figures", "run_accuracy"]
 
 AXES = ("x", "y", "z")
 #: The six decoded outputs: index finger (sensor 2) then thumb (sensor 3) positions.
@@ -404,3 +404,31 @@ def subset_figures(stats: np.ndarray, masks: np.ndarray) -> dict:
         raise ValueError(f"masks must be (D, {stats.shape[0]}), got {masks.shape}")
     summed = (masks @ stats.reshape(stats.shape[0], -1)).reshape(masks.shape[0], 3, 6)
     return _figures(summed)
+
+
+def run_accuracy(pred_mid_m, true_mid_m, train_mean_mid_m=None) -> dict:
+    """Accuracy of a run's decoded (or accepted) midpoints (N, 3), m, for the run report.
+
+    Keys: ``n``, ``pcc_x``, ``pcc_y``, ``pcc_z``, ``pcc_mean_axes`` (the headline), ``rmse_cm``,
+    ``pcc_concat_paper`` (also under its old key ``pcc_overall``), and the floor beside them:
+    ``floor_rmse_cm`` and ``floor_pcc_concat_paper`` of a constant predictor (PCC 0 per axis), the
+    training mean when `train_mean_mid_m` is given, else the recorded mean of these points (the best
+    constant, a stricter floor); ``floor`` names which. NaN figures with fewer than 3 points.
+    """
+    pred = np.asarray(pred_mid_m, float).reshape(-1, 3)
+    true = np.asarray(true_mid_m, float).reshape(-1, 3)
+    nan = float("nan")
+    keys = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean_axes", "rmse_cm", "pcc_concat_paper", "pcc_overall",
+            "floor_rmse_cm", "floor_pcc_concat_paper")
+    if pred.shape != true.shape:
+        raise ValueError(f"pred has shape {pred.shape} but true has shape {true.shape}")
+    floor_name = "training mean" if train_mean_mid_m is not None else "recorded mean of these points"
+    if len(pred) < 3:
+        return {"n": int(len(pred)), **{k: nan for k in keys}, "floor": floor_name}
+    h = headline_point(pred, true)
+    const = true.mean(axis=0) if train_mean_mid_m is None else np.asarray(train_mean_mid_m, float).reshape(3)
+    f = headline_point(np.broadcast_to(const, true.shape), true)
+    return {"n": int(len(pred)), "pcc_x": h["pcc_x"], "pcc_y": h["pcc_y"], "pcc_z": h["pcc_z"],
+            "pcc_mean_axes": h["pcc_mean"], "rmse_cm": h["rmse_cm"], "pcc_concat_paper": h["pcc_concat_paper"],
+            "pcc_overall": h["pcc_concat_paper"], "floor_rmse_cm": f["rmse_cm"],
+            "floor_pcc_concat_paper": f["pcc_concat_paper"], "floor": floor_name}

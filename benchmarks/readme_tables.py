@@ -1,0 +1,169 @@
+"""Rewrite the README's result tables from the benchmarks' JSON (never typed by hand).
+
+Reads ``benchmarks/results/decoder_tables.json`` (``decoder_benchmark.py --parts table``) and
+``benchmarks/results/copilot_tables.json`` (``copilot_benchmark.py --parts table``) and replaces what
+lies between the markers ``<!-- tables:begin -->`` and ``<!-- tables:end -->`` in README.md with
+:func:`render`'s Markdown. ``--check`` changes nothing and exits 1 when the README differs from what
+the JSON gives (``tests/benchmarks/test_readme_tables.py`` does the same in CI).
+
+    python benchmarks/readme_tables.py [--check] [--readme README.md] [--results benchmarks/results]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BEGIN, END = "<!-- tables:begin -->", "<!-- tables:end -->"
+#: Row order of the decoder table: (model, inputs) -> label.
+DECODER_ROWS = (("training mean", "-", "training mean (floor)"), ("ridge", "EEG", "ridge"),
+                ("ridge, EMG alone", "EMG", "ridge"), ("ridge, EEG+EMG", "EEG+EMG", "ridge"))
+MODE_ORDER = ("label_model", "sensors")
+
+
+def _f(v, fmt="{:.3f}") -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v)
+
+
+def _ci(d: dict, key: str, fmt="{:.3f}") -> str:
+    if d.get(f"{key}_lo") is None:
+        return _f(d.get(key), fmt)
+    return f"{_f(d.get(key), fmt)} [{_f(d[key + '_lo'], fmt)}, {_f(d[key + '_hi'], fmt)}]"
+
+
+def _sd(d: dict, key: str, fmt="{:.3f}") -> str:
+    return f"{_f(d.get(key), fmt)} ± {_f(d.get(key + '_sd'), fmt)}"
+
+
+def _mean(vals) -> float:
+    v = [x for x in vals if x is not None and math.isfinite(x)]
+    return sum(v) / len(v) if v else float("nan")
+
+
+def render_decoder(dec: dict) -> list[str]:
+    seeds = dec["split_seeds"]
+    rows = [r for r in dec["rows"] if "error" not in r]
+    order = list(DECODER_ROWS)
+    for r in rows:  # the networks, after the baselines, in the order met
+        key = (r["model"], r["inputs"])
+        if not any((m, i) == key for m, i, _ in order):
+            order.append((r["model"], r["inputs"], r["model"]))
+    budget = (f"{dec.get('max_epochs')} epochs or {dec.get('max_time_s'):.0f} s per network"
+              if dec.get("max_time_s") else f"{dec.get('max_epochs')} epochs per network")
+    out = [f"**Decoding**, participant 1 of the {dec['data']}, {dec['n_val']} validation and {dec['n_test']} test "
+           f"lifts per split seed ({', '.join(map(str, seeds))}); {'quick budgets: ' if dec.get('quick') else ''}"
+           f"{budget}. PCC and RMSE on the index-thumb midpoint; per seed, the figure and its 95 % bootstrap "
+           "interval over test lifts; PCC x, y, z and the concatenated PCC are means over the seeds.", "",
+           "| decoder | inputs | PCC x | PCC y | PCC z | PCC mean of x, y, z (seed " + " / ".join(map(str, seeds))
+           + ") | RMSE cm (seed " + " / ".join(map(str, seeds)) + ") | concatenated PCC (paper's) |",
+           "|---|---|---|---|---|---|---|---|"]
+    for model, inputs, label in order:
+        by_seed = {r["split_seed"]: r for r in rows if r["model"] == model and r["inputs"] == inputs}
+        if not by_seed:
+            continue
+        rs = [by_seed[s] for s in seeds if s in by_seed]
+        axes = " | ".join(_f(_mean([r.get(f"pcc_{a}") for r in rs]), "{:.2f}") for a in "xyz")
+        pcc = " / ".join(_ci(by_seed[s], "pcc_mean", "{:.2f}") if s in by_seed else "-" for s in seeds)
+        rmse = " / ".join(_ci(by_seed[s], "rmse_cm", "{:.2f}") if s in by_seed else "-" for s in seeds)
+        out.append(f"| {label} | {inputs} | {axes} | {pcc} | {rmse} | "
+                   f"{_f(_mean([r.get('pcc_concat_paper') for r in rs]), '{:.2f}')} |")
+    return out
+
+
+def render_copilot(cop: dict) -> list[str]:
+    seeds = [e["split_seed"] for e in cop["seeds"]]
+    versions = list(cop["versions"])
+    first = cop["seeds"][0]["versions"]
+    out = []
+    for mode in MODE_ORDER:
+        label = first[versions[-1]]["modes"][mode]["mode_label"]
+        out += ["", f"**Copilot, {label}**, on each seed's EEG decoder, test lifts, target "
+                f"{cop['target_retained_fraction']:.0%} kept. PCC (mean of x, y, z) per split seed "
+                f"({' / '.join(map(str, seeds))}) with its 95 % interval over test lifts, or ± the standard deviation "
+                f"over {cop['n_draws']} random draws.", "",
+                "| gating | kept | PCC mean of x, y, z | RMSE cm |", "|---|---|---|---|"]
+
+        def row(name, get, key_fmt="ci"):
+            cells_k, cells_p, cells_r = [], [], []
+            for e in cop["seeds"]:
+                d, kept = get(e)
+                if d is None:
+                    cells_k.append("-"), cells_p.append("-"), cells_r.append("-")
+                    continue
+                cells_k.append(_f(kept, "{:.2f}"))
+                cells_p.append(_sd(d, "pcc_mean") if key_fmt == "sd" else _ci(d, "pcc_mean"))
+                cells_r.append(_sd(d, "rmse_cm", "{:.2f}") if key_fmt == "sd" else _ci(d, "rmse_cm", "{:.2f}"))
+            out.append(f"| {name} | {' / '.join(cells_k)} | {' / '.join(cells_p)} | {' / '.join(cells_r)} |")
+
+        m_of = lambda e, v: e["versions"][v]["modes"][mode]  # noqa: E731
+        row("none (every decoded point)", lambda e: (m_of(e, versions[-1])["ungated"], 1.0))
+        for v in versions:
+            cfgv = first[v]["config"]
+            desc = (f"calibrated on {'the concatenated PCC' if cfgv['calibration_objective'] == 'pcc_concat_paper' else 'the mean of the axes'}"
+                    f", {'per-state' if cfgv['tolerance_by_state'] else 'one'} critic tolerance")
+            row(f"copilot, {v} ({desc})", lambda e, v=v: (m_of(e, v)["gated"], m_of(e, v)["retained_fraction"]))
+            row(f"random drop, same fraction as {v}",
+                lambda e, v=v: (m_of(e, v)["random"], m_of(e, v)["retained_fraction"]), "sd")
+            row(f"random drop within the same states as {v}",
+                lambda e, v=v: (m_of(e, v)["state_matched_random"], m_of(e, v)["retained_fraction"]), "sd")
+        for state in ("SEARCHING", "LIFTING", "HOLDING", "PUTTING", "RETURNING"):
+            row(f"drop every {state} point",
+                lambda e, s=state: (m_of(e, versions[-1])["whole_state"].get(s),
+                                    (m_of(e, versions[-1])["whole_state"].get(s) or {}).get("retained_fraction")))
+        out.append("")
+        for v in versions:
+            verdicts = [m_of(e, v)["verdict"] for e in cop["seeds"]]
+            yes = lambda k: sum(bool(x[k]) for x in verdicts)  # noqa: E731
+            n = len(verdicts)
+            out.append(f"- {v}: the gain beats random dropping of the same fraction in {yes('beats_random')} of {n} "
+                       f"seeds, beats random dropping within the same states (i.e. the critic adds to the state "
+                       f"thresholds) in {yes('beats_state_matched_random')} of {n}, beats every whole-state drop in "
+                       f"{yes('beats_every_whole_state_drop')} of {n}; its interval over lifts excludes 0 in "
+                       f"{yes('gain_significant')} of {n}.")
+    return out
+
+
+def render(results_dir: Path) -> str:
+    """The Markdown between the markers, from the two JSON files in `results_dir`."""
+    dec = json.loads((results_dir / "decoder_tables.json").read_text())
+    cop = json.loads((results_dir / "copilot_tables.json").read_text())
+    lines = ["<!-- generated by benchmarks/run_tables.py (benchmarks/readme_tables.py) from "
+             "benchmarks/results/decoder_tables.json and copilot_tables.json; do not edit by hand -->", ""]
+    lines += render_decoder(dec)
+    lines += render_copilot(cop)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def rewrite(readme: str, body: str) -> str:
+    """`readme` with the text between the markers replaced by `body`."""
+    if readme.count(BEGIN) != 1 or readme.count(END) != 1 or readme.index(BEGIN) > readme.index(END):
+        raise ValueError(f"README must hold the markers {BEGIN} and {END} once each, in that order")
+    head, rest = readme.split(BEGIN)
+    _, tail = rest.split(END)
+    return f"{head}{BEGIN}\n{body}{END}{tail}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--readme", type=Path, default=REPO / "README.md")
+    ap.add_argument("--results", type=Path, default=REPO / "benchmarks" / "results")
+    ap.add_argument("--check", action="store_true", help="exit 1 if the README differs from the JSON's tables")
+    a = ap.parse_args(argv)
+    old = a.readme.read_text()
+    new = rewrite(old, render(a.results))
+    if a.check:
+        if new != old:
+            print(f"{a.readme}: the tables differ from {a.results}/*.json; run python benchmarks/readme_tables.py",
+                  file=sys.stderr)
+            return 1
+        return 0
+    a.readme.write_text(new)
+    print(f"rewrote the tables in {a.readme}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,62 @@
+"""The README's result tables in one command: decoder benchmark -> copilot benchmark -> JSON -> README.
+
+1. ``benchmarks/decoder_benchmark.py --parts table``: for each split seed, the default CNN-attention
+   decoder on EEG alone and on EEG+EMG beside the training mean, ridge on EEG, on EMG alone and on
+   EEG+EMG -> ``benchmarks/results/decoder_tables.json``;
+2. ``benchmarks/copilot_benchmark.py --parts table``: copilots of each seed's EEG decoder (before and
+   now) against random, state-matched random and whole-state drops ->
+   ``benchmarks/results/copilot_tables.json``;
+3. ``benchmarks/readme_tables.py``: rewrites the marked section of README.md from the two JSON files
+   (``tests/benchmarks/test_readme_tables.py`` checks that the README holds exactly that).
+
+``--quick`` shortens every training (2 epochs or 60 s per decoder network, 25 s for the label model,
+15 s for the critic) so the chain ends in about 15 minutes on 2 otherwise idle cores; without it the
+budgets are the default models' recipes. Rerun it after anything that changes the data or the models.
+
+    python benchmarks/run_tables.py [--quick] [--split-seeds 0 1 2] [--work runs/tables] [--readme-only]
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "benchmarks" / "results"
+
+
+def _run(cmd: list[str]) -> None:
+    print(f"[run_tables] $ {' '.join(cmd)}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=REPO, check=True)
+    print(f"[run_tables] done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short training budgets (about 15 min on 2 idle cores)")
+    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--work", type=Path, default=REPO / "runs" / "tables", help="checkpoints and per-run outputs")
+    ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    ap.add_argument("--readme-only", action="store_true", help="only rewrite the README from the committed JSON")
+    a = ap.parse_args(argv)
+    py = sys.executable
+    seeds = [str(s) for s in a.split_seeds]
+    quick = ["--quick"] if a.quick else []
+    t0 = time.perf_counter()
+    if not a.readme_only:
+        _run([py, "benchmarks/decoder_benchmark.py", "--parts", "table", "--split-seeds", *seeds, *quick,
+              "--threads", str(a.threads), "--out", str(a.work / "decoder"),
+              "--json", str(RESULTS / "decoder_tables.json")])
+        _run([py, "benchmarks/copilot_benchmark.py", "--parts", "table", "--split-seeds", *seeds, *quick,
+              "--threads", str(a.threads), "--decoders", str(a.work / "decoder" / "table"),
+              "--out", str(a.work / "copilot"), "--json", str(RESULTS / "copilot_tables.json")])
+    _run([py, "benchmarks/readme_tables.py"])
+    print(f"[run_tables] tables rewritten in README.md in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
