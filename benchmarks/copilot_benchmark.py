@@ -143,15 +143,20 @@ def bench_tables(args) -> dict:
         test = [by_key[k] for k in split.test]
         entry = {"split_seed": seed, "decoder_id": decoder.model_id, "decoder_checkpoint": Path(dec_path).name,
                  "versions": {}}
+        first, predictions = None, {}
         for version, over in VERSIONS.items():
             cfg = replace(base, **over)
             print(f"[copilot_benchmark] split seed {seed}: copilot '{version}'", file=sys.stderr)
+            # one label model per seed: the versions differ in the critic and the calibration only
             copilot, report = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg, split=split,
                                             progress=True, data_description={"root": str(root),
-                                                                             "decoder_checkpoint": str(dec_path)})
+                                                                             "decoder_checkpoint": str(dec_path)},
+                                            label_from=first)
+            first = first or copilot
             save_copilot(args.out / f"split_seed{seed}" / f"copilot_{version}.pt", copilot)
             res = evaluate_copilot(copilot, decoder, test, out_dir=args.out / f"split_seed{seed}" / f"eval_{version}",
-                                   progress=False, n_draws=args.draws, n_boot=args.boot, seed=seed)
+                                   progress=False, n_draws=args.draws, n_boot=args.boot, seed=seed,
+                                   predictions=predictions)
             print(f"\n=== split seed {seed}, copilot '{version}' ({cfg.calibration_objective} calibration, "
                   f"{'per-state' if cfg.tolerance_by_state else 'one'} critic tolerance) ===")
             print(format_table(res))

@@ -477,7 +477,8 @@ def lift_windows(lift: CopilotLift, window: int, delay_samples: int, step: int):
 
 
 def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.ndarray | None = None,
-              use_sensors: bool = True, confidence: bool = True, windows=None) -> GatedLift:
+              use_sensors: bool = True, confidence: bool = True, windows=None,
+              probabilities: np.ndarray | None = None) -> GatedLift:
     """Offline gating of one lift: decoder output, label model, state machine, critic and thresholds.
 
     Parameters
@@ -494,6 +495,8 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
         Run the critic (False: confidence 0 and nothing accepted; for calibration data of other parts).
     windows : bci_data.windows.WindowSet, optional
         Precomputed ``lift_windows`` of the lift.
+    probabilities : (N, 5) array, optional
+        Precomputed ``copilot.label_probabilities`` of those windows (the same in both modes).
 
     Returns
     -------
@@ -512,7 +515,12 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
         raise ValueError(f"pred_m must be ({len(ws)}, 6) for the lift's {len(ws)} windows, got {pred_m.shape}")
     n = len(ws)
     emg = ws.emg if copilot.uses_emg else None
-    probs = copilot.label_probabilities(ws.eeg, emg) if n else np.zeros((0, N_STATES))
+    if probabilities is not None:
+        probs = np.asarray(probabilities, np.float64)
+        if probs.shape != (n, N_STATES):
+            raise ValueError(f"probabilities must be ({n}, {N_STATES}) for the lift's windows, got {probs.shape}")
+    else:
+        probs = copilot.label_probabilities(ws.eeg, emg) if n else np.zeros((0, N_STATES))
     machine = copilot.new_machine(use_sensors=use_sensors, keep_history=False)
     state, cls, modes = run_machine(machine, lift, ws.last_sample, probs)
     conf = copilot.confidence(ws.eeg, emg, pred_m, state) if (confidence and n) else np.zeros(n)

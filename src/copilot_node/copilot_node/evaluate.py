@@ -347,7 +347,7 @@ def _plot_confusion(cm: np.ndarray, path: Path, title: str) -> Path:
 
 def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *, out_dir: str | Path | None = None,
                      plot_lifts: int = 4, progress: bool = True, n_draws: int = 200, n_boot: int = 1000,
-                     seed: int = 0) -> dict:
+                     seed: int = 0, predictions: dict | None = None) -> dict:
     """Gate the given (test) lifts in both modes and summarise; write tables and figures to ``out_dir``.
 
     Parameters
@@ -361,6 +361,10 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     progress : bool
     n_draws, n_boot, seed : int
         Draws of the random baselines, bootstrap resamples of the lifts, their seed.
+    predictions : dict, optional
+        Cache of each lift's windows and decoder outputs (lift key -> (windows, pred_m)), filled here
+        and reused by both modes (and by a later call for the same decoder and lifts); the label
+        model's probabilities are cached under ``(key, 'labels', label model id)``.
 
     Returns
     -------
@@ -373,8 +377,22 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     copilot.check_decoder(decoder.model_id)
     out: dict = {"copilot_id": copilot.copilot_id, "decoder_id": copilot.decoder_id}
     gated_by_mode = {}
+    from .copilot import lift_windows
+
+    cache = predictions if predictions is not None else {}
+    for l in lifts:  # the decoder's windows and outputs, once per lift for both modes
+        if l.key not in cache:
+            ws = lift_windows(l, copilot.window, copilot.delay_samples, copilot.step)
+            cache[l.key] = (ws, decoder.predict_m(ws.eeg, ws.emg))
+    label_id = id(copilot.label_net)
+    for l in lifts:
+        if (l.key, "labels", label_id) not in cache:
+            ws = cache[l.key][0]
+            cache[(l.key, "labels", label_id)] = copilot.label_probabilities(
+                ws.eeg, ws.emg if copilot.uses_emg else None)
     for mode in REPORT_MODES:
-        gated = [gate_lift(copilot, l, decoder=decoder, use_sensors=(mode == MODE_SENSORS))
+        gated = [gate_lift(copilot, l, pred_m=cache[l.key][1], windows=cache[l.key][0],
+                           probabilities=cache[(l.key, "labels", label_id)], use_sensors=(mode == MODE_SENSORS))
                  for l in tqdm(lifts, desc=f"gating ({MODE_LABELS[mode]})", unit="lift", disable=not progress,
                                dynamic_ncols=True)]
         gated_by_mode[mode] = gated

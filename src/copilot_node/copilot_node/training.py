@@ -258,8 +258,8 @@ def _log(msg: str, progress: bool) -> None:
 # Training
 # ---------------------------------------------------------------------------------------------------
 def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig | None = None, *,
-                  split=None, progress: bool = True, data_description: dict | None = None
-                  ) -> tuple[Copilot, dict]:
+                  split=None, progress: bool = True, data_description: dict | None = None,
+                  label_from: Copilot | None = None) -> tuple[Copilot, dict]:
     """Train the label model and the critic and calibrate the thresholds for ``decoder``.
 
     Parameters
@@ -275,6 +275,9 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     progress : bool
     data_description : dict, optional
         Stored in the metadata.
+    label_from : Copilot, optional
+        A copilot of the same decoder and split whose label model is reused as it is (stage 1 is
+        skipped; e.g. to compare critics and calibrations on one label model).
 
     Returns
     -------
@@ -336,21 +339,31 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     lab_cfg = label_model_config(meta_d["model"], **cfg.label_overrides)
     torch.manual_seed(cfg.seed)
     label_net = build_label_model(lab_cfg)
+    if label_from is not None:
+        if label_from.decoder_id != decoder.model_id:
+            raise ValueError(f"label_from belongs to decoder {label_from.decoder_id}, not {decoder.model_id}")
+        lab_cfg = label_from.meta["label_model"]
+        label_net = label_from.label_net
     w_t = torch.tensor(weights, dtype=torch.float32)
     ce = lambda out, y: torch.nn.functional.cross_entropy(out, y, weight=w_t)  # noqa: E731
     bal = lambda out, y: balanced_accuracy(y.numpy(), out.argmax(dim=1).numpy())  # noqa: E731
-    _log(f"label model ({lab_cfg['name']}, 5 states) on {lab_rows_tr.size} training windows", progress)
-    res_l = fit(label_net,
-                _Batches(idx_tr, lab_rows_tr, tab_tr["labels"][lab_rows_tr], batch_size=cfg.label_batch_size,
-                         shuffle=True, seed=cfg.seed),
-                _Batches(idx_va, lab_rows_va, tab_va["labels"][lab_rows_va], batch_size=512),
-                loss_fn=ce, score_fn=bal, max_epochs=cfg.label_max_epochs, patience=cfg.label_patience,
-                lr=cfg.label_lr, weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s,
-                seed=cfg.seed, progress=progress, desc="label model", score_name="val_bal_acc")
+    if label_from is not None:
+        _log("label model reused from another copilot of this decoder", progress)
+        report["label_model"] = {**{k: v for k, v in label_from.meta["metrics"]["val"]["label_model"].items()
+                                    if k != "val_confusion"}, "reused": True}
+    else:
+        _log(f"label model ({lab_cfg['name']}, 5 states) on {lab_rows_tr.size} training windows", progress)
+        res_l = fit(label_net,
+                    _Batches(idx_tr, lab_rows_tr, tab_tr["labels"][lab_rows_tr], batch_size=cfg.label_batch_size,
+                             shuffle=True, seed=cfg.seed),
+                    _Batches(idx_va, lab_rows_va, tab_va["labels"][lab_rows_va], batch_size=512),
+                    loss_fn=ce, score_fn=bal, max_epochs=cfg.label_max_epochs, patience=cfg.label_patience,
+                    lr=cfg.label_lr, weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s,
+                    seed=cfg.seed, progress=progress, desc="label model", score_name="val_bal_acc")
+        report["label_model"] = {"best_epoch": res_l.best_epoch, "val_balanced_accuracy": res_l.best_score,
+                                 "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
     label_net.eval()
     stage("label_model")
-    report["label_model"] = {"best_epoch": res_l.best_epoch, "val_balanced_accuracy": res_l.best_score,
-                             "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
 
     # ---------------------------------------------------------------- 2. decoder errors for the critic
     def machine_states(lift: CopilotLift, last_samples: np.ndarray) -> np.ndarray:
@@ -514,8 +527,15 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     }
     copilot = Copilot(label_net, critic, meta)
     calib: dict = {}
+    calib_cache = {}
+    for l in calib_lifts:  # windows, decoder outputs and label probabilities once for both modes
+        ws = lift_windows(l, window, delay, step)
+        calib_cache[l.key] = (ws, decoder.predict_m(ws.eeg, ws.emg),
+                              copilot.label_probabilities(ws.eeg, ws.emg if use_emg else None))
     for mode in MODES:
-        gated = [gate_lift(copilot, l, decoder=decoder, use_sensors=(mode == MODE_SENSORS)) for l in calib_lifts]
+        gated = [gate_lift(copilot, l, pred_m=calib_cache[l.key][1], windows=calib_cache[l.key][0],
+                           probabilities=calib_cache[l.key][2], use_sensors=(mode == MODE_SENSORS))
+                 for l in calib_lifts]
         conf = np.concatenate([g.confidence for g in gated])
         st = np.concatenate([g.state for g in gated])
         un = np.concatenate([g.unrely for g in gated])
@@ -563,8 +583,12 @@ def describe_calibration(c: dict, mode: str) -> str:
     """One line on a mode's validation calibration, beside dropping the same fraction at random."""
     from .evaluate import MODE_LABELS
 
-    line = (f"{MODE_LABELS.get(mode, mode)}: validation PCC (mean of x,y,z) {c['val_ungated_pcc']:.3f} -> "
-            f"{c['val_pcc']:.3f} keeping {c['val_retained']:.0%}")
+    u = c.get("val_headline_ungated", {}).get("pcc_mean", c["val_ungated_pcc"])
+    g = c.get("val_headline_gated", {}).get("pcc_mean", c["val_pcc"])
+    line = (f"{MODE_LABELS.get(mode, mode)}: validation PCC (mean of x,y,z) {u:.3f} -> {g:.3f} keeping "
+            f"{c['val_retained']:.0%}")
+    if c.get("objective", "pcc_mean") != "pcc_mean":
+        line += f" (calibrated on {c['objective']}: {c['val_ungated_pcc']:.3f} -> {c['val_pcc']:.3f})"
     if "val_random_drop_pcc_mean" in c:
         line += (f" (random drop of the same fraction {c['val_random_drop_pcc_mean']:.3f} +- "
                  f"{c['val_random_drop_pcc_mean_sd']:.3f}; within the same states "
