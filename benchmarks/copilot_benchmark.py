@@ -118,6 +118,14 @@ def bench_tables(args) -> dict:
         target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
         retained_z=r["retained_z"], min_state_retained=r["min_state_retained"], seed=r["seed"])
     seeds_out, t0 = [], time.perf_counter()
+
+    def summary() -> dict:
+        return {"data": "embedded stand-in", "split_seeds": [e["split_seed"] for e in seeds_out],
+                "split_seeds_asked": args.split_seeds, "quick": bool(args.quick),
+                "target_retained_fraction": base.target_retained_fraction, "n_draws": args.draws,
+                "n_boot": args.boot, "versions": {k: dict(v) for k, v in VERSIONS.items()},
+                "seconds": time.perf_counter() - t0, "seeds": seeds_out}
+
     for seed in args.split_seeds:
         dec_path = None
         if args.decoders:
@@ -168,10 +176,14 @@ def bench_tables(args) -> dict:
                 "calibration": report["calibration"],
                 "modes": {m: _keep_summary(res[m]) for m in REPORT_MODES}}
         seeds_out.append(entry)
-    return {"data": "embedded stand-in", "split_seeds": args.split_seeds, "quick": bool(args.quick),
-            "target_retained_fraction": base.target_retained_fraction, "n_draws": args.draws, "n_boot": args.boot,
-            "versions": {k: dict(v) for k, v in VERSIONS.items()}, "seconds": time.perf_counter() - t0,
-            "seeds": seeds_out}
+        if args.json:  # what is done so far, so a long run that stops keeps its finished seeds
+            _write_json(args.json, {**summary(), "complete": len(seeds_out) == len(args.split_seeds)})
+    return {**summary(), "complete": True}
+
+
+def _write_json(path: Path, payload: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(payload), indent=1))
 
 
 def _clean(o):
@@ -340,6 +352,9 @@ def main(argv=None) -> int:
     ap.add_argument("--draws", type=int, default=200, help="table: draws of the random baselines")
     ap.add_argument("--boot", type=int, default=1000, help="table: bootstrap resamples of the test lifts")
     ap.add_argument("--json", type=Path, default=None, help="table: also write its JSON here")
+    ap.add_argument("--merge", type=Path, nargs="+", default=None,
+                    help="table: instead of measuring, merge these tables' JSON (runs of other split seeds, e.g. run "
+                         "side by side) into --json")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--emg", action="store_true", help="latency: also the EEG+EMG default decoder and its copilot")
     ap.add_argument("--lifts", type=int, default=3, help="latency: test lifts replayed (default 3)")
@@ -351,11 +366,29 @@ def main(argv=None) -> int:
     torch.set_num_threads(max(1, args.threads))
     args.out.mkdir(parents=True, exist_ok=True)
     result = {"machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()}}
+    if args.merge:
+        if not args.json:
+            ap.error("--merge needs --json (the merged file)")
+        parts = [json.loads(Path(p).read_text()) for p in args.merge]
+        keep = ("data", "quick", "target_retained_fraction", "n_draws", "n_boot", "versions")
+        for k in keep:
+            if any(p.get(k) != parts[0].get(k) for p in parts):
+                raise SystemExit(f"cannot merge: the runs differ in {k!r}")
+        seeds = sorted((e for p in parts for e in p["seeds"]), key=lambda e: e["split_seed"])
+        if len({e["split_seed"] for e in seeds}) != len(seeds):
+            raise SystemExit("cannot merge: a split seed appears in two runs")
+        _write_json(args.json, {"machine": parts[0].get("machine", result["machine"]),
+                                **{k: parts[0][k] for k in keep}, "split_seeds": [e["split_seed"] for e in seeds],
+                                "split_seeds_asked": [e["split_seed"] for e in seeds],
+                                "seconds": sum(p.get("seconds", 0.0) for p in parts),
+                                "complete": all(p.get("complete", False) for p in parts), "seeds": seeds,
+                                "merged_from": [Path(p).name for p in args.merge]})
+        print(f"merged {len(parts)} runs ({len(seeds)} split seeds) into {args.json}", file=sys.stderr)
+        return 0
     if "table" in args.parts:
         result["tables"] = bench_tables(args)
         if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(_clean({"machine": result["machine"], **result["tables"]}), indent=1))
+            _write_json(args.json, {"machine": result["machine"], **result["tables"]})
             print(f"wrote {args.json}", file=sys.stderr)
     if "latency" in args.parts:
         result.update(bench_latency(args))

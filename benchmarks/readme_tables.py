@@ -78,6 +78,9 @@ def render_copilot(cop: dict) -> list[str]:
     versions = list(cop["versions"])
     first = cop["seeds"][0]["versions"]
     out = []
+    if not cop.get("complete", True):
+        out += ["", f"*The copilot run stopped after split seed(s) {', '.join(map(str, seeds))} of "
+                f"{', '.join(map(str, cop.get('split_seeds_asked', seeds)))}: rerun benchmarks/run_tables.py.*"]
     for mode in MODE_ORDER:
         label = first[versions[-1]]["modes"][mode]["mode_label"]
         out += ["", f"**Copilot, {label}**, on each seed's EEG decoder, test lifts, target "

@@ -13,7 +13,11 @@
 15 s for the critic) so the chain ends in about 15 minutes on 2 otherwise idle cores; without it the
 budgets are the default models' recipes. Rerun it after anything that changes the data or the models.
 
-    python benchmarks/run_tables.py [--quick] [--split-seeds 0 1 2] [--work runs/tables] [--readme-only]
+``--parallel`` runs the copilot benchmark of each split seed in its own process, side by side, and
+merges their JSON (``copilot_benchmark.py --merge``): faster where more cores are free.
+
+    python benchmarks/run_tables.py [--quick] [--parallel] [--split-seeds 0 1 2] [--work runs/tables]
+                                    [--readme-only]
 """
 from __future__ import annotations
 
@@ -41,6 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "tables", help="checkpoints and per-run outputs")
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--readme-only", action="store_true", help="only rewrite the README from the committed JSON")
+    ap.add_argument("--parallel", action="store_true", help="one copilot benchmark process per split seed")
     a = ap.parse_args(argv)
     py = sys.executable
     seeds = [str(s) for s in a.split_seeds]
@@ -50,9 +55,18 @@ def main(argv=None) -> int:
         _run([py, "benchmarks/decoder_benchmark.py", "--parts", "table", "--split-seeds", *seeds, *quick,
               "--threads", str(a.threads), "--out", str(a.work / "decoder"),
               "--json", str(RESULTS / "decoder_tables.json")])
-        _run([py, "benchmarks/copilot_benchmark.py", "--parts", "table", "--split-seeds", *seeds, *quick,
-              "--threads", str(a.threads), "--decoders", str(a.work / "decoder" / "table"),
-              "--out", str(a.work / "copilot"), "--json", str(RESULTS / "copilot_tables.json")])
+        common = [py, "benchmarks/copilot_benchmark.py", "--parts", "table", *quick, "--threads", str(a.threads),
+                  "--decoders", str(a.work / "decoder" / "table"), "--out", str(a.work / "copilot")]
+        if not a.parallel:
+            _run(common + ["--split-seeds", *seeds, "--json", str(RESULTS / "copilot_tables.json")])
+        else:
+            parts = [a.work / "copilot_parts" / f"seed{s}.json" for s in seeds]
+            procs = [subprocess.Popen(common + ["--split-seeds", s, "--json", str(part)], cwd=REPO)
+                     for s, part in zip(seeds, parts)]
+            print(f"[run_tables] copilot benchmark of split seeds {' '.join(seeds)} side by side", file=sys.stderr)
+            if any(p.wait() != 0 for p in procs):
+                raise SystemExit("a copilot benchmark failed (see its output above)")
+            _run(common + ["--merge", *map(str, parts), "--json", str(RESULTS / "copilot_tables.json")])
     _run([py, "benchmarks/readme_tables.py"])
     print(f"[run_tables] tables rewritten in README.md in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
