@@ -461,11 +461,15 @@ class GatedLift:
 
     @property
     def pred_mid_m(self) -> np.ndarray:
-        return 0.5 * (self.pred_m[:, :3] + self.pred_m[:, 3:])
+        from decoder_node.metrics import midpoint
+
+        return midpoint(self.pred_m)
 
     @property
     def true_mid_m(self) -> np.ndarray:
-        return 0.5 * (self.true_m[:, :3] + self.true_m[:, 3:])
+        from decoder_node.metrics import midpoint
+
+        return midpoint(self.true_m)
 
 
 def lift_windows(lift: CopilotLift, window: int, delay_samples: int, step: int):
