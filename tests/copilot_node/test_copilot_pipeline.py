@@ -184,7 +184,10 @@ def test_critic_from_validation_lifts(bundle):
     from copilot_node.training import CopilotTrainConfig, train_copilot
 
     torch.set_num_threads(1)
+    # one tolerance for all points (the critic then ranks states, an easier task than the default
+    # per-state tolerance's ranking within states): this test is about where the critic's data come from
     cfg = CopilotTrainConfig(critic_data="validation", label_max_epochs=1, critic_max_epochs=6, critic_patience=3,
+                             tolerance_by_state=False,
                              label_overrides=dict(n_filters_time=4, branch_kernels=(3,), n_filters_branch=4,
                                                   n_filters_fusion=8, embed_dim=8, n_heads=2, n_hidden=8))
     cop, rep = train_copilot(bundle.lifts, bundle.decoder, cfg, progress=False)
