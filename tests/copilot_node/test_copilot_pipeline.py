@@ -10,7 +10,7 @@ from copilot_node.copilot import CopilotError, DecoderMismatch
 from copilot_node.copilot_checkpoint import load_copilot
 from copilot_node.copilot_lifts import recording_of_lifts
 from copilot_node.offline_gating import gate_lift, lift_windows
-from copilot_node.gating import gate, midpoint_pcc
+from copilot_node.gating import gate, calibration_pcc
 from copilot_node.state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 from copilot_node.states import N_STATES
 
@@ -39,7 +39,7 @@ def test_training_report(bundle):
     assert meta["critic_target"]["tolerance_m"] == pytest.approx(c["tolerance_m"])
 
 
-def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path):
+def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_path):
     from copilot_node.evaluate import evaluate_copilot, format_table
 
     test_lifts = [bundle.by_key[k] for k in bundle.split.test]
@@ -49,7 +49,7 @@ def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path
     print(format_table(res))
     assert s["n_lifts"] == 14 and s["n_points"] > 800
     assert s["retained_fraction"] >= TARGET
-    assert s["after"]["pcc_overall"] > s["before"]["pcc_overall"] + 0.005
+    assert s["after"]["pcc_mean_axis"] > s["before"]["pcc_mean_axis"] + 0.005
     assert s["after"]["rmse_cm_overall"] < s["before"]["rmse_cm_overall"]
     for axis in "xyz":  # every axis gains, not only the concatenation
         assert s["after"][f"pcc_{axis}"] > s["before"][f"pcc_{axis}"]
@@ -59,7 +59,19 @@ def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path
     assert sum(g["accepted"] for g in groups.values()) == s["n_accepted"]
     # the label model alone also keeps the target, and does not lower the PCC
     lm = res[MODE_LABEL_MODEL]
-    assert lm["retained_fraction"] >= TARGET and lm["after"]["pcc_overall"] >= lm["before"]["pcc_overall"]
+    assert lm["retained_fraction"] >= TARGET and lm["after"]["pcc_mean_axis"] >= lm["before"]["pcc_mean_axis"]
+    # the baselines the evaluation computes, on the same test points, for both modes
+    for mode in (MODE_LABEL_MODEL, MODE_SENSORS):
+        b = res[mode]["baselines"]
+        assert b["retained_fraction"] == pytest.approx(res[mode]["retained_fraction"])
+        assert b["gated"]["pcc_mean"] == pytest.approx(res[mode]["after"]["pcc_mean_axis"], abs=1e-9)
+        assert b["random"]["pcc_mean_sd"] > 0 and b["n_draws"] == 200
+        assert set(b["whole_state"]) <= {"SEARCHING", "LIFTING", "HOLDING", "PUTTING", "RETURNING"}
+        assert len(b["whole_state"]) >= 4
+        assert res[mode]["headline"]["ungated"]["floor_pcc_mean"] == 0.0
+        assert res[mode]["verdict"]["summary"]
+    assert res[MODE_LABEL_MODEL]["mode_label"] == "EEG only (classifier + critic)"
+    assert res[MODE_SENSORS]["mode_label"] == "external sensors (recorded grasp)"
     # what the command writes
     for name in ("copilot_eval.json", "copilot_eval.csv", "per_state.csv", "curve.png", "curve_label_model.png",
                  "confusion.png", "trajectories.png"):
@@ -67,7 +79,9 @@ def test_gating_raises_midpoint_pcc_on_test_lifts_at_the_target(bundle, tmp_path
     table = json.loads((tmp_path / "copilot_eval.json").read_text())
     assert table["sensors"]["after"]["pcc_overall"] == pytest.approx(s["after"]["pcc_overall"])
     rows = (tmp_path / "copilot_eval.csv").read_text().splitlines()
-    assert rows[0].startswith("mode,gating,retained_fraction") and len(rows) == 5
+    assert rows[0].startswith("mode,gating,retained_fraction")
+    assert len(rows) == 1 + sum(4 + len(res[m]["baselines"]["whole_state"]) for m in (MODE_LABEL_MODEL, MODE_SENSORS))
+    assert rows[1].startswith("EEG only (classifier + critic),none (all points)")
 
 
 def test_lower_target_never_gives_lower_pcc_on_validation(bundle):
@@ -85,7 +99,7 @@ def test_lower_target_never_gives_lower_pcc_on_validation(bundle):
         m = gate(conf, st, un, cop.thresholds[MODE_SENSORS])
         assert m.mean() == pytest.approx(sel[MODE_SENSORS]["val_retained"], abs=1e-9)
         assert m.mean() >= t
-        pcc_at.append(midpoint_pcc(pm[m], tm[m]))
+        pcc_at.append(calibration_pcc(pm[m], tm[m]))
         kept_at.append(m.mean())
     assert np.all(np.diff(pcc_at) >= -1e-12), list(zip(targets, pcc_at))
     assert np.all(np.diff(kept_at) <= 1e-12)
@@ -172,7 +186,10 @@ def test_critic_from_validation_lifts(bundle):
     from copilot_node.training import CopilotTrainConfig, train_copilot
 
     torch.set_num_threads(1)
+    # one tolerance for all points (the critic then ranks states, an easier task than the default
+    # per-state tolerance's ranking within states): this test is about where the critic's data come from
     cfg = CopilotTrainConfig(critic_data="validation", label_max_epochs=1, critic_max_epochs=6, critic_patience=3,
+                             tolerance_by_state=False,
                              label_overrides=dict(n_filters_time=4, branch_kernels=(3,), n_filters_branch=4,
                                                   n_filters_fusion=8, embed_dim=8, n_heads=2, n_hidden=8))
     cop, rep = train_copilot(bundle.lifts, bundle.decoder, cfg, progress=False)

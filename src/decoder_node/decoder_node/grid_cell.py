@@ -14,8 +14,8 @@ here, so a change of the data layer or of the evaluation protocol is rewired in 
 - :func:`run_cell` -- train one configuration and score it on its test lifts;
 - :data:`HEADLINE` -- the figures the grid prints and tabulates first, each beside its floor.
 
-Today it calls :func:`decoder_node.data.load_lifts` (lifts preprocessed one by one, from their first
-sample), :func:`decoder_node.data.split_lifts`, :func:`decoder_node.training.train_decoder`,
+It calls :func:`bci_data.series.load_lifts` (each lift its owned samples of the continuously filtered
+series, so no sample lies in two sets), :func:`bci_data.split.split_lifts`, :func:`decoder_node.training.train_decoder`,
 :func:`~decoder_node.training.evaluate_records` and :func:`~decoder_node.training.mean_predictor_on`,
 and computes here what :mod:`decoder_node.metrics` does not yet give: the training-mean floor beside
 each per-axis figure and a 95 % bootstrap interval over the test lifts.
@@ -43,7 +43,7 @@ __all__ = ["ADAPTER_VERSION", "CELL_FIELDS", "MODALITIES", "SCOPES", "PROTOCOLS"
 
 #: Bump when what a cell computes changes meaning (protocol, metrics): cells stored under another
 #: version are not taken as finished.
-ADAPTER_VERSION = "1"
+ADAPTER_VERSION = "2"
 
 MODALITIES = ("eeg", "emg", "eeg+emg")
 SCOPES = ("within", "cross")
@@ -241,7 +241,7 @@ def _filters_stamp() -> dict:
     """The filter settings and a digest of the code that applies them."""
     import bci_data.preprocessing as pre
 
-    from . import data as data_mod
+    import bci_data.series as data_mod
 
     code = hashlib.sha256(Path(pre.__file__).read_bytes() + Path(data_mod.__file__).read_bytes()).hexdigest()[:12]
     return {"settings": pre.FilterSettings().to_dict(), "code": code}
@@ -257,9 +257,9 @@ def prepare_participant(root, participant: int, *, with_emg: bool, fingerprint: 
 
     Returns
     -------
-    list of decoder_node.data.LiftRecord
+    list of bci_data.series.LiftRecord
     """
-    from .data import load_lifts
+    from bci_data.series import load_lifts
 
     fp = fingerprint or data_fingerprint(root, participant, cache_dir=cache_dir)
     key = {"participant": int(participant), "with_emg": bool(with_emg), "data": fp, "filters": _filters_stamp()}
@@ -327,7 +327,7 @@ def _view(records: Sequence, modality: str) -> list:
 
 
 def _loso_split(records: Sequence, *, test_series: int, n_val: int, seed: int):
-    from .data import Split
+    from bci_data.split import Split
 
     test = sorted(r.key for r in records if r.series == test_series)
     if not test:
@@ -340,7 +340,7 @@ def _loso_split(records: Sequence, *, test_series: int, n_val: int, seed: int):
     p = records[0].participant
     order = np.random.default_rng([seed, p, test_series]).permutation(len(rest))
     sh = [rest[i] for i in order]
-    return Split(sorted(sh[n_val:]), sorted(sh[:n_val]), test, int(seed))
+    return Split(sorted(sh[n_val:]), sorted(sh[:n_val]), test, int(seed), protocol="loso")
 
 
 def _train_config(cell: Mapping, rate_hz: float):
@@ -390,7 +390,7 @@ def run_cell(cell: Mapping, records: Mapping[int, Sequence], *, progress: bool =
     ValueError
         An impossible configuration (window too short for the architecture, too few lifts, ...).
     """
-    from .data import split_lifts
+    from bci_data.split import split_lifts
     from .metrics import mean_predictor_metrics, regression_metrics
     from .training import evaluate_records, train_decoder
 
