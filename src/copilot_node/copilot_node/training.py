@@ -524,8 +524,6 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                           "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
                           "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
                           if cfg.tolerance_by_state else None,
-                        "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
-                        if cfg.tolerance_by_state else None,
                           "error": "Euclidean distance of decoded and recorded midpoint, m",
                           "trained_on": critic_source},
         "label_target": "motion state at the window's last sample (copilot_node.states)",
