@@ -41,7 +41,7 @@ NODE_NAMES = dict(source="eeg_source", decoder="decoder", copilot="copilot", sim
 #: the graph's nodes as --nodes names them, in start order's reverse (the source starts last)
 GRAPH_NODES = ("source", "decoder", "copilot", "sim", "recorder")
 _LIFT_PART = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
-LIFTS_EXAMPLE = "1-3,7 or all"
+LIFTS_EXAMPLE = "3-7 or all"
 
 
 def parse_lifts(text: str) -> list[int]:
@@ -364,6 +364,10 @@ def check_dataset(folder: Path, participant: int, series: list[int], lifts: list
             raise DatasetError(folder, f"participant {participant} series {s} lifts",
                                f"lift(s) {missing} not in the series (it has lifts 1..{n_lifts[s]})",
                                f"lifts within 1-{n_lifts[s]}, e.g. --lifts 1-3")
+    if lifts and list(lifts) != list(range(lifts[0], lifts[0] + len(lifts))):
+        raise DatasetError(folder, "lifts", f"{lifts}: not consecutive and ascending",
+                           "a contiguous span of the series (the replay streams it as recorded, each sample "
+                           "once), e.g. --lifts 3-7")
     return n_lifts
 
 

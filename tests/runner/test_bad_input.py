@@ -23,10 +23,10 @@ def _refused(capsys, *argv) -> str:
 
 @pytest.mark.parametrize("argv, wrong, expected", [
     (["--lifts", "3-1"], "the range '3-1' is reversed and selects no lift", "FIRST <= LAST, e.g. 1-3"),
-    (["--lifts", ""], "--lifts is empty", "such as 1-3,7 or all"),
-    (["--lifts", "1,,3"], "has an empty entry", "e.g. 1-3,7 or all"),
+    (["--lifts", ""], "--lifts is empty", "such as 3-7 or all"),
+    (["--lifts", "1,,3"], "has an empty entry", "e.g. 3-7 or all"),
     (["--lifts", "0"], "lift 0 does not exist", "numbered from 1"),
-    (["--lifts", "two"], "'two' is not a lift number or a range", "e.g. 1-3,7 or all"),
+    (["--lifts", "two"], "'two' is not a lift number or a range", "e.g. 3-7 or all"),
     (["--lifts", "1-3,2"], "names lift 2 twice", "each lift once"),
     (["--participant", "abc"], "--participant 'abc' is not a whole number", ""),
     (["--participant", "0"], "source.participant is 0", "a participant number >= 1"),
@@ -99,6 +99,8 @@ def test_lifts_not_in_the_series(capsys, dataset_copy, standin_root):
     assert f"lifts within 1-{n}" in err
     err = _refused(capsys, "--data-folder", str(dataset_copy()), "--lifts", "99")
     assert "[99] not in the series" in err
+    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--lifts", "1-2,5")
+    assert "[1, 2, 5]: not consecutive and ascending" in err and "a contiguous span of the series" in err
 
 
 @pytest.mark.parametrize("name, how", [("WS_P1_S1.mat", "truncated"), ("HS_P1_S1.mat", "truncated"),

@@ -382,7 +382,7 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     copilot.check_decoder(decoder.model_id)
     out: dict = {"copilot_id": copilot.copilot_id, "decoder_id": copilot.decoder_id}
     gated_by_mode = {}
-    from .copilot import lift_windows
+    from .offline_gating import lift_windows
 
     cache = predictions if predictions is not None else {}
     for l in lifts:  # the decoder's windows and outputs, once per lift for both modes
