@@ -26,12 +26,15 @@ def _sensors(lift):
     return np.column_stack([lift.grip_force_n, lift.load_force_n, lift.object_height_m])
 
 
-def _play(machine, lift, offset, sensors=None):
-    """Feed one lift's events and sensors sample by sample, as a replay lays lifts end to end."""
+def _play(machine, lift, offset, sensors=None, start=0):
+    """Feed one lift's events and sensors sample by sample from window sample ``start`` on.
+
+    Sample indices are ``offset`` + the window's own; events before ``start`` are fed at ``start``.
+    """
     sensors = _sensors(lift) if sensors is None else sensors
     events = lift_event_samples(lift)
     ei = 0
-    for i in range(lift.n_samples):
+    for i in range(int(start), lift.n_samples):
         while ei < len(events) and events[ei][0] <= i:
             machine.on_event(events[ei][1], offset + events[ei][0])
             ei += 1
@@ -48,7 +51,10 @@ def test_five_states_in_order_at_the_documented_times(lifts):
     for lift in lifts:
         start = len(m.history)
         offset0 = offset
-        offset = _play(m, lift, offset)
+        # from the first sample the lift owns (0.8 s before LED on): weight-series windows overlap, and the
+        # first seconds of a window hold the previous lift's release and return
+        owned = int(round((lift.events.led_on_s - 0.8) * RATE))
+        offset = _play(m, lift, offset, start=owned)
         moves = m.history[start:]
         assert [(r.src, r.dst) for r in moves] == [(S.RETURNING, S.SEARCHING), (S.SEARCHING, S.LIFTING),
                                                    (S.LIFTING, S.HOLDING), (S.HOLDING, S.PUTTING),
