@@ -635,9 +635,11 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         rec = Recording()
     from decoder_node.checkpoint import read_decoder_meta
 
-    dmeta = read_decoder_meta(prepared["decoder_checkpoint"])  # the window and step the decoder cuts
-    window, step = int(dmeta["window"]), int(cfg["decoder"]["step"]) or int(dmeta["step"])
-    expected = expected_windows_in_segments(rec.eeg_segments, window, step) if rec.eeg_samples else None
+    expected = None
+    if prepared.get("decoder_checkpoint") and rec.eeg_samples:  # a host without the decoder expects none
+        dmeta = read_decoder_meta(prepared["decoder_checkpoint"])  # the window and step the decoder cuts
+        window, step = int(dmeta["window"]), int(cfg["decoder"]["step"]) or int(dmeta["step"])
+        expected = expected_windows_in_segments(rec.eeg_segments, window, step)
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected)
     rep["exit_code"] = exit_code

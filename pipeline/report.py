@@ -99,6 +99,7 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     gaps_seen_by_monitor=rec.eeg_gaps,
                     eeg_samples_lost=getattr(rec, "eeg_samples_lost", 0),
                     decoder_gaps=num(dec_diag, "gaps"),
+                    decoder_stream_restarts=num(dec_diag, "stream_restarts"),
                     decoder_eeg_samples_missing=num(dec_diag, "eeg_samples_missing"),
                     decoder_nan_windows=num(dec_diag, "nan_windows"),
                     copilot_unmatched=num(cop_diag, "unmatched_windows", "unmatched"),

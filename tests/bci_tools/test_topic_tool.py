@@ -114,8 +114,11 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
     assert eeg["sampling_rate"] == 500.0 and eeg["n_samples"] == 10 and eeg["unit"] == "uV"
     assert eeg["channel_names"] == list(lift.eeg_names)
     assert len(eeg["data"]) == 129 and eeg["data"][-1] == "..."
-    row = eeg["first_sample"] % lift.n_samples  # repeat: the counter runs on across passes
-    want = lift.eeg_uv[row:row + 4].ravel()
+    from bci_data.series import recording
+
+    played = recording(WayEegGal(standin_root), 1, 1, [1]).eeg_uv  # the stretch of the series the replay streams
+    row = eeg["first_sample"] % len(played)  # repeat: the counter runs on across passes
+    want = played[row:row + 4].ravel()
     assert np.array_equal(np.asarray(eeg["data"][:128], dtype=np.float32), want)
     no_arr = _docs(res["eeg_no_arr"][1])
     assert len(no_arr) == 2

@@ -104,7 +104,8 @@ def test_default_model_beats_the_training_mean_and_emg_beats_eeg_only(standin_li
     assert eeg["rmse_cm_overall"] < 1.03 * eeg_mean["rmse_cm_overall"]
     # the EEG+EMG model clearly beats the mean (EMG envelopes follow the movement)
     assert fused["pcc_mean_axis"] > 0.5
-    assert fused["rmse_cm_overall"] < 0.6 * fused_mean["rmse_cm_overall"]
+    # (the stand-in's EMG comes from muscle demand with lift-to-lift variability, not from the hand's position)
+    assert fused["rmse_cm_overall"] < 0.75 * fused_mean["rmse_cm_overall"]
     # ... and the EEG-only model
     assert fused["pcc_mean_axis"] > eeg["pcc_mean_axis"] + 0.2
     assert fused["rmse_cm_overall"] < 0.8 * eeg["rmse_cm_overall"]

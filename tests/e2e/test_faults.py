@@ -35,7 +35,9 @@ def test_source_killed_and_restarted_the_graph_resumes(graph_env, runs, tmp_path
     rep = json.loads((tmp_path / "run" / "report.json").read_text())
     c, lo = rep["counts"], rep["losses"]
     # the restarted replay streams the lift again from its first sample: a jump back, counted as a gap
-    assert lo["gaps_seen_by_monitor"] >= 1 and lo["decoder_gaps"] == lo["gaps_seen_by_monitor"]
+    # (the decoder's ingestion counts a first_sample that goes back as a stream restart, a jump ahead as a gap)
+    assert lo["gaps_seen_by_monitor"] >= 1
+    assert lo["decoder_gaps"] + lo["decoder_stream_restarts"] == lo["gaps_seen_by_monitor"], lo
     # every window of both stretches decoded (a chunk in flight at the kill may reach one subscriber only)
     assert abs(c["windows_decoded"] - c["windows_expected"]) <= lo["gaps_seen_by_monitor"], c
     assert c["verdicts"] >= c["windows_decoded"] - lo["gaps_seen_by_monitor"], c
