@@ -135,11 +135,11 @@ def _offline(checkpoint, root, lifts):
     from decoder_node.checkpoint import load_decoder
     from bci_data.dataset import WayEegGal
 
+    from bci_data.series import recording
+
     dec = load_decoder(checkpoint)
-    ls = WayEegGal(root).lifts(1, 1, lifts)
-    eeg = np.concatenate([lf.eeg_uv for lf in ls])
-    emg = np.concatenate([lf.emg for lf in ls]) if dec.uses_emg else None
-    return decode_offline(dec, eeg, emg, eeg_chunk=10)
+    rec = recording(WayEegGal(root), 1, 1, lifts)  # the stretch of the series the replay streams
+    return decode_offline(dec, rec.eeg_uv, rec.emg if dec.uses_emg else None, eeg_chunk=10)
 
 
 # ------------------------------------------------------------------------------------------ tests
