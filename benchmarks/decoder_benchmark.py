@@ -149,7 +149,7 @@ def bench_table(a) -> dict:
     from dataclasses import replace
 
     from bci_data.series import load_lifts
-    from decoder_node.evaluation import format_table, write_table
+    from decoder_node.result_tables import format_table, write_table
     from decoder_node.experiments import ALL_MODELS, run_within
     from decoder_node.metrics import HEADLINE
     from decoder_node.training import TrainConfig

@@ -44,6 +44,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 import scipy.io
 
+from .kinematics import midpoint
+
 __all__ = [
     "EEG_CHANNELS", "EMG_CHANNELS", "KIN_COLUMNS", "HS_KIN_COLUMNS", "KIN_POSITION_COLUMNS",
     "ALL_LIFTS_COLUMNS", "EEG_RATE_HZ", "EMG_RATE_HZ", "KIN_RATE_HZ", "EEG_UNIT_UV",
@@ -159,6 +161,45 @@ class DatasetError(ValueError):
 # ---------------------------------------------------------------------------------------------
 # Typed objects
 # ---------------------------------------------------------------------------------------------
+class _KinematicViews:
+    """The kinematic views a lift and a continuous series share, from their ``_cols`` and ``kin_column``."""
+
+    @property
+    def index_m(self) -> np.ndarray:
+        """Index finger sensor (2) position, m, shape (n, 3)."""
+        return self._cols(("Px2", "Py2", "Pz2"))
+
+    @property
+    def thumb_m(self) -> np.ndarray:
+        """Thumb sensor (3) position, m, shape (n, 3)."""
+        return self._cols(("Px3", "Py3", "Pz3"))
+
+    @property
+    def wrist_m(self) -> np.ndarray:
+        """Wrist sensor (4) position, m, shape (n, 3)."""
+        return self._cols(("Px4", "Py4", "Pz4"))
+
+    @property
+    def object_m(self) -> np.ndarray:
+        """Object sensor (1) position, m, shape (n, 3)."""
+        return self._cols(("Px1", "Py1", "Pz1"))
+
+    @property
+    def targets_m(self) -> np.ndarray:
+        """Decoding targets: index then thumb position (:data:`TARGET_COLUMNS`), m, shape (n, 6)."""
+        return self._cols(TARGET_COLUMNS)
+
+    @property
+    def midpoint_m(self) -> np.ndarray:
+        """Midpoint of index and thumb, m, shape (n, 3)."""
+        return midpoint(index=self.index_m, thumb=self.thumb_m)
+
+    @property
+    def object_height_m(self) -> np.ndarray:
+        """Height of the object sensor (Pz1) in the tracker frame, m, shape (n,)."""
+        return self.kin_column("Pz1")
+
+
 @dataclass
 class LiftEvents:
     """Event times of one lift, in seconds of window time (LED on = 2.0 s); NaN when unknown.
@@ -191,7 +232,7 @@ _COL = {name: i for i, name in enumerate(KIN_COLUMNS)}
 
 
 @dataclass
-class Lift:
+class Lift(_KinematicViews):
     """One grasp-and-lift window: EEG, EMG and kinematics in SI units, with its events.
 
     Attributes
@@ -275,36 +316,6 @@ class Lift:
         return self.kin[:, idx]
 
     @property
-    def index_m(self) -> np.ndarray:
-        """Index finger sensor (2) position, m, shape (n, 3)."""
-        return self._cols(("Px2", "Py2", "Pz2"))
-
-    @property
-    def thumb_m(self) -> np.ndarray:
-        """Thumb sensor (3) position, m, shape (n, 3)."""
-        return self._cols(("Px3", "Py3", "Pz3"))
-
-    @property
-    def wrist_m(self) -> np.ndarray:
-        """Wrist sensor (4) position, m, shape (n, 3)."""
-        return self._cols(("Px4", "Py4", "Pz4"))
-
-    @property
-    def object_m(self) -> np.ndarray:
-        """Object sensor (1) position, m, shape (n, 3)."""
-        return self._cols(("Px1", "Py1", "Pz1"))
-
-    @property
-    def targets_m(self) -> np.ndarray:
-        """Decoding targets: index then thumb position (:data:`TARGET_COLUMNS`), m, shape (n, 6)."""
-        return self._cols(TARGET_COLUMNS)
-
-    @property
-    def midpoint_m(self) -> np.ndarray:
-        """Midpoint of index and thumb, m, shape (n, 3)."""
-        return 0.5 * (self.index_m + self.thumb_m)
-
-    @property
     def grip_force_n(self) -> np.ndarray:
         """Grip force GF as positive compression, N, shape (n,), whatever sign the file used."""
         return self.grip_force_sign_in_file * self.kin_column("GF")
@@ -313,11 +324,6 @@ class Lift:
     def load_force_n(self) -> np.ndarray:
         """Load force LF, N, shape (n,)."""
         return self.kin_column("LF")
-
-    @property
-    def object_height_m(self) -> np.ndarray:
-        """Height of the object sensor (Pz1) in the tracker frame, m, shape (n,)."""
-        return self.kin_column("Pz1")
 
     def nan_report(self) -> dict[str, int]:
         """Number of samples holding a NaN, per stream (``eeg``, ``emg``, ``kin``)."""
@@ -387,7 +393,7 @@ class AllLifts:
 
 
 @dataclass
-class HSSeries:
+class HSSeries(_KinematicViews):
     """A continuous series (``HS_P{p}_S{s}.mat``) in SI units.
 
     ``kin`` holds the 36 columns of :data:`HS_KIN_COLUMNS` (positions in m), or is None for a
@@ -443,36 +449,6 @@ class HSSeries:
         return kin[:, [self.kin_names.index(n) for n in names]]
 
     @property
-    def index_m(self) -> np.ndarray:
-        """Index finger sensor (2) position, m, shape (n, 3)."""
-        return self._cols(("Px2", "Py2", "Pz2"))
-
-    @property
-    def thumb_m(self) -> np.ndarray:
-        """Thumb sensor (3) position, m, shape (n, 3)."""
-        return self._cols(("Px3", "Py3", "Pz3"))
-
-    @property
-    def wrist_m(self) -> np.ndarray:
-        """Wrist sensor (4) position, m, shape (n, 3)."""
-        return self._cols(("Px4", "Py4", "Pz4"))
-
-    @property
-    def object_m(self) -> np.ndarray:
-        """Object sensor (1) position, m, shape (n, 3)."""
-        return self._cols(("Px1", "Py1", "Pz1"))
-
-    @property
-    def targets_m(self) -> np.ndarray:
-        """Decoding targets: index then thumb position (:data:`TARGET_COLUMNS`), m, shape (n, 6)."""
-        return self._cols(TARGET_COLUMNS)
-
-    @property
-    def midpoint_m(self) -> np.ndarray:
-        """Midpoint of index and thumb, m, shape (n, 3)."""
-        return 0.5 * (self.index_m + self.thumb_m)
-
-    @property
     def grip_force_n(self) -> np.ndarray:
         """Grip force (FZ1 + FZ2) / 2 as positive compression, N, shape (n,)."""
         fz = self._cols(("FZ1", "FZ2"))
@@ -484,10 +460,6 @@ class HSSeries:
         fx = self._cols(("FX1", "FX2"))
         return fx[:, 0] + fx[:, 1]
 
-    @property
-    def object_height_m(self) -> np.ndarray:
-        """Height of the object sensor (Pz1) in the tracker frame, m, shape (n,)."""
-        return self.kin_column("Pz1")
 
 
 def grip_force_sign(gf: np.ndarray) -> int:

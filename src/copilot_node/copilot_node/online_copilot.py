@@ -35,6 +35,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from bci_common.graph import EVENT_ORDER, SENSOR_CHANNELS
+from bci_data.kinematics import midpoint
 from bci_data.ingest import CONTIGUOUS, GAP, RESTART, START, IngestCounters, StreamIngest
 
 from .copilot import MODES, Copilot
@@ -77,8 +78,7 @@ class DecodedPoint:
 
     @property
     def midpoint_m(self) -> np.ndarray:
-        y = np.asarray(self.y_m, np.float64)
-        return 0.5 * (y[:3] + y[3:])
+        return midpoint(self.y_m)
 
 
 @dataclass

@@ -36,7 +36,7 @@ from typing import Sequence
 
 from bci_data.series import LiftRecord, load_lifts
 from bci_data.split import Split, leave_one_series_out, lift_key, split_lifts
-from .evaluation import floor_row, format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
+from .result_tables import floor_row, format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
 from .training import TrainConfig, evaluate_records, mean_predictor_on, train_decoder
 
 __all__ = ["ALL_MODELS", "ABLATIONS", "BASELINES", "baseline_variants", "inputs_label", "run_within", "run_cross",

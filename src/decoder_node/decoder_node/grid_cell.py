@@ -25,7 +25,6 @@ and short strings.
 """
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -36,6 +35,9 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+
+from bci_data.files import file_lock as _file_lock
+from bci_data.kinematics import midpoint
 
 __all__ = ["ADAPTER_VERSION", "CELL_FIELDS", "MODALITIES", "SCOPES", "PROTOCOLS", "MODELS", "ABLATIONS",
            "HEADLINE", "dataset_root", "participant_series", "data_fingerprint", "prepare_participant",
@@ -98,19 +100,6 @@ _AXES = ("x", "y", "z")
 
 def _cache_base(cache_dir=None) -> Path:
     return Path(cache_dir or os.environ.get("BCI_CACHE_DIR") or "~/.cache/bci_copilot").expanduser()
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path):
-    import fcntl
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -478,10 +467,7 @@ def bootstrap_over_lifts(pred_m: np.ndarray, true_m: np.ndarray, lift_of: np.nda
         ``pcc_x_lo .. pcc_mean_axis_hi``, ``rmse_cm_lo/hi``, ``floor_rmse_cm_lo/hi``,
         ``rmse_gain_cm_lo/hi``; NaN when there are fewer than 2 test lifts.
     """
-    mp = 0.5 * (pred_m[:, :3] + pred_m[:, 3:])
-    mt = 0.5 * (true_m[:, :3] + true_m[:, 3:])
-    mean6 = np.asarray(train_mean_m, dtype=np.float64)
-    mf = 0.5 * (mean6[:3] + mean6[3:])
+    mp, mt, mf = midpoint(pred_m), midpoint(true_m), midpoint(train_mean_m)
     lifts, inv = np.unique(np.asarray(lift_of), return_inverse=True)
     n_l = lifts.size
     names = [f"pcc_{a}" for a in _AXES] + ["pcc_mean_axis", "rmse_cm", "floor_rmse_cm", "rmse_gain_cm"]

@@ -18,6 +18,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from bci_data.kinematics import midpoint  # noqa: F401 - one midpoint, re-exported for callers here
+
 __all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "pcc_overall",
            "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",
            "headline_point", "split_by_lift", "format_headline", "bootstrap_lift_counts", "HEADLINE_LABELS",
@@ -46,15 +48,6 @@ def _check_pair(pred, true) -> tuple[np.ndarray, np.ndarray]:
     return p, t
 
 
-def midpoint(y6) -> np.ndarray:
-    """Index-thumb midpoint (N, 3) (or (3,)) from the six outputs (N, 6) (or (6,)) ordered index x,y,z
-    then thumb x,y,z."""
-    y6 = np.asarray(y6, dtype=np.float64)
-    if y6.ndim == 1 and y6.shape[0] == 6:
-        return 0.5 * (y6[:3] + y6[3:])
-    if y6.ndim != 2 or y6.shape[1] != 6:
-        raise ValueError(f"expected (n, 6) index then thumb positions, got shape {y6.shape}")
-    return 0.5 * (y6[:, :3] + y6[:, 3:])
 
 
 def pearson(a, b, *, min_points: int = 2) -> float:

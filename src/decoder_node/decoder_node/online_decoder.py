@@ -24,6 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
+from bci_data.kinematics import midpoint
 from bci_data.ingest import CONTIGUOUS, IngestCounters, StreamIngest
 from bci_data.preprocessing import FilterSettings
 from bci_data.windows import first_scheduled_last_sample
@@ -74,7 +75,7 @@ class Estimate:
 
     @property
     def midpoint_m(self) -> np.ndarray:
-        return 0.5 * (self.y_m[:3] + self.y_m[3:])
+        return midpoint(self.y_m)
 
 
 @dataclass
@@ -272,7 +273,7 @@ class OfflineResult:
 
     @property
     def midpoint_m(self) -> np.ndarray:
-        return 0.5 * (self.y_m[:, :3] + self.y_m[:, 3:])
+        return midpoint(self.y_m)
 
 
 def decode_offline(decoder: Decoder, eeg_uv: np.ndarray, emg: np.ndarray | None = None, *,

@@ -13,6 +13,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
+from bci_data.kinematics import midpoint
 from bci_data.series import LiftRecord
 from bci_data.split import lift_key
 from bci_data.windows import WindowSet, window_last_samples
@@ -55,7 +56,7 @@ class Normalisation:
             emg = _finite_rows_all([r.emg for r in records])
             emg_scale = emg.astype(np.float64).std(axis=0)
         y = _finite_rows_all([r.targets_m for r in records])
-        mid = 0.5 * (y[:, :3] + y[:, 3:])
+        mid = midpoint(y)
         floor = 1e-9
         return cls(np.maximum(eeg_scale, floor), None if emg_scale is None else np.maximum(emg_scale, floor),
                    y.mean(axis=0), np.maximum(y.std(axis=0), floor), mid.mean(axis=0), np.maximum(mid.std(axis=0), floor))

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bci_data.kinematics import min_jerk
+from bci_data.kinematics import midpoint, min_jerk
 
 
 @dataclass
@@ -110,7 +110,7 @@ def synthetic_lift(rate_hz: float = 500.0, duration_s: float = 8.0, *, rest_m=(0
     across = np.array([0.0, 1.0, 0.0])
     index = mid + 0.5 * ap[:, None] * across
     thumb = mid - 0.5 * ap[:, None] * across
-    return LiftPath(t, index, thumb, 0.5 * (index + thumb), obj_path, source="synthetic minimum-jerk lift")
+    return LiftPath(t, index, thumb, midpoint(index=index, thumb=thumb), obj_path, source="synthetic minimum-jerk lift")
 
 
 def lift_path_from_dataset(lift) -> LiftPath:

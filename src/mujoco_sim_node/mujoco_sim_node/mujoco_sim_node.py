@@ -21,6 +21,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from bci_common.graph import TOPICS
+from bci_data.kinematics import midpoint
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, run_node, time_msg_to_ns)
 
@@ -243,7 +244,7 @@ class MujocoSimNode(Node):
             return None
         cols = [names.index(c) for c in MIDPOINT_CHANNELS]
         six = data[:, cols].astype(float)
-        mid = 0.5 * (six[:, :3] + six[:, 3:])
+        mid = midpoint(six)
         i = len(mid) - 1
         stamp = time_msg_to_ns(msg.header.stamp) + int(round(i / max(msg.sampling_rate, 1e-9) * 1e9))
         return mid[i], stamp, six[i]

@@ -2,7 +2,6 @@
 generator's code."""
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -13,6 +12,7 @@ from pathlib import Path
 
 from ..dataset import (ALL_LIFTS_COLUMNS, EEG_CHANNELS, EEG_UNIT_UV, EMG_CHANNELS, HS_KIN_COLUMNS,
                        KIN_COLUMNS, WIN_FIELDS, kin_full_name)
+from ..files import file_lock as _file_lock
 from .writer import DEFAULT_SEED, generate_dataset
 
 DEFAULT_PARTICIPANTS = (1, 2)
@@ -31,18 +31,6 @@ def generator_stamp() -> str:
     h.update(repr((EEG_CHANNELS, EMG_CHANNELS, KIN_COLUMNS, HS_KIN_COLUMNS, ALL_LIFTS_COLUMNS,
                    WIN_FIELDS, EEG_UNIT_UV, [kin_full_name(c) for c in KIN_COLUMNS])).encode())
     return h.hexdigest()[:16]
-
-
-@contextlib.contextmanager
-def _file_lock(path: Path):
-    import fcntl
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def default_dataset(cache_dir: str | Path | None = None, with_hs: bool = True) -> Path:
