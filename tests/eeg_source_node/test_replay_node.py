@@ -18,6 +18,7 @@ import scipy.io
 
 from bci_data.dataset import EEG_UNIT_UV, WayEegGal
 from bci_data.series import read_series, recording
+from bci_common.graph import EVENT_CODES, SENSOR_STREAM_CHANNELS
 from eeg_source_node.replay_plan import LED_OFF, LED_ON, TRIAL_END, TRIAL_START, ReplayPlan
 
 SIGNAL_TOPICS = ["/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"]
@@ -206,19 +207,20 @@ def test_plan_of_a_ws_only_folder_merges_the_windows_on_the_series_clock(dataset
 @pytest.mark.ros
 def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(datasets, ros_env, python_exe,
                                                                                tmp_path):
-    """A span of two overlapping lifts, twice, as fast as possible, in 22 ms chunks (11 samples)."""
+    """A span of two overlapping lifts, twice, as fast as possible: chunk_ms 22 (11 samples) grown to
+    max_chunk_ms 220 (110 samples), as chunks are at speed 0; the sensors carry the trial marker."""
     folder = datasets["nan"]
     rec = recording(WayEegGal(folder), 1, 1, SPAN)
     a = rec.pieces[0][1]
     n = rec.n_samples
-    assert n % 11 and rec.segments() == [(0, n, 0)]
+    assert n % 110 and rec.segments() == [(0, n, 0)]
     n_eeg, n_emg = 2 * n, 2 * 8 * n
     out = tmp_path / "cap.npz"
     cap = _capture_cmd(python_exe, out, "--topics", *SIGNAL_TOPICS, "--events", "--until-done",
                        "--until-samples", f"/eeg/raw={n_eeg}", f"/emg/raw={n_emg}", "--timeout", "90")
     node = _node_cmd(python_exe, f"data_folder:={folder}", "participant:=1", "series:=[1]",
-                     f"lifts:=[{','.join(map(str, SPAN))}]", "speed:=0.0", "chunk_ms:=22.0", "repeat:=2", WAIT_ALL,
-                     "wait_timeout_s:=60.0")
+                     f"lifts:=[{','.join(map(str, SPAN))}]", "speed:=0.0", "chunk_ms:=22.0", "max_chunk_ms:=220.0",
+                     "repeat:=2", WAIT_ALL, "wait_timeout_s:=60.0")
     with _processes(cap, node, env=ros_env) as (pc, pn):
         rc_node, out_node = _finish(pn, 120)
         rc_cap, out_cap = _finish(pc, 120)
@@ -231,12 +233,20 @@ def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(d
     np.testing.assert_array_equal(z["emg_raw_data"],
                                   np.concatenate([hs["emg"][8 * a:8 * (a + n)]] * 2).astype(np.float32))
     np.testing.assert_array_equal(z["kinematics_true_data"], np.concatenate([rec.kin.astype(np.float32)] * 2))
-    np.testing.assert_array_equal(z["sensors_grasp_data"], np.concatenate([rec.sensors.astype(np.float32)] * 2))
+    sensors = z["sensors_grasp_data"]
+    assert tuple(z["sensors_grasp_channel_names"]) == SENSOR_STREAM_CHANNELS
+    np.testing.assert_array_equal(sensors[:, :3], np.concatenate([rec.sensors.astype(np.float32)] * 2))
+    # the trial marker: each event's code bit at its sample, on both passes, 0 elsewhere
+    want_marker = np.zeros(2 * n, np.float32)
+    for k in range(2):
+        for e in rec.events:
+            want_marker[e.sample_index + k * n] += 1 << EVENT_CODES[e.name]
+    np.testing.assert_array_equal(sensors[:, 3], want_marker)
     # contiguous first_sample on every stream: no jump across the lifts' overlap or the repeat
     for key in ("eeg_raw", "emg_raw", "kinematics_true", "sensors_grasp"):
         first, size = z[f"{key}_first_sample"], z[f"{key}_n_samples"]
         assert first[0] == 0 and np.all(first[1:] == first[:-1] + size[:-1]), key
-    assert z["eeg_raw_n_samples"].max() == 11 and set(z["emg_raw_n_samples"]) <= {88, 8 * (n % 11)}
+    assert z["eeg_raw_n_samples"].max() == 110 and set(z["emg_raw_n_samples"]) <= {880, 8 * (n % 110)}
     assert list(z["eeg_raw_channel_names"]) == list(rec.eeg_names)
     assert str(z["eeg_raw_unit"]) == "uV" and float(z["emg_raw_rate_hz"]) == 4000.0
     assert str(z["kinematics_true_frame_id"]) == "way_eeg_gal"
@@ -285,6 +295,7 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
     first, size = z["eeg_raw_first_sample"], z["eeg_raw_n_samples"]
     recv_s = (z["eeg_raw_recv_wall_ns"] - z["eeg_raw_recv_wall_ns"][0]) / 1e9
     assert np.all(first[1:] == first[:-1] + size[:-1])
+    assert size.max() == 10  # 20 ms chunks at 1x
     # samples that arrived within 10 s of the k-th chunk, for five starts (0.2 .. 1 s in: the median
     # of five is not thrown by one chunk that a loaded machine delivered late)
     counts = [int(size[(recv_s > recv_s[k]) & (recv_s <= recv_s[k] + 10.0)].sum()) for k in (10, 20, 30, 40, 50)]
@@ -306,6 +317,9 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
     recv10 = z10["eeg_raw_recv_wall_ns"] / 1e9
     rate10 = size10[1:].sum() / (recv10[-1] - recv10[0])
     assert rate10 == pytest.approx(10 * 500.0, rel=0.01)
+    # in chunks ten times as long (200 ms of signal), so about 50 messages a second, not 500
+    assert size10.max() == 100 and np.median(size10) == 100
+    assert len(size10) / (recv10[-1] - recv10[0]) < 55
 
 
 @pytest.mark.ros
@@ -326,6 +340,10 @@ def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, 
         "wrong channel count": ([f"data_folder:={datasets['eeg31']}"], [ws, "ws.win(1).eeg", "31", "32"]),
         "negative speed": ([f"data_folder:={datasets['nan']}", "speed:=-1.0"], ["speed", "-1"]),
         "zero chunk": ([f"data_folder:={datasets['nan']}", "chunk_ms:=0.0"], ["chunk_ms", "> 0"]),
+        "max chunk below chunk": ([f"data_folder:={datasets['nan']}", "max_chunk_ms:=10.0"],
+                                  ["max_chunk_ms", ">= chunk_ms (20 ms)", "10.0"]),
+        "scaling not a bool": ([f"data_folder:={datasets['nan']}", "scale_chunks_with_speed:=1"],
+                               ["scale_chunks_with_speed", "true or false"]),
     }
     cmds = {k: _node_cmd(python_exe, *params) for k, (params, _) in cases.items()}
     with _processes(*cmds.values(), env=ros_env) as procs:

@@ -11,7 +11,10 @@ stopped); whoever runs it gives it callables for what it cannot know:
 * ``on_pass_start(passes_started)``: just before a pass of the plan starts (the node anchors its stamps);
 * ``on_done(state)``: after a pass of the plan ends (``state`` is 'done' or 'stopped');
 * ``on_exit()``: when the thread ends for good (done with ``exit_when_done``, or failed);
-* ``on_error(message)``: the thread failed (the message names the exception).
+* ``on_error(message)``: the thread failed (the message names the exception);
+* ``chunk_samples(speed)``: the EEG samples of the next step at the current speed (None: the plan's
+  fixed ``chunk_samples``); asked just before each step is cut, so after :meth:`set_speed` the next
+  step has the new speed's size (the replay node's rule is ``replay_plan.scaled_chunk_samples``).
 
 A stop followed by a start plays the plan again from its beginning, the sample counters continuing
 (``next_sample``), as an amplifier that is restarted keeps counting.
@@ -42,14 +45,18 @@ class Player:
     wait_ready, wait_acked, on_pass_start, on_done, on_exit, on_error, log : callables, optional
     ack_every : int
         Steps between acknowledgement waits at speed 0.
+    chunk_samples : callable(speed) -> int, optional
+        EEG samples of the next step at ``speed`` (None = the plan's fixed chunk).
     """
 
     def __init__(self, plan, *, speed: float, publish: Callable, start_paused: bool = False,
                  exit_when_done: bool = True, wait_ready: Callable | None = None,
                  wait_acked: Callable | None = None, on_done: Callable | None = None,
                  on_exit: Callable | None = None, on_error: Callable | None = None, log: Callable | None = None,
-                 on_pass_start: Callable | None = None, ack_every: int = 100):
+                 on_pass_start: Callable | None = None, ack_every: int = 100,
+                 chunk_samples: Callable | None = None):
         self.plan = plan
+        self._chunk_samples = chunk_samples
         self._publish = publish
         self._wait_ready = wait_ready
         self._wait_acked = wait_acked
@@ -195,7 +202,10 @@ class Player:
         self.clock.start(start_eeg / self.plan.eeg_rate_hz)
         self.state = "streaming"
         since_ack = 0
-        for step in self.plan.iter_steps(dict(self.next_sample)):
+        sizing = {}
+        if self._chunk_samples is not None:  # the step's size follows the speed at the time it is cut
+            sizing["chunk_samples"] = lambda: self._chunk_samples(self.clock.speed)
+        for step in self.plan.iter_steps(dict(self.next_sample), **sizing):
             while True:  # wait until this chunk is due, honouring pause and stop
                 with self._cond:
                     if self._stop_requested or self.shutdown:

@@ -18,34 +18,51 @@ topic             type                             QoS             what
 /emg/raw          bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  5 EMG channels, as stored, 4 kHz
 /kinematics/true  bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  45 kin columns, SI, 500 Hz
 /sensors/grasp    bci_interfaces/NeuroFrame        SIGNAL_PUB_QOS  grip_force_n, load_force_n,
-                                                                   object_height_m, 500 Hz
+                                                                   object_height_m, trial_marker,
+                                                                   500 Hz
 /trial/events     bci_interfaces/TrialEvent        EVENT_QOS       trial start/end, LED on/off
 /clock            rosgraph_msgs/Clock              reliable, 10    replay time (for use_sim_time)
 /diagnostics      diagnostic_msgs/DiagnosticArray  STATE_QOS       counters, NaN-flagged samples,
                                                                    lateness
 ================  ===============================  ==============  ==============================
 
-Signal streams are reliable and volatile; the publishers keep the last 2000 chunks (40 s of EEG at
-20 ms a chunk) for retransmission, and subscribers use SIGNAL_QOS (keep-all), so a subscriber that is
-slow loses nothing. Every published sample is the file's sample, in order; ``first_sample`` counts each
-stream's samples from the start of the replay, contiguous across lifts, series and repeats (a folder
-with WS files only jumps over the samples no window holds). ``header.stamp`` is
-the replay time of the chunk's first sample (``start_time_s`` + sample / rate); ``source_wall_time`` is
-the wall clock at publication. A chunk is published when its last sample is due (as an amplifier sends
-it), so at 1x the replay behaves like live acquisition. Kinematics and sensors have frame_id
-``way_eeg_gal``. A sample holding NaN is published as it is, its row listed in ``flagged_samples`` and
-counted on /diagnostics.
+Chunks grow with the speed (``scale_chunks_with_speed``, on by default), so that about
+``1000 / chunk_ms`` chunks a second leave at any speed instead of ``speed`` times as many: a step holds
+``chunk_ms`` of signal (20 ms = 10 EEG samples) up to 1x, ``chunk_ms x ceil(speed)`` above 1x, at most
+``max_chunk_ms`` (1000 ms); as fast as possible (speed 0) every step holds ``max_chunk_ms``. A change
+of ``speed`` while playing applies from the next step. The samples, events and ``first_sample``
+counters are those of the fixed-size replay; only how they are grouped into messages changes
+(``replay_plan.scaled_chunk_samples``).
+
+Signal streams are reliable and volatile; the publishers keep the last 2000 chunks for retransmission
+(2000 x the chunk length: 40 s of EEG up to 1x, and at every speed with ``scale_chunks_with_speed``
+false; ``40 x ceil(speed)`` s of EEG above 1x until the chunks reach ``max_chunk_ms``, so about 40 s of
+wall time either way; ``2000 x max_chunk_ms``, 2000 s of EEG by default, from there and as fast as
+possible), and subscribers use SIGNAL_QOS (keep-all), so a subscriber that is slow loses nothing.
+Every published sample is the file's sample, in order; ``first_sample`` counts each stream's samples
+from the start of the replay, contiguous across lifts, series and repeats (a folder with WS files only
+jumps over the samples no window holds). ``header.stamp`` is the replay time of the chunk's first
+sample (``start_time_s`` + sample / rate); ``source_wall_time`` is the wall clock at publication. A
+chunk is published when its last sample is due (as an amplifier sends it), so at 1x the replay behaves
+like live acquisition. Kinematics and sensors have frame_id ``way_eeg_gal``. A sample holding NaN is
+published as it is, its row listed in ``flagged_samples`` and counted on /diagnostics.
+
+Trial events are published on /trial/events and, sample-aligned as an amplifier delivers triggers, in
+the last channel of /sensors/grasp, ``trial_marker`` (``bci_common.graph.MARKER_CHANNEL``): 0 on every
+sample but those where events fall, which hold ``bci_common.graph.marker_value`` of their codes
+(``bci_common.graph.marker_events`` reads it back; several events may share a sample).
 
 Services: ``~/start`` (Trigger: start, or start again after a stop, the sample counters continuing),
 ``~/stop`` (Trigger), ``~/pause`` (SetBool: true pauses, false resumes), ``~/resume`` (Trigger).
 The ``speed`` parameter can be changed while the replay runs.
 
 Speed 0 plays as fast as possible without outrunning reliable delivery: every ``ack_every_chunks``
-chunks the node waits until every matched subscriber has acknowledged all it was sent, so no chunk
-leaves the publisher's history unacknowledged; a keep-all subscriber that falls behind stops
-acknowledging once its queue is full, which holds the replay back to its pace. (With Fast DDS the node
-sets its writers' heartbeat to 10 ms, through a profile file, unless one is configured already:
-acknowledgements then come within 10 ms instead of the default 3 s.)
+chunks (``max_chunk_ms`` each, unless ``scale_chunks_with_speed`` is false) the node waits until every
+matched subscriber has acknowledged all it was sent, so no chunk leaves the publisher's history
+unacknowledged; a keep-all subscriber that falls behind stops acknowledging once its queue is full,
+which holds the replay back to its pace. (With Fast DDS the node sets its writers' heartbeat to 10 ms,
+through a profile file, unless one is configured already: acknowledgements then come within 10 ms
+instead of the default 3 s.)
 """
 from __future__ import annotations
 
@@ -68,7 +85,7 @@ from bci_common.ros_common import (CLOCK_QOS, EVENT_QOS, SIGNAL_PUB_QOS, STATE_Q
                                    declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 from bci_data.series import recording
 from bci_data.standin import default_dataset
-from eeg_source_node.replay_plan import ReplayPlan, chunk_samples_for
+from eeg_source_node.replay_plan import ReplayPlan, chunk_samples_for, scaled_chunk_samples
 
 #: stream name in replay_plan.ReplayPlan -> topic (relative, so a namespace or remapping applies)
 TOPICS = SIGNAL_TOPICS
@@ -84,8 +101,17 @@ _PARAMS = {
               {"type": "integer[]"}),
     "speed": (1.0, "Speed factor: 1 = real time, 10 = ten times faster, 0.5 = half; 0 = as fast as "
                    "possible without outrunning reliable delivery. Can be changed while running"),
-    "chunk_ms": (20.0, "Chunk length, ms (rounded to whole EEG samples: 20 ms = 10 samples at 500 Hz; "
-                       "EMG chunks hold 8 x as many samples)"),
+    "chunk_ms": (20.0, "Chunk length, ms of signal (rounded to whole EEG samples: 20 ms = 10 samples at "
+                       "500 Hz; EMG chunks hold 8 x as many samples), at speeds up to 1x; grown with the "
+                       "speed when scale_chunks_with_speed is true"),
+    "max_chunk_ms": (1000.0, "Longest chunk, ms of signal (>= chunk_ms; rounded to whole EEG samples): the "
+                             "cap on chunks grown with the speed, and the chunk length as fast as possible "
+                             "(speed 0). Unused when scale_chunks_with_speed is false"),
+    "scale_chunks_with_speed": (True, "Grow the chunks with the speed factor: chunk_ms x ceil(speed) ms of "
+                                      "signal above 1x (so about 1000 / chunk_ms chunks leave per second of "
+                                      "wall time at any speed), at most max_chunk_ms, and max_chunk_ms at "
+                                      "speed 0; the next chunk follows a speed change. false = chunk_ms at "
+                                      "every speed"),
     "repeat": (1, "Passes over the selection (0 = forever); sample counters continue across passes"),
     "start_paused": (False, "Wait for ~/start (or ~/pause false) before streaming"),
     "wait_for_subscribers": (1, "Subscribers each topic of wait_for_topics must have before streaming "
@@ -138,6 +164,19 @@ def _as_bool(name, value) -> bool:
     return value
 
 
+def _chunk_lengths_ms(chunk_ms, max_chunk_ms) -> tuple[float, float]:
+    """Check the parameters ``chunk_ms`` (> 0 ms) and ``max_chunk_ms`` (>= chunk_ms); both in ms, finite."""
+    chunk_ms = _as_float("chunk_ms", chunk_ms, 0.0)
+    if not 0 < chunk_ms < float("inf"):
+        raise ValueError(f"parameter 'chunk_ms' must be > 0 ms (and finite), got {chunk_ms}")
+    number = not isinstance(max_chunk_ms, bool) and isinstance(max_chunk_ms, (int, float))
+    if not number or not chunk_ms <= float(max_chunk_ms) < float("inf"):  # NaN fails the comparison too
+        raise ValueError(f"parameter 'max_chunk_ms' must be a finite number of ms >= chunk_ms "
+                         f"({chunk_ms:g} ms), got {max_chunk_ms!r}")
+    max_chunk_ms = float(max_chunk_ms)
+    return chunk_ms, max_chunk_ms
+
+
 class ReplayNode(Node):
     """Streams the selected lifts; see the module docstring for topics, parameters and services."""
 
@@ -151,9 +190,8 @@ class ReplayNode(Node):
         if not self.series:
             raise ValueError("parameter 'series' is empty: give at least one series (e.g. [1])")
         self.lift_numbers = _as_int_list("lifts", p["lifts"]) if p["lifts"] is not None else []
-        self.chunk_ms = _as_float("chunk_ms", p["chunk_ms"], 0.0)
-        if self.chunk_ms <= 0:
-            raise ValueError(f"parameter 'chunk_ms' must be > 0 ms, got {self.chunk_ms}")
+        self.chunk_ms, self.max_chunk_ms = _chunk_lengths_ms(p["chunk_ms"], p["max_chunk_ms"])
+        self.scale_chunks = _as_bool("scale_chunks_with_speed", p["scale_chunks_with_speed"])
         self.repeat = _as_int("repeat", p["repeat"], 0)
         try:
             speed = validate_speed(_as_float("speed", p["speed"]))
@@ -173,7 +211,9 @@ class ReplayNode(Node):
             raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {diag_period_s}")
 
         rec = self._load_recording()
-        self.plan = ReplayPlan(rec, chunk_samples_for(self.chunk_ms, rec.eeg_rate_hz), self.repeat)
+        base = chunk_samples_for(self.chunk_ms, rec.eeg_rate_hz)
+        self.max_chunk_samples = max(base, chunk_samples_for(self.max_chunk_ms, rec.eeg_rate_hz))
+        self.plan = ReplayPlan(rec, base, self.repeat)
         self.sources = list(rec.sources)
         del rec
 
@@ -196,11 +236,13 @@ class ReplayNode(Node):
                              exit_when_done=self.exit_when_done, wait_ready=self._wait_for_subscribers,
                              wait_acked=self._wait_acked, on_done=self._finish, on_exit=self._on_player_exit,
                              on_error=self._on_player_error, log=self.get_logger().info,
-                             on_pass_start=self._on_pass_start, ack_every=self.ack_every)
+                             on_pass_start=self._on_pass_start, ack_every=self.ack_every,
+                             chunk_samples=self._chunk_samples if self.scale_chunks else None)
         self.clock = self.player.clock
         self.counts = {s: 0 for s in TOPICS}
         self.flagged = {s: 0 for s in TOPICS}
         self.chunks_published = 0
+        self.last_chunk_samples = 0
         self.events_published = 0
         self.ack_waits_slow = 0
         self.current_lift = (0, 0, 0)
@@ -220,14 +262,30 @@ class ReplayNode(Node):
             f"replaying participant {self.participant}, series {self.series} ({', '.join(self.sources)}), "
             f"{self.plan.n_lifts} lift(s) ({self.plan.duration_per_pass_s():.1f} s, {per_pass['eeg']} EEG / "
             f"{per_pass['emg']} EMG samples a pass) x {self.repeat or 'forever'} at "
-            f"{'as fast as possible' if speed == 0 else f'{speed:g}x'}, "
-            f"{self.plan.chunk_samples} EEG samples a chunk")
+            f"{'as fast as possible' if speed == 0 else f'{speed:g}x'}; {self._chunk_rule()}")
         self.player.run_in_thread()
 
     # ------------------------------------------------------------------ set-up
     def _load_recording(self):
         root = self.data_folder if self.data_folder else default_dataset()
         return recording(WayEegGal(root), self.participant, self.series, self.lift_numbers or None)
+
+    def _chunk_samples(self, speed: float) -> int:
+        """EEG samples of the next step at ``speed`` (the player asks before each step)."""
+        return scaled_chunk_samples(speed, self.plan.chunk_samples, self.max_chunk_samples)
+
+    def _chunk_rule(self) -> str:
+        """The chunk size rule, in words, for the start-up log."""
+        c, rate = self.plan.chunk_samples, self.plan.eeg_rate_hz
+        ms = 1e3 * c / rate
+        if not self.scale_chunks:
+            return (f"chunks of {c} EEG samples ({ms:g} ms of signal) at every speed "
+                    f"(scale_chunks_with_speed false)")
+        top = self.max_chunk_samples
+        return (f"chunks of {c} EEG samples ({ms:g} ms of signal) up to 1x, {c} x ceil(speed) above 1x "
+                f"(about {rate / c:g} chunks a second of wall time up to {top / c:g}x), at most {top} samples "
+                f"({1e3 * top / rate:g} ms, max_chunk_ms), {top} as fast as possible (speed 0); "
+                f"a speed change applies from the next chunk")
 
     # ------------------------------------------------------------------ services and parameters
     def _srv_start(self, request, response):
@@ -329,6 +387,7 @@ class ReplayNode(Node):
             self.clock_pub.publish(Clock(clock=ns_to_time_msg(
                 self.origin_ns + int(round(step.end_time_s * 1e9)))))
         self.chunks_published += 1
+        self.last_chunk_samples = step.eeg_n_samples
 
     def _wait_acked(self, timeout_s: float | None = None) -> bool:
         """Block until every matched subscriber of each signal publisher acknowledged what it was sent."""
@@ -370,6 +429,7 @@ class ReplayNode(Node):
             "current_lift": "%d/%d/%d" % self.current_lift,
             "speed": self.clock.speed,
             "chunks_published": self.chunks_published,
+            "chunk_eeg_samples": self.last_chunk_samples,
             "eeg_samples": self.counts["eeg"],
             "emg_samples": self.counts["emg"],
             "kinematics_samples": self.counts["kinematics"],

@@ -9,8 +9,11 @@ twice, and nothing is stitched. Each stream counts its samples from 0 when the r
 never restarts (repeats and further series continue the count). A folder with WS files only plays
 its windows merged on the series clock; where no window holds the series' samples (rest between
 non-overlapping windows) ``first_sample`` jumps by the missing samples, which a receiver sees as a
-gap. Each step covers ``chunk_samples`` EEG samples (the last chunk before a jump, or of a pass, is
-shorter when the chunk length does not divide it) and carries, for the same stretch of time:
+gap. Each step covers ``chunk_samples`` EEG samples, or as many as the ``chunk_samples`` callable given
+to :meth:`ReplayPlan.iter_steps` asks for that step (the replay grows its chunks with the speed,
+:func:`scaled_chunk_samples`; only the grouping changes, never the samples, events or counters); the
+last chunk before a jump, or of a pass, is shorter when the chunk length does not divide it. A step
+carries, for the same stretch of time:
 
 =============  ================================================  ======  ===============  ============
 stream         channels                                          rate    unit             frame_id
@@ -18,7 +21,8 @@ stream         channels                                          rate    unit   
 ``eeg``        the file's 32 EEG channels                        500 Hz  uV               ""
 ``emg``        the file's 5 EMG channels, 8 x the EEG samples    4 kHz   uV (as stored)   ""
 ``kinematics`` the ``kin`` columns (short names: Px2 ...)        500 Hz  SI (see below)   way_eeg_gal
-``sensors``    grip_force_n, load_force_n, object_height_m       500 Hz  SI (N, N, m)     way_eeg_gal
+``sensors``    grip_force_n, load_force_n, object_height_m,      500 Hz  SI (N, N, m, -)  way_eeg_gal
+               trial_marker
 =============  ================================================  ======  ===============  ============
 
 Kinematics are as the reader returns them (36 columns from an HS file, 45 from WS windows):
@@ -27,6 +31,12 @@ says ``SI`` and each channel's name says which quantity it is. Trial events are 
 (``bci_data.series.lift_event_samples``): LED on at ``round(trial_start_time * 500)``, LED off
 ``LEDoff - LEDon`` later, trial start and end at the first and last sample the lift owns (so two
 lifts' events never interleave), each in the step whose EEG chunk holds its sample.
+
+The sensors stream's last channel, ``trial_marker`` (``bci_common.graph.MARKER_CHANNEL``), is the
+trials' trigger channel, sample-aligned as an amplifier delivers triggers: 0 on every sample except
+those where trial events fall, which hold ``bci_common.graph.marker_value`` of the codes of the events
+at that sample (``1 << code`` summed: several events may share a sample). It holds the same events as
+the steps' ``events`` (which /trial/events publishes), on every pass.
 
 EMG sample ``8 i .. 8 i + 7`` lies in the time of EEG sample ``i``; EMG chunks are cut at 8 x the
 EEG chunk boundaries, and the last chunk of a stretch takes any EMG samples beyond 8 x its EEG
@@ -41,11 +51,12 @@ from typing import Iterator
 import numpy as np
 
 # the graph's constants (sensor channels, trial event codes, the dataset's frame) are defined once there
-from bci_common.graph import DATASET_FRAME, EVENT_NAMES, LED_OFF, LED_ON, SENSOR_CHANNELS, TRIAL_END, TRIAL_START  # noqa: F401
+from bci_common.graph import (DATASET_FRAME, EVENT_NAMES, LED_OFF, LED_ON, MARKER_CHANNEL,  # noqa: F401
+                               SENSOR_CHANNELS, SENSOR_STREAM_CHANNELS, TRIAL_END, TRIAL_START, marker_value)
 
 __all__ = ["StreamSpec", "Chunk", "TrialEventSpec", "Step", "ReplayPlan", "SENSOR_CHANNELS",
-           "TRIAL_START", "LED_ON", "LED_OFF", "TRIAL_END", "EVENT_NAMES", "chunk_samples_for"]
-
+           "SENSOR_STREAM_CHANNELS", "MARKER_CHANNEL", "TRIAL_START", "LED_ON", "LED_OFF", "TRIAL_END",
+           "EVENT_NAMES", "chunk_samples_for", "scaled_chunk_samples"]
 
 
 @dataclass(frozen=True)
@@ -140,6 +151,35 @@ def chunk_samples_for(chunk_ms: float, rate_hz: float) -> int:
     return max(1, int(round(chunk_ms * 1e-3 * rate_hz)))
 
 
+def scaled_chunk_samples(speed: float, base_samples: int, max_samples: int) -> int:
+    """EEG samples of a step played at ``speed``: the chunk grows with the speed factor.
+
+    ``base_samples`` up to 1x, ``base_samples * ceil(speed)`` above (so about as many steps leave per
+    second of wall time at any speed), at most ``max_samples``; as fast as possible (``speed`` 0) every
+    step holds ``max_samples``.
+
+    Raises
+    ------
+    ValueError
+        When ``speed`` is negative or not finite, or the sample counts are not integers with
+        ``1 <= base_samples <= max_samples``.
+    """
+    speed = float(speed)
+    if not (math.isfinite(speed) and speed >= 0):
+        raise ValueError(f"speed must be a finite number >= 0, got {speed!r}")
+    for name, v in (("base_samples", base_samples), ("max_samples", max_samples)):
+        if isinstance(v, bool) or int(v) != v or v < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    base, top = int(base_samples), int(max_samples)
+    if top < base:
+        raise ValueError(f"max_samples ({top}) must be >= base_samples ({base})")
+    if speed == 0.0:
+        return top
+    if speed <= 1.0:
+        return base
+    return min(top, base * math.ceil(speed))
+
+
 _EVENT_CODES = {"trial_start": TRIAL_START, "led_on": LED_ON, "led_off": LED_OFF, "trial_end": TRIAL_END}
 
 
@@ -186,7 +226,7 @@ class ReplayPlan:
             "eeg": StreamSpec("eeg", tuple(rec.eeg_names), self.eeg_rate_hz, "uV"),
             "emg": StreamSpec("emg", tuple(rec.emg_names), self.emg_rate_hz, "uV"),
             "kinematics": StreamSpec("kinematics", tuple(rec.kin_names), self.eeg_rate_hz, "SI", DATASET_FRAME),
-            "sensors": StreamSpec("sensors", SENSOR_CHANNELS, self.eeg_rate_hz, "SI", DATASET_FRAME),
+            "sensors": StreamSpec("sensors", SENSOR_STREAM_CHANNELS, self.eeg_rate_hz, "SI", DATASET_FRAME),
         }
         self._eeg = _as_2d(rec.eeg_uv, "eeg_uv", len(rec.eeg_names), where)
         n = self._eeg.shape[0]
@@ -205,7 +245,24 @@ class ReplayPlan:
         last = self._segments[-1]
         self._pass_samples = int(last[2] + last[1])  # stream samples of one pass (a jump counts its gap)
         self._events = [(int(e.sample_index), _EVENT_CODES[e.name], e) for e in rec.events]
+        # the trigger channel: each event on its sample's row (rows repeat on every pass, so do the events)
+        self._marker = self._marker_column(n)
+        self._sensors = np.concatenate([self._sensors, self._marker[:, None]], axis=1)
         self.lift_keys = list(rec.lift_keys)
+
+    def _marker_column(self, n_rows: int) -> np.ndarray:
+        """The ``trial_marker`` value of each row of one pass (0 where no event falls)."""
+        codes_at: dict[int, list[int]] = {}
+        for smp, code, _ in self._events:
+            for row, k, first in self._segments:
+                if first <= smp < first + k:
+                    codes_at.setdefault(row + smp - first, []).append(code)
+                    break
+            # an event on no played sample (bci_data.series.recording keeps none) has no row to mark
+        marker = np.zeros(n_rows, np.float32)
+        for row, codes in codes_at.items():
+            marker[row] = marker_value(codes)
+        return marker
 
     # ---------------------------------------------------------------- facts
     @property
@@ -219,7 +276,7 @@ class ReplayPlan:
         return {"eeg": n, "emg": 0 if self._emg is None else int(self._emg.shape[0]), "kinematics": n, "sensors": n}
 
     def steps_per_pass(self) -> int:
-        """Number of steps (EEG chunks) in one pass."""
+        """Number of steps (EEG chunks) in one pass at the fixed ``chunk_samples``."""
         return sum(-(-k // self.chunk_samples) for _, k, _ in self._segments)
 
     def duration_per_pass_s(self) -> float:
@@ -231,7 +288,7 @@ class ReplayPlan:
         return list(self.lift_keys)
 
     # ---------------------------------------------------------------- iteration
-    def iter_steps(self, start_samples: dict | None = None) -> Iterator[Step]:
+    def iter_steps(self, start_samples: dict | None = None, chunk_samples=None) -> Iterator[Step]:
         """Yield the replay's steps in order.
 
         Parameters
@@ -239,23 +296,39 @@ class ReplayPlan:
         start_samples : dict, optional
             Stream name -> index of the first sample to publish (default 0 for every stream), so a
             replay started again continues the sample counters instead of restarting them.
+        chunk_samples : int or callable, optional
+            EEG samples per step: None = the plan's ``chunk_samples``; an integer >= 1; or a callable
+            taking no argument, called just before each step is cut, giving that step's EEG samples
+            (so a player can follow its speed: the step after a change has the new size). Samples,
+            events and ``first_sample`` counters do not depend on it, only how they are grouped.
 
         Yields
         ------
         Step
+
+        Raises
+        ------
+        ValueError
+            When ``chunk_samples`` (or what the callable returns) is not an integer >= 1.
         """
         offsets = {"eeg": 0, "emg": 0}
         if start_samples:
             offsets.update({k: int(v) for k, v in start_samples.items() if k in offsets})
-        c = self.chunk_samples
+        if chunk_samples is None:
+            chunk_samples = self.chunk_samples
+        size_of = chunk_samples if callable(chunk_samples) else (lambda: chunk_samples)
         r = self.emg_per_eeg
         n_rows = int(self._eeg.shape[0])
         repeat_index = 0
         while self.repeat == 0 or repeat_index < self.repeat:
             ev_i = 0
             for seg_i, (row, k, first_stream) in enumerate(self._segments):
-                for a in range(row, row + k, c):
-                    b = min(a + c, row + k)
+                a, end = row, row + k
+                while a < end:
+                    c = size_of()
+                    if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
+                        raise ValueError(f"chunk_samples must be an integer >= 1, got {c!r}")
+                    b = min(a + int(c), end)
                     first = offsets["eeg"] + first_stream + (a - row)
                     chunks = {
                         "eeg": Chunk("eeg", first, self._eeg[a:b]),
@@ -275,7 +348,8 @@ class ReplayPlan:
                         ev_i += 1
                     yield Step(eeg_first_sample=first, eeg_n_samples=b - a, start_time_s=first / self.eeg_rate_hz,
                                end_time_s=(first + b - a) / self.eeg_rate_hz, chunks=chunks, events=events,
-                               repeat_index=repeat_index, segment_index=seg_i, last_of_segment=b == row + k)
+                               repeat_index=repeat_index, segment_index=seg_i, last_of_segment=b == end)
+                    a = b
             offsets["eeg"] += self._pass_samples
             offsets["emg"] += r * self._pass_samples + self._emg_tail
             repeat_index += 1
