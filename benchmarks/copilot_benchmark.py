@@ -17,8 +17,8 @@ copilot node's per-point latency.
    (HandEstimates from the offline predictions of the same checkpoint, each published as soon as the
    EEG chunk holding its window's last sample is out), at ``--speed`` times real time. Reported, per
    point: ``node``: from the HandEstimate's arrival to the verdict's publication, as the node
-   measures it (its /diagnostics p50/p99, which include the ``event_grace_s`` wait, 20 ms by
-   default); ``round_trip``: from this script publishing the HandEstimate to receiving the verdict
+   measures it (its /diagnostics p50/p99: the wait for the sensors and EEG to reach the window, then
+   the judgement); ``round_trip``: from this script publishing the HandEstimate to receiving the verdict
    (DDS both ways); ``compute``: one ``CopilotStream.judge`` call (label model + critic + machine),
    in-process.
 
@@ -201,7 +201,7 @@ def _compute_latency(copilot, decoder, sel, settings) -> tuple:
     from copilot_node.copilot_lifts import recording_of_lifts
     from copilot_node.offline_gating import lift_windows
     from copilot_node.online_copilot import CopilotStream, DecodedPoint
-    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
+    from eeg_source_node.replay_plan import ReplayPlan
 
     rec = recording_of_lifts(*sel, use_emg=decoder.uses_emg, settings=settings)
     ws = lift_windows(rec, copilot.window, copilot.delay_samples, copilot.step)
@@ -211,12 +211,13 @@ def _compute_latency(copilot, decoder, sel, settings) -> tuple:
            for i, l in enumerate(ws.last_sample)]
     times, k = [], 0
     with torch.no_grad():
-        for step in ReplayPlan(recording(*sel), chunk_samples=10).iter_steps():
+        plan = ReplayPlan(recording(*sel), chunk_samples=10)
+        for step in plan.iter_steps():
             c = step.chunks
             core.push_eeg(c["eeg"].data, c["eeg"].first_sample)
             if "emg" in c:
                 core.push_emg(c["emg"].data, c["emg"].first_sample)
-            core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)
+            core.push_sensors(c["sensors"].first_sample, c["sensors"].data, plan.streams["sensors"].channel_names)
             for ev in step.events:
                 core.push_event(ev.event_name, ev.sample_index)
             while k < len(pts) and all(core.ready(pts[k])):
@@ -237,7 +238,7 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
     from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
                                             ns_to_time_msg, wait_for_subscribers)
     from bci_data.series import recording
-    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
+    from eeg_source_node.replay_plan import ReplayPlan
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 101)), PYTHONUNBUFFERED="1",
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -280,7 +281,7 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
                 if name == "kinematics" or name not in pubs:
                     continue
                 spec = plan.streams[name]
-                names = SENSOR_CHANNELS if name == "sensors" else spec.channel_names
+                names = spec.channel_names
                 pubs[name].publish(array_to_neuroframe(chunk.data, first_sample=chunk.first_sample,
                                                        sampling_rate=spec.rate_hz, channel_names=names,
                                                        unit=spec.unit, stamp_ns=int(chunk.first_sample * 2e6),

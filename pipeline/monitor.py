@@ -105,7 +105,8 @@ class PipelineMonitor(Node):
                 mid=(msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
                 index=(msg.index.x, msg.index.y, msg.index.z), thumb=(msg.thumb.x, msg.thumb.y, msg.thumb.z),
                 latency_s=float(msg.latency_s), stamp_ns=time_msg_to_ns(msg.header.stamp),
-                source_wall_ns=time_msg_to_ns(msg.source_wall_time), recv_wall_ns=time.time_ns()))
+                source_wall_ns=time_msg_to_ns(msg.source_wall_time), recv_wall_ns=time.time_ns(),
+                batch_size=int(msg.batch_size)))
 
     def _on_verdict(self, msg):
         with self._lock:
@@ -114,7 +115,12 @@ class PipelineMonitor(Node):
                 classifier_state=int(msg.classifier_state), confidence=float(msg.confidence),
                 threshold=float(msg.threshold), accepted=bool(msg.accepted), unrely=bool(msg.unrely),
                 mid=(msg.midpoint.x, msg.midpoint.y, msg.midpoint.z), latency_s=float(msg.latency_s),
-                stamp_ns=time_msg_to_ns(msg.header.stamp), recv_wall_ns=time.time_ns()))
+                stamp_ns=time_msg_to_ns(msg.header.stamp), recv_wall_ns=time.time_ns(),
+                hops_ns=tuple(time_msg_to_ns(t) for t in (
+                    msg.source_wall_time, msg.decoder_receive_time, msg.decoder_inference_start_time,
+                    msg.decoder_inference_end_time, msg.decoder_publish_time, msg.receive_time,
+                    msg.judge_start_time, msg.publish_time)),
+                batch_size=int(msg.batch_size)))
 
     def _on_target(self, msg):
         with self._lock:

@@ -26,6 +26,44 @@ def percentiles_ms(values_s) -> dict:
                 max_ms=float(v.max()))
 
 
+#: The hops of the latency breakdown, in the order a point travels: (key, label, from, to), the
+#: stamps being the verdict's (indices into the monitor's ``hops_ns``: source publication, decoder
+#: receipt, inference start, inference end, decoder publication, copilot receipt, judgement start,
+#: copilot publication); the simulator's two hops come from its diagnostics.
+HOPS = (
+    ("source_to_decoder_transport", "source publishes -> decoder takes the frame", 0, 1),
+    ("decoder_window_and_queue", "decoder: filter, cut the window, queue", 1, 2),
+    ("decoder_inference", "decoder: inference (batch)", 2, 3),
+    ("decoder_publish", "decoder: build and publish the estimate", 3, 4),
+    ("decoder_to_copilot_transport", "decoder publishes -> copilot takes it", 4, 5),
+    ("copilot_wait_for_streams", "copilot: until its streams reach the window", 5, 6),
+    ("copilot_judgement", "copilot: judge (batch) and publish", 6, 7),
+)
+SIM_HOPS = (
+    ("copilot_to_sim_transport", "copilot publishes -> simulator takes it", "copilot_to_sim_latency_s"),
+    ("sim_ik_and_command", "simulator: IK and joint command", "command_latency_s"),
+)
+
+
+def latency_breakdown(verdicts: list[dict], sim_diag: dict) -> dict:
+    """Per-hop latency (p50/p99/max ms) from the stamps the verdicts carry and the simulator's diagnostics."""
+    rows = np.asarray([v["hops_ns"] for v in verdicts if "hops_ns" in v and min(v["hops_ns"]) > 0], np.int64)
+    out = {}
+    for key, label, a, b in HOPS:
+        out[key] = dict(label=label, **percentiles_ms(((rows[:, b] - rows[:, a]) * 1e-9) if len(rows) else []))
+    for key, label, name in SIM_HOPS:
+        vals = {}
+        for q in ("p50", "p99", "max"):
+            try:
+                vals[f"{q}_ms"] = float(sim_diag[f"{name}_{q}"]) * 1e3
+            except (KeyError, TypeError, ValueError):
+                vals[f"{q}_ms"] = float("nan")
+        out[key] = dict(label=label, n=None, **vals)
+    batches = [v.get("batch_size", 0) for v in verdicts]
+    out["copilot_max_batch"] = int(max(batches)) if batches else 0
+    return out
+
+
 def match_truth(items: list[dict], true_mid: dict) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Decoded midpoints and the true midpoint at the sample each refers to (last sample + delay)."""
     pred, true, keep = [], [], []
@@ -94,7 +132,9 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                      source_to_copilot=percentiles_ms([v["latency_s"] for v in verdicts]),
                      source_to_joint_command=dict(p50_ms=num(sim_diag, "end_to_end_latency_s_p50") * 1e3,
                                                   p99_ms=num(sim_diag, "end_to_end_latency_s_p99") * 1e3,
-                                                  max_ms=num(sim_diag, "end_to_end_latency_s_max") * 1e3)),
+                                                  max_ms=num(sim_diag, "end_to_end_latency_s_max") * 1e3),
+                     breakdown=dict(latency_breakdown(verdicts, sim_diag),
+                                    decoder_max_batch=int(max((h.get("batch_size", 0) for h in hands), default=0)))),
         losses=dict(windows_dropped=(expected_windows - len(hands)) if expected_windows is not None else None,
                     gaps_seen_by_monitor=rec.eeg_gaps,
                     eeg_samples_lost=getattr(rec, "eeg_samples_lost", 0),
@@ -154,6 +194,15 @@ def format_report(rep: dict) -> str:
                      ("source_to_copilot", "window's last sample -> verdict"),
                      ("source_to_joint_command", "window's last sample -> joint command")):
         lines.append(f"{label:<36}{_f(lat[k]['p50_ms'], '{:.1f}'):>10}{_f(lat[k]['p99_ms'], '{:.1f}'):>10}")
+    br = lat.get("breakdown") or {}
+    if br:
+        lines += ["", f"{'per hop (wall clock)':<46}{'p50 ms':>10}{'p99 ms':>10}"]
+        for key, *_ in HOPS + SIM_HOPS:
+            h = br.get(key) or {}
+            lines.append(f"{h.get('label', key):<46}{_f(h.get('p50_ms'), '{:.2f}'):>10}"
+                         f"{_f(h.get('p99_ms'), '{:.2f}'):>10}")
+        lines.append(f"largest batch: decoder {br.get('decoder_max_batch', 0)} windows, copilot "
+                     f"{br.get('copilot_max_batch', 0)} points")
     lines += ["", "losses and rejects: " + ", ".join(f"{k} {_f(v, '{:g}') if not isinstance(v, int) else v}"
                                                    for k, v in lo.items())]
     lines.append(f"arm: max joint displacement {_f(rep['arm']['max_joint_displacement_rad'])} rad, "

@@ -119,8 +119,6 @@ class _Driver:
 
 def _play(driver, plan, points, model_id, *, sensors=True, start_samples=None, pace_s=0.005):
     """Publish a replay plan step by step, each decoded point after the step holding its last sample."""
-    from eeg_source_node.replay_plan import SENSOR_CHANNELS
-
     spec = plan.streams
     pi = 0
     stamps = []
@@ -130,7 +128,7 @@ def _play(driver, plan, points, model_id, *, sensors=True, start_samples=None, p
         if "emg" in c:
             driver.frame("emg", c["emg"], spec["emg"].channel_names, 4000.0, "uV")
         if sensors:
-            driver.frame("sensors", c["sensors"], SENSOR_CHANNELS, 500.0, "SI")
+            driver.frame("sensors", c["sensors"], spec["sensors"].channel_names, 500.0, "SI")
         for ev in step.events:
             driver.event(ev)
         end = step.eeg_first_sample + step.eeg_n_samples

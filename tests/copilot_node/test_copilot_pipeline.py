@@ -135,12 +135,16 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
         load_copilot(tmp_path / "none.pt")
 
 
-def test_streaming_core_equals_offline_gating(bundle):
-    """A span of two lifts replayed in 20 ms chunks gives the same verdicts as gating the recording at once."""
+@pytest.mark.parametrize("events_from", ["marker", "topic"])
+def test_streaming_core_equals_offline_gating(bundle, events_from):
+    """A span of two lifts replayed in 20 ms (200 ms) chunks, the ready points judged in batches, gives the same
+    verdicts as gating the recording at once, with the trial events taken from the sensor stream's
+    trigger channel, or from /trial/events when the sensor stream has none."""
+    from bci_common.graph import SENSOR_CHANNELS
     from copilot_node.online_copilot import CopilotStream, DecodedPoint
     from bci_data.dataset import WayEegGal
     from bci_data.series import recording
-    from eeg_source_node.replay_plan import SENSOR_CHANNELS, ReplayPlan
+    from eeg_source_node.replay_plan import ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)
     p, s, l = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
@@ -152,17 +156,34 @@ def test_streaming_core_equals_offline_gating(bundle):
     points = [DecodedPoint(int(l - cop.window + 1), int(l), pred[i], cop.decoder_id) for i, l in
               enumerate(ws.last_sample)]
     verdicts = []
-    for step in ReplayPlan(recording(WayEegGal(bundle.root), p, s, [l, l + 1]), chunk_samples=10).iter_steps():
+    plan = ReplayPlan(recording(WayEegGal(bundle.root), p, s, [l, l + 1]),
+                      chunk_samples=100 if events_from == "marker" else 10)
+    names = list(plan.streams["sensors"].channel_names)
+    for step in plan.iter_steps():
         c = step.chunks
         # arrival order differs from sample order on purpose: sensors and events first, EEG last
-        core.push_sensors(c["sensors"].first_sample, c["sensors"].data, SENSOR_CHANNELS)
+        sens = c["sensors"].data
+        if events_from == "marker":
+            core.push_sensors(c["sensors"].first_sample, sens, names)
+        else:
+            core.push_sensors(c["sensors"].first_sample, sens[:, [names.index(n) for n in SENSOR_CHANNELS]],
+                              SENSOR_CHANNELS)
         for ev in step.events:
             core.push_event(ev.event_name, ev.sample_index)
         if "emg" in c:
             core.push_emg(c["emg"].data, c["emg"].first_sample)
         core.push_eeg(c["eeg"].data, c["eeg"].first_sample)
-        while len(verdicts) < len(points) and all(core.ready(points[len(verdicts)])):
-            verdicts.append(core.judge(points[len(verdicts)]))
+        ready = []
+        while len(verdicts) + len(ready) < len(points) and all(core.ready(points[len(verdicts) + len(ready)])):
+            ready.append(points[len(verdicts) + len(ready)])
+        verdicts += core.judge_batch(ready)
+    if events_from == "marker":
+        assert core.markers_live and core.counters.marker_events == core.counters.topic_events_superseded > 0
+    else:
+        assert not core.markers_live and core.counters.marker_events == 0
+    assert core.counters.late_events == 0
+    if events_from == "marker":  # 100-sample chunks complete two windows each: judged two at a time
+        assert core.counters.max_batch == 2 and core.counters.batches < len(points)
     assert len(verdicts) == len(points) == len(offline) > 100
     assert [v.state for v in verdicts] == offline.state.tolist()
     assert [v.classifier_state for v in verdicts] == offline.classifier_state.tolist()

@@ -6,9 +6,12 @@ Subscribes
     /decoder/hand   bci_interfaces/HandEstimate  (RESULT_QOS)  the points to judge
     /eeg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  the copilot's own causally filtered EEG
     /emg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  only for a copilot of an EEG+EMG decoder
-    /sensors/grasp  bci_interfaces/NeuroFrame    (SIGNAL_QOS)  grip_force_n, load_force_n, object_height_m
+    /sensors/grasp  bci_interfaces/NeuroFrame    (SIGNAL_QOS)  grip_force_n, load_force_n, object_height_m, and
+                                                               the trigger channel trial_marker (the trial
+                                                               events on their samples) when the source sends it
                                                                (not subscribed when use_sensors is false)
-    /trial/events   bci_interfaces/TrialEvent    (EVENT_QOS)   trial start/end, LED on/off
+    /trial/events   bci_interfaces/TrialEvent    (EVENT_QOS)   trial start/end, LED on/off (used only from a
+                                                               sensor stream without trial_marker)
 Publishes
     /copilot/verdict  bci_interfaces/CopilotVerdict  (RESULT_QOS)  one per decoded point
     /copilot/target   geometry_msgs/PointStamped     (RESULT_QOS)  accepted points only (stamp and frame
@@ -46,9 +49,7 @@ _PARAMS = {
     "sensor_timeout_s": (0.5, "s a point waits for sensor samples up to its window before the machine falls back "
                               "to the label model"),
     "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched"),
-    "event_grace_s": (0.02, "s after the EEG chunk holding a point's last sample arrived before the point is judged, "
-                            "so that /trial/events published with those samples (on another topic, in no guaranteed "
-                            "order) are in; a decoder slower than this adds no wait"),
+    "max_batch": (64, "most points judged in one batch (one forward pass of each network) when several are ready"),
     "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
                                "at start"),
     "max_buffer_s": (10.0, "s of filtered EEG kept for matching windows"),
@@ -66,9 +67,8 @@ class CopilotNode(Node):
         for name in ("sensor_timeout_s", "window_match_timeout_s", "max_buffer_s", "diagnostics_period_s"):
             if not float(p[name]) > 0:
                 raise ValueError(f"parameter {name} must be > 0 s, got {p[name]!r}")
-        if not 0.0 <= float(p["event_grace_s"]) < float(p["sensor_timeout_s"]):
-            raise ValueError(f"parameter event_grace_s must be >= 0 s and below sensor_timeout_s, got "
-                             f"{p['event_grace_s']!r}")
+        if not (isinstance(p["max_batch"], int) and p["max_batch"] >= 1):
+            raise ValueError(f"parameter max_batch must be an integer >= 1, got {p['max_batch']!r}")
         if not 0.0 < float(p["target_retained_fraction"]) <= 1.0:
             raise ValueError(f"parameter target_retained_fraction must be in (0, 1], got "
                              f"{p['target_retained_fraction']!r}")
@@ -96,13 +96,12 @@ class CopilotNode(Node):
         sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
         self.sensor_timeout_s = float(p["sensor_timeout_s"])
         self.match_timeout_s = float(p["window_match_timeout_s"])
-        self.event_grace_s = float(p["event_grace_s"])
+        self.max_batch = int(p["max_batch"])
         self.use_sensors = bool(p["use_sensors"])
         self._last_log: dict[str, float] = {}
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
                                   log=self._log)
         self._pending: collections.deque = collections.deque()
-        self._eeg_arrivals: collections.deque = collections.deque(maxlen=4096)  # (end sample, monotonic s)
         self._latency_e2e = collections.deque(maxlen=1000)
         self._latency_proc = collections.deque(maxlen=1000)
         self._foreign_ids: set[str] = set()
@@ -163,7 +162,6 @@ class CopilotNode(Node):
             self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
             return
         self.core.push_eeg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
-        self._eeg_arrivals.append((int(msg.first_sample) + data.shape[0], time.monotonic()))
         self._process()
 
     def _on_emg(self, msg: NeuroFrame) -> None:
@@ -193,45 +191,55 @@ class CopilotNode(Node):
         y = np.array([msg.index.x, msg.index.y, msg.index.z, msg.thumb.x, msg.thumb.y, msg.thumb.z], np.float64)
         pt = DecodedPoint(int(msg.window_first_sample), int(msg.window_last_sample), y, str(msg.model_id),
                           time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time))
-        self._pending.append((pt, msg.header, time.monotonic(), time.perf_counter()))
+        hops = (msg.receive_time, msg.inference_start_time, msg.inference_end_time, msg.publish_time,
+                ns_to_time_msg(time.time_ns()))
+        self._pending.append((pt, msg.header, time.monotonic(), time.perf_counter(), hops))
         self._process()
 
     # ------------------------------------------------------------------ judging
-    def _eeg_arrival(self, sample_index: int, default: float) -> float:
-        """Monotonic time at which the EEG chunk holding ``sample_index`` arrived (``default`` if unknown)."""
-        for end, t in reversed(self._eeg_arrivals):
-            if end <= sample_index:
-                break
-            default = t
-        return default
-
     def _process(self) -> None:
-        now = time.monotonic()
+        """Judge every pending point whose streams have reached its window's last sample (or whose
+        timeouts passed), in order; the ready ones in batches of at most ``max_batch``."""
         while self._pending:
-            pt, header, t_arrival, t_perf = self._pending[0]
-            waited = now - t_arrival
-            eeg_ok, sens_ok = self.core.ready(pt)
-            if eeg_ok and now - self._eeg_arrival(pt.window_last_sample, t_arrival) < self.event_grace_s:
+            now = time.monotonic()
+            batch, stale = [], False
+            for pt, header, t_arrival, t_perf, hops in self._pending:
+                if len(batch) >= self.max_batch:
+                    break
+                waited = now - t_arrival
+                eeg_ok, sens_ok = self.core.ready(pt)
+                if not eeg_ok and waited < self.match_timeout_s:
+                    break
+                if not sens_ok and self.core.machine.sensors_live:
+                    if waited < self.sensor_timeout_s:
+                        break
+                    if batch:  # judge what is ready first; the stale point opens the next batch
+                        break
+                    stale = True
+                batch.append((pt, header, t_perf, hops))
+                if stale or not eeg_ok:
+                    break  # a point judged on a timeout goes alone
+            if not batch:
                 return
-            if not eeg_ok and waited < self.match_timeout_s:
-                return
-            stale = False
-            if not sens_ok and self.core.machine.sensors_live:
-                if waited < self.sensor_timeout_s:
-                    return
-                stale = True
-            self._pending.popleft()
-            verdict = self.core.judge(pt, sensors_stale=stale)
-            if verdict.reason == REASON_FOREIGN_DECODER and pt.model_id not in self._foreign_ids:
-                self._foreign_ids.add(pt.model_id)
-                self.get_logger().error(
-                    f"points from decoder {pt.model_id}, but copilot {self.core.copilot.copilot_id} belongs to "
-                    f"decoder {self.core.copilot.decoder_id}: none of them is accepted; start the copilot with a "
-                    f"checkpoint trained for {pt.model_id}")
-            self._publish(verdict, header, t_perf)
+            for _ in batch:
+                self._pending.popleft()
+            judge_start = ns_to_time_msg(time.time_ns())
+            verdicts = self.core.judge_batch([b[0] for b in batch], sensors_stale=stale)
+            for (pt, header, t_perf, hops), verdict in zip(batch, verdicts):
+                if verdict.reason == REASON_FOREIGN_DECODER and pt.model_id not in self._foreign_ids:
+                    self._foreign_ids.add(pt.model_id)
+                    self.get_logger().error(
+                        f"points from decoder {pt.model_id}, but copilot {self.core.copilot.copilot_id} belongs to "
+                        f"decoder {self.core.copilot.decoder_id}: none of them is accepted; start the copilot with a "
+                        f"checkpoint trained for {pt.model_id}")
+                self._publish(verdict, header, t_perf, hops, judge_start, len(batch))
 
-    def _publish(self, v, header, t_perf: float) -> None:
+    def _publish(self, v, header, t_perf: float, hops, judge_start, batch_size: int) -> None:
         msg = CopilotVerdict()
+        (msg.decoder_receive_time, msg.decoder_inference_start_time, msg.decoder_inference_end_time,
+         msg.decoder_publish_time, msg.receive_time) = hops
+        msg.judge_start_time = judge_start
+        msg.batch_size = int(batch_size)
         msg.header = header
         msg.state = int(v.state)
         msg.state_name = v.state_name
@@ -247,6 +255,7 @@ class CopilotNode(Node):
         msg.window_last_sample = int(v.point.window_last_sample)
         msg.source_wall_time = ns_to_time_msg(v.point.source_wall_ns)
         now_ns = time.time_ns()
+        msg.publish_time = ns_to_time_msg(now_ns)
         msg.latency_s = float((now_ns - v.point.source_wall_ns) * 1e-9) if v.point.source_wall_ns else float("nan")
         if v.accepted:
             tgt = PointStamped()

@@ -13,11 +13,20 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
    counted and logged, and the stream goes on.
 2. Before a point is judged, the state machine is fed every event and sensor sample up to the
    window's last sample (events at a sample before that sample's sensor values), so its state is the
-   state at that sample whatever the arrival order. :meth:`CopilotStream.ready` says whether the
-   buffers reach that far; the node waits for them up to its timeouts.
+   state at that sample whatever the arrival order. The trial events come with the samples: the
+   /sensors/grasp stream carries the sample-aligned trigger channel ``trial_marker``
+   (:data:`bci_common.graph.MARKER_CHANNEL`), so once the sensors reach a window's last sample every
+   event up to it is in, and nothing waits on a clock. From a sensor stream without that channel (a
+   live source without triggers) the events of /trial/events are used as they arrive; one that comes
+   after points past it were judged is applied then and counted (``late_events``).
+   :meth:`CopilotStream.ready` says whether the buffers reach that far; the node judges a point as
+   soon as they do (or its timeouts pass).
 3. The label model classifies the window (its state probabilities go to the machine, which in
    label-model mode may move), the critic scores the point given the machine's state, and the
    threshold of the machine's state (or UNRELY's) for the machine's current mode decides.
+   :meth:`CopilotStream.judge_batch` judges several ready points with one forward pass of each
+   network (the machine still steps through them one by one, in order), so a copilot that fell
+   behind catches up.
 
 A point from another decoder than the copilot's is not judged: verdict not accepted, counted.
 The ingestion's one policy applies: a gap in first_sample resets that stream's filter and buffer (no
@@ -34,7 +43,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bci_common.graph import EVENT_ORDER, SENSOR_CHANNELS
+from bci_common.graph import EVENT_ORDER, MARKER_CHANNEL, SENSOR_CHANNELS, marker_events
 from bci_data.kinematics import midpoint
 from bci_data.ingest import CONTIGUOUS, GAP, RESTART, START, IngestCounters, StreamIngest
 
@@ -118,7 +127,11 @@ class CopilotCounters(IngestCounters):
     sensor_samples_dropped: int = 0
     sensor_timeouts: int = 0
     events: int = 0
+    marker_events: int = 0
+    topic_events_superseded: int = 0
     late_events: int = 0
+    batches: int = 0
+    max_batch: int = 0
     points_in_label_mode: int = 0
 
 
@@ -168,6 +181,7 @@ class CopilotStream:
         self._sensor_q: collections.deque = collections.deque()  # (first_sample, float64 array (n, 3))
         self._sensor_next: int | None = None
         self._event_q: list = []  # (sample_index, order, name), kept sorted
+        self.markers_live = False  # the sensor stream carries the trial marker channel: events come from it
 
     @property
     def eeg_end(self) -> int:
@@ -247,6 +261,7 @@ class CopilotStream:
         if arr.ndim != 2 or arr.shape[1] != len(names):
             self._bad(f"sensor frame has shape {arr.shape}, expected (n, {len(names)})")
             return
+        marker = arr[:, names.index(MARKER_CHANNEL)] if MARKER_CHANNEL in names else None
         arr = arr[:, [names.index(c) for c in SENSOR_CHANNELS]]
         first_sample = int(first_sample)
         if self._sensor_next is not None and first_sample < self._sensor_next:
@@ -256,6 +271,16 @@ class CopilotStream:
                 return
             self.counters.sensor_samples_dropped += skip
             arr, first_sample = arr[skip:], self._sensor_next
+            marker = None if marker is None else marker[skip:]
+        if marker is not None:
+            if not self.markers_live:
+                self.markers_live = True
+                self._log("info", f"/sensors/grasp carries the {MARKER_CHANNEL} channel: trial events are taken "
+                          "from it, sample-aligned; /trial/events is no longer needed to drive the machine")
+            for i in np.flatnonzero(marker != 0):  # NaN != 0 too: marker_events reads it as no trigger
+                for name in marker_events(marker[i]):
+                    self.counters.marker_events += 1
+                    self._queue_event(name, first_sample + int(i))
         self.counters.sensor_frames += 1
         self.counters.sensor_samples += arr.shape[0]
         if arr.shape[0]:
@@ -272,7 +297,12 @@ class CopilotStream:
             self._bad(f"unknown trial event {name!r}; expected one of {list(self.machine.graph.events)}")
             return
         self.counters.events += 1
-        sample_index = int(sample_index)
+        if self.markers_live:  # the same event comes (or came) with its sample on the trigger channel
+            self.counters.topic_events_superseded += 1
+            return
+        self._queue_event(name, int(sample_index))
+
+    def _queue_event(self, name: str, sample_index: int) -> None:
         order = EVENT_ORDER[name]
         if sample_index <= self.machine.last_sample:
             # the machine already judged points past this event: apply it now, count it
@@ -322,54 +352,102 @@ class CopilotStream:
             The caller waited its sensor timeout for samples up to the point's window and none came:
             the machine follows the label model alone until sensor samples arrive again.
         """
+        return self.judge_batch([point], sensors_stale=sensors_stale)[0]
+
+    def judge_batch(self, points: Sequence[DecodedPoint], *, sensors_stale: bool = False) -> list[Verdict]:
+        """The verdicts on ``points`` (in decoding order), each the same as :meth:`judge` would give it.
+
+        The windows go through the label model in one batch and the points through the critic in
+        another; between the two the state machine steps through the points in order (events and
+        sensor samples up to each point's last sample, then that point's label), since the critic
+        scores a point given the machine's state at it. ``sensors_stale`` applies to the first point.
+        """
         c = self.copilot
-        self.counters.points += 1
-        last = int(point.window_last_sample)
-        first = int(point.window_first_sample)
-        if last < self.machine.last_sample:
-            self.counters.late_points += 1
-        # everything received up to the point's last sample goes in first (with the sensors still
-        # live), so that only samples that arrive after a silence bring the sensors back
-        self._advance(last)
-        if sensors_stale and self.use_sensors and self.machine.sensors_live:
-            self.counters.sensor_timeouts += 1
-            self.machine.set_sensors_live(False, f"no sensor sample up to {last} in time; newest is "
-                                          f"{self.sensor_end - 1}", last)
-        if self.mode == MODE_LABEL_MODEL:
-            self.counters.points_in_label_mode += 1
-        if str(point.model_id) != c.decoder_id:
-            self.counters.foreign_decoder_points += 1
-            return self._reject(point, REASON_FOREIGN_DECODER,
-                                f"point from decoder {point.model_id}, but this copilot belongs to decoder "
-                                f"{c.decoder_id}: not judged, not accepted")
-        got = self.ingest.window(first, last) if last - first + 1 == c.window else None
-        win, ewin = got if got is not None else (None, None)
-        if win is None:
-            self.counters.unmatched_windows += 1
-            return self._reject(point, REASON_UNMATCHED,
-                                f"no EEG window {first}..{last} ({last - first + 1} samples; copilot window "
-                                f"{c.window}) in the EEG{'/EMG' if self.uses_emg else ''} buffer "
-                                f"[{self.ingest.eeg_buffer.start}, {self.ingest.eeg_buffer.end}): not accepted")
-        if not np.isfinite(win).all() or (ewin is not None and not np.isfinite(ewin).all()):
-            self.counters.nan_windows += 1
-            return self._reject(point, REASON_NAN_WINDOW,
-                                f"EEG window {first}..{last} holds non-finite samples: not accepted")
-        x = np.ascontiguousarray(win.T[None])  # (1, C, T)
-        xe = None if ewin is None else np.ascontiguousarray(ewin.T[None])  # (1, C_emg, T)
-        probs = c.label_probabilities(x, xe)[0]
-        cls = self.machine.on_label(last, probs)
-        state = self.machine.state
-        y = np.asarray(point.y_m, np.float64).reshape(1, 6)
-        conf = float(c.confidence(x, xe, y, np.array([state]))[0])
-        unrely, thr, acc = c.decide(np.array([conf]), np.array([state]), np.array([cls]), [self.mode])
-        v = Verdict(point, int(state), int(cls), probs, bool(unrely[0]), conf, float(thr[0]), bool(acc[0]),
-                    self.mode)
-        if v.accepted:
-            self.counters.accepted += 1
-        else:
-            self.counters.rejected += 1
-        self.last_reason = REASON_OK
-        return v
+        points = list(points)
+        if not points:
+            return []
+        self.counters.batches += 1
+        self.counters.max_batch = max(self.counters.max_batch, len(points))
+        # 1. the windows (the buffers do not depend on the machine)
+        windows: list = [None] * len(points)
+        for k, pt in enumerate(points):
+            first, last = int(pt.window_first_sample), int(pt.window_last_sample)
+            if str(pt.model_id) != c.decoder_id:
+                continue
+            got = self.ingest.window(first, last) if last - first + 1 == c.window else None
+            if got is None or got[0] is None:
+                continue
+            win, ewin = got
+            if not np.isfinite(win).all() or (ewin is not None and not np.isfinite(ewin).all()):
+                windows[k] = "nan"
+                continue
+            windows[k] = (win, ewin)
+        matched = [k for k, w in enumerate(windows) if isinstance(w, tuple)]
+        probs_all = None
+        if matched:
+            x = np.ascontiguousarray(np.stack([windows[k][0].T for k in matched]))  # (n, C, T)
+            xe = None if windows[matched[0]][1] is None else \
+                np.ascontiguousarray(np.stack([windows[k][1].T for k in matched]))  # (n, C_emg, T)
+            probs_all = c.label_probabilities(x, xe)
+        # 2. the machine, point by point
+        verdicts: list = [None] * len(points)
+        states, classes, modes = {}, {}, {}
+        for k, pt in enumerate(points):
+            self.counters.points += 1
+            last, first = int(pt.window_last_sample), int(pt.window_first_sample)
+            if last < self.machine.last_sample:
+                self.counters.late_points += 1
+            # everything received up to the point's last sample goes in first (with the sensors still
+            # live), so that only samples that arrive after a silence bring the sensors back
+            self._advance(last)
+            if k == 0 and sensors_stale and self.use_sensors and self.machine.sensors_live:
+                self.counters.sensor_timeouts += 1
+                self.machine.set_sensors_live(False, f"no sensor sample up to {last} in time; newest is "
+                                              f"{self.sensor_end - 1}", last)
+            if self.mode == MODE_LABEL_MODEL:
+                self.counters.points_in_label_mode += 1
+            w = windows[k]
+            if str(pt.model_id) != c.decoder_id:
+                self.counters.foreign_decoder_points += 1
+                verdicts[k] = self._reject(pt, REASON_FOREIGN_DECODER,
+                                           f"point from decoder {pt.model_id}, but this copilot belongs to decoder "
+                                           f"{c.decoder_id}: not judged, not accepted")
+            elif w is None:
+                self.counters.unmatched_windows += 1
+                verdicts[k] = self._reject(pt, REASON_UNMATCHED,
+                                           f"no EEG window {first}..{last} ({last - first + 1} samples; copilot "
+                                           f"window {c.window}) in the EEG{'/EMG' if self.uses_emg else ''} buffer "
+                                           f"[{self.ingest.eeg_buffer.start}, {self.ingest.eeg_buffer.end}): not "
+                                           "accepted")
+            elif isinstance(w, str):
+                self.counters.nan_windows += 1
+                verdicts[k] = self._reject(pt, REASON_NAN_WINDOW,
+                                           f"EEG window {first}..{last} holds non-finite samples: not accepted")
+            else:
+                probs = probs_all[matched.index(k)]
+                classes[k] = self.machine.on_label(last, probs)
+                states[k] = self.machine.state
+                modes[k] = self.mode
+        # 3. the critic and the thresholds, in one batch
+        if matched:
+            x = np.ascontiguousarray(np.stack([windows[k][0].T for k in matched]))
+            xe = None if windows[matched[0]][1] is None else \
+                np.ascontiguousarray(np.stack([windows[k][1].T for k in matched]))
+            y = np.stack([np.asarray(points[k].y_m, np.float64).reshape(6) for k in matched])
+            st = np.array([states[k] for k in matched])
+            cls = np.array([classes[k] for k in matched])
+            conf = np.asarray(c.confidence(x, xe, y, st), np.float64).reshape(-1)
+            unrely, thr, acc = c.decide(conf, st, cls, [modes[k] for k in matched])
+            for i, k in enumerate(matched):
+                v = Verdict(points[k], int(st[i]), int(cls[i]), probs_all[i], bool(unrely[i]), float(conf[i]),
+                            float(thr[i]), bool(acc[i]), modes[k])
+                if v.accepted:
+                    self.counters.accepted += 1
+                else:
+                    self.counters.rejected += 1
+                verdicts[k] = v
+        self.last_reason = verdicts[-1].reason
+        return verdicts
 
     def _reject(self, point: DecodedPoint, reason: str, message: str) -> Verdict:
         self.counters.rejected += 1

@@ -19,7 +19,9 @@ topic              type                             QoS          what
 
 Stamps: ``header.stamp`` = stream time of the window's last sample (the frame's stamp + sample
 offset / rate) + the checkpoint's delay; ``source_wall_time`` = the ``source_wall_time`` of the EEG
-frame that held the window's last sample; ``latency_s`` = wall clock at publication minus it.
+frame that held the window's last sample; ``latency_s`` = wall clock at publication minus it. The
+per-hop stamps (wall clock): ``receive_time`` (the node took that frame), ``inference_start_time`` and
+``inference_end_time`` (the model's batch; ``batch_size`` windows in it), ``publish_time``.
 
 All the signal processing is in :mod:`decoder_node.online_decoder` (ROS-free, the same code as
 :func:`decoder_node.online_decoder.decode_offline`); this file is ROS glue.
@@ -139,6 +141,7 @@ class DecoderNode(Node):
     def _on_eeg(self, msg) -> None:
         from .checkpoint import CheckpointMismatch
 
+        received_ns = time.time_ns()
         try:
             data = neuroframe_to_array(msg)
         except ValueError as e:
@@ -149,7 +152,7 @@ class DecoderNode(Node):
             jobs = self.stream.push_eeg(data, int(msg.first_sample), stamp_ns=time_msg_to_ns(msg.header.stamp),
                                         source_wall_ns=time_msg_to_ns(msg.source_wall_time),
                                         channel_names=msg.channel_names, fs_hz=float(msg.sampling_rate),
-                                        unit=msg.unit)
+                                        unit=msg.unit, receive_wall_ns=received_ns)
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/eeg/raw", e)
             return
@@ -223,7 +226,13 @@ class DecoderNode(Node):
         hand.source_wall_time = ns_to_time_msg(j.source_wall_ns)
         hand.model_id = self.decoder.model_id
         hand.uses_emg = self.decoder.uses_emg
-        latency_s = (time.time_ns() - j.source_wall_ns) / 1e9
+        hand.receive_time = ns_to_time_msg(j.receive_wall_ns)
+        hand.inference_start_time = ns_to_time_msg(est.inference_start_ns)
+        hand.inference_end_time = ns_to_time_msg(est.inference_end_ns)
+        hand.batch_size = int(est.batch_size)
+        now_ns = time.time_ns()
+        hand.publish_time = ns_to_time_msg(now_ns)
+        latency_s = (now_ns - j.source_wall_ns) / 1e9
         hand.latency_s = float(latency_s)
         pt = self._PointStamped()
         pt.header = hand.header

@@ -18,6 +18,7 @@ through it chunk by chunk. It
 from __future__ import annotations
 
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -48,6 +49,8 @@ class WindowJob:
         Time the estimate refers to: time of the last sample (stream clock) + delay, ns.
     source_wall_ns : int
         Wall-clock time at which the source published the chunk holding the last sample, ns.
+    receive_wall_ns : int
+        Wall-clock time at which the caller took that chunk (0 when not given), ns.
     """
 
     first_sample: int
@@ -56,14 +59,19 @@ class WindowJob:
     emg: np.ndarray | None
     stamp_ns: int
     source_wall_ns: int
+    receive_wall_ns: int = 0
 
 
 @dataclass
 class Estimate:
-    """One decoded hand position: index then thumb (m) and their midpoint, for the window of `job`."""
+    """One decoded hand position: index then thumb (m) and their midpoint, for the window of `job`,
+    with the wall-clock times (ns) its batch went into the model and came back, and the batch's size."""
 
     job: WindowJob
     y_m: np.ndarray  # (6,)
+    inference_start_ns: int = 0
+    inference_end_ns: int = 0
+    batch_size: int = 1
 
     @property
     def index_m(self) -> np.ndarray:
@@ -94,6 +102,7 @@ class _Chunk:
     n: int
     stamp_ns: int
     source_wall_ns: int
+    receive_wall_ns: int = 0
 
 
 class StreamingDecoder:
@@ -157,7 +166,7 @@ class StreamingDecoder:
 
     def push_eeg(self, data_uv: np.ndarray, first_sample: int, *, stamp_ns: int, source_wall_ns: int,
                  channel_names: Sequence[str] | None = None, fs_hz: float | None = None,
-                 unit: str | None = None) -> list[WindowJob]:
+                 unit: str | None = None, receive_wall_ns: int = 0) -> list[WindowJob]:
         """Take the next EEG chunk; return the windows it completes.
 
         Parameters
@@ -166,6 +175,8 @@ class StreamingDecoder:
         first_sample : int, absolute index of the chunk's first sample
         stamp_ns : int, time of the chunk's first sample (stream clock), ns
         source_wall_ns : int, wall-clock time at which the source published the chunk, ns
+        receive_wall_ns : int, wall-clock time at which the caller took the chunk, ns (for the latency
+            breakdown; 0 = unknown)
         channel_names, fs_hz, unit : optional; when given they are checked against the checkpoint
             (channel names and order, rate; unit 'uV') and a chunk that does not fit raises
             CheckpointMismatch and is not used
@@ -182,7 +193,7 @@ class StreamingDecoder:
         if kind != CONTIGUOUS:  # a new EEG segment: no window reaches back before it
             self._chunks.clear()
             self._next_last = None
-        self._chunks.append(_Chunk(int(first_sample), n, int(stamp_ns), int(source_wall_ns)))
+        self._chunks.append(_Chunk(int(first_sample), n, int(stamp_ns), int(source_wall_ns), int(receive_wall_ns)))
         return self._cut()
 
     def push_emg(self, data: np.ndarray, first_sample: int, *, channel_names: Sequence[str] | None = None,
@@ -205,11 +216,11 @@ class StreamingDecoder:
         self._next_last = None
 
     # ------------------------------------------------------------------ windows
-    def _stamp_and_wall(self, sample: int) -> tuple[int, int]:
+    def _stamp_and_wall(self, sample: int) -> tuple[int, int, int]:
         for c in reversed(self._chunks):
             if c.first_sample <= sample < c.first_sample + c.n:
                 t = c.stamp_ns + int(round((sample - c.first_sample) * 1e9 / self.eeg_rate_hz))
-                return t, c.source_wall_ns
+                return t, c.source_wall_ns, c.receive_wall_ns
         raise AssertionError(f"no EEG chunk holds sample {sample}")
 
     def _cut(self) -> list[WindowJob]:
@@ -232,9 +243,9 @@ class StreamingDecoder:
             if not np.isfinite(x).all() or (xe is not None and not np.isfinite(xe).all()):
                 self.counters.windows_nan_skipped += 1
                 continue
-            stamp, wall = self._stamp_and_wall(last)
+            stamp, wall, received = self._stamp_and_wall(last)
             jobs.append(WindowJob(first, last, np.ascontiguousarray(x), None if xe is None else np.ascontiguousarray(xe),
-                                  stamp + self.delay_ns, wall))
+                                  stamp + self.delay_ns, wall, received))
         # keep only what the next window needs; bound a stream that runs far ahead of the other
         keep_from = self._next_last - self.window + 1
         if self.uses_emg:
@@ -257,9 +268,11 @@ class StreamingDecoder:
         x = np.stack([j.eeg for j in jobs])
         xe = np.stack([j.emg for j in jobs]) if self.uses_emg else None
         with self._lock:
+            t0 = time.time_ns()
             y = self.decoder.predict_m(x, xe)
+            t1 = time.time_ns()
         self.counters.windows += len(jobs)
-        return [Estimate(j, y[i]) for i, j in enumerate(jobs)]
+        return [Estimate(j, y[i], t0, t1, len(jobs)) for i, j in enumerate(jobs)]
 
 
 @dataclass

@@ -3,7 +3,9 @@
 Subscribes  copilot/target (geometry_msgs/PointStamped, or with target_type 'neuroframe_midpoint' a
             bci_interfaces/NeuroFrame whose Px2..Pz3 channels give the index-thumb midpoint: remap it, e.g.
             ``-r copilot/target:=kinematics/true``), decoder/hand (bci_interfaces/HandEstimate: gripper
-            aperture, and the source wall time for latency), kinematics/true (recorded hand marker).
+            aperture, and the source wall time for latency), copilot/verdict (bci_interfaces/CopilotVerdict:
+            its publication time, for the copilot -> simulator hop of the latency breakdown),
+            kinematics/true (recorded hand marker).
             Publishes joint_states (sensor_msgs/JointState), arm/ee_pose (geometry_msgs/PoseStamped,
             panda_link0) and diagnostics. Every name is relative (a namespace applies) and moved by
             remapping. See src/mujoco_sim_node/README.md.
@@ -115,6 +117,9 @@ class MujocoSimNode(Node):
         self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0)
         self._cmd_latency_s = collections.deque(maxlen=20000)
         self._e2e_latency_s = collections.deque(maxlen=20000)
+        self._hop_rx_s = collections.deque(maxlen=20000)  # copilot's publication -> this node took the target
+        self._verdict_pub: collections.OrderedDict[int, int] = collections.OrderedDict()  # stamp -> publish ns
+        self._target_rx: collections.OrderedDict[int, int] = collections.OrderedDict()  # stamp -> receipt ns
         self._lead_s = collections.deque(maxlen=500)
         self._rtf_mark = (time.monotonic(), self.sim.time_s)
         self.rtf = float("nan")
@@ -134,6 +139,9 @@ class MujocoSimNode(Node):
         if bool(P("use_hand")):
             from bci_interfaces.msg import HandEstimate
             self.create_subscription(HandEstimate, TOPICS["hand"], self._on_hand, RESULT_QOS)
+        if bool(P("use_hand")) and target_type == "point":
+            from bci_interfaces.msg import CopilotVerdict
+            self.create_subscription(CopilotVerdict, TOPICS["verdict"], self._on_verdict, RESULT_QOS)
         if bool(P("use_true_hand")):
             from bci_interfaces.msg import NeuroFrame
             self.create_subscription(NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
@@ -225,7 +233,29 @@ class MujocoSimNode(Node):
     def _on_point(self, msg: PointStamped) -> None:
         receipt = time.time_ns()
         p = (msg.point.x, msg.point.y, msg.point.z)
-        self._submit(p, msg.header.frame_id, time_msg_to_ns(msg.header.stamp), receipt)
+        stamp = time_msg_to_ns(msg.header.stamp)
+        self._submit(p, msg.header.frame_id, stamp, receipt)
+        published = self._verdict_pub.pop(stamp, None)
+        if published is not None:
+            self._hop_rx_s.append((receipt - published) * 1e-9)
+        else:  # the verdict (another topic) may come after its target
+            self._target_rx[stamp] = receipt
+            while len(self._target_rx) > 2000:
+                self._target_rx.popitem(last=False)
+
+    def _on_verdict(self, msg) -> None:
+        if not msg.accepted:
+            return
+        stamp, published = time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.publish_time)
+        if published <= 0:
+            return
+        receipt = self._target_rx.pop(stamp, None)
+        if receipt is not None:
+            self._hop_rx_s.append((receipt - published) * 1e-9)
+        else:
+            self._verdict_pub[stamp] = published
+            while len(self._verdict_pub) > 2000:
+                self._verdict_pub.popitem(last=False)
 
     def _frame_midpoint(self, msg):
         """(midpoint (3,), stamp_ns of that sample) of a NeuroFrame's last finite sample, or None."""
@@ -303,7 +333,7 @@ class MujocoSimNode(Node):
         d["real_time_factor"] = self.rtf
         d.update(self._stats)
         for name, q in (("command_latency_s", self._cmd_latency_s), ("end_to_end_latency_s", self._e2e_latency_s),
-                        ("target_lead_s", self._lead_s)):
+                        ("target_lead_s", self._lead_s), ("copilot_to_sim_latency_s", self._hop_rx_s)):
             if q:
                 d[f"{name}_p50"] = float(np.percentile(q, 50))
                 d[f"{name}_p99"] = float(np.percentile(q, 99))

@@ -20,3 +20,13 @@ geometry_msgs/Point midpoint                # m, the decoded midpoint being judg
 uint64 window_last_sample                   # EEG sample index of the decoded window's last sample
 builtin_interfaces/Time source_wall_time    # wall-clock time at which the source published the window's last sample
 float32 latency_s                           # s, wall-clock from source_wall_time to the publication of this verdict
+# per-hop stamps (wall clock), for the latency breakdown: the decoder's, copied from the HandEstimate,
+builtin_interfaces/Time decoder_receive_time          # the decoder took the EEG frame holding the window's last sample
+builtin_interfaces/Time decoder_inference_start_time  # the window went into the decoder's model
+builtin_interfaces/Time decoder_inference_end_time    # the decoder's model returned
+builtin_interfaces/Time decoder_publish_time          # the HandEstimate was published
+# and the copilot's own:
+builtin_interfaces/Time receive_time          # the copilot took the HandEstimate
+builtin_interfaces/Time judge_start_time      # every stream the point needs had reached its window's last sample: judging began
+builtin_interfaces/Time publish_time          # this verdict was published
+uint32 batch_size                             # points judged in one batch with this one

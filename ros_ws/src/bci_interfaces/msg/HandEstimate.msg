@@ -11,3 +11,9 @@ builtin_interfaces/Time source_wall_time    # wall-clock time at which the sourc
 float32 latency_s                           # s, wall-clock from source_wall_time to the publication of this estimate
 string model_id                             # identifier of the checkpoint that produced it
 bool uses_emg                               # true when the model fused EMG with EEG
+# per-hop stamps (wall clock, the decoder's host), for the latency breakdown:
+builtin_interfaces/Time receive_time          # the decoder took the EEG frame holding the window's last sample
+builtin_interfaces/Time inference_start_time  # the batch holding this window went into the model
+builtin_interfaces/Time inference_end_time    # the model returned
+builtin_interfaces/Time publish_time          # this estimate was published
+uint32 batch_size                             # windows in the inference batch (more than 1 when the decoder had fallen behind)
