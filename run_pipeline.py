@@ -422,8 +422,9 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
 
 # ---- the graph ----------------------------------------------------------------------------------
 def signal_subscribers(cfg: dict) -> int:
-    """Subscribers of /eeg/raw in the graph besides the monitor (the source waits for them to match)."""
-    return 1 + int(bool(cfg["copilot"]["enabled"])) + int(bool(cfg.get("record")))
+    """Subscribers of /eeg/raw in the graph, the monitor's among them (the source waits for them to match;
+    on every other topic it waits for the subscribers the ROS graph shows)."""
+    return 2 + int(bool(cfg["copilot"]["enabled"])) + int(bool(cfg.get("record")))
 
 
 def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] | None = None) -> dict:

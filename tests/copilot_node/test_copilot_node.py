@@ -163,7 +163,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
     points = [(int(l - cop.window + 1), int(l), pred[i]) for i, l in enumerate(ws.last_sample)]
 
     proc, log = _start_node(python_exe, ros_env, tmp_path, "copilot", f"checkpoint:={bundle.copilot_path}",
-                            "threads:=1", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
+                            "threads:=1", "max_buffer_s:=10.0", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
                             "diagnostics_period_s:=0.25")
     driver = _Driver()
     try:

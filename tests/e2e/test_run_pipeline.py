@@ -49,7 +49,7 @@ def _read_until(proc, pattern: str, timeout_s: float) -> str:
 def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     out = tmp_path / "run"
     mcap = tmp_path / "graph.mcap"
-    r = subprocess.run([sys.executable, str(ROOT / "run_pipeline.py"), "--lifts", "1-2", "--speed", "10",
+    r = subprocess.run([sys.executable, str(ROOT / "run_pipeline.py"), "--lifts", "1-2", "--speed", "20",
                         "--out", str(out), "--record", str(mcap)], env=prepared_env,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
@@ -64,8 +64,20 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
         m = rep[key]
         assert -1 <= m["pcc_overall"] <= 1 and 0 < m["rmse_cm"] < 50
     assert 0 < rep["copilot"]["retained_fraction"] <= 1
-    lat = rep["latency"]["source_to_decoder"]
-    assert 0 < lat["p50_ms"] < 2000
+    # at 20x nothing is lost or judged without its window: every point matched, the arm on the replay's clock
+    assert rep["losses"]["copilot_unmatched"] == 0, rep["losses"]
+    assert rep["losses"]["windows_dropped"] == 0, rep["losses"]
+    # the per-hop breakdown holds every hop, measured on every verdict (figures, not thresholds: timing
+    # on a loaded 2-core machine is the benchmarks' business)
+    br = rep["latency"]["breakdown"]
+    for key in ("source_to_decoder_transport", "decoder_window_and_queue", "decoder_inference", "decoder_publish",
+                "decoder_to_copilot_transport", "copilot_wait_for_streams", "copilot_judgement"):
+        assert br[key]["n"] == c["verdicts"], key
+        assert 0 <= br[key]["p50_ms"] <= br[key]["p99_ms"] <= br[key]["max_ms"], (key, br[key])
+    for key in ("copilot_to_sim_transport", "sim_ik_and_command"):
+        assert br[key]["p50_ms"] >= 0, (key, br[key])
+    assert br["decoder_max_batch"] >= 1 and br["copilot_max_batch"] >= 1
+    assert "source publishes -> decoder takes the frame" in r.stdout, "the report prints the breakdown"
     for f in ("report.txt", "trajectories.png", "copilot_states.png", "graph.log", "parameters.yaml"):
         assert (out / f).stat().st_size > 0, f
     assert "Run report" in r.stdout
@@ -133,7 +145,13 @@ def test_a_killed_node_is_named_and_handled_as_configured(prepared_env, tmp_path
 
 
 def test_readme_run_command_on_a_clean_clone(prepared_env, tmp_path):
-    """As a new user: clone, then the README's run command (it sets itself up)."""
+    """As a new user: clone, then the README's run command (it sets itself up).
+
+    The clone builds its own workspace and runs from its own files, with nothing of this shell's
+    environment; it shares this checkout's virtual environment (BCI_VENV, the same requirements, so set-up
+    finds it up to date) and trained models. Creating the virtual environment from nothing is what CI's
+    own clean clone does before this suite runs.
+    """
     clone = tmp_path / "clone"
     subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True, timeout=120)
     readme = (clone / "README.md").read_text()
@@ -143,9 +161,12 @@ def test_readme_run_command_on_a_clean_clone(prepared_env, tmp_path):
     env = {k: os.environ[k] for k in ("HOME", "USER", "LANG", "LC_ALL", "TMPDIR", "TERM") if k in os.environ}
     env["PATH"] = ":".join(p for p in os.environ["PATH"].split(":") if ".venv" not in p and "ros_ws" not in p)
     env["BCI_CACHE_DIR"] = prepared_env["BCI_CACHE_DIR"]  # the models trained by the first test
+    env["BCI_VENV"] = sys.prefix
     cmd = m.group(1) + " --lifts 1 --speed 10 --out run"
     r = subprocess.run(["bash", "-c", cmd], cwd=clone, env=env, capture_output=True, text=True, timeout=1200)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
     assert "Run report" in r.stdout
+    assert "virtual environment up to date" in r.stderr and "building ros_ws" in r.stderr, r.stderr[-2000:]
+    assert not (clone / ".venv").exists()
     rep = json.loads((clone / "run" / "report.json").read_text())
     assert rep["counts"]["windows_decoded"] == rep["counts"]["windows_expected"]

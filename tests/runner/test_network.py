@@ -73,6 +73,7 @@ def test_a_host_starts_its_nodes_and_waits_for_the_whole_graph(tmp_path):
     want_nodes, want_subs = rp.readiness(cfg)
     assert want_nodes == {"eeg_source", "decoder", "copilot", "mujoco_sim"}
     assert want_subs["/eeg/raw"] == {"decoder", "copilot", "pipeline_monitor"}
-    # the replay waits for the graph's /eeg/raw subscribers besides the monitor
+    # the replay waits for every /eeg/raw subscriber of the graph, the monitor's among them (with only the
+    # decoder and the monitor matched, a fast replay was over before the copilot's reader matched)
     src = rp.node_parameters(cfg, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"]
-    assert src["wait_for_subscribers"] == 2 and src["start_paused"] is True
+    assert src["wait_for_subscribers"] == len(want_subs["/eeg/raw"]) == 3 and src["start_paused"] is True

@@ -18,10 +18,18 @@ Publishes
                                                                    of the HandEstimate)
     /diagnostics      diagnostic_msgs/DiagnosticArray (STATE_QOS)  state, mode, counters, latency
 Parameters: see ``_PARAMS``.
+
+Threads: the executor's callbacks only queue what arrives, in arrival order; one judging thread applies
+it to :class:`~copilot_node.online_copilot.CopilotStream` and judges every pending point whose streams
+have reached its window, all of them in one batch. A copilot with nothing to catch up judges a point the
+moment its last stream arrives; one that fell behind (a burst, a fast replay) takes the backlog in
+batches instead of one forward pass per point, while the executor keeps taking messages.
 """
 from __future__ import annotations
 
 import collections
+import queue
+import threading
 import time
 
 import numpy as np
@@ -52,7 +60,8 @@ _PARAMS = {
     "max_batch": (64, "most points judged in one batch (one forward pass of each network) when several are ready"),
     "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
                                "at start"),
-    "max_buffer_s": (10.0, "s of filtered EEG kept for matching windows"),
+    "max_buffer_s": (60.0, "s of filtered EEG (signal time) kept for matching windows: a point whose window is older "
+                            "than this when judged is unmatched (at 20x a backlog of 3 s of wall time)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
     "threads": (1, "torch CPU threads"),
 }
@@ -110,6 +119,10 @@ class CopilotNode(Node):
         self.pub_target = self.create_publisher(PointStamped, T["target"], RESULT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, T["diagnostics"], STATE_QOS)
         self._callback_errors = 0
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._arrival = (time.monotonic(), time.time_ns())
         g = self._guard
         self.create_subscription(HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_QOS)
         self.create_subscription(NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
@@ -118,8 +131,9 @@ class CopilotNode(Node):
         if self.use_sensors:
             self.create_subscription(NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
         self.create_subscription(TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
-        self.create_timer(0.005, g(self._process, "judging"))
-        self.create_timer(float(p["diagnostics_period_s"]), g(self._publish_diagnostics, "diagnostics"))
+        self.create_timer(float(p["diagnostics_period_s"]), self._diagnostics_timer)
+        self._worker = threading.Thread(target=self._judging_loop, name="copilot_judging", daemon=True)
+        self._worker.start()
         s = sel["sensors"] if self.use_sensors else sel["label_model"]
         self.get_logger().info(
             f"copilot {copilot.copilot_id} for decoder {copilot.decoder_id} "
@@ -146,14 +160,41 @@ class CopilotNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _guard(self, fn, what: str):
-        """A callback that logs and counts an unexpected error instead of stopping the node."""
+        """A callback that queues the message for the judging thread, which runs ``fn`` on it (logging
+        and counting an unexpected error instead of stopping the node)."""
         def cb(msg=None):
-            try:
-                fn(msg) if msg is not None else fn()
-            except Exception as e:  # noqa: BLE001 - the node keeps running; /diagnostics counts it
-                self._callback_errors += 1
-                self._log("error", f"{what}: {type(e).__name__}: {e}")
+            self._inbox.put((fn, what, msg, time.monotonic(), time.time_ns()))
         return cb
+
+    def _apply(self, fn, what: str, msg) -> None:
+        try:
+            fn(msg) if msg is not None else fn()
+        except Exception as e:  # noqa: BLE001 - the node keeps running; /diagnostics counts it
+            self._callback_errors += 1
+            self._log("error", f"{what}: {type(e).__name__}: {e}")
+
+    def _judging_loop(self) -> None:
+        """The judging thread: apply what arrived, in order, then judge what is ready."""
+        while not self._stop.is_set():
+            try:
+                items = [self._inbox.get(timeout=0.005)]
+            except queue.Empty:
+                items = []
+            while True:
+                try:
+                    items.append(self._inbox.get_nowait())
+                except queue.Empty:
+                    break
+            with self._lock:
+                for fn, what, msg, t_mono, t_wall in items:
+                    self._arrival = (t_mono, t_wall)
+                    self._apply(fn, what, msg)
+                self._apply(self._process, "judging", None)
+
+    def close(self) -> None:
+        """Stop the judging thread (called by run_node before destroying the node)."""
+        self._stop.set()
+        self._worker.join(timeout=2.0)
 
     def _on_eeg(self, msg: NeuroFrame) -> None:
         try:
@@ -162,7 +203,6 @@ class CopilotNode(Node):
             self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
             return
         self.core.push_eeg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
-        self._process()
 
     def _on_emg(self, msg: NeuroFrame) -> None:
         try:
@@ -171,7 +211,6 @@ class CopilotNode(Node):
             self.core._bad(f"/emg/raw frame at sample {msg.first_sample}: {e}")
             return
         self.core.push_emg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
-        self._process()
 
     def _on_sensors(self, msg: NeuroFrame) -> None:
         try:
@@ -180,21 +219,19 @@ class CopilotNode(Node):
             self.core._bad(f"/sensors/grasp frame at sample {msg.first_sample}: {e}")
             return
         self.core.push_sensors(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
-        self._process()
 
     def _on_event(self, msg: TrialEvent) -> None:
         name = EVENT_NAMES.get(int(msg.event), msg.event_name)
         self.core.push_event(name, int(msg.sample_index))
-        self._process()
 
     def _on_hand(self, msg: HandEstimate) -> None:
         y = np.array([msg.index.x, msg.index.y, msg.index.z, msg.thumb.x, msg.thumb.y, msg.thumb.z], np.float64)
         pt = DecodedPoint(int(msg.window_first_sample), int(msg.window_last_sample), y, str(msg.model_id),
                           time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time))
+        t_mono, t_wall = self._arrival
         hops = (msg.receive_time, msg.inference_start_time, msg.inference_end_time, msg.publish_time,
-                ns_to_time_msg(time.time_ns()))
-        self._pending.append((pt, msg.header, time.monotonic(), time.perf_counter(), hops))
-        self._process()
+                ns_to_time_msg(t_wall))
+        self._pending.append((pt, msg.header, t_mono, t_mono, hops))
 
     # ------------------------------------------------------------------ judging
     def _process(self) -> None:
@@ -265,11 +302,15 @@ class CopilotNode(Node):
             tgt.point = msg.midpoint
             self.pub_target.publish(tgt)
         self.pub_verdict.publish(msg)
-        self._latency_proc.append(time.perf_counter() - t_perf)
+        self._latency_proc.append(time.monotonic() - t_perf)  # from the point's arrival
         if v.point.source_wall_ns:
             self._latency_e2e.append(msg.latency_s)
 
     # ------------------------------------------------------------------ diagnostics
+    def _diagnostics_timer(self) -> None:
+        with self._lock:
+            self._apply(self._publish_diagnostics, "diagnostics", None)
+
     def _publish_diagnostics(self) -> None:
         d = self.core.diagnostics()
         d["pending_points"] = len(self._pending)

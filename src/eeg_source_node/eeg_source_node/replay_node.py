@@ -114,8 +114,9 @@ _PARAMS = {
                                       "every speed"),
     "repeat": (1, "Passes over the selection (0 = forever); sample counters continue across passes"),
     "start_paused": (False, "Wait for ~/start (or ~/pause false) before streaming"),
-    "wait_for_subscribers": (1, "Subscribers each topic of wait_for_topics must have before streaming "
-                                "starts (0 = do not wait)"),
+    "wait_for_subscribers": (1, "Subscribers each topic of wait_for_topics must have matched before "
+                                "streaming starts; every published topic also waits until it has matched the "
+                                "subscribers the ROS graph shows on it (0 = do not wait)"),
     "wait_for_topics": (["eeg/raw"], "Topics whose subscribers are waited for before streaming"),
     "wait_timeout_s": (0.0, "s; stop waiting for subscribers after this and stream anyway with a warning "
                             "(0 = wait as long as it takes)"),
@@ -230,6 +231,7 @@ class ReplayNode(Node):
                 raise ValueError(f"parameter 'wait_for_topics': {t!r} is not published by this node; "
                                  f"expected some of {sorted(by_topic)}")
             self._wait_pubs.append((t, by_topic[key]))
+        self._all_pubs = list(by_topic.values())
 
         # the streaming thread and its state
         self.player = Player(self.plan, speed=speed, publish=self._publish_step, start_paused=self.start_paused,
@@ -320,25 +322,39 @@ class ReplayNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ called by the player's thread
+    def _unmatched(self) -> list[tuple[str, int, int]]:
+        """(topic, matched, wanted) of each publisher that has matched fewer subscriptions than the ROS
+        graph shows on its topic, or, for wait_for_topics, than wait_for_subscribers: a subscriber seen
+        in the graph but not yet matched would begin its buffer later than the others."""
+        out = []
+        waited = {id(pub) for _, pub in self._wait_pubs}
+        for pub in self._all_pubs:
+            want = self.count_subscribers(pub.topic_name)
+            if id(pub) in waited:
+                want = max(want, self.min_subscribers)
+            n = pub.get_subscription_count()
+            if n < want:
+                out.append((pub.topic_name, n, want))
+        return out
+
     def _wait_for_subscribers(self) -> None:
         if self.min_subscribers <= 0 or not self._wait_pubs:
             return
         t0 = time.monotonic()
         last_log = t0
         while not self.player.shutdown:
-            missing = [(t, pub.get_subscription_count()) for t, pub in self._wait_pubs
-                       if pub.get_subscription_count() < self.min_subscribers]
+            missing = self._unmatched()
             if not missing:
                 return
             now = time.monotonic()
             if self.wait_timeout_s > 0 and now - t0 >= self.wait_timeout_s:
                 self.get_logger().warning(
                     f"streaming without the awaited subscribers after {self.wait_timeout_s:g} s: "
-                    + ", ".join(f"{t} has {n} of {self.min_subscribers}" for t, n in missing))
+                    + ", ".join(f"{t} has {n} of {want}" for t, n, want in missing))
                 return
             if now - last_log >= 5.0:
                 self.get_logger().info("waiting for subscribers: " + ", ".join(
-                    f"{t} has {n} of {self.min_subscribers}" for t, n in missing))
+                    f"{t} has {n} of {want}" for t, n, want in missing))
                 last_log = now
             time.sleep(0.02)
 

@@ -115,6 +115,7 @@ class MujocoSimNode(Node):
         self._t0_ns: int | None = None
         self._last_clock_ns: int | None = None
         self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0)
+        self._skipped_s = 0.0  # simulated time given up to stay with the clock
         self._cmd_latency_s = collections.deque(maxlen=20000)
         self._e2e_latency_s = collections.deque(maxlen=20000)
         self._hop_rx_s = collections.deque(maxlen=20000)  # copilot's publication -> this node took the target
@@ -202,6 +203,7 @@ class MujocoSimNode(Node):
         lag = target - self.sim.time_s
         if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind
             self._stats["skipped_ahead"] += 1
+            self._skipped_s += lag - self.sim.dt_s
             self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
             target = self.sim.time_s + self.sim.dt_s
         self.sim.advance_to(target)
@@ -331,6 +333,8 @@ class MujocoSimNode(Node):
         self._rtf_mark = (wall, simt)
         d = self.sim.diagnostics()
         d["real_time_factor"] = self.rtf
+        d["clock"] = "ros (use_sim_time: the replay's /clock)" if self.get_parameter("use_sim_time").value else "wall"
+        d["time_skipped_s"] = self._skipped_s
         d.update(self._stats)
         for name, q in (("command_latency_s", self._cmd_latency_s), ("end_to_end_latency_s", self._e2e_latency_s),
                         ("target_lead_s", self._lead_s), ("copilot_to_sim_latency_s", self._hop_rx_s)):
@@ -343,6 +347,9 @@ class MujocoSimNode(Node):
         rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]
         level = DiagnosticStatus.WARN if rejected or self._stats["skipped_ahead"] else DiagnosticStatus.OK
         msg = "ok" if level == DiagnosticStatus.OK else f"{rejected} targets rejected or unreachable"
+        if self._stats["skipped_ahead"]:
+            msg = (f"behind the clock: {self._skipped_s:.2f} s of physics skipped in {self._stats['skipped_ahead']} "
+                   f"jumps (real-time factor {self.rtf:.2f})" + ("" if not rejected else f"; {msg}"))
         self.diag_pub.publish(diagnostic_array(self, "mujoco_sim_node", d, level=level, message=msg))
 
     def _render_frame(self) -> None:
