@@ -17,7 +17,6 @@ or the graph did not come up; 130 interrupted (Ctrl-C or SIGTERM), after an orde
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import math
 import random
@@ -263,6 +262,8 @@ def check_config(cfg: dict) -> None:
          "a number >= 0 (1 = real time, 0 = as fast as reliable delivery allows)")
     need(number(s["chunk_ms"]) and 0 < float(s["chunk_ms"]) <= 1000, "source.chunk_ms", s["chunk_ms"],
          "ms in (0, 1000]")
+    need(integer(s.get("repeat", 1)) and s.get("repeat", 1) >= 0, "source.repeat", s.get("repeat", 1),
+         "a whole number of passes >= 0 (0 = loop)")
     need(integer(d["step"]) and d["step"] >= 1, "decoder.step", d["step"], "a whole number of samples >= 1")
     need(integer(d["threads"]) and d["threads"] >= 1, "decoder.threads", d["threads"], "a whole number >= 1")
     need(isinstance(d["use_emg"], bool), "decoder.use_emg", d["use_emg"], "true or false")
@@ -436,7 +437,7 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
         src = dict(data_folder=prepared["data_folder"], participant=int(s["participant"]),
                    series=[int(x) for x in s["series"]], speed=float(s["speed"]), chunk_ms=float(s["chunk_ms"]),
                    start_paused=True, exit_when_done=True, wait_for_subscribers=signal_subscribers(cfg),
-                   wait_for_topics=["eeg/raw"])
+                   wait_for_topics=["eeg/raw"], repeat=int(s.get("repeat", 1)))
         if s["lifts"]:
             src["lifts"] = [int(x) for x in s["lifts"]]
         params[NODE_NAMES["source"]] = src

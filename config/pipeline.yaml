@@ -14,6 +14,7 @@ source:
   lifts: [1, 2, 3]         # 1-based lifts of the series; [] = all
   speed: 1.0               # replay speed factor; 0 = as fast as reliable delivery allows
   chunk_ms: 20.0           # ms of signal per published chunk
+  repeat: 1                # replay: passes over the selection; 0 = loop until --duration or Ctrl-C (a soak)
   lsl_eeg_name: ""         # lsl: name of the EEG outlet ('' = any name)
   lsl_eeg_type: EEG        # lsl: type of the EEG outlet
   lsl_emg_name: ""         # lsl: name of the EMG outlet; with lsl_emg_type both empty = no EMG

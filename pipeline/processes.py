@@ -120,7 +120,8 @@ class ProcessGroup:
             mp.resources.append((time.monotonic() - mp.started_at, cpu, rss))
 
     def resource_summary(self) -> dict:
-        """Per node: mean CPU %, RSS (MiB) at the first and last full minute and at peak."""
+        """Per node: mean and peak CPU %, RSS (MiB) over the first and last fifth of the run and at peak,
+        and RSS over time ([s since the node started, MiB], at most about 360 points)."""
         out = {}
         for name, mp in self.procs.items():
             r = [x for x in mp.resources[1:]]  # the first cpu_percent reading is always 0
@@ -129,8 +130,10 @@ class ProcessGroup:
             cpu = [x[1] for x in r]
             rss = [x[2] for x in r]
             n = max(1, len(r) // 5)
+            every = max(1, len(r) // 360)  # the timeline, at most about 360 points (every 10 s over an hour)
             out[name] = dict(samples=len(r), cpu_mean_pct=sum(cpu) / len(cpu), cpu_max_pct=max(cpu),
-                             rss_first_mib=sum(rss[:n]) / n, rss_last_mib=sum(rss[-n:]) / n, rss_max_mib=max(rss))
+                             rss_first_mib=sum(rss[:n]) / n, rss_last_mib=sum(rss[-n:]) / n, rss_max_mib=max(rss),
+                             rss_timeline_mib=[[round(x[0], 1), round(x[2], 2)] for x in r[::every]])
         return out
 
     def dead(self) -> list[ManagedProcess]:

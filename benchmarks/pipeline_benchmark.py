@@ -1,0 +1,219 @@
+"""The whole graph against the replay speed, and over an hour: what is lost, how late, at what cost.
+
+    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--whole]
+    python benchmarks/pipeline_benchmark.py --soak-minutes 60
+
+Sweep: one run of run_pipeline.py per speed factor on the embedded stand-in, every node running (source,
+decoder, copilot, simulator, and the monitor), each reported by the run itself (report.json): windows
+expected and decoded, points judged and unmatched, samples lost, latency from the source's publication
+of a window's last sample to the decoded point, the verdict and the joint command (p50/p99), the
+per-hop breakdown, and mean CPU (% of one core) of every node. The lossless maximum is the highest speed
+at which every window was decoded and every point judged with its window. With --whole the whole
+stand-in (every series and lift of the participant) then goes through the graph at that speed.
+
+Soak: the replay looping (source.repeat 0) at 1x for the given minutes; the RSS of every node over its
+first and last ten minutes (mean), their ratio, and the simulator's bounded state (its diagnostics).
+
+Prints a JSON object and a table; writes pipeline_benchmark.json (or pipeline_soak.json) and a PNG into
+--out. Timings depend on the machine and its load: the JSON records both.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+NODES = ("source", "decoder", "copilot", "sim")
+
+
+def run_graph(args: list[str], out: Path, timeout_s: float) -> dict:
+    """One run of run_pipeline.py; its report (with the command's exit code and wall time)."""
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, str(ROOT / "run_pipeline.py"), *args, "--out", str(out)]
+    t0 = time.monotonic()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    (out / "stdout.txt").write_text(r.stdout + r.stderr)
+    rp = out / "report.json"
+    if not rp.exists():
+        raise SystemExit(f"{' '.join(cmd)} wrote no report (exit {r.returncode}):\n{(r.stdout + r.stderr)[-3000:]}")
+    rep = json.loads(rp.read_text())
+    rep["_command_exit"], rep["_command_wall_s"] = r.returncode, time.monotonic() - t0
+    return rep
+
+
+def figures(rep: dict, speed: float) -> dict:
+    c, lat, lo = rep["counts"], rep["latency"], rep["losses"]
+    br = lat.get("breakdown") or {}
+    res = rep.get("resources") or {}
+    exp, dec = c["windows_expected"], c["windows_decoded"]
+    unmatched = lo.get("copilot_unmatched")
+    unmatched = int(float(unmatched)) if unmatched not in (None, "n/a") else None
+    lossless = bool(exp) and dec == exp and c["verdicts"] == dec and unmatched == 0 and not lo["eeg_samples_lost"]
+    return dict(
+        speed=speed, exit_code=rep["_command_exit"], wall_s=rep["_command_wall_s"], run_wall_s=rep["wall_time_s"],
+        eeg_samples=c["eeg_samples"], windows_expected=exp, windows_decoded=dec,
+        windows_lost=(exp - dec) if exp is not None else None, verdicts=c["verdicts"], copilot_unmatched=unmatched,
+        eeg_samples_lost=lo["eeg_samples_lost"], lossless=lossless,
+        decoded_p50_ms=lat["source_to_decoder"]["p50_ms"], decoded_p99_ms=lat["source_to_decoder"]["p99_ms"],
+        verdict_p50_ms=lat["source_to_copilot"]["p50_ms"], verdict_p99_ms=lat["source_to_copilot"]["p99_ms"],
+        command_p50_ms=lat["source_to_joint_command"]["p50_ms"], command_p99_ms=lat["source_to_joint_command"]["p99_ms"],
+        breakdown={k: dict(p50_ms=v.get("p50_ms"), p99_ms=v.get("p99_ms")) for k, v in br.items() if isinstance(v, dict)},
+        max_batch=dict(decoder=br.get("decoder_max_batch"), copilot=br.get("copilot_max_batch")),
+        cpu_mean_pct={n: res[n]["cpu_mean_pct"] for n in NODES if n in res},
+        real_time_factor=rep["arm"].get("real_time_factor"))
+
+
+def _fmt(v, spec="{:.1f}") -> str:
+    try:
+        return spec.format(float(v)) if v is not None and v == v else "n/a"
+    except (TypeError, ValueError):
+        return "n/a"
+
+
+def print_sweep(rows: list[dict]) -> None:
+    print(f"\n{'speed':>6}{'windows':>13}{'unmatched':>10}{'lost smp':>9}{'decoded p50/p99 ms':>21}"
+          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim")
+    for r in rows:
+        cpu = "/".join(_fmt(r["cpu_mean_pct"].get(n), "{:.0f}") for n in NODES)
+        print(f"{_fmt(r['speed'], '{:g}'):>6}{r['windows_decoded']:>6}/{r['windows_expected'] or 0:<6}"
+              f"{_fmt(r['copilot_unmatched'], '{:.0f}'):>10}{r['eeg_samples_lost']:>9}"
+              f"{_fmt(r['decoded_p50_ms']):>11}/{_fmt(r['decoded_p99_ms']):<9}"
+              f"{_fmt(r['verdict_p50_ms']):>9}/{_fmt(r['verdict_p99_ms']):<8}"
+              f"{_fmt(r['command_p50_ms']):>9}/{_fmt(r['command_p99_ms']):<8}  {cpu}"
+              + ("" if r["lossless"] else "   (losses)"))
+
+
+def plot_sweep(rows: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sp = [max(r["speed"], 0.5) for r in rows]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for key, label in (("decoded_p99_ms", "-> decoded p99"), ("verdict_p99_ms", "-> verdict p99"),
+                       ("command_p99_ms", "-> joint command p99")):
+        a.plot(sp, [r[key] for r in rows], "o-", label=label)
+    a.set_xscale("log"); a.set_yscale("log"); a.set_xlabel("replay speed"); a.set_ylabel("ms")
+    a.set_title("latency from a window's last sample"); a.legend(fontsize=8)
+    b.plot(sp, [r["windows_lost"] or 0 for r in rows], "o-", label="windows lost")
+    b.plot(sp, [r["copilot_unmatched"] or 0 for r in rows], "s-", label="points unmatched")
+    b.set_xscale("log"); b.set_xlabel("replay speed"); b.set_title("losses"); b.legend(fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def sweep(args) -> int:
+    speeds = [float(s) for s in args.speeds.split(",")]
+    work = args.out / "pipeline_benchmark_runs"
+    rows = []
+    for i, sp in enumerate(speeds, 1):
+        print(f"[{i}/{len(speeds)}] speed {sp:g}, lifts {args.lifts} ...", flush=True)
+        rep = run_graph(["--lifts", args.lifts, "--speed", f"{sp:g}", *args.extra], work / f"speed_{sp:g}", 3600)
+        rows.append(figures(rep, sp))
+        r = rows[-1]
+        print(f"    {r['windows_decoded']}/{r['windows_expected']} windows, {r['copilot_unmatched']} unmatched, "
+              f"command p99 {_fmt(r['command_p99_ms'])} ms, run {r['run_wall_s']:.0f} s", flush=True)
+    ok = [r["speed"] for r in rows if r["lossless"] and r["speed"] > 0]
+    lossless_max = max(ok) if ok else None
+    whole = None
+    if args.whole and lossless_max:
+        print(f"the whole stand-in (series {args.whole_series}, every lift) at {lossless_max:g}x ...", flush=True)
+        rep = run_graph(["--series", args.whole_series, "--lifts", "all", "--speed", f"{lossless_max:g}", *args.extra],
+                        work / "whole", 7200)
+        whole = figures(rep, lossless_max)
+    meta = dict(machine=platform.node(), cpus=os.cpu_count(), load_1min_after=os.getloadavg()[0],
+                lifts=args.lifts, extra_args=args.extra, date=time.strftime("%Y-%m-%d %H:%M"))
+    out = dict(meta=meta, sweep=rows, lossless_max_speed=lossless_max, whole_standin=whole)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "pipeline_benchmark.json").write_text(json.dumps(out, indent=2))
+    print(json.dumps(out, indent=2))
+    print_sweep(rows + ([whole] if whole else []))
+    print(f"\nlossless maximum: {_fmt(lossless_max, '{:g}')}x (every window decoded, every point judged with its "
+          f"window, no sample lost)" + (f"; the whole stand-in at that speed: {whole['windows_decoded']}/"
+                                        f"{whole['windows_expected']} windows, {whole['copilot_unmatched']} unmatched"
+                                        if whole else ""))
+    first = rows[0]
+    if first["breakdown"]:
+        print(f"\nper hop at {first['speed']:g}x (p50 / p99 ms):")
+        for k, v in first["breakdown"].items():
+            print(f"  {k:<32}{_fmt(v['p50_ms'], '{:.2f}'):>9} /{_fmt(v['p99_ms'], '{:.2f}'):>9}")
+    try:
+        plot_sweep(rows, args.out / "pipeline_benchmark.png",
+                   f"{meta['cpus']} CPUs, lifts {args.lifts}, every node; lossless up to {_fmt(lossless_max, '{:g}')}x")
+    except Exception as e:  # noqa: BLE001 - the figures are printed already
+        print(f"no plot: {e}", file=sys.stderr)
+    return 0
+
+
+def soak(args) -> int:
+    minutes = float(args.soak_minutes)
+    print(f"soak: the replay looping at 1x for {minutes:g} min (every node) ...", flush=True)
+    rep = run_graph(["--lifts", args.lifts, "--speed", "1", "--set", "source.repeat=0",
+                     "--duration", f"{minutes * 60:g}", *args.extra], args.out / "pipeline_soak_run",
+                    minutes * 60 + 900)
+    window_s = min(600.0, minutes * 60 / 3)
+    nodes = {}
+    for name, r in (rep.get("resources") or {}).items():
+        tl = r.get("rss_timeline_mib") or []
+        if not tl:
+            continue
+        end = tl[-1][0]
+        first = [m for t, m in tl if t <= tl[0][0] + window_s]
+        last = [m for t, m in tl if t >= end - window_s]
+        f, la = sum(first) / len(first), sum(last) / len(last)
+        nodes[name] = dict(rss_first_mib=f, rss_last_mib=la, growth_pct=100 * (la - f) / f,
+                           within_5pct=abs(la - f) <= 0.05 * f, rss_max_mib=r["rss_max_mib"], cpu_mean_pct=r["cpu_mean_pct"])
+    sim = (rep.get("diagnostics") or {}).get("mujoco_sim_node", {})
+    out = dict(meta=dict(machine=platform.node(), cpus=os.cpu_count(), minutes=minutes, window_s=window_s,
+                         date=time.strftime("%Y-%m-%d %H:%M")),
+               nodes=nodes, run=figures(rep, 1.0), sim_diagnostics=sim)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "pipeline_soak.json").write_text(json.dumps(out, indent=2))
+    print(json.dumps(out, indent=2))
+    print(f"\n{'node':<10}{'RSS first MiB':>15}{'RSS last MiB':>14}{'growth %':>10}{'CPU %':>8}  "
+          f"(means over the first and last {window_s / 60:g} min)")
+    for n, v in nodes.items():
+        print(f"{n:<10}{v['rss_first_mib']:>15.1f}{v['rss_last_mib']:>14.1f}{v['growth_pct']:>10.2f}"
+              f"{v['cpu_mean_pct']:>8.1f}" + ("" if v["within_5pct"] else "   (over 5%)"))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, r in (rep.get("resources") or {}).items():
+            tl = r.get("rss_timeline_mib") or []
+            ax.plot([t / 60 for t, _ in tl], [m for _, m in tl], label=name)
+        ax.set_xlabel("minutes"); ax.set_ylabel("RSS MiB"); ax.legend(fontsize=8)
+        ax.set_title(f"soak at 1x, replay looping ({minutes:g} min, {os.cpu_count()} CPUs)")
+        fig.tight_layout()
+        fig.savefig(args.out / "pipeline_soak.png", dpi=110)
+    except Exception as e:  # noqa: BLE001
+        print(f"no plot: {e}", file=sys.stderr)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--speeds", default="1,5,10,20,50,100", help="speed factors to sweep, comma-separated")
+    ap.add_argument("--lifts", default="1-12", help="lifts of series 1 for each run")
+    ap.add_argument("--whole", action="store_true", help="then the whole stand-in at the lossless maximum")
+    ap.add_argument("--whole-series", default="1,2,3", help="series of the whole stand-in")
+    ap.add_argument("--soak-minutes", type=float, help="run the soak instead of the sweep")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    ap.add_argument("extra", nargs="*", help="more run_pipeline.py arguments (after --)")
+    args = ap.parse_args(argv)
+    return soak(args) if args.soak_minutes else sweep(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
