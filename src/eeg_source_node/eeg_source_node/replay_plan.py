@@ -51,8 +51,10 @@ from typing import Iterator
 import numpy as np
 
 # the graph's constants (sensor channels, trial event codes, the dataset's frame) are defined once there
-from bci_common.graph import (DATASET_FRAME, EVENT_NAMES, LED_OFF, LED_ON, MARKER_CHANNEL,  # noqa: F401
-                               SENSOR_CHANNELS, SENSOR_STREAM_CHANNELS, TRIAL_END, TRIAL_START, marker_value)
+from bci_common.graph import (DATASET_FRAME, EVENT_CODES, EVENT_NAMES, LED_OFF, LED_ON,  # noqa: F401
+                               MARKER_CHANNEL, SENSOR_CHANNELS, SENSOR_STREAM_CHANNELS, TRIAL_END, TRIAL_START,
+                               marker_value)
+from bci_data.series import RecordedEvent
 
 __all__ = ["StreamSpec", "Chunk", "TrialEventSpec", "Step", "ReplayPlan", "SENSOR_CHANNELS",
            "SENSOR_STREAM_CHANNELS", "MARKER_CHANNEL", "TRIAL_START", "LED_ON", "LED_OFF", "TRIAL_END",
@@ -85,22 +87,19 @@ class Chunk:
 
 
 @dataclass(frozen=True)
-class TrialEventSpec:
-    """A trial event: code (TRIAL_START...), EEG sample index since the stream began, the lift's facts."""
+class TrialEventSpec(RecordedEvent):
+    """A recorded event (:class:`bci_data.series.RecordedEvent`) as the replay streams it: its sample index
+    counted since the stream began (across passes), with the event's code."""
 
-    event: int
-    sample_index: int
-    participant: int
-    series: int
-    lift: int
-    weight_id: int
-    weight_kg: float
-    surface_id: int
+    @property
+    def event(self) -> int:
+        """TRIAL_START, LED_ON, LED_OFF or TRIAL_END."""
+        return EVENT_CODES[self.name]
 
     @property
     def event_name(self) -> str:
         """'trial_start', 'led_on', 'led_off' or 'trial_end'."""
-        return EVENT_NAMES[self.event]
+        return self.name
 
 
 @dataclass
@@ -180,7 +179,6 @@ def scaled_chunk_samples(speed: float, base_samples: int, max_samples: int) -> i
     return min(top, base * math.ceil(speed))
 
 
-_EVENT_CODES = {"trial_start": TRIAL_START, "led_on": LED_ON, "led_off": LED_OFF, "trial_end": TRIAL_END}
 
 
 class ReplayPlan:
@@ -244,7 +242,7 @@ class ReplayPlan:
         self._emg_tail = m - r * n  # EMG samples beyond 8 x the EEG samples, played with the last chunk
         last = self._segments[-1]
         self._pass_samples = int(last[2] + last[1])  # stream samples of one pass (a jump counts its gap)
-        self._events = [(int(e.sample_index), _EVENT_CODES[e.name], e) for e in rec.events]
+        self._events = [(int(e.sample_index), EVENT_CODES[e.name], e) for e in rec.events]
         # the trigger channel: each event on its sample's row (rows repeat on every pass, so do the events)
         self._marker = self._marker_column(n)
         self._sensors = np.concatenate([self._sensors, self._marker[:, None]], axis=1)
@@ -342,8 +340,8 @@ class ReplayPlan:
                     end_stream = first - offsets["eeg"] + (b - a)
                     events = []
                     while ev_i < len(self._events) and self._events[ev_i][0] < end_stream:
-                        smp, code, e = self._events[ev_i]
-                        events.append(TrialEventSpec(code, offsets["eeg"] + smp, e.participant, e.series, e.lift,
+                        smp, _, e = self._events[ev_i]
+                        events.append(TrialEventSpec(e.name, offsets["eeg"] + smp, e.participant, e.series, e.lift,
                                                      e.weight_id, e.weight_kg, e.surface_id))
                         ev_i += 1
                     yield Step(eeg_first_sample=first, eeg_n_samples=b - a, start_time_s=first / self.eeg_rate_hz,
