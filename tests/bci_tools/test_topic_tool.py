@@ -126,8 +126,9 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
     assert no_arr[0]["channel_names"] == "<sequence type: string, length: 32>"
     assert no_arr[1]["first_sample"] == no_arr[0]["first_sample"] + 10
     (sensors,) = _docs(res["sensors"][1])
-    assert sensors["channel_names"] == ["grip_force_n", "load_force_n", "object_height_m"]
-    assert sensors["header"]["frame_id"] == "way_eeg_gal" and len(sensors["data"]) == 30
+    # the grasp sensors and the sample-aligned trial marker, 10 samples (20 ms) of each
+    assert sensors["channel_names"] == ["grip_force_n", "load_force_n", "object_height_m", "trial_marker"]
+    assert sensors["header"]["frame_id"] == "way_eeg_gal" and len(sensors["data"]) == 40
     (event,) = _docs(res["events"][1])
     assert event["event_name"] == "trial_start" and event["sample_index"] == 0
     assert (event["participant"], event["series"], event["lift"]) == (1, 1, 1)
