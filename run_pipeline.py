@@ -423,9 +423,13 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
 
 # ---- the graph ----------------------------------------------------------------------------------
 def signal_subscribers(cfg: dict) -> int:
-    """Subscribers of /eeg/raw in the graph, the monitor's among them (the source waits for them to match;
-    on every other topic it waits for the subscribers the ROS graph shows)."""
-    return 2 + int(bool(cfg["copilot"]["enabled"])) + int(bool(cfg.get("record")))
+    """Subscribers of /eeg/raw in the graph (the monitor's among them when it runs on the source's host):
+    the source waits until its publisher has matched at least these, and on every topic at least the
+    subscribers its own view of the ROS graph shows, so no node's buffer begins later than another's. (Its
+    view can lag the monitor's by seconds while a node is busy starting: with only the decoder and the
+    monitor matched, a fast replay was over before the copilot's reader matched.)"""
+    return (1 + int(bool(cfg["copilot"]["enabled"])) + int(bool(cfg.get("record")))
+            + int(bool(cfg["run"].get("monitor", True))))
 
 
 def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] | None = None) -> dict:
@@ -696,6 +700,7 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
                             + f"; subscriptions not matched: {unmatched or 'none'}")
         return EXIT_NODE_FAILED
     log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
+    time.sleep(0.5)  # what the monitor sees, the nodes' own writers (the decoder's to the copilot) match next
     if not _start_source(monitor, log, deadline=time.monotonic() + timeout_s, interrupt=interrupt):
         failures.append(f"the source did not take ~/start within {timeout_s:g} s")
         return EXIT_NODE_FAILED

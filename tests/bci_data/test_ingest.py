@@ -76,6 +76,27 @@ def test_emg_gap_resets_only_the_emg_and_windows_wait_for_both_streams():
     assert ing.segment_start == 200 and ing.window(150, 250) is None and ing.window(200, 299) is not None
 
 
+def test_a_restart_of_one_stream_starts_the_other_afresh_and_counts_once():
+    """A source that starts over sends EEG and EMG from sample 0 again, in whichever order they arrive:
+    the rows of the stream that ended must not stand in for the new one (nor block its windows)."""
+    eeg, emg = _signal(1000), _signal(8000, 1, channels=2)
+    ing = _ingest(emg_channels=EMG, emg_rate_hz=4000.0)
+    ing.push_eeg(eeg, 0)
+    ing.push_emg(emg, 0)
+    assert ing.end == 1000
+    assert ing.push_eeg(eeg[:500], 0) == RESTART  # EEG of the new stream first, a large chunk
+    assert ing.end == 0 and ing.emg_buffer.end <= 500  # no old EMG row stands beside the new EEG
+    assert ing.push_eeg(eeg[500:], 500) == CONTIGUOUS
+    assert ing.push_emg(emg[:4000], 0) == START  # the EMG's new segment, not a second restart
+    assert ing.counters.stream_restarts == 1 and ing.counters.emg_gaps == 0
+    assert ing.segment_start == 0 and ing.buffered_start == 0 and ing.end == 500
+    fresh = _ingest(emg_channels=EMG, emg_rate_hz=4000.0)
+    fresh.push_eeg(eeg, 0)
+    fresh.push_emg(emg[:4000], 0)
+    for a, b in zip(ing.window(0, 499), fresh.window(0, 499)):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_nan_samples_come_out_as_nan_rows_and_do_not_spoil_the_filter():
     eeg = _signal(300)
     eeg[100, 2] = np.nan

@@ -182,11 +182,11 @@ def test_node_output_equals_offline_prediction_at_1x_and_fastest(two_lifts, chec
             assert h.window_first_sample == h.window_last_sample - 249
             assert all(0.0 < x.latency_s < 60.0 for x in lst.hands)
             assert all(x.source_wall_time.sec > 0 for x in lst.hands)
-        # the second replay began again at sample 0: a restart of each stream (EEG and EMG), state reset,
-        # no gap, nothing else lost
+        # the second replay began again at sample 0: one restart of the source (whichever of EEG and EMG
+        # came back first; the other stream starts afresh with it), state reset, no gap, nothing else lost
         assert lst.spin_until(lambda: lst.diags and int(lst.diags[-1][2]["windows"]) == total, 5.0)
         values = lst.diags[-1][2]
-        assert values["stream_restarts"] == "2" and values["eeg_gaps"] == "0" and values["emg_gaps"] == "0"
+        assert values["stream_restarts"] == "1" and values["eeg_gaps"] == "0" and values["emg_gaps"] == "0"
         assert values["windows_nan_skipped"] == "0" and values["rejected_frames"] == "0"
         assert float(values["latency_p50_ms"]) > 0 and float(values["latency_p99_ms"]) >= float(values["latency_p50_ms"])
         assert dec_proc.poll() is None

@@ -69,6 +69,28 @@ def test_emg_arriving_late_delays_windows_but_loses_none(make_decoder):
     np.testing.assert_allclose(np.array([e.y_m for e in est]), ref.y_m, rtol=1e-5, atol=1e-6)
 
 
+def test_a_restarted_source_loses_no_window_whichever_stream_comes_back_first(make_decoder):
+    """The replay restarted (a second run, a source restarted mid-run): its first large EEG chunks may
+    arrive before its EMG; every window of the new stream is decoded, as from a fresh decoder."""
+    dec = make_decoder(use_emg=True)
+    eeg, emg = _recording(1500)
+    ref = decode_offline(dec, eeg, emg)
+    sd = StreamingDecoder(dec)
+    for a in range(0, 1500, 500):
+        sd.push_eeg(eeg[a:a + 500], a, stamp_ns=a * 2_000_000, source_wall_ns=0)
+        sd.push_emg(emg[8 * a:8 * a + 4000], 8 * a)
+    jobs = []
+    for a in (0, 500):  # the new stream: two EEG chunks before its first EMG chunk
+        jobs += sd.push_eeg(eeg[a:a + 500], a, stamp_ns=a * 2_000_000, source_wall_ns=0)
+    for a in range(0, 12000, 4000):
+        jobs += sd.push_emg(emg[a:a + 4000], a)
+    jobs += sd.push_eeg(eeg[1000:], 1000, stamp_ns=2_000_000_000, source_wall_ns=0)
+    est = sd.infer(jobs)
+    np.testing.assert_array_equal([e.job.last_sample for e in est], ref.last_sample)
+    np.testing.assert_allclose(np.array([e.y_m for e in est]), ref.y_m, rtol=1e-5, atol=1e-6)
+    assert sd.counters.stream_restarts == 1 and sd.counters.windows_dropped_overflow == 0
+
+
 def test_gap_resets_state_and_is_counted(make_decoder):
     dec = make_decoder()
     eeg, _ = _recording(3000)

@@ -119,9 +119,10 @@ def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
     assert (tmp_path / "run" / "report.json").exists()
 
 
-@pytest.mark.parametrize("policy", ["stop", "restart"])
-def test_a_killed_node_is_named_and_handled_as_configured(prepared_env, tmp_path, policy):
-    proc = _start(["--lifts", "1-2", "--speed", "2", "--on-node-death", policy], prepared_env, tmp_path / "run")
+def test_a_killed_node_is_named_and_the_graph_stopped(prepared_env, tmp_path):
+    """on_node_death: stop. The restart policy (a node killed and restarted, the graph resuming) is
+    tests/e2e/test_faults.py's, for the source and the copilot."""
+    proc = _start(["--lifts", "1-2", "--speed", "2", "--on-node-death", "stop"], prepared_env, tmp_path / "run")
     try:
         seen = _read_until(proc, r"graph up in", 120)
         decoder_pid = int(re.search(r"started decoder \(pid (\d+)\)", seen).group(1))
@@ -133,13 +134,8 @@ def test_a_killed_node_is_named_and_handled_as_configured(prepared_env, tmp_path
             proc.kill()
     rep = json.loads((tmp_path / "run" / "report.json").read_text())
     assert any(f.startswith("decoder") and "SIGKILL" in f for f in rep["node_failures"]), rep["node_failures"]
-    if policy == "stop":
-        assert proc.returncode == 3, rest[-3000:]
-        assert "decoder died (killed by SIGKILL); stopping the graph" in rest
-    else:
-        assert proc.returncode == 0, rest[-3000:]
-        assert "restarting it (1 of 2)" in rest
-        assert rep["counts"]["windows_decoded"] > 0
+    assert proc.returncode == 3, rest[-3000:]
+    assert "decoder died (killed by SIGKILL); stopping the graph" in rest
     left = [p for p in _pids(seen + rest) if _alive(p)]
     assert not left, f"processes left behind: {left}"
 

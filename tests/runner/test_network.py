@@ -73,7 +73,10 @@ def test_a_host_starts_its_nodes_and_waits_for_the_whole_graph(tmp_path):
     want_nodes, want_subs = rp.readiness(cfg)
     assert want_nodes == {"eeg_source", "decoder", "copilot", "mujoco_sim"}
     assert want_subs["/eeg/raw"] == {"decoder", "copilot", "pipeline_monitor"}
-    # the replay waits for every /eeg/raw subscriber of the graph, the monitor's among them (with only the
-    # decoder and the monitor matched, a fast replay was over before the copilot's reader matched)
+    # the replay waits for the graph's /eeg/raw subscribers, the monitor's among them (and, in the node,
+    # for every subscriber its own view of the graph shows); a source host without the monitor for fewer
     src = rp.node_parameters(cfg, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"]
     assert src["wait_for_subscribers"] == len(want_subs["/eeg/raw"]) == 3 and src["start_paused"] is True
+    alone = rp.load_config(rp.build_arg_parser().parse_args(["--nodes", "source", "--no-monitor"]))
+    assert rp.node_parameters(alone, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"][
+        "wait_for_subscribers"] == 2

@@ -347,6 +347,11 @@ class StreamIngest:
             kind = RESTART
             c.stream_restarts += 1
             s.reset(first_sample)
+            # the source started over: the other stream's rows belong to the stream that ended (their
+            # indices will come again), so it starts afresh too; its next chunk begins its new segment
+            for other in (self.eeg, self.emg):
+                if other is not None and other is not s and other.next is not None:
+                    other.reset(None)
         setattr(c, f"{prefix}_samples", getattr(c, f"{prefix}_samples") + n)
         s.next = first_sample + n
         if s.factor == 1:

@@ -228,7 +228,11 @@ class CopilotStream:
         if not self.uses_emg:
             return
         kind = self._take(self.ingest.push_emg, data, first_sample, channel_names, rate_hz)
-        if kind not in (None, CONTIGUOUS, START):
+        if kind == RESTART:  # the source started over (the EMG came back first; the EEG starts afresh too)
+            self._log("warn", f"EMG first_sample went back to {first_sample}: the stream started over; copilot "
+                      "state reset")
+            self._reset_state()
+        elif kind not in (None, CONTIGUOUS, START):
             self._log("warn", f"EMG {kind} at sample {first_sample}: EMG filter and buffer reset")
 
     def _take(self, push, data, first_sample, channel_names, rate_hz) -> str | None:
