@@ -46,6 +46,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
+from bci_data.files import json_safe
+
 from . import grid_cell
 
 __all__ = ["load_grid", "expand_grid", "cell_key", "cell_label", "ResultStore", "run_grid", "write_tables",
@@ -330,20 +332,8 @@ class ResultStore:
     def put(self, key: str, record: dict) -> None:
         p = self.path(key)
         tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(_json_safe(record), indent=1))
+        tmp.write_text(json.dumps(json_safe(record), indent=1))
         os.replace(tmp, p)
-
-
-def _json_safe(o):
-    if isinstance(o, dict):
-        return {str(k): _json_safe(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_json_safe(v) for v in o]
-    if hasattr(o, "item") and callable(o.item):  # numpy scalars
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -506,7 +496,7 @@ def run_grid(grid, out_dir, *, data: str | None = None, address: str | None = No
     cells = expand_grid(g, lambda p: grid_cell.participant_series(root, p))
     keys = [cell_key(c, fingerprints) for c, _ in cells]
     store = ResultStore(out_dir)
-    (out_dir / "grid.json").write_text(json.dumps(_json_safe({"grid": g, "data": str(root),
+    (out_dir / "grid.json").write_text(json.dumps(json_safe({"grid": g, "data": str(root),
                                                               "fingerprints": fingerprints}), indent=1))
 
     def finished(k):

@@ -119,6 +119,6 @@ def lift_path_from_dataset(lift) -> LiftPath:
         if not hasattr(lift, attr):
             raise TypeError(f"lift has no attribute {attr!r}: expected an bci_data.dataset.Lift")
     index, thumb = np.asarray(lift.index_m, float), np.asarray(lift.thumb_m, float)
-    return LiftPath(np.asarray(lift.eeg_t_s, float), index, thumb, 0.5 * (index + thumb),
+    return LiftPath(np.asarray(lift.eeg_t_s, float), index, thumb, midpoint(index=index, thumb=thumb),
                     np.asarray(lift.object_m, float),
                     source=f"P{lift.participant} S{lift.series} lift {lift.lift} ({getattr(lift, 'source', '')})")
