@@ -48,7 +48,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
     log = open(log_path, "w")
     procs = {
         "replay": _node("eeg_source_node.replay_node", env, log, f"data_folder:={data}", "participant:=1",
-                        "series:=[1]", "lifts:=[1]", "speed:=1.0", "start_paused:=true", "wait_for_subscribers:=0",
+                        "series:=[1]", "lifts:=[1]", "speed:=1.0", "start_paused:=true", "wait_for_subscribers:=2",
                         "publish_clock:=false"),
         "decoder": _node("decoder_node.decoder_node", env, log, f"checkpoint:={decoder_ck}"),
         "copilot": _node("copilot_node.copilot_node", env, log, f"checkpoint:={copilot_ck}",
@@ -79,14 +79,19 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
                 f"{NS}/{TOPICS['target']}": {f"{NS}/mujoco_sim_node"}}
         assert spin_until(lambda: all(n <= _subscriber_nodes(node, t) for t, n in want.items()), 600.0), \
             "the namespaced graph did not come up:\n" + log_path.read_text()[-4000:]
-        time.sleep(0.5)  # the publishers' side of the matches settles
+        # the replay waits until its publishers have matched the decoder and the copilot (and whatever its
+        # view of the graph shows); the decoder's /decoder/hand writer matches the copilot on its own time:
+        # on a loaded machine a point published before that would reach the copilot never
+        time.sleep(2.0)
         client = node.create_client(Trigger, f"{NS}/replay_node/start")
         assert client.wait_for_service(timeout_sec=30.0), "no start service under the namespace"
         future = client.call_async(Trigger.Request())
         rclpy.spin_until_future_complete(node, future, timeout_sec=30.0)
         assert future.result() is not None and future.result().success
         assert spin_until(lambda: procs["replay"].poll() == 0, 300.0), "the replay did not finish"
-        assert spin_until(lambda: got["hand"] and len(got["verdict"]) == len(got["hand"]) and got["joints"], 60.0)
+        assert spin_until(lambda: got["hand"] and len(got["verdict"]) == len(got["hand"]) and got["joints"], 60.0), \
+            (f"{len(got['hand'])} hands, {len(got['verdict'])} verdicts, {len(got['joints'])} joint states\n"
+             + log_path.read_text()[-3000:])
         spin_until(lambda: False, 1.0)  # anything late arrives now
         assert len(got["hand"]) > 20 and len(got["verdict"]) == len(got["hand"])
         names = seen
