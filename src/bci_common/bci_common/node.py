@@ -46,9 +46,15 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     except SystemExit as e:  # a node may stop itself with an exit code
         code = int(e.code or 0)
     except Exception as e:  # noqa: BLE001 - report any start-up or runtime failure, then exit non-zero
-        name = getattr(node, "get_name", lambda: "node")() if node is not None else "node"
-        print(f"[{name}] fatal: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
-        code = 1
+        if node is not None and not node.context.ok():
+            # the node ended itself (a replay that is done shuts its context down from its own thread): the
+            # executor may then fail to build its next wait set (RCLError "context is not valid"); that is
+            # the node's normal end, not a failure
+            code = int(getattr(node, "exit_code", 0) or 0)
+        else:
+            name = getattr(node, "get_name", lambda: "node")() if node is not None else "node"
+            print(f"[{name}] fatal: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+            code = 1
     finally:
         # a second Ctrl-C (or SIGTERM) must not interrupt the clean-up: files are finished, the node
         # destroyed, and the exit code kept
