@@ -231,7 +231,7 @@ class CopilotNode(Node):
         t_mono, t_wall = self._arrival
         hops = (msg.receive_time, msg.inference_start_time, msg.inference_end_time, msg.publish_time,
                 ns_to_time_msg(t_wall))
-        self._pending.append((pt, msg.header, t_mono, t_mono, hops))
+        self._pending.append((pt, msg.header, t_mono, hops))
 
     # ------------------------------------------------------------------ judging
     def _process(self) -> None:
@@ -240,7 +240,7 @@ class CopilotNode(Node):
         while self._pending:
             now = time.monotonic()
             batch, stale = [], False
-            for pt, header, t_arrival, t_perf, hops in self._pending:
+            for pt, header, t_arrival, hops in self._pending:
                 if len(batch) >= self.max_batch:
                     break
                 waited = now - t_arrival
@@ -253,7 +253,7 @@ class CopilotNode(Node):
                     if batch:  # judge what is ready first; the stale point opens the next batch
                         break
                     stale = True
-                batch.append((pt, header, t_perf, hops))
+                batch.append((pt, header, t_arrival, hops))
                 if stale or not eeg_ok:
                     break  # a point judged on a timeout goes alone
             if not batch:
@@ -262,16 +262,16 @@ class CopilotNode(Node):
                 self._pending.popleft()
             judge_start = ns_to_time_msg(time.time_ns())
             verdicts = self.core.judge_batch([b[0] for b in batch], sensors_stale=stale)
-            for (pt, header, t_perf, hops), verdict in zip(batch, verdicts):
+            for (pt, header, t_arrival, hops), verdict in zip(batch, verdicts):
                 if verdict.reason == REASON_FOREIGN_DECODER and pt.model_id not in self._foreign_ids:
                     self._foreign_ids.add(pt.model_id)
                     self.get_logger().error(
                         f"points from decoder {pt.model_id}, but copilot {self.core.copilot.copilot_id} belongs to "
                         f"decoder {self.core.copilot.decoder_id}: none of them is accepted; start the copilot with a "
                         f"checkpoint trained for {pt.model_id}")
-                self._publish(verdict, header, t_perf, hops, judge_start, len(batch))
+                self._publish(verdict, header, t_arrival, hops, judge_start, len(batch))
 
-    def _publish(self, v, header, t_perf: float, hops, judge_start, batch_size: int) -> None:
+    def _publish(self, v, header, t_arrival: float, hops, judge_start, batch_size: int) -> None:
         msg = CopilotVerdict()
         (msg.decoder_receive_time, msg.decoder_inference_start_time, msg.decoder_inference_end_time,
          msg.decoder_publish_time, msg.receive_time) = hops
@@ -302,7 +302,7 @@ class CopilotNode(Node):
             tgt.point = msg.midpoint
             self.pub_target.publish(tgt)
         self.pub_verdict.publish(msg)
-        self._latency_proc.append(time.monotonic() - t_perf)  # from the point's arrival
+        self._latency_proc.append(time.monotonic() - t_arrival)
         if v.point.source_wall_ns:
             self._latency_e2e.append(msg.latency_s)
 
