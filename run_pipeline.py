@@ -561,9 +561,26 @@ def readiness(cfg: dict) -> tuple[set, dict]:
     if cfg["sim"]["enabled"]:
         want_subs["/copilot/target" if cfg["copilot"]["enabled"] else "/decoder/midpoint"] = {NODE_NAMES["sim"]}
     if cfg.get("record"):
-        for topic in ("/eeg/raw", "/decoder/hand"):
-            want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
+        # the recorder subscribes to a topic once it has seen it published; the run starts only when it has
+        # every topic of the data path, so the recording's counts are the monitor's (the first verdict
+        # came before the recorder had found /copilot/verdict)
+        for node in graph_nodes(cfg):
+            topics = RECORDED_TOPICS.get(node, ())
+            if node == "source" and cfg["source"]["kind"] != "replay":
+                topics = ("/eeg/raw",)  # a live source publishes the streams its amplifiers offer
+            for topic in topics:
+                want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
     return want_nodes, want_subs
+
+
+#: each node's data-path topics, which a recording must hold from the first message (/clock and
+#: /diagnostics it records as it finds them)
+RECORDED_TOPICS = {
+    "source": ("/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp", "/trial/events"),
+    "decoder": ("/decoder/hand", "/decoder/midpoint"),
+    "copilot": ("/copilot/verdict", "/copilot/target"),
+    "sim": ("/joint_states", "/arm/ee_pose"),
+}
 
 
 def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:

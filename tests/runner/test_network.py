@@ -77,6 +77,13 @@ def test_a_host_starts_its_nodes_and_waits_for_the_whole_graph(tmp_path):
     # for every subscriber its own view of the graph shows); a source host without the monitor for fewer
     src = rp.node_parameters(cfg, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"]
     assert src["wait_for_subscribers"] == len(want_subs["/eeg/raw"]) == 3 and src["start_paused"] is True
+    # a recorded run starts only when the recorder has every data-path topic: its counts are the monitor's
+    rec = rp.load_config(rp.build_arg_parser().parse_args(["--record", str(tmp_path / "g.mcap")]))
+    _, rec_subs = rp.readiness(rec)
+    for topic in ("/eeg/raw", "/emg/raw", "/sensors/grasp", "/trial/events", "/decoder/hand", "/decoder/midpoint",
+                  "/copilot/verdict", "/copilot/target", "/joint_states", "/arm/ee_pose"):
+        assert "mcap_recorder" in rec_subs[topic], topic
+    assert "mcap_recorder" not in rp.readiness(cfg)[1]["/eeg/raw"]
     alone = rp.load_config(rp.build_arg_parser().parse_args(["--nodes", "source", "--no-monitor"]))
     assert rp.node_parameters(alone, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"][
         "wait_for_subscribers"] == 2
