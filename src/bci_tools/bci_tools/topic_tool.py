@@ -24,7 +24,9 @@ import array
 import importlib
 import json
 import math
+import os
 import sys
+import threading
 import time
 from collections import OrderedDict, deque
 
@@ -253,13 +255,33 @@ def _node(name: str):
     return rclpy.create_node(name, start_parameter_services=False)
 
 
+#: s the tool waits for ROS to shut down after its work is done before it exits anyway
+CLOSE_TIMEOUT_S = 5.0
+_to_close: list = []
+
+
 def _close(node):
+    """Hand the node to main's teardown, which runs once the command's exit status is known."""
+    _to_close.append(node)
+
+
+def _teardown(status: int) -> None:
+    """Destroy the nodes and shut ROS down. The output is complete by then, so a DDS teardown that hangs
+    (seen once in many runs, under load, after an echo had printed its message) cannot keep the command
+    from exiting: after CLOSE_TIMEOUT_S the process ends with the command's status."""
     import rclpy
 
+    sys.stdout.flush()
+    sys.stderr.flush()
+    watchdog = threading.Timer(CLOSE_TIMEOUT_S, os._exit, args=(status,))
+    watchdog.daemon = True
+    watchdog.start()
     try:
-        node.destroy_node()
+        while _to_close:
+            _to_close.pop().destroy_node()
     finally:
         rclpy.try_shutdown()
+        watchdog.cancel()
 
 
 def cmd_list(args) -> int:
@@ -480,11 +502,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Entry point: ``python -m bci_tools.topic_tool {list,echo,hz,info} ...``."""
     args = build_parser().parse_args(argv)
+    rc = 1
     try:
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        rc = 2
+    except KeyboardInterrupt:
+        rc = 130
+    finally:
+        if _to_close:
+            _teardown(rc)
+    return rc
 
 
 if __name__ == "__main__":
