@@ -870,15 +870,46 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
             source_done_at = time.monotonic()
         if source_done_at is not None:
             counts = monitor.counts()
+            counts.pop("joint_states", None)  # the arm publishes its state all along: not a sign of work
             if counts != last_counts:
                 last_counts, stable_since = counts, time.monotonic()
             quiet = time.monotonic() - stable_since
-            if quiet > 1.5 or time.monotonic() - source_done_at > float(cfg["run"]["drain_timeout_s"]):
+            # drained: nothing new for 1.5 s and every decoded point judged (the copilot's backlog may take
+            # longer than 1.5 s between two batches on a loaded machine)
+            judged = not cfg["copilot"]["enabled"] or counts["verdicts"] >= counts["hands"]
+            timed_out = time.monotonic() - source_done_at > float(cfg["run"]["drain_timeout_s"])
+            if (quiet > 1.5 and judged) or quiet > 5.0 or timed_out:
+                if not (quiet > 1.5 and judged):  # a backlog left (or points lost to a restarted copilot)
+                    _report_drain_timeout(cfg, group, counts, quiet, failures, log)
                 if cfg["sim"]["enabled"]:
                     time.sleep(0.5)  # let the arm reach the last target's trajectory end
                 return EXIT_OK
         time.sleep(0.1)
     return EXIT_INTERRUPTED
+
+
+def _report_drain_timeout(cfg, group, counts: dict, quiet_s: float, failures: list, log) -> None:
+    """The graph did not drain (nothing new for 5 s with a backlog left, or run.drain_timeout_s over): say
+    what was still missing and have the nodes that were behind print their threads' stacks into graph.log
+    (SIGUSR1, see bci_common.node)."""
+    import signal as _signal
+
+    behind = []
+    if cfg["copilot"]["enabled"] and counts["verdicts"] < counts["hands"]:
+        behind.append(("copilot", f"{counts['hands'] - counts['verdicts']} of {counts['hands']} decoded points "
+                                  "without a verdict"))
+    what = "; ".join(w for _, w in behind) or "messages still arriving"
+    log(f"the graph did not drain ({what}; nothing new for {quiet_s:.1f} s); stopping it")
+    failures.append(f"graph not drained: {what}")
+    for name, _ in behind:
+        mp = group.procs.get(name)
+        if mp is not None and mp.poll() is None and hasattr(_signal, "SIGUSR1"):
+            try:
+                os.kill(mp.pid, _signal.SIGUSR1)
+                log(f"{name}: its threads' stacks are in graph.log")
+            except OSError:
+                pass
+    time.sleep(0.5)  # the stack dump reaches the log before the node is stopped
 
 
 def configure_discovery(cfg: dict, domain: int, out_dir: Path, log) -> dict | None:

@@ -57,7 +57,9 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     c = rep["counts"]
     assert c["windows_expected"] and c["windows_expected"] > 100
     assert c["windows_decoded"] == c["windows_expected"], "a window was lost"
-    assert c["verdicts"] == c["windows_decoded"], "a decoded point got no verdict"
+    assert c["verdicts"] == c["windows_decoded"], (
+        f"a decoded point got no verdict: {rep['node_failures']}; the copilot's log:\n"
+        + "\n".join(l for l in (out / "graph.log").read_text().splitlines() if l.startswith("[copilot]"))[-6000:])
     assert 0 < c["targets_accepted"] <= c["verdicts"]
     assert rep["arm"]["max_joint_displacement_rad"] > 0.05, "the arm did not move"
     for key in ("decoded", "accepted"):

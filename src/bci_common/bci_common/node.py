@@ -27,8 +27,14 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     A node that fails to start (bad parameter, bad file, checkpoint that does not fit) raises; the
     error is printed and the exit code is 1. Ctrl-C and external shutdown exit with 0.
     """
+    import faulthandler
+    import signal
     import sys
 
+    # `kill -USR1 <pid>` prints every thread's stack to stderr (the runner does it to a node that stops
+    # keeping up while the graph drains): a stuck node says where it is stuck
+    if hasattr(signal, "SIGUSR1"):
+        faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     rclpy.init(args=args)
     node = None
     code = 0
@@ -58,8 +64,6 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     finally:
         # a second Ctrl-C (or SIGTERM) must not interrupt the clean-up: files are finished, the node
         # destroyed, and the exit code kept
-        import signal
-
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 signal.signal(sig, signal.SIG_IGN)
