@@ -104,6 +104,8 @@ def plot_sweep(rows: list[dict], path: Path, title: str) -> None:
     a.set_title("latency from a window's last sample"); a.legend(fontsize=8)
     b.plot(sp, [r["windows_lost"] or 0 for r in rows], "o-", label="windows lost")
     b.plot(sp, [r["copilot_unmatched"] or 0 for r in rows], "s-", label="points unmatched")
+    b.plot(sp, [(r["windows_decoded"] or 0) - (r["verdicts"] or 0) for r in rows], "^-",
+           label="decoded points without a verdict")
     b.set_xscale("log"); b.set_xlabel("replay speed"); b.set_title("losses"); b.legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
