@@ -155,3 +155,17 @@ def test_render_targets_command_replays_a_csv(tmp_path, python_exe):
     bad = subprocess.run([python_exe, "-m", "mujoco_sim_node.render_targets", "--targets", str(tmp_path / "none.csv"),
                           "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "none.csv does not exist" in bad.stderr
+
+
+def test_drawn_paths_keep_the_last_samples_in_order_in_fixed_memory():
+    from mujoco_sim_node.simulation import PathRing
+
+    ring = PathRing(4)
+    assert ring.array().shape == (0, 4)
+    for i in range(10):
+        ring.append((float(i), i + 0.1, i + 0.2, i + 0.3))
+    got = ring.array()
+    assert len(ring) == 4 and got.shape == (4, 4)
+    assert got[:, 0].tolist() == [6.0, 7.0, 8.0, 9.0]  # the newest four, oldest first
+    assert got[-1].tolist() == [9.0, 9.1, 9.2, 9.3]
+    assert ring._a.nbytes == 4 * 4 * 8  # one array, allocated at start, whatever was appended

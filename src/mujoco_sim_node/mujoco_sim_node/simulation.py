@@ -28,6 +28,30 @@ from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, GRASP_POST
                     JOINT_VELOCITY_LIMIT_RAD_S)
 from .scene import PandaScene, SceneConfig, build_scene
 from .trajectory import JointTrajectory
+
+
+class PathRing:
+    """The last ``capacity`` samples (t_s, x, y, z) of a drawn path, in one array allocated (and written)
+    up front: the simulator's memory is the same after its first minute as after an hour."""
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self._a = np.full((self.capacity, 4), np.nan)
+        self._n = 0  # samples ever appended
+
+    def append(self, row) -> None:
+        self._a[self._n % self.capacity] = row
+        self._n += 1
+
+    def __len__(self) -> int:
+        return min(self._n, self.capacity)
+
+    def array(self) -> np.ndarray:
+        """The samples held, oldest first, as an (N, 4) array (a copy)."""
+        if self._n <= self.capacity:
+            return self._a[:self._n].copy()
+        i = self._n % self.capacity
+        return np.concatenate([self._a[i:], self._a[:i]])
 from .workspace import SOURCE_FRAME, WorkspaceMap
 
 ACCEPTED, REJECTED_NAN, REJECTED_FRAME, UNREACHABLE = "accepted", "nan", "wrong_frame", "unreachable"
@@ -154,7 +178,7 @@ class PandaSimulation:
         self._q_cmd = posture.copy()
         self.max_speed_ratio = 0.0  # max over steps of |qdot| / velocity limit, any arm joint
         n_hist = int(self.config.history_s / self.config.record_period_s) + 1
-        self.history = {k: collections.deque(maxlen=n_hist) for k in ("target", "true", "ee")}
+        self.history = {k: PathRing(n_hist) for k in ("target", "true", "ee")}
         self._record_every = max(1, int(round(self.config.record_period_s / self.dt_s)))
         self.step_wall_s = 0.0  # wall time spent stepping physics
         self._record()
@@ -354,8 +378,7 @@ class PandaSimulation:
         """Recorded path ``name`` ('target', 'true' or 'ee') as an (N, 4) array of t_s, x, y, z (m)."""
         if name not in self.history:
             raise KeyError(f"no path {name!r}; paths are {sorted(self.history)}")
-        h = self.history[name]
-        return np.array(h, dtype=float).reshape(len(h), 4)
+        return self.history[name].array()
 
     def diagnostics(self) -> dict:
         """Counters and figures for /diagnostics."""
