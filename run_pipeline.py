@@ -564,23 +564,21 @@ def readiness(cfg: dict) -> tuple[set, dict]:
         # the recorder subscribes to a topic once it has seen it published; the run starts only when it has
         # every topic of the data path, so the recording's counts are the monitor's (the first verdict
         # came before the recorder had found /copilot/verdict)
+        from bci_common.graph import TOPICS
+
         for node in graph_nodes(cfg):
-            topics = RECORDED_TOPICS.get(node, ())
+            roles = RECORDED_ROLES.get(node, ())
             if node == "source" and cfg["source"]["kind"] != "replay":
-                topics = ("/eeg/raw",)  # a live source publishes the streams its amplifiers offer
-            for topic in topics:
+                roles = ("eeg",)  # a live source publishes the streams its amplifiers offer
+            for topic in ("/" + TOPICS[r] for r in roles):
                 want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
     return want_nodes, want_subs
 
 
-#: each node's data-path topics, which a recording must hold from the first message (/clock and
-#: /diagnostics it records as it finds them)
-RECORDED_TOPICS = {
-    "source": ("/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp", "/trial/events"),
-    "decoder": ("/decoder/hand", "/decoder/midpoint"),
-    "copilot": ("/copilot/verdict", "/copilot/target"),
-    "sim": ("/joint_states", "/arm/ee_pose"),
-}
+#: each node's data-path topics (bci_common.graph.TOPICS roles), which a recording must hold from the first
+#: message (/clock and /diagnostics it records as it finds them)
+RECORDED_ROLES = {"source": ("eeg", "emg", "kinematics", "sensors", "events"), "decoder": ("hand", "midpoint"),
+                  "copilot": ("verdict", "target"), "sim": ("joint_states", "ee_pose")}
 
 
 def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:
@@ -892,8 +890,6 @@ def _report_drain_timeout(cfg, group, counts: dict, quiet_s: float, failures: li
     """The graph did not drain (nothing new for 5 s with a backlog left, or run.drain_timeout_s over): say
     what was still missing and have the nodes that were behind print their threads' stacks into graph.log
     (SIGUSR1, see bci_common.node)."""
-    import signal as _signal
-
     behind = []
     if cfg["copilot"]["enabled"] and counts["verdicts"] < counts["hands"]:
         behind.append(("copilot", f"{counts['hands'] - counts['verdicts']} of {counts['hands']} decoded points "
@@ -903,9 +899,9 @@ def _report_drain_timeout(cfg, group, counts: dict, quiet_s: float, failures: li
     failures.append(f"graph not drained: {what}")
     for name, _ in behind:
         mp = group.procs.get(name)
-        if mp is not None and mp.poll() is None and hasattr(_signal, "SIGUSR1"):
+        if mp is not None and mp.poll() is None and hasattr(signal, "SIGUSR1"):
             try:
-                os.kill(mp.pid, _signal.SIGUSR1)
+                os.kill(mp.pid, signal.SIGUSR1)
                 log(f"{name}: its threads' stacks are in graph.log")
             except OSError:
                 pass

@@ -28,6 +28,7 @@ from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, GRASP_POST
                     JOINT_VELOCITY_LIMIT_RAD_S)
 from .scene import PandaScene, SceneConfig, build_scene
 from .trajectory import JointTrajectory
+from .workspace import SOURCE_FRAME, WorkspaceMap
 
 
 class PathRing:
@@ -52,7 +53,7 @@ class PathRing:
             return self._a[:self._n].copy()
         i = self._n % self.capacity
         return np.concatenate([self._a[i:], self._a[:i]])
-from .workspace import SOURCE_FRAME, WorkspaceMap
+
 
 ACCEPTED, REJECTED_NAN, REJECTED_FRAME, UNREACHABLE = "accepted", "nan", "wrong_frame", "unreachable"
 
