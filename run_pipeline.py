@@ -556,6 +556,7 @@ def readiness(cfg: dict) -> tuple[set, dict]:
     if cfg["copilot"]["enabled"]:
         want_subs["/eeg/raw"].add(NODE_NAMES["copilot"])
         want_subs["/decoder/hand"] = {NODE_NAMES["copilot"], "pipeline_monitor"}
+        want_subs["/copilot/verdict"] = {"pipeline_monitor"}  # the run's verdict counts are the monitor's
         if cfg["copilot"]["use_sensors"]:
             want_subs["/sensors/grasp"] = {NODE_NAMES["copilot"]}
     if cfg["sim"]["enabled"]:
@@ -688,7 +689,11 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
         names = monitor.node_names()
         if not want_nodes <= names:
             return False
-        return all(n <= monitor.subscriber_nodes(t) for t, n in want_subs.items())
+        if not all(n <= monitor.subscriber_nodes(t) for t, n in want_subs.items()):
+            return False
+        # what the graph shows is each node's announcement; the publishers' own matches come next, and
+        # a message sent before them is lost to that subscriber: wait for what the nodes report
+        return not _unmatched_endpoints(monitor, want_subs)
 
     def dead():
         return [p for p in group.dead() if not p.spec.finishes or p.poll() != 0]
@@ -707,6 +712,8 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
             missing = want_nodes - monitor.node_names()
             unmatched = {t: sorted(n - monitor.subscriber_nodes(t)) for t, n in want_subs.items()
                          if not n <= monitor.subscriber_nodes(t)}
+            unmatched.update({t: [f"publisher and subscribers not matched ({why})"]
+                              for t, why in _unmatched_endpoints(monitor, want_subs).items() if t not in unmatched})
             here = set(local_nodes(cfg))
             remote = sorted(NODE_NAMES[n] for n in graph_nodes(cfg) if n not in here and NODE_NAMES[n] in missing)
             failures.append(f"graph did not come up within {timeout_s:g} s; missing nodes: {sorted(missing) or 'none'}"
@@ -715,7 +722,6 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
                             + f"; subscriptions not matched: {unmatched or 'none'}")
         return EXIT_NODE_FAILED
     log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
-    time.sleep(0.5)  # what the monitor sees, the nodes' own writers (the decoder's to the copilot) match next
     if not _start_source(monitor, log, deadline=time.monotonic() + timeout_s, interrupt=interrupt):
         failures.append(f"the source did not take ~/start within {timeout_s:g} s")
         return EXIT_NODE_FAILED
@@ -741,6 +747,51 @@ def _start_source(monitor, log, deadline: float, interrupt=None) -> bool:
     return False
 
 
+#: each node's /diagnostics status name (its start); the source's is SOURCE_STATUS
+NODE_STATUS = {"decoder": "decoder_node", "copilot": "copilot_node", "sim": "mujoco_sim_node"}
+
+
+def _our_subscriptions(monitor, topic: str) -> int:
+    """Subscriptions on `topic` of the graph's own nodes and the monitor (a user's extra subscriber, which
+    may ask for a QoS that never matches, is not waited for)."""
+    ours = set(NODE_NAMES.values()) | {"pipeline_monitor"}
+    return sum(1 for i in monitor.get_subscriptions_info_by_topic(topic) if i.node_name in ours)
+
+
+def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None) -> dict[str, str]:
+    """{topic: why} for the data-path topics whose endpoints have not matched each other yet, by what the
+    nodes report on /diagnostics (bci_common.matching): every publisher's writer has matched every
+    subscription of the graph's nodes on it, and every subscriber's reader a publisher. With `node`
+    (a status name), only that node's own endpoints are looked at: its writers and its readers."""
+    from bci_common.matching import MATCHED_BY_KEY_PREFIX, parse_matched
+
+    out = {}
+    with monitor._lock:
+        statuses = {n: dict(v) for n, v in monitor.rec.diagnostics.items()}
+    if node is not None:
+        statuses = {n: v for n, v in statuses.items() if n.startswith(node)}
+        if not statuses:
+            return {"*": f"no /diagnostics from {node} yet"}
+    for t in want_subs:
+        writers = {n: parse_matched(v).get(t) for n, v in statuses.items()}
+        writers = {n: m for n, m in writers.items() if m is not None}
+        if node is None and not writers:
+            out[t] = "its publisher has reported no matches yet"
+            continue
+        need = _our_subscriptions(monitor, t)
+        short = {n: m[0] for n, m in writers.items() if m[0] < need}
+        if short:
+            out[t] = ", ".join(f"{n}'s writer has {c} of {need}" for n, c in sorted(short.items()))
+            continue
+        readers = {n: parse_matched(v, MATCHED_BY_KEY_PREFIX).get(t) for n, v in statuses.items()}
+        if node is None:
+            readers["the monitor"] = monitor.reader_matches(t)
+        alone = sorted(n for n, m in readers.items() if m is not None and m[0] < 1)
+        if alone:
+            out[t] = f"{', '.join(alone)}'s reader has matched no publisher"
+    return out
+
+
 def _hold_replay(cfg, monitor, name: str, log):
     """Pause the replay while `name` restarts; returns what _restarted_node_back waits for."""
     from std_srvs.srv import SetBool
@@ -748,6 +799,15 @@ def _hold_replay(cfg, monitor, name: str, log):
     _, want_subs = readiness(cfg)
     node = NODE_NAMES[name]
     old = {t: monitor.subscription_gids(t, node) for t, nodes in want_subs.items() if node in nodes}
+    # the publishers' match totals now: each must count the restarted node's new subscription once more
+    totals = {t: {n: m[1] for n, m in monitor.publisher_matches(t).items()} for t in old}
+    # and the monitor's own readers of the node's topics: each must match the node's new writer
+    from bci_common.graph import TOPICS
+
+    own = {"/" + TOPICS[r]: monitor.reader_matches("/" + TOPICS[r]) for r in RECORDED_ROLES.get(name, ())}
+    mine = {t: m[1] for t, m in own.items() if m is not None}
+    if name in NODE_STATUS:
+        monitor.forget_diagnostics(NODE_STATUS[name])  # what it said before it died no longer holds
     client = monitor.create_client(SetBool, f"/{NODE_NAMES['source']}/pause")
     if client.wait_for_service(timeout_sec=2.0):
         fut = client.call_async(SetBool.Request(data=True))
@@ -756,18 +816,28 @@ def _hold_replay(cfg, monitor, name: str, log):
             time.sleep(0.02)
         log(f"replay paused while {name} restarts")
     monitor.destroy_client(client)
-    return name, old, time.monotonic()
+    return name, old, totals, mine, time.monotonic()
 
 
 def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
-    """True once the restarted node's new subscriptions are in the graph (then the replay resumes),
-    or after timeout_s (the replay resumes anyway)."""
-    name, old, since = held
+    """True once the restarted node is back (then the replay resumes), or after timeout_s (the replay
+    resumes anyway). Back: its new subscriptions are in the graph, the publishers on those topics have
+    matched one more subscription than when it died (their writers deliver to it), its readers have
+    matched them, and its own writers have matched the graph's subscribers."""
+    from bci_common.graph import TOPICS
+
+    name, old, totals, mine, since = held
     node = NODE_NAMES[name]
     back = all(monitor.subscription_gids(t, node) - gids for t, gids in old.items())
+    if back:
+        now = {t: monitor.publisher_matches(t) for t in totals}
+        back = all(n in now[t] and now[t][n][1] > tot for t in now for n, tot in totals[t].items()) and \
+            all((monitor.reader_matches(t) or (0, 0))[1] > tot for t, tot in mine.items())
+    if back and name in NODE_STATUS:
+        own = set(old) | {"/" + TOPICS[r] for r in RECORDED_ROLES.get(name, ())}
+        back = not _unmatched_endpoints(monitor, {t: None for t in own}, node=NODE_STATUS[name])
     if not back and time.monotonic() - since < timeout_s:
         return False
-    time.sleep(0.5)  # the replay's side of the new matches settles
     _call_trigger(monitor, f"/{NODE_NAMES['source']}/resume", log)
     log(f"{name} is back after {time.monotonic() - since:.1f} s; replay resumed" if back else
         f"{name} not back after {timeout_s:g} s; replay resumed without it")
@@ -803,7 +873,7 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
     started = last_start = time.monotonic()
     source_done_at = None
     restart_pending_since = None
-    held = None  # a node being restarted while the replay is paused: (name, {topic: old gids}, since)
+    held = None  # a node being restarted while the replay is paused: what _hold_replay returned
     last_counts, stable_since = None, time.monotonic()
     next_sample = 0.0
     while not interrupt.event.is_set():

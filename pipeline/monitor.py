@@ -17,6 +17,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
                                         time_msg_to_ns)
 
@@ -52,14 +53,15 @@ class PipelineMonitor(Node):
         super().__init__(name)
         self.rec = Recording()
         self._lock = threading.Lock()
-        self.create_subscription(NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
-        self.create_subscription(NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
-        self.create_subscription(HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
-        self.create_subscription(CopilotVerdict, "/copilot/verdict", self._on_verdict, RESULT_QOS)
-        self.create_subscription(PointStamped, "/copilot/target", self._on_target, RESULT_QOS)
+        self.matches = EndpointMatches()  # its readers' own matches (a restarted node's new writers)
+        self.matches.subscription(self, NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
+        self.matches.subscription(self, NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
+        self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
+        self.matches.subscription(self, CopilotVerdict, "/copilot/verdict", self._on_verdict, RESULT_QOS)
+        self.matches.subscription(self, PointStamped, "/copilot/target", self._on_target, RESULT_QOS)
         self.create_subscription(JointState, "/joint_states", self._on_joints, STATE_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATE_QOS)
-        self.create_subscription(TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
+        self.matches.subscription(self, TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
         self._kin_idx = None
 
     # ---- callbacks -------------------------------------------------------------------------------
@@ -170,6 +172,23 @@ class PipelineMonitor(Node):
         with self._lock:
             for name in [n for n in self.rec.diagnostics if n.startswith(status_prefix)]:
                 del self.rec.diagnostics[name]
+
+    def publisher_matches(self, topic: str) -> dict[str, tuple[int, int]]:
+        """{status name: (current, total)}: the matches the publishers of `topic` report on /diagnostics
+        (their writers' own, see bci_common.matching)."""
+        from bci_common.matching import parse_matched
+
+        with self._lock:
+            out = {}
+            for name, values in self.rec.diagnostics.items():
+                m = parse_matched(values).get(topic)
+                if m is not None:
+                    out[name] = m
+            return out
+
+    def reader_matches(self, topic: str) -> tuple[int, int] | None:
+        """(current, total) publishers this monitor's own subscription on `topic` has matched (or None)."""
+        return self.matches.subscription_counts().get(topic)
 
     def node_names(self) -> set[str]:
         return {n for n, _ns in self.get_node_names_and_namespaces()}

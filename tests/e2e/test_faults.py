@@ -58,6 +58,9 @@ def test_copilot_killed_and_restarted_resumes_with_its_calibrated_thresholds(gra
     rep = json.loads((tmp_path / "run" / "report.json").read_text())
     c = rep["counts"]
     assert c["windows_decoded"] == c["windows_expected"], "the decoder lost a window while the copilot restarted"
-    # the copilot judged the stream after it came back: all but what was in flight when it died
-    assert c["verdicts"] > c["windows_decoded"] // 2, c
+    # the copilot judged the stream after it came back: all but what was in flight when it died (the
+    # points decoded between the kill and the pause, about 0.5 s of replay at 2x: 10 windows). The replay
+    # resumes only once the decoder's writer has matched the new copilot (bci_common.matching): before,
+    # what it published in the first second after the resume was lost, and on a loaded machine all of it
+    assert c["verdicts"] >= c["windows_decoded"] - 15, c
     print(json.dumps(dict(copilot_back_s=float(back.group(1)), windows=c["windows_decoded"], verdicts=c["verdicts"])))

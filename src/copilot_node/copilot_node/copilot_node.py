@@ -39,6 +39,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
 from bci_common.graph import EVENT_NAMES, TOPICS
+from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
@@ -115,8 +116,9 @@ class CopilotNode(Node):
         self._latency_proc = collections.deque(maxlen=1000)
         self._foreign_ids: set[str] = set()
         T = TOPICS
-        self.pub_verdict = self.create_publisher(CopilotVerdict, T["verdict"], RESULT_QOS)
-        self.pub_target = self.create_publisher(PointStamped, T["target"], RESULT_QOS)
+        self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
+        self.pub_verdict = self.matches.publisher(self, CopilotVerdict, T["verdict"], RESULT_QOS)
+        self.pub_target = self.matches.publisher(self, PointStamped, T["target"], RESULT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, T["diagnostics"], STATE_QOS)
         self._callback_errors = 0
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
@@ -124,13 +126,13 @@ class CopilotNode(Node):
         self._stop = threading.Event()
         self._arrival = (time.monotonic(), time.time_ns())
         g = self._guard
-        self.create_subscription(HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_QOS)
-        self.create_subscription(NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
+        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_QOS)
+        self.matches.subscription(self, NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
         if copilot.uses_emg:
-            self.create_subscription(NeuroFrame, T["emg"], g(self._on_emg, T["emg"]), SIGNAL_QOS)
+            self.matches.subscription(self, NeuroFrame, T["emg"], g(self._on_emg, T["emg"]), SIGNAL_QOS)
         if self.use_sensors:
-            self.create_subscription(NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
-        self.create_subscription(TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
+            self.matches.subscription(self, NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
+        self.matches.subscription(self, TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
         self.create_timer(float(p["diagnostics_period_s"]), self._diagnostics_timer)
         self._worker = threading.Thread(target=self._judging_loop, name="copilot_judging", daemon=True)
         self._worker.start()
@@ -316,6 +318,7 @@ class CopilotNode(Node):
         d["pending_points"] = len(self._pending)
         d["callback_errors"] = self._callback_errors
         d["use_sensors"] = self.use_sensors
+        d.update(self.matches.diagnostics())
         for name, q in (("latency_copilot_s", self._latency_proc), ("latency_end_to_end_s", self._latency_e2e)):
             if q:
                 a = np.asarray(q)

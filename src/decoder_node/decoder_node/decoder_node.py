@@ -37,6 +37,7 @@ import numpy as np
 from rclpy.node import Node
 
 from bci_common.graph import DATASET_FRAME, TOPICS
+from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
@@ -102,12 +103,13 @@ class DecoderNode(Node):
         self.frame_id = p["frame_id"]
         self.max_batch = max_batch
         self._HandEstimate, self._PointStamped = HandEstimate, PointStamped
-        self.hand_pub = self.create_publisher(HandEstimate, TOPICS["hand"], RESULT_QOS)
-        self.mid_pub = self.create_publisher(PointStamped, TOPICS["midpoint"], RESULT_QOS)
+        self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
+        self.hand_pub = self.matches.publisher(self, HandEstimate, TOPICS["hand"], RESULT_QOS)
+        self.mid_pub = self.matches.publisher(self, PointStamped, TOPICS["midpoint"], RESULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
-        self.create_subscription(NeuroFrame, TOPICS["eeg"], self._on_eeg, SIGNAL_QOS)
+        self.matches.subscription(self, NeuroFrame, TOPICS["eeg"], self._on_eeg, SIGNAL_QOS)
         if decoder.uses_emg:
-            self.create_subscription(NeuroFrame, TOPICS["emg"], self._on_emg, SIGNAL_QOS)
+            self.matches.subscription(self, NeuroFrame, TOPICS["emg"], self._on_emg, SIGNAL_QOS)
         self._jobs: queue.Queue = queue.Queue()
         self._latency_s: deque = deque(maxlen=5000)
         self._published = 0
@@ -256,6 +258,7 @@ class DecoderNode(Node):
             "inference_batches": self._batches, "max_batch": self._max_batch_seen,
             "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat is not None else float("nan"),
             "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat is not None else float("nan"),
+            **self.matches.diagnostics(),
         }
         level, message = DiagnosticStatus.OK, "ok"
         if c.rejected_frames > self._rejections_at_last_diag:

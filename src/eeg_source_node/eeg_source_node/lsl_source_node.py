@@ -60,6 +60,7 @@ from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirem
                                        lsl_to_wall_offset_s, resolve_stream)
 from bci_common.graph import DATASET_FRAME, EVENT_CODES as _EVENT_CODES, EVENT_NAMES, SENSOR_CHANNELS, SIGNAL_TOPICS
 from bci_common.graph import TOPICS as GRAPH_TOPICS
+from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                    declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 
@@ -117,6 +118,7 @@ class LslSourceNode(Node):
 
     def __init__(self):
         super().__init__("lsl_source_node")
+        self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
         self.streams = {}
         d = _defaults()
 
@@ -154,7 +156,7 @@ class LslSourceNode(Node):
                 "inlet": inlet, "layout": layout, "unit": unit, "frame": frame,
                 "rechunker": Rechunker(n_chunk, layout.rate_hz, gap_threshold_s=gap_s,
                                        max_wait_s=2 * chunk_ms * 1e-3),
-                "pub": self.create_publisher(NeuroFrame, TOPICS[kind], SIGNAL_PUB_QOS),
+                "pub": self.matches.publisher(self, NeuroFrame, TOPICS[kind], SIGNAL_PUB_QOS),
                 "samples": 0, "chunks": 0, "flagged": 0, "last_rx": None, "latency_s": float("nan"),
             }
             self.get_logger().info(
@@ -174,7 +176,7 @@ class LslSourceNode(Node):
                                      f"expected string markers such as 'led_on'")
             self.markers = {"inlet": inlet, "events": 0, "unknown": 0}
         self._pending_markers: list = []  # (text, LSL time, arrival): published once the EEG reaches them
-        self.event_pub = self.create_publisher(TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
+        self.event_pub = self.matches.publisher(self, TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, GRAPH_TOPICS["diagnostics"], STATE_QOS)
         self.create_timer(self._float(g("diagnostics_period_s"), "diagnostics_period_s", positive=True),
                           self._publish_diagnostics)
@@ -339,6 +341,7 @@ class LslSourceNode(Node):
         if self.markers:
             values.update({"events": self.markers["events"], "unknown_markers": self.markers["unknown"]})
         values["clock_offset_s"] = self.offset_s
+        values.update(self.matches.diagnostics())
         gaps = sum(s["rechunker"].gaps for s in self.streams.values())
         flagged = sum(s["flagged"] for s in self.streams.values())
         level = DiagnosticStatus.WARN if (stale or gaps or flagged) else DiagnosticStatus.OK

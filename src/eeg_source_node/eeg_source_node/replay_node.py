@@ -81,6 +81,7 @@ from bci_data.dataset import WayEegGal
 from eeg_source_node.pacing import validate_speed
 from eeg_source_node.player import Player
 from bci_common.graph import SIGNAL_TOPICS, TOPICS as GRAPH_TOPICS
+from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (CLOCK_QOS, EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                    declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 from bci_data.series import recording
@@ -218,8 +219,9 @@ class ReplayNode(Node):
         self.sources = list(rec.sources)
         del rec
 
-        self.pubs = {s: self.create_publisher(NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()}
-        self.event_pub = self.create_publisher(TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
+        self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
+        self.pubs = {s: self.matches.publisher(self, NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()}
+        self.event_pub = self.matches.publisher(self, TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
         self.diag_pub = self.create_publisher(DiagnosticArray, GRAPH_TOPICS["diagnostics"], STATE_QOS)
         self._wait_pubs = []
@@ -462,6 +464,7 @@ class ReplayNode(Node):
             "lateness_last_ms": 1e3 * self.clock.stats.last_s,
             "slow_acknowledgements": self.ack_waits_slow,
             "eeg_subscribers": self.pubs["eeg"].get_subscription_count(),
+            **self.matches.diagnostics(),
         }
         nan = values["nan_flagged_samples"]
         level = DiagnosticStatus.WARN if nan or self.ack_waits_slow else DiagnosticStatus.OK

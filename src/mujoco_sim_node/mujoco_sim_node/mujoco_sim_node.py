@@ -23,6 +23,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from bci_common.graph import TOPICS
+from bci_common.matching import EndpointMatches
 from bci_data.kinematics import midpoint
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, run_node, time_msg_to_ns)
@@ -128,24 +129,25 @@ class MujocoSimNode(Node):
         self._last_warn_s: dict[str, float] = {}
         self._have_aperture = False
 
-        self.js_pub = self.create_publisher(JointState, TOPICS["joint_states"], STATE_QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, TOPICS["ee_pose"], STATE_QOS)
+        self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
+        self.js_pub = self.matches.publisher(self, JointState, TOPICS["joint_states"], STATE_QOS)
+        self.pose_pub = self.matches.publisher(self, PoseStamped, TOPICS["ee_pose"], STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
         topic = TOPICS["target"]
         if target_type == "point":
-            self.create_subscription(PointStamped, topic, self._on_point, RESULT_QOS)
+            self.matches.subscription(self, PointStamped, topic, self._on_point, RESULT_QOS)
         else:
             from bci_interfaces.msg import NeuroFrame
-            self.create_subscription(NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
+            self.matches.subscription(self, NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
         if bool(P("use_hand")):
             from bci_interfaces.msg import HandEstimate
-            self.create_subscription(HandEstimate, TOPICS["hand"], self._on_hand, RESULT_QOS)
+            self.matches.subscription(self, HandEstimate, TOPICS["hand"], self._on_hand, RESULT_QOS)
         if bool(P("use_hand")) and target_type == "point":
             from bci_interfaces.msg import CopilotVerdict
-            self.create_subscription(CopilotVerdict, TOPICS["verdict"], self._on_verdict, RESULT_QOS)
+            self.matches.subscription(self, CopilotVerdict, TOPICS["verdict"], self._on_verdict, RESULT_QOS)
         if bool(P("use_true_hand")):
             from bci_interfaces.msg import NeuroFrame
-            self.create_subscription(NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
+            self.matches.subscription(self, NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
         self.create_timer(float(P("control_period_s")), self._on_control)
         self.create_timer(1.0 / float(P("publish_rate_hz")), self._publish_state)
         self.create_timer(float(P("diagnostics_period_s")), self._publish_diagnostics)
@@ -335,6 +337,7 @@ class MujocoSimNode(Node):
         d["real_time_factor"] = self.rtf
         d["clock"] = "ros (use_sim_time: the replay's /clock)" if self.get_parameter("use_sim_time").value else "wall"
         d["time_skipped_s"] = self._skipped_s
+        d.update(self.matches.diagnostics())
         d.update(self._stats)
         for name, q in (("command_latency_s", self._cmd_latency_s), ("end_to_end_latency_s", self._e2e_latency_s),
                         ("target_lead_s", self._lead_s), ("copilot_to_sim_latency_s", self._hop_rx_s)):
