@@ -187,3 +187,17 @@ def test_bad_inputs_are_named():
     # a NaN sample is counted and does not move the machine
     m.on_sensor_sample(6, dict(zip(SENSOR_CHANNELS, (np.nan, 0.0, 0.1))))
     assert m.counters.sensor_nan_samples == 1 and m.state == S.RETURNING
+
+
+def test_a_bounded_history_keeps_the_last_moves_only(lifts):
+    """The online copilot's machine runs for hours: keep_history=N holds the last N moves, not all."""
+    full, bounded = StateMachine(), StateMachine(keep_history=4)
+    offset = 0
+    for lift in lifts[:3]:
+        _play(full, lift, offset)
+        offset = _play(bounded, lift, offset)
+    assert len(full.history) > 4
+    assert len(bounded.history) == 4
+    assert [r.text() for r in bounded.history] == [r.text() for r in full.history[-4:]]
+    with pytest.raises(ValueError, match="keep_history"):
+        StateMachine(keep_history=0)

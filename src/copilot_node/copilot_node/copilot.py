@@ -200,7 +200,7 @@ class Copilot:
                 thr[sel] = point_thresholds(state[sel], unrely[sel], self.thresholds[m])
         return unrely, thr, conf >= thr
 
-    def new_machine(self, *, use_sensors: bool = True, log=None, keep_history: bool = True) -> StateMachine:
+    def new_machine(self, *, use_sensors: bool = True, log=None, keep_history: bool | int = True) -> StateMachine:
         """A fresh state machine following this copilot's knowledge graph."""
         return StateMachine(self.graph, rate_hz=self.eeg_rate_hz, use_sensors=use_sensors, log=log,
                             keep_history=keep_history)

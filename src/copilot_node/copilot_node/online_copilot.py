@@ -177,7 +177,7 @@ class CopilotStream:
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
         """Forget the state machine, the queued sensor samples and events (a stream that started over)."""
-        self.machine = self.copilot.new_machine(use_sensors=self.use_sensors, log=self._log, keep_history=True)
+        self.machine = self.copilot.new_machine(use_sensors=self.use_sensors, log=self._log, keep_history=1000)
         self._sensor_q: collections.deque = collections.deque()  # (first_sample, float64 array (n, 3))
         self._sensor_next: int | None = None
         self._event_q: list = []  # (sample_index, order, name), kept sorted

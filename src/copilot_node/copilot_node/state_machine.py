@@ -115,12 +115,13 @@ class StateMachine:
         False: follow the label model alone from the start.
     log : callable(level: str, message: str), optional
         Receives 'info' / 'warn' messages (moves refused, mode changes, resets).
-    keep_history : bool
-        Keep every move and refusal in ``history`` / ``refused`` (lists of MoveRecord).
+    keep_history : bool or int
+        Keep every move and refusal in ``history`` / ``refused`` (lists of MoveRecord); an int N keeps
+        the last N of each (deques: a machine that runs for hours holds bounded memory).
     """
 
     def __init__(self, graph: KnowledgeGraph | None = None, *, rate_hz: float = 500.0, use_sensors: bool = True,
-                 log: Callable[[str, str], None] | None = None, keep_history: bool = True):
+                 log: Callable[[str, str], None] | None = None, keep_history: bool | int = True):
         if graph is None:
             graph = load_knowledge_graph()
         if not isinstance(graph, KnowledgeGraph):
@@ -131,10 +132,16 @@ class StateMachine:
         self.rate_hz = float(rate_hz)
         self.use_sensors = bool(use_sensors)
         self._log = log or (lambda level, msg: None)
-        self.keep_history = keep_history
+        self.keep_history = bool(keep_history)
         self.counters = _Counters()
-        self.history: list[MoveRecord] = []
-        self.refused: list[MoveRecord] = []
+        if keep_history is True or keep_history is False:
+            self.history: list[MoveRecord] | collections.deque = []
+            self.refused: list[MoveRecord] | collections.deque = []
+        else:
+            if int(keep_history) < 1:
+                raise ValueError(f"keep_history must be True, False or a count >= 1, got {keep_history!r}")
+            self.history = collections.deque(maxlen=int(keep_history))
+            self.refused = collections.deque(maxlen=int(keep_history))
         self._sensor_facts = {n: _SensorFact(e, self.rate_hz) for n, e in graph.evidence.items() if e.is_sensor}
         self._event_facts = {n: e for n, e in graph.evidence.items() if not e.is_sensor}
         self._sensor_channels = graph.sensor_channels()
