@@ -11,20 +11,33 @@ import pytest
 
 from bci_common.matching import MATCHED_BY_KEY_PREFIX, parse_matched
 
-pytestmark = [pytest.mark.ros, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
 _SUBSCRIBER = """
-import sys, time, rclpy
+import os, sys, time, rclpy
 from std_msgs.msg import String
 rclpy.init()
 n = rclpy.create_node("match_probe_sub")
 n.create_subscription(String, "probe/topic", lambda m: None, 10)
 print("up", flush=True)
 t = time.monotonic()
-while time.monotonic() - t < float(sys.argv[1]):
+while time.monotonic() - t < 300 and not os.path.exists(sys.argv[1]):
     rclpy.spin_once(n, timeout_sec=0.05)
 n.destroy_node(); rclpy.shutdown()
 """
+
+
+def _start_subscriber(env, stop_file):
+    """A subscriber in its own process, until `stop_file` exists (then it leaves cleanly)."""
+    return subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, str(stop_file)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _why(proc) -> str:
+    """What a subscriber process said, if it ended (a crash instead of a missed match)."""
+    if proc.poll() is None:
+        return "subscriber still running"
+    return f"subscriber exited {proc.returncode}: {proc.stdout.read()[-2000:]}"
 
 
 def _spin_until(node, pred, timeout_s):
@@ -36,7 +49,7 @@ def _spin_until(node, pred, timeout_s):
     return pred()
 
 
-def test_a_publisher_reports_the_subscriptions_it_has_matched_itself(ros_env):
+def test_a_publisher_reports_the_subscriptions_it_has_matched_itself(ros_env, tmp_path):
     import rclpy
     from std_msgs.msg import String
 
@@ -52,17 +65,16 @@ def test_a_publisher_reports_the_subscriptions_it_has_matched_itself(ros_env):
         # its own subscription in the same process: matched on both sides
         assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (1, 1), 20), m.counts()
         assert _spin_until(node, lambda: m.subscription_counts()["/probe/topic"] == (1, 1), 20)
-        long_sub = subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, "30"], env=ros_env,
-                                    stdout=subprocess.PIPE, text=True)
+        long_sub = _start_subscriber(ros_env, tmp_path / "stop_long")
         short_sub = None
         try:
-            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 2), 30), m.counts()
-            short_sub = subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, "2"], env=ros_env,
-                                         stdout=subprocess.PIPE, text=True)
-            assert _spin_until(node, lambda: m.counts()["/probe/topic"][1] == 3, 30), m.counts()
-            short_sub.wait(timeout=30)
+            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 2), 60), (m.counts(), _why(long_sub))
+            short_sub = _start_subscriber(ros_env, tmp_path / "stop_short")
+            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (3, 3), 60), (m.counts(), _why(short_sub))
+            (tmp_path / "stop_short").touch()
+            short_sub.wait(timeout=60)
             # the one that left is no longer matched; the total still counts it
-            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 3), 30), m.counts()
+            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 3), 30), (m.counts(), _why(long_sub))
         finally:
             for p in (long_sub, short_sub):
                 if p is not None and p.poll() is None:
