@@ -685,15 +685,21 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
 
     want_nodes, want_subs = readiness(cfg)
 
+    seen_since = []  # when the graph view was first complete
+
     def graph_ready():
         names = monitor.node_names()
         if not want_nodes <= names:
             return False
         if not all(n <= monitor.subscriber_nodes(t) for t, n in want_subs.items()):
             return False
+        if not seen_since:
+            seen_since.append(time.monotonic())
         # what the graph shows is each node's announcement; the publishers' own matches come next, and
-        # a message sent before them is lost to that subscriber: wait for what the nodes report
-        return not _unmatched_endpoints(monitor, want_subs)
+        # a message sent before them is lost to that subscriber: wait for what the nodes report (a
+        # publisher of a user's own that reports no matches is not waited for after REPORT_GRACE_S)
+        return not _unmatched_endpoints(monitor, want_subs,
+                                        require_reports=time.monotonic() - seen_since[0] < REPORT_GRACE_S)
 
     def dead():
         return [p for p in group.dead() if not p.spec.finishes or p.poll() != 0]
@@ -758,11 +764,18 @@ def _our_subscriptions(monitor, topic: str) -> int:
     return sum(1 for i in monitor.get_subscriptions_info_by_topic(topic) if i.node_name in ours)
 
 
-def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None) -> dict[str, str]:
+#: s after the graph view is complete that the start waits for a publisher to report its matches at all
+#: (every node of the project reports them within its first diagnostics period, 1 s)
+REPORT_GRACE_S = 5.0
+
+
+def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None,
+                         require_reports: bool = True) -> dict[str, str]:
     """{topic: why} for the data-path topics whose endpoints have not matched each other yet, by what the
     nodes report on /diagnostics (bci_common.matching): every publisher's writer has matched every
     subscription of the graph's nodes on it, and every subscriber's reader a publisher. With `node`
-    (a status name), only that node's own endpoints are looked at: its writers and its readers."""
+    (a status name), only that node's own endpoints are looked at: its writers and its readers. With
+    require_reports false, a topic whose publisher reports nothing is taken as matched."""
     from bci_common.matching import MATCHED_BY_KEY_PREFIX, parse_matched
 
     out = {}
@@ -775,7 +788,7 @@ def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None) -> d
     for t in want_subs:
         writers = {n: parse_matched(v).get(t) for n, v in statuses.items()}
         writers = {n: m for n, m in writers.items() if m is not None}
-        if node is None and not writers:
+        if node is None and not writers and require_reports:
             out[t] = "its publisher has reported no matches yet"
             continue
         need = _our_subscriptions(monitor, t)
