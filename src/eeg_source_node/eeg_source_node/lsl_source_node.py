@@ -97,8 +97,8 @@ def parameters() -> dict:
                 f"Labels in the LSL stream carrying {kind}_channels, in the same order ([] = the same names)",
                 "string[]")
         declare(f"{kind}_rate_hz", rate, f"Hz; nominal rate the {label} stream must have")
-        declare(f"{kind}_unit_scale", 0.0, f"Factor from the stream's values to the published unit "
-                                           f"(0 = from the channels' unit metadata: V, mV or uV to uV)")
+        declare(f"{kind}_unit_scale", 0.0, "Factor from the stream's values to the published unit "
+                                          "(0 = from the channels' unit metadata: V, mV or uV to uV)")
     declare("markers_stream_name", "", "LSL name of a marker stream for /trial/events ('' = none)")
     declare("markers_stream_type", "", "LSL type of the marker stream ('' = any, when a name is given)")
     declare("participant", 0, "Participant reported on /trial/events when the markers do not say")
