@@ -779,8 +779,7 @@ def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None,
     from bci_common.matching import MATCHED_BY_KEY_PREFIX, parse_matched
 
     out = {}
-    with monitor._lock:
-        statuses = {n: dict(v) for n, v in monitor.rec.diagnostics.items()}
+    statuses = monitor.diagnostics_statuses()
     if node is not None:
         statuses = {n: v for n, v in statuses.items() if n.startswith(node)}
         if not statuses:

@@ -186,6 +186,11 @@ class PipelineMonitor(Node):
                     out[name] = m
             return out
 
+    def diagnostics_statuses(self) -> dict[str, dict[str, str]]:
+        """{status name: {key: value}}: what every node said last on /diagnostics."""
+        with self._lock:
+            return {n: dict(v) for n, v in self.rec.diagnostics.items()}
+
     def reader_matches(self, topic: str) -> tuple[int, int] | None:
         """(current, total) publishers this monitor's own subscription on `topic` has matched (or None)."""
         return self.matches.subscription_counts().get(topic)
