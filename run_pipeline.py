@@ -565,13 +565,11 @@ def readiness(cfg: dict) -> tuple[set, dict]:
         # the recorder subscribes to a topic once it has seen it published; the run starts only when it has
         # every topic of the data path, so the recording's counts are the monitor's (the first verdict
         # came before the recorder had found /copilot/verdict)
-        from bci_common.graph import TOPICS
-
         for node in graph_nodes(cfg):
-            roles = RECORDED_ROLES.get(node, ())
+            topics = _recorded_topics(node)
             if node == "source" and cfg["source"]["kind"] != "replay":
-                roles = ("eeg",)  # a live source publishes the streams its amplifiers offer
-            for topic in ("/" + TOPICS[r] for r in roles):
+                topics = {"/eeg/raw"}  # a live source publishes the streams its amplifiers offer
+            for topic in topics:
                 want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
     return want_nodes, want_subs
 
@@ -580,6 +578,13 @@ def readiness(cfg: dict) -> tuple[set, dict]:
 #: message (/clock and /diagnostics it records as it finds them)
 RECORDED_ROLES = {"source": ("eeg", "emg", "kinematics", "sensors", "events"), "decoder": ("hand", "midpoint"),
                   "copilot": ("verdict", "target"), "sim": ("joint_states", "ee_pose")}
+
+
+def _recorded_topics(node: str) -> set[str]:
+    """`node`'s data-path topics as the graph names them (RECORDED_ROLES)."""
+    from bci_common.graph import TOPICS
+
+    return {"/" + TOPICS[r] for r in RECORDED_ROLES.get(node, ())}
 
 
 def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:
@@ -769,7 +774,7 @@ def _our_subscriptions(monitor, topic: str) -> int:
 REPORT_GRACE_S = 5.0
 
 
-def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None,
+def _unmatched_endpoints(monitor, topics, node: str | None = None,
                          require_reports: bool = True) -> dict[str, str]:
     """{topic: why} for the data-path topics whose endpoints have not matched each other yet, by what the
     nodes report on /diagnostics (bci_common.matching): every publisher's writer has matched every
@@ -784,9 +789,8 @@ def _unmatched_endpoints(monitor, want_subs: dict, node: str | None = None,
         statuses = {n: v for n, v in statuses.items() if n.startswith(node)}
         if not statuses:
             return {"*": f"no /diagnostics from {node} yet"}
-    for t in want_subs:
-        writers = {n: parse_matched(v).get(t) for n, v in statuses.items()}
-        writers = {n: m for n, m in writers.items() if m is not None}
+    for t in topics:
+        writers = {n: m for n, m in monitor.publisher_matches(t).items() if n in statuses}
         if node is None and not writers and require_reports:
             out[t] = "its publisher has reported no matches yet"
             continue
@@ -814,9 +818,7 @@ def _hold_replay(cfg, monitor, name: str, log):
     # the publishers' match totals now: each must count the restarted node's new subscription once more
     totals = {t: {n: m[1] for n, m in monitor.publisher_matches(t).items()} for t in old}
     # and the monitor's own readers of the node's topics: each must match the node's new writer
-    from bci_common.graph import TOPICS
-
-    own = {"/" + TOPICS[r]: monitor.reader_matches("/" + TOPICS[r]) for r in RECORDED_ROLES.get(name, ())}
+    own = {t: monitor.reader_matches(t) for t in _recorded_topics(name)}
     mine = {t: m[1] for t, m in own.items() if m is not None}
     if name in NODE_STATUS:
         monitor.forget_diagnostics(NODE_STATUS[name])  # what it said before it died no longer holds
@@ -836,8 +838,6 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
     resumes anyway). Back: its new subscriptions are in the graph, the publishers on those topics have
     matched one more subscription than when it died (their writers deliver to it), its readers have
     matched them, and its own writers have matched the graph's subscribers."""
-    from bci_common.graph import TOPICS
-
     name, old, totals, mine, since = held
     node = NODE_NAMES[name]
     back = all(monitor.subscription_gids(t, node) - gids for t, gids in old.items())
@@ -846,8 +846,7 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
         back = all(n in now[t] and now[t][n][1] > tot for t in now for n, tot in totals[t].items()) and \
             all((monitor.reader_matches(t) or (0, 0))[1] > tot for t, tot in mine.items())
     if back and name in NODE_STATUS:
-        own = set(old) | {"/" + TOPICS[r] for r in RECORDED_ROLES.get(name, ())}
-        back = not _unmatched_endpoints(monitor, {t: None for t in own}, node=NODE_STATUS[name])
+        back = not _unmatched_endpoints(monitor, set(old) | _recorded_topics(name), node=NODE_STATUS[name])
     if not back and time.monotonic() - since < timeout_s:
         return False
     _call_trigger(monitor, f"/{NODE_NAMES['source']}/resume", log)
