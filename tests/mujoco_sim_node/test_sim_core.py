@@ -91,6 +91,23 @@ def test_bad_targets_are_counted_and_the_arm_holds_or_goes_closest():
     assert again.accepted and np.linalg.norm(sim.ee_position_m - again.target_base_m) < 0.005
 
 
+@pytest.mark.parametrize("wait_s", [0.0, 0.05, 0.1, 0.2, 0.4])
+def test_a_goal_sent_once_the_arm_got_to_the_last_is_where_it_stops(wait_s):
+    """Two lone goals (each sent once the arm is within 1 cm of the last, as a user at a prompt would):
+    the arm stops on the second, not past it (a pass-through velocity guessed from the two goals'
+    due times once carried it 5-14 cm beyond)."""
+    wm = WorkspaceMap(source_min_m=(-0.1, 0.0, 0.0), source_max_m=(0.1, 0.4, 0.15))
+    sim = PandaSimulation(wm)
+    for tgt in ([0.0, 0.15, 0.05], [-0.03, 0.35, 0.09]):
+        out = sim.submit_target(tgt)
+        assert out.accepted, out.message
+        while np.linalg.norm(sim.ee_position_m - out.goal_position_m) >= 0.01:
+            sim.step(20)
+        sim.step(int(round(wait_s / sim.dt_s)))
+    sim.step(int(round(1.5 / sim.dt_s)))
+    assert sim.tracking_error_m < 0.005, f"the arm stopped {sim.tracking_error_m * 100:.1f} cm from its last goal"
+
+
 def test_gripper_follows_aperture_and_stays_open_without_one():
     wm = WorkspaceMap(source_min_m=(-0.1, 0.0, 0.0), source_max_m=(0.1, 0.4, 0.15))
     sim = PandaSimulation(wm)

@@ -144,3 +144,15 @@ def test_trajectory_retarget_early_has_no_jump_and_keeps_limits():
         assert np.all(np.abs(acc) <= JOINT_ACCELERATION_LIMIT_RAD_S2 * 1.001)
         t = t_new
     assert tr.stretched_count > 0  # such goals are too fast: segments were stretched to keep the limits
+
+
+def test_a_stream_that_ends_moving_leaves_the_arm_at_rest_on_its_last_goal():
+    q0 = READY_POSE_RAD.copy()
+    tr = JointTrajectory(q0)
+    tr.retarget(0.0, q0 + 0.2, 0.5, v_goal_rad_s=np.full(7, 0.8))  # passes the goal moving, then nothing
+    assert np.any(np.abs(tr.sample(0.5)[1]) > 0.5)
+    p_end, v_end, a_end = tr.sample(5.0)
+    assert np.allclose(p_end, q0 + 0.2, atol=1e-9), f"the arm came to rest {p_end - q0 - 0.2} rad off its last goal"
+    assert np.allclose(v_end, 0.0) and np.allclose(a_end, 0.0)
+    over = max(float(np.max(np.abs(tr.sample(t)[0] - (q0 + 0.2)))) for t in np.linspace(0.5, 1.5, 101))
+    assert over < 0.1, f"braking carried the arm {over:.3f} rad past its goal"

@@ -278,16 +278,19 @@ class PandaSimulation:
         status = ACCEPTED if res.reachable else UNREACHABLE
         self.counters[status] += 1
         # when is it due, and how fast does the target stream move?
-        if self._last_arrival_s is not None and self.config.adapt_period:
-            gap = now - self._last_arrival_s
-            if 0.0 < gap < 1.0:
-                self.period_s = float(np.clip(0.8 * self.period_s + 0.2 * gap, self.config.min_segment_s, 1.0))
+        period_before = self.period_s
+        gap = None if self._last_arrival_s is None else now - self._last_arrival_s
+        if gap is not None and self.config.adapt_period and 0.0 < gap < 1.0:
+            self.period_s = float(np.clip(0.8 * self.period_s + 0.2 * gap, self.config.min_segment_s, 1.0))
         self._last_arrival_s = now
+        # a stream: this target came about one period after the last one (not a lone goal sent once the
+        # arm had got to the last: passing through that at speed would carry the arm past it)
+        in_stream = gap is not None and 0.5 * period_before < gap < 2.5 * period_before
         due = now + self.period_s
         if stamp_s is not None and np.isfinite(stamp_s) and stamp_s > now + self.config.min_segment_s:
             due = float(stamp_s)
         v_goal = None
-        if self._last_goal is not None and self.config.waypoint_velocity_gain > 0:
+        if in_stream and self._last_goal is not None and self.config.waypoint_velocity_gain > 0:
             t_prev, q_prev = self._last_goal
             dt = due - t_prev
             if 0.5 * self.period_s < dt < 2.5 * self.period_s:

@@ -6,7 +6,8 @@ velocity and acceleration stay continuous) to the goal at the time it is due. A 
 rest is exactly the minimum-jerk profile (Flash & Hogan 1985); with a non-zero end velocity (the goal
 stream's own velocity, estimated from the last two goals) the arm passes through the goals instead of
 stopping at each, which a decoder's 10-20 Hz stream would otherwise cause. When no further goal comes,
-a stopping segment brings the arm to rest smoothly.
+a stopping segment brings the arm to rest smoothly at the last goal (passing it by about a fifth of
+v T and coming back, where v is the pass-through velocity and T the stopping duration).
 
 A segment keeps to the Panda's joint velocity and acceleration limits: when the requested duration
 would not, it is stretched (the goal is then reached later than due) until every joint is within them.
@@ -110,15 +111,15 @@ class JointTrajectory:
     def sample(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Commanded position, velocity and acceleration at ``t_s``.
 
-        Past the end of a segment that ends moving, a stopping segment is planned from its end state.
+        Past the end of a segment that ends moving, a stopping segment is planned from its end state
+        back to its end position: the arm comes to rest at the last goal, not beyond it.
         """
         seg = self.segment
         if t_s > seg.t_end_s:
             p, v, a = seg.sample(seg.t_end_s)
             if not self._stopping and (np.any(np.abs(v) > 1e-9) or np.any(np.abs(a) > 1e-9)):
-                # the stream ended with the arm moving: brake to rest, moving on by about v T / 2
-                T = self.stop_duration_s
-                self._plan_limited(seg.t_end_s, T, p, v, a, p + 0.5 * v * T, np.zeros(self.n))
+                # the stream ended with the arm moving: brake and come back to rest on the last goal
+                self._plan_limited(seg.t_end_s, self.stop_duration_s, p, v, a, p, np.zeros(self.n))
                 self._stopping = True
                 return self.segment.sample(t_s)
             return p, np.zeros(self.n), np.zeros(self.n)
