@@ -95,6 +95,21 @@ def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
         goal = wm.apply(targets[0])[0]
         send(targets[0])
         assert _spin_until(node, lambda: np.linalg.norm(ee() - goal) < 0.01, 20.0)
+        # a burst (a backlog, a fast replay): the newest target is planned, the ones it replaced are counted
+        n_before = 5  # two targets, the NaN, the one in 'map' and the last
+        assert _spin_until(node, lambda: _diag_values(got["diag"][-1])["targets_received"] == str(n_before), 5.0)
+        burst = np.linspace(targets[0], targets[1], 40)
+        for tgt in burst:
+            send(tgt)
+        goal = wm.apply(burst[-1])[0]
+        assert _spin_until(node, lambda: np.linalg.norm(ee() - goal) < 0.01, 20.0), "the arm did not go to the newest"
+
+        def burst_counted():
+            d = _diag_values(got["diag"][-1])
+            return int(d["targets_received"]) - n_before + int(d["targets_superseded"]) == len(burst)
+        assert _spin_until(node, burst_counted, 10.0), _diag_values(got["diag"][-1])
+        d = _diag_values(got["diag"][-1])
+        assert int(d["targets_superseded"]) > 0, d
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

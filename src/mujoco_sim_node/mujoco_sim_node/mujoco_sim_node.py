@@ -66,6 +66,9 @@ PARAMS = {
     "physics_timestep_s": (0.001, "s, MuJoCo step (1 kHz or finer)"),
     "control_period_s": (0.005, "s, period of the timer that steps the physics up to now"),
     "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)"),
+    "min_plan_interval_s": (0.02, "s, targets that come sooner than this after the last plan ended (a backlog, a "
+                            "fast replay) are not each planned: the newest is, on the next control tick, and the "
+                            "others are counted as superseded"),
     "publish_rate_hz": (100.0, "Hz, /joint_states and /arm/ee_pose"),
     "diagnostics_period_s": (1.0, "s, /diagnostics"),
     "ik_tolerance_m": (1e-4, "m, IK convergence"),
@@ -109,13 +112,18 @@ class MujocoSimNode(Node):
                         aperture_open_m=float(P("aperture_open_m")))
         self.sim = PandaSimulation(self.map, cfg)
         self.max_lag_s = float(P("max_lag_s"))
+        self.min_plan_interval_s = float(P("min_plan_interval_s"))
+        if self.min_plan_interval_s < 0:
+            raise ValueError(f"parameter min_plan_interval_s is {self.min_plan_interval_s}; expected >= 0 s")
+        self._pending = None  # (point, frame_id, stamp_ns, receipt_wall_ns) of a target not planned yet
+        self._last_plan_mono = -1e9
         #: hook: maps a target's stamp (ns) to the wall time (ns) its source published the data; filled
         #: from /decoder/hand, replaceable by a user's own lookup
         self.source_wall_lookup = lambda stamp_ns: self._source_wall.get(stamp_ns)
         self._source_wall: collections.OrderedDict[int, int] = collections.OrderedDict()
         self._t0_ns: int | None = None
         self._last_clock_ns: int | None = None
-        self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0)
+        self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0, targets_superseded=0)
         self._skipped_s = 0.0  # simulated time given up to stay with the clock
         self._cmd_latency_s = collections.deque(maxlen=20000)
         self._e2e_latency_s = collections.deque(maxlen=20000)
@@ -209,9 +217,31 @@ class MujocoSimNode(Node):
             self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
             target = self.sim.time_s + self.sim.dt_s
         self.sim.advance_to(target)
+        if self._pending is not None and time.monotonic() - self._last_plan_mono >= self.min_plan_interval_s:
+            self._plan_pending()
         if self.writer is not None and self.sim.time_s >= self._next_frame_s:
             self._render_frame()
             self._next_frame_s = self.sim.time_s + self._render_dt_s
+
+    def _take_target(self, point, frame_id: str, stamp_ns: int, receipt_wall_ns: int) -> None:
+        """A new target: planned now, or (when the last plan ended under min_plan_interval_s ago: targets
+        are coming faster than the arm needs them, or queued up behind a busy executor) kept as the pending
+        one, which the first control tick min_plan_interval_s after that plan plans; a pending target a
+        newer one replaces is counted. At most one plan per min_plan_interval_s (and the plan's own time)."""
+        if self.sim.to_base(point, frame_id)[0] is None:  # not finite, or an unknown frame: counted at once
+            self._submit(point, frame_id, stamp_ns, receipt_wall_ns)  # (it never replaces a good pending one)
+            return
+        if self._pending is not None:
+            self._stats["targets_superseded"] += 1
+        self._pending = (point, frame_id, stamp_ns, receipt_wall_ns)
+        if time.monotonic() - self._last_plan_mono >= self.min_plan_interval_s:
+            self._plan_pending()
+
+    def _plan_pending(self) -> None:
+        pending, self._pending = self._pending, None
+        self._submit(*pending)
+        self._last_plan_mono = time.monotonic()  # from the plan's end: a plan slower than the interval still
+        # leaves the targets queued meanwhile to the next tick
 
     def _submit(self, point, frame_id: str, stamp_ns: int, receipt_wall_ns: int) -> None:
         if self._t0_ns is not None:  # bring the physics up to now before planning from its state
@@ -238,7 +268,7 @@ class MujocoSimNode(Node):
         receipt = time.time_ns()
         p = (msg.point.x, msg.point.y, msg.point.z)
         stamp = time_msg_to_ns(msg.header.stamp)
-        self._submit(p, msg.header.frame_id, stamp, receipt)
+        self._take_target(p, msg.header.frame_id, stamp, receipt)
         published = self._verdict_pub.pop(stamp, None)
         if published is not None:
             self._hop_rx_s.append((receipt - published) * 1e-9)
@@ -287,7 +317,7 @@ class MujocoSimNode(Node):
         receipt = time.time_ns()
         r = self._frame_midpoint(msg)
         if r is not None:
-            self._submit(r[0], msg.header.frame_id, r[1], receipt)
+            self._take_target(r[0], msg.header.frame_id, r[1], receipt)
 
     def _on_true_frame(self, msg) -> None:
         r = self._frame_midpoint(msg)

@@ -335,30 +335,47 @@ class PandaSimulation:
 
     # --- stepping ---------------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:
-        """Advance the physics by ``n_steps`` steps of ``dt_s``."""
+        """Advance the physics by ``n_steps`` steps of ``dt_s``.
+
+        The commands of the ``n_steps`` steps are sampled from the trajectory at once (it does not change
+        between targets); the velocity safety net then clips them one by one only where one would move a
+        joint faster than its limit.
+        """
+        n = int(n_steps)
+        if n <= 0:
+            return
         m, d, sc = self.model, self.data, self.scene
         vlim = JOINT_VELOCITY_LIMIT_RAD_S
         t0 = time.perf_counter()
         step_max = vlim * self.dt_s
-        for _ in range(int(n_steps)):
-            q_d, qd_d, _ = self.traj.sample(d.time + self.dt_s)
-            # safety net: the command never moves faster than the joint velocity limits
-            dq = q_d - self._q_cmd
-            if np.any(np.abs(dq) > step_max):
-                dq = np.clip(dq, -step_max, step_max)
-                q_d = self._q_cmd + dq
-                qd_d = np.clip(qd_d, -vlim, vlim)
-                self.counters["rate_limited_steps"] += 1
-            self._q_cmd = q_d
-            d.ctrl[sc.arm_actuator_ids] = q_d + self._ff * qd_d
-            d.ctrl[sc.gripper_actuator_id] = self.finger_command_m
+        q_d, qd_d = self.traj.sample_many(d.time + self.dt_s * np.arange(1, n + 1))
+        dq = np.diff(np.vstack([self._q_cmd, q_d]), axis=0)
+        if np.any(np.abs(dq) > step_max):  # safety net: the command never moves faster than the limits
+            q_prev = self._q_cmd
+            for k in range(n):
+                step = q_d[k] - q_prev
+                if np.any(np.abs(step) > step_max):
+                    q_d[k] = q_prev + np.clip(step, -step_max, step_max)
+                    qd_d[k] = np.clip(qd_d[k], -vlim, vlim)
+                    self.counters["rate_limited_steps"] += 1
+                q_prev = q_d[k]
+        self._q_cmd = q_d[-1].copy()
+        ctrl = q_d + self._ff * qd_d
+        arm_ids, arm_dof = sc.arm_actuator_ids, sc.arm_dof_adr
+        d.ctrl[sc.gripper_actuator_id] = self.finger_command_m
+        speed = np.empty((n, arm_dof.size))
+        steps = self.counters["physics_steps"]
+        for k in range(n):
+            d.ctrl[arm_ids] = ctrl[k]
             mujoco.mj_step(m, d)
-            self.counters["physics_steps"] += 1
-            r = float(np.max(np.abs(d.qvel[sc.arm_dof_adr]) / vlim))
-            if r > self.max_speed_ratio:
-                self.max_speed_ratio = r
-            if self.counters["physics_steps"] % self._record_every == 0:
+            speed[k] = d.qvel[arm_dof]
+            steps += 1
+            if steps % self._record_every == 0:
                 self._record()
+        self.counters["physics_steps"] = steps
+        r = float(np.max(np.abs(speed) / vlim))
+        if r > self.max_speed_ratio:
+            self.max_speed_ratio = r
         self.step_wall_s += time.perf_counter() - t0
 
     def advance_to(self, t_s: float, max_steps: int | None = None) -> int:

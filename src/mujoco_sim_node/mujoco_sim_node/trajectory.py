@@ -60,6 +60,14 @@ class QuinticSegment:
         a = 2 * c[2] + tau * (6 * c[3] + tau * (12 * c[4] + tau * 20 * c[5]))
         return p, v, a
 
+    def sample_many(self, ts) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity at each of the times ``ts`` (k,), as (k, n) arrays (clamped to the segment)."""
+        tau = np.clip(np.asarray(ts, float) - self.t0_s, 0.0, self.duration_s)[:, None]
+        c = self.coeffs
+        p = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))))
+        v = c[1] + tau * (2 * c[2] + tau * (3 * c[3] + tau * (4 * c[4] + tau * 5 * c[5])))
+        return p, v
+
     def peaks(self) -> tuple[np.ndarray, np.ndarray]:
         """Largest |velocity| and |acceleration| per joint over the segment."""
         tau = _SAMPLES * self.duration_s
@@ -124,6 +132,29 @@ class JointTrajectory:
                 return self.segment.sample(t_s)
             return p, np.zeros(self.n), np.zeros(self.n)
         return seg.sample(t_s)
+
+    def sample_many(self, ts) -> tuple[np.ndarray, np.ndarray]:
+        """Commanded positions and velocities at the increasing times ``ts`` (k,): (k, n) arrays.
+
+        The same as :meth:`sample` at each time (a stopping segment is planned as the times pass the end of
+        a segment that ends moving), in one vectorised evaluation per segment.
+        """
+        ts = np.asarray(ts, float).reshape(-1)
+        seg = self.segment
+        if ts.size == 0:
+            return np.zeros((0, self.n)), np.zeros((0, self.n))
+        if ts[-1] > seg.t_end_s:
+            self.sample(ts[-1])  # plans the stopping segment if one is due
+        p, v = seg.sample_many(ts)
+        late = ts > seg.t_end_s
+        if np.any(late):
+            if self.segment is not seg:  # the stopping segment, from seg's end on
+                p[late], v[late] = self.segment.sample_many(ts[late])
+                after = ts > self.segment.t_end_s
+                v[after] = 0.0
+            else:
+                v[late] = 0.0
+        return p, v
 
     def retarget(self, t_now_s: float, q_goal_rad, t_due_s: float, v_goal_rad_s=None) -> QuinticSegment:
         """Plan from the trajectory's state at ``t_now_s`` to ``q_goal_rad`` at ``t_due_s``.
