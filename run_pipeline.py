@@ -384,6 +384,11 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
     generating and training the defaults on first use, and check the replay's selection."""
     nodes = graph_nodes(cfg) if nodes is None else nodes
     prepared = {}
+    # a given checkpoint that is not there is named before anything is generated or trained
+    if {"decoder", "copilot"} & set(nodes) and cfg["decoder"]["checkpoint"]:
+        prepared["decoder_checkpoint"] = str(_existing_file(cfg["decoder"]["checkpoint"], "decoder.checkpoint"))
+    if cfg["copilot"]["enabled"] and "copilot" in nodes and cfg["copilot"]["checkpoint"]:
+        prepared["copilot_checkpoint"] = str(_existing_file(cfg["copilot"]["checkpoint"], "copilot.checkpoint"))
     s = cfg["source"]
     if s["kind"] == "replay" and ({"source", "sim"} & set(nodes)):
         if s["data_folder"]:
@@ -403,17 +408,13 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
                           [int(x) for x in s["lifts"]])
     use_emg = bool(cfg["decoder"]["use_emg"])
     if {"decoder", "copilot"} & set(nodes):
-        if cfg["decoder"]["checkpoint"]:
-            prepared["decoder_checkpoint"] = str(_existing_file(cfg["decoder"]["checkpoint"], "decoder.checkpoint"))
-        else:
+        if not cfg["decoder"]["checkpoint"]:
             from decoder_node.default_models import ensure_default_decoder
 
             log(f"preparing the default {'EEG+EMG' if use_emg else 'EEG-only'} decoder")
             prepared["decoder_checkpoint"] = str(ensure_default_decoder(use_emg=use_emg))
     if cfg["copilot"]["enabled"] and "copilot" in nodes:
-        if cfg["copilot"]["checkpoint"]:
-            prepared["copilot_checkpoint"] = str(_existing_file(cfg["copilot"]["checkpoint"], "copilot.checkpoint"))
-        else:
+        if not cfg["copilot"]["checkpoint"]:
             from copilot_node.default_models import ensure_default_copilot
 
             log("preparing the default copilot")
