@@ -70,20 +70,72 @@ def standin_root(tmp_path_factory) -> Path:
     return root
 
 
+# The embedded default (stand-in and default models) is prepared once per session, as a new user's first
+# run prepares it: a run_pipeline.py --prepare-only started as soon as the collected tests are known to
+# need it, at the lowest CPU priority, so it uses what the tests before the first whole-graph run leave
+# idle (about four minutes of generation and training on 2 cores) instead of adding to the suite's time.
+_PREPARE: dict = {}
+
+
+def _start_prepare() -> None:
+    if _PREPARE:
+        return
+    import shutil
+    import tempfile
+
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    if not env.get("BCI_CACHE_DIR"):  # CI sets none: a fresh folder, so the first-run path is exercised
+        _PREPARE["tmp"] = tempfile.mkdtemp(prefix="bci_cache_")
+        env["BCI_CACHE_DIR"] = _PREPARE["tmp"]
+    log_path = Path(tempfile.mkstemp(prefix="bci_prepare_", suffix=".log")[1])
+    argv = [sys.executable, str(REPO_ROOT / "run_pipeline.py"), "--prepare-only"]
+    if shutil.which("nice"):
+        argv = ["nice", "-n", "19", *argv]
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    _PREPARE.update(proc=proc, env=env, log=log_path, started=time.monotonic())
+
+
+@pytest.hookimpl(trylast=True)  # after -k / -m deselection
+def pytest_collection_modifyitems(session, config, items):
+    if config.option.collectonly:
+        return
+    if any("prepared_env" in getattr(item, "fixturenames", ()) for item in items):
+        _start_prepare()
+
+
+def pytest_unconfigure(config):
+    import shutil
+
+    proc = _PREPARE.get("proc")
+    if proc is not None and proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    if _PREPARE.get("log"):
+        _PREPARE["log"].unlink(missing_ok=True)
+    if _PREPARE.get("tmp"):
+        shutil.rmtree(_PREPARE["tmp"], ignore_errors=True)
+
+
 @pytest.fixture(scope="session")
-def prepared_env(tmp_path_factory):
+def prepared_env():
     """Environment with BCI_CACHE_DIR holding the embedded default (stand-in + default models).
 
     Uses the user's cache when BCI_CACHE_DIR is set (CI sets none: a fresh folder, so the first-run path
-    of generation and training is exercised here).
+    of generation and training is exercised here). Waits for the preparation started at collection.
     """
-    env = dict(os.environ)
-    env.setdefault("BCI_CACHE_DIR", str(tmp_path_factory.mktemp("bci_cache")))
-    env["PYTHONUNBUFFERED"] = "1"
-    r = subprocess.run([sys.executable, str(REPO_ROOT / "run_pipeline.py"), "--prepare-only"], env=env,
-                       capture_output=True, text=True, timeout=1500)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    return env
+    _start_prepare()
+    proc = _PREPARE["proc"]
+    try:
+        rc = proc.wait(timeout=max(60.0, 1500.0 - (time.monotonic() - _PREPARE["started"])))
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        rc = "timed out"
+    out = _PREPARE["log"].read_text(errors="replace")
+    assert rc == 0, f"run_pipeline.py --prepare-only: {rc}\n" + out[-6000:]
+    return dict(_PREPARE["env"])
 
 
 class Run:

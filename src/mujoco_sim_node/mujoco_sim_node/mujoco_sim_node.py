@@ -64,7 +64,8 @@ PARAMS = {
     "clamp": (True, "clamp mapped targets into the box"),
     "grasp_point_m": (DEFAULT_GRASP_POINT_M, "m, way_eeg_gal: where the object is grasped (placed on the table)"),
     "physics_timestep_s": (0.001, "s, MuJoCo step (1 kHz or finer)"),
-    "control_period_s": (0.005, "s, period of the timer that steps the physics up to now"),
+    "control_period_s": (0.01, "s, period of the timer that steps the physics up to now (the physics itself runs at "
+                         "physics_timestep_s; 5 ms cost the node 78 % of a core, 10 ms 59 %, with targets at 10 Hz)"),
     "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)"),
     "min_plan_interval_s": (0.02, "s, targets that come sooner than this after the last plan ended (a backlog, a "
                             "fast replay) are not each planned: the newest is, on the next control tick, and the "
