@@ -93,7 +93,9 @@ def _start_prepare() -> None:
     if shutil.which("nice"):
         argv = ["nice", "-n", "19", *argv]
     with open(log_path, "w") as log:
-        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        # its own process group (to be stopped as one) but this session: with the kernel's autogroup
+        # scheduling a new session would be a group of its own, weighted like the tests whatever its nice
+        proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT, process_group=0)
     _PREPARE.update(proc=proc, env=env, log=log_path, started=time.monotonic())
 
 
