@@ -201,3 +201,67 @@ def test_a_bounded_history_keeps_the_last_moves_only(lifts):
     assert [r.text() for r in bounded.history] == [r.text() for r in full.history[-4:]]
     with pytest.raises(ValueError, match="keep_history"):
         StateMachine(keep_history=0)
+
+
+def _play_chunked(machine, lift, offset, sensors, rng, gap_at=None):
+    """As _play, the sensors in chunks of random length (1-120 samples, cut at events), optionally with
+    the samples from ``gap_at`` to ``gap_at + 30`` missing (a gap in the stream). Returns the machine's
+    (state, counters) after every chunk."""
+    events = lift_event_samples(lift)
+    seen = []
+    ei, i = 0, 0
+    while i < lift.n_samples:
+        while ei < len(events) and events[ei][0] <= i:
+            machine.on_event(events[ei][1], offset + events[ei][0])
+            ei += 1
+        stop = lift.n_samples if ei >= len(events) else events[ei][0]
+        n = int(min(rng.integers(1, 121), stop - i))
+        rows = np.arange(i, i + n)
+        if gap_at is not None:
+            rows = rows[(rows < gap_at) | (rows >= gap_at + 30)]
+        if rows.size and np.all(np.diff(rows) == 1):
+            machine.on_sensor_chunk(offset + rows[0], sensors[rows], SENSOR_CHANNELS)
+        elif rows.size:  # the chunk straddles the gap: its two sides
+            cut = int(np.flatnonzero(np.diff(rows) > 1)[0]) + 1
+            for part in (rows[:cut], rows[cut:]):
+                machine.on_sensor_chunk(offset + part[0], sensors[part], SENSOR_CHANNELS)
+        seen.append((i + n, machine.state, machine.counters.sensor_samples))
+        i += n
+    return seen
+
+
+@pytest.mark.parametrize("damage", ["clean", "dropout_nan_and_gap"])
+def test_chunks_give_the_same_moves_refusals_and_counts_as_samples_one_by_one(lifts, damage):
+    rng = np.random.default_rng(3)
+    one, chunked = StateMachine(), StateMachine()
+    offset = 0
+    for k, lift in enumerate(lifts[:6]):
+        sens = _sensors(lift).copy()
+        gap_at = None
+        if damage != "clean":
+            b = state_boundaries_s(lift.events)
+            i0 = int(round(0.5 * (b[2] + b[3]) * RATE))
+            sens[i0:i0 + 20, 0] = 0.0  # a dropout mid-hold: refused moves
+            sens[i0 + 200:i0 + 260, 1] = np.nan  # a stretch of NaN load force
+            gap_at = i0 + 400 if k % 2 else None
+        events = lift_event_samples(lift)
+        ei = 0
+        for i in range(lift.n_samples):
+            while ei < len(events) and events[ei][0] <= i:
+                one.on_event(events[ei][1], offset + events[ei][0])
+                ei += 1
+            if gap_at is not None and gap_at <= i < gap_at + 30:
+                continue
+            one.on_sensor_sample(offset + i, dict(zip(SENSOR_CHANNELS, sens[i])))
+        _play_chunked(chunked, lift, offset, sens, rng, gap_at)
+        offset += lift.n_samples
+        assert [(r.sample_index, r.src, r.dst, r.cause) for r in chunked.history] == \
+            [(r.sample_index, r.src, r.dst, r.cause) for r in one.history]
+        assert [(r.sample_index, r.src, r.dst) for r in chunked.refused] == \
+            [(r.sample_index, r.src, r.dst) for r in one.refused]
+        assert chunked.counters == one.counters and chunked.state == one.state
+        assert chunked.table_height_m == pytest.approx(one.table_height_m, rel=0, abs=0)
+    assert len(one.history) >= 6 * 5
+    if damage != "clean":
+        assert one.counters.refused_transitions > 0 and one.counters.sensor_gaps > 0 \
+            and one.counters.sensor_nan_samples > 0

@@ -39,11 +39,10 @@ def feed_machine_until(machine: StateMachine, sample_index: int, sensors: np.nda
         if next_ev <= next_s:
             machine.on_event(events[ei][1], events[ei][0])
             ei += 1
-        else:
-            row = sensors[si]
-            machine.on_sensor_sample(si, {SENSOR_CHANNELS[0]: row[0], SENSOR_CHANNELS[1]: row[1],
-                                          SENSOR_CHANNELS[2]: row[2]})
-            si += 1
+        else:  # the sensor samples up to the next event or the stop, as one chunk
+            upto = int(min(stop, next_ev - 1, n_sens - 1))
+            machine.on_sensor_chunk(si, sensors[si:upto + 1], SENSOR_CHANNELS)
+            si = upto + 1
     cursor["event"], cursor["sensor"] = ei, si
 
 

@@ -337,10 +337,7 @@ class CopilotStream:
             # feed sensor rows up to the next event or stop, whichever comes first
             upto = min(stop, (next_ev - 1) if self._event_q else stop)
             n_feed = min(arr.shape[0], upto - first + 1)
-            for i in range(n_feed):
-                row = arr[i]
-                m.on_sensor_sample(first + i, {SENSOR_CHANNELS[0]: row[0], SENSOR_CHANNELS[1]: row[1],
-                                               SENSOR_CHANNELS[2]: row[2]})
+            m.on_sensor_chunk(first, arr[:n_feed], SENSOR_CHANNELS)
             if n_feed >= arr.shape[0]:
                 self._sensor_q.popleft()
             else:

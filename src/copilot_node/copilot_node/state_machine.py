@@ -287,7 +287,12 @@ class StateMachine:
             self._step(sample_index)
 
     def on_sensor_chunk(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str]) -> None:
-        """A chunk of sensor samples (n x channels) starting at ``first_sample``."""
+        """A chunk of sensor samples (n x channels) starting at ``first_sample``.
+
+        The same as :meth:`on_sensor_sample` for each row in turn (same moves, refusals, counters), with
+        the per-sample work cut to the evidence updates: a sample that changes no sensor fact, after a
+        step that left no allowed move holding, cannot move or refuse anything, so the step is skipped.
+        """
         data = np.asarray(data, dtype=np.float64)
         names = list(channel_names)
         if data.ndim != 2 or data.shape[1] != len(names):
@@ -296,10 +301,54 @@ class StateMachine:
         missing = [c for c in self._sensor_channels if c not in names]
         if missing:
             raise KeyError(f"sensor chunk lacks channels {missing}; it has {names}")
+        n = data.shape[0]
+        if n == 0:
+            return
+        first = int(first_sample)
         cols = {c: names.index(c) for c in set(self._sensor_channels) | ({"object_height_m"} & set(names))}
-        for i in range(data.shape[0]):
-            row = data[i]
-            self.on_sensor_sample(int(first_sample) + i, {c: row[j] for c, j in cols.items()})
+        rows = data.tolist()
+        # the first sample the general way: order, gaps, sensors coming back, a step from whatever the
+        # events or the label model left
+        self.on_sensor_sample(first, {c: rows[0][j] for c, j in cols.items()})
+        facts = [(f, cols[f.ev.sensor]) for f in self._sensor_facts.values()]
+        hcol = cols.get("object_height_m")
+        learn = self.graph.table_learn_in
+        counters = self.counters
+        isfinite = math.isfinite
+        update = self._update_fact
+        settled = self._settled()
+        for i in range(1, n):
+            row = rows[i]
+            idx = first + i
+            self.last_sensor_sample = idx
+            if idx > self.last_sample:
+                self.last_sample = idx
+            counters.sensor_samples += 1
+            self._since_restart += 1
+            changed, finite = False, True
+            for f, j in facts:
+                v = row[j]
+                if not isfinite(v):
+                    finite = False
+                    continue
+                before = f.holds
+                update(f, v)
+                if f.holds != before:
+                    changed = True
+            if not finite:
+                counters.sensor_nan_samples += 1
+            if hcol is not None:
+                h = row[hcol]
+                if isfinite(h) and self.state in learn:
+                    self.table_height_m = h if self.table_height_m is None else (
+                        self.table_height_m + self._table_alpha * (h - self.table_height_m))
+            if self.mode == MODE_SENSORS and (changed or not settled or self._prev_cond is None):
+                self._step(idx)
+                settled = self._settled()
+
+    def _settled(self) -> bool:
+        """No allowed move out of the current state holds (a step now would not move)."""
+        return not any(self._condition(t) for t in self.graph.transitions_from(self.state))
 
     def on_label(self, sample_index: int, probabilities: Sequence[float]) -> int:
         """The label model's probabilities (one per state) for the decoded point at ``sample_index``.
