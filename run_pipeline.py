@@ -267,6 +267,8 @@ def check_config(cfg: dict) -> None:
     need(integer(d["step"]) and d["step"] >= 1, "decoder.step", d["step"], "a whole number of samples >= 1")
     need(integer(d["threads"]) and d["threads"] >= 1, "decoder.threads", d["threads"], "a whole number >= 1")
     need(isinstance(d["use_emg"], bool), "decoder.use_emg", d["use_emg"], "true or false")
+    need(cfg["sim"].get("clock", "auto") in ("auto", "replay", "wall"), "sim.clock", cfg["sim"].get("clock"),
+         "auto (the replay's clock with the replay source, the wall clock with a live one), replay or wall")
     f = c["target_retained_fraction"]
     need(number(f) and 0 < float(f) <= 1, "copilot.target_retained_fraction", f, "a fraction in (0, 1]")
     need(r["on_node_death"] in ("stop", "restart"), "run.on_node_death", r["on_node_death"], "stop or restart")
@@ -462,7 +464,9 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
                                              target_retained_fraction=float(c["target_retained_fraction"]),
                                              use_sensors=bool(c["use_sensors"]))
     if m["enabled"] and "sim" in nodes:
-        sim = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "")
+        clock = m.get("clock", "auto")
+        sim = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "",
+                   clock=("replay" if s["kind"] == "replay" else "wall") if clock == "auto" else clock)
         if s["kind"] == "replay":
             # the workspace map is fitted on the replayed participant's recorded hand range
             sim.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))

@@ -35,6 +35,7 @@ copilot:
 sim:
   enabled: true
   render: false            # write an MP4 clip and PNG stills of the arm to the run folder
+  clock: auto              # auto: the replay's /clock with the replay source (the arm on the replay's timeline at any speed), the wall clock with a live one; or replay / wall
 
 record: ""                 # path of an MCAP file to record every topic to; empty = no recording
 

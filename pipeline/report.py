@@ -1,6 +1,7 @@
 """The run's report: online accuracy, copilot retention, latency and counters; text, JSON and plots. ROS-free."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -153,7 +154,9 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     longest_silence_ended_wall_s=getattr(rec, "eeg_longest_silence_s", (0.0, None))[1]),
         arm=dict(max_joint_displacement_rad=arm_motion_rad,
                  tracking_error_cm=num(sim_diag, "tracking_error_m") * 100.0,
-                 real_time_factor=num(sim_diag, "real_time_factor")),
+                 real_time_factor=num(sim_diag, "real_time_factor"),
+                 clock=str(sim_diag.get("clock", "")).split(" ")[0],
+                 physics_fraction=num(sim_diag, "physics_fraction")),
         diagnostics=diag,
         exit_codes=exit_codes,
         node_failures=node_failures,
@@ -207,7 +210,11 @@ def format_report(rep: dict) -> str:
                                                    for k, v in lo.items())]
     lines.append(f"arm: max joint displacement {_f(rep['arm']['max_joint_displacement_rad'])} rad, "
                  f"tracking error at the end {_f(rep['arm']['tracking_error_cm'], '{:.2f}')} cm, "
-                 f"real-time factor {_f(rep['arm']['real_time_factor'], '{:.2f}')}")
+                 f"real-time factor {_f(rep['arm']['real_time_factor'], '{:.2f}')}"
+                 + (f" on the {rep['arm']['clock']} clock" if rep['arm'].get('clock') else "")
+                 + (f", physics for {100 * rep['arm']['physics_fraction']:.0f} % of the time (the rest on the "
+                    f"planned path)" if math.isfinite(rep['arm'].get('physics_fraction', float('nan')))
+                    and rep['arm']['physics_fraction'] < 0.995 else ""))
     res = rep.get("resources") or {}
     if res:
         lines += ["", f"{'node':<10}{'CPU mean %':>12}{'CPU max %':>11}{'RSS first MiB':>15}{'RSS last MiB':>14}"

@@ -184,3 +184,96 @@ def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_p
     assert clip.is_file() and clip.with_suffix(".png").is_file(), out[-2000:]
     n_frames, _ = imageio_ffmpeg.count_frames_and_secs(str(clip))
     assert n_frames >= 8, n_frames  # at least 2 s of simulation at 4 fps
+
+
+def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, python_exe):
+    """clock:=replay: the physics follows /clock (the replay's time, here 6x the wall clock), the target is
+    carried out on the replay's timeline, what physics could not cover (max_physics_rtf 3) is said, and the
+    arm holds once the clock stops."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped, PoseStamped
+    from rosgraph_msgs.msg import Clock
+
+    from bci_common.qos import CLOCK_QOS
+    from bci_common.ros_common import RESULT_QOS, STATE_QOS, ns_to_time_msg, wait_for_subscribers
+    from mujoco_sim_node.mujoco_sim_node import DEFAULT_SOURCE_MAX_M, DEFAULT_SOURCE_MIN_M, DEFAULT_YAW_DEG
+    from mujoco_sim_node.workspace import WorkspaceMap
+
+    speed, origin_ns = 6.0, 1_000_000_000_000
+    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
+                             "-p", "clock:=replay", "-p", "max_physics_rtf:=3.0", "-p", "clock_run_on_s:=0.5",
+                             "-p", "diagnostics_period_s:=0.5"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("sim_clock_test")
+    try:
+        pub = node.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)
+        clock_pub = node.create_publisher(Clock, "/clock", CLOCK_QOS)
+        got = {"pose": [], "diag": []}
+        node.create_subscription(PoseStamped, "/arm/ee_pose", lambda m: got["pose"].append(m), STATE_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diag"].append(m), STATE_QOS)
+        assert wait_for_subscribers(node, [pub, clock_pub], timeout_s=60.0), "the node did not subscribe"
+        clock = {"on": False, "m0": None}
+
+        def replay_ns():
+            return origin_ns + int(speed * (time.monotonic_ns() - clock["m0"]))
+
+        def tick():
+            if clock["on"]:
+                clock_pub.publish(Clock(clock=ns_to_time_msg(replay_ns())))
+        node.create_timer(0.02, tick)
+
+        def diag():
+            return _diag_values(got["diag"][-1]) if got["diag"] else {}
+        assert _spin_until(node, lambda: diag().get("clock", "").startswith("replay"), 30.0), diag()
+        assert float(diag()["sim_time_s"]) == 0.0, "the physics ran before the replay's clock came"
+        clock["m0"], clock["on"] = time.monotonic_ns(), True
+        _spin_until(node, lambda: False, 2.0)
+        sim0, wall0 = float(diag()["sim_time_s"]), time.monotonic()
+        _spin_until(node, lambda: False, 2.0)
+        sim1, wall1 = float(diag()["sim_time_s"]), time.monotonic()
+        rate = (sim1 - sim0) / (wall1 - wall0)
+        assert rate == pytest.approx(speed, rel=0.35), f"simulation time ran at {rate:.2f}x, the replay at {speed}x"
+        assert float(diag()["replay_speed"]) == pytest.approx(speed, rel=0.2), diag()
+
+        wm = WorkspaceMap(source_min_m=DEFAULT_SOURCE_MIN_M, source_max_m=DEFAULT_SOURCE_MAX_M,
+                          yaw_rad=np.radians(DEFAULT_YAW_DEG))
+        tgt = np.array([-0.03, 0.35, 0.09])
+        goal = wm.apply(tgt)[0]
+        msg = PointStamped()
+        msg.header.frame_id = "way_eeg_gal"
+        msg.header.stamp = ns_to_time_msg(replay_ns() + 200_000_000)  # due 0.2 s of replay time from now
+        msg.point.x, msg.point.y, msg.point.z = (float(v) for v in tgt)
+        pub.publish(msg)
+
+        def ee():
+            p = got["pose"][-1].pose.position
+            return np.array([p.x, p.y, p.z])
+        t_sent = time.monotonic()
+        assert _spin_until(node, lambda: np.linalg.norm(ee() - goal) < 0.01, 10.0), f"{ee()} did not reach {goal}"
+        # the move takes its planned time on the replay's timeline: well under a wall second at 6x
+        assert time.monotonic() - t_sent < 3.0
+        _spin_until(node, lambda: False, 1.2)
+        d = diag()
+        assert int(d["skipped_ahead"]) > 0 and 0.2 < float(d["physics_fraction"]) < 0.8, d
+        assert "faster than the physics" in got["diag"][-1].status[0].message, got["diag"][-1].status[0].message
+
+        clock["on"] = False  # the replay ends: the clock runs on 0.5 s, then the arm holds
+        _spin_until(node, lambda: False, 1.5)
+        held = float(diag()["sim_time_s"])
+        _spin_until(node, lambda: False, 1.5)
+        assert float(diag()["sim_time_s"]) == pytest.approx(held, abs=1e-6), "the physics ran on without a clock"
+        assert np.linalg.norm(ee() - goal) < 0.01
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    out = proc.stdout.read()
+    assert proc.returncode == 0, out[-2000:]

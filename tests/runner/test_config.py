@@ -34,6 +34,7 @@ def test_overrides_reach_the_config():
     (["--set", "decoder.step"], "expected KEY=VALUE"),
     (["--speed", "-1"], "expected a number >= 0"),
     (["--set", "run.on_node_death=ignore"], "expected stop or restart"),
+    (["--set", "sim.clock=ros"], "sim.clock is 'ros'; expected auto"),
 ])
 def test_bad_configuration_is_refused_with_its_reason(argv, message):
     with pytest.raises((KeyError, ValueError)) as e:
@@ -52,3 +53,12 @@ def test_expected_windows():
     assert rp.expected_window_count(249, 250, 50) == 0
     assert rp.expected_window_count(250, 250, 50) == 1
     assert rp.expected_window_count(1000, 250, 50) == 16
+
+
+@pytest.mark.parametrize("argv, clock", [([], "replay"), (["--source", "lsl"], "wall"),
+                                         (["--set", "sim.clock=wall"], "wall")])
+def test_the_arm_follows_the_replays_clock_with_the_replay_source(tmp_path, argv, clock):
+    cfg = _cfg(*argv)
+    prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
+    sim = rp.node_parameters(cfg, prepared, tmp_path, ["sim"])["mujoco_sim"]["ros__parameters"]
+    assert sim["clock"] == clock

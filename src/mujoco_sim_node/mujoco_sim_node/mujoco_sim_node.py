@@ -25,10 +25,13 @@ from sensor_msgs.msg import JointState
 from bci_common.graph import TOPICS
 from bci_common.matching import EndpointMatches
 from bci_data.kinematics import midpoint
+from bci_common.qos import CLOCK_QOS
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
-                                   neuroframe_to_array, run_node, time_msg_to_ns)
+                                   neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
+from rosgraph_msgs.msg import Clock
 
 from .ik import IKConfig
+from .replay_clock import FollowedClock
 from .robot import ARM_JOINTS, BASE_FRAME, FINGER_JOINTS
 from .scene import SceneConfig
 from .simulation import ACCEPTED, PandaSimulation, SimConfig
@@ -67,6 +70,14 @@ PARAMS = {
     "control_period_s": (0.01, "s, period of the timer that steps the physics up to now (the physics itself runs at "
                          "physics_timestep_s; 5 ms cost the node 78 % of a core, 10 ms 59 %, with targets at 10 Hz)"),
     "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)"),
+    "clock": ("wall", "what the physics follows: 'wall' (the wall clock, or the ROS clock with use_sim_time) or "
+              "'replay' (the replay's /clock, run on between its messages at the replay's measured speed: the arm "
+              "on the replay's timeline at any replay speed, its physics within max_physics_rtf)"),
+    "max_physics_rtf": (2.0, "with clock 'replay': simulated seconds of physics per wall second at most; where the "
+                        "replay runs faster the arm is placed on its planned path for the rest (no dynamics there; "
+                        "counted in time_skipped_s and physics_fraction)"),
+    "clock_run_on_s": (3.0, "with clock 'replay': wall seconds the clock runs on past the replay's last /clock "
+                       "message (the last targets of a replay are carried out) before it holds"),
     "min_plan_interval_s": (0.02, "s, targets that come sooner than this after the last plan ended (a backlog, a "
                             "fast replay) are not each planned: the newest is, on the next control tick, and the "
                             "others are counted as superseded"),
@@ -113,6 +124,15 @@ class MujocoSimNode(Node):
                         aperture_open_m=float(P("aperture_open_m")))
         self.sim = PandaSimulation(self.map, cfg)
         self.max_lag_s = float(P("max_lag_s"))
+        self.clock_mode = str(P("clock"))
+        if self.clock_mode not in ("wall", "replay"):
+            raise ValueError(f"parameter clock is {self.clock_mode!r}; expected 'wall' or 'replay'")
+        self.max_physics_rtf = float(P("max_physics_rtf"))
+        if not self.max_physics_rtf > 0:
+            raise ValueError(f"parameter max_physics_rtf is {self.max_physics_rtf}; expected > 0")
+        self.followed = FollowedClock(run_on_s=float(P("clock_run_on_s"))) if self.clock_mode == "replay" else None
+        self._last_follow_mono: float | None = None
+        self._physics_s = 0.0  # simulated time stepped with physics (the rest, with clock 'replay', jumped)
         self.min_plan_interval_s = float(P("min_plan_interval_s"))
         if self.min_plan_interval_s < 0:
             raise ValueError(f"parameter min_plan_interval_s is {self.min_plan_interval_s}; expected >= 0 s")
@@ -157,6 +177,8 @@ class MujocoSimNode(Node):
         if bool(P("use_true_hand")):
             from bci_interfaces.msg import NeuroFrame
             self.matches.subscription(self, NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
+        if self.followed is not None:
+            self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
         self.create_timer(float(P("control_period_s")), self._on_control)
         self.create_timer(1.0 / float(P("publish_rate_hz")), self._publish_state)
         self.create_timer(float(P("diagnostics_period_s")), self._publish_diagnostics)
@@ -191,7 +213,29 @@ class MujocoSimNode(Node):
 
     # --- time ---------------------------------------------------------------------------------
     def _now_ns(self) -> int:
+        if self.followed is not None:
+            return self.followed.now_ns(time.monotonic_ns())
         return self.get_clock().now().nanoseconds
+
+    def _on_clock(self, msg) -> None:
+        self.followed.on_clock(time_msg_to_ns(msg.clock), time.monotonic_ns())
+
+    def _follow(self, target_s: float) -> None:
+        """With clock 'replay': bring the simulation to ``target_s``, with physics for at most
+        max_physics_rtf x the wall time since the last call (and max_lag_s), jumping the rest first."""
+        mono = time.monotonic()
+        last, self._last_follow_mono = self._last_follow_mono, mono
+        lag = target_s - self.sim.time_s
+        if lag <= 0:
+            return
+        budget = min(self.max_physics_rtf * (mono - last) if last is not None else self.sim.dt_s, self.max_lag_s)
+        if lag > budget + self.sim.dt_s:
+            jumped = self.sim.jump_to(target_s - budget)
+            self._stats["skipped_ahead"] += 1
+            self._skipped_s += jumped
+        t0 = self.sim.time_s
+        self.sim.advance_to(target_s)
+        self._physics_s += self.sim.time_s - t0
 
     def _sim_time_of(self, t_ns: int) -> float | None:
         if self._t0_ns is None or t_ns <= 0:
@@ -211,13 +255,18 @@ class MujocoSimNode(Node):
             self._t0_ns = now - int(self.sim.time_s * 1e9)
         self._last_clock_ns = now
         target = (now - self._t0_ns) * 1e-9
+        if self.followed is not None:
+            self._follow(target)
+            target = self.sim.time_s
         lag = target - self.sim.time_s
         if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind
             self._stats["skipped_ahead"] += 1
             self._skipped_s += lag - self.sim.dt_s
             self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
             target = self.sim.time_s + self.sim.dt_s
+        t_before = self.sim.time_s
         self.sim.advance_to(target)
+        self._physics_s += self.sim.time_s - t_before
         if self._pending is not None and time.monotonic() - self._last_plan_mono >= self.min_plan_interval_s:
             self._plan_pending()
         if self.writer is not None and self.sim.time_s >= self._next_frame_s:
@@ -246,7 +295,13 @@ class MujocoSimNode(Node):
 
     def _submit(self, point, frame_id: str, stamp_ns: int, receipt_wall_ns: int) -> None:
         if self._t0_ns is not None:  # bring the physics up to now before planning from its state
-            self.sim.advance_to((self._now_ns() - self._t0_ns) * 1e-9, max_steps=int(self.max_lag_s / self.sim.dt_s))
+            now_s = (self._now_ns() - self._t0_ns) * 1e-9
+            if self.followed is not None:
+                self._follow(now_s)
+            else:
+                t_before = self.sim.time_s
+                self.sim.advance_to(now_s, max_steps=int(self.max_lag_s / self.sim.dt_s))
+                self._physics_s += self.sim.time_s - t_before
         out = self.sim.submit_target(point, frame_id, self._sim_time_of(stamp_ns))
         issued_wall_ns = time.time_ns()
         if out.status in (ACCEPTED, "unreachable"):
@@ -340,7 +395,7 @@ class MujocoSimNode(Node):
 
     # --- outputs ------------------------------------------------------------------------------
     def _publish_state(self) -> None:
-        stamp = self.get_clock().now().to_msg()
+        stamp = ns_to_time_msg(self._now_ns()) if self.followed is not None else self.get_clock().now().to_msg()
         sim = self.sim
         js = JointState()
         js.header.stamp = stamp
@@ -366,8 +421,16 @@ class MujocoSimNode(Node):
         self._rtf_mark = (wall, simt)
         d = self.sim.diagnostics()
         d["real_time_factor"] = self.rtf
-        d["clock"] = "ros (use_sim_time: the replay's /clock)" if self.get_parameter("use_sim_time").value else "wall"
+        if self.followed is not None:
+            d["clock"] = "replay (/clock, run on at the replay's speed between messages)"
+            d["replay_speed"] = self.followed.speed if self.followed.started else float("nan")
+            d["clock_messages"] = self.followed.messages
+        else:
+            d["clock"] = ("ros (use_sim_time: the replay's /clock)" if self.get_parameter("use_sim_time").value
+                          else "wall")
         d["time_skipped_s"] = self._skipped_s
+        d["physics_fraction"] = (self._physics_s / (self._physics_s + self._skipped_s)
+                                 if self._physics_s + self._skipped_s > 0 else float("nan"))
         d.update(self.matches.diagnostics())
         d.update(self._stats)
         for name, q in (("command_latency_s", self._cmd_latency_s), ("end_to_end_latency_s", self._e2e_latency_s),
@@ -381,7 +444,12 @@ class MujocoSimNode(Node):
         rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]
         level = DiagnosticStatus.WARN if rejected or self._stats["skipped_ahead"] else DiagnosticStatus.OK
         msg = "ok" if level == DiagnosticStatus.OK else f"{rejected} targets rejected or unreachable"
-        if self._stats["skipped_ahead"]:
+        if self._stats["skipped_ahead"] and self.followed is not None:
+            msg = (f"the replay runs faster than the physics (max_physics_rtf {self.max_physics_rtf:g}): the arm "
+                   f"placed on its planned path for {self._skipped_s:.2f} s of replay time in "
+                   f"{self._stats['skipped_ahead']} jumps, physics for {100 * d['physics_fraction']:.0f} % "
+                   f"(real-time factor {self.rtf:.2f})" + ("" if not rejected else f"; {msg}"))
+        elif self._stats["skipped_ahead"]:
             msg = (f"behind the clock: {self._skipped_s:.2f} s of physics skipped in {self._stats['skipped_ahead']} "
                    f"jumps (real-time factor {self.rtf:.2f})" + ("" if not rejected else f"; {msg}"))
         self.diag_pub.publish(diagnostic_array(self, "mujoco_sim_node", d, level=level, message=msg))

@@ -387,6 +387,24 @@ class PandaSimulation:
             self.step(n)
         return max(n, 0)
 
+    def jump_to(self, t_s: float) -> float:
+        """Move the simulation time to ``t_s`` without physics: the arm is placed where its planned
+        trajectory is then (position and velocity), the rest of the scene left as it is (an object in the
+        gripper may slip). For a clock the physics cannot keep up with; returns the time jumped, s."""
+        jump = float(t_s) - self.time_s
+        if not jump > 0:
+            return 0.0
+        m, d, sc = self.model, self.data, self.scene
+        q, qd = self.traj.sample_many(np.array([float(t_s)]))
+        d.qpos[sc.arm_qpos_adr] = q[0]
+        d.qvel[sc.arm_dof_adr] = qd[0]
+        d.time = float(t_s)
+        self._q_cmd = q[0].copy()
+        mujoco.mj_forward(m, d)
+        self.counters["jumps"] += 1
+        self._record()
+        return jump
+
     def _record(self) -> None:
         t = self.time_s
         self.history["ee"].append((t, *self.ee_position_m))
