@@ -1,6 +1,6 @@
 """The whole graph against the replay speed, and over an hour: what is lost, how late, at what cost.
 
-    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--whole]
+    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--whole | --whole-speeds 5,10,20]
     python benchmarks/pipeline_benchmark.py --soak-minutes 60
 
 Sweep: one run of run_pipeline.py per speed factor on the embedded stand-in, every node running (source,
@@ -9,7 +9,11 @@ expected and decoded, points judged and unmatched, samples lost, latency from th
 of a window's last sample to the decoded point, the verdict and the joint command (p50/p99), the
 per-hop breakdown, and mean CPU (% of one core) of every node. The lossless maximum is the highest speed
 at which every window was decoded and every point judged with its window. With --whole the whole
-stand-in (every series and lift of the participant) then goes through the graph at that speed.
+stand-in (every series and lift of the participant) then goes through the graph at that speed; with
+--whole-speeds at each of those speeds, which finds the sustained lossless maximum (the twelve lifts fit
+in the nodes' buffers at any speed; the whole stand-in, 20 minutes of recording, does not). Each row also
+gives the arm's clock, its real-time factor over the run, the share of simulated time with physics, and
+the targets' lead (due time minus the arm's time when planned, p50: positive = on time).
 
 Soak: the replay looping (source.repeat 0) at 1x for the given minutes; the RSS of every node over its
 first and last ten minutes (mean), their ratio, and the simulator's bounded state (its diagnostics).
@@ -66,7 +70,22 @@ def figures(rep: dict, speed: float) -> dict:
         breakdown={k: dict(p50_ms=v.get("p50_ms"), p99_ms=v.get("p99_ms")) for k, v in br.items() if isinstance(v, dict)},
         max_batch=dict(decoder=br.get("decoder_max_batch"), copilot=br.get("copilot_max_batch")),
         cpu_mean_pct={n: res[n]["cpu_mean_pct"] for n in NODES if n in res},
-        real_time_factor=rep["arm"].get("real_time_factor"))
+        real_time_factor=rep["arm"].get("real_time_factor"), arm_clock=rep["arm"].get("clock"),
+        physics_fraction=rep["arm"].get("physics_fraction"),
+        tracking_error_end_cm=rep["arm"].get("tracking_error_cm"),
+        target_lead_p50_s=_sim_diag(rep).get("target_lead_s_p50"))
+
+
+def _sim_diag(rep: dict) -> dict:
+    """The simulator's last /diagnostics values in the report (floats where they are numbers)."""
+    d = next((v for k, v in (rep.get("diagnostics") or {}).items() if "sim" in k), {}) or {}
+    out = {}
+    for k, v in d.items():
+        try:
+            out[k] = float(v)
+        except (TypeError, ValueError):
+            out[k] = v
+    return out
 
 
 def _fmt(v, spec="{:.1f}") -> str:
@@ -78,14 +97,17 @@ def _fmt(v, spec="{:.1f}") -> str:
 
 def print_sweep(rows: list[dict]) -> None:
     print(f"\n{'speed':>6}{'windows':>13}{'unmatched':>10}{'lost smp':>9}{'decoded p50/p99 ms':>21}"
-          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim")
+          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim   arm: RTF, physics %, lead p50 s")
     for r in rows:
         cpu = "/".join(_fmt(r["cpu_mean_pct"].get(n), "{:.0f}") for n in NODES)
         print(f"{_fmt(r['speed'], '{:g}'):>6}{r['windows_decoded']:>6}/{r['windows_expected'] or 0:<6}"
               f"{_fmt(r['copilot_unmatched'], '{:.0f}'):>10}{r['eeg_samples_lost']:>9}"
               f"{_fmt(r['decoded_p50_ms']):>11}/{_fmt(r['decoded_p99_ms']):<9}"
               f"{_fmt(r['verdict_p50_ms']):>9}/{_fmt(r['verdict_p99_ms']):<8}"
-              f"{_fmt(r['command_p50_ms']):>9}/{_fmt(r['command_p99_ms']):<8}  {cpu}"
+              f"{_fmt(r['command_p50_ms']):>9}/{_fmt(r['command_p99_ms']):<8}  {cpu:<15}"
+              f"  {_fmt(r.get('real_time_factor'), '{:.1f}')}, "
+              f"{_fmt(100 * r['physics_fraction'] if r.get('physics_fraction') is not None else None, '{:.0f}')}, "
+              f"{_fmt(r.get('target_lead_p50_s'), '{:.2f}')}"
               + ("" if r["lossless"] else "   (losses)"))
 
 
@@ -126,22 +148,37 @@ def sweep(args) -> int:
     ok = [r["speed"] for r in rows if r["lossless"] and r["speed"] > 0]
     lossless_max = max(ok) if ok else None
     whole = None
-    if args.whole and lossless_max:
-        print(f"the whole stand-in (series {args.whole_series}, every lift) at {lossless_max:g}x ...", flush=True)
-        rep = run_graph(["--series", args.whole_series, "--lifts", "all", "--speed", f"{lossless_max:g}", *args.extra],
-                        work / "whole", 7200)
-        whole = figures(rep, lossless_max)
+    whole_rows = []
+    whole_speeds = ([float(x) for x in args.whole_speeds.split(",")] if args.whole_speeds
+                    else [lossless_max] if args.whole and lossless_max else [])
+    for sp in whole_speeds:
+        print(f"the whole stand-in (series {args.whole_series}, every lift) at {sp:g}x ...", flush=True)
+        rep = run_graph(["--series", args.whole_series, "--lifts", "all", "--speed", f"{sp:g}", *args.extra],
+                        work / f"whole_{sp:g}", 7200)
+        whole_rows.append(figures(rep, sp))
+        r = whole_rows[-1]
+        print(f"    {r['windows_decoded']}/{r['windows_expected']} windows, {r['copilot_unmatched']} unmatched, "
+              f"{r['windows_decoded'] - r['verdicts']} without verdict, run {r['run_wall_s']:.0f} s", flush=True)
+    if whole_rows:
+        whole = whole_rows[-1] if not args.whole_speeds else max(
+            (r for r in whole_rows if r["lossless"]), key=lambda r: r["speed"], default=whole_rows[0])
     meta = dict(machine=platform.node(), cpus=os.cpu_count(), load_1min_after=os.getloadavg()[0],
                 lifts=args.lifts, extra_args=args.extra, date=time.strftime("%Y-%m-%d %H:%M"))
-    out = dict(meta=meta, sweep=rows, lossless_max_speed=lossless_max, whole_standin=whole)
+    whole_ok = [r["speed"] for r in whole_rows if r["lossless"]]
+    out = dict(meta=meta, sweep=rows, lossless_max_speed=lossless_max, whole_standin=whole,
+               whole_standin_runs=whole_rows, whole_standin_lossless_max_speed=max(whole_ok) if whole_ok else None)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline_benchmark.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
-    print_sweep(rows + ([whole] if whole else []))
+    print_sweep(rows + whole_rows)
     print(f"\nlossless maximum: {_fmt(lossless_max, '{:g}')}x (every window decoded, every point judged with its "
           f"window, no sample lost)" + (f"; the whole stand-in at that speed: {whole['windows_decoded']}/"
                                         f"{whole['windows_expected']} windows, {whole['copilot_unmatched']} unmatched"
                                         if whole else ""))
+    if args.whole_speeds:
+        tried = ", ".join(_fmt(r["speed"], "{:g}") + "x" for r in whole_rows)
+        print(f"the whole stand-in: lossless up to {_fmt(out['whole_standin_lossless_max_speed'], '{:g}')}x "
+              f"(tried {tried})")
     first = rows[0]
     if first["breakdown"]:
         print(f"\nper hop at {first['speed']:g}x (p50 / p99 ms):")
@@ -210,6 +247,8 @@ def main(argv=None) -> int:
     ap.add_argument("--lifts", default="1-12", help="lifts of series 1 for each run")
     ap.add_argument("--whole", action="store_true", help="then the whole stand-in at the lossless maximum")
     ap.add_argument("--whole-series", default="1,2,3", help="series of the whole stand-in")
+    ap.add_argument("--whole-speeds", help="the whole stand-in at each of these speeds (comma-separated) instead "
+                                           "of at the lossless maximum only: its sustained lossless maximum")
     ap.add_argument("--soak-minutes", type=float, help="run the soak instead of the sweep")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     ap.add_argument("extra", nargs="*", help="more run_pipeline.py arguments (after --)")

@@ -154,7 +154,7 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     longest_silence_ended_wall_s=getattr(rec, "eeg_longest_silence_s", (0.0, None))[1]),
         arm=dict(max_joint_displacement_rad=arm_motion_rad,
                  tracking_error_cm=num(sim_diag, "tracking_error_m") * 100.0,
-                 real_time_factor=num(sim_diag, "real_time_factor"),
+                 real_time_factor=num(sim_diag, "real_time_factor_run", "real_time_factor"),
                  clock=str(sim_diag.get("clock", "")).split(" ")[0],
                  physics_fraction=num(sim_diag, "physics_fraction")),
         diagnostics=diag,

@@ -154,6 +154,8 @@ class MujocoSimNode(Node):
         self._lead_s = collections.deque(maxlen=500)
         self._rtf_mark = (time.monotonic(), self.sim.time_s)
         self.rtf = float("nan")
+        self._run_mark: tuple[float, float] | None = None
+        self._run_wall_s = self._run_sim_s = 0.0
         self._aperture_warned = False
         self._last_warn_s: dict[str, float] = {}
         self._have_aperture = False
@@ -272,6 +274,11 @@ class MujocoSimNode(Node):
         if self.writer is not None and self.sim.time_s >= self._next_frame_s:
             self._render_frame()
             self._next_frame_s = self.sim.time_s + self._render_dt_s
+        mono = time.monotonic()  # the real-time factor over the ticks in which the clock moved
+        if self._run_mark is not None and self.sim.time_s > self._run_mark[1]:
+            self._run_wall_s += mono - self._run_mark[0]
+            self._run_sim_s += self.sim.time_s - self._run_mark[1]
+        self._run_mark = (mono, self.sim.time_s)
 
     def _take_target(self, point, frame_id: str, stamp_ns: int, receipt_wall_ns: int) -> None:
         """A new target: planned now, or (when the last plan ended under min_plan_interval_s ago: targets
@@ -421,6 +428,7 @@ class MujocoSimNode(Node):
         self._rtf_mark = (wall, simt)
         d = self.sim.diagnostics()
         d["real_time_factor"] = self.rtf
+        d["real_time_factor_run"] = self._run_sim_s / self._run_wall_s if self._run_wall_s > 0 else float("nan")
         if self.followed is not None:
             d["clock"] = "replay (/clock, run on at the replay's speed between messages)"
             d["replay_speed"] = self.followed.speed if self.followed.started else float("nan")
