@@ -172,9 +172,9 @@ def sweep(args) -> int:
     print(json.dumps(out, indent=2))
     print_sweep(rows + whole_rows)
     print(f"\nlossless maximum: {_fmt(lossless_max, '{:g}')}x (every window decoded, every point judged with its "
-          f"window, no sample lost)" + (f"; the whole stand-in at that speed: {whole['windows_decoded']}/"
-                                        f"{whole['windows_expected']} windows, {whole['copilot_unmatched']} unmatched"
-                                        if whole else ""))
+          f"window, no sample lost) on lifts {args.lifts}" + (
+              f"; the whole stand-in at {whole['speed']:g}x: {whole['windows_decoded']}/{whole['windows_expected']} "
+              f"windows, {whole['copilot_unmatched']} unmatched" if whole else ""))
     if args.whole_speeds:
         tried = ", ".join(_fmt(r["speed"], "{:g}") + "x" for r in whole_rows)
         print(f"the whole stand-in: lossless up to {_fmt(out['whole_standin_lossless_max_speed'], '{:g}')}x "
