@@ -21,6 +21,8 @@ from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
                                         time_msg_to_ns)
 
+from .sample_table import SampleTable
+
 MIDPOINT_CHANNELS = (("Px2", "Px3"), ("Py2", "Py3"), ("Pz2", "Pz3"))
 
 
@@ -37,7 +39,7 @@ class Recording:
     eeg_gap_wall_s: list = field(default_factory=list)    # (wall s of the last chunk before, of the first after)
     last_eeg_wall_s: float | None = None
     eeg_longest_silence_s: tuple = (0.0, None)            # (longest s between two chunks' arrival, wall s it ended)
-    true_mid: dict = field(default_factory=dict)          # EEG sample index -> (x, y, z) m
+    true_mid: SampleTable = field(default_factory=SampleTable)  # EEG sample index -> (x, y, z) m
     hands: list = field(default_factory=list)             # dicts, one per /decoder/hand
     verdicts: list = field(default_factory=list)          # dicts, one per /copilot/verdict
     targets: int = 0
@@ -97,8 +99,7 @@ class PipelineMonitor(Node):
         data = neuroframe_to_array(msg)
         mid = np.stack([(data[:, a] + data[:, b]) / 2.0 for a, b in cols], axis=1)
         with self._lock:
-            for i, row in enumerate(mid):
-                self.rec.true_mid[int(msg.first_sample) + i] = row
+            self.rec.true_mid.put(int(msg.first_sample), mid)
 
     def _on_hand(self, msg):
         with self._lock:

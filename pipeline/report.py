@@ -65,7 +65,7 @@ def latency_breakdown(verdicts: list[dict], sim_diag: dict) -> dict:
     return out
 
 
-def match_truth(items: list[dict], true_mid: dict) -> tuple[np.ndarray, np.ndarray, list[int]]:
+def match_truth(items: list[dict], true_mid) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Decoded midpoints and the true midpoint at the sample each refers to (last sample + delay)."""
     pred, true, keep = [], [], []
     for k, it in enumerate(items):
@@ -266,9 +266,12 @@ def _plots(rec, out_dir: Path) -> list[Path]:
         acc = [v for v in rec.verdicts if v["accepted"]]
         t_a = np.array([(v["last"] + delays.get(v["last"], 0.2) * EEG_RATE_HZ) / EEG_RATE_HZ for v in acc])
         m_a = np.array([v["mid"] for v in acc]).reshape(-1, 3)
-        ks = sorted(rec.true_mid)
-        t_t = np.array(ks) / EEG_RATE_HZ
-        m_t = np.array([rec.true_mid[k] for k in ks]).reshape(-1, 3)
+        if hasattr(rec.true_mid, "arrays"):
+            ks, m_t = rec.true_mid.arrays()
+        else:  # a plain dict of rows
+            ks = np.array(sorted(rec.true_mid), dtype=np.int64)
+            m_t = np.array([rec.true_mid[k] for k in ks]).reshape(-1, 3)
+        t_t = np.asarray(ks) / EEG_RATE_HZ
         fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True)
         for i, ax in enumerate(axes):
             if len(m_t):
