@@ -62,6 +62,12 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
         + "\n".join(l for l in (out / "graph.log").read_text().splitlines() if l.startswith("[copilot]"))[-6000:])
     assert 0 < c["targets_accepted"] <= c["verdicts"]
     assert rep["arm"]["max_joint_displacement_rad"] > 0.05, "the arm did not move"
+    # the arm on the replay's clock: its simulated time runs at the replay's speed (not the wall clock's),
+    # what physics did not cover is said, and it ends on its last target
+    assert rep["arm"]["clock"] == "replay", rep["arm"]
+    assert 5 < rep["arm"]["real_time_factor"] < 40, rep["arm"]
+    assert 0 < rep["arm"]["physics_fraction"] < 0.5, rep["arm"]
+    assert "on the replay clock, physics for" in r.stdout
     for key in ("decoded", "accepted"):
         m = rep[key]
         assert -1 <= m["pcc_overall"] <= 1 and 0 < m["rmse_cm"] < 50

@@ -132,6 +132,7 @@ class MujocoSimNode(Node):
             raise ValueError(f"parameter max_physics_rtf is {self.max_physics_rtf}; expected > 0")
         self.followed = FollowedClock(run_on_s=float(P("clock_run_on_s"))) if self.clock_mode == "replay" else None
         self._last_follow_mono: float | None = None
+        self._physics_budget_s = self.max_lag_s  # simulated s of physics the replay clock may use now
         self._physics_s = 0.0  # simulated time stepped with physics (the rest, with clock 'replay', jumped)
         self.min_plan_interval_s = float(P("min_plan_interval_s"))
         if self.min_plan_interval_s < 0:
@@ -223,21 +224,27 @@ class MujocoSimNode(Node):
         self.followed.on_clock(time_msg_to_ns(msg.clock), time.monotonic_ns())
 
     def _follow(self, target_s: float) -> None:
-        """With clock 'replay': bring the simulation to ``target_s``, with physics for at most
-        max_physics_rtf x the wall time since the last call (and max_lag_s), jumping the rest first."""
+        """With clock 'replay': bring the simulation to ``target_s``, with physics from a budget that fills
+        at max_physics_rtf simulated s per wall s (up to max_lag_s) and empties by what is stepped; the part
+        of the way the budget does not cover is jumped first (so at up to max_physics_rtf x nothing is
+        jumped, however the clock's messages bunch up)."""
         mono = time.monotonic()
         last, self._last_follow_mono = self._last_follow_mono, mono
+        if last is not None:
+            self._physics_budget_s = min(self._physics_budget_s + self.max_physics_rtf * (mono - last),
+                                         self.max_lag_s)
         lag = target_s - self.sim.time_s
         if lag <= 0:
             return
-        budget = min(self.max_physics_rtf * (mono - last) if last is not None else self.sim.dt_s, self.max_lag_s)
-        if lag > budget + self.sim.dt_s:
-            jumped = self.sim.jump_to(target_s - budget)
+        if lag > self._physics_budget_s + self.sim.dt_s:
+            jumped = self.sim.jump_to(target_s - self._physics_budget_s)
             self._stats["skipped_ahead"] += 1
             self._skipped_s += jumped
         t0 = self.sim.time_s
         self.sim.advance_to(target_s)
-        self._physics_s += self.sim.time_s - t0
+        stepped = self.sim.time_s - t0
+        self._physics_budget_s = max(0.0, self._physics_budget_s - stepped)
+        self._physics_s += stepped
 
     def _sim_time_of(self, t_ns: int) -> float | None:
         if self._t0_ns is None or t_ns <= 0:
