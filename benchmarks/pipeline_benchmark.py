@@ -73,19 +73,7 @@ def figures(rep: dict, speed: float) -> dict:
         real_time_factor=rep["arm"].get("real_time_factor"), arm_clock=rep["arm"].get("clock"),
         physics_fraction=rep["arm"].get("physics_fraction"),
         tracking_error_end_cm=rep["arm"].get("tracking_error_cm"),
-        target_lead_p50_s=_sim_diag(rep).get("target_lead_s_p50"))
-
-
-def _sim_diag(rep: dict) -> dict:
-    """The simulator's last /diagnostics values in the report (floats where they are numbers)."""
-    d = next((v for k, v in (rep.get("diagnostics") or {}).items() if "sim" in k), {}) or {}
-    out = {}
-    for k, v in d.items():
-        try:
-            out[k] = float(v)
-        except (TypeError, ValueError):
-            out[k] = v
-    return out
+        target_lead_p50_s=rep["arm"].get("target_lead_p50_s"))
 
 
 def _fmt(v, spec="{:.1f}") -> str:

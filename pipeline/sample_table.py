@@ -20,7 +20,6 @@ class SampleTable:
         self._base: int | None = None  # sample index of row 0
         self._data = np.full((int(capacity), self.n_cols), np.nan, np.float32)
         self._have = np.zeros(int(capacity), bool)
-        self._count = 0
 
     def _reserve(self, lo: int, hi: int) -> None:
         """Make the rows of sample indices lo .. hi-1 addressable."""
@@ -50,7 +49,6 @@ class SampleTable:
         first = int(first_sample)
         self._reserve(first, first + n)
         i = first - self._base
-        self._count += n - int(self._have[i:i + n].sum())
         self._data[i:i + n] = rows
         self._have[i:i + n] = True
 
@@ -64,7 +62,7 @@ class SampleTable:
         return default
 
     def __len__(self) -> int:
-        return self._count
+        return int(self._have.sum())
 
     def __contains__(self, sample_index) -> bool:
         return self.get(sample_index) is not None

@@ -22,6 +22,17 @@ def _spin_until(node, cond, timeout_s):
     return cond()
 
 
+def _stop(proc, timeout_s: float) -> None:
+    """SIGINT the node under test (it finishes its clip, if any), killing it after timeout_s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def _diag_values(msg) -> dict:
     for st in msg.status:
         if st.name == "mujoco_sim_node":
@@ -113,13 +124,7 @@ def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        _stop(proc, 20)
     out = proc.stdout.read()
     assert "not finite" in out and "'map'" in out, out[-2000:]
     assert proc.returncode == 0, out[-2000:]
@@ -172,13 +177,7 @@ def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_p
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        _stop(proc, 30)
     out = proc.stdout.read()
     assert proc.returncode == 0, out[-2000:]
     assert clip.is_file() and clip.with_suffix(".png").is_file(), out[-2000:]
@@ -268,12 +267,6 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        _stop(proc, 20)
     out = proc.stdout.read()
     assert proc.returncode == 0, out[-2000:]

@@ -240,11 +240,16 @@ class MujocoSimNode(Node):
             jumped = self.sim.jump_to(target_s - self._physics_budget_s)
             self._stats["skipped_ahead"] += 1
             self._skipped_s += jumped
-        t0 = self.sim.time_s
-        self.sim.advance_to(target_s)
-        stepped = self.sim.time_s - t0
+        stepped = self._step_to(target_s)
         self._physics_budget_s = max(0.0, self._physics_budget_s - stepped)
+
+    def _step_to(self, t_s: float, max_steps: int | None = None) -> float:
+        """Step the physics toward ``t_s``; returns (and counts in the physics share) the time stepped."""
+        t0 = self.sim.time_s
+        self.sim.advance_to(t_s, max_steps=max_steps)
+        stepped = self.sim.time_s - t0
         self._physics_s += stepped
+        return stepped
 
     def _sim_time_of(self, t_ns: int) -> float | None:
         if self._t0_ns is None or t_ns <= 0:
@@ -266,16 +271,14 @@ class MujocoSimNode(Node):
         target = (now - self._t0_ns) * 1e-9
         if self.followed is not None:
             self._follow(target)
-            target = self.sim.time_s
-        lag = target - self.sim.time_s
-        if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind
-            self._stats["skipped_ahead"] += 1
-            self._skipped_s += lag - self.sim.dt_s
-            self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
-            target = self.sim.time_s + self.sim.dt_s
-        t_before = self.sim.time_s
-        self.sim.advance_to(target)
-        self._physics_s += self.sim.time_s - t_before
+        else:
+            lag = target - self.sim.time_s
+            if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind
+                self._stats["skipped_ahead"] += 1
+                self._skipped_s += lag - self.sim.dt_s
+                self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
+                target = self.sim.time_s + self.sim.dt_s
+            self._step_to(target)
         if self._pending is not None and time.monotonic() - self._last_plan_mono >= self.min_plan_interval_s:
             self._plan_pending()
         if self.writer is not None and self.sim.time_s >= self._next_frame_s:
@@ -313,9 +316,7 @@ class MujocoSimNode(Node):
             if self.followed is not None:
                 self._follow(now_s)
             else:
-                t_before = self.sim.time_s
-                self.sim.advance_to(now_s, max_steps=int(self.max_lag_s / self.sim.dt_s))
-                self._physics_s += self.sim.time_s - t_before
+                self._step_to(now_s, max_steps=int(self.max_lag_s / self.sim.dt_s))
         out = self.sim.submit_target(point, frame_id, self._sim_time_of(stamp_ns))
         issued_wall_ns = time.time_ns()
         if out.status in (ACCEPTED, "unreachable"):
