@@ -63,21 +63,25 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
             return subprocess.run([python_exe, *TOOL, *args], env=ros_env, capture_output=True, text=True,
                                   timeout=timeout)
 
-        # discovery of a just-started node can take seconds on a loaded machine: ask again until it is seen
-        deadline = time.monotonic() + 60
-        while True:
-            listing = run("list", "-t", "--spin-time", "2.0")
-            assert listing.returncode == 0, listing.stderr
-            lines = set(listing.stdout.splitlines())
-            if "/eeg/raw [bci_interfaces/msg/NeuroFrame]" in lines or time.monotonic() > deadline:
-                break
+        def listed(*args, wanted):
+            # discovery of a just-started node (each listing is a new participant) can take seconds on a
+            # loaded machine: ask again until the wanted line is seen, at most a minute
+            deadline = time.monotonic() + 60
+            while True:
+                listing = run("list", *args)
+                assert listing.returncode == 0, listing.stderr
+                lines = set(listing.stdout.splitlines())
+                if wanted in lines or time.monotonic() > deadline:
+                    return listing, lines
+
+        listing, lines = listed("-t", "--spin-time", "2.0", wanted="/eeg/raw [bci_interfaces/msg/NeuroFrame]")
         for topic in ("/eeg/raw", "/emg/raw", "/kinematics/true", "/sensors/grasp"):
             assert f"{topic} [bci_interfaces/msg/NeuroFrame]" in lines, listing.stdout
         assert "/trial/events [bci_interfaces/msg/TrialEvent]" in lines
         assert "/clock [rosgraph_msgs/msg/Clock]" in lines
         assert "/diagnostics [diagnostic_msgs/msg/DiagnosticArray]" in lines
-        plain = run("list", "--spin-time", "3.0")
-        assert "/eeg/raw" in plain.stdout.split() and "[" not in plain.stdout
+        plain, _ = listed("--spin-time", "2.0", wanted="/eeg/raw")
+        assert "/eeg/raw" in plain.stdout.split() and "[" not in plain.stdout, plain.stdout
         info = run("info", "/eeg/raw", "-v", "--spin-time", "20.0")
         assert info.returncode == 0, info.stderr
         info = info.stdout
