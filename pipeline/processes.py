@@ -43,6 +43,9 @@ class ManagedProcess:
 _COLOURS = ["\033[36m", "\033[33m", "\033[35m", "\033[32m", "\033[34m", "\033[31m"]
 
 
+_CHILDREN_REFRESH_S = 10.0
+
+
 class ProcessGroup:
     """Starts nodes as separate processes (own process group each), prefixes their output, stops them.
 
@@ -106,18 +109,31 @@ class ProcessGroup:
         """Record CPU (% of one core) and resident memory (MiB) of every running node (with children)."""
         import psutil
 
+        now = time.monotonic()
         for mp in self.procs.values():
             if mp.poll() is not None:
                 continue
             try:
                 proc = mp._psutil if getattr(mp, "_psutil", None) else psutil.Process(mp.pid)
                 mp._psutil = proc
-                procs = [proc] + proc.children(recursive=True)
-                cpu = sum(p.cpu_percent(None) for p in procs)
-                rss = sum(p.memory_info().rss for p in procs) / 2 ** 20
+                # the children (scanning every process's parent costs a runner's core ~7 % at 1 Hz): looked
+                # up every 10 s, each kept as one psutil.Process so its CPU share is measured between calls
+                kids = getattr(mp, "_psutil_children", None)
+                if kids is None or now - mp._psutil_children_at >= _CHILDREN_REFRESH_S:
+                    old = kids or {}
+                    kids = {c.pid: old.get(c.pid, c) for c in proc.children(recursive=True)}
+                    mp._psutil_children, mp._psutil_children_at = kids, now
+                cpu, rss = proc.cpu_percent(None), proc.memory_info().rss
+                for pid, c in list(kids.items()):
+                    try:
+                        cpu += c.cpu_percent(None)
+                        rss += c.memory_info().rss
+                    except (psutil.NoSuchProcess, psutil.AccessDenied):
+                        del kids[pid]
+                rss /= 2 ** 20
             except (psutil.NoSuchProcess, psutil.AccessDenied):
                 continue
-            mp.resources.append((time.monotonic() - mp.started_at, cpu, rss))
+            mp.resources.append((now - mp.started_at, cpu, rss))
 
     def resource_summary(self) -> dict:
         """Per node: mean and peak CPU %, RSS (MiB) over the first and last fifth of the run and at peak,

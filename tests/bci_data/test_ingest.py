@@ -161,3 +161,25 @@ def test_mismatch_phrases_name_what_differs():
     assert stream_mismatches("EEG", EEG, EEG, 500.0, 500.0) == []
     got = stream_mismatches("EMG", EMG, EMG, float("nan"), 4000.0, expected_by="copilot")
     assert got == ["EMG sampling rate: stream has nan Hz, copilot expects 4000.0 Hz"]
+
+
+def test_sample_buffer_appends_in_time_proportional_to_the_chunk_and_keeps_returned_rows():
+    # a minute of 32-channel EEG held, chunks of 10 rows: appending must not copy what is held each time
+    buf = SampleBuffer(32, max_rows=30_000)
+    chunk = np.ones((10, 32), np.float32)
+    held_views = []
+    copies = 0
+    for k in range(6000):  # 60 000 rows: the buffer fills, then drops its oldest rows
+        block = buf._block
+        buf.append(10 * k, chunk * k)
+        copies += buf._block is not block
+        if k % 997 == 0:
+            held_views.append((10 * k, buf.get(10 * k, 10 * k + 9)))
+    assert (buf.start, buf.end, len(buf)) == (30_000, 60_000, 30_000)
+    assert copies <= 4  # the rows move to a new block once per max_rows rows appended, not per chunk
+    for first, view in held_views:  # what get() returned was never written over
+        assert np.all(view == first // 10) and not view.flags.writeable
+    np.testing.assert_array_equal(buf.get(59_990, 59_999), chunk * 5999)
+    # a chunk longer than the buffer keeps its newest rows
+    buf.append(60_000, np.arange(2 * 30_001 * 32, dtype=np.float32).reshape(-1, 32)[:30_001])
+    assert (buf.start, buf.end, len(buf)) == (60_001, 90_001, 30_000)

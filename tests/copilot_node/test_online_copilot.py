@@ -23,7 +23,8 @@ def _push(core, cop, eeg, first, chunk=10):
     """EEG rows from sample `first` on; for a copilot of an EEG+EMG decoder, the EMG of the same samples
     (one fixed EMG recording, indexed by absolute sample)."""
     factor = int(round(cop.emg_rate_hz / cop.eeg_rate_hz)) if cop.uses_emg else 1
-    emg = np.random.default_rng(1).normal(0, 30, (factor * 3000, len(cop.emg_channels) or 1)).astype(np.float32)
+    n = max(3000, first + eeg.shape[0])  # (a longer draw starts with the same rows)
+    emg = np.random.default_rng(1).normal(0, 30, (factor * n, len(cop.emg_channels) or 1)).astype(np.float32)
     for a in range(0, eeg.shape[0], chunk):
         if cop.uses_emg:
             b = min(a + chunk, eeg.shape[0])
@@ -93,3 +94,56 @@ def test_frames_that_do_not_fit_are_refused_and_leave_the_stream_as_it_was(cop):
     fresh = CopilotStream(cop, use_sensors=False)
     _push(fresh, cop, eeg, 0)
     assert core.judge(_point(cop, 549)).confidence == pytest.approx(fresh.judge(_point(cop, 549)).confidence, abs=1e-6)
+
+
+def _lasts(cop, lo, hi):
+    """The scheduled windows' last samples in [lo, hi) (the decoder's schedule: (last + 1) % step == 0)."""
+    first = lo + (-(lo + 1)) % cop.step
+    return list(range(first, hi, cop.step))
+
+
+def test_windows_prescored_ahead_of_their_points_give_the_same_verdicts(cop):
+    eeg = _eeg(cop, 3000, 5)
+    plain, ahead = CopilotStream(cop, use_sensors=False), CopilotStream(cop, use_sensors=False)
+    lasts = _lasts(cop, cop.window - 1, 3000)
+    rng = np.random.default_rng(7)
+    ys = rng.normal([0.0, 0.3, 0.05, -0.02, 0.3, 0.05], 0.02, (len(lasts), 6))
+    want, got = [], []
+    nxt = 0
+    for a in range(0, 3000, 10):
+        for core in (plain, ahead):
+            _push(core, cop, eeg[a:a + 10], a)
+        ahead.prescore()
+        # the points come a chunk after their window's last sample, as from a decoder
+        while nxt < len(lasts) and lasts[nxt] < a:
+            pt = DecodedPoint(lasts[nxt] - cop.window + 1, lasts[nxt], ys[nxt], cop.decoder_id)
+            want.append(plain.judge(pt))
+            got.append(ahead.judge(pt))
+            nxt += 1
+    assert len(got) == len(lasts) - 1
+    # every point after the first found its window already scored (the last window scored has no point
+    # yet), and its verdict is the one computed then
+    assert ahead.counters.prescored_used == len(got) - 1 and ahead.counters.windows_prescored == len(got)
+    assert plain.counters.prescored_used == 0 == plain.counters.windows_prescored
+    assert [v.state for v in got] == [v.state for v in want]
+    assert [v.classifier_state for v in got] == [v.classifier_state for v in want]
+    assert [v.accepted for v in got] == [v.accepted for v in want]
+    assert np.allclose([v.confidence for v in got], [v.confidence for v in want], atol=1e-5)
+    assert np.allclose(np.stack([v.probabilities for v in got]), np.stack([v.probabilities for v in want]), atol=1e-5)
+
+
+def test_prescoring_stops_ahead_of_a_decoder_that_stopped_and_restarts_with_the_stream(cop):
+    core = CopilotStream(cop, use_sensors=False, max_buffer_s=60.0)
+    eeg = _eeg(cop, 12_000, 6)
+    _push(core, cop, eeg[:500], 0)
+    assert core.prescore() == 0  # no point judged yet: the decoder's schedule is not known
+    assert core.judge(_point(cop, 499)).reason == REASON_OK
+    _push(core, cop, eeg[500:], 500)  # 23 s of EEG, no point: the decoder stopped
+    scored = sum(core.prescore() for _ in range(10))
+    assert scored == 64 and len(core._features) == 64  # max_ahead windows past the newest judged point
+    _push(core, cop, eeg[:300], 0)  # the stream starts over: what was scored belongs to the old one
+    assert core._features == {} and core.prescore() == 0
+    v = core.judge(_point(cop, 299))
+    fresh = CopilotStream(cop, use_sensors=False)
+    _push(fresh, cop, eeg[:300], 0)
+    assert v.confidence == pytest.approx(fresh.judge(_point(cop, 299)).confidence, abs=1e-6)

@@ -9,6 +9,8 @@ from rclpy.executors import ExternalShutdownException
 
 __all__ = ["run_node", "wait_for_subscribers"]
 
+_SWITCH_INTERVAL_S = 0.0005
+
 
 def wait_for_subscribers(node, publishers: Iterable, timeout_s: float, min_count: int = 1) -> bool:
     """Spin `node` until every publisher has at least `min_count` matched subscriptions, or time out."""
@@ -28,6 +30,7 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     error is printed and the exit code is 1. Ctrl-C and external shutdown exit with 0.
     """
     import faulthandler
+    import gc
     import signal
     import sys
 
@@ -35,11 +38,19 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     # keeping up while the graph drains): a stuck node says where it is stuck
     if hasattr(signal, "SIGUSR1"):
         faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
+    # the nodes hand work between the executor's thread and a worker thread (decoder: inference; copilot:
+    # judging): a thread woken by a message waits for the GIL up to the switch interval (5 ms by default)
+    # while the other runs Python, which is most of a hop's latency; 0.5 ms costs ~nothing at these rates
+    sys.setswitchinterval(_SWITCH_INTERVAL_S)
     rclpy.init(args=args)
     node = None
     code = 0
     try:
         node = make_node()
+        # what start-up built (models, the loaded recording, message types) stays: keep it out of the
+        # collector's scans, whose full passes otherwise pause a node for milliseconds now and then
+        gc.collect()
+        gc.freeze()
         if executor_factory is not None:
             ex = executor_factory()
             ex.add_node(node)

@@ -64,12 +64,19 @@ class IngestCounters:
 class SampleBuffer:
     """Rows of one stream by absolute sample index: row ``i`` of ``data`` is sample ``start + i``.
 
+    Appending costs the rows appended, not the rows held: the rows live in a preallocated block with
+    room to grow at its end; when the block is full the rows held move to a new block (of at least
+    twice ``max_rows``, or twice what is held), so each row is copied a bounded number of times. Rows
+    once written are never written again: what :meth:`get` and :attr:`data` returned stays valid.
+
     Parameters
     ----------
     n_channels : int
     max_rows : int, optional
         Keep at most this many of the newest rows (older ones are dropped as rows arrive).
     """
+
+    _MIN_CAPACITY = 256
 
     def __init__(self, n_channels: int, max_rows: int | None = None):
         if max_rows is not None and int(max_rows) < 1:
@@ -81,44 +88,71 @@ class SampleBuffer:
     def clear(self, start: int) -> None:
         """Forget every row; the next row appended is sample `start`."""
         self.start = int(start)
-        self.data = np.zeros((0, self.n_channels), np.float32)
+        self._block = np.zeros((0, self.n_channels), np.float32)
+        self._a = self._b = 0  # the rows held are _block[_a:_b]
+
+    @property
+    def data(self) -> np.ndarray:
+        """The rows held (a read-only view: row ``i`` is sample ``start + i``)."""
+        v = self._block[self._a:self._b]
+        v.flags.writeable = False
+        return v
 
     @property
     def end(self) -> int:
         """One past the newest sample held."""
-        return self.start + self.data.shape[0]
+        return self.start + (self._b - self._a)
 
     def __len__(self) -> int:
-        return int(self.data.shape[0])
+        return self._b - self._a
 
     def append(self, first: int, rows: np.ndarray) -> None:
         """Append `rows` holding samples ``first ..``; `first` must be :attr:`end` (or the buffer empty)."""
         rows = np.asarray(rows, np.float32)
         if rows.ndim != 2 or rows.shape[1] != self.n_channels:
             raise ValueError(f"rows have shape {rows.shape}, expected (n, {self.n_channels})")
-        if self.data.shape[0] == 0:
+        held = self._b - self._a
+        if held == 0:
             self.start = int(first)
-            self.data = rows.copy()
-        else:
-            if int(first) != self.end:
-                raise ValueError(f"rows appended at sample {first}, the buffer ends at {self.end}")
-            self.data = np.concatenate([self.data, rows])
-        if self.max_rows is not None and self.data.shape[0] > self.max_rows:
+            self._a = self._b = 0
+        elif int(first) != self.end:
+            raise ValueError(f"rows appended at sample {first}, the buffer ends at {self.end}")
+        n = rows.shape[0]
+        if self.max_rows is not None and n >= self.max_rows:  # the chunk alone fills the buffer
+            self.start += held + n - self.max_rows
+            rows, held, n = rows[n - self.max_rows:], 0, self.max_rows
+            self._a = self._b = self._block.shape[0]  # forces a new block below
+        if self._b + n > self._block.shape[0]:
+            keep = held
+            if self.max_rows is not None and keep + n > self.max_rows:  # what the append would drop anyway
+                keep = max(0, self.max_rows - n)
+            cap = max(self._MIN_CAPACITY, 2 * (keep + n), 2 * (self.max_rows or 0))
+            if self.max_rows is not None:
+                cap = max(min(cap, 2 * self.max_rows), keep + n)
+            block = np.empty((cap, self.n_channels), np.float32)
+            block[:keep] = self._block[self._b - keep:self._b]
+            self.start += held - keep
+            self._block, self._a, self._b = block, 0, keep
+        self._block[self._b:self._b + n] = rows
+        self._b += n
+        if self.max_rows is not None and self._b - self._a > self.max_rows:
             self.trim_before(self.end - self.max_rows)
 
     def trim_before(self, index: int) -> None:
         """Drop the rows of samples before `index`."""
-        k = min(int(index) - self.start, self.data.shape[0])
+        k = min(int(index) - self.start, self._b - self._a)
         if k > 0:
-            self.data = self.data[k:]
+            self._a += k
             self.start += k
 
     def get(self, first: int, last: int) -> np.ndarray | None:
         """Rows of samples ``first .. last`` (inclusive), or None when not all of them are held."""
         a, b = int(first) - self.start, int(last) + 1 - self.start
-        if a < 0 or b > self.data.shape[0] or b <= a:
+        if a < 0 or b > self._b - self._a or b <= a:
             return None
-        return self.data[a:b]
+        v = self._block[self._a + a:self._a + b]
+        v.flags.writeable = False
+        return v
 
 
 def stream_mismatches(stream: str, got_names: Sequence[str], want_names: Sequence[str], got_rate_hz,

@@ -175,15 +175,42 @@ class Copilot:
         """
         x, xe = self._inputs(eeg_windows, emg_windows)
         w = x if xe is None else torch.cat([x, xe], dim=1)
+        emb = torch.cat([self.critic_net.embed(w[a:a + batch_size]) for a in range(0, w.shape[0], batch_size)]) \
+            if w.shape[0] else torch.zeros(0, self.critic_net.eeg_proj.out_features)
+        return self.confidence_from_embedding(emb.numpy(), y_pred_m, state)
+
+    @torch.no_grad()
+    def window_features(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None = None,
+                        batch_size: int = 512) -> tuple[np.ndarray, np.ndarray]:
+        """What the networks compute from the windows alone, in one pass: the label model's state
+        probabilities (N, 5) and the critic's window embedding (N, hidden) (see
+        :meth:`confidence_from_embedding`). A streaming copilot computes them as soon as a window's
+        samples are in, while the decoder decodes the same window."""
+        x, xe = self._inputs(eeg_windows, emg_windows)
+        w = x if xe is None else torch.cat([x, xe], dim=1)
+        probs, emb = [], []
+        for a in range(0, x.shape[0], batch_size):
+            b = a + batch_size
+            probs.append(torch.softmax(self.label_net(x[a:b], None if xe is None else xe[a:b]), dim=1))
+            emb.append(self.critic_net.embed(w[a:b]))
+        if not probs:
+            return np.zeros((0, N_STATES)), np.zeros((0, self.critic_net.eeg_proj.out_features), np.float32)
+        return torch.cat(probs).numpy().astype(np.float64), torch.cat(emb).numpy()
+
+    @torch.no_grad()
+    def confidence_from_embedding(self, embedding: np.ndarray, y_pred_m: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """Critic's confidence (N,) from the windows' embeddings (N, hidden) (:meth:`window_features`), the
+        decoder's outputs (N, 6, m) and the machine's states (N,); the same as :meth:`confidence`."""
+        h = torch.from_numpy(np.ascontiguousarray(embedding, dtype=np.float32))
         d = torch.from_numpy(self.decoder_out_in(y_pred_m))
         st = np.asarray(state, dtype=np.int64).reshape(-1)
-        if st.shape[0] != w.shape[0] or d.shape[0] != w.shape[0]:
-            raise ValueError(f"confidence needs N of everything: windows {w.shape[0]}, outputs {d.shape[0]}, "
+        if st.shape[0] != h.shape[0] or d.shape[0] != h.shape[0]:
+            raise ValueError(f"confidence needs N of everything: windows {h.shape[0]}, outputs {d.shape[0]}, "
                              f"states {st.shape[0]}")
+        if not h.shape[0]:
+            return np.zeros(0)
         oh = torch.nn.functional.one_hot(torch.from_numpy(st), N_STATES).float()
-        out = [torch.sigmoid(self.critic_net(w[a:a + batch_size], d[a:a + batch_size], oh[a:a + batch_size]))
-               for a in range(0, w.shape[0], batch_size)]
-        return torch.cat(out).numpy().astype(np.float64) if out else np.zeros(0)
+        return torch.sigmoid(self.critic_net.score(h, d, oh)).numpy().astype(np.float64)
 
     def decide(self, confidence: np.ndarray, state: np.ndarray, classifier_state: np.ndarray,
                mode: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -23,7 +23,10 @@ Threads: the executor's callbacks only queue what arrives, in arrival order; one
 it to :class:`~copilot_node.online_copilot.CopilotStream` and judges every pending point whose streams
 have reached its window, all of them in one batch. A copilot with nothing to catch up judges a point the
 moment its last stream arrives; one that fell behind (a burst, a fast replay) takes the backlog in
-batches instead of one forward pass per point, while the executor keeps taking messages.
+batches instead of one forward pass per point, while the executor keeps taking messages. When nothing
+is waiting, the thread prescores the windows the EEG has completed (the networks' window part, see
+:meth:`~copilot_node.online_copilot.CopilotStream.prescore`, a few at a time) while the decoder decodes
+them, so a point is judged with the critic's last layers and the machine's step when it comes.
 """
 from __future__ import annotations
 
@@ -66,6 +69,9 @@ _PARAMS = {
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
     "threads": (1, "torch CPU threads"),
 }
+
+
+_PRESCORE_WINDOWS = 4  # windows prescored between two looks at the inbox
 
 
 class CopilotNode(Node):
@@ -192,6 +198,8 @@ class CopilotNode(Node):
                     self._arrival = (t_mono, t_wall)
                     self._apply(fn, what, msg)
                 self._apply(self._process, "judging", None)
+                if self._inbox.empty():  # idle: score the windows the EEG completed before their points come
+                    self._apply(lambda: self.core.prescore(max_windows=_PRESCORE_WINDOWS), "prescoring", None)
 
     def close(self) -> None:
         """Stop the judging thread (called by run_node before destroying the node)."""

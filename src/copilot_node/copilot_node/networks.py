@@ -84,13 +84,21 @@ class CriticNet(nn.Module):
 
     def forward(self, window: torch.Tensor, decoder_out: torch.Tensor, state_onehot: torch.Tensor) -> torch.Tensor:
         """window (B, C, T) normalised; decoder_out (B, 6) normalised; state_onehot (B, 5) -> logits (B,)."""
+        return self.score(self.embed(window), decoder_out, state_onehot)
+
+    def embed(self, window: torch.Tensor) -> torch.Tensor:
+        """The window's part, (B, C, T) -> (B, hidden): it depends on neither the decoder's output nor the
+        state, so a streaming copilot computes it as soon as the window's samples are in."""
         x = self.bn(self.spatial(window))          # (B, F, T) spatially filtered components
         x = self.temporal(x)                       # (B, F, T - k + 1) each band-passed by its own kernel
         x = self.pool(x * x)                       # (B, F, n_t) power per time slice
         x = torch.log(torch.clamp(x, min=1e-6))
         x = self.drop(x.flatten(1))                # (B, F * n_t)
-        h = torch.nn.functional.elu(self.eeg_proj(x))  # (B, hidden)
-        z = torch.cat([h, decoder_out, state_onehot], dim=1)
+        return torch.nn.functional.elu(self.eeg_proj(x))  # (B, hidden)
+
+    def score(self, embedding: torch.Tensor, decoder_out: torch.Tensor, state_onehot: torch.Tensor) -> torch.Tensor:
+        """The rest: the window's embedding (B, hidden), decoder_out (B, 6), state_onehot (B, 5) -> logits (B,)."""
+        z = torch.cat([embedding, decoder_out, state_onehot], dim=1)
         return self.head(z).squeeze(1)             # (B,)
 
 

@@ -27,6 +27,13 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
    :meth:`CopilotStream.judge_batch` judges several ready points with one forward pass of each
    network (the machine still steps through them one by one, in order), so a copilot that fell
    behind catches up.
+4. What the networks compute from a window alone (the label model's probabilities, the critic's
+   window embedding) does not wait for the point: :meth:`CopilotStream.prescore` computes it for the
+   scheduled windows (:func:`bci_data.windows.first_scheduled_last_sample`, the decoder's schedule) as
+   soon as the EEG reaches their last sample, while the decoder decodes the same window, so judging a
+   point that comes takes the critic's last layers and the machine's step only. It starts once a
+   judged point lay on the schedule and only scores windows after the newest judged point; a point
+   whose window was not prescored is scored when judged, with the same result.
 
 A point from another decoder than the copilot's is not judged: verdict not accepted, counted.
 The ingestion's one policy applies: a gap in first_sample resets that stream's filter and buffer (no
@@ -46,6 +53,7 @@ import numpy as np
 from bci_common.graph import EVENT_ORDER, MARKER_CHANNEL, SENSOR_CHANNELS, marker_events
 from bci_data.kinematics import midpoint
 from bci_data.ingest import CONTIGUOUS, GAP, RESTART, START, IngestCounters, StreamIngest
+from bci_data.windows import first_scheduled_last_sample
 
 from .copilot import MODES, Copilot
 from .state_machine import MODE_LABEL_MODEL
@@ -133,6 +141,8 @@ class CopilotCounters(IngestCounters):
     batches: int = 0
     max_batch: int = 0
     points_in_label_mode: int = 0
+    windows_prescored: int = 0        # windows scored ahead of their point (prescore)
+    prescored_used: int = 0           # points judged with their window's features prescored
 
 
 class CopilotStream:
@@ -172,12 +182,16 @@ class CopilotStream:
                                    expected_by="copilot")
         self.ingest.counters = self.counters  # one set of counters
         self.last_reason = ""
+        self._features: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # last sample -> (probs, embedding)
+        self._judged_last: int | None = None   # the newest judged point's last sample
+        self._on_schedule = False              # ... and it lay on the schedule (prescoring pays)
         self._reset_state()
 
     # ------------------------------------------------------------------ state
     def _reset_state(self) -> None:
         """Forget the state machine, the queued sensor samples and events (a stream that started over)."""
         self.machine = self.copilot.new_machine(use_sensors=self.use_sensors, log=self._log, keep_history=1000)
+        self._forget_features()
         self._sensor_q: collections.deque = collections.deque()  # (first_sample, float64 array (n, 3))
         self._sensor_next: int | None = None
         self._event_q: list = []  # (sample_index, order, name), kept sorted
@@ -238,11 +252,59 @@ class CopilotStream:
     def _take(self, push, data, first_sample, channel_names, rate_hz) -> str | None:
         """Push a chunk into the ingestion; None (logged; counted there) when it is refused."""
         try:
-            return push(data, first_sample, channel_names=channel_names, rate_hz=rate_hz)
+            kind = push(data, first_sample, channel_names=channel_names, rate_hz=rate_hz)
         except ValueError as e:
             self._log("error", str(e))
             self.last_reason = "bad_frame"
             return None
+        if kind not in (None, CONTIGUOUS):  # a filter reset or a restart: rows may come again, new
+            self._forget_features()
+        return kind
+
+    def _forget_features(self) -> None:
+        self._features = {}
+        self._judged_last, self._on_schedule = None, False
+
+    # ------------------------------------------------------------------ prescoring
+    def prescore(self, max_windows: int = 64, max_ahead: int = 64) -> int:
+        """Score the scheduled windows the streams have completed since the newest judged point, ahead of
+        their points (at most ``max_windows`` per call, oldest first, and none more than ``max_ahead``
+        steps past the newest judged point: a decoder that stopped costs nothing); returns how many were
+        scored.
+
+        Nothing is scored until a judged point lay on the schedule (a decoder run with another step
+        gets its windows scored when they are judged). The result of judging does not change: the
+        features are those :meth:`judge_batch` would compute.
+        """
+        if not self._on_schedule or self._judged_last is None:
+            return 0
+        c = self.copilot
+        ing = self.ingest
+        nxt = max(self._judged_last + c.step, ing.buffered_start + c.window - 1)
+        if self._features:
+            nxt = max(nxt, max(self._features) + c.step)
+        nxt = first_scheduled_last_sample(nxt, c.step)
+        lasts = []
+        horizon = self._judged_last + max_ahead * c.step
+        while nxt < ing.end and nxt <= horizon and len(lasts) < max_windows:
+            lasts.append(nxt)
+            nxt += c.step
+        wins = []
+        for last in lasts:
+            got = ing.window(last - c.window + 1, last)
+            if got is None or got[0] is None or not np.isfinite(got[0]).all() or \
+                    (got[1] is not None and not np.isfinite(got[1]).all()):
+                continue  # judged (and counted) when its point comes
+            wins.append((last, got))
+        if not wins:
+            return 0
+        x = np.ascontiguousarray(np.stack([w[0].T for _, w in wins]))
+        xe = None if wins[0][1][1] is None else np.ascontiguousarray(np.stack([w[1].T for _, w in wins]))
+        probs, emb = c.window_features(x, xe)
+        for i, (last, _) in enumerate(wins):
+            self._features[last] = (probs[i], emb[i])
+        self.counters.windows_prescored += len(wins)
+        return len(wins)
 
     def push_sensors(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str],
                      rate_hz: float | None = None) -> None:
@@ -384,12 +446,23 @@ class CopilotStream:
                 continue
             windows[k] = (win, ewin)
         matched = [k for k, w in enumerate(windows) if isinstance(w, tuple)]
-        probs_all = None
+        probs_all = emb_all = None
         if matched:
-            x = np.ascontiguousarray(np.stack([windows[k][0].T for k in matched]))  # (n, C, T)
-            xe = None if windows[matched[0]][1] is None else \
-                np.ascontiguousarray(np.stack([windows[k][1].T for k in matched]))  # (n, C_emg, T)
-            probs_all = c.label_probabilities(x, xe)
+            # the windows' features: prescored, or computed now in one batch
+            feats = [self._features.pop(int(points[k].window_last_sample), None)
+                     if int(points[k].window_first_sample) == int(points[k].window_last_sample) - c.window + 1
+                     else None for k in matched]
+            todo = [i for i, f in enumerate(feats) if f is None]
+            self.counters.prescored_used += len(matched) - len(todo)
+            if todo:
+                x = np.ascontiguousarray(np.stack([windows[matched[i]][0].T for i in todo]))  # (n, C, T)
+                xe = None if windows[matched[todo[0]]][1] is None else \
+                    np.ascontiguousarray(np.stack([windows[matched[i]][1].T for i in todo]))  # (n, C_emg, T)
+                p_new, e_new = c.window_features(x, xe)
+                for j, i in enumerate(todo):
+                    feats[i] = (p_new[j], e_new[j])
+            probs_all = np.stack([f[0] for f in feats])
+            emb_all = np.stack([f[1] for f in feats])
         # 2. the machine, point by point
         verdicts: list = [None] * len(points)
         states, classes, modes = {}, {}, {}
@@ -431,13 +504,10 @@ class CopilotStream:
                 modes[k] = self.mode
         # 3. the critic and the thresholds, in one batch
         if matched:
-            x = np.ascontiguousarray(np.stack([windows[k][0].T for k in matched]))
-            xe = None if windows[matched[0]][1] is None else \
-                np.ascontiguousarray(np.stack([windows[k][1].T for k in matched]))
             y = np.stack([np.asarray(points[k].y_m, np.float64).reshape(6) for k in matched])
             st = np.array([states[k] for k in matched])
             cls = np.array([classes[k] for k in matched])
-            conf = np.asarray(c.confidence(x, xe, y, st), np.float64).reshape(-1)
+            conf = np.asarray(c.confidence_from_embedding(emb_all, y, st), np.float64).reshape(-1)
             unrely, thr, acc = c.decide(conf, st, cls, [modes[k] for k in matched])
             for i, k in enumerate(matched):
                 v = Verdict(points[k], int(st[i]), int(cls[i]), probs_all[i], bool(unrely[i]), float(conf[i]),
@@ -448,6 +518,13 @@ class CopilotStream:
                     self.counters.rejected += 1
                 verdicts[k] = v
         self.last_reason = verdicts[-1].reason
+        # prescoring follows the points: after the newest judged one, while they lie on the schedule
+        last = int(points[-1].window_last_sample)
+        self._judged_last = last if self._judged_last is None else max(self._judged_last, last)
+        self._on_schedule = (last + 1) % c.step == 0 and \
+            last - int(points[-1].window_first_sample) + 1 == c.window
+        for s in [s for s in self._features if s <= self._judged_last]:
+            del self._features[s]
         return verdicts
 
     def _reject(self, point: DecodedPoint, reason: str, message: str) -> Verdict:

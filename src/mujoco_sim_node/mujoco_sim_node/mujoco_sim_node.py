@@ -12,6 +12,7 @@ Subscribes  copilot/target (geometry_msgs/PointStamped, or with target_type 'neu
 """
 from __future__ import annotations
 
+import array
 import collections
 import time
 from pathlib import Path
@@ -163,6 +164,7 @@ class MujocoSimNode(Node):
 
         self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
         self.js_pub = self.matches.publisher(self, JointState, TOPICS["joint_states"], STATE_QOS)
+        self._js_msg = None
         self.pose_pub = self.matches.publisher(self, PoseStamped, TOPICS["ee_pose"], STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
         topic = TOPICS["target"]
@@ -412,13 +414,17 @@ class MujocoSimNode(Node):
     def _publish_state(self) -> None:
         stamp = ns_to_time_msg(self._now_ns()) if self.followed is not None else self.get_clock().now().to_msg()
         sim = self.sim
-        js = JointState()
+        js = self._js_msg  # one message, filled anew each time (publish serialises it at once)
+        if js is None:
+            js = self._js_msg = JointState()
+            js.name = list(ARM_JOINTS) + list(FINGER_JOINTS)
         js.header.stamp = stamp
-        js.name = list(ARM_JOINTS) + list(FINGER_JOINTS)
-        js.position = np.concatenate([sim.arm_q_rad, sim.finger_q_m]).tolist()
-        js.velocity = np.concatenate([sim.arm_qdot_rad_s, sim.finger_qdot_m_s]).tolist()
+        # array('d') fields are taken as they are (a list would be checked element by element)
+        js.position = array.array("d", np.concatenate([sim.arm_q_rad, sim.finger_q_m]).tobytes())
+        js.velocity = array.array("d", np.concatenate([sim.arm_qdot_rad_s, sim.finger_qdot_m_s]).tobytes())
         f = sim.data.actuator_force
-        js.effort = np.concatenate([f[sim.scene.arm_actuator_ids], np.full(2, 0.5 * f[sim.scene.gripper_actuator_id])]).tolist()
+        js.effort = array.array("d", np.concatenate([f[sim.scene.arm_actuator_ids],
+                                                     np.full(2, 0.5 * f[sim.scene.gripper_actuator_id])]).tobytes())
         self.js_pub.publish(js)
         ps = PoseStamped()
         ps.header.stamp = stamp
