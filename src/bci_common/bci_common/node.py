@@ -1,15 +1,65 @@
 """The node main() every node of the graph uses, and waiting for subscribers."""
 from __future__ import annotations
 
+import re
 import time
 from typing import Callable, Iterable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-__all__ = ["run_node", "wait_for_subscribers"]
+__all__ = ["run_node", "wait_for_subscribers", "ThrottledLog", "message_kind"]
 
 _SWITCH_INTERVAL_S = 0.0005
+
+
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+
+
+def message_kind(message: str) -> str:
+    """What a log line says, without its numbers: lines that differ only in sample indices, counts or
+    values are one kind (``"no EEG window 1200..1449"`` and ``"no EEG window 1250..1499"``)."""
+    return _NUMBER.sub("#", message)
+
+
+class ThrottledLog:
+    """A node's log lines, at most one of each kind (:func:`message_kind`) per ``period_s``.
+
+    Where a fault repeats (every point of a backlog unmatched, every frame of a bad stream refused) the
+    first line says what is wrong and the node's /diagnostics counters carry the rest: a log line costs
+    rclpy a look up the call stack (about a millisecond), which a node must not pay per message.
+
+    Parameters
+    ----------
+    logger : the node's ``get_logger()``
+    period_s : float
+    """
+
+    def __init__(self, logger, period_s: float = 2.0):
+        self.logger = logger
+        self.period_s = float(period_s)
+        self._last: dict[str, float] = {}
+        self.suppressed = 0
+
+    def __call__(self, level: str, message: str) -> bool:
+        """Log ``message`` at ``level`` ('error', 'warn' or 'info') unless one of its kind was logged
+        within the period; True when it was logged."""
+        key = level + message_kind(message)
+        now = time.monotonic()
+        if now - self._last.get(key, -1e9) < self.period_s:
+            self.suppressed += 1
+            return False
+        if len(self._last) > 1000:  # kinds are few; bound the table all the same
+            self._last = {k: t for k, t in self._last.items() if now - t < self.period_s}
+        self._last[key] = now
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if level == "error":
+            self.logger.error(message)
+        elif level == "warn":
+            self.logger.warning(message)
+        else:
+            self.logger.info(message)
+        return True
 
 
 def wait_for_subscribers(node, publishers: Iterable, timeout_s: float, min_count: int = 1) -> bool:

@@ -43,6 +43,7 @@ from rclpy.node import Node
 
 from bci_common.graph import EVENT_NAMES, TOPICS
 from bci_common.matching import EndpointMatches
+from bci_common.node import ThrottledLog
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
@@ -114,7 +115,7 @@ class CopilotNode(Node):
         self.match_timeout_s = float(p["window_match_timeout_s"])
         self.max_batch = int(p["max_batch"])
         self.use_sensors = bool(p["use_sensors"])
-        self._last_log: dict[str, float] = {}
+        self._throttled_log = ThrottledLog(self.get_logger(), 2.0)
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
                                   log=self._log)
         self._pending: collections.deque = collections.deque()
@@ -152,19 +153,7 @@ class CopilotNode(Node):
 
     # ------------------------------------------------------------------ logging
     def _log(self, level: str, message: str) -> None:
-        key = level + message[:28]
-        now = time.monotonic()
-        if now - self._last_log.get(key, -1e9) < 2.0:
-            return  # the counters on /diagnostics carry the rest
-        self._last_log[key] = now
-        log = self.get_logger()
-        # one call site per severity: rclpy refuses a call site whose severity changes
-        if level == "error":
-            log.error(message)
-        elif level == "warn":
-            log.warning(message)
-        else:
-            log.info(message)
+        self._throttled_log(level, message)  # one of a kind per 2 s: the counters on /diagnostics carry the rest
 
     # ------------------------------------------------------------------ inputs
     def _guard(self, fn, what: str):

@@ -38,6 +38,7 @@ from rclpy.node import Node
 
 from bci_common.graph import DATASET_FRAME, TOPICS
 from bci_common.matching import EndpointMatches
+from bci_common.node import ThrottledLog
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
@@ -115,7 +116,7 @@ class DecoderNode(Node):
         self._published = 0
         self._batches = 0
         self._max_batch_seen = 0
-        self._last_error_log: dict[str, float] = {}
+        self._throttled_log = ThrottledLog(self.get_logger(), 5.0)
         self._rejections_at_last_diag = 0
         self._gaps_at_last_diag = 0
         self._nan_at_last_diag = 0
@@ -129,11 +130,7 @@ class DecoderNode(Node):
 
     # ------------------------------------------------------------------ input
     def _refuse(self, topic: str, err: Exception) -> None:
-        msg = f"{topic}: frame refused: {err}"
-        now = time.monotonic()
-        if now - self._last_error_log.get(msg, -1e9) > 5.0:
-            self._last_error_log[msg] = now
-            self.get_logger().error(msg)
+        self._throttled_log("error", f"{topic}: frame refused: {err}")  # one of a kind per 5 s
 
     def _internal_error(self, topic: str, err: Exception) -> None:
         self.stream.reject(f"{topic}: internal error {type(err).__name__}: {err}; streams reset")
