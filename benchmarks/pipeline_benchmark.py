@@ -18,7 +18,9 @@ the targets' lead (due time minus the arm's time when planned, p50: positive = o
 Soak: the replay looping (source.repeat 0) at 1x for the given minutes; the RSS of every node over its
 first and last ten minutes (mean), their ratio, and the simulator's bounded state (its diagnostics).
 
-Prints a JSON object and a table; writes pipeline_benchmark.json (or pipeline_soak.json) and a PNG into
+Both record the machine's speed before and after (the default decoder network's forward pass on one
+window, one thread: a shared VM's speed drifts, and rows measured at different reference speeds do not
+compare). Prints a JSON object and a table; writes pipeline_benchmark.json (or pipeline_soak.json) and a PNG into
 --out. Timings depend on the machine and its load: the JSON records both.
 """
 from __future__ import annotations
@@ -122,8 +124,38 @@ def plot_sweep(rows: list[dict], path: Path, title: str) -> None:
     fig.savefig(path, dpi=110)
 
 
+_REFERENCE = """
+import time, numpy as np, torch
+torch.set_num_threads(1)
+from decoder_node.models import DEFAULT_MODEL, build_model, model_config
+m = build_model(**model_config(DEFAULT_MODEL, n_eeg_channels=32, n_samples=250, n_emg_channels=0)).eval()
+x = torch.randn(1, 32, 250)
+with torch.no_grad():
+    for _ in range(30):
+        m(x, None)
+    t = []
+    for _ in range(300):
+        a = time.perf_counter(); m(x, None); t.append(time.perf_counter() - a)
+print(float(np.percentile(t, 50)) * 1e3)
+"""
+
+
+def machine_reference_ms() -> float | None:
+    """The machine's speed just now: the default decoder network's forward pass on one window, one thread,
+    nothing else running (ms, median of 300). A shared VM's speed drifts (the same forward took 1.26 and
+    2.04 ms on this one an hour apart): rows measured at different reference speeds do not compare."""
+    r = subprocess.run([sys.executable, "-c", _REFERENCE], capture_output=True, text=True, timeout=300)
+    try:
+        return round(float(r.stdout.strip().splitlines()[-1]), 3)
+    except (ValueError, IndexError):
+        return None
+
+
 def sweep(args) -> int:
     speeds = [float(s) for s in args.speeds.split(",")]
+    reference_before = machine_reference_ms()
+    print(f"machine reference (the decoder network on one window, one thread): {_fmt(reference_before, '{:.2f}')} ms",
+          flush=True)
     work = args.out / "pipeline_benchmark_runs"
     rows = []
     for i, sp in enumerate(speeds, 1):
@@ -151,7 +183,8 @@ def sweep(args) -> int:
         whole = whole_rows[-1] if not args.whole_speeds else max(
             (r for r in whole_rows if r["lossless"]), key=lambda r: r["speed"], default=whole_rows[0])
     meta = dict(machine=platform.node(), cpus=os.cpu_count(), load_1min_after=os.getloadavg()[0],
-                lifts=args.lifts, extra_args=args.extra, date=time.strftime("%Y-%m-%d %H:%M"))
+                lifts=args.lifts, extra_args=args.extra, date=time.strftime("%Y-%m-%d %H:%M"),
+                reference_forward_ms_before=reference_before, reference_forward_ms_after=machine_reference_ms())
     whole_ok = [r["speed"] for r in whole_rows if r["lossless"]]
     out = dict(meta=meta, sweep=rows, lossless_max_speed=lossless_max, whole_standin=whole,
                whole_standin_runs=whole_rows, whole_standin_lossless_max_speed=max(whole_ok) if whole_ok else None)
@@ -159,6 +192,8 @@ def sweep(args) -> int:
     (args.out / "pipeline_benchmark.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
     print_sweep(rows + whole_rows)
+    print(f"machine reference before / after: {_fmt(reference_before, '{:.2f}')} / "
+          f"{_fmt(meta['reference_forward_ms_after'], '{:.2f}')} ms (the decoder network on one window, one thread)")
     print(f"\nlossless maximum: {_fmt(lossless_max, '{:g}')}x (every window decoded, every point judged with its "
           f"window, no sample lost) on lifts {args.lifts}" + (
               f"; the whole stand-in at {whole['speed']:g}x: {whole['windows_decoded']}/{whole['windows_expected']} "
@@ -182,7 +217,9 @@ def sweep(args) -> int:
 
 def soak(args) -> int:
     minutes = float(args.soak_minutes)
-    print(f"soak: the replay looping at 1x for {minutes:g} min (every node) ...", flush=True)
+    reference_before = machine_reference_ms()
+    print(f"soak: the replay looping at 1x for {minutes:g} min (every node; machine reference "
+          f"{_fmt(reference_before, '{:.2f}')} ms) ...", flush=True)
     rep = run_graph(["--lifts", args.lifts, "--speed", "1", "--set", "source.repeat=0",
                      "--duration", f"{minutes * 60:g}", *args.extra], args.out / "pipeline_soak_run",
                     minutes * 60 + 900)
@@ -200,7 +237,8 @@ def soak(args) -> int:
                            within_5pct=abs(la - f) <= 0.05 * f, rss_max_mib=r["rss_max_mib"], cpu_mean_pct=r["cpu_mean_pct"])
     sim = (rep.get("diagnostics") or {}).get("mujoco_sim_node", {})
     out = dict(meta=dict(machine=platform.node(), cpus=os.cpu_count(), minutes=minutes, window_s=window_s,
-                         date=time.strftime("%Y-%m-%d %H:%M")),
+                         date=time.strftime("%Y-%m-%d %H:%M"), reference_forward_ms_before=reference_before,
+                         reference_forward_ms_after=machine_reference_ms()),
                nodes=nodes, run=figures(rep, 1.0), sim_diagnostics=sim)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline_soak.json").write_text(json.dumps(out, indent=2))
