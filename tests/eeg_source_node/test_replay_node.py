@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.io
+import scipy.stats
 
 from bci_data.dataset import EEG_UNIT_UV, WayEegGal
 from bci_data.series import read_series, recording
@@ -305,7 +306,7 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
     late_s = recv_s - due_s
     third = len(late_s) // 3
     assert abs(np.median(late_s[-third:]) - np.median(late_s[:third])) < 0.005
-    slope = np.polyfit(due_s, late_s, 1)[0]
+    slope = scipy.stats.theilslopes(late_s, due_s).slope  # median of pairwise slopes: no one late chunk moves it
     assert abs(slope) < 1e-3  # under 1 ms of drift per second
     # header stamps advance by exactly the samples' time
     stamps_s = (z["eeg_raw_stamp_ns"] - z["eeg_raw_stamp_ns"][0]) / 1e9
@@ -313,13 +314,17 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
 
     # 10x: ten times as many samples per second of wall time
     z10 = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 10.0, 28000, 6, "x10")
-    size10 = z10["eeg_raw_n_samples"]
-    recv10 = z10["eeg_raw_recv_wall_ns"] / 1e9
-    rate10 = size10[1:].sum() / (recv10[-1] - recv10[0])
-    assert rate10 == pytest.approx(10 * 500.0, rel=0.01)
+    first10, size10 = z10["eeg_raw_first_sample"], z10["eeg_raw_n_samples"]
+    recv10 = (z10["eeg_raw_recv_wall_ns"] - z10["eeg_raw_recv_wall_ns"][0]) / 1e9
+    due10 = (first10 + size10 - first10[0] - size10[0]) / 500.0  # seconds of signal since the first chunk
+    # wall seconds per second of signal, as the median of pairwise slopes: one chunk that a loaded machine
+    # delivered late (the first, say) does not move it, where the end-to-end span did by 2 %
+    wall_per_signal_s = scipy.stats.theilslopes(recv10, due10).slope
+    rate10 = 500.0 / wall_per_signal_s
+    assert rate10 == pytest.approx(10 * 500.0, rel=0.01), (rate10, recv10[-1], due10[-1])
     # in chunks ten times as long (200 ms of signal), so about 50 messages a second, not 500
     assert size10.max() == 100 and np.median(size10) == 100
-    assert len(size10) / (recv10[-1] - recv10[0]) < 55
+    assert len(size10) / (wall_per_signal_s * due10[-1]) < 55
 
 
 @pytest.mark.ros
