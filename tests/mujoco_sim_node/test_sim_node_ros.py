@@ -209,9 +209,13 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
     try:
         pub = node.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)
         clock_pub = node.create_publisher(Clock, "/clock", CLOCK_QOS)
-        got = {"pose": [], "diag": []}
+        got = {"pose": [], "diag": [], "diag_mono": []}
+
+        def on_diag(m):
+            got["diag"].append(m)
+            got["diag_mono"].append(time.monotonic())
         node.create_subscription(PoseStamped, "/arm/ee_pose", lambda m: got["pose"].append(m), STATE_QOS)
-        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diag"].append(m), STATE_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, STATE_QOS)
         assert wait_for_subscribers(node, [pub, clock_pub], timeout_s=60.0), "the node did not subscribe"
         clock = {"on": False, "m0": None}
 
@@ -229,10 +233,11 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
         assert float(diag()["sim_time_s"]) == 0.0, "the physics ran before the replay's clock came"
         clock["m0"], clock["on"] = time.monotonic_ns(), True
         _spin_until(node, lambda: False, 2.0)
-        sim0, wall0 = float(diag()["sim_time_s"]), time.monotonic()
-        _spin_until(node, lambda: False, 2.0)
-        sim1, wall1 = float(diag()["sim_time_s"]), time.monotonic()
-        rate = (sim1 - sim0) / (wall1 - wall0)
+        k0 = len(got["diag"]) - 1  # two diagnostics 2 s apart, each timed when it came (not when it was read:
+        _spin_until(node, lambda: False, 2.0)  # a message up to a period old would be off by up to 25 %)
+        k1 = len(got["diag"]) - 1
+        sim0, sim1 = (float(_diag_values(got["diag"][k])["sim_time_s"]) for k in (k0, k1))
+        rate = (sim1 - sim0) / (got["diag_mono"][k1] - got["diag_mono"][k0])
         assert rate == pytest.approx(speed, rel=0.35), f"simulation time ran at {rate:.2f}x, the replay at {speed}x"
         assert float(diag()["replay_speed"]) == pytest.approx(speed, rel=0.2), diag()
 
