@@ -466,6 +466,9 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
     if m["enabled"] and "sim" in nodes:
         clock = m.get("clock", "auto")
         sim = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "",
+                   # the recorded hand is drawn in the clip and used for nothing else: without a clip the
+                   # simulator does not take its 50 messages a second
+                   use_true_hand=bool(m["render"]),
                    clock=("replay" if s["kind"] == "replay" else "wall") if clock == "auto" else clock)
         if s["kind"] == "replay":
             # the workspace map is fitted on the replayed participant's recorded hand range
@@ -954,7 +957,6 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
             source_done_at = time.monotonic()
         if source_done_at is not None:
             counts = monitor.counts()
-            counts.pop("joint_states", None)  # the arm publishes its state all along: not a sign of work
             if counts != last_counts:
                 last_counts, stable_since = counts, time.monotonic()
             quiet = time.monotonic() - stable_since

@@ -15,7 +15,6 @@ from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEv
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 from bci_common.matching import EndpointMatches
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
@@ -43,7 +42,6 @@ class Recording:
     hands: list = field(default_factory=list)             # dicts, one per /decoder/hand
     verdicts: list = field(default_factory=list)          # dicts, one per /copilot/verdict
     targets: int = 0
-    joint_states: list = field(default_factory=list)      # (wall_s, positions)
     diagnostics: dict = field(default_factory=dict)       # status name -> {key: value}
     diagnostics_level: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
@@ -61,7 +59,6 @@ class PipelineMonitor(Node):
         self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
         self.matches.subscription(self, CopilotVerdict, "/copilot/verdict", self._on_verdict, RESULT_QOS)
         self.matches.subscription(self, PointStamped, "/copilot/target", self._on_target, RESULT_QOS)
-        self.create_subscription(JointState, "/joint_states", self._on_joints, STATE_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATE_QOS)
         self.matches.subscription(self, TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
         self._kin_idx = None
@@ -129,11 +126,6 @@ class PipelineMonitor(Node):
         with self._lock:
             self.rec.targets += 1
 
-    def _on_joints(self, msg):
-        with self._lock:
-            self.rec.joint_states.append((time.time(), list(msg.position)))
-            del self.rec.joint_states[:-20000]
-
     def _on_diag(self, msg):
         with self._lock:
             for st in msg.status:
@@ -152,7 +144,7 @@ class PipelineMonitor(Node):
         with self._lock:
             r = self.rec
             return dict(eeg_samples=r.eeg_samples, hands=len(r.hands), verdicts=len(r.verdicts),
-                        targets=r.targets, joint_states=len(r.joint_states))
+                        targets=r.targets)
 
     def snapshot(self) -> Recording:
         import copy

@@ -113,18 +113,14 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     pass
         return float("nan")
 
-    arm_motion_rad = float("nan")
-    if rec.joint_states:
-        q = np.asarray([p for _t, p in rec.joint_states if len(p) >= 7], float)[:, :7]
-        if len(q):
-            arm_motion_rad = float(np.max(np.abs(q - q[0])))
+    arm_motion_rad = num(sim_diag, "max_joint_displacement_rad")  # from the start posture, any arm joint
 
     report = dict(
         config=config,
         wall_time_s=wall_s,
         counts=dict(eeg_samples=rec.eeg_samples, eeg_chunks=rec.eeg_chunks, windows_expected=expected_windows,
                     windows_decoded=len(hands), verdicts=len(verdicts), targets_accepted=rec.targets,
-                    joint_state_messages=len(rec.joint_states), trial_events=len(rec.events)),
+                    trial_events=len(rec.events)),
         decoded=decoded,
         accepted=accepted,
         copilot=dict(retained_fraction=(len(accepted_items) / len(verdicts)) if verdicts else float("nan"),

@@ -44,6 +44,22 @@ def _drive(sim, wm, path, lead_s):
     return float(np.sqrt(np.mean(err ** 2))), float(err.max()), np.max(speeds, axis=0)
 
 
+def _displacements_seen(wm, path, lead_s, q0) -> float:
+    """Drive a fresh simulation as _drive does and return max |q - q0| over the control ticks."""
+    sim = PandaSimulation(wm)
+    t_shift = 1.0 - path.t_s[0]
+    sub = path.subsample(50)
+    sim.submit_target(sub.midpoint_m[0], stamp_s=0.8)
+    worst = 0.0
+    for t, p in zip(sub.t_s + t_shift, sub.midpoint_m):
+        while sim.time_s < t - lead_s - 1e-9:
+            sim.step(10)
+            worst = max(worst, float(np.max(np.abs(sim.arm_q_rad - q0))))
+        sim.submit_target(p, stamp_s=t)
+    sim.advance_to(path.t_s[-1] + t_shift)
+    return max(worst, float(np.max(np.abs(sim.arm_q_rad - q0))))
+
+
 @pytest.mark.parametrize("lead_s, rms_max_m", [(0.2, 0.01), (0.0, 0.05)], ids=["decoder_lead_200ms", "no_lead"])
 def test_tracks_a_recorded_lift_at_1x_within_joint_limits(standin_lifts, lead_s, rms_max_m):
     wm = WorkspaceMap.fit_lifts(standin_lifts)
@@ -58,6 +74,12 @@ def test_tracks_a_recorded_lift_at_1x_within_joint_limits(standin_lifts, lead_s,
     assert np.all(peak_speed <= JOINT_VELOCITY_LIMIT_RAD_S), peak_speed / JOINT_VELOCITY_LIMIT_RAD_S
     assert sim.max_speed_ratio <= 1.0
     assert sim.counters["unreachable"] == 0
+    # the largest joint displacement from the start posture (what the run report says of the arm's motion),
+    # against the joint positions the lift went through (sampled at the control rate, as the figure is)
+    q0 = sim.ik.ready_pose_rad
+    seen = _displacements_seen(wm, lift_path_from_dataset(lift), lead_s, q0)
+    assert sim.diagnostics()["max_joint_displacement_rad"] == pytest.approx(seen, abs=1e-6)  # (no gripper here)
+    assert seen > 0.1  # the lift moves the arm
 
 
 def test_bad_targets_are_counted_and_the_arm_holds_or_goes_closest():

@@ -173,8 +173,10 @@ class CopilotNode(Node):
     def _judging_loop(self) -> None:
         """The judging thread: apply what arrived, in order, then judge what is ready."""
         while not self._stop.is_set():
+            # a message wakes the thread at once; without one it looks again in 5 ms while points wait (for
+            # their timeouts), else in 50 ms (the stop flag): an idle copilot does not wake 200 times a second
             try:
-                items = [self._inbox.get(timeout=0.005)]
+                items = [self._inbox.get(timeout=0.005 if self._pending else 0.05)]
             except queue.Empty:
                 items = []
             while True:

@@ -82,7 +82,8 @@ PARAMS = {
     "min_plan_interval_s": (0.02, "s, targets that come sooner than this after the last plan ended (a backlog, a "
                             "fast replay) are not each planned: the newest is, on the next control tick, and the "
                             "others are counted as superseded"),
-    "publish_rate_hz": (100.0, "Hz, /joint_states and /arm/ee_pose"),
+    "publish_rate_hz": (100.0, "Hz, /joint_states and /arm/ee_pose (sent by every k-th control tick, so at "
+                        "most 1 / control_period_s: the state changes only there)"),
     "diagnostics_period_s": (1.0, "s, /diagnostics"),
     "ik_tolerance_m": (1e-4, "m, IK convergence"),
     "ik_reach_tolerance_m": (1e-3, "m, IK error above which a target is unreachable"),
@@ -184,8 +185,16 @@ class MujocoSimNode(Node):
             self.matches.subscription(self, NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
         if self.followed is not None:
             self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
-        self.create_timer(float(P("control_period_s")), self._on_control)
-        self.create_timer(1.0 / float(P("publish_rate_hz")), self._publish_state)
+        control_period_s, rate_hz = float(P("control_period_s")), float(P("publish_rate_hz"))
+        if not control_period_s > 0 or not rate_hz > 0:
+            raise ValueError(f"parameters control_period_s ({control_period_s}) and publish_rate_hz ({rate_hz}) "
+                             "must be > 0")
+        # one timer: the tick steps the physics and then sends the state it left, every k-th tick (a timer
+        # of its own cost the node a second wake-up per period for the same state); on the node's clock as
+        # the tick is (the replay's time with use_sim_time)
+        self._publish_every_ticks = max(1, round(1.0 / (rate_hz * control_period_s)))
+        self._ticks = 0
+        self.create_timer(control_period_s, self._on_control)
         self.create_timer(float(P("diagnostics_period_s")), self._publish_diagnostics)
 
         self.renderer = self.writer = None
@@ -260,6 +269,14 @@ class MujocoSimNode(Node):
 
     # --- callbacks ----------------------------------------------------------------------------
     def _on_control(self) -> None:
+        """The control tick: physics up to now, a pending plan, a frame; then the state, when due (also
+        while there is no clock yet: the arm's resting state)."""
+        self._control()
+        if self._ticks % self._publish_every_ticks == 0:
+            self._publish_state()
+        self._ticks += 1
+
+    def _control(self) -> None:
         now = self._now_ns()
         if now <= 0:
             return  # use_sim_time and no /clock yet

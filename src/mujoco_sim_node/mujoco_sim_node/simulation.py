@@ -178,6 +178,8 @@ class PandaSimulation:
             "segments_stretched", "physics_steps", "rate_limited_steps")})
         self._q_cmd = posture.copy()
         self.max_speed_ratio = 0.0  # max over steps of |qdot| / velocity limit, any arm joint
+        self._q_start = posture.copy()
+        self.max_joint_displacement_rad = 0.0  # max over steps of |q - q at start|, any arm joint
         n_hist = int(self.config.history_s / self.config.record_period_s) + 1
         self.history = {k: PathRing(n_hist) for k in ("target", "true", "ee")}
         self._record_every = max(1, int(round(self.config.record_period_s / self.dt_s)))
@@ -376,6 +378,7 @@ class PandaSimulation:
         r = float(np.max(np.abs(speed) / vlim))
         if r > self.max_speed_ratio:
             self.max_speed_ratio = r
+        self._note_displacement()
         self.step_wall_s += time.perf_counter() - t0
 
     def advance_to(self, t_s: float, max_steps: int | None = None) -> int:
@@ -402,8 +405,16 @@ class PandaSimulation:
         self._q_cmd = q[0].copy()
         mujoco.mj_forward(m, d)
         self.counters["jumps"] += 1
+        self._note_displacement()
         self._record()
         return jump
+
+    def _note_displacement(self) -> None:
+        """Keep the largest joint displacement from the start posture (checked where physics or a jump
+        leaves the arm: at the control rate, which a joint's motion does not outrun)."""
+        disp = float(np.max(np.abs(self.data.qpos[self.scene.arm_qpos_adr] - self._q_start)))
+        if disp > self.max_joint_displacement_rad:
+            self.max_joint_displacement_rad = disp
 
     def _record(self) -> None:
         t = self.time_s
@@ -428,6 +439,7 @@ class PandaSimulation:
                 "unreachable": c[UNREACHABLE], "clamped_to_box": c["clamped"],
                 "segments_stretched_for_limits": c["segments_stretched"],
                 "target_period_s": self.period_s, "max_joint_speed_ratio": self.max_speed_ratio,
+                "max_joint_displacement_rad": self.max_joint_displacement_rad,
                 "physics_steps": c["physics_steps"], "rate_limited_steps": c["rate_limited_steps"],
                 "gripper_opening_m": float(np.mean(self.finger_q_m)),
                 "aperture_source": "decoded" if self.aperture_m is not None else "none (open)"}
