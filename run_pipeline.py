@@ -616,7 +616,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     interrupt = Interrupt()
     interrupt.install()
     log_file = open(out_dir / "graph.log", "w")
-    group = ProcessGroup(log_file=log_file)
+    group = ProcessGroup(log_file=log_file, self_name="monitor" if use_monitor else "runner")
     monitor = executor = None
     if use_monitor:
         import rclpy

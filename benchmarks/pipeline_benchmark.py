@@ -36,6 +36,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ("source", "decoder", "copilot", "sim")
+CPU_COLUMNS = NODES + ("monitor",)  # the runner's own process (the monitor node and the supervision) as well
 
 
 def run_graph(args: list[str], out: Path, timeout_s: float) -> dict:
@@ -71,7 +72,7 @@ def figures(rep: dict, speed: float) -> dict:
         command_p50_ms=lat["source_to_joint_command"]["p50_ms"], command_p99_ms=lat["source_to_joint_command"]["p99_ms"],
         breakdown={k: dict(p50_ms=v.get("p50_ms"), p99_ms=v.get("p99_ms")) for k, v in br.items() if isinstance(v, dict)},
         max_batch=dict(decoder=br.get("decoder_max_batch"), copilot=br.get("copilot_max_batch")),
-        cpu_mean_pct={n: res[n]["cpu_mean_pct"] for n in NODES if n in res},
+        cpu_mean_pct={n: res[n]["cpu_mean_pct"] for n in CPU_COLUMNS if n in res},
         real_time_factor=rep["arm"].get("real_time_factor"), arm_clock=rep["arm"].get("clock"),
         physics_fraction=rep["arm"].get("physics_fraction"),
         tracking_error_end_cm=rep["arm"].get("tracking_error_cm"),
@@ -87,14 +88,14 @@ def _fmt(v, spec="{:.1f}") -> str:
 
 def print_sweep(rows: list[dict]) -> None:
     print(f"\n{'speed':>6}{'windows':>13}{'unmatched':>10}{'lost smp':>9}{'decoded p50/p99 ms':>21}"
-          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim   arm: RTF, physics %, lead p50 s")
+          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim/mon   arm: RTF, physics %, lead p50 s")
     for r in rows:
-        cpu = "/".join(_fmt(r["cpu_mean_pct"].get(n), "{:.0f}") for n in NODES)
+        cpu = "/".join(_fmt(r["cpu_mean_pct"].get(n), "{:.0f}") for n in CPU_COLUMNS)
         print(f"{_fmt(r['speed'], '{:g}'):>6}{r['windows_decoded']:>6}/{r['windows_expected'] or 0:<6}"
               f"{_fmt(r['copilot_unmatched'], '{:.0f}'):>10}{r['eeg_samples_lost']:>9}"
               f"{_fmt(r['decoded_p50_ms']):>11}/{_fmt(r['decoded_p99_ms']):<9}"
               f"{_fmt(r['verdict_p50_ms']):>9}/{_fmt(r['verdict_p99_ms']):<8}"
-              f"{_fmt(r['command_p50_ms']):>9}/{_fmt(r['command_p99_ms']):<8}  {cpu:<15}"
+              f"{_fmt(r['command_p50_ms']):>9}/{_fmt(r['command_p99_ms']):<8}  {cpu:<19}"
               f"  {_fmt(r.get('real_time_factor'), '{:.1f}')}, "
               f"{_fmt(100 * r['physics_fraction'] if r.get('physics_fraction') is not None else None, '{:.0f}')}, "
               f"{_fmt(r.get('target_lead_p50_s'), '{:.2f}')}"
@@ -227,7 +228,7 @@ def soak(args) -> int:
     nodes = {}
     for name, r in (rep.get("resources") or {}).items():
         tl = r.get("rss_timeline_mib") or []
-        if not tl:
+        if not tl or name not in NODES:  # (the monitor keeps every point it saw for the report: it grows)
             continue
         end = tl[-1][0]
         first = [m for t, m in tl if t <= tl[0][0] + window_s]

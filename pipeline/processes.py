@@ -58,8 +58,14 @@ class ProcessGroup:
     """
 
     def __init__(self, log: Callable[[str], None] | None = None, colour: bool | None = None,
-                 log_file=None):
+                 log_file=None, self_name: str | None = None):
         self._log = log or (lambda line: print(line, flush=True))
+        # this process's own CPU and memory, sampled beside the nodes' under this name (the runner's monitor
+        # shares the machine with the graph)
+        self.self_name = self_name
+        self._self_started = time.monotonic()
+        self._self_proc = None
+        self._self_resources: list = []
         self._colour = sys.stdout.isatty() if colour is None else colour
         self._log_file = log_file
         self._lock = threading.Lock()
@@ -134,13 +140,24 @@ class ProcessGroup:
             except (psutil.NoSuchProcess, psutil.AccessDenied):
                 continue
             mp.resources.append((now - mp.started_at, cpu, rss))
+        if self.self_name:
+            try:
+                if self._self_proc is None:
+                    self._self_proc = psutil.Process()
+                self._self_resources.append((now - self._self_started, self._self_proc.cpu_percent(None),
+                                             self._self_proc.memory_info().rss / 2 ** 20))
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                pass
 
     def resource_summary(self) -> dict:
         """Per node: mean and peak CPU %, RSS (MiB) over the first and last fifth of the run and at peak,
         and RSS over time ([s since the node started, MiB], at most about 360 points)."""
         out = {}
-        for name, mp in self.procs.items():
-            r = [x for x in mp.resources[1:]]  # the first cpu_percent reading is always 0
+        samples = [(name, mp.resources) for name, mp in self.procs.items()]
+        if self.self_name:
+            samples.append((self.self_name, self._self_resources))
+        for name, resources in samples:
+            r = [x for x in resources[1:]]  # the first cpu_percent reading is always 0
             if not r:
                 continue
             cpu = [x[1] for x in r]
