@@ -144,13 +144,14 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
     assert set(clock["clock"]) == {"sec", "nanosec"} and clock["clock"]["sec"] > 1_600_000_000
     (stamp,) = _docs(res["stamp"][1])
     assert set(stamp) == {"sec", "nanosec"}
-    # hz: 10-sample chunks at 500 Hz = 50 messages a second (arrival times: 10% for a loaded machine)
+    # hz: 10-sample chunks at 500 Hz = 50 messages a second (arrival times, which a loaded machine delays
+    # by up to a few hundred ms at either end of the window: 20 %; a wrong rate is 25 or 100, not 45)
     text = res["hz"][1]
     blocks = re.findall(r"average rate: ([\d.]+)\n\tmin: ([\d.]+)s max: ([\d.]+)s std dev: ([\d.]+)s window: (\d+)",
                         text)
     assert len(blocks) >= 3, text
     rate, mn, mx, sd, window = blocks[-1]
-    assert float(rate) == pytest.approx(50.0, rel=0.10)
+    assert float(rate) == pytest.approx(50.0, rel=0.20)
     assert float(mn) <= 0.020 <= float(mx) and 50 <= int(window) <= 150  # at most the --window
     assert float(sd) > 0.0  # (its size is the machine's load: arrival times, as ros2 topic hz measures)
     # info
