@@ -22,42 +22,31 @@ def standin_lifts(standin_root):
 
 
 def _drive(sim, wm, path, lead_s):
-    """Deliver the path's midpoints every 50 samples (a decoder's 10 Hz), lead_s before their time."""
+    """Deliver the path's midpoints every 50 samples (a decoder's 10 Hz), lead_s before their time; returns
+    the RMS and largest tracking error (m), each joint's peak speed, and the largest joint displacement from
+    the start posture seen at the control ticks."""
     t_shift = 1.0 - path.t_s[0]
     sub = path.subsample(50)
+    q0 = sim.arm_q_rad
     sim.submit_target(sub.midpoint_m[0], stamp_s=0.8)
-    speeds = []
+    speeds, displacement = [], 0.0
     for t, p, ap in zip(sub.t_s + t_shift, sub.midpoint_m, sub.aperture_m):
         while sim.time_s < t - lead_s - 1e-9:
             sim.step(10)
             speeds.append(np.abs(sim.arm_qdot_rad_s))
+            displacement = max(displacement, float(np.max(np.abs(sim.arm_q_rad - q0))))
         out = sim.submit_target(p, stamp_s=t)
         assert out.accepted, out.message
         sim.set_true_hand(p)
         sim.set_aperture(ap)
     sim.advance_to(path.t_s[-1] + t_shift)
+    displacement = max(displacement, float(np.max(np.abs(sim.arm_q_rad - q0))))
     ee = sim.path("ee")
     ref = wm.apply(path.midpoint_m)[0]
     sel = ee[:, 0] >= path.t_s[0] + t_shift
     refi = np.column_stack([np.interp(ee[sel, 0] - t_shift, path.t_s, ref[:, k]) for k in range(3)])
     err = np.linalg.norm(ee[sel, 1:] - refi, axis=1)
-    return float(np.sqrt(np.mean(err ** 2))), float(err.max()), np.max(speeds, axis=0)
-
-
-def _displacements_seen(wm, path, lead_s, q0) -> float:
-    """Drive a fresh simulation as _drive does and return max |q - q0| over the control ticks."""
-    sim = PandaSimulation(wm)
-    t_shift = 1.0 - path.t_s[0]
-    sub = path.subsample(50)
-    sim.submit_target(sub.midpoint_m[0], stamp_s=0.8)
-    worst = 0.0
-    for t, p in zip(sub.t_s + t_shift, sub.midpoint_m):
-        while sim.time_s < t - lead_s - 1e-9:
-            sim.step(10)
-            worst = max(worst, float(np.max(np.abs(sim.arm_q_rad - q0))))
-        sim.submit_target(p, stamp_s=t)
-    sim.advance_to(path.t_s[-1] + t_shift)
-    return max(worst, float(np.max(np.abs(sim.arm_q_rad - q0))))
+    return float(np.sqrt(np.mean(err ** 2))), float(err.max()), np.max(speeds, axis=0), displacement
 
 
 @pytest.mark.parametrize("lead_s, rms_max_m", [(0.2, 0.01), (0.0, 0.05)], ids=["decoder_lead_200ms", "no_lead"])
@@ -65,7 +54,7 @@ def test_tracks_a_recorded_lift_at_1x_within_joint_limits(standin_lifts, lead_s,
     wm = WorkspaceMap.fit_lifts(standin_lifts)
     lift = standin_lifts[2]
     sim = PandaSimulation(wm)
-    rms, worst, peak_speed = _drive(sim, wm, lift_path_from_dataset(lift), lead_s)
+    rms, worst, peak_speed, seen = _drive(sim, wm, lift_path_from_dataset(lift), lead_s)
     print(f"lift {lift.lift}: lead {lead_s} s, RMS {rms * 100:.2f} cm, max {worst * 100:.2f} cm, "
           f"peak joint speed ratio {np.max(peak_speed / JOINT_VELOCITY_LIMIT_RAD_S):.2f}")
     # targets that arrive 200 ms ahead (as the decoder's do) are followed within about a centimetre; arriving
@@ -76,9 +65,7 @@ def test_tracks_a_recorded_lift_at_1x_within_joint_limits(standin_lifts, lead_s,
     assert sim.counters["unreachable"] == 0
     # the largest joint displacement from the start posture (what the run report says of the arm's motion),
     # against the joint positions the lift went through (sampled at the control rate, as the figure is)
-    q0 = sim.ik.ready_pose_rad
-    seen = _displacements_seen(wm, lift_path_from_dataset(lift), lead_s, q0)
-    assert sim.diagnostics()["max_joint_displacement_rad"] == pytest.approx(seen, abs=1e-6)  # (no gripper here)
+    assert sim.diagnostics()["max_joint_displacement_rad"] == pytest.approx(seen, abs=1e-6)
     assert seen > 0.1  # the lift moves the arm
 
 

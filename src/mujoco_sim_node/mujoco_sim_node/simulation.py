@@ -412,7 +412,7 @@ class PandaSimulation:
     def _note_displacement(self) -> None:
         """Keep the largest joint displacement from the start posture (checked where physics or a jump
         leaves the arm: at the control rate, which a joint's motion does not outrun)."""
-        disp = float(np.max(np.abs(self.data.qpos[self.scene.arm_qpos_adr] - self._q_start)))
+        disp = float(np.max(np.abs(self.arm_q_rad - self._q_start)))
         if disp > self.max_joint_displacement_rad:
             self.max_joint_displacement_rad = disp
 
