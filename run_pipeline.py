@@ -620,14 +620,14 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     monitor = executor = None
     if use_monitor:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
 
+        from bci_common.node import make_executor
         from pipeline.monitor import PipelineMonitor
 
         rclpy.init(args=["--ros-args", "--log-level", "warn"],
                    signal_handler_options=rclpy.SignalHandlerOptions.NO)
         monitor = PipelineMonitor()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(monitor)
         threading.Thread(target=executor.spin, daemon=True, name="monitor-spin").start()
 

@@ -8,7 +8,7 @@ from typing import Callable, Iterable
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
-__all__ = ["run_node", "wait_for_subscribers", "ThrottledLog", "message_kind"]
+__all__ = ["run_node", "make_executor", "wait_for_subscribers", "ThrottledLog", "message_kind"]
 
 _SWITCH_INTERVAL_S = 0.0005
 
@@ -73,11 +73,28 @@ def wait_for_subscribers(node, publishers: Iterable, timeout_s: float, min_count
     return all(p.get_subscription_count() >= min_count for p in publishers)
 
 
+def make_executor(kind: str | None = None, context=None):
+    """The executor a node of the graph spins in: ``kind`` (default: the environment's ``BCI_EXECUTOR``,
+    else ``lean``) is ``lean`` (:class:`bci_common.executor.LeanExecutor`, a fraction of rclpy's CPU per
+    message) or ``rclpy`` (rclpy's SingleThreadedExecutor, for comparison)."""
+    import os
+
+    kind = (kind or os.environ.get("BCI_EXECUTOR") or "lean").strip().lower()
+    if kind == "lean":
+        from .executor import LeanExecutor
+        return LeanExecutor(context=context)
+    if kind == "rclpy":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor(context=context)
+    raise ValueError(f"BCI_EXECUTOR={kind!r}: expected 'lean' or 'rclpy'")
+
+
 def run_node(make_node: Callable[[], object], args=None, executor_factory=None) -> int:
     """The standard main(): init rclpy, build the node, spin, shut down cleanly; returns an exit code.
 
-    A node that fails to start (bad parameter, bad file, checkpoint that does not fit) raises; the
-    error is printed and the exit code is 1. Ctrl-C and external shutdown exit with 0.
+    The node spins in ``executor_factory()`` (default :func:`make_executor`). A node that fails to start
+    (bad parameter, bad file, checkpoint that does not fit) raises; the error is printed and the exit
+    code is 1. Ctrl-C and external shutdown exit with 0.
     """
     import faulthandler
     import gc
@@ -101,12 +118,9 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
         # collector's scans, whose full passes otherwise pause a node for milliseconds now and then
         gc.collect()
         gc.freeze()
-        if executor_factory is not None:
-            ex = executor_factory()
-            ex.add_node(node)
-            ex.spin()
-        else:
-            rclpy.spin(node)
+        ex = (executor_factory or make_executor)()
+        ex.add_node(node)
+        ex.spin()
         code = int(getattr(node, "exit_code", 0) or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = int(getattr(node, "exit_code", 0) or 0) if node is not None else 0
