@@ -65,8 +65,9 @@ _PARAMS = {
     "max_batch": (64, "most points judged in one batch (one forward pass of each network) when several are ready"),
     "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
                                "at start"),
-    "max_buffer_s": (60.0, "s of filtered EEG (signal time) kept for matching windows: a point whose window is older "
-                            "than this when judged is unmatched (at 20x a backlog of 3 s of wall time)"),
+    "max_buffer_s": (120.0, "s of filtered EEG (signal time) kept for matching windows: a point whose window is older "
+                             "than this when judged is unmatched (at 50x a backlog of 2.4 s of wall time; 7.7 MB of "
+                             "32-channel float32 EEG)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
     "threads": (1, "torch CPU threads"),
 }
