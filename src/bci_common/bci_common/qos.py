@@ -16,9 +16,13 @@ SIGNAL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durab
 #: fast as possible, waits for acknowledgements well before 2000 chunks are in flight.
 SIGNAL_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                             history=HistoryPolicy.KEEP_LAST, depth=2000)
-#: Derived per-window outputs (/decoder/hand, /copilot/verdict, /copilot/target, ...): reliable, deep.
+#: Derived per-window outputs (/decoder/hand, /copilot/verdict, /copilot/target, ...): reliable, keep last
+#: 5000, on both sides: 10 s of windows at 50x (500 a second), 500 s at 1x. A subscriber that falls behind
+#: a fast replay (a copilot on a saturated machine) gets them all once it catches up; at depth 1000 the
+#: copilot missed 47-1581 of the whole stand-in's 11862 points at 50x on two cores (its queue full, the
+#: writer's retransmission overwritten).
 RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                        history=HistoryPolicy.KEEP_LAST, depth=1000)
+                        history=HistoryPolicy.KEEP_LAST, depth=5000)
 #: /trial/events: reliable, and latched (transient local) so a late joiner gets the recent events.
 EVENT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                        history=HistoryPolicy.KEEP_LAST, depth=100)
@@ -33,7 +37,7 @@ CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durabi
 QOS_DESCRIPTIONS = {
     "SIGNAL_QOS": "reliable, volatile, keep all",
     "SIGNAL_PUB_QOS": "reliable, volatile, keep last 2000",
-    "RESULT_QOS": "reliable, volatile, keep last 1000",
+    "RESULT_QOS": "reliable, volatile, keep last 5000",
     "EVENT_QOS": "reliable, transient local, keep last 100",
     "STATE_QOS": "reliable, volatile, keep last 50",
     "CLOCK_QOS": "reliable, volatile, keep last 10",
