@@ -17,7 +17,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
 from bci_common.matching import EndpointMatches
-from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
+from bci_common.ros_common import (EVENT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
                                         time_msg_to_ns)
 
 from .sample_table import SampleTable
@@ -56,9 +56,9 @@ class PipelineMonitor(Node):
         self.matches = EndpointMatches()  # its readers' own matches (a restarted node's new writers)
         self.matches.subscription(self, NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
         self.matches.subscription(self, NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
-        self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_QOS)
-        self.matches.subscription(self, CopilotVerdict, "/copilot/verdict", self._on_verdict, RESULT_QOS)
-        self.matches.subscription(self, PointStamped, "/copilot/target", self._on_target, RESULT_QOS)
+        self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_SUB_QOS)
+        self.matches.subscription(self, CopilotVerdict, "/copilot/verdict", self._on_verdict, RESULT_SUB_QOS)
+        self.matches.subscription(self, PointStamped, "/copilot/target", self._on_target, RESULT_SUB_QOS)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATE_QOS)
         self.matches.subscription(self, TrialEvent, "/trial/events", self._on_event, EVENT_QOS)
         self._kin_idx = None

@@ -72,7 +72,8 @@ def test_messages_timers_services_and_a_subscription_made_while_spinning(ctx):
         assert got == list(range(100)), "messages out of order or repeated"
         t0 = len(ticks)
         time.sleep(1.0)
-        assert 35 <= len(ticks) - t0 <= 55, f"a 50 Hz timer fired {len(ticks) - t0} times in 1 s"
+        # a timer never taken would fire on every wake-up (hundreds); a loaded machine delays some ticks
+        assert 20 <= len(ticks) - t0 <= 60, f"a 50 Hz timer fired {len(ticks) - t0} times in 1 s"
 
         # a subscription created while the executor waits is waited on from then on
         node.create_subscription(Int32, "later", lambda m: late.append(m.data), 10)

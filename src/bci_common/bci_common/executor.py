@@ -85,7 +85,7 @@ class LeanExecutor(Executor):
         stack = ExitStack()
         subs, timers, clients, services, guards, waitables, events = [], [], [], [], [], [], []
 
-        def entered(entity, handle) -> bool:
+        def entered(handle) -> bool:
             try:
                 stack.enter_context(handle)
                 return True
@@ -93,15 +93,15 @@ class LeanExecutor(Executor):
                 return False
 
         for node in self.get_nodes():
-            subs += [s for s in node.subscriptions if entered(s, s.handle)]
-            timers += [t for t in node.timers if entered(t, t.handle)]
-            clients += [c for c in node.clients if entered(c, c.handle)]
-            services += [s for s in node.services if entered(s, s.handle)]
-            guards += [g for g in node.guards if entered(g, g.handle)]
+            subs += [s for s in node.subscriptions if entered(s.handle)]
+            timers += [t for t in node.timers if entered(t.handle)]
+            clients += [c for c in node.clients if entered(c.handle)]
+            services += [s for s in node.services if entered(s.handle)]
+            guards += [g for g in node.guards if entered(g.handle)]
             for wt in node.waitables:
-                if entered(wt, wt):
+                if entered(wt):
                     (events if isinstance(wt, EventHandler) else waitables).append(wt)
-        own = [g for g in (self._guard, self._sigint_gc) if g is not None and entered(g, g.handle)]
+        own = [g for g in (self._guard, self._sigint_gc) if g is not None and entered(g.handle)]
         stack.enter_context(self._context.handle)
         count = NumberOfEntities(len(subs), len(guards) + len(own), len(timers), len(clients), len(services))
         for wt in waitables + events:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["SIGNAL_QOS", "SIGNAL_PUB_QOS", "RESULT_QOS", "EVENT_QOS", "STATE_QOS", "CLOCK_QOS", "QOS_DESCRIPTIONS"]
+__all__ = ["SIGNAL_QOS", "SIGNAL_PUB_QOS", "RESULT_QOS", "RESULT_SUB_QOS", "EVENT_QOS", "STATE_QOS", "CLOCK_QOS", "QOS_DESCRIPTIONS"]
 
 #: Signal streams (/eeg/raw, /emg/raw, /kinematics/true, /sensors/grasp), for subscriptions: reliable and
 #: keep-all, so a subscriber that is slower than the source loses nothing: samples wait in its queue, and
@@ -16,13 +16,18 @@ SIGNAL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durab
 #: fast as possible, waits for acknowledgements well before 2000 chunks are in flight.
 SIGNAL_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                             history=HistoryPolicy.KEEP_LAST, depth=2000)
-#: Derived per-window outputs (/decoder/hand, /copilot/verdict, /copilot/target, ...): reliable, keep last
-#: 5000, on both sides: 10 s of windows at 50x (500 a second), 500 s at 1x. A subscriber that falls behind
-#: a fast replay (a copilot on a saturated machine) gets them all once it catches up; at depth 1000 the
-#: copilot missed 47-1581 of the whole stand-in's 11862 points at 50x on two cores (its queue full, the
-#: writer's retransmission overwritten).
+#: Derived per-window outputs (/decoder/hand, /copilot/verdict, /copilot/target, ...), for publishers:
+#: reliable, keep last 1000 (2 s of windows at 50x kept for retransmission). Fast DDS keeps a writer's
+#: last `depth` samples whether or not they were acknowledged, so this depth is memory a node holds for
+#: good (at 5000 the copilot's two writers held some 30 MiB more after 20 minutes at 1x).
 RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                        history=HistoryPolicy.KEEP_LAST, depth=5000)
+                        history=HistoryPolicy.KEEP_LAST, depth=1000)
+#: The same outputs, for subscriptions: keep last 5000 (10 s of windows at 50x, 500 s at 1x), memory used
+#: only while the subscriber is behind. A copilot on a saturated machine falls more than 1000 points
+#: behind the decoder at 50x: at depth 1000 its queue dropped the oldest (47-1581 of the whole stand-in's
+#: 11862 points in a run); at 5000 it takes them all once it catches up.
+RESULT_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                            history=HistoryPolicy.KEEP_LAST, depth=5000)
 #: /trial/events: reliable, and latched (transient local) so a late joiner gets the recent events.
 EVENT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                        history=HistoryPolicy.KEEP_LAST, depth=100)
@@ -37,7 +42,8 @@ CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durabi
 QOS_DESCRIPTIONS = {
     "SIGNAL_QOS": "reliable, volatile, keep all",
     "SIGNAL_PUB_QOS": "reliable, volatile, keep last 2000",
-    "RESULT_QOS": "reliable, volatile, keep last 5000",
+    "RESULT_QOS": "reliable, volatile, keep last 1000",
+    "RESULT_SUB_QOS": "reliable, volatile, keep last 5000",
     "EVENT_QOS": "reliable, transient local, keep last 100",
     "STATE_QOS": "reliable, volatile, keep last 50",
     "CLOCK_QOS": "reliable, volatile, keep last 10",

@@ -12,4 +12,4 @@ from .conversion import (array_to_neuroframe, neuroframe_to_array, ns_to_time_ms
 from .diagnostics import diagnostic_array  # noqa: F401
 from .node import run_node, wait_for_subscribers  # noqa: F401
 from .parameters import declare_parameters  # noqa: F401
-from .qos import CLOCK_QOS, EVENT_QOS, RESULT_QOS, SIGNAL_PUB_QOS, SIGNAL_QOS, STATE_QOS  # noqa: F401
+from .qos import CLOCK_QOS, EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL_PUB_QOS, SIGNAL_QOS, STATE_QOS  # noqa: F401

@@ -3,7 +3,7 @@
 Topic names are relative (a namespace applies; remap to move one).
 
 Subscribes
-    /decoder/hand   bci_interfaces/HandEstimate  (RESULT_QOS)  the points to judge
+    /decoder/hand   bci_interfaces/HandEstimate  (RESULT_SUB_QOS)  the points to judge
     /eeg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  the copilot's own causally filtered EEG
     /emg/raw        bci_interfaces/NeuroFrame    (SIGNAL_QOS)  only for a copilot of an EEG+EMG decoder
     /sensors/grasp  bci_interfaces/NeuroFrame    (SIGNAL_QOS)  grip_force_n, load_force_n, object_height_m, and
@@ -44,7 +44,7 @@ from rclpy.node import Node
 from bci_common.graph import EVENT_NAMES, TOPICS
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
-from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
+from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot_checkpoint import load_copilot
@@ -134,7 +134,7 @@ class CopilotNode(Node):
         self._stop = threading.Event()
         self._arrival = (time.monotonic(), time.time_ns())
         g = self._guard
-        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_QOS)
+        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_SUB_QOS)
         self.matches.subscription(self, NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
         if copilot.uses_emg:
             self.matches.subscription(self, NeuroFrame, T["emg"], g(self._on_emg, T["emg"]), SIGNAL_QOS)

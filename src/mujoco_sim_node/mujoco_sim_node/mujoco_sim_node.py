@@ -27,7 +27,7 @@ from bci_common.graph import TOPICS
 from bci_common.matching import EndpointMatches
 from bci_data.kinematics import midpoint
 from bci_common.qos import CLOCK_QOS
-from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
+from bci_common.ros_common import (RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 from rosgraph_msgs.msg import Clock
 
@@ -170,16 +170,16 @@ class MujocoSimNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
         topic = TOPICS["target"]
         if target_type == "point":
-            self.matches.subscription(self, PointStamped, topic, self._on_point, RESULT_QOS)
+            self.matches.subscription(self, PointStamped, topic, self._on_point, RESULT_SUB_QOS)
         else:
             from bci_interfaces.msg import NeuroFrame
             self.matches.subscription(self, NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
         if bool(P("use_hand")):
             from bci_interfaces.msg import HandEstimate
-            self.matches.subscription(self, HandEstimate, TOPICS["hand"], self._on_hand, RESULT_QOS)
+            self.matches.subscription(self, HandEstimate, TOPICS["hand"], self._on_hand, RESULT_SUB_QOS)
         if bool(P("use_hand")) and target_type == "point":
             from bci_interfaces.msg import CopilotVerdict
-            self.matches.subscription(self, CopilotVerdict, TOPICS["verdict"], self._on_verdict, RESULT_QOS)
+            self.matches.subscription(self, CopilotVerdict, TOPICS["verdict"], self._on_verdict, RESULT_SUB_QOS)
         if bool(P("use_true_hand")):
             from bci_interfaces.msg import NeuroFrame
             self.matches.subscription(self, NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
