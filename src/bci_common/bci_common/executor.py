@@ -54,6 +54,7 @@ class LeanExecutor(Executor):
     """
 
     def __init__(self, *, context=None, event_poll_s: float = 0.5, max_take: int = 8):
+        self._sigint_gc = None  # (rclpy's __del__ reads it, also when this raises before super().__init__)
         if not event_poll_s > 0 or int(max_take) < 1:
             raise ValueError(f"event_poll_s ({event_poll_s}) must be > 0 and max_take ({max_take}) >= 1")
         super().__init__(context=context)

@@ -26,7 +26,6 @@ import json
 import math
 import os
 import sys
-import threading
 import time
 from collections import OrderedDict, deque
 
@@ -255,8 +254,7 @@ def _node(name: str):
     return rclpy.create_node(name, start_parameter_services=False)
 
 
-#: s the tool waits for ROS to shut down after its work is done before it exits anyway
-CLOSE_TIMEOUT_S = 5.0
+#: the command's nodes (they go with the process: see _teardown)
 _to_close: list = []
 
 
@@ -266,22 +264,15 @@ def _close(node):
 
 
 def _teardown(status: int) -> None:
-    """Destroy the nodes and shut ROS down. The output is complete by then, so a DDS teardown that hangs
-    (seen once in many runs, under load, after an echo had printed its message) cannot keep the command
-    from exiting: after CLOSE_TIMEOUT_S the process ends with the command's status."""
-    import rclpy
-
+    """End the process with the command's status once its output is complete. No DDS teardown: it hung,
+    now and then under load, after an echo had printed its message (destroy_node or rclpy's shutdown
+    holding the interpreter's lock, so that not even a watchdog thread could end the process: a 5 s
+    watchdog did not fire in 60 s). A command that has said all it has to say exits at once; its DDS
+    participant goes with the process, and the graph's nodes drop it when its lease ends."""
     sys.stdout.flush()
     sys.stderr.flush()
-    watchdog = threading.Timer(CLOSE_TIMEOUT_S, os._exit, args=(status,))
-    watchdog.daemon = True
-    watchdog.start()
-    try:
-        while _to_close:
-            _to_close.pop().destroy_node()
-    finally:
-        rclpy.try_shutdown()
-        watchdog.cancel()
+    _to_close.clear()
+    os._exit(status)
 
 
 def cmd_list(args) -> int:
@@ -510,6 +501,15 @@ def main(argv=None) -> int:
         rc = 2
     except KeyboardInterrupt:
         rc = 130
+    except SystemExit as e:  # said before the process ends without unwinding
+        if isinstance(e.code, str):
+            print(e.code, file=sys.stderr)
+        rc = 1 if isinstance(e.code, str) else int(e.code or 0)
+    except Exception:  # noqa: BLE001 - the traceback, then the exit
+        import traceback
+
+        traceback.print_exc()
+        rc = 1
     finally:
         if _to_close:
             _teardown(rc)
