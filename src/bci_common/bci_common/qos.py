@@ -17,9 +17,7 @@ SIGNAL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=Durab
 SIGNAL_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                             history=HistoryPolicy.KEEP_LAST, depth=2000)
 #: Derived per-window outputs (/decoder/hand, /copilot/verdict, /copilot/target, ...), for publishers:
-#: reliable, keep last 1000 (2 s of windows at 50x kept for retransmission). Fast DDS keeps a writer's
-#: last `depth` samples whether or not they were acknowledged, so this depth is memory a node holds for
-#: good (at 5000 the copilot's two writers held some 30 MiB more after 20 minutes at 1x).
+#: reliable, keep last 1000 (2 s of windows at 50x kept for retransmission).
 RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_LAST, depth=1000)
 #: The same outputs, for subscriptions: keep last 5000 (10 s of windows at 50x, 500 s at 1x), memory used
