@@ -3,6 +3,7 @@ rclpy's executor runs (messages in order, timers, services and clients, entities
 event warnings, coroutines, errors, shutdown), with one wake-up per message instead of two."""
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -26,7 +27,9 @@ def ctx(ros_domain):
         rclpy.shutdown(context=context)
 
 
-def _spin_in_thread(ex):
+@contextlib.contextmanager
+def _spinning(ex):
+    """``ex.spin()`` in a thread for the block; then shut down, and the thread must end without error."""
     errors = []
 
     def run():
@@ -35,9 +38,15 @@ def _spin_in_thread(ex):
         except Exception as e:  # noqa: BLE001 - the test looks at it
             errors.append(e)
 
-    t = threading.Thread(target=run, daemon=True)
-    t.start()
-    return t, errors
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        ex.shutdown(timeout_sec=2.0)
+        thread.join(5.0)
+    assert not thread.is_alive(), "spin did not return after shutdown"
+    assert not errors, errors
 
 
 def _until(cond, timeout_s=10.0):
@@ -60,8 +69,7 @@ def test_messages_timers_services_and_a_subscription_made_while_spinning(ctx):
                                                            setattr(res, "message", "poked"), res)[-1])
     ex = LeanExecutor(context=ctx)
     ex.add_node(node)
-    thread, errors = _spin_in_thread(ex)
-    try:
+    with _spinning(ex):
         assert _until(lambda: pub.get_subscription_count() >= 1)
         for i in range(80):  # a burst within the queue's depth (taken max_take at a time) ...
             pub.publish(Int32(data=i))
@@ -91,11 +99,6 @@ def test_messages_timers_services_and_a_subscription_made_while_spinning(ctx):
         stock.spin_until_future_complete(future, timeout_sec=10.0)
         stock.shutdown()
         assert future.done() and future.result().success and future.result().message == "poked"
-    finally:
-        ex.shutdown(timeout_sec=2.0)
-        thread.join(5.0)
-    assert not thread.is_alive(), "spin did not return after shutdown"
-    assert not errors, errors
     node.destroy_node()
     talker.destroy_node()
 
@@ -105,9 +108,8 @@ def test_a_client_on_the_lean_executor_gets_its_response(ctx):
     server.create_service(Trigger, "ask", lambda req, res: (setattr(res, "success", True), res)[-1])
     sex = LeanExecutor(context=ctx)
     sex.add_node(server)
-    thread, errors = _spin_in_thread(sex)
     asker = rclpy.create_node("lean_asker", context=ctx)
-    try:
+    with _spinning(sex):
         client = asker.create_client(Trigger, "ask")
         assert client.wait_for_service(timeout_sec=10.0)
         ex = LeanExecutor(context=ctx)
@@ -116,10 +118,6 @@ def test_a_client_on_the_lean_executor_gets_its_response(ctx):
         ex.spin_until_future_complete(future, timeout_sec=10.0)
         assert future.done() and future.result().success
         ex.shutdown()
-    finally:
-        sex.shutdown(timeout_sec=2.0)
-        thread.join(5.0)
-    assert not errors, errors
     asker.destroy_node()
     server.destroy_node()
 
@@ -134,8 +132,7 @@ def test_one_wakeup_per_message_not_two(ctx):
     node.create_subscription(Int32, "count", lambda m: got.append(m.data), 10)
     ex = LeanExecutor(context=ctx, event_poll_s=0.5)
     ex.add_node(node)
-    thread, errors = _spin_in_thread(ex)
-    try:
+    with _spinning(ex):
         assert _until(lambda: pub.get_subscription_count() >= 1)
         time.sleep(0.3)
         w0, t0 = ex.wakeups, time.monotonic()
@@ -147,10 +144,6 @@ def test_one_wakeup_per_message_not_two(ctx):
         polls = (time.monotonic() - t0) / 0.5 + 2
         woke = ex.wakeups - w0
         assert woke <= n + polls, f"{woke} wake-ups for {n} messages (at most {n} + {polls:.0f} event polls)"
-    finally:
-        ex.shutdown(timeout_sec=2.0)
-        thread.join(5.0)
-    assert not errors, errors
     node.destroy_node()
     talker.destroy_node()
 
@@ -168,15 +161,10 @@ def test_incompatible_qos_is_still_reported(ctx):
                              event_callbacks=SubscriptionEventCallbacks(incompatible_qos=events.append))
     ex = LeanExecutor(context=ctx, event_poll_s=0.2)
     ex.add_node(node)
-    thread, errors = _spin_in_thread(ex)
-    try:
+    with _spinning(ex):
         talker.create_publisher(Int32, "qos", QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
         assert _until(lambda: len(events) >= 1, 10.0), "no incompatible-QoS event reached the callback"
         assert events[0].total_count >= 1
-    finally:
-        ex.shutdown(timeout_sec=2.0)
-        thread.join(5.0)
-    assert not errors, errors
     node.destroy_node()
     talker.destroy_node()
 
@@ -224,7 +212,16 @@ def test_context_shutdown_ends_spin(ctx):
     node.create_timer(0.05, lambda: None)
     ex = LeanExecutor(context=ctx)
     ex.add_node(node)
-    thread, errors = _spin_in_thread(ex)
+    errors = []
+
+    def run():
+        try:
+            ex.spin()
+        except Exception as e:  # noqa: BLE001 - the test looks at it
+            errors.append(e)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
     time.sleep(0.3)
     rclpy.shutdown(context=ctx)
     thread.join(5.0)

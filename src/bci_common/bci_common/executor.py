@@ -138,22 +138,17 @@ class LeanExecutor(Executor):
 
     def _run_tasks(self) -> None:
         with self._tasks_lock:
-            tasks = list(self._tasks)
+            tasks = [t[0] for t in self._tasks]
         if not tasks:
             return
-        done = []
-        for entry in tasks:
-            task = entry[0]
+        for task in tasks:
             if not task.done():
                 task()
-            if task.done():
-                done.append(entry)
-                if task.exception() is not None:
-                    with self._tasks_lock:
-                        self._tasks = [t for t in self._tasks if t not in done]
-                    raise task.exception()
         with self._tasks_lock:
-            self._tasks = [t for t in self._tasks if t not in done]
+            self._tasks = [t for t in self._tasks if not t[0].done()]
+        for task in tasks:
+            if task.done() and task.exception() is not None:
+                raise task.exception()
 
     def spin(self) -> None:
         """Execute callbacks until shutdown."""
@@ -166,9 +161,8 @@ class LeanExecutor(Executor):
             self._release()
 
     def spin_once_until_future_complete(self, future, timeout_sec=None) -> None:
-        """One wait (as :meth:`spin_once`), woken early when ``future`` completes (rclpy's
-        ``spin_until_future_complete`` calls this)."""
-        future.add_done_callback(lambda _: self.wake())
+        """One wait (as :meth:`spin_once`); rclpy's ``spin_until_future_complete`` calls this, having made
+        the future wake the executor when it completes."""
         self.spin_once(getattr(timeout_sec, "timeout", timeout_sec))
 
     def spin_once(self, timeout_sec: Optional[float] = None) -> None:
