@@ -183,3 +183,29 @@ def test_sample_buffer_appends_in_time_proportional_to_the_chunk_and_keeps_retur
     # a chunk longer than the buffer keeps its newest rows
     buf.append(60_000, np.arange(2 * 30_001 * 32, dtype=np.float32).reshape(-1, 32)[:30_001])
     assert (buf.start, buf.end, len(buf)) == (60_001, 90_001, 30_000)
+
+
+def test_sample_buffer_memory_stays_flat_over_many_blocks():
+    # two minutes of 32-channel EEG held, as the copilot at 1x: a new 15 MB block every two minutes of
+    # signal; an hour of it must leave the process's memory where the first blocks left it (from the
+    # heap, glibc's allocator kept some 30 MB more after 20 minutes)
+    import subprocess
+    import sys
+    import textwrap
+    code = textwrap.dedent("""
+        import numpy as np
+        from bci_data.ingest import SampleBuffer
+        def rss():
+            return int(open("/proc/self/statm").read().split()[1]) * 4096 / 2**20
+        buf, chunk, s, marks = SampleBuffer(32, max_rows=60_000), np.ones((10, 32), np.float32), 0, []
+        for minute in range(60):
+            for _ in range(3000):
+                buf.append(s, chunk)
+                s += 10
+            marks.append(rss())
+        print(sum(marks[:10]) / 10, sum(marks[-10:]) / 10)
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    early, late = map(float, out.stdout.split())
+    # the soak's measure: the mean over the first ten minutes against the last ten's (one block is 15 MB)
+    assert late - early < 6.0, f"RSS grew from {early:.1f} MiB (first 10 minutes) to {late:.1f} MiB (last 10)"

@@ -24,6 +24,7 @@ for a mismatch with its model) and is counted in ``rejected_frames`` with its re
 from __future__ import annotations
 
 import math
+import mmap
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -69,6 +70,11 @@ class SampleBuffer:
     twice ``max_rows``, or twice what is held), so each row is copied a bounded number of times. Rows
     once written are never written again: what :meth:`get` and :attr:`data` returned stays valid.
 
+    A block of :attr:`MAP_BYTES` or more is an anonymous memory map of its own, unmapped when the last
+    view of it goes: a node's memory stays flat however long it runs. (From the heap, glibc's allocator
+    raises its threshold for mapping to the size of the first large block freed, serves the later ones
+    from the heap and keeps what they leave: a copilot at 1x grew 30 MiB over its first 20 minutes.)
+
     Parameters
     ----------
     n_channels : int
@@ -77,6 +83,7 @@ class SampleBuffer:
     """
 
     _MIN_CAPACITY = 256
+    MAP_BYTES = 1 << 20
 
     def __init__(self, n_channels: int, max_rows: int | None = None):
         if max_rows is not None and int(max_rows) < 1:
@@ -129,7 +136,7 @@ class SampleBuffer:
             cap = max(self._MIN_CAPACITY, 2 * (keep + n), 2 * (self.max_rows or 0))
             if self.max_rows is not None:
                 cap = max(min(cap, 2 * self.max_rows), keep + n)
-            block = np.empty((cap, self.n_channels), np.float32)
+            block = self._new_block(cap)
             block[:keep] = self._block[self._b - keep:self._b]
             self.start += held - keep
             self._block, self._a, self._b = block, 0, keep
@@ -137,6 +144,12 @@ class SampleBuffer:
         self._b += n
         if self.max_rows is not None and self._b - self._a > self.max_rows:
             self.trim_before(self.end - self.max_rows)
+
+    def _new_block(self, rows: int) -> np.ndarray:
+        nbytes = rows * self.n_channels * 4
+        if nbytes < self.MAP_BYTES:
+            return np.empty((rows, self.n_channels), np.float32)
+        return np.frombuffer(mmap.mmap(-1, nbytes), np.float32).reshape(rows, self.n_channels)
 
     def trim_before(self, index: int) -> None:
         """Drop the rows of samples before `index`."""
