@@ -595,6 +595,23 @@ def _recorded_topics(node: str) -> set[str]:
     return {"/" + TOPICS[r] for r in RECORDED_ROLES.get(node, ())}
 
 
+MONITOR_NICENESS = 10
+
+
+def _spin_yielding(executor) -> None:
+    """Spin the monitor's executor in a thread that yields the CPU to the graph's nodes: its niceness
+    (on Linux a thread's own; the nodes, started from the main thread, keep theirs) goes up by
+    MONITOR_NICENESS, so on a busy machine the monitor's bookkeeping of every message waits rather than a
+    node's hop. The latencies it reports are from the times the messages carry, not from when it got them."""
+    if hasattr(os, "setpriority") and sys.platform.startswith("linux"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                           os.getpriority(os.PRIO_PROCESS, 0) + MONITOR_NICENESS)
+        except OSError:
+            pass
+    executor.spin()
+
+
 def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:
     """Start this host's nodes; with the monitor, wait for the whole graph (on every host), start the
     source, supervise, and report. Returns the exit code."""
@@ -629,7 +646,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         monitor = PipelineMonitor()
         executor = make_executor()
         executor.add_node(monitor)
-        threading.Thread(target=executor.spin, daemon=True, name="monitor-spin").start()
+        threading.Thread(target=_spin_yielding, args=(executor,), daemon=True, name="monitor-spin").start()
 
     failures: list[str] = []
     exit_code = EXIT_OK

@@ -66,6 +66,9 @@ class Copilot:
         self.label_net = label_net.eval()
         self.critic_net = critic_net.eval()
         self.meta = meta
+        self._label_fn = self._eager_label   # (eeg, emg or None) -> logits; prepare_inference() traces it
+        self._embed_fn = self.critic_net.embed  # window (EEG, then EMG channels) -> embedding
+        self.traced = False
         norm = meta["normalisation"]
         self.eeg_scale_uv = np.asarray(norm["eeg_scale_uv"], np.float32)
         self.uses_emg = bool(meta.get("uses_emg", False))
@@ -128,6 +131,30 @@ class Copilot:
         return out
 
     # ------------------------------------------------------------------ networks
+    def _eager_label(self, x, xe):
+        return self.label_net(x, xe)
+
+    def prepare_inference(self, log=None) -> "Copilot":
+        """Run the label model and the critic's window part traced and frozen with TorchScript (the
+        same outputs to float precision, in less time per window; see :mod:`decoder_node.traced`): for
+        a node, which judges a window at a time. ``log`` is told why, when a network stays eager."""
+        from decoder_node.traced import traced_for_inference
+
+        c, t = self.eeg_scale_uv.shape[0], self.window
+        ce = self.emg_scale.shape[0] if self.uses_emg else 0
+        net = self.label_net
+        if self.uses_emg:
+            fn, shapes = net, [(2, c, t), (2, ce, t)]
+        else:
+            fn, shapes = (lambda x: net(x, None)), [(2, c, t)]
+        label = traced_for_inference(net, fn, shapes, log=log)
+        if label is not fn:
+            self._label_fn = label if self.uses_emg else (lambda x, xe: label(x))
+        embed = traced_for_inference(self.critic_net, self.critic_net.embed, [(2, c + ce, t)], log=log)
+        self._embed_fn = embed
+        self.traced = label is not fn and embed is not self.critic_net.embed
+        return self
+
     def _inputs(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None) -> tuple:
         """Normalised network inputs: (eeg (N, C, T), emg (N, C_emg, T) or None) as tensors."""
         x = np.asarray(eeg_windows, dtype=np.float32)
@@ -150,7 +177,7 @@ class Copilot:
                             batch_size: int = 512) -> np.ndarray:
         """Label model's state probabilities (N, 5) for preprocessed windows (N, C, T) (EEG in uV)."""
         x, xe = self._inputs(eeg_windows, emg_windows)
-        out = [torch.softmax(self.label_net(x[a:a + batch_size], None if xe is None else xe[a:a + batch_size]),
+        out = [torch.softmax(self._label_fn(x[a:a + batch_size], None if xe is None else xe[a:a + batch_size]),
                              dim=1) for a in range(0, x.shape[0], batch_size)]
         return torch.cat(out).numpy().astype(np.float64) if out else np.zeros((0, N_STATES))
 
@@ -175,7 +202,7 @@ class Copilot:
         """
         x, xe = self._inputs(eeg_windows, emg_windows)
         w = x if xe is None else torch.cat([x, xe], dim=1)
-        emb = torch.cat([self.critic_net.embed(w[a:a + batch_size]) for a in range(0, w.shape[0], batch_size)]) \
+        emb = torch.cat([self._embed_fn(w[a:a + batch_size]) for a in range(0, w.shape[0], batch_size)]) \
             if w.shape[0] else torch.zeros(0, self.critic_net.eeg_proj.out_features)
         return self.confidence_from_embedding(emb.numpy(), y_pred_m, state)
 
@@ -191,8 +218,8 @@ class Copilot:
         probs, emb = [], []
         for a in range(0, x.shape[0], batch_size):
             b = a + batch_size
-            probs.append(torch.softmax(self.label_net(x[a:b], None if xe is None else xe[a:b]), dim=1))
-            emb.append(self.critic_net.embed(w[a:b]))
+            probs.append(torch.softmax(self._label_fn(x[a:b], None if xe is None else xe[a:b]), dim=1))
+            emb.append(self._embed_fn(w[a:b]))
         if not probs:
             return np.zeros((0, N_STATES)), np.zeros((0, self.critic_net.eeg_proj.out_features), np.float32)
         return torch.cat(probs).numpy().astype(np.float64), torch.cat(emb).numpy()

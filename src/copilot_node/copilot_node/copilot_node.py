@@ -70,6 +70,8 @@ _PARAMS = {
                              "32-channel float32 EEG)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
     "threads": (1, "torch CPU threads"),
+    "traced": (True, "run the label model and the critic traced and frozen with TorchScript (the same outputs, "
+                     "less time per window); false: eager PyTorch"),
 }
 
 
@@ -112,6 +114,8 @@ class CopilotNode(Node):
                 raise ValueError(f"parameter decoder_checkpoint: {e}") from e
             copilot.check_decoder(decoder_id)  # raises DecoderMismatch naming both ids
         sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
+        if p["traced"]:
+            copilot.prepare_inference(log=lambda m: self.get_logger().warning(f"traced inference unavailable: {m}"))
         self.sensor_timeout_s = float(p["sensor_timeout_s"])
         self.match_timeout_s = float(p["window_match_timeout_s"])
         self.max_batch = int(p["max_batch"])

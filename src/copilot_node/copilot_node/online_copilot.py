@@ -550,7 +550,8 @@ class CopilotStream:
                   "transitions": self.machine.counters.transitions, "resets": self.machine.counters.resets,
                   "table_height_m": self.machine.table_height_m if self.machine.table_height_m is not None else "",
                   "retained_fraction": (self.counters.accepted / self.counters.points) if self.counters.points else "",
-                  "decoder_id": self.copilot.decoder_id, "copilot_id": self.copilot.copilot_id})
+                  "decoder_id": self.copilot.decoder_id, "copilot_id": self.copilot.copilot_id,
+                  "traced": self.copilot.traced})
         for m in MODES:
             d[f"thresholds_{m}"] = " ".join(f"{k}={v:.3f}" for k, v in self.copilot.thresholds[m].to_dict().items())
         return d

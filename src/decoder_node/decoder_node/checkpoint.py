@@ -195,6 +195,7 @@ class Decoder:
     def __init__(self, net: torch.nn.Module, meta: dict):
         self.net = net.eval()
         self.meta = meta
+        self._traced = None  # prepare_inference(): the traced network predict_m runs
         self.normalisation = Normalisation.from_dict(meta["normalisation"])
         if meta["uses_emg"] and self.normalisation.emg_scale is None:
             raise CheckpointError("checkpoint uses EMG but its normalisation has no EMG scale")
@@ -228,7 +229,11 @@ class Decoder:
         for a in range(0, x.shape[0], batch_size):
             xt = torch.from_numpy(x[a:a + batch_size]).to(device)
             et = None if xe is None else torch.from_numpy(xe[a:a + batch_size]).to(device)
-            outs.append(self.net(xt, et).cpu().numpy())
+            if self._traced is not None:
+                out = self._traced(xt) if et is None else self._traced(xt, et)
+            else:
+                out = self.net(xt, et)
+            outs.append(out.cpu().numpy())
         y = np.concatenate(outs) if outs else np.zeros((0, 6), np.float32)
         return self.normalisation.y_m(y)
 
@@ -237,8 +242,32 @@ class Decoder:
         self.meta = json.loads(meta_path(p).read_text())
         return p
 
+    def prepare_inference(self, log=None) -> "Decoder":
+        """Run :meth:`predict_m` on the network traced and frozen with TorchScript (the same outputs to
+        float precision, in about 60 % of the time per window; see :mod:`decoder_node.traced`): for a
+        node, which decodes a window at a time. ``log`` is told why, when the eager network stays."""
+        from .traced import traced_for_inference
+
+        c, t = len(self.meta["eeg_channels"]), self.window
+        if self.uses_emg:
+            shapes = [(2, c, t), (2, len(self.meta["emg_channels"]), t)]
+            fn = self.net
+        else:
+            shapes = [(2, c, t)]
+            net = self.net
+            fn = lambda eeg: net(eeg, None)  # noqa: E731
+        traced = traced_for_inference(self.net, fn, shapes, log=log)
+        self._traced = None if traced is fn else traced
+        return self
+
+    @property
+    def traced(self) -> bool:
+        """Whether :meth:`predict_m` runs the traced network (:meth:`prepare_inference`)."""
+        return self._traced is not None
+
     def to(self, device) -> "Decoder":
         self.net.to(device)
+        self._traced = None  # traced on the old device: prepare_inference again
         return self
 
 

@@ -49,6 +49,8 @@ _PARAMS = {
                        "checkpoint it must agree with whether that checkpoint uses EMG"),
     "step": (0, "Hop between decoded windows, EEG samples (0 = the checkpoint's step, 50 = every 100 ms at 500 Hz)"),
     "device": ("cpu", "Torch device for inference ('cpu', 'cuda', 'cuda:0')"),
+    "traced": (True, "run the network traced and frozen with TorchScript (the same outputs, about 60 % of the "
+                     "eager time per window); false: eager PyTorch"),
     "threads": (1, "Torch CPU threads for inference (>= 1)"),
     "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind"),
     "frame_id": (DATASET_FRAME, "frame_id of the published estimates (the dataset's tracker frame)"),
@@ -98,6 +100,8 @@ class DecoderNode(Node):
                 f"{'fuses EMG' if decoder.uses_emg else 'is EEG-only'}; set use_emg:="
                 f"{str(decoder.uses_emg).lower()} or choose another checkpoint")
         decoder.to(device)
+        if p["traced"]:
+            decoder.prepare_inference(log=lambda m: self.get_logger().warning(f"traced inference unavailable: {m}"))
         self.checkpoint_path = str(path)
         self.stream = StreamingDecoder(decoder, step=step or None)
         self.decoder = decoder
@@ -126,7 +130,8 @@ class DecoderNode(Node):
         self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics)
         self.get_logger().info(
             f"decoding with {decoder.model_id} ({'EEG+EMG' if decoder.uses_emg else 'EEG'}; window "
-            f"{decoder.window} samples, delay {decoder.meta['delay_s']:.3f} s, step {self.stream.step}) on {device}")
+            f"{decoder.window} samples, delay {decoder.meta['delay_s']:.3f} s, step {self.stream.step}) on {device}"
+            f"{', traced (TorchScript)' if decoder.traced else ', eager'}")
 
     # ------------------------------------------------------------------ input
     def _refuse(self, topic: str, err: Exception) -> None:
@@ -248,7 +253,7 @@ class DecoderNode(Node):
         lat = np.asarray(self._latency_s) if self._latency_s else None
         values = {
             "model_id": self.decoder.model_id, "checkpoint": self.checkpoint_path,
-            "uses_emg": self.decoder.uses_emg, "step": self.stream.step,
+            "uses_emg": self.decoder.uses_emg, "traced": self.decoder.traced, "step": self.stream.step,
             "windows": self._published, "windows_pending": self._jobs.qsize(),
             "windows_nan_skipped": c.windows_nan_skipped, "windows_dropped_overflow": c.windows_dropped_overflow,
             "gaps": c.eeg_gaps + c.emg_gaps, **c.to_dict(),

@@ -330,12 +330,10 @@ class MujocoSimNode(Node):
         # leaves the targets queued meanwhile to the next tick
 
     def _submit(self, point, frame_id: str, stamp_ns: int, receipt_wall_ns: int) -> None:
-        if self._t0_ns is not None:  # bring the physics up to now before planning from its state
-            now_s = (self._now_ns() - self._t0_ns) * 1e-9
-            if self.followed is not None:
-                self._follow(now_s)
-            else:
-                self._step_to(now_s, max_steps=int(self.max_lag_s / self.sim.dt_s))
+        # planned at the simulation's time, up to one control period behind the clock: the plan starts
+        # from the trajectory (not the physics) at that time, and the next control tick steps the physics
+        # along the new plan up to the clock. Stepping the physics first (up to control_period_s of it)
+        # would only delay the command; the arm moves on the same tick either way
         out = self.sim.submit_target(point, frame_id, self._sim_time_of(stamp_ns))
         issued_wall_ns = time.time_ns()
         if out.status in (ACCEPTED, "unreachable"):
