@@ -598,18 +598,53 @@ def _recorded_topics(node: str) -> set[str]:
 MONITOR_NICENESS = 10
 
 
-def _spin_yielding(executor) -> None:
-    """Spin the monitor's executor in a thread that yields the CPU to the graph's nodes: its niceness
-    (on Linux a thread's own; the nodes, started from the main thread, keep theirs) goes up by
-    MONITOR_NICENESS, so on a busy machine the monitor's bookkeeping of every message waits rather than a
-    node's hop. The latencies it reports are from the times the messages carry, not from when it got them."""
-    if hasattr(os, "setpriority") and sys.platform.startswith("linux"):
+def _yield_cpu(niceness: int) -> None:
+    """Raise the calling thread's niceness by `niceness` (Linux: a thread's own; threads it starts
+    inherit it, the rest of the process keeps its own). Elsewhere, or where refused, nothing."""
+    if niceness and hasattr(os, "setpriority") and sys.platform.startswith("linux"):
         try:
             os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
-                           os.getpriority(os.PRIO_PROCESS, 0) + MONITOR_NICENESS)
+                           os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + niceness)
         except OSError:
             pass
-    executor.spin()
+
+
+def _start_monitor(niceness: int):
+    """The monitor (its own rclpy context, its node, its executor spinning) from a thread that yields
+    the CPU to the graph's nodes: that thread, and the DDS threads its participant starts, run at
+    `niceness` more than this process (the nodes, started from the main thread, keep this process's).
+    On a busy machine the monitor's bookkeeping of every message then waits rather than a node's hop (a
+    message woke the monitor as often as the node it was for, on a 2-core machine between them the
+    publisher's next step); the latencies it reports come from the times the messages carry, not from
+    when it got them. Returns (monitor, executor)."""
+    import queue as queue_mod
+
+    made: queue_mod.SimpleQueue = queue_mod.SimpleQueue()
+
+    def body():
+        try:
+            import rclpy
+
+            from bci_common.node import make_executor
+            from pipeline.monitor import PipelineMonitor
+
+            _yield_cpu(niceness)
+            rclpy.init(args=["--ros-args", "--log-level", "warn"],
+                       signal_handler_options=rclpy.SignalHandlerOptions.NO)
+            monitor = PipelineMonitor()
+            executor = make_executor()
+            executor.add_node(monitor)
+        except BaseException as e:  # noqa: BLE001 - handed to the caller, which raises it
+            made.put(e)
+            return
+        made.put((monitor, executor))
+        executor.spin()
+
+    threading.Thread(target=body, daemon=True, name="monitor").start()
+    got = made.get()
+    if isinstance(got, BaseException):
+        raise got
+    return got
 
 
 def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:
@@ -636,17 +671,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     group = ProcessGroup(log_file=log_file, self_name="monitor" if use_monitor else "runner")
     monitor = executor = None
     if use_monitor:
-        import rclpy
-
-        from bci_common.node import make_executor
-        from pipeline.monitor import PipelineMonitor
-
-        rclpy.init(args=["--ros-args", "--log-level", "warn"],
-                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
-        monitor = PipelineMonitor()
-        executor = make_executor()
-        executor.add_node(monitor)
-        threading.Thread(target=_spin_yielding, args=(executor,), daemon=True, name="monitor-spin").start()
+        monitor, executor = _start_monitor(MONITOR_NICENESS)
 
     failures: list[str] = []
     exit_code = EXIT_OK

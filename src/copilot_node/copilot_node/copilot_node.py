@@ -41,6 +41,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
+from bci_common.diagnostics import RecentSamples
 from bci_common.graph import EVENT_NAMES, TOPICS
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
@@ -124,8 +125,9 @@ class CopilotNode(Node):
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
                                   log=self._log)
         self._pending: collections.deque = collections.deque()
-        self._latency_e2e = collections.deque(maxlen=1000)
-        self._latency_proc = collections.deque(maxlen=1000)
+        self._diag_values = None  # (values, mode) read under the lock for /diagnostics
+        self._latency_e2e = RecentSamples(1000)
+        self._latency_proc = RecentSamples(1000)
         self._foreign_ids: set[str] = set()
         T = TOPICS
         self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
@@ -314,23 +316,30 @@ class CopilotNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics_timer(self) -> None:
+        # the judging thread waits only while the values are read, not while the message is built and sent
         with self._lock:
+            self._apply(self._read_diagnostics, "diagnostics", None)
+        if self._diag_values is not None:
             self._apply(self._publish_diagnostics, "diagnostics", None)
 
-    def _publish_diagnostics(self) -> None:
+    def _read_diagnostics(self) -> None:
+        self._diag_values = None
         d = self.core.diagnostics()
         d["pending_points"] = len(self._pending)
         d["callback_errors"] = self._callback_errors
         d["use_sensors"] = self.use_sensors
         d.update(self.matches.diagnostics())
         for name, q in (("latency_copilot_s", self._latency_proc), ("latency_end_to_end_s", self._latency_e2e)):
-            if q:
-                a = np.asarray(q)
-                d[f"{name}_p50"] = float(np.percentile(a, 50))
-                d[f"{name}_p99"] = float(np.percentile(a, 99))
+            pc = q.percentiles((50, 99))
+            if pc is not None:
+                d[f"{name}_p50"], d[f"{name}_p99"] = pc
+        self._diag_values = (d, self.core.mode)
+
+    def _publish_diagnostics(self) -> None:
+        d, mode = self._diag_values
         level, message = DiagnosticStatus.OK, "following the sensors" if self.use_sensors else \
             "no sensors: following the label model alone"
-        if self.use_sensors and self.core.mode == MODE_LABEL_MODEL:
+        if self.use_sensors and mode == MODE_LABEL_MODEL:
             level, message = DiagnosticStatus.WARN, "sensors silent: following the label model alone"
         if self._foreign_ids:
             level = DiagnosticStatus.ERROR

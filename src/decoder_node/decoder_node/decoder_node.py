@@ -31,16 +31,17 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections import deque
 
-import numpy as np
 from rclpy.node import Node
 
+from bci_common.diagnostics import RecentSamples
 from bci_common.graph import DATASET_FRAME, TOPICS
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
+
+_INLINE_MAX_WINDOWS = 4  # at most this many windows decoded in the executor's thread (a node that keeps up)
 
 _PARAMS = {
     "checkpoint": ("", "Path of the decoder checkpoint (.pt with its .json beside it); empty = the default "
@@ -116,7 +117,10 @@ class DecoderNode(Node):
         if decoder.uses_emg:
             self.matches.subscription(self, NeuroFrame, TOPICS["emg"], self._on_emg, SIGNAL_QOS)
         self._jobs: queue.Queue = queue.Queue()
-        self._latency_s: deque = deque(maxlen=5000)
+        self._outstanding = 0  # windows queued for the inference thread or held by it
+        self._outstanding_lock = threading.Lock()
+        self._inline_batches = 0  # batches decoded in the executor's thread
+        self._latency_s = RecentSamples(5000)
         self._published = 0
         self._batches = 0
         self._max_batch_seen = 0
@@ -164,7 +168,7 @@ class DecoderNode(Node):
             self._internal_error("/eeg/raw", e)
             return
         if jobs:
-            self._jobs.put(jobs)
+            self._dispatch(jobs)
 
     def _on_emg(self, msg) -> None:
         from .checkpoint import CheckpointMismatch
@@ -185,9 +189,36 @@ class DecoderNode(Node):
             self._internal_error("/emg/raw", e)
             return
         if jobs:
-            self._jobs.put(jobs)
+            self._dispatch(jobs)
 
     # ------------------------------------------------------------------ inference and output
+    def _dispatch(self, jobs: list) -> None:
+        """Decode `jobs` (from the executor's thread): at once, in this thread, when nothing is waiting
+        for the inference thread and they are few (a node that keeps up: no hand-over between threads,
+        which cost a window about a millisecond of waiting for the other thread to wake and take the
+        interpreter); else queued for the inference thread, which takes what is waiting in batches. Only
+        this thread adds jobs, and only when the inference thread holds none, so the order holds."""
+        with self._outstanding_lock:
+            inline = self._outstanding == 0 and len(jobs) <= _INLINE_MAX_WINDOWS
+            if not inline:
+                self._outstanding += len(jobs)
+                self._jobs.put(jobs)
+        if inline:
+            self._infer_and_publish(jobs)
+            self._inline_batches += 1
+
+    def _infer_and_publish(self, batch: list) -> None:
+        try:
+            estimates = self.stream.infer(batch)
+        except Exception as e:  # noqa: BLE001 - keep the node alive, report it
+            self.stream.reject(f"inference failed: {type(e).__name__}: {e}")
+            self.get_logger().error(f"inference failed on {len(batch)} windows: {e}")
+            return
+        self._batches += 1
+        self._max_batch_seen = max(self._max_batch_seen, len(batch))
+        for est in estimates:
+            self._publish(est)
+
     def _infer_loop(self) -> None:
         pending: list = []
         while not self._stop.is_set():
@@ -203,15 +234,10 @@ class DecoderNode(Node):
                     break
             batch, pending = pending[:self.max_batch], pending[self.max_batch:]
             try:
-                estimates = self.stream.infer(batch)
-            except Exception as e:  # noqa: BLE001 - keep the node alive, report it
-                self.stream.reject(f"inference failed: {type(e).__name__}: {e}")
-                self.get_logger().error(f"inference failed on {len(batch)} windows: {e}")
-                continue
-            self._batches += 1
-            self._max_batch_seen = max(self._max_batch_seen, len(batch))
-            for est in estimates:
-                self._publish(est)
+                self._infer_and_publish(batch)
+            finally:
+                with self._outstanding_lock:
+                    self._outstanding -= len(batch)
 
     def _publish(self, est) -> None:
         from geometry_msgs.msg import Point
@@ -250,16 +276,17 @@ class DecoderNode(Node):
         from diagnostic_msgs.msg import DiagnosticStatus
 
         c = self.stream.counters
-        lat = np.asarray(self._latency_s) if self._latency_s else None
+        lat = self._latency_s.percentiles((50, 99))
         values = {
             "model_id": self.decoder.model_id, "checkpoint": self.checkpoint_path,
             "uses_emg": self.decoder.uses_emg, "traced": self.decoder.traced, "step": self.stream.step,
-            "windows": self._published, "windows_pending": self._jobs.qsize(),
+            "windows": self._published, "windows_pending": self._outstanding,
+            "inline_batches": self._inline_batches,
             "windows_nan_skipped": c.windows_nan_skipped, "windows_dropped_overflow": c.windows_dropped_overflow,
             "gaps": c.eeg_gaps + c.emg_gaps, **c.to_dict(),
             "inference_batches": self._batches, "max_batch": self._max_batch_seen,
-            "latency_p50_ms": float(np.percentile(lat, 50) * 1e3) if lat is not None else float("nan"),
-            "latency_p99_ms": float(np.percentile(lat, 99) * 1e3) if lat is not None else float("nan"),
+            "latency_p50_ms": lat[0] * 1e3 if lat is not None else float("nan"),
+            "latency_p99_ms": lat[1] * 1e3 if lat is not None else float("nan"),
             **self.matches.diagnostics(),
         }
         level, message = DiagnosticStatus.OK, "ok"

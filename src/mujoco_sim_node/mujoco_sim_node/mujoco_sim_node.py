@@ -23,6 +23,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from bci_common.diagnostics import RecentSamples
 from bci_common.graph import TOPICS
 from bci_common.matching import EndpointMatches
 from bci_data.kinematics import midpoint
@@ -149,12 +150,12 @@ class MujocoSimNode(Node):
         self._last_clock_ns: int | None = None
         self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0, targets_superseded=0)
         self._skipped_s = 0.0  # simulated time given up to stay with the clock
-        self._cmd_latency_s = collections.deque(maxlen=20000)
-        self._e2e_latency_s = collections.deque(maxlen=20000)
-        self._hop_rx_s = collections.deque(maxlen=20000)  # copilot's publication -> this node took the target
+        self._cmd_latency_s = RecentSamples(20000)
+        self._e2e_latency_s = RecentSamples(20000)
+        self._hop_rx_s = RecentSamples(20000)  # copilot's publication -> this node took the target
         self._verdict_pub: collections.OrderedDict[int, int] = collections.OrderedDict()  # stamp -> publish ns
         self._target_rx: collections.OrderedDict[int, int] = collections.OrderedDict()  # stamp -> receipt ns
-        self._lead_s = collections.deque(maxlen=500)
+        self._lead_s = RecentSamples(500)
         self._rtf_mark = (time.monotonic(), self.sim.time_s)
         self.rtf = float("nan")
         self._run_mark: tuple[float, float] | None = None
@@ -472,10 +473,9 @@ class MujocoSimNode(Node):
         d.update(self._stats)
         for name, q in (("command_latency_s", self._cmd_latency_s), ("end_to_end_latency_s", self._e2e_latency_s),
                         ("target_lead_s", self._lead_s), ("copilot_to_sim_latency_s", self._hop_rx_s)):
-            if q:
-                d[f"{name}_p50"] = float(np.percentile(q, 50))
-                d[f"{name}_p99"] = float(np.percentile(q, 99))
-                d[f"{name}_max"] = float(np.max(q))
+            pc = q.percentiles((50, 99, 100))
+            if pc is not None:
+                d[f"{name}_p50"], d[f"{name}_p99"], d[f"{name}_max"] = pc
         if self.writer is not None:
             d["frames_rendered"] = self.writer.frames_written
         rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]
