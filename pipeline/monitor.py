@@ -39,13 +39,21 @@ class Recording:
     last_eeg_wall_s: float | None = None
     eeg_longest_silence_s: tuple = (0.0, None)            # (longest s between two chunks' arrival, wall s it ended)
     true_mid: SampleTable = field(default_factory=SampleTable)  # EEG sample index -> (x, y, z) m
-    hands: list = field(default_factory=list)             # dicts, one per /decoder/hand
-    verdicts: list = field(default_factory=list)          # dicts, one per /copilot/verdict
+    hands: list = field(default_factory=list)             # one per /decoder/hand (HAND_FIELDS; dicts in a snapshot)
+    verdicts: list = field(default_factory=list)          # one per /copilot/verdict (VERDICT_FIELDS; dicts in a snapshot)
     targets: int = 0
     diagnostics: dict = field(default_factory=dict)       # status name -> {key: value}
     diagnostics_level: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
     first_wall_s: float | None = None
+
+
+# what the monitor keeps of each /decoder/hand and /copilot/verdict, as a tuple while it runs (a third of
+# a dict's memory: an hour at 1x is 36,000 of each)
+HAND_FIELDS = ("last", "delay_s", "mid", "index", "thumb", "latency_s", "stamp_ns", "source_wall_ns", "recv_wall_ns",
+               "batch_size")
+VERDICT_FIELDS = ("last", "state", "state_name", "classifier_state", "confidence", "threshold", "accepted", "unrely",
+                  "mid", "latency_s", "stamp_ns", "recv_wall_ns", "hops_ns", "batch_size")
 
 
 class PipelineMonitor(Node):
@@ -99,28 +107,25 @@ class PipelineMonitor(Node):
             self.rec.true_mid.put(int(msg.first_sample), mid)
 
     def _on_hand(self, msg):
+        rec = (int(msg.window_last_sample), float(msg.delay_s), (msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
+               (msg.index.x, msg.index.y, msg.index.z), (msg.thumb.x, msg.thumb.y, msg.thumb.z),
+               float(msg.latency_s), time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time),
+               time.time_ns(), int(msg.batch_size))
         with self._lock:
-            self.rec.hands.append(dict(
-                last=int(msg.window_last_sample), delay_s=float(msg.delay_s),
-                mid=(msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
-                index=(msg.index.x, msg.index.y, msg.index.z), thumb=(msg.thumb.x, msg.thumb.y, msg.thumb.z),
-                latency_s=float(msg.latency_s), stamp_ns=time_msg_to_ns(msg.header.stamp),
-                source_wall_ns=time_msg_to_ns(msg.source_wall_time), recv_wall_ns=time.time_ns(),
-                batch_size=int(msg.batch_size)))
+            self.rec.hands.append(rec)
 
     def _on_verdict(self, msg):
+        rec = (int(msg.window_last_sample), int(msg.state), msg.state_name, int(msg.classifier_state),
+               float(msg.confidence), float(msg.threshold), bool(msg.accepted), bool(msg.unrely),
+               (msg.midpoint.x, msg.midpoint.y, msg.midpoint.z), float(msg.latency_s),
+               time_msg_to_ns(msg.header.stamp), time.time_ns(),
+               tuple(time_msg_to_ns(t) for t in (
+                   msg.source_wall_time, msg.decoder_receive_time, msg.decoder_inference_start_time,
+                   msg.decoder_inference_end_time, msg.decoder_publish_time, msg.receive_time,
+                   msg.judge_start_time, msg.publish_time)),
+               int(msg.batch_size))
         with self._lock:
-            self.rec.verdicts.append(dict(
-                last=int(msg.window_last_sample), state=int(msg.state), state_name=msg.state_name,
-                classifier_state=int(msg.classifier_state), confidence=float(msg.confidence),
-                threshold=float(msg.threshold), accepted=bool(msg.accepted), unrely=bool(msg.unrely),
-                mid=(msg.midpoint.x, msg.midpoint.y, msg.midpoint.z), latency_s=float(msg.latency_s),
-                stamp_ns=time_msg_to_ns(msg.header.stamp), recv_wall_ns=time.time_ns(),
-                hops_ns=tuple(time_msg_to_ns(t) for t in (
-                    msg.source_wall_time, msg.decoder_receive_time, msg.decoder_inference_start_time,
-                    msg.decoder_inference_end_time, msg.decoder_publish_time, msg.receive_time,
-                    msg.judge_start_time, msg.publish_time)),
-                batch_size=int(msg.batch_size)))
+            self.rec.verdicts.append(rec)
 
     def _on_target(self, msg):
         with self._lock:
@@ -147,10 +152,19 @@ class PipelineMonitor(Node):
                         targets=r.targets)
 
     def snapshot(self) -> Recording:
+        """A copy of what was recorded, its hands and verdicts as dicts (HAND_FIELDS, VERDICT_FIELDS)."""
         import copy
 
         with self._lock:
-            return copy.deepcopy(self.rec)
+            hands, verdicts = self.rec.hands, self.rec.verdicts
+            self.rec.hands = self.rec.verdicts = []
+            try:
+                snap = copy.deepcopy(self.rec)
+            finally:
+                self.rec.hands, self.rec.verdicts = hands, verdicts
+            snap.hands = [dict(zip(HAND_FIELDS, h)) for h in hands]
+            snap.verdicts = [dict(zip(VERDICT_FIELDS, v)) for v in verdicts]
+            return snap
 
     def diagnostics_value(self, status_prefix: str, key: str):
         """The latest value of `key` in the newest status whose name starts with status_prefix (or None)."""
