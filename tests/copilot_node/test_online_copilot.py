@@ -147,3 +147,29 @@ def test_prescoring_stops_ahead_of_a_decoder_that_stopped_and_restarts_with_the_
     fresh = CopilotStream(cop, use_sensors=False)
     _push(fresh, cop, eeg[:300], 0)
     assert v.confidence == pytest.approx(fresh.judge(_point(cop, 299)).confidence, abs=1e-6)
+
+
+def test_traced_networks_give_the_eager_features_and_confidence(bundle):
+    # what the node runs (traced:=true, the default): the label model's probabilities and the critic's
+    # window embedding and confidence as the eager networks give them, for any batch size
+    from copilot_node.copilot_checkpoint import load_copilot
+
+    cop = load_copilot(bundle.copilot_path)
+    rng = np.random.default_rng(3)
+    n = 6
+    eeg = rng.normal(0, 15, (n, len(cop.eeg_channels), cop.window)).astype(np.float32)
+    emg = rng.normal(0, 30, (n, len(cop.emg_channels), cop.window)).astype(np.float32) if cop.uses_emg else None
+    y = np.tile([0.0, 0.3, 0.05, -0.02, 0.3, 0.05], (n, 1))
+    states = np.arange(n) % 5
+    probs, emb = cop.window_features(eeg, emg)
+    conf = cop.confidence(eeg, emg, y, states)
+    assert not cop.traced
+    told = []
+    cop.prepare_inference(log=told.append)
+    assert cop.traced and told == []
+    for k in (1, n):
+        p2, e2 = cop.window_features(eeg[:k], None if emg is None else emg[:k])
+        np.testing.assert_allclose(p2, probs[:k], rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(e2, emb[:k], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(cop.label_probabilities(eeg, emg), probs, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(cop.confidence(eeg, emg, y, states), conf, rtol=1e-4, atol=1e-6)
