@@ -27,9 +27,8 @@ def ctx(ros_domain):
         rclpy.shutdown(context=context)
 
 
-@contextlib.contextmanager
-def _spinning(ex):
-    """``ex.spin()`` in a thread for the block; then shut down, and the thread must end without error."""
+def _spin_in_thread(ex):
+    """``ex.spin()`` started in a thread: (the thread, the list its error goes into)."""
     errors = []
 
     def run():
@@ -40,6 +39,13 @@ def _spinning(ex):
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
+    return thread, errors
+
+
+@contextlib.contextmanager
+def _spinning(ex):
+    """``ex.spin()`` in a thread for the block; then shut down, and the thread must end without error."""
+    thread, errors = _spin_in_thread(ex)
     try:
         yield
     finally:
@@ -212,16 +218,7 @@ def test_context_shutdown_ends_spin(ctx):
     node.create_timer(0.05, lambda: None)
     ex = LeanExecutor(context=ctx)
     ex.add_node(node)
-    errors = []
-
-    def run():
-        try:
-            ex.spin()
-        except Exception as e:  # noqa: BLE001 - the test looks at it
-            errors.append(e)
-
-    thread = threading.Thread(target=run, daemon=True)
-    thread.start()
+    thread, errors = _spin_in_thread(ex)
     time.sleep(0.3)
     rclpy.shutdown(context=ctx)
     thread.join(5.0)

@@ -66,7 +66,7 @@ class Copilot:
         self.label_net = label_net.eval()
         self.critic_net = critic_net.eval()
         self.meta = meta
-        self._label_fn = self._eager_label   # (eeg, emg or None) -> logits; prepare_inference() traces it
+        self._label_fn = self.label_net  # (eeg, emg or None) -> logits; prepare_inference() traces it
         self._embed_fn = self.critic_net.embed  # window (EEG, then EMG channels) -> embedding
         self.traced = False
         norm = meta["normalisation"]
@@ -131,28 +131,18 @@ class Copilot:
         return out
 
     # ------------------------------------------------------------------ networks
-    def _eager_label(self, x, xe):
-        return self.label_net(x, xe)
-
     def prepare_inference(self, log=None) -> "Copilot":
         """Run the label model and the critic's window part traced and frozen with TorchScript (the
         same outputs to float precision, in less time per window; see :mod:`decoder_node.traced`): for
         a node, which judges a window at a time. ``log`` is told why, when a network stays eager."""
-        from decoder_node.traced import traced_for_inference
+        from decoder_node.traced import traced_eeg_emg, traced_for_inference
 
         c, t = self.eeg_scale_uv.shape[0], self.window
         ce = self.emg_scale.shape[0] if self.uses_emg else 0
-        net = self.label_net
-        if self.uses_emg:
-            fn, shapes = net, [(2, c, t), (2, ce, t)]
-        else:
-            fn, shapes = (lambda x: net(x, None)), [(2, c, t)]
-        label = traced_for_inference(net, fn, shapes, log=log)
-        if label is not fn:
-            self._label_fn = label if self.uses_emg else (lambda x, xe: label(x))
-        embed = traced_for_inference(self.critic_net, self.critic_net.embed, [(2, c + ce, t)], log=log)
-        self._embed_fn = embed
-        self.traced = label is not fn and embed is not self.critic_net.embed
+        label = traced_eeg_emg(self.label_net, c, ce, t, log=log)
+        self._label_fn = label or self.label_net
+        self._embed_fn = traced_for_inference(self.critic_net, self.critic_net.embed, [(2, c + ce, t)], log=log)
+        self.traced = label is not None and self._embed_fn is not self.critic_net.embed
         return self
 
     def _inputs(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None) -> tuple:

@@ -125,7 +125,6 @@ class CopilotNode(Node):
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
                                   log=self._log)
         self._pending: collections.deque = collections.deque()
-        self._diag_values = None  # (values, mode) read under the lock for /diagnostics
         self._latency_e2e = RecentSamples(1000)
         self._latency_proc = RecentSamples(1000)
         self._foreign_ids: set[str] = set()
@@ -170,12 +169,14 @@ class CopilotNode(Node):
             self._inbox.put((fn, what, msg, time.monotonic(), time.time_ns()))
         return cb
 
-    def _apply(self, fn, what: str, msg) -> None:
+    def _apply(self, fn, what: str, msg):
+        """``fn(msg)`` (``fn()`` without one) and its result; None, logged and counted, when it raises."""
         try:
-            fn(msg) if msg is not None else fn()
+            return fn(msg) if msg is not None else fn()
         except Exception as e:  # noqa: BLE001 - the node keeps running; /diagnostics counts it
             self._callback_errors += 1
             self._log("error", f"{what}: {type(e).__name__}: {e}")
+            return None
 
     def _judging_loop(self) -> None:
         """The judging thread: apply what arrived, in order, then judge what is ready."""
@@ -318,12 +319,12 @@ class CopilotNode(Node):
     def _diagnostics_timer(self) -> None:
         # the judging thread waits only while the values are read, not while the message is built and sent
         with self._lock:
-            self._apply(self._read_diagnostics, "diagnostics", None)
-        if self._diag_values is not None:
-            self._apply(self._publish_diagnostics, "diagnostics", None)
+            values = self._apply(self._read_diagnostics, "diagnostics", None)
+        if values is not None:
+            self._apply(self._publish_diagnostics, "diagnostics", values)
 
-    def _read_diagnostics(self) -> None:
-        self._diag_values = None
+    def _read_diagnostics(self) -> tuple[dict, str]:
+        """(the values for /diagnostics, the machine's mode), read under the lock."""
         d = self.core.diagnostics()
         d["pending_points"] = len(self._pending)
         d["callback_errors"] = self._callback_errors
@@ -333,10 +334,10 @@ class CopilotNode(Node):
             pc = q.percentiles((50, 99))
             if pc is not None:
                 d[f"{name}_p50"], d[f"{name}_p99"] = pc
-        self._diag_values = (d, self.core.mode)
+        return d, self.core.mode
 
-    def _publish_diagnostics(self) -> None:
-        d, mode = self._diag_values
+    def _publish_diagnostics(self, values: tuple[dict, str]) -> None:
+        d, mode = values
         level, message = DiagnosticStatus.OK, "following the sensors" if self.use_sensors else \
             "no sensors: following the label model alone"
         if self.use_sensors and mode == MODE_LABEL_MODEL:

@@ -229,11 +229,7 @@ class Decoder:
         for a in range(0, x.shape[0], batch_size):
             xt = torch.from_numpy(x[a:a + batch_size]).to(device)
             et = None if xe is None else torch.from_numpy(xe[a:a + batch_size]).to(device)
-            if self._traced is not None:
-                out = self._traced(xt) if et is None else self._traced(xt, et)
-            else:
-                out = self.net(xt, et)
-            outs.append(out.cpu().numpy())
+            outs.append((self._traced or self.net)(xt, et).cpu().numpy())
         y = np.concatenate(outs) if outs else np.zeros((0, 6), np.float32)
         return self.normalisation.y_m(y)
 
@@ -246,18 +242,10 @@ class Decoder:
         """Run :meth:`predict_m` on the network traced and frozen with TorchScript (the same outputs to
         float precision, in about 60 % of the time per window; see :mod:`decoder_node.traced`): for a
         node, which decodes a window at a time. ``log`` is told why, when the eager network stays."""
-        from .traced import traced_for_inference
+        from .traced import traced_eeg_emg
 
-        c, t = len(self.meta["eeg_channels"]), self.window
-        if self.uses_emg:
-            shapes = [(2, c, t), (2, len(self.meta["emg_channels"]), t)]
-            fn = self.net
-        else:
-            shapes = [(2, c, t)]
-            net = self.net
-            fn = lambda eeg: net(eeg, None)  # noqa: E731
-        traced = traced_for_inference(self.net, fn, shapes, log=log)
-        self._traced = None if traced is fn else traced
+        n_emg = len(self.meta["emg_channels"]) if self.uses_emg else 0
+        self._traced = traced_eeg_emg(self.net, len(self.meta["eeg_channels"]), n_emg, self.window, log=log)
         return self
 
     @property

@@ -21,7 +21,7 @@ from typing import Callable, Sequence
 
 import torch
 
-__all__ = ["traced_for_inference"]
+__all__ = ["traced_for_inference", "traced_eeg_emg"]
 
 
 class _Call(torch.nn.Module):
@@ -82,3 +82,18 @@ def traced_for_inference(owner: torch.nn.Module, fn: Callable, example_shapes: S
             log(f"{type(owner).__name__}: running eager ({type(e).__name__}: {e})")
         return fn
     return traced
+
+
+def traced_eeg_emg(net: torch.nn.Module, n_eeg: int, n_emg: int, window: int,
+                   log: Callable[[str], None] | None = None) -> Callable | None:
+    """A network called ``net(eeg, emg or None)`` (the decoders, the copilot's label model) traced for
+    windows of ``n_eeg`` (and ``n_emg``, 0 = EEG only) channels of ``window`` samples: a callable
+    ``(eeg, emg=None) -> tensor``, or None where the eager network stays (``log`` told why)."""
+    if n_emg:
+        fn, shapes = net, [(2, n_eeg, window), (2, n_emg, window)]
+    else:
+        fn, shapes = (lambda eeg: net(eeg, None)), [(2, n_eeg, window)]
+    traced = traced_for_inference(net, fn, shapes, log=log)
+    if traced is fn:
+        return None
+    return traced if n_emg else (lambda eeg, emg=None: traced(eeg))
