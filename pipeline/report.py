@@ -55,8 +55,10 @@ def latency_breakdown(verdicts: list[dict], sim_diag: dict) -> dict:
     for key, label, name in SIM_HOPS:
         vals = {}
         for q in ("p50", "p99", "max"):
+            # the whole run's (a simulator of this version), else its newest 20,000
+            key_q = f"{name}_run_{q}" if f"{name}_run_{q}" in sim_diag else f"{name}_{q}"
             try:
-                vals[f"{q}_ms"] = float(sim_diag[f"{name}_{q}"]) * 1e3
+                vals[f"{q}_ms"] = float(sim_diag[key_q]) * 1e3
             except (KeyError, TypeError, ValueError):
                 vals[f"{q}_ms"] = float("nan")
         out[key] = dict(label=label, n=None, **vals)
@@ -127,9 +129,9 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                      per_state=per_state),
         latency=dict(source_to_decoder=percentiles_ms([h["latency_s"] for h in hands]),
                      source_to_copilot=percentiles_ms([v["latency_s"] for v in verdicts]),
-                     source_to_joint_command=dict(p50_ms=num(sim_diag, "end_to_end_latency_s_p50") * 1e3,
-                                                  p99_ms=num(sim_diag, "end_to_end_latency_s_p99") * 1e3,
-                                                  max_ms=num(sim_diag, "end_to_end_latency_s_max") * 1e3),
+                     source_to_joint_command={
+                         f"{q}_ms": num(sim_diag, f"end_to_end_latency_s_run_{q}", f"end_to_end_latency_s_{q}") * 1e3
+                         for q in ("p50", "p99", "max")},
                      breakdown=dict(latency_breakdown(verdicts, sim_diag),
                                     decoder_max_batch=int(max((h.get("batch_size", 0) for h in hands), default=0)))),
         losses=dict(windows_dropped=(expected_windows - len(hands)) if expected_windows is not None else None,

@@ -1,12 +1,95 @@
-"""diagnostic_msgs/DiagnosticArray of a node's counters, and the recent samples its percentiles come from."""
+"""diagnostic_msgs/DiagnosticArray of a node's counters, the samples its percentiles come from, and when
+to publish them."""
 from __future__ import annotations
 
+import math
+import time
 from typing import Mapping
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-__all__ = ["diagnostic_array", "RecentSamples"]
+__all__ = ["diagnostic_array", "DiagnosticsCadence", "RecentSamples", "RunHistogram"]
+
+
+class RunHistogram:
+    """Every value of a run, in logarithmic bins of ``resolution`` relative width: percentiles over a whole
+    run (an hour's soak is 36,000 windows) at a fixed cost, to within ``resolution`` of the exact ones.
+
+    Positive values from ``low`` to ``high`` are binned; smaller ones count in the first bin, larger in
+    the last (the maximum is kept exactly, as are the number of values and the non-finite ones, which
+    are not binned).
+    """
+
+    def __init__(self, low: float = 1e-5, high: float = 1e3, resolution: float = 0.01):
+        if not (0 < low < high) or not (0 < resolution < 1):
+            raise ValueError(f"need 0 < low < high and 0 < resolution < 1, got {low}, {high}, {resolution}")
+        self._low, self._log_step = float(low), math.log1p(resolution)
+        self._counts = np.zeros(int(math.ceil(math.log(high / low) / self._log_step)) + 1, np.int64)
+        self.n = 0
+        self.non_finite = 0
+        self.max = float("-inf")
+
+    def append(self, value: float) -> None:
+        v = float(value)
+        if not math.isfinite(v):
+            self.non_finite += 1
+            return
+        k = int(math.log(v / self._low) / self._log_step) if v > self._low else 0
+        self._counts[min(k, self._counts.shape[0] - 1)] += 1
+        self.n += 1
+        if v > self.max:
+            self.max = v
+
+    def percentiles(self, qs=(50, 99, 100)) -> tuple[float, ...] | None:
+        """The percentiles ``qs`` of every finite value appended (100 is the exact maximum; the others are
+        the geometric centres of their bins), or None before the first."""
+        if not self.n:
+            return None
+        cum = np.cumsum(self._counts)
+        out = []
+        for q in qs:
+            if q >= 100:
+                out.append(self.max)
+                continue
+            k = int(np.searchsorted(cum, max(1.0, q / 100.0 * self.n), side="left"))
+            out.append(min(self.max, self._low * math.exp((k + 0.5) * self._log_step)))
+        return tuple(out)
+
+
+class DiagnosticsCadence:
+    """When a node publishes its /diagnostics: once a period, right after its own work on a window
+    (``after_work``), so the message is built while no window waits for the node (at 1 Hz in a node on
+    a window's path, a tick that came while a window passed delayed about 1 % of the windows, its p99);
+    a timer (``on_timer``, at the period) publishes only while the node has had no such work for half a
+    period (an idle graph, a node without windows). Times are ``time.monotonic()`` seconds."""
+
+    def __init__(self, period_s: float):
+        if not float(period_s) > 0:
+            raise ValueError(f"diagnostics period must be > 0 s, got {period_s!r}")
+        self.period_s = float(period_s)
+        self._last_publish = -math.inf
+        self._last_work = -math.inf
+
+    def after_work(self, now: float | None = None) -> bool:
+        """The node just finished a window's work: True when a message is due now (the caller sends it)."""
+        now = time.monotonic() if now is None else now
+        self._last_work = now
+        return self._take(now)
+
+    def on_timer(self, now: float | None = None) -> bool:
+        """The period's timer: True when the node has been idle for half a period and a message is due."""
+        now = time.monotonic() if now is None else now
+        if now - self._last_work < 0.5 * self.period_s:
+            return False
+        return self._take(now, slack=0.1)
+
+    def _take(self, now: float, slack: float = 0.0) -> bool:
+        # a timer firing a little early must not skip a whole period: slack is a fraction of the period
+        if now - self._last_publish >= (1.0 - slack) * self.period_s:
+            self._last_publish = now
+            return True
+        return False
 
 
 class RecentSamples:
@@ -17,15 +100,24 @@ class RecentSamples:
     took a node's executor some 5 ms on each diagnostics tick, in which its messages waited).
     """
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int, whole_run: bool = False):
         if int(capacity) < 1:
             raise ValueError(f"capacity must be >= 1, got {capacity!r}")
         self._a = np.empty(int(capacity), np.float64)
         self._n = 0  # values appended in all
+        #: with ``whole_run``: every value since the start, binned (:class:`RunHistogram`), for
+        #: percentiles over the whole run (:meth:`run_percentiles`) beside those of the newest values
+        self.run = RunHistogram() if whole_run else None
 
     def append(self, value: float) -> None:
         self._a[self._n % self._a.shape[0]] = value
         self._n += 1
+        if self.run is not None:
+            self.run.append(value)
+
+    def run_percentiles(self, qs=(50, 99, 100)) -> tuple[float, ...] | None:
+        """Percentiles over every value appended since the start (needs ``whole_run``), or None."""
+        return None if self.run is None else self.run.percentiles(qs)
 
     def __len__(self) -> int:
         return min(self._n, self._a.shape[0])

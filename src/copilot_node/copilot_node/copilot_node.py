@@ -41,7 +41,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
-from bci_common.diagnostics import RecentSamples
+from bci_common.diagnostics import DiagnosticsCadence, RecentSamples
 from bci_common.graph import EVENT_NAMES, TOPICS
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
@@ -146,7 +146,9 @@ class CopilotNode(Node):
         if self.use_sensors:
             self.matches.subscription(self, NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
         self.matches.subscription(self, TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
-        self.create_timer(float(p["diagnostics_period_s"]), self._diagnostics_timer)
+        self._diag = DiagnosticsCadence(float(p["diagnostics_period_s"]))
+        self._diag_due = False  # set by the judging thread after a batch's verdicts when a message is due
+        self.create_timer(self._diag.period_s, self._diagnostics_timer)
         self._worker = threading.Thread(target=self._judging_loop, name="copilot_judging", daemon=True)
         self._worker.start()
         s = sel["sensors"] if self.use_sensors else sel["label_model"]
@@ -192,11 +194,18 @@ class CopilotNode(Node):
                     items.append(self._inbox.get_nowait())
                 except queue.Empty:
                     break
+            values = None
             with self._lock:
                 for fn, what, msg, t_mono, t_wall in items:
                     self._arrival = (t_mono, t_wall)
                     self._apply(fn, what, msg)
                 self._apply(self._process, "judging", None)
+                if self._diag_due:  # right after verdicts: read now, sent without the lock
+                    self._diag_due = False
+                    values = self._apply(self._read_diagnostics, "diagnostics", None)
+            if values is not None:
+                self._apply(self._publish_diagnostics, "diagnostics", values)
+            with self._lock:
                 if self._inbox.empty():  # idle: score the windows the EEG completed before their points come
                     self._apply(lambda: self.core.prescore(max_windows=_PRESCORE_WINDOWS), "prescoring", None)
 
@@ -279,6 +288,8 @@ class CopilotNode(Node):
                         f"decoder {self.core.copilot.decoder_id}: none of them is accepted; start the copilot with a "
                         f"checkpoint trained for {pt.model_id}")
                 self._publish(verdict, header, t_arrival, hops, judge_start, len(batch))
+            if self._diag.after_work():  # sent while no point waits for this node (DiagnosticsCadence)
+                self._diag_due = True
 
     def _publish(self, v, header, t_arrival: float, hops, judge_start, batch_size: int) -> None:
         msg = CopilotVerdict()
@@ -317,8 +328,12 @@ class CopilotNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics_timer(self) -> None:
-        # the judging thread waits only while the values are read, not while the message is built and sent
+        # while points flow the judging thread sends the diagnostics after its verdicts; this timer only
+        # for an idle copilot. The judging thread waits only while the values are read, not while the
+        # message is built and sent
         with self._lock:
+            if not self._diag.on_timer():
+                return
             values = self._apply(self._read_diagnostics, "diagnostics", None)
         if values is not None:
             self._apply(self._publish_diagnostics, "diagnostics", values)

@@ -34,7 +34,7 @@ import time
 
 from rclpy.node import Node
 
-from bci_common.diagnostics import RecentSamples
+from bci_common.diagnostics import DiagnosticsCadence, RecentSamples
 from bci_common.graph import DATASET_FRAME, TOPICS
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
@@ -131,7 +131,8 @@ class DecoderNode(Node):
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._infer_loop, name="decoder_inference", daemon=True)
         self._worker.start()
-        self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics)
+        self._diag = DiagnosticsCadence(float(p["diagnostics_period_s"]))
+        self.create_timer(self._diag.period_s, self._diagnostics_timer)
         self.get_logger().info(
             f"decoding with {decoder.model_id} ({'EEG+EMG' if decoder.uses_emg else 'EEG'}; window "
             f"{decoder.window} samples, delay {decoder.meta['delay_s']:.3f} s, step {self.stream.step}) on {device}"
@@ -218,6 +219,8 @@ class DecoderNode(Node):
         self._max_batch_seen = max(self._max_batch_seen, len(batch))
         for est in estimates:
             self._publish(est)
+        if self._diag.after_work():  # sent while no window waits for this node (DiagnosticsCadence)
+            self._publish_diagnostics()
 
     def _infer_loop(self) -> None:
         pending: list = []
@@ -271,6 +274,10 @@ class DecoderNode(Node):
         self.mid_pub.publish(pt)
         self._latency_s.append(latency_s)
         self._published += 1
+
+    def _diagnostics_timer(self) -> None:
+        if self._diag.on_timer():
+            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus

@@ -23,7 +23,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from bci_common.diagnostics import RecentSamples
+from bci_common.diagnostics import DiagnosticsCadence, RecentSamples
 from bci_common.graph import TOPICS
 from bci_common.matching import EndpointMatches
 from bci_data.kinematics import midpoint
@@ -150,9 +150,10 @@ class MujocoSimNode(Node):
         self._last_clock_ns: int | None = None
         self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0, targets_superseded=0)
         self._skipped_s = 0.0  # simulated time given up to stay with the clock
-        self._cmd_latency_s = RecentSamples(20000)
-        self._e2e_latency_s = RecentSamples(20000)
-        self._hop_rx_s = RecentSamples(20000)  # copilot's publication -> this node took the target
+        # the newest 20,000 (p50/p99/max on /diagnostics) and the whole run's (run_p50/run_p99/run_max)
+        self._cmd_latency_s = RecentSamples(20000, whole_run=True)
+        self._e2e_latency_s = RecentSamples(20000, whole_run=True)
+        self._hop_rx_s = RecentSamples(20000, whole_run=True)  # copilot's publication -> this node took the target
         self._verdict_pub: collections.OrderedDict[int, int] = collections.OrderedDict()  # stamp -> publish ns
         self._target_rx: collections.OrderedDict[int, int] = collections.OrderedDict()  # stamp -> receipt ns
         self._lead_s = RecentSamples(500)
@@ -196,7 +197,8 @@ class MujocoSimNode(Node):
         self._publish_every_ticks = max(1, round(1.0 / (rate_hz * control_period_s)))
         self._ticks = 0
         self.create_timer(control_period_s, self._on_control)
-        self.create_timer(float(P("diagnostics_period_s")), self._publish_diagnostics)
+        self._diag = DiagnosticsCadence(float(P("diagnostics_period_s")))
+        self.create_timer(self._diag.period_s, self._diagnostics_timer)
 
         self.renderer = self.writer = None
         self.render_path = str(P("render_path"))
@@ -365,6 +367,8 @@ class MujocoSimNode(Node):
             self._target_rx[stamp] = receipt
             while len(self._target_rx) > 2000:
                 self._target_rx.popitem(last=False)
+        if self._diag.after_work():  # sent while no target waits for this node (DiagnosticsCadence)
+            self._publish_diagnostics()
 
     def _on_verdict(self, msg) -> None:
         if not msg.accepted:
@@ -407,6 +411,8 @@ class MujocoSimNode(Node):
         r = self._frame_midpoint(msg)
         if r is not None:
             self._take_target(r[0], msg.header.frame_id, r[1], receipt)
+        if self._diag.after_work():
+            self._publish_diagnostics()
 
     def _on_true_frame(self, msg) -> None:
         r = self._frame_midpoint(msg)
@@ -450,6 +456,10 @@ class MujocoSimNode(Node):
         ps.pose.orientation.w, ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z = (float(v) for v in q)
         self.pose_pub.publish(ps)
 
+    def _diagnostics_timer(self) -> None:
+        if self._diag.on_timer():
+            self._publish_diagnostics()
+
     def _publish_diagnostics(self) -> None:
         wall, simt = time.monotonic(), self.sim.time_s
         w0, s0 = self._rtf_mark
@@ -476,6 +486,9 @@ class MujocoSimNode(Node):
             pc = q.percentiles((50, 99, 100))
             if pc is not None:
                 d[f"{name}_p50"], d[f"{name}_p99"], d[f"{name}_max"] = pc
+            pc = q.run_percentiles((50, 99, 100))
+            if pc is not None:
+                d[f"{name}_run_p50"], d[f"{name}_run_p99"], d[f"{name}_run_max"] = pc
         if self.writer is not None:
             d["frames_rendered"] = self.writer.frames_written
         rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]
