@@ -53,20 +53,33 @@ def test_recent_samples_with_the_whole_run_keep_what_the_ring_forgot():
     assert RecentSamples(10).run_percentiles() is None  # without whole_run: none
 
 
-def test_diagnostics_cadence_sends_after_work_once_a_period_and_on_the_timer_only_when_idle():
-    c = DiagnosticsCadence(1.0)
-    # windows every 0.1 s: one message per period, right after a window's work, none from the timer
-    sent_work, sent_timer = [], []
-    for k in range(1, 31):
-        t = 100.0 + 0.1 * k
-        if c.after_work(t):
-            sent_work.append(round(t, 1))
-        if k % 10 == 5 and c.on_timer(t + 0.05):
-            sent_timer.append(t)
-    assert sent_work == [100.1, 101.1, 102.1] and sent_timer == []
-    # the windows stop: the timer takes over once the node has been idle for half a period
-    assert not c.on_timer(103.3)  # 0.3 s since the last window
-    assert c.on_timer(103.6) and not c.on_timer(103.7)
-    assert c.on_timer(104.55)  # a timer a little early (within a tenth of the period) still sends
+def test_diagnostics_cadence_sends_once_a_period_in_the_quiet_time_between_windows():
+    c = DiagnosticsCadence(1.0, quiet_s=0.03)
+    # windows every 0.1 s (work at k * 0.1), a frame every 0.02 s: a message at the first quiet frame
+    # once a period has passed, never within 30 ms of the node's work
+    sent, frames = [], []
+    for k in range(0, 1500):
+        t = 100.0 + 0.02 * k
+        if k % 5 == 0:
+            c.work(t)
+        elif c.due(t):
+            sent.append(t)
+            frames.append(k % 5)
+    assert len(sent) == 30
+    gaps = np.diff(sent)
+    assert gaps.min() >= 0.98 and gaps.max() <= 1.101
+    assert set(frames) <= {2, 3, 4}  # 40 ms or more after the window's work, never the frame after it
+    # a node that is never quiet still sends, every 1.5 periods
+    busy = DiagnosticsCadence(1.0)
+    sent = []
+    for k in range(400):
+        t = 200.0 + 0.01 * k
+        busy.work(t)
+        if busy.due(t):
+            sent.append(t)
+    assert len(sent) == 3 and np.allclose(np.diff(sent), 1.5, atol=0.011)
+    # an idle node (a timer): a period apart, a timer a little early still sends
+    idle = DiagnosticsCadence(1.0)
+    assert idle.due(300.0) and not idle.due(300.5) and idle.due(300.99) and not idle.due(301.5)
     with pytest.raises(ValueError, match="must be > 0"):
         DiagnosticsCadence(0)

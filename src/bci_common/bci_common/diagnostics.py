@@ -58,35 +58,40 @@ class RunHistogram:
 
 
 class DiagnosticsCadence:
-    """When a node publishes its /diagnostics: once a period, right after its own work on a window
-    (``after_work``), so the message is built while no window waits for the node (at 1 Hz in a node on
-    a window's path, a tick that came while a window passed delayed about 1 % of the windows, its p99);
-    a timer (``on_timer``, at the period) publishes only while the node has had no such work for half a
-    period (an idle graph, a node without windows). Times are ``time.monotonic()`` seconds."""
+    """When a node sends its /diagnostics: once a period, in the graph's quiet time between windows.
 
-    def __init__(self, period_s: float):
+    The node calls :meth:`work` when it finishes its part of a window (a decoded estimate, a verdict, a
+    joint command) and :meth:`due` at moments that are on no window's path (a frame that completed no
+    window, a control tick, its diagnostics timer); a message is due once a period has passed and the
+    node's last work is ``quiet_s`` behind it, when the nodes after it on the path are done with that
+    window too. At 1 Hz on a timer of its own a node built its message while a window passed about one
+    time in a hundred (its p99), and right after its own work while the next node worked on the window.
+    A node that never gets quiet (a fast replay) still sends one every ``1.5`` periods. Times are
+    ``time.monotonic()`` seconds.
+    """
+
+    def __init__(self, period_s: float, quiet_s: float = 0.03):
         if not float(period_s) > 0:
             raise ValueError(f"diagnostics period must be > 0 s, got {period_s!r}")
         self.period_s = float(period_s)
+        self.quiet_s = float(quiet_s)
         self._last_publish = -math.inf
         self._last_work = -math.inf
 
-    def after_work(self, now: float | None = None) -> bool:
-        """The node just finished a window's work: True when a message is due now (the caller sends it)."""
-        now = time.monotonic() if now is None else now
-        self._last_work = now
-        return self._take(now)
+    def work(self, now: float | None = None) -> None:
+        """The node just finished its part of a window."""
+        self._last_work = time.monotonic() if now is None else now
 
-    def on_timer(self, now: float | None = None) -> bool:
-        """The period's timer: True when the node has been idle for half a period and a message is due."""
+    def due(self, now: float | None = None) -> bool:
+        """True when a message is due now (the caller sends it): a period since the last one (less 2 %,
+        for a timer that fires early) and the node quiet, or one and a half periods in any case."""
         now = time.monotonic() if now is None else now
-        if now - self._last_work < 0.5 * self.period_s:
+        if self._last_publish == -math.inf:  # the first look: one is due, at the first quiet moment
+            self._last_publish = now - self.period_s
+        since = now - self._last_publish
+        if since < 0.98 * self.period_s:
             return False
-        return self._take(now, slack=0.1)
-
-    def _take(self, now: float, slack: float = 0.0) -> bool:
-        # a timer firing a little early must not skip a whole period: slack is a fraction of the period
-        if now - self._last_publish >= (1.0 - slack) * self.period_s:
+        if now - self._last_work >= self.quiet_s or since >= 1.5 * self.period_s:
             self._last_publish = now
             return True
         return False

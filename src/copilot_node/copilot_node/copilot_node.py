@@ -147,7 +147,6 @@ class CopilotNode(Node):
             self.matches.subscription(self, NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
         self.matches.subscription(self, TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
         self._diag = DiagnosticsCadence(float(p["diagnostics_period_s"]))
-        self._diag_due = False  # set by the judging thread after a batch's verdicts when a message is due
         self.create_timer(self._diag.period_s, self._diagnostics_timer)
         self._worker = threading.Thread(target=self._judging_loop, name="copilot_judging", daemon=True)
         self._worker.start()
@@ -200,9 +199,8 @@ class CopilotNode(Node):
                     self._arrival = (t_mono, t_wall)
                     self._apply(fn, what, msg)
                 self._apply(self._process, "judging", None)
-                if self._diag_due:  # right after verdicts: read now, sent without the lock
-                    self._diag_due = False
-                    values = self._apply(self._read_diagnostics, "diagnostics", None)
+                if not self._pending and self._diag.due():  # the graph's quiet time (DiagnosticsCadence):
+                    values = self._apply(self._read_diagnostics, "diagnostics", None)  # sent without the lock
             if values is not None:
                 self._apply(self._publish_diagnostics, "diagnostics", values)
             with self._lock:
@@ -288,8 +286,7 @@ class CopilotNode(Node):
                         f"decoder {self.core.copilot.decoder_id}: none of them is accepted; start the copilot with a "
                         f"checkpoint trained for {pt.model_id}")
                 self._publish(verdict, header, t_arrival, hops, judge_start, len(batch))
-            if self._diag.after_work():  # sent while no point waits for this node (DiagnosticsCadence)
-                self._diag_due = True
+            self._diag.work()
 
     def _publish(self, v, header, t_arrival: float, hops, judge_start, batch_size: int) -> None:
         msg = CopilotVerdict()
@@ -328,11 +325,10 @@ class CopilotNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _diagnostics_timer(self) -> None:
-        # while points flow the judging thread sends the diagnostics after its verdicts; this timer only
-        # for an idle copilot. The judging thread waits only while the values are read, not while the
-        # message is built and sent
+        # the judging thread sends them in the quiet time between points as it takes the streams; this
+        # timer, for a copilot that gets nothing, waits for the lock only while the values are read
         with self._lock:
-            if not self._diag.on_timer():
+            if not self._diag.due():
                 return
             values = self._apply(self._read_diagnostics, "diagnostics", None)
         if values is not None:

@@ -170,6 +170,8 @@ class DecoderNode(Node):
             return
         if jobs:
             self._dispatch(jobs)
+        elif self._diag.due():  # a frame that completed no window: the graph's quiet time (DiagnosticsCadence)
+            self._publish_diagnostics()
 
     def _on_emg(self, msg) -> None:
         from .checkpoint import CheckpointMismatch
@@ -191,6 +193,8 @@ class DecoderNode(Node):
             return
         if jobs:
             self._dispatch(jobs)
+        elif self._diag.due():  # a frame that completed no window: the graph's quiet time (DiagnosticsCadence)
+            self._publish_diagnostics()
 
     # ------------------------------------------------------------------ inference and output
     def _dispatch(self, jobs: list) -> None:
@@ -219,8 +223,7 @@ class DecoderNode(Node):
         self._max_batch_seen = max(self._max_batch_seen, len(batch))
         for est in estimates:
             self._publish(est)
-        if self._diag.after_work():  # sent while no window waits for this node (DiagnosticsCadence)
-            self._publish_diagnostics()
+        self._diag.work()
 
     def _infer_loop(self) -> None:
         pending: list = []
@@ -276,7 +279,7 @@ class DecoderNode(Node):
         self._published += 1
 
     def _diagnostics_timer(self) -> None:
-        if self._diag.on_timer():
+        if self._diag.due():
             self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:

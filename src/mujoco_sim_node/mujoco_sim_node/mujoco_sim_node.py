@@ -197,8 +197,8 @@ class MujocoSimNode(Node):
         self._publish_every_ticks = max(1, round(1.0 / (rate_hz * control_period_s)))
         self._ticks = 0
         self.create_timer(control_period_s, self._on_control)
+        # /diagnostics from the control tick, in the graph's quiet time (no timer of their own)
         self._diag = DiagnosticsCadence(float(P("diagnostics_period_s")))
-        self.create_timer(self._diag.period_s, self._diagnostics_timer)
 
         self.renderer = self.writer = None
         self.render_path = str(P("render_path"))
@@ -278,6 +278,8 @@ class MujocoSimNode(Node):
         if self._ticks % self._publish_every_ticks == 0:
             self._publish_state()
         self._ticks += 1
+        if self._diag.due():  # a tick in the graph's quiet time (DiagnosticsCadence)
+            self._publish_diagnostics()
 
     def _control(self) -> None:
         now = self._now_ns()
@@ -367,8 +369,7 @@ class MujocoSimNode(Node):
             self._target_rx[stamp] = receipt
             while len(self._target_rx) > 2000:
                 self._target_rx.popitem(last=False)
-        if self._diag.after_work():  # sent while no target waits for this node (DiagnosticsCadence)
-            self._publish_diagnostics()
+        self._diag.work()
 
     def _on_verdict(self, msg) -> None:
         if not msg.accepted:
@@ -411,8 +412,7 @@ class MujocoSimNode(Node):
         r = self._frame_midpoint(msg)
         if r is not None:
             self._take_target(r[0], msg.header.frame_id, r[1], receipt)
-        if self._diag.after_work():
-            self._publish_diagnostics()
+        self._diag.work()
 
     def _on_true_frame(self, msg) -> None:
         r = self._frame_midpoint(msg)
@@ -455,10 +455,6 @@ class MujocoSimNode(Node):
         ps.pose.position.x, ps.pose.position.y, ps.pose.position.z = (float(v) for v in p)
         ps.pose.orientation.w, ps.pose.orientation.x, ps.pose.orientation.y, ps.pose.orientation.z = (float(v) for v in q)
         self.pose_pub.publish(ps)
-
-    def _diagnostics_timer(self) -> None:
-        if self._diag.on_timer():
-            self._publish_diagnostics()
 
     def _publish_diagnostics(self) -> None:
         wall, simt = time.monotonic(), self.sim.time_s
