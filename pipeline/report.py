@@ -236,13 +236,37 @@ def format_report(rep: dict) -> str:
     return "\n".join(lines)
 
 
+#: columns of hops.csv after the window's last sample: the stamps a verdict carries (wall clock, ns)
+HOP_STAMPS = ("source_publish_ns", "decoder_receive_ns", "inference_start_ns", "inference_end_ns",
+              "decoder_publish_ns", "copilot_receive_ns", "judge_start_ns", "copilot_publish_ns")
+
+
+def write_hops_csv(verdicts: list[dict], path: Path) -> Path:
+    """One row per verdict: the window's last sample, whether it was accepted, and the eight stamps it
+    carries (HOP_STAMPS; 0 where a node did not stamp), for a look at single windows (which hop a slow
+    one lost its time in, and when in the run)."""
+    import csv
+
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(("window_last_sample", "accepted", "batch_size") + HOP_STAMPS)
+        for v in verdicts:
+            hops = list(v.get("hops_ns") or ())
+            hops = (hops + [0] * len(HOP_STAMPS))[:len(HOP_STAMPS)]
+            w.writerow([int(v["last"]), int(bool(v["accepted"])), int(v.get("batch_size", 0))] + [int(h) for h in hops])
+    return path
+
+
 def write_artifacts(rep: dict, rec, out_dir: Path) -> list[Path]:
-    """report.txt, report.json, trajectories.png, copilot_states.png in out_dir."""
+    """report.txt, report.json, hops.csv (per verdict, the stamps of its hops), trajectories.png,
+    copilot_states.png in out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     (out_dir / "report.txt").write_text(format_report(rep) + "\n")
     write_json(out_dir / "report.json", rep, indent=2, default=str)
     written += [out_dir / "report.txt", out_dir / "report.json"]
+    if rec.verdicts:
+        written.append(write_hops_csv(rec.verdicts, out_dir / "hops.csv"))
     try:
         written += _plots(rec, out_dir)
     except Exception as e:  # noqa: BLE001 - a plot must never lose the report

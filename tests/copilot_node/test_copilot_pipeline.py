@@ -139,7 +139,8 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
 def test_streaming_core_equals_offline_gating(bundle, events_from):
     """A span of two lifts replayed in 20 ms (200 ms) chunks, the ready points judged in batches, gives the same
     verdicts as gating the recording at once, with the trial events taken from the sensor stream's
-    trigger channel, or from /trial/events when the sensor stream has none."""
+    trigger channel, or from /trial/events when the sensor stream has none; the state machine caught up
+    with the streams between chunks (as the node does while idle) or not."""
     from bci_common.graph import SENSOR_CHANNELS
     from copilot_node.online_copilot import CopilotStream, DecodedPoint
     from bci_data.dataset import WayEegGal
@@ -159,7 +160,8 @@ def test_streaming_core_equals_offline_gating(bundle, events_from):
     plan = ReplayPlan(recording(WayEegGal(bundle.root), p, s, [l, l + 1]),
                       chunk_samples=100 if events_from == "marker" else 10)
     names = list(plan.streams["sensors"].channel_names)
-    for step in plan.iter_steps():
+    caught_up = 0
+    for k_step, step in enumerate(plan.iter_steps()):
         c = step.chunks
         # arrival order differs from sample order on purpose: sensors and events first, EEG last
         sens = c["sensors"].data
@@ -173,6 +175,8 @@ def test_streaming_core_equals_offline_gating(bundle, events_from):
         if "emg" in c:
             core.push_emg(c["emg"].data, c["emg"].first_sample)
         core.push_eeg(c["eeg"].data, c["eeg"].first_sample)
+        if k_step % 3:  # the machine fed up to the next point's window ahead of it, two chunks in three
+            caught_up += core.catch_up()
         ready = []
         while len(verdicts) + len(ready) < len(points) and all(core.ready(points[len(verdicts) + len(ready)])):
             ready.append(points[len(verdicts) + len(ready)])
@@ -181,7 +185,7 @@ def test_streaming_core_equals_offline_gating(bundle, events_from):
         assert core.markers_live and core.counters.marker_events == core.counters.topic_events_superseded > 0
     else:
         assert not core.markers_live and core.counters.marker_events == 0
-    assert core.counters.late_events == 0
+    assert core.counters.late_events == 0 and caught_up > 10
     if events_from == "marker":  # 100-sample chunks complete two windows each: judged two at a time
         assert core.counters.max_batch == 2 and core.counters.batches < len(points)
     assert len(verdicts) == len(points) == len(offline) > 100

@@ -68,6 +68,7 @@ class Copilot:
         self.meta = meta
         self._label_fn = self.label_net  # (eeg, emg or None) -> logits; prepare_inference() traces it
         self._embed_fn = self.critic_net.embed  # window (EEG, then EMG channels) -> embedding
+        self._score_np = None  # prepare_inference(): the critic's last layers as numpy arrays
         self.traced = False
         norm = meta["normalisation"]
         self.eeg_scale_uv = np.asarray(norm["eeg_scale_uv"], np.float32)
@@ -143,6 +144,9 @@ class Copilot:
         self._label_fn = label or self.label_net
         self._embed_fn = traced_for_inference(self.critic_net, self.critic_net.embed, [(2, c + ce, t)], log=log)
         self.traced = label is not None and self._embed_fn is not self.critic_net.embed
+        self._score_np = _numpy_head(self.critic_net)
+        if self._score_np is None and log is not None:
+            log("the critic's head is not Linear-ELU-Dropout-Linear: it runs in torch")
         return self
 
     def _inputs(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None) -> tuple:
@@ -214,20 +218,29 @@ class Copilot:
             return np.zeros((0, N_STATES)), np.zeros((0, self.critic_net.eeg_proj.out_features), np.float32)
         return torch.cat(probs).numpy().astype(np.float64), torch.cat(emb).numpy()
 
-    @torch.no_grad()
     def confidence_from_embedding(self, embedding: np.ndarray, y_pred_m: np.ndarray, state: np.ndarray) -> np.ndarray:
         """Critic's confidence (N,) from the windows' embeddings (N, hidden) (:meth:`window_features`), the
         decoder's outputs (N, 6, m) and the machine's states (N,); the same as :meth:`confidence`."""
-        h = torch.from_numpy(np.ascontiguousarray(embedding, dtype=np.float32))
-        d = torch.from_numpy(self.decoder_out_in(y_pred_m))
+        h = np.ascontiguousarray(embedding, dtype=np.float32)
+        d = self.decoder_out_in(y_pred_m)
         st = np.asarray(state, dtype=np.int64).reshape(-1)
         if st.shape[0] != h.shape[0] or d.shape[0] != h.shape[0]:
             raise ValueError(f"confidence needs N of everything: windows {h.shape[0]}, outputs {d.shape[0]}, "
                              f"states {st.shape[0]}")
         if not h.shape[0]:
             return np.zeros(0)
-        oh = torch.nn.functional.one_hot(torch.from_numpy(st), N_STATES).float()
-        return torch.sigmoid(self.critic_net.score(h, d, oh)).numpy().astype(np.float64)
+        if st.min() < 0 or st.max() >= N_STATES:
+            raise ValueError(f"states must be in 0..{N_STATES - 1}, got {sorted(set(st.tolist()))}")
+        if self._score_np is not None:  # the same arithmetic in float32, without torch's per-op cost
+            w_emb, w_out, w_state, b1, w2, b2 = self._score_np
+            a = h @ w_emb + d @ w_out + w_state[st] + b1  # the one-hot state picks a row
+            a = np.where(a > 0, a, np.expm1(np.minimum(a, 0)))  # ELU (alpha 1)
+            z = (a @ w2 + b2)[:, 0].astype(np.float64)
+            return 1.0 / (1.0 + np.exp(-z))
+        with torch.no_grad():
+            oh = torch.nn.functional.one_hot(torch.from_numpy(st), N_STATES).float()
+            return torch.sigmoid(self.critic_net.score(torch.from_numpy(h), torch.from_numpy(d), oh)).numpy() \
+                .astype(np.float64)
 
     def decide(self, confidence: np.ndarray, state: np.ndarray, classifier_state: np.ndarray,
                mode: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -255,3 +268,24 @@ class Copilot:
                 "window": self.window,
                 "step": self.step, "target_retained_fraction": self.target_retained_fraction,
                 "thresholds": {m: self.thresholds[m].to_dict() for m in MODES}}
+
+
+def _numpy_head(critic_net) -> tuple | None:
+    """The critic's head (Linear, ELU, Dropout, Linear: eval mode) as float32 numpy arrays (the first
+    layer's weights for the embedding, the decoder's outputs and the state, transposed; its bias; the
+    second layer's weights, transposed, and bias), for scoring one point at a time without torch's cost
+    per operation (a few µs instead of about 0.2 ms); None for another head, which then runs in torch."""
+    head = getattr(critic_net, "head", None)
+    mods = list(head) if isinstance(head, torch.nn.Sequential) else []
+    if len(mods) != 4 or not (isinstance(mods[0], torch.nn.Linear) and isinstance(mods[1], torch.nn.ELU)
+                              and float(mods[1].alpha) == 1.0 and isinstance(mods[2], torch.nn.Dropout)
+                              and isinstance(mods[3], torch.nn.Linear) and mods[3].out_features == 1):
+        return None
+    arr = lambda t: np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)  # noqa: E731
+    n_emb, n_out = critic_net.eeg_proj.out_features, critic_net.n_decoder_outputs
+    w1 = arr(mods[0].weight)
+    if w1.shape[1] != n_emb + n_out + critic_net.n_states:
+        return None
+    return (np.ascontiguousarray(w1[:, :n_emb].T), np.ascontiguousarray(w1[:, n_emb:n_emb + n_out].T),
+            np.ascontiguousarray(w1[:, n_emb + n_out:].T), arr(mods[0].bias), np.ascontiguousarray(arr(mods[3].weight).T),
+            arr(mods[3].bias))

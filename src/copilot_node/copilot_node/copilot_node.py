@@ -26,7 +26,9 @@ moment its last stream arrives; one that fell behind (a burst, a fast replay) ta
 batches instead of one forward pass per point, while the executor keeps taking messages. When nothing
 is waiting, the thread prescores the windows the EEG has completed (the networks' window part, see
 :meth:`~copilot_node.online_copilot.CopilotStream.prescore`, a few at a time) while the decoder decodes
-them, so a point is judged with the critic's last layers and the machine's step when it comes.
+them, and steps the state machine through the sensor samples and events up to the next point's window
+(:meth:`~copilot_node.online_copilot.CopilotStream.catch_up`), so a point is judged with the critic's
+last layers and the machine's step on its label when it comes.
 """
 from __future__ import annotations
 
@@ -204,8 +206,10 @@ class CopilotNode(Node):
             if values is not None:
                 self._apply(self._publish_diagnostics, "diagnostics", values)
             with self._lock:
-                if self._inbox.empty():  # idle: score the windows the EEG completed before their points come
+                if self._inbox.empty():  # idle: score the windows the EEG completed before their points come,
+                    # and step the machine through the sensor samples and events up to the next point's window
                     self._apply(lambda: self.core.prescore(max_windows=_PRESCORE_WINDOWS), "prescoring", None)
+                    self._apply(self.core.catch_up, "catching up", None)
 
     def close(self) -> None:
         """Stop the judging thread (called by run_node before destroying the node)."""

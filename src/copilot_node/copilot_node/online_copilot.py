@@ -33,7 +33,9 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
    soon as the EEG reaches their last sample, while the decoder decodes the same window, so judging a
    point that comes takes the critic's last layers and the machine's step only. It starts once a
    judged point lay on the schedule and only scores windows after the newest judged point; a point
-   whose window was not prescored is scored when judged, with the same result.
+   whose window was not prescored is scored when judged, with the same result. The state machine's part
+   that needs only the streams does not wait either: :meth:`CopilotStream.catch_up` feeds it the events
+   and sensor samples up to the next scheduled point's last sample, so judging applies the label alone.
 
 A point from another decoder than the copilot's is not judged: verdict not accepted, counted.
 The ingestion's one policy applies: a gap in first_sample resets that stream's filter and buffer (no
@@ -305,6 +307,24 @@ class CopilotStream:
             self._features[last] = (probs[i], emb[i])
         self.counters.windows_prescored += len(wins)
         return len(wins)
+
+    def catch_up(self) -> bool:
+        """Feed the state machine the queued events and sensor samples up to the next scheduled point's
+        last sample, ahead of that point (the part of judging that needs only the streams, done in the
+        copilot's idle time as :meth:`prescore` does the networks' part); returns whether anything was
+        fed. Judging then takes what came since and the point's label, in the same order as without.
+
+        Nothing is fed until a judged point lay on the schedule, and never past the next scheduled last
+        sample after the newest judged point: a point still to come has its label applied after exactly
+        the samples up to its last one, as :meth:`judge_batch` applies it.
+        """
+        if not self._on_schedule or self._judged_last is None:
+            return False
+        bound = self._judged_last + self.copilot.step
+        pending = (self._sensor_q and self._sensor_q[0][0] <= bound) or (self._event_q and self._event_q[0][0] <= bound)
+        if pending:
+            self._advance(bound)
+        return bool(pending)
 
     def push_sensors(self, first_sample: int, data: np.ndarray, channel_names: Sequence[str],
                      rate_hz: float | None = None) -> None:
