@@ -70,6 +70,9 @@ def traced_for_inference(owner: torch.nn.Module, fn: Callable, example_shapes: S
         with torch.no_grad(), warnings.catch_warnings():
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit's own notice, once per call
+            # one call first: what a module computes once and caches on its first call (the positional
+            # code of the attention networks) is then a constant of the trace, not recomputed per call
+            fn(*examples[1])
             traced = torch.jit.freeze(torch.jit.trace(_Call(owner, fn).eval(), examples[0], check_trace=False))
             for ex in examples + examples:  # also warms it up: its first calls optimise the graph
                 want, got = fn(*ex), traced(*ex)

@@ -347,8 +347,9 @@ class SinusoidalPositionalEncoding(nn.Module):
         return self._cache[key]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # x: (B, L, D)
-        return x + self._code(x.shape[1], x.device, x.dtype)  # (B, L, D)
+        # x: (B, L, D); int(): a trace (decoder_node.traced) then holds the cached code as a constant
+        # for its fixed token count instead of computing it again on every call
+        return x + self._code(int(x.shape[1]), x.device, x.dtype)  # (B, L, D)
 
 
 class SelfAttentionBlock(nn.Module):
