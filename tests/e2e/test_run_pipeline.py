@@ -86,6 +86,15 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
         assert br[key]["p50_ms"] >= 0, (key, br[key])
     assert br["decoder_max_batch"] >= 1 and br["copilot_max_batch"] >= 1
     assert "source publishes -> decoder takes the frame" in r.stdout, "the report prints the breakdown"
+    # hops.csv: a row per verdict with the stamps of its hops, in the order a point travels
+    import csv
+
+    rows = list(csv.DictReader((out / "hops.csv").open()))
+    assert len(rows) == c["verdicts"]
+    order = ("source_publish_ns", "decoder_receive_ns", "inference_start_ns", "inference_end_ns",
+             "decoder_publish_ns", "copilot_receive_ns", "judge_start_ns", "copilot_publish_ns")
+    assert all(0 < int(row[order[0]]) <= int(row[order[-1]]) for row in rows)
+    assert sum(int(row["accepted"]) for row in rows) == c["targets_accepted"]
     for f in ("report.txt", "trajectories.png", "copilot_states.png", "graph.log", "parameters.yaml"):
         assert (out / f).stat().st_size > 0, f
     assert "Run report" in r.stdout

@@ -328,15 +328,15 @@ class ReplayPlan:
                         raise ValueError(f"chunk_samples must be an integer >= 1, got {c!r}")
                     b = min(a + int(c), end)
                     first = offsets["eeg"] + first_stream + (a - row)
-                    chunks = {
-                        "eeg": Chunk("eeg", first, self._eeg[a:b]),
-                        "kinematics": Chunk("kinematics", first, self._kin[a:b]),
-                        "sensors": Chunk("sensors", first, self._sensors[a:b]),
-                    }
+                    # in the order they are published: what a window's path waits for first (the EEG, the
+                    # EMG a fused decoder needs, the sensors the copilot needs), the true hand last
+                    chunks = {"eeg": Chunk("eeg", first, self._eeg[a:b])}
                     if self._emg is not None:
                         eb = r * b + (self._emg_tail if b == n_rows else 0)
                         chunks["emg"] = Chunk("emg", offsets["emg"] + r * (first - offsets["eeg"]),
                                               self._emg[r * a:eb])
+                    chunks["sensors"] = Chunk("sensors", first, self._sensors[a:b])
+                    chunks["kinematics"] = Chunk("kinematics", first, self._kin[a:b])
                     end_stream = first - offsets["eeg"] + (b - a)
                     events = []
                     while ev_i < len(self._events) and self._events[ev_i][0] < end_stream:
