@@ -20,8 +20,11 @@ first and last ten minutes (mean), their ratio, and the simulator's bounded stat
 
 Both record the machine's speed before and after (the default decoder network's forward pass on one
 window, one thread: a shared VM's speed drifts, and rows measured at different reference speeds do not
-compare). Prints a JSON object and a table; writes pipeline_benchmark.json (or pipeline_soak.json) and a PNG into
---out. Timings depend on the machine and its load: the JSON records both.
+compare), and the CPUs' steal time over each run (/proc/stat: the share of the time the hypervisor gave the
+virtual CPUs to others, which the VM's own load does not show; the soak also every 10 s, plotted beside
+the latency to the verdict over the hour from the run's hops.csv). Prints a JSON object and a table; writes
+pipeline_benchmark.json (or pipeline_soak.json) and a PNG into --out. Timings depend on the machine and its
+load: the JSON records both.
 """
 from __future__ import annotations
 
@@ -39,18 +42,75 @@ NODES = ("source", "decoder", "copilot", "sim")
 CPU_COLUMNS = NODES + ("monitor",)  # the runner's own process (the monitor node and the supervision) as well
 
 
+def cpu_times(stat_text: str | None = None) -> tuple[int, int] | None:
+    """(steal, total) jiffies of all CPUs from /proc/stat's first line (or the given text); None where the
+    kernel does not say (not Linux, or no steal column)."""
+    try:
+        text = stat_text if stat_text is not None else Path("/proc/stat").read_text()
+    except OSError:
+        return None
+    fields = text.splitlines()[0].split() if text else []
+    if len(fields) < 9 or fields[0] != "cpu":
+        return None
+    vals = [int(v) for v in fields[1:9]]  # user nice system idle iowait irq softirq steal (guest is in user)
+    return vals[7], sum(vals)
+
+
+def steal_pct(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """The share of the CPUs' time the hypervisor gave to others between two cpu_times() readings, in %:
+    what a VM's own load figures do not show, and what makes the same code's latency swing from hour to hour."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return 100.0 * (after[0] - before[0]) / (after[1] - before[1])
+
+
+class StealSampler:
+    """Samples the CPUs' steal time every period_s in a thread while a run goes on: its timeline
+    ([minutes, %] per period) and the mean over the run."""
+
+    def __init__(self, period_s: float = 10.0):
+        import threading
+
+        self.period_s, self.timeline = period_s, []
+        self._stop = threading.Event()
+        self._t0, self._first = time.monotonic(), cpu_times()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        last = self._first
+        while not self._stop.wait(self.period_s):
+            now = cpu_times()
+            pct = steal_pct(last, now)
+            if pct is not None:
+                self.timeline.append([round((time.monotonic() - self._t0) / 60, 3), round(pct, 2)])
+            last = now
+
+    def stop(self) -> float | None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        return steal_pct(self._first, cpu_times())
+
+
 def run_graph(args: list[str], out: Path, timeout_s: float) -> dict:
-    """One run of run_pipeline.py; its report (with the command's exit code and wall time)."""
+    """One run of run_pipeline.py; its report (with the command's exit code and wall time, and the CPUs'
+    steal time over the run)."""
     out.mkdir(parents=True, exist_ok=True)
     cmd = [sys.executable, str(ROOT / "run_pipeline.py"), *args, "--out", str(out)]
     t0 = time.monotonic()
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    steal = StealSampler()
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
+                           env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    finally:
+        steal_mean = steal.stop()
     (out / "stdout.txt").write_text(r.stdout + r.stderr)
     rp = out / "report.json"
     if not rp.exists():
         raise SystemExit(f"{' '.join(cmd)} wrote no report (exit {r.returncode}):\n{(r.stdout + r.stderr)[-3000:]}")
     rep = json.loads(rp.read_text())
     rep["_command_exit"], rep["_command_wall_s"] = r.returncode, time.monotonic() - t0
+    rep["_steal_pct"], rep["_steal_timeline"] = steal_mean, steal.timeline
     return rep
 
 
@@ -64,6 +124,7 @@ def figures(rep: dict, speed: float) -> dict:
     lossless = bool(exp) and dec == exp and c["verdicts"] == dec and unmatched == 0 and not lo["eeg_samples_lost"]
     return dict(
         speed=speed, exit_code=rep["_command_exit"], wall_s=rep["_command_wall_s"], run_wall_s=rep["wall_time_s"],
+        cpu_steal_pct=rep.get("_steal_pct"),
         eeg_samples=c["eeg_samples"], windows_expected=exp, windows_decoded=dec,
         windows_lost=(exp - dec) if exp is not None else None, verdicts=c["verdicts"], copilot_unmatched=unmatched,
         eeg_samples_lost=lo["eeg_samples_lost"], lossless=lossless,
@@ -88,7 +149,7 @@ def _fmt(v, spec="{:.1f}") -> str:
 
 def print_sweep(rows: list[dict]) -> None:
     print(f"\n{'speed':>6}{'windows':>13}{'unmatched':>10}{'lost smp':>9}{'decoded p50/p99 ms':>21}"
-          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim/mon   arm: RTF, physics %, lead p50 s")
+          f"{'verdict p50/p99':>18}{'command p50/p99':>18}  CPU % src/dec/cop/sim/mon  steal %   arm: RTF, physics %, lead p50 s")
     for r in rows:
         cpu = "/".join(_fmt(r["cpu_mean_pct"].get(n), "{:.0f}") for n in CPU_COLUMNS)
         print(f"{_fmt(r['speed'], '{:g}'):>6}{r['windows_decoded']:>6}/{r['windows_expected'] or 0:<6}"
@@ -96,7 +157,8 @@ def print_sweep(rows: list[dict]) -> None:
               f"{_fmt(r['decoded_p50_ms']):>11}/{_fmt(r['decoded_p99_ms']):<9}"
               f"{_fmt(r['verdict_p50_ms']):>9}/{_fmt(r['verdict_p99_ms']):<8}"
               f"{_fmt(r['command_p50_ms']):>9}/{_fmt(r['command_p99_ms']):<8}  {cpu:<19}"
-              f"  {_fmt(r.get('real_time_factor'), '{:.1f}')}, "
+              f"{_fmt(r.get('cpu_steal_pct')):>9}"
+              f"   {_fmt(r.get('real_time_factor'), '{:.1f}')}, "
               f"{_fmt(100 * r['physics_fraction'] if r.get('physics_fraction') is not None else None, '{:.0f}')}, "
               f"{_fmt(r.get('target_lead_p50_s'), '{:.2f}')}"
               + ("" if r["lossless"] else "   (losses)"))
@@ -216,6 +278,32 @@ def sweep(args) -> int:
     return 0
 
 
+def latency_over_time(hops_csv: Path, bin_s: float = 120.0) -> list[list[float]]:
+    """[minute, p50 ms, p99 ms] of last sample -> verdict per bin_s of the run, from a run's hops.csv
+    (the source's publication and the copilot's, per verdict); [] where there is none."""
+    import csv
+
+    import numpy as np
+
+    try:
+        with open(hops_csv, newline="") as f:
+            rows = [(int(r["source_publish_ns"]), int(r["copilot_publish_ns"])) for r in csv.DictReader(f)]
+    except (OSError, KeyError, ValueError):
+        return []
+    a = np.array([r for r in rows if r[0] > 0 and r[1] > 0], dtype=np.int64).reshape(-1, 2)
+    if not len(a):
+        return []
+    t = (a[:, 0] - a[0, 0]) / 1e9
+    lat = (a[:, 1] - a[:, 0]) / 1e6
+    out = []
+    for b in range(int(t[-1] // bin_s) + 1):
+        sel = lat[(t >= b * bin_s) & (t < (b + 1) * bin_s)]
+        if len(sel):
+            out.append([round((b + 0.5) * bin_s / 60, 2), round(float(np.percentile(sel, 50)), 2),
+                        round(float(np.percentile(sel, 99)), 2)])
+    return out
+
+
 def soak(args) -> int:
     minutes = float(args.soak_minutes)
     reference_before = machine_reference_ms()
@@ -240,7 +328,9 @@ def soak(args) -> int:
     out = dict(meta=dict(machine=platform.node(), cpus=os.cpu_count(), minutes=minutes, window_s=window_s,
                          date=time.strftime("%Y-%m-%d %H:%M"), reference_forward_ms_before=reference_before,
                          reference_forward_ms_after=machine_reference_ms()),
-               nodes=nodes, run=figures(rep, 1.0), sim_diagnostics=sim)
+               nodes=nodes, run=figures(rep, 1.0), sim_diagnostics=sim,
+               cpu_steal_timeline=rep.get("_steal_timeline") or [],
+               verdict_latency_by_minute=latency_over_time(args.out / "pipeline_soak_run" / "hops.csv"))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline_soak.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
@@ -249,23 +339,44 @@ def soak(args) -> int:
     for n, v in nodes.items():
         print(f"{n:<10}{v['rss_first_mib']:>15.1f}{v['rss_last_mib']:>14.1f}{v['growth_pct']:>10.2f}"
               f"{v['cpu_mean_pct']:>8.1f}" + ("" if v["within_5pct"] else "   (over 5%)"))
+    print(f"CPU steal time over the run: {_fmt(out['run'].get('cpu_steal_pct'))} %")
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(7, 3.5))
-        for name, r in (rep.get("resources") or {}).items():
-            tl = r.get("rss_timeline_mib") or []
-            ax.plot([t / 60 for t, _ in tl], [m for _, m in tl], label=name)
-        ax.set_xlabel("minutes"); ax.set_ylabel("RSS MiB"); ax.legend(fontsize=8)
-        ax.set_title(f"soak at 1x, replay looping ({minutes:g} min, {os.cpu_count()} CPUs)")
-        fig.tight_layout()
-        fig.savefig(args.out / "pipeline_soak.png", dpi=110)
-    except Exception as e:  # noqa: BLE001
+        plot_soak(rep, out, args.out / "pipeline_soak.png")
+    except Exception as e:  # noqa: BLE001 - the figures are printed already
         print(f"no plot: {e}", file=sys.stderr)
     return 0
+
+
+def plot_soak(rep: dict, out: dict, path: Path) -> None:
+    """Every node's RSS over the soak; below it, last sample -> verdict p50/p99 per two minutes and the
+    CPUs' steal time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, lx) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for name, r in (rep.get("resources") or {}).items():
+        tl = r.get("rss_timeline_mib") or []
+        ax.plot([t / 60 for t, _ in tl], [m for _, m in tl], label=name)
+    ax.set_ylabel("RSS MiB"); ax.legend(fontsize=8)
+    ax.set_title(f"soak at 1x, replay looping ({out['meta']['minutes']:g} min, {out['meta']['cpus']} CPUs, "
+                 f"{out['meta']['date']})")
+    bins = out.get("verdict_latency_by_minute") or []
+    if bins:
+        lx.plot([b[0] for b in bins], [b[1] for b in bins], label="last sample -> verdict p50")
+        lx.plot([b[0] for b in bins], [b[2] for b in bins], label="p99")
+        lx.set_ylabel("ms (per 2 min)")
+    steal_tl = out.get("cpu_steal_timeline") or []
+    if steal_tl:
+        sx = lx.twinx()
+        sx.plot([t for t, _ in steal_tl], [v for _, v in steal_tl], color="0.6", lw=0.8, label="CPU steal %")
+        sx.set_ylabel("CPU steal %", color="0.4")
+        sx.legend(fontsize=8, loc="upper right")
+    lx.legend(fontsize=8, loc="upper left"); lx.set_xlabel("minutes")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None) -> int:
