@@ -267,3 +267,16 @@ def test_benchmark_script_reports_every_requested_model(tmp_path, python_exe):
         assert row["latency_p99_ms"] >= row["latency_p50_ms"]
     assert rows["eegnet"]["parameters"] == count_parameters(build_model("eegnet", n_samples=100))
     assert "eegnet" in proc.stdout and "train win/s" in proc.stdout
+
+
+@pytest.mark.parametrize("p, n", [(2, 62), (2, 63), (3, 250), (4, 250), (5, 7), (1, 9)])
+def test_the_time_pooling_is_average_pooling(p, n):
+    from decoder_node.models.blocks import mean_pool_time
+
+    x = torch.randn(3, 4, 5, n, generator=torch.Generator().manual_seed(p * 100 + n))
+    want = torch.nn.functional.avg_pool2d(x, (1, p), stride=(1, p))
+    got = mean_pool_time(x, p)
+    assert got.shape == want.shape == (3, 4, 5, n // p)
+    assert torch.allclose(got, want, rtol=1e-6, atol=1e-6)
+    if p in (1, 2, 4):  # sums of 2 or 4 and a power-of-two divisor: the same float arithmetic
+        assert torch.equal(got, want)

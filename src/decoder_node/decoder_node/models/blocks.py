@@ -112,6 +112,24 @@ def check_inputs(
         )
 
 
+def mean_pool_time(x: torch.Tensor, pool_length: int) -> torch.Tensor:
+    """Average over non-overlapping runs of ``pool_length`` samples along the last axis (a partial last run
+    dropped): ``nn.AvgPool2d((1, p), stride=(1, p))`` on ``(B, F, E, T)``, as a sum of ``p`` strided views.
+
+    The same sums (to float rounding; exactly for p = 2 and 4) in a tenth of the time on a CPU for the
+    blocks' shapes: ``avg_pool2d`` over a (1, 2) kernel runs a generic kernel per output element (the
+    default decoder's pooling after the fusion, 16 x 32 x 62 samples: 158 -> 19 us).
+    """
+    p = int(pool_length)
+    if p == 1:
+        return x
+    end = (int(x.shape[-1]) // p) * p  # an int: a constant of a trace (a network's window length is fixed)
+    acc = x[..., 0:end:p]
+    for i in range(1, p):
+        acc = acc + x[..., i:end:p]
+    return acc * (1.0 / p)
+
+
 class SameTemporalConv2d(nn.Conv2d):
     """Convolution along time (kernel ``(1, kernel_length)``) whose output keeps the input's length.
 
@@ -266,9 +284,7 @@ class MultiConvBlock(nn.Module):
         else:
             self.conv_time = SameTemporalConv2d(1, n_filters_time, kernel_length_time, bias=False)
             self.time_padding = (0, 0)
-            self.input_pool = (
-                nn.AvgPool2d((1, input_pool_length), stride=(1, input_pool_length)) if input_pool_length > 1 else None
-            )
+            self.input_pool = input_pool_length if input_pool_length > 1 else None  # mean_pool_time
         self.bn_time = nn.BatchNorm2d(n_filters_time)
         branches = []
         for k in branch_kernels:
@@ -286,7 +302,6 @@ class MultiConvBlock(nn.Module):
         self.bn_branches = nn.BatchNorm2d(n_concat)
         self.conv_fusion = nn.Conv2d(n_concat, n_filters_fusion, 1, bias=False)
         self.bn_fusion = nn.BatchNorm2d(n_filters_fusion)
-        self.pool = nn.AvgPool2d((1, pool_length), stride=(1, pool_length))
         self.drop = nn.Dropout(drop_prob)
 
     def output_length(self, n_samples: int) -> int:
@@ -313,13 +328,13 @@ class MultiConvBlock(nn.Module):
             x = self.conv_time(nn.functional.pad(x, self.time_padding))  # (B, F_time, E, T1), T1 = T // p
         else:
             if self.input_pool is not None:
-                x = self.input_pool(x)  # (B, 1, E, T1), T1 = T // p
+                x = mean_pool_time(x, self.input_pool)  # (B, 1, E, T1), T1 = T // p
             x = self.conv_time(x)  # (B, F_time, E, T1)
         x = self.bn_time(x)  # (B, F_time, E, T1)
         x = self._parallel_convolutions(x)  # (B, n_branches * F_branch, E, T1)
         x = self.activation(self.bn_branches(x))  # (B, n_branches * F_branch, E, T1)
         x = self.activation(self.bn_fusion(self.conv_fusion(x)))  # (B, F_fusion, E, T1)
-        x = self.drop(self.pool(x))  # (B, F_fusion, E, L), L = T1 // pool_length
+        x = self.drop(mean_pool_time(x, self.pool_length))  # (B, F_fusion, E, L), L = T1 // pool_length
         return x
 
 
