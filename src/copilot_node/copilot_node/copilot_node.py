@@ -19,11 +19,13 @@ Publishes
     /diagnostics      diagnostic_msgs/DiagnosticArray (STATE_QOS)  state, mode, counters, latency
 Parameters: see ``_PARAMS``.
 
-Threads: the executor's callbacks only queue what arrives, in arrival order; one judging thread applies
-it to :class:`~copilot_node.online_copilot.CopilotStream` and judges every pending point whose streams
-have reached its window, all of them in one batch. A copilot with nothing to catch up judges a point the
-moment its last stream arrives; one that fell behind (a burst, a fast replay) takes the backlog in
-batches instead of one forward pass per point, while the executor keeps taking messages. When nothing
+Threads: the executor's callbacks queue what arrives, in arrival order; one judging thread applies it
+to :class:`~copilot_node.online_copilot.CopilotStream` and judges every pending point whose streams have
+reached its window, all of them in one batch. A decoded point that arrives with everything before it
+applied and the judging thread idle is judged in the executor's thread at once (the hand-over to the
+other thread cost a point the time that thread took to wake); a copilot that fell behind (a burst, a
+fast replay) takes the backlog in the judging thread in batches instead of one forward pass per point,
+while the executor keeps taking messages. When nothing
 is waiting, the thread prescores the windows the EEG has completed (the networks' window part, see
 :meth:`~copilot_node.online_copilot.CopilotStream.prescore`, a few at a time) while the decoder decodes
 them, and steps the state machine through the sensor samples and events up to the next point's window
@@ -33,6 +35,7 @@ last layers and the machine's step on its label when it comes.
 from __future__ import annotations
 
 import collections
+import itertools
 import queue
 import threading
 import time
@@ -137,11 +140,14 @@ class CopilotNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, T["diagnostics"], STATE_QOS)
         self._callback_errors = 0
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._seq = itertools.count(1)  # the callbacks' messages in arrival order (the executor's one thread)
+        self._applied = 0  # the last of them applied to the stream (under the lock)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._arrival = (time.monotonic(), time.time_ns())
         g = self._guard
-        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"]), RESULT_SUB_QOS)
+        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"], judge_here=True),
+                                  RESULT_SUB_QOS)
         self.matches.subscription(self, NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
         if copilot.uses_emg:
             self.matches.subscription(self, NeuroFrame, T["emg"], g(self._on_emg, T["emg"]), SIGNAL_QOS)
@@ -165,11 +171,27 @@ class CopilotNode(Node):
         self._throttled_log(level, message)  # one of a kind per 2 s: the counters on /diagnostics carry the rest
 
     # ------------------------------------------------------------------ inputs
-    def _guard(self, fn, what: str):
+    def _guard(self, fn, what: str, judge_here: bool = False):
         """A callback that queues the message for the judging thread, which runs ``fn`` on it (logging
-        and counting an unexpected error instead of stopping the node)."""
+        and counting an unexpected error instead of stopping the node). With ``judge_here`` (the decoded
+        points), a message that comes with every earlier one applied and the judging thread idle (its lock
+        free) is applied and judged in the executor's thread at once; the order is the arrival order
+        either way."""
         def cb(msg=None):
-            self._inbox.put((fn, what, msg, time.monotonic(), time.time_ns()))
+            seq, t_mono, t_wall = next(self._seq), time.monotonic(), time.time_ns()
+            if judge_here and self._lock.acquire(blocking=False):
+                try:
+                    if self._applied == seq - 1:  # nothing before it waits in the inbox or the judging thread
+                        self._applied = seq
+                        self._arrival = (t_mono, t_wall)
+                        self._apply(fn, what, msg)
+                        self._apply(self._process, "judging", None)
+                        if self._pending:  # a point waiting for a stream or a timeout: the judging thread's
+                            self._inbox.put(None)  # next look at it comes in 5 ms, not 50
+                        return
+                finally:
+                    self._lock.release()
+            self._inbox.put((seq, fn, what, msg, t_mono, t_wall))
         return cb
 
     def _apply(self, fn, what: str, msg):
@@ -197,7 +219,11 @@ class CopilotNode(Node):
                     break
             values = None
             with self._lock:
-                for fn, what, msg, t_mono, t_wall in items:
+                for item in items:
+                    if item is None:  # a wake-up, no message
+                        continue
+                    seq, fn, what, msg, t_mono, t_wall = item
+                    self._applied = seq
                     self._arrival = (t_mono, t_wall)
                     self._apply(fn, what, msg)
                 self._apply(self._process, "judging", None)
