@@ -17,11 +17,13 @@ The finger joints are locked (Pinocchio's reduced model): they do not move the t
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.linalg import lapack
 
 from .robot import ARM_JOINTS, EE_FRAME, FINGER_JOINTS, READY_POSE_RAD, panda_urdf_path
 
@@ -102,16 +104,23 @@ class IKResult:
     solve_time_s: float
 
 
+# The iteration's small dense algebra calls LAPACK directly (scipy's wrappers): the same routines numpy's
+# linalg calls (a Cholesky solve for the positive definite damped system, gesdd for the SVD), without
+# numpy's per-call checks, which for 3 x 7 matrices cost more than the arithmetic.
+
 def _damped_solve(J: np.ndarray, e: np.ndarray, damping: float) -> np.ndarray:
     """(J J^T + damping^2 I)^-1 e: J^T times it is the damped least-squares step J^T (J J^T + d^2 I)^-1 e."""
     JJt = J @ J.T
     JJt.flat[::JJt.shape[0] + 1] += damping * damping
-    return np.linalg.solve(JJt, e)
+    _, x, info = lapack.dposv(JJt, e)  # J J^T + d^2 I is positive definite for d > 0
+    return x if info == 0 else np.linalg.solve(JJt, e)
 
 
 def _row_space_projector(J: np.ndarray, rcond: float) -> np.ndarray:
     """pinv(J, rcond) @ J (= V_r V_r^T over the singular values above rcond times the largest)."""
-    _, s, vt = np.linalg.svd(J, full_matrices=False)
+    _, s, vt, info = lapack.dgesdd(J, compute_uv=1, full_matrices=0)
+    if info != 0:  # gesdd did not converge (it does for any finite J this size): numpy's own call
+        _, s, vt = np.linalg.svd(J, full_matrices=False)
     v = vt[s > rcond * s[0]] if s.size and s[0] > 0 else vt[:0]
     return v.T @ v
 
@@ -199,6 +208,8 @@ class PandaIK:
         cfg = self.config
         model, data, fid = self.model, self.data, self.frame_id
         eye = np.eye(7)
+        lower, upper = self.lower_rad, self.upper_rad
+        zx = np.zeros((3, 3))
         best_q, best_err = q.copy(), np.inf
         it = 0
         mark_it, mark_err = 0, np.inf  # for stagnation: the best error 20 iterations ago
@@ -207,7 +218,7 @@ class PandaIK:
             pin.updateFramePlacements(model, data)
             M = data.oMf[fid]
             e_pos = target - M.translation
-            err = float(np.linalg.norm(e_pos))
+            err = math.sqrt(float(e_pos @ e_pos))
             if err < best_err or err <= cfg.tolerance_m:
                 best_err, best_q = err, q.copy()
             if orientation_gain > 0 and it - mark_it >= 20:
@@ -218,40 +229,48 @@ class PandaIK:
             Jp, Jw = J[:3], J[3:]
             z = M.rotation[:, 2]
             # d(z)/dt = w x z = -[z]_x w: the pointing task's Jacobian and error
-            zx = np.array([[0.0, -z[2], z[1]], [z[2], 0.0, -z[0]], [-z[1], z[0], 0.0]])
+            z0, z1, z2 = (float(c) for c in z)
+            zx[0, 1], zx[0, 2], zx[1, 0], zx[1, 2], zx[2, 0], zx[2, 1] = -z2, z1, z2, -z0, -z1, z0
             Jo = -zx @ Jw
             e_o = self._down - z
             # cap the position step so one iteration never asks for more than the linearisation holds
             if err > 0.1:
                 e_pos = e_pos * (0.1 / err)
             dq = None
-            active = np.ones(7)
+            active = None  # all joints free (the first pass; the scaling by it is then skipped)
             for _ in range(3):  # active set: freeze joints pushed past their limits
                 # W = diag(active) is applied as column (or element) scaling; the projectors come from
                 # one SVD each (I - pinv(J) J = I - V_r V_r^T, V_r the right singular vectors above
                 # rcond of the largest, as numpy's pinv cuts), the damped least squares from one
                 # solve with the error vector: the same arithmetic as the matrix forms, in a third of
                 # the time per iteration
-                Jpw = Jp * active
+                Jpw = Jp if active is None else Jp * active
                 dq1 = Jpw.T @ _damped_solve(Jpw, e_pos, cfg.damping)
                 N1 = eye - _row_space_projector(Jpw, 1e-4)
                 dq = dq1
-                Jow = Jo * active
+                Jow = Jo if active is None else Jo * active
                 if orientation_gain > 0:
                     Jon = Jow @ N1
                     r = orientation_gain * e_o - Jow @ dq
-                    dq = dq + active * (N1 @ (Jon.T @ _damped_solve(Jon, r, 0.05)))
+                    step_o = N1 @ (Jon.T @ _damped_solve(Jon, r, 0.05))
+                    dq = dq + (step_o if active is None else active * step_o)
                 if cfg.posture_gain > 0:
                     N12 = eye - _row_space_projector(np.vstack([Jpw, Jow]), 1e-3)
-                    dq = dq + active * (N12 @ (cfg.posture_gain * (self.ready_pose_rad - q)))
-                dq = active * dq
+                    step_p = N12 @ (cfg.posture_gain * (self.ready_pose_rad - q))
+                    dq = dq + (step_p if active is None else active * step_p)
+                if active is not None:
+                    dq = active * dq
                 q_next = q + dq
-                out = ((q_next < self.lower_rad) & (dq < 0)) | ((q_next > self.upper_rad) & (dq > 0))
-                at_limit = out & ((q <= self.lower_rad + 1e-9) | (q >= self.upper_rad - 1e-9))
+                if not ((q_next < lower) | (q_next > upper)).any():
+                    break  # inside the limits: no joint is pushed past one
+                out = ((q_next < lower) & (dq < 0)) | ((q_next > upper) & (dq > 0))
+                at_limit = out & ((q <= lower + 1e-9) | (q >= upper - 1e-9))
                 if not at_limit.any():
                     break
+                if active is None:
+                    active = np.ones(7)
                 active[at_limit] = 0.0
-            step = np.max(np.abs(dq))
+            step = float(np.max(np.abs(dq)))
             if step > cfg.max_step_rad:
                 dq = dq * (cfg.max_step_rad / step)
                 step = cfg.max_step_rad
