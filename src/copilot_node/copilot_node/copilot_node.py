@@ -19,14 +19,15 @@ Publishes
     /diagnostics      diagnostic_msgs/DiagnosticArray (STATE_QOS)  state, mode, counters, latency
 Parameters: see ``_PARAMS``.
 
-Threads: the executor's callbacks queue what arrives, in arrival order; one judging thread applies it
-to :class:`~copilot_node.online_copilot.CopilotStream` and judges every pending point whose streams have
-reached its window, all of them in one batch. A decoded point that arrives with everything before it
-applied and the judging thread idle is judged in the executor's thread at once (the hand-over to the
-other thread cost a point the time that thread took to wake); a copilot that fell behind (a burst, a
-fast replay) takes the backlog in the judging thread in batches instead of one forward pass per point,
-while the executor keeps taking messages. When nothing
-is waiting, the thread prescores the windows the EEG has completed (the networks' window part, see
+Threads: what arrives is applied to :class:`~copilot_node.online_copilot.CopilotStream` in arrival
+order, and every pending point whose streams have reached its window is judged. A copilot that keeps up
+does it in the executor's thread as each message arrives (a decoded point, an event, and stream frames
+of up to 100 ms of signal: 1x to 5x), when every earlier message has been applied and the judging
+thread is idle; the hand-over to that thread cost each message the time the thread took to wake (0.8 ms
+p50 at 1x). Otherwise (larger frames at a fast replay, a burst, the judging thread busy) the callback
+queues the message and the judging thread applies the queue and judges the ready points in batches,
+one forward pass for many, while the executor keeps taking messages. When nothing is waiting, whichever
+thread did the work prescores the windows the EEG has completed (the networks' window part, see
 :meth:`~copilot_node.online_copilot.CopilotStream.prescore`, a few at a time) while the decoder decodes
 them, and steps the state machine through the sensor samples and events up to the next point's window
 (:meth:`~copilot_node.online_copilot.CopilotStream.catch_up`), so a point is judged with the critic's
@@ -82,6 +83,11 @@ _PARAMS = {
 
 
 _PRESCORE_WINDOWS = 4  # windows prescored between two looks at the inbox
+_INLINE_MAX_S = 0.1  # a stream frame of at most this much signal is applied in the executor's thread (1x-5x)
+
+
+def _small_frame(msg) -> bool:
+    return msg.n_samples <= _INLINE_MAX_S * msg.sampling_rate
 
 
 class CopilotNode(Node):
@@ -146,14 +152,16 @@ class CopilotNode(Node):
         self._stop = threading.Event()
         self._arrival = (time.monotonic(), time.time_ns())
         g = self._guard
-        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"], judge_here=True),
-                                  RESULT_SUB_QOS)
-        self.matches.subscription(self, NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"]), SIGNAL_QOS)
+        # the streams first: messages that wait together are taken in the order the subscriptions were made,
+        # and a point's streams are published before it
+        self.matches.subscription(self, NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"], _small_frame), SIGNAL_QOS)
         if copilot.uses_emg:
-            self.matches.subscription(self, NeuroFrame, T["emg"], g(self._on_emg, T["emg"]), SIGNAL_QOS)
+            self.matches.subscription(self, NeuroFrame, T["emg"], g(self._on_emg, T["emg"], _small_frame), SIGNAL_QOS)
         if self.use_sensors:
-            self.matches.subscription(self, NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"]), SIGNAL_QOS)
-        self.matches.subscription(self, TrialEvent, T["events"], g(self._on_event, T["events"]), EVENT_QOS)
+            self.matches.subscription(self, NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"], _small_frame),
+                                      SIGNAL_QOS)
+        self.matches.subscription(self, TrialEvent, T["events"], g(self._on_event, T["events"], True), EVENT_QOS)
+        self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"], True), RESULT_SUB_QOS)
         self._diag = DiagnosticsCadence(float(p["diagnostics_period_s"]))
         self.create_timer(self._diag.period_s, self._diagnostics_timer)
         self._worker = threading.Thread(target=self._judging_loop, name="copilot_judging", daemon=True)
@@ -171,15 +179,15 @@ class CopilotNode(Node):
         self._throttled_log(level, message)  # one of a kind per 2 s: the counters on /diagnostics carry the rest
 
     # ------------------------------------------------------------------ inputs
-    def _guard(self, fn, what: str, judge_here: bool = False):
-        """A callback that queues the message for the judging thread, which runs ``fn`` on it (logging
-        and counting an unexpected error instead of stopping the node). With ``judge_here`` (the decoded
-        points), a message that comes with every earlier one applied and the judging thread idle (its lock
-        free) is applied and judged in the executor's thread at once; the order is the arrival order
-        either way."""
+    def _guard(self, fn, what: str, here=None):
+        """A callback that runs ``fn`` on the message (logging and counting an unexpected error instead of
+        stopping the node): queued for the judging thread, or, where ``here`` allows it (True, or a
+        predicate of the message), at once in the executor's thread when every earlier message has been
+        applied and the judging thread is idle (its lock free), followed by the judging and the idle work
+        the judging thread would have done. The order is the arrival order either way."""
         def cb(msg=None):
             seq, t_mono, t_wall = next(self._seq), time.monotonic(), time.time_ns()
-            if judge_here and self._lock.acquire(blocking=False):
+            if here is not None and (here is True or here(msg)) and self._lock.acquire(blocking=False):
                 try:
                     if self._applied == seq - 1:  # nothing before it waits in the inbox or the judging thread
                         self._applied = seq
@@ -188,11 +196,19 @@ class CopilotNode(Node):
                         self._apply(self._process, "judging", None)
                         if self._pending:  # a point waiting for a stream or a timeout: the judging thread's
                             self._inbox.put(None)  # next look at it comes in 5 ms, not 50
+                        else:
+                            self._idle_work()
                         return
                 finally:
                     self._lock.release()
             self._inbox.put((seq, fn, what, msg, t_mono, t_wall))
         return cb
+
+    def _idle_work(self) -> None:
+        """Under the lock, nothing waiting: score the windows the EEG completed before their points come,
+        and step the machine through the sensor samples and events up to the next point's window."""
+        self._apply(lambda: self.core.prescore(max_windows=_PRESCORE_WINDOWS), "prescoring", None)
+        self._apply(self.core.catch_up, "catching up", None)
 
     def _apply(self, fn, what: str, msg):
         """``fn(msg)`` (``fn()`` without one) and its result; None, logged and counted, when it raises."""
@@ -232,10 +248,8 @@ class CopilotNode(Node):
             if values is not None:
                 self._apply(self._publish_diagnostics, "diagnostics", values)
             with self._lock:
-                if self._inbox.empty():  # idle: score the windows the EEG completed before their points come,
-                    # and step the machine through the sensor samples and events up to the next point's window
-                    self._apply(lambda: self.core.prescore(max_windows=_PRESCORE_WINDOWS), "prescoring", None)
-                    self._apply(self.core.catch_up, "catching up", None)
+                if self._inbox.empty():
+                    self._idle_work()
 
     def close(self) -> None:
         """Stop the judging thread (called by run_node before destroying the node)."""
