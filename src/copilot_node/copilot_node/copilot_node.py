@@ -23,7 +23,7 @@ Threads: what arrives is applied to :class:`~copilot_node.online_copilot.Copilot
 order, and every pending point whose streams have reached its window is judged. A copilot that keeps up
 does it in the executor's thread as each message arrives (a decoded point, an event, and stream frames
 of up to 100 ms of signal: 1x to 5x), when every earlier message has been applied and the judging
-thread is idle; the hand-over to that thread cost each message the time the thread took to wake (0.8 ms
+thread is idle; the hand-over to that thread cost each message the time the thread took to wake (0.5-0.8 ms
 p50 at 1x). Otherwise (larger frames at a fast replay, a burst, the judging thread busy) the callback
 queues the message and the judging thread applies the queue and judges the ready points in batches,
 one forward pass for many, while the executor keeps taking messages. When nothing is waiting, whichever
