@@ -190,9 +190,7 @@ class CopilotNode(Node):
             if here is not None and (here is True or here(msg)) and self._lock.acquire(blocking=False):
                 try:
                     if self._applied == seq - 1:  # nothing before it waits in the inbox or the judging thread
-                        self._applied = seq
-                        self._arrival = (t_mono, t_wall)
-                        self._apply(fn, what, msg)
+                        self._take(seq, fn, what, msg, t_mono, t_wall)
                         self._apply(self._process, "judging", None)
                         if self._pending:  # a point waiting for a stream or a timeout: the judging thread's
                             self._inbox.put(None)  # next look at it comes in 5 ms, not 50
@@ -203,6 +201,12 @@ class CopilotNode(Node):
                     self._lock.release()
             self._inbox.put((seq, fn, what, msg, t_mono, t_wall))
         return cb
+
+    def _take(self, seq: int, fn, what: str, msg, t_mono: float, t_wall: int) -> None:
+        """Under the lock: apply the message of arrival number ``seq`` (the next one) to the stream."""
+        self._applied = seq
+        self._arrival = (t_mono, t_wall)
+        self._apply(fn, what, msg)
 
     def _idle_work(self) -> None:
         """Under the lock, nothing waiting: score the windows the EEG completed before their points come,
@@ -236,12 +240,8 @@ class CopilotNode(Node):
             values = None
             with self._lock:
                 for item in items:
-                    if item is None:  # a wake-up, no message
-                        continue
-                    seq, fn, what, msg, t_mono, t_wall = item
-                    self._applied = seq
-                    self._arrival = (t_mono, t_wall)
-                    self._apply(fn, what, msg)
+                    if item is not None:  # (None: a wake-up, no message)
+                        self._take(*item)
                 self._apply(self._process, "judging", None)
                 if not self._pending and self._diag.due():  # the graph's quiet time (DiagnosticsCadence):
                     values = self._apply(self._read_diagnostics, "diagnostics", None)  # sent without the lock

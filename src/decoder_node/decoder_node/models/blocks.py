@@ -280,11 +280,9 @@ class MultiConvBlock(nn.Module):
             # pad so that output step t spans the input samples of pooled steps t - (k-1)//2 ...
             steps_before = (kernel_length_time - 1) // 2
             self.time_padding = (p * steps_before, p * (kernel_length_time - 1 - steps_before))
-            self.input_pool = None
         else:
             self.conv_time = SameTemporalConv2d(1, n_filters_time, kernel_length_time, bias=False)
             self.time_padding = (0, 0)
-            self.input_pool = input_pool_length if input_pool_length > 1 else None  # mean_pool_time
         self.bn_time = nn.BatchNorm2d(n_filters_time)
         branches = []
         for k in branch_kernels:
@@ -327,8 +325,7 @@ class MultiConvBlock(nn.Module):
         if self.strided:
             x = self.conv_time(nn.functional.pad(x, self.time_padding))  # (B, F_time, E, T1), T1 = T // p
         else:
-            if self.input_pool is not None:
-                x = mean_pool_time(x, self.input_pool)  # (B, 1, E, T1), T1 = T // p
+            x = mean_pool_time(x, self.input_pool_length)  # (B, 1, E, T1), T1 = T // p (p = 1: x itself)
             x = self.conv_time(x)  # (B, F_time, E, T1)
         x = self.bn_time(x)  # (B, F_time, E, T1)
         x = self._parallel_convolutions(x)  # (B, n_branches * F_branch, E, T1)
