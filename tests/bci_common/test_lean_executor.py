@@ -154,6 +154,39 @@ def test_one_wakeup_per_message_not_two(ctx):
     talker.destroy_node()
 
 
+def test_an_endpoint_matched_or_gone_costs_a_few_wakeups_not_a_busy_loop(ctx):
+    """A subscription with a matched-event callback (every node's, through bci_common.matching): a publisher
+    that appears or goes raises the reader's status, which wakes every wait until the event is taken; the
+    executor takes it on the next wait, so the node neither spins (thousands of empty wake-ups a second
+    for up to event_poll_s, before) nor misses the match."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    node = rclpy.create_node("lean_matched", context=ctx)
+    talker = rclpy.create_node("lean_matched_talker", context=ctx)
+    matched = []
+    node.create_subscription(Int32, "matched", lambda m: None, 10,
+                             event_callbacks=SubscriptionEventCallbacks(matched=lambda i: matched.append(i.current_count)))
+    ex = LeanExecutor(context=ctx, event_poll_s=2.0)
+    ex.add_node(node)
+    with _spinning(ex):
+        time.sleep(0.3)
+        w0 = ex.wakeups
+        pub = talker.create_publisher(Int32, "matched", 10)
+        assert _until(lambda: 1 in matched, 5.0), f"the match was not reported: {matched}"
+        time.sleep(1.0)
+        woke = ex.wakeups - w0
+        assert woke < 50, f"{woke} wake-ups in the second after a publisher matched, with nothing to take"
+        w0 = ex.wakeups
+        talker.destroy_publisher(pub)
+        assert _until(lambda: matched[-1] == 0, 5.0), f"the publisher's end was not reported: {matched}"
+        time.sleep(1.0)
+        woke = ex.wakeups - w0
+        assert woke < 50, f"{woke} wake-ups in the second after a publisher went, with nothing to take"
+        assert ex.empty_wakeups >= 1
+    node.destroy_node()
+    talker.destroy_node()
+
+
 def test_incompatible_qos_is_still_reported(ctx):
     """The QoS event handlers are polled, not dropped: an incompatible publisher still reaches the
     subscription's event callback (rclpy's "incompatible QoS" warning)."""

@@ -15,8 +15,10 @@ their CPU there at 1x). :class:`LeanExecutor` runs the same callbacks the same w
   after a burst costs one wait, not one per message);
 - the QoS event handlers (incompatible QoS, lost messages, deadline, liveliness: rclpy's warnings) are
   in the wait set once every ``event_poll_s`` instead of on every wake-up (their status stays set until
-  taken, so a warning comes at most that much later); every other waitable, every timer, service, client
-  and guard condition is waited on every time.
+  taken, so a warning comes at most that much later), and on the wait after one that returned with
+  nothing ready: an endpoint that matched or went raises its reader's or writer's status, which wakes
+  every wait until the event is taken (a busy loop of thousands of wake-ups a second, else); every other
+  waitable, every timer, service, client and guard condition is waited on every time.
 
 Ordering within a wake-up is rclpy's: timers, then subscriptions, guard conditions, clients and services,
 then waitables. Callbacks that are coroutine functions run as tasks, as rclpy runs them. An exception in a
@@ -66,6 +68,7 @@ class LeanExecutor(Executor):
         self._next_event_poll = 0.0
         self._spinning = False
         self.wakeups = 0  # waits that returned (for benchmarks)
+        self.empty_wakeups = 0  # of which with nothing ready
         self.rebuilds = 0
 
     # --- entities -----------------------------------------------------------------------------
@@ -204,10 +207,18 @@ class LeanExecutor(Executor):
         if not self._context.ok():
             raise ExternalShutdownException()
         with self._work_tracker:
-            self._dispatch(ws, poll)
+            ready = self._dispatch(ws, poll)
+        if not ready:
+            # a wait that returned with nothing ready: a QoS event's status is pending (a matched or
+            # unmatched endpoint raises the subscription's or publisher's status condition, which wakes the
+            # wait until the event is taken; measured: ~18,000 empty wake-ups a second, for up to
+            # event_poll_s after each change of the graph): the next wait takes the events
+            self.empty_wakeups += 1
+            self._next_event_poll = 0.0
         self._run_tasks()
 
-    def _dispatch(self, ws, poll: bool) -> None:
+    def _dispatch(self, ws, poll: bool) -> bool:
+        """Run what is ready; False when nothing was."""
         timers_ready = ws.get_ready_entities("timer")
         subs_ready = ws.get_ready_entities("subscription")
         guards_ready = ws.get_ready_entities("guard_condition")
@@ -216,6 +227,8 @@ class LeanExecutor(Executor):
         ready_waitables = [wt for wt in self._waitables if wt.is_ready(ws)]
         if poll:
             ready_waitables += [ev for ev in self._events if ev.is_ready(ws)]
+        if not (timers_ready or subs_ready or guards_ready or clients_ready or services_ready or ready_waitables):
+            return False
         if timers_ready:
             for tmr, h, ptr in self._timers:
                 if ptr in timers_ready and h.is_timer_ready():  # (rcl may report a cancelled timer ready)
@@ -268,6 +281,7 @@ class LeanExecutor(Executor):
             for future in getattr(wt, "_futures", ()):
                 future._set_executor(self)
             self._run_coroutine(wt.execute(data))
+        return True
 
     def shutdown(self, timeout_sec: Optional[float] = None) -> bool:
         """Stop (as rclpy's executors do); the handles are let go by ``spin`` as it returns, or here when

@@ -98,6 +98,7 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     """
     import faulthandler
     import gc
+    import os
     import signal
     import sys
 
@@ -120,7 +121,17 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
         gc.freeze()
         ex = (executor_factory or make_executor)()
         ex.add_node(node)
-        ex.spin()
+        profile_dir = os.environ.get("BCI_PROFILE_DIR")
+        if profile_dir:  # the executor's thread under cProfile, written as <dir>/<node>.prof at the end
+            import cProfile
+            profiler = cProfile.Profile()
+            try:
+                profiler.runcall(ex.spin)
+            finally:
+                os.makedirs(profile_dir, exist_ok=True)
+                profiler.dump_stats(os.path.join(profile_dir, f"{node.get_name()}.prof"))
+        else:
+            ex.spin()
         code = int(getattr(node, "exit_code", 0) or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = int(getattr(node, "exit_code", 0) or 0) if node is not None else 0
