@@ -153,7 +153,7 @@ def _set_path(cfg: dict, dotted: str, value):
         if k not in d or not isinstance(d[k], dict):
             raise KeyError(f"unknown parameter {dotted!r}: no section {k!r}")
         d = d[k]
-    if keys[-1] not in d:
+    if keys[-1] not in d and not (len(keys) > 1 and keys[-2] == "ros_params"):  # a node's own: any name
         raise KeyError(f"unknown parameter {dotted!r}; {'.'.join(keys[:-1]) or 'top level'} has "
                        f"{sorted(d)}")
     d[keys[-1]] = value
@@ -476,6 +476,13 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
         params[NODE_NAMES["sim"]] = sim
     if cfg.get("record") and "recorder" in nodes:
         params[NODE_NAMES["recorder"]] = dict(output=str(Path(cfg["record"]).expanduser().resolve()))
+    for key, section in (("source", s), ("decoder", d), ("copilot", c), ("sim", m)):
+        extra = section.get("ros_params") or {}
+        if not isinstance(extra, dict):
+            raise ValueError(f"{key}.ros_params is {extra!r}; expected a mapping of the node's parameter names to "
+                             "values")
+        if extra and NODE_NAMES[key] in params:  # the node checks the names (an unknown one stops it at start)
+            params[NODE_NAMES[key]].update(extra)
     return {name: {"ros__parameters": p} for name, p in params.items()}
 
 

@@ -19,23 +19,27 @@ source:
   lsl_eeg_type: EEG        # lsl: type of the EEG outlet
   lsl_emg_name: ""         # lsl: name of the EMG outlet; with lsl_emg_type both empty = no EMG
   lsl_emg_type: ""
+  ros_params: {}           # more of the node's own ROS parameters, passed as they are (its README lists them)
 
 decoder:
   checkpoint: ""           # empty = the default model trained on the stand-in (EEG or EEG+EMG per use_emg)
   use_emg: false           # fuse EMG with EEG
   step: 50                 # samples between decoded windows (at 500 Hz)
   threads: 1               # torch threads
+  ros_params: {}           # e.g. --set decoder.ros_params.max_batch=4
 
 copilot:
   enabled: true            # false: the arm follows /decoder/midpoint directly
   checkpoint: ""           # empty = the default copilot of the default decoder
   target_retained_fraction: 0.8
   use_sensors: true        # drive the state machine from /sensors/grasp and /trial/events
+  ros_params: {}
 
 sim:
   enabled: true
   render: false            # write an MP4 clip and PNG stills of the arm to the run folder
   clock: auto              # auto: the replay's /clock with the replay source (the arm on the replay's timeline at any speed), the wall clock with a live one; or replay / wall
+  ros_params: {}           # e.g. --set sim.ros_params.control_period_s=0.005 (a name the node lacks is refused)
 
 record: ""                 # path of an MCAP file to record every topic to; empty = no recording
 

@@ -75,6 +75,29 @@ def test_declared_parameters_carry_description_and_type(ros_domain):
 
 
 @pytest.mark.ros
+def test_a_parameter_the_node_does_not_have_is_refused_by_name(ros_domain):
+    """rclpy ignores an override the node never declares; a typo (``-p timeout:=2``) must not run the node
+    on its default without a word."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from bci_common.parameters import declare_parameters
+
+    rclpy.init()
+    try:
+        node = rclpy.create_node("param_typo", parameter_overrides=[Parameter("timeout", value=2.0)])
+        with pytest.raises(ValueError, match=r"unknown parameter timeout for node 'param_typo'; its parameters: "
+                                             r"name, timeout_s"):
+            declare_parameters(node, {"timeout_s": (0.5, "s to wait"), "name": ("x", "a name")})
+        node.destroy_node()
+        node = rclpy.create_node("param_ok", parameter_overrides=[Parameter("timeout_s", value=2.0)])
+        assert declare_parameters(node, {"timeout_s": (0.5, "s to wait")}) == {"timeout_s": 2.0}
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+@pytest.mark.ros
 def test_graph_constants_agree_with_the_messages():
     from bci_interfaces.msg import TrialEvent
 

@@ -62,3 +62,15 @@ def test_the_arm_follows_the_replays_clock_with_the_replay_source(tmp_path, argv
     prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
     sim = rp.node_parameters(cfg, prepared, tmp_path, ["sim"])["mujoco_sim"]["ros__parameters"]
     assert sim["clock"] == clock
+
+
+def test_a_nodes_own_parameters_pass_through(tmp_path):
+    """``--set sim.ros_params.<name>=<value>`` reaches the node's parameters as it is (the node refuses a name
+    it does not have: tests/bci_common/test_parameters_and_paramdoc.py)."""
+    cfg = _cfg("--set", "sim.ros_params.control_period_s=0.005", "--set", "decoder.ros_params.max_batch=4")
+    prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
+    params = rp.node_parameters(cfg, prepared, tmp_path, ["sim", "decoder"])
+    assert params["mujoco_sim"]["ros__parameters"]["control_period_s"] == 0.005
+    assert params["decoder"]["ros__parameters"]["max_batch"] == 4
+    with pytest.raises(ValueError, match="expected a mapping"):
+        rp.node_parameters(_cfg("--set", "sim.ros_params=3"), prepared, tmp_path, ["sim"])

@@ -124,5 +124,11 @@ def declare_parameters(node, params: Mapping[str, tuple], *, dynamic_typing: boo
             desc.type = 0
         node.declare_parameter(spec.name, spec.default, desc)
         values[spec.name] = node.get_parameter(spec.name).value
+    # a parameter given to the node (params file, -p) that it does not have: rclpy ignores it without a
+    # word; a typo would then run the node on its default
+    unknown = sorted(k for k in getattr(node, "_parameter_overrides", {}) if not node.has_parameter(k))
+    if unknown:
+        raise ValueError(f"unknown parameter{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} for node "
+                         f"{node.get_name()!r}; its parameters: {', '.join(sorted(values))}")
     return values
 
