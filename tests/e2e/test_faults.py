@@ -62,5 +62,8 @@ def test_copilot_killed_and_restarted_resumes_with_its_calibrated_thresholds(gra
     # points decoded between the kill and the pause, about 0.5 s of replay at 2x: 10 windows). The replay
     # resumes only once the decoder's writer has matched the new copilot (bci_common.matching): before,
     # what it published in the first second after the resume was lost, and on a loaded machine all of it
-    assert c["verdicts"] >= c["windows_decoded"] - 15, c
+    # (on a miss, what the copilots and the monitor saw: the counters say which side lost the points)
+    assert c["verdicts"] >= c["windows_decoded"] - 15, dict(
+        counts=c, losses=rep["losses"], copilot=rep["diagnostics"].get("copilot_node"),
+        log=[line for line in run.text.splitlines() if "copilot" in line][-25:])
     print(json.dumps(dict(copilot_back_s=float(back.group(1)), windows=c["windows_decoded"], verdicts=c["verdicts"])))
