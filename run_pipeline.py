@@ -141,6 +141,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=str, metavar="S",
                    help="end the run after S seconds (a live source runs until then or Ctrl-C; 0 = no limit)")
     p.add_argument("--on-node-death", choices=["stop", "restart"])
+    p.add_argument("--low-latency", action="store_true",
+                   help="hold the CPUs out of their idle states while the graph runs (/dev/cpu_dma_latency at 0 us: "
+                        "lower latency, the CPUs never idle; needs write access to the device, e.g. root)")
     p.add_argument("--prepare-only", action="store_true",
                    help="generate the stand-in and train the default models, then exit")
     return p
@@ -225,6 +228,8 @@ def load_config(args) -> dict:
         cfg["run"]["duration_s"] = _number(args.duration, "--duration")
     if args.on_node_death is not None:
         cfg["run"]["on_node_death"] = args.on_node_death
+    if args.low_latency:
+        cfg["run"]["cpu_wakeup_latency_us"] = 0
     check_config(cfg)
     return cfg
 
@@ -279,6 +284,9 @@ def check_config(cfg: dict) -> None:
     need(number(r["duration_s"]) and float(r["duration_s"]) >= 0, "run.duration_s", r["duration_s"],
          "seconds >= 0 (0 = until the source ends)")
     need(isinstance(r["monitor"], bool), "run.monitor", r["monitor"], "true or false")
+    lat = r.setdefault("cpu_wakeup_latency_us", -1)
+    need(integer(lat) and lat >= -1, "run.cpu_wakeup_latency_us", lat,
+         "-1 (the CPUs' idle states left alone) or a wake-up latency in whole us >= 0 (0 = poll)")
     dom = cfg["ros"]["domain_id"]
     need(dom in (None, "auto") or (integer(dom) and 0 <= dom <= 232), "ros.domain_id", dom,
          "auto or a ROS domain id in 0..232")
@@ -677,6 +685,13 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     log_file = open(out_dir / "graph.log", "w")
     group = ProcessGroup(log_file=log_file, self_name="monitor" if use_monitor else "runner")
     monitor = executor = None
+    from pipeline.cpu_latency import CpuWakeupLatency
+
+    lat_us = int(cfg["run"].get("cpu_wakeup_latency_us", -1))
+    cpu_latency = CpuWakeupLatency(max(lat_us, 0))
+    if lat_us >= 0:
+        if not cpu_latency.acquire():
+            log(f"CPU wake-up latency {cpu_latency.description}")
     if use_monitor:
         monitor, executor = _start_monitor(MONITOR_NICENESS)
 
@@ -729,6 +744,9 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
     rep["hosts"] = dict(nodes_here=nodes, monitor_here=use_monitor, discovery=cfg["ros"].get("discovery", ""))
+    if lat_us >= 0:  # asked for (--low-latency): held, or why not
+        rep["hosts"]["cpu_wakeup_latency"] = cpu_latency.description
+    cpu_latency.release()
     write_artifacts(rep, rec, out_dir)
     if monitor is None:
         print(f"[pipeline] nodes {', '.join(nodes)} ran here; exit codes: "

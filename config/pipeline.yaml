@@ -53,3 +53,4 @@ run:
   startup_timeout_s: 60    # s to wait for every node to come up and be discovered
   drain_timeout_s: 20      # s to wait after the source ends for the last windows to pass the graph
   shutdown_timeout_s: 4    # s each node gets to exit after SIGINT before it is terminated
+  cpu_wakeup_latency_us: -1  # -1 = leave the CPUs' idle states alone; 0 = hold them polling while the graph runs (--low-latency; /dev/cpu_dma_latency, needs root)

@@ -225,6 +225,8 @@ def format_report(rep: dict) -> str:
         h = rep["hosts"]
         lines.append(f"this host ran {', '.join(h['nodes_here']) or 'no node'}"
                      f"{' and the monitor' if h['monitor_here'] else ''}; discovery {h['discovery']}")
+        if h.get("cpu_wakeup_latency"):
+            lines.append(f"CPU wake-up latency: {h['cpu_wakeup_latency']}")
     if rep.get("stream"):
         lines.append(f"longest pause of /eeg/raw at the monitor: {_f(rep['stream']['longest_silence_s'], '{:.2f}')} s")
     if rep.get("gaps"):
