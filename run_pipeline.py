@@ -284,6 +284,9 @@ def check_config(cfg: dict) -> None:
     need(number(r["duration_s"]) and float(r["duration_s"]) >= 0, "run.duration_s", r["duration_s"],
          "seconds >= 0 (0 = until the source ends)")
     need(isinstance(r["monitor"], bool), "run.monitor", r["monitor"], "true or false")
+    for key in ("source", "decoder", "copilot", "sim"):
+        extra = cfg[key].get("ros_params") or {}
+        need(isinstance(extra, dict), f"{key}.ros_params", extra, "a mapping of the node's parameter names to values")
     lat = r.setdefault("cpu_wakeup_latency_us", -1)
     need(integer(lat) and lat >= -1, "run.cpu_wakeup_latency_us", lat,
          "-1 (the CPUs' idle states left alone) or a wake-up latency in whole us >= 0 (0 = poll)")
@@ -485,12 +488,8 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
     if cfg.get("record") and "recorder" in nodes:
         params[NODE_NAMES["recorder"]] = dict(output=str(Path(cfg["record"]).expanduser().resolve()))
     for key, section in (("source", s), ("decoder", d), ("copilot", c), ("sim", m)):
-        extra = section.get("ros_params") or {}
-        if not isinstance(extra, dict):
-            raise ValueError(f"{key}.ros_params is {extra!r}; expected a mapping of the node's parameter names to "
-                             "values")
-        if extra and NODE_NAMES[key] in params:  # the node checks the names (an unknown one stops it at start)
-            params[NODE_NAMES[key]].update(extra)
+        if section.get("ros_params") and NODE_NAMES[key] in params:  # the node checks the names (an unknown
+            params[NODE_NAMES[key]].update(section["ros_params"])   # one stops it at start)
     return {name: {"ros__parameters": p} for name, p in params.items()}
 
 
@@ -685,11 +684,11 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     log_file = open(out_dir / "graph.log", "w")
     group = ProcessGroup(log_file=log_file, self_name="monitor" if use_monitor else "runner")
     monitor = executor = None
-    from pipeline.cpu_latency import CpuWakeupLatency
+    cpu_latency = None  # --low-latency: a PM QoS request held while the graph runs
+    if cfg["run"]["cpu_wakeup_latency_us"] >= 0:
+        from pipeline.cpu_latency import CpuWakeupLatency
 
-    lat_us = int(cfg["run"].get("cpu_wakeup_latency_us", -1))
-    cpu_latency = CpuWakeupLatency(max(lat_us, 0))
-    if lat_us >= 0:
+        cpu_latency = CpuWakeupLatency(cfg["run"]["cpu_wakeup_latency_us"])
         if not cpu_latency.acquire():
             log(f"CPU wake-up latency {cpu_latency.description}")
     if use_monitor:
@@ -723,6 +722,8 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
             rec = monitor.snapshot()
             monitor.destroy_node()
             rclpy.try_shutdown()
+        if cpu_latency is not None:
+            cpu_latency.release()
         log_file.close()
     if interrupt.event.is_set():
         exit_code = EXIT_INTERRUPTED
@@ -744,9 +745,8 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
     rep["hosts"] = dict(nodes_here=nodes, monitor_here=use_monitor, discovery=cfg["ros"].get("discovery", ""))
-    if lat_us >= 0:  # asked for (--low-latency): held, or why not
+    if cpu_latency is not None:  # asked for: held, or why not
         rep["hosts"]["cpu_wakeup_latency"] = cpu_latency.description
-    cpu_latency.release()
     write_artifacts(rep, rec, out_dir)
     if monitor is None:
         print(f"[pipeline] nodes {', '.join(nodes)} ran here; exit codes: "
