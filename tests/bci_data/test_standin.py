@@ -2,8 +2,11 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,7 +42,7 @@ def _win_arrays(ws: dict, field: str) -> list[np.ndarray]:
 # command line, determinism, merging, default cache
 # ---------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def cli_root(tmp_path_factory, python_exe):
+def cli_root(tmp_path_factory, python_exe) -> Iterator[Path]:
     root = tmp_path_factory.mktemp("cli")
     proc = subprocess.run(
         [python_exe, "-m", "bci_data.standin", "--out", str(root), "--participants", "1",
@@ -50,7 +53,8 @@ def cli_root(tmp_path_factory, python_exe):
     print(f"\nstand-in: one series of {summary['lifts']} lifts generated and written in "
           f"{summary['seconds']:.2f} s (command line, one process)")
     assert summary["lifts"] == 34
-    return root
+    yield root
+    shutil.rmtree(root, ignore_errors=True)
 
 
 def test_cli_writes_the_format(cli_root):

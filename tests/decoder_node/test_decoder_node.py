@@ -8,9 +8,11 @@ frames with the wrong channel count or rate) is counted and explained, and the n
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -35,10 +37,11 @@ def _write_ws(src: Path, dst: Path, n_lifts: int) -> None:
 
 
 @pytest.fixture(scope="module")
-def two_lifts(standin_root, tmp_path_factory) -> Path:
+def two_lifts(standin_root, tmp_path_factory) -> Iterator[Path]:
     root = tmp_path_factory.mktemp("two_lifts")
     _write_ws(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", 2)
-    return root
+    yield root
+    shutil.rmtree(root, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -24,7 +26,7 @@ def _write_ws(src: Path, dst: Path, n_lifts: int) -> None:
 
 
 @pytest.fixture(scope="module")
-def small_root(standin_root, tmp_path_factory) -> Path:
+def small_root(standin_root, tmp_path_factory) -> Iterator[Path]:
     """Participants 1 and 2, 12 lifts each (participant 2 generated here with its own seed)."""
     from bci_data.standin import generate_dataset
 
@@ -33,7 +35,9 @@ def small_root(standin_root, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("small")
     _write_ws(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", N_LIFTS)
     _write_ws(gen / "P2" / "WS_P2_S1.mat", root / "P2" / "WS_P2_S1.mat", N_LIFTS)
-    return root
+    shutil.rmtree(gen, ignore_errors=True)
+    yield root
+    shutil.rmtree(root, ignore_errors=True)
 
 
 def _rows(out: Path) -> list[dict]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import csv
 import math
+import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -31,14 +33,15 @@ def _write_ws(src: Path, dst: Path, lifts: slice, participant: int) -> None:
 
 
 @pytest.fixture(scope="module")
-def grid_root(standin_root, tmp_path_factory) -> Path:
+def grid_root(standin_root, tmp_path_factory) -> Iterator[Path]:
     """Two participants of 10 lifts each, from series 1 of the session's stand-in (participant 2
     holds its lifts 11 to 20)."""
     root = tmp_path_factory.mktemp("grid_data")
     src = standin_root / "P1" / "WS_P1_S1.mat"
     _write_ws(src, root / "P1" / "WS_P1_S1.mat", slice(0, N_LIFTS), 1)
     _write_ws(src, root / "P2" / "WS_P2_S1.mat", slice(N_LIFTS, 2 * N_LIFTS), 2)
-    return root
+    yield root
+    shutil.rmtree(root, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

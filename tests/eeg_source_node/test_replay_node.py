@@ -6,9 +6,11 @@ processes over DDS, in this test's own ROS domain.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -70,7 +72,7 @@ def _write_hs_with_nan(src: Path, dst: Path, first_row: int) -> None:
 
 
 @pytest.fixture(scope="module")
-def datasets(standin_root, tmp_path_factory) -> dict:
+def datasets(standin_root, tmp_path_factory) -> Iterator[dict]:
     """Small dataset folders of two lifts each: one with NaN samples, and one per kind of bad file."""
     src = standin_root / "P1" / "WS_P1_S1.mat"
     base = tmp_path_factory.mktemp("replay_sets")
@@ -91,7 +93,8 @@ def datasets(standin_root, tmp_path_factory) -> dict:
     data = (base / "ws_only" / "P1" / "WS_P1_S1.mat").read_bytes()
     trunc.write_bytes(data[: len(data) // 2])
     out["truncated"] = base / "truncated"
-    return out
+    yield out
+    shutil.rmtree(base, ignore_errors=True)  # the module's copies (the suite's disk use stays small)
 
 
 def _node_cmd(python_exe, *params) -> list[str]:
