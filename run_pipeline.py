@@ -144,6 +144,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--low-latency", action="store_true",
                    help="hold the CPUs out of their idle states while the graph runs (/dev/cpu_dma_latency at 0 us: "
                         "lower latency, the CPUs never idle; needs write access to the device, e.g. root)")
+    p.add_argument("--realtime-priority", type=str, metavar="N",
+                   help="SCHED_FIFO priority of the source, decoder, copilot and simulator at 1x and with a live "
+                        "source (default 40; 0 = time-shared); refused without the right (root, or an rtprio "
+                        "limit), said in the report, and the graph runs time-shared")
     p.add_argument("--prepare-only", action="store_true",
                    help="generate the stand-in and train the default models, then exit")
     return p
@@ -230,6 +234,8 @@ def load_config(args) -> dict:
         cfg["run"]["on_node_death"] = args.on_node_death
     if args.low_latency:
         cfg["run"]["cpu_wakeup_latency_us"] = 0
+    if args.realtime_priority is not None:
+        cfg["run"]["realtime_priority"] = _number(args.realtime_priority, "--realtime-priority", int)
     check_config(cfg)
     return cfg
 
@@ -290,6 +296,9 @@ def check_config(cfg: dict) -> None:
     lat = r.setdefault("cpu_wakeup_latency_us", -1)
     need(integer(lat) and lat >= -1, "run.cpu_wakeup_latency_us", lat,
          "-1 (the CPUs' idle states left alone) or a wake-up latency in whole us >= 0 (0 = poll)")
+    prio = r.setdefault("realtime_priority", 0)
+    need(integer(prio) and 0 <= prio <= 99, "run.realtime_priority", prio,
+         "a SCHED_FIFO priority in 1..99 for the nodes at 1x and with a live source, or 0 (time-shared)")
     dom = cfg["ros"]["domain_id"]
     need(dom in (None, "auto") or (integer(dom) and 0 <= dom <= 232), "ros.domain_id", dom,
          "auto or a ROS domain id in 0..232")
@@ -493,12 +502,52 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
     return {name: {"ros__parameters": p} for name, p in params.items()}
 
 
+def realtime_priority(cfg: dict) -> int:
+    """The SCHED_FIFO priority the data path's nodes ask for in this run: ``run.realtime_priority`` where
+    the graph runs at the recording's rate (a live source, or a replay at 1x or slower), else 0. Faster
+    replays are about throughput: there every process, the monitor too, shares the CPUs fairly."""
+    prio = int(cfg["run"].get("realtime_priority", 0))
+    speed = float(cfg["source"]["speed"])
+    return prio if cfg["source"]["kind"] == "lsl" or 0 < speed <= 1 else 0
+
+
+def scheduling_summary(cfg: dict, group) -> dict:
+    """How this host's running nodes are scheduled, as the kernel has it once they are up: the priority
+    asked for (:func:`realtime_priority`), each node's policy, and why the data path is time-shared where
+    it is (the option off or not for this speed, or the system's refusal)."""
+    from bci_common.realtime import describe_process, probe_priority
+
+    prio = realtime_priority(cfg)
+    order = ("source", "decoder", "copilot", "sim", "recorder")
+    running = sorted((name for name, mp in group.procs.items() if mp.poll() is None),
+                     key=lambda n: order.index(n) if n in order else len(order))
+    nodes = {name: describe_process(group.procs[name].pid) for name in running}
+    out = {"asked": f"SCHED_FIFO {prio}" if prio else "time-shared", "nodes": nodes}
+    if prio and not all(v.startswith("SCHED_FIFO") for k, v in nodes.items() if k != "recorder"):
+        held, how = probe_priority(prio)
+        out["why"] = how if not held else "a node could not take it (its log says why)"
+    elif not prio:
+        speed = float(cfg["source"]["speed"])
+        out["why"] = ("run.realtime_priority is 0" if not cfg["run"].get("realtime_priority") else
+                      "run.realtime_priority applies at 1x or slower and with a live source; this replay runs "
+                      + ("as fast as delivery allows" if speed == 0 else f"at {speed:g}x"))
+    return out
+
+
 def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, source_env: dict | None = None) -> list:
-    """How to start each of the given nodes (default: the whole graph); the source last."""
+    """How to start each of the given nodes (default: the whole graph); the source last. The data path's
+    nodes get ``BCI_REALTIME_PRIORITY`` (:func:`realtime_priority`), the recorder time-sharing."""
+    from bci_common.realtime import ENV as REALTIME_ENV
     from pipeline.processes import NodeSpec
 
     py = sys.executable
     nodes = graph_nodes(cfg) if nodes is None else nodes
+    prio = str(realtime_priority(cfg))
+
+    def env_of(base: dict | None, priority: str) -> dict:
+        env = dict(os.environ if base is None else base)
+        env[REALTIME_ENV] = priority
+        return env
 
     def argv(module, name, remaps=()):
         a = [py, "-m", module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
@@ -508,18 +557,22 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
 
     specs = []
     if cfg.get("record") and "recorder" in nodes:
-        specs.append(NodeSpec("recorder", argv("bci_tools.mcap_recorder_node", NODE_NAMES["recorder"])))
+        specs.append(NodeSpec("recorder", argv("bci_tools.mcap_recorder_node", NODE_NAMES["recorder"]),
+                              env=env_of(None, "0")))
     if cfg["sim"]["enabled"] and "sim" in nodes:
         remap = () if cfg["copilot"]["enabled"] else ("/copilot/target:=/decoder/midpoint",)
-        specs.append(NodeSpec("sim", argv("mujoco_sim_node.mujoco_sim_node", NODE_NAMES["sim"], remap)))
+        specs.append(NodeSpec("sim", argv("mujoco_sim_node.mujoco_sim_node", NODE_NAMES["sim"], remap),
+                              env=env_of(None, prio)))
     if cfg["copilot"]["enabled"] and "copilot" in nodes:
-        specs.append(NodeSpec("copilot", argv("copilot_node.copilot_node", NODE_NAMES["copilot"])))
+        specs.append(NodeSpec("copilot", argv("copilot_node.copilot_node", NODE_NAMES["copilot"]),
+                              env=env_of(None, prio)))
     if "decoder" in nodes:
-        specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"])))
+        specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"]),
+                              env=env_of(None, prio)))
     if "source" in nodes:
         module = ("eeg_source_node.replay_node" if cfg["source"]["kind"] == "replay"
                   else "eeg_source_node.lsl_source_node")
-        specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), env=source_env,
+        specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), env=env_of(source_env, prio),
                               finishes=cfg["source"]["kind"] == "replay"))
     return specs
 
@@ -685,6 +738,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     group = ProcessGroup(log_file=log_file, self_name="monitor" if use_monitor else "runner")
     monitor = executor = None
     cpu_latency = None  # --low-latency: a PM QoS request held while the graph runs
+    scheduling = None  # how the nodes were scheduled, read once they are up
     if cfg["run"]["cpu_wakeup_latency_us"] >= 0:
         from pipeline.cpu_latency import CpuWakeupLatency
 
@@ -706,6 +760,8 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
             exit_code = _supervise(cfg, group, None, interrupt, failures, log)
         else:
             exit_code = _bring_up(cfg, group, monitor, interrupt, failures, log, t0)
+            if exit_code == EXIT_OK:
+                scheduling = scheduling_summary(cfg, group)
             if exit_code == EXIT_OK and not interrupt.event.is_set():
                 exit_code = _supervise(cfg, group, monitor, interrupt, failures, log)
     except KeyboardInterrupt:
@@ -747,6 +803,8 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     rep["hosts"] = dict(nodes_here=nodes, monitor_here=use_monitor, discovery=cfg["ros"].get("discovery", ""))
     if cpu_latency is not None:  # asked for: held, or why not
         rep["hosts"]["cpu_wakeup_latency"] = cpu_latency.description
+    if scheduling is not None:
+        rep["scheduling"] = scheduling
     write_artifacts(rep, rec, out_dir)
     if monitor is None:
         print(f"[pipeline] nodes {', '.join(nodes)} ran here; exit codes: "

@@ -227,6 +227,13 @@ def format_report(rep: dict) -> str:
                      f"{' and the monitor' if h['monitor_here'] else ''}; discovery {h['discovery']}")
         if h.get("cpu_wakeup_latency"):
             lines.append(f"CPU wake-up latency: {h['cpu_wakeup_latency']}")
+    sch = rep.get("scheduling")
+    if sch:
+        by: dict = {}
+        for name, how in sch["nodes"].items():
+            by.setdefault(how, []).append(name)
+        lines.append("scheduling: " + "; ".join(f"{', '.join(n)} {how}" for how, n in by.items())
+                     + (f" ({sch['why']})" if sch.get("why") else ""))
     if rep.get("stream"):
         lines.append(f"longest pause of /eeg/raw at the monitor: {_f(rep['stream']['longest_silence_s'], '{:.2f}')} s")
     if rep.get("gaps"):

@@ -2,6 +2,7 @@
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -30,6 +31,22 @@ def _alive(pid: int) -> bool:
 def _start(args, env, out):
     return subprocess.Popen([sys.executable, str(ROOT / "run_pipeline.py"), "--out", str(out), *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+
+
+def _stop_runner(proc) -> None:
+    """A runner a test leaves running (an assertion failed under way) is stopped as a user would: Ctrl-C
+    (the graph stopped in order), a second one (every node stopped at once), and only then SIGKILL, which
+    would leave its nodes (in sessions of their own) running."""
+    for sig, wait_s in ((signal.SIGINT, 20), (signal.SIGINT, 10)):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=wait_s)
+        except subprocess.TimeoutExpired:
+            pass
+    if proc.poll() is None:
+        proc.kill()
 
 
 def _read_until(proc, pattern: str, timeout_s: float) -> str:
@@ -75,6 +92,11 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     # at 20x nothing is lost or judged without its window: every point matched, the arm on the replay's clock
     assert rep["losses"]["copilot_unmatched"] == 0, rep["losses"]
     assert rep["losses"]["windows_dropped"] == 0, rep["losses"]
+    # at 20x the graph shares the CPUs fairly (real-time priority is for the recording's rate), and says so
+    sch = rep["scheduling"]
+    assert set(sch["nodes"]) == {"source", "decoder", "copilot", "sim", "recorder"}, sch
+    assert all(v.startswith("time-shared") for v in sch["nodes"].values()), sch
+    assert "this replay runs at 20x" in sch["why"] and "scheduling: " in r.stdout
     # the per-hop breakdown holds every hop, measured on every verdict (figures, not thresholds: timing
     # on a loaded 2-core machine is the benchmarks' business)
     br = rep["latency"]["breakdown"]
@@ -114,18 +136,46 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     assert per_topic["/copilot/target"] == c["targets_accepted"]
 
 
+def _fifo_allowed() -> bool:
+    """Whether this test process could take SCHED_FIFO (asked in a thread that ends at once)."""
+    from bci_common.realtime import probe_priority
+
+    return probe_priority(40)[0]
+
+
+def _policies(pid: int) -> dict:
+    """The scheduling policy of every thread of `pid`, by the thread's name."""
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            name = open(f"/proc/{pid}/task/{tid}/comm").read().strip()
+            out.setdefault(os.sched_getscheduler(int(tid)), set()).add(name)
+        except (FileNotFoundError, ProcessLookupError):
+            pass  # a thread that ended meanwhile
+    return out
+
+
 def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
     proc = _start(["--lifts", "1-3", "--speed", "1"], prepared_env, tmp_path / "run")
     try:
         seen = _read_until(proc, r"graph up in", 120)
+        # at 1x the data path's nodes run under SCHED_FIFO 40, every thread of them (the executor's, the
+        # workers', the DDS threads), where the system allows it; the runner (and its monitor) time-shared
+        started = dict(re.findall(r"started (\w+) \(pid (\d+)\)", seen))
+        assert set(started) == {"source", "decoder", "copilot", "sim"}, seen
+        if _fifo_allowed():
+            for name, pid in started.items():
+                pol = _policies(int(pid))
+                assert set(pol) == {os.SCHED_FIFO}, (name, pol)
+                assert os.sched_getparam(int(pid)).sched_priority == 40
+        assert os.sched_getscheduler(proc.pid) == os.SCHED_OTHER
         time.sleep(3.0)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
         rest = proc.communicate(timeout=30)[0]
         took = time.monotonic() - t0
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _stop_runner(proc)
     assert proc.returncode == 130, rest[-3000:]
     assert took < 15, f"shutdown took {took:.1f} s"
     pids = _pids(seen + rest)
@@ -134,6 +184,32 @@ def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
     assert not left, f"processes left behind: {left}"
     assert "interrupted by SIGINT" in rest
     assert (tmp_path / "run" / "report.json").exists()
+    sch = json.loads((tmp_path / "run" / "report.json").read_text())["scheduling"]
+    assert sch["asked"] == "SCHED_FIFO 40"
+    if _fifo_allowed():
+        assert sch["nodes"] == {n: "SCHED_FIFO 40" for n in ("sim", "copilot", "decoder", "source")}, sch
+
+
+@pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0,
+                    reason="needs setpriv and root to take CAP_SYS_NICE away from a run")
+def test_a_refused_realtime_priority_is_said_and_the_graph_runs_time_shared(prepared_env, tmp_path):
+    """A user who may not take SCHED_FIFO (here: root without CAP_SYS_NICE, as in a container without
+    --cap-add=SYS_NICE) gets the graph time-shared, every window decoded, and the reason and the remedy."""
+    out = tmp_path / "run"
+    r = subprocess.run(["setpriv", "--bounding-set=-sys_nice", sys.executable, str(ROOT / "run_pipeline.py"),
+                        "--lifts", "1", "--speed", "1", "--out", str(out)], env=prepared_env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["counts"]["windows_decoded"] == rep["counts"]["windows_expected"] > 0
+    sch = rep["scheduling"]
+    assert all(v == "time-shared, nice 0" for v in sch["nodes"].values()), sch
+    assert "SCHED_FIFO priority 40 refused (Operation not permitted)" in sch["why"], sch
+    assert "rtprio" in sch["why"] and "SYS_NICE" in sch["why"]
+    log = (out / "graph.log").read_text()
+    for node in ("source", "decoder", "copilot", "sim"):  # each node said it once, in its own words
+        assert f"[{node}] real-time scheduling: time-shared: SCHED_FIFO priority 40 refused" in log, node
+    assert "scheduling: " in r.stdout and "refused" in r.stdout
 
 
 def test_a_killed_node_is_named_and_the_graph_stopped(prepared_env, tmp_path):
@@ -147,8 +223,7 @@ def test_a_killed_node_is_named_and_the_graph_stopped(prepared_env, tmp_path):
         os.kill(decoder_pid, signal.SIGKILL)
         rest = proc.communicate(timeout=300)[0]
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _stop_runner(proc)
     rep = json.loads((tmp_path / "run" / "report.json").read_text())
     assert any(f.startswith("decoder") and "SIGKILL" in f for f in rep["node_failures"]), rep["node_failures"]
     assert proc.returncode == 3, rest[-3000:]

@@ -35,6 +35,8 @@ def test_overrides_reach_the_config():
     (["--speed", "-1"], "expected a number >= 0"),
     (["--set", "run.on_node_death=ignore"], "expected stop or restart"),
     (["--set", "sim.clock=ros"], "sim.clock is 'ros'; expected auto"),
+    (["--realtime-priority", "high"], "--realtime-priority 'high' is not a whole number"),
+    (["--set", "run.realtime_priority=120"], "run.realtime_priority is 120; expected a SCHED_FIFO priority in 1..99"),
 ])
 def test_bad_configuration_is_refused_with_its_reason(argv, message):
     with pytest.raises((KeyError, ValueError)) as e:
@@ -74,3 +76,20 @@ def test_a_nodes_own_parameters_pass_through(tmp_path):
     assert params["decoder"]["ros__parameters"]["max_batch"] == 4
     with pytest.raises(ValueError, match="expected a mapping"):
         rp.node_parameters(_cfg("--set", "sim.ros_params=3"), prepared, tmp_path, ["sim"])
+
+
+def test_realtime_priority_for_the_data_path_at_the_recordings_rate(tmp_path):
+    """SCHED_FIFO (run.realtime_priority, default 40) for source, decoder, copilot and sim at 1x or
+    slower and with a live source; at any other speed, and for the recorder, time-shared."""
+    from bci_common.realtime import ENV
+
+    for argv, want in ((["--speed", "1"], 40), (["--speed", "0.5"], 40), (["--speed", "20"], 0),
+                       (["--speed", "0"], 0), (["--speed", "1", "--realtime-priority", "0"], 0),
+                       (["--speed", "1", "--realtime-priority", "70"], 70),
+                       (["--source", "lsl", "--speed", "1"], 40)):
+        cfg = _cfg(*argv)
+        assert rp.realtime_priority(cfg) == want, argv
+        cfg["record"] = str(tmp_path / "x.mcap")
+        env = {s.name: s.env.get(ENV) for s in rp.node_specs(cfg, tmp_path / "p.yaml")}
+        assert env == {"recorder": "0", "sim": str(want), "copilot": str(want), "decoder": str(want),
+                       "source": str(want)}, (argv, env)

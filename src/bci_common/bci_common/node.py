@@ -110,6 +110,17 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
     # judging): a thread woken by a message waits for the GIL up to the switch interval (5 ms by default)
     # while the other runs Python, which is most of a hop's latency; 0.5 ms costs ~nothing at these rates
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
+    # BCI_REALTIME_PRIORITY (the runner's run.realtime_priority): SCHED_FIFO for the whole process, set
+    # before rclpy starts its threads so that every thread inherits it; a refusal is said and ignored
+    from bci_common import realtime
+
+    try:
+        held, how = realtime.apply_priority(realtime.requested_priority())
+    except ValueError as e:
+        print(f"fatal: {e}", file=sys.stderr, flush=True)
+        return 1
+    if not held and realtime.requested_priority():
+        print(f"real-time scheduling: {how}", file=sys.stderr, flush=True)
     rclpy.init(args=args)
     node = None
     code = 0
