@@ -137,7 +137,8 @@ def figures(rep: dict, speed: float) -> dict:
         real_time_factor=rep["arm"].get("real_time_factor"), arm_clock=rep["arm"].get("clock"),
         physics_fraction=rep["arm"].get("physics_fraction"),
         tracking_error_end_cm=rep["arm"].get("tracking_error_cm"),
-        target_lead_p50_s=rep["arm"].get("target_lead_p50_s"))
+        target_lead_p50_s=rep["arm"].get("target_lead_p50_s"),
+        scheduling=(rep.get("scheduling") or {}).get("nodes"))
 
 
 def _fmt(v, spec="{:.1f}") -> str:
