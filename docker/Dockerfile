@@ -5,6 +5,7 @@
 #   docker run --rm -it bci-copilot                                # the main job on the stand-in
 #   docker run --rm -it bci-copilot bash -lc 'python run_pipeline.py --speed 1 & sleep 60; \
 #        ros2 topic echo /decoder/midpoint'                        # the real ros2 CLI on the topics
+#   (add --cap-add=SYS_NICE for the nodes' real-time scheduling at 1x; without it they run time-shared)
 FROM ros:jazzy
 
 ARG TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
