@@ -43,19 +43,29 @@ def requested_priority(environ=None) -> int:
     return prio
 
 
+_UNAVAILABLE = "time-shared: SCHED_FIFO is not available on this system"
+
+
+def _refused(priority: int, e: OSError) -> str:
+    return f"time-shared: SCHED_FIFO priority {priority} refused ({e.strerror or e}); {HOW_TO_ALLOW}"
+
+
+def _available() -> bool:
+    return hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_FIFO")
+
+
 def apply_priority(priority: int) -> tuple[bool, str]:
     """Put the calling process (every thread it has, and those it starts after) under SCHED_FIFO at
     `priority`. Returns (held, what happened, in words); never raises for a refusal."""
     if priority <= 0:
         return False, "time-shared (not asked for)"
-    if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_FIFO"):
-        return False, "time-shared: SCHED_FIFO is not available on this system"
+    if not _available():
+        return False, _UNAVAILABLE
     param = os.sched_param(int(priority))
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, param)
     except OSError as e:
-        return False, (f"time-shared: SCHED_FIFO priority {priority} refused ({e.strerror or e}); "
-                       f"{HOW_TO_ALLOW}")
+        return False, _refused(priority, e)
     # Linux sets the calling thread only: the threads the imports already started (a BLAS pool, a
     # library's worker) are set too, where the system shows them
     try:
@@ -78,14 +88,13 @@ def probe_priority(priority: int) -> tuple[bool, str]:
     got: list = []
 
     def ask():
-        if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_FIFO"):
-            got.append((False, "time-shared: SCHED_FIFO is not available on this system"))
+        if not _available():
+            got.append((False, _UNAVAILABLE))
             return
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))  # this thread only
         except OSError as e:
-            got.append((False, f"time-shared: SCHED_FIFO priority {priority} refused ({e.strerror or e}); "
-                               f"{HOW_TO_ALLOW}"))
+            got.append((False, _refused(priority, e)))
             return
         got.append((True, f"SCHED_FIFO priority {priority}"))
 
