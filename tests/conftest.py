@@ -61,6 +61,21 @@ def python_exe() -> str:
 
 
 @pytest.fixture(scope="session")
+def without_sys_nice() -> list[str]:
+    """A command prefix that runs a process as this root user without CAP_SYS_NICE (as in a container
+    without --cap-add=SYS_NICE), so that it may not take a real-time priority; skips where there is none
+    (no setpriv, not root, or no CAP_SETPCAP to drop a capability with)."""
+    import shutil
+
+    prefix = ["setpriv", "--bounding-set=-sys_nice"]
+    if shutil.which("setpriv") is None or os.geteuid() != 0:
+        pytest.skip("needs setpriv and root to take CAP_SYS_NICE away")
+    if subprocess.run([*prefix, "true"], capture_output=True).returncode != 0:
+        pytest.skip("setpriv may not drop CAP_SYS_NICE here (no CAP_SETPCAP)")
+    return prefix
+
+
+@pytest.fixture(scope="session")
 def standin_root(tmp_path_factory) -> Path:
     """A small stand-in WAY-EEG-GAL folder (participant 1, series 1), generated once per session."""
     from bci_data.standin import generate_dataset

@@ -1,6 +1,5 @@
 """bci_common.realtime: a node's SCHED_FIFO priority from its environment, taken or refused in words."""
 import os
-import shutil
 import subprocess
 import sys
 
@@ -53,10 +52,8 @@ def test_the_process_every_thread_it_has_and_every_thread_it_starts_after_run_fi
     assert realtime.describe_process(os.getpid()).startswith("time-shared, nice ")  # this one untouched
 
 
-@pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0,
-                    reason="needs setpriv and root to take CAP_SYS_NICE away")
-def test_a_refusal_is_said_with_the_remedy_and_the_process_goes_on_time_shared():
-    held, main_fifo, thread_fifo, before_fifo, how = _show("30", prefix=("setpriv", "--bounding-set=-sys_nice"))
+def test_a_refusal_is_said_with_the_remedy_and_the_process_goes_on_time_shared(without_sys_nice):
+    held, main_fifo, thread_fifo, before_fifo, how = _show("30", prefix=without_sys_nice)
     assert (held, main_fifo, thread_fifo, before_fifo) == ("False", "False", "False", "False")
     assert how.startswith("time-shared: SCHED_FIFO priority 30 refused (Operation not permitted); to allow it")
     assert "rtprio" in how and "SYS_NICE" in how

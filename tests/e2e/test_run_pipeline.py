@@ -2,7 +2,6 @@
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -190,13 +189,11 @@ def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
         assert sch["nodes"] == {n: "SCHED_FIFO 40" for n in ("sim", "copilot", "decoder", "source")}, sch
 
 
-@pytest.mark.skipif(shutil.which("setpriv") is None or os.geteuid() != 0,
-                    reason="needs setpriv and root to take CAP_SYS_NICE away from a run")
-def test_a_refused_realtime_priority_is_said_and_the_graph_runs_time_shared(prepared_env, tmp_path):
+def test_a_refused_realtime_priority_is_said_and_the_graph_runs_time_shared(prepared_env, tmp_path, without_sys_nice):
     """A user who may not take SCHED_FIFO (here: root without CAP_SYS_NICE, as in a container without
     --cap-add=SYS_NICE) gets the graph time-shared, every window decoded, and the reason and the remedy."""
     out = tmp_path / "run"
-    r = subprocess.run(["setpriv", "--bounding-set=-sys_nice", sys.executable, str(ROOT / "run_pipeline.py"),
+    r = subprocess.run([*without_sys_nice, sys.executable, str(ROOT / "run_pipeline.py"),
                         "--lifts", "1", "--speed", "1", "--out", str(out)], env=prepared_env,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
