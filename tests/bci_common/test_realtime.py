@@ -69,3 +69,11 @@ def test_a_probe_leaves_the_caller_as_it_was():
 def test_a_process_is_described_in_words():
     assert realtime.describe_process(os.getpid()) == f"time-shared, nice {os.getpriority(os.PRIO_PROCESS, 0)}"
     assert realtime.describe_process(2 ** 22 + 12345).startswith("unknown (")  # no such process
+
+
+def test_a_node_given_a_wrong_priority_stops_at_start_naming_it():
+    env = dict(os.environ, **{realtime.ENV: "fast"})
+    r = subprocess.run([sys.executable, "-m", "eeg_source_node.replay_node"], env=env, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 1, (r.returncode, r.stderr[-2000:])
+    assert f"fatal: {realtime.ENV} is 'fast'; expected a SCHED_FIFO priority in 1..99, or 0 (time-shared)" in r.stderr
