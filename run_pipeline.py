@@ -767,6 +767,8 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     except KeyboardInterrupt:
         exit_code = EXIT_INTERRUPTED
     finally:
+        if monitor is not None and _alive(group, "source"):  # interrupted: a live source ends cleanly too
+            _stop_live_source(cfg, monitor, log)
         order = [s.name for s in reversed(specs) if s.name != "recorder"] + ["recorder"]
         order = ["source"] + [n for n in order if n != "source"]
         codes = group.stop(order, timeout_s=float(cfg["run"]["shutdown_timeout_s"]))
@@ -988,12 +990,27 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
     return True
 
 
-def _call_trigger(node, service: str, log, timeout_s: float = 10.0) -> bool:
+def _alive(group, name: str) -> bool:
+    """Whether node `name` was started on this host and has not exited."""
+    mp = group.procs.get(name)
+    return mp is not None and mp.poll() is None
+
+
+def _stop_live_source(cfg, monitor, log) -> None:
+    """A live source (here or on another host) ends at a chunk every subscriber has acknowledged: its
+    ~/stop stops the acquisition and waits for the acknowledgements, then the graph may stop it."""
+    if cfg["source"]["kind"] == "lsl":
+        _call_trigger(monitor, f"/{NODE_NAMES['source']}/stop", log, timeout_s=8.0,
+                      missing="the source is stopped as it is")
+
+
+def _call_trigger(node, service: str, log, timeout_s: float = 10.0,
+                  missing: str = "the source starts on its own") -> bool:
     from std_srvs.srv import Trigger
 
     client = node.create_client(Trigger, service)
     if not client.wait_for_service(timeout_sec=timeout_s):
-        log(f"service {service} not available; the source starts on its own")
+        log(f"service {service} not available; {missing}")
         return False
     fut = client.call_async(Trigger.Request())
     deadline = time.monotonic() + timeout_s
@@ -1077,6 +1094,7 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
             log(f"the source (on another host) is {state}; draining the graph")
         if duration_s > 0 and source_done_at is None and time.monotonic() - started > duration_s:
             log(f"duration of {duration_s:g} s reached; stopping the source, then draining the graph")
+            _stop_live_source(cfg, monitor, log)
             if source_here:
                 group.stop(["source"], timeout_s=float(cfg["run"]["shutdown_timeout_s"]))
             source_done_at = time.monotonic()

@@ -68,10 +68,16 @@ def test_live_run_loses_no_window_and_leaves_none_unmatched(graph_env, runs, tmp
                 "--no-sim", "--duration", "8"], env, tmp_path / "run")
     assert run.wait(360) == 0, run.text[-4000:]
     assert "/eeg_source/start: started" in run.text
+    # the run ended the acquisition at a chunk every subscriber had acknowledged, then stopped the graph
+    assert "/eeg_source/stop: stopped after" in run.text and "every subscriber acknowledged them" in run.text
     rep = json.loads((tmp_path / "run" / "report.json").read_text())
     c, lo = rep["counts"], rep["losses"]
     assert c["windows_expected"] and c["windows_expected"] >= 20, c
-    assert c["windows_decoded"] == c["windows_expected"], "a window of the live run was lost"
+    lasts = [int(r.split(",")[0]) for r in (tmp_path / "run" / "hops.csv").read_text().splitlines()[1:] if r]
+    assert c["windows_decoded"] == c["windows_expected"], (
+        f"a window of the live run was lost: decoded {c['windows_decoded']}, expected {c['windows_expected']} from "
+        f"the EEG the monitor saw, samples {rep['stream']['eeg_segments']}; the verdicts' windows end at "
+        f"{lasts[:2]} ... {lasts[-2:]}")
     assert c["verdicts"] == c["windows_decoded"], "a decoded point got no verdict"
     assert lo["copilot_unmatched"] == 0, "the copilot's buffer began later than the decoder's"
     assert lo["gaps_seen_by_monitor"] == 0 and lo["decoder_gaps"] == 0

@@ -183,6 +183,7 @@ class LslSourceNode(Node):
         self.offset_s = lsl_to_wall_offset_s()
         from std_srvs.srv import Trigger
         self.create_service(Trigger, "~/start", self._srv_start)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
         self.state = "waiting for ~/start" if not self._start_requested.is_set() else "waiting for subscribers"
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._run, name="lsl", daemon=True)]
@@ -200,6 +201,27 @@ class LslSourceNode(Node):
         response.success = not self._start_requested.is_set()
         response.message = "started" if response.success else "already started"
         self._start_requested.set()
+        return response
+
+    def _srv_stop(self, request, response):
+        """End acquisition at a chunk every subscriber has: stop pulling, then wait (up to 2 s per topic)
+        until each matched subscriber acknowledged what was published. A reliable writer that is gone
+        cannot resend, so a subscriber that was behind (a slower process on a busy machine) would
+        otherwise lose the last chunks the others got; the runner calls it before stopping the graph."""
+        from rclpy.duration import Duration
+
+        self._stop.set()
+        for t in self._threads:
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(timeout=2.0)
+        self.state = "stopped"
+        late = [pub.topic_name for pub in [s["pub"] for s in self.streams.values()] + [self.event_pub]
+                if pub.get_subscription_count() > 0 and not pub.wait_for_all_acked(Duration(seconds=2.0))]
+        eeg = self.streams["eeg"]["samples"] if "eeg" in self.streams else 0
+        response.success = not late
+        response.message = (f"stopped after {eeg} EEG samples; "
+                            + (f"not acknowledged within 2 s on {', '.join(late)}" if late
+                               else "every subscriber acknowledged them"))
         return response
 
     def _unmatched(self) -> list[str]:
