@@ -4,6 +4,7 @@ from __future__ import annotations
 import re
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -58,6 +59,9 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
         deadline = time.monotonic() + 120
         while "replaying participant" not in (line := node.stdout.readline()):
             assert line and time.monotonic() < deadline, "the replay node did not start"
+        # the node's output read on from here (a full pipe would stop the node at its next log line)
+        node_log: list = []
+        threading.Thread(target=lambda: node_log.extend(node.stdout), daemon=True).start()
 
         def run(*args, timeout=60):
             return subprocess.run([python_exe, *TOOL, *args], env=ros_env, capture_output=True, text=True,
@@ -86,9 +90,10 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
         assert info.returncode == 0, info.stderr
         info = info.stdout
 
-        # the rest run side by side
+        # the echoes run side by side; then hz alone, right after they ended: each echo's teardown tells
+        # the replay its reader is gone (one that did not left the next reader a burst of old messages,
+        # 2-7 times the stream's rate over hz's window)
         cmds = {
-            "hz": ["hz", "/eeg/raw", "--window", "150", "--duration", "5"],
             "eeg": ["echo", "/eeg/raw", "--once"],
             "eeg_no_arr": ["echo", "/eeg/raw", "-n", "2", "--no-arr"],
             "sensors": ["echo", "/sensors/grasp", "--once"],
@@ -103,6 +108,9 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
             out, err = p.communicate(timeout=60)
             res[k] = (p.returncode, out, err)
             assert p.returncode == 0, f"{k}: {err}\n{out}"
+        hz = run("hz", "/eeg/raw", "--window", "150", "--duration", "5")
+        assert hz.returncode == 0, hz.stderr
+        res["hz"] = (hz.returncode, hz.stdout, hz.stderr)
     finally:
         for p in list(tools.values()) + [node]:
             if p.poll() is None:
@@ -151,7 +159,7 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
                         text)
     assert len(blocks) >= 3, text
     rate, mn, mx, sd, window = blocks[-1]
-    assert float(rate) == pytest.approx(50.0, rel=0.20)
+    assert float(rate) == pytest.approx(50.0, rel=0.20), text + "\nthe replay's log:\n" + "".join(node_log)[-3000:]
     assert float(mn) <= 0.020 <= float(mx) and 50 <= int(window) <= 150  # at most the --window
     assert float(sd) > 0.0  # (its size is the machine's load: arrival times, as ros2 topic hz measures)
     # info

@@ -263,14 +263,35 @@ def _close(node):
     _to_close.append(node)
 
 
+#: seconds the command's DDS teardown may take before the kernel ends the process (SIGALRM)
+TEARDOWN_LIMIT_S = 3
+
+
 def _teardown(status: int) -> None:
-    """End the process with the command's status once its output is complete. No DDS teardown: it hung,
-    now and then under load, after an echo had printed its message (destroy_node or rclpy's shutdown
-    holding the interpreter's lock, so that not even a watchdog thread could end the process: a 5 s
-    watchdog did not fire in 60 s). A command that has said all it has to say exits at once; its DDS
-    participant goes with the process, and the graph's nodes drop it when its lease ends."""
+    """End the process with the command's status once its output is complete, after the DDS teardown
+    (the nodes destroyed, rclpy shut down), which tells every publisher at once that the command's
+    readers are gone: a reliable publisher otherwise keeps a reader that went with its process until the
+    participant's lease ends, and the next reader to join got a burst of old messages (an `hz` right
+    after three `echo --once` saw 228 messages a second on a 50 a second stream). The teardown hung, now
+    and then under load, holding the interpreter's lock, so that not even a watchdog thread could end the
+    process (a 5 s watchdog did not fire in 60 s): SIGALRM at its default action, which the kernel
+    carries out whatever the process holds, ends it after TEARDOWN_LIMIT_S (its output is complete by
+    then; its exit status is then the signal's)."""
+    import signal
+
     sys.stdout.flush()
     sys.stderr.flush()
+    if hasattr(signal, "SIGALRM"):
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        signal.alarm(TEARDOWN_LIMIT_S)
+    try:
+        import rclpy
+
+        for node in _to_close:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    except Exception:  # noqa: BLE001 - the process ends anyway
+        pass
     _to_close.clear()
     os._exit(status)
 
@@ -388,20 +409,32 @@ def cmd_hz(args) -> int:
     return 0
 
 
+#: the node name rclpy gives an endpoint whose node has not been announced yet
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
+
+
 def cmd_info(args) -> int:
     import rclpy
 
     node = _node("_topic_tool_info")
     try:
         topic = _full_name(args.topic_name)
-        # wait for the topic to be discovered (at most --spin-time), then a little more for its other endpoints
+        # wait for the topic to be discovered (at most --spin-time), then a little more for its other
+        # endpoints, and (within --spin-time) until each endpoint's node is known: a participant's
+        # endpoints are discovered before the ROS node that owns them is announced
         deadline = time.monotonic() + args.spin_time
         found_at = None
+
+        def named() -> bool:
+            eps = node.get_publishers_info_by_topic(topic) + node.get_subscriptions_info_by_topic(topic)
+            return all(e.node_name != UNKNOWN_NODE for e in eps)
+
         while time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
             if found_at is None and topic in dict(node.get_topic_names_and_types()):
                 found_at = time.monotonic()
-                deadline = min(deadline, found_at + 0.5)
+            if found_at is not None and time.monotonic() > found_at + 0.5 and named():
+                break
         types = dict(node.get_topic_names_and_types()).get(topic)
         if not types:
             print(f"Unknown topic '{topic}'", file=sys.stderr)
