@@ -254,7 +254,7 @@ def _node(name: str):
     return rclpy.create_node(name, start_parameter_services=False)
 
 
-#: the command's nodes (they go with the process: see _teardown)
+#: the command's nodes, destroyed by _teardown once its exit status is known
 _to_close: list = []
 
 

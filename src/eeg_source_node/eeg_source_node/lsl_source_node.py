@@ -210,10 +210,7 @@ class LslSourceNode(Node):
         otherwise lose the last chunks the others got; the runner calls it before stopping the graph."""
         from rclpy.duration import Duration
 
-        self._stop.set()
-        for t in self._threads:
-            if t.is_alive() and t is not threading.current_thread():
-                t.join(timeout=2.0)
+        self._stop_acquiring()
         self.state = "stopped"
         late = [pub.topic_name for pub in [s["pub"] for s in self.streams.values()] + [self.event_pub]
                 if pub.get_subscription_count() > 0 and not pub.wait_for_all_acked(Duration(seconds=2.0))]
@@ -223,6 +220,13 @@ class LslSourceNode(Node):
                             + (f"not acknowledged within 2 s on {', '.join(late)}" if late
                                else "every subscriber acknowledged them"))
         return response
+
+    def _stop_acquiring(self) -> None:
+        """End the acquisition thread (at most 2 s): nothing is pulled or published after it."""
+        self._stop.set()
+        for t in self._threads:
+            if t.is_alive() and t is not threading.current_thread():
+                t.join(timeout=2.0)
 
     def _unmatched(self) -> list[str]:
         """Topics whose publisher has matched fewer subscriptions than the graph shows (or than awaited)."""
@@ -374,10 +378,7 @@ class LslSourceNode(Node):
 
     def close(self) -> None:
         """Stop acquisition and close the inlets (run_node calls it before destroying the node)."""
-        self._stop.set()
-        for t in self._threads:
-            if t.is_alive():
-                t.join(timeout=2.0)
+        self._stop_acquiring()
         for s in list(self.streams.values()) + ([self.markers] if self.markers else []):
             try:
                 s["inlet"].close_stream()
