@@ -36,7 +36,8 @@ from typing import Sequence
 
 from bci_data.series import LiftRecord, load_lifts
 from bci_data.split import Split, leave_one_series_out, lift_key, split_lifts
-from .result_tables import floor_row, format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
+from .timing_baselines import TimingBaselines
+from .result_tables import TEMPLATE_LABELS, floor_row, format_table, template_row, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
 from .training import TrainConfig, evaluate_records, mean_predictor_on, train_decoder
 
 __all__ = ["ALL_MODELS", "ABLATIONS", "BASELINES", "baseline_variants", "inputs_label", "run_within", "run_cross",
@@ -62,7 +63,8 @@ BASELINES = {
 }
 
 _COLUMNS = ("participant", "model", "inputs", "pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci", "rmse_cm",
-            "rmse_cm_ci", "floor_rmse_cm", "pcc_concat_paper", "floor_pcc_concat_paper", "n_windows")
+            "rmse_cm_ci", "floor_rmse_cm", "cue_template_pcc_mean", "residual_pcc_mean", "residual_pcc_mean_ci",
+            "rmse_ratio_template", "pcc_concat_paper", "floor_pcc_concat_paper", "n_windows")
 
 
 def inputs_label(cfg: TrainConfig) -> str:
@@ -106,7 +108,9 @@ def _train_one(records: Sequence[LiftRecord], cfg: TrainConfig, *, label: dict, 
     wall = time.perf_counter() - t0
     metrics = decoder.meta["metrics"]
     if test_records is not None:  # cross-participant: score on another participant's lifts
-        metrics["test"] = evaluate_records(decoder, test_records)
+        train_keys = set(decoder_split(decoder).train)
+        metrics["test"] = evaluate_records(decoder, test_records,
+                                           timing=TimingBaselines.fit([r for r in records if r.key in train_keys]))
         metrics["test_mean_predictor"] = mean_predictor_on(decoder, test_records)
     test = metrics["test"]
     tr = decoder.meta["training"]
@@ -225,8 +229,12 @@ def _baseline_rows(recs: Sequence[LiftRecord], p: int, cfg: TrainConfig, out_dir
             _log(f"   baseline {name} failed: {e}")
             rows.append({**lab, "error": str(e)})
     ref = next((r for r in list(scored) + rows if "headline" in r), None)
-    if ref is not None:  # the training mean on the same test windows as the models
-        rows.insert(0, floor_row({**(label or {"participant": p}), "model": "training mean", "inputs": "-"}, ref))
+    if ref is not None:  # the training mean and the timing baselines on the same test windows as the models
+        base = {**(label or {"participant": p}), "inputs": "-"}
+        head = ref.get("headline") or {}
+        rows[:0] = [floor_row({**base, "model": "training mean"}, ref)] + \
+            [template_row({**base, "model": TEMPLATE_LABELS[n], "inputs": "time since LED-on" if n == "cue" else
+                           "the lift's own events"}, ref, n) for n in ("cue", "warped") if f"{n}_template_pcc_mean" in head]
     return rows
 
 

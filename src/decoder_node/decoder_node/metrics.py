@@ -23,7 +23,8 @@ from bci_data.kinematics import midpoint  # noqa: F401 - one midpoint, re-export
 __all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "pcc_overall",
            "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",
            "headline_point", "split_by_lift", "format_headline", "bootstrap_lift_counts", "HEADLINE_LABELS",
-           "point_statistics", "figures_from_statistics", "subset_figures", "run_accuracy"]
+           "point_statistics", "figures_from_statistics", "subset_figures", "run_accuracy", "lift_statistics",
+           "paired_bootstrap", "residual_headline", "timing_headline", "per_lift_figures", "RESIDUAL"]
 
 AXES = ("x", "y", "z")
 #: The six decoded outputs: index finger (sensor 2) then thumb (sensor 3) positions.
@@ -231,6 +232,178 @@ def _lift_stats(pred_by_lift: Sequence[np.ndarray], true_by_lift: Sequence[np.nd
         out[i, :, 3] = (p * p).sum(axis=0)
         out[i, :, 4] = (t * t).sum(axis=0)
         out[i, :, 5] = (p * t).sum(axis=0)
+    return out
+
+
+def lift_statistics(pred_by_lift: Sequence, true_by_lift: Sequence, centre: float | None = None) -> np.ndarray:
+    """Summed statistics per lift (L, 3, 6) of midpoints (or index-then-thumb positions) by lift, whose
+    sums over any resample of the lifts give that resample's headline figures
+    (:func:`figures_from_statistics`). `centre` (default: the truth's mean) changes no figure."""
+    t_l = [_as_midpoints("true_by_lift", t) for t in true_by_lift]
+    p_l = [_as_midpoints("pred_by_lift", p) for p in pred_by_lift]
+    if len(t_l) != len(p_l):
+        raise ValueError(f"{len(t_l)} lifts of truth but {len(p_l)} of predictions")
+    for i, (p, t) in enumerate(zip(p_l, t_l)):
+        if p.shape != t.shape:
+            raise ValueError(f"lift {i}: prediction shape {p.shape} differs from truth {t.shape}")
+    if centre is None:
+        centre = float(np.concatenate(t_l).mean()) if t_l else 0.0
+    return _lift_stats(p_l, t_l, float(centre))
+
+
+def _interval(v: np.ndarray, ci: float) -> tuple[float, float]:
+    lo_q, hi_q = 50 * (1 - ci), 100 - 50 * (1 - ci)
+    with np.errstate(all="ignore"):
+        if not np.isfinite(v).any():
+            return float("nan"), float("nan")
+        return tuple(float(x) for x in np.nanpercentile(v, [lo_q, hi_q]))
+
+
+def paired_bootstrap(stats_a: np.ndarray, stats_b: np.ndarray, *, n_boot: int = 1000, ci: float = 0.95,
+                     seed: int = 0, figures: Sequence[str] = HEADLINE) -> dict:
+    """Paired bootstrap over lifts of the difference between two predictors scored on the same lifts.
+
+    Parameters
+    ----------
+    stats_a : array (L, 3, 6)
+        Per-lift statistics of predictor A (:func:`lift_statistics`, or sums of
+        :func:`point_statistics` over a lift's points, e.g. a copilot's accepted subset).
+    stats_b : array (L, 3, 6) or (D, L, 3, 6)
+        The same of predictor B on the same L lifts; with a leading D (e.g. D random drops), B's
+        figures are the mean over the D draws in every resample.
+    n_boot, ci, seed : resamples of the lifts, interval level, seed.
+    figures : which headline figures.
+
+    Returns
+    -------
+    dict
+        For each figure ``f``: ``f_a``, ``f_b``, ``f_diff`` (A minus B on all lifts), ``f_diff_lo``,
+        ``f_diff_hi`` (the interval of the difference over the same resamples for both) and
+        ``f_p_not_better`` (the share of resamples where the difference is <= 0, or >= 0 for ``rmse_cm``:
+        where A is not better); ``n_lifts``, ``n_boot``, ``ci``.
+    """
+    a = np.asarray(stats_a, np.float64)
+    b = np.asarray(stats_b, np.float64)
+    if a.ndim != 3 or a.shape[1:] != (3, 6):
+        raise ValueError(f"stats_a must be (L, 3, 6), got {a.shape}")
+    if b.ndim == 3:
+        b = b[None]
+    if b.ndim != 4 or b.shape[1:] != a.shape:
+        raise ValueError(f"stats_b must be {a.shape} or (D, {', '.join(map(str, a.shape))}), got {np.shape(stats_b)}")
+    if not 0.0 < float(ci) < 1.0:
+        raise ValueError(f"ci must be in (0, 1), got {ci!r}")
+    n_lifts = a.shape[0]
+    fa, fb = _figures(a.sum(0)), _figures(b.sum(1))
+    out: dict = {"n_lifts": n_lifts, "n_boot": int(n_boot), "ci": float(ci)}
+    for f in figures:
+        out[f"{f}_a"] = float(fa[f])
+        out[f"{f}_b"] = float(np.nanmean(fb[f]))
+        out[f"{f}_diff"] = out[f"{f}_a"] - out[f"{f}_b"]
+    if n_boot and n_lifts:
+        counts = bootstrap_lift_counts(n_lifts, int(n_boot), seed)
+        ba = _figures(np.tensordot(counts, a, axes=1))                       # (n_boot,)
+        bb = _figures(np.einsum("bl,dlij->bdij", counts, b))                 # (n_boot, D)
+        for f in figures:
+            with np.errstate(all="ignore"):
+                diff = ba[f] - np.nanmean(bb[f], axis=1)
+            out[f"{f}_diff_lo"], out[f"{f}_diff_hi"] = _interval(diff, ci)
+            worse = diff >= 0 if f == "rmse_cm" else diff <= 0
+            out[f"{f}_p_not_better"] = float(np.mean(worse[np.isfinite(diff)])) if np.isfinite(diff).any() else float("nan")
+    return out
+
+
+#: Figures of "beyond timing" (:func:`residual_headline`).
+RESIDUAL = ("residual_pcc_x", "residual_pcc_y", "residual_pcc_z", "residual_pcc_mean", "rmse_ratio_template")
+
+
+def residual_headline(y_true_by_lift: Sequence, y_pred_by_lift: Sequence, y_template_by_lift: Sequence, *,
+                      n_boot: int = 1000, ci: float = 0.95, seed: int = 0, prefix: str = "") -> dict:
+    """What a prediction carries beyond a timing template, with bootstrap intervals over lifts.
+
+    The residual PCC per axis is the PCC of (prediction - template) against (truth - template): 0 for
+    the template itself, and for any predictor whose deviations from the stereotyped trajectory do not
+    follow the hand's. ``rmse_ratio_template`` is the prediction's RMSE over the template's (below 1:
+    closer to the hand than timing alone). Keys (with `prefix`): :data:`RESIDUAL`, each with
+    ``_lo``/``_hi``.
+    """
+    t_l = [_as_midpoints("y_true_by_lift", t) for t in y_true_by_lift]
+    p_l = [_as_midpoints("y_pred_by_lift", p) for p in y_pred_by_lift]
+    m_l = [_as_midpoints("y_template_by_lift", m) for m in y_template_by_lift]
+    if not (len(t_l) == len(p_l) == len(m_l)) or not t_l:
+        raise ValueError(f"need one array per lift for truth, prediction and template; got {len(t_l)}, "
+                         f"{len(p_l)}, {len(m_l)}")
+    s_res = _lift_stats([p - m for p, m in zip(p_l, m_l)], [t - m for t, m in zip(t_l, m_l)], 0.0)
+    centre = float(np.concatenate(t_l).mean())
+    s_pred, s_tmpl = _lift_stats(p_l, t_l, centre), _lift_stats(m_l, t_l, centre)
+
+    def figs(res, pred, tmpl) -> dict:
+        fr = _figures(res)
+        with np.errstate(all="ignore"):
+            ratio = _figures(pred)["rmse_cm"] / _figures(tmpl)["rmse_cm"]
+        return {"residual_pcc_x": fr["pcc_x"], "residual_pcc_y": fr["pcc_y"], "residual_pcc_z": fr["pcc_z"],
+                "residual_pcc_mean": fr["pcc_mean"], "rmse_ratio_template": ratio}
+
+    point = figs(s_res.sum(0), s_pred.sum(0), s_tmpl.sum(0))
+    out = {f"{prefix}{k}": float(v) for k, v in point.items()}
+    if n_boot:
+        counts = bootstrap_lift_counts(len(t_l), int(n_boot), seed)
+        boot = figs(*(np.tensordot(counts, s, axes=1) for s in (s_res, s_pred, s_tmpl)))
+        for k, v in boot.items():
+            out[f"{prefix}{k}_lo"], out[f"{prefix}{k}_hi"] = _interval(v, ci)
+    return out
+
+
+def per_lift_figures(y_true_by_lift: Sequence, y_pred_by_lift: Sequence) -> dict:
+    """Each lift's own figures (lists, one value per lift): ``pcc_mean`` and ``rmse_cm``, for the
+    distributions over lifts."""
+    s = lift_statistics(y_pred_by_lift, y_true_by_lift)
+    f = _figures(s)
+    return {"pcc_mean": [float(v) for v in f["pcc_mean"]], "rmse_cm": [float(v) for v in f["rmse_cm"]]}
+
+
+def timing_headline(y_true_by_lift: Sequence, y_pred_by_lift: Sequence, templates: Mapping[str, Sequence], *,
+                    n_boot: int = 1000, ci: float = 0.95, seed: int = 0) -> dict:
+    """A decoder's figures against the timing baselines on the same test points.
+
+    Parameters
+    ----------
+    templates : {"cue": [array per lift], "warped": [array per lift]}
+        The timing templates' predictions of the same points (:mod:`decoder_node.timing_baselines`).
+
+    Returns
+    -------
+    dict
+        ``<name>_template_<f>`` (+ ``_lo``/``_hi``): each template's own headline figures; the residual
+        figures against each template (:func:`residual_headline`; ``residual_*`` for the cue-locked
+        template, ``warped_residual_*`` for the event-warped one); ``minus_cue_<f>_diff`` with its paired
+        interval (the decoder minus the cue-locked template, :func:`paired_bootstrap`), for the PCC mean
+        and the RMSE; ``per_lift_pcc_mean`` and the cue template's.
+    """
+    out: dict = {}
+    centre = float(np.concatenate([_as_midpoints("y_true_by_lift", t) for t in y_true_by_lift]).mean())
+    s_pred = lift_statistics(y_pred_by_lift, y_true_by_lift, centre)
+    for name, tmpl in templates.items():
+        s_t = lift_statistics(tmpl, y_true_by_lift, centre)
+        ft = _figures(s_t.sum(0))
+        for k in HEADLINE:
+            out[f"{name}_template_{k}"] = float(ft[k])
+        if n_boot:
+            bt = _figures(np.tensordot(bootstrap_lift_counts(s_t.shape[0], int(n_boot), seed), s_t, axes=1))
+            for k in HEADLINE:
+                out[f"{name}_template_{k}_lo"], out[f"{name}_template_{k}_hi"] = _interval(bt[k], ci)
+        out.update(residual_headline(y_true_by_lift, y_pred_by_lift, tmpl, n_boot=n_boot, ci=ci, seed=seed,
+                                     prefix="" if name == "cue" else f"{name}_"))
+        pb = paired_bootstrap(s_pred, s_t, n_boot=n_boot, ci=ci, seed=seed, figures=("pcc_mean", "rmse_cm"))
+        for k, v in pb.items():
+            if k.endswith(("_diff", "_diff_lo", "_diff_hi", "_p_not_better")):
+                out[f"minus_{name}_{k}"] = v
+    if "cue" in templates and "warped" in templates:  # what the lift's own events explain beyond the cue
+        out.update(residual_headline(y_true_by_lift, templates["warped"], templates["cue"], n_boot=n_boot, ci=ci,
+                                     seed=seed, prefix="warped_template_"))
+    out["per_lift_pcc_mean"] = [float(v) for v in _figures(s_pred)["pcc_mean"]]
+    if "cue" in templates:
+        s_c = lift_statistics(templates["cue"], y_true_by_lift, centre)
+        out["cue_template_per_lift_pcc_mean"] = [float(v) for v in _figures(s_c)["pcc_mean"]]
     return out
 
 

@@ -18,14 +18,21 @@ import numpy as np
 
 from bci_data.files import write_json
 
-from .metrics import AXES, HEADLINE, midpoint
+from .metrics import AXES, HEADLINE, RESIDUAL, midpoint
 
-__all__ = ["TABLE_COLUMNS", "metrics_row", "floor_row", "format_table", "write_table", "plot_trajectories",
+__all__ = ["TABLE_COLUMNS", "TIMING_COLUMNS", "TEMPLATE_LABELS", "metrics_row", "floor_row", "template_row",
+           "format_table", "write_table", "plot_trajectories",
            "plot_sweep"]
 
 #: Columns of the standard result table (headline figures, intervals, floor, the paper's figure).
 TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci", "rmse_cm", "rmse_cm_ci", "floor_rmse_cm",
+                 "cue_template_pcc_mean", "residual_pcc_mean", "residual_pcc_mean_ci", "rmse_ratio_template",
                  "pcc_concat_paper", "floor_pcc_concat_paper")
+#: The timing baselines' and "beyond timing" columns a row carries when its scores have them.
+TIMING_COLUMNS = tuple(f"{name}_template_{k}" for name in ("cue", "warped") for k in ("pcc_mean", "rmse_cm")) + \
+    RESIDUAL + ("warped_residual_pcc_mean", "minus_cue_pcc_mean_diff", "minus_cue_rmse_cm_diff")
+#: Row labels of the two timing baselines (decoder_node.timing_baselines).
+TEMPLATE_LABELS = {"cue": "cue-locked template", "warped": "event-warped template"}
 
 
 def _ci_text(h: Mapping, key: str, fmt: str) -> str:
@@ -50,6 +57,17 @@ def metrics_row(label: Mapping, metrics: Mapping, extra: Mapping | None = None) 
     row["floor_pcc_concat_paper"] = h.get("floor_pcc_concat_paper", float("nan"))
     row["n_lifts"] = h.get("n_lifts", metrics.get("n_lifts", 0))
     row["n_windows"] = metrics.get("n_windows", h.get("n_points", 0))
+    for k in TIMING_COLUMNS:
+        if k in h:
+            row[k] = h[k]
+            for side in ("lo", "hi"):
+                if f"{k}_{side}" in h:
+                    row[f"{k}_{side}"] = h[f"{k}_{side}"]
+    if "residual_pcc_mean" in h:
+        row["residual_pcc_mean_ci"] = _ci_text(h, "residual_pcc_mean", "{:.3f}")
+    for k in ("per_lift_pcc_mean", "per_lift_keys"):
+        if k in h:
+            row[k] = list(h[k])
     if extra:
         row.update(extra)
     return row
@@ -66,6 +84,36 @@ def floor_row(label: Mapping, metrics: Mapping) -> dict:
     floor.update({"floor_rmse_cm": floor["rmse_cm"], "floor_pcc_concat_paper": floor["pcc_concat_paper"],
                   "n_lifts": h.get("n_lifts", 0), "n_points": h.get("n_points", 0)})
     return metrics_row(label, {"headline": floor, "n_windows": metrics.get("n_windows", h.get("n_points", 0))})
+
+
+def template_row(label: Mapping, metrics: Mapping, name: str = "cue") -> dict:
+    """A timing baseline's row (``name``: ``cue`` or ``warped``) on the same test points as `metrics`
+    (a model's scores holding :func:`decoder_node.metrics.timing_headline`'s figures). Its residual PCC
+    against the cue-locked template is 0 by construction for the cue-locked template itself."""
+    h = metrics.get("headline") or metrics
+    pre = f"{name}_template_"
+    if pre + "pcc_mean" not in h:
+        raise ValueError(f"the scores hold no {TEMPLATE_LABELS.get(name, name)} figures (fit it with the "
+                         "training lifts: decoder_node.timing_baselines)")
+    head = {k: h[pre + k] for k in HEADLINE}
+    for k in HEADLINE:
+        for side in ("lo", "hi"):
+            if f"{pre}{k}_{side}" in h:
+                head[f"{k}_{side}"] = h[f"{pre}{k}_{side}"]
+    head.update({"floor_rmse_cm": h.get("floor_rmse_cm", float("nan")),
+                 "floor_pcc_concat_paper": h.get("floor_pcc_concat_paper", float("nan")),
+                 "n_lifts": h.get("n_lifts", 0), "n_points": h.get("n_points", 0),
+                 "cue_template_pcc_mean": h.get("cue_template_pcc_mean", float("nan"))})
+    if name == "cue":
+        head.update({"residual_pcc_mean": 0.0, "rmse_ratio_template": 1.0})
+    else:
+        for k in RESIDUAL:
+            for side in ("", "_lo", "_hi"):
+                if f"{pre}{k}{side}" in h:
+                    head[f"{k}{side}"] = h[f"{pre}{k}{side}"]
+    if "cue_template_per_lift_pcc_mean" in h and name == "cue":
+        head["per_lift_pcc_mean"] = h["cue_template_per_lift_pcc_mean"]
+    return metrics_row(label, {"headline": head, "n_windows": metrics.get("n_windows", h.get("n_points", 0))})
 
 
 def _fmt(v) -> str:

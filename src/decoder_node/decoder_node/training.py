@@ -22,7 +22,8 @@ from bci_data.series import LiftRecord
 from bci_data.split import Split, lift_key
 
 from .training_data import BatchLoader, Normalisation, build_window_index
-from .metrics import headline_metrics, mean_axis_pcc, midpoint, regression_metrics, split_by_lift
+from .metrics import headline_metrics, mean_axis_pcc, midpoint, regression_metrics, split_by_lift, timing_headline
+from .timing_baselines import TimingBaselines, template_predictions
 
 __all__ = ["FitResult", "fit", "predict", "seed_everything", "TrainConfig", "train_decoder",
            "midpoint_pcc_score", "hand_validation_score", "neg_loss_score", "accuracy_score"]
@@ -429,21 +430,23 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
     # scores: validation (selection) and test (scored once)
     metrics = {"val": evaluate_records(decoder, va, progress=False)}
     if te:
-        metrics["test"] = evaluate_records(decoder, te, progress=False)
+        metrics["test"] = evaluate_records(decoder, te, progress=False, timing=TimingBaselines.fit(tr))
         metrics["test_mean_predictor"] = mean_predictor_on(decoder, te)
     decoder.meta["metrics"] = metrics
     return decoder, result
 
 
 def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool = False, return_predictions: bool = False,
-                     n_boot: int = 1000):
+                     n_boot: int = 1000, timing: TimingBaselines | None = None):
     """Score `decoder` on the scheduled windows of `records` (metres; midpoint PCC/RMSE, per output).
 
     Returns
     -------
     metrics : dict (see :func:`decoder_node.metrics.regression_metrics`), with ``headline``: the
         headline figures beside the training-mean floor, with `n_boot` bootstrap resamples of the lifts
-        (:func:`decoder_node.metrics.headline_metrics`)
+        (:func:`decoder_node.metrics.headline_metrics`); with `timing` (the timing baselines fitted on the
+        training lifts) also the templates' figures on the same points and the residual figures
+        (:func:`decoder_node.metrics.timing_headline`)
     (pred_m, true_m, index) when `return_predictions`: predictions and truth (N, 6) in m and the WindowIndex.
     """
     norm = decoder.normalisation
@@ -456,11 +459,27 @@ def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool =
     m = regression_metrics(pred_m, idx.y_m, target_std_m=norm.target_std_m, midpoint_std_m=norm.midpoint_std_m)
     m["headline"] = headline_metrics(split_by_lift(idx.y_m, idx.lift_of), split_by_lift(pred_m, idx.lift_of),
                                      norm.target_mean_m, n_boot=n_boot)
+    if timing is not None:
+        m["headline"].update(timing_figures(timing, records, idx, pred_m, decoder.delay_samples, n_boot=n_boot))
     m["n_lifts"] = len(records)
     m["lifts"] = [lift_key(r.key) for r in records]
     if return_predictions:
         return m, pred_m, idx.y_m, idx
     return m
+
+
+def timing_figures(timing: TimingBaselines, records: Sequence[LiftRecord], idx, pred_m: np.ndarray,
+                   delay_samples: int, *, n_boot: int = 1000) -> dict:
+    """A decoder's predictions `pred_m` (N, 6) of the windows `idx` of `records` against the timing
+    baselines (:func:`decoder_node.metrics.timing_headline`), with the lifts' keys in order."""
+    rows = idx.last_sample + int(delay_samples)
+    by_lift = lambda a: split_by_lift(a, idx.lift_of)  # noqa: E731
+    templates = {"cue": by_lift(template_predictions(timing.cue, records, idx.lift_of, rows)),
+                 "warped": by_lift(template_predictions(timing.warped, records, idx.lift_of, rows))}
+    out = timing_headline(by_lift(idx.y_m), by_lift(pred_m), templates, n_boot=n_boot)
+    out["per_lift_keys"] = [lift_key(idx.lift_keys[i]) for i in dict.fromkeys(idx.lift_of.tolist())]
+    out["timing_n_train_lifts"] = timing.cue.n_lifts
+    return out
 
 
 def mean_predictor_on(decoder, records: Sequence[LiftRecord]) -> dict:

@@ -1,0 +1,203 @@
+"""Timing baselines: predictors that read no signal, only where the lift is in time (ROS-free).
+
+The grasp-and-lift task is stereotyped: the hand leaves its rest position a few hundred ms after the LED
+comes on, reaches the object at one place, lifts it, holds it until the LED goes off, puts it back and
+returns. A predictor that knows only the time since LED-on (the experiment issues the cue, so a live
+system knows it too) and outputs the training lifts' mean hand position at that time already scores a
+high PCC. Two such predictors stand beside every decoder:
+
+* :class:`CueLockedTemplate`: the training lifts' mean index and thumb positions as a function of the
+  time since LED-on, at the sampling rate's resolution. A decoder that only detects the trial's phase
+  (on real data: the visual response to the LED) scores about what this scores.
+* :class:`EventWarpedTemplate`: the same mean trajectory, but on a time axis warped piecewise linearly
+  through each lift's own recorded events (hand start, first touch, lift-off, LED-off, replace,
+  release, hand stop). It uses the lift's future events, so no online system has it: it is an upper
+  bound of what timing alone gives.
+
+Both are fitted on training lifts only (:meth:`fit`) and predict the target of every scheduled window
+of any lift (:func:`template_predictions`). "Beyond timing" is then the residual PCC
+(:func:`decoder_node.metrics.residual_headline`): the prediction minus the template against the truth
+minus the template, per axis.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["WARP_EVENTS", "CueLockedTemplate", "EventWarpedTemplate", "TimingBaselines", "template_predictions",
+           "target_times_since_cue_s"]
+
+#: The events an event-warped template aligns, in the order they happen in a lift (LiftEvents fields).
+WARP_EVENTS = ("led_on_s", "hand_start_s", "first_digit_touch_s", "lift_off_s", "led_off_s", "replace_s",
+               "both_released_s", "hand_stop_s")
+
+#: A template bin needs this many training lifts; elsewhere the nearest bin that has them is used.
+_MIN_LIFTS_PER_BIN = 3
+
+
+def _led_on_s(record) -> float:
+    ev = getattr(record, "events", None)
+    t = getattr(ev, "led_on_s", math.nan) if ev is not None else math.nan
+    if not math.isfinite(t):
+        raise ValueError(f"lift {record.key} has no LED-on time (events.led_on_s): a timing baseline needs "
+                         "each lift's cue")
+    return float(t)
+
+
+def target_times_since_cue_s(record, rows: np.ndarray) -> np.ndarray:
+    """Time since LED-on (s) of rows `rows` of a lift record (its ``eeg_t_s`` is window time)."""
+    if record.eeg_t_s is None:
+        raise ValueError(f"lift {record.key} has no sample times (eeg_t_s): a timing baseline needs them")
+    return np.asarray(record.eeg_t_s, np.float64)[np.asarray(rows, np.int64)] - _led_on_s(record)
+
+
+@dataclass
+class _BinnedMean:
+    """Mean of (n, D) values binned on a time axis at ``1 / rate_hz`` resolution."""
+
+    rate_hz: float
+    first_bin: int
+    mean: np.ndarray          # (n_bins, D)
+    lifts_per_bin: np.ndarray  # (n_bins,)
+
+    @classmethod
+    def fit(cls, times_s: Sequence[np.ndarray], values: Sequence[np.ndarray], rate_hz: float) -> "_BinnedMean":
+        bins = [np.rint(np.asarray(t) * rate_hz).astype(np.int64) for t in times_s]
+        lo = min(int(b.min()) for b in bins if b.size)
+        hi = max(int(b.max()) for b in bins if b.size)
+        d = values[0].shape[1]
+        total = np.zeros((hi - lo + 1, d))
+        count = np.zeros(hi - lo + 1)
+        for b, v in zip(bins, values):
+            ok = np.isfinite(v).all(axis=1)
+            np.add.at(total, b[ok] - lo, v[ok])
+            np.add.at(count, b[ok] - lo, 1.0)
+        good = np.flatnonzero(count >= _MIN_LIFTS_PER_BIN)
+        if good.size == 0:
+            raise ValueError(f"no time bin holds {_MIN_LIFTS_PER_BIN} training lifts: too few lifts to fit a template")
+        mean = np.full_like(total, np.nan)
+        mean[good] = total[good] / count[good, None]
+        # a bin with too few lifts takes the nearest bin that has enough
+        near = good[np.clip(np.searchsorted(good, np.arange(mean.shape[0])), 0, good.size - 1)]
+        prev = good[np.clip(np.searchsorted(good, np.arange(mean.shape[0])) - 1, 0, good.size - 1)]
+        idx = np.arange(mean.shape[0])
+        pick = np.where(np.abs(prev - idx) <= np.abs(near - idx), prev, near)
+        return cls(float(rate_hz), lo, mean[pick], count)
+
+    def __call__(self, times_s: np.ndarray) -> np.ndarray:
+        b = np.rint(np.asarray(times_s, np.float64) * self.rate_hz).astype(np.int64) - self.first_bin
+        return self.mean[np.clip(b, 0, self.mean.shape[0] - 1)]
+
+
+@dataclass
+class CueLockedTemplate:
+    """The training lifts' mean targets (index then thumb, m) as a function of the time since LED-on.
+
+    Fitted on the rows of each training lift (its owned samples); a time outside what the training lifts
+    cover takes the nearest covered time's mean.
+    """
+
+    binned: _BinnedMean
+    n_lifts: int
+    lift_keys: tuple = field(default_factory=tuple)
+    name: str = "cue-locked template"
+
+    @classmethod
+    def fit(cls, records: Sequence, rate_hz: float | None = None) -> "CueLockedTemplate":
+        """Fit on `records` (training lifts: bci_data.series.LiftRecord with events, eeg_t_s, targets_m)."""
+        if not records:
+            raise ValueError("a cue-locked template needs at least one training lift")
+        rate = float(rate_hz or records[0].eeg_rate_hz)
+        times = [target_times_since_cue_s(r, np.arange(r.n_samples)) for r in records]
+        binned = _BinnedMean.fit(times, [np.asarray(r.targets_m, np.float64) for r in records], rate)
+        return cls(binned, len(records), tuple(r.key for r in records))
+
+    def predict(self, record, rows: np.ndarray) -> np.ndarray:
+        """Targets (len(rows), 6), m, of rows `rows` of lift `record`: the mean at their time since LED-on."""
+        return self.binned(target_times_since_cue_s(record, rows))
+
+
+def _anchors(events, names: Sequence[str] = WARP_EVENTS) -> np.ndarray:
+    """The lift's event times relative to LED-on (s) for `names`; NaN where missing or out of order."""
+    t = np.array([float(getattr(events, n, math.nan)) for n in names])
+    t = t - t[0]
+    last = -math.inf
+    for i, v in enumerate(t):  # keep an increasing sequence: an event out of order is dropped
+        if not math.isfinite(v) or v <= last:
+            t[i] = math.nan
+        else:
+            last = v
+    return t
+
+
+def _warp(times_s: np.ndarray, own: np.ndarray, canonical: np.ndarray) -> np.ndarray:
+    """Map times (relative to LED-on) through the piecewise-linear map own anchors -> canonical anchors,
+    slope 1 beyond the first and last anchor both have."""
+    ok = np.isfinite(own) & np.isfinite(canonical)
+    a, c = own[ok], canonical[ok]
+    out = np.interp(times_s, a, c)
+    out = np.where(times_s < a[0], c[0] + (times_s - a[0]), out)
+    return np.where(times_s > a[-1], c[-1] + (times_s - a[-1]), out)
+
+
+@dataclass
+class EventWarpedTemplate:
+    """The mean trajectory on a canonical time axis, warped onto each lift's own recorded events.
+
+    The canonical anchors are the training lifts' mean event times (relative to LED-on); each training
+    lift's rows are mapped onto them before averaging, and a lift's rows are mapped the same way to
+    read the template. It reads the lift's own (future) events: an upper bound of timing alone.
+    """
+
+    binned: _BinnedMean
+    canonical_s: np.ndarray
+    n_lifts: int
+    lift_keys: tuple = field(default_factory=tuple)
+    name: str = "event-warped template"
+
+    @classmethod
+    def fit(cls, records: Sequence, rate_hz: float | None = None) -> "EventWarpedTemplate":
+        if not records:
+            raise ValueError("an event-warped template needs at least one training lift")
+        rate = float(rate_hz or records[0].eeg_rate_hz)
+        own = np.array([_anchors(r.events) for r in records])
+        with np.errstate(invalid="ignore"):
+            canonical = np.nanmean(np.where(np.isfinite(own), own, np.nan), axis=0)
+        canonical[0] = 0.0
+        times, values = [], []
+        for r, a in zip(records, own):
+            t = target_times_since_cue_s(r, np.arange(r.n_samples))
+            times.append(_warp(t, a, canonical))
+            values.append(np.asarray(r.targets_m, np.float64))
+        return cls(_BinnedMean.fit(times, values, rate), canonical, len(records), tuple(r.key for r in records))
+
+    def predict(self, record, rows: np.ndarray) -> np.ndarray:
+        t = target_times_since_cue_s(record, rows)
+        return self.binned(_warp(t, _anchors(record.events), self.canonical_s))
+
+
+@dataclass
+class TimingBaselines:
+    """Both timing baselines, fitted on one set of training lifts."""
+
+    cue: CueLockedTemplate
+    warped: EventWarpedTemplate
+
+    @classmethod
+    def fit(cls, records: Sequence, rate_hz: float | None = None) -> "TimingBaselines":
+        return cls(CueLockedTemplate.fit(records, rate_hz), EventWarpedTemplate.fit(records, rate_hz))
+
+
+def template_predictions(template, records: Sequence, lift_of: np.ndarray, target_rows: np.ndarray) -> np.ndarray:
+    """The template's prediction (N, 6), m, of each scored window: window i targets row
+    ``target_rows[i]`` of lift ``records[lift_of[i]]`` (a WindowIndex's ``last_sample + delay``)."""
+    lift_of = np.asarray(lift_of, np.int64)
+    target_rows = np.asarray(target_rows, np.int64)
+    out = np.zeros((lift_of.size, 6))
+    for i in np.unique(lift_of):
+        sel = lift_of == i
+        out[sel] = template.predict(records[int(i)], target_rows[sel])
+    return out
