@@ -138,20 +138,84 @@ def bench_node(a) -> dict:
 
 
 #: Columns of the printed table.
-TABLE_COLUMNS = ["split_seed", "participant", "model", "inputs", "pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci",
-                 "rmse_cm", "rmse_cm_ci", "floor_rmse_cm", "pcc_concat_paper", "n_windows", "train_s"]
+TABLE_COLUMNS = ["protocol", "fold", "participant", "model", "inputs", "pcc_x", "pcc_y", "pcc_z", "pcc_mean",
+                 "pcc_mean_ci", "rmse_cm", "rmse_cm_ci", "floor_rmse_cm", "cue_template_pcc_mean", "residual_pcc_mean",
+                 "residual_pcc_mean_ci", "rmse_ratio_template", "pcc_concat_paper", "n_windows", "train_s"]
 #: What every row of the JSON keeps (the headline figures and their intervals; no per-output detail).
-_KEEP = ("split_seed", "participant", "model", "inputs", "n_lifts", "n_windows", "train_s", "epochs", "n_params",
-         "train_windows_per_s", "error")
+_KEEP = ("protocol", "fold", "split_seed", "test_series", "participant", "model", "inputs", "n_lifts", "n_windows",
+         "train_s", "epochs", "n_params", "train_windows_per_s", "error", "per_lift_pcc_mean", "per_lift_keys")
+#: The protocols of the table: leave one series out (the headline) and the seeded shuffle of lifts.
+PROTOCOLS = ("loso", "lifts")
+#: The pooled table's predictors, in order: (key in the rows' per-lift statistics or a model row, label).
+_TEMPLATE_ROWS = (("floor", "training mean", "-"), ("cue", "cue-locked template", "time since LED-on"),
+                  ("warped", "event-warped template", "the lift's own events"))
+
+
+def _row_summary(r: dict) -> dict:
+    from decoder_node.metrics import HEADLINE, RESIDUAL
+
+    d = {k: r[k] for k in _KEEP if k in r}
+    h = r.get("headline") or {}
+    for k in HEADLINE + RESIDUAL + ("cue_template_pcc_mean", "warped_template_pcc_mean", "cue_template_rmse_cm",
+                                    "minus_cue_pcc_mean_diff", "minus_cue_rmse_cm_diff"):
+        for suffix in ("", "_lo", "_hi"):
+            v = r.get(k + suffix, h.get(k + suffix))
+            if v is not None:
+                d[k + suffix] = v
+    d.update({k: v for k, v in h.items() if k.startswith("floor_") or k.startswith("rmse_cm_gain")})
+    return d
+
+
+def pool_protocol(rows: list[dict], n_boot: int = 1000) -> list[dict]:
+    """One row per predictor of a protocol's folds (split seeds or test series), its figures on the
+    pooled test lifts of every fold with intervals over them (lifts and folds together), and each
+    fold's PCC mean beside."""
+    import numpy as np
+
+    from decoder_node.metrics import pooled_timing_figures
+
+    scored = [r for r in rows if "error" not in r and "lift_stats" in (r.get("headline") or {})]
+    folds = sorted({r["fold"] for r in scored})
+    out = []
+
+    def pooled(stats_by_fold: dict, label: dict) -> dict:
+        st = {k: np.concatenate([np.asarray(s[k]) for s in stats_by_fold.values()]) for k in stats_by_fold[folds[0]]}
+        f = pooled_timing_figures(st)
+        per_fold = {fold: pooled_timing_figures({k: np.asarray(v) for k, v in s.items()}, n_boot=0)["model_pcc_mean"]
+                    for fold, s in stats_by_fold.items()}
+        return {**label, **f, "fold_pcc_mean": [per_fold[k] for k in folds], "folds": folds}
+
+    ref = {}  # per fold: the first model's statistics (the templates' and the floor's on the same windows)
+    for r in scored:
+        ref.setdefault(r["fold"], r["headline"]["lift_stats"])
+    if set(ref) == set(folds):
+        for key, label, inputs in _TEMPLATE_ROWS:
+            # a template's residual against the cue-locked one: 0 for itself, the lift's own events' for the other
+            st = {fold: {"model": ref[fold][key], "floor": ref[fold]["floor"], "cue": ref[fold]["cue"],
+                         **({"residual": ref[fold][f"{key}_residual"]} if key != "cue" else {})} for fold in folds}
+            row = pooled(st, {"model": label, "inputs": inputs})
+            if key == "cue":
+                row.update({"residual_pcc_mean": 0.0, "rmse_ratio_template": 1.0})
+            out.append(row)
+    for (model, inputs) in dict.fromkeys((r["model"], r["inputs"]) for r in scored):
+        st = {r["fold"]: r["headline"]["lift_stats"] for r in scored if (r["model"], r["inputs"]) == (model, inputs)}
+        if set(st) == set(folds):
+            out.append(pooled(st, {"model": model, "inputs": inputs}))
+    return out
+
+
+def _variants(base, models, seed: int):
+    from dataclasses import replace
+
+    return [(f"{m}{'_emg' if use_emg else ''}", replace(base, model=m, use_emg=use_emg, split_seed=seed))
+            for m in models for use_emg in (False, True)]
 
 
 def bench_table(a) -> dict:
-    from dataclasses import replace
-
     from bci_data.series import load_lifts
+    from bci_data.split import leave_one_series_out
     from decoder_node.result_tables import format_table, write_table
-    from decoder_node.experiments import ALL_MODELS, run_within
-    from decoder_node.metrics import HEADLINE
+    from decoder_node.experiments import run_within
     from decoder_node.training import TrainConfig
 
     data = a.data
@@ -171,39 +235,38 @@ def bench_table(a) -> dict:
                        batch_size=d["batch_size"], lr=a.lr if a.lr is not None else d["lr"],
                        weight_decay=d["weight_decay"], max_time_s=budget, evals_per_epoch=a.evals_per_epoch)
     models = a.models or ["cnn_attention"]
+    series = sorted({r.series for r in recs})
     rows, t0 = [], time.perf_counter()
-    for seed in a.split_seeds:
-        variants = []
-        for m in models:
-            for use_emg in (False, True):
-                variants.append((f"{m}{'_emg' if use_emg else ''}", replace(base, model=m, use_emg=use_emg,
-                                                                            split_seed=seed)))
-        out = Path(a.out) / "table" / f"split_seed{seed}"
-        seed_rows = run_within(recs, a.participants, variants, out,
-                               data_desc={"root": data, "participants": a.participants, "split_seed": seed},
-                               save_checkpoints=True, progress=True,
+    folds = [("loso", s) for s in (a.test_series or series)] if "loso" in a.protocols else []
+    folds += [("lifts", seed) for seed in a.split_seeds] if "lifts" in a.protocols else []
+    for protocol, fold in folds:
+        seed = a.split_seeds[0] if protocol == "loso" else fold
+        split_of = (lambda rr, s=fold: leave_one_series_out(rr, s, n_val=base.n_val, seed=seed)) \
+            if protocol == "loso" else None
+        out = Path(a.out) / "table" / (f"loso_series{fold}" if protocol == "loso" else f"split_seed{fold}")
+        fold_rows = run_within(recs, a.participants, _variants(base, models, seed), out,
+                               data_desc={"root": data, "participants": a.participants, "protocol": protocol,
+                                          "fold": fold},
+                               save_checkpoints=True, progress=True, split_of=split_of,
                                extra_label=lambda label, cfg: {"model": cfg.model, "split_seed": cfg.split_seed},
                                baselines=True, plots=False)
-        for r in seed_rows:
+        for r in fold_rows:
+            r.update({"protocol": protocol, "fold": fold})
             r.setdefault("split_seed", seed)
-        write_table(seed_rows, out, "results")
-        rows += seed_rows
+            if protocol == "loso":
+                r["test_series"] = fold
+        write_table([{k: v for k, v in r.items() if k not in ("headline", "per_output")} for r in fold_rows],
+                    out, "results")
+        rows += fold_rows
     cols = [c for c in TABLE_COLUMNS if any(c in r for r in rows)]
-    print(format_table(rows, cols, title=f"within-participant decoding, split seeds {a.split_seeds} (test lifts; "
-                                         "95 % intervals over test lifts)"))
-    keep = []
-    for r in rows:
-        d = {k: r[k] for k in _KEEP if k in r}
-        for k in HEADLINE:
-            for suffix in ("", "_lo", "_hi"):
-                if k + suffix in r:
-                    d[k + suffix] = r[k + suffix]
-        h = r.get("headline") or {}
-        d.update({k: v for k, v in h.items() if k.startswith("floor_") or k.startswith("rmse_cm_gain")})
-        keep.append(d)
+    print(format_table(rows, cols, title="within-participant decoding per fold (test lifts; 95 % intervals over "
+                                         "test lifts)"))
+    pooled = {p: pool_protocol([r for r in rows if r["protocol"] == p]) for p in a.protocols}
     return {"data": "embedded stand-in" if not a.data else str(a.data), "participants": a.participants,
-            "split_seeds": a.split_seeds, "quick": bool(a.quick), "max_time_s": budget, "max_epochs": epochs,
-            "n_val": base.n_val, "n_test": base.n_test, "seconds": time.perf_counter() - t0, "rows": keep}
+            "protocols": list(a.protocols), "split_seeds": a.split_seeds, "test_series": a.test_series or series,
+            "quick": bool(a.quick), "max_time_s": budget, "max_epochs": epochs, "n_val": base.n_val,
+            "n_test": base.n_test, "seconds": time.perf_counter() - t0,
+            "rows": [_row_summary(r) for r in rows], "pooled": pooled}
 
 
 def main(argv=None) -> int:
@@ -221,7 +284,13 @@ def main(argv=None) -> int:
     ap.add_argument("--models", nargs="+", default=None,
                     help="table part: networks, each on EEG and on EEG+EMG (default cnn_attention); the baselines "
                          "are always added")
-    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2], help="table part: split seeds")
+    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2],
+                    help="table part: split seeds of the shuffled split (and the first: the validation draw of "
+                         "leave-one-series-out)")
+    ap.add_argument("--protocols", nargs="+", default=list(PROTOCOLS), choices=PROTOCOLS,
+                    help="table part: leave one series out (loso, the headline) and the seeded shuffle (lifts)")
+    ap.add_argument("--test-series", type=int, nargs="+", default=None,
+                    help="table part, loso: the held-out series (default every series)")
     ap.add_argument("--quick", action="store_true", help="table part: bound each network's training to --quick-time-s")
     ap.add_argument("--quick-time-s", type=float, default=60.0)
     ap.add_argument("--json", default="", help="table part: also write its JSON here (e.g. "

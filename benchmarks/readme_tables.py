@@ -18,9 +18,16 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- tables:begin -->", "<!-- tables:end -->"
-#: Row order of the decoder table: (model, inputs) -> label.
-DECODER_ROWS = (("training mean", "-", "training mean (floor)"), ("ridge", "EEG", "ridge"),
-                ("ridge, EMG alone", "EMG", "ridge"), ("ridge, EEG+EMG", "EEG+EMG", "ridge"))
+#: Row order of the decoder table: (model, inputs) -> label; the networks follow in the order met.
+DECODER_ROWS = (("training mean", "-", "training mean (floor)"),
+                ("cue-locked template", "time since LED-on", "cue-locked template (timing alone)"),
+                ("event-warped template", "the lift's own events", "event-warped template (timing's upper bound)"),
+                ("ridge", "EEG", "ridge"), ("ridge, EMG alone", "EMG", "ridge"), ("ridge, EEG+EMG", "EEG+EMG", "ridge"))
+PROTOCOL_TEXT = {
+    "loso": ("leave one series out", "each series held out in turn as the test lifts, {n_val} validation lifts "
+             "drawn from the other series; test series {folds}"),
+    "lifts": ("seeded shuffle of lifts", "{n_val} validation and {n_test} test lifts per split seed, seeds {folds}"),
+}
 MODE_ORDER = ("label_model", "sensors")
 
 
@@ -43,33 +50,51 @@ def _mean(vals) -> float:
     return sum(v) / len(v) if v else float("nan")
 
 
-def render_decoder(dec: dict) -> list[str]:
-    seeds = dec["split_seeds"]
-    rows = [r for r in dec["rows"] if "error" not in r]
+def _decoder_order(rows: list[dict]) -> list[tuple[str, str, str]]:
     order = list(DECODER_ROWS)
     for r in rows:  # the networks, after the baselines, in the order met
         key = (r["model"], r["inputs"])
         if not any((m, i) == key for m, i, _ in order):
             order.append((r["model"], r["inputs"], r["model"]))
+    return order
+
+
+def render_decoder(dec: dict) -> list[str]:
+    """One table per protocol (leave one series out first: the headline), each predictor's figures on the
+    pooled test lifts of every fold with 95 % intervals over them, beside the timing baselines."""
     budget = (f"{dec.get('max_epochs')} epochs or {dec.get('max_time_s'):.0f} s per network"
               if dec.get("max_time_s") else f"{dec.get('max_epochs')} epochs per network")
-    out = [f"**Decoding**, participant 1 of the {dec['data']}, {dec['n_val']} validation and {dec['n_test']} test "
-           f"lifts per split seed ({', '.join(map(str, seeds))}); {'quick budgets: ' if dec.get('quick') else ''}"
-           f"{budget}. PCC and RMSE on the index-thumb midpoint; per seed, the figure and its 95 % bootstrap "
-           "interval over test lifts; PCC x, y, z and the concatenated PCC are means over the seeds.", "",
-           "| decoder | inputs | PCC x | PCC y | PCC z | PCC mean of x, y, z (seed " + " / ".join(map(str, seeds))
-           + ") | RMSE cm (seed " + " / ".join(map(str, seeds)) + ") | concatenated PCC (paper's) |",
-           "|---|---|---|---|---|---|---|---|"]
-    for model, inputs, label in order:
-        by_seed = {r["split_seed"]: r for r in rows if r["model"] == model and r["inputs"] == inputs}
-        if not by_seed:
-            continue
-        rs = [by_seed[s] for s in seeds if s in by_seed]
-        axes = " | ".join(_f(_mean([r.get(f"pcc_{a}") for r in rs]), "{:.2f}") for a in "xyz")
-        pcc = " / ".join(_ci(by_seed[s], "pcc_mean", "{:.2f}") if s in by_seed else "-" for s in seeds)
-        rmse = " / ".join(_ci(by_seed[s], "rmse_cm", "{:.2f}") if s in by_seed else "-" for s in seeds)
-        out.append(f"| {label} | {inputs} | {axes} | {pcc} | {rmse} | "
-                   f"{_f(_mean([r.get('pcc_concat_paper') for r in rs]), '{:.2f}')} |")
+    out = []
+    for protocol in dec["protocols"]:
+        rows = dec["pooled"][protocol]
+        name, how = PROTOCOL_TEXT[protocol]
+        folds = rows[0]["folds"] if rows else []
+        how = how.format(n_val=dec["n_val"], n_test=dec["n_test"], folds=", ".join(map(str, folds)))
+        out += [f"**Decoding, {name}**{' (the headline protocol)' if protocol == 'loso' else ''}: participant 1 "
+                f"of the {dec['data']}; {how}; {'quick budgets: ' if dec.get('quick') else ''}{budget}. Index-thumb "
+                "midpoint; figures on the pooled test lifts of every fold, each with its 95 % bootstrap interval "
+                "over them (lifts and folds together); PCC mean per fold beside. *Beyond timing*: the residual "
+                "PCC (prediction minus the cue-locked template against truth minus it; 0 for timing alone) and "
+                "the RMSE over the template's; *minus template*: the PCC mean's difference from the cue-locked "
+                "template's, paired over lifts.", "",
+                "| decoder | inputs | PCC x / y / z | PCC mean of x, y, z | per fold | RMSE cm | residual PCC x / y / z "
+                "| residual PCC mean | RMSE / template's | minus template, PCC mean | concatenated PCC (paper's) |",
+                "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for model, inputs, label in _decoder_order(rows):
+            r = next((x for x in rows if x["model"] == model and x["inputs"] == inputs), None)
+            if r is None:
+                continue
+            m = {k[len("model_"):]: v for k, v in r.items() if k.startswith("model_")}
+            axes = " / ".join(_f(m.get(f"pcc_{a}"), "{:.2f}") for a in "xyz")
+            res = " / ".join(_f(r.get(f"residual_pcc_{a}"), "{:.2f}") for a in "xyz")
+            diff = "-" if model in ("cue-locked template",) else _ci(
+                {"d": r.get("minus_cue_pcc_mean_diff"), "d_lo": r.get("minus_cue_pcc_mean_diff_lo"),
+                 "d_hi": r.get("minus_cue_pcc_mean_diff_hi")}, "d")
+            out.append(f"| {label} | {inputs} | {axes} | {_ci(m, 'pcc_mean')} | "
+                       f"{' / '.join(_f(v, '{:.2f}') for v in r.get('fold_pcc_mean', []))} | "
+                       f"{_ci(m, 'rmse_cm', '{:.2f}')} | {res} | {_ci(r, 'residual_pcc_mean')} | "
+                       f"{_ci(r, 'rmse_ratio_template', '{:.2f}')} | {diff} | {_f(m.get('pcc_concat_paper'), '{:.2f}')} |")
+        out.append("")
     return out
 
 

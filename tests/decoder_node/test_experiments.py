@@ -58,10 +58,19 @@ def test_compare_writes_tables_plots_and_checkpoints_that_re_evaluate(small_root
     printed = capsys.readouterr().out
     assert "model comparison" in printed and "pcc_concat_paper" in printed and "eegnet" in printed
     rows = _rows(out)
-    # the models, then the baselines on the same test lifts: training mean, ridge on EEG, EMG alone, EEG+EMG
-    assert [r["model"] for r in rows] == ["ridge", "eegnet", "training mean", "ridge", "ridge, EMG alone",
-                                          "ridge, EEG+EMG"]
-    assert [r["inputs"] for r in rows] == ["EEG+EMG", "EEG+EMG", "-", "EEG", "EMG", "EEG+EMG"]
+    # the models, then the baselines on the same test lifts: training mean, the two timing templates, ridge on
+    # EEG, EMG alone, EEG+EMG
+    assert [r["model"] for r in rows] == ["ridge", "eegnet", "training mean", "cue-locked template",
+                                          "event-warped template", "ridge", "ridge, EMG alone", "ridge, EEG+EMG"]
+    assert [r["inputs"] for r in rows] == ["EEG+EMG", "EEG+EMG", "-", "time since LED-on", "the lift's own events",
+                                           "EEG", "EMG", "EEG+EMG"]
+    # the cue-locked template reads no signal: its residual PCC is 0, and it stands beside every model's row
+    cue = rows[3]
+    assert float(cue["residual_pcc_mean"]) == 0.0 and float(cue["rmse_ratio_template"]) == 1.0
+    assert float(cue["pcc_mean"]) > 0.3 and float(cue["rmse_cm"]) < float(cue["floor_rmse_cm"])
+    for r in rows[:2] + rows[5:]:
+        assert float(r["cue_template_pcc_mean"]) == pytest.approx(float(cue["pcc_mean"]))
+        assert -1.0 <= float(r["residual_pcc_mean"]) <= 1.0 and r["residual_pcc_mean_ci"].startswith("[")
     assert len({r["n_windows"] for r in rows}) == 1  # every row scored on the same test windows
     for r in rows:
         assert -1.0 <= float(r["pcc_mean"]) <= 1.0 and float(r["rmse_cm"]) > 0
@@ -95,6 +104,8 @@ def test_sweeps_and_cross_participant(small_root, tmp_path, capsys):
     assert main(["window-sweep", *quick, "--participants", "1", "--model", "ridge", "--windows", "100", "250",
                  "--out", str(out)]) == 0
     assert [int(r["window"]) for r in _rows(out)] == [100, 250] and _png(out / "window_sweep.png")
+    # every window size is scored on the same targets: those the longest window reaches
+    assert len({r["n_windows"] for r in _rows(out)}) == 1
     out = tmp_path / "delay"
     assert main(["delay-sweep", *quick, "--participants", "1", "--model", "ridge", "--delays-ms", "100", "400",
                  "--out", str(out)]) == 0
@@ -105,7 +116,8 @@ def test_sweeps_and_cross_participant(small_root, tmp_path, capsys):
     rows = _rows(out)
     row = rows[0]
     assert row["train_participants"] == "1" and row["participant"] == "2" and int(row["n_windows"]) > 600
-    assert [r["model"] for r in rows[1:]] == ["training mean", "ridge", "ridge, EMG alone", "ridge, EEG+EMG"]
+    assert [r["model"] for r in rows[1:]] == ["training mean", "cue-locked template", "event-warped template", "ridge",
+                                             "ridge, EMG alone", "ridge, EEG+EMG"]
     assert all(r["participant"] == "2" and r["n_windows"] == row["n_windows"] for r in rows)
     assert "cross-participant" in capsys.readouterr().out
     with pytest.raises(ValueError, match="both trained and tested on"):

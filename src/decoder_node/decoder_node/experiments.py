@@ -180,14 +180,18 @@ def _records(a, participants) -> tuple[list[LiftRecord], dict]:
 
 def run_within(records: Sequence[LiftRecord], participants: Sequence[int], variants: Sequence[tuple[str, TrainConfig]],
                out_dir: Path, *, data_desc: dict, save_checkpoints: bool = True, progress: bool = True,
-               extra_label=None, baselines: bool = True, plots: bool = True) -> list[dict]:
+               extra_label=None, baselines: bool = True, plots: bool = True,
+               split_of=None) -> list[dict]:
     """Train and test each (label, config) within each participant; returns one row per pair, then (with
-    `baselines`) the baselines' rows per participant (:data:`BASELINES`, on the first variant's config)."""
+    `baselines`) the baselines' rows per participant (:data:`BASELINES`, on the first variant's config).
+    `split_of(participant_records) -> Split` fixes the split (e.g. leave one series out); default the
+    configuration's seeded shuffle."""
     rows = []
     for p in participants:
         recs = [r for r in records if r.participant == p]
         if not recs:
             raise ValueError(f"no lifts of participant {p} were loaded")
+        split = split_of(recs) if split_of is not None else None
         for label, cfg in variants:
             tag = f"P{p}_{label}"
             _log(f"== {tag}: {len(recs)} lifts")
@@ -196,7 +200,7 @@ def run_within(records: Sequence[LiftRecord], participants: Sequence[int], varia
                 lab.update(extra_label(label, cfg))
             try:
                 row = _train_one(recs, cfg, label=lab, out_dir=out_dir, tag=tag, data_desc=data_desc,
-                                 save_checkpoint=save_checkpoints, progress=progress, plots=plots)
+                                 save_checkpoint=save_checkpoints, progress=progress, plots=plots, split=split)
             except ValueError as e:  # e.g. a window too short for an architecture: report it, go on
                 _log(f"   {tag} failed: {e}")
                 row = {**lab, "error": str(e)}
@@ -204,7 +208,7 @@ def run_within(records: Sequence[LiftRecord], participants: Sequence[int], varia
         if baselines and variants:
             rows += _baseline_rows(recs, p, variants[0][1], out_dir, data_desc=data_desc, progress=progress,
                                    scored=[r for r in rows if r.get("participant") == p and "headline" in r],
-                                   plots=plots)
+                                   plots=plots, split=split)
     return rows
 
 
@@ -414,7 +418,9 @@ def main(argv=None) -> int:
                       ylabel="midpoint PCC (mean of x, y, z)", baseline=0.0,
                       errors=[(r.get("pcc_mean_lo", r["pcc_mean"]), r.get("pcc_mean_hi", r["pcc_mean"])) for r in ok])
     elif a.command == "window-sweep":
-        variants = [(f"window{w}", _config_from_args(a, rate, window=w)) for w in a.windows]
+        # every window size scored on one common set of targets: those the longest window reaches
+        variants = [(f"window{w}", _config_from_args(a, rate, window=w, score_min_window=max(a.windows)))
+                    for w in a.windows]
         rows = run_within(records, a.participants, variants, out_dir, data_desc=data_desc, save_checkpoints=save,
                           progress=progress, extra_label=lambda lab, cfg: {"window": cfg.window}, baselines=False)
         _finish(rows, out_dir, f"window sweep, {a.model}", columns=("window",) + _COLUMNS, extra_json=extra)

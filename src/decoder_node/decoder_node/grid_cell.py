@@ -93,9 +93,12 @@ CELL_FIELDS: dict = {
 HEADLINE = (
     ("pcc_x", "floor_pcc_x", ""), ("pcc_y", "floor_pcc_y", ""), ("pcc_z", "floor_pcc_z", ""),
     ("pcc_mean_axis", "floor_pcc_mean_axis", ""), ("rmse_cm", "floor_rmse_cm", "cm"),
+    ("residual_pcc_mean", "cue_template_pcc_mean", ""),
 )
 
 _AXES = ("x", "y", "z")
+#: The timing baselines' figures (decoder_node.timing_baselines) kept in a cell's result.
+_TIMING_KEYS = ("cue_template_", "warped_template_", "residual_pcc_", "rmse_ratio_template", "minus_cue_")
 
 
 def _cache_base(cache_dir=None) -> Path:
@@ -381,6 +384,7 @@ def run_cell(cell: Mapping, records: Mapping[int, Sequence], *, progress: bool =
     """
     from bci_data.split import split_lifts
     from .metrics import mean_predictor_metrics, regression_metrics
+    from .timing_baselines import TimingBaselines
     from .training import evaluate_records, train_decoder
 
     check_cell(cell)
@@ -413,7 +417,8 @@ def run_cell(cell: Mapping, records: Mapping[int, Sequence], *, progress: bool =
     decoder, _ = train_decoder(train_recs, cfg, split=split, progress=progress,
                                data_description={"participants": cell_participants(cell)})
     train_s = time.perf_counter() - t0
-    _, pred_m, true_m, idx = evaluate_records(decoder, test_recs, return_predictions=True)
+    scores, pred_m, true_m, idx = evaluate_records(decoder, test_recs, return_predictions=True,
+                                                   timing=TimingBaselines.fit(train_recs))
     norm = decoder.normalisation
     std = dict(target_std_m=norm.target_std_m, midpoint_std_m=norm.midpoint_std_m)
     m = regression_metrics(pred_m, true_m, **std)
@@ -432,6 +437,8 @@ def run_cell(cell: Mapping, records: Mapping[int, Sequence], *, progress: bool =
     out.update(boot)
     out["pcc_overall"] = m["pcc_overall"]
     out["floor_pcc_overall"] = floor["pcc_overall"]
+    # the timing baselines on the same windows, and what the decoder carries beyond them
+    out.update({k: v for k, v in scores["headline"].items() if k.startswith(_TIMING_KEYS) and not isinstance(v, list)})
     tr = decoder.meta["training"]
     out.update({
         "val_pcc_mean_axis": decoder.meta["metrics"]["val"]["pcc_mean_axis"],

@@ -24,7 +24,8 @@ __all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pc
            "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",
            "headline_point", "split_by_lift", "format_headline", "bootstrap_lift_counts", "HEADLINE_LABELS",
            "point_statistics", "figures_from_statistics", "subset_figures", "run_accuracy", "lift_statistics",
-           "paired_bootstrap", "residual_headline", "timing_headline", "per_lift_figures", "RESIDUAL"]
+           "paired_bootstrap", "residual_headline", "timing_headline", "per_lift_figures", "RESIDUAL",
+           "timing_lift_statistics", "pooled_timing_figures"]
 
 AXES = ("x", "y", "z")
 #: The six decoded outputs: index finger (sensor 2) then thumb (sensor 3) positions.
@@ -404,6 +405,70 @@ def timing_headline(y_true_by_lift: Sequence, y_pred_by_lift: Sequence, template
     if "cue" in templates:
         s_c = lift_statistics(templates["cue"], y_true_by_lift, centre)
         out["cue_template_per_lift_pcc_mean"] = [float(v) for v in _figures(s_c)["pcc_mean"]]
+    return out
+
+
+def timing_lift_statistics(y_true_by_lift: Sequence, y_pred_by_lift: Sequence, templates: Mapping[str, Sequence],
+                           train_mean) -> dict:
+    """Per-lift statistics (L, 3, 6) of a decoder and its baselines on the same points, from which any
+    pooling of lifts (over split seeds, over leave-one-series-out folds) gives every figure of
+    :func:`timing_headline` (:func:`pooled_timing_figures`). Keys: ``model``, ``floor`` (the training
+    mean), one per template (``cue``, ``warped``) and ``residual`` (model minus the cue-locked template
+    against truth minus it); the truth's centre is 0 (positions in m), so lifts of different sets add."""
+    m = np.asarray(train_mean, np.float64).reshape(-1)
+    m = midpoint(m) if m.shape == (6,) else m
+    t_l = [_as_midpoints("y_true_by_lift", t) for t in y_true_by_lift]
+    p_l = [_as_midpoints("y_pred_by_lift", p) for p in y_pred_by_lift]
+    out = {"model": _lift_stats(p_l, t_l, 0.0), "floor": _lift_stats([np.broadcast_to(m, t.shape) for t in t_l], t_l, 0.0)}
+    for name, tmpl in templates.items():
+        out[name] = _lift_stats([_as_midpoints(name, x) for x in tmpl], t_l, 0.0)
+    if "cue" in templates:
+        c_l = [_as_midpoints("cue", x) for x in templates["cue"]]
+        out["residual"] = _lift_stats([p - c for p, c in zip(p_l, c_l)], [t - c for t, c in zip(t_l, c_l)], 0.0)
+        f_l = [np.broadcast_to(m, t.shape) for t in t_l]  # the training mean's residual: the residual PCC's floor
+        out["floor_residual"] = _lift_stats([f - c for f, c in zip(f_l, c_l)], [t - c for t, c in zip(t_l, c_l)], 0.0)
+        if "warped" in templates:  # what the lift's own events add to the cue
+            w_l = [_as_midpoints("warped", x) for x in templates["warped"]]
+            out["warped_residual"] = _lift_stats([w - c for w, c in zip(w_l, c_l)], [t - c for t, c in zip(t_l, c_l)],
+                                                 0.0)
+    return out
+
+
+def pooled_timing_figures(stats: Mapping[str, np.ndarray], *, n_boot: int = 1000, ci: float = 0.95,
+                          seed: int = 0) -> dict:
+    """Figures of pooled per-lift statistics (:func:`timing_lift_statistics`, the lifts of several
+    split seeds or folds concatenated), with intervals over the pooled lifts: for each predictor ``k``
+    of `stats` (model, floor, cue, warped) ``k_<f>`` (+ ``_lo``/``_hi``) for f in :data:`HEADLINE`;
+    ``residual_pcc_*`` and ``rmse_ratio_template``; ``minus_cue_<f>_diff`` with its paired interval."""
+    st = {k: np.asarray(v, np.float64) for k, v in stats.items()}
+    n = st["model"].shape[0]
+    counts = bootstrap_lift_counts(n, int(n_boot), seed) if n_boot else None
+    out: dict = {"n_lifts": n}
+    for k, s in st.items():
+        if k.endswith("residual"):
+            continue
+        f = _figures(s.sum(0))
+        b = _figures(np.tensordot(counts, s, axes=1)) if counts is not None else None
+        for fig in HEADLINE:
+            out[f"{k}_{fig}"] = float(f[fig])
+            if b is not None:
+                out[f"{k}_{fig}_lo"], out[f"{k}_{fig}_hi"] = _interval(b[fig], ci)
+    if "residual" in st and "cue" in st:
+        def res(sr, sm, sc):
+            fr = _figures(sr)
+            with np.errstate(all="ignore"):
+                ratio = _figures(sm)["rmse_cm"] / _figures(sc)["rmse_cm"]
+            return {"residual_pcc_x": fr["pcc_x"], "residual_pcc_y": fr["pcc_y"], "residual_pcc_z": fr["pcc_z"],
+                    "residual_pcc_mean": fr["pcc_mean"], "rmse_ratio_template": ratio}
+
+        for k, v in res(st["residual"].sum(0), st["model"].sum(0), st["cue"].sum(0)).items():
+            out[k] = float(v)
+        if counts is not None:
+            boot = res(*(np.tensordot(counts, st[k], axes=1) for k in ("residual", "model", "cue")))
+            for k, v in boot.items():
+                out[f"{k}_lo"], out[f"{k}_hi"] = _interval(v, ci)
+        pb = paired_bootstrap(st["model"], st["cue"], n_boot=n_boot, ci=ci, seed=seed, figures=("pcc_mean", "rmse_cm"))
+        out.update({f"minus_cue_{k}": v for k, v in pb.items() if "_diff" in k or k.endswith("_p_not_better")})
     return out
 
 

@@ -164,8 +164,9 @@ class EventWarpedTemplate:
             raise ValueError("an event-warped template needs at least one training lift")
         rate = float(rate_hz or records[0].eeg_rate_hz)
         own = np.array([_anchors(r.events) for r in records])
-        with np.errstate(invalid="ignore"):
-            canonical = np.nanmean(np.where(np.isfinite(own), own, np.nan), axis=0)
+        have = np.isfinite(own)
+        canonical = np.where(have.any(axis=0), np.where(have, own, 0.0).sum(axis=0) / np.maximum(have.sum(axis=0), 1),
+                             np.nan)  # an event no training lift has is left out of the warp
         canonical[0] = 0.0
         times, values = [], []
         for r, a in zip(records, own):
@@ -185,10 +186,13 @@ class TimingBaselines:
 
     cue: CueLockedTemplate
     warped: EventWarpedTemplate
+    train_mean_m: np.ndarray  # (6,) the training lifts' mean targets, m (the training-mean floor)
 
     @classmethod
     def fit(cls, records: Sequence, rate_hz: float | None = None) -> "TimingBaselines":
-        return cls(CueLockedTemplate.fit(records, rate_hz), EventWarpedTemplate.fit(records, rate_hz))
+        targets = np.concatenate([np.asarray(r.targets_m, np.float64) for r in records]) if records else np.zeros((0, 6))
+        mean = np.nanmean(targets, axis=0) if len(targets) else np.full(6, np.nan)
+        return cls(CueLockedTemplate.fit(records, rate_hz), EventWarpedTemplate.fit(records, rate_hz), mean)
 
 
 def template_predictions(template, records: Sequence, lift_of: np.ndarray, target_rows: np.ndarray) -> np.ndarray:

@@ -22,7 +22,8 @@ from bci_data.series import LiftRecord
 from bci_data.split import Split, lift_key
 
 from .training_data import BatchLoader, Normalisation, build_window_index
-from .metrics import headline_metrics, mean_axis_pcc, midpoint, regression_metrics, split_by_lift, timing_headline
+from .metrics import headline_metrics, mean_axis_pcc, midpoint, regression_metrics, split_by_lift, timing_headline, \
+    timing_lift_statistics
 from .timing_baselines import TimingBaselines, template_predictions
 
 __all__ = ["FitResult", "fit", "predict", "seed_everything", "TrainConfig", "train_decoder",
@@ -308,6 +309,10 @@ class TrainConfig:
     max_time_s : float or None
     evals_per_epoch : int
     device : str
+    score_min_window : int
+        Test scores count only the targets a window of this many samples also reaches (0: every
+        target of this configuration's window), so that configurations of different windows (a window
+        sweep) are scored on one common set of targets.
     """
 
     model: str = "cnn_attention"
@@ -328,6 +333,7 @@ class TrainConfig:
     max_time_s: float | None = None
     evals_per_epoch: int = 1
     device: str = "cpu"
+    score_min_window: int = 0
 
     def to_dict(self) -> dict:
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.__dict__.items()}
@@ -430,14 +436,15 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
     # scores: validation (selection) and test (scored once)
     metrics = {"val": evaluate_records(decoder, va, progress=False)}
     if te:
-        metrics["test"] = evaluate_records(decoder, te, progress=False, timing=TimingBaselines.fit(tr))
+        metrics["test"] = evaluate_records(decoder, te, progress=False, timing=TimingBaselines.fit(tr),
+                                           min_last_sample=max(cfg.score_min_window, cfg.window) - 1)
         metrics["test_mean_predictor"] = mean_predictor_on(decoder, te)
     decoder.meta["metrics"] = metrics
     return decoder, result
 
 
 def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool = False, return_predictions: bool = False,
-                     n_boot: int = 1000, timing: TimingBaselines | None = None):
+                     n_boot: int = 1000, timing: TimingBaselines | None = None, min_last_sample: int = 0):
     """Score `decoder` on the scheduled windows of `records` (metres; midpoint PCC/RMSE, per output).
 
     Returns
@@ -446,12 +453,13 @@ def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool =
         headline figures beside the training-mean floor, with `n_boot` bootstrap resamples of the lifts
         (:func:`decoder_node.metrics.headline_metrics`); with `timing` (the timing baselines fitted on the
         training lifts) also the templates' figures on the same points and the residual figures
-        (:func:`decoder_node.metrics.timing_headline`)
+        (:func:`decoder_node.metrics.timing_headline`). Only windows whose last sample is at least row
+        `min_last_sample` of their lift are scored.
     (pred_m, true_m, index) when `return_predictions`: predictions and truth (N, 6) in m and the WindowIndex.
     """
     norm = decoder.normalisation
     idx = build_window_index(records, norm, window=decoder.window, delay_samples=decoder.delay_samples,
-                             step=decoder.step, use_emg=decoder.uses_emg)
+                             step=decoder.step, use_emg=decoder.uses_emg, min_last_sample=min_last_sample)
     if len(idx) < 2:
         raise ValueError(f"only {len(idx)} scored windows in {len(records)} lifts; need at least 2")
     pred_norm, _ = predict(decoder.net, BatchLoader(idx, 512, shuffle=False))
@@ -477,6 +485,9 @@ def timing_figures(timing: TimingBaselines, records: Sequence[LiftRecord], idx, 
     templates = {"cue": by_lift(template_predictions(timing.cue, records, idx.lift_of, rows)),
                  "warped": by_lift(template_predictions(timing.warped, records, idx.lift_of, rows))}
     out = timing_headline(by_lift(idx.y_m), by_lift(pred_m), templates, n_boot=n_boot)
+    # per-lift statistics, so that tables can pool the lifts of several seeds or folds
+    out["lift_stats"] = {k: v.tolist() for k, v in timing_lift_statistics(
+        by_lift(idx.y_m), by_lift(pred_m), templates, timing.train_mean_m).items()}
     out["per_lift_keys"] = [lift_key(idx.lift_keys[i]) for i in dict.fromkeys(idx.lift_of.tolist())]
     out["timing_n_train_lifts"] = timing.cue.n_lifts
     return out

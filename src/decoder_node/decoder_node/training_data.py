@@ -142,7 +142,7 @@ class WindowIndex:
 
 
 def build_window_index(records: Sequence[LiftRecord], norm: Normalisation, *, window: int, delay_samples: int,
-                       step: int, use_emg: bool) -> WindowIndex:
+                       step: int, use_emg: bool, min_last_sample: int = 0) -> WindowIndex:
     """Index the scheduled windows (see :mod:`bci_data.windows`) of `records`, with their targets.
 
     Each window lies inside one record (one lift's owned samples), on the series' sample index
@@ -161,6 +161,7 @@ def build_window_index(records: Sequence[LiftRecord], norm: Normalisation, *, wi
             if r.emg is None:
                 raise ValueError(f"lift {lift_key(r.key)} was loaded without EMG")
             ein = r.emg / norm.emg_scale[None, :].astype(np.float32)
+        last = last[last >= int(min_last_sample)]
         if last.size:
             bad_rows = ~np.isfinite(xin).all(axis=1)
             if ein is not None:
