@@ -144,3 +144,19 @@ def test_timing_headline_names_every_figure():
     assert h["residual_pcc_mean"] == pytest.approx(1.0)  # the truth itself carries every residual
     assert len(h["per_lift_pcc_mean"]) == 12
     assert midpoint(np.zeros((1, 6))).shape == (1, 3)
+
+
+def test_timing_baselines_saved_and_read_back(records, split, tmp_path):
+    from decoder_node.timing_baselines import load_timing_baselines, save_timing_baselines
+
+    by = _by_key(records)
+    tb = TimingBaselines.fit([by[k] for k in split.train])
+    back = load_timing_baselines(save_timing_baselines(tb, tmp_path / "tb.npz"))
+    test = [by[k] for k in split.test]
+    for a, b in ((tb.cue, back.cue), (tb.warped, back.warped)):
+        for x, y in zip(_test_targets(a, test)[0], _test_targets(b, test)[0]):
+            np.testing.assert_array_equal(x, y)
+    assert back.cue.lift_keys == tb.cue.lift_keys
+    (tmp_path / "bad.npz").write_bytes(b"not a file")
+    with pytest.raises(ValueError, match="not a timing-baselines file"):
+        load_timing_baselines(tmp_path / "bad.npz")

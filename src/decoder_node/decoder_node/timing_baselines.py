@@ -28,7 +28,8 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ["WARP_EVENTS", "CueLockedTemplate", "EventWarpedTemplate", "TimingBaselines", "template_predictions",
-           "target_times_since_cue_s"]
+           "target_times_since_cue_s", "save_timing_baselines", "load_timing_baselines",
+           "timing_baselines_for_decoder"]
 
 #: The events an event-warped template aligns, in the order they happen in a lift (LiftEvents fields).
 WARP_EVENTS = ("led_on_s", "hand_start_s", "first_digit_touch_s", "lift_off_s", "led_off_s", "replace_s",
@@ -205,3 +206,68 @@ def template_predictions(template, records: Sequence, lift_of: np.ndarray, targe
         sel = lift_of == i
         out[sel] = template.predict(records[int(i)], target_rows[sel])
     return out
+
+
+def _binned_arrays(prefix: str, b: _BinnedMean) -> dict:
+    return {f"{prefix}rate_hz": np.float64(b.rate_hz), f"{prefix}first_bin": np.int64(b.first_bin),
+            f"{prefix}mean": b.mean, f"{prefix}lifts_per_bin": b.lifts_per_bin}
+
+
+def _binned_from(prefix: str, z) -> _BinnedMean:
+    return _BinnedMean(float(z[f"{prefix}rate_hz"]), int(z[f"{prefix}first_bin"]), np.asarray(z[f"{prefix}mean"]),
+                       np.asarray(z[f"{prefix}lifts_per_bin"]))
+
+
+def save_timing_baselines(tb: TimingBaselines, path) -> "Path":
+    """Write `tb` to an ``.npz`` file (the templates are a few thousand bins of 6 values)."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keys = np.array(["P{}-S{}-L{}".format(*k) for k in tb.cue.lift_keys])
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **_binned_arrays("cue_", tb.cue.binned), **_binned_arrays("warped_", tb.warped.binned),
+             canonical_s=tb.warped.canonical_s, train_mean_m=tb.train_mean_m, lift_keys=keys)
+    tmp.replace(path)
+    return path
+
+
+def load_timing_baselines(path) -> TimingBaselines:
+    """Read what :func:`save_timing_baselines` wrote (a clear error for a file that is not one)."""
+    from bci_data.split import parse_lift_key
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            keys = tuple(parse_lift_key(str(k)) for k in z["lift_keys"])
+            cue = CueLockedTemplate(_binned_from("cue_", z), len(keys), keys)
+            warped = EventWarpedTemplate(_binned_from("warped_", z), np.asarray(z["canonical_s"]), len(keys), keys)
+            return TimingBaselines(cue, warped, np.asarray(z["train_mean_m"]))
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"{path}: not a timing-baselines file ({e}); expected what "
+                         "decoder_node.timing_baselines.save_timing_baselines writes") from None
+
+
+def timing_baselines_for_decoder(decoder, *, data_root=None, cache_path=None) -> TimingBaselines:
+    """The timing baselines of a decoder's own training lifts (its checkpoint's split), fitted on the
+    dataset it was trained on (``data_root``, default the one its metadata names), cached in
+    `cache_path` when given."""
+    from pathlib import Path
+
+    from bci_data.series import load_lifts
+    from bci_data.split import Split
+
+    if cache_path is not None and Path(cache_path).is_file():
+        return load_timing_baselines(cache_path)
+    training = decoder.meta.get("training") or {}
+    split = Split.from_dict(training["split"])
+    root = data_root or (training.get("data") or {}).get("root")
+    if not root:
+        raise ValueError("the decoder's metadata names no dataset (training.data.root): pass data_root")
+    participants = sorted({k[0] for k in split.train})
+    series = sorted({k[1] for k in split.train})
+    recs = load_lifts(root, participants, series=series, use_emg=False, progress=False)
+    train = set(split.train)
+    tb = TimingBaselines.fit([r for r in recs if r.key in train])
+    if cache_path is not None:
+        save_timing_baselines(tb, cache_path)
+    return tb
