@@ -160,3 +160,23 @@ def test_timing_baselines_saved_and_read_back(records, split, tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a file")
     with pytest.raises(ValueError, match="not a timing-baselines file"):
         load_timing_baselines(tmp_path / "bad.npz")
+
+
+def test_pooled_figures_of_two_folds_equal_the_figures_of_all_their_lifts():
+    from decoder_node.metrics import figures_from_statistics, pooled_timing_figures, timing_lift_statistics
+
+    base, true = _synthetic(20)
+    rng = np.random.default_rng(3)
+    pred = [t + rng.normal(size=t.shape) * 0.004 for t in true]
+    tmpl = [np.broadcast_to(base, t.shape) for t in true]
+    mean = np.concatenate(true).mean(0)
+    whole = timing_lift_statistics(true, pred, {"cue": tmpl, "warped": tmpl}, mean)
+    halves = [timing_lift_statistics(true[a:b], pred[a:b], {"cue": tmpl[a:b], "warped": tmpl[a:b]}, mean)
+              for a, b in ((0, 8), (8, 20))]
+    pooled = pooled_timing_figures({k: np.concatenate([h[k] for h in halves]) for k in whole}, n_boot=200)
+    direct = residual_headline(true, pred, tmpl, n_boot=0)
+    assert pooled["residual_pcc_mean"] == pytest.approx(direct["residual_pcc_mean"])
+    assert pooled["model_pcc_mean"] == pytest.approx(figures_from_statistics(whole["model"].sum(0))["pcc_mean"])
+    assert pooled["floor_pcc_mean"] == 0.0 and pooled["model_pcc_mean_lo"] <= pooled["model_pcc_mean"]
+    assert pooled["minus_cue_pcc_mean_diff_lo"] <= pooled["minus_cue_pcc_mean_diff"] <= pooled["minus_cue_pcc_mean_diff_hi"]
+    assert pooled["n_lifts"] == 20

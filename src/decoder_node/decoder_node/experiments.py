@@ -273,10 +273,12 @@ def run_cross(records: Sequence[LiftRecord], train_participants: Sequence[int], 
 
 def run_leave_one_series_out(records: Sequence[LiftRecord], participants: Sequence[int], cfg: TrainConfig,
                              out_dir: Path, *, data_desc: dict, test_series: Sequence[int] | None = None,
-                             save_checkpoints: bool = True, progress: bool = True) -> list[dict]:
+                             save_checkpoints: bool = True, progress: bool = True,
+                             baselines: bool = True) -> list[dict]:
     """Leave-one-series-out within each participant: every lift of one series is the test set, a seeded
     ``cfg.n_val`` lifts of the other series validate, the rest train; each series in turn (or
-    `test_series`). Returns one row per (participant, test series)."""
+    `test_series`). Returns one row per (participant, test series), each followed (with `baselines`) by
+    its baselines' rows on the same test lifts (training mean, timing templates, ridge)."""
     rows = []
     for p in participants:
         recs = [r for r in records if r.participant == p]
@@ -290,8 +292,12 @@ def run_leave_one_series_out(records: Sequence[LiftRecord], participants: Sequen
             tag = f"P{p}_S{s}_{cfg.model}"
             _log(f"== {tag}: test series {s} ({len(split.test)} lifts), {len(split.train)} training lifts")
             lab = {"participant": p, "test_series": s, "model": cfg.model}
-            rows.append(_train_one(recs, cfg, label=lab, out_dir=out_dir, tag=tag, data_desc=data_desc,
-                                   save_checkpoint=save_checkpoints, progress=progress, split=split))
+            row = _train_one(recs, cfg, label=lab, out_dir=out_dir, tag=tag, data_desc=data_desc,
+                             save_checkpoint=save_checkpoints, progress=progress, split=split)
+            rows.append(row)
+            if baselines:
+                rows += _baseline_rows(recs, p, cfg, out_dir, data_desc=data_desc, progress=progress, scored=[row],
+                                       split=split, label={"participant": p, "test_series": s})
     return rows
 
 
@@ -437,7 +443,7 @@ def main(argv=None) -> int:
     elif a.command == "loso":
         rows = run_leave_one_series_out(records, a.participants, _config_from_args(a, rate), out_dir,
                                         data_desc=data_desc, test_series=a.test_series, save_checkpoints=save,
-                                        progress=progress)
+                                        progress=progress, baselines=not a.no_baselines)
         _finish(rows, out_dir, f"leave-one-series-out, {a.model}{' + EMG' if a.emg else ''} (test series)",
                 columns=("test_series",) + _COLUMNS, extra_json=extra)
     elif a.command == "ablation":
