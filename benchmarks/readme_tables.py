@@ -154,6 +154,65 @@ def render_copilot(cop: dict) -> list[str]:
     return out
 
 
+def _dose_verdict(label: str, pts: list[tuple[float, float, float, float]]) -> str:
+    """One sentence: is the figure indistinguishable from 0 at dose 0, and does it grow with the dose?
+    `pts`: (dose, value, lo, hi) sorted by dose."""
+    zero = next((p for p in pts if p[0] == 0.0), None)
+    if zero is None or len(pts) < 2:
+        return f"- {label}: too few doses measured to say."
+    null = zero[2] <= 0.0 <= zero[3]
+    grows = all(b[1] >= a[1] for a, b in zip(pts, pts[1:]))
+    top = pts[-1]
+    above = top[2] > 0.0
+    claim = "holds" if (null and above) else "does not hold"
+    return (f"- {label}: at dose 0 {zero[1]:+.3f} [{zero[2]:+.3f}, {zero[3]:+.3f}] "
+            f"({'indistinguishable from 0' if null else 'NOT 0: an artefact of selection or of the metric'}); at "
+            f"dose {top[0]:g} {top[1]:+.3f} [{top[2]:+.3f}, {top[3]:+.3f}]; "
+            f"{'it grows with every step of the dose' if grows else 'it does not grow with every step of the dose'}"
+            f": the claim that it reads the movement {claim} on the stand-in.")
+
+
+def render_dose(doc: dict) -> list[str]:
+    """The dose-response table and what it shows, from ``dose_response.json``."""
+    res = doc["results"]
+    out = [f"**Dose-response**: the stand-in generated anew with its EEG movement component scaled (dose 0: none), "
+           f"its lead set off the decoder's 200 ms, and with a non-linear tuning and a mixing that drifts between "
+           f"series; participant 1, test series {doc['test_series']} (leave one series out), "
+           f"{'quick budgets: ' + format(doc['max_time_s'], '.0f') + ' s per network' if doc.get('quick') else 'the default recipe'}. "
+           "Residual PCC and the RMSE ratio are against the cue-locked template fitted on the same training lifts; "
+           "the copilot's gain is its PCC mean minus that of dropping the same fraction at random within the same "
+           "states, paired over the test lifts.", "",
+           "| condition | decoder | PCC mean of x, y, z | cue-locked template's | residual PCC mean | RMSE / template's "
+           "| copilot gain over the state-matched random drop | kept |", "|---|---|---|---|---|---|---|---|"]
+    for r in res:
+        for model in ("ridge", "cnn_attention"):
+            f = r.get(model)
+            if not f or "error" in f:
+                continue
+            cg = r.get("copilot") if model == "cnn_attention" else None
+            gain = "-" if not cg else f"{cg['gain']:+.3f} [{cg['gain_lo']:+.3f}, {cg['gain_hi']:+.3f}]"
+            out.append(f"| {r['condition']} | {model} | {_ci(f, 'pcc_mean')} | {_f(f.get('cue_template_pcc_mean'))} | "
+                       f"{_ci(f, 'residual_pcc_mean')} | {_ci(f, 'rmse_ratio_template', '{:.2f}')} | {gain} | "
+                       f"{_f(cg['kept'], '{:.2f}') if cg else '-'} |")
+    out.append("")
+    doses = sorted((r for r in res if list(r.get("knobs", {})) == ["movement_dose"]),
+                   key=lambda r: r["knobs"]["movement_dose"])
+    for model, name in (("ridge", "ridge on EEG, residual PCC"), ("cnn_attention", "CNN-attention on EEG, residual PCC")):
+        pts = [(r["knobs"]["movement_dose"], r[model]["residual_pcc_mean"], r[model]["residual_pcc_mean_lo"],
+                r[model]["residual_pcc_mean_hi"]) for r in doses if r.get(model) and "error" not in r[model]]
+        out.append(_dose_verdict(name, pts))
+    pts = [(r["knobs"]["movement_dose"], r["copilot"]["gain"], r["copilot"]["gain_lo"], r["copilot"]["gain_hi"])
+           for r in doses if r.get("copilot")]
+    if pts:
+        out.append(_dose_verdict("the EEG-only copilot's gain over the state-matched random drop", pts))
+    ceiling = next((r for r in res if str(r.get("condition", "")).startswith("ceiling")), None)
+    if ceiling and ceiling.get("ridge"):
+        c = ceiling["ridge"]
+        out.append(f"- the generator's ceiling (ridge on its noiseless movement sources): PCC mean {_ci(c, 'pcc_mean')}, "
+                   f"residual PCC {_ci(c, 'residual_pcc_mean')}: what a decoder could reach if the scalp added nothing.")
+    return out + [""]
+
+
 def render(results_dir: Path) -> str:
     """The Markdown between the markers, from the two JSON files in `results_dir`."""
     dec = json.loads((results_dir / "decoder_tables.json").read_text())
@@ -162,6 +221,9 @@ def render(results_dir: Path) -> str:
              "benchmarks/results/decoder_tables.json and copilot_tables.json; do not edit by hand -->", ""]
     lines += render_decoder(dec)
     lines += render_copilot(cop)
+    dose = results_dir / "dose_response.json"
+    if dose.is_file():
+        lines += [""] + render_dose(json.loads(dose.read_text()))
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -1,12 +1,15 @@
 """The README's result tables in one command: decoder benchmark -> copilot benchmark -> JSON -> README.
 
-1. ``benchmarks/decoder_benchmark.py --parts table``: for each split seed, the default CNN-attention
-   decoder on EEG alone and on EEG+EMG beside the training mean, ridge on EEG, on EMG alone and on
-   EEG+EMG -> ``benchmarks/results/decoder_tables.json``;
-2. ``benchmarks/copilot_benchmark.py --parts table``: copilots of each seed's EEG decoder (before and
-   now) against random, state-matched random and whole-state drops ->
-   ``benchmarks/results/copilot_tables.json``;
-3. ``benchmarks/readme_tables.py``: rewrites the marked section of README.md from the two JSON files
+1. ``benchmarks/decoder_benchmark.py --parts table``: leaving each series out in turn (the headline) and
+   for each split seed of the shuffled split, the default CNN-attention decoder on EEG alone and on
+   EEG+EMG beside the training mean, the cue-locked and event-warped timing templates, ridge on EEG, on
+   EMG alone and on EEG+EMG -> ``benchmarks/results/decoder_tables.json``;
+2. ``benchmarks/copilot_benchmark.py --parts table``: copilots of each held-out series' EEG decoder
+   against random, state-matched random and whole-state drops -> ``benchmarks/results/copilot_tables.json``;
+3. ``benchmarks/dose_response_benchmark.py``: the movement component scaled 0 to 4, its lead set off, a
+   non-linear tuning with a drifting mixing, the generator's ceiling ->
+   ``benchmarks/results/dose_response.json`` (``--no-dose-response`` leaves it out and keeps the committed one);
+4. ``benchmarks/readme_tables.py``: rewrites the marked section of README.md from the JSON files
    (``tests/benchmarks/test_readme_tables.py`` checks that the README holds exactly that).
 
 ``--quick`` shortens every training (2 epochs or 60 s per decoder network, 25 s for the label model,
@@ -46,6 +49,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--readme-only", action="store_true", help="only rewrite the README from the committed JSON")
     ap.add_argument("--parallel", action="store_true", help="one copilot benchmark process per split seed")
+    ap.add_argument("--no-dose-response", dest="dose_response", action="store_false",
+                    help="leave out the dose-response benchmark (keep its committed JSON)")
     a = ap.parse_args(argv)
     py = sys.executable
     seeds = [str(s) for s in a.split_seeds]
@@ -67,6 +72,9 @@ def main(argv=None) -> int:
             if any(p.wait() != 0 for p in procs):
                 raise SystemExit("a copilot benchmark failed (see its output above)")
             _run(common + ["--merge", *map(str, parts), "--json", str(RESULTS / "copilot_tables.json")])
+        if a.dose_response:
+            _run([py, "benchmarks/dose_response_benchmark.py", *quick, "--threads", str(a.threads),
+                  "--out", str(a.work / "dose_response"), "--json", str(RESULTS / "dose_response.json")])
     _run([py, "benchmarks/readme_tables.py"])
     print(f"[run_tables] tables rewritten in README.md in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
