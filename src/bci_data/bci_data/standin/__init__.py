@@ -24,11 +24,17 @@ Command line::
 from __future__ import annotations
 
 from ..dataset import ALL_LIFTS_COLUMNS
-from .cache import DEFAULT_PARTICIPANTS, DEFAULT_SERIES, default_dataset, generator_stamp
+from .cache import (DEFAULT_PARTICIPANTS, DEFAULT_SERIES, default_dataset, generator_stamp,
+                    standin_variant)
 from .cli import main
+from .eeg import EEG_COMPONENTS, SOURCE_NAMES
+from .participant import TUNINGS, check_movement_knobs
 from .plan import SERIES_MAKEUP
-from .writer import DEFAULT_SEED, all_lifts_table, generate_dataset, generate_series
+from .writer import (DEFAULT_SEED, STAMP_NAME, all_lifts_table, generate_dataset, generate_series,
+                     read_movement_sources, sources_path)
 
 __all__ = ["generate_dataset", "generate_series", "all_lifts_table", "default_dataset",
-           "DEFAULT_PARTICIPANTS", "DEFAULT_SERIES", "DEFAULT_SEED", "SERIES_MAKEUP",
-           "ALL_LIFTS_COLUMNS", "generator_stamp", "main"]
+           "standin_variant", "read_movement_sources", "sources_path", "check_movement_knobs",
+           "DEFAULT_PARTICIPANTS", "DEFAULT_SERIES", "DEFAULT_SEED", "SERIES_MAKEUP", "STAMP_NAME",
+           "EEG_COMPONENTS", "SOURCE_NAMES", "TUNINGS", "ALL_LIFTS_COLUMNS", "generator_stamp",
+           "main"]

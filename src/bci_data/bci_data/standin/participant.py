@@ -90,10 +90,141 @@ class ParticipantModel:
     cocontraction_sd_log: float   # its spread from lift to lift (log SD)
     sdn_cv: float                 # signal-dependent noise: SD of activation / activation
     gain_drift_sd: float          # electrode gain drift over a series (log SD)
+    # visual evoked response to the LED (its deflections: VEP_DEFLECTIONS in eeg.py)
+    vep_uv: float                 # amplitude of the largest deflection (P2) at its peak electrode
+    vep_latency_shift_s: float    # the participant's shift of every latency
+    vep_latency_jitter_s: float   # SD of the latency from lift to lift
+    vep_off_ratio: float          # LED-off response / LED-on response
+    vep_topo_medial: np.ndarray   # (33,) medial occipital (O1, Oz, O2)
+    vep_topo_lateral: np.ndarray  # (33,) lateral occipital (PO9, PO10, P7, P8)
+    # eye movements
+    saccade_target_deg: np.ndarray  # (2,) gaze shift rest -> object: horizontal (+ right), vertical (+ up)
+    saccade_latency_s: float      # median latency of the saccade after LED-on
+    eog_h_uv_per_deg: float       # horizontal EOG at F8 per degree
+    eog_v_uv_per_deg: float       # vertical EOG at Fp1/Fp2 per degree
+    eog_h_topo: np.ndarray        # (33,) F8 = +1, F7 = -1
+    eog_v_topo: np.ndarray        # (33,) Fp1/Fp2 = 1
+    post_trial_blink_p: float     # probability of a blink with the return saccade after a lift
+    # scalp muscles (EMG artefact in the EEG): left/right temporalis, left/right neck
+    scalp_emg_topos: np.ndarray   # (33, 4)
+    scalp_emg_uv: np.ndarray      # (4,) rms at the peak electrode per unit drive (fraction of MVC)
+    scalp_emg_band_hz: tuple      # (low, high) corners of the scalp EMG's spectrum
+    # generator knobs (check_movement_knobs): not physiology, the same for every participant
+    movement_dose: float = 1.0    # scale of the movement component (0: none)
+    tuning: str = "linear"        # the movement sources: "linear" or "nonlinear" in the kinematics
+    mixing_drift: float = 0.0     # relative drift of their scalp mixing from series to series
+    lead_overridden: bool = False  # lead_s set by the caller (movement_lead_s), not drawn
 
 
-def make_participant(participant: int, seed: int) -> ParticipantModel:
-    """Draw participant ``participant``'s fixed properties from ``seed`` (P1: the real P1's means)."""
+TUNINGS = ("linear", "nonlinear")
+#: the largest lead of the movement component over the hand a caller may set (s)
+MAX_MOVEMENT_LEAD_S = 1.0
+
+
+def _finite_number(name: str, value, allowed: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+    return v
+
+
+def check_movement_knobs(movement_dose=1.0, movement_lead_s=None, tuning="linear",
+                         mixing_drift=0.0) -> dict:
+    """Check the generator's knobs of the movement component; return them normalised.
+
+    Parameters
+    ----------
+    movement_dose : float
+        Scale of the movement component, >= 0 (1: the stand-in's physiology, 0: none at all).
+    movement_lead_s : float or None
+        Lead of the movement component over the hand for every participant, s, in
+        [0, :data:`MAX_MOVEMENT_LEAD_S`]; None: each participant's own (drawn).
+    tuning : str
+        One of :data:`TUNINGS`.
+    mixing_drift : float
+        Relative drift of the movement sources' scalp mixing from one series to the next, >= 0.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument, its value and what is allowed.
+    """
+    dose = _finite_number("movement_dose", movement_dose, "a finite number >= 0 (1: as default, "
+                          "0: no movement component)")
+    if dose < 0.0:
+        raise ValueError(f"movement_dose: expected a finite number >= 0 (1: as default, 0: no "
+                         f"movement component), got {movement_dose!r}")
+    lead = None
+    if movement_lead_s is not None:
+        allowed = f"None or a finite number of seconds in [0, {MAX_MOVEMENT_LEAD_S}]"
+        lead = _finite_number("movement_lead_s", movement_lead_s, allowed)
+        if not 0.0 <= lead <= MAX_MOVEMENT_LEAD_S:
+            raise ValueError(f"movement_lead_s: expected {allowed}, got {movement_lead_s!r}")
+    if not isinstance(tuning, str) or tuning not in TUNINGS:
+        raise ValueError(f"tuning: expected one of {TUNINGS}, got {tuning!r}")
+    drift = _finite_number("mixing_drift", mixing_drift, "a finite number >= 0 (0: fixed mixing)")
+    if drift < 0.0:
+        raise ValueError(f"mixing_drift: expected a finite number >= 0 (0: fixed mixing), "
+                         f"got {mixing_drift!r}")
+    return {"movement_dose": dose, "movement_lead_s": lead, "tuning": tuning, "mixing_drift": drift}
+
+
+def _eye_topos(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Scalp patterns of the corneo-retinal dipoles of both eyes turning horizontally (F8 = +1) and
+    vertically (Fp1/Fp2 = 1): the potential of a dipole at each eye."""
+    eye = np.array([0.32, 0.80, -0.40]) + rng.normal(0.0, 0.02, 3)
+    eyes = np.array([eye * np.array([-1.0, 1.0, 1.0]), eye])
+    out = []
+    for axis, norm_at in ((0, ("F8",)), (2, ("Fp1", "Fp2"))):
+        v = np.zeros(_POS.shape[0])
+        for e in eyes:
+            d = _POS - e
+            v += d[:, axis] / np.linalg.norm(d, axis=1) ** 3
+        out.append(v / np.mean([v[EEG_CHANNELS.index(c)] for c in norm_at]))
+    return out[0], out[1]
+
+
+def _draw_cue_and_artefacts(rng: np.random.Generator) -> dict:
+    """The participant's visual evoked response, eye movements and scalp muscles (drawn for every
+    participant: WAY-EEG-GAL publishes none of them)."""
+    medial = _blob(_jitter_dir(rng, [0.0, -0.97, 0.0], 0.05), rng.uniform(0.4, 0.5))
+    lateral = sum(_blob(_jitter_dir(rng, [sx * 0.6, -0.8, -0.2], 0.05), rng.uniform(0.28, 0.35))
+                  for sx in (-1.0, 1.0))
+    h_topo, v_topo = _eye_topos(rng)
+    side = rng.choice([-1.0, 1.0])
+    target = np.array([side * rng.uniform(4.0, 12.0), -rng.uniform(5.0, 15.0)])
+    topos = []
+    for sx in (-1.0, 1.0):  # temporalis (over T7/T8, F7/F8, FC5/FC6), then the neck's (TP9/TP10)
+        topos.append(_blob(_jitter_dir(rng, [sx * 0.95, 0.15, -0.25], 0.05), rng.uniform(0.28, 0.34)))
+    for sx in (-1.0, 1.0):
+        topos.append(_blob(_jitter_dir(rng, [sx * 0.65, -0.55, -0.55], 0.05), rng.uniform(0.28, 0.34)))
+    jaw_uv = 15.0 * _lognormal(rng, 0.5)   # per unit grip activation
+    neck_uv = 25.0 * _lognormal(rng, 0.5)  # per unit shoulder/elbow activation
+    gains = [jaw_uv * _lognormal(rng, 0.2) for _ in range(2)] + \
+            [neck_uv * _lognormal(rng, 0.2) for _ in range(2)]
+    return dict(
+        vep_uv=4.0 * _lognormal(rng, 0.3), vep_latency_shift_s=rng.normal(0.0, 0.008),
+        vep_latency_jitter_s=rng.uniform(0.006, 0.012), vep_off_ratio=rng.uniform(0.4, 0.7),
+        vep_topo_medial=medial, vep_topo_lateral=lateral / lateral.max(),
+        saccade_target_deg=target, saccade_latency_s=rng.uniform(0.18, 0.23),
+        eog_h_uv_per_deg=3.0 * _lognormal(rng, 0.25), eog_v_uv_per_deg=5.0 * _lognormal(rng, 0.25),
+        eog_h_topo=h_topo, eog_v_topo=v_topo, post_trial_blink_p=rng.uniform(0.5, 0.8),
+        scalp_emg_topos=np.array(topos).T, scalp_emg_uv=np.array(gains),
+        scalp_emg_band_hz=(rng.uniform(20.0, 30.0), rng.uniform(120.0, 160.0)),
+    )
+
+
+def make_participant(participant: int, seed: int, *, movement_dose: float = 1.0,
+                     movement_lead_s: float | None = None, tuning: str = "linear",
+                     mixing_drift: float = 0.0) -> ParticipantModel:
+    """Draw participant ``participant``'s fixed properties from ``seed`` (P1: the real P1's means).
+
+    The knobs (:func:`check_movement_knobs`) change no draw: ``movement_lead_s`` replaces the drawn
+    ``lead_s``, the others are carried to the EEG (``eeg.simulate_eeg``).
+    """
+    knobs = check_movement_knobs(movement_dose, movement_lead_s, tuning, mixing_drift)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7001, int(participant)]))
     other = 0.0 if participant == 1 else 1.0  # P1 keeps the published P1 figures as its means
 
@@ -179,7 +310,7 @@ def make_participant(participant: int, seed: int) -> ParticipantModel:
     # the right shoulder: behind, above and to the right of the resting hand
     shoulder = rest + np.array([rng.normal(12.0, 3.0), rng.normal(-22.0, 3.0), rng.normal(32.0, 3.0)])
     arm_mass = scaled(3.6, 0.15)  # about 5 % of body mass (Winter 2009)
-    return ParticipantModel(
+    pm = ParticipantModel(
         participant=participant, hand_start_mean_s=hand_start, reach_dur_s=reach_dur,
         release_dur_s=release, stop_after_release_s=stop_after, load_dur_s=load_dur,
         aperture_max_cm=ap_max, aperture_rest_cm=ap_rest, aperture_object_cm=ap_obj,
@@ -207,5 +338,11 @@ def make_participant(participant: int, seed: int) -> ParticipantModel:
         pinch_mvc_n=scaled(70.0, 0.25), tone=rng.uniform(0.005, 0.015, 5),
         cocontraction=scaled(0.03, 0.3), cocontraction_sd_log=rng.uniform(0.35, 0.55),
         sdn_cv=rng.uniform(0.15, 0.25), gain_drift_sd=rng.uniform(0.08, 0.15),
+        **_draw_cue_and_artefacts(rng),
+        movement_dose=knobs["movement_dose"], tuning=knobs["tuning"],
+        mixing_drift=knobs["mixing_drift"],
     )
+    if knobs["movement_lead_s"] is not None:
+        pm.lead_s, pm.lead_overridden = knobs["movement_lead_s"], True
+    return pm
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..dataset import KIN_COLUMNS
-from .eeg import simulate_eeg
+from .eeg import EEG_COMPONENTS, movement_mixing, simulate_eeg
 from .emg import simulate_emg
 from .kinematics import simulate_kinematics
 from .participant import ParticipantModel
@@ -24,15 +24,18 @@ class SeriesSignals:
     env: np.ndarray         # (N, 2) surface id, weight id
     misc: np.ndarray        # (N, 6)
     aperture_cm: np.ndarray  # (N,)
-
+    movement_sources: np.ndarray | None = None  # (N, 5) eeg.SOURCE_NAMES, as they enter the EEG
 
 
 def simulate_series(pm: ParticipantModel, series: int, seed: int, grip_sign: int = -1,
-                    kinematics_only: bool = False) -> tuple[int, list[LiftPlan], SeriesSignals]:
-    """Simulate one series: plan, kinematics, EEG, EMG, env and misc channels.
+                    kinematics_only: bool = False,
+                    eeg_components: tuple[str, ...] = EEG_COMPONENTS
+                    ) -> tuple[int, list[LiftPlan], SeriesSignals]:
+    """Simulate one series: plan, kinematics, EMG, EEG, env and misc channels.
 
     ``kinematics_only`` stops after the kinematics and forces (the same samples as a full run;
-    ``eeg_uv``, ``emg_uv``, ``env`` and ``misc`` are then None).
+    ``eeg_uv``, ``emg_uv``, ``env`` and ``misc`` are then None). ``eeg_components``: the EEG's
+    terms (``eeg.EEG_COMPONENTS``, all by default; the other signals are the same whichever).
     """
     if series not in SERIES_MAKEUP:
         raise ValueError(f"series: {series} is not a series of the protocol; expected one of "
@@ -46,8 +49,10 @@ def simulate_series(pm: ParticipantModel, series: int, seed: int, grip_sign: int
     if kinematics_only:
         return block, plans, SeriesSignals(kin_cm=kin, eeg_uv=None, emg_uv=None, env=None,
                                            misc=None, aperture_cm=ap)
-    eeg = simulate_eeg(pm, plans, kin, ap, grip_n, engaged, rng)
-    emg = simulate_emg(pm, plans, kin, ap, grip_n, rng)
+    emg, parts = simulate_emg(pm, plans, kin, ap, grip_n, rng, return_parts=True)
+    eeg, sources = simulate_eeg(pm, plans, kin, ap, grip_n, engaged, rng, eeg_components,
+                                muscle_activation=parts.activation,
+                                lf_topos=movement_mixing(pm, series, seed), return_sources=True)
     t = np.arange(n) / FS
     env = np.zeros((n, 2))
     misc = np.zeros((n, 6))
@@ -67,5 +72,5 @@ def simulate_series(pm: ParticipantModel, series: int, seed: int, grip_sign: int
     misc[:, 4] = 24.0 + 0.3 * _lowpass_noise(rng, n, 1, FS, 0.002)[:, 0]
     misc[:, 5] = 25.0 + 0.3 * _lowpass_noise(rng, n, 1, FS, 0.002)[:, 0]
     return block, plans, SeriesSignals(kin_cm=kin, eeg_uv=eeg, emg_uv=emg, env=env, misc=misc,
-                                       aperture_cm=ap)
+                                       aperture_cm=ap, movement_sources=sources)
 

@@ -35,8 +35,12 @@ def _spectral_noise(rng: np.random.Generator, n: int, n_ch: int, fs: float, shap
     return x
 
 
-def _pink(rng, n, n_ch, fs, exponent, f_min=0.03):
-    return _spectral_noise(rng, n, n_ch, fs, lambda f: 1.0 / np.maximum(f, f_min) ** (exponent / 2))
+def _pink(rng, n, n_ch, fs, exponent, f_min=0.03, f_knee=None):
+    """1/f^exponent (power) noise; with ``f_knee`` its power falls 1/f^4 faster above the knee."""
+    if f_knee is None:
+        return _spectral_noise(rng, n, n_ch, fs, lambda f: 1.0 / np.maximum(f, f_min) ** (exponent / 2))
+    return _spectral_noise(rng, n, n_ch, fs, lambda f: 1.0 / np.maximum(f, f_min) ** (exponent / 2)
+                           / np.sqrt(1.0 + (f / f_knee) ** 4))
 
 
 def _narrowband(rng, n, n_ch, fs, f0, bw):
