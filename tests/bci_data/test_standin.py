@@ -270,19 +270,12 @@ def test_mu_beta_desynchronise_over_left_motor_cortex(lifts):
 def simulated():
     """One series of participant 1 with EEG components separated (seed of the session fixture)."""
     pm = participant.make_participant(1, 1234)
-    _, plans, n = plan.plan_series(pm, 1, 1234)
-
-    def run(components):
-        rng = np.random.default_rng(np.random.SeedSequence([1234, 7003, 1, 1]))
-        kin, ap, engaged = kinematics.simulate_kinematics(pm, plans, n, rng)
-        return kin, ap, standin_eeg.simulate_eeg(pm, plans, kin, ap, -kin[:, 41], engaged, rng,
-                                                 components)
-
-    kin, ap, full = run(standin_eeg.EEG_COMPONENTS)
-    _, _, movement = run(("movement",))
+    _, plans, sig = series.simulate_series(pm, 1, 1234)
+    _, _, mov = series.simulate_series(pm, 1, 1234, eeg_components=("movement",))
+    kin, ap = sig.kin_cm, sig.aperture_cm
     rng = np.random.default_rng(5)
     emg, parts = standin_emg.simulate_emg(pm, plans, kin, ap, -kin[:, 41], rng, return_parts=True)
-    return pm, plans, kin, ap, full, movement, emg, parts
+    return pm, plans, kin, ap, sig.eeg_uv, mov.eeg_uv, emg, parts
 
 
 def _lagged_fit_r(x: np.ndarray, y: np.ndarray, lag: int) -> float:
