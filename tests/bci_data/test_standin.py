@@ -62,6 +62,8 @@ def test_cli_writes_the_format(cli_root):
     assert files == ["P1_AllLifts.mat", "WS_P1_S4.mat"]  # --no-hs
     series = read_ws(cli_root / "P1" / "WS_P1_S4.mat")
     assert len(series.lifts) == 34
+    stamp = json.loads((cli_root / standin.STAMP_NAME).read_text())
+    assert (stamp["seed"], stamp["with_hs"], stamp["movement_dose"], stamp["tuning"]) == (3, False, 1.0, "linear")
 
 
 def test_same_seed_same_data_across_processes(cli_root):

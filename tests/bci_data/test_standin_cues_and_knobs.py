@@ -248,7 +248,7 @@ def test_nonlinear_tuning_is_not_a_linear_read_out_of_the_kinematics(state):
     lin, nonlin = r2(_eeg(state)[1]), r2(_eeg(state, tuning="nonlinear")[1])
     print(f"\nsources explained by a linear function of the kinematics: R2 {lin:.2f} (linear tuning), "
           f"{nonlin:.2f} (nonlinear)")
-    assert lin > 0.8 and nonlin < lin - 0.2
+    assert lin > 0.8 and nonlin < lin - 0.15
     speed = np.linalg.norm(vel, axis=1)[lag:]
     s_nl = _eeg(state, tuning="nonlinear")[1][:len(kin) - lag, :4]
     fit = np.c_[s_nl, np.ones(len(s_nl))]

@@ -10,16 +10,23 @@ parameters) follows the published description of the task and the figures of one
 each series one continuous recording with the real spacing of lifts by block type, windows cut from
 it with the real files' conventions; minimum-jerk reach, grip aperture, lift, hold and replace on the
 LED cue; grip and load forces by weight and surface; EEG with a 1/f background, alpha, mu/beta
-desynchronisation over the left motor cortex, blinks, mains and a weak movement-related component
-that leads the hand by a lead varying from lift to lift; EMG from what each muscle must produce, with
-co-contraction, signal-dependent noise, gain drift and crosstalk.
+desynchronisation over the left motor cortex, a weak movement-related component that leads the hand
+by a lead varying from lift to lift, a visual evoked response to the LED, saccades to the object and
+back, blinks, scalp muscle activity following the arm's muscles, and mains; EMG from what each muscle
+must produce, with co-contraction, signal-dependent noise, gain drift and crosstalk.
+
+Knobs of the movement component (``movement_dose``, ``movement_lead_s``, ``tuning``,
+``mixing_drift``) and ``write_sources`` (its noiseless sources beside the MAT files) go through
+:func:`generate_dataset`, :func:`standin_variant` and the command line, and into the folder's
+``STANDIN_STAMP.json``.
 
 Modules: :mod:`.participant`, :mod:`.plan`, :mod:`.kinematics`, :mod:`.forces`, :mod:`.eeg`,
 :mod:`.emg`, :mod:`.series`, :mod:`.measures`, :mod:`.writer`, :mod:`.cache`, :mod:`.cli`.
 
 Command line::
 
-    python -m bci_data.standin --out DIR --participants 1 2 --series 1 2 3 --seed 0
+    python -m bci_data.standin --out DIR --participants 1 2 --series 1 2 3 --seed 0 \
+        [--movement-dose 1] [--movement-lead-s S] [--tuning linear] [--mixing-drift 0] [--write-sources]
 """
 from __future__ import annotations
 
