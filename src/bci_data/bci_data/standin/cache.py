@@ -16,7 +16,6 @@ from .writer import DEFAULT_SEED, STAMP_NAME, dataset_settings, generate_dataset
 
 DEFAULT_PARTICIPANTS = (1, 2)
 DEFAULT_SERIES = (1, 2, 3)
-_STAMP_NAME = STAMP_NAME
 __all__ = ["DEFAULT_PARTICIPANTS", "DEFAULT_SERIES", "default_dataset", "standin_variant",
            "generator_stamp"]
 
