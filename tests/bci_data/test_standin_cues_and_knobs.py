@@ -335,6 +335,12 @@ def test_a_folder_holds_one_setting(variants, tmp_path):
                                  with_hs=False, progress=False)
     assert sorted(p.name for p in (root / "P2").iterdir()) == [
         "P2_AllLifts.mat", "SOURCES_P2_S4.npy", "WS_P2_S4.mat"]  # nothing written
+    # regenerating all its participants and series replaces the setting, stale sources included
+    standin.generate_dataset(root, participants=[2], series=[4], movement_dose=0.5, with_hs=False,
+                             progress=False)
+    assert sorted(p.name for p in (root / "P2").iterdir()) == ["P2_AllLifts.mat", "WS_P2_S4.mat"]
+    stamp = json.loads((root / standin.STAMP_NAME).read_text())
+    assert stamp["movement_dose"] == 0.5 and stamp["write_sources"] is False
 
 
 @pytest.mark.parametrize("kwargs, message", [

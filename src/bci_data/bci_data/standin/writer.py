@@ -229,27 +229,28 @@ def read_movement_sources(root: str | Path, participant: int, series: int) -> np
     return np.load(path)
 
 
-def _dataset_stamp(root: Path, want: dict) -> dict:
-    """The stamp of ``root`` once this call has written it: one setting per folder."""
+def _dataset_stamp(root: Path, want: dict) -> tuple[dict, bool]:
+    """The stamp of ``root`` once this call has written it (one setting per folder), and whether
+    the call replaces another setting (whose HS and sources files it does not rewrite are stale)."""
     path = root / STAMP_NAME
     try:
         have = json.loads(path.read_text())
     except (OSError, ValueError):
-        return want
+        return want, False
     cover = set(want["participants"]) >= set(have.get("participants", ())) and \
         set(want["series"]) >= set(have.get("series", ()))
     same = {k: v for k, v in want.items() if k not in _UNION_KEYS}
     old = {k: have.get(k) for k in same}
     if old != same:
         if cover:  # every file of the old setting is rewritten
-            return want
+            return want, True
         diff = ", ".join(f"{k}={old[k]!r} (now {same[k]!r})" for k in same if old[k] != same[k])
         raise ValueError(f"root: {root} holds a stand-in generated with {diff}; write this setting "
                          "into another folder, or regenerate all its participants and series")
     return {**want, "participants": sorted(set(want["participants"]) | set(have["participants"])),
             "series": sorted(set(want["series"]) | set(have["series"])),
             "with_hs": bool(want["with_hs"] and have.get("with_hs")),
-            "write_sources": bool(want["write_sources"] and have.get("write_sources"))}
+            "write_sources": bool(want["write_sources"] and have.get("write_sources"))}, False
 
 
 def dataset_settings(participants: Iterable[int], series: Iterable[int], seed: int, with_hs: bool,
@@ -326,7 +327,7 @@ def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
     knobs = {k: want[k] for k in knobs}
     root = Path(root).expanduser()
     root.mkdir(parents=True, exist_ok=True)
-    stamp = _dataset_stamp(root, want)
+    stamp, replaced = _dataset_stamp(root, want)
     jobs = [(p, s) for p in parts for s in sers]
     bar = None
     if progress:
@@ -340,11 +341,16 @@ def generate_dataset(root: str | Path, participants: Iterable[int] = (1,),
         out = generate_series(p, s, seed, grip_sign, **knobs)
         scipy.io.savemat(str(folder / f"WS_P{p}_S{s}.mat"), {"ws": out["ws"]}, format="5",
                          do_compression=False, oned_as="column")
+        hs_path = folder / f"HS_P{p}_S{s}.mat"
         if with_hs:
-            scipy.io.savemat(str(folder / f"HS_P{p}_S{s}.mat"), {"hs": out["hs"]}, format="5",
+            scipy.io.savemat(str(hs_path), {"hs": out["hs"]}, format="5",
                              do_compression=False, oned_as="column")
+        elif replaced:
+            hs_path.unlink(missing_ok=True)  # another setting's
         if write_sources:
             np.save(sources_path(root, p, s), out["sources"])
+        elif replaced:
+            sources_path(root, p, s).unlink(missing_ok=True)
         rows_by_p.setdefault(p, []).append(out["all_lifts"])
         del out
         if bar is not None:
