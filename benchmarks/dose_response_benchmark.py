@@ -37,7 +37,6 @@ import os
 import platform
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -118,17 +117,36 @@ def copilot_gain(checkpoint: str | None, recs, a, out: Path) -> dict:
     return copilot_gain_on_test_lifts(checkpoint, recs, out_dir=out, quick=a.quick)
 
 
+def movement_source_records(root: Path, participants, series) -> list:
+    """The stand-in's lifts with their EEG replaced by the generator's noiseless movement sources (the
+    rows of each lift's owned samples), for the generator's own ceiling."""
+    from dataclasses import replace as dc_replace
+
+    from bci_data.series import load_lifts
+    from bci_data.standin import SOURCE_NAMES, read_movement_sources
+
+    recs = load_lifts(root, list(participants), series=list(series), use_emg=False, progress=False)
+    cache: dict = {}
+    out = []
+    for r in recs:
+        key = (r.participant, r.series)
+        if key not in cache:
+            cache[key] = np.asarray(read_movement_sources(root, *key), np.float32)
+        src = cache[key][r.series_start:r.series_start + r.n_samples]
+        out.append(dc_replace(r, eeg=src, eeg_names=tuple(SOURCE_NAMES)))
+    return out
+
+
 def ceiling(a, out: Path) -> dict:
     """Ridge on the generator's noiseless movement sources (dose 1): the stand-in's own ceiling."""
-    from bci_data.series import load_lifts
     from bci_data.split import leave_one_series_out
-    from bci_data.standin import movement_source_records
+    from bci_data.standin import standin_variant
     from decoder_node.experiments import baseline_variants, run_within
 
     base = _base_config(a)
-    recs = movement_source_records(load_lifts, participants=(1,), series=tuple(a.series))
+    root = standin_variant(participants=(1,), series=tuple(a.series), movement_dose=1.0, write_sources=True)
+    recs = movement_source_records(root, (1,), a.series)
     ridge = [(n, c) for n, c in baseline_variants(base, with_emg=False) if c is not None][:1]
-    ridge = [(n, replace(c, model_overrides={**c.model_overrides})) for n, c in ridge]
     split_of = lambda rr: leave_one_series_out(rr, a.test_series, n_val=base.n_val, seed=0)  # noqa: E731
     rows = run_within(recs, [1], ridge, out / "ceiling", data_desc={"sources": "noiseless movement sources"},
                       save_checkpoints=False, progress=False, baselines=False, plots=False, split_of=split_of)
