@@ -7,9 +7,11 @@ Beside it: ``copilot_node.copilot_checkpoint`` (save and load), ``copilot_node.c
 as the copilot needs them, from the shared data layer) and ``copilot_node.offline_gating`` (the
 offline gating of a lift, the same decisions in the same order as the streaming core).
 
-Two thresholds sets are kept, one per machine mode: ``sensors`` (calibrated with the machine driven by
-the sensors) and ``label_model`` (calibrated with the machine following the label model alone), so a
-copilot whose sensors stop switches to thresholds calibrated for that case.
+A copilot belongs to one sensor mode (``copilot_node.sensor_modes``: ``none``, ``recorded`` or
+``robot``; ``meta['sensor_mode']``), for which its critic was trained and its thresholds calibrated.
+It keeps one threshold set per machine mode that occurs in it: ``label_model`` (the machine following
+the label model alone) always, and with sensors also ``sensors`` (calibrated with the machine driven
+by the sensors), so a copilot whose sensors stop switches to thresholds calibrated for that case.
 
 ROS-free.
 """
@@ -24,12 +26,16 @@ from bci_common.graph import SENSOR_CHANNELS  # /sensors/grasp, in the order Cop
 
 from .gating import CalibrationCurve, Thresholds, point_thresholds
 from .knowledge_graph import KnowledgeGraph, graph_from_dict
+from .sensor_modes import (LEGACY_SENSOR_MODE, SENSOR_MODE_LABELS, SensorModeMismatch, check_sensor_mode,
+                           machine_modes, uses_sensors)
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
 from .states import N_STATES
 
-__all__ = ["COPILOT_FORMAT_VERSION", "CopilotError", "DecoderMismatch", "Copilot", "SENSOR_CHANNELS", "MODES"]
+__all__ = ["COPILOT_FORMAT_VERSION", "CopilotError", "DecoderMismatch", "SensorModeMismatch", "Copilot",
+           "SENSOR_CHANNELS", "MODES"]
 
 COPILOT_FORMAT_VERSION = 1
+#: Every machine mode (a copilot holds those of its sensor mode: ``Copilot.machine_modes``).
 MODES = (MODE_SENSORS, MODE_LABEL_MODEL)
 _REQUIRED = ("format_version", "decoder_id", "window", "step", "delay_samples", "eeg_channels", "eeg_rate_hz",
              "normalisation", "label_model", "critic", "knowledge_graph", "curves", "thresholds",
@@ -79,8 +85,17 @@ class Copilot:
         self.target_mean_m = np.asarray(norm["target_mean_m"], np.float64)
         self.target_std_m = np.asarray(norm["target_std_m"], np.float64)
         self.graph: KnowledgeGraph = graph_from_dict(meta["knowledge_graph"], source="copilot checkpoint")
-        self.curves = {m: CalibrationCurve.from_dict(meta["curves"][m]) for m in MODES}
-        self.thresholds = {m: Thresholds.from_dict(meta["thresholds"][m]) for m in MODES}
+        try:
+            self.sensor_mode = check_sensor_mode(meta.get("sensor_mode", LEGACY_SENSOR_MODE), "metadata sensor_mode")
+        except ValueError as e:
+            raise CopilotError(f"copilot metadata: {e}") from None
+        self.machine_modes = machine_modes(self.sensor_mode)
+        missing_modes = [m for m in self.machine_modes if m not in meta["curves"] or m not in meta["thresholds"]]
+        if missing_modes:
+            raise CopilotError(f"copilot metadata of sensor mode {self.sensor_mode!r} lacks the curves or thresholds "
+                               f"of machine mode(s) {missing_modes}")
+        self.curves = {m: CalibrationCurve.from_dict(meta["curves"][m]) for m in self.machine_modes}
+        self.thresholds = {m: Thresholds.from_dict(meta["thresholds"][m]) for m in self.machine_modes}
 
     decoder_id = property(lambda self: str(self.meta["decoder_id"]))
     copilot_id = property(lambda self: str(self.meta.get("copilot_id", "copilot")))
@@ -104,6 +119,19 @@ class Copilot:
                 f"but the points come from decoder {decoder_id}; train a copilot for that decoder "
                 f"(copilot_node.training) or use the decoder {self.decoder_id}")
 
+    sensor_mode_label = property(lambda self: SENSOR_MODE_LABELS[self.sensor_mode])
+
+    def check_sensor_mode(self, sensor_mode: str) -> None:
+        """Raise :class:`SensorModeMismatch` unless ``sensor_mode`` is the one this copilot was trained and
+        calibrated for (its critic learned that mode's machine states; its thresholds fit them)."""
+        check_sensor_mode(sensor_mode)
+        if sensor_mode != self.sensor_mode:
+            raise SensorModeMismatch(
+                f"copilot {self.copilot_id} was trained and calibrated for sensor mode {self.sensor_mode!r} "
+                f"({self.sensor_mode_label}), but it is asked to run in sensor mode {sensor_mode!r} "
+                f"({SENSOR_MODE_LABELS[sensor_mode]}); use a copilot of mode {sensor_mode!r} (an empty checkpoint "
+                f"gives the default copilot of each mode) or run it in mode {self.sensor_mode!r}")
+
     # ------------------------------------------------------------------ thresholds
     def set_target_retained_fraction(self, fraction: float, margin: float | None = None,
                                      z: float | None = None) -> dict:
@@ -121,14 +149,14 @@ class Copilot:
         margin = self.retained_margin if margin is None else float(margin)
         z = self.retained_z if z is None else float(z)
         out = {}
-        for m in MODES:
+        for m in self.machine_modes:
             thr, r, p = self.curves[m].select(fraction, margin, z)
             self.thresholds[m] = thr
             out[m] = {"thresholds": thr.to_dict(), "val_retained": r, "val_pcc": p}
         self.meta["target_retained_fraction"] = fraction
         self.meta["retained_margin"] = margin
         self.meta["retained_z"] = z
-        self.meta["thresholds"] = {m: self.thresholds[m].to_dict() for m in MODES}
+        self.meta["thresholds"] = {m: self.thresholds[m].to_dict() for m in self.machine_modes}
         return out
 
     # ------------------------------------------------------------------ networks
@@ -251,23 +279,34 @@ class Copilot:
         mode = np.asarray(mode)
         unrely = cls != state
         thr = np.zeros(conf.shape[0])
-        for m in MODES:
+        unknown = set(np.unique(mode).tolist()) - set(self.machine_modes)
+        if unknown:
+            raise ValueError(f"points in machine mode(s) {sorted(unknown)}, which a copilot of sensor mode "
+                             f"{self.sensor_mode!r} has no thresholds for (it has {list(self.machine_modes)})")
+        for m in self.machine_modes:
             sel = mode == m
             if sel.any():
                 thr[sel] = point_thresholds(state[sel], unrely[sel], self.thresholds[m])
         return unrely, thr, conf >= thr
 
-    def new_machine(self, *, use_sensors: bool = True, log=None, keep_history: bool | int = True) -> StateMachine:
-        """A fresh state machine following this copilot's knowledge graph."""
+    def new_machine(self, *, use_sensors: bool | None = None, log=None,
+                    keep_history: bool | int = True) -> StateMachine:
+        """A fresh state machine following this copilot's knowledge graph; ``use_sensors`` defaults to
+        the copilot's sensor mode (a copilot of mode ``none`` never takes sensors)."""
+        if use_sensors is None:
+            use_sensors = uses_sensors(self.sensor_mode)
+        if use_sensors and not uses_sensors(self.sensor_mode):
+            raise SensorModeMismatch(f"copilot {self.copilot_id} is of sensor mode 'none' (EEG only): it has no "
+                                     f"thresholds for a sensor-driven machine")
         return StateMachine(self.graph, rate_hz=self.eeg_rate_hz, use_sensors=use_sensors, log=log,
                             keep_history=keep_history)
 
     def describe(self) -> dict:
         """Headline facts (for logs and /diagnostics)."""
         return {"copilot_id": self.copilot_id, "decoder_id": self.decoder_id, "uses_emg": self.uses_emg,
-                "window": self.window,
+                "sensor_mode": self.sensor_mode, "window": self.window,
                 "step": self.step, "target_retained_fraction": self.target_retained_fraction,
-                "thresholds": {m: self.thresholds[m].to_dict() for m in MODES}}
+                "thresholds": {m: self.thresholds[m].to_dict() for m in self.machine_modes}}
 
 
 def _numpy_head(critic_net) -> tuple | None:

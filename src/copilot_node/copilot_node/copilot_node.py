@@ -9,7 +9,9 @@ Subscribes
     /sensors/grasp  bci_interfaces/NeuroFrame    (SIGNAL_QOS)  grip_force_n, load_force_n, object_height_m, and
                                                                the trigger channel trial_marker (the trial
                                                                events on their samples) when the source sends it
-                                                               (not subscribed when use_sensors is false)
+                                                               (subscribed only in sensor_mode recorded or
+                                                               robot; for robot the runner remaps it to
+                                                               /robot/touch, the simulated robot's touch)
     /trial/events   bci_interfaces/TrialEvent    (EVENT_QOS)   trial start/end, LED on/off (used only from a
                                                                sensor stream without trial_marker)
 Publishes
@@ -55,6 +57,8 @@ from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot_checkpoint import load_copilot
+from .sensor_modes import (ROBOT_TOUCH_TOPIC, SENSOR_MODE_LABELS, SENSOR_MODES, SENSOR_NONE, SENSOR_ROBOT,
+                           check_sensor_mode, uses_sensors)
 from .state_machine import MODE_LABEL_MODEL
 from .online_copilot import REASON_FOREIGN_DECODER, CopilotStream, DecodedPoint
 
@@ -62,10 +66,13 @@ _PARAMS = {
     "checkpoint": ("", "copilot checkpoint (.pt with its .json); empty: the embedded default copilot for the "
                        "default decoder, trained on first use"),
     "use_emg": (False, "with checkpoint empty: the default copilot of the EEG+EMG default decoder"),
+    "sensor_mode": (SENSOR_NONE, f"what drives the state machine besides the EEG, one of {', '.join(SENSOR_MODES)}: "
+                                 "none (EEG only: the label model alone), recorded (the participant's recorded grasp "
+                                 "on sensors/grasp and the LED events), robot (the robot's touch: sensors/grasp "
+                                 f"remapped to {ROBOT_TOUCH_TOPIC}); the checkpoint must be of this mode (empty: "
+                                 "the default copilot of the mode)"),
     "target_retained_fraction": (0.8, "fraction (0..1] of points to keep; thresholds are re-selected from the "
                                       "checkpoint's validation curve"),
-    "use_sensors": (True, "drive the state machine with /sensors/grasp and the LED events; false: the label "
-                          "model alone"),
     "sensor_timeout_s": (0.5, "s a point waits for sensor samples up to its window before the machine falls back "
                               "to the label model"),
     "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched"),
@@ -106,6 +113,7 @@ class CopilotNode(Node):
                              f"{p['target_retained_fraction']!r}")
         if int(p["threads"]) < 1:
             raise ValueError(f"parameter threads must be >= 1, got {p['threads']!r}")
+        self.sensor_mode = check_sensor_mode(p["sensor_mode"], "parameter sensor_mode")
         import torch
 
         torch.set_num_threads(int(p["threads"]))
@@ -113,10 +121,11 @@ class CopilotNode(Node):
         if not ckpt:
             from .default_models import ensure_default_copilot
 
-            self.get_logger().info("no checkpoint given: using the embedded default copilot "
-                                   "(trained on the stand-in on first use)")
-            ckpt = str(ensure_default_copilot(use_emg=bool(p["use_emg"])))
+            self.get_logger().info(f"no checkpoint given: using the embedded default copilot of sensor mode "
+                                   f"{self.sensor_mode} (trained on the stand-in on first use)")
+            ckpt = str(ensure_default_copilot(use_emg=bool(p["use_emg"]), sensor_mode=self.sensor_mode))
         copilot = load_copilot(ckpt)
+        copilot.check_sensor_mode(self.sensor_mode)  # raises SensorModeMismatch naming both modes
         if p["decoder_checkpoint"]:
             from decoder_node.checkpoint import read_decoder_id
 
@@ -131,7 +140,7 @@ class CopilotNode(Node):
         self.sensor_timeout_s = float(p["sensor_timeout_s"])
         self.match_timeout_s = float(p["window_match_timeout_s"])
         self.max_batch = int(p["max_batch"])
-        self.use_sensors = bool(p["use_sensors"])
+        self.use_sensors = uses_sensors(self.sensor_mode)
         self._throttled_log = ThrottledLog(self.get_logger(), 2.0)
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
                                   log=self._log)
@@ -157,9 +166,10 @@ class CopilotNode(Node):
         self.matches.subscription(self, NeuroFrame, T["eeg"], g(self._on_eeg, T["eeg"], _small_frame), SIGNAL_QOS)
         if copilot.uses_emg:
             self.matches.subscription(self, NeuroFrame, T["emg"], g(self._on_emg, T["emg"], _small_frame), SIGNAL_QOS)
+        self._sensor_sub = None
         if self.use_sensors:
-            self.matches.subscription(self, NeuroFrame, T["sensors"], g(self._on_sensors, T["sensors"], _small_frame),
-                                      SIGNAL_QOS)
+            self._sensor_sub = self.matches.subscription(self, NeuroFrame, T["sensors"],
+                                                         g(self._on_sensors, T["sensors"], _small_frame), SIGNAL_QOS)
         self.matches.subscription(self, TrialEvent, T["events"], g(self._on_event, T["events"], True), EVENT_QOS)
         self.matches.subscription(self, HandEstimate, T["hand"], g(self._on_hand, T["hand"], True), RESULT_SUB_QOS)
         self._diag = DiagnosticsCadence(float(p["diagnostics_period_s"]))
@@ -167,12 +177,32 @@ class CopilotNode(Node):
         self._worker = threading.Thread(target=self._judging_loop, name="copilot_judging", daemon=True)
         self._worker.start()
         s = sel["sensors"] if self.use_sensors else sel["label_model"]
+        sensor_topic = self._sensor_sub.topic_name if self._sensor_sub is not None else ""
         self.get_logger().info(
             f"copilot {copilot.copilot_id} for decoder {copilot.decoder_id} "
-            f"({'EEG+EMG' if copilot.uses_emg else 'EEG'}) from {ckpt}; "
-            f"{'sensors drive the state machine' if self.use_sensors else 'no sensors: the label model alone drives the state machine'}; "
-            f"target retained {float(p['target_retained_fraction']):.2f} (validation: {s['val_retained']:.2f} "
+            f"({'EEG+EMG' if copilot.uses_emg else 'EEG'}) from {ckpt}; sensor mode {self.sensor_mode}: "
+            f"{SENSOR_MODE_LABELS[self.sensor_mode]}"
+            + (f", on {sensor_topic}" if sensor_topic else ": the label model alone drives the state machine")
+            + f"; target retained {float(p['target_retained_fraction']):.2f} (validation: {s['val_retained']:.2f} "
             f"retained, PCC (mean of x,y,z) {s['val_pcc']:.3f}); thresholds {s['thresholds']}")
+        if self.sensor_mode == SENSOR_ROBOT and not sensor_topic.rstrip("/").endswith(ROBOT_TOUCH_TOPIC):
+            self.get_logger().warning(f"sensor mode robot, but the sensor subscription is {sensor_topic}: remap it "
+                                      f"to the robot's touch (-r sensors/grasp:={ROBOT_TOUCH_TOPIC}; run_pipeline.py "
+                                      f"does)")
+        self._publisher_check = None
+        if self.use_sensors:  # a start-up message while nothing publishes the sensor stream
+            self._publisher_check = self.create_timer(5.0, self._check_sensor_publisher)
+
+    def _check_sensor_publisher(self) -> None:
+        """Warn (every 5 s) while nothing publishes the sensor topic; stop looking once something does."""
+        topic = self._sensor_sub.topic_name
+        if self.count_publishers(topic) > 0:
+            self._publisher_check.cancel()
+            return
+        what = ("the simulator's touch of the robot (grip_force_n, load_force_n, object_height_m on the EEG sample "
+                "clock)" if self.sensor_mode == SENSOR_ROBOT else "the source's recorded grasp")
+        self.get_logger().warning(f"sensor mode {self.sensor_mode}: nothing publishes {topic} yet ({what}); "
+                                  f"waiting for it: the state machine follows the label model until it comes")
 
     # ------------------------------------------------------------------ logging
     def _log(self, level: str, message: str) -> None:
@@ -383,7 +413,7 @@ class CopilotNode(Node):
         d = self.core.diagnostics()
         d["pending_points"] = len(self._pending)
         d["callback_errors"] = self._callback_errors
-        d["use_sensors"] = self.use_sensors
+        d["sensor_mode"] = self.sensor_mode
         d.update(self.matches.diagnostics())
         for name, q in (("latency_copilot_s", self._latency_proc), ("latency_end_to_end_s", self._latency_e2e)):
             pc = q.percentiles((50, 99))
@@ -393,10 +423,12 @@ class CopilotNode(Node):
 
     def _publish_diagnostics(self, values: tuple[dict, str]) -> None:
         d, mode = values
-        level, message = DiagnosticStatus.OK, "following the sensors" if self.use_sensors else \
-            "no sensors: following the label model alone"
+        level, message = DiagnosticStatus.OK, (f"sensor mode {self.sensor_mode}: following the sensors"
+                                               if self.use_sensors else
+                                               "sensor mode none: EEG only, following the label model alone")
         if self.use_sensors and mode == MODE_LABEL_MODEL:
-            level, message = DiagnosticStatus.WARN, "sensors silent: following the label model alone"
+            level, message = DiagnosticStatus.WARN, (f"sensor mode {self.sensor_mode}: sensors silent, following "
+                                                     f"the label model alone")
         if self._foreign_ids:
             level = DiagnosticStatus.ERROR
             message = (f"points from decoder {sorted(self._foreign_ids)} rejected: this copilot belongs to decoder "

@@ -135,7 +135,7 @@ def lift_windows(lift: CopilotLift, window: int, delay_samples: int, step: int):
 
 
 def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.ndarray | None = None,
-              use_sensors: bool = True, confidence: bool = True, windows=None,
+              use_sensors: bool | None = None, confidence: bool = True, windows=None,
               probabilities: np.ndarray | None = None) -> GatedLift:
     """Offline gating of one lift: decoder output, label model, state machine, critic and thresholds.
 
@@ -147,8 +147,9 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
         Predicts the points when ``pred_m`` is not given (its id must be the copilot's).
     pred_m : (N, 6) array, optional
         The decoder's outputs for the lift's scheduled windows (m).
-    use_sensors : bool
-        Drive the machine with the sensors (True) or the label model alone (False).
+    use_sensors : bool, optional
+        Drive the machine with the sensors (True) or the label model alone (False); default: as the
+        copilot's sensor mode (``none``: the label model alone).
     confidence : bool
         Run the critic (False: confidence 0 and nothing accepted; for calibration data of other parts).
     windows : bci_data.windows.WindowSet, optional

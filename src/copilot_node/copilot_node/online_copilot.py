@@ -57,7 +57,8 @@ from bci_data.kinematics import midpoint
 from bci_data.ingest import CONTIGUOUS, GAP, RESTART, START, IngestCounters, StreamIngest
 from bci_data.windows import first_scheduled_last_sample
 
-from .copilot import MODES, Copilot
+from .copilot import Copilot
+from .sensor_modes import uses_sensors
 from .state_machine import MODE_LABEL_MODEL
 from .states import N_STATES, STATE_NAMES
 
@@ -153,15 +154,16 @@ class CopilotStream:
     Parameters
     ----------
     copilot : Copilot
-    use_sensors : bool
+    use_sensors : bool, optional
         Drive the state machine with /sensors/grasp and the LED events; False: label model alone.
+        Default: as the copilot's sensor mode (``Copilot.sensor_mode``: ``none`` takes no sensors).
     max_buffer_s : float
         EEG kept for matching windows (s); a point older than that is unmatched.
     log : callable(level, message), optional
         'info' / 'warn' / 'error' messages (the node passes its logger).
     """
 
-    def __init__(self, copilot: Copilot, *, use_sensors: bool = True, max_buffer_s: float = 10.0,
+    def __init__(self, copilot: Copilot, *, use_sensors: bool | None = None, max_buffer_s: float = 10.0,
                  log: Callable[[str, str], None] | None = None):
         from bci_data.preprocessing import FilterSettings
 
@@ -171,7 +173,7 @@ class CopilotStream:
             raise ValueError(f"max_buffer_s must hold at least one window ({copilot.window} samples), "
                              f"got {max_buffer_s!r}")
         self.copilot = copilot
-        self.use_sensors = bool(use_sensors)
+        self.use_sensors = uses_sensors(copilot.sensor_mode) if use_sensors is None else bool(use_sensors)
         self._log = log or (lambda level, msg: None)
         settings = FilterSettings.from_dict((copilot.meta.get("filters") or {}).get("settings"))
         self.uses_emg = copilot.uses_emg
@@ -571,7 +573,7 @@ class CopilotStream:
                   "table_height_m": self.machine.table_height_m if self.machine.table_height_m is not None else "",
                   "retained_fraction": (self.counters.accepted / self.counters.points) if self.counters.points else "",
                   "decoder_id": self.copilot.decoder_id, "copilot_id": self.copilot.copilot_id,
-                  "traced": self.copilot.traced})
-        for m in MODES:
+                  "sensor_mode": self.copilot.sensor_mode, "traced": self.copilot.traced})
+        for m in self.copilot.machine_modes:
             d[f"thresholds_{m}"] = " ".join(f"{k}={v:.3f}" for k, v in self.copilot.thresholds[m].to_dict().items())
         return d

@@ -18,7 +18,9 @@
    other half then selects the critic and calibrates the thresholds. Cheaper (no fold decoders) and
    exactly the deployed decoder's errors, at the price of fewer lifts for each use.
 3. **Critic**: inputs are the window, the (cross-fitted) decoder output and the state machine's state
-   (sensor-driven); target: whether the point's midpoint error (Euclidean, m) is under the
+   as the copilot's sensor mode has it (``cfg.sensor_mode``, :func:`machine_states`: ``none``, the
+   machine following the label model alone; ``recorded`` and ``robot``, the machine driven by the
+   recorded grasp, the only touch recorded offline); target: whether the point's midpoint error (Euclidean, m) is under the
    tolerance of its machine state, the ``tolerance_quantile`` (default median) of the cross-fitted
    errors of that state's points (``tolerance_by_state``, default; False: one tolerance for all
    points). The thresholds are set per state, so only the critic's ranking of points *within* a
@@ -27,16 +29,18 @@
    few points within a state. Loss: binary cross-entropy on the logit. Early stopping and selection
    on validation lifts, scored with the real decoder's predictions there (ROC AUC of confidence
    against "error under the tolerance").
-4. **Calibration** on the validation lifts (with ``'validation'``: the half the critic did not learn
-   from) with the real decoder: the state machine runs once driven
-   by the sensors and once following the label model alone; for each, ``copilot_node.gating.calibrate``
+4. **Calibration** (:func:`calibrate_machine_mode`) on the validation lifts (with ``'validation'``: the
+   half the critic did not learn from) with the real decoder, for each machine mode of the sensor mode
+   (``none``: the label model alone; with sensors: driven by the sensors, and following the label model
+   alone for when they go silent); for each, ``copilot_node.gating.calibrate``
    gives the PCC-against-retained-fraction curve (the headline PCC, mean of the axes, by default;
    ``calibration_objective``) and thresholds are selected for
    ``target_retained_fraction`` with headroom (``retained_z`` standard errors of the retained fraction
    across validation lifts, plus ``retained_margin``) so that unseen lifts keep the target. The
    report holds, per mode, the selected gating beside dropping the same fraction of validation points
    at random and within the same states (``copilot_node.evaluate.gating_baselines``), and the
-   evidence on UNRELY points (their share, and their median error against the agreeing points').
+   evidence on UNRELY points (their share, their median error against the agreeing points', and how
+   many points UNRELY's threshold rejects that their state's would accept).
 """
 from __future__ import annotations
 
@@ -49,15 +53,16 @@ import torch
 
 from .copilot import COPILOT_FORMAT_VERSION, MODES, Copilot
 from .copilot_lifts import CopilotLift
-from .offline_gating import gate_lift, lift_windows, run_machine
-from .gating import CalibrationCurve, Thresholds, calibrate
+from .offline_gating import GatedLift, gate_lift, lift_windows, run_machine
+from .gating import CalibrationCurve, Thresholds, calibrate, point_thresholds
+from .sensor_modes import SENSOR_NONE, SENSOR_MODE_LABELS, check_sensor_mode, machine_modes, uses_sensors
 from .knowledge_graph import load_knowledge_graph
 from .networks import build_critic, build_label_model, critic_config, label_model_config
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
 from .states import N_STATES, STATE_NAMES, UNLABELLED
 
-__all__ = ["CopilotTrainConfig", "train_copilot", "roc_auc", "balanced_accuracy", "confusion_matrix",
-           "describe_calibration"]
+__all__ = ["CopilotTrainConfig", "train_copilot", "machine_states", "calibrate_machine_mode", "ModeCalibration",
+           "unrely_only_rejections", "roc_auc", "balanced_accuracy", "confusion_matrix", "describe_calibration"]
 
 
 @dataclass
@@ -66,6 +71,9 @@ class CopilotTrainConfig:
 
     Attributes
     ----------
+    sensor_mode : {'none', 'recorded', 'robot'}
+        The copilot's sensor source (``copilot_node.sensor_modes``; default 'none', EEG only): which
+        machine states the critic learns from and which machine modes are calibrated.
     critic_data : {'crossfit', 'validation'}
         Where the critic learns the decoder's errors: 'crossfit' (default) from fold decoders of the
         same recipe on the training lifts they did not see; 'validation' from the decoder itself on
@@ -111,6 +119,7 @@ class CopilotTrainConfig:
         Knowledge graph file (default: the packaged one).
     """
 
+    sensor_mode: str = SENSOR_NONE
     critic_data: str = "crossfit"
     n_folds: int = 3
     fold_max_epochs: int | None = None
@@ -143,6 +152,7 @@ class CopilotTrainConfig:
     graph_path: str | None = None
 
     def __post_init__(self):
+        check_sensor_mode(self.sensor_mode, "CopilotTrainConfig.sensor_mode")
         if self.critic_data not in ("crossfit", "validation"):
             raise ValueError(f"critic_data must be 'crossfit' or 'validation', got {self.critic_data!r}")
         if int(self.n_folds) < 2:
@@ -257,6 +267,111 @@ def _log(msg: str, progress: bool) -> None:
 
 
 # ---------------------------------------------------------------------------------------------------
+# Stages (named, typed: the machine's states for the critic, the calibration of one machine mode)
+# ---------------------------------------------------------------------------------------------------
+def machine_states(copilot: Copilot, lift: CopilotLift, last_samples: np.ndarray, sensor_mode: str) -> np.ndarray:
+    """The state machine's state (int64 (N,)) at each of ``last_samples`` of one lift, as a copilot of
+    ``sensor_mode`` has it: with sensors (``recorded``, ``robot``), driven by the lift's recorded grasp
+    and events; with ``none``, following ``copilot``'s label model alone, stepped through every window
+    of the decoder's schedule in order (the filter's state depends on the windows before), read at
+    ``last_samples`` (each must be a scheduled window's last sample)."""
+    last_samples = np.asarray(last_samples, np.int64).reshape(-1)
+    if uses_sensors(sensor_mode):
+        machine = StateMachine(copilot.graph, rate_hz=copilot.eeg_rate_hz, use_sensors=True, keep_history=False)
+        return run_machine(machine, lift, last_samples)[0]
+    ws = lift_windows(lift, copilot.window, copilot.delay_samples, copilot.step)
+    probs = copilot.label_probabilities(ws.eeg, ws.emg if copilot.uses_emg else None)
+    machine = StateMachine(copilot.graph, rate_hz=copilot.eeg_rate_hz, use_sensors=False, keep_history=False)
+    state = run_machine(machine, lift, ws.last_sample, probs)[0]
+    pos = {int(x): j for j, x in enumerate(ws.last_sample)}
+    missing = [int(x) for x in last_samples if int(x) not in pos]
+    if missing:
+        raise ValueError(f"lift {lift.key}: windows ending at {missing[:4]} are not on the decoder's schedule")
+    return state[[pos[int(x)] for x in last_samples]]
+
+
+def unrely_only_rejections(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray,
+                           thresholds: Thresholds) -> int:
+    """Points that UNRELY's threshold alone rejects: flagged UNRELY, their confidence clearing their
+    state's threshold but not ``max(state's, UNRELY's)``. 0 where UNRELY's threshold is at or below every
+    UNRELY point's state threshold: UNRELY then adds nothing to the gating."""
+    conf = np.asarray(confidence, np.float64).reshape(-1)
+    st = np.asarray(state, np.int64).reshape(-1)
+    un = np.asarray(unrely, bool).reshape(-1)
+    plain = point_thresholds(st, np.zeros_like(un), thresholds)
+    return int(np.sum(un & (conf >= plain) & (conf < point_thresholds(st, un, thresholds))))
+
+
+@dataclass
+class ModeCalibration:
+    """One machine mode's calibration on validation lifts (:func:`calibrate_machine_mode`).
+
+    Attributes
+    ----------
+    curve : CalibrationCurve
+    thresholds : Thresholds, selected for the target retained fraction with headroom
+    report : dict, validation figures (retained, PCC, baselines, UNRELY evidence)
+    gated : list of GatedLift, the validation lifts gated with the selected thresholds
+    """
+
+    curve: CalibrationCurve
+    thresholds: Thresholds
+    report: dict
+    gated: list
+
+
+def calibrate_machine_mode(copilot: Copilot, calib_lifts: Sequence[CopilotLift], cache: dict, machine_mode: str,
+                           cfg: CopilotTrainConfig) -> ModeCalibration:
+    """Calibrate the thresholds of one machine mode (``sensors`` or ``label_model``) on validation lifts.
+
+    Parameters
+    ----------
+    copilot : Copilot, with the trained label model and critic
+    calib_lifts : the validation lifts that calibrate (the decoder never trained on them)
+    cache : lift key -> (windows, decoder outputs (N, 6) m, label probabilities (N, 5))
+    machine_mode : 'sensors' (the machine driven by the recorded grasp) or 'label_model'
+    cfg : CopilotTrainConfig (target, headroom, calibration settings)
+
+    Returns
+    -------
+    ModeCalibration
+    """
+    from .evaluate import gating_baselines
+    from .gating import gate
+    from .state_machine import MODE_SENSORS
+
+    gated = [gate_lift(copilot, l, pred_m=cache[l.key][1], windows=cache[l.key][0], probabilities=cache[l.key][2],
+                       use_sensors=(machine_mode == MODE_SENSORS)) for l in calib_lifts]
+    conf = np.concatenate([g.confidence for g in gated])
+    st = np.concatenate([g.state for g in gated])
+    un = np.concatenate([g.unrely for g in gated])
+    pm = np.concatenate([g.pred_mid_m for g in gated])
+    tm = np.concatenate([g.true_mid_m for g in gated])
+    lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
+    curve = calibrate(conf, st, un, pm, tm, lift_index=lift_of, min_retained=cfg.min_retained,
+                      min_state_retained=cfg.min_state_retained, step_fraction=cfg.step_fraction,
+                      objective=cfg.calibration_objective)
+    thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
+    acc = gate(conf, st, un, thr)
+    b = gating_baselines(pm, tm, acc, st, un, lift_of, n_draws=100, n_boot=0, seed=cfg.seed)
+    err = np.linalg.norm(pm - tm, axis=1)
+    report = {"objective": cfg.calibration_objective, "val_points": int(conf.size),
+              "val_ungated_pcc": curve.ungated_pcc, "val_retained": r, "val_pcc": p,
+              "thresholds": thr.to_dict(), "val_unrely_fraction": float(un.mean()),
+              "val_unrely_only_rejected": unrely_only_rejections(conf, st, un, thr),
+              "val_headline_ungated": b["ungated"], "val_headline_gated": b["gated"],
+              "val_random_drop_pcc_mean": b["random"]["pcc_mean"],
+              "val_random_drop_pcc_mean_sd": b["random"]["pcc_mean_sd"],
+              "val_state_matched_random_pcc_mean": b["state_matched_random"]["pcc_mean"],
+              "val_unrely_median_error_m": float(np.median(err[un])) if un.any() else float("nan"),
+              "val_agreeing_median_error_m": float(np.median(err[~un])) if (~un).any() else float("nan")}
+    for g in gated:  # the selected thresholds' decisions
+        g.threshold = point_thresholds(g.state, g.unrely, thr)
+        g.accepted = g.confidence >= g.threshold
+    return ModeCalibration(curve, thr, report, gated)
+
+
+# ---------------------------------------------------------------------------------------------------
 # Training
 # ---------------------------------------------------------------------------------------------------
 def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig | None = None, *,
@@ -367,17 +482,18 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                                  "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
     label_net.eval()
     stage("label_model")
+    n_ch = len(meta_d["eeg_channels"]) + (len(meta_d.get("emg_channels") or ()) if use_emg else 0)
+    crit_cfg = critic_config(n_channels=n_ch, n_samples=window, **cfg.critic_overrides)
+    meta = _copilot_meta(decoder, cfg, split, graph, lab_cfg, crit_cfg, data_description)
+    # the label model with an untrained critic: the label-model-driven machine's states (mode 'none')
+    probe = Copilot(label_net, build_critic(**crit_cfg), meta)
 
     # ---------------------------------------------------------------- 2. decoder errors for the critic
-    def machine_states(lift: CopilotLift, last_samples: np.ndarray) -> np.ndarray:
-        m = StateMachine(graph, rate_hz=rate, use_sensors=True, keep_history=False)
-        return run_machine(m, lift, last_samples)[0]
-
     def with_states(idx) -> np.ndarray:
         st = np.zeros(len(idx), np.int64)
         for i, k in enumerate(idx.lift_keys):
             sel = idx.lift_of == i
-            st[sel] = machine_states(by_key[k], idx.last_sample[sel])
+            st[sel] = machine_states(probe, by_key[k], idx.last_sample[sel], cfg.sensor_mode)
         return st
 
     def real_predictions(lifts_: Sequence[CopilotLift]):
@@ -473,15 +589,13 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         return ((y - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
 
     eye = np.eye(N_STATES, dtype=np.float32)
-    n_ch = len(meta_d["eeg_channels"]) + (len(meta_d.get("emg_channels") or ()) if use_emg else 0)
-    crit_cfg = critic_config(n_channels=n_ch, n_samples=window, **cfg.critic_overrides)
     torch.manual_seed(cfg.seed + 1)
     critic = build_critic(**crit_cfg)
     y_tr = (err_tr < tol_by_state[st_ctr]).astype(np.float32)
     y_va = (err_va < tol_by_state[st_csel]).astype(np.float32)
     bce = torch.nn.functional.binary_cross_entropy_with_logits
     auc = lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5)  # noqa: E731
-    _log(f"critic on {len(idx_ctr)} points of {critic_source} (tolerance {tol * 100:.2f} cm"
+    _log(f"critic ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) on {len(idx_ctr)} points of {critic_source} (tolerance {tol * 100:.2f} cm"
          f"{', per state ' + '/'.join(f'{t * 100:.1f}' for t in tol_by_state) + ' cm' if cfg.tolerance_by_state else ''}, "
          f"{y_tr.mean():.0%} under it); selection: real decoder, {y_va.mean():.0%} under it", progress)
     res_c = fit(critic,
@@ -494,7 +608,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                 seed=cfg.seed + 1, progress=progress, desc="critic", score_name="val_auc")
     critic.eval()
     stage("critic")
-    report["critic"] = {"trained_on": critic_source, "n_points": len(idx_ctr),
+    report["critic"] = {"trained_on": critic_source, "n_points": len(idx_ctr), "sensor_mode": cfg.sensor_mode,
                         "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
                         "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
                         if cfg.tolerance_by_state else None,
@@ -504,79 +618,25 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                         "epochs_run": res_c.epochs_run, "train_seconds": res_c.train_seconds}
 
     # ---------------------------------------------------------------- 4. calibration on validation
-    accept_all = Thresholds.accept_all().to_dict()
-    placeholder_curve = CalibrationCurve(np.array([1.0]), np.array([np.nan]), np.zeros((1, N_STATES + 1)),
-                                         float("nan"), 0).to_dict()
-    meta = {
-        "format_version": COPILOT_FORMAT_VERSION,
-        "decoder_id": decoder.model_id,
-        "decoder_model": meta_d["model"].get("name"),
-        "decoder_uses_emg": decoder.uses_emg,
-        "uses_emg": use_emg,
-        "emg_channels": list(meta_d.get("emg_channels") or []) if use_emg else [],
-        "emg_rate_hz": meta_d.get("emg_rate_hz") if use_emg else None,
-        "window": window, "step": step, "delay_samples": delay,
-        "eeg_channels": list(meta_d["eeg_channels"]), "eeg_rate_hz": rate,
-        "filters": meta_d.get("filters", {}),
-        "normalisation": norm.to_dict(),
-        "label_model": lab_cfg, "critic": crit_cfg,
-        "critic_target": {"kind": "P(midpoint error < tolerance)", "loss": "binary cross-entropy",
-                          "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
-                          "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
-                          if cfg.tolerance_by_state else None,
-                          "error": "Euclidean distance of decoded and recorded midpoint, m",
-                          "trained_on": critic_source},
-        "label_target": "motion state at the window's last sample (copilot_node.states)",
-        "knowledge_graph": graph.to_dict(),
-        "curves": {m: placeholder_curve for m in MODES},
-        "thresholds": {m: accept_all for m in MODES},
-        "target_retained_fraction": cfg.target_retained_fraction,
-        "retained_margin": cfg.retained_margin,
-        "retained_z": cfg.retained_z,
-        "training": {"config": cfg.to_dict(), "split": split.to_dict(), "data": data_description or {},
-                     "decoder_checkpoint_meta": {k: meta_d.get(k) for k in ("model_id", "weights_file")}},
-    }
+    meta["critic_target"].update({"tolerance_m": tol, "trained_on": critic_source,
+                                  "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
+                                  if cfg.tolerance_by_state else None})
     copilot = Copilot(label_net, critic, meta)
     calib: dict = {}
     calib_cache = {}
-    for l in calib_lifts:  # windows, decoder outputs and label probabilities once for both modes
+    for l in calib_lifts:  # windows, decoder outputs and label probabilities once for every machine mode
         ws = lift_windows(l, window, delay, step)
         calib_cache[l.key] = (ws, decoder.predict_m(ws.eeg, ws.emg),
                               copilot.label_probabilities(ws.eeg, ws.emg if use_emg else None))
-    for mode in MODES:
-        gated = [gate_lift(copilot, l, pred_m=calib_cache[l.key][1], windows=calib_cache[l.key][0],
-                           probabilities=calib_cache[l.key][2], use_sensors=(mode == MODE_SENSORS))
-                 for l in calib_lifts]
-        conf = np.concatenate([g.confidence for g in gated])
-        st = np.concatenate([g.state for g in gated])
-        un = np.concatenate([g.unrely for g in gated])
-        pm = np.concatenate([g.pred_mid_m for g in gated])
-        tm = np.concatenate([g.true_mid_m for g in gated])
-        lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
-        curve = calibrate(conf, st, un, pm, tm, lift_index=lift_of, min_retained=cfg.min_retained,
-                          min_state_retained=cfg.min_state_retained, step_fraction=cfg.step_fraction,
-                          objective=cfg.calibration_objective)
-        meta["curves"][mode] = curve.to_dict()
-        thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
-        meta["thresholds"][mode] = thr.to_dict()
-        from .evaluate import gating_baselines
-        from .gating import gate
-
-        acc = gate(conf, st, un, thr)
-        b = gating_baselines(pm, tm, acc, st, un, lift_of, n_draws=100, n_boot=0, seed=cfg.seed)
-        err = np.linalg.norm(pm - tm, axis=1)
-        calib[mode] = {"objective": cfg.calibration_objective, "val_points": int(conf.size),
-                       "val_ungated_pcc": curve.ungated_pcc, "val_retained": r, "val_pcc": p,
-                       "thresholds": thr.to_dict(), "val_unrely_fraction": float(un.mean()),
-                       "val_headline_ungated": b["ungated"], "val_headline_gated": b["gated"],
-                       "val_random_drop_pcc_mean": b["random"]["pcc_mean"],
-                       "val_random_drop_pcc_mean_sd": b["random"]["pcc_mean_sd"],
-                       "val_state_matched_random_pcc_mean": b["state_matched_random"]["pcc_mean"],
-                       "val_unrely_median_error_m": float(np.median(err[un])) if un.any() else float("nan"),
-                       "val_agreeing_median_error_m": float(np.median(err[~un])) if (~un).any() else float("nan")}
-        if mode == MODE_SENSORS:
-            cls = np.concatenate([g.classifier_state for g in gated])
-            ts = np.concatenate([g.true_state for g in gated])
+    for mode in machine_modes(cfg.sensor_mode):
+        mc = calibrate_machine_mode(copilot, calib_lifts, calib_cache, mode, cfg)
+        meta["curves"][mode] = mc.curve.to_dict()
+        meta["thresholds"][mode] = mc.thresholds.to_dict()
+        calib[mode] = mc.report
+        if mode == machine_modes(cfg.sensor_mode)[0]:
+            cls = np.concatenate([g.classifier_state for g in mc.gated])
+            ts = np.concatenate([g.true_state for g in mc.gated])
+            st = np.concatenate([g.state for g in mc.gated])
             report["label_model"]["val_confusion"] = confusion_matrix(ts, cls).tolist()
             report["label_model"]["val_machine_agreement"] = float(np.mean(st[ts >= 0] == ts[ts >= 0]))
     report["calibration"] = calib
@@ -585,18 +645,60 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report["train_seconds"] = time.perf_counter() - t_start
     meta["metrics"] = {"val": report}
     copilot = Copilot(label_net, critic, meta)
-    _log(f"copilot ready in {report['train_seconds']:.0f} s; " + "; ".join(
-        describe_calibration(calib[m], m) for m in (MODE_LABEL_MODEL, MODE_SENSORS)), progress)
+    _log(f"copilot ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) ready in {report['train_seconds']:.0f} s; " + "; ".join(
+        describe_calibration(calib[m], m, cfg.sensor_mode) for m in machine_modes(cfg.sensor_mode)), progress)
     return copilot, report
 
 
-def describe_calibration(c: dict, mode: str) -> str:
-    """One line on a mode's validation calibration, beside dropping the same fraction at random."""
-    from .evaluate import MODE_LABELS
+def _copilot_meta(decoder, cfg: CopilotTrainConfig, split, graph, lab_cfg: dict, crit_cfg: dict,
+                  data_description: dict | None) -> dict:
+    """The copilot's metadata before its calibration (accept-all thresholds for its machine modes)."""
+    meta_d = decoder.meta
+    use_emg = decoder.uses_emg
+    accept_all = Thresholds.accept_all().to_dict()
+    placeholder_curve = CalibrationCurve(np.array([1.0]), np.array([np.nan]), np.zeros((1, N_STATES + 1)),
+                                         float("nan"), 0).to_dict()
+    modes = machine_modes(cfg.sensor_mode)
+    return {
+        "format_version": COPILOT_FORMAT_VERSION,
+        "decoder_id": decoder.model_id,
+        "decoder_model": meta_d["model"].get("name"),
+        "decoder_uses_emg": decoder.uses_emg,
+        "uses_emg": use_emg,
+        "sensor_mode": cfg.sensor_mode,
+        "sensor_mode_label": SENSOR_MODE_LABELS[cfg.sensor_mode],
+        "sensor_training_source": ("none: the machine follows the label model alone" if cfg.sensor_mode == SENSOR_NONE
+                                   else "the recorded grasp (sensors/grasp of the lifts)"),
+        "emg_channels": list(meta_d.get("emg_channels") or []) if use_emg else [],
+        "emg_rate_hz": meta_d.get("emg_rate_hz") if use_emg else None,
+        "window": decoder.window, "step": decoder.step, "delay_samples": decoder.delay_samples,
+        "eeg_channels": list(meta_d["eeg_channels"]), "eeg_rate_hz": decoder.eeg_rate_hz,
+        "filters": meta_d.get("filters", {}),
+        "normalisation": decoder.normalisation.to_dict(),
+        "label_model": lab_cfg, "critic": crit_cfg,
+        "critic_target": {"kind": "P(midpoint error < tolerance)", "loss": "binary cross-entropy",
+                          "tolerance_quantile": cfg.tolerance_quantile,
+                          "error": "Euclidean distance of decoded and recorded midpoint, m",
+                          "machine_states": SENSOR_MODE_LABELS[cfg.sensor_mode]},
+        "label_target": "motion state at the window's last sample (copilot_node.states)",
+        "knowledge_graph": graph.to_dict(),
+        "curves": {m: placeholder_curve for m in modes},
+        "thresholds": {m: accept_all for m in modes},
+        "target_retained_fraction": cfg.target_retained_fraction,
+        "retained_margin": cfg.retained_margin,
+        "retained_z": cfg.retained_z,
+        "training": {"config": cfg.to_dict(), "split": split.to_dict(), "data": data_description or {},
+                     "decoder_checkpoint_meta": {k: meta_d.get(k) for k in ("model_id", "weights_file")}},
+    }
+
+
+def describe_calibration(c: dict, mode: str, sensor_mode: str = SENSOR_NONE) -> str:
+    """One line on a machine mode's validation calibration, beside dropping the same fraction at random."""
+    from .sensor_modes import machine_mode_label
 
     u = c.get("val_headline_ungated", {}).get("pcc_mean", c["val_ungated_pcc"])
     g = c.get("val_headline_gated", {}).get("pcc_mean", c["val_pcc"])
-    line = (f"{MODE_LABELS.get(mode, mode)}: validation PCC (mean of x,y,z) {u:.3f} -> {g:.3f} keeping "
+    line = (f"{machine_mode_label(sensor_mode, mode)}: validation PCC (mean of x,y,z) {u:.3f} -> {g:.3f} keeping "
             f"{c['val_retained']:.0%}")
     if c.get("objective", "pcc_mean") != "pcc_mean":
         line += f" (calibrated on {c['objective']}: {c['val_ungated_pcc']:.3f} -> {c['val_pcc']:.3f})"
@@ -622,6 +724,9 @@ def main(argv=None) -> int:
                     help="dataset folder (default: the one named in the decoder's metadata)")
     ap.add_argument("--out", type=Path, required=True, help="copilot checkpoint to write (.pt; .json beside it)")
     ap.add_argument("--target", type=float, default=0.8, help="target retained fraction (default 0.8)")
+    ap.add_argument("--sensor-mode", choices=("none", "recorded", "robot"), default="none",
+                    help="the copilot's sensor source (default none: EEG only; recorded: the recorded grasp; robot: "
+                         "the robot's touch, trained on the recorded grasp)")
     ap.add_argument("--critic-data", choices=("crossfit", "validation"), default="crossfit",
                     help="where the critic learns the decoder's errors (default crossfit)")
     ap.add_argument("--folds", type=int, default=3, help="folds for the cross-fitted decoder errors (default 3)")
@@ -649,7 +754,7 @@ def main(argv=None) -> int:
     settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
     lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
                                settings=settings, progress=not args.quiet)
-    cfg = CopilotTrainConfig(critic_data=args.critic_data, n_folds=args.folds, fold_max_time_s=args.fold_max_time_s,
+    cfg = CopilotTrainConfig(sensor_mode=args.sensor_mode, critic_data=args.critic_data, n_folds=args.folds, fold_max_time_s=args.fold_max_time_s,
                              label_max_epochs=args.label_max_epochs, critic_max_epochs=args.critic_max_epochs,
                              target_retained_fraction=args.target)
     copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=not args.quiet,

@@ -3,9 +3,10 @@
 :func:`ensure_default_decoder` returns the checkpoint of the EEG-only or the EEG+EMG default model
 under ``$BCI_CACHE_DIR/models/`` (default ``~/.cache/bci_copilot/models/``). When it is missing, or
 when the recipe or the stand-in changed, it trains it on participant 1 of
-:func:`bci_data.standin.default_dataset` under the evaluation protocol (30 validation and 30
-test lifts, the rest for training), within a fixed time budget (a few minutes on 2 CPU cores), and
-stores the test figures in the checkpoint's metadata. The cache key covers the recipe, the network's
+:func:`bci_data.standin.default_dataset` under leave-one-series-out (``bci_data.split.leave_one_series_out``:
+every lift of series 3 is a test lift; of series 1 and 2, a seeded 30 validate and the rest train), within
+a fixed time budget (a few minutes on 2 CPU cores), and stores the test figures in the checkpoint's
+metadata. The demo (config/pipeline.yaml) replays test lifts of this split. The cache key covers the recipe, the network's
 architecture, the filter settings and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes concurrent first uses (two
 nodes starting at once) train it once.
 
@@ -29,14 +30,15 @@ __all__ = ["DEFAULT_RECIPE", "cache_dir", "default_checkpoint_path", "ensure_def
 
 #: How the default decoders are trained (part of the cache key: a change retrains them).
 DEFAULT_RECIPE = {
-    "version": 2,  # 2: lifts are their owned samples of the continuously filtered series
+    "version": 3,  # 2: lifts are their owned samples of the continuously filtered series; 3: leave-one-series-out
+    "split": "leave-one-series-out",
+    "test_series": 3,
     "model": "cnn_attention",
     "participants": [1],
     "window": 250,
     "delay_samples": 100,
     "step": 50,
     "n_val": 30,
-    "n_test": 30,
     "split_seed": 0,
     "seed": 0,
     "max_epochs": 8,
@@ -125,6 +127,7 @@ def _train_default(root: Path, path: Path, use_emg: bool, progress: bool) -> Non
     import torch
 
     from bci_data.series import load_lifts
+    from bci_data.split import leave_one_series_out
     from .training import TrainConfig, train_decoder
 
     r = DEFAULT_RECIPE
@@ -136,11 +139,12 @@ def _train_default(root: Path, path: Path, use_emg: bool, progress: bool) -> Non
               f"({root}); this happens once", file=sys.stderr, flush=True)
         records = load_lifts(root, r["participants"], use_emg=use_emg, progress=progress)
         cfg = TrainConfig(model=r["model"], use_emg=use_emg, window=r["window"], delay_samples=r["delay_samples"],
-                          step=r["step"], n_val=r["n_val"], n_test=r["n_test"], split_seed=r["split_seed"],
+                          step=r["step"], n_val=r["n_val"], split_seed=r["split_seed"],
                           seed=r["seed"], max_epochs=r["max_epochs"], patience=r["patience"],
                           batch_size=r["batch_size"], lr=r["lr"], weight_decay=r["weight_decay"],
                           max_time_s=r["max_time_s"])
-        decoder, _ = train_decoder(records, cfg, progress=progress,
+        split = leave_one_series_out(records, r["test_series"], n_val=r["n_val"], seed=r["split_seed"])
+        decoder, _ = train_decoder(records, cfg, split=split, progress=progress,
                                    data_description={"dataset": "embedded stand-in", "root": str(root),
                                                      "participants": r["participants"], "series": "all",
                                                      "recipe": r},
