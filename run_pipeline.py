@@ -178,14 +178,32 @@ def _number(text, option: str, kind=float):
     return value
 
 
+def _sensors_from_use_sensors(value, where: str) -> str:
+    """The deprecated bool copilot.use_sensors as copilot.sensors (true: recorded, false: none), with a warning."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{where}: copilot.use_sensors is deprecated and takes true or false, got {value!r}; "
+                         f"use copilot.sensors (none, recorded or robot)")
+    mode = "recorded" if value else "none"
+    print(f"run_pipeline.py: warning: {where}: copilot.use_sensors is deprecated; it stands for "
+          f"copilot.sensors={mode} (none: EEG only; recorded: the participant's recorded grasp; robot: the "
+          f"robot's touch)", file=sys.stderr, flush=True)
+    return mode
+
+
 def load_config(args) -> dict:
     if not args.config.is_file():
         raise FileNotFoundError(f"configuration file {args.config} does not exist")
     cfg = yaml.safe_load(args.config.read_text()) or {}
+    if "use_sensors" in (cfg.get("copilot") or {}):  # a configuration file of before copilot.sensors
+        cfg["copilot"]["sensors"] = _sensors_from_use_sensors(cfg["copilot"].pop("use_sensors"),
+                                                              f"copilot.use_sensors in {args.config}")
     for item in args.set:
         if "=" not in item:
             raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. decoder.step=25")
         k, v = item.split("=", 1)
+        if k.strip() == "copilot.use_sensors":  # the deprecated alias of copilot.sensors
+            cfg["copilot"]["sensors"] = _sensors_from_use_sensors(yaml.safe_load(v), f"--set {item}")
+            continue
         _set_path(cfg, k.strip(), yaml.safe_load(v))
     s = cfg["source"]
     if args.data_folder is not None:
@@ -282,6 +300,15 @@ def check_config(cfg: dict) -> None:
          "auto (the replay's clock with the replay source, the wall clock with a live one), replay or wall")
     f = c["target_retained_fraction"]
     need(number(f) and 0 < float(f) <= 1, "copilot.target_retained_fraction", f, "a fraction in (0, 1]")
+    from copilot_node.sensor_modes import SENSOR_MODES
+
+    c.setdefault("sensors", "none")
+    need(c["sensors"] in SENSOR_MODES, "copilot.sensors", c["sensors"],
+         "none (EEG only), recorded (the participant's recorded grasp on /sensors/grasp) or robot (the "
+         "simulated robot's touch on /robot/touch)")
+    if c["enabled"] and c["sensors"] == "robot" and not cfg["sim"]["enabled"]:
+        problems.append("copilot.sensors is 'robot' but sim.enabled is false; the robot's touch comes from the "
+                        "simulator: expected sim.enabled true, or copilot.sensors none or recorded")
     need(r["on_node_death"] in ("stop", "restart"), "run.on_node_death", r["on_node_death"], "stop or restart")
     need(integer(r["max_restarts"]) and r["max_restarts"] >= 0, "run.max_restarts", r["max_restarts"],
          "a whole number >= 0")
@@ -394,6 +421,14 @@ def check_dataset(folder: Path, participant: int, series: list[int], lifts: list
     return n_lifts
 
 
+def replayed_lifts(participant: int, lifts_in_series: dict, lifts: list[int]) -> list[str]:
+    """The lifts a replay plays, as lift keys ('P1-S3-L1'): ``lifts`` of each series (all where empty)."""
+    from bci_data.split import lift_key
+
+    return [lift_key((participant, int(s), k)) for s, n in lifts_in_series.items()
+            for k in (lifts or range(1, int(n) + 1)) if k <= int(n)]
+
+
 def _existing_file(path: str, key: str) -> Path:
     p = Path(path).expanduser()
     if not p.is_file():
@@ -426,8 +461,9 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
             prepared["data_folder"] = str(default_dataset())
         if "source" in nodes:
             series = s["series"] if isinstance(s["series"], list) else [s["series"]]
-            check_dataset(Path(prepared["data_folder"]), int(s["participant"]), [int(x) for x in series],
-                          [int(x) for x in s["lifts"]])
+            n_lifts = check_dataset(Path(prepared["data_folder"]), int(s["participant"]), [int(x) for x in series],
+                                    [int(x) for x in s["lifts"]])
+            prepared["replayed_lifts"] = replayed_lifts(int(s["participant"]), n_lifts, [int(x) for x in s["lifts"]])
     use_emg = bool(cfg["decoder"]["use_emg"])
     if {"decoder", "copilot"} & set(nodes):
         if not cfg["decoder"]["checkpoint"]:
@@ -439,9 +475,28 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
         if not cfg["copilot"]["checkpoint"]:
             from copilot_node.default_models import ensure_default_copilot
 
-            log("preparing the default copilot")
-            prepared["copilot_checkpoint"] = str(ensure_default_copilot(use_emg=use_emg))
+            mode = cfg["copilot"]["sensors"]
+            log(f"preparing the default copilot (sensor mode {mode})")
+            prepared["copilot_checkpoint"] = str(ensure_default_copilot(use_emg=use_emg, sensor_mode=mode))
+        _check_copilot_mode(prepared["copilot_checkpoint"], cfg["copilot"]["sensors"])
     return prepared
+
+
+def _check_copilot_mode(checkpoint: str, sensor_mode: str) -> None:
+    """Refuse, before anything starts, a copilot checkpoint of another sensor mode than copilot.sensors."""
+    import json
+
+    from copilot_node.copilot_checkpoint import copilot_meta_path
+    from copilot_node.sensor_modes import LEGACY_SENSOR_MODE
+
+    try:
+        have = json.loads(copilot_meta_path(checkpoint).read_text()).get("sensor_mode", LEGACY_SENSOR_MODE)
+    except (OSError, ValueError):
+        return  # the copilot node names what is wrong with the file
+    if have != sensor_mode:
+        raise ValueError(f"copilot.checkpoint {checkpoint} was trained and calibrated for sensor mode {have!r}, but "
+                         f"copilot.sensors is {sensor_mode!r}; use a copilot of mode {sensor_mode!r} (an empty "
+                         f"copilot.checkpoint gives the default of each mode) or --set copilot.sensors={have}")
 
 
 # ---- the graph ----------------------------------------------------------------------------------
@@ -482,7 +537,7 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
         params[NODE_NAMES["copilot"]] = dict(checkpoint=prepared["copilot_checkpoint"],
                                              decoder_checkpoint=prepared["decoder_checkpoint"],
                                              target_retained_fraction=float(c["target_retained_fraction"]),
-                                             use_sensors=bool(c["use_sensors"]))
+                                             sensor_mode=str(c["sensors"]))
     if m["enabled"] and "sim" in nodes:
         clock = m.get("clock", "auto")
         sim = dict(render_path=str(out_dir / "clip.mp4") if m["render"] else "",
@@ -564,7 +619,9 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
         specs.append(NodeSpec("sim", argv("mujoco_sim_node.mujoco_sim_node", NODE_NAMES["sim"], remap),
                               env=env_of(None, prio)))
     if cfg["copilot"]["enabled"] and "copilot" in nodes:
-        specs.append(NodeSpec("copilot", argv("copilot_node.copilot_node", NODE_NAMES["copilot"]),
+        # robot: the copilot's sensor stream is the simulated robot's touch, on the same channels and clock
+        remap = ("sensors/grasp:=robot/touch",) if cfg["copilot"]["sensors"] == "robot" else ()
+        specs.append(NodeSpec("copilot", argv("copilot_node.copilot_node", NODE_NAMES["copilot"], remap),
                               env=env_of(None, prio)))
     if "decoder" in nodes:
         specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"]),
@@ -624,6 +681,14 @@ class Interrupt:
 SOURCE_STATUS = "eeg_source_node"  # the source's /diagnostics status name starts with this (replay or lsl)
 
 
+def sensor_topic_of(cfg: dict) -> str | None:
+    """The topic the copilot's state machine takes its sensors from (copilot.sensors), or None (none)."""
+    mode = cfg["copilot"].get("sensors", "none")
+    if not cfg["copilot"]["enabled"] or mode == "none":
+        return None
+    return "/robot/touch" if mode == "robot" else "/sensors/grasp"
+
+
 def readiness(cfg: dict) -> tuple[set, dict]:
     """The nodes of the whole graph, and each topic's subscriber nodes, that must be up before it starts."""
     want_nodes = {NODE_NAMES[n] for n in graph_nodes(cfg)}
@@ -632,8 +697,9 @@ def readiness(cfg: dict) -> tuple[set, dict]:
         want_subs["/eeg/raw"].add(NODE_NAMES["copilot"])
         want_subs["/decoder/hand"] = {NODE_NAMES["copilot"], "pipeline_monitor"}
         want_subs["/copilot/verdict"] = {"pipeline_monitor"}  # the run's verdict counts are the monitor's
-        if cfg["copilot"]["use_sensors"]:
-            want_subs["/sensors/grasp"] = {NODE_NAMES["copilot"]}
+        sensor_topic = sensor_topic_of(cfg)
+        if sensor_topic:
+            want_subs[sensor_topic] = {NODE_NAMES["copilot"]}
     if cfg["sim"]["enabled"]:
         want_subs["/copilot/target" if cfg["copilot"]["enabled"] else "/decoder/midpoint"] = {NODE_NAMES["sim"]}
     if cfg.get("record"):
@@ -799,7 +865,9 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         window, step = int(dmeta["window"]), int(cfg["decoder"]["step"]) or int(dmeta["step"])
         expected = expected_windows_in_segments(rec.eeg_segments, window, step)
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
-                       node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected)
+                       node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected,
+                       hold_start_mid_m=_training_mean_midpoint(prepared))
+    rep["split"] = _split_of_run(cfg, prepared)
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
     rep["hosts"] = dict(nodes_here=nodes, monitor_here=use_monitor, discovery=cfg["ros"].get("discovery", ""))
@@ -818,6 +886,38 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     return exit_code
 
 
+def _training_mean_midpoint(prepared: dict):
+    """The decoder's training-mean midpoint (m), where the executed trajectory starts; None without a decoder."""
+    if not prepared.get("decoder_checkpoint"):
+        return None
+    import numpy as np
+
+    from decoder_node.checkpoint import read_decoder_meta
+    from decoder_node.metrics import midpoint
+
+    mean = (read_decoder_meta(prepared["decoder_checkpoint"]).get("normalisation") or {}).get("target_mean_m")
+    return None if mean is None else midpoint(np.asarray(mean, float)[None])[0].tolist()
+
+
+def _split_of_run(cfg: dict, prepared: dict) -> dict | None:
+    """Which part of the decoder's (and the copilot's) split each replayed lift is (pipeline.report)."""
+    from pipeline.report import split_membership
+
+    if not prepared.get("decoder_checkpoint") or cfg["source"]["kind"] != "replay":
+        return None
+    import json
+
+    from decoder_node.checkpoint import read_decoder_meta
+
+    cop_meta = None
+    if cfg["copilot"]["enabled"] and prepared.get("copilot_checkpoint"):
+        from copilot_node.copilot_checkpoint import copilot_meta_path
+
+        cop_meta = json.loads(copilot_meta_path(prepared["copilot_checkpoint"]).read_text())
+    return split_membership(prepared.get("replayed_lifts") or [], read_decoder_meta(prepared["decoder_checkpoint"]),
+                            cop_meta, data_folder=prepared.get("data_folder"))
+
+
 def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
     """Wait until every node of the graph (here and on other hosts) is up and its subscriptions are
     matched, then start the source. Returns EXIT_OK, or EXIT_NODE_FAILED with the reason in failures."""
@@ -827,9 +927,18 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
 
     seen_since = []  # when the graph view was first complete
 
+    touch = "/robot/touch" if sensor_topic_of(cfg) == "/robot/touch" else None
+    touch_warned = []
+
     def graph_ready():
         names = monitor.node_names()
         if not want_nodes <= names:
+            return False
+        if touch and monitor.count_publishers(touch) == 0:
+            if not touch_warned and time.monotonic() - t0 > 10.0:
+                touch_warned.append(True)
+                log(f"copilot.sensors is robot: waiting for a publisher of {touch} (the simulator's touch of the "
+                    f"robot: grip_force_n, load_force_n, object_height_m on the EEG sample clock)")
             return False
         if not all(n <= monitor.subscriber_nodes(t) for t, n in want_subs.items()):
             return False
@@ -860,6 +969,11 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
                          if not n <= monitor.subscriber_nodes(t)}
             unmatched.update({t: [f"publisher and subscribers not matched ({why})"]
                               for t, why in _unmatched_endpoints(monitor, want_subs).items() if t not in unmatched})
+            if touch and monitor.count_publishers(touch) == 0:
+                failures.append(f"copilot.sensors is robot, but nothing published {touch} within {timeout_s:g} s: "
+                                f"the simulator must publish the robot's touch there (grip_force_n, load_force_n, "
+                                f"object_height_m on the EEG sample clock); a simulator without it cannot drive "
+                                f"this mode (use copilot.sensors none or recorded)")
             here = set(local_nodes(cfg))
             remote = sorted(NODE_NAMES[n] for n in graph_nodes(cfg) if n not in here and NODE_NAMES[n] in missing)
             failures.append(f"graph did not come up within {timeout_s:g} s; missing nodes: {sorted(missing) or 'none'}"

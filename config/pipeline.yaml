@@ -10,7 +10,7 @@ source:
   kind: replay             # replay (WAY-EEG-GAL files) or lsl (live amplifier over Lab Streaming Layer)
   data_folder: ""          # folder holding P1..P12 as distributed; empty = the embedded synthetic stand-in
   participant: 1
-  series: [1]
+  series: [3]              # the default models' test series (leave-one-series-out: series 3 held out)
   lifts: [1, 2, 3]         # 1-based lifts of the series; [] = all
   speed: 1.0               # replay speed factor; 0 = as fast as reliable delivery allows
   chunk_ms: 20.0           # ms of signal per published chunk
@@ -32,7 +32,9 @@ copilot:
   enabled: true            # false: the arm follows /decoder/midpoint directly
   checkpoint: ""           # empty = the default copilot of the default decoder
   target_retained_fraction: 0.8
-  use_sensors: true        # drive the state machine from /sensors/grasp and /trial/events
+  sensors: none            # what drives the state machine besides the EEG: none (EEG only, a deployed BCI),
+                           # recorded (the participant's recorded grasp on /sensors/grasp: the paper's setting)
+                           # or robot (the simulated robot's touch on /robot/touch); the copilot of that mode
   ros_params: {}
 
 sim:

@@ -81,9 +81,76 @@ def match_truth(items: list[dict], true_mid) -> tuple[np.ndarray, np.ndarray, li
     return np.asarray(pred, float).reshape(-1, 3), np.asarray(true, float).reshape(-1, 3), keep
 
 
+def executed_items(verdicts: list[dict], start_mid_m) -> list[dict]:
+    """The executed trajectory on the verdicts' timeline: at each verdict, the last accepted midpoint up
+    to it (the arm holds it until the next accepted one); before the first, ``start_mid_m`` (the decoder's
+    training-mean midpoint, m). Empty without a start point."""
+    if start_mid_m is None:
+        return []
+    held = [float(x) for x in start_mid_m]
+    out = []
+    for v in verdicts:
+        if v["accepted"]:
+            held = list(v["mid"])
+        out.append(dict(v, mid=held))
+    return out
+
+
+#: What each part of a split is to the decoder, and to its copilot (by its critic's data).
+_DECODER_ROLES = {"train": "training", "val": "validation", "test": "test"}
+
+
+def split_membership(replayed: list[str], decoder_meta: dict, copilot_meta: dict | None = None, *,
+                     data_folder: str | None = None) -> dict:
+    """Which part of the decoder's split (and what to the copilot) each replayed lift is.
+
+    Parameters
+    ----------
+    replayed : lift keys ('P1-S3-L1') the replay plays
+    decoder_meta : the decoder checkpoint's metadata (``training.split``, ``training.data.root``)
+    copilot_meta : the copilot checkpoint's metadata, optional (``metrics.val.critic_lifts`` and
+        ``calibration_lifts`` where its critic learned from half the validation lifts)
+    data_folder : the replayed folder; a decoder trained on another folder has none of its lifts
+
+    Returns
+    -------
+    dict: ``protocol``, ``lifts`` (one entry per lift: ``lift``, ``decoder``, ``copilot``), ``all_test``,
+    ``warning`` (a sentence where a lift is not a test lift, else None).
+    """
+    from pathlib import Path as _P
+
+    tr = decoder_meta.get("training") or {}
+    split = tr.get("split") or {}
+    role = {k: _DECODER_ROLES[part] for part in ("train", "val", "test") for k in split.get(part, [])}
+    root = (tr.get("data") or {}).get("root")
+    same_data = root is None or data_folder is None or _P(root).resolve() == _P(data_folder).resolve()
+    val = (copilot_meta or {}).get("metrics", {}).get("val", {})
+    critic, calib = set(val.get("critic_lifts") or []), set(val.get("calibration_lifts") or [])
+    lifts = []
+    for key in replayed:
+        d = role.get(key, "not in the split") if same_data else "another dataset"
+        c = None
+        if copilot_meta is not None:
+            c = {"training": "label model training" + ("" if critic else ", critic training (cross-fitted)"),
+                 "test": "test"}.get(d, d)
+            if d == "validation":
+                c = ("critic training" if key in critic else "calibration and critic selection" if key in calib
+                     else "selection and calibration")
+        lifts.append({"lift": key, "decoder": d, "copilot": c})
+    not_test = [x for x in lifts if x["decoder"] != "test"]
+    warning = None
+    if not_test:
+        warning = ("replayed lift(s) " + ", ".join(f"{x['lift']} ({x['decoder']})" for x in not_test)
+                   + " are not test lifts of the decoder's split: their figures are in-sample or of unscored data, "
+                     "not a test result")
+    return {"protocol": split.get("protocol", "lifts"), "lifts": lifts, "all_test": not not_test and bool(lifts),
+            "warning": warning}
+
+
 def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str], wall_s: float,
-                 expected_windows: int | None) -> dict:
-    """The report's figures from a monitor Recording."""
+                 expected_windows: int | None, hold_start_mid_m=None) -> dict:
+    """The report's figures from a monitor Recording (``hold_start_mid_m``: where the executed trajectory
+    starts before the first accepted point, the decoder's training-mean midpoint in m)."""
     hands = rec.hands
     delays = {h["last"]: h["delay_s"] for h in hands}
     verdicts = [dict(v, delay_s=delays.get(v["last"], 0.2)) for v in rec.verdicts]
@@ -92,6 +159,8 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
     accepted_items = [v for v in verdicts if v["accepted"]]
     apred, atrue, _ = match_truth(accepted_items, rec.true_mid)
     accepted = accuracy(apred, atrue)
+    epred, etrue, _ = match_truth(executed_items(verdicts, hold_start_mid_m), rec.true_mid)
+    executed = accuracy(epred, etrue)
     per_state = {}
     for v in verdicts:
         s = per_state.setdefault(v["state_name"] or str(v["state"]), dict(points=0, accepted=0))
@@ -125,8 +194,10 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     trial_events=len(rec.events)),
         decoded=decoded,
         accepted=accepted,
+        executed=executed,
         copilot=dict(retained_fraction=(len(accepted_items) / len(verdicts)) if verdicts else float("nan"),
-                     per_state=per_state),
+                     per_state=per_state, sensor_mode=_sensor_mode(config, cop_diag),
+                     executed_start="the decoder's training-mean midpoint"),
         latency=dict(source_to_decoder=percentiles_ms([h["latency_s"] for h in hands]),
                      source_to_copilot=percentiles_ms([v["latency_s"] for v in verdicts]),
                      source_to_joint_command={
@@ -164,6 +235,28 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
     return report
 
 
+def _sensor_mode(config: dict, cop_diag: dict) -> str | None:
+    """The copilot's sensor mode: as its /diagnostics say, else as configured; None without a copilot."""
+    cop = (config or {}).get("copilot") or {}
+    if not cop.get("enabled", True):
+        return None
+    return str(cop_diag.get("sensor_mode") or cop.get("sensors") or "") or None
+
+
+def _split_lines(sp: dict | None) -> list[str]:
+    if not sp:
+        return []
+    lines = [f"replayed lifts and the default models' split ({sp['protocol']}):"]
+    for x in sp["lifts"]:
+        lines.append(f"    {x['lift']:<12} decoder: {x['decoder']}"
+                     + (f"; copilot: {x['copilot']}" if x.get("copilot") else ""))
+    if sp.get("warning"):
+        lines.append(f"WARNING: {sp['warning']}")
+    elif sp.get("all_test"):
+        lines.append("    every replayed lift is a test lift (the decoder and the copilot never saw it)")
+    return lines
+
+
 def _f(x, fmt="{:.3f}"):
     return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else fmt.format(x)
 
@@ -182,13 +275,25 @@ def format_report(rep: dict) -> str:
         f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'mean xyz':>9}{'RMSE cm':>9}"
         f"{'floor cm':>9}{'concat.':>9}",
     ]
-    for label, m in (("decoded", d), ("accepted (copilot)", a)):
+    rows = [("decoded", d), ("accepted (copilot)", a)]
+    if (rep.get("executed") or {}).get("n"):
+        rows.append(("executed (held)", rep["executed"]))
+    for label, m in rows:
         lines.append(f"{label:<22}{m['n']:>6}{_f(m['pcc_x']):>9}{_f(m['pcc_y']):>9}{_f(m['pcc_z']):>9}"
                      f"{_f(m['pcc_mean_axes']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}"
                      f"{_f(m.get('floor_rmse_cm'), '{:.2f}'):>9}{_f(m['pcc_overall']):>9}")
     lines.append(f"(mean xyz: the mean of the per-axis PCCs, the headline; floor: RMSE of a constant predictor, the "
                  f"{d.get('floor', 'recorded mean')}, whose PCC is 0; concat.: x, y and z concatenated, the paper's "
                  f"figure, {_f(d.get('floor_pcc_concat_paper'))} for that constant; no interval: a run holds few lifts)")
+    if (rep.get("executed") or {}).get("n"):
+        lines.append("(executed: at every verdict the last accepted midpoint, held until the next accepted one, as the "
+                     "arm is driven; before the first, the decoder's training-mean midpoint)")
+    if cp.get("sensor_mode"):
+        from copilot_node.sensor_modes import SENSOR_MODE_LABELS
+
+        lines += ["", f"copilot sensor mode: {cp['sensor_mode']} "
+                      f"({SENSOR_MODE_LABELS.get(cp['sensor_mode'], 'unknown mode')})"]
+    lines += _split_lines(rep.get("split"))
     lines += ["", f"copilot retained fraction: {_f(cp['retained_fraction'])}"]
     for s, v in cp["per_state"].items():
         lines.append(f"    {s:<12} {v['accepted']:>5} / {v['points']:<5} retained {_f(v['retained_fraction'])}")
