@@ -6,13 +6,19 @@ copilot node's per-point latency.
    default recipe) and copilots trained for it on its split (training and validation lifts only), in
    two versions: ``before`` (thresholds calibrated on the paper's concatenated PCC, one tolerance for
    the critic: the recipe as it was) and ``now`` (the default: calibration on the headline PCC, a
-   critic tolerance per machine state). Each is scored on the decoder's test lifts, for the EEG-only
-   copilot (classifier + critic, no recorded sensor: the BCI headline) and for the machine driven by
-   the recorded grasp sensors ("external sensors"), beside dropping the same fraction of points at
-   random, at random within the same states, and dropping each whole state
-   (``copilot_node.evaluate``). Writes ``copilot_tables.json`` (``--json``), which
-   ``benchmarks/readme_tables.py`` turns into the README's table.
-2. Latency (``--parts latency``): the default copilot node runs in its own process; this script plays
+   critic tolerance per machine state), each for two sensor modes, trained and calibrated apart (one
+   label model per seed): ``none`` (EEG only, classifier + critic: the BCI headline) and ``recorded``
+   (the machine driven by the participant's recorded grasp, which tells it the true motion phase).
+   Each is scored on the decoder's test lifts, on the accepted subset and on the executed trajectory
+   (the last accepted point held), beside dropping the same fraction of points at random, at random
+   within the same states (the copilot minus it with paired intervals over test lifts), and dropping a
+   random share of each state (fraction-matched, or the whole state labelled "unmatched fraction")
+   (``copilot_node.evaluate``). Every table names the sensor mode. Writes ``copilot_tables.json``
+   (``--json``; per version, ``modes``: ``label_model`` of the ``none`` copilot and ``sensors`` of the
+   ``recorded`` one; ``sensor_modes``: everything of each copilot), which ``benchmarks/readme_tables.py``
+   turns into the README's table.
+2. Latency (``--parts latency``): the default copilot node (sensor mode ``--latency-sensors``, default
+   none) runs in its own process; this script plays
    the source (EEG, EMG, sensors, events from a replay plan of test lifts) and the decoder
    (HandEstimates from the offline predictions of the same checkpoint, each published as soon as the
    EEG chunk holding its window's last sample is out), at ``--speed`` times real time. Reported, per
@@ -44,7 +50,7 @@ from bci_data.files import json_safe
 import numpy as np
 
 
-def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
+def _table(use_emg: bool, out: Path, sensor_mode: str = "none") -> tuple[dict, object, object, Path]:
     from copilot_node.copilot_checkpoint import load_copilot
     from copilot_node.copilot_lifts import load_copilot_lifts
     from copilot_node.default_models import ensure_default_copilot
@@ -57,17 +63,17 @@ def _table(use_emg: bool, out: Path) -> tuple[dict, object, object, Path]:
 
     t0 = time.perf_counter()
     dec_path = ensure_default_decoder(use_emg)
-    cop_path = ensure_default_copilot(use_emg)
+    cop_path = ensure_default_copilot(use_emg, sensor_mode)
     setup_s = time.perf_counter() - t0
     decoder, copilot = load_decoder(dec_path), load_copilot(cop_path)
     split = Split.from_dict(decoder.meta["training"]["split"])
     settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
     lifts = load_copilot_lifts(default_dataset(), sorted({k[0] for k in split.test}), keys=split.test,
                                use_emg=decoder.uses_emg, settings=settings, progress=False)
-    res = evaluate_copilot(copilot, decoder, lifts, out_dir=out / ("eval_eeg_emg" if use_emg else "eval_eeg"),
-                           progress=False)
+    res = evaluate_copilot(copilot, decoder, lifts, progress=False,
+                           out_dir=out / f"eval_{'eeg_emg' if use_emg else 'eeg'}_sensors_{sensor_mode}")
     print(f"\n=== default {'EEG+EMG' if use_emg else 'EEG'} decoder {decoder.model_id}, copilot "
-          f"{copilot.copilot_id} (setup {setup_s:.0f} s) ===")
+          f"{copilot.copilot_id} of sensor mode {sensor_mode} (setup {setup_s:.0f} s) ===")
     print(format_table(res))
     res["setup_seconds"] = setup_s
     res["training_report"] = {k: copilot.meta["metrics"]["val"].get(k) for k in
@@ -87,11 +93,14 @@ VERSIONS = {
 def _keep_summary(s: dict) -> dict:
     """What the tables keep of one mode's evaluation."""
     b = s["baselines"]
-    return {"mode_label": s["mode_label"], "n_lifts": s["n_lifts"], "n_points": s["n_points"],
+    return {"sensor_mode": s["sensor_mode"], "sensor_mode_label": s["sensor_mode_label"],
+            "mode_label": s["mode_label"], "n_lifts": s["n_lifts"], "n_points": s["n_points"],
             "retained_fraction": s["retained_fraction"], "thresholds": s["thresholds"],
-            "unrely_fraction": s["unrely_fraction"], "ungated": b["ungated"], "gated": b["gated"], "gain": b["gain"],
+            "unrely_fraction": s["unrely_fraction"], "unrely_only_rejected": s["unrely_only_rejected"],
+            "ungated": b["ungated"], "gated": b["gated"], "gain": b["gain"],
             "random": b["random"], "state_matched_random": b["state_matched_random"],
-            "whole_state": b["whole_state"], "verdict": b["verdict"],
+            "whole_state": b["whole_state"], "executed": b.get("executed"), "paired": b.get("paired"),
+            "verdict": b["verdict"],
             "label_model_balanced_accuracy": s["label_model"]["balanced_accuracy"],
             "machine_agreement_with_labels": s["machine_agreement_with_labels"]}
 
@@ -108,7 +117,7 @@ def bench_tables(args) -> dict:
     from decoder_node.checkpoint import load_decoder
     from bci_data.series import load_lifts
     from bci_data.split import Split
-    from decoder_node.default_models import DEFAULT_RECIPE
+    from decoder_node.default_models import DEFAULT_RECIPE, SHUFFLED_N_TEST
     from decoder_node.training import TrainConfig, train_decoder
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
@@ -142,7 +151,7 @@ def bench_tables(args) -> dict:
             recs = load_lifts(root, d["participants"], use_emg=False, progress=False)
             dec, _ = train_decoder(recs, TrainConfig(
                 model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
-                n_val=d["n_val"], n_test=d["n_test"], split_seed=seed, seed=d["seed"], max_epochs=d["max_epochs"],
+                n_val=d["n_val"], n_test=SHUFFLED_N_TEST, split_seed=seed, seed=d["seed"], max_epochs=d["max_epochs"],
                 patience=d["patience"], batch_size=d["batch_size"], lr=d["lr"], weight_decay=d["weight_decay"],
                 max_time_s=args.quick_decoder_time_s if args.quick else d["max_time_s"]), progress=True,
                 data_description={"root": str(root)})
@@ -158,28 +167,38 @@ def bench_tables(args) -> dict:
                  "versions": {}}
         first, predictions = None, {}
         for version, over in VERSIONS.items():
-            cfg = replace(base, **over)
-            print(f"[copilot_benchmark] split seed {seed}: copilot '{version}'", file=sys.stderr)
-            # one label model per seed: the versions differ in the critic and the calibration only
-            copilot, report = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg, split=split,
-                                            progress=True, data_description={"root": str(root),
-                                                                             "decoder_checkpoint": str(dec_path)},
-                                            label_from=first)
-            first = first or copilot
-            save_copilot(args.out / f"split_seed{seed}" / f"copilot_{version}.pt", copilot)
-            res = evaluate_copilot(copilot, decoder, test, out_dir=args.out / f"split_seed{seed}" / f"eval_{version}",
-                                   progress=False, n_draws=args.draws, n_boot=args.boot, seed=seed,
-                                   predictions=predictions)
-            print(f"\n=== split seed {seed}, copilot '{version}' ({cfg.calibration_objective} calibration, "
-                  f"{'per-state' if cfg.tolerance_by_state else 'one'} critic tolerance) ===")
-            print(format_table(res))
+            per_mode = {}
+            for sensor_mode in REPORT_MODES:  # none (EEG only), recorded: each copilot trained for its mode
+                cfg = replace(base, sensor_mode=sensor_mode, **over)
+                print(f"[copilot_benchmark] split seed {seed}: copilot '{version}', sensor mode {sensor_mode}",
+                      file=sys.stderr)
+                # one label model per seed: versions and modes differ in the critic and the calibration only
+                copilot, report = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg,
+                                                split=split, progress=True, label_from=first,
+                                                data_description={"root": str(root),
+                                                                  "decoder_checkpoint": str(dec_path)})
+                first = first or copilot
+                save_copilot(args.out / f"split_seed{seed}" / f"copilot_{version}_{sensor_mode}.pt", copilot)
+                res = evaluate_copilot(copilot, decoder, test, progress=False, n_draws=args.draws, n_boot=args.boot,
+                                       seed=seed, predictions=predictions,
+                                       out_dir=args.out / f"split_seed{seed}" / f"eval_{version}_{sensor_mode}")
+                print(f"\n=== split seed {seed}, copilot '{version}' ({cfg.calibration_objective} calibration, "
+                      f"{'per-state' if cfg.tolerance_by_state else 'one'} critic tolerance), sensor mode "
+                      f"{sensor_mode} ===")
+                print(format_table(res))
+                per_mode[sensor_mode] = {
+                    "critic_val_auc": report["critic"]["val_auc"],
+                    "label_val_balanced_accuracy": report["label_model"]["val_balanced_accuracy"],
+                    "calibration": report["calibration"],
+                    "modes": {m: _keep_summary(res[m]) for m in res["machine_modes"]}}
             entry["versions"][version] = {
                 "config": {"calibration_objective": cfg.calibration_objective,
                            "tolerance_by_state": cfg.tolerance_by_state},
-                "critic_val_auc": report["critic"]["val_auc"],
-                "label_val_balanced_accuracy": report["label_model"]["val_balanced_accuracy"],
-                "calibration": report["calibration"],
-                "modes": {m: _keep_summary(res[m]) for m in REPORT_MODES}}
+                "label_val_balanced_accuracy": per_mode["none"]["label_val_balanced_accuracy"],
+                # the README's two tables: the EEG-only copilot, and the recorded grasp's with its sensors
+                "modes": {"label_model": per_mode["none"]["modes"]["label_model"],
+                          "sensors": per_mode["recorded"]["modes"]["sensors"]},
+                "sensor_modes": per_mode}
         seeds_out.append(entry)
         if args.json:  # what is done so far, so a long run that stops keeps its finished seeds
             _write_json(args.json, {**summary(), "complete": len(seeds_out) == len(args.split_seeds)})
@@ -245,7 +264,8 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     log = open(out / "copilot_node_benchmark.log", "w")
     proc = subprocess.Popen([sys.executable, "-m", "copilot_node.copilot_node", "--ros-args", "-p",
-                             f"checkpoint:={cop_path}", "-p", "threads:=1", "-p", "diagnostics_period_s:=0.5"],
+                             f"checkpoint:={cop_path}", "-p", f"sensor_mode:={copilot.sensor_mode}", "-p", "threads:=1",
+                             "-p", "diagnostics_period_s:=0.5"],
                             env=env, stdout=log, stderr=subprocess.STDOUT)
     rclpy.init()
     node = rclpy.create_node("copilot_benchmark_driver")
@@ -255,6 +275,8 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
             "hand": node.create_publisher(HandEstimate, "/decoder/hand", RESULT_QOS)}
     if copilot.uses_emg:
         pubs["emg"] = node.create_publisher(NeuroFrame, "/emg/raw", SIGNAL_QOS)
+    if copilot.sensor_mode == "none":  # an EEG-only copilot takes no sensor stream
+        del pubs["sensors"]
     sent: dict[int, float] = {}
     got: dict[int, float] = {}
     diags = []
@@ -355,6 +377,8 @@ def main(argv=None) -> int:
     ap.add_argument("--emg", action="store_true", help="latency: also the EEG+EMG default decoder and its copilot")
     ap.add_argument("--lifts", type=int, default=3, help="latency: test lifts replayed (default 3)")
     ap.add_argument("--speed", type=float, default=1.0, help="latency: replay speed (default 1x)")
+    ap.add_argument("--latency-sensors", choices=("none", "recorded", "robot"), default="none",
+                    help="latency: the sensor mode of the copilot node timed (default none: EEG only)")
     ap.add_argument("--out", type=Path, default=Path("copilot_benchmark"), help="output folder")
     args = ap.parse_args(argv)
     import torch
@@ -405,7 +429,8 @@ def bench_latency(args) -> dict:
     result = {}
     for use_emg in ([False, True] if args.emg else [False]):
         key = "eeg_emg" if use_emg else "eeg"
-        table, decoder, copilot, cop_path = _table(use_emg, args.out)
+        tables = {m: _table(use_emg, args.out, m) for m in dict.fromkeys(["none", "recorded", args.latency_sensors])}
+        table, decoder, copilot, cop_path = tables[args.latency_sensors]
         ds = WayEegGal(default_dataset())
         from bci_data.split import Split
 
@@ -417,10 +442,11 @@ def bench_latency(args) -> dict:
         settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
         compute, pred, ws = _compute_latency(copilot, decoder, sel, settings)
         node = _node_latency(copilot, cop_path, decoder, sel, pred, ws, args.speed, args.out)
-        result[key] = {"table": {m: _keep_summary(table[m]) for m in ("label_model", "sensors")},
+        result[key] = {"table": {sm: {m: _keep_summary(t[0][m]) for m in t[0]["machine_modes"]}
+                                 for sm, t in tables.items()}, "latency_sensor_mode": args.latency_sensors,
                        "training_report": table["training_report"], "setup_seconds": table["setup_seconds"],
                        "latency": {"compute": compute, "node": node}}
-        print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}; {len(span)} lifts from a test lift on, replay at {args.speed:g}x):")
+        print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}, sensor mode {args.latency_sensors}; {len(span)} lifts from a test lift on, replay at {args.speed:g}x):")
         print(f"  compute (judge, in-process)   p50 {compute['p50_ms']:6.2f} ms  p99 {compute['p99_ms']:6.2f} ms "
               f"({compute['points']} points)")
         for name in ("node", "round_trip"):

@@ -160,13 +160,13 @@ def bench_table(a) -> dict:
 
         data = str(default_dataset())
     recs = load_lifts(data, a.participants, use_emg=True, progress=True)
-    from decoder_node.default_models import DEFAULT_RECIPE as d
+    from decoder_node.default_models import DEFAULT_RECIPE as d, SHUFFLED_N_TEST
 
     # the default decoders' recipe (budgets shorter with --quick), unless overridden
     budget = a.quick_time_s if a.quick else (a.max_time_s if a.max_time_s is not None else d["max_time_s"])
     epochs = a.epochs if a.epochs is not None else (a.quick_epochs if a.quick else d["max_epochs"])
     base = TrainConfig(model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
-                       n_val=d["n_val"], n_test=d["n_test"], seed=d["seed"], max_epochs=epochs,
+                       n_val=d["n_val"], n_test=SHUFFLED_N_TEST, seed=d["seed"], max_epochs=epochs,
                        patience=a.patience if a.patience is not None else d["patience"],
                        batch_size=d["batch_size"], lr=a.lr if a.lr is not None else d["lr"],
                        weight_decay=d["weight_decay"], max_time_s=budget, evals_per_epoch=a.evals_per_epoch)

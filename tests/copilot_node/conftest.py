@@ -58,9 +58,26 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
     d = tmp_path_factory.mktemp("copilot")
     dec_path = decoder.save(d / "decoder.pt")
     decoder = load_decoder(dec_path)
-    cfg = CopilotTrainConfig(n_folds=2, label_max_epochs=3, label_patience=3, critic_max_epochs=12,
-                             critic_patience=4)
+    # the recorded grasp drives the machine (sensor mode 'recorded'): both machine modes are calibrated
+    cfg = CopilotTrainConfig(sensor_mode="recorded", n_folds=2, label_max_epochs=3, label_patience=3,
+                             critic_max_epochs=12, critic_patience=4)
     copilot, report = train_copilot(lifts, decoder, cfg, progress=False)
     cop_path = save_copilot(d / "copilot.pt", copilot)
     return Bundle(lifts, {l.key: l for l in lifts}, decoder, dec_path, load_copilot(cop_path), cop_path, report,
                   Split.from_dict(decoder.meta["training"]["split"]), Path(copilot_standin), settings)
+
+
+@pytest.fixture(scope="session")
+def copilot_none(bundle, tmp_path_factory):
+    """The bundle's decoder with a copilot of sensor mode 'none' (EEG+EMG label model reused from the
+    bundle's copilot: the critic and the calibration are what differ), and its training report."""
+    import torch
+
+    torch.set_num_threads(1)
+    from copilot_node.copilot_checkpoint import load_copilot, save_copilot
+    from copilot_node.training import CopilotTrainConfig, train_copilot
+
+    cfg = CopilotTrainConfig(sensor_mode="none", critic_data="validation", critic_max_epochs=8, critic_patience=3)
+    copilot, report = train_copilot(bundle.lifts, bundle.decoder, cfg, progress=False, label_from=bundle.copilot)
+    path = save_copilot(tmp_path_factory.mktemp("copilot_none") / "copilot_none.pt", copilot)
+    return load_copilot(path), path, report

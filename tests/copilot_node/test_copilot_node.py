@@ -163,7 +163,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
     points = [(int(l - cop.window + 1), int(l), pred[i]) for i, l in enumerate(ws.last_sample)]
 
     proc, log = _start_node(python_exe, ros_env, tmp_path, "copilot", f"checkpoint:={bundle.copilot_path}",
-                            "threads:=1", "max_buffer_s:=10.0", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
+                            "sensor_mode:=recorded", "threads:=1", "max_buffer_s:=10.0", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
                             "diagnostics_period_s:=0.25")
     driver = _Driver()
     try:
@@ -201,6 +201,9 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         assert d["points"] == str(len(points)) and d["accepted"] == str(int(acc.sum()))
         assert d["unmatched_windows"] == "0" and d["late_events"] == "0" and d["mode"] == "sensors"
         assert level == b"\x00"
+        # the sensor mode in the start-up line and on /diagnostics
+        assert d["sensor_mode"] == "recorded" and message.startswith("sensor mode recorded")
+        assert "sensor mode recorded: recorded grasp" in log.read_text() and "on /sensors/grasp" in log.read_text()
         assert float(d["latency_copilot_s_p50"]) < 0.5
 
         # ---------------------------------------------------------------- 2. a point with no matching window
@@ -296,3 +299,15 @@ def test_node_refuses_a_copilot_of_another_decoder_at_start(bundle, ros_env, pyt
     text = log.read_text()
     assert code == 1, text
     assert "DecoderMismatch" in text and FOREIGN_ID in text and bundle.decoder.model_id in text
+
+
+def test_node_refuses_a_copilot_of_another_sensor_mode_at_start(bundle, ros_env, python_exe, tmp_path):
+    """The bundle's copilot was trained on recorded-grasp states; the node's default mode is none (EEG only)."""
+    proc, log = _start_node(python_exe, ros_env, tmp_path, "refuse_mode", f"checkpoint:={bundle.copilot_path}")
+    try:
+        code = proc.wait(timeout=90)
+    finally:
+        _stop(proc)
+    text = log.read_text()
+    assert code == 1, text
+    assert "SensorModeMismatch" in text and "sensor mode 'recorded'" in text and "sensor mode 'none'" in text

@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from copilot_node.copilot import CopilotError, DecoderMismatch
+from copilot_node.copilot import CopilotError, DecoderMismatch, SensorModeMismatch
 from copilot_node.copilot_checkpoint import load_copilot
 from copilot_node.copilot_lifts import recording_of_lifts
 from copilot_node.offline_gating import gate_lift, lift_windows
@@ -70,8 +70,21 @@ def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_p
         assert len(b["whole_state"]) >= 4
         assert res[mode]["headline"]["ungated"]["floor_pcc_mean"] == 0.0
         assert res[mode]["verdict"]["summary"]
-    assert res[MODE_LABEL_MODEL]["mode_label"] == "EEG only (classifier + critic)"
-    assert res[MODE_SENSORS]["mode_label"] == "external sensors (recorded grasp)"
+    # the copilot's sensor mode is named in the result and in every row of its tables
+    assert res["sensor_mode"] == "recorded" and res["machine_modes"] == [MODE_SENSORS, MODE_LABEL_MODEL]
+    assert res[MODE_SENSORS]["mode_label"] == "recorded grasp (sensors drive the machine)"
+    assert res[MODE_LABEL_MODEL]["mode_label"] == "recorded grasp copilot, sensors silent (label model alone)"
+    assert format_table(res).startswith("copilot sensor mode: recorded (recorded grasp")
+    # the executed trajectory (last accepted point held) is scored beside the accepted subset, and the copilot
+    # minus the state-matched random drop gets a paired interval over the test lifts
+    e = s["baselines"]["executed"]
+    assert 0.0 < e["gated"]["pcc_mean"] < 1.0 and e["gated"]["rmse_cm"] > 0
+    assert e["gated"]["pcc_mean"] != pytest.approx(s["baselines"]["gated"]["pcc_mean"], abs=1e-6)
+    pa = s["baselines"]["paired"]["accepted_minus_state_matched_random"]
+    assert pa["n_lifts"] == 14 and pa["pcc_mean_diff_lo"] <= pa["pcc_mean_diff"] <= pa["pcc_mean_diff_hi"]
+    assert pa["pcc_mean_a"] == pytest.approx(s["baselines"]["gated"]["pcc_mean"], abs=1e-9)
+    assert "executed_minus_state_matched_random" in s["baselines"]["paired"]
+    assert s["unrely_only_rejected"] >= 0
     # what the command writes
     for name in ("copilot_eval.json", "copilot_eval.csv", "per_state.csv", "curve.png", "curve_label_model.png",
                  "confusion.png", "trajectories.png"):
@@ -79,9 +92,10 @@ def test_gating_raises_calibration_pcc_on_test_lifts_at_the_target(bundle, tmp_p
     table = json.loads((tmp_path / "copilot_eval.json").read_text())
     assert table["sensors"]["after"]["pcc_overall"] == pytest.approx(s["after"]["pcc_overall"])
     rows = (tmp_path / "copilot_eval.csv").read_text().splitlines()
-    assert rows[0].startswith("mode,gating,retained_fraction")
-    assert len(rows) == 1 + sum(4 + len(res[m]["baselines"]["whole_state"]) for m in (MODE_LABEL_MODEL, MODE_SENSORS))
-    assert rows[1].startswith("EEG only (classifier + critic),none (all points)")
+    assert rows[0].startswith("sensor_mode,mode,gating,retained_fraction")
+    assert len(rows) == 1 + sum(4 + len(res[m]["baselines"]["whole_state"]) + 3 for m in (MODE_LABEL_MODEL, MODE_SENSORS))
+    assert rows[1].startswith("recorded,recorded grasp (sensors drive the machine),none (all points)")
+    assert all(r.startswith("recorded,") for r in rows[1:])
 
 
 def test_lower_target_never_gives_lower_pcc_on_validation(bundle):
@@ -117,7 +131,11 @@ def test_checkpoint_round_trip_and_refusals(bundle, tmp_path):
     meta = json.loads(bundle.copilot_path.with_suffix(".json").read_text())
     for key in ("decoder_id", "thresholds", "curves", "knowledge_graph", "label_model", "critic", "copilot_id"):
         assert key in meta
-    assert set(meta["curves"]) == {"sensors", "label_model"}
+    assert set(meta["curves"]) == {"sensors", "label_model"} and meta["sensor_mode"] == "recorded"
+    # a copilot used in another sensor mode than it was trained for is refused, naming both
+    with pytest.raises(SensorModeMismatch) as e:
+        cop.check_sensor_mode("none")
+    assert "'recorded'" in str(e.value) and "'none'" in str(e.value)
     # a copilot from another decoder refuses that decoder's points, naming both ids
     with pytest.raises(DecoderMismatch) as e:
         cop.check_decoder("cnn_attention-0123456789ab")
@@ -213,7 +231,7 @@ def test_critic_from_validation_lifts(bundle):
     torch.set_num_threads(1)
     # one tolerance for all points (the critic then ranks states, an easier task than the default
     # per-state tolerance's ranking within states): this test is about where the critic's data come from
-    cfg = CopilotTrainConfig(critic_data="validation", label_max_epochs=1, critic_max_epochs=6, critic_patience=3,
+    cfg = CopilotTrainConfig(sensor_mode="recorded", critic_data="validation", label_max_epochs=1, critic_max_epochs=6, critic_patience=3,
                              tolerance_by_state=False,
                              label_overrides=dict(n_filters_time=4, branch_kernels=(3,), n_filters_branch=4,
                                                   n_filters_fusion=8, embed_dim=8, n_heads=2, n_hidden=8))
@@ -227,3 +245,35 @@ def test_critic_from_validation_lifts(bundle):
     assert cop.meta["critic_target"]["trained_on"].startswith("the decoder's predictions on 7 validation lifts")
     cal = rep["calibration"][MODE_SENSORS]
     assert cal["val_points"] < 700 and cal["val_retained"] >= TARGET and cal["val_pcc"] >= cal["val_ungated_pcc"]
+
+
+def test_copilot_of_mode_none_learns_and_gates_without_sensors(bundle, copilot_none):
+    """Sensor mode 'none' (EEG only): the critic learns the states of the machine that follows the label
+    model alone, which is the machine it then gates with; only that machine mode is calibrated; the
+    tables name the mode; no sensor-driven machine can be made from it."""
+    from copilot_node.evaluate import evaluate_copilot, format_table
+    from copilot_node.online_copilot import CopilotStream
+    from copilot_node.training import machine_states
+
+    cop, path, rep = copilot_none
+    assert cop.sensor_mode == "none" and cop.machine_modes == (MODE_LABEL_MODEL,)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["sensor_mode"] == "none" and set(meta["curves"]) == set(meta["thresholds"]) == {MODE_LABEL_MODEL}
+    assert rep["critic"]["sensor_mode"] == "none" and set(rep["calibration"]) == {MODE_LABEL_MODEL}
+    # the states the critic learned from are those the copilot gates with, not the sensor-driven ones
+    lift = bundle.by_key[bundle.split.val[0]]
+    g = gate_lift(cop, lift, decoder=bundle.decoder)
+    assert np.array_equal(machine_states(cop, lift, g.last_sample, "none"), g.state)
+    sensed = machine_states(cop, lift, g.last_sample, "recorded")
+    assert np.mean(sensed == g.state) < 0.95 and set(np.unique(g.mode)) == {MODE_LABEL_MODEL}
+    res = evaluate_copilot(cop, bundle.decoder, [bundle.by_key[k] for k in bundle.split.test], progress=False,
+                           n_draws=50, n_boot=100)
+    assert res["sensor_mode"] == "none" and res["machine_modes"] == [MODE_LABEL_MODEL]
+    assert res[MODE_LABEL_MODEL]["mode_label"] == "EEG only (classifier + critic)"
+    assert format_table(res).startswith("copilot sensor mode: none (EEG only")
+    assert not CopilotStream(cop).use_sensors
+    with pytest.raises(SensorModeMismatch, match="sensor mode 'none'"):
+        CopilotStream(cop, use_sensors=True)
+    with pytest.raises(SensorModeMismatch) as e:
+        cop.check_sensor_mode("recorded")
+    assert "'none'" in str(e.value) and "'recorded'" in str(e.value) and cop.copilot_id in str(e.value)

@@ -47,6 +47,38 @@ def test_gate_applies_the_state_and_unrely_thresholds():
         gate(conf, state + 3, unrely, thr)
 
 
+def test_unrely_is_never_laxer_than_the_state_it_overrides():
+    """An UNRELY point is never accepted with a confidence its plain state's threshold would reject, for
+    any thresholds (UNRELY's below, at or above the state's); at the state's threshold exactly it is
+    rejected when UNRELY's is higher. UNRELY's threshold at 0 (as calibrations often leave it) adds
+    nothing: the copilot's count of points rejected by UNRELY alone is then 0."""
+    from copilot_node.training import unrely_only_rejections
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        thr = Thresholds(rng.uniform(0, 1, 5), rng.choice([0.0, rng.uniform(0, 1), REJECT_ALL]))
+        conf, state = rng.uniform(size=2000), rng.integers(0, 5, 2000)
+        unrely = rng.uniform(size=2000) < 0.5
+        acc = gate(conf, state, unrely, thr)
+        plain = gate(conf, state, np.zeros_like(unrely), thr)
+        assert not np.any(acc & ~plain)  # nothing the plain state rejects is accepted as UNRELY
+        assert np.array_equal(acc[~unrely], plain[~unrely])
+        only = unrely & plain & ~acc
+        assert unrely_only_rejections(conf, state, unrely, thr) == int(only.sum())
+        if thr.unrely == 0.0:
+            assert not only.any()
+    holding = 2
+    thr = Thresholds([0.0, 0.0, 0.42, 0.0, 0.0], 0.5)
+    at = np.array([0.42, 0.42, 0.44, 0.5])
+    st = np.full(4, holding)
+    un = np.array([False, True, True, True])
+    assert gate(at, st, un, thr).tolist() == [True, False, False, True]  # at HOLDING's 0.42: plain in, UNRELY out
+    assert unrely_only_rejections(at, st, un, thr) == 2
+    lax = Thresholds([0.0, 0.0, 0.42, 0.0, 0.0], 0.0)  # UNRELY at 0: the state's threshold applies
+    assert gate(at, st, un, lax).tolist() == [True, True, True, True]
+    assert unrely_only_rejections(at, st, un, lax) == 0
+
+
 def test_calibration_curve_is_monotone_and_meets_the_target():
     conf, state, unrely, pred, true = _points()
     curve = calibrate(conf, state, unrely, pred, true)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from bci_data.files import ensure_cached
 
-__all__ = ["DEFAULT_RECIPE", "cache_dir", "default_checkpoint_path", "ensure_default_decoder"]
+__all__ = ["DEFAULT_RECIPE", "SHUFFLED_N_TEST", "cache_dir", "default_checkpoint_path", "ensure_default_decoder"]
 
 #: How the default decoders are trained (part of the cache key: a change retrains them).
 DEFAULT_RECIPE = {
@@ -49,6 +49,11 @@ DEFAULT_RECIPE = {
     "max_time_s": 180.0,
     "threads": 2,
 }
+
+
+#: Test lifts per participant of the shuffled split (``bci_data.split.split_lifts``), which benchmarks report
+#: beside the default's leave-one-series-out (not part of the default recipe: it changes no default model).
+SHUFFLED_N_TEST = 30
 
 
 def cache_dir() -> Path:
