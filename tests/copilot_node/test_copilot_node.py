@@ -291,7 +291,7 @@ def test_node_refuses_a_copilot_of_another_decoder_at_start(bundle, ros_env, pyt
     meta["model_id"] = FOREIGN_ID
     other.with_suffix(".json").write_text(json.dumps(meta))
     proc, log = _start_node(python_exe, ros_env, tmp_path, "refuse", f"checkpoint:={bundle.copilot_path}",
-                            f"decoder_checkpoint:={other}")
+                            "sensor_mode:=recorded", f"decoder_checkpoint:={other}")
     try:
         code = proc.wait(timeout=90)
     finally:

@@ -64,7 +64,7 @@ def lsl_outlet(tmp_path, graph_env):
 def test_live_run_loses_no_window_and_leaves_none_unmatched(graph_env, runs, tmp_path, lsl_outlet):
     name, cfg = lsl_outlet
     env = dict(graph_env, LSLAPICFG=cfg)
-    run = runs(["--source", "lsl", "--set", f"source.lsl_eeg_name={name}", "--set", "copilot.use_sensors=false",
+    run = runs(["--source", "lsl", "--set", f"source.lsl_eeg_name={name}", "--set", "copilot.sensors=none",
                 "--no-sim", "--duration", "8"], env, tmp_path / "run")
     assert run.wait(360) == 0, run.text[-4000:]
     assert "/eeg_source/start: started" in run.text

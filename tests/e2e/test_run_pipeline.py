@@ -88,6 +88,19 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
         m = rep[key]
         assert -1 <= m["pcc_overall"] <= 1 and 0 < m["rmse_cm"] < 50
     assert 0 < rep["copilot"]["retained_fraction"] <= 1
+    # the default copilot is EEG only, and the report says so; the demo replays test lifts of the default
+    # models' split (leave-one-series-out: series 3), and the report says so lift by lift
+    cop_diag = next(d for n, d in rep["diagnostics"].items() if "copilot" in n)
+    assert rep["copilot"]["sensor_mode"] == "none" and cop_diag["sensor_mode"] == "none"
+    assert "copilot sensor mode: none (EEG only (classifier + critic))" in r.stdout
+    sp = rep["split"]
+    assert sp["protocol"] == "leave-one-series-out (series 3)" and sp["all_test"] and sp["warning"] is None
+    assert sp["lifts"] == [{"lift": f"P1-S3-L{k}", "decoder": "test", "copilot": "test"} for k in (1, 2)]
+    assert "P1-S3-L1     decoder: test; copilot: test" in r.stdout and "WARNING" not in r.stdout
+    assert "every replayed lift is a test lift" in r.stdout
+    # the executed trajectory (the last accepted point held) is scored beside the accepted subset
+    assert rep["executed"]["n"] == rep["decoded"]["n"] and 0 < rep["executed"]["rmse_cm"] < 50
+    assert "executed (held)" in r.stdout
     # at 20x nothing is lost or judged without its window: every point matched, the arm on the replay's clock
     assert rep["losses"]["copilot_unmatched"] == 0, rep["losses"]
     assert rep["losses"]["windows_dropped"] == 0, rep["losses"]

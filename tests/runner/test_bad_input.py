@@ -94,12 +94,12 @@ def test_lifts_not_in_the_series(capsys, dataset_copy, standin_root):
     from bci_data.dataset import WayEegGal
 
     n = len(WayEegGal(standin_root).load_series(1, 1))
-    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--lifts", f"{n - 1}-{n + 2}")
+    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--series", "1", "--lifts", f"{n - 1}-{n + 2}")
     assert f"lift(s) [{n + 1}, {n + 2}] not in the series (it has lifts 1..{n})" in err
     assert f"lifts within 1-{n}" in err
-    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--lifts", "99")
+    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--series", "1", "--lifts", "99")
     assert "[99] not in the series" in err
-    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--lifts", "1-2,5")
+    err = _refused(capsys, "--data-folder", str(dataset_copy()), "--series", "1", "--lifts", "1-2,5")
     assert "[1, 2, 5]: not consecutive and ascending" in err and "a contiguous span of the series" in err
 
 
@@ -115,7 +115,7 @@ def test_damaged_mat_file_is_refused_naming_the_file(capsys, dataset_copy, stand
     else:
         data = b""
     root = dataset_copy({name: data})
-    err = _refused(capsys, "--data-folder", str(root), "--lifts", "1")
+    err = _refused(capsys, "--data-folder", str(root), "--series", "1", "--lifts", "1")
     assert name in err, err
     assert "truncated or corrupt" in err or "cannot be read" in err or "not" in err, err
     assert "expected" in err, err

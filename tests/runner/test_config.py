@@ -93,3 +93,90 @@ def test_realtime_priority_for_the_data_path_at_the_recordings_rate(tmp_path):
         env = {s.name: s.env.get(ENV) for s in rp.node_specs(cfg, tmp_path / "p.yaml")}
         assert env == {"recorder": "0", "sim": str(want), "copilot": str(want), "decoder": str(want),
                        "source": str(want)}, (argv, env)
+
+
+def test_copilot_sensor_mode_reaches_the_node_and_the_deprecated_alias_warns(tmp_path, capsys):
+    prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
+
+    def copilot_of(cfg):
+        params = rp.node_parameters(cfg, prepared, tmp_path, ["copilot"])["copilot"]["ros__parameters"]
+        spec = next(s for s in rp.node_specs(cfg, tmp_path / "p.yaml", ["copilot"]) if s.name == "copilot")
+        return params, spec.argv
+
+    cfg = _cfg()  # the default: EEG only, no sensor stream for the machine
+    params, argv = copilot_of(cfg)
+    assert cfg["copilot"]["sensors"] == "none" and params["sensor_mode"] == "none" and "use_sensors" not in params
+    assert rp.sensor_topic_of(cfg) is None and "/sensors/grasp" not in rp.readiness(cfg)[1]
+    assert not any("robot/touch" in a for a in argv)
+    cfg = _cfg("--set", "copilot.sensors=recorded")
+    assert copilot_of(cfg)[0]["sensor_mode"] == "recorded"
+    assert rp.readiness(cfg)[1]["/sensors/grasp"] == {"copilot"}
+    # robot: the copilot's sensors/grasp is remapped to the robot's touch, and the start waits for a subscriber
+    cfg = _cfg("--set", "copilot.sensors=robot")
+    params, argv = copilot_of(cfg)
+    assert params["sensor_mode"] == "robot" and "sensors/grasp:=robot/touch" in argv
+    assert rp.readiness(cfg)[1]["/robot/touch"] == {"copilot"} and "/sensors/grasp" not in rp.readiness(cfg)[1]
+    # the deprecated bool: true stands for recorded, false for none, with a warning naming the new key
+    capsys.readouterr()
+    assert _cfg("--set", "copilot.use_sensors=true")["copilot"]["sensors"] == "recorded"
+    assert _cfg("--set", "copilot.use_sensors=false")["copilot"]["sensors"] == "none"
+    err = capsys.readouterr().err
+    assert err.count("copilot.use_sensors is deprecated") == 2 and "copilot.sensors=recorded" in err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--set", "copilot.sensors=eeg"], "copilot.sensors is 'eeg'; expected none (EEG only), recorded"),
+    (["--set", "copilot.sensors=robot", "--no-sim"], "the robot's touch comes from the simulator"),
+    (["--set", "copilot.use_sensors=maybe"], "copilot.use_sensors is deprecated and takes true or false"),
+])
+def test_bad_sensor_modes_are_refused(argv, message):
+    with pytest.raises(ValueError) as e:
+        _cfg(*argv)
+    assert message in str(e.value)
+
+
+def test_a_copilot_checkpoint_of_another_sensor_mode_is_refused_before_the_start(tmp_path):
+    import json
+
+    (tmp_path / "c.json").write_text(json.dumps({"sensor_mode": "recorded"}))
+    with pytest.raises(ValueError) as e:
+        rp._check_copilot_mode(str(tmp_path / "c.pt"), "none")
+    assert "sensor mode 'recorded'" in str(e.value) and "copilot.sensors is 'none'" in str(e.value)
+    rp._check_copilot_mode(str(tmp_path / "c.pt"), "recorded")
+
+
+def test_the_report_says_which_part_of_the_split_each_replayed_lift_is():
+    from pipeline.report import format_report, split_membership
+
+    assert rp.replayed_lifts(1, {3: 34}, [1, 2, 3]) == ["P1-S3-L1", "P1-S3-L2", "P1-S3-L3"]
+    assert len(rp.replayed_lifts(1, {3: 34}, [])) == 34
+    dmeta = {"training": {"split": {"protocol": "leave-one-series-out (series 3)", "train": ["P1-S1-L2"],
+                                    "val": ["P1-S1-L1", "P1-S1-L3"], "test": ["P1-S3-L1", "P1-S3-L2"]},
+                          "data": {"root": "/data"}}}
+    cmeta = {"metrics": {"val": {"critic_lifts": ["P1-S1-L1"], "calibration_lifts": ["P1-S1-L3"]}}}
+    test = split_membership(["P1-S3-L1", "P1-S3-L2"], dmeta, cmeta, data_folder="/data")
+    assert test["all_test"] and test["warning"] is None
+    assert [(x["decoder"], x["copilot"]) for x in test["lifts"]] == [("test", "test"), ("test", "test")]
+    mixed = split_membership(["P1-S1-L1", "P1-S1-L2", "P1-S1-L3", "P1-S3-L1"], dmeta, cmeta, data_folder="/data")
+    assert [(x["decoder"], x["copilot"]) for x in mixed["lifts"]] == [
+        ("validation", "critic training"), ("training", "label model training"),
+        ("validation", "calibration and critic selection"), ("test", "test")]
+    assert not mixed["all_test"] and "P1-S1-L1 (validation), P1-S1-L2 (training)" in mixed["warning"]
+    other = split_membership(["P1-S3-L1"], dmeta, None, data_folder="/elsewhere")
+    assert other["lifts"] == [{"lift": "P1-S3-L1", "decoder": "another dataset", "copilot": None}]
+    # the report's text: the split lines and the warning
+    rep = {"counts": dict(eeg_samples=0, eeg_chunks=0, windows_expected=0, windows_decoded=0, verdicts=0,
+                          targets_accepted=0, trial_events=0), "wall_time_s": 1.0,
+           "decoded": {"n": 0}, "accepted": {"n": 0}, "executed": {"n": 0},
+           "copilot": {"retained_fraction": float("nan"), "per_state": {}, "sensor_mode": "none"},
+           "latency": {k: {"p50_ms": float("nan"), "p99_ms": float("nan")} for k in
+                       ("source_to_decoder", "source_to_copilot", "source_to_joint_command")},
+           "losses": {}, "arm": {"max_joint_displacement_rad": 0.0, "tracking_error_cm": 0.0, "real_time_factor": 1.0},
+           "node_failures": [], "exit_codes": {}, "split": mixed}
+    for k in ("decoded", "accepted"):
+        rep[k].update({f: float("nan") for f in ("pcc_x", "pcc_y", "pcc_z", "pcc_mean_axes", "rmse_cm",
+                                                 "pcc_overall")})
+    text = format_report(rep)
+    assert "copilot sensor mode: none (EEG only (classifier + critic))" in text
+    assert "P1-S1-L2     decoder: training; copilot: label model training" in text
+    assert "WARNING: replayed lift(s) P1-S1-L1 (validation), P1-S1-L2 (training), P1-S1-L3 (validation)" in text
