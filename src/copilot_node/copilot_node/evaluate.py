@@ -210,8 +210,7 @@ def gating_baselines(pred_mid_m: np.ndarray, true_mid_m: np.ndarray, accepted: n
     ``executed`` (the executed trajectory: copilot, random and state-matched random), ``paired`` (copilot
     minus the state-matched random drop, paired over lifts, accepted subset and executed), ``verdict``.
     """
-    from decoder_node.metrics import (bootstrap_lift_counts, figures_from_statistics, paired_bootstrap,
-                                      point_statistics, subset_figures)
+    from decoder_node.metrics import figures_from_statistics, paired_bootstrap, point_statistics, subset_figures
 
     acc = np.asarray(accepted, bool).reshape(-1)
     st = np.asarray(state, np.int64).reshape(-1)
@@ -253,30 +252,37 @@ def gating_baselines(pred_mid_m: np.ndarray, true_mid_m: np.ndarray, accepted: n
             key: float(v) for key, v in figures_from_statistics(ex_a.sum(0)).items()},
             "random": _dist(figures_from_statistics(ex_r.sum(1))),
             "state_matched_random": _dist(figures_from_statistics(ex_m.sum(1)))}
-    # gain over ungated, paired bootstrap over lifts
-    per_lift_all = _lift_sums(stats, np.ones((1, n), bool), inv, L)[0]
     per_lift_acc = _lift_sums(stats, acc[None], inv, L)[0]
-    gain = {key: out["gated"][key] - out["ungated"][key] for key in _DIST_KEYS}
-    if n_boot and L >= 2:
-        counts = bootstrap_lift_counts(L, int(n_boot), seed + 1)
-        fa = figures_from_statistics(np.tensordot(counts, per_lift_all, axes=1))
-        fg = figures_from_statistics(np.tensordot(counts, per_lift_acc, axes=1))
-        for key in _DIST_KEYS:
-            d = fg[key] - fa[key]
-            gain[f"{key}_lo"], gain[f"{key}_hi"] = (float(v) for v in np.nanpercentile(d, [2.5, 97.5]))
-            out["gated"][f"{key}_lo"], out["gated"][f"{key}_hi"] = (float(v) for v in
-                                                                     np.nanpercentile(fg[key], [2.5, 97.5]))
-            out["ungated"][f"{key}_lo"], out["ungated"][f"{key}_hi"] = (float(v) for v in
-                                                                         np.nanpercentile(fa[key], [2.5, 97.5]))
+    out["gain"] = _gain(out, _lift_sums(stats, np.ones((1, n), bool), inv, L)[0], per_lift_acc, n_boot, seed)
+    if n_boot and L >= 2:  # the copilot minus the state-matched random drop, paired over lifts
         paired = {"accepted_minus_state_matched_random": paired_bootstrap(
             per_lift_acc, _lift_sums(stats, matched, inv, L), n_boot=int(n_boot), seed=seed + 2)}
         if ex_a is not None:
             paired["executed_minus_state_matched_random"] = paired_bootstrap(ex_a, ex_m, n_boot=int(n_boot),
                                                                              seed=seed + 2)
         out["paired"] = paired
-    out["gain"] = gain
     out["verdict"] = _verdict(out)
     return out
+
+
+def _gain(out: dict, per_lift_all: np.ndarray, per_lift_acc: np.ndarray, n_boot: int, seed: int) -> dict:
+    """Gated minus ungated, with its paired bootstrap interval over lifts (and the two figures' own
+    intervals, added to ``out['gated']`` and ``out['ungated']``)."""
+    from decoder_node.metrics import bootstrap_lift_counts, figures_from_statistics
+
+    gain = {key: out["gated"][key] - out["ungated"][key] for key in _DIST_KEYS}
+    if not n_boot or per_lift_all.shape[0] < 2:
+        return gain
+    counts = bootstrap_lift_counts(per_lift_all.shape[0], int(n_boot), seed + 1)
+    fa = figures_from_statistics(np.tensordot(counts, per_lift_all, axes=1))
+    fg = figures_from_statistics(np.tensordot(counts, per_lift_acc, axes=1))
+    for key in _DIST_KEYS:
+        gain[f"{key}_lo"], gain[f"{key}_hi"] = (float(v) for v in np.nanpercentile(fg[key] - fa[key], [2.5, 97.5]))
+        out["gated"][f"{key}_lo"], out["gated"][f"{key}_hi"] = (float(v) for v in
+                                                                 np.nanpercentile(fg[key], [2.5, 97.5]))
+        out["ungated"][f"{key}_lo"], out["ungated"][f"{key}_hi"] = (float(v) for v in
+                                                                     np.nanpercentile(fa[key], [2.5, 97.5]))
+    return gain
 
 
 #: Differences below this are ties (the same points summed in another order).
