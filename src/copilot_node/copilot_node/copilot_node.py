@@ -199,8 +199,8 @@ class CopilotNode(Node):
         if self.count_publishers(topic) > 0:
             self._publisher_check.cancel()
             return
-        what = ("the simulator's touch of the robot (grip_force_n, load_force_n, object_height_m on the EEG sample "
-                "clock)" if self.sensor_mode == SENSOR_ROBOT else "the source's recorded grasp")
+        what = ("the simulator's touch of the robot: grip_force_n, load_force_n, object_height_m on the EEG sample "
+                "clock" if self.sensor_mode == SENSOR_ROBOT else "the source's recorded grasp")
         self.get_logger().warning(f"sensor mode {self.sensor_mode}: nothing publishes {topic} yet ({what}); "
                                   f"waiting for it: the state machine follows the label model until it comes")
 
