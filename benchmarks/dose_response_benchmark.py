@@ -65,12 +65,12 @@ def _conditions(a) -> list[tuple[str, dict]]:
 
 
 def _base_config(a):
-    from decoder_node.default_models import DEFAULT_RECIPE as d
+    from decoder_node.default_models import DEFAULT_RECIPE as d, SHUFFLED_N_TEST
     from decoder_node.training import TrainConfig
 
     budget = a.quick_time_s if a.quick else d["max_time_s"]
     return TrainConfig(model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
-                       n_val=d["n_val"], n_test=d["n_test"], seed=d["seed"], max_epochs=2 if a.quick else d["max_epochs"],
+                       n_val=d["n_val"], n_test=SHUFFLED_N_TEST, seed=d["seed"], max_epochs=2 if a.quick else d["max_epochs"],
                        patience=d["patience"], batch_size=d["batch_size"], lr=d["lr"], weight_decay=d["weight_decay"],
                        max_time_s=budget, use_emg=False)
 
