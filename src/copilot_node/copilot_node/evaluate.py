@@ -632,10 +632,10 @@ def format_table(result: dict) -> str:
                      f"points); label model balanced accuracy "
                      f"{s['label_model']['balanced_accuracy']:.3f}; machine agrees with labels "
                      f"{s['machine_agreement_with_labels']:.3f}; refused transitions {s['refused_transitions']}")
-        lines.append(f"  {'gating':44} {'kept':>5} {'PCC x':>6} {'PCC y':>6} {'PCC z':>6} "
+        lines.append(f"  {'gating':48} {'kept':>5} {'PCC x':>6} {'PCC y':>6} {'PCC z':>6} "
                      f"{'PCC mean of x,y,z (95 % / +-sd)':>32} {'RMSE cm':>20} {'concat. (paper)':>15}")
         for row in baseline_rows(s):
-            lines.append(f"  {row['gating']:44} {row['retained']:5.2f} {row['pcc_x']:6.3f} {row['pcc_y']:6.3f} "
+            lines.append(f"  {row['gating']:48} {row['retained']:5.2f} {row['pcc_x']:6.3f} {row['pcc_y']:6.3f} "
                          f"{row['pcc_z']:6.3f} {_ci(row, 'pcc_mean'):>32} {_ci(row, 'rmse_cm', '{:.2f}'):>20} "
                          f"{row['pcc_concat_paper']:15.3f}")
         for text in s["verdict"]["summary"]:
