@@ -383,7 +383,8 @@ def plot_soak(rep: dict, out: dict, path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--speeds", default="1,5,10,20,50,100", help="speed factors to sweep, comma-separated")
-    ap.add_argument("--lifts", default="1-12", help="lifts of the configured series (the default models' test series 3) for each run")
+    ap.add_argument("--lifts", default="1-12",
+                    help="lifts of the configured series (the default models' test series 3) for each run")
     ap.add_argument("--whole", action="store_true", help="then the whole stand-in at the lossless maximum")
     ap.add_argument("--whole-series", default="1,2,3", help="series of the whole stand-in")
     ap.add_argument("--whole-speeds", help="the whole stand-in at each of these speeds (comma-separated) instead "
