@@ -155,7 +155,8 @@ def _train_default(dec_path: Path, path: Path, sensor_mode: str, progress: bool)
         lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
                                    settings=settings, progress=progress)
         cfg = CopilotTrainConfig(
-            sensor_mode=sensor_mode, critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"], label_patience=r["label_patience"],
+            sensor_mode=sensor_mode, critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"],
+            label_patience=r["label_patience"],
             label_max_time_s=r["label_max_time_s"], critic_max_epochs=r["critic_max_epochs"],
             critic_patience=r["critic_patience"], critic_max_time_s=r["critic_max_time_s"],
             target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],

@@ -595,7 +595,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     y_va = (err_va < tol_by_state[st_csel]).astype(np.float32)
     bce = torch.nn.functional.binary_cross_entropy_with_logits
     auc = lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5)  # noqa: E731
-    _log(f"critic ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) on {len(idx_ctr)} points of {critic_source} (tolerance {tol * 100:.2f} cm"
+    _log(f"critic ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) on {len(idx_ctr)} points of {critic_source} "
+         f"(tolerance {tol * 100:.2f} cm"
          f"{', per state ' + '/'.join(f'{t * 100:.1f}' for t in tol_by_state) + ' cm' if cfg.tolerance_by_state else ''}, "
          f"{y_tr.mean():.0%} under it); selection: real decoder, {y_va.mean():.0%} under it", progress)
     res_c = fit(critic,
