@@ -479,6 +479,8 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
             log(f"preparing the default copilot (sensor mode {mode})")
             prepared["copilot_checkpoint"] = str(ensure_default_copilot(use_emg=use_emg, sensor_mode=mode))
         _check_copilot_mode(prepared["copilot_checkpoint"], cfg["copilot"]["sensors"])
+    if "decoder_checkpoint" in prepared and "source" in nodes:  # the report's timing baseline, fitted once
+        _timing_baselines(prepared, log)
     return prepared
 
 
@@ -866,7 +868,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         expected = expected_windows_in_segments(rec.eeg_segments, window, step)
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected,
-                       hold_start_mid_m=_training_mean_midpoint(prepared))
+                       hold_start_mid_m=_training_mean_midpoint(prepared), timing=_timing_baselines(prepared, log))
     rep["split"] = _split_of_run(cfg, prepared)
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
@@ -884,6 +886,22 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         print(format_report(rep), flush=True)
     print(f"artifacts in {out_dir}", flush=True)
     return exit_code
+
+
+def _timing_baselines(prepared: dict, log):
+    """The timing baselines of the decoder's own training lifts (fitted once, cached beside its checkpoint),
+    or None where its training data cannot be read here (a checkpoint trained elsewhere)."""
+    if not prepared.get("decoder_checkpoint"):
+        return None
+    from decoder_node.checkpoint import load_decoder
+    from decoder_node.timing_baselines import timing_baselines_for_decoder
+
+    ckpt = Path(prepared["decoder_checkpoint"])
+    try:
+        return timing_baselines_for_decoder(load_decoder(ckpt), cache_path=ckpt.with_suffix(".timing.npz"))
+    except (OSError, ValueError, KeyError) as e:
+        log(f"no cue-locked template beside the decoded points: the decoder's training lifts cannot be read ({e})")
+        return None
 
 
 def _training_mean_midpoint(prepared: dict):

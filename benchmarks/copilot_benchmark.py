@@ -1,12 +1,12 @@
-"""Copilot benchmark: the copilot's test table over three split seeds against its baselines, and the
-copilot node's per-point latency.
+"""Copilot benchmark: the copilot's test table over the folds of leave-one-series-out (or split seeds)
+against its baselines, and the copilot node's per-point latency.
 
-1. Tables (``--parts table``): for each split seed (``--split-seeds``, default 0 1 2), the EEG decoder
-   of that split (from ``decoder_benchmark.py --decoders DIR``'s checkpoints, or trained here with the
-   default recipe) and copilots trained for it on its split (training and validation lifts only), in
-   two versions: ``before`` (thresholds calibrated on the paper's concatenated PCC, one tolerance for
-   the critic: the recipe as it was) and ``now`` (the default: calibration on the headline PCC, a
-   critic tolerance per machine state), each for two sensor modes, trained and calibrated apart (one
+1. Tables (``--parts table``): for each held-out series (``--protocol loso --test-series 1 2 3``, the
+   default) or split seed (``--protocol lifts --split-seeds 0 1 2``), the EEG decoder of that fold (from
+   ``decoder_benchmark.py --decoders DIR``'s checkpoints, or trained here with the default recipe) and
+   copilots trained for it on its split (training and validation lifts only), in the versions
+   ``--versions`` (``now``, the default recipe; ``before``, thresholds calibrated on the paper's
+   concatenated PCC with one critic tolerance), each for two sensor modes, trained and calibrated apart (one
    label model per seed): ``none`` (EEG only, classifier + critic: the BCI headline) and ``recorded``
    (the machine driven by the participant's recorded grasp, which tells it the true motion phase).
    Each is scored on the decoder's test lifts, on the accepted subset and on the executed trajectory
@@ -111,51 +111,51 @@ def bench_tables(args) -> dict:
 
     from copilot_node.copilot_checkpoint import save_copilot
     from copilot_node.copilot_lifts import load_copilot_lifts
-    from copilot_node.default_models import DEFAULT_COPILOT_RECIPE
+    from copilot_node.default_models import recipe_config
     from copilot_node.evaluate import REPORT_MODES, evaluate_copilot, format_table
-    from copilot_node.training import CopilotTrainConfig, train_copilot
+    from copilot_node.training import train_copilot
     from decoder_node.checkpoint import load_decoder
     from bci_data.series import load_lifts
-    from bci_data.split import Split
+    from bci_data.split import Split, leave_one_series_out
     from decoder_node.default_models import DEFAULT_RECIPE, SHUFFLED_N_TEST
     from decoder_node.training import TrainConfig, train_decoder
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
 
     root = Path(default_dataset())
-    r = DEFAULT_COPILOT_RECIPE
-    base = CopilotTrainConfig(
-        critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"], label_patience=r["label_patience"],
-        label_max_time_s=args.quick_label_time_s if args.quick else r["label_max_time_s"],
-        critic_max_epochs=r["critic_max_epochs"], critic_patience=r["critic_patience"],
-        critic_max_time_s=args.quick_critic_time_s if args.quick else r["critic_max_time_s"],
-        target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
-        retained_z=r["retained_z"], min_state_retained=r["min_state_retained"], seed=r["seed"])
+    base = recipe_config(label_max_time_s=args.quick_label_time_s if args.quick else None,
+                         critic_max_time_s=args.quick_critic_time_s if args.quick else None)
     seeds_out, t0 = [], time.perf_counter()
 
     def summary() -> dict:
-        return {"data": "embedded stand-in", "split_seeds": [e["split_seed"] for e in seeds_out],
+        return {"data": "embedded stand-in", "protocol": args.protocol,
+                "split_seeds": [e["split_seed"] for e in seeds_out],
                 "split_seeds_asked": args.split_seeds, "quick": bool(args.quick),
                 "target_retained_fraction": base.target_retained_fraction, "n_draws": args.draws,
                 "n_boot": args.boot, "versions": {k: dict(v) for k, v in VERSIONS.items()},
                 "seconds": time.perf_counter() - t0, "seeds": seeds_out}
 
-    for seed in args.split_seeds:
+    folds = [("loso", s) for s in args.test_series] if args.protocol == "loso" else \
+        [("lifts", seed) for seed in args.split_seeds]
+    for protocol, seed in folds:
+        fold_dir = f"loso_series{seed}" if protocol == "loso" else f"split_seed{seed}"
         dec_path = None
         if args.decoders:
-            cands = sorted(Path(args.decoders).glob(f"split_seed{seed}/checkpoints/P1_cnn_attention.pt"))
+            cands = sorted(Path(args.decoders).glob(f"{fold_dir}/checkpoints/P1_cnn_attention.pt"))
             dec_path = cands[0] if cands else None
         if dec_path is None:
             d = DEFAULT_RECIPE
-            print(f"[copilot_benchmark] split seed {seed}: training the EEG decoder (default recipe)", file=sys.stderr)
+            print(f"[copilot_benchmark] {fold_dir}: training the EEG decoder (default recipe)", file=sys.stderr)
             recs = load_lifts(root, d["participants"], use_emg=False, progress=False)
+            split = leave_one_series_out(recs, seed, n_val=d["n_val"], seed=args.split_seeds[0]) \
+                if protocol == "loso" else None
             dec, _ = train_decoder(recs, TrainConfig(
                 model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
                 n_val=d["n_val"], n_test=SHUFFLED_N_TEST, split_seed=seed, seed=d["seed"], max_epochs=d["max_epochs"],
                 patience=d["patience"], batch_size=d["batch_size"], lr=d["lr"], weight_decay=d["weight_decay"],
                 max_time_s=args.quick_decoder_time_s if args.quick else d["max_time_s"]), progress=True,
-                data_description={"root": str(root)})
-            dec_path = dec.save(args.out / f"split_seed{seed}" / "decoder_eeg.pt")
+                split=split, data_description={"root": str(root)})
+            dec_path = dec.save(args.out / fold_dir / "decoder_eeg.pt")
         decoder = load_decoder(dec_path)
         split = Split.from_dict(decoder.meta["training"]["split"])
         settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
@@ -163,14 +163,14 @@ def bench_tables(args) -> dict:
                                    use_emg=decoder.uses_emg, settings=settings, progress=False)
         by_key = {l.key: l for l in lifts}
         test = [by_key[k] for k in split.test]
-        entry = {"split_seed": seed, "decoder_id": decoder.model_id, "decoder_checkpoint": Path(dec_path).name,
-                 "versions": {}}
+        entry = {"split_seed": seed, "protocol": protocol, "fold": seed, "decoder_id": decoder.model_id,
+                 "decoder_checkpoint": Path(dec_path).name, "versions": {}}
         first, predictions = None, {}
-        for version, over in VERSIONS.items():
+        for version, over in {v: VERSIONS[v] for v in args.versions}.items():
             per_mode = {}
             for sensor_mode in REPORT_MODES:  # none (EEG only), recorded: each copilot trained for its mode
                 cfg = replace(base, sensor_mode=sensor_mode, **over)
-                print(f"[copilot_benchmark] split seed {seed}: copilot '{version}', sensor mode {sensor_mode}",
+                print(f"[copilot_benchmark] {fold_dir}: copilot '{version}', sensor mode {sensor_mode}",
                       file=sys.stderr)
                 # one label model per seed: versions and modes differ in the critic and the calibration only
                 copilot, report = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg,
@@ -178,11 +178,11 @@ def bench_tables(args) -> dict:
                                                 data_description={"root": str(root),
                                                                   "decoder_checkpoint": str(dec_path)})
                 first = first or copilot
-                save_copilot(args.out / f"split_seed{seed}" / f"copilot_{version}_{sensor_mode}.pt", copilot)
+                save_copilot(args.out / fold_dir / f"copilot_{version}_{sensor_mode}.pt", copilot)
                 res = evaluate_copilot(copilot, decoder, test, progress=False, n_draws=args.draws, n_boot=args.boot,
                                        seed=seed, predictions=predictions,
-                                       out_dir=args.out / f"split_seed{seed}" / f"eval_{version}_{sensor_mode}")
-                print(f"\n=== split seed {seed}, copilot '{version}' ({cfg.calibration_objective} calibration, "
+                                       out_dir=args.out / fold_dir / f"eval_{version}_{sensor_mode}")
+                print(f"\n=== {fold_dir}, copilot '{version}' ({cfg.calibration_objective} calibration, "
                       f"{'per-state' if cfg.tolerance_by_state else 'one'} critic tolerance), sensor mode "
                       f"{sensor_mode} ===")
                 print(format_table(res))
@@ -201,7 +201,7 @@ def bench_tables(args) -> dict:
                 "sensor_modes": per_mode}
         seeds_out.append(entry)
         if args.json:  # what is done so far, so a long run that stops keeps its finished seeds
-            _write_json(args.json, {**summary(), "complete": len(seeds_out) == len(args.split_seeds)})
+            _write_json(args.json, {**summary(), "complete": len(seeds_out) == len(folds)})
     return {**summary(), "complete": True}
 
 
@@ -359,7 +359,13 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--parts", nargs="+", default=["table", "latency"], choices=["table", "latency"])
-    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2], help="table: split seeds")
+    ap.add_argument("--split-seeds", type=int, nargs="+", default=[0, 1, 2],
+                    help="table: split seeds of the shuffled split (the first draws leave-one-series-out's validation)")
+    ap.add_argument("--protocol", choices=("loso", "lifts"), default="loso",
+                    help="table: leave one series out (each of --test-series; the headline) or the shuffled split")
+    ap.add_argument("--test-series", type=int, nargs="+", default=[1, 2, 3], help="table, loso: held-out series")
+    ap.add_argument("--versions", nargs="+", default=["now"], choices=list(VERSIONS),
+                    help="table: copilot versions (now: the default recipe; before: the paper's calibration)")
     ap.add_argument("--decoders", type=Path, default=None,
                     help="table: decoder_benchmark.py's table folder (split_seed<N>/checkpoints/P1_cnn_attention.pt); "
                          "default: train each seed's EEG decoder here")

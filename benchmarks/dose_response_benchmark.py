@@ -103,18 +103,41 @@ def run_condition(label: str, knobs: dict, a, out: Path) -> dict:
         res[r["model"]] = _figures(r) if "error" not in r else {"error": r["error"]}
     if a.copilot:
         net = next(r for r in rows if r["model"] == "cnn_attention")
-        res["copilot"] = copilot_gain(net.get("checkpoint"), recs, a, out / tag)
+        res["copilot"] = copilot_gain(net.get("checkpoint"), Path(root), a, out / tag)
     res["seconds"] = time.perf_counter() - t0
     return res
 
 
-def copilot_gain(checkpoint: str | None, recs, a, out: Path) -> dict:
+def copilot_gain(checkpoint: str | None, root: Path, a, out: Path) -> dict:
     """The EEG-only copilot trained for `checkpoint` (its decoder's training and validation lifts), its gain
     over the state-matched random drop at the same kept fraction on the decoder's test lifts, with a
-    paired interval over them."""
-    from copilot_node.gain import copilot_gain_on_test_lifts
+    paired interval over them (accepted subset and executed trajectory)."""
+    from bci_data.preprocessing import FilterSettings
+    from bci_data.split import Split
+    from copilot_node.copilot_lifts import load_copilot_lifts
+    from copilot_node.default_models import recipe_config
+    from copilot_node.evaluate import evaluate_copilot
+    from copilot_node.training import train_copilot
+    from decoder_node.checkpoint import load_decoder
 
-    return copilot_gain_on_test_lifts(checkpoint, recs, out_dir=out, quick=a.quick)
+    decoder = load_decoder(checkpoint)
+    split = Split.from_dict(decoder.meta["training"]["split"])
+    settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
+    lifts = load_copilot_lifts(root, [1], use_emg=False, settings=settings, progress=False)
+    by_key = {l.key: l for l in lifts}
+    cfg = recipe_config(label_max_time_s=a.quick_label_time_s if a.quick else None,
+                        critic_max_time_s=a.quick_critic_time_s if a.quick else None)
+    copilot, _ = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg, split=split,
+                               progress=False, data_description={"root": str(root), "decoder_checkpoint": checkpoint})
+    res = evaluate_copilot(copilot, decoder, [by_key[k] for k in split.test], progress=False, out_dir=out / "copilot")
+    m = res["label_model"]
+    pa = m["paired"]["accepted_minus_state_matched_random"]
+    pe = m["paired"].get("executed_minus_state_matched_random") or {}
+    return {"sensor_mode": res["sensor_mode"], "kept": m["retained_fraction"], "gain": pa["pcc_mean_diff"],
+            "gain_lo": pa["pcc_mean_diff_lo"], "gain_hi": pa["pcc_mean_diff_hi"],
+            "executed_gain": pe.get("pcc_mean_diff"), "executed_gain_lo": pe.get("pcc_mean_diff_lo"),
+            "executed_gain_hi": pe.get("pcc_mean_diff_hi"), "accepted_pcc_mean": m["gated"]["pcc_mean"],
+            "ungated_pcc_mean": m["ungated"]["pcc_mean"]}
 
 
 def movement_source_records(root: Path, participants, series) -> list:
@@ -221,6 +244,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-copilot", dest="copilot", action="store_false", help="leave out the copilot's gain")
     ap.add_argument("--quick", action="store_true", help="short training budgets (--quick-time-s per network)")
     ap.add_argument("--quick-time-s", type=float, default=60.0)
+    ap.add_argument("--quick-label-time-s", type=float, default=25.0)
+    ap.add_argument("--quick-critic-time-s", type=float, default=15.0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "dose_response")
     ap.add_argument("--json", type=Path, default=None, help="also write the JSON here")

@@ -98,59 +98,75 @@ def render_decoder(dec: dict) -> list[str]:
     return out
 
 
+def _paired(p: dict | None) -> str:
+    if not p or p.get("pcc_mean_diff") is None:
+        return "-"
+    return f"{p['pcc_mean_diff']:+.3f} [{_f(p.get('pcc_mean_diff_lo'), '{:+.3f}')}, {_f(p.get('pcc_mean_diff_hi'), '{:+.3f}')}]"
+
+
 def render_copilot(cop: dict) -> list[str]:
-    seeds = [e["split_seed"] for e in cop["seeds"]]
-    versions = list(cop["versions"])
-    first = cop["seeds"][0]["versions"]
+    """One table per sensor mode: the copilot's accepted subset and executed trajectory on each fold's test
+    lifts beside random, state-matched random and per-state drops, with the paired gain over the
+    state-matched random drop."""
+    folds = [e["split_seed"] for e in cop["seeds"]]
+    loso = cop.get("protocol", "lifts") == "loso"
+    fold_name = "test series" if loso else "split seed"
+    version = list(cop["versions"])[-1]
+    first = cop["seeds"][0]["versions"][version]
     out = []
     if not cop.get("complete", True):
-        out += ["", f"*The copilot run stopped after split seed(s) {', '.join(map(str, seeds))} of "
-                f"{', '.join(map(str, cop.get('split_seeds_asked', seeds)))}: rerun benchmarks/run_tables.py.*"]
+        out += ["", f"*The copilot run stopped after {fold_name} {', '.join(map(str, folds))}: rerun "
+                "benchmarks/run_tables.py.*"]
     for mode in MODE_ORDER:
-        label = first[versions[-1]]["modes"][mode]["mode_label"]
-        out += ["", f"**Copilot, {label}**, on each seed's EEG decoder, test lifts, target "
-                f"{cop['target_retained_fraction']:.0%} kept. PCC (mean of x, y, z) per split seed "
-                f"({' / '.join(map(str, seeds))}) with its 95 % interval over test lifts, or ± the standard deviation "
-                f"over {cop['n_draws']} random draws.", "",
-                "| gating | kept | PCC mean of x, y, z | RMSE cm |", "|---|---|---|---|"]
+        label = first["modes"][mode]["mode_label"]
+        m_of = lambda e: e["versions"][version]["modes"][mode]  # noqa: E731
+        out += ["", f"**Copilot, {label}**, on each {fold_name}'s EEG decoder ({', '.join(map(str, folds))}), its test "
+                f"lifts, target {cop['target_retained_fraction']:.0%} kept. PCC (mean of x, y, z) per {fold_name} "
+                f"({' / '.join(map(str, folds))}) with its 95 % interval over test lifts, or ± the standard deviation "
+                f"over {cop['n_draws']} random draws. The accepted subset rewards selection; the executed "
+                "trajectory (the last accepted point held, from the training-mean midpoint) is what the arm follows. "
+                "*Gain*: the copilot minus the random drop within the same states at the same kept fraction, "
+                "paired over test lifts (95 %).", "",
+                "| gating | kept | PCC mean of x, y, z | RMSE cm | gain over the state-matched random drop |",
+                "|---|---|---|---|---|"]
 
-        def row(name, get, key_fmt="ci"):
-            cells_k, cells_p, cells_r = [], [], []
+        def row(name, get, fmt="ci", gain=None):
+            ks, ps, rs, gs = [], [], [], []
             for e in cop["seeds"]:
-                d, kept = get(e)
+                d, kept = get(m_of(e))
                 if d is None:
-                    cells_k.append("-"), cells_p.append("-"), cells_r.append("-")
+                    ks.append("-"), ps.append("-"), rs.append("-"), gs.append("-")
                     continue
-                cells_k.append(_f(kept, "{:.2f}"))
-                cells_p.append(_sd(d, "pcc_mean") if key_fmt == "sd" else _ci(d, "pcc_mean"))
-                cells_r.append(_sd(d, "rmse_cm", "{:.2f}") if key_fmt == "sd" else _ci(d, "rmse_cm", "{:.2f}"))
-            out.append(f"| {name} | {' / '.join(cells_k)} | {' / '.join(cells_p)} | {' / '.join(cells_r)} |")
+                ks.append(_f(kept, "{:.2f}"))
+                ps.append(_sd(d, "pcc_mean") if fmt == "sd" else _ci(d, "pcc_mean"))
+                rs.append(_sd(d, "rmse_cm", "{:.2f}") if fmt == "sd" else _ci(d, "rmse_cm", "{:.2f}"))
+                gs.append(_paired(gain(m_of(e))) if gain else "-")
+            out.append(f"| {name} | {' / '.join(ks)} | {' / '.join(ps)} | {' / '.join(rs)} | {' / '.join(gs)} |")
 
-        m_of = lambda e, v: e["versions"][v]["modes"][mode]  # noqa: E731
-        row("none (every decoded point)", lambda e: (m_of(e, versions[-1])["ungated"], 1.0))
-        for v in versions:
-            cfgv = first[v]["config"]
-            desc = (f"calibrated on {'the concatenated PCC' if cfgv['calibration_objective'] == 'pcc_concat_paper' else 'the mean of the axes'}"
-                    f", {'per-state' if cfgv['tolerance_by_state'] else 'one'} critic tolerance")
-            row(f"copilot, {v} ({desc})", lambda e, v=v: (m_of(e, v)["gated"], m_of(e, v)["retained_fraction"]))
-            row(f"random drop, same fraction as {v}",
-                lambda e, v=v: (m_of(e, v)["random"], m_of(e, v)["retained_fraction"]), "sd")
-            row(f"random drop within the same states as {v}",
-                lambda e, v=v: (m_of(e, v)["state_matched_random"], m_of(e, v)["retained_fraction"]), "sd")
+        paired = lambda m, k: (m.get("paired") or {}).get(k)  # noqa: E731
+        row("none (every decoded point)", lambda m: (m["ungated"], 1.0))
+        row("copilot, accepted subset", lambda m: (m["gated"], m["retained_fraction"]),
+            gain=lambda m: paired(m, "accepted_minus_state_matched_random"))
+        row("random drop, same fraction", lambda m: (m["random"], m["retained_fraction"]), "sd")
+        row("random drop within the same states", lambda m: (m["state_matched_random"], m["retained_fraction"]), "sd")
+        row("copilot, executed trajectory", lambda m: ((m.get("executed") or {}).get("gated"), m["retained_fraction"]),
+            gain=lambda m: paired(m, "executed_minus_state_matched_random"))
+        row("random drop within the same states, executed", lambda m: (
+            (m.get("executed") or {}).get("state_matched_random"), m["retained_fraction"]), "sd")
         for state in ("SEARCHING", "LIFTING", "HOLDING", "PUTTING", "RETURNING"):
-            row(f"drop every {state} point",
-                lambda e, s=state: (m_of(e, versions[-1])["whole_state"].get(s),
-                                    (m_of(e, versions[-1])["whole_state"].get(s) or {}).get("retained_fraction")))
+            def get(m, s=state):
+                d = m["whole_state"].get(s)
+                return (d, (d or {}).get("retained_fraction"))
+            matched = all((m_of(e)["whole_state"].get(state) or {}).get("fraction_matched", False) for e in cop["seeds"])
+            row(f"drop {'a random share of the' if matched else 'every (unmatched fraction)'} {state} points", get,
+                "sd" if matched else "ci")
         out.append("")
-        for v in versions:
-            verdicts = [m_of(e, v)["verdict"] for e in cop["seeds"]]
-            yes = lambda k: sum(bool(x[k]) for x in verdicts)  # noqa: E731
-            n = len(verdicts)
-            out.append(f"- {v}: the gain beats random dropping of the same fraction in {yes('beats_random')} of {n} "
-                       f"seeds, beats random dropping within the same states (i.e. the critic adds to the state "
-                       f"thresholds) in {yes('beats_state_matched_random')} of {n}, beats every whole-state drop in "
-                       f"{yes('beats_every_whole_state_drop')} of {n}; its interval over lifts excludes 0 in "
-                       f"{yes('gain_significant')} of {n}.")
+        verdicts = [m_of(e)["verdict"] for e in cop["seeds"]]
+        yes = lambda k: sum(bool(x.get(k)) for x in verdicts)  # noqa: E731
+        n = len(verdicts)
+        out.append(f"- the accepted subset beats the random drop within the same states (paired interval over lifts "
+                   f"above 0) in {yes('beats_state_matched_random')} of {n} {fold_name}s; the executed trajectory in "
+                   f"{yes('executed_beats_state_matched_random')} of {n}.")
     return out
 
 

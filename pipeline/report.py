@@ -81,6 +81,36 @@ def match_truth(items: list[dict], true_mid) -> tuple[np.ndarray, np.ndarray, li
     return np.asarray(pred, float).reshape(-1, 3), np.asarray(true, float).reshape(-1, 3), keep
 
 
+#: A lift owns the samples from this long before its LED-on (the series' convention, bci_data.series).
+_OWNED_BEFORE_LED_S = 0.8
+
+
+def timing_comparison(hands: list[dict], true_mid: dict, events: list[dict], timing) -> dict | None:
+    """The decoded points against the cue-locked template (``timing``: decoder_node.timing_baselines
+    TimingBaselines of the decoder's training lifts) on the same points: the template's own figures and
+    the residual PCC (decoded minus template against true minus template). None without a template or
+    without LED-on events."""
+    from decoder_node.metrics import midpoint, residual_headline
+
+    led = np.array(sorted(e["sample"] for e in events if e.get("event") == "led_on"), np.int64)
+    if timing is None or led.size == 0:
+        return None
+    pred, true, keep = match_truth(hands, true_mid)
+    if not keep:
+        return None
+    targets = np.array([hands[k]["last"] + int(round(hands[k].get("delay_s", 0.2) * EEG_RATE_HZ)) for k in keep])
+    owner = np.searchsorted(led - int(round(_OWNED_BEFORE_LED_S * EEG_RATE_HZ)), targets, side="right") - 1
+    ok = owner >= 0
+    if ok.sum() < 3:
+        return None
+    since_cue_s = (targets[ok] - led[owner[ok]]) / EEG_RATE_HZ
+    tmpl = midpoint(timing.cue.binned(since_cue_s))
+    out = {"template": accuracy(tmpl, true[ok]), "n_lifts_fitted": timing.cue.n_lifts}
+    res = residual_headline([true[ok]], [pred[ok]], [tmpl], n_boot=0)
+    out.update({k: float(v) for k, v in res.items()})
+    return out
+
+
 def executed_items(verdicts: list[dict], start_mid_m) -> list[dict]:
     """The executed trajectory on the verdicts' timeline: at each verdict, the last accepted midpoint up
     to it (the arm holds it until the next accepted one); before the first, ``start_mid_m`` (the decoder's
@@ -148,9 +178,11 @@ def split_membership(replayed: list[str], decoder_meta: dict, copilot_meta: dict
 
 
 def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str], wall_s: float,
-                 expected_windows: int | None, hold_start_mid_m=None) -> dict:
+                 expected_windows: int | None, hold_start_mid_m=None, timing=None) -> dict:
     """The report's figures from a monitor Recording (``hold_start_mid_m``: where the executed trajectory
-    starts before the first accepted point, the decoder's training-mean midpoint in m)."""
+    starts before the first accepted point, the decoder's training-mean midpoint in m; ``timing``: the
+    timing baselines of the decoder's training lifts, for the cue-locked template beside the decoded
+    points)."""
     hands = rec.hands
     delays = {h["last"]: h["delay_s"] for h in hands}
     verdicts = [dict(v, delay_s=delays.get(v["last"], 0.2)) for v in rec.verdicts]
@@ -193,6 +225,7 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     windows_decoded=len(hands), verdicts=len(verdicts), targets_accepted=rec.targets,
                     trial_events=len(rec.events)),
         decoded=decoded,
+        timing=timing_comparison(hands, rec.true_mid, rec.events, timing),
         accepted=accepted,
         executed=executed,
         copilot=dict(retained_fraction=(len(accepted_items) / len(verdicts)) if verdicts else float("nan"),
@@ -288,6 +321,17 @@ def format_report(rep: dict) -> str:
     if (rep.get("executed") or {}).get("n"):
         lines.append("(executed: at every verdict the last accepted midpoint, held until the next accepted one, as the "
                      "arm is driven; before the first, the decoder's training-mean midpoint)")
+    tc = rep.get("timing")
+    if tc:
+        t = tc["template"]
+        lines += [f"{'cue-locked template':<22}{t['n']:>6}{_f(t['pcc_x']):>9}{_f(t['pcc_y']):>9}{_f(t['pcc_z']):>9}"
+                  f"{_f(t['pcc_mean_axes']):>9}{_f(t['rmse_cm'], '{:.2f}'):>9}{_f(t.get('floor_rmse_cm'), '{:.2f}'):>9}"
+                  f"{_f(t['pcc_overall']):>9}",
+                  f"beyond timing: residual PCC (decoded minus the template against true minus it) x "
+                  f"{_f(tc['residual_pcc_x'])}, y {_f(tc['residual_pcc_y'])}, z {_f(tc['residual_pcc_z'])}, mean "
+                  f"{_f(tc['residual_pcc_mean'])}; RMSE over the template's {_f(tc['rmse_ratio_template'], '{:.2f}')}",
+                  f"(the template reads no signal: the mean midpoint of the decoder's {tc['n_lifts_fitted']} training "
+                  "lifts at each time since LED-on; the task is stereotyped, so timing alone scores high)"]
     if cp.get("sensor_mode"):
         from copilot_node.sensor_modes import SENSOR_MODE_LABELS
 

@@ -31,7 +31,7 @@ from .copilot import COPILOT_FORMAT_VERSION
 from .copilot_checkpoint import copilot_meta_path
 from .sensor_modes import SENSOR_MODES, SENSOR_NONE, SENSOR_RECORDED, SENSOR_ROBOT, check_sensor_mode
 
-__all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_copilot"]
+__all__ = ["DEFAULT_COPILOT_RECIPE", "default_copilot_path", "ensure_default_copilot", "recipe_config"]
 
 #: How the default copilots are trained (part of the cache key: a change retrains them).
 #: The critic learns from the default decoder's own predictions on half of the validation lifts
@@ -53,6 +53,22 @@ DEFAULT_COPILOT_RECIPE = {
     "seed": 0,
     "threads": 2,
 }
+
+
+def recipe_config(sensor_mode: str = SENSOR_NONE, *, label_max_time_s: float | None = None,
+                  critic_max_time_s: float | None = None):
+    """The default copilot's training configuration (:data:`DEFAULT_COPILOT_RECIPE`) for `sensor_mode`,
+    with shorter training budgets where given (s)."""
+    from .training import CopilotTrainConfig
+
+    r = DEFAULT_COPILOT_RECIPE
+    return CopilotTrainConfig(
+        sensor_mode=sensor_mode, critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"],
+        label_patience=r["label_patience"], label_max_time_s=label_max_time_s or r["label_max_time_s"],
+        critic_max_epochs=r["critic_max_epochs"], critic_patience=r["critic_patience"],
+        critic_max_time_s=critic_max_time_s or r["critic_max_time_s"],
+        target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
+        retained_z=r["retained_z"], min_state_retained=r["min_state_retained"], seed=r["seed"])
 
 
 def _graph_stamp() -> str:
@@ -138,7 +154,7 @@ def _train_default(dec_path: Path, path: Path, sensor_mode: str, progress: bool)
 
     from .copilot_checkpoint import save_copilot
     from .copilot_lifts import load_copilot_lifts
-    from .training import CopilotTrainConfig, train_copilot
+    from .training import train_copilot
 
     r = DEFAULT_COPILOT_RECIPE
     prev = torch.get_num_threads()
@@ -154,14 +170,7 @@ def _train_default(dec_path: Path, path: Path, sensor_mode: str, progress: bool)
         settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
         lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
                                    settings=settings, progress=progress)
-        cfg = CopilotTrainConfig(
-            sensor_mode=sensor_mode, critic_data=r["critic_data"], label_max_epochs=r["label_max_epochs"],
-            label_patience=r["label_patience"],
-            label_max_time_s=r["label_max_time_s"], critic_max_epochs=r["critic_max_epochs"],
-            critic_patience=r["critic_patience"], critic_max_time_s=r["critic_max_time_s"],
-            target_retained_fraction=r["target_retained_fraction"], retained_margin=r["retained_margin"],
-            retained_z=r["retained_z"], min_state_retained=r["min_state_retained"],
-            seed=r["seed"])
+        cfg = recipe_config(sensor_mode)
         copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=progress,
                                         data_description={"dataset": "embedded stand-in", "root": str(root),
                                                           "recipe": r, "decoder_checkpoint": str(dec_path)})
