@@ -131,13 +131,14 @@ def copilot_gain(checkpoint: str | None, root: Path, a, out: Path) -> dict:
                                progress=False, data_description={"root": str(root), "decoder_checkpoint": checkpoint})
     res = evaluate_copilot(copilot, decoder, [by_key[k] for k in split.test], progress=False, out_dir=out / "copilot")
     m = res["label_model"]
-    pa = m["paired"]["accepted_minus_state_matched_random"]
-    pe = m["paired"].get("executed_minus_state_matched_random") or {}
+    b = m["baselines"]
+    pa = b["paired"]["accepted_minus_state_matched_random"]
+    pe = b["paired"].get("executed_minus_state_matched_random") or {}
     return {"sensor_mode": res["sensor_mode"], "kept": m["retained_fraction"], "gain": pa["pcc_mean_diff"],
             "gain_lo": pa["pcc_mean_diff_lo"], "gain_hi": pa["pcc_mean_diff_hi"],
             "executed_gain": pe.get("pcc_mean_diff"), "executed_gain_lo": pe.get("pcc_mean_diff_lo"),
-            "executed_gain_hi": pe.get("pcc_mean_diff_hi"), "accepted_pcc_mean": m["gated"]["pcc_mean"],
-            "ungated_pcc_mean": m["ungated"]["pcc_mean"]}
+            "executed_gain_hi": pe.get("pcc_mean_diff_hi"), "accepted_pcc_mean": b["gated"]["pcc_mean"],
+            "ungated_pcc_mean": b["ungated"]["pcc_mean"]}
 
 
 def movement_source_records(root: Path, participants, series) -> list:

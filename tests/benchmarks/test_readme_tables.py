@@ -26,14 +26,21 @@ def test_readme_tables_equal_what_the_committed_json_gives():
     assert mod.main(["--check"]) == 0
 
 
-def test_the_tables_show_baselines_intervals_and_seeds():
+def test_the_tables_show_baselines_intervals_and_folds():
     body = _module().render(REPO / "benchmarks" / "results")
     dec = json.loads((REPO / "benchmarks" / "results" / "decoder_tables.json").read_text())
-    assert len(dec["split_seeds"]) == 3
-    for needed in ("training mean (floor)", "| ridge | EEG |", "| ridge | EMG |", "| ridge | EEG+EMG |",
-                   "concatenated PCC (paper's)", "EEG only (classifier + critic)",
-                   "external sensors (recorded grasp)", "random drop, same fraction", "drop every RETURNING point",
-                   "random drop within the same states"):
+    assert dec["protocols"][0] == "loso" and len(dec["test_series"]) >= 3  # leave one series out leads
+    for protocol in dec["protocols"]:
+        models = [r["model"] for r in dec["pooled"][protocol]]
+        assert models[:3] == ["training mean", "cue-locked template", "event-warped template"], models
+        cue = dec["pooled"][protocol][1]
+        assert cue["residual_pcc_mean"] == 0.0  # timing alone carries nothing beyond timing
+    for needed in ("Decoding, leave one series out", "Decoding, seeded shuffle of lifts", "training mean (floor)",
+                   "cue-locked template (timing alone)", "event-warped template", "| ridge | EEG |",
+                   "| ridge | EMG |", "| ridge | EEG+EMG |", "residual PCC mean", "concatenated PCC (paper's)",
+                   "EEG only (classifier + critic)", "recorded grasp", "random drop, same fraction",
+                   "random drop within the same states", "copilot, executed trajectory",
+                   "gain over the state-matched random drop", "Dose-response", "at dose 0"):
         assert needed in body, needed
 
 
@@ -43,3 +50,13 @@ def test_rewrite_refuses_a_readme_without_its_markers(tmp_path):
         mod.rewrite("# no markers here\n", "table\n")
     text = f"a\n{mod.BEGIN}\nold\n{mod.END}\nb\n"
     assert mod.rewrite(text, "new\n") == f"a\n{mod.BEGIN}\nnew\n{mod.END}\nb\n"
+
+
+def test_a_gain_at_dose_0_is_called_an_artefact_and_a_growing_one_a_claim_that_holds():
+    verdict = _module()._dose_verdict
+    holds = verdict("x", [(0.0, 0.01, -0.02, 0.04), (1.0, 0.2, 0.1, 0.3), (4.0, 0.5, 0.4, 0.6)])
+    assert "indistinguishable from 0" in holds and "holds on the stand-in" in holds and "does not" not in holds
+    artefact = verdict("x", [(0.0, 0.1, 0.05, 0.15), (1.0, 0.2, 0.1, 0.3)])
+    assert "NOT 0" in artefact and "does not hold" in artefact
+    flat = verdict("x", [(0.0, 0.0, -0.1, 0.1), (4.0, 0.01, -0.1, 0.1)])
+    assert "does not hold" in flat
