@@ -5,10 +5,13 @@
     python run_pipeline.py --emg --speed 5       # EEG+EMG decoder, replay five times faster
     python run_pipeline.py --data-folder /data/WAY-EEG-GAL --participant 4 --series 2 --lifts 1-5
     python run_pipeline.py --source lsl          # a live amplifier over Lab Streaming Layer
+    python run_pipeline.py --source file --recording session.xdf --channel-map map.yaml   # a lab's own file
+    python run_pipeline.py --foxglove            # watch it live in Foxglove: ws://127.0.0.1:8765
     python run_pipeline.py --record run.mcap --render
 
-Every node is a separate process (ROS 2 launch is not available here): the source (replay or LSL), the
-decoder, the copilot and the simulator, with parameters from config/pipeline.yaml and the command line.
+Every node is a separate process (ROS 2 launch is not available here): the source (replay of WAY-EEG-GAL
+or of a lab's own recording, or LSL), the decoder, the copilot and the simulator (and, with --foxglove, the
+live view; with --record, the recorder), with parameters from config/pipeline.yaml and the command line.
 The graph runs on its own ROS domain with discovery limited to this host unless told otherwise.
 
 Exit codes: 0 the run completed; 2 bad arguments or configuration; 3 a node died (on_node_death: stop)
@@ -33,12 +36,14 @@ ROOT = Path(__file__).resolve().parent
 DEFAULT_CONFIG = ROOT / "config" / "pipeline.yaml"
 EXIT_OK, EXIT_CONFIG, EXIT_NODE_FAILED, EXIT_INTERRUPTED = 0, 2, 3, 130
 NODE_NAMES = dict(source="eeg_source", decoder="decoder", copilot="copilot", sim="mujoco_sim",
-                  recorder="mcap_recorder")
+                  recorder="mcap_recorder", live_view="live_view")
+#: the source kinds that replay a recording (the replay node): WAY-EEG-GAL, or a lab's own file
+REPLAY_KINDS = ("replay", "file")
 
 
 # ---- configuration ------------------------------------------------------------------------------
 #: the graph's nodes as --nodes names them, in start order's reverse (the source starts last)
-GRAPH_NODES = ("source", "decoder", "copilot", "sim", "recorder")
+GRAPH_NODES = ("source", "decoder", "copilot", "sim", "recorder", "live_view")
 _LIFT_PART = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
 LIFTS_EXAMPLE = "3-7 or all"
 
@@ -110,7 +115,16 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--series", type=str, help="series, e.g. 1 or 1,2")
     p.add_argument("--lifts", type=str, help="lifts of the series, e.g. 1-3,7 or all")
     p.add_argument("--speed", type=str, help="replay speed factor (0 = as fast as possible)")
-    p.add_argument("--source", choices=["replay", "lsl"])
+    p.add_argument("--source", choices=["replay", "lsl", "file"],
+                   help="replay (WAY-EEG-GAL), lsl (a live amplifier) or file (a lab's own recording: --recording)")
+    p.add_argument("--recording", metavar="PATH",
+                   help="with --source file: an XDF file, or one MNE reads (EDF, BDF, BrainVision .vhdr, FIF)")
+    p.add_argument("--channel-map", metavar="MAP.yaml",
+                   help="with --source file: which of the file's channels feed the decoder's inputs, their units, "
+                        "its events (eeg_source_node's README)")
+    p.add_argument("--foxglove", action="store_true", default=None,
+                   help="serve the running graph to Foxglove on a local WebSocket (config foxglove.*)")
+    p.add_argument("--foxglove-port", type=str, metavar="PORT", help="the live view's port (default 8765)")
     emg = p.add_mutually_exclusive_group()
     emg.add_argument("--emg", dest="emg", action="store_true", default=None, help="decode EEG+EMG")
     emg.add_argument("--eeg-only", dest="emg", action="store_false", help="decode EEG alone (default)")
@@ -200,6 +214,21 @@ def load_config(args) -> dict:
         s["speed"] = _number(args.speed, "--speed")
     if args.source is not None:
         s["kind"] = args.source
+    s.setdefault("recording", "")
+    s.setdefault("channel_map", "")
+    if args.recording is not None:
+        s["recording"] = args.recording
+    if args.channel_map is not None:
+        s["channel_map"] = args.channel_map
+    fox = cfg.setdefault("foxglove", {})
+    fox.setdefault("enabled", False)
+    fox.setdefault("port", 8765)
+    fox.setdefault("host", "127.0.0.1")
+    fox.setdefault("ros_params", {})
+    if args.foxglove:
+        fox["enabled"] = True
+    if args.foxglove_port is not None:
+        fox["port"] = _number(args.foxglove_port, "--foxglove-port", int)
     if args.emg is not None:
         cfg["decoder"]["use_emg"] = args.emg
     if args.copilot is not None:
@@ -224,6 +253,7 @@ def load_config(args) -> dict:
         cfg["ros"]["peers"] = args.peers
     if args.network:
         cfg["ros"]["localhost_only"] = False
+        cfg["foxglove"]["host"] = "0.0.0.0"  # the live view is reachable from the network too
     if args.nodes is not None:
         cfg["run"]["nodes"] = args.nodes
     if args.monitor is not None:
@@ -260,7 +290,15 @@ def check_config(cfg: dict) -> None:
             problems.append(f"{key} is {value!r}; expected {expected}")
 
     s, d, c, r = cfg["source"], cfg["decoder"], cfg["copilot"], cfg["run"]
-    need(s["kind"] in ("replay", "lsl"), "source.kind", s["kind"], "'replay' or 'lsl'")
+    need(s["kind"] in ("replay", "lsl", "file"), "source.kind", s["kind"], "'replay', 'lsl' or 'file'")
+    need(s["kind"] != "file" or bool(s.get("recording")), "source.recording", s.get("recording"),
+         "the path of the recording to replay with source.kind file (--recording PATH)")
+    fox = cfg.setdefault("foxglove", {"enabled": False, "port": 8765, "host": "127.0.0.1", "ros_params": {}})
+    need(isinstance(fox["enabled"], bool), "foxglove.enabled", fox["enabled"], "true or false")
+    need(integer(fox["port"]) and 0 <= fox["port"] <= 65535, "foxglove.port", fox["port"],
+         "a TCP port in 0..65535 (0 = any free one)")
+    need(isinstance(fox.get("ros_params") or {}, dict), "foxglove.ros_params", fox.get("ros_params"),
+         "a mapping of the live view's parameter names to values")
     need(integer(s["participant"]) and s["participant"] >= 1, "source.participant", s["participant"],
          "a participant number >= 1 (WAY-EEG-GAL has 1..12)")
     series = s["series"] if isinstance(s["series"], list) else [s["series"]]
@@ -308,12 +346,13 @@ def check_config(cfg: dict) -> None:
     if peers and cfg["ros"]["localhost_only"]:
         raise ValueError("ros.peers is set but ros.localhost_only is true; use --network with --peers")
     nodes = parse_nodes(",".join(r["nodes"]) if isinstance(r["nodes"], list) else r["nodes"])
-    disabled = {"copilot": not c["enabled"], "sim": not cfg["sim"]["enabled"], "recorder": not cfg.get("record")}
+    disabled = {"copilot": not c["enabled"], "sim": not cfg["sim"]["enabled"], "recorder": not cfg.get("record"),
+                "live_view": not live_view_enabled(cfg)}
     explicit = not (isinstance(r["nodes"], str) and r["nodes"].strip().lower() in ("all", ""))
     off = [n for n in nodes if disabled.get(n)]
     if explicit and off:
         raise ValueError(f"--nodes names {off}, which this configuration leaves out of the graph "
-                         f"(--no-copilot, --no-sim, or no --record); expected nodes of the graph")
+                         f"(--no-copilot, --no-sim, no --record, or no --foxglove); expected nodes of the graph")
 
 
 def choose_domain_id(requested) -> int:
@@ -326,6 +365,11 @@ def choose_domain_id(requested) -> int:
 
 
 # ---- preparation: the embedded default ----------------------------------------------------------
+def live_view_enabled(cfg: dict) -> bool:
+    """Whether the graph has the live view (foxglove.enabled, --foxglove)."""
+    return bool((cfg.get("foxglove") or {}).get("enabled", False))
+
+
 def graph_nodes(cfg: dict) -> list[str]:
     """The nodes of the whole graph this configuration describes (on whatever hosts they run)."""
     out = ["source", "decoder"]
@@ -335,6 +379,8 @@ def graph_nodes(cfg: dict) -> list[str]:
         out.append("sim")
     if cfg.get("record"):
         out.append("recorder")
+    if live_view_enabled(cfg):
+        out.append("live_view")
     return out
 
 
@@ -441,7 +487,44 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
 
             log("preparing the default copilot")
             prepared["copilot_checkpoint"] = str(ensure_default_copilot(use_emg=use_emg))
+    if s["kind"] == "file" and "source" in nodes:
+        check_recording(cfg, prepared, log)
     return prepared
+
+
+def check_recording(cfg: dict, prepared: dict, log) -> None:
+    """Read the lab's recording in full as the replay will, with its channel map, and refuse it (a
+    ValueError naming what is missing and what was expected) when its channels cannot fill the decoder's
+    inputs, its rate is not the checkpoint's, or it is truncated or corrupt: before the graph starts. A
+    recording without the copilot's sensors runs the copilot on its label model (copilot.use_sensors
+    false)."""
+    from eeg_source_node.recording_file import load_channel_map, read_recording_file
+
+    s, d = cfg["source"], cfg["decoder"]
+    if prepared.get("decoder_checkpoint"):
+        from decoder_node.checkpoint import read_decoder_meta
+
+        meta = read_decoder_meta(prepared["decoder_checkpoint"])
+    else:  # the decoder runs on another host: the graph's contract
+        from bci_data.dataset import EEG_CHANNELS, EEG_RATE_HZ, EMG_CHANNELS, EMG_RATE_HZ
+
+        meta = dict(eeg_channels=list(EEG_CHANNELS), eeg_rate_hz=EEG_RATE_HZ, emg_channels=list(EMG_CHANNELS),
+                    emg_rate_hz=EMG_RATE_HZ)
+    rec = read_recording_file(Path(s["recording"]).expanduser(), load_channel_map(s["channel_map"] or None),
+                              eeg_channels=meta["eeg_channels"], eeg_rate_hz=float(meta["eeg_rate_hz"]),
+                              emg_channels=meta.get("emg_channels") or (), emg_rate_hz=meta.get("emg_rate_hz"),
+                              need_emg=bool(d["use_emg"]))
+    names = sorted({e.name for e in rec.events})
+    log(f"recording {s['recording']}: {', '.join(rec.sources)}, EEG{' + EMG' if rec.emg is not None else ''}"
+        f"{' + sensors' if rec.sensors is not None else ''}, {len(rec.events)} trial events ({', '.join(names)}), "
+        f"no kinematics")
+    prepared["recording"] = str(Path(s["recording"]).expanduser().resolve())
+    prepared["recording_streams"] = ["eeg"] + (["emg"] if rec.emg is not None else []) + (
+        ["sensors"] if rec.sensors is not None else [])
+    if rec.sensors is None and cfg["copilot"]["enabled"] and cfg["copilot"]["use_sensors"]:
+        log("the recording has no grip/load force or object height: the copilot's label model alone drives its "
+            "state machine (copilot.use_sensors false)")
+        cfg["copilot"]["use_sensors"] = False
 
 
 # ---- the graph ----------------------------------------------------------------------------------
@@ -460,13 +543,18 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
     s, d, c, m = cfg["source"], cfg["decoder"], cfg["copilot"], cfg["sim"]
     nodes = graph_nodes(cfg) if nodes is None else nodes
     params = {}
-    if "source" in nodes and s["kind"] == "replay":
-        src = dict(data_folder=prepared["data_folder"], participant=int(s["participant"]),
-                   series=[int(x) for x in s["series"]], speed=float(s["speed"]), chunk_ms=float(s["chunk_ms"]),
+    if "source" in nodes and s["kind"] in REPLAY_KINDS:
+        src = dict(speed=float(s["speed"]), chunk_ms=float(s["chunk_ms"]),
                    start_paused=True, exit_when_done=True, wait_for_subscribers=signal_subscribers(cfg),
                    wait_for_topics=["eeg/raw"], repeat=int(s.get("repeat", 1)))
-        if s["lifts"]:
-            src["lifts"] = [int(x) for x in s["lifts"]]
+        if s["kind"] == "file":
+            src.update(recording=prepared["recording"], recording_needs_emg=bool(d["use_emg"]),
+                       channel_map=str(Path(s["channel_map"]).expanduser().resolve()) if s["channel_map"] else "")
+        else:
+            src.update(data_folder=prepared["data_folder"], participant=int(s["participant"]),
+                       series=[int(x) for x in s["series"]])
+            if s["lifts"]:
+                src["lifts"] = [int(x) for x in s["lifts"]]
         params[NODE_NAMES["source"]] = src
     elif "source" in nodes:
         src = dict(eeg_stream_name=str(s["lsl_eeg_name"]), eeg_stream_type=str(s["lsl_eeg_type"]),
@@ -489,14 +577,21 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
                    # the recorded hand is drawn in the clip and used for nothing else: without a clip the
                    # simulator does not take its 50 messages a second
                    use_true_hand=bool(m["render"]),
-                   clock=("replay" if s["kind"] == "replay" else "wall") if clock == "auto" else clock)
+                   clock=("replay" if s["kind"] in REPLAY_KINDS else "wall") if clock == "auto" else clock)
         if s["kind"] == "replay":
             # the workspace map is fitted on the replayed participant's recorded hand range
             sim.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))
         params[NODE_NAMES["sim"]] = sim
     if cfg.get("record") and "recorder" in nodes:
         params[NODE_NAMES["recorder"]] = dict(output=str(Path(cfg["record"]).expanduser().resolve()))
-    for key, section in (("source", s), ("decoder", d), ("copilot", c), ("sim", m)):
+    fox = cfg.get("foxglove") or {}
+    if live_view_enabled(cfg) and "live_view" in nodes:
+        view = dict(host=str(fox["host"]), port=int(fox["port"]))
+        if s["kind"] == "replay" and prepared.get("data_folder"):
+            # the markers are mapped into the robot's frame as the simulator maps its targets
+            view.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))
+        params[NODE_NAMES["live_view"]] = view
+    for key, section in (("source", s), ("decoder", d), ("copilot", c), ("sim", m), ("live_view", fox)):
         if section.get("ros_params") and NODE_NAMES[key] in params:  # the node checks the names (an unknown
             params[NODE_NAMES[key]].update(section["ros_params"])   # one stops it at start)
     return {name: {"ros__parameters": p} for name, p in params.items()}
@@ -556,6 +651,10 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
         return a
 
     specs = []
+    if live_view_enabled(cfg) and "live_view" in nodes:
+        # time-shared and niced (its own parameter), and not essential: the graph runs on without a viewer
+        specs.append(NodeSpec("live_view", argv("bci_tools.live_view_node", NODE_NAMES["live_view"]),
+                              essential=False, env=env_of(None, "0")))
     if cfg.get("record") and "recorder" in nodes:
         specs.append(NodeSpec("recorder", argv("bci_tools.mcap_recorder_node", NODE_NAMES["recorder"]),
                               env=env_of(None, "0")))
@@ -570,10 +669,10 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
         specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"]),
                               env=env_of(None, prio)))
     if "source" in nodes:
-        module = ("eeg_source_node.replay_node" if cfg["source"]["kind"] == "replay"
+        module = ("eeg_source_node.replay_node" if cfg["source"]["kind"] in REPLAY_KINDS
                   else "eeg_source_node.lsl_source_node")
         specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), env=env_of(source_env, prio),
-                              finishes=cfg["source"]["kind"] == "replay"))
+                              finishes=cfg["source"]["kind"] in REPLAY_KINDS))
     return specs
 
 
@@ -636,16 +735,18 @@ def readiness(cfg: dict) -> tuple[set, dict]:
             want_subs["/sensors/grasp"] = {NODE_NAMES["copilot"]}
     if cfg["sim"]["enabled"]:
         want_subs["/copilot/target" if cfg["copilot"]["enabled"] else "/decoder/midpoint"] = {NODE_NAMES["sim"]}
-    if cfg.get("record"):
-        # the recorder subscribes to a topic once it has seen it published; the run starts only when it has
-        # every topic of the data path, so the recording's counts are the monitor's (the first verdict
-        # came before the recorder had found /copilot/verdict)
-        for node in graph_nodes(cfg):
-            topics = _recorded_topics(node)
-            if node == "source" and cfg["source"]["kind"] != "replay":
-                topics = {"/eeg/raw"}  # a live source publishes the streams its amplifiers offer
-            for topic in topics:
-                want_subs.setdefault(topic, set()).add(NODE_NAMES["recorder"])
+    # the recorder and the live view subscribe to a topic once they have seen it published; the run starts
+    # only when they have every topic of the data path, so the recording's counts are the monitor's (the
+    # first verdict came before the recorder had found /copilot/verdict) and the view misses nothing
+    watchers = [NODE_NAMES[n] for n, on in (("recorder", bool(cfg.get("record"))),
+                                            ("live_view", live_view_enabled(cfg))) if on]
+    for node in graph_nodes(cfg):
+        topics = _recorded_topics(node)
+        if node == "source" and cfg["source"]["kind"] != "replay":
+            topics = {"/eeg/raw"}  # a live source or a lab's file publishes the streams it has
+        for topic in topics:
+            for watcher in watchers:
+                want_subs.setdefault(topic, set()).add(watcher)
     return want_nodes, want_subs
 
 
@@ -1037,6 +1138,7 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
     held = None  # a node being restarted while the replay is paused: what _hold_replay returned
     last_counts, stable_since = None, time.monotonic()
     next_sample = 0.0
+    lost: set[str] = set()  # non-essential nodes that ended
     while not interrupt.event.is_set():
         now = time.monotonic()
         if now >= next_sample:
@@ -1050,13 +1152,19 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
                 continue
             if p.spec.name == "source" and source_done_at is not None:
                 continue  # stopped at the end of the run's duration
+            if not p.spec.essential:  # the live view: no part of the data path, the graph runs on
+                if p.spec.name not in lost:
+                    lost.add(p.spec.name)
+                    log(f"{p.spec.name} ended ({describe_exit(p.poll())}: {' | '.join(p.log_tail[-2:])}); "
+                        f"the graph runs on without it")
+                continue
             why = " | ".join(p.log_tail[-3:]) or "no output"
             failures.append(f"{p.spec.name} ({NODE_NAMES[p.spec.name]}) died: {describe_exit(p.poll())}: {why}")
             if cfg["run"]["on_node_death"] == "restart" and p.restarts < int(cfg["run"]["max_restarts"]):
                 log(f"{p.spec.name} died ({describe_exit(p.poll())}); restarting it "
                     f"({p.restarts + 1} of {cfg['run']['max_restarts']})")
                 if p.spec.name != "source" and monitor is not None and source_here \
-                        and cfg["source"]["kind"] == "replay" and source_done_at is None:
+                        and cfg["source"]["kind"] in REPLAY_KINDS and source_done_at is None:
                     # hold the replay until the restarted node is back and subscribed: it misses only
                     # what was in flight when it died
                     held = _hold_replay(cfg, monitor, p.spec.name, log)
@@ -1163,7 +1271,7 @@ def configure_discovery(cfg: dict, domain: int, out_dir: Path, log) -> dict | No
     base.write_text(loopback_profile_xml())
     apply_environment(discovery_environment(mode, peers, base))
     source_env = None
-    if cfg["source"]["kind"] == "replay":
+    if cfg["source"]["kind"] in REPLAY_KINDS:
         # the replay keeps its own writer profile (fast heartbeats) beside the loopback transports
         from eeg_source_node.replay_node import _FASTDDS_PROFILE
 

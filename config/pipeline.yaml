@@ -7,7 +7,9 @@ ros:
   peers: []                # with localhost_only false: hosts to discover by unicast (ROS_STATIC_PEERS), no multicast
 
 source:
-  kind: replay             # replay (WAY-EEG-GAL files) or lsl (live amplifier over Lab Streaming Layer)
+  kind: replay             # replay (WAY-EEG-GAL files), file (a lab's own recording) or lsl (live amplifier over Lab Streaming Layer)
+  recording: ""            # file: an XDF file or one MNE reads (EDF, BDF, BrainVision .vhdr, FIF)
+  channel_map: ""          # file: YAML channel map (eeg_source_node's README); empty = the decoder's names, V, the events' own names
   data_folder: ""          # folder holding P1..P12 as distributed; empty = the embedded synthetic stand-in
   participant: 1
   series: [1]
@@ -42,6 +44,12 @@ sim:
   ros_params: {}           # e.g. --set sim.ros_params.control_period_s=0.005 (a name the node lacks is refused)
 
 record: ""                 # path of an MCAP file to record every topic to; empty = no recording
+
+foxglove:                  # the live view (--foxglove): every topic served to Foxglove / Lichtblick over a WebSocket
+  enabled: false
+  port: 8765               # ws://127.0.0.1:8765 (0 = any free port, in graph.log)
+  host: 127.0.0.1          # loopback only; --network serves it on every interface (0.0.0.0)
+  ros_params: {}           # e.g. --set foxglove.ros_params.thin=['/emg/raw=10'] (bci_tools' README lists them)
 
 run:
   out_dir: runs/latest     # the run's artifacts: report.txt/json, plots, clip, parameters

@@ -95,6 +95,13 @@ _PARAMS = {
     "data_folder": ("", "Folder of the WAY-EEG-GAL dataset (P1/ .. P12/ with HS_Px_Sy.mat, WS_Px_Sy.mat, "
                         "Px_AllLifts.mat; WS files alone also play); empty = the embedded synthetic stand-in, "
                         "generated on first use"),
+    "recording": ("", "A lab's own recording to play instead of WAY-EEG-GAL: XDF, or a file MNE reads (EDF, BDF, "
+                      "BrainVision .vhdr, FIF, ...); participant, series and lifts then do not apply. '' = "
+                      "WAY-EEG-GAL (data_folder)"),
+    "channel_map": ("", "YAML channel map of the recording: which of its channels feed the decoder's 32 EEG and 5 "
+                        "EMG inputs, their units, its event texts as trial events (eeg_source_node.recording_file); "
+                        "'' = the inputs' own names, V from MNE, the events' own names"),
+    "recording_needs_emg": (False, "Refuse a recording without the 5 EMG inputs at 4 kHz (an EEG+EMG decoder)"),
     "participant": (1, "Participant to replay (1..12)"),
     "series": ([1], "Series to replay, in order (integer or list, 1..9)"),
     "lifts": ([], "Consecutive lifts (1-based within each series): the series is streamed from the first one's "
@@ -187,6 +194,9 @@ class ReplayNode(Node):
         # dynamic typing: 'series' takes an integer or a list, numbers an integer or a double; checked below
         p = declare_parameters(self, _PARAMS, dynamic_typing=True)
         self.data_folder = str(p["data_folder"] or "")
+        self.recording_path = str(p["recording"] or "")
+        self.channel_map_path = str(p["channel_map"] or "")
+        self.recording_needs_emg = _as_bool("recording_needs_emg", p["recording_needs_emg"])
         self.participant = _as_int("participant", p["participant"], 1)
         self.series = _as_int_list("series", p["series"])
         if not self.series:
@@ -220,7 +230,9 @@ class ReplayNode(Node):
         del rec
 
         self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
-        self.pubs = {s: self.matches.publisher(self, NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()}
+        # a stream the recording lacks (a lab's file without EMG, kinematics or sensors) has no publisher
+        self.pubs = {s: self.matches.publisher(self, NeuroFrame, t, SIGNAL_PUB_QOS) for s, t in TOPICS.items()
+                     if s in self.plan.streams}
         self.event_pub = self.matches.publisher(self, TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS) if self.publish_clock else None
         self.diag_pub = self.create_publisher(DiagnosticArray, GRAPH_TOPICS["diagnostics"], STATE_QOS)
@@ -262,8 +274,11 @@ class ReplayNode(Node):
         self.create_timer(diag_period_s, self._publish_diagnostics)
 
         per_pass = self.plan.samples_per_pass()
+        what = (f"recording {self.recording_path} ({', '.join(self.sources)}; streams {sorted(self.plan.streams)})"
+                if self.recording_path else
+                f"participant {self.participant}, series {self.series} ({', '.join(self.sources)})")
         self.get_logger().info(
-            f"replaying participant {self.participant}, series {self.series} ({', '.join(self.sources)}), "
+            f"replaying {what}, "
             f"{self.plan.n_lifts} lift(s) ({self.plan.duration_per_pass_s():.1f} s, {per_pass['eeg']} EEG / "
             f"{per_pass['emg']} EMG samples a pass) x {self.repeat or 'forever'} at "
             f"{'as fast as possible' if speed == 0 else f'{speed:g}x'}; {self._chunk_rule()}")
@@ -271,6 +286,13 @@ class ReplayNode(Node):
 
     # ------------------------------------------------------------------ set-up
     def _load_recording(self):
+        if self.recording_path:
+            from bci_data.dataset import EEG_CHANNELS, EEG_RATE_HZ, EMG_CHANNELS, EMG_RATE_HZ
+            from eeg_source_node.recording_file import load_channel_map, read_recording_file
+
+            return read_recording_file(self.recording_path, load_channel_map(self.channel_map_path),
+                                       eeg_channels=EEG_CHANNELS, eeg_rate_hz=EEG_RATE_HZ, emg_channels=EMG_CHANNELS,
+                                       emg_rate_hz=EMG_RATE_HZ, need_emg=self.recording_needs_emg)
         root = self.data_folder if self.data_folder else default_dataset()
         return recording(WayEegGal(root), self.participant, self.series, self.lift_numbers or None)
 

@@ -226,12 +226,21 @@ class ReplayPlan:
             "kinematics": StreamSpec("kinematics", tuple(rec.kin_names), self.eeg_rate_hz, "SI", DATASET_FRAME),
             "sensors": StreamSpec("sensors", SENSOR_STREAM_CHANNELS, self.eeg_rate_hz, "SI", DATASET_FRAME),
         }
+        # a recording without kinematics (no kin_names) or without sensors (sensors None), as a lab's own
+        # file may be, plays neither stream
+        if not rec.kin_names:
+            del self.streams["kinematics"]
+        if rec.sensors is None:
+            del self.streams["sensors"]
+        if rec.emg is None:
+            del self.streams["emg"]
         self._eeg = _as_2d(rec.eeg_uv, "eeg_uv", len(rec.eeg_names), where)
         n = self._eeg.shape[0]
-        self._kin = _as_2d(rec.kin, "kin", len(rec.kin_names), where)
-        self._sensors = _as_2d(rec.sensors, "sensors", len(SENSOR_CHANNELS), where)
+        self._kin = _as_2d(rec.kin, "kin", len(rec.kin_names), where) if rec.kin_names else None
+        self._sensors = (_as_2d(rec.sensors, "sensors", len(SENSOR_CHANNELS), where) if rec.sensors is not None
+                         else None)
         for name, arr in (("kin", self._kin), ("sensors", self._sensors)):
-            if arr.shape[0] != n:
+            if arr is not None and arr.shape[0] != n:
                 raise ValueError(f"{where}: {name} has {arr.shape[0]} samples, eeg_uv has {n}; expected the same")
         self._emg = None if rec.emg is None else _as_2d(rec.emg, "emg", len(rec.emg_names), where)
         self._segments = list(rec.segments())  # (row, n_rows, stream first sample)
@@ -245,7 +254,8 @@ class ReplayPlan:
         self._events = [(int(e.sample_index), EVENT_CODES[e.name], e) for e in rec.events]
         # the trigger channel: each event on its sample's row (rows repeat on every pass, so do the events)
         self._marker = self._marker_column(n)
-        self._sensors = np.concatenate([self._sensors, self._marker[:, None]], axis=1)
+        if self._sensors is not None:
+            self._sensors = np.concatenate([self._sensors, self._marker[:, None]], axis=1)
         self.lift_keys = list(rec.lift_keys)
 
     def _marker_column(self, n_rows: int) -> np.ndarray:
@@ -271,7 +281,8 @@ class ReplayPlan:
     def samples_per_pass(self) -> dict:
         """Samples of each stream in one pass."""
         n = int(self._eeg.shape[0])
-        return {"eeg": n, "emg": 0 if self._emg is None else int(self._emg.shape[0]), "kinematics": n, "sensors": n}
+        return {"eeg": n, "emg": 0 if self._emg is None else int(self._emg.shape[0]),
+                "kinematics": n if self._kin is not None else 0, "sensors": n if self._sensors is not None else 0}
 
     def steps_per_pass(self) -> int:
         """Number of steps (EEG chunks) in one pass at the fixed ``chunk_samples``."""
@@ -335,8 +346,10 @@ class ReplayPlan:
                         eb = r * b + (self._emg_tail if b == n_rows else 0)
                         chunks["emg"] = Chunk("emg", offsets["emg"] + r * (first - offsets["eeg"]),
                                               self._emg[r * a:eb])
-                    chunks["sensors"] = Chunk("sensors", first, self._sensors[a:b])
-                    chunks["kinematics"] = Chunk("kinematics", first, self._kin[a:b])
+                    if self._sensors is not None:
+                        chunks["sensors"] = Chunk("sensors", first, self._sensors[a:b])
+                    if self._kin is not None:
+                        chunks["kinematics"] = Chunk("kinematics", first, self._kin[a:b])
                     end_stream = first - offsets["eeg"] + (b - a)
                     events = []
                     while ev_i < len(self._events) and self._events[ev_i][0] < end_stream:
