@@ -82,6 +82,7 @@ def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_e
     assert schemas["/eeg/raw"].name == "bci_interfaces/msg/NeuroFrame"
     assert schemas["/decoder/midpoint"].name == "geometry_msgs/msg/PointStamped"
     nested = re.findall(r"^MSG: (\S+)$", schemas["/eeg/raw"].data.decode(), flags=re.MULTILINE)
-    assert "std_msgs/msg/Header" in nested and all(n.count("/") == 2 for n in nested), nested
+    # nested types named as the fields reference them (pkg/Type), which Foxglove's parser needs
+    assert "std_msgs/Header" in nested and all(n.count("/") == 1 for n in nested), nested
     np.testing.assert_array_equal(np.concatenate(eeg_back), np.concatenate(sent))
     assert "/eeg/raw: 25" in log

@@ -116,7 +116,7 @@ class LiveViewNode(Node):
                        for r in ("joint_states", "hand", "target", "kinematics", "eeg")}
         self._msg_types = {}
         self.server = foxglove.start_server(name="bci-copilot live view", host=str(p["host"]), port=int(p["port"]),
-                                            server_listener=_Listener(self), asset_handler=self._asset)
+                                            server_listener=_listener(self), asset_handler=self._asset)
         self._derived = self._make_derived_channels()
         self._publish_robot_description()
         self.create_timer(float(p["discovery_period_s"]), self._discover)
@@ -271,15 +271,18 @@ class LiveViewNode(Node):
             print(f"live view served {summary}", flush=True)
 
 
-class _Listener:
-    """The WebSocket server's callbacks: a new subscriber of /robot_description gets the URDF again."""
+def _listener(node: "LiveViewNode"):
+    """The WebSocket server's callbacks (foxglove.websocket.ServerListener)."""
+    from foxglove.websocket import ServerListener
 
-    def __init__(self, node: LiveViewNode):
-        self._node = node
+    class Listener(ServerListener):
+        """A new subscriber of /robot_description gets the URDF again (it is sent once, not latched)."""
 
-    def on_subscribe(self, client, channel) -> None:
-        if channel.topic == "/robot_description":
-            self._node._publish_robot_description()
+        def on_subscribe(self, client, channel) -> None:
+            if channel.topic == "/robot_description":
+                node._publish_robot_description()
+
+    return Listener()
 
 
 def _parse_thin(items) -> dict[str, float]:

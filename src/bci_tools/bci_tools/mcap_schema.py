@@ -2,8 +2,11 @@
 
 A schema of encoding `ros2msg` is named by the type's full name, ``pkg/msg/Type`` (as rosbag2 names it, and
 as ``ros2 bag`` and the bag readers look types up), and holds the type's .msg text followed, for each nested
-type, by a line of 80 '=', a line ``MSG: pkg/msg/Type`` and that type's text (rosbag2's "Message Definition
-Encoding").
+type, by a line of 80 '=', a line ``MSG: pkg/Type`` and that type's text (rosbag2's "Message Definition
+Encoding"). A nested type is named as the .msg fields reference it, ``pkg/Type`` (``std_msgs/Header``):
+Foxglove's parser (``@foxglove/rosmsg``, used by the Foxglove and Lichtblick apps and by the reference
+WebSocket client) resolves a field's type by that exact name, and refused ``MSG: std_msgs/msg/Header``
+("Expected 1 top level type definition for 'std_msgs/Header'"); ``mcap_ros2``'s decoder reads either.
 """
 from __future__ import annotations
 
@@ -86,6 +89,7 @@ def message_definition(type_name: str) -> str:
             continue
         seen.add(dep)
         text = find_msg_file(dep).read_text()
-        parts.append(f"{_SEPARATOR}\nMSG: {dep}\n{text.rstrip(chr(10))}")
+        dep_pkg, _, dep_name = _split(dep)
+        parts.append(f"{_SEPARATOR}\nMSG: {dep_pkg}/{dep_name}\n{text.rstrip(chr(10))}")
         queue.extend(_field_types(text, dep.split("/")[0]))
     return "\n".join(parts) + "\n"
