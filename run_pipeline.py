@@ -587,6 +587,9 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
     fox = cfg.get("foxglove") or {}
     if live_view_enabled(cfg) and "live_view" in nodes:
         view = dict(host=str(fox["host"]), port=int(fox["port"]))
+        if cfg.get("record"):  # the derived channels (robot, frames, markers, plots) beside the run's recording
+            rec = Path(cfg["record"]).expanduser().resolve()
+            view["record_path"] = str(rec.with_name(rec.stem + ".view.mcap"))
         if s["kind"] == "replay" and prepared.get("data_folder"):
             # the markers are mapped into the robot's frame as the simulator maps its targets
             view.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))

@@ -33,7 +33,9 @@ channel                     schema                          rate     what
 Markers are mapped from the dataset's frame (way_eeg_gal) into ``panda_link0`` by the simulator's
 workspace map, built from the same parameters (``map_file``, ``map_fit_dataset``, ...). The URDF's
 ``package://example-robot-data/...`` meshes are served to the app by the WebSocket's asset requests.
-Derived channels are computed only while a client subscribes to them.
+Derived channels are computed only while a client subscribes to them (or ``record_path`` records them:
+run_pipeline.py --record RUN.mcap --foxglove writes them to RUN.view.mcap, which Foxglove opens together
+with RUN.mcap).
 """
 from __future__ import annotations
 
@@ -83,6 +85,8 @@ PARAMS = {
     "map_fit_dataset": ("", "WAY-EEG-GAL folder the simulator fits its map on ('' = its parameter defaults)"),
     "map_fit_participant": (1, "participant whose lifts the map is fitted on"),
     "niceness": (10, "added to the process's niceness at start (the graph's nodes go first)"),
+    "record_path": ("", "MCAP file to write the derived channels to (/robot_description, /tf, /live_view/*), to open "
+                        "beside the run's own recording; '' = none"),
 }
 
 
@@ -118,6 +122,11 @@ class LiveViewNode(Node):
         self.server = foxglove.start_server(name="bci-copilot live view", host=str(p["host"]), port=int(p["port"]),
                                             server_listener=_listener(self), asset_handler=self._asset)
         self._derived = self._make_derived_channels()
+        self._mcap = None
+        if p["record_path"]:
+            Path(p["record_path"]).parent.mkdir(parents=True, exist_ok=True)
+            self._mcap = foxglove.open_mcap(str(p["record_path"]), allow_overwrite=True,
+                                            channel_filter=lambda ch: ch.topic in DERIVED_CHANNELS)
         self._publish_robot_description()
         self.create_timer(float(p["discovery_period_s"]), self._discover)
         self._discover()
@@ -266,6 +275,8 @@ class LiveViewNode(Node):
         """Stop the WebSocket server (called by run_node before the node is destroyed)."""
         try:
             self.server.stop()
+            if self._mcap is not None:
+                self._mcap.close()
         finally:
             summary = ", ".join(f"{t}: {n}" for t, n in sorted(self.counts.items()))
             print(f"live view served {summary}", flush=True)

@@ -6,7 +6,9 @@ BrainVision, FIF, ...), its channels mapped onto the decoder's inputs by a chann
 speeds and sample counters). It refuses, before anything is published, a file that cannot be read in
 full (truncated or corrupt), whose channels cannot fill the decoder's inputs, or whose rate is not the
 graph's (500 Hz EEG, 4 kHz EMG; no resampling is done): a :class:`RecordingError` naming the file, what
-is missing and what was expected.
+is missing and what was expected. Truncation is found by the file's own bookkeeping where the readers
+pass over it: an XDF stream's footer (its sample count), an EDF/BDF header's count of data records;
+other formats as their MNE reader finds it.
 
 The channel map (YAML; every key optional)::
 
@@ -271,9 +273,30 @@ def _trial_events(events: list, cmap: ChannelMap, t0_s: float, rate_hz: float, n
     return out
 
 
+def _check_edf_complete(path: Path) -> None:
+    """An EDF/BDF file must hold the data records its header declares: MNE reads a truncated one up to where
+    it ends (a warning at most)."""
+    width = 3 if path.suffix.lower() == ".bdf" else 2  # bytes per sample
+    with open(path, "rb") as f:
+        head = f.read(256)
+        try:
+            header_bytes, n_records, n_signals = int(head[184:192]), int(head[236:244]), int(head[252:256])
+        except ValueError:
+            raise RecordingError(path, "its header is not an EDF/BDF header", "a complete EDF or BDF file") from None
+        f.seek(256 + n_signals * 216)  # label 16, transducer 80, unit 8, 4 x min/max 8, prefilter 80
+        per_record = [int(f.read(8)) for _ in range(n_signals)]
+    want = header_bytes + max(0, n_records) * sum(per_record) * width
+    have = path.stat().st_size
+    if have < want:
+        raise RecordingError(path, f"the file is truncated: {have} bytes, its header declares {n_records} data "
+                                   f"records ({want} bytes)", "a complete EDF or BDF file")
+
+
 def _read_mne(path: Path, cmap: ChannelMap):
     import mne
 
+    if path.suffix.lower() in (".edf", ".bdf"):
+        _check_edf_complete(path)
     try:
         raw = mne.io.read_raw(str(path), preload=True, verbose="error")
     except Exception as e:  # noqa: BLE001 - any reader failure is a file the replay cannot play
@@ -299,6 +322,9 @@ def _read_xdf(path: Path, cmap: ChannelMap):
     eeg = _xdf_stream(path, streams, sel.get("eeg") or {"type": "EEG"}, "EEG")
     emg = _xdf_stream(path, streams, sel["emg"], "EMG") if sel.get("emg") else None
     markers = _xdf_stream(path, streams, sel.get("markers") or {"type": "Markers"}, "markers", required=False)
+    for s in (eeg, emg, markers):
+        if s is not None:
+            _check_xdf_complete(path, s)
     out = {"eeg": _xdf_signal(path, eeg), "emg": _xdf_signal(path, emg) if emg is not None else None}
     events = []
     if markers is not None:
@@ -320,6 +346,25 @@ def _xdf_stream(path, streams, want: dict, what: str, required: bool = True):
         raise RecordingError(path, f"no {what} stream with {want} (streams: {have})",
                              f"an XDF stream matching {want} (set xdf.{what.lower()} in the channel map)")
     return hits[0]
+
+
+def _check_xdf_complete(path, s) -> None:
+    """A stream's footer (written when the recording ends) must be there and count the samples read: pyxdf
+    reads a truncated file up to where it ends, without saying so."""
+    name = s["info"]["name"][0]
+    footer = s.get("footer") or {}
+    info = footer.get("info") or {}
+    if not info:
+        raise RecordingError(path, f"stream {name!r} has no footer: the file is truncated (or its recording did not "
+                                   f"end)", "a complete XDF file, as LabRecorder writes it when the recording stops")
+    try:
+        declared = int(info["sample_count"][0])
+    except (KeyError, IndexError, ValueError, TypeError):
+        return
+    got = len(s["time_stamps"])
+    if got != declared:
+        raise RecordingError(path, f"stream {name!r} holds {got} samples, its footer counts {declared}: the file is "
+                                   f"truncated or corrupt", "a complete XDF file")
 
 
 def _xdf_signal(path, s) -> _Stream:
