@@ -145,7 +145,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     p.add_argument("--peers", metavar="HOST[,HOST]",
                    help="with --network: discover these hosts by unicast instead of multicast")
     p.add_argument("--nodes", metavar="NODE[,NODE]",
-                   help="start only these nodes here (of source, decoder, copilot, sim, recorder; default all): "
+                   help="start only these nodes here (of source, decoder, copilot, sim, recorder, live_view; default all): "
                         "the rest of the graph runs on other hosts")
     mon = p.add_mutually_exclusive_group()
     mon.add_argument("--monitor", dest="monitor", action="store_true", default=None,

@@ -47,8 +47,10 @@ class RateLimiter:
         """True when a message at ``now_s`` (s, monotonic) goes out; then the next waits one period."""
         if now_s < self._next_s:
             return False
-        # the next slot follows the previous one (steady rate), unless that fell far behind
-        self._next_s = max(self._next_s + self.period_s, now_s) if np.isfinite(self._next_s) else now_s + self.period_s
+        # the slots keep their cadence (a message a little after its slot does not push the next one back),
+        # and start again from now after a pause longer than a period
+        late_s = now_s - self._next_s
+        self._next_s = (self._next_s if late_s < self.period_s else now_s) + self.period_s
         return True
 
 

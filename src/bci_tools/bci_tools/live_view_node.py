@@ -142,8 +142,13 @@ class LiveViewNode(Node):
         self._asset_root = example_robot_data_dir().parent.resolve()  # package://example-robot-data/ -> here
         self.frames = RobotFrames(urdf)
         self.map = _workspace_map(p)
+        from mujoco_sim_node.scene import SceneConfig
+
+        # the object as the simulator places it: the grasp point 1.5 cm below its top (scene.SceneConfig)
         grasp, _ = self.map.apply(np.asarray(_sim_default("grasp_point_m"), float))
-        self._scene.object_m = np.asarray(grasp, float).reshape(3) + np.array([0.0, 0.0, 0.025])
+        half = np.asarray(SceneConfig().object_half_size_m, float)
+        self._scene.object_m = np.asarray(grasp, float).reshape(3) - np.array([0.0, 0.0, half[2] - 0.015])
+        self._scene.object_size_m = tuple(2 * half)
 
     def _make_derived_channels(self) -> dict:
         fg = self._fg
