@@ -616,12 +616,13 @@ def scheduling_summary(cfg: dict, group) -> dict:
     from bci_common.realtime import describe_process, probe_priority
 
     prio = realtime_priority(cfg)
-    order = ("source", "decoder", "copilot", "sim", "recorder")
+    order = ("source", "decoder", "copilot", "sim", "recorder", "live_view")
     running = sorted((name for name, mp in group.procs.items() if mp.poll() is None),
                      key=lambda n: order.index(n) if n in order else len(order))
     nodes = {name: describe_process(group.procs[name].pid) for name in running}
     out = {"asked": f"SCHED_FIFO {prio}" if prio else "time-shared", "nodes": nodes}
-    if prio and not all(v.startswith("SCHED_FIFO") for k, v in nodes.items() if k != "recorder"):
+    # the recorder and the live view are time-shared on purpose: no part of the data path
+    if prio and not all(v.startswith("SCHED_FIFO") for k, v in nodes.items() if k not in ("recorder", "live_view")):
         held, how = probe_priority(prio)
         out["why"] = how if not held else "a node could not take it (its log says why)"
     elif not prio:
