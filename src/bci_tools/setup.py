@@ -14,7 +14,11 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="Tools for the graph's topics: topic list/echo/hz, a capturing subscriber, the MCAP recorder.",
+    description="Tools for the graph's topics: topic list/echo/hz, a capturing subscriber, the MCAP recorder, "
+                "the Foxglove live view.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "live_view_node = bci_tools.live_view_node:main",
+        "mcap_recorder_node = bci_tools.mcap_recorder_node:main",
+    ]},
 )

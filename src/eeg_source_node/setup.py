@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="WAY-EEG-GAL reader, synthetic stand-in, replay node and Lab Streaming Layer acquisition node.",
+    description="Replay node (WAY-EEG-GAL or a lab's own XDF, EDF, BDF, BrainVision or FIF file) and Lab "
+                "Streaming Layer acquisition node.",
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "replay_node = eeg_source_node.replay_node:main",
