@@ -7,6 +7,12 @@ Run::
 
     python -m eeg_source_node.replay_node --ros-args -p participant:=1 -p series:=[1] -p lifts:=[1,2] \\
         -p speed:=1.0 -p data_folder:=/data/way-eeg-gal
+    python -m eeg_source_node.replay_node --ros-args -p recording:=session.xdf -p channel_map:=lab.yaml
+
+With ``recording`` set it plays a lab's own file instead (XDF, or one MNE reads: EDF, BDF, BrainVision,
+FIF), read by ``eeg_source_node.recording_file`` through its channel map into the same kind of recording,
+so the same plan, player and publishers play it; a stream the file lacks (kinematics, EMG, sensors) has no
+publisher.
 
 Publishes (QoS from :mod:`bci_common.qos`; every name relative, so a namespace applies, except /clock,
 which ROS time sources read by its absolute name):
