@@ -519,8 +519,6 @@ def check_recording(cfg: dict, prepared: dict, log) -> None:
         f"{' + sensors' if rec.sensors is not None else ''}, {len(rec.events)} trial events ({', '.join(names)}), "
         f"no kinematics")
     prepared["recording"] = str(Path(s["recording"]).expanduser().resolve())
-    prepared["recording_streams"] = ["eeg"] + (["emg"] if rec.emg is not None else []) + (
-        ["sensors"] if rec.sensors is not None else [])
     if rec.sensors is None and cfg["copilot"]["enabled"] and cfg["copilot"]["use_sensors"]:
         log("the recording has no grip/load force or object height: the copilot's label model alone drives its "
             "state machine (copilot.use_sensors false)")
