@@ -1,5 +1,5 @@
 """Stand-in generation and dataset reading: time per series, file sizes, the stand-in's figures next to
-the real participant's (P1: shared/WAY-EEG-GAL.md), a PNG of one lift, and how far the EMG alone gives
+the real participant's (P1: docs/way-eeg-gal.md), a PNG of one lift, and how far the EMG alone gives
 the hand's position away.
 
     python benchmarks/standin_benchmark.py [--out DIR] [--participants 1] [--series 1 2 3]

@@ -378,7 +378,7 @@ def test_every_participant_lead_is_drawn_from_one_distribution():
 
 
 # ---------------------------------------------------------------------------------------------
-# the real files' conventions: AllLifts within P1's figures (shared/WAY-EEG-GAL.md)
+# the real files' conventions: AllLifts within P1's figures (docs/way-eeg-gal.md)
 # ---------------------------------------------------------------------------------------------
 SEED = 1234  # the session fixture's seed
 

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 LAYOUT = ROOT / "config" / "foxglove" / "bci_copilot_layout.json"
 CLIENT = ROOT / "tests" / "foxglove_client"
 
-#: messages a second at 1x (DESIGN.md; the replay's 20 ms chunks, the decoder's step of 50 samples, the
+#: messages a second at 1x (docs/design.md; the replay's 20 ms chunks, the decoder's step of 50 samples, the
 #: simulator's publish_rate_hz) and the live view's own channels at most
 DOCUMENTED_RATE_HZ = {"/eeg/raw": 50.0, "/emg/raw": 50.0, "/kinematics/true": 50.0, "/sensors/grasp": 50.0,
                       "/clock": 50.0, "/decoder/hand": 10.0, "/decoder/midpoint": 10.0, "/copilot/verdict": 10.0,

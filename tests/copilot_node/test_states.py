@@ -10,7 +10,7 @@ from copilot_node.states import (STATE_NAMES, UNLABELLED, MotionState, motion_st
                                  state_name)
 from bci_data.dataset import LiftEvents
 
-# P1's mean event times (WAY-EEG-GAL.md), seconds of window time
+# P1's mean event times (docs/way-eeg-gal.md), seconds of window time
 EVENTS = LiftEvents(led_on_s=2.0, led_off_s=5.61, hand_start_s=2.34, first_digit_touch_s=3.07,
                     both_digit_touch_s=3.09, load_phase_start_s=3.14, lift_off_s=3.35, replace_s=6.38,
                     both_released_s=6.60, hand_stop_s=7.12, grip_aperture_max_s=2.88)

@@ -10,7 +10,7 @@ __all__ = ["TOPICS", "SIGNAL_TOPICS", "SENSOR_CHANNELS", "MARKER_CHANNEL", "SENS
            "marker_value", "marker_events", "TRIAL_START", "LED_ON", "LED_OFF", "TRIAL_END",
            "EVENT_NAMES", "EVENT_CODES", "EVENT_ORDER", "DATASET_FRAME", "ROBOT_BASE_FRAME"]
 
-#: Every topic of the graph by role, as relative names (DESIGN.md's table, without the leading '/').
+#: Every topic of the graph by role, as relative names (docs/design.md's table, without the leading '/').
 TOPICS = {
     "eeg": "eeg/raw",
     "emg": "emg/raw",

@@ -13,7 +13,7 @@ Reads the files exactly as distributed (MATLAB 5 MAT-files, read with :func:`sci
     struct ``P`` with ``AllLifts`` (lifts x 43 double) and ``ColNames`` (43 x 1 cell).
 
 Everything is converted to SI on reading: EEG from the stored 0.1 uV units to microvolts (float32),
-positions from cm to m; forces stay in N. The real files' conventions (``../shared/WAY-EEG-GAL.md``,
+positions from cm to m; forces stay in N. The real files' conventions (``docs/way-eeg-gal.md``,
 "Where a window sits in the series") are kept:
 
 - ``ws.win(k).trial_start_time`` and AllLifts ``StartTime`` are the LED-on time on the continuous

@@ -2,7 +2,7 @@
 
 What an amplifier delivers is the continuous series (``HS_Px_Sy.mat``); the lifts' windows
 (``WS_Px_Sy.mat``) are cut from it, and in the weight series consecutive windows overlap (see
-``shared/WAY-EEG-GAL.md``, "Where a window sits in the series"). This module holds the layer
+``docs/way-eeg-gal.md``, "Where a window sits in the series"). This module holds the layer
 "lifts -> continuously filtered series -> samples owned by one lift" that training, evaluation and
 the replay share:
 

@@ -1,6 +1,6 @@
 """Splits by lift, and the check that no sample lies in two sets (ROS-free).
 
-Protocol (DESIGN.md): per participant, a seeded shuffle of the lifts, ``n_val`` (30) for validation,
+Protocol (docs/design.md): per participant, a seeded shuffle of the lifts, ``n_val`` (30) for validation,
 ``n_test`` (30) for test, the rest for training (:func:`split_lifts`); leave-one-series-out
 (:func:`leave_one_series_out`) is the stricter protocol beside it: one whole series is the test set,
 so no lift of the test set was recorded between training lifts.

@@ -4,7 +4,7 @@ A copilot belongs to one sensor mode (``copilot_node.sensor_modes``: ``none``, E
 headline; ``recorded``, the participant's recorded grasp drives the state machine: it is told the
 true motion phase; ``robot``, the robot's touch); every table names it. Its points are scored per
 machine mode that occurs in it (with sensors: driven by them, and, as if they went silent, the label
-model alone). For the test lifts: the headline figures of DESIGN.md (midpoint PCC per axis, their
+model alone). For the test lifts: the headline figures of docs/design.md (midpoint PCC per axis, their
 mean, RMSE in cm, with 95 % bootstrap intervals over test lifts; the paper's concatenated PCC only
 under that name) before and after gating, on two sets of points:
 

@@ -23,7 +23,7 @@ target``, as well as an optional fixed ``margin``. The copilot's default is thre
 test set as large as the validation set then keeps less than the target with a probability of about
 2 % (the difference of two such fractions has a standard deviation of about sqrt(2) se).
 
-PCC here is the headline PCC of DESIGN.md's evaluation protocol: the mean over x, y and z of the
+PCC here is the headline PCC of the evaluation protocol (docs/design.md): the mean over x, y and z of the
 midpoint's per-axis Pearson correlation (``decoder_node.metrics.mean_axis_pcc``, the project's one
 PCC). The paper's concatenated PCC is not used for calibration: the offsets between the axes' means
 dominate it, so dropping the points of a phase far from the mean (the rest phase) raises it whether

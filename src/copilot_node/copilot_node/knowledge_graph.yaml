@@ -11,10 +11,10 @@
 #              a reset, not as a refused transition).
 # label_model  how the machine follows the label model alone when sensors are off or silent.
 #
-# mean_duration_s of each state: its mean duration in WAY-EEG-GAL (P1's event times, WAY-EEG-GAL.md;
+# mean_duration_s of each state: its mean duration in WAY-EEG-GAL (P1's event times, docs/way-eeg-gal.md;
 # RETURNING: from release to the window's end, plus the 2 s before the next lift's LED cue).
 #
-# Levels are physiological, fixed from the dataset's figures (WAY-EEG-GAL.md), never tuned to a score.
+# Levels are physiological, fixed from the dataset's figures (docs/way-eeg-gal.md), never tuned to a score.
 name: way_eeg_gal_grasp_and_lift
 version: 1
 initial_state: RETURNING

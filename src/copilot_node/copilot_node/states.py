@@ -2,7 +2,7 @@
 
 The five states follow the task's phases (bci_interfaces/CopilotVerdict holds the same constants).
 Each sample of a lift is labelled from the lift's event times (seconds of window time, LED on = 2 s;
-see WAY-EEG-GAL.md and ``bci_data.dataset.LiftEvents``):
+see docs/way-eeg-gal.md and ``bci_data.dataset.LiftEvents``):
 
 =========  ==========================================  ==========================================
 state      from (inclusive)                            to (exclusive)

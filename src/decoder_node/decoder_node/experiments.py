@@ -12,7 +12,7 @@ Usage (``--data`` defaults to the embedded stand-in; every command prints its ta
     python -m decoder_node.experiments ablation --participants 1
     python -m decoder_node.experiments loso --participants 1 --model ridge [--test-series 1 2]
 
-Protocol (DESIGN.md): per participant a seeded shuffle of the lifts, ``--n-val`` (30) validation and
+Protocol (docs/design.md): per participant a seeded shuffle of the lifts, ``--n-val`` (30) validation and
 ``--n-test`` (30) test lifts, the rest for training; normalisation fitted on the training lifts; Adam
 on MSE; early stopping and model selection on the validation MSE; test lifts scored once.
 Each lift is its owned samples of the continuously filtered series (``bci_data.series``), so no

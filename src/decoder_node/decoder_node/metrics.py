@@ -1,6 +1,6 @@
 """Decoding metrics: Pearson correlation and RMSE on the index-thumb midpoint, and per output.
 
-Conventions (DESIGN.md, Evaluation protocol): the headline figures are, on the index-thumb
+Conventions (docs/design.md, Evaluation protocol): the headline figures are, on the index-thumb
 midpoint, the Pearson correlation coefficient (PCC) per axis, the mean of the three axes' PCCs and
 the RMSE in centimetres (over the x, y and z values), each beside the floor of a predictor that
 always outputs the training mean (PCC 0 by definition, since a constant carries no correlation) and

@@ -1,7 +1,7 @@
 """Hand paths of a grasp-and-lift, for driving and testing the simulator.
 
 :func:`synthetic_lift` writes one lift's index, thumb and midpoint path in ``way_eeg_gal`` (m) from the
-WAY-EEG-GAL event timing of a real participant (shared/WAY-EEG-GAL.md: hand start 2.34 s, first touch
+WAY-EEG-GAL event timing of a real participant (docs/way-eeg-gal.md: hand start 2.34 s, first touch
 3.07 s, lift-off 3.35 s, LED off 5.61 s, replace 6.38 s, released 6.60 s, hand stop 7.12 s): a minimum-jerk
 reach with a small arc, the grip aperture opening to 12.8 cm and closing on the object, a lift of a few
 centimetres, hold, replace, release and a minimum-jerk return. :func:`lift_path_from_dataset` takes the

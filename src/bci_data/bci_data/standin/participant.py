@@ -1,6 +1,6 @@
 """One simulated participant's fixed properties: timing, hand geometry, EEG mixing, amplitudes.
 
-Participant 1 takes the real P1's published means (shared/WAY-EEG-GAL.md); the others are drawn
+Participant 1 takes the real P1's published means (docs/way-eeg-gal.md); the others are drawn
 around them, so that participants differ as real ones do.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The series plan: conditions, event times of every lift and where each window sits in the series.
 
 The real protocol's make-up, P1's event-time distributions and P1's spacing of lifts by block type
-(shared/WAY-EEG-GAL.md, "Where a window sits in the series").
+(docs/way-eeg-gal.md, "Where a window sits in the series").
 """
 from __future__ import annotations
 
