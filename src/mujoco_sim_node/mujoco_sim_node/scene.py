@@ -112,6 +112,12 @@ class PandaScene:
     camera_name: str = "workspace"
     object_home_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    @property
+    def grasp_offset_m(self) -> np.ndarray:
+        """The grasp point (where the tool centre point is when the hand holds the object) relative to the
+        object's centre, m."""
+        return np.array([0.0, 0.0, float(self.config.object_half_size_m[2]) - GRASP_BELOW_TOP_M])
+
     def reset(self, data: mujoco.MjData, q_arm_rad=READY_POSE_RAD, finger_opening_m: float = FINGER_OPENING_MAX_M):
         """Put the arm at ``q_arm_rad`` at rest, the gripper open and the object on the table."""
         mujoco.mj_resetData(self.model, data)

@@ -27,6 +27,7 @@ from .ik import IKConfig, PandaIK
 from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, GRASP_POSTURE_RAD,
                     JOINT_VELOCITY_LIMIT_RAD_S)
 from .scene import PandaScene, SceneConfig, build_scene
+from .touch import RobotTouch
 from .trajectory import JointTrajectory
 from .workspace import SOURCE_FRAME, WorkspaceMap
 
@@ -184,6 +185,10 @@ class PandaSimulation:
         self.history = {k: PathRing(n_hist) for k in ("target", "true", "ee")}
         self._record_every = max(1, int(round(self.config.record_period_s / self.dt_s)))
         self.step_wall_s = 0.0  # wall time spent stepping physics
+        self.touch = RobotTouch(self.scene)
+        self._touch_period_s: float | None = None  # the touch stream (enable_touch_stream), off by default
+        self._touch_next_s = self._touch_next_index = 0
+        self._touch_rows: list[tuple] = []
         self._record()
 
     # --- state ------------------------------------------------------------------------------------
@@ -335,6 +340,77 @@ class PandaSimulation:
         self.finger_command_m = opening
         return opening
 
+    def place_arm(self, point_m, frame_id: str = SOURCE_FRAME) -> bool:
+        """Put the arm at rest with its tool centre point at ``point_m`` (IK from the posture), without
+        moving through the scene: where a lift starts (a replayed lift's first hand position), so that the
+        way there cannot knock the object over. The object stays where it is. False when the point is
+        unusable (not finite, unknown frame)."""
+        base, _, problem = self.to_base(point_m, frame_id)
+        if base is None:
+            return False
+        q = self.ik.solve(base, self.ik.ready_pose_rad.copy()).q_rad
+        sc, d = self.scene, self.data
+        d.qpos[sc.arm_qpos_adr] = q
+        d.qvel[sc.arm_dof_adr] = 0.0
+        d.ctrl[sc.arm_actuator_ids] = q
+        self.traj = JointTrajectory(q, limit_fraction=self.config.limit_fraction,
+                                    min_duration_s=self.config.min_segment_s)
+        self._q_cmd = q.copy()
+        self.q_goal_rad = q.copy()
+        self._last_goal = None
+        self._last_arrival_s = None
+        mujoco.mj_forward(self.model, d)
+        return True
+
+    def reset_object(self) -> None:
+        """Put the object back at its home on the table, upright and at rest (a new lift)."""
+        a, dof = self.scene.object_qpos_adr, self.model.jnt_dofadr[self.model.body_jntadr[self.scene.object_body_id]]
+        self.data.qpos[a:a + 3] = self.scene.object_home_m
+        self.data.qpos[a + 3:a + 7] = (1.0, 0.0, 0.0, 0.0)
+        self.data.qvel[dof:dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def enable_touch_stream(self, period_s: float, first_time_s: float, first_index: int) -> None:
+        """Record the robot's touch (:class:`~mujoco_sim_node.touch.TouchSample` channels) on a sample grid:
+        sample ``first_index + j`` at simulation time ``first_time_s + j * period_s``, each the reading after
+        the last physics step at or before that time (at most one step old). Stretches the simulation
+        jumps over (:meth:`jump_to`) get no samples: the indices skip them."""
+        if not (np.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s must be > 0 s, got {period_s!r}")
+        self._touch_period_s = float(period_s)
+        self._touch_next_s, self._touch_next_index = float(first_time_s), int(first_index)
+
+    def take_touch_samples(self) -> list[tuple[int, np.ndarray]]:
+        """The touch samples recorded since the last call, as runs of consecutive indices:
+        [(first_index, (n, 3) array of grip_force_n, load_force_n, object_height_m)]."""
+        rows, self._touch_rows = self._touch_rows, []
+        runs: list[tuple[int, list]] = []
+        for k, *v in rows:
+            if runs and k == runs[-1][0] + len(runs[-1][1]):
+                runs[-1][1].append(v)
+            else:
+                runs.append((k, [v]))
+        return [(k, np.asarray(v, float).reshape(-1, 3)) for k, v in runs]
+
+    def _touch_due(self) -> None:
+        """Record the touch samples due by now (the current reading for each)."""
+        t = self.data.time + 1e-9
+        if t < self._touch_next_s:
+            return
+        s = self.touch.read(self.data).channels()
+        while self._touch_next_s <= t:
+            self._touch_rows.append((self._touch_next_index, *s))
+            self._touch_next_index += 1
+            self._touch_next_s += self._touch_period_s
+
+    def _touch_skip_to(self, t_s: float) -> None:
+        """Move the touch grid past a jump to ``t_s`` without samples."""
+        if self._touch_period_s is None or t_s < self._touch_next_s:
+            return
+        n = int(np.floor((t_s - self._touch_next_s) / self._touch_period_s + 1e-9)) + 1
+        self._touch_next_index += n
+        self._touch_next_s += n * self._touch_period_s
+
     # --- stepping ---------------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:
         """Advance the physics by ``n_steps`` steps of ``dt_s``.
@@ -367,10 +443,13 @@ class PandaSimulation:
         d.ctrl[sc.gripper_actuator_id] = self.finger_command_m
         speed = np.empty((n, arm_dof.size))
         steps = self.counters["physics_steps"]
+        touch = self._touch_period_s is not None
         for k in range(n):
             d.ctrl[arm_ids] = ctrl[k]
             mujoco.mj_step(m, d)
             speed[k] = d.qvel[arm_dof]
+            if touch:
+                self._touch_due()
             steps += 1
             if steps % self._record_every == 0:
                 self._record()
@@ -398,6 +477,7 @@ class PandaSimulation:
         if not jump > 0:
             return 0.0
         m, d, sc = self.model, self.data, self.scene
+        self._touch_skip_to(float(t_s))
         q, qd = self.traj.sample_many(np.array([float(t_s)]))
         d.qpos[sc.arm_qpos_adr] = q[0]
         d.qvel[sc.arm_dof_adr] = qd[0]
