@@ -24,6 +24,7 @@ TOPICS = {
     "target": "copilot/target",
     "joint_states": "joint_states",
     "ee_pose": "arm/ee_pose",
+    "robot_touch": "robot/touch",
     "diagnostics": "diagnostics",
 }
 #: The source's signal streams (bci_interfaces/NeuroFrame), stream name -> topic.

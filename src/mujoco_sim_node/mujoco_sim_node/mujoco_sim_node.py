@@ -37,6 +37,8 @@ from .replay_clock import FollowedClock
 from .robot import ARM_JOINTS, BASE_FRAME, FINGER_JOINTS
 from .scene import SceneConfig
 from .simulation import ACCEPTED, PandaSimulation, SimConfig
+from .task_outcome import THRESHOLD_PARAMS, thresholds_from_params
+from .touch import TOUCH_CHANNELS
 from .workspace import DEFAULT_BOX_MAX_M, DEFAULT_BOX_MIN_M, WorkspaceMap
 
 #: Default source range and yaw: fitted on the embedded stand-in's participant 1 (series 1 lifts).
@@ -97,7 +99,18 @@ PARAMS = {
     "limit_fraction": (0.9, "fraction of the joint velocity/acceleration limits planned with"),
     "aperture_closed_m": (0.04, "m, index-thumb aperture that closes the gripper"),
     "aperture_open_m": (0.10, "m, aperture that opens it fully"),
+    "grasp_point_from_dataset": (True, "with map_fit_dataset: the object is placed where its lifts grasp it (the "
+                                 "mean index-thumb midpoint at first digit touch), not at grasp_point_m"),
+    "publish_touch": (True, "publish robot/touch (bci_interfaces/NeuroFrame: grip_force_n, load_force_n, "
+                      "object_height_m from the simulated finger contacts) on the EEG's sample clock, once "
+                      "/trial/events has given it"),
+    "touch_rate_hz": (500.0, "Hz, robot/touch sample rate: the EEG's, whose sample indices it shares"),
+    "task_outcome": (True, "score each lift (reached, grasped, lifted, replaced, dropped) from the /trial/events "
+                     "lift boundaries, on /diagnostics"),
+    "reset_object_at_cue": (True, "at each lift's LED-on, put the object back home unless a finger touches it"),
+    **THRESHOLD_PARAMS,
     "render_path": ("", "clip written while running (.mp4 or .gif), with a PNG still beside it; '' = off"),
+    "render_label": ("", "text drawn in the clip's frames (the target source, e.g. 'decoder + copilot'); '' = none"),
     "render_fps": (10.0, "frames per second of simulation time"),
     "render_width": (480, "pixels"),
     "render_height": (360, "pixels"),
@@ -114,8 +127,8 @@ class MujocoSimNode(Node):
         target_type = str(P("target_type"))
         if target_type not in ("point", "neuroframe_midpoint"):
             raise ValueError(f"parameter target_type is {target_type!r}; expected 'point' or 'neuroframe_midpoint'")
-        self.map = self._make_map(P)
-        grasp, _ = self.map.apply(np.asarray(P("grasp_point_m"), float))
+        self.map, self.grasp_point_m = self._make_map(P)
+        grasp, _ = self.map.apply(self.grasp_point_m)
         scene = SceneConfig(timestep_s=float(P("physics_timestep_s")), box_min_m=tuple(self.map.box_min_m),
                             box_max_m=tuple(self.map.box_max_m), object_position_m=tuple(grasp))
         ik = IKConfig(tolerance_m=float(P("ik_tolerance_m")), reach_tolerance_m=float(P("ik_reach_tolerance_m")),
@@ -187,6 +200,7 @@ class MujocoSimNode(Node):
             self.matches.subscription(self, NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
         if self.followed is not None:
             self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
+        self._setup_task(P)
         control_period_s, rate_hz = float(P("control_period_s")), float(P("publish_rate_hz"))
         if not control_period_s > 0 or not rate_hz > 0:
             raise ValueError(f"parameters control_period_s ({control_period_s}) and publish_rate_hz ({rate_hz}) "
@@ -204,7 +218,9 @@ class MujocoSimNode(Node):
         self.render_path = str(P("render_path"))
         if self.render_path:
             from .render import ClipWriter, SceneRenderer
-            self.renderer = SceneRenderer(self.sim.model, int(P("render_width")), int(P("render_height")))
+            self._render_label = f"target: {P('render_label')}" if str(P("render_label")) else "target: copilot/target"
+            self.renderer = SceneRenderer(self.sim.model, int(P("render_width")), int(P("render_height")),
+                                          label=self._render_label)
             self.writer = ClipWriter(self.render_path, fps=float(P("render_fps")))
             self._render_dt_s = 1.0 / float(P("render_fps"))
             self._next_frame_s = 0.0
@@ -215,18 +231,42 @@ class MujocoSimNode(Node):
                                                                         if self.render_path else ""))
 
     # --- set-up -------------------------------------------------------------------------------
+    def _setup_task(self, P) -> None:
+        """The task scoring and the robot's touch (task_online.TaskTracker), fed by /trial/events."""
+        from bci_common.ros_common import EVENT_QOS, SIGNAL_PUB_QOS
+        from bci_interfaces.msg import NeuroFrame, TrialEvent
+
+        from .task_online import TaskTracker
+        rate = float(P("touch_rate_hz"))
+        if not rate > 0:
+            raise ValueError(f"parameter touch_rate_hz is {rate}; expected the EEG's rate (Hz, 500)")
+        self.task = TaskTracker(self.sim, thresholds_from_params({k: P(k) for k in THRESHOLD_PARAMS}), rate_hz=rate,
+                                score=bool(P("task_outcome")), touch=bool(P("publish_touch")),
+                                reset_object_at_cue=bool(P("reset_object_at_cue")),
+                                source=str(P("render_label")) or "copilot/target")
+        self.touch_pub = None
+        if self.task.touch:
+            self.touch_pub = self.matches.publisher(self, NeuroFrame, TOPICS["robot_touch"], SIGNAL_PUB_QOS)
+        if self.task.touch or self.task.score or self.task.reset_at_cue:
+            self.matches.subscription(self, TrialEvent, TOPICS["events"], self._on_trial_event, EVENT_QOS)
+
     def _make_map(self, P) -> WorkspaceMap:
         box = dict(box_min_m=P("box_min_m"), box_max_m=P("box_max_m"))
         opts = dict(uniform_scale=bool(P("uniform_scale")), max_scale=float(P("max_scale")), clamp=bool(P("clamp")))
+        grasp = np.asarray(P("grasp_point_m"), float)
         if str(P("map_file")):
-            return WorkspaceMap.load(str(P("map_file")))
+            return WorkspaceMap.load(str(P("map_file"))), grasp
         if str(P("map_fit_dataset")):
             from bci_data.dataset import WayEegGal
+
+            from .task_eval import grasp_point_from_lifts
             lifts = WayEegGal(str(P("map_fit_dataset"))).lifts(int(P("map_fit_participant")))
-            return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts)
+            if bool(P("grasp_point_from_dataset")):
+                grasp = grasp_point_from_lifts(lifts)
+            return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts), grasp
         return WorkspaceMap(source_min_m=P("source_min_m"), source_max_m=P("source_max_m"), axes=tuple(P("axes")),
                             yaw_rad=np.radians(float(P("yaw_deg"))), **box, **opts,
-                            fitted_on="parameters source_min_m/source_max_m")
+                            fitted_on="parameters source_min_m/source_max_m"), grasp
 
     # --- time ---------------------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -291,18 +331,23 @@ class MujocoSimNode(Node):
                 self.get_logger().warning("the clock went backwards (a replay restarted?): re-basing the "
                                           "simulation time; the arm keeps its state")
             self._t0_ns = now - int(self.sim.time_s * 1e9)
+            self.task.rebase(self._t0_ns)
         self._last_clock_ns = now
+        physics0, skipped0 = self._physics_s, self._skipped_s
         target = (now - self._t0_ns) * 1e-9
         if self.followed is not None:
             self._follow(target)
+            self._after_physics(self._physics_s - physics0, self._skipped_s - skipped0)
         else:
             lag = target - self.sim.time_s
             if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind
                 self._stats["skipped_ahead"] += 1
                 self._skipped_s += lag - self.sim.dt_s
                 self._t0_ns += int((lag - self.sim.dt_s) * 1e9)
+                self.task.rebase(self._t0_ns)
                 target = self.sim.time_s + self.sim.dt_s
             self._step_to(target)
+        self._after_physics(self._physics_s - physics0, self._skipped_s - skipped0)
         if self._pending is not None and time.monotonic() - self._last_plan_mono >= self.min_plan_interval_s:
             self._plan_pending()
         if self.writer is not None and self.sim.time_s >= self._next_frame_s:
@@ -356,6 +401,31 @@ class MujocoSimNode(Node):
             if now_s - self._last_warn_s.get(out.status, -1e9) >= 1.0:
                 self._last_warn_s[out.status] = now_s
                 self.get_logger().warning(f"{out.message} [{self.sim.counters[out.status]} so far]")
+
+    def _on_trial_event(self, msg) -> None:
+        stamp = time_msg_to_ns(msg.header.stamp)
+        self.task.on_sample_clock(stamp, int(msg.sample_index), self._t0_ns)
+        t = self._sim_time_of(stamp)
+        if t is not None:
+            self.task.on_event(str(msg.event_name), t, (int(msg.participant), int(msg.series), int(msg.lift)))
+
+    def _after_physics(self, physics_s: float, placed_s: float) -> None:
+        """After the tick's physics: the lifts' events and scoring, then the touch recorded meanwhile."""
+        for out in self.task.after_tick(physics_s, placed_s):
+            what = ("not simulated (the arm placed on its path for "
+                    f"{100 * (1 - out.physics_fraction):.0f} % of it)" if not out.simulated else
+                    " ".join(n for n in ("reached", "grasped", "lifted", "replaced", "dropped") if getattr(out, n))
+                    or "nothing reached")
+            self.get_logger().info(f"lift {'/'.join(str(k) for k in out.key)}: {what}")
+            if self.renderer is not None:
+                self.renderer.label = f"{self._render_label}\nlift {'/'.join(str(k) for k in out.key)}: {what}"
+        if self.touch_pub is None:
+            return
+        from bci_common.ros_common import array_to_neuroframe
+        for k, stamp_ns, data in self.task.take_touch():
+            self.touch_pub.publish(array_to_neuroframe(data, first_sample=k, sampling_rate=self.task.rate_hz,
+                                                       channel_names=TOUCH_CHANNELS, unit="SI", stamp_ns=stamp_ns,
+                                                       frame_id=BASE_FRAME))
 
     def _on_point(self, msg: PointStamped) -> None:
         receipt = time.time_ns()
@@ -485,6 +555,7 @@ class MujocoSimNode(Node):
             pc = q.run_percentiles((50, 99, 100))
             if pc is not None:
                 d[f"{name}_run_p50"], d[f"{name}_run_p99"], d[f"{name}_run_max"] = pc
+        d.update(self.task.diagnostics())
         if self.writer is not None:
             d["frames_rendered"] = self.writer.frames_written
         rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]

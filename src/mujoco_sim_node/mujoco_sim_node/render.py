@@ -41,10 +41,13 @@ class SceneRenderer:
         Each path is decimated to at most this many segments.
     legend : bool
         Draw a legend and the time in the frame's corner.
+    label : str
+        Text drawn at the frame's top right (what drives the arm, e.g. 'target: decoder + copilot'; the
+        attribute may change between frames, e.g. to the lift's outcome); '' = none.
     """
 
     def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480, camera: str = "workspace",
-                 max_path_segments: int = 600, legend: bool = True):
+                 max_path_segments: int = 600, legend: bool = True, label: str = ""):
         if int(width) < 16 or int(height) < 16:
             raise ValueError(f"frame size must be at least 16 x 16 pixels, got {width} x {height}")
         if int(width) > model.vis.global_.offwidth or int(height) > model.vis.global_.offheight:
@@ -57,6 +60,7 @@ class SceneRenderer:
         self.camera = camera
         self.max_path_segments = int(max_path_segments)
         self.legend = bool(legend)
+        self.label = str(label)
         self._renderer = mujoco.Renderer(model, self.height, self.width, max_geom=10000)
         self._font = None
 
@@ -96,7 +100,7 @@ class SceneRenderer:
         frame = r.render().copy()
         # end effector first, the target last (on top)
         drawn = [k for k in ("ee", "true", "target") if paths and paths.get(k) is not None and len(paths[k]) >= 2]
-        if drawn or self.legend:
+        if drawn or self.legend or self.label:
             frame = self._overlay(frame, data, {k: paths[k] for k in drawn}, time_s)
         return frame
 
@@ -133,9 +137,11 @@ class SceneRenderer:
                 draw.line([tuple(x) for x in uv], fill=col, width=width, joint="curve")
         if self.legend:
             self._draw_legend(draw, [k for k in PATH_STYLE if k in paths], time_s)
+        if self.label:
+            self._draw_label(draw)
         return np.asarray(img)
 
-    def _draw_legend(self, draw, names, time_s) -> None:
+    def _load_font(self):
         from PIL import ImageFont
 
         if self._font is None:
@@ -143,6 +149,22 @@ class SceneRenderer:
                 self._font = ImageFont.load_default(size=max(10, self.height // 32))
             except TypeError:  # older Pillow
                 self._font = ImageFont.load_default()
+        return self._font
+
+    def _draw_label(self, draw) -> None:
+        """The label at the top right, on a dark box so that it reads over any scene."""
+        font = self._load_font()
+        lh = max(12, self.height // 26)
+        y = 6
+        for line in self.label.split("\n"):
+            x0, y0, x1, y1 = draw.textbbox((0, 0), line, font=font)
+            x = self.width - 8 - (x1 - x0)
+            draw.rectangle((x - 4, y - 2, self.width - 4, y + lh - 2), fill=(20, 20, 24))
+            draw.text((x, y), line, fill=(255, 235, 120), font=font)
+            y += lh
+
+    def _draw_legend(self, draw, names, time_s) -> None:
+        self._load_font()
         y = 6
         lh = max(12, self.height // 26)
         if time_s is not None:

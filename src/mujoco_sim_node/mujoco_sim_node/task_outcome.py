@@ -173,7 +173,8 @@ class LiftMonitor:
     home_m : array-like (3,)
         The object's centre at home, m.
     led_on_s : float
-        Simulation time of the lift's LED-on, s (times are given from it).
+        Simulation time of the lift's LED-on, s (times are given from it); NaN until known (set the
+        attribute when it is: the node learns it from /trial/events), else 2 s after the first tick.
     key : tuple, source : str
         What the lift is and what drove the arm (carried into the outcome).
     """
@@ -192,15 +193,13 @@ class LiftMonitor:
         self._grasp_since = self._lift_since = None
         self._max_h, self._max_gf = -math.inf, 0.0
 
-    def observe(self, t_s: float, tcp_m, object_m, touch: TouchSample, dt_s: float, physics: bool = True) -> None:
-        """One control tick: the state at simulation time ``t_s`` after a stretch of ``dt_s`` (s) that was
-        simulated with physics (``physics``) or placed."""
+    def observe(self, t_s: float, tcp_m, object_m, touch: TouchSample, physics_s: float, placed_s: float = 0.0) -> None:
+        """One control tick: the state at simulation time ``t_s`` after a stretch of ``physics_s`` (s)
+        simulated with physics and ``placed_s`` (s) where the arm was placed on its path."""
         th, t = self.th, float(t_s)
         tcp, obj = np.asarray(tcp_m, float), np.asarray(object_m, float)
-        if physics:
-            self._physics_s += float(dt_s)
-        else:
-            self._placed_s += float(dt_s)
+        self._physics_s += float(physics_s)
+        self._placed_s += float(placed_s)
         self._t.append(t)
         self._tcp.append(tcp.copy())
         h = float(touch.object_height_m)
@@ -241,7 +240,8 @@ class LiftMonitor:
         """
         total = self._physics_s + self._placed_s
         frac = self._physics_s / total if total > 0 else math.nan
-        rel = {k: v - self.led_on_s for k, v in self.times.items() if k != "replaced_on_table"}
+        led = self.led_on_s if math.isfinite(self.led_on_s) else (self._t[0] + 2.0 if self._t else 0.0)
+        rel = {k: v - led for k, v in self.times.items() if k != "replaced_on_table"}
         rec = recorded_event_times(recorded_events) if recorded_events is not None else {}
         delay = {k: rel[k] - rec[k] for k in rel if k in rec and math.isfinite(rec[k])}
         length, jerk = path_figures(np.asarray(self._t), np.asarray(self._tcp).reshape(-1, 3))

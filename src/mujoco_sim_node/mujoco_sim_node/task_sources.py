@@ -68,7 +68,7 @@ def collect_jobs(a):
     setup = EvalSetup(WorkspaceMap.fit_lifts(all_lifts), grasp_point_from_lifts(all_lifts), TaskThresholds(),
                       timestep_s=float(a.timestep_s))
     info = {"dataset": str(a.dataset), "participant": a.participant, "series": a.series,
-            "lifts": [L.lift for L in lifts], "sources": sources}
+            "evaluated_lifts": [L.lift for L in lifts], "sources": sources}
     streams: dict[str, list] = {}
     if "recorded" in sources:
         streams["recorded"] = [recorded_stream(L) for L in lifts]
