@@ -138,9 +138,16 @@ def object_reset_due(sim: PandaSimulation) -> bool:
 # ---------------------------------------------------------------------------------------------------
 # One lift
 # ---------------------------------------------------------------------------------------------------
-def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream) -> LiftOutcome:
-    """Drive the simulator with physics through one lift's targets and score it (see the module docstring)."""
+def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream, *, touch_out: list | None = None,
+                  touch_rate_hz: float = 500.0) -> LiftOutcome:
+    """Drive the simulator with physics through one lift's targets and score it (see the module docstring).
+
+    ``touch_out``, when given, receives the robot's touch as the node publishes it: (first_sample, (n, 3)
+    grip_force_n, load_force_n, object_height_m) chunks, sample 0 at window time 0, at ``touch_rate_hz``.
+    """
     sim = PandaSimulation(setup.map, setup.sim_config())
+    if touch_out is not None:
+        sim.enable_touch_stream(1.0 / touch_rate_hz, 0.0, 0)
     order = np.argsort(stream.arrival_s, kind="stable")
     arrival, refers = stream.arrival_s[order], stream.refers_s[order]
     mid, ap, sent = stream.midpoint_m[order], stream.aperture_m[order], stream.delivered[order]
@@ -168,6 +175,8 @@ def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream) -> Lif
             if object_reset_due(sim):
                 sim.reset_object()
         mon.observe(sim.time_s, sim.ee_position_m, sim.object_position_m, sim.touch.read(sim.data), t_next - t)
+        if touch_out is not None:
+            touch_out.extend(sim.take_touch_samples())
         t = t_next
     return mon.finish(task.events)
 
