@@ -1,6 +1,8 @@
-"""mujoco_sim_node as a separate process over DDS: it follows targets, reports bad ones, keeps running."""
+"""mujoco_sim_node as a separate process over DDS: it follows targets, reports bad ones, keeps running; one
+lift scores the same through the node and the offline evaluator, and robot/touch is on the EEG's sample clock."""
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import time
@@ -275,3 +277,126 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
         _stop(proc, 20)
     out = proc.stdout.read()
     assert proc.returncode == 0, out[-2000:]
+
+
+# --- the task outcome and the robot's touch -------------------------------------------------------
+
+from mujoco_sim_node.task_eval import EvalSetup, grasp_point_from_lifts, lift_task, recorded_stream, simulate_lift  # noqa: E402
+from mujoco_sim_node.workspace import WorkspaceMap  # noqa: E402
+
+ORIGIN_NS = 1_000_000_000_000  # the replay clock of EEG sample 0
+SPEED = 1.0  # replay speed: physics all the way (the node may fall up to max_lag_s behind on a busy machine)
+
+
+def _publish_lift(node, lift, stream, pubs, got):
+    """Play one lift on the replay's clock as the replay and the decoder would: /clock, /trial/events, the
+    targets and apertures (each when it arrives, stamped with the time it refers to)."""
+    from bci_interfaces.msg import HandEstimate, TrialEvent
+    from geometry_msgs.msg import PointStamped
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    from bci_common.ros_common import ns_to_time_msg
+
+    rate = 500.0
+    n = lift.n_samples
+    led = int(round(lift.events.led_on_s * rate))
+    led_off = int(round(lift.events.led_off_s * rate))
+    events = [(0, 0, "trial_start"), (led, 1, "led_on"), (led_off, 2, "led_off"), (n - 1, 3, "trial_end")]
+    m0 = time.monotonic_ns()
+    i_t = i_e = 0
+    end_s = n / rate + 0.5
+    next_clock_s = 0.0
+    while True:
+        replay_s = SPEED * (time.monotonic_ns() - m0) * 1e-9
+        if replay_s >= next_clock_s:  # one /clock a chunk (20 ms of signal), as the replay sends it
+            pubs["clock"].publish(Clock(clock=ns_to_time_msg(ORIGIN_NS + int(replay_s * 1e9))))
+            next_clock_s = replay_s + 0.02 * SPEED
+        while i_e < len(events) and events[i_e][0] / rate <= replay_s + 0.1:  # events go out with their chunk
+            k, code, name = events[i_e]
+            ev = TrialEvent()
+            ev.header.stamp = ns_to_time_msg(ORIGIN_NS + int(round(k * 1e9 / rate)))
+            ev.event, ev.event_name, ev.sample_index = code, name, k
+            ev.participant, ev.series, ev.lift = lift.participant, lift.series, lift.lift
+            pubs["events"].publish(ev)
+            i_e += 1
+        while i_t < len(stream.arrival_s) and stream.arrival_s[i_t] <= replay_s:
+            stamp = ns_to_time_msg(ORIGIN_NS + int(round(stream.refers_s[i_t] * 1e9)))
+            mid, ap = stream.midpoint_m[i_t], float(stream.aperture_m[i_t])
+            h = HandEstimate()
+            h.header.stamp, h.header.frame_id = stamp, "way_eeg_gal"
+            h.index.x, h.index.y, h.index.z = float(mid[0] + ap / 2), float(mid[1]), float(mid[2])
+            h.thumb.x, h.thumb.y, h.thumb.z = float(mid[0] - ap / 2), float(mid[1]), float(mid[2])
+            pubs["hand"].publish(h)
+            p = PointStamped()
+            p.header.stamp, p.header.frame_id = stamp, "way_eeg_gal"
+            p.point.x, p.point.y, p.point.z = (float(v) for v in mid)
+            pubs["target"].publish(p)
+            i_t += 1
+        if replay_s > end_s:
+            return
+        rclpy.spin_once(node, timeout_sec=0.002)
+
+
+def test_one_lift_scores_the_same_through_the_node_and_the_evaluator(ros_env, python_exe, standin_root):
+    import rclpy
+    from bci_interfaces.msg import HandEstimate, NeuroFrame, TrialEvent
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+    from rosgraph_msgs.msg import Clock
+
+    from bci_common.qos import CLOCK_QOS
+    from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
+                                       time_msg_to_ns, wait_for_subscribers)
+    from bci_data.dataset import WayEegGal
+
+    lifts = WayEegGal(standin_root).lifts(1)
+    lift = lifts[2]
+    stream = recorded_stream(lift)
+    offline = simulate_lift(EvalSetup(WorkspaceMap.fit_lifts(lifts), grasp_point_from_lifts(lifts)),
+                            lift_task(lift), stream)
+    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
+                             "-p", "clock:=replay", "-p", f"map_fit_dataset:={standin_root}",
+                             "-p", "use_true_hand:=false", "-p", "diagnostics_period_s:=0.5",
+                             "-p", "max_lag_s:=3.0", "-p", "max_physics_rtf:=4.0"],
+                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    rclpy.init()
+    node = rclpy.create_node("task_node_test")
+    try:
+        pubs = {"clock": node.create_publisher(Clock, "/clock", CLOCK_QOS),
+                "events": node.create_publisher(TrialEvent, "/trial/events", EVENT_QOS),
+                "hand": node.create_publisher(HandEstimate, "/decoder/hand", RESULT_QOS),
+                "target": node.create_publisher(PointStamped, "/copilot/target", RESULT_QOS)}
+        got = {"diag": [], "touch": []}
+        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diag"].append(m), STATE_QOS)
+        node.create_subscription(NeuroFrame, "/robot/touch", lambda m: got["touch"].append(m), SIGNAL_QOS)
+        assert wait_for_subscribers(node, list(pubs.values()), timeout_s=60.0), "the node did not subscribe"
+        _publish_lift(node, lift, stream, pubs, got)
+
+        def diag():
+            return _diag_values(got["diag"][-1]) if got["diag"] else {}
+        assert _spin_until(node, lambda: int(diag().get("task_lifts_scored", 0)) >= 1, 20.0), json.dumps(diag())
+        row = json.loads(diag()["task_lifts"])[0]
+        assert row[:3] == [1, 1, lift.lift]
+        assert row[3] == 1, f"the node did not simulate the whole lift (physics fraction {row[11]})"
+        online = dict(zip(("reached", "grasped", "lifted", "replaced", "dropped"), (bool(v) for v in row[4:9])))
+        assert online == {n: getattr(offline, n) for n in online}, (online, offline.to_dict())
+        assert online["grasped"] and online["lifted"]
+        assert row[9] == pytest.approx(offline.times_s["grasped"], abs=0.15)  # s since LED-on
+        # robot/touch: the copilot's sensor channels at 500 Hz, on the EEG's sample clock, contiguous
+        frames = got["touch"]
+        assert frames, "no robot/touch"
+        assert list(frames[0].channel_names) == ["grip_force_n", "load_force_n", "object_height_m"]
+        assert all(f.sampling_rate == 500.0 for f in frames)
+        for a, b in zip(frames, frames[1:]):
+            assert b.first_sample == a.first_sample + a.n_samples
+        for f in frames:
+            assert time_msg_to_ns(f.header.stamp) == ORIGIN_NS + int(round(f.first_sample * 2e6))
+        data = np.concatenate([neuroframe_to_array(f) for f in frames])
+        assert data[:, 0].max() > 2.0 and data[:, 2].max() > 0.015
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        _stop(proc, 10.0)
+        out = proc.stdout.read() if proc.stdout else ""
+        print(out[-3000:])

@@ -245,6 +245,7 @@ class MujocoSimNode(Node):
                                 reset_object_at_cue=bool(P("reset_object_at_cue")),
                                 source=str(P("render_label")) or "copilot/target")
         self.touch_pub = None
+        self._raw_events: collections.deque = collections.deque()  # (stamp ns, name, key) not yet on the time line
         if self.task.touch:
             self.touch_pub = self.matches.publisher(self, NeuroFrame, TOPICS["robot_touch"], SIGNAL_PUB_QOS)
         if self.task.touch or self.task.score or self.task.reset_at_cue:
@@ -405,12 +406,19 @@ class MujocoSimNode(Node):
     def _on_trial_event(self, msg) -> None:
         stamp = time_msg_to_ns(msg.header.stamp)
         self.task.on_sample_clock(stamp, int(msg.sample_index), self._t0_ns)
-        t = self._sim_time_of(stamp)
-        if t is not None:
-            self.task.on_event(str(msg.event_name), t, (int(msg.participant), int(msg.series), int(msg.lift)))
+        self._raw_events.append((stamp, str(msg.event_name), (int(msg.participant), int(msg.series), int(msg.lift))))
+        self._diag.work()
+
+    def _queue_events(self) -> None:
+        """The trial events received, on the simulation's time line once it has one (an event may come
+        before the first /clock)."""
+        while self._raw_events and self._t0_ns is not None:
+            stamp, name, key = self._raw_events.popleft()
+            self.task.on_event(name, (stamp - self._t0_ns) * 1e-9, key)
 
     def _after_physics(self, physics_s: float, placed_s: float) -> None:
         """After the tick's physics: the lifts' events and scoring, then the touch recorded meanwhile."""
+        self._queue_events()
         for out in self.task.after_tick(physics_s, placed_s):
             what = ("not simulated (the arm placed on its path for "
                     f"{100 * (1 - out.physics_fraction):.0f} % of it)" if not out.simulated else

@@ -4,7 +4,7 @@ The replay publishes its time on /clock once per chunk (every 20 ms of signal at
 speed). :class:`FollowedClock` turns those messages into a clock the simulator can read at any moment:
 
 - between two messages (and for ``run_on_s`` of wall time after the last) it runs on at the replay's
-  measured speed, so the physics advances smoothly rather than in chunk-sized jumps, and the last targets
+  measured speed (over at least a quarter of ``speed_window_s`` of messages; 1 before that), so the physics advances smoothly rather than in chunk-sized jumps, and the last targets
   of a replay are carried out after its last message;
 - it never goes backwards: a message behind the run-on estimate (the replay paused, or ran a little late)
   holds it where it is until the replay's time passes it;
@@ -63,7 +63,9 @@ class FollowedClock:
         while len(self._msgs) > 2 and wall_ns - self._msgs[1][0] >= self.window_ns:
             self._msgs.popleft()
         (w0, c0), (w1, c1) = self._msgs[0], self._msgs[-1]
-        if w1 - w0 > 0 and c1 > c0:
+        # measured over a quarter of the window at least: messages taken in a burst (a subscriber busy at
+        # start-up reads the first few within a millisecond) would give a speed of thousands
+        if w1 - w0 >= self.window_ns // 4 and c1 > c0:
             self.speed = (c1 - c0) / (w1 - w0)
 
     @property

@@ -200,6 +200,8 @@ class LiftMonitor:
         tcp, obj = np.asarray(tcp_m, float), np.asarray(object_m, float)
         self._physics_s += float(physics_s)
         self._placed_s += float(placed_s)
+        if self._t and t <= self._t[-1]:
+            return  # no time passed (a tick while the clock holds): nothing new
         self._t.append(t)
         self._tcp.append(tcp.copy())
         h = float(touch.object_height_m)
