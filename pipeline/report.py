@@ -81,6 +81,55 @@ def match_truth(items: list[dict], true_mid) -> tuple[np.ndarray, np.ndarray, li
     return np.asarray(pred, float).reshape(-1, 3), np.asarray(true, float).reshape(-1, 3), keep
 
 
+def task_table(sim_diag: dict) -> dict:
+    """The task outcome per lift the simulator scored (its ``task_lifts`` diagnostic) and the rates over the
+    lifts simulated with physics, with 95 % bootstrap intervals (mujoco_sim_node.task_outcome)."""
+    import json
+
+    from mujoco_sim_node.task_outcome import OUTCOMES, LiftOutcome, outcome_rates
+
+    try:
+        rows = json.loads(sim_diag.get("task_lifts", "[]"))
+    except (TypeError, ValueError):
+        rows = []
+    outs = []
+    for r in rows:
+        times = {k: v for k, v in (("grasped", r[9]), ("lifted", r[10])) if v is not None}
+        outs.append(LiftOutcome(key=tuple(r[:3]), simulated=bool(r[3]), physics_fraction=r[11], times_s=times,
+                                **{n: bool(v) for n, v in zip(OUTCOMES, r[4:9])}))
+    rates = outcome_rates(outs) if outs else {"n_lifts": 0, "n_simulated": 0}
+    return dict(source=str(sim_diag.get("task_source", "")), rates=rates,
+                lifts=[dict(key=list(o.key), simulated=o.simulated, physics_fraction=o.physics_fraction,
+                            **{n: o.flag(n) for n in OUTCOMES}, t_grasp_s=o.times_s.get("grasped"),
+                            t_lift_s=o.times_s.get("lifted")) for o in outs])
+
+
+def format_task_table(task: dict) -> list[str]:
+    """The report's task lines: rates with intervals, then one line per lift."""
+    from mujoco_sim_node.task_outcome import OUTCOMES
+
+    r = task.get("rates") or {}
+    if not r.get("n_lifts"):
+        return ["task outcome: no lift scored (the simulator saw no /trial/events lift, or is off)"]
+    lines = [f"task outcome (simulator, physics; the arm following {task.get('source') or 'copilot/target'}): "
+             f"{r['n_simulated']} of {r['n_lifts']} lifts simulated"
+             + ("" if r["n_simulated"] == r["n_lifts"] else
+                f" ({r['n_lifts'] - r['n_simulated']} not simulated: the arm was placed on its path, the replay "
+                "outran the physics)")]
+    if r["n_simulated"]:
+        lines.append("  " + ", ".join(f"{n} {100 * r[n]['rate']:.0f} % [{100 * r[n]['lo']:.0f}-{100 * r[n]['hi']:.0f}]"
+                                      for n in OUTCOMES) + " (95 % bootstrap over lifts)")
+    for lift in task.get("lifts", [])[:60]:
+        key = "/".join(str(k) for k in lift["key"])
+        if not lift["simulated"]:
+            lines.append(f"    lift {key:<9} not simulated (physics {100 * lift['physics_fraction']:.0f} %)")
+            continue
+        got = " ".join(n for n in OUTCOMES if lift[n]) or "nothing reached"
+        t = lift.get("t_grasp_s")
+        lines.append(f"    lift {key:<9} {got}" + (f" (grasp {t:.2f} s after LED-on)" if t is not None else ""))
+    return lines
+
+
 def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str], wall_s: float,
                  expected_windows: int | None) -> dict:
     """The report's figures from a monitor Recording."""
@@ -157,6 +206,7 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                  clock=str(sim_diag.get("clock", "")).split(" ")[0],
                  physics_fraction=num(sim_diag, "physics_fraction"),
                  target_lead_p50_s=num(sim_diag, "target_lead_s_p50")),
+        task=task_table(sim_diag) if sim_diag else {},
         diagnostics=diag,
         exit_codes=exit_codes,
         node_failures=node_failures,
@@ -215,6 +265,8 @@ def format_report(rep: dict) -> str:
                  + (f", physics for {100 * rep['arm']['physics_fraction']:.0f} % of the time (the rest on the "
                     f"planned path)" if math.isfinite(rep['arm'].get('physics_fraction', float('nan')))
                     and rep['arm']['physics_fraction'] < 0.995 else ""))
+    if rep.get("task"):
+        lines += [""] + format_task_table(rep["task"])
     res = rep.get("resources") or {}
     if res:
         lines += ["", f"{'node':<10}{'CPU mean %':>12}{'CPU max %':>11}{'RSS first MiB':>15}{'RSS last MiB':>14}"

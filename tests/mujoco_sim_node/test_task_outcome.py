@@ -136,3 +136,24 @@ def test_task_eval_cli_writes_the_table_json_and_png(standin_root, tmp_path, pyt
     bad = subprocess.run([python_exe, "-m", "mujoco_sim_node.task_eval", "--dataset", str(standin_root),
                           "--sources", "recorded,telepathy"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "telepathy" in bad.stderr and "recorded" in bad.stderr
+
+
+def test_the_nodes_task_diagnostics_make_the_run_reports_task_table(setup):
+    from pipeline.report import format_task_table, task_table
+
+    from mujoco_sim_node.simulation import PandaSimulation
+    from mujoco_sim_node.task_online import TaskTracker
+    from mujoco_sim_node.task_outcome import LiftOutcome
+
+    tracker = TaskTracker(PandaSimulation(setup.map, setup.sim_config()), TaskThresholds(), source="decoder/midpoint")
+    tracker.outcomes.extend([
+        LiftOutcome(key=(1, 1, 1), reached=True, grasped=True, lifted=True, replaced=True, times_s={"grasped": 1.1}),
+        LiftOutcome(key=(1, 1, 2), reached=True),
+        LiftOutcome(key=(1, 1, 3), simulated=False, physics_fraction=0.04, reached=True)])
+    task = task_table(tracker.diagnostics())
+    assert task["rates"]["n_lifts"] == 3 and task["rates"]["n_simulated"] == 2
+    assert task["rates"]["grasped"]["rate"] == 0.5 and task["rates"]["reached"]["rate"] == 1.0
+    text = "\n".join(format_task_table(task))
+    assert "2 of 3 lifts simulated" in text and "1 not simulated" in text and "decoder/midpoint" in text
+    assert "lift 1/1/1     reached grasped lifted replaced (grasp 1.10 s after LED-on)" in text
+    assert "lift 1/1/3     not simulated (physics 4 %)" in text
