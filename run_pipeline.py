@@ -455,6 +455,17 @@ def signal_subscribers(cfg: dict) -> int:
             + int(bool(cfg["run"].get("monitor", True))))
 
 
+
+def sim_target_label(cfg: dict) -> str:
+    """What the simulated arm follows, named in its clip and task outcome: the decoder (EEG or EEG+EMG), and
+    the copilot with the sensors that drive its state machine when it is on."""
+    d, c = cfg["decoder"], cfg["copilot"]
+    label = f"decoder ({'EEG+EMG' if d.get('use_emg') else 'EEG'})"
+    if c.get("enabled"):
+        sensors = c.get("sensors", "recorded" if c.get("use_sensors", True) else "none")
+        label += f" + copilot (sensors: {sensors})"
+    return label
+
 def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] | None = None) -> dict:
     """ROS parameters of the given nodes (default: the whole graph), in --params-file form (by node name)."""
     s, d, c, m = cfg["source"], cfg["decoder"], cfg["copilot"], cfg["sim"]
@@ -489,7 +500,8 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
                    # the recorded hand is drawn in the clip and used for nothing else: without a clip the
                    # simulator does not take its 50 messages a second
                    use_true_hand=bool(m["render"]),
-                   clock=("replay" if s["kind"] == "replay" else "wall") if clock == "auto" else clock)
+                   clock=("replay" if s["kind"] == "replay" else "wall") if clock == "auto" else clock,
+                   render_label=sim_target_label(cfg))
         if s["kind"] == "replay":
             # the workspace map is fitted on the replayed participant's recorded hand range
             sim.update(map_fit_dataset=prepared["data_folder"], map_fit_participant=int(s["participant"]))

@@ -157,3 +157,18 @@ def test_the_nodes_task_diagnostics_make_the_run_reports_task_table(setup):
     assert "2 of 3 lifts simulated" in text and "1 not simulated" in text and "decoder/midpoint" in text
     assert "lift 1/1/1     reached grasped lifted replaced (grasp 1.10 s after LED-on)" in text
     assert "lift 1/1/3     not simulated (physics 4 %)" in text
+
+
+def test_the_clip_names_the_target_source_in_the_frame(setup):
+    from mujoco_sim_node.render import SceneRenderer
+    from mujoco_sim_node.simulation import PandaSimulation
+
+    sim = PandaSimulation(setup.map, setup.sim_config())
+    with SceneRenderer(sim.model, 320, 240, legend=False) as r:
+        plain = r.render(sim.data)
+        r.label = "target: decoder (EEG) + copilot"
+        named = r.render(sim.data)
+    corner = (slice(0, 30), slice(160, 320))  # the label's place: the frame's top right
+    label_px = lambda f: int(np.sum(np.all(np.abs(f[corner].astype(int) - (255, 235, 120)) < 40, axis=-1)))  # noqa: E731
+    assert label_px(plain) == 0 and label_px(named) > 40
+    assert np.array_equal(plain[60:], named[60:])  # nothing else changes

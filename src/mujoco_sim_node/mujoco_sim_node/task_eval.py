@@ -14,8 +14,8 @@ Sources (:func:`build_streams`):
   the time it refers to, as the decoder's points do: the ceiling of what the mapping, IK and gripper allow;
 - ``template``: the cue-locked timing template (``decoder_node.timing_baselines.CueLockedTemplate``: the
   training lifts' mean hand against time since LED-on) on the same schedule;
-- ``decoder``: a decoder checkpoint's points (``decoder_node.online_decoder.decode_offline``: the node's
-  streaming code path);
+- ``decoder``: a decoder checkpoint's points for the lift's scheduled windows of the filtered series
+  (``mujoco_sim_node.task_sources``: as the copilot's evaluation cuts them);
 - ``decoder+copilot``: only the points the copilot accepts move the arm (its offline gating core,
   ``copilot_node.offline_gating.gate_lift``, with the recorded sensors); the aperture follows every point;
 - ``random``: the decoder's points with the same fraction dropped at random (``--drop-fraction`` when no
@@ -25,6 +25,8 @@ CLI::
 
     python -m mujoco_sim_node.task_eval --dataset DIR --participant 1 --series 1 --lifts 1-6 \\
         --sources recorded,template,random --out runs/task_eval
+    python -m mujoco_sim_node.task_eval --dataset ~/.cache/bci_copilot/standin --lifts test \\
+        --sources recorded,template,decoder,decoder+copilot,random --out runs/task_eval
 """
 from __future__ import annotations
 
@@ -268,18 +270,6 @@ def template_stream(template, lift, *, step: int = 50, delay: int = 100) -> Targ
                         np.linalg.norm(y[:, :3] - y[:, 3:], axis=1))
 
 
-def decoder_stream(decoder, lift) -> TargetStream:
-    """A decoder's points for one lift, through the node's streaming code path."""
-    from decoder_node.online_decoder import decode_lift
-
-    res = decode_lift(decoder, lift)
-    rate = float(lift.eeg_rate_hz)
-    delay = int(decoder.delay_samples)
-    y = res.y_m
-    return TargetStream("decoder", res.last_sample / rate, (res.last_sample + delay) / rate,
-                        0.5 * (y[:, :3] + y[:, 3:]), np.linalg.norm(y[:, :3] - y[:, 3:], axis=1))
-
-
 def random_drop(stream: TargetStream, fraction: float, seed: int) -> TargetStream:
     """The same points with ``fraction`` of them not sent (at random, the aperture still following)."""
     if not 0.0 <= fraction < 1.0:
@@ -346,8 +336,9 @@ def _args(argv):
     p = argparse.ArgumentParser(prog="python -m mujoco_sim_node.task_eval", description=__doc__.split("\n\n")[0])
     p.add_argument("--dataset", required=True, help="WAY-EEG-GAL folder (or the stand-in's)")
     p.add_argument("--participant", type=int, default=1)
-    p.add_argument("--series", type=int, default=1)
-    p.add_argument("--lifts", default="1-6", help="lifts evaluated, e.g. '1-6,9' (default 1-6)")
+    p.add_argument("--series", type=int, default=1, help="series of --lifts (numbers)")
+    p.add_argument("--lifts", default="1-6", help="lifts of --series evaluated, e.g. '1-6,9' (default 1-6), or 'test': "
+                   "the decoder's test lifts (the template then fitted on its training lifts)")
     p.add_argument("--sources", default="recorded,template,random",
                    help=f"comma-separated, of {', '.join(SOURCES)} (default recorded,template,random)")
     p.add_argument("--decoder", default="", help="decoder checkpoint (default: the default EEG decoder)")

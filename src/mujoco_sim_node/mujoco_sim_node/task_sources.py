@@ -1,51 +1,104 @@
-"""The task evaluator's jobs from its command line: the dataset's lifts and each source's targets (no ROS)."""
+"""The task evaluator's jobs from its command line: the dataset's lifts and each source's targets (no ROS).
+
+The decoder-based sources (``decoder``, ``decoder+copilot``, ``random``) share one set of points per lift:
+the decoder's predictions for the lift's scheduled windows of the filtered series (the copilot's lifts,
+``copilot_node.copilot_lifts``, filtered with the decoder's own filter settings), through the copilot's
+offline gating core when the copilot runs (``copilot_node.offline_gating.gate_lift``, the machine driven
+by the participant's recorded sensors), so that the three differ only in which points move the arm.
+"""
 from __future__ import annotations
 
-from .task_eval import (SOURCES, EvalSetup, decoder_stream, fit_template, grasp_point_from_lifts, lift_task,
+import math
+
+import numpy as np
+
+from .task_eval import (SOURCES, EvalSetup, TargetStream, fit_template, grasp_point_from_lifts, lift_task,
                         parse_lifts, random_drop, recorded_stream, template_stream)
 from .task_outcome import TaskThresholds
 from .workspace import WorkspaceMap
 
 
-def _load_decoder(path: str):
-    from decoder_node.checkpoint import Decoder
+def _decoder(path: str):
+    from decoder_node.checkpoint import load_decoder
 
     if not path:
         from decoder_node.default_models import ensure_default_decoder
 
         path = str(ensure_default_decoder(False))
-    return Decoder.load(path) if hasattr(Decoder, "load") else Decoder(path)
+    return load_decoder(path)
 
 
-def _copilot_streams(a, lifts, decoder, dec_streams):
-    """decoder+copilot streams (the copilot's accepted points sent) and the copilot's drop fraction."""
-    from copilot_node.copilot_lifts import copilot_lifts_for
-    from copilot_node.offline_gating import gate_lift
-
-    from .task_eval import TargetStream
-
-    copilot = _load_copilot(a.copilot, decoder)
-    clifts = copilot_lifts_for(a.dataset, a.participant, [L.lift for L in lifts], series=a.series)
-    out, dropped, total = [], 0, 0
-    for L, cl, s in zip(lifts, clifts, dec_streams):
-        g = gate_lift(copilot, cl, pred_m=None, decoder=decoder)
-        if len(g) != len(s.arrival_s):
-            raise ValueError(f"lift {L.lift}: the copilot gated {len(g)} windows, the decoder gave {len(s.arrival_s)}")
-        out.append(TargetStream("decoder+copilot", s.arrival_s, s.refers_s, s.midpoint_m, s.aperture_m,
-                                g.accepted.astype(bool)))
-        dropped += int((~g.accepted).sum())
-        total += len(g)
-    return out, dropped / max(1, total)
-
-
-def _load_copilot(path: str, decoder):
+def _copilot(path: str, decoder):
     from copilot_node.copilot_checkpoint import load_copilot
 
     if not path:
         from copilot_node.default_models import ensure_default_copilot
 
         path = str(ensure_default_copilot(bool(decoder.uses_emg)))
-    return load_copilot(path)
+    copilot = load_copilot(path)
+    copilot.check_decoder(decoder.model_id)
+    return copilot
+
+
+def decoder_split_keys(decoder, part: str) -> list[tuple]:
+    """The (participant, series, lift) keys of the decoder's training split ``part`` ('train', 'val', 'test')."""
+    from bci_data.split import Split
+
+    split = Split.from_dict(decoder.meta["training"]["split"])
+    return [tuple(int(v) for v in k) for k in getattr(split, part)]
+
+
+def _stream_of(name: str, clift, last_rows, pred_m, delay: int, rate: float, sent=None) -> TargetStream:
+    """A decoder's points of one copilot lift as a TargetStream in window time."""
+    t = np.asarray(clift.record.eeg_t_s, float)
+    last = np.asarray(last_rows, np.int64)
+    arrival = t[last]
+    pred = np.asarray(pred_m, float)
+    return TargetStream(name, arrival, arrival + delay / rate, 0.5 * (pred[:, :3] + pred[:, 3:]),
+                        np.linalg.norm(pred[:, :3] - pred[:, 3:], axis=1), sent)
+
+
+def decoder_streams(a, keys, *, with_copilot: bool) -> tuple[dict, dict]:
+    """{'decoder': [...], 'decoder+copilot': [...]} streams for ``keys`` and what was used."""
+    from bci_data.preprocessing import FilterSettings
+    from copilot_node.copilot_lifts import load_copilot_lifts
+    from copilot_node.offline_gating import gate_lift, lift_windows
+
+    decoder = _decoder(a.decoder)
+    settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
+    clifts = {cl.key: cl for cl in load_copilot_lifts(a.dataset, [a.participant], keys=keys,
+                                                       use_emg=decoder.uses_emg, settings=settings, progress=False)}
+    rate, delay = decoder.eeg_rate_hz, decoder.delay_samples
+    copilot = _copilot(a.copilot, decoder) if with_copilot else None
+    out: dict = {"decoder": [], "decoder+copilot": []}
+    dropped = total = 0
+    for k in keys:
+        cl = clifts[k]
+        if copilot is not None:
+            g = gate_lift(copilot, cl, decoder=decoder)
+            out["decoder"].append(_stream_of("decoder", cl, g.last_sample, g.pred_m, delay, rate))
+            out["decoder+copilot"].append(_stream_of("decoder+copilot", cl, g.last_sample, g.pred_m, delay, rate,
+                                                     g.accepted.astype(bool)))
+            dropped, total = dropped + int((~g.accepted).sum()), total + len(g)
+        else:
+            ws = lift_windows(cl, decoder.window, delay, decoder.step)
+            out["decoder"].append(_stream_of("decoder", cl, ws.last_sample, decoder.predict_m(ws.eeg, ws.emg),
+                                             delay, rate))
+    info = {"decoder": decoder.model_id}
+    if copilot is not None:
+        info["copilot_drop_fraction"] = dropped / max(1, total)
+        info["copilot_sensors"] = "recorded (the participant's /sensors/grasp)"
+    return out, info
+
+
+def _evaluated_keys(a, ds_lifts):
+    """The lifts evaluated: '--lifts test' (the decoder's test split) or numbers of the series."""
+    if str(a.lifts).strip() == "test":
+        keys = [k for k in decoder_split_keys(_decoder(a.decoder), "test") if k[0] == a.participant]
+        if not keys:
+            raise ValueError(f"the decoder's test split has no lift of participant {a.participant}")
+        return keys
+    return [(a.participant, a.series, n) for n in parse_lifts(a.lifts)]
 
 
 def collect_jobs(a):
@@ -58,42 +111,43 @@ def collect_jobs(a):
         raise ValueError(f"--sources {a.sources!r}: unknown {bad}; expected a comma-separated list of {list(SOURCES)}")
     ds = WayEegGal(a.dataset)
     all_lifts = ds.lifts(a.participant)
-    series = ds.lifts(a.participant, a.series)
-    wanted = parse_lifts(a.lifts)
-    lifts = [L for L in series if L.lift in wanted]
-    missing = sorted(set(wanted) - {L.lift for L in lifts})
+    by_key = {(L.participant, L.series, L.lift): L for L in all_lifts}
+    keys = _evaluated_keys(a, all_lifts)
+    missing = [k for k in keys if k not in by_key]
     if missing:
-        raise ValueError(f"participant {a.participant} series {a.series} has no lifts {missing} "
-                         f"(it has {[L.lift for L in series]})")
+        raise ValueError(f"the dataset has no lifts {missing} (participant {a.participant} has "
+                         f"{len(all_lifts)} lifts in series {sorted({L.series for L in all_lifts})})")
+    lifts = [by_key[k] for k in keys]
     setup = EvalSetup(WorkspaceMap.fit_lifts(all_lifts), grasp_point_from_lifts(all_lifts), TaskThresholds(),
                       timestep_s=float(a.timestep_s))
-    info = {"dataset": str(a.dataset), "participant": a.participant, "series": a.series,
-            "evaluated_lifts": [L.lift for L in lifts], "sources": sources}
+    info = {"dataset": str(a.dataset), "participant": a.participant,
+            "evaluated_lifts": ["-".join(map(str, k)) for k in keys], "sources": sources}
     streams: dict[str, list] = {}
     if "recorded" in sources:
         streams["recorded"] = [recorded_stream(L) for L in lifts]
     if "template" in sources:
-        train = [L for L in series if L.lift not in wanted]
+        if str(a.lifts).strip() == "test":  # the decoder's own training lifts
+            train_keys = set(decoder_split_keys(_decoder(a.decoder), "train"))
+        else:
+            train_keys = {k for k in by_key if k[1] == a.series} - set(keys)
+        train = [by_key[k] for k in sorted(train_keys) if k in by_key]
         if len(train) < 3:
-            raise ValueError("the template is fitted on the series' other lifts: evaluate fewer lifts (3 or more "
-                             "must stay out)")
+            raise ValueError("the template needs 3 or more training lifts outside the evaluated ones")
         tmpl = fit_template(train)
         streams["template"] = [template_stream(tmpl, L) for L in lifts]
-        info["template_train_lifts"] = [L.lift for L in train]
-    fraction = float(a.drop_fraction)
+        info["template_train_lifts"] = len(train)
     base = streams.get("recorded") or [recorded_stream(L) for L in lifts]
-    info["random_drops_from"] = "recorded"
+    fraction, info["random_drops_from"] = float(a.drop_fraction), "recorded"
     if {"decoder", "decoder+copilot"} & set(sources):
-        decoder = _load_decoder(a.decoder)
-        dec = [decoder_stream(decoder, L) for L in lifts]
-        info["decoder"] = str(getattr(decoder, "model_id", ""))
-        if "decoder" in sources:
-            streams["decoder"] = dec
-        if "decoder+copilot" in sources:
-            streams["decoder+copilot"], fraction = _copilot_streams(a, lifts, decoder, dec)
-        base, info["random_drops_from"] = dec, "decoder"
+        dec, dinfo = decoder_streams(a, keys, with_copilot="decoder+copilot" in sources)
+        info.update(dinfo)
+        streams.update({k: v for k, v in dec.items() if k in sources})
+        base, info["random_drops_from"] = dec["decoder"], "decoder"
+        fraction = info.get("copilot_drop_fraction", fraction)
     if "random" in sources:
+        if not math.isfinite(fraction):
+            raise ValueError(f"drop fraction {fraction} is not a number")
         streams["random"] = [random_drop(s, fraction, a.seed + i) for i, s in enumerate(base)]
         info["random_drop_fraction"] = fraction
-    jobs = [(lift_task(L), s[i]) for name in sources for i, L in enumerate(lifts) for s in (streams[name],)]
+    jobs = [(lift_task(L), streams[name][i]) for name in sources for i, L in enumerate(lifts)]
     return setup, jobs, info
