@@ -180,7 +180,10 @@ def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream, *, tou
         if touch_out is not None:
             touch_out.extend(sim.take_touch_samples())
         t = t_next
-    return mon.finish(task.events)
+    out = mon.finish(task.events)
+    steps = sim.counters["physics_steps"]
+    out.physics_step_ms = 1e3 * sim.step_wall_s / steps if steps else math.nan
+    return out
 
 
 def _run_one(args) -> dict:
@@ -372,9 +375,13 @@ def main(argv=None) -> int:
     print()
     print(format_rates_table(rates))
     sim_s = sum(t.duration_s for t, _ in jobs)
+    step_ms = float(np.nanmedian([o.physics_step_ms for o in outs])) if outs else math.nan
+    lift_wall = float(np.sum([getattr(o, "wall_s", math.nan) for o in outs]))
     print(f"\n{len(jobs)} simulated lifts ({sim_s:.0f} s of physics at {1 / setup.timestep_s:.0f} Hz) in {wall:.1f} s "
-          f"wall; thresholds {setup.thresholds}")
+          f"wall; one physics step {step_ms:.3f} ms (median over lifts), each lift in lockstep at "
+          f"{sim_s / lift_wall:.1f}x real time in its process; thresholds {setup.thresholds}")
     result = {"rates": rates, "lifts": [o.to_dict() for o in outs], "wall_s": wall, "simulated_s": sim_s,
+              "physics_step_ms_median": step_ms, "lockstep_real_time_factor": sim_s / lift_wall,
               "thresholds": setup.thresholds.__dict__, "timestep_s": setup.timestep_s, **info}
     if a.out:
         out = Path(a.out)

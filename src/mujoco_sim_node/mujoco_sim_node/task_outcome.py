@@ -145,6 +145,8 @@ class LiftOutcome:
     jerk_rms_m_s3: float = math.nan
     max_height_m: float = math.nan
     max_grip_force_n: float = 0.0
+    closest_approach_m: float = math.nan  # smallest distance of the tool centre point to the grasp point, m
+    physics_step_ms: float = math.nan  # wall time of one physics step (the evaluator's measurement), ms
 
     def flag(self, name: str):
         """An outcome as True/False, or None when the lift was not simulated."""
@@ -192,6 +194,7 @@ class LiftMonitor:
         self.times: dict[str, float] = {}
         self._grasp_since = self._lift_since = None
         self._max_h, self._max_gf = -math.inf, 0.0
+        self._closest = math.inf
 
     def observe(self, t_s: float, tcp_m, object_m, touch: TouchSample, physics_s: float, placed_s: float = 0.0) -> None:
         """One control tick: the state at simulation time ``t_s`` after a stretch of ``physics_s`` (s)
@@ -207,7 +210,9 @@ class LiftMonitor:
         h = float(touch.object_height_m)
         self._max_h, self._max_gf = max(self._max_h, h), max(self._max_gf, float(touch.grip_force_n))
         first = self.times.setdefault
-        if np.linalg.norm(tcp - (obj + self.grasp_offset_m)) <= th.reach_distance_m:
+        dist = float(np.linalg.norm(tcp - (obj + self.grasp_offset_m)))
+        self._closest = min(self._closest, dist)
+        if dist <= th.reach_distance_m:
             first("reached", t)
         holding = touch.both_fingers and touch.grip_force_n >= th.grip_force_n
         self._grasp_since = (self._grasp_since if self._grasp_since is not None else t) if holding else None
@@ -252,7 +257,8 @@ class LiftMonitor:
                            lifted="lifted" in rel, replaced="replaced" in rel, dropped="dropped" in rel,
                            times_s=rel, recorded_s=rec, delay_s=delay, path_length_m=length, jerk_rms_m_s3=jerk,
                            max_height_m=self._max_h if math.isfinite(self._max_h) else math.nan,
-                           max_grip_force_n=self._max_gf)
+                           max_grip_force_n=self._max_gf,
+                           closest_approach_m=self._closest if math.isfinite(self._closest) else math.nan)
 
 
 def path_figures(t_s: np.ndarray, p_m: np.ndarray) -> tuple[float, float]:
@@ -315,12 +321,12 @@ def format_rates_table(rates_by_source: Mapping[str, dict]) -> str:
 def format_lift_rows(outcomes: Sequence[LiftOutcome]) -> str:
     """A plain-text table: one row per lift (outcomes as y/n, '-' where not simulated, times s since LED-on)."""
     head = (f"{'source':<22} {'lift':<10} " + " ".join(f"{n[:7]:>7}" for n in OUTCOMES)
-            + f" {'t_grasp':>7} {'d_grasp':>7} {'t_lift':>6} {'d_lift':>6} {'path_m':>6}")
+            + f" {'t_grasp':>7} {'d_grasp':>7} {'t_lift':>6} {'d_lift':>6} {'path_m':>6} {'closest_cm':>10}")
     lines = [head, "-" * len(head)]
     for o in outcomes:
         flags = " ".join(f"{'-' if o.flag(n) is None else ('y' if o.flag(n) else 'n'):>7}" for n in OUTCOMES)
         f = lambda d, k, w: f"{d[k]:{w}.2f}" if k in d else " " * (w - 1) + "-"  # noqa: E731
         lines.append(f"{o.source:<22} {'/'.join(str(k) for k in o.key):<10} {flags} {f(o.times_s, 'grasped', 7)} "
                      f"{f(o.delay_s, 'grasped', 7)} {f(o.times_s, 'lifted', 6)} {f(o.delay_s, 'lifted', 6)} "
-                     f"{o.path_length_m:6.2f}")
+                     f"{o.path_length_m:6.2f} {100 * o.closest_approach_m:10.1f}")
     return "\n".join(lines)
