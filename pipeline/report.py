@@ -95,13 +95,15 @@ def task_table(sim_diag: dict) -> dict:
     outs = []
     for r in rows:
         times = {k: v for k, v in (("grasped", r[9]), ("lifted", r[10])) if v is not None}
+        delays = {k: v for k, v in zip(("grasped", "lifted"), r[12:14]) if v is not None}
         outs.append(LiftOutcome(key=tuple(r[:3]), simulated=bool(r[3]), physics_fraction=r[11], times_s=times,
-                                **{n: bool(v) for n, v in zip(OUTCOMES, r[4:9])}))
+                                delay_s=delays, **{n: bool(v) for n, v in zip(OUTCOMES, r[4:9])}))
     rates = outcome_rates(outs) if outs else {"n_lifts": 0, "n_simulated": 0}
     return dict(source=str(sim_diag.get("task_source", "")), rates=rates,
                 lifts=[dict(key=list(o.key), simulated=o.simulated, physics_fraction=o.physics_fraction,
                             **{n: o.flag(n) for n in OUTCOMES}, t_grasp_s=o.times_s.get("grasped"),
-                            t_lift_s=o.times_s.get("lifted")) for o in outs])
+                            t_lift_s=o.times_s.get("lifted"), grasp_delay_s=o.delay_s.get("grasped"),
+                            lift_delay_s=o.delay_s.get("lifted")) for o in outs])
 
 
 def format_task_table(task: dict) -> list[str]:
@@ -125,8 +127,10 @@ def format_task_table(task: dict) -> list[str]:
             lines.append(f"    lift {key:<9} not simulated (physics {100 * lift['physics_fraction']:.0f} %)")
             continue
         got = " ".join(n for n in OUTCOMES if lift[n]) or "nothing reached"
-        t = lift.get("t_grasp_s")
-        lines.append(f"    lift {key:<9} {got}" + (f" (grasp {t:.2f} s after LED-on)" if t is not None else ""))
+        t, dt = lift.get("t_grasp_s"), lift.get("grasp_delay_s")
+        lines.append(f"    lift {key:<9} {got}" + (f" (grasp {t:.2f} s after LED-on" if t is not None else "")
+                     + (f", {dt:+.2f} s from the participant's" if t is not None and dt is not None else "")
+                     + (")" if t is not None else ""))
     return lines
 
 

@@ -383,6 +383,7 @@ def test_one_lift_scores_the_same_through_the_node_and_the_evaluator(ros_env, py
         assert online == {n: getattr(offline, n) for n in online}, (online, offline.to_dict())
         assert online["grasped"] and online["lifted"]
         assert row[9] == pytest.approx(offline.times_s["grasped"], abs=0.15)  # s since LED-on
+        assert row[12] == pytest.approx(offline.delay_s["grasped"], abs=0.15)  # from the participant's grasp
         # robot/touch: the copilot's sensor channels at 500 Hz, on the EEG's sample clock, contiguous
         frames = got["touch"]
         assert frames, "no robot/touch"

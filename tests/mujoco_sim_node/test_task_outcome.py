@@ -147,7 +147,8 @@ def test_the_nodes_task_diagnostics_make_the_run_reports_task_table(setup):
 
     tracker = TaskTracker(PandaSimulation(setup.map, setup.sim_config()), TaskThresholds(), source="decoder/midpoint")
     tracker.outcomes.extend([
-        LiftOutcome(key=(1, 1, 1), reached=True, grasped=True, lifted=True, replaced=True, times_s={"grasped": 1.1}),
+        LiftOutcome(key=(1, 1, 1), reached=True, grasped=True, lifted=True, replaced=True, times_s={"grasped": 1.1},
+                    delay_s={"grasped": 0.12}),
         LiftOutcome(key=(1, 1, 2), reached=True),
         LiftOutcome(key=(1, 1, 3), simulated=False, physics_fraction=0.04, reached=True)])
     task = task_table(tracker.diagnostics())
@@ -155,7 +156,8 @@ def test_the_nodes_task_diagnostics_make_the_run_reports_task_table(setup):
     assert task["rates"]["grasped"]["rate"] == 0.5 and task["rates"]["reached"]["rate"] == 1.0
     text = "\n".join(format_task_table(task))
     assert "2 of 3 lifts simulated" in text and "1 not simulated" in text and "decoder/midpoint" in text
-    assert "lift 1/1/1     reached grasped lifted replaced (grasp 1.10 s after LED-on)" in text
+    assert "lift 1/1/1     reached grasped lifted replaced (grasp 1.10 s after LED-on, +0.12 s from the " \
+           "participant's)" in text
     assert "lift 1/1/3     not simulated (physics 4 %)" in text
 
 

@@ -244,6 +244,7 @@ class MujocoSimNode(Node):
                                 score=bool(P("task_outcome")), touch=bool(P("publish_touch")),
                                 reset_object_at_cue=bool(P("reset_object_at_cue")),
                                 source=str(P("render_label")) or "copilot/target")
+        self.task.recorded_events = getattr(self, "_recorded_events", {})  # the delays to the participant's events
         self.touch_pub = None
         self._raw_events: collections.deque = collections.deque()  # (stamp ns, name, key) not yet on the time line
         if self.task.touch:
@@ -262,6 +263,7 @@ class MujocoSimNode(Node):
 
             from .task_eval import grasp_point_from_lifts
             lifts = WayEegGal(str(P("map_fit_dataset"))).lifts(int(P("map_fit_participant")))
+            self._recorded_events = {(L.participant, L.series, L.lift): L.events for L in lifts}
             if bool(P("grasp_point_from_dataset")):
                 grasp = grasp_point_from_lifts(lifts)
             return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts), grasp
@@ -338,7 +340,6 @@ class MujocoSimNode(Node):
         target = (now - self._t0_ns) * 1e-9
         if self.followed is not None:
             self._follow(target)
-            self._after_physics(self._physics_s - physics0, self._skipped_s - skipped0)
         else:
             lag = target - self.sim.time_s
             if lag > self.max_lag_s:  # cannot keep up: skip ahead rather than fall further behind

@@ -152,7 +152,8 @@ class TaskTracker:
     def diagnostics(self) -> dict:
         """``task_*`` keys for /diagnostics: counts, rates over the simulated lifts, the last lift and
         every lift's outcome as compact JSON (``task_lifts``: [p, s, l, simulated, reached, grasped, lifted,
-        replaced, dropped, t_grasp_s, t_lift_s, physics_fraction])."""
+        replaced, dropped, t_grasp_s, t_lift_s, physics_fraction, grasp_delay_s, lift_delay_s]: times since
+        LED-on, delays against the participant's both-digit touch and lift-off where the node has them)."""
         import json
 
         d = {f"task_{k}": v for k, v in self.counters.items()}
@@ -168,7 +169,8 @@ class TaskTracker:
             rows = [[*o.key, int(o.simulated), *(int(getattr(o, n)) for n in
                                                   ("reached", "grasped", "lifted", "replaced", "dropped")),
                      round(o.times_s.get("grasped", math.nan), 3), round(o.times_s.get("lifted", math.nan), 3),
-                     round(o.physics_fraction, 4)] for o in outs]
+                     round(o.physics_fraction, 4), round(o.delay_s.get("grasped", math.nan), 3),
+                     round(o.delay_s.get("lifted", math.nan), 3)] for o in outs]
             d["task_lifts"] = json.dumps(rows, allow_nan=True).replace("NaN", "null")
         d["task_source"] = self.source
         return d

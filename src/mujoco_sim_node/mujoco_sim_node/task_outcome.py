@@ -12,8 +12,8 @@ was simulated), and :meth:`LiftMonitor.finish` gives its :class:`LiftOutcome`:
 - **dropped**: after being grasped, the grasp was lost (a finger off the object or the grip force under
   ``release_force_n``) while the object was more than ``drop_height_m`` above the table;
 - **replaced**: after the lift, the object back on the table (within ``replace_height_m`` of its home
-  height, upright) within ``replace_distance_m`` of its home, then released (grip force under
-  ``release_force_n``) there, without a drop.
+  height, upright) within ``replace_distance_m`` of its home, then released there (no longer held: a
+  finger off it or the grip force under ``release_force_n``), without a drop.
 
 Each has its time (s since the lift's LED-on) and, where the participant's recorded events are given
 (:func:`recorded_event_times`), the difference to the recorded event (first digit touch, both digits
@@ -99,7 +99,8 @@ THRESHOLD_PARAMS = {
     "task_replace_height_m": (TaskThresholds.replace_height_m, "m, replaced: object within this of its home height"),
     "task_replace_distance_m": (TaskThresholds.replace_distance_m, "m, replaced: object within this of its home "
                                 "horizontally"),
-    "task_release_force_n": (TaskThresholds.release_force_n, "N, released: grip force under this"),
+    "task_release_force_n": (TaskThresholds.release_force_n, "N, released (and a grasp lost): grip force under "
+                             "this, or a finger off the object"),
 }
 
 
@@ -222,8 +223,9 @@ class LiftMonitor:
         self._lift_since = (self._lift_since if self._lift_since is not None else t) if up else None
         if up and t - self._lift_since >= th.lift_hold_s - 1e-9:
             first("lifted", self._lift_since)
+        # not held: a finger off the object, or the grip under the release level
+        lost = not touch.both_fingers or touch.grip_force_n < th.release_force_n
         if "grasped" in self.times and "replaced" not in self.times and "dropped" not in self.times:
-            lost = not touch.both_fingers or touch.grip_force_n < th.release_force_n
             if lost and h > th.drop_height_m:
                 first("dropped", t)
         if "lifted" in self.times and "dropped" not in self.times and "released" not in self.times:
@@ -231,10 +233,10 @@ class LiftMonitor:
                         and np.linalg.norm(obj[:2] - self.home_m[:2]) <= th.replace_distance_m)
             if on_table:
                 first("replaced_on_table", t)
-                if touch.grip_force_n < th.release_force_n:
+                if lost:
                     first("released", t)
                     first("replaced", self.times["replaced_on_table"])
-            elif "replaced_on_table" in self.times and touch.grip_force_n >= th.release_force_n:
+            elif "replaced_on_table" in self.times and not lost:
                 del self.times["replaced_on_table"]  # lifted again before it was let go
 
     def finish(self, recorded_events=None) -> LiftOutcome:
