@@ -174,3 +174,36 @@ def test_the_clip_names_the_target_source_in_the_frame(setup):
     label_px = lambda f: int(np.sum(np.all(np.abs(f[corner].astype(int) - (255, 235, 120)) < 40, axis=-1)))  # noqa: E731
     assert label_px(plain) == 0 and label_px(named) > 40
     assert np.array_equal(plain[60:], named[60:])  # nothing else changes
+
+
+def test_the_copilot_gating_in_lockstep_closes_the_loop_through_the_robots_touch(setup, lifts):
+    """The machine that gates the points is fed the simulated touch as the arm moves: with every state
+    accepted it follows the robot's grasp (SEARCHING, HOLDING, PUTTING); a copilot that rejects every
+    SEARCHING point never moves the arm to the object, so the touch never comes and it stays there."""
+    from copilot_node.copilot import MODES
+    from copilot_node.copilot_lifts import window_event_samples
+    from copilot_node.knowledge_graph import load_knowledge_graph
+    from copilot_node.states import N_STATES, STATE_NAMES
+
+    from mujoco_sim_node.touch_gate import RobotTouchGate
+
+    L = lifts[0]
+    rec = recorded_stream(L)
+    last = np.rint(rec.arrival_s * 500).astype(int)
+    outs = {}
+    for name, accept_searching in (("all", True), ("no SEARCHING", False)):
+        accept = np.ones((len(last), N_STATES, len(MODES)), bool)
+        accept[:, STATE_NAMES.index("SEARCHING"), :] = accept_searching
+        gate = RobotTouchGate(load_knowledge_graph(), 500.0, last, np.full((len(last), N_STATES), 0.2), accept,
+                              tuple(MODES), window_event_samples(L))
+        st = TargetStream(name, rec.arrival_s, rec.refers_s, rec.midpoint_m, rec.aperture_m, gate=gate)
+        outs[name] = (simulate_lift(setup, lift_task(L), st), [d[0] for d in gate.decisions])
+    out, states = outs["all"]
+    assert out.grasped and out.lifted and out.accepted_fraction == 1.0
+    seen = [s for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
+    # read at the points (10 Hz): LIFTING (about 0.3 s between touch and lift-off) may fall between two
+    after = [s for s in seen[seen.index("SEARCHING"):] if s != "LIFTING"]
+    assert after[:3] == ["SEARCHING", "HOLDING", "PUTTING"], seen
+    out, states = outs["no SEARCHING"]
+    assert not out.reached and not out.grasped and out.max_grip_force_n == 0.0
+    assert "LIFTING" not in states and out.accepted_fraction < 0.6

@@ -18,6 +18,8 @@ Sources (:func:`build_streams`):
   (``mujoco_sim_node.task_sources``: as the copilot's evaluation cuts them);
 - ``decoder+copilot``: only the points the copilot accepts move the arm (its offline gating core,
   ``copilot_node.offline_gating.gate_lift``, with the recorded sensors); the aperture follows every point;
+- ``decoder+copilot(robot)``: the loop closed through the robot: the copilot's state machine fed the
+  simulated touch in lockstep (``mujoco_sim_node.touch_gate``), its decisions moving the arm;
 - ``random``: the decoder's points with the same fraction dropped at random (``--drop-fraction`` when no
   copilot ran).
 
@@ -49,7 +51,7 @@ from .task_outcome import (OUTCOMES, LiftMonitor, LiftOutcome, TaskThresholds, f
                            format_rates_table, outcome_rates)
 from .workspace import WorkspaceMap
 
-SOURCES = ("recorded", "template", "decoder", "decoder+copilot", "random")
+SOURCES = ("recorded", "template", "decoder", "decoder+copilot", "decoder+copilot(robot)", "random")
 
 
 @dataclass
@@ -71,6 +73,8 @@ class TargetStream:
     midpoint_m: np.ndarray
     aperture_m: np.ndarray
     delivered: np.ndarray | None = None
+    gate: object = None  # decides in lockstep which points are sent (touch_gate.RobotTouchGate), else delivered
+    touch_first_s: float = 0.0  # with a gate: window time of the gate's row 0 (its touch sample 0)
 
     def __post_init__(self):
         n = len(self.arrival_s)
@@ -148,11 +152,15 @@ def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream, *, tou
     grip_force_n, load_force_n, object_height_m) chunks, sample 0 at window time 0, at ``touch_rate_hz``.
     """
     sim = PandaSimulation(setup.map, setup.sim_config())
-    if touch_out is not None:
+    gate = stream.gate
+    if gate is not None:  # the robot's touch on the lift record's rows, for the copilot's machine
+        gate.start()
+        sim.enable_touch_stream(1.0 / gate.rate_hz, stream.touch_first_s, 0)
+    elif touch_out is not None:
         sim.enable_touch_stream(1.0 / touch_rate_hz, 0.0, 0)
     order = np.argsort(stream.arrival_s, kind="stable")
     arrival, refers = stream.arrival_s[order], stream.refers_s[order]
-    mid, ap, sent = stream.midpoint_m[order], stream.aperture_m[order], stream.delivered[order]
+    mid, ap, sent = stream.midpoint_m[order], stream.aperture_m[order], stream.delivered[order].copy()
     first = np.flatnonzero(sent & np.isfinite(mid).all(axis=1))
     if first.size:  # the arm starts at rest where the lift's first target is
         sim.place_arm(mid[first[0]])
@@ -168,6 +176,9 @@ def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream, *, tou
             sim.advance_to(max(arrival[i], sim.time_s))
             if np.isfinite(ap[i]):
                 sim.set_aperture(ap[i])
+            if gate is not None:
+                gate.add_touch(sim.take_touch_samples())
+                sent[i] = gate.decide(int(order[i]))
             if sent[i]:
                 sim.submit_target(mid[i], stamp_s=refers[i])
             i += 1
@@ -177,10 +188,14 @@ def simulate_lift(setup: EvalSetup, task: LiftTask, stream: TargetStream, *, tou
             if object_reset_due(sim):
                 sim.reset_object()
         mon.observe(sim.time_s, sim.ee_position_m, sim.object_position_m, sim.touch.read(sim.data), t_next - t)
-        if touch_out is not None:
+        if gate is not None:
+            gate.add_touch(sim.take_touch_samples())
+        elif touch_out is not None:
             touch_out.extend(sim.take_touch_samples())
         t = t_next
     out = mon.finish(task.events)
+    if gate is not None:
+        out.accepted_fraction = float(np.mean(sent)) if len(sent) else math.nan
     steps = sim.counters["physics_steps"]
     out.physics_step_ms = 1e3 * sim.step_wall_s / steps if steps else math.nan
     return out
@@ -371,6 +386,10 @@ def main(argv=None) -> int:
     for o in outs:
         by_src.setdefault(o.source, []).append(o)
     rates = {s: outcome_rates(v, seed=a.seed) for s, v in by_src.items()}
+    for s, v in by_src.items():  # the lockstep copilot's share of points that moved the arm
+        acc = [o.accepted_fraction for o in v if math.isfinite(o.accepted_fraction)]
+        if acc:
+            rates[s]["accepted_fraction"] = float(np.mean(acc))
     print(format_lift_rows(outs))
     print()
     print(format_rates_table(rates))

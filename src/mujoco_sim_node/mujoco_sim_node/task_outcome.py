@@ -148,6 +148,7 @@ class LiftOutcome:
     max_grip_force_n: float = 0.0
     closest_approach_m: float = math.nan  # smallest distance of the tool centre point to the grasp point, m
     physics_step_ms: float = math.nan  # wall time of one physics step (the evaluator's measurement), ms
+    accepted_fraction: float = math.nan  # with the copilot gating in lockstep: share of points that moved the arm
 
     def flag(self, name: str):
         """An outcome as True/False, or None when the lift was not simulated."""

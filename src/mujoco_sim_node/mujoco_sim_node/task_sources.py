@@ -58,8 +58,28 @@ def _stream_of(name: str, clift, last_rows, pred_m, delay: int, rate: float, sen
                         np.linalg.norm(pred[:, :3] - pred[:, 3:], axis=1), sent)
 
 
-def decoder_streams(a, keys, *, with_copilot: bool) -> tuple[dict, dict]:
-    """{'decoder': [...], 'decoder+copilot': [...]} streams for ``keys`` and what was used."""
+def _robot_gate_stream(copilot, cl, g, delay: int, rate: float) -> TargetStream:
+    """The decoder+copilot(robot) stream of one lift: the points of ``g`` (its offline gating), gated in
+    lockstep by a RobotTouchGate."""
+    from copilot_node.copilot import MODES
+    from copilot_node.offline_gating import lift_windows
+
+    from .touch_gate import RobotTouchGate, gate_tables
+
+    ws = lift_windows(cl, copilot.window, copilot.delay_samples, copilot.step)
+    if not np.array_equal(ws.last_sample, g.last_sample):
+        raise ValueError(f"lift {cl.key}: the copilot's windows differ from its gating's")
+    accept = gate_tables(copilot, ws.eeg, ws.emg if copilot.uses_emg else None, g.pred_m, g.probabilities)
+    gate = RobotTouchGate(copilot.graph, rate, np.asarray(g.last_sample), g.probabilities, accept, tuple(MODES),
+                          list(cl.events))
+    st = _stream_of("decoder+copilot(robot)", cl, g.last_sample, g.pred_m, delay, rate)
+    st.gate, st.touch_first_s = gate, float(np.asarray(cl.record.eeg_t_s)[0])
+    return st
+
+
+def decoder_streams(a, keys, *, with_copilot: bool, robot: bool = False) -> tuple[dict, dict]:
+    """{'decoder': [...], 'decoder+copilot': [...], 'decoder+copilot(robot)': [...]} streams for ``keys``
+    and what was used."""
     from bci_data.preprocessing import FilterSettings
     from copilot_node.copilot_lifts import load_copilot_lifts
     from copilot_node.offline_gating import gate_lift, lift_windows
@@ -69,8 +89,8 @@ def decoder_streams(a, keys, *, with_copilot: bool) -> tuple[dict, dict]:
     clifts = {cl.key: cl for cl in load_copilot_lifts(a.dataset, [a.participant], keys=keys,
                                                        use_emg=decoder.uses_emg, settings=settings, progress=False)}
     rate, delay = decoder.eeg_rate_hz, decoder.delay_samples
-    copilot = _copilot(a.copilot, decoder) if with_copilot else None
-    out: dict = {"decoder": [], "decoder+copilot": []}
+    copilot = _copilot(a.copilot, decoder) if (with_copilot or robot) else None
+    out: dict = {"decoder": [], "decoder+copilot": [], "decoder+copilot(robot)": []}
     dropped = total = 0
     for k in keys:
         cl = clifts[k]
@@ -80,12 +100,14 @@ def decoder_streams(a, keys, *, with_copilot: bool) -> tuple[dict, dict]:
             out["decoder+copilot"].append(_stream_of("decoder+copilot", cl, g.last_sample, g.pred_m, delay, rate,
                                                      g.accepted.astype(bool)))
             dropped, total = dropped + int((~g.accepted).sum()), total + len(g)
+            if robot:
+                out["decoder+copilot(robot)"].append(_robot_gate_stream(copilot, cl, g, delay, rate))
         else:
             ws = lift_windows(cl, decoder.window, delay, decoder.step)
             out["decoder"].append(_stream_of("decoder", cl, ws.last_sample, decoder.predict_m(ws.eeg, ws.emg),
                                              delay, rate))
     info = {"decoder": decoder.model_id}
-    if copilot is not None:
+    if copilot is not None and with_copilot:
         info["copilot_drop_fraction"] = dropped / max(1, total)
         info["copilot_sensors"] = "recorded (the participant's /sensors/grasp)"
     return out, info
@@ -138,8 +160,9 @@ def collect_jobs(a):
         info["template_train_lifts"] = len(train)
     base = streams.get("recorded") or [recorded_stream(L) for L in lifts]
     fraction, info["random_drops_from"] = float(a.drop_fraction), "recorded"
-    if {"decoder", "decoder+copilot"} & set(sources):
-        dec, dinfo = decoder_streams(a, keys, with_copilot="decoder+copilot" in sources)
+    if {"decoder", "decoder+copilot", "decoder+copilot(robot)"} & set(sources):
+        dec, dinfo = decoder_streams(a, keys, with_copilot="decoder+copilot" in sources,
+                                     robot="decoder+copilot(robot)" in sources)
         info.update(dinfo)
         streams.update({k: v for k, v in dec.items() if k in sources})
         base, info["random_drops_from"] = dec["decoder"], "decoder"
