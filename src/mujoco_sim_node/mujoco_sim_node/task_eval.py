@@ -28,7 +28,7 @@ CLI::
     python -m mujoco_sim_node.task_eval --dataset DIR --participant 1 --series 1 --lifts 1-6 \\
         --sources recorded,template,random --out runs/task_eval
     python -m mujoco_sim_node.task_eval --dataset ~/.cache/bci_copilot/standin --lifts test \\
-        --sources recorded,template,decoder,decoder+copilot,random --out runs/task_eval
+        --sources "recorded,template,decoder,decoder+copilot,decoder+copilot(robot),random" --out runs/task_eval
 """
 from __future__ import annotations
 
