@@ -281,7 +281,8 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
 
 # --- the task outcome and the robot's touch -------------------------------------------------------
 
-from mujoco_sim_node.task_eval import EvalSetup, grasp_point_from_lifts, lift_task, recorded_stream, simulate_lift  # noqa: E402
+from mujoco_sim_node.task_eval import (EvalSetup, grasp_point_from_lifts, lift_task,  # noqa: E402
+                                       recorded_stream, simulate_lift)
 from mujoco_sim_node.workspace import WorkspaceMap  # noqa: E402
 
 ORIGIN_NS = 1_000_000_000_000  # the replay clock of EEG sample 0

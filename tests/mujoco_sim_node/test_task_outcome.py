@@ -85,7 +85,8 @@ def test_the_copilot_state_machine_fed_the_robot_touch_leaves_searching(recorded
     out, chunks = recorded_touch
     sensors = np.concatenate([a for _, a in chunks])
     ev = lifts[0].events
-    events = [(0, "trial_start"), (int(round(ev.led_on_s * 500)), "led_on"), (int(round(ev.led_off_s * 500)), "led_off")]
+    events = [(0, "trial_start"), (int(round(ev.led_on_s * 500)), "led_on"),
+              (int(round(ev.led_off_s * 500)), "led_off")]
     machine = StateMachine()
     cursor: dict = {}
     visited = []
@@ -171,7 +172,8 @@ def test_the_clip_names_the_target_source_in_the_frame(setup):
         r.label = "target: decoder (EEG) + copilot"
         named = r.render(sim.data)
     corner = (slice(0, 30), slice(160, 320))  # the label's place: the frame's top right
-    label_px = lambda f: int(np.sum(np.all(np.abs(f[corner].astype(int) - (255, 235, 120)) < 40, axis=-1)))  # noqa: E731
+    def label_px(frame):
+        return int(np.sum(np.all(np.abs(frame[corner].astype(int) - (255, 235, 120)) < 40, axis=-1)))
     assert label_px(plain) == 0 and label_px(named) > 40
     assert np.array_equal(plain[60:], named[60:])  # nothing else changes
 
