@@ -19,6 +19,8 @@ threshold sets a copilot holds (:func:`machine_modes`).
 """
 from __future__ import annotations
 
+from bci_common.graph import TOPICS
+
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 
 __all__ = ["SENSOR_NONE", "SENSOR_RECORDED", "SENSOR_ROBOT", "SENSOR_MODES", "SENSOR_MODE_LABELS",
@@ -35,7 +37,7 @@ SENSOR_MODE_LABELS = {SENSOR_NONE: "EEG only (classifier + critic)",
                       SENSOR_RECORDED: "recorded grasp (the participant's grip and load forces, object height)",
                       SENSOR_ROBOT: "robot touch (the simulated robot's own grip)"}
 #: The topic the simulator publishes the robot's touch on (relative: a namespace applies).
-ROBOT_TOUCH_TOPIC = "robot/touch"
+ROBOT_TOUCH_TOPIC = TOPICS["robot_touch"]
 #: The mode of a checkpoint that names none: such copilots were trained on sensor-driven states.
 LEGACY_SENSOR_MODE = SENSOR_RECORDED
 
