@@ -229,6 +229,33 @@ def render_dose(doc: dict) -> list[str]:
     return out + [""]
 
 
+#: The task table's sources in order, with what each is.
+TASK_SOURCES = {"recorded": "recorded hand (the ceiling: mapping, IK and gripper)",
+                "template": "cue-locked template (timing alone)", "decoder": "decoder (EEG)",
+                "decoder+copilot": "decoder + copilot, EEG only", "decoder+copilot(recorded)":
+                "decoder + copilot, recorded grasp", "decoder+copilot(robot)": "decoder + copilot, robot touch (loop "
+                "closed)", "random": "decoder, the same fraction dropped at random"}
+
+
+def render_task(doc: dict) -> list[str]:
+    """The task outcome per target source (``mujoco_sim_node.task_eval``'s JSON)."""
+    from_outcomes = ("reached", "grasped", "lifted", "replaced", "dropped")
+    n = len(doc.get("evaluated_lifts", []))
+    out = [f"**Task outcome** in the simulation with physics (1 kHz), participant {doc.get('participant', 1)}'s "
+           f"{n} test lifts of the default decoder, each target source driving the arm (`python -m "
+           "mujoco_sim_node.task_eval --lifts test`): the share of lifts in which the robot reached the grasp point, "
+           "grasped the object, lifted it, replaced it, or dropped it, with 95 % bootstrap intervals over lifts.", "",
+           "| target source | lifts | " + " | ".join(from_outcomes) + " |", "|---|---|" + "---|" * len(from_outcomes)]
+    for src, label in TASK_SOURCES.items():
+        r = doc["rates"].get(src)
+        if not r:
+            continue
+        cells = [f"{100 * r[o]['rate']:.0f} % [{100 * r[o]['lo']:.0f}, {100 * r[o]['hi']:.0f}]"
+                 if math.isfinite(r[o]["rate"]) else "-" for o in from_outcomes]
+        out.append(f"| {label} | {r['n_simulated']} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def render(results_dir: Path) -> str:
     """The Markdown between the markers, from the two JSON files in `results_dir`."""
     dec = json.loads((results_dir / "decoder_tables.json").read_text())
@@ -240,6 +267,9 @@ def render(results_dir: Path) -> str:
     dose = results_dir / "dose_response.json"
     if dose.is_file():
         lines += [""] + render_dose(json.loads(dose.read_text()))
+    task = results_dir / "task_eval.json"
+    if task.is_file():
+        lines += [""] + render_task(json.loads(task.read_text()))
     return "\n".join(lines).rstrip() + "\n"
 
 

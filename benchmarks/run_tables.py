@@ -6,10 +6,13 @@
    EMG alone and on EEG+EMG -> ``benchmarks/results/decoder_tables.json``;
 2. ``benchmarks/copilot_benchmark.py --parts table``: copilots of each held-out series' EEG decoder
    against random, state-matched random and whole-state drops -> ``benchmarks/results/copilot_tables.json``;
-3. ``benchmarks/dose_response_benchmark.py``: the movement component scaled 0 to 4, its lead set off, a
+3. ``python -m mujoco_sim_node.task_eval --lifts test``: the task outcome (reached, grasped, lifted,
+   replaced, dropped) of every target source on the default decoder's test lifts, in the simulation with
+   physics -> ``benchmarks/results/task_eval.json`` and ``.png``;
+4. ``benchmarks/dose_response_benchmark.py``: the movement component scaled 0 to 4, its lead set off, a
    non-linear tuning with a drifting mixing, the generator's ceiling ->
    ``benchmarks/results/dose_response.json`` (``--no-dose-response`` leaves it out and keeps the committed one);
-4. ``benchmarks/readme_tables.py``: rewrites the marked section of README.md from the JSON files
+5. ``benchmarks/readme_tables.py``: rewrites the marked section of README.md from the JSON files
    (``tests/benchmarks/test_readme_tables.py`` checks that the README holds exactly that).
 
 ``--quick`` shortens every training (2 epochs or 60 s per decoder network, 25 s for the label model,
@@ -32,6 +35,17 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "benchmarks" / "results"
+
+
+#: The task table's target sources (mujoco_sim_node.task_eval).
+TASK_SOURCES = ("recorded", "template", "decoder", "decoder+copilot", "decoder+copilot(recorded)",
+                "decoder+copilot(robot)", "random")
+
+
+def _standin() -> Path:
+    from bci_data.standin import default_dataset
+
+    return Path(default_dataset())
 
 
 def _run(cmd: list[str]) -> None:
@@ -72,6 +86,10 @@ def main(argv=None) -> int:
             if any(p.wait() != 0 for p in procs):
                 raise SystemExit("a copilot benchmark failed (see its output above)")
             _run(common + ["--merge", *map(str, parts), "--json", str(RESULTS / "copilot_tables.json")])
+        _run([py, "-m", "mujoco_sim_node.task_eval", "--dataset", str(_standin()), "--lifts", "test", "--sources",
+              ",".join(TASK_SOURCES), "--workers", str(a.threads), "--out", str(a.work / "task_eval")])
+        (RESULTS / "task_eval.json").write_bytes((a.work / "task_eval" / "task_eval.json").read_bytes())
+        (RESULTS / "task_eval.png").write_bytes((a.work / "task_eval" / "task_eval.png").read_bytes())
         if a.dose_response:
             _run([py, "benchmarks/dose_response_benchmark.py", *quick, "--threads", str(a.threads),
                   "--out", str(a.work / "dose_response"), "--json", str(RESULTS / "dose_response.json")])

@@ -16,10 +16,13 @@ Sources (:func:`build_streams`):
   training lifts' mean hand against time since LED-on) on the same schedule;
 - ``decoder``: a decoder checkpoint's points for the lift's scheduled windows of the filtered series
   (``mujoco_sim_node.task_sources``: as the copilot's evaluation cuts them);
-- ``decoder+copilot``: only the points the copilot accepts move the arm (its offline gating core,
-  ``copilot_node.offline_gating.gate_lift``, with the recorded sensors); the aperture follows every point;
-- ``decoder+copilot(robot)``: the loop closed through the robot: the copilot's state machine fed the
-  simulated touch in lockstep (``mujoco_sim_node.touch_gate``), its decisions moving the arm;
+- ``decoder+copilot``: only the points the EEG-only copilot (the default, sensor mode ``none``) accepts move
+  the arm (its offline gating core, ``copilot_node.offline_gating.gate_lift``); the aperture follows
+  every point;
+- ``decoder+copilot(recorded)``: the same with the copilot whose machine the participant's recorded grasp
+  drives (the paper's setting: it is told the true motion phase);
+- ``decoder+copilot(robot)``: the loop closed through the robot: the robot-touch copilot's state machine
+  fed the simulated touch in lockstep (``mujoco_sim_node.touch_gate``), its decisions moving the arm;
 - ``random``: the decoder's points with the same fraction dropped at random (``--drop-fraction`` when no
   copilot ran).
 
@@ -28,7 +31,8 @@ CLI::
     python -m mujoco_sim_node.task_eval --dataset DIR --participant 1 --series 1 --lifts 1-6 \\
         --sources recorded,template,random --out runs/task_eval
     python -m mujoco_sim_node.task_eval --dataset ~/.cache/bci_copilot/standin --lifts test \\
-        --sources "recorded,template,decoder,decoder+copilot,decoder+copilot(robot),random" --out runs/task_eval
+        --sources "recorded,template,decoder,decoder+copilot,decoder+copilot(recorded),decoder+copilot(robot),random" \\
+        --out runs/task_eval
 """
 from __future__ import annotations
 
@@ -51,7 +55,8 @@ from .task_outcome import (OUTCOMES, LiftMonitor, LiftOutcome, TaskThresholds, f
                            format_rates_table, outcome_rates)
 from .workspace import WorkspaceMap
 
-SOURCES = ("recorded", "template", "decoder", "decoder+copilot", "decoder+copilot(robot)", "random")
+SOURCES = ("recorded", "template", "decoder", "decoder+copilot", "decoder+copilot(recorded)", "decoder+copilot(robot)",
+           "random")
 
 
 @dataclass

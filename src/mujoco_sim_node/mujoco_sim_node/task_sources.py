@@ -28,13 +28,13 @@ def _decoder(path: str):
     return load_decoder(path)
 
 
-def _copilot(path: str, decoder):
+def _copilot(path: str, decoder, sensor_mode: str = "none"):
     from copilot_node.copilot_checkpoint import load_copilot
 
     if not path:
         from copilot_node.default_models import ensure_default_copilot
 
-        path = str(ensure_default_copilot(bool(decoder.uses_emg)))
+        path = str(ensure_default_copilot(bool(decoder.uses_emg), sensor_mode=sensor_mode))
     copilot = load_copilot(path)
     copilot.check_decoder(decoder.model_id)
     return copilot
@@ -77,40 +77,56 @@ def _robot_gate_stream(copilot, cl, g, delay: int, rate: float) -> TargetStream:
     return st
 
 
-def decoder_streams(a, keys, *, with_copilot: bool, robot: bool = False) -> tuple[dict, dict]:
-    """{'decoder': [...], 'decoder+copilot': [...], 'decoder+copilot(robot)': [...]} streams for ``keys``
-    and what was used."""
+#: The copilot sources and the sensor mode of each one's copilot (copilot_node.sensor_modes).
+COPILOT_SOURCES = {"decoder+copilot": "none", "decoder+copilot(recorded)": "recorded",
+                   "decoder+copilot(robot)": "robot"}
+
+
+def decoder_streams(a, keys, sources) -> tuple[dict, dict]:
+    """The decoder's streams for ``keys`` and, for each copilot source in `sources`
+    (:data:`COPILOT_SOURCES`), the points its copilot accepts: ``decoder+copilot`` the EEG-only copilot
+    (the default), ``decoder+copilot(recorded)`` the machine driven by the participant's recorded grasp,
+    ``decoder+copilot(robot)`` the machine fed the simulated touch in lockstep. Returns (streams, what
+    was used)."""
     from bci_data.preprocessing import FilterSettings
     from copilot_node.copilot_lifts import load_copilot_lifts
-    from copilot_node.offline_gating import gate_lift, lift_windows
+    from copilot_node.offline_gating import lift_windows
 
     decoder = _decoder(a.decoder)
     settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
     clifts = {cl.key: cl for cl in load_copilot_lifts(a.dataset, [a.participant], keys=keys,
                                                        use_emg=decoder.uses_emg, settings=settings, progress=False)}
     rate, delay = decoder.eeg_rate_hz, decoder.delay_samples
-    copilot = _copilot(a.copilot, decoder) if (with_copilot or robot) else None
-    out: dict = {"decoder": [], "decoder+copilot": [], "decoder+copilot(robot)": []}
-    dropped = total = 0
+    out: dict = {"decoder": []}
     for k in keys:
         cl = clifts[k]
-        if copilot is not None:
-            g = gate_lift(copilot, cl, decoder=decoder)
-            out["decoder"].append(_stream_of("decoder", cl, g.last_sample, g.pred_m, delay, rate))
-            out["decoder+copilot"].append(_stream_of("decoder+copilot", cl, g.last_sample, g.pred_m, delay, rate,
-                                                     g.accepted.astype(bool)))
-            dropped, total = dropped + int((~g.accepted).sum()), total + len(g)
-            if robot:
-                out["decoder+copilot(robot)"].append(_robot_gate_stream(copilot, cl, g, delay, rate))
-        else:
-            ws = lift_windows(cl, decoder.window, delay, decoder.step)
-            out["decoder"].append(_stream_of("decoder", cl, ws.last_sample, decoder.predict_m(ws.eeg, ws.emg),
-                                             delay, rate))
+        ws = lift_windows(cl, decoder.window, delay, decoder.step)
+        out["decoder"].append(_stream_of("decoder", cl, ws.last_sample, decoder.predict_m(ws.eeg, ws.emg), delay, rate))
     info = {"decoder": decoder.model_id}
-    if copilot is not None and with_copilot:
-        info["copilot_drop_fraction"] = dropped / max(1, total)
-        info["copilot_sensors"] = "recorded (the participant's /sensors/grasp)"
+    for name, mode in COPILOT_SOURCES.items():
+        if name in sources:
+            out[name], info[f"{name} drop fraction"] = _copilot_streams(name, mode, a, keys, clifts, decoder)
+    if "decoder+copilot" in sources:
+        info["copilot_drop_fraction"] = info["decoder+copilot drop fraction"]
+        info["copilot_sensors"] = "none (EEG only: classifier and critic)"
     return out, info
+
+
+def _copilot_streams(name: str, mode: str, a, keys, clifts, decoder) -> tuple[list, float]:
+    """One copilot source's streams (the points its copilot of sensor mode `mode` accepts) and the
+    fraction of points it dropped offline."""
+    from copilot_node.offline_gating import gate_lift
+
+    copilot = _copilot(a.copilot if mode == "none" else "", decoder, mode)
+    rate, delay = decoder.eeg_rate_hz, decoder.delay_samples
+    streams, dropped, total = [], 0, 0
+    for k in keys:
+        cl = clifts[k]
+        g = gate_lift(copilot, cl, decoder=decoder)
+        dropped, total = dropped + int((~g.accepted).sum()), total + len(g)
+        streams.append(_robot_gate_stream(copilot, cl, g, delay, rate) if mode == "robot" else
+                       _stream_of(name, cl, g.last_sample, g.pred_m, delay, rate, g.accepted.astype(bool)))
+    return streams, dropped / max(1, total)
 
 
 def _evaluated_keys(a, ds_lifts):
@@ -160,9 +176,8 @@ def collect_jobs(a):
         info["template_train_lifts"] = len(train)
     base = streams.get("recorded") or [recorded_stream(L) for L in lifts]
     fraction, info["random_drops_from"] = float(a.drop_fraction), "recorded"
-    if {"decoder", "decoder+copilot", "decoder+copilot(robot)"} & set(sources):
-        dec, dinfo = decoder_streams(a, keys, with_copilot="decoder+copilot" in sources,
-                                     robot="decoder+copilot(robot)" in sources)
+    if ({"decoder"} | set(COPILOT_SOURCES)) & set(sources):
+        dec, dinfo = decoder_streams(a, keys, sources)
         info.update(dinfo)
         streams.update({k: v for k, v in dec.items() if k in sources})
         base, info["random_drops_from"] = dec["decoder"], "decoder"
