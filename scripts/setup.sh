@@ -8,6 +8,11 @@
 #
 # BCI_SYSTEM_ROS=1 (the docker image): ROS 2 Jazzy comes from /opt/ros/jazzy instead of PyPI; the virtual
 # environment then sees the system packages and only the non-ROS requirements are installed into it.
+#
+# Without internet (a lab's acquisition PC, a container build), from a wheelhouse made where there is one:
+#   scripts/setup.sh --wheelhouse DIR        fill DIR with every pinned package as wheels (scripts/wheelhouse.sh)
+#   scripts/setup.sh --from-wheelhouse DIR   (or BCI_WHEELHOUSE=DIR) set up from DIR alone: pip --no-index,
+#                                            colcon from the same wheels; libosmesa6 only if already there
 # Afterwards `source scripts/env.sh` puts the environment in the current shell.
 set -euo pipefail
 
@@ -15,12 +20,34 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${BCI_VENV:-$ROOT/.venv}"
 PYTHON="${BCI_PYTHON:-python3.11}"
 log() { printf '[setup] %s\n' "$*" >&2; }
+WHEELHOUSE="${BCI_WHEELHOUSE:-}"
+MAKE_WHEELHOUSE=""
+case "${1:-}" in
+  "") ;;
+  --wheelhouse|--from-wheelhouse)
+    [ $# -eq 2 ] && [ -n "$2" ] || { log "$1 needs a folder: scripts/setup.sh $1 DIR"; exit 2; }
+    if [ "$1" = --wheelhouse ]; then MAKE_WHEELHOUSE="$2"; else WHEELHOUSE="$2"; fi ;;
+  *) log "unknown argument '$1'; expected none, --wheelhouse DIR or --from-wheelhouse DIR"; exit 2 ;;
+esac
 
 command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
 pyver="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
 if [ "$pyver" != "3.11" ] && [ "$pyver" != "3.12" ]; then
   log "Python $pyver found; the ROS 2 Jazzy wheels need Python 3.11 (or 3.12). Set BCI_PYTHON to one."
   exit 1
+fi
+if [ -n "$MAKE_WHEELHOUSE" ]; then
+  BCI_PYTHON="$PYTHON" exec bash "$ROOT/scripts/wheelhouse.sh" "$MAKE_WHEELHOUSE"
+fi
+PIP_SOURCE_ARGS=()
+if [ -n "$WHEELHOUSE" ]; then
+  info="$WHEELHOUSE/WHEELHOUSE.txt"
+  [ -f "$info" ] || { log "$WHEELHOUSE is not a wheelhouse (no WHEELHOUSE.txt in it); make one where there is internet: scripts/setup.sh --wheelhouse DIR"; exit 2; }
+  made_for="$(sed -n 's/^python=//p' "$info")"
+  [ "$made_for" = "cp${pyver/./}" ] || { log "the wheelhouse $WHEELHOUSE is for $made_for, but $PYTHON is Python $pyver: make it with Python $pyver (BCI_PYTHON)"; exit 2; }
+  grep -qx "requirements_sha256=$(cat "$ROOT/requirements.txt" "$ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)" "$info" \
+    || log "the wheelhouse $WHEELHOUSE was made for other requirements.txt/constraints.txt than these: pip may miss a pin"
+  PIP_SOURCE_ARGS=(--no-index --find-links "$WHEELHOUSE")
 fi
 
 # ---- 1. virtual environment -------------------------------------------------------------------
@@ -38,29 +65,15 @@ req_hash="$(cat "$REQS" "$ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)"
 if [ ! -x "$VENV/bin/python" ] || [ "$(cat "$VENV/.requirements.sha256" 2>/dev/null)" != "$req_hash" ]; then
   log "creating the virtual environment in $VENV (first time: about 2 minutes)"
   [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "${VENV_ARGS[@]}" "$VENV"
-  # torch: the CPU build wherever it can be had. PyPI's torch==2.13.0 is the CUDA build (about 3 GB of
-  # nvidia-* wheels and triton); PyTorch's own CPU index serves 2.13.0+cpu (about 200 MB), which pip
-  # prefers as the higher version once that index is added. BCI_PIP_ARGS (the user's own pip arguments)
-  # or BCI_TORCH_INDEX="" leave the choice to pip's configuration.
-  TORCH_INDEX="${BCI_TORCH_INDEX-https://download.pytorch.org/whl/cpu}"
-  TORCH_ARGS=()
-  if [ -n "${BCI_PIP_ARGS:-}" ]; then
-    torch_why="BCI_PIP_ARGS is set, so pip's own choice"
-  elif [ -z "$TORCH_INDEX" ]; then
-    torch_why="BCI_TORCH_INDEX is empty, so pip's own choice"
-  elif "$VENV/bin/python" - "$TORCH_INDEX" >/dev/null 2>&1 <<'PY'
-import os, sys, urllib.parse, urllib.request
-url = sys.argv[1].rstrip("/")
-if url.startswith("file://"):   # a local copy of the index (PEP 503 folders)
-    sys.exit(0 if os.path.isdir(os.path.join(urllib.parse.urlparse(url).path, "torch")) else 1)
-urllib.request.urlopen(url + "/torch/", timeout=8)
-PY
-  then
-    TORCH_ARGS=(--extra-index-url "$TORCH_INDEX"); torch_why="from PyTorch's CPU index $TORCH_INDEX"
+  if [ -n "$WHEELHOUSE" ]; then
+    TORCH_ARGS=(); torch_why="from the wheelhouse $WHEELHOUSE"
   else
-    torch_why="$TORCH_INDEX is not reachable, so what pip's configuration gives"
+    # torch: the CPU build wherever it can be had (scripts/torch_index.sh says how it is chosen)
+    # shellcheck disable=SC1091
+    . "$ROOT/scripts/torch_index.sh"
+    bci_torch_args "$VENV/bin/python"
   fi
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check ${BCI_PIP_ARGS:-} "${TORCH_ARGS[@]}" \
+  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check "${PIP_SOURCE_ARGS[@]}" ${BCI_PIP_ARGS:-} "${TORCH_ARGS[@]}" \
       -r "$REQS" -c "$ROOT/constraints.txt" 2> >(grep -v "^WARNING: Location" >&2)
   log "torch $("$VENV/bin/python" -c 'import torch; v = torch.version.cuda; print(torch.__version__ + (": the CUDA " + v + " build" if v else ": the CPU build"))') ($torch_why)"
   echo "$req_hash" > "$VENV/.requirements.sha256"
@@ -71,7 +84,9 @@ fi
 # ---- 2. offscreen rendering (OSMesa) ------------------------------------------------------------
 LDCONFIG="$(command -v ldconfig || echo /sbin/ldconfig)"   # /sbin is not on every user's PATH
 if ! "$LDCONFIG" -p 2>/dev/null | grep -q libOSMesa; then
-  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
+  if [ -n "$WHEELHOUSE" ]; then
+    log "libOSMesa not found: --render is unavailable (the rest works); install the Debian/Ubuntu package libosmesa6 for it"
+  elif [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     log "installing libosmesa6 for offscreen rendering"
     (apt-get install -y -qq libosmesa6 >/dev/null 2>&1 || { apt-get update -qq >/dev/null 2>&1 && apt-get install -y -qq libosmesa6 >/dev/null 2>&1; }) \
       || log "could not install libosmesa6: rendering will be unavailable (the rest works)"
