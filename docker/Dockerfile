@@ -1,12 +1,15 @@
-# The same graph on the official ROS 2 Jazzy image: ROS from /opt/ros/jazzy, everything else pinned
-# exactly as on a laptop, installed and built by the same scripts/setup.sh.
+# The same graph on the official ROS 2 Jazzy image: ROS from /opt/ros/jazzy (its apt repository, with
+# ros2cli and ros2bag), everything else pinned exactly as on a laptop, installed and built by the same
+# scripts/setup.sh. Needs the ROS image and apt repository and PyPI; without them see
+# docker/Dockerfile.wheelhouse (ROS from its PyPI wheels, every package from a wheelhouse).
 #
-#   docker build -f docker/Dockerfile -t bci-copilot .
-#   docker run --rm -it bci-copilot                                # the main job on the stand-in
-#   docker run --rm -it bci-copilot bash -lc 'python run_pipeline.py --speed 1 & sleep 60; \
-#        ros2 topic echo /decoder/midpoint'                        # the real ros2 CLI on the topics
+#   docker build -f docker/Dockerfile -t bci-copilot .       # --build-arg BASE=<another ROS 2 Jazzy image>
+#   docker run --rm -v "$PWD/runs:/opt/bci-copilot/runs" bci-copilot      # the main job on the stand-in
+#   docker run --rm -it bci-copilot bash -c 'source scripts/env.sh; python run_pipeline.py --domain-id 7 \
+#        --duration 60 & sleep 30; ROS_DOMAIN_ID=7 ros2 topic echo /decoder/midpoint'   # the real ros2 CLI
 #   (add --cap-add=SYS_NICE for the nodes' real-time scheduling at 1x; without it they run time-shared)
-FROM ros:jazzy
+ARG BASE=ros:jazzy
+FROM ${BASE}
 
 ARG TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
 ENV DEBIAN_FRONTEND=noninteractive \
@@ -31,4 +34,5 @@ COPY . .
 RUN bash scripts/setup.sh && bash -lc 'source scripts/env.sh && python run_pipeline.py --prepare-only'
 
 RUN printf 'source /opt/bci-copilot/scripts/env.sh\n' >> /root/.bashrc
-CMD ["bash", "-lc", "source scripts/env.sh && python run_pipeline.py --speed 2"]
+# the README's main job; the report lands in /opt/bci-copilot/runs/latest (mount a volume there)
+CMD ["bash", "scripts/run.sh"]

@@ -1,0 +1,89 @@
+"""The offline install's refusals, and the container image built from the wheelhouse (opt-in).
+
+The image test runs docker/build_local.sh: the wheelhouse (about 700 MB from the package index), a
+Debian base made with debootstrap where none is there, the image build (apt-get, the set-up from the
+wheelhouse, the default models' training) and the main job inside the container with the topic tool
+against its graph. That takes longer than the suite allows for one test, so it runs only with
+BCI_TEST_IMAGE=1 (BCI_IMAGE_WORK=DIR keeps and reuses the wheelhouse there). It removes its container,
+its image, the base if it made it, and its work folder.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SETUP = REPO_ROOT / "scripts" / "setup.sh"
+
+
+def _setup(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(SETUP), *args], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "BCI_PYTHON": sys.executable, **(env or {})})
+
+
+def test_from_wheelhouse_refuses_a_folder_that_is_not_one(tmp_path):
+    r = _setup("--from-wheelhouse", str(tmp_path))
+    assert r.returncode == 2
+    assert f"{tmp_path} is not a wheelhouse (no WHEELHOUSE.txt in it)" in r.stderr
+    assert "scripts/setup.sh --wheelhouse DIR" in r.stderr
+
+
+def test_from_wheelhouse_refuses_a_wheelhouse_of_another_python(tmp_path):
+    (tmp_path / "WHEELHOUSE.txt").write_text("python=cp39\n")
+    r = _setup(env={"BCI_WHEELHOUSE": str(tmp_path)})
+    assert r.returncode == 2
+    pyver = "%d.%d" % sys.version_info[:2]
+    assert f"is for cp39, but {sys.executable} is Python {pyver}" in r.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--wheelhouse"], "--wheelhouse needs a folder"),
+    (["--from-wheelhouse", ""], "--from-wheelhouse needs a folder"),
+    (["--offline"], "unknown argument '--offline'; expected none, --wheelhouse DIR or --from-wheelhouse DIR"),
+])
+def test_setup_refuses_bad_arguments(args, message):
+    r = _setup(*args)
+    assert r.returncode == 2
+    assert message in r.stderr
+
+
+def _engine_or_skip_reason() -> str | None:
+    if os.environ.get("BCI_TEST_IMAGE") != "1":
+        return "the image build and run take several minutes: set BCI_TEST_IMAGE=1 to run it"
+    if shutil.which("podman"):
+        return None
+    if shutil.which("docker") and subprocess.run(["docker", "info"], capture_output=True).returncode == 0:
+        return None
+    return "neither podman nor a reachable docker daemon on this machine"
+
+
+@pytest.mark.slow
+def test_image_from_the_wheelhouse_decodes_every_window(tmp_path):
+    reason = _engine_or_skip_reason()
+    if reason:
+        pytest.skip(reason)
+    work = Path(os.environ.get("BCI_IMAGE_WORK") or tmp_path / "image_work")
+    tag = f"localhost/bci-copilot-test:{os.getpid()}"
+    try:
+        r = subprocess.run(["bash", str(REPO_ROOT / "docker" / "build_local.sh"), "--work", str(work),
+                            "--tag", tag, "--remove"], capture_output=True, text=True, timeout=1800)
+        lines = [ln for ln in r.stdout.splitlines() if ln.startswith("summary: ")]
+        if r.returncode == 3:
+            pytest.skip(f"no container engine: {r.stderr.strip().splitlines()[-1]}")
+        assert r.returncode == 0 and lines, r.stderr[-3000:]
+        summary = json.loads(lines[-1][len("summary: "):])
+        report = json.loads((work / "runs" / "latest" / "report.json").read_text())
+    finally:
+        if "BCI_IMAGE_WORK" not in os.environ:
+            shutil.rmtree(work, ignore_errors=True)
+    counts = report["counts"]
+    assert counts["windows_expected"] > 0
+    assert counts["windows_decoded"] == counts["windows_expected"], counts
+    assert summary["run_exit"] == 0
+    assert summary["midpoints_echoed"] >= 1, r.stderr[-2000:]
