@@ -12,7 +12,9 @@
 #   --debootstrap   (re)make the base localhost/bci-copilot-base:bookworm with debootstrap; without --base
 #                   it is made when missing (debootstrap is installed with apt-get if absent, as root)
 #   --no-run        build only
-#   --remove        remove the image (and the base this script made) at the end
+#   --remove        remove the image (and the base this script made) at the end; with podman the build
+#                   then keeps no intermediate images (--layers=false)
+#   --realtime      run with --cap-add=SYS_NICE, so the nodes take SCHED_FIFO at 1x
 #   --run-args "…"  extra arguments for the main job (default: none, i.e. what scripts/run.sh runs)
 #
 # The engine: podman where installed, else docker with a reachable daemon, else podman installed with
@@ -26,7 +28,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 WORK="${BCI_IMAGE_WORK:-$HOME/.cache/bci_copilot_image}"
 TAG=localhost/bci-copilot:wheelhouse
 BASE_TAG=localhost/bci-copilot-base:bookworm
-BASE="" DEBOOTSTRAP=0 RUN=1 REMOVE=0 RUN_ARGS=""
+BASE="" DEBOOTSTRAP=0 RUN=1 REMOVE=0 RUN_ARGS="" CAPS=()
 log() { printf '[build_local] %s\n' "$*" >&2; }
 die() { log "$2"; exit "$1"; }
 while [ $# -gt 0 ]; do
@@ -37,8 +39,9 @@ while [ $# -gt 0 ]; do
     --debootstrap) DEBOOTSTRAP=1 ;;
     --no-run) RUN=0 ;;
     --remove) REMOVE=1 ;;
+    --realtime) CAPS=(--cap-add=SYS_NICE) ;;
     --run-args) RUN_ARGS="${2?--run-args needs a string}"; shift ;;
-    -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
     *) die 2 "unknown argument '$1' (see --help)" ;;
   esac
   shift
@@ -93,7 +96,6 @@ cleanup() {
   if [ "$REMOVE" = 1 ]; then
     "$ENGINE" rmi -f "$TAG" >/dev/null 2>&1 || true
     [ "$MADE_BASE" = 0 ] || "$ENGINE" rmi -f "$BASE_TAG" >/dev/null 2>&1 || true
-    [ "$ENGINE" = podman ] && podman image prune -f --filter "label=org.bci-copilot.image=wheelhouse" >/dev/null 2>&1 || true
   fi
 }
 
@@ -115,6 +117,7 @@ WHEELHOUSE_MB=$(awk -F= '$1 == "total_bytes" {printf "%d", $2 / 1048576}' "$WORK
 # ---- the image -----------------------------------------------------------------------------------
 BUILD=("$ENGINE" build "${LIMITS[@]}")
 [ "$ENGINE" = docker ] && BUILD=(docker buildx build --load)
+[ "$ENGINE" = podman ] && [ "$REMOVE" = 1 ] && BUILD+=(--layers=false)
 log "building $TAG FROM $BASE with $ENGINE (apt-get, the set-up from the wheelhouse, the default models' training)"
 s=$(date +%s)
 "${BUILD[@]}" --network host -f "$ROOT/docker/Dockerfile.wheelhouse" --build-arg BASE="$BASE" \
@@ -137,7 +140,7 @@ DOMAIN=$(( 1 + $$ % 100 ))   # 1..100: valid with the default port ranges
 log "running the main job in the container (ROS domain $DOMAIN; report to $RUNS/latest)"
 s=$(date +%s)
 # shellcheck disable=SC2086
-"$ENGINE" run -d --name "$NAME" "${LIMITS[@]}" --network none -v "$RUNS:/opt/bci-copilot/runs" "$TAG" \
+"$ENGINE" run -d --name "$NAME" "${LIMITS[@]}" "${CAPS[@]}" --network none -v "$RUNS:/opt/bci-copilot/runs" "$TAG" \
   bash scripts/run.sh --domain-id "$DOMAIN" $RUN_ARGS >/dev/null
 ECHO_OUT="$WORK/topic_echo.txt"; : > "$ECHO_OUT"
 for _ in $(seq 60); do   # until the decoder publishes (the graph's start takes a few seconds)
