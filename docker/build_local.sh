@@ -41,7 +41,7 @@ while [ $# -gt 0 ]; do
     --remove) REMOVE=1 ;;
     --realtime) CAPS=(--cap-add=SYS_NICE) ;;
     --run-args) RUN_ARGS="${2?--run-args needs a string}"; shift ;;
-    -h|--help) sed -n '2,25p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
     *) die 2 "unknown argument '$1' (see --help)" ;;
   esac
   shift
