@@ -91,8 +91,15 @@ make_base() {
 
 image_size_mb() { "$ENGINE" image inspect --format '{{.Size}}' "$1" | awk '{printf "%d", $1 / 1e6}'; }
 
+# the build's working containers (buildah's, listed with --external) that were not there before it
+build_containers() { [ "$ENGINE" = podman ] && podman ps -a --external --format '{{.ID}} {{.Command}}' 2>/dev/null | awk '$2 == "buildah" {print $1}' || true; }
+
 cleanup() {
   "$ENGINE" rm -f "$NAME" >/dev/null 2>&1 || true
+  local c
+  for c in $(build_containers); do   # an interrupted build leaves its working container behind
+    grep -qx "$c" <<<"$BEFORE_BUILD" || podman rm -f --storage "$c" >/dev/null 2>&1 || true
+  done
   if [ "$REMOVE" = 1 ]; then
     "$ENGINE" rmi -f "$TAG" >/dev/null 2>&1 || true
     [ "$MADE_BASE" = 0 ] || "$ENGINE" rmi -f "$BASE_TAG" >/dev/null 2>&1 || true
@@ -100,7 +107,9 @@ cleanup() {
 }
 
 pick_engine
+BEFORE_BUILD="$(build_containers)"
 trap cleanup EXIT
+trap 'exit 130' INT TERM
 BASE_S=0
 if [ -z "$BASE" ]; then
   BASE="$BASE_TAG"
@@ -124,6 +133,7 @@ s=$(date +%s)
   --build-context wheelhouse="$WORK/wheelhouse" --label org.bci-copilot.image=wheelhouse -t "$TAG" "$ROOT" \
   > "$WORK/build.log" 2>&1 || { tail -30 "$WORK/build.log" >&2; die 1 "the image build failed (log: $WORK/build.log)"; }
 BUILD_S=$(( $(date +%s) - s ))
+"$ENGINE" image inspect "$TAG" >/dev/null 2>&1 || die 1 "the build ended without the image $TAG (log: $WORK/build.log)"
 SIZE_MB=$(image_size_mb "$TAG")
 log "built $TAG in $BUILD_S s: $SIZE_MB MB (log: $WORK/build.log)"
 summary() {

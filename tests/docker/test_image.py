@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -63,7 +64,22 @@ def _engine_or_skip_reason() -> str | None:
     return "neither podman nor a reachable docker daemon on this machine"
 
 
+def _build_and_run(work: Path, tag: str) -> tuple[int, str, str]:
+    """docker/build_local.sh in a process group of its own, ended whole (engine included) on a timeout."""
+    proc = subprocess.Popen(["bash", str(REPO_ROOT / "docker" / "build_local.sh"), "--work", str(work),
+                             "--tag", tag, "--remove"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=2400)
+    except BaseException:   # the timeout, pytest-timeout's or Ctrl-C: the script's trap removes what it made
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.communicate(timeout=120)
+        raise
+    return proc.returncode, out, err
+
+
 @pytest.mark.slow
+@pytest.mark.timeout(2700)
 def test_image_from_the_wheelhouse_decodes_every_window(tmp_path):
     reason = _engine_or_skip_reason()
     if reason:
@@ -71,12 +87,11 @@ def test_image_from_the_wheelhouse_decodes_every_window(tmp_path):
     work = Path(os.environ.get("BCI_IMAGE_WORK") or tmp_path / "image_work")
     tag = f"localhost/bci-copilot-test:{os.getpid()}"
     try:
-        r = subprocess.run(["bash", str(REPO_ROOT / "docker" / "build_local.sh"), "--work", str(work),
-                            "--tag", tag, "--remove"], capture_output=True, text=True, timeout=1800)
-        lines = [ln for ln in r.stdout.splitlines() if ln.startswith("summary: ")]
-        if r.returncode == 3:
-            pytest.skip(f"no container engine: {r.stderr.strip().splitlines()[-1]}")
-        assert r.returncode == 0 and lines, r.stderr[-3000:]
+        rc, out, err = _build_and_run(work, tag)
+        lines = [ln for ln in out.splitlines() if ln.startswith("summary: ")]
+        if rc == 3:
+            pytest.skip(f"no container engine: {err.strip().splitlines()[-1]}")
+        assert rc == 0 and lines, err[-3000:]
         summary = json.loads(lines[-1][len("summary: "):])
         report = json.loads((work / "runs" / "latest" / "report.json").read_text())
     finally:
@@ -86,4 +101,4 @@ def test_image_from_the_wheelhouse_decodes_every_window(tmp_path):
     assert counts["windows_expected"] > 0
     assert counts["windows_decoded"] == counts["windows_expected"], counts
     assert summary["run_exit"] == 0
-    assert summary["midpoints_echoed"] >= 1, r.stderr[-2000:]
+    assert summary["midpoints_echoed"] >= 1, err[-2000:]
