@@ -47,6 +47,7 @@ if [ -n "$WHEELHOUSE" ]; then
   [ "$made_for" = "cp${pyver/./}" ] || { log "the wheelhouse $WHEELHOUSE is for $made_for, but $PYTHON is Python $pyver: make it with Python $pyver (BCI_PYTHON)"; exit 2; }
   grep -qx "requirements_sha256=$(cat "$ROOT/requirements.txt" "$ROOT/constraints.txt" | sha256sum | cut -d' ' -f1)" "$info" \
     || log "the wheelhouse $WHEELHOUSE was made for other requirements.txt/constraints.txt than these: pip may miss a pin"
+  bash "$ROOT/scripts/wheelhouse.sh" --verify "$WHEELHOUSE" || exit 2
   PIP_SOURCE_ARGS=(--no-index --find-links "$WHEELHOUSE")
 fi
 

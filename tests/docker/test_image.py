@@ -23,13 +23,15 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 SETUP = REPO_ROOT / "scripts" / "setup.sh"
 
 
-def _setup(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+def _setup(tmp_path: Path, *args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    # a virtual environment of its own: a refusal that did not happen must not touch the shared one
     return subprocess.run(["bash", str(SETUP), *args], capture_output=True, text=True, timeout=60,
-                          env={**os.environ, "BCI_PYTHON": sys.executable, **(env or {})})
+                          env={**os.environ, "BCI_PYTHON": sys.executable, "BCI_VENV": str(tmp_path / "venv"),
+                               **(env or {})})
 
 
 def test_from_wheelhouse_refuses_a_folder_that_is_not_one(tmp_path):
-    r = _setup("--from-wheelhouse", str(tmp_path))
+    r = _setup(tmp_path, "--from-wheelhouse", str(tmp_path))
     assert r.returncode == 2
     assert f"{tmp_path} is not a wheelhouse (no WHEELHOUSE.txt in it)" in r.stderr
     assert "scripts/setup.sh --wheelhouse DIR" in r.stderr
@@ -37,10 +39,36 @@ def test_from_wheelhouse_refuses_a_folder_that_is_not_one(tmp_path):
 
 def test_from_wheelhouse_refuses_a_wheelhouse_of_another_python(tmp_path):
     (tmp_path / "WHEELHOUSE.txt").write_text("python=cp39\n")
-    r = _setup(env={"BCI_WHEELHOUSE": str(tmp_path)})
+    r = _setup(tmp_path, env={"BCI_WHEELHOUSE": str(tmp_path)})
     assert r.returncode == 2
     pyver = "%d.%d" % sys.version_info[:2]
     assert f"is for cp39, but {sys.executable} is Python {pyver}" in r.stderr
+
+
+def _wheelhouse_with(tmp_path: Path, content: bytes, listed_sha256: str | None = None) -> Path:
+    """A one-wheel wheelhouse for this Python whose manifest lists the wheel with the given sha256."""
+    import hashlib
+
+    tmp_path.mkdir(exist_ok=True)
+    (tmp_path / "demo-1.0-py3-none-any.whl").write_bytes(content)
+    digest = listed_sha256 or hashlib.sha256(content).hexdigest()
+    (tmp_path / "MANIFEST.tsv").write_text("package\tversion\tsha256\tsize_bytes\tfile\n"
+                                           f"demo\t1.0\t{digest}\t{len(content)}\tdemo-1.0-py3-none-any.whl\n")
+    (tmp_path / "WHEELHOUSE.txt").write_text("python=cp%d%d\n" % sys.version_info[:2])
+    return tmp_path
+
+
+def test_verify_accepts_the_wheels_its_manifest_lists(tmp_path):
+    r = subprocess.run(["bash", str(REPO_ROOT / "scripts" / "wheelhouse.sh"), "--verify",
+                        str(_wheelhouse_with(tmp_path, b"a wheel"))], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+
+
+def test_from_wheelhouse_refuses_a_wheel_that_differs_from_the_manifest(tmp_path):
+    wheelhouse = _wheelhouse_with(tmp_path / "wheels", b"a wheel, damaged in the copy", listed_sha256="0" * 64)
+    r = _setup(tmp_path, "--from-wheelhouse", str(wheelhouse))
+    assert r.returncode == 2
+    assert "wheels missing or not as MANIFEST.tsv" in r.stderr and "demo-1.0-py3-none-any.whl" in r.stderr
 
 
 @pytest.mark.parametrize("args, message", [
@@ -48,8 +76,8 @@ def test_from_wheelhouse_refuses_a_wheelhouse_of_another_python(tmp_path):
     (["--from-wheelhouse", ""], "--from-wheelhouse needs a folder"),
     (["--offline"], "unknown argument '--offline'; expected none, --wheelhouse DIR or --from-wheelhouse DIR"),
 ])
-def test_setup_refuses_bad_arguments(args, message):
-    r = _setup(*args)
+def test_setup_refuses_bad_arguments(tmp_path, args, message):
+    r = _setup(tmp_path, *args)
     assert r.returncode == 2
     assert message in r.stderr
 
