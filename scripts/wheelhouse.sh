@@ -75,7 +75,7 @@ env -u PIP_FIND_LINKS -u PIP_EXTRA_INDEX_URL -u PIP_INDEX_URL -u PIP_CONSTRAINT 
   || { log "pip cannot resolve the requirements from $DIR alone (above: what is missing)"; exit 1; }
 "$PIP_VENV/bin/python" - "$PIP_VENV/resolved.json" "$DIR" <<'PY'
 import json, os, sys, urllib.parse
-used = {os.path.basename(urllib.parse.urlparse(item["download_info"]["url"]).path)
+used = {os.path.basename(urllib.parse.unquote(urllib.parse.urlparse(item["download_info"]["url"]).path))
         for item in json.load(open(sys.argv[1]))["install"]}
 for name in os.listdir(sys.argv[2]):
     if name.endswith(".whl") and name not in used and not name.startswith("setuptools-"):
