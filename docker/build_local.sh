@@ -12,9 +12,13 @@
 #   --debootstrap   (re)make the base localhost/bci-copilot-base:bookworm with debootstrap; without --base
 #                   it is made when missing (debootstrap is installed with apt-get if absent, as root)
 #   --no-run        build only
+#   --no-build      run the image already built under --tag (no wheelhouse, no build)
 #   --remove        remove the image (and the base this script made) at the end; with podman the build
 #                   then keeps no intermediate images (--layers=false)
-#   --realtime      run with --cap-add=SYS_NICE, so the nodes take SCHED_FIFO at 1x
+#   --realtime      run with --cap-add=SYS_NICE, so the nodes take SCHED_FIFO at 1x; on a host with
+#                   real-time group scheduling (cgroup v1 cpu.rt_runtime_us), also --cpu-rt-runtime (a
+#                   container's default budget there is 0 us, and SCHED_FIFO is refused even with the
+#                   capability), giving podman's parent cgroup that budget first where it has none
 #   --run-args "…"  extra arguments for the main job (default: none, i.e. what scripts/run.sh runs)
 #
 # The engine: podman where installed, else docker with a reachable daemon, else podman installed with
@@ -28,7 +32,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 WORK="${BCI_IMAGE_WORK:-$HOME/.cache/bci_copilot_image}"
 TAG=localhost/bci-copilot:wheelhouse
 BASE_TAG=localhost/bci-copilot-base:bookworm
-BASE="" DEBOOTSTRAP=0 RUN=1 REMOVE=0 RUN_ARGS="" CAPS=()
+BASE="" DEBOOTSTRAP=0 RUN=1 REMOVE=0 RUN_ARGS="" CAPS=() REALTIME=0 BUILD_IMAGE=1
 log() { printf '[build_local] %s\n' "$*" >&2; }
 die() { log "$2"; exit "$1"; }
 while [ $# -gt 0 ]; do
@@ -38,10 +42,11 @@ while [ $# -gt 0 ]; do
     --base) BASE="${2:?--base needs an image}"; shift ;;
     --debootstrap) DEBOOTSTRAP=1 ;;
     --no-run) RUN=0 ;;
+    --no-build) BUILD_IMAGE=0 ;;
     --remove) REMOVE=1 ;;
-    --realtime) CAPS=(--cap-add=SYS_NICE) ;;
+    --realtime) CAPS=(--cap-add=SYS_NICE); REALTIME=1 ;;
     --run-args) RUN_ARGS="${2?--run-args needs a string}"; shift ;;
-    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,28p' "$0"; exit 0 ;;
     *) die 2 "unknown argument '$1' (see --help)" ;;
   esac
   shift
@@ -89,6 +94,17 @@ make_base() {
   MADE_BASE=1; BASE_S=$(( $(date +%s) - s ))
 }
 
+# real-time group scheduling (cgroup v1): a container's SCHED_FIFO needs a real-time budget of its own
+rt_budget() {
+  local us="${BCI_CPU_RT_RUNTIME_US:-400000}" parent=/sys/fs/cgroup/cpu/libpod_parent/cpu.rt_runtime_us
+  [ "$REALTIME" = 1 ] && [ -f /sys/fs/cgroup/cpu/cpu.rt_runtime_us ] || return 0
+  CAPS+=(--cpu-rt-runtime="$us")
+  if [ "$ENGINE" = podman ] && [ -w "$parent" ] && [ "$(cat "$parent")" -lt "$us" ]; then
+    log "real-time group scheduling on this host: podman's parent cgroup gets a budget of $us us a period ($parent)"
+    echo "$us" > "$parent"
+  fi
+}
+
 image_size_mb() { "$ENGINE" image inspect --format '{{.Size}}' "$1" | awk '{printf "%d", $1 / 1e6}'; }
 
 # the build's working containers (buildah's, listed with --external) that were not there before it
@@ -110,42 +126,49 @@ pick_engine
 BEFORE_BUILD="$(build_containers)"
 trap cleanup EXIT
 trap 'exit 130' INT TERM
-BASE_S=0
-if [ -z "$BASE" ]; then
+BASE_S=0 WHEELHOUSE_S=0 WHEELHOUSE_MB=0 BUILD_S=0
+if [ "$BUILD_IMAGE" = 0 ]; then
+  "$ENGINE" image inspect "$TAG" >/dev/null 2>&1 || die 1 "--no-build: no image $TAG here (build it first)"
+  BASE="$TAG"
+elif [ -z "$BASE" ]; then
   BASE="$BASE_TAG"
   if [ "$DEBOOTSTRAP" = 1 ] || ! "$ENGINE" image inspect "$BASE_TAG" >/dev/null 2>&1; then make_base; fi
 fi
 check_limits "$BASE"
 
-# ---- the wheelhouse (scripts/setup.sh --wheelhouse: idempotent) --------------------------------
-s=$(date +%s)
-bash "$ROOT/scripts/setup.sh" --wheelhouse "$WORK/wheelhouse"
-WHEELHOUSE_S=$(( $(date +%s) - s ))
-WHEELHOUSE_MB=$(awk -F= '$1 == "total_bytes" {printf "%d", $2 / 1048576}' "$WORK/wheelhouse/WHEELHOUSE.txt")
-
-# ---- the image -----------------------------------------------------------------------------------
-BUILD=("$ENGINE" build "${LIMITS[@]}")
-[ "$ENGINE" = docker ] && BUILD=(docker buildx build --load)
-[ "$ENGINE" = podman ] && [ "$REMOVE" = 1 ] && BUILD+=(--layers=false)
-log "building $TAG FROM $BASE with $ENGINE (apt-get, the set-up from the wheelhouse, the default models' training)"
-s=$(date +%s)
-"${BUILD[@]}" --network host -f "$ROOT/docker/Dockerfile.wheelhouse" --build-arg BASE="$BASE" \
-  --build-context wheelhouse="$WORK/wheelhouse" --label org.bci-copilot.image=wheelhouse -t "$TAG" "$ROOT" \
-  > "$WORK/build.log" 2>&1 || { tail -30 "$WORK/build.log" >&2; die 1 "the image build failed (log: $WORK/build.log)"; }
-BUILD_S=$(( $(date +%s) - s ))
-"$ENGINE" image inspect "$TAG" >/dev/null 2>&1 || die 1 "the build ended without the image $TAG (log: $WORK/build.log)"
-SIZE_MB=$(image_size_mb "$TAG")
-log "built $TAG in $BUILD_S s: $SIZE_MB MB (log: $WORK/build.log)"
 summary() {
   printf 'summary: {"engine": "%s", "base": "%s", "base_s": %s, "wheelhouse_s": %s, "wheelhouse_mb": %s, "build_s": %s, "image_mb": %s%s}\n' \
     "$ENGINE" "$BASE" "$BASE_S" "$WHEELHOUSE_S" "$WHEELHOUSE_MB" "$BUILD_S" "$SIZE_MB" "${1:-}"
 }
+build_image() {
+  # ---- the wheelhouse (scripts/setup.sh --wheelhouse: idempotent) --------------------------------
+  s=$(date +%s)
+  bash "$ROOT/scripts/setup.sh" --wheelhouse "$WORK/wheelhouse"
+  WHEELHOUSE_S=$(( $(date +%s) - s ))
+  WHEELHOUSE_MB=$(awk -F= '$1 == "total_bytes" {printf "%d", $2 / 1048576}' "$WORK/wheelhouse/WHEELHOUSE.txt")
+
+  # ---- the image -----------------------------------------------------------------------------------
+  BUILD=("$ENGINE" build "${LIMITS[@]}")
+  [ "$ENGINE" = docker ] && BUILD=(docker buildx build --load)
+  [ "$ENGINE" = podman ] && [ "$REMOVE" = 1 ] && BUILD+=(--layers=false)
+  log "building $TAG FROM $BASE with $ENGINE (apt-get, the set-up from the wheelhouse, the default models' training)"
+  s=$(date +%s)
+  "${BUILD[@]}" --network host -f "$ROOT/docker/Dockerfile.wheelhouse" --build-arg BASE="$BASE" \
+    --build-context wheelhouse="$WORK/wheelhouse" --label org.bci-copilot.image=wheelhouse -t "$TAG" "$ROOT" \
+    > "$WORK/build.log" 2>&1 || { tail -30 "$WORK/build.log" >&2; die 1 "the image build failed (log: $WORK/build.log)"; }
+  BUILD_S=$(( $(date +%s) - s ))
+  "$ENGINE" image inspect "$TAG" >/dev/null 2>&1 || die 1 "the build ended without the image $TAG (log: $WORK/build.log)"
+  SIZE_MB=$(image_size_mb "$TAG")
+  log "built $TAG in $BUILD_S s: $SIZE_MB MB (log: $WORK/build.log)"
+}
+if [ "$BUILD_IMAGE" = 1 ]; then build_image; else SIZE_MB=$(image_size_mb "$TAG"); fi
 [ "$RUN" = 1 ] || { summary; exit 0; }
 
 # ---- the main job in the container, the topic tool against its graph -------------------------------
 # No network at all (--network none): the nodes' DDS runs on the container's loopback, and the topic
 # tool, started in the same container with `exec`, joins the run's ROS domain there.
 RUNS="$WORK/runs"; rm -rf "$RUNS"; mkdir -p "$RUNS"
+rt_budget
 DOMAIN=$(( 1 + $$ % 100 ))   # 1..100: valid with the default port ranges
 log "running the main job in the container (ROS domain $DOMAIN; report to $RUNS/latest)"
 s=$(date +%s)
