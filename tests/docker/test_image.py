@@ -84,7 +84,7 @@ def test_setup_refuses_bad_arguments(tmp_path, args, message):
 
 def _engine_or_skip_reason() -> str | None:
     if os.environ.get("BCI_TEST_IMAGE") != "1":
-        return "the image build and run take several minutes: set BCI_TEST_IMAGE=1 to run it"
+        return "the image build and run take 20 minutes or more on 2 cores: set BCI_TEST_IMAGE=1 to run it"
     if shutil.which("podman"):
         return None
     if shutil.which("docker") and subprocess.run(["docker", "info"], capture_output=True).returncode == 0:
