@@ -197,10 +197,30 @@ def pool_protocol(rows: list[dict], n_boot: int = 1000) -> list[dict]:
             if key == "cue":
                 row.update({"residual_pcc_mean": 0.0, "rmse_ratio_template": 1.0})
             out.append(row)
+    model_stats = {}
     for (model, inputs) in dict.fromkeys((r["model"], r["inputs"]) for r in scored):
         st = {r["fold"]: r["headline"]["lift_stats"] for r in scored if (r["model"], r["inputs"]) == (model, inputs)}
         if set(st) == set(folds):
             out.append(pooled(st, {"model": model, "inputs": inputs}))
+            model_stats[(model, inputs)] = np.concatenate([np.asarray(st[f]["model"]) for f in folds])
+    return out, paired_differences(model_stats, n_boot)
+
+
+#: Decoder A minus decoder B, paired over the same pooled test lifts: (A, B) by (model, inputs).
+PAIRS = ((("cnn_attention", "EEG"), ("ridge", "EEG")), (("cnn_attention", "EEG+EMG"), ("ridge, EEG+EMG", "EEG+EMG")),
+         (("cnn_attention", "EEG+EMG"), ("cnn_attention", "EEG")), (("ridge, EEG+EMG", "EEG+EMG"), ("ridge, EMG alone", "EMG")))
+
+
+def paired_differences(model_stats: dict, n_boot: int = 1000) -> list[dict]:
+    """The PCC mean and RMSE of decoder A minus decoder B for each pair of :data:`PAIRS` both present,
+    with a paired bootstrap interval over the pooled test lifts."""
+    from decoder_node.metrics import paired_bootstrap
+
+    out = []
+    for a, b in PAIRS:
+        if a in model_stats and b in model_stats:
+            d = paired_bootstrap(model_stats[a], model_stats[b], n_boot=n_boot, figures=("pcc_mean", "rmse_cm"))
+            out.append({"a": f"{a[0]} ({a[1]})", "b": f"{b[0]} ({b[1]})", **d})
     return out
 
 
@@ -261,12 +281,14 @@ def bench_table(a) -> dict:
     cols = [c for c in TABLE_COLUMNS if any(c in r for r in rows)]
     print(format_table(rows, cols, title="within-participant decoding per fold (test lifts; 95 % intervals over "
                                          "test lifts)"))
-    pooled = {p: pool_protocol([r for r in rows if r["protocol"] == p]) for p in a.protocols}
+    pooled, pairs = {}, {}
+    for p in a.protocols:
+        pooled[p], pairs[p] = pool_protocol([r for r in rows if r["protocol"] == p])
     return {"data": "embedded stand-in" if not a.data else str(a.data), "participants": a.participants,
             "protocols": list(a.protocols), "split_seeds": a.split_seeds, "test_series": a.test_series or series,
             "quick": bool(a.quick), "max_time_s": budget, "max_epochs": epochs, "n_val": base.n_val,
             "n_test": base.n_test, "seconds": time.perf_counter() - t0,
-            "rows": [_row_summary(r) for r in rows], "pooled": pooled}
+            "rows": [_row_summary(r) for r in rows], "pooled": pooled, "paired": pairs}
 
 
 def main(argv=None) -> int:

@@ -80,6 +80,9 @@ def render_decoder(dec: dict) -> list[str]:
                 "| decoder | inputs | PCC x / y / z | PCC mean of x, y, z | per fold | RMSE cm | residual PCC x / y / z "
                 "| residual PCC mean | RMSE / template's | minus template, PCC mean | concatenated PCC (paper's) |",
                 "|---|---|---|---|---|---|---|---|---|---|---|"]
+        if protocol == dec["protocols"][0]:
+            out[-4] += (" Each test lift's PCC: [benchmarks/results/decoder_per_lift.png]"
+                        "(benchmarks/results/decoder_per_lift.png).")
         for model, inputs, label in _decoder_order(rows):
             r = next((x for x in rows if x["model"] == model and x["inputs"] == inputs), None)
             if r is None:
@@ -94,6 +97,12 @@ def render_decoder(dec: dict) -> list[str]:
                        f"{' / '.join(_f(v, '{:.2f}') for v in r.get('fold_pcc_mean', []))} | "
                        f"{_ci(m, 'rmse_cm', '{:.2f}')} | {res} | {_ci(r, 'residual_pcc_mean')} | "
                        f"{_ci(r, 'rmse_ratio_template', '{:.2f}')} | {diff} | {_f(m.get('pcc_concat_paper'), '{:.2f}')} |")
+        out.append("")
+        for d in (dec.get("paired") or {}).get(protocol, []):
+            out.append(f"- {d['a']} minus {d['b']}, paired over the same test lifts: PCC mean "
+                       f"{d['pcc_mean_diff']:+.3f} [{_f(d.get('pcc_mean_diff_lo'), '{:+.3f}')}, "
+                       f"{_f(d.get('pcc_mean_diff_hi'), '{:+.3f}')}], RMSE {d['rmse_cm_diff']:+.2f} cm "
+                       f"[{_f(d.get('rmse_cm_diff_lo'), '{:+.2f}')}, {_f(d.get('rmse_cm_diff_hi'), '{:+.2f}')}]")
         out.append("")
     return out
 

@@ -74,6 +74,7 @@ def main(argv=None) -> int:
         _run([py, "benchmarks/decoder_benchmark.py", "--parts", "table", "--split-seeds", *seeds, *quick,
               "--threads", str(a.threads), "--out", str(a.work / "decoder"),
               "--json", str(RESULTS / "decoder_tables.json")])
+        _run([py, "benchmarks/plot_results.py"])
         common = [py, "benchmarks/copilot_benchmark.py", "--parts", "table", *quick, "--threads", str(a.threads),
                   "--decoders", str(a.work / "decoder" / "table"), "--out", str(a.work / "copilot")]
         if not a.parallel:
