@@ -238,30 +238,41 @@ def render_dose(doc: dict) -> list[str]:
     return out + [""]
 
 
-#: The task table's sources in order, with what each is.
+#: The task table's sources in order, with what each is ({inputs}: what the decoder reads).
 TASK_SOURCES = {"recorded": "recorded hand (the ceiling: mapping, IK and gripper)",
-                "template": "cue-locked template (timing alone)", "decoder": "decoder (EEG)",
-                "decoder+copilot": "decoder + copilot, EEG only", "decoder+copilot(recorded)":
-                "decoder + copilot, recorded grasp", "decoder+copilot(robot)": "decoder + copilot, robot touch (loop "
-                "closed)", "random": "decoder, the same fraction dropped at random"}
+                "template": "cue-locked template (timing alone)", "decoder": "decoder ({inputs})",
+                "decoder+copilot": "decoder ({inputs}) + copilot, EEG only",
+                "decoder+copilot(recorded)": "decoder ({inputs}) + copilot, recorded grasp",
+                "decoder+copilot(robot)": "decoder ({inputs}) + copilot, robot touch (loop closed)",
+                "random": "decoder ({inputs}), the copilot's fraction dropped at random"}
+TASK_OUTCOMES = ("reached", "grasped", "lifted", "replaced", "dropped")
 
 
-def render_task(doc: dict) -> list[str]:
-    """The task outcome per target source (``mujoco_sim_node.task_eval``'s JSON)."""
-    from_outcomes = ("reached", "grasped", "lifted", "replaced", "dropped")
-    n = len(doc.get("evaluated_lifts", []))
-    out = [f"**Task outcome** in the simulation with physics (1 kHz), participant {doc.get('participant', 1)}'s "
-           f"{n} test lifts of the default decoder, each target source driving the arm (`python -m "
-           "mujoco_sim_node.task_eval --lifts test`): the share of lifts in which the robot reached the grasp point, "
-           "grasped the object, lifted it, replaced it, or dropped it, with 95 % bootstrap intervals over lifts.", "",
-           "| target source | lifts | " + " | ".join(from_outcomes) + " |", "|---|---|" + "---|" * len(from_outcomes)]
+def _task_rows(doc: dict, inputs: str) -> list[str]:
+    rows = []
     for src, label in TASK_SOURCES.items():
         r = doc["rates"].get(src)
         if not r:
             continue
         cells = [f"{100 * r[o]['rate']:.0f} % [{100 * r[o]['lo']:.0f}, {100 * r[o]['hi']:.0f}]"
-                 if math.isfinite(r[o]["rate"]) else "-" for o in from_outcomes]
-        out.append(f"| {label} | {r['n_simulated']} | " + " | ".join(cells) + " |")
+                 if math.isfinite(r[o]["rate"]) else "-" for o in TASK_OUTCOMES]
+        rows.append(f"| {label.format(inputs=inputs)} | {r['n_simulated']} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def render_task(doc: dict, emg_doc: dict | None = None) -> list[str]:
+    """The task outcome per target source (``mujoco_sim_node.task_eval``'s JSON; `emg_doc`: the same with
+    the EEG+EMG decoder)."""
+    n = len(doc.get("evaluated_lifts", []))
+    out = [f"**Task outcome** in the simulation with physics (1 kHz), participant {doc.get('participant', 1)}'s "
+           f"{n} test lifts of the default decoders, each target source driving the arm (`python -m "
+           "mujoco_sim_node.task_eval --lifts test`): the share of lifts in which the robot reached the grasp point, "
+           "grasped the object, lifted it, replaced it, or dropped it, with 95 % bootstrap intervals over lifts.", "",
+           "| target source | lifts | " + " | ".join(TASK_OUTCOMES) + " |", "|---|---|" + "---|" * len(TASK_OUTCOMES)]
+    out += _task_rows(doc, "EEG")
+    if emg_doc:
+        out += _task_rows({"rates": {k: v for k, v in emg_doc["rates"].items() if k.startswith(("decoder", "random"))}},
+                          "EEG+EMG")
     return out + [""]
 
 
@@ -276,9 +287,10 @@ def render(results_dir: Path) -> str:
     dose = results_dir / "dose_response.json"
     if dose.is_file():
         lines += [""] + render_dose(json.loads(dose.read_text()))
-    task = results_dir / "task_eval.json"
+    task, task_emg = results_dir / "task_eval.json", results_dir / "task_eval_emg.json"
     if task.is_file():
-        lines += [""] + render_task(json.loads(task.read_text()))
+        lines += [""] + render_task(json.loads(task.read_text()),
+                                    json.loads(task_emg.read_text()) if task_emg.is_file() else None)
     return "\n".join(lines).rstrip() + "\n"
 
 
