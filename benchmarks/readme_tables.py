@@ -167,14 +167,16 @@ def render_copilot(cop: dict) -> list[str]:
                 d = m["whole_state"].get(s)
                 return (d, (d or {}).get("retained_fraction"))
             matched = all((m_of(e)["whole_state"].get(state) or {}).get("fraction_matched", False) for e in cop["seeds"])
-            row(f"drop {'a random share of the' if matched else 'every (unmatched fraction)'} {state} points", get,
-                "sd" if matched else "ci")
+            row(f"drop a random share of the {state} points" if matched else
+                f"drop every {state} point (unmatched fraction where the state has fewer points than the copilot "
+                "dropped)", get, "sd" if matched else "ci")
         out.append("")
         verdicts = [m_of(e)["verdict"] for e in cop["seeds"]]
         yes = lambda k: sum(bool(x.get(k)) for x in verdicts)  # noqa: E731
         n = len(verdicts)
         out.append(f"- the accepted subset beats the random drop within the same states (paired interval over lifts "
-                   f"above 0) in {yes('beats_state_matched_random')} of {n} {fold_name}s; the executed trajectory in "
+                   f"above 0) in {yes('beats_state_matched_random')} of {n} "
+                   f"{fold_name if n == 1 else ('test series' if loso else 'split seeds')}; the executed trajectory in "
                    f"{yes('executed_beats_state_matched_random')} of {n}.")
     return out
 
