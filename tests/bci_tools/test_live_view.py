@@ -62,6 +62,20 @@ def test_the_layout_names_only_topics_the_graph_or_the_live_view_publishes():
             "/copilot/verdict", "/live_view/eeg_plot"} <= named
 
 
+def test_the_layout_titles_its_panels_for_both_apps_and_keeps_the_state_panel_off_the_plots_sync():
+    configs = json.loads(LAYOUT.read_text())["configById"]
+    for panel_id, cfg in configs.items():
+        if panel_id.startswith("RawMessages!"):
+            continue  # shows its topic as its title
+        # Lichtblick reads lichtblickPanelTitle, Foxglove foxglovePanelTitle; any other key is ignored
+        assert cfg.get("lichtblickPanelTitle") and cfg.get("foxglovePanelTitle") == cfg["lichtblickPanelTitle"], \
+            panel_id
+    # the state-transitions chart, synced, imposes its own x range on the synced plots (Lichtblick: blank
+    # plots with "Reset view"); the plots stay synced with each other
+    assert configs["StateTransitions!copilot"]["isSynced"] is False
+    assert all(cfg["isSynced"] for pid, cfg in configs.items() if pid.startswith("Plot!"))
+
+
 def _plain(value):
     """A deserialized ROS message as the JS client's JSON has it (dicts, lists, numbers; NaN as None)."""
     if hasattr(value, "get_fields_and_field_types"):
