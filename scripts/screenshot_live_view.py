@@ -292,7 +292,7 @@ def main(argv=None) -> int:
         print(f"alerts: {len(alerts['alerts'])}")
         for text in alerts["alerts"]:
             print("  - " + text.replace("\n", "\n    "))
-    for line in dt.console[:20]:
+    for line in list(dict.fromkeys(dt.console))[:20]:  # each distinct error once
         print(f"page: {line}")
     print(f"screenshot: {a.out} ({len(png)} bytes; {pixels} coloured pixels in the plot column)")
     return 0 if pixels >= a.min_plot_pixels else 4
