@@ -72,8 +72,9 @@ def render_decoder(dec: dict) -> list[str]:
         how = how.format(n_val=dec["n_val"], n_test=dec["n_test"], folds=", ".join(map(str, folds)))
         out += [f"**Decoding, {name}**{' (the headline protocol)' if protocol == 'loso' else ''}: participant 1 "
                 f"of the {dec['data']}; {how}; {'quick budgets: ' if dec.get('quick') else ''}{budget}. Index-thumb "
-                "midpoint; figures on the pooled test lifts of every fold, each with its 95 % bootstrap interval "
-                "over them (lifts and folds together); PCC mean per fold beside. *Beyond timing*: the residual "
+                "midpoint; figures on the pooled test lifts of every fold (one set, so a predictor whose mean shifts "
+                "between folds has that shift counted), each with its 95 % bootstrap interval over them (lifts and folds "
+                "together); each fold's own PCC mean beside. *Beyond timing*: the residual "
                 "PCC (prediction minus the cue-locked template against truth minus it; 0 for timing alone) and "
                 "the RMSE over the template's; *minus template*: the PCC mean's difference from the cue-locked "
                 "template's, paired over lifts.", "",
@@ -90,10 +91,13 @@ def render_decoder(dec: dict) -> list[str]:
             m = {k[len("model_"):]: v for k, v in r.items() if k.startswith("model_")}
             axes = " / ".join(_f(m.get(f"pcc_{a}"), "{:.2f}") for a in "xyz")
             res = " / ".join(_f(r.get(f"residual_pcc_{a}"), "{:.2f}") for a in "xyz")
-            diff = "-" if model in ("cue-locked template",) else _ci(
+            diff = "-" if model in ("cue-locked template", "training mean") else _ci(
                 {"d": r.get("minus_cue_pcc_mean_diff"), "d_lo": r.get("minus_cue_pcc_mean_diff_lo"),
                  "d_hi": r.get("minus_cue_pcc_mean_diff_hi")}, "d")
-            out.append(f"| {label} | {inputs} | {axes} | {_ci(m, 'pcc_mean')} | "
+            pcc = _ci(m, "pcc_mean")
+            if model == "training mean":  # a constant in each fold: PCC 0 by construction (pooled, the folds' differ)
+                axes, pcc = "0 / 0 / 0", "0 (a constant)"
+            out.append(f"| {label} | {inputs} | {axes} | {pcc} | "
                        f"{' / '.join(_f(v, '{:.2f}') for v in r.get('fold_pcc_mean', []))} | "
                        f"{_ci(m, 'rmse_cm', '{:.2f}')} | {res} | {_ci(r, 'residual_pcc_mean')} | "
                        f"{_ci(r, 'rmse_ratio_template', '{:.2f}')} | {diff} | {_f(m.get('pcc_concat_paper'), '{:.2f}')} |")
@@ -168,8 +172,8 @@ def render_copilot(cop: dict) -> list[str]:
                 return (d, (d or {}).get("retained_fraction"))
             matched = all((m_of(e)["whole_state"].get(state) or {}).get("fraction_matched", False) for e in cop["seeds"])
             row(f"drop a random share of the {state} points" if matched else
-                f"drop every {state} point (unmatched fraction where the state has fewer points than the copilot "
-                "dropped)", get, "sd" if matched else "ci")
+                f"drop {state} points: a random share, or all of them where the state has fewer points than the "
+                "copilot dropped (unmatched fraction)", get, "sd" if matched else "ci")
         out.append("")
         verdicts = [m_of(e)["verdict"] for e in cop["seeds"]]
         yes = lambda k: sum(bool(x.get(k)) for x in verdicts)  # noqa: E731
