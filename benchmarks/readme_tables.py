@@ -185,22 +185,28 @@ def render_copilot(cop: dict) -> list[str]:
     return out
 
 
-def _dose_verdict(label: str, pts: list[tuple[float, float, float, float]]) -> str:
-    """One sentence: is the figure indistinguishable from 0 at dose 0, and does it grow with the dose?
-    `pts`: (dose, value, lo, hi) sorted by dose."""
+def _dose_verdict(label: str, pts: list[tuple[float, float, float, float]],
+                  claim: str = "it reads the movement beyond the trial's timing") -> str:
+    """One sentence: is the figure not above 0 at dose 0 (nothing without the signal), and above 0 and
+    above its dose-0 value at the highest dose (it grows with the signal)? `pts`: (dose, value, lo, hi)
+    sorted by dose."""
     zero = next((p for p in pts if p[0] == 0.0), None)
     if zero is None or len(pts) < 2:
         return f"- {label}: too few doses measured to say."
-    null = zero[2] <= 0.0 <= zero[3]
-    grows = all(b[1] >= a[1] for a, b in zip(pts, pts[1:]))
     top = pts[-1]
-    above = top[2] > 0.0
-    claim = "holds" if (null and above) else "does not hold"
-    return (f"- {label}: at dose 0 {zero[1]:+.3f} [{zero[2]:+.3f}, {zero[3]:+.3f}] "
-            f"({'indistinguishable from 0' if null else 'NOT 0: an artefact of selection or of the metric'}); at "
-            f"dose {top[0]:g} {top[1]:+.3f} [{top[2]:+.3f}, {top[3]:+.3f}]; "
-            f"{'it grows with every step of the dose' if grows else 'it does not grow with every step of the dose'}"
-            f": the claim that it reads the movement {claim} on the stand-in.")
+    if zero[2] > 0.0:
+        at_zero = "above 0 without any movement signal: an artefact of selection, of the metric or of the cue-locked components"
+    elif zero[3] < 0.0:
+        at_zero = ("below 0: a predictor that follows the trial's timing alone, shrunk toward the mean, scores below 0 "
+                   "on this figure")
+    else:
+        at_zero = "indistinguishable from 0"
+    grows = top[2] > max(zero[1], 0.0)
+    holds = zero[2] <= 0.0 and grows
+    return (f"- {label}: at dose 0 {zero[1]:+.3f} [{zero[2]:+.3f}, {zero[3]:+.3f}] ({at_zero}); at dose {top[0]:g} "
+            f"{top[1]:+.3f} [{top[2]:+.3f}, {top[3]:+.3f}] "
+            f"({'above 0 and above its dose-0 value' if grows else 'not above 0 and its dose-0 value'}): the claim "
+            f"that {claim} {'holds' if holds else 'does not hold'} on the stand-in.")
 
 
 def render_dose(doc: dict) -> list[str]:
@@ -235,7 +241,8 @@ def render_dose(doc: dict) -> list[str]:
     pts = [(r["knobs"]["movement_dose"], r["copilot"]["gain"], r["copilot"]["gain_lo"], r["copilot"]["gain_hi"])
            for r in doses if r.get("copilot")]
     if pts:
-        out.append(_dose_verdict("the EEG-only copilot's gain over the state-matched random drop", pts))
+        out.append(_dose_verdict("the EEG-only copilot's gain over the state-matched random drop", pts,
+                                 "its second thought keeps better points than chance, growing with the signal"))
     ceiling = next((r for r in res if str(r.get("condition", "")).startswith("ceiling")), None)
     if ceiling and ceiling.get("ridge"):
         c = ceiling["ridge"]

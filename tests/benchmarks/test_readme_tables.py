@@ -55,8 +55,10 @@ def test_rewrite_refuses_a_readme_without_its_markers(tmp_path):
 def test_a_gain_at_dose_0_is_called_an_artefact_and_a_growing_one_a_claim_that_holds():
     verdict = _module()._dose_verdict
     holds = verdict("x", [(0.0, 0.01, -0.02, 0.04), (1.0, 0.2, 0.1, 0.3), (4.0, 0.5, 0.4, 0.6)])
-    assert "indistinguishable from 0" in holds and "holds on the stand-in" in holds and "does not" not in holds
+    assert "indistinguishable from 0" in holds and "beyond the trial's timing holds" in holds
     artefact = verdict("x", [(0.0, 0.1, 0.05, 0.15), (1.0, 0.2, 0.1, 0.3)])
-    assert "NOT 0" in artefact and "does not hold" in artefact
+    assert "an artefact" in artefact and "does not hold" in artefact
     flat = verdict("x", [(0.0, 0.0, -0.1, 0.1), (4.0, 0.01, -0.1, 0.1)])
-    assert "does not hold" in flat
+    assert "not above 0" in flat and "does not hold" in flat
+    shrunk = verdict("x", [(0.0, -0.1, -0.16, -0.04), (4.0, -0.01, -0.06, 0.04)])
+    assert "below 0" in shrunk and "does not hold" in shrunk
