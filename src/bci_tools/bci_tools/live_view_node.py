@@ -326,12 +326,12 @@ def _sim_default(name: str):
 
 def _workspace_map(p):
     """The simulator's workspace map from the same parameters (its own defaults for the rest)."""
-    from mujoco_sim_node.mujoco_sim_node import PARAMS as SIM_PARAMS, MujocoSimNode
+    from mujoco_sim_node.mujoco_sim_node import PARAMS as SIM_PARAMS, workspace_map_from_params
 
     values = {name: spec[0] for name, spec in SIM_PARAMS.items()}
     values.update(map_file=str(p["map_file"]), map_fit_dataset=str(p["map_fit_dataset"]),
                   map_fit_participant=int(p["map_fit_participant"]))
-    return MujocoSimNode._make_map(None, values.__getitem__)
+    return workspace_map_from_params(values.__getitem__)[0]
 
 
 def main(args=None):

@@ -244,7 +244,7 @@ class MujocoSimNode(Node):
                                 score=bool(P("task_outcome")), touch=bool(P("publish_touch")),
                                 reset_object_at_cue=bool(P("reset_object_at_cue")),
                                 source=str(P("render_label")) or "copilot/target")
-        self.task.recorded_events = getattr(self, "_recorded_events", {})  # the delays to the participant's events
+        self.task.recorded_events = self._recorded_events  # the delays to the participant's events
         self.touch_pub = None
         self._raw_events: collections.deque = collections.deque()  # (stamp ns, name, key) not yet on the time line
         if self.task.touch:
@@ -252,24 +252,9 @@ class MujocoSimNode(Node):
         if self.task.touch or self.task.score or self.task.reset_at_cue:
             self.matches.subscription(self, TrialEvent, TOPICS["events"], self._on_trial_event, EVENT_QOS)
 
-    def _make_map(self, P) -> WorkspaceMap:
-        box = dict(box_min_m=P("box_min_m"), box_max_m=P("box_max_m"))
-        opts = dict(uniform_scale=bool(P("uniform_scale")), max_scale=float(P("max_scale")), clamp=bool(P("clamp")))
-        grasp = np.asarray(P("grasp_point_m"), float)
-        if str(P("map_file")):
-            return WorkspaceMap.load(str(P("map_file"))), grasp
-        if str(P("map_fit_dataset")):
-            from bci_data.dataset import WayEegGal
-
-            from .task_eval import grasp_point_from_lifts
-            lifts = WayEegGal(str(P("map_fit_dataset"))).lifts(int(P("map_fit_participant")))
-            self._recorded_events = {(L.participant, L.series, L.lift): L.events for L in lifts}
-            if bool(P("grasp_point_from_dataset")):
-                grasp = grasp_point_from_lifts(lifts)
-            return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts), grasp
-        return WorkspaceMap(source_min_m=P("source_min_m"), source_max_m=P("source_max_m"), axes=tuple(P("axes")),
-                            yaw_rad=np.radians(float(P("yaw_deg"))), **box, **opts,
-                            fitted_on="parameters source_min_m/source_max_m"), grasp
+    def _make_map(self, P) -> tuple[WorkspaceMap, np.ndarray]:
+        wmap, grasp, self._recorded_events = workspace_map_from_params(P)
+        return wmap, grasp
 
     # --- time ---------------------------------------------------------------------------------
     def _now_ns(self) -> int:
@@ -596,6 +581,29 @@ class MujocoSimNode(Node):
                 self.writer.close()
                 self.renderer.close()
                 self.writer = self.renderer = None
+
+
+
+def workspace_map_from_params(P) -> tuple[WorkspaceMap, np.ndarray, dict]:
+    """The workspace map and the grasp point (m) the simulator's parameters give (``P(name)`` reads one),
+    and the fitted dataset's lift events by (participant, series, lift) ({} without a fitted dataset)."""
+    box = dict(box_min_m=P("box_min_m"), box_max_m=P("box_max_m"))
+    opts = dict(uniform_scale=bool(P("uniform_scale")), max_scale=float(P("max_scale")), clamp=bool(P("clamp")))
+    grasp = np.asarray(P("grasp_point_m"), float)
+    if str(P("map_file")):
+        return WorkspaceMap.load(str(P("map_file"))), grasp, {}
+    if str(P("map_fit_dataset")):
+        from bci_data.dataset import WayEegGal
+
+        from .task_eval import grasp_point_from_lifts
+        lifts = WayEegGal(str(P("map_fit_dataset"))).lifts(int(P("map_fit_participant")))
+        events = {(L.participant, L.series, L.lift): L.events for L in lifts}
+        if bool(P("grasp_point_from_dataset")):
+            grasp = grasp_point_from_lifts(lifts)
+        return WorkspaceMap.fit_lifts(lifts, axes=tuple(P("axes")), **box, **opts), grasp, events
+    return WorkspaceMap(source_min_m=P("source_min_m"), source_max_m=P("source_max_m"), axes=tuple(P("axes")),
+                        yaw_rad=np.radians(float(P("yaw_deg"))), **box, **opts,
+                        fitted_on="parameters source_min_m/source_max_m"), grasp, {}
 
 
 def main(args=None) -> int:
