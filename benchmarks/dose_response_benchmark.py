@@ -177,26 +177,6 @@ def ceiling(a, out: Path) -> dict:
     return {"condition": "ceiling: ridge on the noiseless movement sources", "ridge": _figures(rows[0])}
 
 
-def _table(results: list[dict]) -> str:
-    head = ("condition", "decoder", "PCC mean [95 %]", "template PCC", "residual PCC mean [95 %]",
-            "RMSE / template's", "copilot gain over state-matched drop [paired 95 %]", "kept")
-    lines = [" | ".join(head), " | ".join("---" for _ in head)]
-    for r in results:
-        for model in ("ridge", "cnn_attention"):
-            f = r.get(model)
-            if not f or "error" in f:
-                continue
-            cg = r.get("copilot") if model == "cnn_attention" else None
-            gain = "-" if not cg else (f"{cg['gain']:+.3f} [{cg['gain_lo']:+.3f}, {cg['gain_hi']:+.3f}]")
-            lines.append(" | ".join([
-                r["condition"], model, f"{f['pcc_mean']:.3f} [{f['pcc_mean_lo']:.3f}, {f['pcc_mean_hi']:.3f}]",
-                f"{f['cue_template_pcc_mean']:.3f}" if f.get("cue_template_pcc_mean") is not None else "-",
-                f"{f['residual_pcc_mean']:.3f} [{f['residual_pcc_mean_lo']:.3f}, {f['residual_pcc_mean_hi']:.3f}]",
-                f"{f['rmse_ratio_template']:.2f}" if f.get("rmse_ratio_template") is not None else "-",
-                gain, f"{cg['kept']:.2f}" if cg else "-"]))
-    return "\n".join(lines)
-
-
 def plot(results: list[dict], path: Path) -> Path:
     import matplotlib
 
@@ -266,7 +246,9 @@ def main(argv=None) -> int:
     doc = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch": torch.__version__},
            "participant": 1, "series": a.series, "test_series": a.test_series, "quick": bool(a.quick),
            "max_time_s": a.quick_time_s if a.quick else None, "seconds": time.perf_counter() - t0, "results": results}
-    print(_table(results))
+    from readme_tables import render_dose  # benchmarks/: the README's dose-response table, printed here too
+
+    print("\n".join(render_dose(doc)))
     png = plot(results, a.out / "dose_response.png")
     (a.out / "dose_response.json").write_text(json.dumps(json_safe(doc), indent=1))
     if a.json:
