@@ -102,7 +102,7 @@ def main(argv=None) -> int:
             _run([py, "benchmarks/dose_response_benchmark.py", *quick, "--threads", str(a.threads),
                   "--out", str(a.work / "dose_response"), "--json", str(RESULTS / "dose_response.json")])
     _run([py, "benchmarks/readme_tables.py"])
-    print(f"[run_tables] tables rewritten in README.md in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    print(f"[run_tables] README.md and docs/results.md rewritten in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
 
 

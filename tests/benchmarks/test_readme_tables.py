@@ -1,4 +1,4 @@
-"""The README's result tables are what benchmarks/readme_tables.py makes of the committed benchmark JSON."""
+"""The README's figures and docs/results.md are what benchmarks/readme_tables.py makes of the committed JSON."""
 from __future__ import annotations
 
 import importlib.util
@@ -17,17 +17,31 @@ def _module():
     return mod
 
 
-def test_readme_tables_equal_what_the_committed_json_gives():
+def test_readme_and_results_page_equal_what_the_committed_json_gives():
     mod = _module()
+    results = REPO / "benchmarks" / "results"
     readme = (REPO / "README.md").read_text()
-    expected = mod.rewrite(readme, mod.render(REPO / "benchmarks" / "results"))
-    assert readme == expected, ("README.md's tables differ from benchmarks/results/*.json: run "
-                                "python benchmarks/readme_tables.py (or benchmarks/run_tables.py to remeasure)")
+    assert readme == mod.rewrite(readme, mod.render_headline(results)), (
+        "README.md's figures differ from benchmarks/results/*.json: run python benchmarks/readme_tables.py "
+        "(or benchmarks/run_tables.py to remeasure)")
+    assert (REPO / "docs" / "results.md").read_text() == mod.render_results_page(results), (
+        "docs/results.md differs from benchmarks/results/*.json: run python benchmarks/readme_tables.py")
     assert mod.main(["--check"]) == 0
 
 
+def test_check_fails_on_a_stale_page(tmp_path):
+    mod = _module()
+    readme, page = tmp_path / "README.md", tmp_path / "results.md"
+    readme.write_text(f"# x\n{mod.BEGIN}\nold figures\n{mod.END}\n")
+    page.write_text("old page\n")
+    args = ["--readme", str(readme), "--page", str(page)]
+    assert mod.main(args + ["--check"]) == 1
+    assert mod.main(args) == 0 and mod.main(args + ["--check"]) == 0
+    assert "cue-locked template" in readme.read_text() and page.read_text().startswith("# Results")
+
+
 def test_the_tables_show_baselines_intervals_and_folds():
-    body = _module().render(REPO / "benchmarks" / "results")
+    body = _module().render_results_page(REPO / "benchmarks" / "results")
     dec = json.loads((REPO / "benchmarks" / "results" / "decoder_tables.json").read_text())
     assert dec["protocols"][0] == "loso" and len(dec["test_series"]) >= 3  # leave one series out leads
     for protocol in dec["protocols"]:
@@ -40,7 +54,8 @@ def test_the_tables_show_baselines_intervals_and_folds():
                    "| ridge | EMG |", "| ridge | EEG+EMG |", "residual PCC mean", "concatenated PCC (paper's)",
                    "EEG only (classifier + critic)", "recorded grasp", "random drop, same fraction",
                    "random drop within the same states", "copilot, executed trajectory",
-                   "gain over the state-matched random drop", "Dose-response", "at dose 0"):
+                   "gain over the state-matched random drop", "Dose-response", "at dose 0", "Task outcome",
+                   "The whole graph against the replay speed", "An hour at 1x", "Across hosts", "*Machine*", "*Command*"):
         assert needed in body, needed
 
 

@@ -72,7 +72,7 @@ PARAMS = {
     "grasp_point_m": (DEFAULT_GRASP_POINT_M, "m, way_eeg_gal: where the object is grasped (placed on the table)"),
     "physics_timestep_s": (0.001, "s, MuJoCo step (1 kHz or finer)"),
     "control_period_s": (0.01, "s, period of the timer that steps the physics up to now (the physics itself runs at "
-                         "physics_timestep_s; 5 ms cost the node 78 % of a core, 10 ms 59 %, with targets at 10 Hz)"),
+                         "physics_timestep_s; a shorter period costs the node more CPU)"),
     "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)"),
     "clock": ("wall", "what the physics follows: 'wall' (the wall clock, or the ROS clock with use_sim_time) or "
               "'replay' (the replay's /clock, run on between its messages at the replay's measured speed: the arm "
