@@ -39,9 +39,69 @@ def test_specs_say_type_and_unit_and_refuse_what_cannot_be_typed():
     with pytest.raises(ValueError, match="parameter 'x': expected \\(default, description"):
         parameter_specs({"x": 3})
     table = parameter_table({"rate_hz": (500.0, "Hz, the rate")})
-    assert "| `rate_hz` | double | `500.0` | Hz | Hz, the rate |" in table
+    assert "| `rate_hz` | double | `500.0` | Hz | - | Hz, the rate |" in table
     text = "<!-- parameters: bci_tools.mcap_recorder_node:PARAMS -->\nold\n<!-- end parameters -->"
     assert "`discovery_period_s` | double | `0.5` | s |" in render_readme(text)
+
+
+def test_ranges_signs_and_choices_are_checked_and_said():
+    from bci_common.parameters import check_value, check_values
+
+    params = {"step": (50, "samples between windows", {"range": (1, 250)}),
+              "rate_hz": (500.0, "Hz, the rate", {"positive": True}),
+              "mode": ("none", "what drives it", {"choices": ("none", "recorded", "robot")}),
+              "gains": ([1.0, 2.0], "per axis", {"range": (0.0, None)})}
+    specs = {s.name: s for s in parameter_specs(params)}
+    assert [specs[n].allowed for n in params] == ["1 to 250", "> 0", "one of: none, recorded, robot", ">= 0"]
+    check_values(params, {"step": 250, "rate_hz": 1e-3, "mode": "robot", "gains": [0.0, 3.5]})
+    for name, bad, said in (("step", 0, "0 is out of its range \\(1 to 250\\)"), ("rate_hz", 0.0, "0.0 is out of its range \\(> 0\\)"),
+                            ("rate_hz", float("nan"), "nan is not a finite number"),
+                            ("mode", "sensors", "'sensors' is not one of 'none', 'recorded', 'robot'"),
+                            ("gains", [1.0, -1.0], "-1.0 is out of its range \\(>= 0\\)")):
+        with pytest.raises(ValueError, match=f"parameter '{name}': {said} for node 'decoder'"):
+            check_values(params, {name: bad}, node="decoder")
+    with pytest.raises(ValueError, match="unknown parameter stpe for node 'decoder'; its parameters: gains, mode"):
+        check_values(params, {"stpe": 3}, node="decoder")
+    with pytest.raises(ValueError, match="the default of parameter 'x': 0 is out of its range"):
+        parameter_specs({"x": (0, "bad default", {"range": (1, 2)})})
+    with pytest.raises(ValueError, match="unknown options \\['min'\\]"):
+        parameter_specs({"x": (1, "x", {"min": 0})})
+    with pytest.raises(ValueError, match="low bound above its high bound"):
+        parameter_specs({"x": (1, "x", {"range": (3, 2)})})
+    check_value(specs["mode"], "none")
+    table = parameter_table(params)
+    assert "| `step` | integer | `50` | - | 1 to 250 | samples between windows |" in table
+
+
+@pytest.mark.ros
+def test_a_declared_range_is_enforced_at_start_and_on_a_later_set(ros_domain):
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from bci_common.parameters import declare_parameters
+
+    params = {"step": (50, "samples between windows", {"range": (1, 250)}),
+              "period_s": (0.01, "s, the tick", {"positive": True})}
+    rclpy.init()
+    try:
+        node = rclpy.create_node("range_bad", parameter_overrides=[Parameter("step", value=0)])
+        with pytest.raises(ValueError, match="parameter 'step' of node 'range_bad': out of its range \\(1 to 250\\)"):
+            declare_parameters(node, params)
+        node.destroy_node()
+        node = rclpy.create_node("range_nan", parameter_overrides=[Parameter("period_s", value=float("nan"))])
+        with pytest.raises(ValueError, match="parameter 'period_s': nan is not a finite number for node 'range_nan'"):
+            declare_parameters(node, params)
+        node.destroy_node()
+        node = rclpy.create_node("range_ok")
+        assert declare_parameters(node, params) == {"step": 50, "period_s": 0.01}
+        d = node.describe_parameter("step")
+        assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (1, 250)
+        assert d.additional_constraints == "1 to 250"
+        assert not node.set_parameters([Parameter("step", value=251)])[0].successful
+        assert node.get_parameter("step").value == 50
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
 
 
 @pytest.mark.ros

@@ -49,11 +49,12 @@ def _load(ref: str):
 
 
 def parameter_table(params) -> str:
-    """A Markdown table (parameter, type, default, unit, meaning) of a node's parameter mapping."""
-    rows = ["| parameter | type | default | unit | meaning |", "|---|---|---|---|---|"]
+    """A Markdown table (parameter, type, default, unit, allowed values, meaning) of a node's parameter mapping."""
+    rows = ["| parameter | type | default | unit | allowed | meaning |", "|---|---|---|---|---|---|"]
     for s in parameter_specs(params):
         meaning = s.description.replace("|", "\\|").replace("\n", " ")
-        rows.append(f"| `{s.name}` | {s.type} | {_fmt_default(s.default)} | {s.unit or '-'} | {meaning} |")
+        allowed = s.allowed.replace("|", "\\|") or "-"
+        rows.append(f"| `{s.name}` | {s.type} | {_fmt_default(s.default)} | {s.unit or '-'} | {allowed} | {meaning} |")
     return "\n".join(rows) + "\n"
 
 
