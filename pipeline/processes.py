@@ -187,28 +187,59 @@ class ProcessGroup:
         return codes
 
     def _stop_one(self, mp: ManagedProcess, timeout_s: float) -> int:
-        pgid = mp.pid
-        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            if mp.poll() is not None:
-                break
-            try:
-                os.killpg(pgid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                mp.popen.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                if sig != signal.SIGKILL:
-                    self.emit("pipeline", f"{mp.spec.name} did not exit on {signal.Signals(sig).name} "
-                                          f"within {wait:.0f} s")
-        # whatever the node left in its process group goes too
-        try:
-            os.killpg(pgid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        code = stop_process(mp.popen, timeout_s, group=True,
+                            said=lambda sig, wait: self.emit("pipeline", f"{mp.spec.name} did not exit on "
+                                                                         f"{sig} within {wait:.0f} s"))
         for t in mp._threads:
             t.join(timeout=1.0)
-        return mp.popen.returncode if mp.popen.returncode is not None else -9
+        return code
+
+
+def stop_process(popen: subprocess.Popen, timeout_s: float = 4.0, *, group: bool = False,
+                 said: Callable[[str, float], None] | None = None) -> int:
+    """Stop one process as the graph stops its nodes: SIGINT, then SIGTERM, then SIGKILL, each given its time.
+
+    Parameters
+    ----------
+    popen : subprocess.Popen
+        The process (already exited is fine).
+    timeout_s : float
+        How long SIGINT is given (a node finishing a clip or a bag needs seconds); SIGTERM and SIGKILL get 2 s.
+    group : bool
+        Signal its whole process group (a process started with ``start_new_session=True``), and kill what
+        it leaves in the group at the end.
+    said : callable, optional
+        ``said(signal_name, seconds)`` for each signal the process outlived.
+
+    Returns
+    -------
+    int
+        Its exit code (negative: the signal that ended it; -9 when even SIGKILL left it unreaped).
+    """
+    def send(sig):
+        if group:
+            os.killpg(popen.pid, sig)
+        else:
+            popen.send_signal(sig)
+
+    for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        if popen.poll() is not None:
+            break
+        try:
+            send(sig)
+        except ProcessLookupError:
+            break
+        try:
+            popen.wait(timeout=wait)
+        except subprocess.TimeoutExpired:
+            if sig != signal.SIGKILL and said is not None:
+                said(signal.Signals(sig).name, wait)
+    if group:  # whatever the process left in its group goes too
+        try:
+            os.killpg(popen.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+    return popen.returncode if popen.returncode is not None else -9
 
 
 def describe_exit(code: int | None) -> str:

@@ -203,13 +203,9 @@ class Run:
 
     def stop(self) -> None:
         """Ctrl-C, then the whole session if it lingers (the runner stops its nodes in order)."""
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
+        from pipeline.processes import stop_process
+
+        stop_process(self.proc, 30.0, group=True)
 
 
 @pytest.fixture
@@ -225,6 +221,81 @@ def runs():
     yield start
     for r in started:
         r.stop()
+
+
+class NodeProcesses:
+    """A test's node processes, started and stopped through the graph's own :class:`ProcessGroup`.
+
+    Each process's output is collected line by line (:meth:`text`, :meth:`wait_for`) and written to
+    ``<tmp>/<name>.log``; at the end of the test whatever still runs gets SIGINT, then SIGTERM, then
+    SIGKILL, as the runner stops its nodes.
+    """
+
+    def __init__(self, log_dir: Path, env: dict):
+        from pipeline.processes import ProcessGroup
+
+        self.log_dir, self.env = log_dir, env
+        self.lines: dict[str, list[str]] = {}
+        self.group = ProcessGroup(log=lambda line: None, colour=False)
+        self.group.emit = self._collect  # every node's lines, by name
+
+    def _collect(self, name: str, line: str) -> None:
+        self.lines.setdefault(name, []).append(line)
+        if name != "pipeline":
+            with open(self.log_dir / f"{name}.log", "a") as fh:
+                fh.write(line + "\n")
+
+    def start(self, name: str, argv, env: dict | None = None):
+        """Start `argv` as `name` (its own process group); returns the ``subprocess.Popen``."""
+        from pipeline.processes import NodeSpec
+
+        self.lines[name] = []
+        return self.group.start(NodeSpec(name, list(argv), env=dict(self.env if env is None else env))).popen
+
+    def log(self, name: str) -> Path:
+        return self.log_dir / f"{name}.log"
+
+    def text(self, name: str) -> str:
+        return "\n".join(self.lines.get(name, []))
+
+    def wait_for(self, name: str, pattern: str, timeout_s: float) -> re.Match:
+        """The first line of `name`'s output matching `pattern`; fails naming what came when none does."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for line in list(self.lines.get(name, [])):
+                m = re.search(pattern, line)
+                if m:
+                    return m
+            if self.group.procs[name].poll() is not None:
+                time.sleep(0.2)  # the last lines may still be on their way
+                if not any(re.search(pattern, ln) for ln in self.lines.get(name, [])):
+                    break
+            time.sleep(0.05)
+        raise AssertionError(f"{name}: no line matching {pattern!r} within {timeout_s} s:\n" + self.text(name)[-4000:])
+
+    def wait(self, name: str, timeout_s: float) -> int:
+        """`name`'s exit code once it exits by itself (stopped, and the test failed, after `timeout_s`)."""
+        mp = self.group.procs[name]
+        try:
+            code = mp.popen.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.stop(name)
+            raise AssertionError(f"{name} did not exit within {timeout_s} s:\n" + self.text(name)[-4000:])
+        for t in mp._threads:
+            t.join(timeout=2.0)
+        return code
+
+    def stop(self, *names: str, timeout_s: float = 10.0) -> dict[str, int]:
+        """Stop `names` (default: all, in start order); their exit codes."""
+        return self.group.stop(list(names) or None, timeout_s=timeout_s)
+
+
+@pytest.fixture
+def node_processes(tmp_path, ros_env) -> NodeProcesses:
+    """Start a test's node processes with ``node_processes.start(name, argv)``; all are stopped at its end."""
+    procs = NodeProcesses(tmp_path, ros_env)
+    yield procs
+    procs.stop()
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import signal
 import subprocess
 import time
 from collections.abc import Iterator
@@ -18,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.io
+
+from bci_data.standin import cut_ws_file
 
 from decoder_node.online_decoder import StreamingDecoder, decode_offline
 
@@ -28,18 +28,11 @@ START_TIME_S = 1000.0  # replay clock of the first sample: stamps become predict
 
 
 # ------------------------------------------------------------------------------------------ helpers
-def _write_ws(src: Path, dst: Path, n_lifts: int) -> None:
-    """A copy of WS file `src` holding only its first `n_lifts` windows (small files load fast)."""
-    ws = scipy.io.loadmat(src)["ws"]
-    ws["win"][0, 0] = ws["win"][0, 0][:, :n_lifts].copy()
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    scipy.io.savemat(dst, {"ws": ws}, do_compression=False)
-
 
 @pytest.fixture(scope="module")
 def two_lifts(standin_root, tmp_path_factory) -> Iterator[Path]:
     root = tmp_path_factory.mktemp("two_lifts")
-    _write_ws(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", 2)
+    cut_ws_file(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", 2)
     yield root
     shutil.rmtree(root, ignore_errors=True)
 
@@ -49,23 +42,6 @@ def checkpoints(tmp_path_factory) -> dict:
     d = tmp_path_factory.mktemp("ckpt")
     return {"eeg_emg": build_decoder(use_emg=True, seed=1).save(d / "eeg_emg.pt"),
             "eeg": build_decoder(use_emg=False, seed=2).save(d / "eeg.pt")}
-
-
-@contextmanager
-def _process(cmd, env, log: Path):
-    fh = open(log, "w")
-    p = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, text=True)
-    try:
-        yield p
-    finally:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        fh.close()
 
 
 def _decoder_cmd(python_exe, checkpoint, *params):
@@ -148,11 +124,11 @@ def _offline(checkpoint, root, lifts):
 # ------------------------------------------------------------------------------------------ tests
 @pytest.mark.ros
 @pytest.mark.slow
-def test_node_output_equals_offline_prediction_at_1x_and_fastest(two_lifts, checkpoints, ros_env, python_exe,
-                                                                 tmp_path):
+def test_node_output_equals_offline_prediction_at_1x_and_fastest(two_lifts, checkpoints, python_exe, tmp_path,
+                                                                 node_processes):
     ck = checkpoints["eeg_emg"]
-    with _listener() as lst, _process(_decoder_cmd(python_exe, ck, "use_emg:=true"), ros_env,
-                                      tmp_path / "decoder.log") as dec_proc:
+    with _listener() as lst:
+        dec_proc = node_processes.start("decoder", _decoder_cmd(python_exe, ck, "use_emg:=true"))
         lst.wait_for_decoder(dec_proc)
         total = 0
         for run, (speed, lifts) in enumerate((("1.0", [1]), ("0.0", [1, 2]))):
@@ -164,10 +140,10 @@ def test_node_output_equals_offline_prediction_at_1x_and_fastest(two_lifts, chec
                       "-p", f"lifts:={json.dumps(lifts).replace(' ', '')}", "-p", f"speed:={speed}",
                       "-p", f"start_time_s:={START_TIME_S}", "-p", "wait_for_topics:=[eeg/raw,emg/raw]",
                       "-p", "wait_timeout_s:=60.0", "-p", "publish_clock:=false"]
-            with _process(replay, ros_env, tmp_path / f"replay{run}.log") as rp:
-                n = len(expected.last_sample)
-                got_all = lst.spin_until(lambda: len(lst.hands) >= n, 90.0)
-                rp.wait(timeout=60)
+            rp = node_processes.start(f"replay{run}", replay)
+            n = len(expected.last_sample)
+            got_all = lst.spin_until(lambda: len(lst.hands) >= n, 90.0)
+            node_processes.wait(f"replay{run}", 60)
             lst.spin_until(lambda: False, 1.0)  # anything extra would arrive now
             assert got_all, f"speed {speed}: {len(lst.hands)} of {n} windows arrived\n" + \
                 (tmp_path / "decoder.log").read_text()[-3000:]
@@ -201,8 +177,7 @@ def _frames(eeg, first, chunk=10):
 
 
 @pytest.mark.ros
-def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoints, ros_env, python_exe,
-                                                                       tmp_path):
+def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoints, python_exe, node_processes):
     from bci_common.ros_common import array_to_neuroframe, wait_for_subscribers
 
     from decoder_node.checkpoint import load_decoder
@@ -228,8 +203,8 @@ def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoi
     expected = sd.infer(jobs)
     exp_last = np.array([e.job.last_sample for e in expected])
     assert sd.counters.windows_nan_skipped == 5 and sd.counters.eeg_gaps == 1
-    log = tmp_path / "decoder.log"
-    with _listener(eeg_pub=True) as lst, _process(_decoder_cmd(python_exe, ck), ros_env, log) as proc:
+    with _listener(eeg_pub=True) as lst:
+        proc = node_processes.start("decoder", _decoder_cmd(python_exe, ck))
         lst.wait_for_decoder(proc)
         assert wait_for_subscribers(lst.node, [lst.eeg_pub], 30.0)
         for f, d, names, rate in plan:
@@ -248,7 +223,8 @@ def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoi
         assert values["windows_nan_skipped"] == "5" and values["rejected_frames"] == "2"
         assert "EEG sampling rate: stream has 512.0 Hz, checkpoint expects 500.0 Hz" in values["last_rejection"]
         assert any(lvl == b"\x02" and m.startswith("frames refused") for lvl, m, _ in lst.diags)
-    text = log.read_text()
+    node_processes.stop("decoder")
+    text = node_processes.text("decoder")
     assert "EEG channel count: stream has 31, checkpoint expects 32" in text
     assert "EEG sampling rate: stream has 512.0 Hz" in text
 

@@ -10,19 +10,11 @@ from pathlib import Path
 
 import pytest
 
+from bci_data.standin import cut_ws_file
+
 from decoder_node.experiments import main
 
 N_LIFTS = 12
-
-
-def _write_ws(src: Path, dst: Path, n_lifts: int) -> None:
-    """A copy of WS file `src` with only its first `n_lifts` windows (small files load fast)."""
-    import scipy.io
-
-    ws = scipy.io.loadmat(src)["ws"]
-    ws["win"][0, 0] = ws["win"][0, 0][:, :n_lifts].copy()
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    scipy.io.savemat(dst, {"ws": ws}, do_compression=False)
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +25,8 @@ def small_root(standin_root, tmp_path_factory) -> Iterator[Path]:
     gen = tmp_path_factory.mktemp("p2")
     generate_dataset(gen, participants=[2], series=[1], seed=99, with_hs=False, progress=False)
     root = tmp_path_factory.mktemp("small")
-    _write_ws(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", N_LIFTS)
-    _write_ws(gen / "P2" / "WS_P2_S1.mat", root / "P2" / "WS_P2_S1.mat", N_LIFTS)
+    cut_ws_file(standin_root / "P1" / "WS_P1_S1.mat", root / "P1" / "WS_P1_S1.mat", N_LIFTS)
+    cut_ws_file(gen / "P2" / "WS_P2_S1.mat", root / "P2" / "WS_P2_S1.mat", N_LIFTS)
     shutil.rmtree(gen, ignore_errors=True)
     yield root
     shutil.rmtree(root, ignore_errors=True)

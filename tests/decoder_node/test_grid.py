@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
+from bci_data.standin import cut_ws_file
+
 from decoder_node import grid, grid_cell
 
 N_LIFTS = 10
@@ -21,25 +23,14 @@ TINY_CNN = {"n_filters_time": 4, "kernel_length_time": 7, "branch_kernels": [3, 
             "n_filters_fusion": 8, "embed_dim": 8, "n_heads": 2, "n_hidden": 8}
 
 
-def _write_ws(src: Path, dst: Path, lifts: slice, participant: int) -> None:
-    """A copy of WS file `src` with only the lifts `lifts`, as participant `participant`."""
-    import scipy.io
-
-    ws = scipy.io.loadmat(src)["ws"]
-    ws["win"][0, 0] = ws["win"][0, 0][:, lifts].copy()
-    ws["participant"][0, 0] = np.array([[participant]], dtype=float)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    scipy.io.savemat(dst, {"ws": ws}, do_compression=False)
-
-
 @pytest.fixture(scope="module")
 def grid_root(standin_root, tmp_path_factory) -> Iterator[Path]:
     """Two participants of 10 lifts each, from series 1 of the session's stand-in (participant 2
     holds its lifts 11 to 20)."""
     root = tmp_path_factory.mktemp("grid_data")
     src = standin_root / "P1" / "WS_P1_S1.mat"
-    _write_ws(src, root / "P1" / "WS_P1_S1.mat", slice(0, N_LIFTS), 1)
-    _write_ws(src, root / "P2" / "WS_P2_S1.mat", slice(N_LIFTS, 2 * N_LIFTS), 2)
+    cut_ws_file(src, root / "P1" / "WS_P1_S1.mat", slice(0, N_LIFTS), participant=1)
+    cut_ws_file(src, root / "P2" / "WS_P2_S1.mat", slice(N_LIFTS, 2 * N_LIFTS), participant=2)
     yield root
     shutil.rmtree(root, ignore_errors=True)
 

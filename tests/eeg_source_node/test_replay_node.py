@@ -7,11 +7,8 @@ from __future__ import annotations
 
 import json
 import shutil
-import signal
-import subprocess
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +18,7 @@ import scipy.stats
 
 from bci_data.dataset import EEG_UNIT_UV, WayEegGal
 from bci_data.series import read_series, recording
+from bci_data.standin import cut_ws_file
 from bci_common.graph import EVENT_CODES, SENSOR_STREAM_CHANNELS
 from eeg_source_node.replay_plan import LED_OFF, LED_ON, TRIAL_END, TRIAL_START, ReplayPlan
 
@@ -32,16 +30,6 @@ SPAN = [2, 3]  # consecutive lifts of the weight series, their windows overlappi
 
 
 # ------------------------------------------------------------------------------------------ helpers
-def _write_ws(src: Path, dst: Path, n_lifts: int, edit=None) -> None:
-    """Write a copy of WS file `src` with its first `n_lifts` windows, after `edit(win)`."""
-    ws = scipy.io.loadmat(src)["ws"]
-    win = ws["win"][0, 0][:, :n_lifts].copy()
-    if edit is not None:
-        win = edit(win)
-    ws["win"][0, 0] = win
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    scipy.io.savemat(dst, {"ws": ws}, do_compression=False)
-
 
 def _drop_field(name):
     def edit(win):
@@ -78,7 +66,7 @@ def datasets(standin_root, tmp_path_factory) -> Iterator[dict]:
     base = tmp_path_factory.mktemp("replay_sets")
     out = {}
     for key, edit in (("ws_only", None), ("no_ledon", _drop_field("LEDon")), ("eeg31", _eeg_31_channels)):
-        _write_ws(src, base / key / "P1" / "WS_P1_S1.mat", 2, edit)
+        cut_ws_file(src, base / key / "P1" / "WS_P1_S1.mat", 2, edit=edit)
         out[key] = base / key
     # the whole series (HS and WS), NaN in the HS samples of the span
     nan = base / "nan" / "P1"
@@ -108,28 +96,9 @@ def _capture_cmd(python_exe, out: Path, *extra) -> list[str]:
     return [python_exe, "-m", "bci_tools.capture", "--out", str(out), *extra]
 
 
-@contextmanager
-def _processes(*cmds, env):
-    """Start each command; on exit, stop whichever still runs (SIGINT, then SIGKILL) by its pid."""
-    procs = [subprocess.Popen(c, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-             for c in cmds]
-    try:
-        yield procs
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-
-
-def _finish(p, timeout):
-    out, _ = p.communicate(timeout=timeout)
-    return p.returncode, out
+def _finish(procs, name: str, timeout_s: float) -> tuple[int, str]:
+    """`name`'s exit code and output once it exits by itself."""
+    return procs.wait(name, timeout_s), procs.text(name)
 
 
 def _final_diagnostics(z) -> dict:
@@ -209,7 +178,7 @@ def test_plan_of_a_ws_only_folder_merges_the_windows_on_the_series_clock(dataset
 
 # ------------------------------------------------------------------------------------------ ROS
 @pytest.mark.ros
-def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(datasets, ros_env, python_exe,
+def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(datasets, node_processes, python_exe,
                                                                                tmp_path):
     """A span of two overlapping lifts, twice, as fast as possible: chunk_ms 22 (11 samples) grown to
     max_chunk_ms 220 (110 samples), as chunks are at speed 0; the sensors carry the trial marker."""
@@ -225,9 +194,10 @@ def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(d
     node = _node_cmd(python_exe, f"data_folder:={folder}", "participant:=1", "series:=[1]",
                      f"lifts:=[{','.join(map(str, SPAN))}]", "speed:=0.0", "chunk_ms:=22.0", "max_chunk_ms:=220.0",
                      "repeat:=2", WAIT_ALL, "wait_timeout_s:=60.0")
-    with _processes(cap, node, env=ros_env) as (pc, pn):
-        rc_node, out_node = _finish(pn, 120)
-        rc_cap, out_cap = _finish(pc, 120)
+    node_processes.start("capture", cap)
+    node_processes.start("replay", node)
+    rc_node, out_node = _finish(node_processes, "replay", 120)
+    rc_cap, out_cap = _finish(node_processes, "capture", 120)
     assert rc_node == 0, out_node
     assert rc_cap == 0, out_cap
     z = np.load(out)
@@ -276,26 +246,27 @@ def test_replayed_span_equals_the_hs_file_sample_for_sample_and_nan_is_flagged(d
     assert "NaN" in out_node or "NaN-flagged" in out_node
 
 
-def _pacing_run(python_exe, ros_env, tmp_path, standin_root, speed, n_eeg, repeat, name):
+def _pacing_run(python_exe, node_processes, tmp_path, standin_root, speed, n_eeg, repeat, name):
     out = tmp_path / f"{name}.npz"
     cap = _capture_cmd(python_exe, out, "--topics", "/eeg/raw", "--until-samples", f"/eeg/raw={n_eeg}",
                        "--timeout", "90")
     node = _node_cmd(python_exe, f"data_folder:={standin_root}", "lifts:=[1,2]", f"speed:={speed}",
                      f"repeat:={repeat}", "wait_timeout_s:=60.0", "exit_when_done:=false")
-    with _processes(cap, node, env=ros_env) as (pc, pn):
-        rc_cap, out_cap = _finish(pc, 120)
-        pn.send_signal(signal.SIGINT)
-        rc_node, out_node = _finish(pn, 30)
+    node_processes.start(f"capture_{name}", cap)
+    node_processes.start(f"replay_{name}", node)
+    rc_cap, out_cap = _finish(node_processes, f"capture_{name}", 120)
+    rc_node = node_processes.stop(f"replay_{name}", timeout_s=30)[f"replay_{name}"]
+    out_node = node_processes.text(f"replay_{name}")
     assert rc_cap == 0, out_cap
     assert rc_node == 0, out_node
     return np.load(out)
 
 
 @pytest.mark.ros
-def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root, ros_env, python_exe,
+def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root, node_processes, python_exe,
                                                                     tmp_path):
     # 1x: 11 s of EEG, received by a separate process, timed on its own clock
-    z = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 1.0, 5600, 1, "x1")
+    z = _pacing_run(python_exe, node_processes, tmp_path, standin_root, 1.0, 5600, 1, "x1")
     first, size = z["eeg_raw_first_sample"], z["eeg_raw_n_samples"]
     recv_s = (z["eeg_raw_recv_wall_ns"] - z["eeg_raw_recv_wall_ns"][0]) / 1e9
     assert np.all(first[1:] == first[:-1] + size[:-1])
@@ -316,7 +287,7 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
     np.testing.assert_allclose(stamps_s, (first - first[0]) / 500.0, atol=1e-6)
 
     # 10x: ten times as many samples per second of wall time
-    z10 = _pacing_run(python_exe, ros_env, tmp_path, standin_root, 10.0, 28000, 6, "x10")
+    z10 = _pacing_run(python_exe, node_processes, tmp_path, standin_root, 10.0, 28000, 6, "x10")
     first10, size10 = z10["eeg_raw_first_sample"], z10["eeg_raw_n_samples"]
     recv10 = (z10["eeg_raw_recv_wall_ns"] - z10["eeg_raw_recv_wall_ns"][0]) / 1e9
     due10 = (first10 + size10 - first10[0] - size10[0]) / 500.0  # seconds of signal since the first chunk
@@ -331,7 +302,7 @@ def test_pacing_holds_real_time_without_drift_and_scales_with_speed(standin_root
 
 
 @pytest.mark.ros
-def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, ros_env, python_exe,
+def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, node_processes, python_exe,
                                                         tmp_path):
     ws = "WS_P1_S1.mat"
     cases = {
@@ -354,8 +325,9 @@ def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, 
                                ["scale_chunks_with_speed", "true or false"]),
     }
     cmds = {k: _node_cmd(python_exe, *params) for k, (params, _) in cases.items()}
-    with _processes(*cmds.values(), env=ros_env) as procs:
-        results = {k: _finish(p, 120) for k, p in zip(cmds, procs)}
+    for k, cmd in cmds.items():
+        node_processes.start(k, cmd)
+    results = {k: _finish(node_processes, k, 120) for k in cmds}
     for k, (rc, out) in results.items():
         assert rc != 0, f"{k}: exit code {rc}\n{out}"
         for needle in cases[k][1]:
@@ -364,7 +336,7 @@ def test_bad_input_exits_non_zero_naming_file_and_field(datasets, standin_root, 
 
 
 @pytest.mark.ros
-def test_start_pause_resume_stop_services(standin_root, ros_env, python_exe):
+def test_start_pause_resume_stop_services(standin_root, node_processes, python_exe):
     """start_paused waits for ~/start; ~/pause holds the stream; ~/stop then ~/start continues the counters."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -400,32 +372,32 @@ def test_start_pause_resume_stop_services(standin_root, ros_env, python_exe):
         return fut.result()
 
     try:
-        with _processes(node_cmd, env=ros_env) as (pn,):
-            cli = test_node.create_client(Trigger, "/replay_node/start")
-            assert cli.wait_for_service(timeout_sec=30.0)
-            spin(1.0)
-            assert chunks == []  # start_paused: nothing until ~/start
-            assert call(Trigger, "start").success
-            spin(1.0)
-            n_started = len(chunks)
-            assert 25 <= n_started <= 75  # about 50 chunks a second at 1x
-            assert call(SetBool, "pause", data=True).success
-            spin(0.3)
-            n_paused = len(chunks)
-            spin(1.0)
-            assert len(chunks) == n_paused  # paused: nothing more
-            assert call(SetBool, "pause", data=False).success
-            spin(1.0)
-            assert len(chunks) - n_paused >= 25
-            assert call(Trigger, "stop").success
-            spin(0.3)
-            n_stopped = len(chunks)
-            spin(0.7)
-            assert len(chunks) == n_stopped
-            assert call(Trigger, "start").success  # starts the selection again...
-            spin(1.0)
-            assert len(chunks) - n_stopped >= 25
-            assert pn.poll() is None
+        pn = node_processes.start("replay", node_cmd)
+        cli = test_node.create_client(Trigger, "/replay_node/start")
+        assert cli.wait_for_service(timeout_sec=30.0)
+        spin(1.0)
+        assert chunks == []  # start_paused: nothing until ~/start
+        assert call(Trigger, "start").success
+        spin(1.0)
+        n_started = len(chunks)
+        assert 25 <= n_started <= 75  # about 50 chunks a second at 1x
+        assert call(SetBool, "pause", data=True).success
+        spin(0.3)
+        n_paused = len(chunks)
+        spin(1.0)
+        assert len(chunks) == n_paused  # paused: nothing more
+        assert call(SetBool, "pause", data=False).success
+        spin(1.0)
+        assert len(chunks) - n_paused >= 25
+        assert call(Trigger, "stop").success
+        spin(0.3)
+        n_stopped = len(chunks)
+        spin(0.7)
+        assert len(chunks) == n_stopped
+        assert call(Trigger, "start").success  # starts the selection again...
+        spin(1.0)
+        assert len(chunks) - n_stopped >= 25
+        assert pn.poll() is None
     finally:
         test_node.destroy_node()
         rclpy.try_shutdown(context=ctx)

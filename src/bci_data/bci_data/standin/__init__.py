@@ -30,6 +30,7 @@ Command line::
 """
 from __future__ import annotations
 
+from .cut import cut_ws_file
 from ..dataset import ALL_LIFTS_COLUMNS
 from .cache import (DEFAULT_PARTICIPANTS, DEFAULT_SERIES, default_dataset, generator_stamp,
                     standin_variant)
@@ -40,7 +41,7 @@ from .plan import SERIES_MAKEUP
 from .writer import (DEFAULT_SEED, STAMP_NAME, all_lifts_table, generate_dataset, generate_series,
                      read_movement_sources, sources_path)
 
-__all__ = ["generate_dataset", "generate_series", "all_lifts_table", "default_dataset",
+__all__ = ["cut_ws_file", "generate_dataset", "generate_series", "all_lifts_table", "default_dataset",
            "standin_variant", "read_movement_sources", "sources_path", "check_movement_knobs",
            "DEFAULT_PARTICIPANTS", "DEFAULT_SERIES", "DEFAULT_SEED", "SERIES_MAKEUP", "STAMP_NAME",
            "EEG_COMPONENTS", "SOURCE_NAMES", "TUNINGS", "ALL_LIFTS_COLUMNS", "generator_stamp",
