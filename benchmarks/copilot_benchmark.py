@@ -39,13 +39,14 @@ import argparse
 import json
 import os
 import random
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from bci_data.files import json_safe
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's pipeline package
+from pipeline.processes import stop_process  # noqa: E402
 
 import numpy as np
 
@@ -338,11 +339,7 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, 20.0)
     rt = np.array([got[s] - sent[s] for s in sent if s in got]) * 1e3
     d = diags[-1] if diags else {}
     return {"points_sent": len(sent), "verdicts": len(got), "speed": speed,

@@ -36,13 +36,14 @@ import json
 import os
 import platform
 import random
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 from bci_data.files import json_safe
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's pipeline package
+from pipeline.processes import stop_process  # noqa: E402
 
 import numpy as np
 
@@ -122,13 +123,7 @@ def bench_node(a) -> dict:
             rclpy.spin_once(node, timeout_sec=0.05)
     finally:
         for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+            stop_process(p, 10.0)
         node.destroy_node()
         rclpy.try_shutdown()
     lat = [h.latency_s for h in hands]

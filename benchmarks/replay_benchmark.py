@@ -22,7 +22,6 @@ import json
 import os
 import platform
 import random
-import signal
 import subprocess
 import sys
 import tempfile
@@ -30,6 +29,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's pipeline package
+from pipeline.processes import stop_process  # noqa: E402
 
 EEG_RATE_HZ = 500.0
 
@@ -92,9 +94,7 @@ def run(data: Path, lifts: list[int], speed: float, out: Path, env: dict) -> tup
         cap_out = pc.communicate(timeout=10)[0]
     finally:
         for p in (pc, pn):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                p.wait(timeout=10)
+            stop_process(p, 10.0)
     if pc.returncode != 0 or pn.returncode != 0:
         raise SystemExit(f"replay failed (capture {pc.returncode}, node {pn.returncode}):\n{cap_out}\n{node_out}")
     z = dict(np.load(out))

@@ -3,7 +3,6 @@ a subscriber in another process is counted once its publisher has matched it, an
 the total even while the first is still counted (a killed node's reader lingers until its lease ends)."""
 from __future__ import annotations
 
-import subprocess
 import sys
 import time
 
@@ -27,17 +26,17 @@ n.destroy_node(); rclpy.shutdown()
 """
 
 
-def _start_subscriber(env, stop_file):
+def _start_subscriber(procs, name, stop_file):
     """A subscriber in its own process, until `stop_file` exists (then it leaves cleanly)."""
-    return subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, str(stop_file)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return procs.start(name, [sys.executable, "-c", _SUBSCRIBER, str(stop_file)])
 
 
-def _why(proc) -> str:
+def _why(procs, name) -> str:
     """What a subscriber process said, if it ended (a crash instead of a missed match)."""
+    proc = procs.group.procs[name].popen
     if proc.poll() is None:
         return "subscriber still running"
-    return f"subscriber exited {proc.returncode}: {proc.stdout.read()[-2000:]}"
+    return f"subscriber exited {proc.returncode}: {procs.text(name)[-2000:]}"
 
 
 def _spin_until(node, pred, timeout_s):
@@ -49,7 +48,7 @@ def _spin_until(node, pred, timeout_s):
     return pred()
 
 
-def test_a_publisher_reports_the_subscriptions_it_has_matched_itself(ros_env, tmp_path):
+def test_a_publisher_reports_the_subscriptions_it_has_matched_itself(node_processes, tmp_path):
     import rclpy
     from std_msgs.msg import String
 
@@ -65,21 +64,21 @@ def test_a_publisher_reports_the_subscriptions_it_has_matched_itself(ros_env, tm
         # its own subscription in the same process: matched on both sides
         assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (1, 1), 20), m.counts()
         assert _spin_until(node, lambda: m.subscription_counts()["/probe/topic"] == (1, 1), 20)
-        long_sub = _start_subscriber(ros_env, tmp_path / "stop_long")
-        short_sub = None
+        procs = node_processes
+        _start_subscriber(procs, "long_sub", tmp_path / "stop_long")
         try:
-            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 2), 60), (m.counts(), _why(long_sub))
-            short_sub = _start_subscriber(ros_env, tmp_path / "stop_short")
-            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (3, 3), 60), (m.counts(), _why(short_sub))
+            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 2), 60), (m.counts(),
+                                                                                       _why(procs, "long_sub"))
+            _start_subscriber(procs, "short_sub", tmp_path / "stop_short")
+            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (3, 3), 60), (m.counts(),
+                                                                                       _why(procs, "short_sub"))
             (tmp_path / "stop_short").touch()
-            short_sub.wait(timeout=60)
+            procs.wait("short_sub", 60)
             # the one that left is no longer matched; the total still counts it
-            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 3), 30), (m.counts(), _why(long_sub))
+            assert _spin_until(node, lambda: m.counts()["/probe/topic"] == (2, 3), 30), (m.counts(),
+                                                                                       _why(procs, "long_sub"))
         finally:
-            for p in (long_sub, short_sub):
-                if p is not None and p.poll() is None:
-                    p.kill()
-                    p.wait()
+            procs.stop()
         d = m.diagnostics()
         assert parse_matched(d) == {"/probe/topic": m.counts()["/probe/topic"]}
         assert parse_matched(d, MATCHED_BY_KEY_PREFIX) == {"/probe/topic": (1, 1)}

@@ -2,9 +2,7 @@
 from __future__ import annotations
 
 import re
-import signal
 import subprocess
-import threading
 import time
 from pathlib import Path
 
@@ -14,6 +12,7 @@ import yaml
 
 from bci_data.dataset import WayEegGal
 from bci_tools.topic_tool import RateStats, message_to_yaml
+from pipeline.processes import stop_process
 
 TOOL = ["-m", "bci_tools.topic_tool"]
 
@@ -48,20 +47,15 @@ def test_yaml_is_that_of_ros2_topic_echo():
 
 
 @pytest.mark.ros
-def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python_exe):
+def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python_exe, node_processes):
     lift = WayEegGal(standin_root).lifts(1, 1, [1])[0]
     replay = [python_exe, "-m", "eeg_source_node.replay_node", "--ros-args", "-p", f"data_folder:={standin_root}",
               "-p", "lifts:=[1]", "-p", "repeat:=0", "-p", "wait_for_subscribers:=0", "-p", "exit_when_done:=false"]
-    node = subprocess.Popen(replay, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    node_processes.start("replay", replay)
     tools = {}
     try:
         # the node logs "replaying ..." once its publishers exist (loading the lifts takes a while)
-        deadline = time.monotonic() + 120
-        while "replaying participant" not in (line := node.stdout.readline()):
-            assert line and time.monotonic() < deadline, "the replay node did not start"
-        # the node's output read on from here (a full pipe would stop the node at its next log line)
-        node_log: list = []
-        threading.Thread(target=lambda: node_log.extend(node.stdout), daemon=True).start()
+        node_processes.wait_for("replay", "replaying participant", 120)
 
         def run(*args, timeout=60):
             return subprocess.run([python_exe, *TOOL, *args], env=ros_env, capture_output=True, text=True,
@@ -112,14 +106,8 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
         assert hz.returncode == 0, hz.stderr
         res["hz"] = (hz.returncode, hz.stdout, hz.stderr)
     finally:
-        for p in list(tools.values()) + [node]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+        for p in tools.values():  # the tool's own processes; the replay is the fixture's to stop
+            stop_process(p, 10.0)
 
     # echo: YAML as ros2 prints it, with arrays truncated at 128 values
     (eeg,) = _docs(res["eeg"][1])
@@ -159,7 +147,7 @@ def test_tool_lists_echoes_and_measures_the_replay(standin_root, ros_env, python
                         text)
     assert len(blocks) >= 3, text
     rate, mn, mx, sd, window = blocks[-1]
-    assert float(rate) == pytest.approx(50.0, rel=0.20), text + "\nthe replay's log:\n" + "".join(node_log)[-3000:]
+    assert float(rate) == pytest.approx(50.0, rel=0.20), text + "\nthe replay's log:\n" + node_processes.text("replay")[-3000:]
     assert float(mn) <= 0.020 <= float(mx) and 50 <= int(window) <= 150  # at most the --window
     assert float(sd) > 0.0  # (its size is the machine's load: arrival times, as ros2 topic hz measures)
     # info

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import subprocess
 import time
 
 import numpy as np
@@ -15,23 +13,12 @@ pytestmark = pytest.mark.ros
 FOREIGN_ID = "cnn_attention-ffffffffffff"
 
 
-def _start_node(python_exe, env, tmp_path, name, *params):
-    out = open(tmp_path / f"{name}.log", "w")
+def _start_node(python_exe, procs, name, *params):
+    """The copilot node as `name` (its output in `procs.log(name)`)."""
     args = [python_exe, "-m", "copilot_node.copilot_node", "--ros-args"]
     for p in params:
         args += ["-p", p]
-    return subprocess.Popen(args, env=env, stdout=out, stderr=subprocess.STDOUT), tmp_path / f"{name}.log"
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
+    return procs.start(name, args), procs.log(name)
 
 
 class _Driver:
@@ -144,7 +131,7 @@ def _diag(driver):
     return driver.diags[-1] if driver.diags else (None, "", {})
 
 
-def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros_env, python_exe, tmp_path):
+def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, python_exe, tmp_path, node_processes):
     from copilot_node.copilot_checkpoint import load_copilot
     from copilot_node.copilot_lifts import recording_of_lifts
     from copilot_node.offline_gating import gate_lift, lift_windows
@@ -162,7 +149,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
     offline = gate_lift(cop, rec, pred_m=pred)
     points = [(int(l - cop.window + 1), int(l), pred[i]) for i, l in enumerate(ws.last_sample)]
 
-    proc, log = _start_node(python_exe, ros_env, tmp_path, "copilot", f"checkpoint:={bundle.copilot_path}",
+    proc, log = _start_node(python_exe, node_processes, "copilot", f"checkpoint:={bundle.copilot_path}",
                             "sensor_mode:=recorded", "threads:=1", "max_buffer_s:=10.0", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
                             "diagnostics_period_s:=0.25")
     driver = _Driver()
@@ -281,33 +268,27 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         assert proc.poll() is None  # the node ran on through all of it
     finally:
         driver.close()
-        code = _stop(proc)
-    assert code == 0, log.read_text()[-3000:]
+        code = node_processes.stop("copilot", timeout_s=20)["copilot"]
+    assert code == 0, node_processes.text("copilot")[-3000:]
 
 
-def test_node_refuses_a_copilot_of_another_decoder_at_start(bundle, ros_env, python_exe, tmp_path):
+def test_node_refuses_a_copilot_of_another_decoder_at_start(bundle, python_exe, tmp_path, node_processes):
     other = tmp_path / "other_decoder.pt"
     meta = json.loads(bundle.decoder_path.with_suffix(".json").read_text())
     meta["model_id"] = FOREIGN_ID
     other.with_suffix(".json").write_text(json.dumps(meta))
-    proc, log = _start_node(python_exe, ros_env, tmp_path, "refuse", f"checkpoint:={bundle.copilot_path}",
+    proc, log = _start_node(python_exe, node_processes, "refuse", f"checkpoint:={bundle.copilot_path}",
                             "sensor_mode:=recorded", f"decoder_checkpoint:={other}")
-    try:
-        code = proc.wait(timeout=90)
-    finally:
-        _stop(proc)
-    text = log.read_text()
+    code = node_processes.wait("refuse", 90)
+    text = node_processes.text("refuse")
     assert code == 1, text
     assert "DecoderMismatch" in text and FOREIGN_ID in text and bundle.decoder.model_id in text
 
 
-def test_node_refuses_a_copilot_of_another_sensor_mode_at_start(bundle, ros_env, python_exe, tmp_path):
+def test_node_refuses_a_copilot_of_another_sensor_mode_at_start(bundle, python_exe, tmp_path, node_processes):
     """The bundle's copilot was trained on recorded-grasp states; the node's default mode is none (EEG only)."""
-    proc, log = _start_node(python_exe, ros_env, tmp_path, "refuse_mode", f"checkpoint:={bundle.copilot_path}")
-    try:
-        code = proc.wait(timeout=90)
-    finally:
-        _stop(proc)
-    text = log.read_text()
+    proc, log = _start_node(python_exe, node_processes, "refuse_mode", f"checkpoint:={bundle.copilot_path}")
+    code = node_processes.wait("refuse_mode", 90)
+    text = node_processes.text("refuse_mode")
     assert code == 1, text
     assert "SensorModeMismatch" in text and "sensor mode 'recorded'" in text and "sensor mode 'none'" in text

@@ -3,7 +3,6 @@ namespace, or two graphs on one domain, would), one lift replayed end to end; ev
 under the namespace and nothing is published on the root names."""
 from __future__ import annotations
 
-import signal
 import subprocess
 import sys
 import time
@@ -15,18 +14,23 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.timeout(900)]
 NS = "/lab_a"
 
 
-def _node(module: str, env: dict, log, *params: str) -> subprocess.Popen:
+def _node(procs, name: str, module: str, env: dict, *params: str) -> subprocess.Popen:
     args = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={NS}"]
     for p in params:
         args += ["-p", p]
-    return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT)
+    return procs.start(name, args, env=env)
+
+
+def _graph_log(procs) -> str:
+    return "\n".join(f"[{name}] {line}" for name in ("replay", "decoder", "copilot", "sim")
+                     for line in procs.lines.get(name, []))
 
 
 def _subscriber_nodes(node, topic: str) -> set[str]:
     return {f"{i.node_namespace}/{i.node_name}" for i in node.get_subscriptions_info_by_topic(topic)}
 
 
-def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
+def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, node_processes):
     import rclpy
     from std_srvs.srv import Trigger
 
@@ -44,16 +48,15 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
                            env=env, capture_output=True, text=True, timeout=600)
     assert where.returncode == 0, where.stderr[-3000:]
     data, decoder_ck, copilot_ck = where.stdout.split()[-3:]
-    log_path = tmp_path / "graph.log"
-    log = open(log_path, "w")
+    np_ = node_processes
     procs = {
-        "replay": _node("eeg_source_node.replay_node", env, log, f"data_folder:={data}", "participant:=1",
+        "replay": _node(np_, "replay", "eeg_source_node.replay_node", env, f"data_folder:={data}", "participant:=1",
                         "series:=[1]", "lifts:=[1]", "speed:=1.0", "start_paused:=true", "wait_for_subscribers:=2",
                         "publish_clock:=false"),
-        "decoder": _node("decoder_node.decoder_node", env, log, f"checkpoint:={decoder_ck}"),
-        "copilot": _node("copilot_node.copilot_node", env, log, f"checkpoint:={copilot_ck}",
+        "decoder": _node(np_, "decoder", "decoder_node.decoder_node", env, f"checkpoint:={decoder_ck}"),
+        "copilot": _node(np_, "copilot", "copilot_node.copilot_node", env, f"checkpoint:={copilot_ck}",
                          f"decoder_checkpoint:={decoder_ck}"),
-        "sim": _node("mujoco_sim_node.mujoco_sim_node", env, log),
+        "sim": _node(np_, "sim", "mujoco_sim_node.mujoco_sim_node", env),
     }
     rclpy.init()
     node = rclpy.create_node("namespace_test")
@@ -70,7 +73,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
             rclpy.spin_once(node, timeout_sec=0.1)
             seen.update(name for name, _ in node.get_topic_names_and_types())
             dead = [k for k, p in procs.items() if p.poll() not in (None, 0)]
-            assert not dead, f"{dead} died:\n" + log_path.read_text()[-4000:]
+            assert not dead, f"{dead} died:\n" + _graph_log(np_)[-4000:]
         return cond()
 
     try:
@@ -78,7 +81,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
                 f"{NS}/{TOPICS['hand']}": {f"{NS}/copilot_node", f"{NS}/mujoco_sim_node"},
                 f"{NS}/{TOPICS['target']}": {f"{NS}/mujoco_sim_node"}}
         assert spin_until(lambda: all(n <= _subscriber_nodes(node, t) for t, n in want.items()), 600.0), \
-            "the namespaced graph did not come up:\n" + log_path.read_text()[-4000:]
+            "the namespaced graph did not come up:\n" + _graph_log(np_)[-4000:]
         # the replay waits until its publishers have matched the decoder and the copilot (and whatever its
         # view of the graph shows); the decoder's /decoder/hand writer matches the copilot on its own time:
         # on a loaded machine a point published before that would reach the copilot never
@@ -91,7 +94,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
         assert spin_until(lambda: procs["replay"].poll() == 0, 300.0), "the replay did not finish"
         assert spin_until(lambda: got["hand"] and len(got["verdict"]) == len(got["hand"]) and got["joints"], 60.0), \
             (f"{len(got['hand'])} hands, {len(got['verdict'])} verdicts, {len(got['joints'])} joint states\n"
-             + log_path.read_text()[-3000:])
+             + _graph_log(np_)[-3000:])
         spin_until(lambda: False, 1.0)  # anything late arrives now
         assert len(got["hand"]) > 20 and len(got["verdict"]) == len(got["hand"])
         names = seen
@@ -103,13 +106,4 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, tmp_path):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        log.close()
+        np_.stop(timeout_s=20)

@@ -5,8 +5,6 @@ an lsl_api.cfg that this test writes and points LSLAPICFG at, for this process a
 """
 from __future__ import annotations
 
-import signal
-import subprocess
 import time
 import uuid
 
@@ -47,16 +45,6 @@ def _node(python_exe, *params):
     return cmd
 
 
-def _stop(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
 
 
 # ------------------------------------------------------------------------------------------ ROS-free
@@ -102,7 +90,8 @@ def test_rechunker_keeps_samples_contiguous_flushes_late_partials_and_counts_gap
 
 # ------------------------------------------------------------------------------------------ ROS
 @pytest.mark.ros
-def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ros_env, python_exe, tmp_path):
+def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ros_env, python_exe, tmp_path,
+                                                                   node_processes):
     import pylsl
 
     tag = uuid.uuid4().hex[:8]
@@ -122,11 +111,10 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
     cap = [python_exe, "-m", "bci_tools.capture", "--out", str(out), "--topics", "/eeg/raw", "/emg/raw",
            "--events", "--until-samples", f"/eeg/raw={n_eeg}", f"/emg/raw={n_emg}", "--timeout", "90"]
     env = dict(ros_env, LSLAPICFG=str(lsl_env))
-    procs = [subprocess.Popen(cap, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True),
-             subprocess.Popen(_node(python_exe, f"eeg_stream_name:=eeg-{tag}", f"emg_stream_name:=emg-{tag}",
-                                    "emg_stream_channels:=[EMG1,EMG2,EMG3,EMG4,EMG5]",
-                                    f"markers_stream_name:=mk-{tag}", "wait_timeout_s:=60.0"),
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
+    node_processes.start("capture", cap, env=env)
+    node_processes.start("lsl_source", _node(python_exe, f"eeg_stream_name:=eeg-{tag}", f"emg_stream_name:=emg-{tag}",
+                                             "emg_stream_channels:=[EMG1,EMG2,EMG3,EMG4,EMG5]",
+                                             f"markers_stream_name:=mk-{tag}", "wait_timeout_s:=60.0"), env=env)
     try:
         for o in (eeg_out, emg_out, mk_out):
             assert o.wait_for_consumers(60.0), "the node did not open the LSL streams"
@@ -139,13 +127,12 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
             emg_out.push_chunk(emg[8 * a:8 * b], t0 + (8 * b - 1) / 4000.0)
             if a == 1001:
                 mk_out.push_sample(["led_on"], t0 + 1000 / 500.0)
-        rc_cap = procs[0].wait(timeout=90)
-        cap_out = procs[0].stdout.read()
-        assert rc_cap == 0, cap_out
+        rc_cap = node_processes.wait("capture", 90)
+        assert rc_cap == 0, node_processes.text("capture")
     finally:
-        _stop(procs)
-    node_out = procs[1].stdout.read()
-    assert procs[1].returncode == 0, node_out
+        codes = node_processes.stop()
+    node_out = node_processes.text("lsl_source")
+    assert codes["lsl_source"] == 0, node_out
     z = np.load(out)
     cols = [eeg_labels.index(c) for c in EEG_CHANNELS]
     np.testing.assert_array_equal(z["eeg_raw_data"], eeg[:, cols])  # by name, in the graph's order
@@ -168,7 +155,7 @@ def test_lsl_node_publishes_what_the_outlet_pushed_sample_for_sample(lsl_env, ro
 
 
 @pytest.mark.ros
-def test_lsl_node_refuses_a_stream_that_does_not_fit(lsl_env, ros_env, python_exe):
+def test_lsl_node_refuses_a_stream_that_does_not_fit(lsl_env, ros_env, python_exe, node_processes):
     tag = uuid.uuid4().hex[:8]
     outlets = [_outlet(f"rate-{tag}", "EEG", list(EEG_CHANNELS), 250.0),
                _outlet(f"chan-{tag}", "EEG", [c for c in EEG_CHANNELS if c != "Cz"], 500.0),
@@ -181,15 +168,15 @@ def test_lsl_node_refuses_a_stream_that_does_not_fit(lsl_env, ros_env, python_ex
         "absent": (["eeg_stream_name:=absent-" + tag, "resolve_timeout_s:=1.0"],
                    [f"no LSL stream with name='absent-{tag}'", "visible streams"]),
     }
-    procs = {k: subprocess.Popen(_node(python_exe, *params), env=env, stdout=subprocess.PIPE,
-                                 stderr=subprocess.STDOUT, text=True) for k, (params, _) in cases.items()}
+    for k, (params, _) in cases.items():
+        node_processes.start(k, _node(python_exe, *params), env=env)
     try:
-        results = {k: p.communicate(timeout=90) for k, p in procs.items()}
+        results = {k: (node_processes.wait(k, 90), node_processes.text(k)) for k in cases}
     finally:
-        _stop(procs.values())
+        node_processes.stop()
         del outlets
-    for k, (out, _) in results.items():
-        assert procs[k].returncode == 1, f"{k}: exit {procs[k].returncode}\n{out}"
+    for k, (code, out) in results.items():
+        assert code == 1, f"{k}: exit {code}\n{out}"
         assert "fatal: LslStreamError" in out, out
         for needle in cases[k][1]:
             assert needle in out, f"{k}: {needle!r} not in:\n{out}"

@@ -1,8 +1,6 @@
 """The MCAP recorder: a separate process records what this test publishes; the file is read back as a ROS 2
 tool reads a bag: each message's type looked up by its schema name (``pkg/msg/Type``, as rosbag2 names it),
 decoded by the mcap ROS 2 decoder and deserialized by rclpy from the recorded CDR bytes."""
-import signal
-import subprocess
 import time
 
 import numpy as np
@@ -11,7 +9,7 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
-def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_exe):
+def test_recorded_file_holds_every_topic_and_message(tmp_path, python_exe, node_processes):
     import rclpy
     from geometry_msgs.msg import PointStamped
 
@@ -19,9 +17,8 @@ def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_e
     from bci_common.ros_common import RESULT_QOS, SIGNAL_QOS, array_to_neuroframe
 
     out = tmp_path / "run.mcap"
-    rec = subprocess.Popen([python_exe, "-m", "bci_tools.mcap_recorder_node", "--ros-args",
-                            "-p", f"output:={out}", "-p", "topics:=['/eeg/raw','/decoder/midpoint']"],
-                           env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    node_processes.start("recorder", [python_exe, "-m", "bci_tools.mcap_recorder_node", "--ros-args",
+                                      "-p", f"output:={out}", "-p", "topics:=['/eeg/raw','/decoder/midpoint']"])
     rclpy.init()
     node = rclpy.create_node("mcap_test_publisher")
     try:
@@ -51,9 +48,9 @@ def test_recorded_file_holds_every_topic_and_message(tmp_path, ros_env, python_e
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        rec.send_signal(signal.SIGINT)
-        log = rec.communicate(timeout=20)[0]
-    assert rec.returncode == 0, log
+        code = node_processes.stop("recorder", timeout_s=20)["recorder"]  # SIGINT: the recorder closes its file
+    log = node_processes.text("recorder")
+    assert code == 0, log
 
     import importlib
     import re

@@ -3,8 +3,6 @@ lift scores the same through the node and the offline evaluator, and robot/touch
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
 import time
 
 import numpy as np
@@ -24,15 +22,15 @@ def _spin_until(node, cond, timeout_s):
     return cond()
 
 
-def _stop(proc, timeout_s: float) -> None:
-    """SIGINT the node under test (it finishes its clip, if any), killing it after timeout_s."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+def _start_sim(procs, python_exe, *args):
+    """The simulator node under test, as "sim", with `args` after ``--ros-args``."""
+    return procs.start("sim", [python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args", *args])
+
+
+def _stop(procs, timeout_s: float) -> tuple[int, str]:
+    """SIGINT the node under test (it finishes its clip, if any), killing it after timeout_s: its exit code
+    and output."""
+    return procs.stop("sim", timeout_s=timeout_s)["sim"], procs.text("sim")
 
 
 def _diag_values(msg) -> dict:
@@ -42,7 +40,7 @@ def _diag_values(msg) -> dict:
     return {}
 
 
-def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
+def test_node_follows_targets_and_counts_bad_ones(node_processes, python_exe):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped, PoseStamped
@@ -52,9 +50,8 @@ def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
     from mujoco_sim_node.mujoco_sim_node import DEFAULT_SOURCE_MAX_M, DEFAULT_SOURCE_MIN_M, DEFAULT_YAW_DEG
     from mujoco_sim_node.workspace import WorkspaceMap
 
-    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
-                             "-p", "diagnostics_period_s:=0.5", "-p", "publish_rate_hz:=50.0"],
-                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = _start_sim(node_processes, python_exe,
+                      "-p", "diagnostics_period_s:=0.5", "-p", "publish_rate_hz:=50.0")
     rclpy.init()
     node = rclpy.create_node("sim_node_test")
     try:
@@ -126,13 +123,12 @@ def test_node_follows_targets_and_counts_bad_ones(ros_env, python_exe):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        _stop(proc, 20)
-    out = proc.stdout.read()
+        code, out = _stop(node_processes, 20)
     assert "not finite" in out and "'map'" in out, out[-2000:]
-    assert proc.returncode == 0, out[-2000:]
+    assert code == 0, out[-2000:]
 
 
-def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_path):
+def test_node_follows_kinematics_midpoint_and_renders(node_processes, python_exe, tmp_path):
     """target_type neuroframe_midpoint on /kinematics/true; the clip and its still are written at exit."""
     import imageio_ffmpeg
     import rclpy
@@ -144,11 +140,10 @@ def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_p
     from mujoco_sim_node.workspace import WorkspaceMap
 
     clip = tmp_path / "node.mp4"
-    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
-                             "-r", "copilot/target:=kinematics/true", "-p", "target_type:=neuroframe_midpoint",
-                             "-p", f"render_path:={clip}", "-p", "render_fps:=4.0", "-p", "render_width:=160",
-                             "-p", "render_height:=120"],
-                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _start_sim(node_processes, python_exe,
+               "-r", "copilot/target:=kinematics/true", "-p", "target_type:=neuroframe_midpoint",
+               "-p", f"render_path:={clip}", "-p", "render_fps:=4.0", "-p", "render_width:=160",
+               "-p", "render_height:=120")
     rclpy.init()
     node = rclpy.create_node("sim_node_kin_test")
     try:
@@ -179,15 +174,14 @@ def test_node_follows_kinematics_midpoint_and_renders(ros_env, python_exe, tmp_p
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        _stop(proc, 30)
-    out = proc.stdout.read()
-    assert proc.returncode == 0, out[-2000:]
+        code, out = _stop(node_processes, 30)
+    assert code == 0, out[-2000:]
     assert clip.is_file() and clip.with_suffix(".png").is_file(), out[-2000:]
     n_frames, _ = imageio_ffmpeg.count_frames_and_secs(str(clip))
     assert n_frames >= 8, n_frames  # at least 2 s of simulation at 4 fps
 
 
-def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, python_exe):
+def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(node_processes, python_exe):
     """clock:=replay: the physics follows /clock (the replay's time, here 6x the wall clock), the target is
     carried out on the replay's timeline, what physics could not cover (max_physics_rtf 3) is said, and the
     arm holds once the clock stops."""
@@ -202,10 +196,9 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
     from mujoco_sim_node.workspace import WorkspaceMap
 
     speed, origin_ns = 6.0, 1_000_000_000_000
-    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
-                             "-p", "clock:=replay", "-p", "max_physics_rtf:=3.0", "-p", "clock_run_on_s:=0.5",
-                             "-p", "diagnostics_period_s:=0.5"],
-                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _start_sim(node_processes, python_exe,
+               "-p", "clock:=replay", "-p", "max_physics_rtf:=3.0", "-p", "clock_run_on_s:=0.5",
+               "-p", "diagnostics_period_s:=0.5")
     rclpy.init()
     node = rclpy.create_node("sim_clock_test")
     try:
@@ -274,9 +267,8 @@ def test_on_the_replays_clock_the_arm_keeps_the_replays_time_at_6x(ros_env, pyth
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        _stop(proc, 20)
-    out = proc.stdout.read()
-    assert proc.returncode == 0, out[-2000:]
+        code, out = _stop(node_processes, 20)
+    assert code == 0, out[-2000:]
 
 
 # --- the task outcome and the robot's touch -------------------------------------------------------
@@ -339,7 +331,7 @@ def _publish_lift(node, lift, stream, pubs, got):
         rclpy.spin_once(node, timeout_sec=0.002)
 
 
-def test_one_lift_scores_the_same_through_the_node_and_the_evaluator(ros_env, python_exe, standin_root):
+def test_one_lift_scores_the_same_through_the_node_and_the_evaluator(node_processes, python_exe, standin_root):
     import rclpy
     from bci_interfaces.msg import HandEstimate, NeuroFrame, TrialEvent
     from diagnostic_msgs.msg import DiagnosticArray
@@ -356,11 +348,10 @@ def test_one_lift_scores_the_same_through_the_node_and_the_evaluator(ros_env, py
     stream = recorded_stream(lift)
     offline = simulate_lift(EvalSetup(WorkspaceMap.fit_lifts(lifts), grasp_point_from_lifts(lifts)),
                             lift_task(lift), stream)
-    proc = subprocess.Popen([python_exe, "-m", "mujoco_sim_node.mujoco_sim_node", "--ros-args",
-                             "-p", "clock:=replay", "-p", f"map_fit_dataset:={standin_root}",
-                             "-p", "use_true_hand:=false", "-p", "diagnostics_period_s:=0.5",
-                             "-p", "max_lag_s:=3.0", "-p", "max_physics_rtf:=4.0"],
-                            env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _start_sim(node_processes, python_exe,
+               "-p", "clock:=replay", "-p", f"map_fit_dataset:={standin_root}",
+               "-p", "use_true_hand:=false", "-p", "diagnostics_period_s:=0.5",
+               "-p", "max_lag_s:=3.0", "-p", "max_physics_rtf:=4.0")
     rclpy.init()
     node = rclpy.create_node("task_node_test")
     try:
@@ -399,6 +390,5 @@ def test_one_lift_scores_the_same_through_the_node_and_the_evaluator(ros_env, py
     finally:
         node.destroy_node()
         rclpy.shutdown()
-        _stop(proc, 10.0)
-        out = proc.stdout.read() if proc.stdout else ""
+        _, out = _stop(node_processes, 10.0)
         print(out[-3000:])
