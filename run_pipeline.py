@@ -513,7 +513,7 @@ def prepare(cfg: dict, log, nodes: list[str] | None = None) -> dict:
     use_emg = bool(cfg["decoder"]["use_emg"])
     if {"decoder", "copilot"} & set(nodes):
         if not cfg["decoder"]["checkpoint"]:
-            from decoder_node.default_models import ensure_default_decoder
+            from bci_learning.default_models import ensure_default_decoder
 
             log(f"preparing the default {'EEG+EMG' if use_emg else 'EEG-only'} decoder")
             prepared["decoder_checkpoint"] = str(ensure_default_decoder(use_emg=use_emg))
@@ -558,7 +558,7 @@ def check_recording(cfg: dict, prepared: dict, log) -> None:
 
     s, d = cfg["source"], cfg["decoder"]
     if prepared.get("decoder_checkpoint"):
-        from decoder_node.checkpoint import read_decoder_meta
+        from bci_learning.checkpoint import read_decoder_meta
 
         meta = read_decoder_meta(prepared["decoder_checkpoint"])
     else:  # the decoder runs on another host: the graph's contract
@@ -973,7 +973,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         from pipeline.monitor import Recording
 
         rec = Recording()
-    from decoder_node.checkpoint import read_decoder_meta
+    from bci_learning.checkpoint import read_decoder_meta
 
     expected = None
     if prepared.get("decoder_checkpoint") and rec.eeg_samples:  # a host without the decoder expects none
@@ -1007,8 +1007,8 @@ def _timing_baselines(prepared: dict, log):
     or None where its training data cannot be read here (a checkpoint trained elsewhere)."""
     if not prepared.get("decoder_checkpoint"):
         return None
-    from decoder_node.checkpoint import load_decoder
-    from decoder_node.timing_baselines import timing_baselines_for_decoder
+    from bci_learning.checkpoint import load_decoder
+    from bci_learning.timing_baselines import timing_baselines_for_decoder
 
     ckpt = Path(prepared["decoder_checkpoint"])
     try:
@@ -1024,8 +1024,8 @@ def _training_mean_midpoint(prepared: dict):
         return None
     import numpy as np
 
-    from decoder_node.checkpoint import read_decoder_meta
-    from decoder_node.metrics import midpoint
+    from bci_learning.checkpoint import read_decoder_meta
+    from bci_learning.metrics import midpoint
 
     mean = (read_decoder_meta(prepared["decoder_checkpoint"]).get("normalisation") or {}).get("target_mean_m")
     return None if mean is None else midpoint(np.asarray(mean, float)[None])[0].tolist()
@@ -1039,7 +1039,7 @@ def _split_of_run(cfg: dict, prepared: dict) -> dict | None:
         return None
     import json
 
-    from decoder_node.checkpoint import read_decoder_meta
+    from bci_learning.checkpoint import read_decoder_meta
 
     cop_meta = None
     if cfg["copilot"]["enabled"] and prepared.get("copilot_checkpoint"):

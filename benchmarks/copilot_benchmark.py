@@ -56,9 +56,9 @@ def _table(use_emg: bool, out: Path, sensor_mode: str = "none") -> tuple[dict, o
     from copilot_node.copilot_lifts import load_copilot_lifts
     from copilot_node.default_models import ensure_default_copilot
     from copilot_node.evaluate import evaluate_copilot, format_table
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.split import Split
-    from decoder_node.default_models import ensure_default_decoder
+    from bci_learning.default_models import ensure_default_decoder
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
 
@@ -115,11 +115,11 @@ def bench_tables(args) -> dict:
     from copilot_node.default_models import recipe_config
     from copilot_node.evaluate import REPORT_MODES, evaluate_copilot, format_table
     from copilot_node.training import train_copilot
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.series import load_lifts
     from bci_data.split import Split, leave_one_series_out
-    from decoder_node.default_models import DEFAULT_RECIPE, SHUFFLED_N_TEST
-    from decoder_node.training import TrainConfig, train_decoder
+    from bci_learning.default_models import DEFAULT_RECIPE, SHUFFLED_N_TEST
+    from bci_learning.training import TrainConfig, train_decoder
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset
 

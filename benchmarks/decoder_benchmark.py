@@ -65,14 +65,14 @@ def bench_node(a) -> dict:
     import rclpy
     from bci_interfaces.msg import HandEstimate
 
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from decoder_node.online_decoder import decode_offline
     from bci_data.dataset import WayEegGal
     from bci_common.ros_common import RESULT_QOS, time_msg_to_ns
 
     checkpoint = a.checkpoint
     if not checkpoint:
-        from decoder_node.default_models import ensure_default_decoder
+        from bci_learning.default_models import ensure_default_decoder
 
         checkpoint = str(ensure_default_decoder(use_emg=a.emg))
     data = a.data
@@ -147,7 +147,7 @@ _TEMPLATE_ROWS = (("floor", "training mean", "-"), ("cue", "cue-locked template"
 
 
 def _row_summary(r: dict) -> dict:
-    from decoder_node.metrics import HEADLINE, RESIDUAL
+    from bci_learning.metrics import HEADLINE, RESIDUAL
 
     d = {k: r[k] for k in _KEEP if k in r}
     h = r.get("headline") or {}
@@ -167,7 +167,7 @@ def pool_protocol(rows: list[dict], n_boot: int = 1000) -> list[dict]:
     fold's PCC mean beside."""
     import numpy as np
 
-    from decoder_node.metrics import pooled_timing_figures
+    from bci_learning.metrics import pooled_timing_figures
 
     scored = [r for r in rows if "error" not in r and "lift_stats" in (r.get("headline") or {})]
     folds = sorted({r["fold"] for r in scored})
@@ -209,7 +209,7 @@ PAIRS = ((("cnn_attention", "EEG"), ("ridge", "EEG")), (("cnn_attention", "EEG+E
 def paired_differences(model_stats: dict, n_boot: int = 1000) -> list[dict]:
     """The PCC mean and RMSE of decoder A minus decoder B for each pair of :data:`PAIRS` both present,
     with a paired bootstrap interval over the pooled test lifts."""
-    from decoder_node.metrics import paired_bootstrap
+    from bci_learning.metrics import paired_bootstrap
 
     out = []
     for a, b in PAIRS:
@@ -229,9 +229,9 @@ def _variants(base, models, seed: int):
 def bench_table(a) -> dict:
     from bci_data.series import load_lifts
     from bci_data.split import leave_one_series_out
-    from decoder_node.result_tables import format_table, write_table
-    from decoder_node.experiments import run_within
-    from decoder_node.training import TrainConfig
+    from bci_learning.result_tables import format_table, write_table
+    from bci_learning.experiments import run_within
+    from bci_learning.training import TrainConfig
 
     data = a.data
     if not data:
@@ -239,7 +239,7 @@ def bench_table(a) -> dict:
 
         data = str(default_dataset())
     recs = load_lifts(data, a.participants, use_emg=True, progress=True)
-    from decoder_node.default_models import DEFAULT_RECIPE as d, SHUFFLED_N_TEST
+    from bci_learning.default_models import DEFAULT_RECIPE as d, SHUFFLED_N_TEST
 
     # the default decoders' recipe (budgets shorter with --quick), unless overridden
     budget = a.quick_time_s if a.quick else (a.max_time_s if a.max_time_s is not None else d["max_time_s"])

@@ -1,7 +1,7 @@
 """Cost of every decoder network on this machine: parameters, batch-1 inference latency, training throughput.
 
 For each model (the default CNN-attention network, EEG and EEG+EMG; the ``paper`` configuration; each
-baseline; ridge regression when ``decoder_node.ridge`` is present) it measures
+baseline; ridge regression when ``bci_learning.ridge`` is present) it measures
 
 - parameters (trainable),
 - inference latency of one window (batch 1, eval mode, ``torch.inference_mode``): p50 and p99, ms,
@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from decoder_node.models import build_model, count_parameters
+from bci_learning.models import build_model, count_parameters
 
 N_EEG_CHANNELS = 32
 N_EMG_CHANNELS = 5
@@ -112,7 +112,7 @@ class _Bench:
 
 
 class _WindowIndex:
-    """Random windows in the interface ``decoder_node.ridge.fit_ridge`` reads (``y``, ``batch``, ``len``)."""
+    """Random windows in the interface ``bci_learning.ridge.fit_ridge`` reads (``y``, ``batch``, ``len``)."""
 
     def __init__(self, n_windows: int, n_samples: int, seed: int):
         rng = np.random.default_rng(seed)
@@ -127,9 +127,9 @@ class _WindowIndex:
 
 
 def _ridge_result(n_samples: int, n_latency: int, n_fit_windows: int) -> dict | None:
-    """Ridge regression's figures, or None (with a note on stderr) when decoder_node.ridge is absent."""
+    """Ridge regression's figures, or None (with a note on stderr) when bci_learning.ridge is absent."""
     try:
-        from decoder_node.ridge import fit_ridge
+        from bci_learning.ridge import fit_ridge
     except ImportError as e:
         print(f"ridge: skipped ({e})", file=sys.stderr)
         return None

@@ -64,8 +64,8 @@ def _conditions(a) -> list[tuple[str, dict]]:
 
 
 def _base_config(a):
-    from decoder_node.default_models import DEFAULT_RECIPE as d, SHUFFLED_N_TEST
-    from decoder_node.training import TrainConfig
+    from bci_learning.default_models import DEFAULT_RECIPE as d, SHUFFLED_N_TEST
+    from bci_learning.training import TrainConfig
 
     budget = a.quick_time_s if a.quick else d["max_time_s"]
     return TrainConfig(model=d["model"], window=d["window"], delay_samples=d["delay_samples"], step=d["step"],
@@ -87,7 +87,7 @@ def run_condition(label: str, knobs: dict, a, out: Path) -> dict:
     from bci_data.series import load_lifts
     from bci_data.split import leave_one_series_out
     from bci_data.standin import standin_variant
-    from decoder_node.experiments import baseline_variants, run_within
+    from bci_learning.experiments import baseline_variants, run_within
 
     t0 = time.perf_counter()
     root = standin_variant(participants=(1,), series=tuple(a.series), **knobs)
@@ -118,7 +118,7 @@ def copilot_gain(checkpoint: str | None, root: Path, a, out: Path) -> dict:
     from copilot_node.default_models import recipe_config
     from copilot_node.evaluate import evaluate_copilot
     from copilot_node.training import train_copilot
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
 
     decoder = load_decoder(checkpoint)
     split = Split.from_dict(decoder.meta["training"]["split"])
@@ -165,7 +165,7 @@ def ceiling(a, out: Path) -> dict:
     """Ridge on the generator's noiseless movement sources (dose 1): the stand-in's own ceiling."""
     from bci_data.split import leave_one_series_out
     from bci_data.standin import standin_variant
-    from decoder_node.experiments import baseline_variants, run_within
+    from bci_learning.experiments import baseline_variants, run_within
 
     base = _base_config(a)
     root = standin_variant(participants=(1,), series=tuple(a.series), movement_dose=1.0, write_sources=True)

@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from decoder_node import grid, grid_cell
+from bci_learning import grid, grid_cell
 
 
 def _metrics(out: Path) -> dict:

@@ -191,7 +191,7 @@ def plot_sweep(rows: list[dict], path: Path, title: str) -> None:
 _REFERENCE = """
 import time, numpy as np, torch
 torch.set_num_threads(1)
-from decoder_node.models import DEFAULT_MODEL, build_model, model_config
+from bci_learning.models import DEFAULT_MODEL, build_model, model_config
 m = build_model(**model_config(DEFAULT_MODEL, n_eeg_channels=32, n_samples=250, n_emg_channels=0)).eval()
 x = torch.randn(1, 32, 250)
 with torch.no_grad():

@@ -91,7 +91,7 @@ def main(argv=None) -> int:
               ",".join(TASK_SOURCES), "--workers", str(a.threads), "--out", str(a.work / "task_eval")])
         (RESULTS / "task_eval.json").write_bytes((a.work / "task_eval" / "task_eval.json").read_bytes())
         (RESULTS / "task_eval.png").write_bytes((a.work / "task_eval" / "task_eval.png").read_bytes())
-        emg = [py, "-c", "from decoder_node.default_models import ensure_default_decoder as e; print(e(True))"]
+        emg = [py, "-c", "from bci_learning.default_models import ensure_default_decoder as e; print(e(True))"]
         emg_ckpt = subprocess.run(emg, cwd=REPO, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
         _run([py, "-m", "mujoco_sim_node.task_eval", "--dataset", str(_standin()), "--lifts", "test", "--decoder", emg_ckpt,
               "--sources", ",".join(s for s in TASK_SOURCES if s.startswith(("decoder", "random"))),

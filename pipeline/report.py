@@ -13,8 +13,8 @@ EEG_RATE_HZ = 500.0
 
 def accuracy(pred: np.ndarray, true: np.ndarray) -> dict:
     """Midpoints (N, 3) in m: PCC per axis, their mean, RMSE in cm and the paper's concatenated PCC,
-    beside a constant predictor's floor (decoder_node.metrics.run_accuracy, so offline and online agree)."""
-    from decoder_node.metrics import run_accuracy
+    beside a constant predictor's floor (bci_learning.metrics.run_accuracy, so offline and online agree)."""
+    from bci_learning.metrics import run_accuracy
 
     return run_accuracy(pred, true)
 
@@ -86,11 +86,11 @@ _OWNED_BEFORE_LED_S = 0.8
 
 
 def timing_comparison(hands: list[dict], true_mid: dict, events: list[dict], timing) -> dict | None:
-    """The decoded points against the cue-locked template (``timing``: decoder_node.timing_baselines
+    """The decoded points against the cue-locked template (``timing``: bci_learning.timing_baselines
     TimingBaselines of the decoder's training lifts) on the same points: the template's own figures and
     the residual PCC (decoded minus template against true minus template). None without a template or
     without LED-on events."""
-    from decoder_node.metrics import midpoint, residual_headline
+    from bci_learning.metrics import midpoint, residual_headline
 
     led = np.array(sorted(e["sample"] for e in events if e.get("event") == "led_on"), np.int64)
     if timing is None or led.size == 0:

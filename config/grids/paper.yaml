@@ -1,5 +1,5 @@
 # The paper's experiments as one grid:
-#   python -m decoder_node.grid run --grid paper --out runs/paper [--data ~/data/WAY-EEG-GAL] [--address auto]
+#   python -m bci_learning.grid run --grid paper --out runs/paper [--data ~/data/WAY-EEG-GAL] [--address auto]
 # Within-participant cells train and test on one participant (both protocols, every split seed);
 # cross-participant cells train on `cross.train` and test on all lifts of each of `cross.test`.
 # The grid is the union of the experiments below; a cell named by several is computed once.
@@ -11,7 +11,7 @@ participants: [3, 4, 5, 7, 9]
 cross: {train: [3, 4, 5, 7, 9], test: [1]}
 split_seeds: [0, 1, 2]
 protocols: [lifts, loso]
-defaults:                # every cell starts from these (decoder_node.grid_cell.CELL_FIELDS lists them all)
+defaults:                # every cell starts from these (bci_learning.grid_cell.CELL_FIELDS lists them all)
   model: cnn_attention   # 'paper' is the same network at the seed authors' sizes (34x slower to train on a CPU)
   modality: eeg
   window: 250            # samples at 500 Hz

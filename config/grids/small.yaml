@@ -1,5 +1,5 @@
 # A small grid (the CI's): two models, two participants of a small stand-in, one seed, short training.
-#   python -m decoder_node.grid run --grid small --out runs/grid-small [--serial]
+#   python -m bci_learning.grid run --grid small --out runs/grid-small [--serial]
 name: small
 description: ridge and a CNN-attention network trained one epoch, within participants 1 and 2, and ridge across
 data: standin

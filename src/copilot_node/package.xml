@@ -13,7 +13,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>bci_common</exec_depend>
   <exec_depend>bci_data</exec_depend>
-  <exec_depend>decoder_node</exec_depend>
+  <exec_depend>bci_learning</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -3,7 +3,7 @@
 <package format="3">
   <name>decoder_node</name>
   <version>0.1.0</version>
-  <description>Causal EEG/EMG preprocessing, CNN-attention hand-motion decoder, baselines, training, evaluation and the decoder node.</description>
+  <description>The decoder node and its streaming core (causal ingestion, windows, inference on the checkpoint's network).</description>
   <maintainer email="maintainers@bci-copilot.org">BCI copilot maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>bci_common</exec_depend>
   <exec_depend>bci_data</exec_depend>
+  <exec_depend>bci_learning</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>

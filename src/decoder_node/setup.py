@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="Causal EEG/EMG preprocessing, CNN-attention hand-motion decoder, baselines, training, evaluation and the decoder node.",
+    description="The decoder node and its streaming core (causal ingestion, windows, inference on the checkpoint's network).",
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "decoder_node = decoder_node.decoder_node:main",

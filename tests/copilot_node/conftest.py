@@ -45,10 +45,10 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
     from copilot_node.copilot_checkpoint import load_copilot, save_copilot
     from copilot_node.copilot_lifts import load_copilot_lifts
     from copilot_node.training import CopilotTrainConfig, train_copilot
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings, filter_description
-    from decoder_node.training import TrainConfig, train_decoder
+    from bci_learning.training import TrainConfig, train_decoder
 
     settings = FilterSettings(emg_rectify=True)
     lifts = load_copilot_lifts(copilot_standin, [1], use_emg=True, settings=settings, progress=False)

@@ -6,7 +6,7 @@ import pytest
 
 from copilot_node.evaluate import baseline_rows, gating_baselines
 from copilot_node.states import STATE_NAMES
-from decoder_node.metrics import headline_point
+from bci_learning.metrics import headline_point
 
 
 def _points(n_lifts=20, n=50, seed=0):

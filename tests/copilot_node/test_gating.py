@@ -21,7 +21,7 @@ def _points(n=3000, seed=0):
 
 
 def test_calibration_pcc_is_the_headline_pcc_not_the_concatenated_one():
-    from decoder_node.metrics import headline_point, pcc
+    from bci_learning.metrics import headline_point, pcc
 
     _, _, _, pred, true = _points(500)
     assert calibration_pcc(pred, true) == pytest.approx(headline_point(pred, true)["pcc_mean"], abs=1e-12)

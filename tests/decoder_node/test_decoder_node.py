@@ -111,7 +111,7 @@ def _hand_arrays(hands):
 
 
 def _offline(checkpoint, root, lifts):
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.dataset import WayEegGal
 
     from bci_data.series import recording
@@ -180,7 +180,7 @@ def _frames(eeg, first, chunk=10):
 def test_bad_input_is_counted_and_explained_and_the_node_keeps_decoding(checkpoints, python_exe, node_processes):
     from bci_common.ros_common import array_to_neuroframe, wait_for_subscribers
 
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
 
     ck = checkpoints["eeg"]
     rng = np.random.default_rng(0)

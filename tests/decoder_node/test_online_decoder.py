@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from decoder_node.checkpoint import CheckpointMismatch
+from bci_learning.checkpoint import CheckpointMismatch
 from bci_data.preprocessing import FilterSettings, preprocess_arrays
 from decoder_node.online_decoder import StreamingDecoder, decode_offline
 from bci_data.windows import make_windows

@@ -6,7 +6,7 @@ import pytest
 
 from bci_data.series import LiftRecord
 from bci_data.split import split_lifts
-from decoder_node.training_data import Normalisation, build_window_index
+from bci_learning.training_data import Normalisation, build_window_index
 from bci_data.windows import concat_windowsets, delay_to_samples, make_windows, window_last_samples
 
 

@@ -73,7 +73,8 @@ def test_no_commit_hash(doc):
     assert not hits, f"{doc.relative_to(REPO)} names commits {hits[:5]}: history belongs in git and CHANGELOG.md"
 
 
-@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(REPO)))
+@pytest.mark.parametrize("doc", [d for d in DOCS if d.name != "CHANGELOG.md"],  # it names what was renamed
+                         ids=lambda p: str(p.relative_to(REPO)))
 def test_every_file_and_module_named_exists(doc):
     text = doc.read_text()
     missing = []

@@ -42,7 +42,7 @@ def test_whole_graph_runs_in_a_namespace(prepared_env, ros_domain, node_processe
     env = dict(prepared_env, ROS_DOMAIN_ID=str(ros_domain))
     # the prepared default stand-in and models, passed to the nodes explicitly
     where = subprocess.run([sys.executable, "-c", "from bci_data.standin import default_dataset as s; "
-                            "from decoder_node.default_models import ensure_default_decoder as d; "
+                            "from bci_learning.default_models import ensure_default_decoder as d; "
                             "from copilot_node.default_models import ensure_default_copilot as c; "
                             "print(s()); print(d(progress=False)); print(c(progress=False))"],
                            env=env, capture_output=True, text=True, timeout=600)

@@ -24,7 +24,7 @@ opt = torch.optim.Adam(lin.parameters(), lr=1e-3)      # torch.optim -> torch._d
 lin(torch.ones(3, 4)).pow(2).sum().backward()
 opt.step()
 
-from decoder_node.models import DEFAULT_MODEL, build_model, model_config
+from bci_learning.models import DEFAULT_MODEL, build_model, model_config
 torch.manual_seed(0)
 model = build_model(**model_config(DEFAULT_MODEL))      # the default decoder's architecture
 opt = torch.optim.Adam(model.parameters(), lr=1e-3)

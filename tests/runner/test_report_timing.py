@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from decoder_node.timing_baselines import CueLockedTemplate, EventWarpedTemplate, TimingBaselines, _BinnedMean
+from bci_learning.timing_baselines import CueLockedTemplate, EventWarpedTemplate, TimingBaselines, _BinnedMean
 from pipeline.report import timing_comparison
 
 RATE = 500.0

@@ -16,7 +16,7 @@ averages to zero over a window), ``rectify=False`` keeps the band-limited EMG.
 
 Every filter starts from its steady state for the first sample it sees (``sosfilt_zi`` scaled by
 that sample), so the first seconds of a recording are usable, and processing a recording in chunks
-of any size gives the same output as processing it at once (``tests/decoder_node/test_preprocessing``).
+of any size gives the same output as processing it at once (``tests/bci_data/test_preprocessing``).
 
 Non-finite samples (a NaN or inf in any channel of a row) do not enter the filters: the filter
 state is held across them, their output rows are NaN, and a window holding one is skipped

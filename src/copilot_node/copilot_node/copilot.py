@@ -162,9 +162,9 @@ class Copilot:
     # ------------------------------------------------------------------ networks
     def prepare_inference(self, log=None) -> "Copilot":
         """Run the label model and the critic's window part traced and frozen with TorchScript (the
-        same outputs to float precision, in less time per window; see :mod:`decoder_node.traced`): for
+        same outputs to float precision, in less time per window; see :mod:`bci_learning.traced`): for
         a node, which judges a window at a time. ``log`` is told why, when a network stays eager."""
-        from decoder_node.traced import traced_eeg_emg, traced_for_inference
+        from bci_learning.traced import traced_eeg_emg, traced_for_inference
 
         c, t = self.eeg_scale_uv.shape[0], self.window
         ce = self.emg_scale.shape[0] if self.uses_emg else 0

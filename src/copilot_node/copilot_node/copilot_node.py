@@ -127,7 +127,7 @@ class CopilotNode(Node):
         copilot = load_copilot(ckpt)
         copilot.check_sensor_mode(self.sensor_mode)  # raises SensorModeMismatch naming both modes
         if p["decoder_checkpoint"]:
-            from decoder_node.checkpoint import read_decoder_id
+            from bci_learning.checkpoint import read_decoder_id
 
             try:
                 decoder_id = read_decoder_id(str(p["decoder_checkpoint"]))

@@ -1,7 +1,7 @@
 """The default copilots: trained for the default decoders on the embedded stand-in on first use, then reused.
 
 :func:`ensure_default_copilot` returns the checkpoint of the copilot of
-``decoder_node.default_models.ensure_default_decoder(use_emg)`` for one sensor mode
+``bci_learning.default_models.ensure_default_decoder(use_emg)`` for one sensor mode
 (``copilot_node.sensor_modes``: ``none``, the default, EEG only; ``recorded``; ``robot``) under
 ``$BCI_CACHE_DIR/models/`` (default ``~/.cache/bci_copilot/models/``), one checkpoint per mode, its
 metadata naming the mode. When it is missing, or when the decoder, the recipe or the knowledge graph
@@ -79,8 +79,8 @@ def _graph_stamp() -> str:
 
 def default_copilot_path(decoder_checkpoint: str | Path, sensor_mode: str = SENSOR_NONE) -> Path:
     """Where the default copilot of a decoder checkpoint and a sensor mode lives (it may not exist yet)."""
-    from decoder_node.checkpoint import read_decoder_meta
-    from decoder_node.default_models import cache_dir
+    from bci_learning.checkpoint import read_decoder_meta
+    from bci_learning.default_models import cache_dir
 
     check_sensor_mode(sensor_mode)
     dmeta = read_decoder_meta(decoder_checkpoint)
@@ -114,7 +114,7 @@ def ensure_default_copilot(use_emg: bool = False, sensor_mode: str = SENSOR_NONE
     if not isinstance(use_emg, bool):
         raise TypeError(f"use_emg must be True or False, got {use_emg!r}")
     check_sensor_mode(sensor_mode)
-    from decoder_node.default_models import ensure_default_decoder
+    from bci_learning.default_models import ensure_default_decoder
 
     dec_path = ensure_default_decoder(use_emg, progress=progress)
     path = default_copilot_path(dec_path, sensor_mode)
@@ -147,7 +147,7 @@ def _robot_from_recorded(recorded: Path, path: Path) -> None:
 def _train_default(dec_path: Path, path: Path, sensor_mode: str, progress: bool) -> None:
     import torch
 
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
     from bci_data.standin import default_dataset

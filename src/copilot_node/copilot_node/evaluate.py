@@ -21,7 +21,7 @@ And the baselines a gain must beat, at the copilot's kept fraction:
   state group* (and UNRELY) as the copilot dropped there: what the state thresholds alone give, so
   the gap to it is what the critic's ranking of points adds; the copilot minus it, on the accepted
   subset and on the executed trajectory, with a paired bootstrap interval over test lifts
-  (``decoder_node.metrics.paired_bootstrap``, the draws averaged);
+  (``bci_learning.metrics.paired_bootstrap``, the draws averaged);
 * **state drops**: for each state, a random share of that state's points dropped so that the kept
   fraction equals the copilot's (**fraction-matched**, mean over draws), or, where the state has fewer
   points than the copilot dropped, every point of it, labelled **unmatched fraction**.
@@ -134,7 +134,7 @@ def _lift_sums(stats: np.ndarray, masks: np.ndarray, inv: np.ndarray, n_lifts: i
 def _executed_sums(pred: np.ndarray, true: np.ndarray, masks: np.ndarray, inv: np.ndarray, n_lifts: int,
                    start: np.ndarray, centre: float) -> np.ndarray:
     """(D, L, 3, 6): per mask, the summed statistics of the executed trajectory (every point) per lift."""
-    from decoder_node.metrics import point_statistics
+    from bci_learning.metrics import point_statistics
 
     held = _held(pred, masks, inv, start)
     out = np.zeros((masks.shape[0], n_lifts, 3, 6))
@@ -164,7 +164,7 @@ def _state_drops(stats, st: np.ndarray, k: int, rng, n_draws: int, one) -> dict:
     """Per state: a random share of its points dropped so the kept fraction is the copilot's
     (fraction-matched), or, where the state has fewer points than the copilot dropped, all of them
     (unmatched fraction)."""
-    from decoder_node.metrics import subset_figures
+    from bci_learning.metrics import subset_figures
 
     n = st.size
     n_drop = n - k
@@ -210,7 +210,7 @@ def gating_baselines(pred_mid_m: np.ndarray, true_mid_m: np.ndarray, accepted: n
     ``executed`` (the executed trajectory: copilot, random and state-matched random), ``paired`` (copilot
     minus the state-matched random drop, paired over lifts, accepted subset and executed), ``verdict``.
     """
-    from decoder_node.metrics import figures_from_statistics, paired_bootstrap, point_statistics, subset_figures
+    from bci_learning.metrics import figures_from_statistics, paired_bootstrap, point_statistics, subset_figures
 
     acc = np.asarray(accepted, bool).reshape(-1)
     st = np.asarray(state, np.int64).reshape(-1)
@@ -268,7 +268,7 @@ def gating_baselines(pred_mid_m: np.ndarray, true_mid_m: np.ndarray, accepted: n
 def _gain(out: dict, per_lift_all: np.ndarray, per_lift_acc: np.ndarray, n_boot: int, seed: int) -> dict:
     """Gated minus ungated, with its paired bootstrap interval over lifts (and the two figures' own
     intervals, added to ``out['gated']`` and ``out['ungated']``)."""
-    from decoder_node.metrics import bootstrap_lift_counts, figures_from_statistics
+    from bci_learning.metrics import bootstrap_lift_counts, figures_from_statistics
 
     gain = {key: out["gated"][key] - out["ungated"][key] for key in _DIST_KEYS}
     if not n_boot or per_lift_all.shape[0] < 2:
@@ -352,7 +352,7 @@ def _verdict(b: dict) -> dict:
 def summarise(gated: Sequence[GatedLift], copilot: Copilot, mode: str, *, n_draws: int = 200,
               n_boot: int = 1000, seed: int = 0) -> dict:
     """Figures of one set of gated lifts (see the module docstring)."""
-    from decoder_node.metrics import headline_metrics, midpoint, regression_metrics
+    from bci_learning.metrics import headline_metrics, midpoint, regression_metrics
 
     pred, true = _cat(gated, "pred_m"), _cat(gated, "true_m")
     acc = _cat(gated, "accepted")
@@ -518,7 +518,7 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     Parameters
     ----------
     copilot : Copilot
-    decoder : decoder_node.checkpoint.Decoder (the copilot's)
+    decoder : bci_learning.checkpoint.Decoder (the copilot's)
     lifts : sequence of CopilotLift (the test lifts)
     out_dir : path, optional
     plot_lifts : int
@@ -694,7 +694,7 @@ def main(argv=None) -> int:
 def _evaluate_one(copilot: Copilot, args, predictions: dict) -> dict | None:
     """One copilot on its decoder's test lifts (the command line's arguments), tables under
     ``args.out/sensors_<mode>``; None when the decoder has no test lifts."""
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
 
@@ -703,7 +703,7 @@ def _evaluate_one(copilot: Copilot, args, predictions: dict) -> dict | None:
     data = copilot.meta.get("training", {}).get("data", {})
     dec_path = args.decoder or (Path(data["decoder_checkpoint"]) if data.get("decoder_checkpoint") else None)
     if dec_path is None:
-        from decoder_node.default_models import ensure_default_decoder
+        from bci_learning.default_models import ensure_default_decoder
 
         dec_path = ensure_default_decoder(bool(copilot.meta.get("decoder_uses_emg")))
     decoder = load_decoder(dec_path)

@@ -24,7 +24,7 @@ test set as large as the validation set then keeps less than the target with a p
 2 % (the difference of two such fractions has a standard deviation of about sqrt(2) se).
 
 PCC here is the headline PCC of the evaluation protocol (docs/design.md): the mean over x, y and z of the
-midpoint's per-axis Pearson correlation (``decoder_node.metrics.mean_axis_pcc``, the project's one
+midpoint's per-axis Pearson correlation (``bci_learning.metrics.mean_axis_pcc``, the project's one
 PCC). The paper's concatenated PCC is not used for calibration: the offsets between the axes' means
 dominate it, so dropping the points of a phase far from the mean (the rest phase) raises it whether
 or not the kept points are decoded better. ROS-free, numpy only.
@@ -53,8 +53,8 @@ REJECT_ALL = 1.0 + 1e-6
 
 def calibration_pcc(pred_m: np.ndarray, true_m: np.ndarray) -> float:
     """The headline PCC of two (N, 3) midpoint arrays: the mean of the per-axis PCCs
-    (``decoder_node.metrics.mean_axis_pcc``); NaN with fewer than 3 points."""
-    from decoder_node.metrics import mean_axis_pcc
+    (``bci_learning.metrics.mean_axis_pcc``); NaN with fewer than 3 points."""
+    from bci_learning.metrics import mean_axis_pcc
 
     pred_m = np.asarray(pred_m, dtype=np.float64)
     true_m = np.asarray(true_m, dtype=np.float64)
@@ -323,7 +323,7 @@ def _objective(name: str):
     if name == "pcc_mean":
         return calibration_pcc
     if name == "pcc_concat_paper":
-        from decoder_node.metrics import pcc_overall
+        from bci_learning.metrics import pcc_overall
 
         return lambda p, t: pcc_overall(p, t) if p.shape[0] >= 3 else float("nan")
     raise ValueError(f"objective must be one of {OBJECTIVES}, got {name!r}")

@@ -1,6 +1,6 @@
 """The copilot's networks: the label model (the decoder's architecture, 5 outputs) and the critic.
 
-* The label model is ``decoder_node.models.build_model`` with the decoder's configuration and
+* The label model is ``bci_learning.models.build_model`` with the decoder's configuration and
   ``n_outputs=5``: logits over SEARCHING..RETURNING for the window's last sample, from the same
   inputs as the decoder (EEG, and EMG when the decoder fuses it). A ridge decoder's copilot uses the
   default network on the same inputs.
@@ -130,7 +130,7 @@ def label_model_config(decoder_model_config: dict, **overrides: Any) -> dict:
     **overrides
         Architecture overrides (e.g. smaller sizes for tests).
     """
-    from decoder_node.models import MODEL_NAMES, DEFAULT_MODEL, model_config
+    from bci_learning.models import MODEL_NAMES, DEFAULT_MODEL, model_config
 
     if not isinstance(decoder_model_config, dict) or "name" not in decoder_model_config:
         raise ValueError(f"decoder_model_config must be a checkpoint's meta['model'] dict with a 'name', "
@@ -149,6 +149,6 @@ def label_model_config(decoder_model_config: dict, **overrides: Any) -> dict:
 
 def build_label_model(config: dict) -> nn.Module:
     """The label model from its configuration (:func:`label_model_config`)."""
-    from decoder_node.models import build_model
+    from bci_learning.models import build_model
 
     return build_model(**config)

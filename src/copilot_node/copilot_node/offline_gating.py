@@ -114,13 +114,13 @@ class GatedLift:
 
     @property
     def pred_mid_m(self) -> np.ndarray:
-        from decoder_node.metrics import midpoint
+        from bci_learning.metrics import midpoint
 
         return midpoint(self.pred_m)
 
     @property
     def true_mid_m(self) -> np.ndarray:
-        from decoder_node.metrics import midpoint
+        from bci_learning.metrics import midpoint
 
         return midpoint(self.true_m)
 
@@ -143,7 +143,7 @@ def gate_lift(copilot: Copilot, lift: CopilotLift, *, decoder=None, pred_m: np.n
     ----------
     copilot : Copilot
     lift : CopilotLift
-    decoder : decoder_node.checkpoint.Decoder, optional
+    decoder : bci_learning.checkpoint.Decoder, optional
         Predicts the points when ``pred_m`` is not given (its id must be the copilot's).
     pred_m : (N, 6) array, optional
         The decoder's outputs for the lift's scheduled windows (m).

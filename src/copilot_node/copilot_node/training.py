@@ -9,7 +9,7 @@
    accuracy (mean per-state recall).
 2. **Decoder errors on unseen lifts**, two ways (``critic_data``):
    ``'crossfit'`` (default): the training lifts are dealt into ``n_folds`` folds; for each fold a
-   decoder of the same recipe (``decoder_node.training.train_decoder``, early-stopped on the
+   decoder of the same recipe (``bci_learning.training.train_decoder``, early-stopped on the
    validation lifts) is trained on the other folds and predicts the held-out fold. Every training
    lift thus gets predictions from a decoder that never saw it, nor any of its samples (each lift
    is its own samples of the series, ``bci_data.series``; checked for every fold): errors of the
@@ -84,7 +84,7 @@ class CopilotTrainConfig:
     fold_max_epochs, fold_max_time_s : int / float or None
         Budget of each fold decoder (None: the decoder's own recipe).
     fold_overrides : dict
-        Other ``decoder_node.training.TrainConfig`` fields for the fold decoders.
+        Other ``bci_learning.training.TrainConfig`` fields for the fold decoders.
     label_overrides : dict
         Architecture overrides for the label model (default: exactly the decoder's sizes).
     label_max_epochs, label_patience, label_batch_size : int
@@ -254,7 +254,7 @@ def _window_table(index, lifts_by_key: dict) -> dict:
 
 
 def _mid(y6: np.ndarray) -> np.ndarray:
-    from decoder_node.metrics import midpoint
+    from bci_learning.metrics import midpoint
 
     return midpoint(y6)
 
@@ -384,7 +384,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     lifts : sequence of CopilotLift
         At least the decoder's training and validation lifts (preprocessed as for the decoder; with
         EMG when the decoder uses it).
-    decoder : decoder_node.checkpoint.Decoder
+    decoder : bci_learning.checkpoint.Decoder
         The trained decoder the copilot belongs to.
     cfg : CopilotTrainConfig, optional
     split : bci_data.split.Split, optional
@@ -403,8 +403,8 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
         Figures of each stage (label model accuracy, fold decoders, critic AUC, calibration).
     """
     from bci_data.split import Split, lift_key, shared_sample_fractions
-    from decoder_node.training_data import Normalisation, build_window_index
-    from decoder_node.training import TrainConfig, fit, train_decoder
+    from bci_learning.training_data import Normalisation, build_window_index
+    from bci_learning.training import TrainConfig, fit, train_decoder
 
     cfg = cfg or CopilotTrainConfig()
     t_start = time.perf_counter()
@@ -737,7 +737,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
     from bci_data.split import Split
     from bci_data.preprocessing import FilterSettings
 

@@ -1,1 +1,1 @@
-"""Causal EEG/EMG preprocessing, CNN-attention hand-motion decoder, baselines, training, evaluation and the decoder node."""
+"""The decoder node and its streaming core (causal ingestion, windows, inference on the checkpoint's network)."""

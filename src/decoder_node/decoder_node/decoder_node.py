@@ -69,7 +69,7 @@ class DecoderNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
 
-        from .checkpoint import CheckpointError, load_decoder
+        from bci_learning.checkpoint import CheckpointError, load_decoder
         from .online_decoder import StreamingDecoder
 
         p = declare_parameters(self, _PARAMS)
@@ -89,7 +89,7 @@ class DecoderNode(Node):
             raise ValueError(f"parameter 'device' {p['device']!r} is not a torch device: {e}") from e
         path = p["checkpoint"]
         if not path:
-            from .default_models import ensure_default_decoder
+            from bci_learning.default_models import ensure_default_decoder
 
             self.get_logger().info(f"no checkpoint given: using the default {'EEG+EMG' if p['use_emg'] else 'EEG'} "
                                    "model (trained on the embedded stand-in on first use)")
@@ -148,7 +148,7 @@ class DecoderNode(Node):
         self.get_logger().error(f"{topic}: internal error {type(err).__name__}: {err}; streams reset")
 
     def _on_eeg(self, msg) -> None:
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         received_ns = time.time_ns()
         try:
@@ -174,7 +174,7 @@ class DecoderNode(Node):
             self._publish_diagnostics()
 
     def _on_emg(self, msg) -> None:
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         try:
             data = neuroframe_to_array(msg)

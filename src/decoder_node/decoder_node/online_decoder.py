@@ -30,7 +30,7 @@ from bci_data.ingest import CONTIGUOUS, IngestCounters, StreamIngest
 from bci_data.preprocessing import FilterSettings
 from bci_data.windows import first_scheduled_last_sample
 
-from .checkpoint import CheckpointMismatch, Decoder, check_stream_fits
+from bci_learning.checkpoint import CheckpointMismatch, Decoder, check_stream_fits
 
 __all__ = ["WindowJob", "Estimate", "DecoderCounters", "StreamingDecoder", "OfflineResult", "decode_offline",
            "decode_lift"]
@@ -106,7 +106,7 @@ class _Chunk:
 
 
 class StreamingDecoder:
-    """Causal streaming inference of one :class:`~decoder_node.checkpoint.Decoder`.
+    """Causal streaming inference of one :class:`~bci_learning.checkpoint.Decoder`.
 
     Parameters
     ----------
@@ -124,7 +124,7 @@ class StreamingDecoder:
 
     def __init__(self, decoder: Decoder, *, step: int | None = None, max_buffer_s: float = 30.0):
         if not isinstance(decoder, Decoder):
-            raise TypeError(f"decoder must be a decoder_node.checkpoint.Decoder, got {type(decoder).__name__}")
+            raise TypeError(f"decoder must be a bci_learning.checkpoint.Decoder, got {type(decoder).__name__}")
         self.decoder = decoder
         meta = decoder.meta
         self.window = decoder.window

@@ -12,7 +12,7 @@ Sources (:func:`build_streams`):
 
 - ``recorded``: the participant's own hand, every ``step`` samples, arriving ``delay`` samples ahead of
   the time it refers to, as the decoder's points do: the ceiling of what the mapping, IK and gripper allow;
-- ``template``: the cue-locked timing template (``decoder_node.timing_baselines.CueLockedTemplate``: the
+- ``template``: the cue-locked timing template (``bci_learning.timing_baselines.CueLockedTemplate``: the
   training lifts' mean hand against time since LED-on) on the same schedule;
 - ``decoder``: a decoder checkpoint's points for the lift's scheduled windows of the filtered series
   (``mujoco_sim_node.task_sources``: as the copilot's evaluation cuts them);
@@ -279,7 +279,7 @@ class _TemplateRecord:
 
 def fit_template(train_lifts: Sequence):
     """The cue-locked timing template fitted on ``train_lifts`` (``bci_data.dataset.Lift``)."""
-    from decoder_node.timing_baselines import CueLockedTemplate
+    from bci_learning.timing_baselines import CueLockedTemplate
 
     return CueLockedTemplate.fit([_TemplateRecord(L) for L in train_lifts])
 

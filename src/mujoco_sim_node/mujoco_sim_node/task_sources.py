@@ -19,10 +19,10 @@ from .workspace import WorkspaceMap
 
 
 def _decoder(path: str):
-    from decoder_node.checkpoint import load_decoder
+    from bci_learning.checkpoint import load_decoder
 
     if not path:
-        from decoder_node.default_models import ensure_default_decoder
+        from bci_learning.default_models import ensure_default_decoder
 
         path = str(ensure_default_decoder(False))
     return load_decoder(path)

@@ -12,7 +12,7 @@ nodes starting at once) train it once.
 
 CLI::
 
-    python -m decoder_node.default_models [--emg] [--force]
+    python -m bci_learning.default_models [--emg] [--force]
 """
 from __future__ import annotations
 
@@ -166,7 +166,7 @@ def _train_default(root: Path, path: Path, use_emg: bool, progress: bool) -> Non
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m decoder_node.default_models",
+    ap = argparse.ArgumentParser(prog="python -m bci_learning.default_models",
                                  description="Train (if needed) the default decoders and print their paths.")
     ap.add_argument("--emg", action="store_true", help="the EEG+EMG model (default: EEG only)")
     ap.add_argument("--both", action="store_true", help="both the EEG-only and the EEG+EMG models")

@@ -1,12 +1,14 @@
-"""Helpers of the decoder tests: decoders built without training (imported by conftest and tests)."""
+"""Helpers of the decoder and learning tests: decoders built without training, one torch thread (the
+fixtures are imported by tests/bci_learning/conftest.py and tests/decoder_node/conftest.py)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-from decoder_node.checkpoint import Decoder, make_meta
+from bci_learning.checkpoint import Decoder, make_meta
 from bci_data.dataset import EEG_CHANNELS, EMG_CHANNELS
-from decoder_node.training_data import Normalisation
+from bci_learning.training_data import Normalisation
 from bci_data.preprocessing import FilterSettings, filter_description
 
 EEG_NAMES = tuple(EEG_CHANNELS)
@@ -16,7 +18,7 @@ EMG_NAMES = tuple(EMG_CHANNELS)
 def build_decoder(model: str = "cnn_attention", *, use_emg: bool = False, window: int = 250, step: int = 50,
                   delay_samples: int = 100, seed: int = 0, **overrides) -> Decoder:
     """A Decoder with freshly initialised weights (seeded) and plausible normalisation."""
-    from decoder_node.models import build_model, model_config
+    from bci_learning.models import build_model, model_config
 
     torch.manual_seed(seed)
     cfg = model_config(model, n_eeg_channels=32, n_samples=window, n_outputs=6,
@@ -33,3 +35,15 @@ def build_decoder(model: str = "cnn_attention", *, use_emg: bool = False, window
                      normalisation=norm.to_dict(), training={"note": "untrained, for tests"})
     meta["model_id"] = f"{model}-test"
     return Decoder(net, meta)
+
+
+@pytest.fixture(autouse=True, scope="session")
+def one_torch_thread():
+    """Tests of the networks run on one torch thread, as the nodes do."""
+    torch.set_num_threads(1)
+
+
+@pytest.fixture
+def make_decoder():
+    """Factory: make_decoder(model='cnn_attention', use_emg=False, window=250, ...) -> Decoder."""
+    return build_decoder

@@ -1,6 +1,6 @@
 """Result tables (printed, CSV, JSON) and plots (PNG) of the decoding experiments.
 
-The metrics themselves are in :mod:`decoder_node.metrics`. Tables give the headline figures on the
+The metrics themselves are in :mod:`bci_learning.metrics`. Tables give the headline figures on the
 index-thumb midpoint: PCC per axis, their mean (``pcc_mean``) and RMSE in cm (``rmse_cm``), with 95 %
 bootstrap intervals over test lifts (``pcc_mean_ci``, ``rmse_cm_ci``) and the training-mean
 predictor's RMSE beside it (``floor_rmse_cm``; its PCC is 0); the paper's concatenated PCC
@@ -31,7 +31,7 @@ TABLE_COLUMNS = ("pcc_x", "pcc_y", "pcc_z", "pcc_mean", "pcc_mean_ci", "rmse_cm"
 #: The timing baselines' and "beyond timing" columns a row carries when its scores have them.
 TIMING_COLUMNS = tuple(f"{name}_template_{k}" for name in ("cue", "warped") for k in ("pcc_mean", "rmse_cm")) + \
     RESIDUAL + ("warped_residual_pcc_mean", "minus_cue_pcc_mean_diff", "minus_cue_rmse_cm_diff")
-#: Row labels of the two timing baselines (decoder_node.timing_baselines).
+#: Row labels of the two timing baselines (bci_learning.timing_baselines).
 TEMPLATE_LABELS = {"cue": "cue-locked template", "warped": "event-warped template"}
 
 
@@ -43,7 +43,7 @@ def _ci_text(h: Mapping, key: str, fmt: str) -> str:
 
 def metrics_row(label: Mapping, metrics: Mapping, extra: Mapping | None = None) -> dict:
     """One table row: the label fields, the headline columns from `metrics` (its ``headline`` dict, see
-    :func:`decoder_node.metrics.headline_metrics`), then `extra`."""
+    :func:`bci_learning.metrics.headline_metrics`), then `extra`."""
     h = metrics.get("headline") or metrics
     row = dict(label)
     for k in HEADLINE:
@@ -88,13 +88,13 @@ def floor_row(label: Mapping, metrics: Mapping) -> dict:
 
 def template_row(label: Mapping, metrics: Mapping, name: str = "cue") -> dict:
     """A timing baseline's row (``name``: ``cue`` or ``warped``) on the same test points as `metrics`
-    (a model's scores holding :func:`decoder_node.metrics.timing_headline`'s figures). Its residual PCC
+    (a model's scores holding :func:`bci_learning.metrics.timing_headline`'s figures). Its residual PCC
     against the cue-locked template is 0 by construction for the cue-locked template itself."""
     h = metrics.get("headline") or metrics
     pre = f"{name}_template_"
     if pre + "pcc_mean" not in h:
         raise ValueError(f"the scores hold no {TEMPLATE_LABELS.get(name, name)} figures (fit it with the "
-                         "training lifts: decoder_node.timing_baselines)")
+                         "training lifts: bci_learning.timing_baselines)")
     head = {k: h[pre + k] for k in HEADLINE}
     for k in HEADLINE:
         for side in ("lo", "hi"):

@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from decoder_node.models import MODEL_NAMES, build_model, count_parameters, model_config
+from bci_learning.models import MODEL_NAMES, build_model, count_parameters, model_config
 
 torch.set_num_threads(1)
 
@@ -128,7 +128,7 @@ def test_ablations_change_the_structure():
 
 
 def test_parallel_convolutions_run_as_one_equal_the_separate_branches():
-    from decoder_node.models.blocks import MultiConvBlock
+    from bci_learning.models.blocks import MultiConvBlock
 
     torch.manual_seed(0)
     block = MultiConvBlock(4, 15, 4, "pool", (3, 4, 7), 5, 6, 2, False, 0.0).eval()
@@ -260,7 +260,7 @@ def test_benchmark_script_reports_every_requested_model(tmp_path, python_exe):
     assert {"eegnet", "cnn_attention+emg"} <= set(rows)
     import importlib.util
 
-    assert ("ridge" in rows) == (importlib.util.find_spec("decoder_node.ridge") is not None)
+    assert ("ridge" in rows) == (importlib.util.find_spec("bci_learning.ridge") is not None)
     assert rows["cnn_attention+emg"]["n_emg_channels"] == N_EMG
     for row in rows.values():
         assert row["parameters"] > 0 and row["latency_p50_ms"] > 0 and row["train_windows_per_s"] > 0
@@ -271,7 +271,7 @@ def test_benchmark_script_reports_every_requested_model(tmp_path, python_exe):
 
 @pytest.mark.parametrize("p, n", [(2, 62), (2, 63), (3, 250), (4, 250), (5, 7), (1, 9)])
 def test_the_time_pooling_is_average_pooling(p, n):
-    from decoder_node.models.blocks import mean_pool_time
+    from bci_learning.models.blocks import mean_pool_time
 
     x = torch.randn(3, 4, 5, n, generator=torch.Generator().manual_seed(p * 100 + n))
     want = torch.nn.functional.avg_pool2d(x, (1, p), stride=(1, p))

@@ -3,14 +3,14 @@
 Usage (``--data`` defaults to the embedded stand-in; every command prints its table and writes
 ``results.csv``, ``results.json`` and PNG plots into ``--out``)::
 
-    python -m decoder_node.experiments train --participants 1 --model cnn_attention [--emg] --out runs/p1
-    python -m decoder_node.experiments evaluate --checkpoint runs/p1/checkpoints/P1_cnn_attention.pt
-    python -m decoder_node.experiments cross --train-participants 1 --test-participants 2
-    python -m decoder_node.experiments compare --participants 1 2 [--models cnn_attention paper eegnet ...]
-    python -m decoder_node.experiments window-sweep --participants 1 --windows 50 100 250 500 1000
-    python -m decoder_node.experiments delay-sweep --participants 1 --delays-ms 100 200 300 400 500 600 700
-    python -m decoder_node.experiments ablation --participants 1
-    python -m decoder_node.experiments loso --participants 1 --model ridge [--test-series 1 2]
+    python -m bci_learning.experiments train --participants 1 --model cnn_attention [--emg] --out runs/p1
+    python -m bci_learning.experiments evaluate --checkpoint runs/p1/checkpoints/P1_cnn_attention.pt
+    python -m bci_learning.experiments cross --train-participants 1 --test-participants 2
+    python -m bci_learning.experiments compare --participants 1 2 [--models cnn_attention paper eegnet ...]
+    python -m bci_learning.experiments window-sweep --participants 1 --windows 50 100 250 500 1000
+    python -m bci_learning.experiments delay-sweep --participants 1 --delays-ms 100 200 300 400 500 600 700
+    python -m bci_learning.experiments ablation --participants 1
+    python -m bci_learning.experiments loso --participants 1 --model ridge [--test-series 1 2]
 
 Protocol (docs/design.md): per participant a seeded shuffle of the lifts, ``--n-val`` (30) validation and
 ``--n-test`` (30) test lifts, the rest for training; normalisation fitted on the training lifts; Adam
@@ -338,7 +338,7 @@ def _add_common(sp: argparse.ArgumentParser, participants_default=(1,)) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m decoder_node.experiments", description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog="python -m bci_learning.experiments", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     sp = sub.add_parser("train", help="train one model within each participant, test on its test lifts")

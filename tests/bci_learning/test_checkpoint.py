@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from decoder_node.checkpoint import (CheckpointError, CheckpointMismatch, check_stream_fits, load_checkpoint,
+from bci_learning.checkpoint import (CheckpointError, CheckpointMismatch, check_stream_fits, load_checkpoint,
                                      load_decoder, meta_path)
 
 from decoder_testlib import EEG_NAMES, EMG_NAMES
@@ -44,8 +44,8 @@ def test_round_trip_keeps_predictions_and_metadata(tmp_path, make_decoder, use_e
 
 
 def test_ridge_checkpoint_round_trip(tmp_path):
-    from decoder_node.checkpoint import Decoder
-    from decoder_node.ridge import RidgeDecoder
+    from bci_learning.checkpoint import Decoder
+    from bci_learning.ridge import RidgeDecoder
     from decoder_testlib import build_decoder
 
     base = build_decoder()

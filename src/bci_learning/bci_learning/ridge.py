@@ -127,7 +127,7 @@ def fit_ridge(train_index, val_index, *, window: int, use_emg: bool, n_eeg_chann
 
     Parameters
     ----------
-    train_index, val_index : decoder_node.training_data.WindowIndex
+    train_index, val_index : bci_learning.training_data.WindowIndex
     window : int
     use_emg : bool
     n_eeg_channels, n_emg_channels : int

@@ -15,7 +15,7 @@ import yaml
 
 from bci_data.standin import cut_ws_file
 
-from decoder_node import grid, grid_cell
+from bci_learning import grid, grid_cell
 
 N_LIFTS = 10
 #: A CNN-attention network small enough to train an epoch in a few seconds on one core.

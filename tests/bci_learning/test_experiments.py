@@ -12,7 +12,7 @@ import pytest
 
 from bci_data.standin import cut_ws_file
 
-from decoder_node.experiments import main
+from bci_learning.experiments import main
 
 N_LIFTS = 12
 

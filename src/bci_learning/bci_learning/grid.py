@@ -2,11 +2,11 @@
 
 Usage::
 
-    python -m decoder_node.grid run --grid paper --out runs/paper            # local Ray instance
-    python -m decoder_node.grid run --grid small --out runs/small --serial   # in this process, one cell at a time
-    python -m decoder_node.grid run --grid my.yaml --out DIR --address auto  # a running Ray cluster
-    python -m decoder_node.grid list --grid paper                            # the cells, without running them
-    python -m decoder_node.grid table --grid paper --out runs/paper          # rebuild the tables from DIR
+    python -m bci_learning.grid run --grid paper --out runs/paper            # local Ray instance
+    python -m bci_learning.grid run --grid small --out runs/small --serial   # in this process, one cell at a time
+    python -m bci_learning.grid run --grid my.yaml --out DIR --address auto  # a running Ray cluster
+    python -m bci_learning.grid list --grid paper                            # the cells, without running them
+    python -m bci_learning.grid table --grid paper --out runs/paper          # rebuild the tables from DIR
 
 A grid (``config/grids/<name>.yaml`` or any YAML file) names the dataset, the participants (within:
 trained and tested on each; cross: trained on some, tested on others), the split seeds, the protocols
@@ -27,7 +27,7 @@ on; Ctrl-C stops the grid, keeps every finished cell and the same command contin
 (``plot_<experiment>.png``) hold every cell: its figures beside the training-mean floor with 95 %
 bootstrap intervals over the test lifts, its configuration, seeds and wall time.
 
-What a cell computes (data, training, evaluation) is :mod:`decoder_node.grid_cell`'s alone.
+What a cell computes (data, training, evaluation) is :mod:`bci_learning.grid_cell`'s alone.
 """
 from __future__ import annotations
 
@@ -813,7 +813,7 @@ def plot_experiments(g: Mapping, rows: Sequence[dict], out_dir) -> dict:
 # ---------------------------------------------------------------------------------------------- command
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m decoder_node.grid", description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog="python -m bci_learning.grid", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
 

@@ -8,9 +8,9 @@ import pytest
 
 from bci_data.series import load_lifts
 from bci_data.split import split_lifts
-from decoder_node.metrics import (lift_statistics, midpoint, paired_bootstrap, residual_headline, split_by_lift,
+from bci_learning.metrics import (lift_statistics, midpoint, paired_bootstrap, residual_headline, split_by_lift,
                                   timing_headline)
-from decoder_node.timing_baselines import (CueLockedTemplate, EventWarpedTemplate, TimingBaselines,
+from bci_learning.timing_baselines import (CueLockedTemplate, EventWarpedTemplate, TimingBaselines,
                                            target_times_since_cue_s, template_predictions)
 
 
@@ -66,7 +66,7 @@ def test_cue_template_follows_the_stereotyped_trajectory(records, split):
     h = residual_headline(true, pred, pred, n_boot=0)
     assert h["residual_pcc_mean"] == 0.0 and h["rmse_ratio_template"] == pytest.approx(1.0)
     s = lift_statistics(pred, true).sum(0)
-    from decoder_node.metrics import figures_from_statistics
+    from bci_learning.metrics import figures_from_statistics
 
     f = figures_from_statistics(s)
     assert f["pcc_mean"] > 0.6
@@ -147,7 +147,7 @@ def test_timing_headline_names_every_figure():
 
 
 def test_timing_baselines_saved_and_read_back(records, split, tmp_path):
-    from decoder_node.timing_baselines import load_timing_baselines, save_timing_baselines
+    from bci_learning.timing_baselines import load_timing_baselines, save_timing_baselines
 
     by = _by_key(records)
     tb = TimingBaselines.fit([by[k] for k in split.train])
@@ -163,7 +163,7 @@ def test_timing_baselines_saved_and_read_back(records, split, tmp_path):
 
 
 def test_pooled_figures_of_two_folds_equal_the_figures_of_all_their_lifts():
-    from decoder_node.metrics import figures_from_statistics, pooled_timing_figures, timing_lift_statistics
+    from bci_learning.metrics import figures_from_statistics, pooled_timing_figures, timing_lift_statistics
 
     base, true = _synthetic(20)
     rng = np.random.default_rng(3)

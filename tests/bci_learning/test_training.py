@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from decoder_node.training import FitResult, TrainConfig, accuracy_score, fit, predict, train_decoder
+from bci_learning.training import FitResult, TrainConfig, accuracy_score, fit, predict, train_decoder
 
 
 class _Batches:

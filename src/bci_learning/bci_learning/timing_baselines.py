@@ -16,7 +16,7 @@ high PCC. Two such predictors stand beside every decoder:
 
 Both are fitted on training lifts only (:meth:`fit`) and predict the target of every scheduled window
 of any lift (:func:`template_predictions`). "Beyond timing" is then the residual PCC
-(:func:`decoder_node.metrics.residual_headline`): the prediction minus the template against the truth
+(:func:`bci_learning.metrics.residual_headline`): the prediction minus the template against the truth
 minus the template, per axis.
 """
 from __future__ import annotations
@@ -244,7 +244,7 @@ def load_timing_baselines(path) -> TimingBaselines:
             return TimingBaselines(cue, warped, np.asarray(z["train_mean_m"]))
     except (OSError, KeyError, ValueError) as e:
         raise ValueError(f"{path}: not a timing-baselines file ({e}); expected what "
-                         "decoder_node.timing_baselines.save_timing_baselines writes") from None
+                         "bci_learning.timing_baselines.save_timing_baselines writes") from None
 
 
 def timing_baselines_for_decoder(decoder, *, data_root=None, cache_path=None) -> TimingBaselines:

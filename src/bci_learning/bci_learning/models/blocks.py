@@ -359,7 +359,7 @@ class SinusoidalPositionalEncoding(nn.Module):
         return self._cache[key]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # x: (B, L, D); int(): a trace (decoder_node.traced) then holds the cached code as a constant
+        # x: (B, L, D); int(): a trace (bci_learning.traced) then holds the cached code as a constant
         # for its fixed token count instead of computing it again on every call
         return x + self._code(int(x.shape[1]), x.device, x.dtype)  # (B, L, D)
 

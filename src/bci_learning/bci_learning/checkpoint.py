@@ -240,7 +240,7 @@ class Decoder:
 
     def prepare_inference(self, log=None) -> "Decoder":
         """Run :meth:`predict_m` on the network traced and frozen with TorchScript (the same outputs to
-        float precision, in about 60 % of the time per window; see :mod:`decoder_node.traced`): for a
+        float precision, in about 60 % of the time per window; see :mod:`bci_learning.traced`): for a
         node, which decodes a window at a time. ``log`` is told why, when the eager network stays."""
         from .traced import traced_eeg_emg
 

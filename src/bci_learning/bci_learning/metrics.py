@@ -369,7 +369,7 @@ def timing_headline(y_true_by_lift: Sequence, y_pred_by_lift: Sequence, template
     Parameters
     ----------
     templates : {"cue": [array per lift], "warped": [array per lift]}
-        The timing templates' predictions of the same points (:mod:`decoder_node.timing_baselines`).
+        The timing templates' predictions of the same points (:mod:`bci_learning.timing_baselines`).
 
     Returns
     -------

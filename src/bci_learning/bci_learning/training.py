@@ -5,7 +5,7 @@ and the validation score are arguments), with Adam, a fixed seed, early stopping
 on the validation score only, and a progress bar showing the loss, the validation score and the ETA.
 :func:`train_decoder` applies it to hand-position decoding: preprocessed lifts, the protocol's split,
 normalisation fitted on the training lifts, MSE on normalised targets, selection on the validation
-MSE (the bar shows the validation midpoint PCC), and returns a :class:`~decoder_node.checkpoint.Decoder` with full metadata.
+MSE (the bar shows the validation midpoint PCC), and returns a :class:`~bci_learning.checkpoint.Decoder` with full metadata.
 """
 from __future__ import annotations
 
@@ -141,7 +141,7 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     model : torch.nn.Module
         Called as ``model(*inputs)`` when a batch's inputs are a tuple, else ``model(inputs)``.
     train_batches, val_batches : re-iterable of ``(inputs, target)``
-        Iterated once per epoch (e.g. :class:`~decoder_node.training_data.BatchLoader`, a torch DataLoader).
+        Iterated once per epoch (e.g. :class:`~bci_learning.training_data.BatchLoader`, a torch DataLoader).
     loss_fn : callable(output, target) -> scalar tensor
         E.g. ``torch.nn.functional.mse_loss`` (regression) or ``cross_entropy`` (classification).
     score_fn : callable(outputs, targets) -> float or dict
@@ -294,9 +294,9 @@ class TrainConfig:
     Attributes
     ----------
     model : str
-        A name of :data:`decoder_node.models.MODEL_NAMES`, or 'ridge'.
+        A name of :data:`bci_learning.models.MODEL_NAMES`, or 'ridge'.
     model_overrides : dict
-        Keyword overrides for :func:`decoder_node.models.build_model`.
+        Keyword overrides for :func:`bci_learning.models.build_model`.
     use_emg : bool
     window, delay_samples, step : int
         Window length, target delay and hop, samples at the EEG rate.
@@ -365,7 +365,7 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
 
     Returns
     -------
-    decoder : decoder_node.checkpoint.Decoder
+    decoder : bci_learning.checkpoint.Decoder
         The selected model with its normalisation and metadata (``meta['metrics']`` holds the
         validation and test figures, and those of the training-mean predictor).
     result : FitResult or None (None for ridge)
@@ -449,11 +449,11 @@ def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool =
 
     Returns
     -------
-    metrics : dict (see :func:`decoder_node.metrics.regression_metrics`), with ``headline``: the
+    metrics : dict (see :func:`bci_learning.metrics.regression_metrics`), with ``headline``: the
         headline figures beside the training-mean floor, with `n_boot` bootstrap resamples of the lifts
-        (:func:`decoder_node.metrics.headline_metrics`); with `timing` (the timing baselines fitted on the
+        (:func:`bci_learning.metrics.headline_metrics`); with `timing` (the timing baselines fitted on the
         training lifts) also the templates' figures on the same points and the residual figures
-        (:func:`decoder_node.metrics.timing_headline`). Only windows whose last sample is at least row
+        (:func:`bci_learning.metrics.timing_headline`). Only windows whose last sample is at least row
         `min_last_sample` of their lift are scored.
     (pred_m, true_m, index) when `return_predictions`: predictions and truth (N, 6) in m and the WindowIndex.
     """
@@ -479,7 +479,7 @@ def evaluate_records(decoder, records: Sequence[LiftRecord], *, progress: bool =
 def timing_figures(timing: TimingBaselines, records: Sequence[LiftRecord], idx, pred_m: np.ndarray,
                    delay_samples: int, *, n_boot: int = 1000) -> dict:
     """A decoder's predictions `pred_m` (N, 6) of the windows `idx` of `records` against the timing
-    baselines (:func:`decoder_node.metrics.timing_headline`), with the lifts' keys in order."""
+    baselines (:func:`bci_learning.metrics.timing_headline`), with the lifts' keys in order."""
     rows = idx.last_sample + int(delay_samples)
     by_lift = lambda a: split_by_lift(a, idx.lift_of)  # noqa: E731
     templates = {"cue": by_lift(template_predictions(timing.cue, records, idx.lift_of, rows)),

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from bci_data.series import LiftRecord
-from decoder_node.training_data import Normalisation, build_window_index
-from decoder_node.metrics import (mean_predictor_metrics, midpoint, pcc, pcc_overall, pcc_per_axis,
+from bci_learning.training_data import Normalisation, build_window_index
+from bci_learning.metrics import (mean_predictor_metrics, midpoint, pcc, pcc_overall, pcc_per_axis,
                                   regression_metrics, rmse)
-from decoder_node.ridge import fit_ridge
+from bci_learning.ridge import fit_ridge
 
 
 def test_pcc_and_rmse_on_known_values():
@@ -81,7 +81,7 @@ def _lifts(seed=3, n_lifts=20, n=60):
 
 
 def test_training_mean_predictor_scores_zero_on_the_headline_pcc():
-    from decoder_node.metrics import headline_metrics
+    from bci_learning.metrics import headline_metrics
 
     true = _lifts()
     train_mean = np.concatenate(_lifts(seed=4)).mean(axis=0)
@@ -95,7 +95,7 @@ def test_training_mean_predictor_scores_zero_on_the_headline_pcc():
 
 
 def test_headline_metrics_agree_with_the_pooled_figures_and_give_intervals_over_lifts():
-    from decoder_node.metrics import headline_metrics, headline_point
+    from bci_learning.metrics import headline_metrics, headline_point
 
     true = _lifts()
     rng = np.random.default_rng(5)

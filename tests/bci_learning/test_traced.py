@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from decoder_node.traced import traced_for_inference
+from bci_learning.traced import traced_for_inference
 
 
 def test_traced_decoder_predicts_what_the_eager_one_does(make_decoder):

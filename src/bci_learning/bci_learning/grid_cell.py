@@ -1,7 +1,7 @@
 """One cell of the experiment grid: load its data, train, evaluate. The grid's only link to the data
 layer, training and the evaluation protocol.
 
-:mod:`decoder_node.grid` expands, schedules, stores and tabulates cells and knows nothing of how a
+:mod:`bci_learning.grid` expands, schedules, stores and tabulates cells and knows nothing of how a
 cell is computed; everything it needs from the rest of the project goes through the few functions
 here, so a change of the data layer or of the evaluation protocol is rewired in this file alone:
 
@@ -15,9 +15,9 @@ here, so a change of the data layer or of the evaluation protocol is rewired in 
 - :data:`HEADLINE` -- the figures the grid prints and tabulates first, each beside its floor.
 
 It calls :func:`bci_data.series.load_lifts` (each lift its owned samples of the continuously filtered
-series, so no sample lies in two sets), :func:`bci_data.split.split_lifts`, :func:`decoder_node.training.train_decoder`,
-:func:`~decoder_node.training.evaluate_records` and :func:`~decoder_node.training.mean_predictor_on`,
-and computes here what :mod:`decoder_node.metrics` does not yet give: the training-mean floor beside
+series, so no sample lies in two sets), :func:`bci_data.split.split_lifts`, :func:`bci_learning.training.train_decoder`,
+:func:`~bci_learning.training.evaluate_records` and :func:`~bci_learning.training.mean_predictor_on`,
+and computes here what :mod:`bci_learning.metrics` does not yet give: the training-mean floor beside
 each per-axis figure and a 95 % bootstrap interval over the test lifts.
 
 A cell is a flat dict of JSON values (see :data:`CELL_FIELDS`); its result is a flat dict of numbers
@@ -97,7 +97,7 @@ HEADLINE = (
 )
 
 _AXES = ("x", "y", "z")
-#: The timing baselines' figures (decoder_node.timing_baselines) kept in a cell's result.
+#: The timing baselines' figures (bci_learning.timing_baselines) kept in a cell's result.
 _TIMING_KEYS = ("cue_template_", "warped_template_", "residual_pcc_", "rmse_ratio_template", "minus_cue_")
 
 

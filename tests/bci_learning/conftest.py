@@ -1,0 +1,4 @@
+"""Fixtures of the learning stack tests: one torch thread, and decoders built without training."""
+from __future__ import annotations
+
+from decoder_testlib import make_decoder, one_torch_thread  # noqa: F401  (fixtures, by name)
