@@ -26,7 +26,7 @@ _SKIP = {"/rosout", "/parameter_events"}
 PARAMS = {
     "output": ("graph.mcap", "path of the MCAP file to write (folders are created)"),
     "topics": ([""], "topics to record (full names); empty or [''] = every topic discovered"),
-    "discovery_period_s": (0.5, "s, how often to look for new topics"),
+    "discovery_period_s": (0.5, "s, how often to look for new topics", {"range": (0.01, 60.0)}),
 }
 
 
