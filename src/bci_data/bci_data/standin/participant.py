@@ -216,56 +216,70 @@ def _draw_cue_and_artefacts(rng: np.random.Generator) -> dict:
     )
 
 
-def make_participant(participant: int, seed: int, *, movement_dose: float = 1.0,
-                     movement_lead_s: float | None = None, tuning: str = "linear",
-                     mixing_drift: float = 0.0) -> ParticipantModel:
-    """Draw participant ``participant``'s fixed properties from ``seed`` (P1: the real P1's means).
+class _Draws:
+    """The participant's random draws: P1 keeps the published P1 figures as its means, the others
+    are drawn around them (``around``: additive normal; ``scaled``: log-normal factor).
 
-    The knobs (:func:`check_movement_knobs`) change no draw: ``movement_lead_s`` replaces the drawn
-    ``lead_s``, the others are carried to the EEG (``eeg.simulate_eeg``).
+    Every draw of the participant comes from ``rng`` in one fixed order (the stages of
+    :func:`make_participant`, in turn): the order is part of the stand-in's identity.
     """
-    knobs = check_movement_knobs(movement_dose, movement_lead_s, tuning, mixing_drift)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7001, int(participant)]))
-    other = 0.0 if participant == 1 else 1.0  # P1 keeps the published P1 figures as its means
 
-    def around(mean, sd):
-        v = rng.normal(0.0, sd)
-        return mean + other * v
+    def __init__(self, rng: np.random.Generator, participant: int):
+        self.rng = rng
+        self.other = 0.0 if participant == 1 else 1.0
 
-    def scaled(mean, sd_log):
-        v = rng.normal(0.0, sd_log)
-        return mean * math.exp(other * v)
+    def around(self, mean: float, sd: float) -> float:
+        v = self.rng.normal(0.0, sd)
+        return mean + self.other * v
 
-    # ---- timing and hand -------------------------------------------------------------------
-    hand_start = around(2.34, 0.07)
-    reach_dur = scaled(0.73, 0.10)
-    release = scaled(0.22, 0.15)
-    stop_after = scaled(0.52, 0.10)
-    load_dur = scaled(0.22, 0.2)
-    ap_max = around(12.8, 0.9)
-    ap_rest = rng.uniform(3.0, 4.5)
-    ap_obj = rng.uniform(5.6, 6.4)
-    ap_open = rng.uniform(1.5, 3.0)
-    lift_h = rng.uniform(3.5, 6.5)
-    # ---- geometry --------------------------------------------------------------------------
+    def scaled(self, mean: float, sd_log: float) -> float:
+        v = self.rng.normal(0.0, sd_log)
+        return mean * math.exp(self.other * v)
+
+
+def _draw_timing_and_hand(draws: _Draws) -> dict:
+    """Movement timing (s), aperture (cm) and lift height (cm): ParticipantModel fields."""
+    rng = draws.rng
+    return dict(
+        hand_start_mean_s=draws.around(2.34, 0.07), reach_dur_s=draws.scaled(0.73, 0.10),
+        release_dur_s=draws.scaled(0.22, 0.15), stop_after_release_s=draws.scaled(0.52, 0.10),
+        load_dur_s=draws.scaled(0.22, 0.2), aperture_max_cm=draws.around(12.8, 0.9),
+        aperture_rest_cm=rng.uniform(3.0, 4.5), aperture_object_cm=rng.uniform(5.6, 6.4),
+        aperture_release_open_cm=rng.uniform(1.5, 3.0), lift_height_cm=rng.uniform(3.5, 6.5),
+    )
+
+
+def _draw_geometry(draws: _Draws) -> dict:
+    """Rest and grasp positions of the hand and the sensors, arcs, grip axes, wrist offsets and
+    sensor angles (cm, degrees; tracker frame): ParticipantModel fields."""
+    rng = draws.rng
     object_base = np.array([rng.normal(0.0, 2.0), rng.normal(40.0, 2.0), 0.0])
     grasp = object_base + np.array([0.0, 0.0, 4.0]) + rng.normal(0.0, 0.3, 3)
-    reach_dist = scaled(30.0, 0.08)
+    reach_dist = draws.scaled(30.0, 0.08)
     direction = _unit([rng.normal(0.15, 0.08), 1.0, rng.normal(-0.05, 0.05)])
     rest = grasp - reach_dist * direction
     obj_sensor = object_base + np.array([0.0, rng.normal(0.0, 0.5), rng.uniform(9.0, 11.0)])
     reach_arc = np.array([rng.normal(1.5, 1.0), 0.0, rng.uniform(2.0, 5.0)])
     retract_arc = np.array([rng.normal(1.0, 1.0), 0.0, rng.uniform(1.5, 4.0)])
-    yaw_g = rng.normal(0.25, 0.12)
-    grip_axis_grasp = _unit([math.cos(yaw_g), math.sin(yaw_g), rng.normal(0.1, 0.05)])
-    yaw_r = yaw_g + rng.normal(0.5, 0.15)
-    grip_axis_rest = _unit([math.cos(yaw_r), math.sin(yaw_r), rng.normal(0.3, 0.1)])
+    yaw_grasp = rng.normal(0.25, 0.12)
+    grip_axis_grasp = _unit([math.cos(yaw_grasp), math.sin(yaw_grasp), rng.normal(0.1, 0.05)])
+    yaw_rest = yaw_grasp + rng.normal(0.5, 0.15)
+    grip_axis_rest = _unit([math.cos(yaw_rest), math.sin(yaw_rest), rng.normal(0.3, 0.1)])
     wrist_grasp = np.array([rng.normal(-3.0, 1.0), rng.normal(-8.0, 1.0), rng.normal(4.0, 1.0)])
     wrist_rest = wrist_grasp + rng.normal(0.0, 1.0, 3) + np.array([1.0, 1.0, -1.5])
     angle_rest = rng.uniform(-60.0, 60.0, 12)
     angle_grasp = angle_rest + rng.normal(0.0, 12.0, 12)
     angle_grasp[[0, 4, 8]] = angle_rest[[0, 4, 8]]  # the object's sensor does not turn
-    # ---- EEG -------------------------------------------------------------------------------
+    return dict(rest_cm=rest, grasp_cm=grasp, object_sensor_cm=obj_sensor, reach_arc_cm=reach_arc,
+                retract_arc_cm=retract_arc, grip_axis_rest=grip_axis_rest, grip_axis_grasp=grip_axis_grasp,
+                wrist_rest_cm=wrist_rest, wrist_grasp_cm=wrist_grasp, angle_rest_deg=angle_rest,
+                angle_grasp_deg=angle_grasp)
+
+
+def _draw_eeg_topographies(draws: _Draws) -> dict:
+    """Volume conduction, the rhythms' and the movement sources' scalp patterns, blinks and line
+    noise: ParticipantModel fields."""
+    rng = draws.rng
     d = _angle(_POS, _POS.T)  # (33, 33)
     sigma = rng.uniform(0.35, 0.5)
     bg_mixing = np.exp(-0.5 * (d / sigma) ** 2)
@@ -279,14 +293,25 @@ def make_participant(participant: int, seed: int, *, movement_dose: float = 1.0,
     eye = _unit([0.0, 0.93, -0.37])
     de = _angle(_POS, eye)
     blink_topo = np.minimum(np.exp(-(de - de[0]) / 0.45), 1.0)
-    line_uv = rng.lognormal(math.log(scaled(1.5, 0.4)), 0.6, _N_EEG)
+    line_uv = rng.lognormal(math.log(draws.scaled(1.5, 0.4)), 0.6, _N_EEG)
     line_phase = rng.uniform(0.0, 2 * math.pi, _N_EEG)
-    # movement-related low-frequency sources: left M1, SMA, left dorsal premotor, left parietal
+    weights, lf_topos = _draw_movement_sources(draws, left_m1)
+    mrcp_topo = _blob(_jitter_dir(rng, [-0.2, 0.05, 1.0], 0.08), 0.45)
+    return dict(bg_mixing=bg_mixing, alpha_topo=alpha_topo, mu_left_topo=mu_left, mu_right_topo=mu_right,
+                blink_topo=blink_topo, line_uv=line_uv, line_phase=line_phase, lf_feature_weights=weights,
+                lf_topos=lf_topos, mrcp_topo=mrcp_topo)
+
+
+def _draw_movement_sources(draws: _Draws, left_m1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The movement-related low-frequency sources (left M1, SMA, left dorsal premotor, left
+    parietal): their weights on the kinematic features (n_sources, 8) and their scalp patterns
+    (33, n_sources), uV per unit source."""
+    rng = draws.rng
     centers = [left_m1, [0.0, 0.1, 1.0], [-0.45, 0.45, 0.75], [-0.4, -0.6, 0.7]]
     n_feat = 8
     weights = rng.normal(0.0, 1.0, (len(centers), n_feat))
     weights /= np.linalg.norm(weights, axis=1, keepdims=True)
-    lf_uv = scaled(2.5, 0.3)
+    lf_uv = draws.scaled(2.5, 0.3)
     topos = []
     for c in centers:
         c = _jitter_dir(rng, c, 0.1)
@@ -294,10 +319,16 @@ def make_participant(participant: int, seed: int, *, movement_dose: float = 1.0,
         topo = _blob(c, rng.uniform(0.3, 0.45)) - rng.uniform(0.3, 0.7) * _blob(neg, 0.5)
         topo /= np.max(np.abs(topo))
         topos.append(topo * lf_uv * _lognormal(rng, 0.25) * rng.choice([-1.0, 1.0]))
-    mrcp_topo = _blob(_jitter_dir(rng, [-0.2, 0.05, 1.0], 0.08), 0.45)
+    return weights, np.array(topos).T
+
+
+def _draw_emg_electrodes_and_arm(draws: _Draws, rest_cm: np.ndarray) -> dict:
+    """EMG amplitudes at MVC, floors and crosstalk of the electrodes; the shoulder (relative to the
+    resting hand ``rest_cm``) and the arm's mass: ParticipantModel fields."""
+    rng = draws.rng
     # EMG at MVC: a few hundred uV rms over these muscles (e.g. Merletti & Parker 2004)
     emg_mvc = np.array([500.0, 400.0, 600.0, 450.0, 700.0]) * np.exp(
-        other * rng.normal(0.0, 0.3, 5) + rng.normal(0.0, 0.1, 5))
+        draws.other * rng.normal(0.0, 0.3, 5) + rng.normal(0.0, 0.1, 5))
     emg_floor = rng.uniform(1.5, 4.0, 5)
     crosstalk = np.eye(5)
     forearm = [1, 2, 3]  # brachioradialis, flexor and extensor digitorum lie side by side
@@ -308,41 +339,55 @@ def make_participant(participant: int, seed: int, *, movement_dose: float = 1.0,
     crosstalk[4, 2] = rng.uniform(0.01, 0.05)  # the hand's electrode picks up a little flexor
     crosstalk[0, 1] = rng.uniform(0.0, 0.03)
     # the right shoulder: behind, above and to the right of the resting hand
-    shoulder = rest + np.array([rng.normal(12.0, 3.0), rng.normal(-22.0, 3.0), rng.normal(32.0, 3.0)])
-    arm_mass = scaled(3.6, 0.15)  # about 5 % of body mass (Winter 2009)
-    pm = ParticipantModel(
-        participant=participant, hand_start_mean_s=hand_start, reach_dur_s=reach_dur,
-        release_dur_s=release, stop_after_release_s=stop_after, load_dur_s=load_dur,
-        aperture_max_cm=ap_max, aperture_rest_cm=ap_rest, aperture_object_cm=ap_obj,
-        aperture_release_open_cm=ap_open, lift_height_cm=lift_h,
+    shoulder = rest_cm + np.array([rng.normal(12.0, 3.0), rng.normal(-22.0, 3.0), rng.normal(32.0, 3.0)])
+    arm_mass = draws.scaled(3.6, 0.15)  # about 5 % of body mass (Winter 2009)
+    return dict(emg_mvc_uv=emg_mvc, emg_floor_uv=emg_floor, emg_crosstalk=crosstalk, shoulder_cm=shoulder,
+                arm_mass_kg=arm_mass)
+
+
+def _draw_pace_and_amplitudes(draws: _Draws, arm_mass_kg: float) -> dict:
+    """Pace, grip, the EEG's amplitudes and rhythms, the movement component's lead, and the arm's
+    strength, tone and EMG noise (drawn after the stages above): ParticipantModel fields."""
+    rng, around, scaled = draws.rng, draws.around, draws.scaled
+    return dict(
         window_tail_s=float(np.clip(around(3.0, 0.45), 2.6, 4.4)), spacing_scale=scaled(1.0, 0.06),
         grip_ratio_scale=scaled(1.0, 0.15), grip_overshoot=rng.uniform(0.05, 0.15),
         index_lf_share=rng.uniform(0.42, 0.58),
-        rest_cm=rest, grasp_cm=grasp, object_sensor_cm=obj_sensor, reach_arc_cm=reach_arc,
-        retract_arc_cm=retract_arc, grip_axis_rest=grip_axis_rest, grip_axis_grasp=grip_axis_grasp,
-        wrist_rest_cm=wrist_rest, wrist_grasp_cm=wrist_grasp, angle_rest_deg=angle_rest,
-        angle_grasp_deg=angle_grasp,
-        bg_rms_uv=scaled(20.0, 0.2), bg_exponent=rng.uniform(1.0, 1.4), bg_mixing=bg_mixing,
-        alpha_hz=rng.uniform(9.0, 11.5), alpha_uv=scaled(10.0, 0.35), alpha_topo=alpha_topo,
+        bg_rms_uv=scaled(20.0, 0.2), bg_exponent=rng.uniform(1.0, 1.4),
+        alpha_hz=rng.uniform(9.0, 11.5), alpha_uv=scaled(10.0, 0.35),
         mu_hz=rng.uniform(10.0, 12.5), mu_uv=scaled(7.0, 0.3), beta_hz=rng.uniform(18.0, 24.0),
-        beta_uv=scaled(4.0, 0.3), mu_left_topo=mu_left, mu_right_topo=mu_right,
-        erd_depth=rng.uniform(0.35, 0.6), blink_uv=scaled(100.0, 0.25), blink_topo=blink_topo,
-        line_uv=line_uv, line_phase=line_phase, lead_s=rng.uniform(0.1, 0.3),
-        lead_jitter_s=rng.uniform(0.03, 0.06),
-        lf_feature_weights=weights, lf_topos=np.array(topos).T, mrcp_uv=scaled(4.0, 0.3),
-        mrcp_topo=mrcp_topo, channel_noise_uv=rng.uniform(1.0, 2.5),
-        emg_mvc_uv=emg_mvc, emg_floor_uv=emg_floor, emg_delay_s=rng.uniform(0.03, 0.07),
-        emg_crosstalk=crosstalk, shoulder_cm=shoulder, arm_mass_kg=arm_mass,
-        forearm_mass_kg=arm_mass * rng.uniform(0.42, 0.48), forearm_len_m=scaled(0.33, 0.06),
+        beta_uv=scaled(4.0, 0.3), erd_depth=rng.uniform(0.35, 0.6), blink_uv=scaled(100.0, 0.25),
+        lead_s=rng.uniform(0.1, 0.3), lead_jitter_s=rng.uniform(0.03, 0.06), mrcp_uv=scaled(4.0, 0.3),
+        channel_noise_uv=rng.uniform(1.0, 2.5), emg_delay_s=rng.uniform(0.03, 0.07),
+        forearm_mass_kg=arm_mass_kg * rng.uniform(0.42, 0.48), forearm_len_m=scaled(0.33, 0.06),
         shoulder_mvc_nm=scaled(55.0, 0.25), elbow_mvc_nm=scaled(60.0, 0.25),
         pinch_mvc_n=scaled(70.0, 0.25), tone=rng.uniform(0.005, 0.015, 5),
         cocontraction=scaled(0.03, 0.3), cocontraction_sd_log=rng.uniform(0.35, 0.55),
         sdn_cv=rng.uniform(0.15, 0.25), gain_drift_sd=rng.uniform(0.08, 0.15),
-        **_draw_cue_and_artefacts(rng),
-        movement_dose=knobs["movement_dose"], tuning=knobs["tuning"],
-        mixing_drift=knobs["mixing_drift"],
     )
+
+
+def make_participant(participant: int, seed: int, *, movement_dose: float = 1.0,
+                     movement_lead_s: float | None = None, tuning: str = "linear",
+                     mixing_drift: float = 0.0) -> ParticipantModel:
+    """Draw participant ``participant``'s fixed properties from ``seed`` (P1: the real P1's means).
+
+    The knobs (:func:`check_movement_knobs`) change no draw: ``movement_lead_s`` replaces the drawn
+    ``lead_s``, the others are carried to the EEG (``eeg.simulate_eeg``). The stages draw from one
+    generator in turn: timing and hand, geometry, EEG topographies, EMG electrodes and arm, pace and
+    amplitudes, then the cue response and artefacts.
+    """
+    knobs = check_movement_knobs(movement_dose, movement_lead_s, tuning, mixing_drift)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7001, int(participant)]))
+    draws = _Draws(rng, participant)
+    fields = _draw_timing_and_hand(draws)
+    fields.update(_draw_geometry(draws))
+    fields.update(_draw_eeg_topographies(draws))
+    fields.update(_draw_emg_electrodes_and_arm(draws, fields["rest_cm"]))
+    fields.update(_draw_pace_and_amplitudes(draws, fields["arm_mass_kg"]))
+    fields.update(_draw_cue_and_artefacts(rng))
+    pm = ParticipantModel(participant=participant, **fields, movement_dose=knobs["movement_dose"],
+                          tuning=knobs["tuning"], mixing_drift=knobs["mixing_drift"])
     if knobs["movement_lead_s"] is not None:
         pm.lead_s, pm.lead_overridden = knobs["movement_lead_s"], True
     return pm
-
