@@ -145,10 +145,31 @@ def _look_at_quat(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     return q
 
 
-def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.ndarray]:
-    """The scene as an MjSpec (before compiling) and the object's home position (m)."""
-    cfg = (config or SceneConfig()).validate()
-    spec = mujoco.MjSpec.from_file(str(panda_urdf_path()))
+_PANDA_MESHES = ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "finger")
+
+
+@dataclass
+class ObjectPlacement:
+    """Where the world's parts go (m, ``panda_link0`` frame).
+
+    Attributes
+    ----------
+    box_min_m, box_max_m, box_centre_m : (3,) the workspace box and its centre
+    object_half_size_m : (3,) half extents of the object
+    object_home_m : (3,) the object's centre resting on the table
+    table_top_m : float, height of the table's top
+    """
+
+    box_min_m: np.ndarray
+    box_max_m: np.ndarray
+    box_centre_m: np.ndarray
+    object_half_size_m: np.ndarray
+    object_home_m: np.ndarray
+    table_top_m: float
+
+
+def _set_options(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+    """Compiler, physics and rendering options of the scene."""
     spec.modelname = "panda_bci_scene"
     spec.compiler.fusestatic = False  # keep panda_link0/link8/hand/hand_tcp, as in Pinocchio
     spec.compiler.discardvisual = False  # keep the drawn-only geoms added below (meshes, markers)
@@ -162,7 +183,9 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     spec.visual.headlight.ambient = (0.35, 0.35, 0.35)
     spec.visual.headlight.diffuse = (0.4, 0.4, 0.4)
 
-    # --- materials ----------------------------------------------------------------------------
+
+def _add_materials(spec: mujoco.MjSpec) -> None:
+    """The robot's, floor's, table's and object's materials."""
     spec.add_material(name="panda_white", rgba=(0.92, 0.93, 0.94, 1.0), specular=0.4, shininess=0.3)
     spec.add_material(name="panda_dark", rgba=(0.22, 0.22, 0.24, 1.0), specular=0.3, shininess=0.3)
     spec.add_texture(name="floor_tex", type=mujoco.mjtTexture.mjTEXTURE_2D,
@@ -173,7 +196,9 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     spec.add_material(name="table_mat", rgba=(0.55, 0.42, 0.30, 1.0), specular=0.1)
     spec.add_material(name="object_mat", rgba=(0.95, 0.55, 0.10, 1.0), specular=0.3)
 
-    # --- the robot: joints, contacts, meshes --------------------------------------------------
+
+def _set_joint_properties(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+    """Menagerie's armature and damping, torque limits and gravity compensation of the joints."""
     arm = set(ARM_JOINTS)
     for j in spec.joints:
         if j.name in arm:
@@ -187,8 +212,13 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
             j.armature = 0.1
             j.damping = (1.0, 0.0, 0.0)
             j.actgravcomp = bool(cfg.gravity_compensation)
+
+
+def _dress_links(spec: mujoco.MjSpec, cfg: SceneConfig) -> None:
+    """The links' contacts (the URDF's primitives, not drawn), their drawn meshes, the fingertip
+    pads and the tool centre point's site."""
     mesh_dir = panda_mesh_dir()
-    for name in ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "finger"):
+    for name in _PANDA_MESHES:
         spec.add_mesh(name=f"{name}_mesh", file=str(mesh_dir / f"{name}.stl"))
     for body in spec.bodies:
         if not body.name.startswith("panda_"):
@@ -201,7 +231,7 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
             g.rgba = (0.6, 0.6, 0.6, 0.3)
         short = body.name[len("panda_"):]
         mesh = {"leftfinger": "finger", "rightfinger": "finger"}.get(short, short)
-        if mesh in ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "finger"):
+        if mesh in _PANDA_MESHES:
             vis = body.add_geom(name=f"{short}_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{mesh}_mesh",
                                 contype=0, conaffinity=0, group=2, density=0.0,
                                 material="panda_dark" if mesh in ("finger", "link7") else "panda_white")
@@ -216,7 +246,9 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     tcp = spec.body(EE_FRAME)
     tcp.add_site(name="ee_site", size=(0.006, 0.0, 0.0), group=4, rgba=(1, 0.2, 0.2, 1))
 
-    # --- gripper: coupled fingers, one servo on the mean opening --------------------------------
+
+def _couple_fingers(spec: mujoco.MjSpec) -> None:
+    """The gripper's fingers coupled by an equality, with a tendon on their mean opening."""
     split = spec.add_tendon(name="finger_split")
     for jn in FINGER_JOINTS:
         split.wrap_joint(jn, 0.5)
@@ -226,7 +258,9 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     eq.solimp[:3] = (0.95, 0.99, 0.001)
     eq.solref[:2] = (0.005, 1.0)
 
-    # --- actuators ----------------------------------------------------------------------------
+
+def _add_actuators(spec: mujoco.MjSpec) -> None:
+    """Position servos of the seven arm joints and the gripper's one, with their limits."""
     for i, jn in enumerate(ARM_JOINTS):
         act = spec.add_actuator(name=f"actuator{i + 1}", target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=float(ARM_KP[i]), kv=float(ARM_KV[i]))
@@ -241,7 +275,10 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     g_act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
     g_act.forcerange = (-GRIPPER_FORCE_LIMIT_N, GRIPPER_FORCE_LIMIT_N)
 
-    # --- world: floor, table, object, lights, camera, markers -----------------------------------
+
+def place_object(cfg: SceneConfig) -> ObjectPlacement:
+    """The object's home and the table's height: the grasp point at ``cfg.object_position_m`` (default
+    the box's centre in x and y at its lowest z), the table's top under the object."""
     box_min, box_max = np.asarray(cfg.box_min_m, float), np.asarray(cfg.box_max_m, float)
     centre = 0.5 * (box_min + box_max)
     half = np.asarray(cfg.object_half_size_m, float)
@@ -252,6 +289,12 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
     obj[2] -= half[2] - GRASP_BELOW_TOP_M  # object centre from the grasp point
     table_top = max(float(obj[2] - half[2]), 0.01)
     obj[2] = table_top + half[2]
+    return ObjectPlacement(box_min, box_max, centre, half, obj, table_top)
+
+
+def _add_floor_table_object(spec: mujoco.MjSpec, cfg: SceneConfig, place: ObjectPlacement) -> None:
+    """The floor, the table around the box and under the object, and the free object on it."""
+    box_min, box_max, obj, table_top = place.box_min_m, place.box_max_m, place.object_home_m, place.table_top_m
     wb = spec.worldbody
     wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(0.0, 0.0, 0.05), material="floor_mat",
                 contype=_WORLD_CONTYPE, conaffinity=_WORLD_CONAFFINITY, group=0)
@@ -263,9 +306,14 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
                 contype=_WORLD_CONTYPE, conaffinity=_WORLD_CONAFFINITY, friction=(0.8, 0.005, 0.0001))
     ob = wb.add_body(name="grasp_object", pos=tuple(obj))
     ob.add_freejoint(name="grasp_object_free")
-    ob.add_geom(name="grasp_object_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=tuple(half), material="object_mat",
-                mass=float(cfg.object_mass_kg), contype=_WORLD_CONTYPE, conaffinity=_WORLD_CONAFFINITY,
-                friction=(1.2, 0.01, 0.001), condim=4, group=0)
+    ob.add_geom(name="grasp_object_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=tuple(place.object_half_size_m),
+                material="object_mat", mass=float(cfg.object_mass_kg), contype=_WORLD_CONTYPE,
+                conaffinity=_WORLD_CONAFFINITY, friction=(1.2, 0.01, 0.001), condim=4, group=0)
+
+
+def _add_lights_camera_markers(spec: mujoco.MjSpec, cfg: SceneConfig, centre: np.ndarray) -> None:
+    """Two lights, the ``workspace`` camera framing the box (centre ``centre``) and the two markers."""
+    wb = spec.worldbody
     wb.add_light(name="key", pos=(centre[0] + 0.3, centre[1] - 1.2, 2.2), dir=(-0.15, 0.45, -1.0),
                  type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=bool(cfg.shadows), diffuse=(0.7, 0.7, 0.7),
                  specular=(0.2, 0.2, 0.2))
@@ -281,7 +329,26 @@ def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.nda
         mk = wb.add_body(name=name, mocap=True, pos=tuple(centre))
         mk.add_geom(name=f"{name}_geom", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=(0.014, 0, 0), rgba=rgba,
                     contype=0, conaffinity=0, group=1, density=0.0)
-    return spec, obj
+
+
+def build_spec(config: SceneConfig | None = None) -> tuple[mujoco.MjSpec, np.ndarray]:
+    """The scene as an MjSpec (before compiling) and the object's home position (m).
+
+    Built in stages, in this order (the order of the spec's elements): options, materials, the
+    robot's joints and links, the gripper's coupling, the actuators, then the world.
+    """
+    cfg = (config or SceneConfig()).validate()
+    spec = mujoco.MjSpec.from_file(str(panda_urdf_path()))
+    _set_options(spec, cfg)
+    _add_materials(spec)
+    _set_joint_properties(spec, cfg)
+    _dress_links(spec, cfg)
+    _couple_fingers(spec)
+    _add_actuators(spec)
+    place = place_object(cfg)
+    _add_floor_table_object(spec, cfg, place)
+    _add_lights_camera_markers(spec, cfg, place.box_centre_m)
+    return spec, place.object_home_m
 
 
 def build_scene(config: SceneConfig | None = None) -> PandaScene:
