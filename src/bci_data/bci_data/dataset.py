@@ -666,6 +666,144 @@ def _window_led_time(value: float, trial_start: float, t0: float, t1: float) -> 
     return value
 
 
+@dataclass
+class _WsHeader:
+    """What ``ws`` says about its series: participant, series and channel names (kinematic columns
+    in the file's order, ``kin_order`` taking them to :data:`KIN_COLUMNS`'s)."""
+
+    participant: int
+    series: int
+    eeg_names: tuple
+    emg_names: tuple
+    kin_names: tuple
+    kin_order: list
+
+    @property
+    def kin_in_order(self) -> bool:
+        return self.kin_order == list(range(len(KIN_COLUMNS)))
+
+
+@dataclass
+class _WindowSignals:
+    """One window's signals, checked: EEG (uV, float32), EMG (float32), kinematics (SI, in
+    :data:`KIN_COLUMNS` order) and the EEG's and EMG's times (s)."""
+
+    eeg_uv: np.ndarray
+    emg: np.ndarray
+    kin_si: np.ndarray
+    eeg_t_s: np.ndarray
+    emg_t_s: np.ndarray
+
+
+def _read_ws_header(ws: np.void, path: Path) -> _WsHeader:
+    """Participant, series and channel names of a ``ws`` struct, the channel counts checked."""
+    for f in _WS_FIELDS:
+        _get(ws, f, path, "ws")
+    participant = int(_as_float(ws["participant"], path, "ws.participant"))
+    series_val = ws["series"]
+    try:
+        series = int(_as_float(series_val, path, "ws.series"))
+    except DatasetError:
+        series = int(re.sub(r"\D", "", _as_str(series_val)) or -1)
+    names = _as_record(ws["names"], path, "ws.names")
+    eeg_names = _as_cellstr(_get(names, "eeg", path, "ws.names"), path, "ws.names.eeg")
+    emg_names = _as_cellstr(_get(names, "emg", path, "ws.names"), path, "ws.names.emg")
+    kin_full = _as_cellstr(_get(names, "kin", path, "ws.names"), path, "ws.names.kin")
+    if len(eeg_names) != len(EEG_CHANNELS):
+        raise DatasetError(path, "ws.names.eeg", f"{len(eeg_names)} names",
+                           f"{len(EEG_CHANNELS)} EEG channel names")
+    if len(emg_names) != len(EMG_CHANNELS):
+        raise DatasetError(path, "ws.names.emg", f"{len(emg_names)} names",
+                           f"{len(EMG_CHANNELS)} EMG channel names")
+    kin_order, kin_names = _short_kin_names(kin_full, path, "ws.names.kin", KIN_COLUMNS)
+    return _WsHeader(participant, series, eeg_names, emg_names, kin_names, kin_order)
+
+
+def _read_window_signals(win: np.void, header: _WsHeader, path: Path, where: str) -> _WindowSignals:
+    """The signals of window ``where`` (``ws.win(i)``), their shapes checked against each other."""
+    eeg = _as_matrix(win["eeg"], path, f"{where}.eeg", len(EEG_CHANNELS),
+                     f" ({len(EEG_CHANNELS)} EEG channels)")
+    n = eeg.shape[0]
+    kin = _as_matrix(win["kin"], path, f"{where}.kin", len(KIN_COLUMNS),
+                     f" ({len(KIN_COLUMNS)} kinematic columns)")
+    if kin.shape[0] != n:
+        raise DatasetError(path, f"{where}.kin", f"{kin.shape[0]} rows",
+                           f"{n} rows, as many as {where}.eeg")
+    emg = _as_matrix(win["emg"], path, f"{where}.emg", len(EMG_CHANNELS),
+                     f" ({len(EMG_CHANNELS)} EMG channels)")
+    ratio = int(round(EMG_RATE_HZ / EEG_RATE_HZ))
+    if abs(emg.shape[0] - ratio * n) > _EMG_ROW_SLACK:
+        raise DatasetError(path, f"{where}.emg", f"{emg.shape[0]} rows",
+                           f"about {ratio * n} rows ({ratio} x the {n} EEG rows)")
+    eeg_t = _as_vector(win["eeg_t"], path, f"{where}.eeg_t", n)
+    emg_t = _as_vector(win["emg_t"], path, f"{where}.emg_t", emg.shape[0])
+    if not header.kin_in_order:
+        kin = kin[:, header.kin_order]
+    return _WindowSignals(eeg_uv=np.multiply(eeg, EEG_UNIT_UV, dtype=np.float32),
+                          emg=np.asarray(emg, dtype=np.float32), kin_si=_kin_to_si(kin, header.kin_names),
+                          eeg_t_s=eeg_t, emg_t_s=emg_t)
+
+
+def _read_window_events(win: np.void, eeg_t_s: np.ndarray, all_lifts_row: dict | None, path: Path,
+                        where: str) -> tuple[LiftEvents, float]:
+    """The window's events (LED times on the window's clock, completed from the lift's AllLifts row
+    when given) and the LED-on time on the series clock (s; NaN when neither file has it)."""
+    t0, t1 = float(eeg_t_s[0]), float(eeg_t_s[-1])
+    trial_start = _as_float(win["trial_start_time"], path, f"{where}.trial_start_time", True)
+    trial_end = _as_float(win["trial_end_time"], path, f"{where}.trial_end_time", True)
+    ev = LiftEvents(
+        led_on_s=_window_led_time(_as_float(win["LEDon"], path, f"{where}.LEDon", True),
+                                  trial_start, t0, t1),
+        led_off_s=_window_led_time(_as_float(win["LEDoff"], path, f"{where}.LEDoff", True),
+                                   trial_start, t0, t1),
+        trial_start_time_s=trial_start, trial_end_time_s=trial_end,
+    )
+    start_in_series = math.nan
+    if all_lifts_row is not None:
+        for attr, col in _ALL_LIFTS_EVENT_COLUMNS.items():
+            v = all_lifts_row.get(col, math.nan)
+            if math.isfinite(v):
+                setattr(ev, attr, v)
+        start_in_series = all_lifts_row.get("StartTime", math.nan)
+    led_on_series = trial_start if math.isfinite(trial_start) else start_in_series
+    return ev, led_on_series
+
+
+def _read_window(win: np.void, index: int, header: _WsHeader, all_lifts_row: dict | None, path: Path) -> Lift:
+    """Lift ``index + 1`` of the series from its element of ``ws.win``."""
+    where = f"ws.win({index + 1})"
+    for f in WIN_FIELDS:
+        _get(win, f, path, where)
+    sig = _read_window_signals(win, header, path, where)
+    ev, led_on_series = _read_window_events(win, sig.eeg_t_s, all_lifts_row, path, where)
+    weight_id = _as_int_id(win["weight_id"], path, f"{where}.weight_id")
+    window_start = (int(round(led_on_series * EEG_RATE_HZ)) - int(round(WINDOW_LEAD_S * EEG_RATE_HZ))
+                    if math.isfinite(led_on_series) else -1)
+    return Lift(
+        participant=header.participant, series=header.series, lift=index + 1,
+        eeg_uv=sig.eeg_uv, eeg_names=header.eeg_names, emg=sig.emg, emg_names=header.emg_names,
+        kin=sig.kin_si, kin_names=header.kin_names, eeg_t_s=sig.eeg_t_s, emg_t_s=sig.emg_t_s,
+        eeg_rate_hz=EEG_RATE_HZ, emg_rate_hz=EMG_RATE_HZ, events=ev,
+        weight_id=weight_id, weight_kg=WEIGHT_KG.get(weight_id, math.nan),
+        surface_id=_as_int_id(win["surf_id"], path, f"{where}.surf_id"),
+        prev_weight_id=_as_int_id(win["weight_prev_id"], path, f"{where}.weight_prev_id"),
+        prev_surface_id=_as_int_id(win["surf_prev_id"], path, f"{where}.surf_prev_id"),
+        source=str(path), start_time_in_series_s=led_on_series,
+        window_start_sample=window_start, led_on_series_s=led_on_series,
+    )
+
+
+def _stamp_grip_force_sign(lifts: Sequence[Lift], path: Path) -> None:
+    """Decide the file's grip-force sign over every window's GF column and note it on each lift."""
+    sign = grip_force_sign(np.concatenate([lf.kin_column("GF") for lf in lifts]))
+    statement = _sign_statement(sign, f"{path.name}: GF (kin column 42) and FZ1/FZ2")
+    for lf in lifts:
+        lf.grip_force_sign_in_file = sign
+        lf.metadata = {"grip_force_sign_in_file": sign, "grip_force_convention": statement,
+                       "window_start_convention": "round(trial_start_time * 500) - 1000, "
+                                                  "trial_start_time = LED-on on the series clock"}
+
+
 def read_ws(path: str | Path, all_lifts: "AllLifts | None" = None) -> Series:
     """Read a ``WS_P{p}_S{s}.mat`` file.
 
@@ -689,99 +827,15 @@ def read_ws(path: str | Path, all_lifts: "AllLifts | None" = None) -> Series:
     """
     path = Path(path)
     ws = _as_record(_loadmat(path, "ws"), path, "ws")
-    for f in _WS_FIELDS:
-        _get(ws, f, path, "ws")
-    participant = int(_as_float(ws["participant"], path, "ws.participant"))
-    series_val = ws["series"]
-    try:
-        series = int(_as_float(series_val, path, "ws.series"))
-    except DatasetError:
-        series = int(re.sub(r"\D", "", _as_str(series_val)) or -1)
-    names = _as_record(ws["names"], path, "ws.names")
-    eeg_names = _as_cellstr(_get(names, "eeg", path, "ws.names"), path, "ws.names.eeg")
-    emg_names = _as_cellstr(_get(names, "emg", path, "ws.names"), path, "ws.names.emg")
-    kin_full = _as_cellstr(_get(names, "kin", path, "ws.names"), path, "ws.names.kin")
-    if len(eeg_names) != len(EEG_CHANNELS):
-        raise DatasetError(path, "ws.names.eeg", f"{len(eeg_names)} names",
-                           f"{len(EEG_CHANNELS)} EEG channel names")
-    if len(emg_names) != len(EMG_CHANNELS):
-        raise DatasetError(path, "ws.names.emg", f"{len(emg_names)} names",
-                           f"{len(EMG_CHANNELS)} EMG channel names")
-    kin_order, kin_names = _short_kin_names(kin_full, path, "ws.names.kin", KIN_COLUMNS)
-    identity = kin_order == list(range(len(KIN_COLUMNS)))
+    header = _read_ws_header(ws, path)
     elements = _struct_elements(ws["win"], path, "ws.win")
     if not elements:
         raise DatasetError(path, "ws.win", "an empty struct array", "one element per lift")
-    rows = all_lifts.rows_for_series(participant, series) if all_lifts is not None else {}
-    lifts = []
-    for i, win in enumerate(elements):
-        where = f"ws.win({i + 1})"
-        for f in WIN_FIELDS:
-            _get(win, f, path, where)
-        eeg = _as_matrix(win["eeg"], path, f"{where}.eeg", len(EEG_CHANNELS),
-                         f" ({len(EEG_CHANNELS)} EEG channels)")
-        n = eeg.shape[0]
-        kin = _as_matrix(win["kin"], path, f"{where}.kin", len(KIN_COLUMNS),
-                         f" ({len(KIN_COLUMNS)} kinematic columns)")
-        if kin.shape[0] != n:
-            raise DatasetError(path, f"{where}.kin", f"{kin.shape[0]} rows",
-                               f"{n} rows, as many as {where}.eeg")
-        emg = _as_matrix(win["emg"], path, f"{where}.emg", len(EMG_CHANNELS),
-                         f" ({len(EMG_CHANNELS)} EMG channels)")
-        ratio = int(round(EMG_RATE_HZ / EEG_RATE_HZ))
-        if abs(emg.shape[0] - ratio * n) > _EMG_ROW_SLACK:
-            raise DatasetError(path, f"{where}.emg", f"{emg.shape[0]} rows",
-                               f"about {ratio * n} rows ({ratio} x the {n} EEG rows)")
-        eeg_t = _as_vector(win["eeg_t"], path, f"{where}.eeg_t", n)
-        emg_t = _as_vector(win["emg_t"], path, f"{where}.emg_t", emg.shape[0])
-        if not identity:
-            kin = kin[:, kin_order]
-        kin_si = _kin_to_si(kin, kin_names)
-        eeg_uv = np.multiply(eeg, EEG_UNIT_UV, dtype=np.float32)
-        t0, t1 = float(eeg_t[0]), float(eeg_t[-1])
-        trial_start = _as_float(win["trial_start_time"], path, f"{where}.trial_start_time", True)
-        trial_end = _as_float(win["trial_end_time"], path, f"{where}.trial_end_time", True)
-        ev = LiftEvents(
-            led_on_s=_window_led_time(_as_float(win["LEDon"], path, f"{where}.LEDon", True),
-                                      trial_start, t0, t1),
-            led_off_s=_window_led_time(_as_float(win["LEDoff"], path, f"{where}.LEDoff", True),
-                                       trial_start, t0, t1),
-            trial_start_time_s=trial_start, trial_end_time_s=trial_end,
-        )
-        weight_id = _as_int_id(win["weight_id"], path, f"{where}.weight_id")
-        start_in_series = math.nan
-        row = rows.get(i + 1)
-        if row is not None:
-            for attr, col in _ALL_LIFTS_EVENT_COLUMNS.items():
-                v = row.get(col, math.nan)
-                if math.isfinite(v):
-                    setattr(ev, attr, v)
-            start_in_series = row.get("StartTime", math.nan)
-        led_on_series = trial_start if math.isfinite(trial_start) else start_in_series
-        window_start = (int(round(led_on_series * EEG_RATE_HZ)) - int(round(WINDOW_LEAD_S * EEG_RATE_HZ))
-                        if math.isfinite(led_on_series) else -1)
-        lifts.append(Lift(
-            participant=participant, series=series, lift=i + 1,
-            eeg_uv=eeg_uv, eeg_names=eeg_names,
-            emg=np.asarray(emg, dtype=np.float32), emg_names=emg_names,
-            kin=kin_si, kin_names=kin_names, eeg_t_s=eeg_t, emg_t_s=emg_t,
-            eeg_rate_hz=EEG_RATE_HZ, emg_rate_hz=EMG_RATE_HZ, events=ev,
-            weight_id=weight_id, weight_kg=WEIGHT_KG.get(weight_id, math.nan),
-            surface_id=_as_int_id(win["surf_id"], path, f"{where}.surf_id"),
-            prev_weight_id=_as_int_id(win["weight_prev_id"], path, f"{where}.weight_prev_id"),
-            prev_surface_id=_as_int_id(win["surf_prev_id"], path, f"{where}.surf_prev_id"),
-            source=str(path), start_time_in_series_s=led_on_series,
-            window_start_sample=window_start, led_on_series_s=led_on_series,
-        ))
+    rows = all_lifts.rows_for_series(header.participant, header.series) if all_lifts is not None else {}
+    lifts = [_read_window(win, i, header, rows.get(i + 1), path) for i, win in enumerate(elements)]
     # the sign is a property of the file: decided over every window's GF column
-    sign = grip_force_sign(np.concatenate([lf.kin_column("GF") for lf in lifts]))
-    statement = _sign_statement(sign, f"{path.name}: GF (kin column 42) and FZ1/FZ2")
-    for lf in lifts:
-        lf.grip_force_sign_in_file = sign
-        lf.metadata = {"grip_force_sign_in_file": sign, "grip_force_convention": statement,
-                       "window_start_convention": "round(trial_start_time * 500) - 1000, "
-                                                  "trial_start_time = LED-on on the series clock"}
-    return Series(participant=participant, series=series, lifts=lifts, source=str(path),
+    _stamp_grip_force_sign(lifts, path)
+    return Series(participant=header.participant, series=header.series, lifts=lifts, source=str(path),
                   name=_as_str(ws["name"]))
 
 
