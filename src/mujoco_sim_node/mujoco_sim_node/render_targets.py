@@ -19,6 +19,7 @@ import csv
 import json
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -58,6 +59,138 @@ def read_targets(path) -> dict:
             "aperture": col("aperture_m") if "aperture_m" in cols else None}
 
 
+@dataclass
+class ReplayTargets:
+    """Targets to replay, checked: times t_s (N,) increasing strictly, points xyz (N, 3), the recorded
+    hand true (N, 3) or None, the aperture (N,) or None."""
+
+    t_s: np.ndarray
+    xyz: np.ndarray
+    true: np.ndarray | None
+    aperture: np.ndarray | None
+
+    @classmethod
+    def from_dict(cls, targets: dict) -> "ReplayTargets":
+        """From the dict :func:`read_targets` returns; ValueError naming what is wrong."""
+        t = np.asarray(targets["t_s"], float)
+        xyz = np.asarray(targets["xyz"], float)
+        if t.ndim != 1 or xyz.shape != (t.size, 3) or t.size < 2:
+            raise ValueError(f"targets need t_s (N,) and xyz (N, 3) with N >= 2, got {t.shape} and {xyz.shape}")
+        if np.any(np.diff(t) <= 0):
+            raise ValueError("targets' t_s must increase strictly")
+        return cls(t, xyz, targets.get("true"), targets.get("aperture"))
+
+
+class _Filming:
+    """The clip and stills of a replay: frames at ``fps`` of simulation time, stills on request.
+    With ``out`` None it renders nothing and the simulation only advances where the replay takes it."""
+
+    def __init__(self, sim, out, fps: float, width: int, height: int, t_shift: float, first_frame_s: float):
+        self.sim, self.out, self.fps, self.t_shift = sim, out, fps, t_shift
+        self.next_frame = first_frame_s
+        self.renderer = self.writer = None
+        self.still_paths: list = []
+        if out is not None:
+            from .render import ClipWriter, SceneRenderer
+            self.renderer = SceneRenderer(sim.model, width, height)
+            self.writer = ClipWriter(out, fps)
+
+    @property
+    def on(self) -> bool:
+        return self.writer is not None
+
+    def _render(self):
+        sim = self.sim
+        return self.renderer.render(sim.data, {k: sim.path(k) for k in ("target", "true", "ee")},
+                                    sim.time_s - self.t_shift)
+
+    def frames_until(self, t_sim: float) -> None:
+        """Step the simulation frame by frame up to ``t_sim``, writing a frame at each."""
+        while self.writer is not None and self.next_frame <= t_sim:
+            self.sim.advance_to(self.next_frame)
+            self.writer.append(self._render())
+            self.next_frame += 1.0 / self.fps
+
+    def still(self) -> None:
+        """Save the current view as the next ``<stem>_still<k>.png``."""
+        from .render import save_png
+
+        out = Path(self.out)
+        self.still_paths.append(save_png(out.with_name(f"{out.stem}_still{len(self.still_paths)}.png"),
+                                         self._render()))
+
+    @property
+    def frames(self) -> int:
+        return self.writer.frames_written if self.writer is not None else 0
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        if self.renderer is not None:
+            self.renderer.close()
+
+
+def _replay_simulation(workspace_map: WorkspaceMap, frame_id: str, grasp_point_m):
+    """A simulation whose scene's box is the map's, the object at ``grasp_point_m`` (in ``frame_id``)."""
+    from .scene import SceneConfig
+    from .simulation import PandaSimulation, SimConfig
+
+    scene = SceneConfig(box_min_m=tuple(workspace_map.box_min_m), box_max_m=tuple(workspace_map.box_max_m))
+    if grasp_point_m is not None:
+        g = workspace_map.apply(np.asarray(grasp_point_m, float))[0] if frame_id == SOURCE_FRAME else np.asarray(grasp_point_m, float)
+        scene.object_position_m = tuple(g)
+    return PandaSimulation(workspace_map, SimConfig(scene=scene))
+
+
+def _deliver_targets(sim, tg: ReplayTargets, film: _Filming, *, frame_id: str, lead_s: float, t_shift: float,
+                     still_times: set, progress: bool) -> None:
+    """Deliver each target ``lead_s`` before its time (with the recorded hand and the aperture),
+    filming on the way, then run on for half a second and take the last still."""
+    from tqdm import tqdm
+
+    t = tg.t_s
+    for i in tqdm(range(t.size), desc="replay", unit="target", disable=not progress):
+        t_sim = t[i] + t_shift
+        # step to when this target is delivered, rendering frames on the way
+        deliver = max(t_sim - lead_s, sim.time_s)
+        film.frames_until(deliver)
+        sim.advance_to(deliver)
+        sim.submit_target(tg.xyz[i], frame_id, stamp_s=t_sim)
+        if tg.true is not None and np.all(np.isfinite(tg.true[i])):
+            sim.set_true_hand(tg.true[i], frame_id)
+        if tg.aperture is not None:
+            sim.set_aperture(float(tg.aperture[i]))
+        if film.on and i in still_times and i < t.size - 1:
+            film.still()
+    end = t[-1] + t_shift + 0.5
+    film.frames_until(end)
+    sim.advance_to(end)
+    if film.on:
+        film.still()
+
+
+def _tracking(sim, tg: ReplayTargets, workspace_map: WorkspaceMap, frame_id: str, t_shift: float
+              ) -> tuple[np.ndarray, dict]:
+    """The end effector's distance (m) to the mapped targets at the targets' own times, and the
+    traces (targets, recorded hand and end effector, in the robot's base frame)."""
+    t, xyz, true = tg.t_s, tg.xyz, tg.true
+    ee = sim.path("ee")
+    if frame_id == SOURCE_FRAME:
+        ref = workspace_map.apply(xyz)[0]
+    else:
+        ref = xyz
+    ok = np.all(np.isfinite(ref), axis=1)
+    sel = (ee[:, 0] >= t[0] + t_shift) & (ee[:, 0] <= t[-1] + t_shift)
+    refi = np.column_stack([np.interp(ee[sel, 0] - t_shift, t[ok], ref[ok, k]) for k in range(3)])
+    err = np.linalg.norm(ee[sel, 1:] - refi, axis=1)
+    true_base = None
+    if true is not None:
+        true_base = workspace_map.apply(true)[0] if frame_id == SOURCE_FRAME else np.asarray(true, float)
+    traces = {"t_s": t.tolist(), "target_m": ref.tolist(), "true_m": None if true_base is None else true_base.tolist(),
+              "ee_t_s": (ee[sel, 0] - t_shift).tolist(), "ee_m": ee[sel, 1:].tolist()}
+    return err, traces
+
+
 def replay(targets: dict, workspace_map: WorkspaceMap, *, out=None, frame_id: str = SOURCE_FRAME, fps: float = 20.0,
            width: int = 640, height: int = 480, lead_s: float = 0.0, stills: int = 3, grasp_point_m=None,
            settle_s: float = 1.0, progress: bool = True) -> dict:
@@ -88,86 +221,21 @@ def replay(targets: dict, workspace_map: WorkspaceMap, *, out=None, frame_id: st
     dict
         Summary: frames, clip, stills, tracking RMS/max error (m), max joint speed ratio, counters.
     """
-    from tqdm import tqdm
-
-    from .scene import SceneConfig
-    from .simulation import PandaSimulation, SimConfig
-
-    t = np.asarray(targets["t_s"], float)
-    xyz = np.asarray(targets["xyz"], float)
-    if t.ndim != 1 or xyz.shape != (t.size, 3) or t.size < 2:
-        raise ValueError(f"targets need t_s (N,) and xyz (N, 3) with N >= 2, got {t.shape} and {xyz.shape}")
-    if np.any(np.diff(t) <= 0):
-        raise ValueError("targets' t_s must increase strictly")
-    true, ap = targets.get("true"), targets.get("aperture")
-    scene = SceneConfig(box_min_m=tuple(workspace_map.box_min_m), box_max_m=tuple(workspace_map.box_max_m))
-    if grasp_point_m is not None:
-        g = workspace_map.apply(np.asarray(grasp_point_m, float))[0] if frame_id == SOURCE_FRAME else np.asarray(grasp_point_m, float)
-        scene.object_position_m = tuple(g)
-    sim = PandaSimulation(workspace_map, SimConfig(scene=scene))
+    tg = ReplayTargets.from_dict(targets)
+    t = tg.t_s
+    sim = _replay_simulation(workspace_map, frame_id, grasp_point_m)
     t_shift = settle_s - t[0]  # simulation time = target time + t_shift
-    renderer = writer = None
-    still_paths, frames = [], 0
-    if out is not None:
-        from .render import ClipWriter, SceneRenderer, save_png
-        renderer = SceneRenderer(sim.model, width, height)
-        writer = ClipWriter(out, fps)
+    film = _Filming(sim, out, fps, width, height, t_shift, first_frame_s=settle_s)
     still_times = set(np.linspace(0, t.size - 1, max(int(stills), 0)).round().astype(int).tolist()) if stills else set()
-    next_frame = settle_s
-    err = []
     try:
-        sim.submit_target(xyz[0], frame_id, stamp_s=settle_s * 0.8)
-        it = tqdm(range(t.size), desc="replay", unit="target", disable=not progress)
-        for i in it:
-            t_sim = t[i] + t_shift
-            # step to when this target is delivered, rendering frames on the way
-            deliver = max(t_sim - lead_s, sim.time_s)
-            while writer is not None and next_frame <= deliver:
-                sim.advance_to(next_frame)
-                writer.append(renderer.render(sim.data, {k: sim.path(k) for k in ("target", "true", "ee")}, sim.time_s - t_shift))
-                next_frame += 1.0 / fps
-            sim.advance_to(deliver)
-            sim.submit_target(xyz[i], frame_id, stamp_s=t_sim)
-            if true is not None and np.all(np.isfinite(true[i])):
-                sim.set_true_hand(true[i], frame_id)
-            if ap is not None:
-                sim.set_aperture(float(ap[i]))
-            if writer is not None and i in still_times and i < t.size - 1:
-                still_paths.append(save_png(Path(out).with_name(f"{Path(out).stem}_still{len(still_paths)}.png"),
-                                            renderer.render(sim.data, {k: sim.path(k) for k in ("target", "true", "ee")},
-                                                            sim.time_s - t_shift)))
-        end = t[-1] + t_shift + 0.5
-        while writer is not None and next_frame <= end:
-            sim.advance_to(next_frame)
-            writer.append(renderer.render(sim.data, {k: sim.path(k) for k in ("target", "true", "ee")}, sim.time_s - t_shift))
-            next_frame += 1.0 / fps
-        sim.advance_to(end)
-        if writer is not None:
-            still_paths.append(save_png(Path(out).with_name(f"{Path(out).stem}_still{len(still_paths)}.png"),
-                                        renderer.render(sim.data, {k: sim.path(k) for k in ("target", "true", "ee")},
-                                                        sim.time_s - t_shift)))
-            frames = writer.frames_written
+        sim.submit_target(tg.xyz[0], frame_id, stamp_s=settle_s * 0.8)
+        _deliver_targets(sim, tg, film, frame_id=frame_id, lead_s=lead_s, t_shift=t_shift,
+                         still_times=still_times, progress=progress)
+        frames = film.frames
     finally:
-        if writer is not None:
-            writer.close()
-        if renderer is not None:
-            renderer.close()
-    # tracking error: end effector against the mapped targets, at the targets' own times
-    ee = sim.path("ee")
-    if frame_id == SOURCE_FRAME:
-        ref = workspace_map.apply(xyz)[0]
-    else:
-        ref = xyz
-    ok = np.all(np.isfinite(ref), axis=1)
-    sel = (ee[:, 0] >= t[0] + t_shift) & (ee[:, 0] <= t[-1] + t_shift)
-    refi = np.column_stack([np.interp(ee[sel, 0] - t_shift, t[ok], ref[ok, k]) for k in range(3)])
-    err = np.linalg.norm(ee[sel, 1:] - refi, axis=1)
-    true_base = None
-    if true is not None:
-        true_base = workspace_map.apply(true)[0] if frame_id == SOURCE_FRAME else np.asarray(true, float)
-    traces = {"t_s": t.tolist(), "target_m": ref.tolist(), "true_m": None if true_base is None else true_base.tolist(),
-              "ee_t_s": (ee[sel, 0] - t_shift).tolist(), "ee_m": ee[sel, 1:].tolist()}
-    return {"frames": int(frames), "clip": str(out) if out else None, "stills": [str(p) for p in still_paths],
+        film.close()
+    err, traces = _tracking(sim, tg, workspace_map, frame_id, t_shift)
+    return {"frames": int(frames), "clip": str(out) if out else None, "stills": [str(p) for p in film.still_paths],
             "traces": traces,
             "duration_s": float(t[-1] - t[0]), "n_targets": int(t.size),
             "tracking_rms_m": float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
