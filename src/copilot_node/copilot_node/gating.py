@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -329,6 +329,173 @@ def _objective(name: str):
     raise ValueError(f"objective must be one of {OBJECTIVES}, got {name!r}")
 
 
+@dataclass
+class _CalibrationPoints:
+    """Validation points of a calibration, checked: confidence (N,), state (N,), group (N,: the
+    agreeing points by state, then UNRELY), decoded and true midpoints (N, 3) m."""
+
+    confidence: np.ndarray
+    state: np.ndarray
+    group: np.ndarray
+    pred_mid_m: np.ndarray
+    true_mid_m: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.confidence.shape[0])
+
+    def accepted(self, thr_vec: np.ndarray) -> np.ndarray:
+        """Which points clear the thresholds ``thr_vec`` (one per group)."""
+        return self.confidence >= _point_thresholds(thr_vec, self.state, self.group)
+
+
+def _calibration_points(confidence, state, unrely, pred_mid_m, true_mid_m) -> _CalibrationPoints:
+    """The points as float64/int64 arrays, their shapes and finiteness checked (ValueError)."""
+    conf = np.asarray(confidence, dtype=np.float64).reshape(-1)
+    groups = _groups(state, unrely)
+    pred = np.asarray(pred_mid_m, dtype=np.float64)
+    true = np.asarray(true_mid_m, dtype=np.float64)
+    n = conf.shape[0]
+    if groups.shape[0] != n or pred.shape != (n, 3) or true.shape != (n, 3):
+        raise ValueError(f"calibrate needs N points everywhere: confidence {conf.shape}, state/unrely "
+                         f"{groups.shape}, pred {pred.shape}, true {true.shape} (expected (N, 3))")
+    if n < 10:
+        raise ValueError(f"calibrate needs at least 10 validation points, got {n}")
+    if not np.all(np.isfinite(conf)) or not np.all(np.isfinite(pred)) or not np.all(np.isfinite(true)):
+        raise ValueError("calibrate needs finite confidence, pred_mid_m and true_mid_m")
+    return _CalibrationPoints(conf, np.asarray(state, np.int64).reshape(-1), groups, pred, true)
+
+
+def _check_calibration_settings(min_retained: float, step_fraction: float, min_state_retained: float) -> None:
+    """ValueError naming the first of :func:`calibrate`'s settings out of its range."""
+    if not (0.0 < min_retained < 1.0):
+        raise ValueError(f"min_retained must be in (0, 1), got {min_retained!r}")
+    if not (0.0 < step_fraction <= 0.2):
+        raise ValueError(f"step_fraction must be in (0, 0.2], got {step_fraction!r}")
+    if not (0.0 <= min_state_retained <= 1.0):
+        raise ValueError(f"min_state_retained must be in [0, 1], got {min_state_retained!r}")
+
+
+class _GroupConfidences:
+    """Per group (agreeing points by state, then the UNRELY points), confidences sorted ascending; a
+    group's threshold sits between its last dropped and its first kept point (or at REJECT_ALL when
+    all are dropped, 0 when none is). A state's group drops at most ``1 - min_state_retained`` of its
+    points (``max_drop``); UNRELY may drop all."""
+
+    def __init__(self, points: _CalibrationPoints, min_state_retained: float):
+        self.sorted_conf = [np.sort(points.confidence[points.group == g]) for g in range(N_GROUPS)]
+        self.sizes = np.array([s.size for s in self.sorted_conf])
+        self.max_drop = np.array([self.sizes[g] if g == UNRELY
+                                  else int(np.floor((1.0 - min_state_retained) * self.sizes[g]))
+                                  for g in range(N_GROUPS)])
+
+    def threshold_dropping(self, g: int, k: int) -> float:
+        """The threshold of group ``g`` that drops its ``k`` least confident points."""
+        s = self.sorted_conf[g]
+        if k <= 0:
+            return 0.0
+        if k >= s.size:
+            return REJECT_ALL
+        return 0.5 * (s[k - 1] + s[k])
+
+    def n_below(self, g: int, t: float) -> int:
+        """Points of group ``g`` that threshold ``t`` drops."""
+        return int(np.searchsorted(self.sorted_conf[g], t, side="left"))
+
+    def caps(self) -> np.ndarray:
+        """The highest threshold of each group (its ``max_drop`` dropped)."""
+        return np.array([self.threshold_dropping(g, self.max_drop[g]) if self.max_drop[g] < self.sizes[g]
+                         else REJECT_ALL for g in range(N_GROUPS)])
+
+
+@dataclass
+class _Candidates:
+    """Every threshold vector evaluated, with its retained fraction and score, in order."""
+
+    retained: list = field(default_factory=list)
+    score: list = field(default_factory=list)
+    thresholds: list = field(default_factory=list)
+
+    def add(self, retained: float, score: float, thr_vec: np.ndarray) -> None:
+        self.retained.append(retained)
+        self.score.append(score)
+        self.thresholds.append(thr_vec)
+
+
+def _greedy_path(evaluate: Callable, groups: _GroupConfidences, candidates: _Candidates, *, step: int,
+                 min_retained: float, n_steps: int, progress: bool) -> tuple[list, list]:
+    """From accepting every point, raise at each step the one group's threshold (by ``step`` points)
+    that scores best, until ``min_retained`` or no group can drop more; every try is a candidate.
+
+    Returns the path's retained fractions and scores, the ungated point first."""
+    thr = np.zeros(N_GROUPS)
+    r0, p0 = evaluate(thr)
+    candidates.add(r0, p0, thr.copy())
+    path_r, path_p = [r0], [p0]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=n_steps, desc="calibrating thresholds", unit="step")
+    retained = r0
+    while retained > min_retained:
+        best = None
+        for g in range(N_GROUPS):
+            k_now = groups.n_below(g, thr[g])
+            if k_now >= groups.max_drop[g]:
+                continue
+            t_new = thr.copy()
+            t_new[g] = groups.threshold_dropping(g, min(groups.max_drop[g], k_now + step))
+            r, p = evaluate(t_new)
+            candidates.add(r, p, t_new)
+            score = p if np.isfinite(p) else -np.inf
+            if best is None or score > best[0]:
+                best = (score, t_new, r, p)
+        if best is None:
+            break
+        thr = best[1]
+        retained = best[2]
+        path_r.append(best[2])
+        path_p.append(best[3])
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return path_r, path_p
+
+
+def _add_global_thresholds(evaluate: Callable, points: _CalibrationPoints, groups: _GroupConfidences,
+                           candidates: _Candidates, *, min_retained: float, n_steps: int) -> None:
+    """The baseline family: one global threshold for every group (each state's capped as above)."""
+    cap = groups.caps()
+    for q in np.linspace(0.0, 1.0 - min_retained, max(2, n_steps + 1)):
+        t = float(np.quantile(points.confidence, q)) if q > 0 else 0.0
+        tv = np.minimum(np.full(N_GROUPS, t), cap)
+        r, p = evaluate(tv)
+        candidates.add(r, p, tv)
+
+
+def _retained_se(points: _CalibrationPoints, thresholds: np.ndarray, lift_index
+                 ) -> tuple[np.ndarray | None, int]:
+    """Standard error across lifts of the retained fraction of each threshold vector (None with
+    fewer than 2 lifts or no ``lift_index``), and the number of lifts."""
+    if lift_index is None:
+        return None, 0
+    n = points.n
+    lift_index = np.asarray(lift_index).reshape(-1)
+    if lift_index.shape != (n,):
+        raise ValueError(f"lift_index must give one lift per point ({n}), got shape {lift_index.shape}")
+    lifts, inv = np.unique(lift_index, return_inverse=True)
+    n_lifts = int(lifts.size)
+    if n_lifts < 2:
+        return None, n_lifts
+    counts = np.bincount(inv, minlength=n_lifts)
+    se = np.zeros(thresholds.shape[0])
+    for k, tv in enumerate(thresholds):
+        per_lift = np.bincount(inv, weights=points.accepted(tv), minlength=n_lifts) / counts
+        se[k] = per_lift.std(ddof=1) / np.sqrt(n_lifts)
+    return se, n_lifts
+
+
 def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pred_mid_m: np.ndarray,
               true_mid_m: np.ndarray, *, lift_index: np.ndarray | None = None, min_retained: float = 0.2,
               min_state_retained: float = 0.25, step_fraction: float = 0.005,
@@ -364,114 +531,26 @@ def calibrate(confidence: np.ndarray, state: np.ndarray, unrely: np.ndarray, pre
     CalibrationCurve
     """
     score_fn = _objective(objective)
-    conf = np.asarray(confidence, dtype=np.float64).reshape(-1)
-    groups = _groups(state, unrely)
-    pred = np.asarray(pred_mid_m, dtype=np.float64)
-    true = np.asarray(true_mid_m, dtype=np.float64)
-    n = conf.shape[0]
-    if groups.shape[0] != n or pred.shape != (n, 3) or true.shape != (n, 3):
-        raise ValueError(f"calibrate needs N points everywhere: confidence {conf.shape}, state/unrely "
-                         f"{groups.shape}, pred {pred.shape}, true {true.shape} (expected (N, 3))")
-    if n < 10:
-        raise ValueError(f"calibrate needs at least 10 validation points, got {n}")
-    if not np.all(np.isfinite(conf)) or not np.all(np.isfinite(pred)) or not np.all(np.isfinite(true)):
-        raise ValueError("calibrate needs finite confidence, pred_mid_m and true_mid_m")
-    if not (0.0 < min_retained < 1.0):
-        raise ValueError(f"min_retained must be in (0, 1), got {min_retained!r}")
-    if not (0.0 < step_fraction <= 0.2):
-        raise ValueError(f"step_fraction must be in (0, 0.2], got {step_fraction!r}")
-    if not (0.0 <= min_state_retained <= 1.0):
-        raise ValueError(f"min_state_retained must be in [0, 1], got {min_state_retained!r}")
-
-    # per group (agreeing points by state, then the UNRELY points), confidences sorted ascending; a
-    # group's threshold sits between its last dropped and its first kept point (or at REJECT_ALL when
-    # all are dropped, 0 when none is)
-    sorted_conf = [np.sort(conf[groups == g]) for g in range(N_GROUPS)]
-    sizes = np.array([s.size for s in sorted_conf])
-    # most points each group may drop
-    max_drop = np.array([sizes[g] if g == UNRELY else int(np.floor((1.0 - min_state_retained) * sizes[g]))
-                         for g in range(N_GROUPS)])
-
-    def thr_for(g: int, k: int) -> float:
-        s = sorted_conf[g]
-        if k <= 0:
-            return 0.0
-        if k >= s.size:
-            return REJECT_ALL
-        return 0.5 * (s[k - 1] + s[k])
-
-    def n_below(g: int, t: float) -> int:
-        return int(np.searchsorted(sorted_conf[g], t, side="left"))
-
-    states = np.asarray(state, np.int64).reshape(-1)
+    points = _calibration_points(confidence, state, unrely, pred_mid_m, true_mid_m)
+    n = points.n
+    _check_calibration_settings(min_retained, step_fraction, min_state_retained)
+    groups = _GroupConfidences(points, min_state_retained)
 
     def evaluate(thr_vec: np.ndarray) -> tuple[float, float]:
-        m = conf >= _point_thresholds(thr_vec, states, groups)
+        m = points.accepted(thr_vec)
         r = float(m.mean())
-        return r, score_fn(pred[m], true[m]) if m.sum() >= 3 else float("nan")
+        return r, score_fn(points.pred_mid_m[m], points.true_mid_m[m]) if m.sum() >= 3 else float("nan")
 
     step = max(1, int(round(step_fraction * n)))
-    thr = np.zeros(N_GROUPS)
-    r0, p0 = evaluate(thr)
-    cand_r, cand_p, cand_t = [r0], [p0], [thr.copy()]
-    path_r, path_p = [r0], [p0]
-
     n_steps = int(math.ceil((1.0 - min_retained) * n / step))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=n_steps, desc="calibrating thresholds", unit="step")
-    retained = r0
-    while retained > min_retained:
-        best = None
-        for g in range(N_GROUPS):
-            k_now = n_below(g, thr[g])
-            if k_now >= max_drop[g]:
-                continue
-            t_new = thr.copy()
-            t_new[g] = thr_for(g, min(max_drop[g], k_now + step))
-            r, p = evaluate(t_new)
-            cand_r.append(r)
-            cand_p.append(p)
-            cand_t.append(t_new)
-            score = p if np.isfinite(p) else -np.inf
-            if best is None or score > best[0]:
-                best = (score, t_new, r, p)
-        if best is None:
-            break
-        thr = best[1]
-        retained = best[2]
-        path_r.append(best[2])
-        path_p.append(best[3])
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    # baseline family: one global threshold for every group (each state's capped as above)
-    cap = np.array([thr_for(g, max_drop[g]) if max_drop[g] < sizes[g] else REJECT_ALL for g in range(N_GROUPS)])
-    for q in np.linspace(0.0, 1.0 - min_retained, max(2, n_steps + 1)):
-        t = float(np.quantile(conf, q)) if q > 0 else 0.0
-        tv = np.minimum(np.full(N_GROUPS, t), cap)
-        r, p = evaluate(tv)
-        cand_r.append(r)
-        cand_p.append(p)
-        cand_t.append(tv)
-    R, P, T = _envelope(np.asarray(cand_r), np.asarray(cand_p), np.asarray(cand_t))
-    se, n_lifts = None, 0
-    if lift_index is not None:
-        lift_index = np.asarray(lift_index).reshape(-1)
-        if lift_index.shape != (n,):
-            raise ValueError(f"lift_index must give one lift per point ({n}), got shape {lift_index.shape}")
-        lifts, inv = np.unique(lift_index, return_inverse=True)
-        n_lifts = int(lifts.size)
-        if n_lifts >= 2:
-            counts = np.bincount(inv, minlength=n_lifts)
-            se = np.zeros(R.shape[0])
-            for k, tv in enumerate(T):
-                m = conf >= _point_thresholds(tv, states, groups)
-                per_lift = np.bincount(inv, weights=m, minlength=n_lifts) / counts
-                se[k] = per_lift.std(ddof=1) / np.sqrt(n_lifts)
-    return CalibrationCurve(retained=R, pcc=P, thresholds=T, ungated_pcc=float(p0), n_points=int(n),
+    candidates = _Candidates()
+    path_r, path_p = _greedy_path(evaluate, groups, candidates, step=step, min_retained=min_retained,
+                                  n_steps=n_steps, progress=progress)
+    _add_global_thresholds(evaluate, points, groups, candidates, min_retained=min_retained, n_steps=n_steps)
+    R, P, T = _envelope(np.asarray(candidates.retained), np.asarray(candidates.score),
+                        np.asarray(candidates.thresholds))
+    se, n_lifts = _retained_se(points, T, lift_index)
+    return CalibrationCurve(retained=R, pcc=P, thresholds=T, ungated_pcc=float(path_p[0]), n_points=int(n),
                             path_retained=np.asarray(path_r), path_pcc=np.asarray(path_p), retained_se=se,
                             n_lifts=n_lifts)
 
