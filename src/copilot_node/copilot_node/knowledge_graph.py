@@ -309,11 +309,37 @@ def load_knowledge_graph(path: str | Path | None = None) -> KnowledgeGraph:
     return graph_from_dict(raw, source=str(path))
 
 
-def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
-    """Build and validate a ``KnowledgeGraph`` from its data (as in the YAML file)."""
-    for key in ("states", "evidence", "transitions"):
-        if key not in raw:
-            raise _err(source, key, None, "present")
+@dataclass
+class _StateSpecs:
+    """The states' descriptions and mean durations (s), in :data:`STATE_NAMES` order."""
+
+    descriptions: tuple
+    mean_duration_s: tuple
+
+
+@dataclass
+class _ResetAndTable:
+    """Initial state, the reset (event and state), and the confidence table's learning states and
+    time constant (s)."""
+
+    initial_state: int
+    reset_event: str
+    reset_to: int
+    table_learn_in: tuple
+    table_time_constant_s: float
+
+
+@dataclass
+class _LabelModelSettings:
+    """How the machine reads the label model's probabilities."""
+
+    min_probability: float
+    unreachable_below: float
+    evidence_exponent: float
+
+
+def _parse_states(raw: dict, source: str) -> _StateSpecs:
+    """The ``states`` list: exactly the motion states, in order, with positive mean durations."""
     st = raw["states"]
     if not isinstance(st, list) or not st:
         raise _err(source, "states", st, "a non-empty list of {name, id, description}")
@@ -329,12 +355,55 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
         raise _err(source, "states[].mean_duration_s", [s.get("mean_duration_s") for s in st], "numbers (s)") from e
     if not all(math.isfinite(d) and d > 0 for d in durations):
         raise _err(source, "states[].mean_duration_s", durations, "> 0 s for every state")
-    sensors = dict(raw.get("sensors") or {})
+    return _StateSpecs(descriptions, durations)
+
+
+def _parse_events(raw: dict, source: str) -> tuple:
+    """The ``events`` the graph uses (default: every known event), each a known one."""
     events = tuple(raw.get("events") or KNOWN_EVENTS)
     for e in events:
         if e not in KNOWN_EVENTS:
             raise _err(source, "events", e, f"one of {list(KNOWN_EVENTS)}")
+    return events
 
+
+def _sensor_evidence(name: str, spec: dict, sensors: dict, source: str) -> Evidence:
+    """A fact read from a sensor: its test, level, minimum duration and slope window checked."""
+    f = f"evidence.{name}"
+    sensor = spec["sensor"]
+    if sensors and sensor not in sensors:
+        raise _err(source, f + ".sensor", sensor, f"one of the sensors {list(sensors)}")
+    test = spec.get("test")
+    if test not in SENSOR_TESTS:
+        raise _err(source, f + ".test", test, f"one of {list(SENSOR_TESTS)}")
+    try:
+        level = float(spec["level"])
+        dur = float(spec.get("min_duration_s", 0.0))
+        slope_w = float(spec.get("slope_window_s", 0.02))
+    except (KeyError, TypeError, ValueError) as e:
+        raise _err(source, f + ".level", spec.get("level"), "a number (the sensor's unit)") from e
+    if not (math.isfinite(level) and dur >= 0 and slope_w > 0):
+        raise _err(source, f, spec, "finite level, min_duration_s >= 0, slope_window_s > 0")
+    return Evidence(name, str(spec.get("description", name)), sensor=sensor, test=test,
+                    level=level, min_duration_s=dur, slope_window_s=slope_w)
+
+
+def _event_evidence(name: str, spec: dict, events: tuple, source: str) -> Evidence:
+    """A fact set by events (until another event, or as a pulse)."""
+    f = f"evidence.{name}"
+    evs = _as_tuple(spec["event"])
+    for e in evs:
+        if e not in events:
+            raise _err(source, f + ".event", e, f"one of the events {list(events)}")
+    until = spec.get("until")
+    if until is not None and until not in events:
+        raise _err(source, f + ".until", until, f"one of the events {list(events)}")
+    return Evidence(name, str(spec.get("description", name)), events=evs, until=until,
+                    pulse=bool(spec.get("pulse", False)))
+
+
+def _parse_evidence(raw: dict, sensors: dict, events: tuple, source: str) -> dict[str, Evidence]:
+    """The ``evidence`` mapping: each fact from exactly one sensor or from events."""
     evidence: dict[str, Evidence] = {}
     for name, spec in (raw["evidence"] or {}).items():
         f = f"evidence.{name}"
@@ -343,33 +412,14 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
         if ("sensor" in spec) == ("event" in spec):
             raise _err(source, f, sorted(spec), "exactly one of 'sensor' or 'event'")
         if "sensor" in spec:
-            sensor = spec["sensor"]
-            if sensors and sensor not in sensors:
-                raise _err(source, f + ".sensor", sensor, f"one of the sensors {list(sensors)}")
-            test = spec.get("test")
-            if test not in SENSOR_TESTS:
-                raise _err(source, f + ".test", test, f"one of {list(SENSOR_TESTS)}")
-            try:
-                level = float(spec["level"])
-                dur = float(spec.get("min_duration_s", 0.0))
-                slope_w = float(spec.get("slope_window_s", 0.02))
-            except (KeyError, TypeError, ValueError) as e:
-                raise _err(source, f + ".level", spec.get("level"), "a number (the sensor's unit)") from e
-            if not (math.isfinite(level) and dur >= 0 and slope_w > 0):
-                raise _err(source, f, spec, "finite level, min_duration_s >= 0, slope_window_s > 0")
-            evidence[name] = Evidence(name, str(spec.get("description", name)), sensor=sensor, test=test,
-                                      level=level, min_duration_s=dur, slope_window_s=slope_w)
+            evidence[name] = _sensor_evidence(name, spec, sensors, source)
         else:
-            evs = _as_tuple(spec["event"])
-            for e in evs:
-                if e not in events:
-                    raise _err(source, f + ".event", e, f"one of the events {list(events)}")
-            until = spec.get("until")
-            if until is not None and until not in events:
-                raise _err(source, f + ".until", until, f"one of the events {list(events)}")
-            evidence[name] = Evidence(name, str(spec.get("description", name)), events=evs, until=until,
-                                      pulse=bool(spec.get("pulse", False)))
+            evidence[name] = _event_evidence(name, spec, events, source)
+    return evidence
 
+
+def _parse_transitions(raw: dict, evidence: dict, source: str) -> tuple[Transition, ...]:
+    """The ``transitions``: moves between two different states, each listed once, on known facts."""
     transitions = []
     seen = set()
     for i, t in enumerate(raw["transitions"] or []):
@@ -390,7 +440,11 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
             if k not in evidence:
                 raise _err(source, f, k, f"one of the evidence names {list(evidence)}")
         transitions.append(Transition(src, dst, all_of, any_of))
+    return tuple(transitions)
 
+
+def _parse_reset_and_table(raw: dict, events: tuple, source: str) -> _ResetAndTable:
+    """``initial_state``, ``reset`` (default: SEARCHING at trial start) and ``table``."""
     init = _state_id(source, "initial_state", raw.get("initial_state", STATE_NAMES[0]), STATE_NAMES)
     reset = raw.get("reset") or {"event": "trial_start", "to": STATE_NAMES[0]}
     if reset.get("event") not in events:
@@ -402,6 +456,11 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
     tau = float(table.get("time_constant_s", 0.5))
     if not tau > 0:
         raise _err(source, "table.time_constant_s", tau, "> 0 (s)")
+    return _ResetAndTable(init, reset["event"], reset_to, learn_in, tau)
+
+
+def _parse_label_model(raw: dict, source: str) -> _LabelModelSettings:
+    """``label_model``: probability floor, unreachable level and evidence exponent, in range."""
     lm = raw.get("label_model") or {}
     p_min = float(lm.get("min_probability", 0.5))
     unreach = float(lm.get("unreachable_below", 1e-3))
@@ -409,13 +468,33 @@ def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
     if not 0.0 <= p_min <= 1.0 or not 0.0 < unreach < 1.0 or not 0.0 < expo <= 1.0:
         raise _err(source, "label_model", lm, "0 <= min_probability <= 1, 0 < unreachable_below < 1 and "
                                               "0 < evidence_exponent <= 1")
+    return _LabelModelSettings(p_min, unreach, expo)
+
+
+def graph_from_dict(raw: dict, source: str = "<dict>") -> KnowledgeGraph:
+    """Build and validate a ``KnowledgeGraph`` from its data (as in the YAML file).
+
+    Its parts are checked in this order (the first bad one raises KnowledgeGraphError naming it):
+    states, events, evidence, transitions, initial state, reset and table, label model.
+    """
+    for key in ("states", "evidence", "transitions"):
+        if key not in raw:
+            raise _err(source, key, None, "present")
+    states = _parse_states(raw, source)
+    sensors = dict(raw.get("sensors") or {})
+    events = _parse_events(raw, source)
+    evidence = _parse_evidence(raw, sensors, events, source)
+    transitions = _parse_transitions(raw, evidence, source)
+    rt = _parse_reset_and_table(raw, events, source)
+    lm = _parse_label_model(raw, source)
     return KnowledgeGraph(name=str(raw.get("name", "knowledge_graph")), version=int(raw.get("version", 1)),
-                          states=STATE_NAMES, state_descriptions=descriptions, initial_state=init,
-                          sensors=sensors, events=events, evidence=evidence, transitions=tuple(transitions),
-                          reset_event=reset["event"], reset_to=reset_to, table_learn_in=learn_in,
-                          table_time_constant_s=tau, state_mean_duration_s=durations,
-                          label_min_probability=p_min, label_unreachable_below=unreach,
-                          label_evidence_exponent=expo,
+                          states=STATE_NAMES, state_descriptions=states.descriptions,
+                          initial_state=rt.initial_state, sensors=sensors, events=events, evidence=evidence,
+                          transitions=transitions, reset_event=rt.reset_event, reset_to=rt.reset_to,
+                          table_learn_in=rt.table_learn_in, table_time_constant_s=rt.table_time_constant_s,
+                          state_mean_duration_s=states.mean_duration_s,
+                          label_min_probability=lm.min_probability, label_unreachable_below=lm.unreachable_below,
+                          label_evidence_exponent=lm.evidence_exponent,
                           source=source, raw=raw)
 
 
