@@ -81,8 +81,12 @@ def _parse_until(items) -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    """Entry point: see the module docstring."""
+_EVENT_FIELDS = ("event", "sample_index", "participant", "series", "lift", "weight_id", "weight_kg", "surface_id",
+                 "stamp_ns")
+
+
+def _parse_args(argv) -> tuple[argparse.Namespace, dict]:
+    """The command line, and the ``--until-samples`` counts by topic (each topic among ``--topics``)."""
     ap = argparse.ArgumentParser(prog="python -m bci_tools.capture", description=__doc__.split("\n")[0])
     ap.add_argument("--topics", nargs="*", default=["/eeg/raw"], help="NeuroFrame topics to capture")
     ap.add_argument("--events", action="store_true", help="also capture /trial/events")
@@ -103,85 +107,114 @@ def main(argv=None) -> int:
             raise SystemExit(f"--until-samples names {t!r}, which is not among --topics {args.topics}")
     if args.until_done:
         args.diagnostics = True
+    return args, until
 
-    from bci_interfaces.msg import NeuroFrame, TrialEvent
-    from diagnostic_msgs.msg import DiagnosticArray
 
-    rclpy.init()
-    node = rclpy.create_node("capture")
-    logs = {t: _NeuroFrameLog() for t in args.topics}
-    events: list = []
-    diags: list[str] = []
-    done_seen = [False]
-    last_msg = [None]
+class _Capture:
+    """What the subscriptions receive: NeuroFrames per topic, trial events, diagnostics statuses, whether
+    a source said it is done, and when the last message arrived (monotonic s, None before the first)."""
 
-    def on_frame(topic):
+    def __init__(self, topics):
+        self.logs = {t: _NeuroFrameLog() for t in topics}
+        self.events: list = []
+        self.diags: list[str] = []
+        self.done_seen = False
+        self.last_msg: float | None = None
+
+    def on_frame(self, topic: str):
         def cb(msg):
-            logs[topic].add(msg)
-            last_msg[0] = time.monotonic()
+            self.logs[topic].add(msg)
+            self.last_msg = time.monotonic()
         return cb
 
-    def on_event(msg):
-        events.append((msg.event, msg.sample_index, msg.participant, msg.series, msg.lift, msg.weight_id,
-                       msg.weight_kg, msg.surface_id, time_msg_to_ns(msg.header.stamp)))
-        last_msg[0] = time.monotonic()
+    def on_event(self, msg) -> None:
+        self.events.append((msg.event, msg.sample_index, msg.participant, msg.series, msg.lift, msg.weight_id,
+                            msg.weight_kg, msg.surface_id, time_msg_to_ns(msg.header.stamp)))
+        self.last_msg = time.monotonic()
 
-    def on_diag(msg):
+    def on_diag(self, msg) -> None:
         for st in msg.status:
-            diags.append(json.dumps({"name": st.name, "level": int.from_bytes(st.level, "little")
-                                     if isinstance(st.level, bytes) else int(st.level),
-                                     "message": st.message, "values": {kv.key: kv.value for kv in st.values}}))
+            self.diags.append(json.dumps({"name": st.name, "level": int.from_bytes(st.level, "little")
+                                          if isinstance(st.level, bytes) else int(st.level),
+                                          "message": st.message, "values": {kv.key: kv.value for kv in st.values}}))
             if st.message.startswith(("done", "stopped")):
-                done_seen[0] = True
+                self.done_seen = True
 
-    subs = [node.create_subscription(NeuroFrame, t, on_frame(t), SIGNAL_QOS) for t in args.topics]
-    if args.events:
-        subs.append(node.create_subscription(TrialEvent, args.events_topic, on_event, EVENT_QOS))
-    if args.diagnostics:
-        subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, STATE_QOS))
+    def subscribe(self, node, args: argparse.Namespace) -> list:
+        """Subscriptions to the NeuroFrame topics, and the events and diagnostics when asked for."""
+        from bci_interfaces.msg import NeuroFrame, TrialEvent
+        from diagnostic_msgs.msg import DiagnosticArray
 
-    def satisfied() -> bool:
-        # after "done", take what is still queued: stop once nothing arrived for 0.5 s
-        return (all(logs[t].samples >= n for t, n in until.items())
-                and (not args.until_done or (done_seen[0] and last_msg[0] is not None
-                                             and time.monotonic() - last_msg[0] > 0.5)))
+        subs = [node.create_subscription(NeuroFrame, t, self.on_frame(t), SIGNAL_QOS) for t in args.topics]
+        if args.events:
+            subs.append(node.create_subscription(TrialEvent, args.events_topic, self.on_event, EVENT_QOS))
+        if args.diagnostics:
+            subs.append(node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, STATE_QOS))
+        return subs
 
+    def satisfied(self, until: dict, until_done: bool) -> bool:
+        """Every ``until`` count reached and (with ``until_done``) a done status followed by 0.5 s quiet:
+        after "done", take what is still queued."""
+        return (all(self.logs[t].samples >= n for t, n in until.items())
+                and (not until_done or (self.done_seen and self.last_msg is not None
+                                        and time.monotonic() - self.last_msg > 0.5)))
+
+    def arrays(self, args: argparse.Namespace) -> dict:
+        """The .npz file's arrays (see the module docstring)."""
+        out = {}
+        for t, log in self.logs.items():
+            out.update(log.arrays(topic_key(t)))
+        if args.events:
+            ev = np.asarray(self.events, dtype=float).reshape(-1, 9)
+            for i, k in enumerate(_EVENT_FIELDS):
+                col = ev[:, i]
+                out[f"events_{k}"] = col if k == "weight_kg" else np.asarray([e[i] for e in self.events], np.int64)
+        if args.diagnostics:
+            out["diagnostics_json"] = np.asarray(self.diags, dtype=str)
+        return out
+
+
+def _spin(node, capture: _Capture, args: argparse.Namespace, until: dict) -> int:
+    """Spin until the ``--until-*`` conditions hold (0), the idle timeout or the timeout (2 when
+    conditions were asked for; 0 otherwise once anything arrived)."""
+    conditional = bool(until or args.until_done)
     t0 = time.monotonic()
     code = 2
-    try:
-        while rclpy.ok():
-            rclpy.spin_once(node, timeout_sec=0.05)
-            if (until or args.until_done) and satisfied():
-                code = 0
-                break
-            now = time.monotonic()
-            if now - t0 > args.timeout:
-                print(f"capture: timeout after {args.timeout:g} s", file=sys.stderr)
-                break
-            if args.idle_timeout > 0 and last_msg[0] is not None and now - last_msg[0] > args.idle_timeout:
-                if not (until or args.until_done):
-                    code = 0
-                break
-        if not (until or args.until_done) and code == 2 and last_msg[0] is not None:
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if conditional and capture.satisfied(until, args.until_done):
             code = 0
+            break
+        now = time.monotonic()
+        if now - t0 > args.timeout:
+            print(f"capture: timeout after {args.timeout:g} s", file=sys.stderr)
+            break
+        if args.idle_timeout > 0 and capture.last_msg is not None and now - capture.last_msg > args.idle_timeout:
+            if not conditional:
+                code = 0
+            break
+    if not conditional and code == 2 and capture.last_msg is not None:
+        code = 0
+    return code
+
+
+def main(argv=None) -> int:
+    """Entry point: see the module docstring."""
+    args, until = _parse_args(argv)
+    rclpy.init()
+    node = rclpy.create_node("capture")
+    capture = _Capture(args.topics)
+    capture.subscribe(node, args)  # the node holds the subscriptions
+    code = 2
+    try:
+        code = _spin(node, capture, args, until)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0 if not (until or args.until_done) else code
     finally:
-        out = {}
-        for t, log in logs.items():
-            out.update(log.arrays(topic_key(t)))
-        if args.events:
-            ev = np.asarray(events, dtype=float).reshape(-1, 9)
-            for i, k in enumerate(["event", "sample_index", "participant", "series", "lift", "weight_id",
-                                   "weight_kg", "surface_id", "stamp_ns"]):
-                col = ev[:, i]
-                out[f"events_{k}"] = col if k == "weight_kg" else np.asarray([e[i] for e in events], np.int64)
-        if args.diagnostics:
-            out["diagnostics_json"] = np.asarray(diags, dtype=str)
-        np.savez(args.out, **out)
-        summary = {t: logs[t].samples for t in args.topics}
-        print(f"capture: {summary} samples, {len(events)} events, {len(diags)} diagnostics -> {args.out}",
-              flush=True)
+        np.savez(args.out, **capture.arrays(args))
+        summary = {t: capture.logs[t].samples for t in args.topics}
+        print(f"capture: {summary} samples, {len(capture.events)} events, {len(capture.diags)} diagnostics "
+              f"-> {args.out}", flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return code
