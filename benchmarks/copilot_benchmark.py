@@ -250,98 +250,138 @@ def _compute_latency(copilot, decoder, sel, settings) -> tuple:
             "mean_ms": float(a.mean())}, pred, ws
 
 
-def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float, out: Path) -> dict:
-    import rclpy
-    from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS, array_to_neuroframe,
-                                            ns_to_time_msg, wait_for_subscribers)
-    from bci_data.series import recording
-    from eeg_source_node.replay_plan import ReplayPlan
-
+def _start_copilot_node(copilot, cop_path: Path, out: Path) -> subprocess.Popen:
+    """The copilot node as a process of its own on a fresh local ROS domain (this process joins it
+    too), its output in ``out``/copilot_node_benchmark.log."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(1, 101)), PYTHONUNBUFFERED="1",
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     log = open(out / "copilot_node_benchmark.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "copilot_node.copilot_node", "--ros-args", "-p",
+    return subprocess.Popen([sys.executable, "-m", "copilot_node.copilot_node", "--ros-args", "-p",
                              f"checkpoint:={cop_path}", "-p", f"sensor_mode:={copilot.sensor_mode}", "-p", "threads:=1",
                              "-p", "diagnostics_period_s:=0.5"],
                             env=env, stdout=log, stderr=subprocess.STDOUT)
-    rclpy.init()
-    node = rclpy.create_node("copilot_benchmark_driver")
-    pubs = {"eeg": node.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_QOS),
-            "sensors": node.create_publisher(NeuroFrame, "/sensors/grasp", SIGNAL_QOS),
-            "events": node.create_publisher(TrialEvent, "/trial/events", EVENT_QOS),
-            "hand": node.create_publisher(HandEstimate, "/decoder/hand", RESULT_QOS)}
-    if copilot.uses_emg:
-        pubs["emg"] = node.create_publisher(NeuroFrame, "/emg/raw", SIGNAL_QOS)
-    if copilot.sensor_mode == "none":  # an EEG-only copilot takes no sensor stream
-        del pubs["sensors"]
-    sent: dict[int, float] = {}
-    got: dict[int, float] = {}
-    diags = []
-    node.create_subscription(CopilotVerdict, "/copilot/verdict",
-                             lambda m: got.setdefault(int(m.window_last_sample), time.perf_counter()), RESULT_QOS)
 
-    def on_diag(msg):
+
+class _LatencyDriver:
+    """The benchmark's ROS node: publishers of the copilot's inputs (EEG, EMG when it fuses it, the
+    grasp sensors unless EEG-only, events, the decoder's hand estimates), and what comes back: when
+    each hand estimate was sent and its verdict received (perf_counter s, by window last sample), and
+    the copilot node's diagnostics."""
+
+    def __init__(self, copilot):
+        import rclpy
+        from bci_interfaces.msg import CopilotVerdict, HandEstimate, NeuroFrame, TrialEvent
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from bci_common.ros_common import EVENT_QOS, RESULT_QOS, SIGNAL_QOS, STATE_QOS
+
+        rclpy.init()
+        self.node = node = rclpy.create_node("copilot_benchmark_driver")
+        self.pubs = {"eeg": node.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_QOS),
+                     "sensors": node.create_publisher(NeuroFrame, "/sensors/grasp", SIGNAL_QOS),
+                     "events": node.create_publisher(TrialEvent, "/trial/events", EVENT_QOS),
+                     "hand": node.create_publisher(HandEstimate, "/decoder/hand", RESULT_QOS)}
+        if copilot.uses_emg:
+            self.pubs["emg"] = node.create_publisher(NeuroFrame, "/emg/raw", SIGNAL_QOS)
+        if copilot.sensor_mode == "none":  # an EEG-only copilot takes no sensor stream
+            del self.pubs["sensors"]
+        self.sent: dict[int, float] = {}
+        self.got: dict[int, float] = {}
+        self.diags: list[dict] = []
+        node.create_subscription(CopilotVerdict, "/copilot/verdict",
+                                 lambda m: self.got.setdefault(int(m.window_last_sample), time.perf_counter()),
+                                 RESULT_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATE_QOS)
+
+    def _on_diag(self, msg) -> None:
         for st in msg.status:
             if st.name == "copilot_node":
-                diags.append({kv.key: kv.value for kv in st.values})
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, STATE_QOS)
-    try:
-        if not wait_for_subscribers(node, pubs.values(), 120.0):
-            raise RuntimeError(f"copilot node did not subscribe; see {out / 'copilot_node_benchmark.log'}")
-        plan = ReplayPlan(recording(*sel), chunk_samples=10)
-        k = 0
-        t_start = time.perf_counter()
-        for step in plan.iter_steps():
-            due = t_start + step.end_time_s / speed
-            while time.perf_counter() < due:
-                rclpy.spin_once(node, timeout_sec=max(0.0, min(0.002, due - time.perf_counter())))
-            wall = time.time_ns()
-            for name, chunk in step.chunks.items():
-                if name == "kinematics" or name not in pubs:
-                    continue
-                spec = plan.streams[name]
-                names = spec.channel_names
-                pubs[name].publish(array_to_neuroframe(chunk.data, first_sample=chunk.first_sample,
-                                                       sampling_rate=spec.rate_hz, channel_names=names,
-                                                       unit=spec.unit, stamp_ns=int(chunk.first_sample * 2e6),
-                                                       source_wall_ns=wall))
-            for ev in step.events:
-                m = TrialEvent()
-                m.event, m.event_name, m.sample_index = ev.event, ev.event_name, ev.sample_index
-                pubs["events"].publish(m)
-            end = step.eeg_first_sample + step.eeg_n_samples
-            while k < len(ws.last_sample) and ws.last_sample[k] < end:
-                last = int(ws.last_sample[k])
-                h = HandEstimate()
-                h.header.stamp = ns_to_time_msg(int((last + copilot.delay_samples) * 2e6))
-                h.header.frame_id = "way_eeg_gal"
-                y = pred[k]
-                h.index.x, h.index.y, h.index.z = (float(v) for v in y[:3])
-                h.thumb.x, h.thumb.y, h.thumb.z = (float(v) for v in y[3:])
-                h.window_first_sample, h.window_last_sample = last - copilot.window + 1, last
-                h.delay_s = copilot.delay_samples / 500.0
-                h.source_wall_time = ns_to_time_msg(wall)
-                h.model_id = copilot.decoder_id
-                h.uses_emg = copilot.uses_emg
-                sent[last] = time.perf_counter()
-                pubs["hand"].publish(h)
-                k += 1
-        end_wait = time.perf_counter() + 30
-        while len(got) < len(sent) and time.perf_counter() < end_wait:
-            rclpy.spin_once(node, timeout_sec=0.02)
-        t_diag = time.perf_counter() + 1.5
-        while time.perf_counter() < t_diag:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    finally:
-        node.destroy_node()
+                self.diags.append({kv.key: kv.value for kv in st.values})
+
+    def spin_for(self, seconds: float, timeout_sec: float, until=None) -> None:
+        """Spin for ``seconds`` or until ``until()`` holds."""
+        import rclpy
+
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end and not (until and until()):
+            rclpy.spin_once(self.node, timeout_sec=timeout_sec)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.node.destroy_node()
         rclpy.try_shutdown()
-        stop_process(proc, 20.0)
+
+
+def _hand_estimate(copilot, last: int, y: np.ndarray, wall_ns: int):
+    """The decoder's HandEstimate for the window ending at sample ``last``: prediction ``y`` (6,) m."""
+    from bci_interfaces.msg import HandEstimate
+    from bci_common.ros_common import ns_to_time_msg
+
+    h = HandEstimate()
+    h.header.stamp = ns_to_time_msg(int((last + copilot.delay_samples) * 2e6))
+    h.header.frame_id = "way_eeg_gal"
+    h.index.x, h.index.y, h.index.z = (float(v) for v in y[:3])
+    h.thumb.x, h.thumb.y, h.thumb.z = (float(v) for v in y[3:])
+    h.window_first_sample, h.window_last_sample = last - copilot.window + 1, last
+    h.delay_s = copilot.delay_samples / 500.0
+    h.source_wall_time = ns_to_time_msg(wall_ns)
+    h.model_id = copilot.decoder_id
+    h.uses_emg = copilot.uses_emg
+    return h
+
+
+def _publish_step(driver: _LatencyDriver, plan, step, wall_ns: int) -> None:
+    """One replay step's signal chunks (those the copilot takes) and trial events."""
+    from bci_interfaces.msg import TrialEvent
+    from bci_common.ros_common import array_to_neuroframe
+
+    for name, chunk in step.chunks.items():
+        if name == "kinematics" or name not in driver.pubs:
+            continue
+        spec = plan.streams[name]
+        driver.pubs[name].publish(array_to_neuroframe(chunk.data, first_sample=chunk.first_sample,
+                                                      sampling_rate=spec.rate_hz, channel_names=spec.channel_names,
+                                                      unit=spec.unit, stamp_ns=int(chunk.first_sample * 2e6),
+                                                      source_wall_ns=wall_ns))
+    for ev in step.events:
+        m = TrialEvent()
+        m.event, m.event_name, m.sample_index = ev.event, ev.event_name, ev.sample_index
+        driver.pubs["events"].publish(m)
+
+
+def _replay_lift(driver: _LatencyDriver, copilot, sel, pred, ws, speed: float) -> None:
+    """Replay the recording of ``sel`` at ``speed`` x real time, and with it the decoder's predictions
+    ``pred`` of the windows ``ws`` once their last sample has been sent."""
+    import rclpy
+    from bci_data.series import recording
+    from eeg_source_node.replay_plan import ReplayPlan
+
+    plan = ReplayPlan(recording(*sel), chunk_samples=10)
+    k = 0
+    t_start = time.perf_counter()
+    for step in plan.iter_steps():
+        due = t_start + step.end_time_s / speed
+        while time.perf_counter() < due:
+            rclpy.spin_once(driver.node, timeout_sec=max(0.0, min(0.002, due - time.perf_counter())))
+        wall = time.time_ns()
+        _publish_step(driver, plan, step, wall)
+        end = step.eeg_first_sample + step.eeg_n_samples
+        while k < len(ws.last_sample) and ws.last_sample[k] < end:
+            last = int(ws.last_sample[k])
+            h = _hand_estimate(copilot, last, pred[k], wall)
+            driver.sent[last] = time.perf_counter()
+            driver.pubs["hand"].publish(h)
+            k += 1
+
+
+def _latency_summary(driver: _LatencyDriver, speed: float) -> dict:
+    """Round trips (ms) of the hand estimates to their verdicts, and the node's own latency figures
+    from its last diagnostics."""
+    sent, got = driver.sent, driver.got
     rt = np.array([got[s] - sent[s] for s in sent if s in got]) * 1e3
-    d = diags[-1] if diags else {}
+    d = driver.diags[-1] if driver.diags else {}
     return {"points_sent": len(sent), "verdicts": len(got), "speed": speed,
             "round_trip_p50_ms": float(np.percentile(rt, 50)) if rt.size else None,
             "round_trip_p99_ms": float(np.percentile(rt, 99)) if rt.size else None,
@@ -351,6 +391,25 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
             else None,
             "unmatched_windows": d.get("unmatched_windows"), "late_events": d.get("late_events"),
             "retained_fraction": d.get("retained_fraction")}
+
+
+def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float, out: Path) -> dict:
+    """The copilot node's latency over ROS: replay lift ``sel`` into a running copilot node with the
+    decoder's predictions ``pred`` of windows ``ws``, and time each verdict."""
+    from bci_common.ros_common import wait_for_subscribers
+
+    proc = _start_copilot_node(copilot, cop_path, out)
+    driver = _LatencyDriver(copilot)
+    try:
+        if not wait_for_subscribers(driver.node, driver.pubs.values(), 120.0):
+            raise RuntimeError(f"copilot node did not subscribe; see {out / 'copilot_node_benchmark.log'}")
+        _replay_lift(driver, copilot, sel, pred, ws, speed)
+        driver.spin_for(30.0, 0.02, until=lambda: len(driver.got) >= len(driver.sent))
+        driver.spin_for(1.5, 0.05)
+    finally:
+        driver.close()
+        stop_process(proc, 20.0)
+    return _latency_summary(driver, speed)
 
 
 def main(argv=None) -> int:
