@@ -126,6 +126,155 @@ class FitResult:
     best_state: dict = field(repr=False, default_factory=dict)
 
 
+class _Validator:
+    """The validation score of the model as it is (``-inf`` when not finite), and the other figures
+    a dict-valued score function returns (``shown``: on the bar and in the history)."""
+
+    def __init__(self, model: torch.nn.Module, val_batches: Iterable, score_fn: Callable, device):
+        self.model, self.val_batches, self.score_fn, self.device = model, val_batches, score_fn, device
+        self.shown: dict = {}
+
+    def __call__(self) -> float:
+        pred, tgt = predict(self.model, self.val_batches, self.device)
+        r = self.score_fn(pred, tgt)
+        if isinstance(r, dict):
+            self.shown.clear()
+            self.shown.update({k: float(v) for k, v in r.items() if k != "score"})
+            r = r["score"]
+        s = float(r)
+        return s if math.isfinite(s) else -math.inf
+
+    def postfix(self, loss) -> dict:
+        d = {"loss": loss}
+        d.update({k: f"{v:.3f}" for k, v in self.shown.items()})
+        return d
+
+
+@dataclass
+class _Selection:
+    """Model selection over a fit: the best validation score so far, its weights and epoch, the
+    evaluations since, and the history of every evaluation."""
+
+    score_name: str
+    best_score: float
+    best_state: dict
+    best_epoch: int = 0
+    since_best: int = 0
+    history: list = field(default_factory=list)
+
+    @classmethod
+    def of_untrained(cls, model: torch.nn.Module, validator: _Validator, score_name: str) -> "_Selection":
+        """The selection before training: the model as it is, evaluated, is the best so far (epoch 0)."""
+        best_score = validator()
+        selection = cls(score_name, best_score, copy.deepcopy(model.state_dict()))
+        selection.history.append({"epoch": 0, "train_loss": float("nan"), score_name: best_score,
+                                  **validator.shown, "seconds": 0.0})
+        return selection
+
+    def record(self, model: torch.nn.Module, score: float, epoch: int, epoch_label: float, train_loss: float,
+               shown: dict, seconds: float) -> None:
+        """Add an evaluation at ``epoch_label`` (fractional epoch); keep the weights when it is the best."""
+        self.history.append({"epoch": epoch_label, "train_loss": train_loss, self.score_name: score, **shown,
+                             "seconds": seconds})
+        if score > self.best_score:
+            self.best_score, self.best_epoch, self.since_best = score, epoch, 0
+            self.best_state = copy.deepcopy(model.state_dict())
+        else:
+            self.since_best += 1
+
+
+def _check_fit_counts(**counts: int) -> None:
+    """ValueError naming the first of :func:`fit`'s counts below 1."""
+    for name, value in counts.items():
+        if int(value) < 1:
+            raise ValueError(f"{name} must be >= 1, got {value!r}")
+
+
+def _length_or_none(batches: Iterable) -> int | None:
+    """Batches per epoch, None when the batches do not say."""
+    try:
+        return len(batches)  # type: ignore[arg-type]
+    except TypeError:
+        return None
+
+
+def _evaluation_batches(n_batches: int | None, evals_per_epoch: int) -> set:
+    """The (1-based) batches of an epoch after which to evaluate, evenly spread; none for batches of
+    unknown length (they are evaluated once at each epoch's end)."""
+    if not n_batches:
+        return set()
+    return {max(1, round(n_batches * (k + 1) / evals_per_epoch)) for k in range(evals_per_epoch)}
+
+
+def _train_step(model: torch.nn.Module, opt: torch.optim.Optimizer, loss_fn: Callable, inputs, target, *,
+                device, grad_clip_norm: float | None, epoch: int, batch: int) -> float:
+    """One optimiser step on a batch; its loss (FloatingPointError when not finite)."""
+    inputs, target = _to(inputs, device), target.to(device)
+    opt.zero_grad(set_to_none=True)
+    out = _call(model, inputs)
+    loss = loss_fn(out, target)
+    if not torch.isfinite(loss):
+        raise FloatingPointError(f"training loss became {float(loss)} at epoch {epoch}, batch {batch}; "
+                                 "lower the learning rate")
+    loss.backward()
+    if grad_clip_norm:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip_norm)
+    opt.step()
+    return loss.detach().item()
+
+
+class _FitLoop:
+    """The epochs of :func:`fit`: training steps, evaluations at the chosen batches (or at each
+    epoch's end for batches of unknown length), early stopping and the time budget."""
+
+    def __init__(self, model, train_batches, opt, loss_fn, validator: _Validator, selection: _Selection, bar, *,
+                 n_batches: int | None, eval_at: set, patience: int, max_time_s: float | None, device,
+                 grad_clip_norm: float | None):
+        self.model, self.train_batches, self.opt, self.loss_fn = model, train_batches, opt, loss_fn
+        self.validator, self.selection, self.bar = validator, selection, bar
+        self.n_batches, self.eval_at, self.patience = n_batches, eval_at, patience
+        self.max_time_s, self.device, self.grad_clip_norm = max_time_s, device, grad_clip_norm
+        self.t0 = time.perf_counter()
+        self.seen, self.step_s = 0, 0.0
+        self.stopped_early = False
+
+    def _out_of_time(self) -> bool:
+        return self.max_time_s is not None and time.perf_counter() - self.t0 > self.max_time_s
+
+    def _evaluate(self, epoch: int, epoch_label: float, train_loss: float) -> None:
+        score = self.validator()
+        self.selection.record(self.model, score, epoch, epoch_label, train_loss, self.validator.shown,
+                              time.perf_counter() - self.t0)
+
+    def run_epoch(self, epoch: int) -> bool:
+        """Train one epoch; whether training stops after it."""
+        self.model.train()
+        losses = []
+        stop = False
+        for b, (inputs, target) in enumerate(self.train_batches, start=1):
+            t_step = time.perf_counter()
+            losses.append(_train_step(self.model, self.opt, self.loss_fn, inputs, target, device=self.device,
+                                      grad_clip_norm=self.grad_clip_norm, epoch=epoch, batch=b))
+            self.seen += int(target.shape[0])
+            self.step_s += time.perf_counter() - t_step
+            self.bar.update(1)
+            last_of_epoch = self.n_batches is not None and b == self.n_batches
+            if b in self.eval_at or self._out_of_time():
+                self._evaluate(epoch, round(epoch - 1 + b / (self.n_batches or 1), 3), float(np.mean(losses)))
+                self.bar.set_postfix(self.validator.postfix(f"{np.mean(losses):.4f}"))
+                if self.selection.since_best >= self.patience:
+                    self.stopped_early, stop = True, True
+                if self._out_of_time():
+                    stop = True
+                if stop and not last_of_epoch:
+                    break
+        if self.n_batches is None:  # unknown length: evaluate once per epoch
+            self._evaluate(epoch, epoch, float(np.mean(losses)) if losses else float("nan"))
+            stop = self.selection.since_best >= self.patience or self._out_of_time()
+            self.stopped_early = self.selection.since_best >= self.patience
+        return stop
+
+
 def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, *,
         loss_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
         score_fn: Callable[[torch.Tensor, torch.Tensor], float],
@@ -178,113 +327,30 @@ def fit(model: torch.nn.Module, train_batches: Iterable, val_batches: Iterable, 
     """
     from tqdm.auto import tqdm
 
-    if int(max_epochs) < 1:
-        raise ValueError(f"max_epochs must be >= 1, got {max_epochs!r}")
-    if int(patience) < 1:
-        raise ValueError(f"patience must be >= 1, got {patience!r}")
-    if int(evals_per_epoch) < 1:
-        raise ValueError(f"evals_per_epoch must be >= 1, got {evals_per_epoch!r}")
+    _check_fit_counts(max_epochs=max_epochs, patience=patience, evals_per_epoch=evals_per_epoch)
     seed_everything(seed)
     model.to(device)
     opt = optimizer or torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
-    try:
-        n_batches = len(train_batches)  # type: ignore[arg-type]
-    except TypeError:
-        n_batches = None
-    eval_at = set()
-    if n_batches:
-        eval_at = {max(1, round(n_batches * (k + 1) / evals_per_epoch)) for k in range(evals_per_epoch)}
-
-    shown: dict = {}
-
-    def evaluate() -> float:
-        pred, tgt = predict(model, val_batches, device)
-        r = score_fn(pred, tgt)
-        if isinstance(r, dict):
-            shown.clear()
-            shown.update({k: float(v) for k, v in r.items() if k != "score"})
-            r = r["score"]
-        s = float(r)
-        return s if math.isfinite(s) else -math.inf
-
-    def postfix(loss) -> dict:
-        d = {"loss": loss}
-        d.update({k: f"{v:.3f}" for k, v in shown.items()})
-        return d
-
-    best_score = evaluate()
-    best_state = copy.deepcopy(model.state_dict())
-    best_epoch = 0
-    history: list[dict] = [{"epoch": 0, "train_loss": float("nan"), score_name: best_score, **shown, "seconds": 0.0}]
-    since_best = 0
-    t0 = time.perf_counter()
-    seen = 0
-    step_s = 0.0
-    stopped_early = False
-    epochs_run = 0
+    n_batches = _length_or_none(train_batches)
+    validator = _Validator(model, val_batches, score_fn, device)
+    selection = _Selection.of_untrained(model, validator, score_name)
     bar = tqdm(total=(n_batches or 0) * int(max_epochs) or None, desc=desc, unit="batch", dynamic_ncols=True,
                mininterval=1.0, disable=not progress)
-    bar.set_postfix(postfix("-"))
-    stop = False
+    bar.set_postfix(validator.postfix("-"))
+    loop = _FitLoop(model, train_batches, opt, loss_fn, validator, selection, bar, n_batches=n_batches,
+                    eval_at=_evaluation_batches(n_batches, evals_per_epoch), patience=patience,
+                    max_time_s=max_time_s, device=device, grad_clip_norm=grad_clip_norm)
+    epochs_run = 0
     for epoch in range(1, int(max_epochs) + 1):
-        model.train()
-        losses = []
         epochs_run = epoch
-        for b, (inputs, target) in enumerate(train_batches, start=1):
-            t_step = time.perf_counter()
-            inputs, target = _to(inputs, device), target.to(device)
-            opt.zero_grad(set_to_none=True)
-            out = _call(model, inputs)
-            loss = loss_fn(out, target)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f"training loss became {float(loss)} at epoch {epoch}, batch {b}; "
-                                         "lower the learning rate")
-            loss.backward()
-            if grad_clip_norm:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip_norm)
-            opt.step()
-            losses.append(loss.detach().item())
-            seen += int(target.shape[0])
-            step_s += time.perf_counter() - t_step
-            bar.update(1)
-            last_of_epoch = n_batches is not None and b == n_batches
-            out_of_time = max_time_s is not None and time.perf_counter() - t0 > max_time_s
-            if b in eval_at or out_of_time:
-                score = evaluate()
-                frac = epoch - 1 + b / (n_batches or 1)
-                history.append({"epoch": round(frac, 3), "train_loss": float(np.mean(losses)), score_name: score,
-                                **shown, "seconds": time.perf_counter() - t0})
-                if score > best_score:
-                    best_score, best_epoch, since_best = score, epoch, 0
-                    best_state = copy.deepcopy(model.state_dict())
-                else:
-                    since_best += 1
-                bar.set_postfix(postfix(f"{np.mean(losses):.4f}"))
-                if since_best >= patience:
-                    stopped_early, stop = True, True
-                if max_time_s is not None and time.perf_counter() - t0 > max_time_s:
-                    stop = True
-                if stop and not last_of_epoch:
-                    break
-        if n_batches is None:  # unknown length: evaluate once per epoch
-            score = evaluate()
-            history.append({"epoch": epoch, "train_loss": float(np.mean(losses)) if losses else float("nan"),
-                            score_name: score, **shown, "seconds": time.perf_counter() - t0})
-            if score > best_score:
-                best_score, best_epoch, since_best = score, epoch, 0
-                best_state = copy.deepcopy(model.state_dict())
-            else:
-                since_best += 1
-            stop = since_best >= patience or (max_time_s is not None and time.perf_counter() - t0 > max_time_s)
-            stopped_early = since_best >= patience
-        if stop:
+        if loop.run_epoch(epoch):
             break
     bar.close()
-    train_s = time.perf_counter() - t0
-    model.load_state_dict(best_state)
+    train_s = time.perf_counter() - loop.t0
+    model.load_state_dict(selection.best_state)
     model.eval()
-    return FitResult(best_epoch, best_score, history, epochs_run, stopped_early, train_s,
-                     seen / step_s if step_s > 0 else float("nan"), best_state)
+    return FitResult(selection.best_epoch, selection.best_score, selection.history, epochs_run, loop.stopped_early,
+                     train_s, loop.seen / loop.step_s if loop.step_s > 0 else float("nan"), selection.best_state)
 
 
 @dataclass
