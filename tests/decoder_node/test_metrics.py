@@ -6,7 +6,7 @@ import pytest
 
 from bci_data.series import LiftRecord
 from decoder_node.training_data import Normalisation, build_window_index
-from decoder_node.metrics import (mean_predictor_metrics, midpoint, pcc, pcc_overall, pcc_per_axis,
+from decoder_node.metrics import (mean_predictor_metrics, midpoint, pcc, concatenated_pcc, pcc_per_axis,
                                   regression_metrics, rmse)
 from decoder_node.ridge import fit_ridge
 
@@ -21,9 +21,9 @@ def test_pcc_and_rmse_on_known_values():
     c = pcc(true + 0.01 * np.random.default_rng(0).normal(size=true.shape), true)
     assert set(c) == {"x", "y", "z", "overall"} and min(c.values()) > 0.99
     # overall = PCC of the concatenated columns
-    assert pcc_overall(true, true) == pytest.approx(1.0)
+    assert concatenated_pcc(true, true) == pytest.approx(1.0)
     shuffled = true[::-1]
-    np.testing.assert_allclose(pcc_overall(shuffled, true), np.corrcoef(shuffled.T.ravel(), true.T.ravel())[0, 1])
+    np.testing.assert_allclose(concatenated_pcc(shuffled, true), np.corrcoef(shuffled.T.ravel(), true.T.ravel())[0, 1])
 
 
 def test_regression_metrics_in_cm_and_normalised_units():
@@ -109,7 +109,7 @@ def test_headline_metrics_agree_with_the_pooled_figures_and_give_intervals_over_
         assert h[f"pcc_{a}_lo"] < h[f"pcc_{a}"] < h[f"pcc_{a}_hi"]
     assert h["pcc_mean"] == pytest.approx(per_axis.mean(), abs=1e-9)
     assert h["rmse_cm"] == pytest.approx(float(rmse(mp, mt, axis=None)) * 100, rel=1e-9)
-    assert h["pcc_concat_paper"] == pytest.approx(pcc_overall(mp, mt), abs=1e-9)
+    assert h["pcc_concat_paper"] == pytest.approx(concatenated_pcc(mp, mt), abs=1e-9)
     assert h["rmse_cm_lo"] < h["rmse_cm"] < h["rmse_cm_hi"] and h["rmse_cm_gain_lo"] > 0
     assert h["n_lifts"] == 20 and h["n_points"] == 1200
     assert headline_point(mp, mt)["pcc_mean"] == pytest.approx(h["pcc_mean"], abs=1e-9)

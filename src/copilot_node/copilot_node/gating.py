@@ -323,9 +323,9 @@ def _objective(name: str):
     if name == "pcc_mean":
         return calibration_pcc
     if name == "pcc_concat_paper":
-        from decoder_node.metrics import pcc_overall
+        from decoder_node.metrics import concatenated_pcc
 
-        return lambda p, t: pcc_overall(p, t) if p.shape[0] >= 3 else float("nan")
+        return lambda p, t: concatenated_pcc(p, t) if p.shape[0] >= 3 else float("nan")
     raise ValueError(f"objective must be one of {OBJECTIVES}, got {name!r}")
 
 

@@ -546,7 +546,7 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
                 raise ValueError(f"fold {k + 1}: {shared['inputs']:.1%} of the held-out input samples lie in the "
                                  "fold decoder's training lifts; load the lifts through bci_data.series")
             fold_info.append({"held_out": [lift_key(x) for x in held_keys],
-                              "val_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
+                              "val_concatenated_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
                               "held_out_median_error_m": float(np.median(np.concatenate(errs))),
                               "held_out_samples_shared_with_training": shared})
             del fold_dec

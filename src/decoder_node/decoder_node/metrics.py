@@ -20,7 +20,7 @@ import numpy as np
 
 from bci_data.kinematics import midpoint  # noqa: F401 - one midpoint, re-exported for callers here
 
-__all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "pcc_overall",
+__all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "concatenated_pcc",
            "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",
            "headline_point", "split_by_lift", "format_headline", "bootstrap_lift_counts", "HEADLINE_LABELS",
            "point_statistics", "figures_from_statistics", "subset_figures", "run_accuracy", "lift_statistics",
@@ -83,8 +83,9 @@ def pcc_per_axis(pred, true) -> np.ndarray:
     return np.array([_pearson(p[:, j], t[:, j]) for j in range(p.shape[1])])
 
 
-def pcc_overall(pred, true) -> float:
-    """Pearson correlation of all columns concatenated (x then y then z)."""
+def concatenated_pcc(pred, true) -> float:
+    """Pearson correlation of all columns concatenated (x then y then z): the paper's PCC, stored
+    under the key ``pcc_overall`` in the metrics (and ``pcc_concat_paper`` in the headline)."""
     p, t = _check_pair(pred, true)
     return _pearson(p.T.ravel(), t.T.ravel())
 
@@ -112,7 +113,7 @@ def pcc(pred, true, axes: Sequence[str] = AXES) -> dict:
     if len(axes) != p.shape[1]:
         axes = tuple(f"c{j}" for j in range(p.shape[1]))
     out = {a: float(v) for a, v in zip(axes, pcc_per_axis(p, t))}
-    out["overall"] = pcc_overall(p, t)
+    out["overall"] = concatenated_pcc(p, t)
     return out
 
 

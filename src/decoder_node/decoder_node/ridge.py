@@ -142,7 +142,9 @@ def fit_ridge(train_index, val_index, *, window: int, use_emg: bool, n_eeg_chann
     Returns
     -------
     model : RidgeDecoder
-    info : dict with ``alpha`` (chosen), ``val_pcc_by_alpha``, ``n_features``
+    info : dict with ``alpha`` (chosen), ``best_val_pcc_mean`` (its validation midpoint PCC, mean
+        over axes), ``val_mse``, ``val_by_alpha`` (``val_mse`` and ``val_pcc_mean`` per penalty),
+        ``n_features``, ``bin_samples``
     """
     if not alphas:
         raise ValueError("alphas must hold at least one penalty")
@@ -167,11 +169,11 @@ def fit_ridge(train_index, val_index, *, window: int, use_emg: bool, n_eeg_chann
         W = evecs @ (ZtY / (evals + a)[:, None])
         pv = Zv @ W + ym
         val_mse = float(np.mean((pv - Yv) ** 2))
-        scores[f"{a:.4g}"] = {"val_mse": val_mse, "val_pcc": mean_axis_pcc(midpoint(pv), midpoint(Yv))}
+        scores[f"{a:.4g}"] = {"val_mse": val_mse, "val_pcc_mean": mean_axis_pcc(midpoint(pv), midpoint(Yv))}
         if -val_mse > best[0]:
             best = (-val_mse, a, W)
     _, a, W = best
-    s = scores[f"{a:.4g}"]["val_pcc"]
+    s = scores[f"{a:.4g}"]["val_pcc_mean"]
     model.alpha = float(a)
     with torch.no_grad():
         model.feature_mean.copy_(torch.from_numpy(mu).float())
@@ -179,6 +181,6 @@ def fit_ridge(train_index, val_index, *, window: int, use_emg: bool, n_eeg_chann
         model.linear.weight.copy_(torch.from_numpy(W.T).float())
         model.linear.bias.copy_(torch.from_numpy(ym).float())
     model.eval()
-    return model, {"alpha": float(a), "best_val_pcc": float(s), "val_mse": scores[f"{a:.4g}"]["val_mse"],
+    return model, {"alpha": float(a), "best_val_pcc_mean": float(s), "val_mse": scores[f"{a:.4g}"]["val_mse"],
                    "val_by_alpha": scores,
                    "n_features": int(Z.shape[1]), "bin_samples": int(bin_samples)}

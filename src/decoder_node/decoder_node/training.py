@@ -78,14 +78,14 @@ def midpoint_pcc_score(pred: torch.Tensor, target: torch.Tensor) -> float:
 
 def hand_validation_score(pred: torch.Tensor, target: torch.Tensor) -> dict:
     """Selection score for hand regression: minus the validation MSE (normalised targets), shown with
-    the validation midpoint PCC (mean over axes).
+    the validation midpoint PCC, mean over axes (``val_pcc_mean``).
 
     The MSE is what training minimises and punishes both poor tracking and wrong scale; the
     "overall" PCC (axes concatenated) would not do for selection, as the offsets between the axes'
     means alone give it a high value.
     """
     mse = float(torch.mean((pred.double() - target.double()) ** 2))
-    return {"score": -mse, "val_mse": mse, "val_pcc": midpoint_pcc_score(pred, target)}
+    return {"score": -mse, "val_mse": mse, "val_pcc_mean": midpoint_pcc_score(pred, target)}
 
 
 def neg_loss_score(loss_fn: Callable) -> Callable:
@@ -485,7 +485,7 @@ def train_decoder(records: Sequence[LiftRecord], cfg: TrainConfig, *, split: Spl
         net.to("cpu")
         best = next((h for h in result.history if h["val_score"] == result.best_score), {})
         train_info = {"best_epoch": result.best_epoch, "best_val_mse": -result.best_score,
-                      "best_val_pcc": best.get("val_pcc", float("nan")),
+                      "best_val_pcc_mean": best.get("val_pcc_mean", float("nan")),
                       "epochs_run": result.epochs_run, "stopped_early": result.stopped_early,
                       "train_seconds": result.train_seconds, "train_windows_per_s": result.windows_per_s,
                       "history": result.history}
