@@ -51,14 +51,14 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .copilot import COPILOT_FORMAT_VERSION, MODES, Copilot
+from .copilot import COPILOT_FORMAT_VERSION, Copilot
 from .copilot_lifts import CopilotLift
-from .offline_gating import GatedLift, gate_lift, lift_windows, run_machine
+from .offline_gating import gate_lift, lift_windows, run_machine
 from .gating import CalibrationCurve, Thresholds, calibrate, point_thresholds
 from .sensor_modes import SENSOR_NONE, SENSOR_MODE_LABELS, check_sensor_mode, machine_modes, uses_sensors
 from .knowledge_graph import load_knowledge_graph
 from .networks import build_critic, build_label_model, critic_config, label_model_config
-from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS, StateMachine
+from .state_machine import MODE_SENSORS, StateMachine
 from .states import N_STATES, STATE_NAMES, UNLABELLED
 
 __all__ = ["CopilotTrainConfig", "train_copilot", "machine_states", "calibrate_machine_mode", "ModeCalibration",
@@ -338,42 +338,453 @@ def calibrate_machine_mode(copilot: Copilot, calib_lifts: Sequence[CopilotLift],
     """
     from .evaluate import gating_baselines
     from .gating import gate
-    from .state_machine import MODE_SENSORS
 
-    gated = [gate_lift(copilot, l, pred_m=cache[l.key][1], windows=cache[l.key][0], probabilities=cache[l.key][2],
-                       use_sensors=(machine_mode == MODE_SENSORS)) for l in calib_lifts]
-    conf = np.concatenate([g.confidence for g in gated])
-    st = np.concatenate([g.state for g in gated])
-    un = np.concatenate([g.unrely for g in gated])
-    pm = np.concatenate([g.pred_mid_m for g in gated])
-    tm = np.concatenate([g.true_mid_m for g in gated])
+    gated = [gate_lift(copilot, lift, pred_m=cache[lift.key][1], windows=cache[lift.key][0],
+                       probabilities=cache[lift.key][2], use_sensors=(machine_mode == MODE_SENSORS))
+             for lift in calib_lifts]
+    confidence = np.concatenate([g.confidence for g in gated])
+    state = np.concatenate([g.state for g in gated])
+    unrely = np.concatenate([g.unrely for g in gated])
+    pred_mid_m = np.concatenate([g.pred_mid_m for g in gated])
+    true_mid_m = np.concatenate([g.true_mid_m for g in gated])
     lift_of = np.concatenate([np.full(len(g), i) for i, g in enumerate(gated)])
-    curve = calibrate(conf, st, un, pm, tm, lift_index=lift_of, min_retained=cfg.min_retained,
-                      min_state_retained=cfg.min_state_retained, step_fraction=cfg.step_fraction,
-                      objective=cfg.calibration_objective)
-    thr, r, p = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
-    acc = gate(conf, st, un, thr)
-    b = gating_baselines(pm, tm, acc, st, un, lift_of, n_draws=100, n_boot=0, seed=cfg.seed)
-    err = np.linalg.norm(pm - tm, axis=1)
-    report = {"objective": cfg.calibration_objective, "val_points": int(conf.size),
-              "val_ungated_pcc": curve.ungated_pcc, "val_retained": r, "val_pcc": p,
-              "thresholds": thr.to_dict(), "val_unrely_fraction": float(un.mean()),
-              "val_unrely_only_rejected": unrely_only_rejections(conf, st, un, thr),
-              "val_headline_ungated": b["ungated"], "val_headline_gated": b["gated"],
-              "val_random_drop_pcc_mean": b["random"]["pcc_mean"],
-              "val_random_drop_pcc_mean_sd": b["random"]["pcc_mean_sd"],
-              "val_state_matched_random_pcc_mean": b["state_matched_random"]["pcc_mean"],
-              "val_unrely_median_error_m": float(np.median(err[un])) if un.any() else float("nan"),
-              "val_agreeing_median_error_m": float(np.median(err[~un])) if (~un).any() else float("nan")}
+    curve = calibrate(confidence, state, unrely, pred_mid_m, true_mid_m, lift_index=lift_of,
+                      min_retained=cfg.min_retained, min_state_retained=cfg.min_state_retained,
+                      step_fraction=cfg.step_fraction, objective=cfg.calibration_objective)
+    thresholds, retained, pcc = curve.select(cfg.target_retained_fraction, cfg.retained_margin, cfg.retained_z)
+    accepted = gate(confidence, state, unrely, thresholds)
+    baselines = gating_baselines(pred_mid_m, true_mid_m, accepted, state, unrely, lift_of, n_draws=100, n_boot=0,
+                                 seed=cfg.seed)
+    err = np.linalg.norm(pred_mid_m - true_mid_m, axis=1)
+    report = {"objective": cfg.calibration_objective, "val_points": int(confidence.size),
+              "val_ungated_pcc": curve.ungated_pcc, "val_retained": retained, "val_pcc": pcc,
+              "thresholds": thresholds.to_dict(), "val_unrely_fraction": float(unrely.mean()),
+              "val_unrely_only_rejected": unrely_only_rejections(confidence, state, unrely, thresholds),
+              "val_headline_ungated": baselines["ungated"], "val_headline_gated": baselines["gated"],
+              "val_random_drop_pcc_mean": baselines["random"]["pcc_mean"],
+              "val_random_drop_pcc_mean_sd": baselines["random"]["pcc_mean_sd"],
+              "val_state_matched_random_pcc_mean": baselines["state_matched_random"]["pcc_mean"],
+              "val_unrely_median_error_m": float(np.median(err[unrely])) if unrely.any() else float("nan"),
+              "val_agreeing_median_error_m": float(np.median(err[~unrely])) if (~unrely).any() else float("nan")}
     for g in gated:  # the selected thresholds' decisions
-        g.threshold = point_thresholds(g.state, g.unrely, thr)
+        g.threshold = point_thresholds(g.state, g.unrely, thresholds)
         g.accepted = g.confidence >= g.threshold
-    return ModeCalibration(curve, thr, report, gated)
+    return ModeCalibration(curve, thresholds, report, gated)
 
 
 # ---------------------------------------------------------------------------------------------------
-# Training
+# Training: the stages of train_copilot, each a function of what the stages before it made
 # ---------------------------------------------------------------------------------------------------
+@dataclass
+class _TrainingContext:
+    """What every stage of :func:`train_copilot` reads: the decoder, the settings, the split and its
+    lifts (training and validation, in the split's order), the knowledge graph."""
+
+    decoder: object
+    cfg: CopilotTrainConfig
+    split: object
+    lifts_by_key: dict
+    train_lifts: list
+    val_lifts: list
+    graph: object
+    progress: bool
+
+    @property
+    def window(self) -> int:
+        return self.decoder.window
+
+    @property
+    def delay(self) -> int:
+        return self.decoder.delay_samples
+
+    @property
+    def step(self) -> int:
+        return self.decoder.step
+
+    @property
+    def use_emg(self) -> bool:
+        return self.decoder.uses_emg
+
+    def window_index(self, lifts: Sequence[CopilotLift]):
+        """The decoder's WindowIndex of ``lifts`` (its windows, normalisation and inputs)."""
+        from decoder_node.training_data import build_window_index
+
+        return build_window_index([lift.record for lift in lifts], self.decoder.normalisation, window=self.window,
+                                  delay_samples=self.delay, step=self.step, use_emg=self.use_emg)
+
+    def windows_of(self, lift: CopilotLift):
+        """The decoder's scheduled windows of one lift (``offline_gating.lift_windows``)."""
+        return lift_windows(lift, self.window, self.delay, self.step)
+
+
+def _training_context(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig, split,
+                      progress: bool) -> _TrainingContext:
+    """The context of a training run: the decoder's split (stored in its metadata unless given), every
+    lift of its training and validation parts present (with EMG when the decoder fuses it)."""
+    from bci_data.split import Split, lift_key
+
+    if split is None:
+        try:
+            split = Split.from_dict(decoder.meta["training"]["split"])
+        except KeyError:
+            raise ValueError(f"decoder {decoder.model_id} stores no split in meta['training']['split']; "
+                             "pass split=") from None
+    lifts_by_key = {lift.key: lift for lift in lifts}
+    missing = [lift_key(k) for k in list(split.train) + list(split.val) if k not in lifts_by_key]
+    if missing:
+        raise ValueError(f"the decoder's split names lifts not given to train_copilot: {missing[:6]}"
+                         f"{' ...' if len(missing) > 6 else ''}")
+    if decoder.uses_emg and any(lifts_by_key[k].emg is None for k in split.train):
+        raise ValueError(f"decoder {decoder.model_id} fuses EMG: load the lifts with use_emg=True")
+    return _TrainingContext(decoder, cfg, split, lifts_by_key, [lifts_by_key[k] for k in split.train],
+                            [lifts_by_key[k] for k in split.val], load_knowledge_graph(cfg.graph_path), progress)
+
+
+class _StageClock:
+    """Seconds of each stage of a training run, in order."""
+
+    def __init__(self):
+        self.seconds: dict = {}
+        self._since = time.perf_counter()
+
+    def done(self, name: str) -> None:
+        now = time.perf_counter()
+        self.seconds[name] = round(now - self._since, 2)
+        self._since = now
+
+
+@dataclass
+class LabelModelStage:
+    """Stage 1 of :func:`train_copilot`: the label model and the windows it was trained on.
+
+    Attributes
+    ----------
+    net : torch.nn.Module, the label model (eval mode)
+    config : dict, its architecture (``networks.label_model_config``)
+    train_index, val_index : WindowIndex, the decoder's windows of the training and validation lifts
+    train_lift_keys : list, the lift key of each training window
+    """
+
+    net: torch.nn.Module
+    config: dict
+    train_index: object
+    val_index: object
+    train_lift_keys: list
+
+
+def _label_class_weights(train_labels: np.ndarray, report: dict) -> np.ndarray:
+    """Cross-entropy weights of the states, inversely proportional to their share of the training
+    windows (0 for a state without any); counts and weights go into ``report``."""
+    counts = np.bincount(train_labels, minlength=N_STATES).astype(np.float64)
+    weights = np.where(counts > 0, counts.sum() / (N_STATES * np.maximum(counts, 1)), 0.0)
+    report["label_train_counts"] = dict(zip(STATE_NAMES, counts.astype(int).tolist()))
+    report["label_class_weights"] = dict(zip(STATE_NAMES, weights.round(4).tolist()))
+    return weights
+
+
+def _train_label_model(ctx: _TrainingContext, report: dict, clock: _StageClock,
+                       label_from: Copilot | None) -> LabelModelStage:
+    """Stage 1: the label model on the training windows, labelled with the motion state at their last
+    sample, selected on the validation windows' balanced accuracy (or reused from ``label_from``)."""
+    from decoder_node.training import fit
+
+    cfg = ctx.cfg
+    train_index, val_index = ctx.window_index(ctx.train_lifts), ctx.window_index(ctx.val_lifts)
+    clock.done("windows")
+    train_table = _window_table(train_index, ctx.lifts_by_key)
+    val_table = _window_table(val_index, ctx.lifts_by_key)
+    train_rows = np.flatnonzero(train_table["labels"] != UNLABELLED)
+    val_rows = np.flatnonzero(val_table["labels"] != UNLABELLED)
+    if train_rows.size == 0 or val_rows.size == 0:
+        raise ValueError("no labelled windows: the lifts' event times give no motion states")
+    weights = _label_class_weights(train_table["labels"][train_rows], report)
+    label_config = label_model_config(ctx.decoder.meta["model"], **cfg.label_overrides)
+    torch.manual_seed(cfg.seed)
+    label_net = build_label_model(label_config)
+    if label_from is not None:
+        if label_from.decoder_id != ctx.decoder.model_id:
+            raise ValueError(f"label_from belongs to decoder {label_from.decoder_id}, not {ctx.decoder.model_id}")
+        _log("label model reused from another copilot of this decoder", ctx.progress)
+        label_config, label_net = label_from.meta["label_model"], label_from.label_net
+        report["label_model"] = {**{k: v for k, v in label_from.meta["metrics"]["val"]["label_model"].items()
+                                    if k != "val_confusion"}, "reused": True}
+    else:
+        class_weights = torch.tensor(weights, dtype=torch.float32)
+        _log(f"label model ({label_config['name']}, 5 states) on {train_rows.size} training windows", ctx.progress)
+        label_fit = fit(label_net,
+                        _Batches(train_index, train_rows, train_table["labels"][train_rows],
+                                 batch_size=cfg.label_batch_size, shuffle=True, seed=cfg.seed),
+                        _Batches(val_index, val_rows, val_table["labels"][val_rows], batch_size=512),
+                        loss_fn=lambda out, y: torch.nn.functional.cross_entropy(out, y, weight=class_weights),
+                        score_fn=lambda out, y: balanced_accuracy(y.numpy(), out.argmax(dim=1).numpy()),
+                        max_epochs=cfg.label_max_epochs, patience=cfg.label_patience, lr=cfg.label_lr,
+                        weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s, seed=cfg.seed,
+                        progress=ctx.progress, desc="label model", score_name="val_bal_acc")
+        report["label_model"] = {"best_epoch": label_fit.best_epoch, "val_balanced_accuracy": label_fit.best_score,
+                                 "epochs_run": label_fit.epochs_run, "train_seconds": label_fit.train_seconds}
+    label_net.eval()
+    clock.done("label_model")
+    return LabelModelStage(label_net, label_config, train_index, val_index, train_table["keys"])
+
+
+@dataclass
+class CriticPoints:
+    """Windows for the critic: the decoder's WindowIndex, its (cross-fitted or real) predictions
+    (N, 6) m and the state machine's state at each window's last sample (N,)."""
+
+    index: object
+    pred_m: np.ndarray
+    state: np.ndarray
+
+
+@dataclass
+class DecoderErrors:
+    """Stage 2 of :func:`train_copilot`: the decoder's errors the critic learns from and is selected
+    on, the lifts that calibrate, where the learned errors come from, and the fold decoders' report."""
+
+    learn: CriticPoints
+    select: CriticPoints
+    calibration_lifts: list
+    source: str
+    fold_reports: list = field(default_factory=list)
+
+
+def _machine_states_of(ctx: _TrainingContext, probe: Copilot, index) -> np.ndarray:
+    """The machine's state at every window of ``index``, as the copilot's sensor mode has it."""
+    state = np.zeros(len(index), np.int64)
+    for i, k in enumerate(index.lift_keys):
+        sel = index.lift_of == i
+        state[sel] = machine_states(probe, ctx.lifts_by_key[k], index.last_sample[sel], ctx.cfg.sensor_mode)
+    return state
+
+
+def _real_predictions(ctx: _TrainingContext, probe: Copilot, lifts: Sequence[CopilotLift]) -> CriticPoints:
+    """The decoder's own predictions for lifts it never trained on, in a WindowIndex's order."""
+    index = ctx.window_index(lifts)
+    pred = np.zeros((len(index), 6))
+    for i, k in enumerate(index.lift_keys):
+        sel = np.flatnonzero(index.lift_of == i)
+        ws = ctx.windows_of(ctx.lifts_by_key[k])
+        pos = {int(s): j for j, s in enumerate(ws.last_sample)}
+        p = ctx.decoder.predict_m(ws.eeg, ws.emg)
+        pred[sel] = p[[pos[int(s)] for s in index.last_sample[sel]]]
+    return CriticPoints(index, pred, _machine_states_of(ctx, probe, index))
+
+
+def _fold_decoder_config(ctx: _TrainingContext):
+    """The fold decoders' TrainConfig: the decoder's own recipe with the copilot's fold budget and
+    overrides."""
+    from decoder_node.training import TrainConfig
+
+    cfg = ctx.cfg
+    dec_cfg = dict(ctx.decoder.meta["training"]["config"])
+    if cfg.fold_max_epochs is not None:
+        dec_cfg["max_epochs"] = int(cfg.fold_max_epochs)
+    if cfg.fold_max_time_s is not None:
+        dec_cfg["max_time_s"] = float(cfg.fold_max_time_s)
+    dec_cfg.update(cfg.fold_overrides)
+    known = set(TrainConfig.__dataclass_fields__)
+    return TrainConfig(**{k: v for k, v in dec_cfg.items() if k in known})
+
+
+def _crossfit_fold(ctx: _TrainingContext, fold: int, held_keys: list, rest_keys: list, fold_config,
+                   predictions: dict) -> dict:
+    """Train fold decoder ``fold`` on ``rest_keys`` (early-stopped on the validation lifts), put its
+    predictions of each held-out lift's windows into ``predictions`` (lift key -> last sample ->
+    (6,) m), check that the held-out windows share no sample with its lifts, and report on it."""
+    from bci_data.split import Split, lift_key, shared_sample_fractions
+    from decoder_node.training import train_decoder
+
+    cfg, by_key, split = ctx.cfg, ctx.lifts_by_key, ctx.split
+    _log(f"fold decoder {fold + 1}/{cfg.n_folds}: trained on {len(rest_keys)} lifts, predicts "
+         f"{len(held_keys)}", ctx.progress)
+    fold_training = [by_key[x].record for x in rest_keys + list(split.val)]
+    fold_decoder, _ = train_decoder(fold_training, fold_config,
+                                    split=Split(rest_keys, list(split.val), [], split.seed),
+                                    progress=ctx.progress, desc=f"fold decoder {fold + 1}/{cfg.n_folds}")
+    errors = []
+    for key in held_keys:
+        ws = ctx.windows_of(by_key[key])
+        pred = fold_decoder.predict_m(ws.eeg, ws.emg)
+        predictions[key] = dict(zip(ws.last_sample.tolist(), pred))
+        errors.append(np.linalg.norm(_mid(pred) - _mid(ws.y), axis=1))
+    # each lift's record is its own samples of the series: the held-out windows share none with the
+    # fold decoder's training and validation windows (measured, not assumed)
+    shared = shared_sample_fractions(
+        {"held_out": [by_key[x].record for x in held_keys], "fold_training": fold_training},
+        window=ctx.window, delay_samples=ctx.delay, step=ctx.step)["held_out|fold_training"]
+    if shared["inputs"] or shared["targets"]:
+        raise ValueError(f"fold {fold + 1}: {shared['inputs']:.1%} of the held-out input samples lie in the "
+                         "fold decoder's training lifts; load the lifts through bci_data.series")
+    return {"held_out": [lift_key(x) for x in held_keys],
+            "val_concatenated_pcc": fold_decoder.meta["metrics"]["val"]["pcc_overall"],
+            "held_out_median_error_m": float(np.median(np.concatenate(errors))),
+            "held_out_samples_shared_with_training": shared}
+
+
+def _crossfit_errors(ctx: _TrainingContext, probe: Copilot, labels: LabelModelStage) -> DecoderErrors:
+    """Stage 2, 'crossfit': every training lift predicted by a fold decoder that never saw it; the
+    real decoder's predictions of the validation lifts select the critic and calibrate."""
+    cfg, train_lifts = ctx.cfg, ctx.train_lifts
+    fold_config = _fold_decoder_config(ctx)
+    order = np.random.default_rng([cfg.seed, 7]).permutation(len(train_lifts))
+    folds = [sorted(int(i) for i in order[k::cfg.n_folds]) for k in range(cfg.n_folds)]
+    predictions: dict = {}
+    fold_reports = []
+    for k, held in enumerate(folds):
+        held_keys = [train_lifts[i].key for i in held]
+        rest_keys = [train_lifts[i].key for i in range(len(train_lifts)) if i not in set(held)]
+        fold_reports.append(_crossfit_fold(ctx, k, held_keys, rest_keys, fold_config, predictions))
+    index = labels.train_index
+    pred = np.stack([predictions[k][int(s)] for k, s in zip(labels.train_lift_keys, index.last_sample)])
+    learn = CriticPoints(index, pred, _machine_states_of(ctx, probe, index))
+    return DecoderErrors(learn, _real_predictions(ctx, probe, ctx.val_lifts), ctx.val_lifts,
+                         f"{cfg.n_folds}-fold cross-fitted decoder predictions on the training lifts", fold_reports)
+
+
+def _validation_errors(ctx: _TrainingContext, probe: Copilot, report: dict) -> DecoderErrors:
+    """Stage 2, 'validation': the real decoder's errors on a seeded half of the validation lifts; the
+    other half selects the critic and calibrates (their keys go into ``report``)."""
+    from bci_data.split import lift_key
+
+    val_lifts = ctx.val_lifts
+    order = np.random.default_rng([ctx.cfg.seed, 11]).permutation(len(val_lifts))
+    half = (len(val_lifts) + 1) // 2
+    critic_lifts = [val_lifts[i] for i in sorted(order[:half])]
+    calibration_lifts = [val_lifts[i] for i in sorted(order[half:])]
+    if len(calibration_lifts) < 2:
+        raise ValueError(f"critic_data='validation' needs at least 3 validation lifts, got {len(val_lifts)}")
+    learn = _real_predictions(ctx, probe, critic_lifts)
+    select = _real_predictions(ctx, probe, calibration_lifts)
+    source = (f"the decoder's predictions on {len(critic_lifts)} validation lifts (selection and calibration "
+              f"on the other {len(calibration_lifts)})")
+    report["critic_lifts"] = [lift_key(lift.key) for lift in critic_lifts]
+    report["calibration_lifts"] = [lift_key(lift.key) for lift in calibration_lifts]
+    return DecoderErrors(learn, select, calibration_lifts, source)
+
+
+@dataclass
+class CriticStage:
+    """Stage 3 of :func:`train_copilot`: the critic and the tolerances that define its target.
+
+    Attributes
+    ----------
+    net : torch.nn.Module, the critic (eval mode)
+    tolerance_m : float, the quantile of all learned midpoint errors
+    tolerance_by_state_m : (N_STATES,) float, per machine state (the global one where a state has
+        fewer than 10 points, or everywhere without ``tolerance_by_state``)
+    """
+
+    net: torch.nn.Module
+    tolerance_m: float
+    tolerance_by_state_m: np.ndarray
+
+    def by_state_dict(self, cfg: CopilotTrainConfig) -> dict | None:
+        """The per-state tolerances by state name (None without ``tolerance_by_state``)."""
+        return dict(zip(STATE_NAMES, self.tolerance_by_state_m.tolist())) if cfg.tolerance_by_state else None
+
+
+def _critic_architecture(ctx: _TrainingContext) -> dict:
+    """The critic's configuration for the decoder's window and channels (EMG appended when fused)."""
+    meta_d = ctx.decoder.meta
+    n_ch = len(meta_d["eeg_channels"]) + (len(meta_d.get("emg_channels") or ()) if ctx.use_emg else 0)
+    return critic_config(n_channels=n_ch, n_samples=ctx.window, **ctx.cfg.critic_overrides)
+
+
+def _midpoint_errors(points: CriticPoints) -> np.ndarray:
+    """Euclidean midpoint error (m) of each point's prediction."""
+    return np.linalg.norm(_mid(points.pred_m) - _mid(points.index.y_m), axis=1)
+
+
+def _tolerances(learn_errors: np.ndarray, learn_states: np.ndarray, cfg: CopilotTrainConfig
+                ) -> tuple[float, np.ndarray]:
+    """The global tolerance and one per machine state (a state without 10 points takes the global)."""
+    tol = float(np.quantile(learn_errors, cfg.tolerance_quantile))
+    tol_by_state = np.full(N_STATES, tol)
+    if cfg.tolerance_by_state:
+        for s_id in range(N_STATES):
+            if np.sum(learn_states == s_id) >= 10:
+                tol_by_state[s_id] = float(np.quantile(learn_errors[learn_states == s_id], cfg.tolerance_quantile))
+    return tol, tol_by_state
+
+
+def _critic_batches(ctx: _TrainingContext, points: CriticPoints, target: np.ndarray, *, train: bool) -> _Batches:
+    """Critic batches of ``points``: window, normalised decoder output and one-hot state."""
+    norm, cfg = ctx.decoder.normalisation, ctx.cfg
+    decoder_out = ((points.pred_m - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
+    state_onehot = np.eye(N_STATES, dtype=np.float32)[points.state]
+    if train:
+        return _Batches(points.index, np.arange(len(points.index)), target, (decoder_out, state_onehot),
+                        batch_size=cfg.critic_batch_size, shuffle=True, seed=cfg.seed + 1, kind="critic")
+    return _Batches(points.index, np.arange(len(points.index)), target, (decoder_out, state_onehot),
+                    batch_size=512, kind="critic")
+
+
+def _train_critic(ctx: _TrainingContext, errors: DecoderErrors, critic_cfg: dict, report: dict) -> CriticStage:
+    """Stage 3: the critic learns whether a point's midpoint error is under its state's tolerance,
+    selected on the ROC AUC of its confidence on the selection points (the real decoder's)."""
+    from decoder_node.training import fit
+
+    cfg = ctx.cfg
+    learn_errors, select_errors = _midpoint_errors(errors.learn), _midpoint_errors(errors.select)
+    tol, tol_by_state = _tolerances(learn_errors, errors.learn.state, cfg)
+    torch.manual_seed(cfg.seed + 1)
+    critic = build_critic(**critic_cfg)
+    learn_target = (learn_errors < tol_by_state[errors.learn.state]).astype(np.float32)
+    select_target = (select_errors < tol_by_state[errors.select.state]).astype(np.float32)
+    per_state = ', per state ' + '/'.join(f'{t * 100:.1f}' for t in tol_by_state) + ' cm'
+    _log(f"critic ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) on {len(errors.learn.index)} points of {errors.source} "
+         f"(tolerance {tol * 100:.2f} cm{per_state if cfg.tolerance_by_state else ''}, "
+         f"{learn_target.mean():.0%} under it); selection: real decoder, {select_target.mean():.0%} under it",
+         ctx.progress)
+    critic_fit = fit(critic, _critic_batches(ctx, errors.learn, learn_target, train=True),
+                     _critic_batches(ctx, errors.select, select_target, train=False),
+                     loss_fn=torch.nn.functional.binary_cross_entropy_with_logits,
+                     score_fn=lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5),
+                     max_epochs=cfg.critic_max_epochs, patience=cfg.critic_patience, lr=cfg.critic_lr,
+                     weight_decay=cfg.critic_weight_decay, max_time_s=cfg.critic_max_time_s, seed=cfg.seed + 1,
+                     progress=ctx.progress, desc="critic", score_name="val_auc")
+    critic.eval()
+    stage = CriticStage(critic, tol, tol_by_state)
+    report["critic"] = {"trained_on": errors.source, "n_points": len(errors.learn.index),
+                        "sensor_mode": cfg.sensor_mode, "tolerance_m": tol,
+                        "tolerance_quantile": cfg.tolerance_quantile, "tolerance_by_state_m": stage.by_state_dict(cfg),
+                        "train_fraction_under_tolerance": float(learn_target.mean()),
+                        "val_fraction_under_tolerance": float(select_target.mean()),
+                        "val_auc": critic_fit.best_score, "best_epoch": critic_fit.best_epoch,
+                        "epochs_run": critic_fit.epochs_run, "train_seconds": critic_fit.train_seconds}
+    return stage
+
+
+def _calibrate_modes(ctx: _TrainingContext, copilot: Copilot, calibration_lifts: list, meta: dict,
+                     report: dict) -> dict:
+    """Stage 4: calibrate every machine mode of the sensor mode on ``calibration_lifts`` with the real
+    decoder; the curves and thresholds go into ``meta``, the label model's validation confusion and
+    agreement (first machine mode) into ``report``. Returns each mode's report."""
+    cfg = ctx.cfg
+    calibration: dict = {}
+    cache = {}
+    for lift in calibration_lifts:  # windows, decoder outputs and label probabilities once for every machine mode
+        ws = ctx.windows_of(lift)
+        cache[lift.key] = (ws, ctx.decoder.predict_m(ws.eeg, ws.emg),
+                           copilot.label_probabilities(ws.eeg, ws.emg if ctx.use_emg else None))
+    modes = machine_modes(cfg.sensor_mode)
+    for mode in modes:
+        mc = calibrate_machine_mode(copilot, calibration_lifts, cache, mode, cfg)
+        meta["curves"][mode] = mc.curve.to_dict()
+        meta["thresholds"][mode] = mc.thresholds.to_dict()
+        calibration[mode] = mc.report
+        if mode == modes[0]:
+            classifier_state = np.concatenate([g.classifier_state for g in mc.gated])
+            true_state = np.concatenate([g.true_state for g in mc.gated])
+            machine_state = np.concatenate([g.state for g in mc.gated])
+            labelled = true_state >= 0
+            report["label_model"]["val_confusion"] = confusion_matrix(true_state, classifier_state).tolist()
+            report["label_model"]["val_machine_agreement"] = float(
+                np.mean(machine_state[labelled] == true_state[labelled]))
+    return calibration
+
+
 def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig | None = None, *,
                   split=None, progress: bool = True, data_description: dict | None = None,
                   label_from: Copilot | None = None) -> tuple[Copilot, dict]:
@@ -402,252 +813,34 @@ def train_copilot(lifts: Sequence[CopilotLift], decoder, cfg: CopilotTrainConfig
     report : dict
         Figures of each stage (label model accuracy, fold decoders, critic AUC, calibration).
     """
-    from bci_data.split import Split, lift_key, shared_sample_fractions
-    from decoder_node.training_data import Normalisation, build_window_index
-    from decoder_node.training import TrainConfig, fit, train_decoder
-
     cfg = cfg or CopilotTrainConfig()
     t_start = time.perf_counter()
-    meta_d = decoder.meta
-    if split is None:
-        try:
-            split = Split.from_dict(meta_d["training"]["split"])
-        except KeyError:
-            raise ValueError(f"decoder {decoder.model_id} stores no split in meta['training']['split']; "
-                             "pass split=") from None
-    by_key = {l.key: l for l in lifts}
-    missing = [lift_key(k) for k in list(split.train) + list(split.val) if k not in by_key]
-    if missing:
-        raise ValueError(f"the decoder's split names lifts not given to train_copilot: {missing[:6]}"
-                         f"{' ...' if len(missing) > 6 else ''}")
-    if decoder.uses_emg and any(by_key[k].emg is None for k in split.train):
-        raise ValueError(f"decoder {decoder.model_id} fuses EMG: load the lifts with use_emg=True")
-    tr = [by_key[k] for k in split.train]
-    va = [by_key[k] for k in split.val]
-    window, delay, step = decoder.window, decoder.delay_samples, decoder.step
-    norm: Normalisation = decoder.normalisation
-    graph = load_knowledge_graph(cfg.graph_path)
-    rate = decoder.eeg_rate_hz
-    report: dict = {"n_train_lifts": len(tr), "n_val_lifts": len(va)}
-    stage_s: dict = {}
-    t_stage = time.perf_counter()
-
-    def stage(name: str) -> None:
-        nonlocal t_stage
-        now = time.perf_counter()
-        stage_s[name] = round(now - t_stage, 2)
-        t_stage = now
-
-    # ---------------------------------------------------------------- 1. label model
-    use_emg = decoder.uses_emg
-    kw = dict(window=window, delay_samples=delay, step=step, use_emg=use_emg)
-    idx_tr = build_window_index([l.record for l in tr], norm, **kw)
-    idx_va = build_window_index([l.record for l in va], norm, **kw)
-    stage("windows")
-    tab_tr = _window_table(idx_tr, by_key)
-    tab_va = _window_table(idx_va, by_key)
-    lab_rows_tr = np.flatnonzero(tab_tr["labels"] != UNLABELLED)
-    lab_rows_va = np.flatnonzero(tab_va["labels"] != UNLABELLED)
-    if lab_rows_tr.size == 0 or lab_rows_va.size == 0:
-        raise ValueError("no labelled windows: the lifts' event times give no motion states")
-    counts = np.bincount(tab_tr["labels"][lab_rows_tr], minlength=N_STATES).astype(np.float64)
-    weights = np.where(counts > 0, counts.sum() / (N_STATES * np.maximum(counts, 1)), 0.0)
-    report["label_train_counts"] = dict(zip(STATE_NAMES, counts.astype(int).tolist()))
-    report["label_class_weights"] = dict(zip(STATE_NAMES, weights.round(4).tolist()))
-    lab_cfg = label_model_config(meta_d["model"], **cfg.label_overrides)
-    torch.manual_seed(cfg.seed)
-    label_net = build_label_model(lab_cfg)
-    if label_from is not None:
-        if label_from.decoder_id != decoder.model_id:
-            raise ValueError(f"label_from belongs to decoder {label_from.decoder_id}, not {decoder.model_id}")
-        lab_cfg = label_from.meta["label_model"]
-        label_net = label_from.label_net
-    w_t = torch.tensor(weights, dtype=torch.float32)
-    ce = lambda out, y: torch.nn.functional.cross_entropy(out, y, weight=w_t)  # noqa: E731
-    bal = lambda out, y: balanced_accuracy(y.numpy(), out.argmax(dim=1).numpy())  # noqa: E731
-    if label_from is not None:
-        _log("label model reused from another copilot of this decoder", progress)
-        report["label_model"] = {**{k: v for k, v in label_from.meta["metrics"]["val"]["label_model"].items()
-                                    if k != "val_confusion"}, "reused": True}
-    else:
-        _log(f"label model ({lab_cfg['name']}, 5 states) on {lab_rows_tr.size} training windows", progress)
-        res_l = fit(label_net,
-                    _Batches(idx_tr, lab_rows_tr, tab_tr["labels"][lab_rows_tr], batch_size=cfg.label_batch_size,
-                             shuffle=True, seed=cfg.seed),
-                    _Batches(idx_va, lab_rows_va, tab_va["labels"][lab_rows_va], batch_size=512),
-                    loss_fn=ce, score_fn=bal, max_epochs=cfg.label_max_epochs, patience=cfg.label_patience,
-                    lr=cfg.label_lr, weight_decay=cfg.label_weight_decay, max_time_s=cfg.label_max_time_s,
-                    seed=cfg.seed, progress=progress, desc="label model", score_name="val_bal_acc")
-        report["label_model"] = {"best_epoch": res_l.best_epoch, "val_balanced_accuracy": res_l.best_score,
-                                 "epochs_run": res_l.epochs_run, "train_seconds": res_l.train_seconds}
-    label_net.eval()
-    stage("label_model")
-    n_ch = len(meta_d["eeg_channels"]) + (len(meta_d.get("emg_channels") or ()) if use_emg else 0)
-    crit_cfg = critic_config(n_channels=n_ch, n_samples=window, **cfg.critic_overrides)
-    meta = _copilot_meta(decoder, cfg, split, graph, lab_cfg, crit_cfg, data_description)
+    ctx = _training_context(lifts, decoder, cfg, split, progress)
+    report: dict = {"n_train_lifts": len(ctx.train_lifts), "n_val_lifts": len(ctx.val_lifts)}
+    clock = _StageClock()
+    labels = _train_label_model(ctx, report, clock, label_from)                      # 1. label model
+    critic_cfg = _critic_architecture(ctx)
+    meta = _copilot_meta(decoder, cfg, ctx.split, ctx.graph, labels.config, critic_cfg, data_description)
     # the label model with an untrained critic: the label-model-driven machine's states (mode 'none')
-    probe = Copilot(label_net, build_critic(**crit_cfg), meta)
-
-    # ---------------------------------------------------------------- 2. decoder errors for the critic
-    def with_states(idx) -> np.ndarray:
-        st = np.zeros(len(idx), np.int64)
-        for i, k in enumerate(idx.lift_keys):
-            sel = idx.lift_of == i
-            st[sel] = machine_states(probe, by_key[k], idx.last_sample[sel], cfg.sensor_mode)
-        return st
-
-    def real_predictions(lifts_: Sequence[CopilotLift]):
-        """The decoder's own predictions for lifts it never trained on, in a WindowIndex's order."""
-        idx = build_window_index([l.record for l in lifts_], norm, **kw)
-        pred = np.zeros((len(idx), 6))
-        for i, k in enumerate(idx.lift_keys):
-            sel = np.flatnonzero(idx.lift_of == i)
-            ws = lift_windows(by_key[k], window, delay, step)
-            pos = {int(s): j for j, s in enumerate(ws.last_sample)}
-            p = decoder.predict_m(ws.eeg, ws.emg)
-            pred[sel] = p[[pos[int(s)] for s in idx.last_sample[sel]]]
-        return idx, pred, with_states(idx)
-
-    fold_info = []
-    if cfg.critic_data == "crossfit":
-        dec_cfg = dict(meta_d["training"]["config"])
-        if cfg.fold_max_epochs is not None:
-            dec_cfg["max_epochs"] = int(cfg.fold_max_epochs)
-        if cfg.fold_max_time_s is not None:
-            dec_cfg["max_time_s"] = float(cfg.fold_max_time_s)
-        dec_cfg.update(cfg.fold_overrides)
-        known = set(TrainConfig.__dataclass_fields__)
-        tcfg = TrainConfig(**{k: v for k, v in dec_cfg.items() if k in known})
-        rng = np.random.default_rng([cfg.seed, 7])
-        order = rng.permutation(len(tr))
-        folds = [sorted(int(i) for i in order[k::cfg.n_folds]) for k in range(cfg.n_folds)]
-        oof: dict = {}
-        for k, held in enumerate(folds):
-            held_keys = [tr[i].key for i in held]
-            rest_keys = [tr[i].key for i in range(len(tr)) if i not in set(held)]
-            _log(f"fold decoder {k + 1}/{cfg.n_folds}: trained on {len(rest_keys)} lifts, predicts "
-                 f"{len(held_keys)}", progress)
-            fold_dec, _ = train_decoder([by_key[x].record for x in rest_keys + list(split.val)], tcfg,
-                                        split=Split(rest_keys, list(split.val), [], split.seed),
-                                        progress=progress, desc=f"fold decoder {k + 1}/{cfg.n_folds}")
-            errs = []
-            for key in held_keys:
-                ws = lift_windows(by_key[key], window, delay, step)
-                pred = fold_dec.predict_m(ws.eeg, ws.emg)
-                oof[key] = dict(zip(ws.last_sample.tolist(), pred))
-                errs.append(np.linalg.norm(_mid(pred) - _mid(ws.y), axis=1))
-            # each lift's record is its own samples of the series: the held-out windows share none with
-            # the fold decoder's training and validation windows (measured, not assumed)
-            shared = shared_sample_fractions(
-                {"held_out": [by_key[x].record for x in held_keys],
-                 "fold_training": [by_key[x].record for x in rest_keys + list(split.val)]},
-                window=window, delay_samples=delay, step=step)["held_out|fold_training"]
-            if shared["inputs"] or shared["targets"]:
-                raise ValueError(f"fold {k + 1}: {shared['inputs']:.1%} of the held-out input samples lie in the "
-                                 "fold decoder's training lifts; load the lifts through bci_data.series")
-            fold_info.append({"held_out": [lift_key(x) for x in held_keys],
-                              "val_concatenated_pcc": fold_dec.meta["metrics"]["val"]["pcc_overall"],
-                              "held_out_median_error_m": float(np.median(np.concatenate(errs))),
-                              "held_out_samples_shared_with_training": shared})
-            del fold_dec
-        idx_ctr = idx_tr
-        pred_ctr = np.stack([oof[k][int(s)] for k, s in zip(tab_tr["keys"], idx_tr.last_sample)])
-        st_ctr = with_states(idx_tr)
-        idx_csel, pred_csel, st_csel = real_predictions(va)
-        calib_lifts = va
-        critic_source = f"{cfg.n_folds}-fold cross-fitted decoder predictions on the training lifts"
-    else:  # 'validation': the real decoder's errors on one half of the validation lifts
-        rng = np.random.default_rng([cfg.seed, 11])
-        order = rng.permutation(len(va))
-        half = (len(va) + 1) // 2
-        va_a = [va[i] for i in sorted(order[:half])]
-        va_b = [va[i] for i in sorted(order[half:])]
-        if len(va_b) < 2:
-            raise ValueError(f"critic_data='validation' needs at least 3 validation lifts, got {len(va)}")
-        idx_ctr, pred_ctr, st_ctr = real_predictions(va_a)
-        idx_csel, pred_csel, st_csel = real_predictions(va_b)
-        calib_lifts = va_b
-        critic_source = (f"the decoder's predictions on {len(va_a)} validation lifts (selection and calibration "
-                         f"on the other {len(va_b)})")
-        report["critic_lifts"] = [lift_key(l.key) for l in va_a]
-        report["calibration_lifts"] = [lift_key(l.key) for l in va_b]
-    report["fold_decoders"] = fold_info
-    stage("decoder_errors")
-
-    # ---------------------------------------------------------------- 3. critic
-    err_tr = np.linalg.norm(_mid(pred_ctr) - _mid(idx_ctr.y_m), axis=1)
-    tol = float(np.quantile(err_tr, cfg.tolerance_quantile))
-    err_va = np.linalg.norm(_mid(pred_csel) - _mid(idx_csel.y_m), axis=1)
-    # one tolerance per machine state (a state without training points takes the global one)
-    tol_by_state = np.full(N_STATES, tol)
-    if cfg.tolerance_by_state:
-        for s_id in range(N_STATES):
-            if np.sum(st_ctr == s_id) >= 10:
-                tol_by_state[s_id] = float(np.quantile(err_tr[st_ctr == s_id], cfg.tolerance_quantile))
-
-    def dec_in(y):
-        return ((y - norm.target_mean_m) / norm.target_std_m).astype(np.float32)
-
-    eye = np.eye(N_STATES, dtype=np.float32)
-    torch.manual_seed(cfg.seed + 1)
-    critic = build_critic(**crit_cfg)
-    y_tr = (err_tr < tol_by_state[st_ctr]).astype(np.float32)
-    y_va = (err_va < tol_by_state[st_csel]).astype(np.float32)
-    bce = torch.nn.functional.binary_cross_entropy_with_logits
-    auc = lambda out, y: roc_auc(out.numpy(), y.numpy() > 0.5)  # noqa: E731
-    _log(f"critic ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) on {len(idx_ctr)} points of {critic_source} "
-         f"(tolerance {tol * 100:.2f} cm"
-         f"{', per state ' + '/'.join(f'{t * 100:.1f}' for t in tol_by_state) + ' cm' if cfg.tolerance_by_state else ''}, "
-         f"{y_tr.mean():.0%} under it); selection: real decoder, {y_va.mean():.0%} under it", progress)
-    res_c = fit(critic,
-                _Batches(idx_ctr, np.arange(len(idx_ctr)), y_tr, (dec_in(pred_ctr), eye[st_ctr]),
-                         batch_size=cfg.critic_batch_size, shuffle=True, seed=cfg.seed + 1, kind="critic"),
-                _Batches(idx_csel, np.arange(len(idx_csel)), y_va, (dec_in(pred_csel), eye[st_csel]),
-                         batch_size=512, kind="critic"),
-                loss_fn=bce, score_fn=auc, max_epochs=cfg.critic_max_epochs, patience=cfg.critic_patience,
-                lr=cfg.critic_lr, weight_decay=cfg.critic_weight_decay, max_time_s=cfg.critic_max_time_s,
-                seed=cfg.seed + 1, progress=progress, desc="critic", score_name="val_auc")
-    critic.eval()
-    stage("critic")
-    report["critic"] = {"trained_on": critic_source, "n_points": len(idx_ctr), "sensor_mode": cfg.sensor_mode,
-                        "tolerance_m": tol, "tolerance_quantile": cfg.tolerance_quantile,
-                        "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
-                        if cfg.tolerance_by_state else None,
-                        "train_fraction_under_tolerance": float(y_tr.mean()),
-                        "val_fraction_under_tolerance": float(y_va.mean()),
-                        "val_auc": res_c.best_score, "best_epoch": res_c.best_epoch,
-                        "epochs_run": res_c.epochs_run, "train_seconds": res_c.train_seconds}
-
-    # ---------------------------------------------------------------- 4. calibration on validation
-    meta["critic_target"].update({"tolerance_m": tol, "trained_on": critic_source,
-                                  "tolerance_by_state_m": dict(zip(STATE_NAMES, tol_by_state.tolist()))
-                                  if cfg.tolerance_by_state else None})
-    copilot = Copilot(label_net, critic, meta)
-    calib: dict = {}
-    calib_cache = {}
-    for l in calib_lifts:  # windows, decoder outputs and label probabilities once for every machine mode
-        ws = lift_windows(l, window, delay, step)
-        calib_cache[l.key] = (ws, decoder.predict_m(ws.eeg, ws.emg),
-                              copilot.label_probabilities(ws.eeg, ws.emg if use_emg else None))
-    for mode in machine_modes(cfg.sensor_mode):
-        mc = calibrate_machine_mode(copilot, calib_lifts, calib_cache, mode, cfg)
-        meta["curves"][mode] = mc.curve.to_dict()
-        meta["thresholds"][mode] = mc.thresholds.to_dict()
-        calib[mode] = mc.report
-        if mode == machine_modes(cfg.sensor_mode)[0]:
-            cls = np.concatenate([g.classifier_state for g in mc.gated])
-            ts = np.concatenate([g.true_state for g in mc.gated])
-            st = np.concatenate([g.state for g in mc.gated])
-            report["label_model"]["val_confusion"] = confusion_matrix(ts, cls).tolist()
-            report["label_model"]["val_machine_agreement"] = float(np.mean(st[ts >= 0] == ts[ts >= 0]))
-    report["calibration"] = calib
-    stage("calibration")
-    report["stage_seconds"] = stage_s
+    probe = Copilot(labels.net, build_critic(**critic_cfg), meta)
+    errors = (_crossfit_errors(ctx, probe, labels) if cfg.critic_data == "crossfit"  # 2. decoder errors
+              else _validation_errors(ctx, probe, report))
+    report["fold_decoders"] = errors.fold_reports
+    clock.done("decoder_errors")
+    critic = _train_critic(ctx, errors, critic_cfg, report)                           # 3. critic
+    clock.done("critic")
+    meta["critic_target"].update({"tolerance_m": critic.tolerance_m, "trained_on": errors.source,
+                                  "tolerance_by_state_m": critic.by_state_dict(cfg)})
+    copilot = Copilot(labels.net, critic.net, meta)                                   # 4. calibration
+    calibration = _calibrate_modes(ctx, copilot, errors.calibration_lifts, meta, report)
+    report["calibration"] = calibration
+    clock.done("calibration")
+    report["stage_seconds"] = clock.seconds
     report["train_seconds"] = time.perf_counter() - t_start
     meta["metrics"] = {"val": report}
-    copilot = Copilot(label_net, critic, meta)
+    copilot = Copilot(labels.net, critic.net, meta)
     _log(f"copilot ({SENSOR_MODE_LABELS[cfg.sensor_mode]}) ready in {report['train_seconds']:.0f} s; " + "; ".join(
-        describe_calibration(calib[m], m, cfg.sensor_mode) for m in machine_modes(cfg.sensor_mode)), progress)
+        describe_calibration(calibration[m], m, cfg.sensor_mode) for m in machine_modes(cfg.sensor_mode)), progress)
     return copilot, report
 
 
