@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-DOCS = [REPO / "README.md", REPO / "docs" / "results.md", REPO / "docs" / "design.md", REPO / "docs" / "way-eeg-gal.md",
-        REPO / "CHANGELOG.md", *sorted((REPO / "src").glob("*/README.md"))]
+DOCS = [REPO / "README.md", REPO / "CHANGELOG.md", *sorted((REPO / "docs").glob("*.md")),
+        *sorted((REPO / "src").glob("*/README.md")), *sorted((REPO / "src").glob("*/*.md"))]
+DOCS = sorted(set(DOCS))
 #: Packages whose dotted names a document may give, and where their code lives.
 PACKAGES = {p.name: p for p in (REPO / "src").glob("*/*") if (p / "__init__.py").is_file() and p.parent.name == p.name}
 PACKAGES["pipeline"] = REPO / "pipeline"
@@ -87,8 +88,30 @@ def test_every_file_and_module_named_exists(doc):
     assert not bad_modules, f"{doc.relative_to(REPO)} names modules or names that do not exist: {bad_modules}"
 
 
+def _slug(heading: str) -> str:
+    """A Markdown heading's anchor as GitHub makes it."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def _anchors(doc: Path) -> set[str]:
+    return {_slug(m.group(1)) for m in re.finditer(r"^#+ (.+)$", doc.read_text(), re.M)}
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(REPO)))
+def test_every_link_to_a_section_finds_it(doc):
+    broken = []
+    for target, anchor in re.findall(r"\]\(([^)#\s]*)#([^)\s]+)\)", doc.read_text()):
+        page = (doc.parent / target) if target else doc
+        if not page.is_file() or anchor not in _anchors(page):
+            broken.append(f"{target}#{anchor}")
+    assert not broken, f"{doc.relative_to(REPO)} links to sections that do not exist: {broken}"
+
+
 def test_the_checker_sees_a_stale_name_and_a_hash(tmp_path):
     text = "see `src/bci_data/bci_data/nothing_here.py` and `bci_data.no_such_module`, made in 4f284b8"
     assert "src/bci_data/bci_data/nothing_here.py" in _paths(text)
     assert not _resolves("bci_data.no_such_module") and _resolves("bci_data.standin")
     assert HASH.search(text) and not HASH.search("a 2000-sample window at 500 Hz, deadbeef? no: 1234567")
+    assert _slug("Watch it live, and replay your own recordings") == "watch-it-live-and-replay-your-own-recordings"
+    assert _slug("What `--network` exposes, and the default") == "what---network-exposes-and-the-default"
