@@ -167,3 +167,29 @@ def test_graph_constants_agree_with_the_messages():
         (graph.TRIAL_START, graph.LED_ON, graph.LED_OFF, graph.TRIAL_END)
     assert all(not t.startswith("/") for t in graph.TOPICS.values())  # relative: a namespace applies
     assert graph.SIGNAL_TOPICS == {k: graph.TOPICS[k] for k in ("eeg", "emg", "kinematics", "sensors")}
+
+
+def test_a_core_configuration_is_checked_by_the_same_rules():
+    from dataclasses import dataclass
+
+    from bci_common.parameters import check_fields
+    from mujoco_sim_node.ik import IKConfig
+    from mujoco_sim_node.simulation import SimConfig
+
+    @dataclass
+    class Tick:
+        period_s: float = 0.01
+        gain: float = 0.0
+        steps: int = 1
+
+    check_fields(Tick(), positive=("period_s",), non_negative=("gain",), at_least_one=("steps",))
+    for bad, said in ((Tick(period_s=0.0), "Tick.period_s: 0.0 is out of its range \\(> 0\\)"),
+                      (Tick(gain=float("inf")), "Tick.gain: inf is not a finite number"),
+                      (Tick(steps=0), "Tick.steps: 0 is out of its range \\(>= 1\\)"),
+                      (Tick(period_s="soon"), "Tick.period_s must be a number, got 'soon'")):
+        with pytest.raises(ValueError, match=said):
+            check_fields(bad, positive=("period_s",), non_negative=("gain",), at_least_one=("steps",))
+    with pytest.raises(ValueError, match="IKConfig.damping: -1.0 is out of its range"):
+        IKConfig(damping=-1.0).validate()
+    with pytest.raises(ValueError, match="SimConfig.history_s: nan is not a finite number"):
+        SimConfig(history_s=float("nan")).validate()

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 __all__ = ["ParameterSpec", "parameter_specs", "declare_parameters", "type_name_of", "unit_of", "check_value",
-           "check_values"]
+           "check_values", "check_fields"]
 
 _TYPES = ("bool", "integer", "double", "string", "bool[]", "integer[]", "double[]", "string[]")
 #: name suffix -> unit, for the tables (the description says more)
@@ -168,6 +168,28 @@ def check_value(spec: ParameterSpec, value) -> None:
         lo, hi = spec.range or (None, None)
         if (spec.positive and v <= 0) or (lo is not None and v < lo) or (hi is not None and v > hi):
             raise ValueError(f"parameter {spec.name!r}: {v!r} is out of its range ({spec.allowed})")
+
+
+def check_fields(obj, *, positive: Sequence[str] = (), non_negative: Sequence[str] = (),
+                 at_least_one: Sequence[str] = ()) -> None:
+    """The same rules for the fields of a configuration object (a dataclass of a ROS-free core): raise
+    ValueError naming ``Type.field``, its value and what it may be, for a field of `positive` that is not a
+    finite number > 0, of `non_negative` not a finite number >= 0, of `at_least_one` not an integer >= 1."""
+    kind = type(obj).__name__
+    rules = ([(n, ParameterSpec(n, 1.0, "", "double", positive=True)) for n in positive]
+             + [(n, ParameterSpec(n, 0.0, "", "double", range=(0, None))) for n in non_negative]
+             + [(n, ParameterSpec(n, 1, "", "integer", range=(1, None))) for n in at_least_one])
+    for name, spec in rules:
+        value = getattr(obj, name)
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            try:
+                value = float(value)  # numpy scalars
+            except (TypeError, ValueError):
+                raise ValueError(f"{kind}.{name} must be a number, got {value!r}") from None
+        try:
+            check_value(spec, value)
+        except ValueError as e:
+            raise ValueError(f"{kind}.{str(e).removeprefix('parameter ').replace(repr(name), name, 1)}") from None
 
 
 def check_values(params: Mapping[str, tuple], values: Mapping[str, object], node: str = "") -> None:

@@ -25,6 +25,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
+from bci_common.parameters import check_fields
+
 from .robot import ARM_JOINTS, EE_FRAME, FINGER_JOINTS, READY_POSE_RAD, panda_urdf_path
 
 
@@ -62,16 +64,9 @@ class IKConfig:
     joint_limit_margin_rad: float = 0.005
 
     def validate(self) -> "IKConfig":
-        for name in ("tolerance_m", "reach_tolerance_m", "damping", "max_step_rad"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"IKConfig.{name} must be a positive number, got {v!r}")
-        for name in ("orientation_gain", "posture_gain", "joint_limit_margin_rad"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"IKConfig.{name} must be >= 0, got {v!r}")
-        if int(self.max_iterations) < 1:
-            raise ValueError(f"IKConfig.max_iterations must be >= 1, got {self.max_iterations!r}")
+        check_fields(self, positive=("tolerance_m", "reach_tolerance_m", "damping", "max_step_rad"),
+                     non_negative=("orientation_gain", "posture_gain", "joint_limit_margin_rad"),
+                     at_least_one=("max_iterations",))
         return self
 
 

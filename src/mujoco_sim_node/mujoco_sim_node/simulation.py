@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from bci_common.parameters import check_fields
+
 from .ik import IKConfig, PandaIK
 from .robot import (ARM_KP, ARM_KV, BASE_FRAME, FINGER_OPENING_MAX_M, GRASP_POSTURE_RAD,
                     JOINT_VELOCITY_LIMIT_RAD_S)
@@ -107,10 +109,7 @@ class SimConfig:
     history_s: float = 600.0
 
     def validate(self) -> "SimConfig":
-        for name in ("target_period_s", "min_segment_s", "record_period_s", "history_s"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"SimConfig.{name} must be a positive number of seconds, got {v!r}")
+        check_fields(self, positive=("target_period_s", "min_segment_s", "record_period_s", "history_s"))
         p = np.asarray(self.posture_rad, float)
         if p.shape != (7,) or not np.all(np.isfinite(p)):
             raise ValueError(f"posture_rad must be 7 finite joint angles (rad), got {self.posture_rad!r}")
