@@ -71,8 +71,9 @@ def main(argv=None) -> int:
     load_lifts(root, [a.participant], use_emg=True, progress=False)
     t_emg = time.perf_counter() - t0
     ds = WayEegGal(root)
-    before = [LiftRecord(l.participant, l.series, l.lift, l.eeg_uv, None, l.targets_m, (), (), l.eeg_rate_hz, 0.0,
-                         series_start=int(l.window_start_sample)) for l in ds.lifts(a.participant)]
+    before = [LiftRecord(lift.participant, lift.series, lift.lift, lift.eeg_uv, None, lift.targets_m, (), (), lift.eeg_rate_hz,
+                         0.0,
+                         series_start=int(lift.window_start_sample)) for lift in ds.lifts(a.participant)]
     w, d, st = a.window, a.delay, a.step
     result = {"data": str(root), "participant": a.participant, "window": w, "delay_samples": d, "step": st,
               "seconds": {"standin_ready": t_standin, "load_filter_eeg": t_eeg, "load_filter_eeg_emg": t_emg},
@@ -120,7 +121,8 @@ def main(argv=None) -> int:
         x = np.arange(len(names))
         for i, label in enumerate(("before", "after")):
             shares = [100 * result["splits"][n][label]["test|train"]["input_samples"] for n in names]
-            ax.bar(x + (i - 0.5) * 0.38, shares, 0.38, label=f"{label}: WS windows as lifts" if label == "before" else "after: owned samples")
+            ax.bar(x + (i - 0.5) * 0.38, shares, 0.38,
+                   label=f"{label}: WS windows as lifts" if label == "before" else "after: owned samples")
         ax.set_xticks(x, names, fontsize=8)
         ax.set_ylabel("test input samples\nalso in training (%)")
         ax.axhline(0, color="k", lw=0.8)

@@ -43,7 +43,7 @@ from pathlib import Path
 
 from bci_data.files import json_safe
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's pipeline package
-from pipeline.processes import stop_process  # noqa: E402
+from pipeline.processes import stop_process
 
 import numpy as np
 

@@ -124,7 +124,7 @@ def copilot_gain(checkpoint: str | None, root: Path, a, out: Path) -> dict:
     split = Split.from_dict(decoder.meta["training"]["split"])
     settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
     lifts = load_copilot_lifts(root, [1], use_emg=False, settings=settings, progress=False)
-    by_key = {l.key: l for l in lifts}
+    by_key = {lift.key: lift for lift in lifts}
     cfg = recipe_config(label_max_time_s=a.quick_label_time_s if a.quick else None,
                         critic_max_time_s=a.quick_critic_time_s if a.quick else None)
     copilot, _ = train_copilot([by_key[k] for k in split.train + split.val], decoder, cfg, split=split,

@@ -101,7 +101,8 @@ def graph(kind: str, speed: float, lifts: str, out: Path) -> dict:
         os.environ.pop("BCI_EXECUTOR", None)
     f = figures(rep, speed)
     cpu = f["cpu_mean_pct"]
-    return dict(kind=kind, speed=speed, lifts=lifts, nodes_cpu_pct=sum(cpu.get(n, 0.0) for n in ("source", "decoder", "copilot", "sim")),
+    return dict(kind=kind, speed=speed, lifts=lifts, nodes_cpu_pct=sum(cpu.get(n, 0.0) for n in ("source", "decoder", "copilot",
+                                                                                                 "sim")),
                 monitor_cpu_pct=cpu.get("monitor"), cpu_mean_pct=cpu, command_p50_ms=f["command_p50_ms"],
                 command_p99_ms=f["command_p99_ms"], copilot_unmatched=f["copilot_unmatched"],
                 windows=f"{f['windows_decoded']}/{f['windows_expected']}", lossless=f["lossless"])
@@ -159,11 +160,13 @@ def main(argv=None) -> int:
     print(f"\nmicro: a node with 5 subscriptions, 3 publishers, 2 timers; {args.rate:g} frames/s and a 100 Hz timer")
     print(f"{'executor':<10}{'CPU %':>8}{'ms CPU / callback':>19}{'wake-ups':>10}")
     for m in micro_rows:
-        print(f"{m['kind']:<10}{m['cpu_pct']:>8.1f}{m['cpu_ms_per_callback']:>19.3f}{m['wakeups'] if m['wakeups'] is not None else '-':>10}")
+        wakeups = m['wakeups'] if m['wakeups'] is not None else '-'
+        print(f"{m['kind']:<10}{m['cpu_pct']:>8.1f}{m['cpu_ms_per_callback']:>19.3f}{wakeups:>10}")
     if graph_rows:
         print(f"\ngraph (lifts {args.lifts} at 1x, {args.fast_lifts} above): CPU % of one core, latency from a window's "
               "last sample to the joint command")
-        print(f"{'speed':>6} {'executor':<9}{'nodes CPU':>10}{'monitor':>9}{'command p50/p99 ms':>20}{'unmatched':>10}{'windows':>12}")
+        print(f"{'speed':>6} {'executor':<9}{'nodes CPU':>10}{'monitor':>9}{'command p50/p99 ms':>20}"
+              f"{'unmatched':>10}{'windows':>12}")
         for g in graph_rows:
             print(f"{g['speed']:>6g} {g['kind']:<9}{g['nodes_cpu_pct']:>10.1f}{g['monitor_cpu_pct'] or 0:>9.1f}"
                   f"{g['command_p50_ms']:>11.1f}/{g['command_p99_ms']:<8.1f}{g['copilot_unmatched']!s:>10}{g['windows']:>12}")

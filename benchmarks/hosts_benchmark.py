@@ -147,7 +147,7 @@ def main(argv=None) -> int:
         ax.legend()
         fig.tight_layout()
         fig.savefig(args.out / "hosts_benchmark.png", dpi=110)
-    except Exception as e:  # noqa: BLE001 - the figures are printed already
+    except Exception as e:
         print(f"no plot: {e}", file=sys.stderr)
     return 0
 

@@ -176,13 +176,17 @@ def plot_sweep(rows: list[dict], path: Path, title: str) -> None:
     for key, label in (("decoded_p99_ms", "-> decoded p99"), ("verdict_p99_ms", "-> verdict p99"),
                        ("command_p99_ms", "-> joint command p99")):
         a.plot(sp, [r[key] for r in rows], "o-", label=label)
-    a.set_xscale("log"); a.set_yscale("log"); a.set_xlabel("replay speed"); a.set_ylabel("ms")
-    a.set_title("latency from a window's last sample"); a.legend(fontsize=8)
+    a.set_xscale("log")
+    a.set_yscale("log")
+    a.set(xlabel="replay speed", ylabel="ms", title="latency from a window's last sample")
+    a.legend(fontsize=8)
     b.plot(sp, [r["windows_lost"] or 0 for r in rows], "o-", label="windows lost")
     b.plot(sp, [r["copilot_unmatched"] or 0 for r in rows], "s-", label="points unmatched")
     b.plot(sp, [(r["windows_decoded"] or 0) - (r["verdicts"] or 0) for r in rows], "^-",
            label="decoded points without a verdict")
-    b.set_xscale("log"); b.set_xlabel("replay speed"); b.set_title("losses"); b.legend(fontsize=8)
+    b.set_xscale("log")
+    b.set(xlabel="replay speed", title="losses")
+    b.legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -274,7 +278,7 @@ def sweep(args) -> int:
     try:
         plot_sweep(rows, args.out / "pipeline_benchmark.png",
                    f"{meta['cpus']} CPUs, lifts {args.lifts}, every node; lossless up to {_fmt(lossless_max, '{:g}')}x")
-    except Exception as e:  # noqa: BLE001 - the figures are printed already
+    except Exception as e:
         print(f"no plot: {e}", file=sys.stderr)
     return 0
 
@@ -343,7 +347,7 @@ def soak(args) -> int:
     print(f"CPU steal time over the run: {_fmt(out['run'].get('cpu_steal_pct'))} %")
     try:
         plot_soak(rep, out, args.out / "pipeline_soak.png")
-    except Exception as e:  # noqa: BLE001 - the figures are printed already
+    except Exception as e:
         print(f"no plot: {e}", file=sys.stderr)
     return 0
 
@@ -360,7 +364,8 @@ def plot_soak(rep: dict, out: dict, path: Path) -> None:
     for name, r in (rep.get("resources") or {}).items():
         tl = r.get("rss_timeline_mib") or []
         ax.plot([t / 60 for t, _ in tl], [m for _, m in tl], label=name)
-    ax.set_ylabel("RSS MiB"); ax.legend(fontsize=8)
+    ax.set_ylabel("RSS MiB")
+    ax.legend(fontsize=8)
     ax.set_title(f"soak at 1x, replay looping ({out['meta']['minutes']:g} min, {out['meta']['cpus']} CPUs, "
                  f"{out['meta']['date']})")
     bins = out.get("verdict_latency_by_minute") or []
@@ -374,7 +379,8 @@ def plot_soak(rep: dict, out: dict, path: Path) -> None:
         sx.plot([t for t, _ in steal_tl], [v for _, v in steal_tl], color="0.6", lw=0.8, label="CPU steal %")
         sx.set_ylabel("CPU steal %", color="0.4")
         sx.legend(fontsize=8, loc="upper right")
-    lx.legend(fontsize=8, loc="upper left"); lx.set_xlabel("minutes")
+    lx.legend(fontsize=8, loc="upper left")
+    lx.set_xlabel("minutes")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

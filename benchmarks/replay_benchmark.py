@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's pipeline package
-from pipeline.processes import stop_process  # noqa: E402
+from pipeline.processes import stop_process
 
 EEG_RATE_HZ = 500.0
 

@@ -21,14 +21,14 @@ import time
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import numpy as np
+from tqdm import tqdm
 
-from mujoco_sim_node.ik import PandaIK  # noqa: E402
-from mujoco_sim_node.lift_path import lift_path_from_dataset, synthetic_lift  # noqa: E402
-from mujoco_sim_node.render import SceneRenderer  # noqa: E402
-from mujoco_sim_node.simulation import PandaSimulation  # noqa: E402
-from mujoco_sim_node.workspace import DEFAULT_BOX_MAX_M, DEFAULT_BOX_MIN_M, WorkspaceMap  # noqa: E402
+from mujoco_sim_node.ik import PandaIK
+from mujoco_sim_node.lift_path import lift_path_from_dataset, synthetic_lift
+from mujoco_sim_node.render import SceneRenderer
+from mujoco_sim_node.simulation import PandaSimulation
+from mujoco_sim_node.workspace import DEFAULT_BOX_MAX_M, DEFAULT_BOX_MIN_M, WorkspaceMap
 
 
 def bench_ik(n_cold: int = 200, n_warm: int = 500) -> dict:

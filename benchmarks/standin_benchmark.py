@@ -38,7 +38,8 @@ P1 = {"tHandStart": (2.34, 0.10), "tGripAparture_Max": (2.88, 0.11), "tFirstDigi
 # P1's conventions figures (medians)
 P1_CONVENTIONS = {
     "spacing_weight_s": "6.8 (5.7-8.6)", "spacing_friction_mixed_s": "about 15 (12.9-19.7)",
-    "window_weight_s": "8.5-8.7", "window_friction_mixed_s": "8.5-8.7", "overlapping_weight": "1.0 (every pair)", "overlap_weight_s": "1.7",
+    "window_weight_s": "8.5-8.7", "window_friction_mixed_s": "8.5-8.7", "overlapping_weight": "1.0 (every pair)",
+    "overlap_weight_s": "1.7",
     "overlapping_friction_mixed": "0", "rest_between_windows_friction_mixed_s": "6-11",
     "gf_lf_hold_surface_1": 2.53, "gf_lf_hold_surface_2": 2.32, "gf_lf_hold_surface_3": 1.29,
     "lf_hold_weight_1": 1.72, "lf_hold_weight_2": 3.43, "lf_hold_weight_4": 6.73,

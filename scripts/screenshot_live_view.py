@@ -85,7 +85,7 @@ class _AppHandler(SimpleHTTPRequestHandler):
 
     layout_path: Path = LAYOUT
 
-    def do_GET(self):  # noqa: N802 - http.server's name
+    def do_GET(self):
         if urllib.parse.urlparse(self.path).path == LAYOUT_URL_PATH:
             body = self.layout_path.read_bytes()
             self.send_response(200)

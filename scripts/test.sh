@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The README's test command: sets up (idempotent), then runs the whole test suite.
+# The README's test command: sets up (idempotent), lints the tree (ruff, ruff.toml), then runs the whole
+# test suite.
 # Extra arguments go to pytest, e.g. scripts/test.sh tests/bci_data -k preprocessing
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -7,4 +8,6 @@ bash "$ROOT/scripts/setup.sh"
 # shellcheck disable=SC1091
 source "$ROOT/scripts/env.sh"
 cd "$ROOT"
+echo "[test] ruff check ." >&2
+ruff check . || { echo "[test] lint failed: fix the lines above (ruff check --fix fixes some)" >&2; exit 1; }
 exec python -m pytest "$@"

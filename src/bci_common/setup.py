@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="ROS glue every node of the graph uses: QoS profiles, message conversion, diagnostics, the node main, parameters, the graph's constants.",
+    description=("ROS glue every node of the graph uses: QoS profiles, message conversion, diagnostics, the node main,"
+                 " parameters, the graph's constants."),
     license="Apache-2.0",
     entry_points={"console_scripts": []},
 )

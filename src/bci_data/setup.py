@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="ROS-free data layer: the WAY-EEG-GAL reader and synthetic stand-in, causal preprocessing, the continuous filtered series, windows and the split.",
+    description=("ROS-free data layer: the WAY-EEG-GAL reader and synthetic stand-in, causal preprocessing, the "
+                 "continuous filtered series, windows and the split."),
     license="Apache-2.0",
     entry_points={"console_scripts": []},
 )

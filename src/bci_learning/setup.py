@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="ROS-free learning stack: the decoder networks and ridge, training, checkpoints and their inference runtime, metrics and timing baselines, experiments, the Ray grid and result tables.",
+    description=("ROS-free learning stack: the decoder networks and ridge, training, checkpoints and their inference "
+                 "runtime, metrics and timing baselines, experiments, the Ray grid and result tables."),
     license="Apache-2.0",
     entry_points={"console_scripts": []},
 )

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer="BCI copilot maintainers",
     maintainer_email="maintainers@bci-copilot.org",
-    description="Franka Panda in MuJoCo driven by Pinocchio inverse kinematics, workspace mapping, trajectories, rendering and the simulator node.",
+    description=("Franka Panda in MuJoCo driven by Pinocchio inverse kinematics, workspace mapping, trajectories, "
+                 "rendering and the simulator node."),
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "mujoco_sim_node = mujoco_sim_node.mujoco_sim_node:main",

@@ -34,7 +34,7 @@ def _spin_in_thread(ex):
     def run():
         try:
             ex.spin()
-        except Exception as e:  # noqa: BLE001 - the test looks at it
+        except Exception as e:
             errors.append(e)
 
     thread = threading.Thread(target=run, daemon=True)

@@ -54,7 +54,8 @@ def test_ranges_signs_and_choices_are_checked_and_said():
     specs = {s.name: s for s in parameter_specs(params)}
     assert [specs[n].allowed for n in params] == ["1 to 250", "> 0", "one of: none, recorded, robot", ">= 0"]
     check_values(params, {"step": 250, "rate_hz": 1e-3, "mode": "robot", "gains": [0.0, 3.5]})
-    for name, bad, said in (("step", 0, "0 is out of its range \\(1 to 250\\)"), ("rate_hz", 0.0, "0.0 is out of its range \\(> 0\\)"),
+    for name, bad, said in (("step", 0, "0 is out of its range \\(1 to 250\\)"), ("rate_hz", 0.0,
+                                                                                  "0.0 is out of its range \\(> 0\\)"),
                             ("rate_hz", float("nan"), "nan is not a finite number"),
                             ("mode", "sensors", "'sensors' is not one of 'none', 'recorded', 'robot'"),
                             ("gains", [1.0, -1.0], "-1.0 is out of its range \\(>= 0\\)")):

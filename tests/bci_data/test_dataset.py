@@ -1,7 +1,6 @@
 """The WAY-EEG-GAL reader: the stand-in's files, a MATLAB-style struct-array file, and bad input."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np

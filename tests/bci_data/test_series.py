@@ -2,7 +2,6 @@
 span, and a split by lift that puts no sample in two sets."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -155,8 +154,8 @@ def test_no_sample_index_lies_in_two_sets_on_overlapping_lifts():
     assert len(recs) == 12
     window, delay, step = 250, 100, 50
     # windows of the raw WS lifts (the old way) share samples between lifts
-    old = [LiftRecord(1, 1, l.lift, l.eeg_uv, None, l.targets_m, (), (), RATE, 0.0,
-                      series_start=l.window_start_sample) for l in lifts]
+    old = [LiftRecord(1, 1, lift.lift, lift.eeg_uv, None, lift.targets_m, (), (), RATE, 0.0,
+                      series_start=lift.window_start_sample) for lift in lifts]
     split = split_lifts(recs, n_val=3, n_test=3, seed=1)
     by = {r.key: r for r in recs}
     by_old = {r.key: r for r in old}
@@ -177,9 +176,9 @@ def test_no_sample_index_lies_in_two_sets_on_overlapping_lifts():
 
 
 def test_leave_one_series_out_tests_a_whole_series():
-    keys = [(1, s, l) for s in (1, 2, 3) for l in range(1, 11)]
+    keys = [(1, s, lift) for s in (1, 2, 3) for lift in range(1, 11)]
     sp = leave_one_series_out(keys, 2, n_val=4, seed=0)
-    assert sp.test == [(1, 2, l) for l in range(1, 11)]
+    assert sp.test == [(1, 2, lift) for lift in range(1, 11)]
     assert len(sp.val) == 4 and len(sp.train) == 16 and not {k[1] for k in sp.train + sp.val} & {2}
     assert "leave-one-series-out" in sp.to_dict()["protocol"]
     with pytest.raises(ValueError, match="no lift in series 5"):

@@ -13,9 +13,8 @@ import pytest
 import scipy.signal
 
 from bci_data import standin
-from bci_data.standin import eeg as standin_eeg
 from bci_data.standin import emg as standin_emg
-from bci_data.standin import kinematics, participant, plan, series
+from bci_data.standin import participant, plan, series
 from bci_data.dataset import ALL_LIFTS_COLUMNS, EEG_CHANNELS, WayEegGal, read_all_lifts, read_ws
 
 

@@ -11,7 +11,6 @@ import json
 import shutil
 import socket
 import subprocess
-import time
 from collections import defaultdict
 from pathlib import Path
 

@@ -52,7 +52,7 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
 
     settings = FilterSettings(emg_rectify=True)
     lifts = load_copilot_lifts(copilot_standin, [1], use_emg=True, settings=settings, progress=False)
-    decoder, _ = train_decoder([l.record for l in lifts],
+    decoder, _ = train_decoder([lift.record for lift in lifts],
                                TrainConfig(model="ridge", use_emg=True, n_val=N_VAL, n_test=N_TEST), progress=False,
                                filters=filter_description(settings, 500.0, 4000.0))
     d = tmp_path_factory.mktemp("copilot")
@@ -63,7 +63,7 @@ def bundle(copilot_standin, tmp_path_factory) -> Bundle:
                              critic_max_epochs=12, critic_patience=4)
     copilot, report = train_copilot(lifts, decoder, cfg, progress=False)
     cop_path = save_copilot(d / "copilot.pt", copilot)
-    return Bundle(lifts, {l.key: l for l in lifts}, decoder, dec_path, load_copilot(cop_path), cop_path, report,
+    return Bundle(lifts, {lift.key: lift for lift in lifts}, decoder, dec_path, load_copilot(cop_path), cop_path, report,
                   Split.from_dict(decoder.meta["training"]["split"]), Path(copilot_standin), settings)
 
 

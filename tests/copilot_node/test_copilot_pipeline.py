@@ -29,7 +29,7 @@ def test_training_report(bundle):
     folds = rep["fold_decoders"]
     held = [k for f in folds for k in f["held_out"]]
     assert len(folds) == 2 and len(held) == len(set(held)) == 40
-    assert not set(held) & {f"P{p}-S{s}-L{l}" for p, s, l in bundle.split.val + bundle.split.test}
+    assert not set(held) & {f"P{p}-S{s}-L{lift}" for p, s, lift in bundle.split.val + bundle.split.test}
     c = rep["critic"]
     assert c["train_fraction_under_tolerance"] == pytest.approx(0.5, abs=0.01)
     assert c["val_auc"] > 0.7
@@ -166,16 +166,16 @@ def test_streaming_core_equals_offline_gating(bundle, events_from):
     from eeg_source_node.replay_plan import ReplayPlan
 
     cop = load_copilot(bundle.copilot_path)
-    p, s, l = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
-    rec = recording_of_lifts(bundle.root, p, s, [l, l + 1], use_emg=True, settings=bundle.settings)
+    p, s, lift = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
+    rec = recording_of_lifts(bundle.root, p, s, [lift, lift + 1], use_emg=True, settings=bundle.settings)
     ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
     pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
     offline = gate_lift(cop, rec, pred_m=pred)
     core = CopilotStream(cop)
-    points = [DecodedPoint(int(l - cop.window + 1), int(l), pred[i], cop.decoder_id) for i, l in
+    points = [DecodedPoint(int(lift - cop.window + 1), int(lift), pred[i], cop.decoder_id) for i, lift in
               enumerate(ws.last_sample)]
     verdicts = []
-    plan = ReplayPlan(recording(WayEegGal(bundle.root), p, s, [l, l + 1]),
+    plan = ReplayPlan(recording(WayEegGal(bundle.root), p, s, [lift, lift + 1]),
                       chunk_samples=100 if events_from == "marker" else 10)
     names = list(plan.streams["sensors"].channel_names)
     caught_up = 0
@@ -231,14 +231,15 @@ def test_critic_from_validation_lifts(bundle):
     torch.set_num_threads(1)
     # one tolerance for all points (the critic then ranks states, an easier task than the default
     # per-state tolerance's ranking within states): this test is about where the critic's data come from
-    cfg = CopilotTrainConfig(sensor_mode="recorded", critic_data="validation", label_max_epochs=1, critic_max_epochs=6, critic_patience=3,
+    cfg = CopilotTrainConfig(sensor_mode="recorded", critic_data="validation", label_max_epochs=1, critic_max_epochs=6,
+                             critic_patience=3,
                              tolerance_by_state=False,
                              label_overrides=dict(n_filters_time=4, branch_kernels=(3,), n_filters_branch=4,
                                                   n_filters_fusion=8, embed_dim=8, n_heads=2, n_hidden=8))
     cop, rep = train_copilot(bundle.lifts, bundle.decoder, cfg, progress=False)
     assert rep["fold_decoders"] == [] and rep["stage_seconds"]["decoder_errors"] < 30
     a, b = set(rep["critic_lifts"]), set(rep["calibration_lifts"])
-    val = {f"P{p}-S{s}-L{l}" for p, s, l in bundle.split.val}
+    val = {f"P{p}-S{s}-L{lift}" for p, s, lift in bundle.split.val}
     assert len(a) == 7 and len(b) == 7 and not a & b and a | b == val
     assert rep["critic"]["train_fraction_under_tolerance"] == pytest.approx(0.5, abs=0.01)
     assert rep["critic"]["val_auc"] > 0.6

@@ -81,7 +81,7 @@ def test_window_index_matches_make_windows():
 
 
 def test_split_is_seeded_per_participant_and_disjoint():
-    keys = [(p, s, l) for p in (1, 2) for s in (1, 2) for l in range(1, 35)]
+    keys = [(p, s, lift) for p in (1, 2) for s in (1, 2) for lift in range(1, 35)]
     a = split_lifts(keys, n_val=30, n_test=30, seed=0)
     b = split_lifts(keys, n_val=30, n_test=30, seed=0)
     c = split_lifts(keys, n_val=30, n_test=30, seed=1)

@@ -167,7 +167,8 @@ def test_render_targets_command_replays_a_csv(tmp_path, python_exe):
     lp = synthetic_lift().subsample(100)
     csv_path = tmp_path / "targets.csv"
     rows = ["t_s,x,y,z,true_x,true_y,true_z,aperture_m"] + [
-        f"{t},{p[0]},{p[1]},{p[2]},{p[0]},{p[1]},{p[2]},{a}" for t, p, a in zip(lp.t_s[25:60], lp.midpoint_m[25:60], lp.aperture_m[25:60])]
+        f"{t},{p[0]},{p[1]},{p[2]},{p[0]},{p[1]},{p[2]},{a}" for t, p, a in zip(lp.t_s[25:60], lp.midpoint_m[25:60],
+                                                                                lp.aperture_m[25:60])]
     csv_path.write_text("\n".join(rows) + "\n")
     out = tmp_path / "clip.gif"
     r = subprocess.run([python_exe, "-m", "mujoco_sim_node.render_targets", "--targets", str(csv_path), "--out", str(out),

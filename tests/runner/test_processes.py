@@ -44,10 +44,11 @@ def test_lines_are_prefixed_and_stop_is_ordered_and_complete():
     g.start(NodeSpec("polite", [sys.executable, "-c", POLITE]))
     stubborn = g.start(NodeSpec("stubborn", [sys.executable, "-c", STUBBORN]))
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and not any(l.startswith("[stubborn] child") for l in lines):
-        time.sleep(0.05)
-    grandchild = int(next(l for l in lines if l.startswith("[stubborn] child")).split()[-1])
-    assert any(l == "[polite] hello from node" for l in lines)
+    while time.monotonic() < deadline and not (any(line.startswith("[stubborn] child") for line in lines)
+                                               and "[polite] hello from node" in lines):
+        time.sleep(0.05)  # both are up (on a loaded machine either may print first)
+    grandchild = int(next(line for line in lines if line.startswith("[stubborn] child")).split()[-1])
+    assert any(line == "[polite] hello from node" for line in lines)
 
     t0 = time.monotonic()
     codes = g.stop(["polite", "stubborn"], timeout_s=1.0)
@@ -57,7 +58,7 @@ def test_lines_are_prefixed_and_stop_is_ordered_and_complete():
     assert took < 6.0
     assert not _alive(stubborn.pid) and not _alive(grandchild), "a process of the group was left behind"
     assert lines.index("[polite] bye") < len(lines)
-    stop_msgs = [l for l in lines if "did not exit on SIGINT" in l]
+    stop_msgs = [line for line in lines if "did not exit on SIGINT" in line]
     assert stop_msgs and "stubborn" in stop_msgs[0]
 
 

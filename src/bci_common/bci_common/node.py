@@ -148,7 +148,7 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
         code = int(getattr(node, "exit_code", 0) or 0) if node is not None else 0
     except SystemExit as e:  # a node may stop itself with an exit code
         code = int(e.code or 0)
-    except Exception as e:  # noqa: BLE001 - report any start-up or runtime failure, then exit non-zero
+    except Exception as e:
         if node is not None and not node.context.ok():
             # the node ended itself (a replay that is done shuts its context down from its own thread): the
             # executor may then fail to build its next wait set (RCLError "context is not valid"); that is
@@ -171,13 +171,13 @@ def run_node(make_node: Callable[[], object], args=None, executor_factory=None) 
                 close = getattr(node, "close", None)
                 if close:
                     close()
-            except Exception as e:  # noqa: BLE001
+            except Exception as e:
                 print(f"[{node.get_name()}] error while closing: {type(e).__name__}: {e}", file=sys.stderr,
                       flush=True)
                 code = code or 1
             try:
                 node.destroy_node()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
         rclpy.try_shutdown()
     return code

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["SIGNAL_QOS", "SIGNAL_PUB_QOS", "RESULT_QOS", "RESULT_SUB_QOS", "EVENT_QOS", "STATE_QOS", "CLOCK_QOS", "QOS_DESCRIPTIONS"]
+__all__ = ["SIGNAL_QOS", "SIGNAL_PUB_QOS", "RESULT_QOS", "RESULT_SUB_QOS", "EVENT_QOS", "STATE_QOS", "CLOCK_QOS",
+           "QOS_DESCRIPTIONS"]
 
 #: Signal streams (/eeg/raw, /emg/raw, /kinematics/true, /sensors/grasp), for subscriptions: reliable and
 #: keep-all, so a subscriber that is slower than the source loses nothing: samples wait in its queue, and
@@ -12,7 +13,8 @@ __all__ = ["SIGNAL_QOS", "SIGNAL_PUB_QOS", "RESULT_QOS", "RESULT_SUB_QOS", "EVEN
 SIGNAL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_ALL)
 #: Signal streams, for the sources' publishers: reliable, keep-last 2000 chunks (40 s of EEG at 20 ms a
-#: chunk at 1x; the replay's chunks grow with its speed, so about 40 s of wall time) kept for retransmission. A live source never blocks on a stuck subscriber; the replay, played as
+# : chunk at 1x; the replay's chunks grow with its speed, so about 40 s of wall time) kept for retransmission. A live source
+# never blocks on a stuck subscriber; the replay, played as
 #: fast as possible, waits for acknowledgements well before 2000 chunks are in flight.
 SIGNAL_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                             history=HistoryPolicy.KEEP_LAST, depth=2000)

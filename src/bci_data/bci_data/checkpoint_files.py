@@ -115,5 +115,5 @@ def read_weights(path, *, error: type[Exception] = None, label: str = "checkpoin
     error = error or CheckpointFileError
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # noqa: BLE001 - torch raises several types for a bad file
+    except Exception as e:
         raise error(f"{label} {path} cannot be read as a weights-only state_dict: {e}") from e

@@ -508,7 +508,7 @@ def _loadmat(path: Path, var: str) -> Any:
     if var not in mat:
         try:
             present = sorted(w[0] for w in scipy.io.whosmat(str(path)))
-        except Exception:  # noqa: BLE001 - only used to enrich the message
+        except Exception:
             present = []
         raise DatasetError(path, var, f"struct missing (variables present: {present})",
                            f"a struct named '{var}'")

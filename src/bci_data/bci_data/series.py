@@ -208,14 +208,14 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _lift_spans(lifts: Sequence, n_samples: int, rate_hz: float) -> list[LiftSpan]:
-    starts = [int(l.window_start_sample) for l in lifts]
-    ends = [s + int(l.n_samples) for s, l in zip(starts, lifts)]
-    on = [int(round(float(l.led_on_series_s) * rate_hz)) for l in lifts]
+    starts = [int(lift.window_start_sample) for lift in lifts]
+    ends = [s + int(lift.n_samples) for s, lift in zip(starts, lifts)]
+    on = [int(round(float(lift.led_on_series_s) * rate_hz)) for lift in lifts]
     owner = sample_owners(starts, ends, on, n_samples, lead_samples=int(round(OWNERSHIP_LEAD_S * rate_hz)))
     spans = owned_spans(owner, len(lifts))
-    return [LiftSpan(int(l.participant), int(l.series), int(l.lift), s, e, o, a, b, int(l.weight_id),
-                     float(l.weight_kg), int(l.surface_id))
-            for l, s, e, o, (a, b) in zip(lifts, starts, ends, on, spans)]
+    return [LiftSpan(int(lift.participant), int(lift.series), int(lift.lift), s, e, o, a, b, int(lift.weight_id),
+                     float(lift.weight_kg), int(lift.surface_id))
+            for lift, s, e, o, (a, b) in zip(lifts, starts, ends, on, spans)]
 
 
 def _sensor_columns(obj) -> np.ndarray:
@@ -242,7 +242,7 @@ def read_series(ds, participant: int, series: int, *, use_hs: bool | None = None
     """
     from bci_data.dataset import DatasetError
 
-    lifts = sorted(ds.load_series(participant, series).lifts, key=lambda l: int(l.window_start_sample))
+    lifts = sorted(ds.load_series(participant, series).lifts, key=lambda lift: int(lift.window_start_sample))
     if not lifts:
         raise DatasetError(ds.ws_path(participant, series), "ws.win", "no windows", "at least one lift")
     first = lifts[0]
@@ -256,7 +256,7 @@ def read_series(ds, participant: int, series: int, *, use_hs: bool | None = None
         if hs.kin is None:
             raise DatasetError(hs.source, "hs.kin", "no kinematics", "a series with kinematics (not ST)")
         n = int(hs.n_samples)
-        end = max(int(l.window_start_sample) + int(l.n_samples) for l in lifts)
+        end = max(int(lift.window_start_sample) + int(lift.n_samples) for lift in lifts)
         if end > n or int(first.window_start_sample) < 0:
             raise DatasetError(hs.source, "hs.eeg.sig", f"{n} samples",
                                f"the windows of {ds.ws_path(participant, series).name} inside it "
@@ -268,7 +268,7 @@ def read_series(ds, participant: int, series: int, *, use_hs: bool | None = None
                          float(hs.emg_rate_hz), np.ones(n, bool), _lift_spans(lifts, n, rate), lifts,
                          f"HS {hs.source}")
     # WS only: the windows merged on the series clock
-    n = max(int(l.window_start_sample) + int(l.n_samples) for l in lifts)
+    n = max(int(lift.window_start_sample) + int(lift.n_samples) for lift in lifts)
     if int(first.window_start_sample) < 0:
         raise DatasetError(first.source, f"ws.win({first.lift}).trial_start_time",
                            f"window start sample {first.window_start_sample}", "a window inside the series")
@@ -278,23 +278,23 @@ def read_series(ds, participant: int, series: int, *, use_hs: bool | None = None
     tgt = np.full((n, 6), np.nan, np.float64)
     sens = np.full((n, 3), np.nan, np.float32)
     covered = np.zeros(n, bool)
-    for l in lifts:
-        a = int(l.window_start_sample)
-        b = a + int(l.n_samples)
-        le = np.asarray(l.eeg_uv, np.float32)
+    for lift in lifts:
+        a = int(lift.window_start_sample)
+        b = a + int(lift.n_samples)
+        le = np.asarray(lift.eeg_uv, np.float32)
         both = covered[a:b]
         if both.any():
             prev = eeg[a:b][both]
             if not np.array_equal(prev, le[both], equal_nan=True):
-                raise DatasetError(l.source, f"ws.win({l.lift}).eeg",
+                raise DatasetError(lift.source, f"ws.win({lift.lift}).eeg",
                                    "samples that differ from the overlapping window before it",
                                    "overlapping windows holding the same series samples")
         eeg[a:b] = le
-        m = np.asarray(l.emg, np.float32)[: r * int(l.n_samples)]
+        m = np.asarray(lift.emg, np.float32)[: r * int(lift.n_samples)]
         emg[r * a: r * a + m.shape[0]] = m
-        kin[a:b] = np.asarray(l.kin, np.float64)
-        tgt[a:b] = np.asarray(l.targets_m, np.float64)
-        sens[a:b] = _sensor_columns(l)
+        kin[a:b] = np.asarray(lift.kin, np.float64)
+        tgt[a:b] = np.asarray(lift.targets_m, np.float64)
+        sens[a:b] = _sensor_columns(lift)
         covered[a:b] = True
     return RawSeries(int(participant), int(series), eeg, tuple(first.eeg_names), emg, tuple(first.emg_names),
                      kin, tuple(first.kin_names), tgt, sens, rate, float(first.emg_rate_hz), covered,
@@ -650,7 +650,7 @@ def recording(ds, participant: int, series: int | Iterable[int], lifts: Sequence
         for ser, x, rw, n, first_s in pieces:
             if ser == raw.series:
                 to_stream[(x, x + n)] = first_s - x
-        lift_by_key = {(int(l.participant), int(l.series), int(l.lift)): l for l in raw.lift_objects}
+        lift_by_key = {(int(obj.participant), int(obj.series), int(obj.lift)): obj for obj in raw.lift_objects}
         for span in sel:
             lift = lift_by_key[span.key]
             keys.append(span.key)

@@ -24,15 +24,15 @@ __all__ = ["Split", "split_lifts", "leave_one_series_out", "lift_key", "parse_li
 
 def lift_key(key) -> str:
     """'P1-S2-L3' for (1, 2, 3)."""
-    p, s, l = key
-    return f"P{p}-S{s}-L{l}"
+    p, s, lift = key
+    return f"P{p}-S{s}-L{lift}"
 
 
 def parse_lift_key(s: str) -> tuple[int, int, int]:
     """(1, 2, 3) for 'P1-S2-L3'."""
     try:
-        p, se, l = s.split("-")
-        return (int(p[1:]), int(se[1:]), int(l[1:]))
+        p, se, lift = s.split("-")
+        return (int(p[1:]), int(se[1:]), int(lift[1:]))
     except (ValueError, AttributeError):
         raise ValueError(f"lift key {s!r} is not of the form 'P1-S2-L3'") from None
 
@@ -144,8 +144,8 @@ def window_sample_sets(records: Sequence, *, window: int, delay_samples: int, st
             continue
         p, s = int(r.participant), int(r.series)
         covered = np.zeros(n, bool)
-        for l in last:
-            covered[l - window + 1:l + 1] = True
+        for last_sample in last:
+            covered[last_sample - window + 1:last_sample + 1] = True
         inputs.update((p, s, start + int(i)) for i in np.flatnonzero(covered))
         targets.update((p, s, start + int(t)) for t in last + delay_samples)
     return inputs, targets

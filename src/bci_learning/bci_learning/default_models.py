@@ -7,7 +7,8 @@ when the recipe or the stand-in changed, it trains it on participant 1 of
 every lift of series 3 is a test lift; of series 1 and 2, a seeded 30 validate and the rest train), within
 a fixed time budget (a few minutes on 2 CPU cores), and stores the test figures in the checkpoint's
 metadata. The demo (config/pipeline.yaml) replays test lifts of this split. The cache key covers the recipe, the network's
-architecture, the filter settings and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes concurrent first uses (two
+architecture, the filter settings and the stand-in's generator stamp, so a change to any of them retrains. A file lock makes
+concurrent first uses (two
 nodes starting at once) train it once.
 
 CLI::

@@ -37,7 +37,8 @@ from typing import Sequence
 from bci_data.series import LiftRecord, load_lifts
 from bci_data.split import Split, leave_one_series_out, lift_key, split_lifts
 from .timing_baselines import TimingBaselines
-from .result_tables import TEMPLATE_LABELS, floor_row, format_table, template_row, metrics_row, plot_bars, plot_sweep, plot_trajectories, write_table
+from .result_tables import (TEMPLATE_LABELS, floor_row, format_table, metrics_row, plot_bars, plot_sweep, plot_trajectories,
+                            template_row, write_table)
 from .training import TrainConfig, evaluate_records, mean_predictor_on, train_decoder
 
 __all__ = ["ALL_MODELS", "ABLATIONS", "BASELINES", "baseline_variants", "inputs_label", "run_within", "run_cross",
@@ -302,7 +303,8 @@ def run_leave_one_series_out(records: Sequence[LiftRecord], participants: Sequen
 
 
 def _finish(rows: list[dict], out_dir: Path, title: str, columns=_COLUMNS, extra_json=None) -> None:
-    print(format_table(rows, [c for c in columns if any(c in r for r in rows)] + (["error"] if any("error" in r for r in rows) else []),
+    print(format_table(rows,
+                       [c for c in columns if any(c in r for r in rows)] + (["error"] if any("error" in r for r in rows) else []),
                        title=title))
     csv_p, json_p = write_table(rows, out_dir, "results", extra_json=extra_json)
     print(f"\nwritten: {csv_p}, {json_p} and PNG plots in {out_dir}")

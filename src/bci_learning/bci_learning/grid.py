@@ -356,7 +356,7 @@ def _execute_cell(cell: dict, records: Mapping[int, Sequence], threads: int) -> 
         rec["status"] = "ok"
     except KeyboardInterrupt:
         raise
-    except Exception as e:  # noqa: BLE001 - a failing cell is recorded and the grid goes on
+    except Exception as e:
         rec["status"] = "failed"
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=8)
@@ -552,7 +552,7 @@ def _run_serial(todo, root, with_emg, fingerprints, cache_dir, threads, record, 
                 if p not in prepared:
                     prepared[p] = grid_cell.prepare_participant(root, p, with_emg=with_emg[p],
                                                                 fingerprint=fingerprints[p], cache_dir=cache_dir)
-        except Exception as err:  # noqa: BLE001 - unreadable data fails its cells, the grid goes on
+        except Exception as err:
             rec = {"cell": c, "status": "failed", "error": f"preparing the data: {type(err).__name__}: {err}",
                    "traceback": traceback.format_exc(limit=8), "wall_s": 0.0}
             record(k, c, e, rec)
@@ -597,7 +597,7 @@ def _run_ray(todo, root, with_emg, fingerprints, cache_dir, threads, address, nu
                         rec = ray.get(ref)
                     except (ray.exceptions.TaskCancelledError, KeyboardInterrupt):
                         raise KeyboardInterrupt from None  # stopped, not failed: the cell stays to run
-                    except Exception as err:  # noqa: BLE001 - a lost worker or unreadable data fails the cell
+                    except Exception as err:
                         if isinstance(getattr(err, "cause", None), KeyboardInterrupt):
                             raise KeyboardInterrupt from None
                         rec = {"cell": c, "status": "failed", "error": f"{type(err).__name__}: {err}",
@@ -673,7 +673,7 @@ def write_tables(g: Mapping, cells, keys, store: ResultStore, out_dir) -> dict:
     out["md"].write_text(markdown_tables(g, rows))
     try:
         out.update(plot_experiments(g, rows, out_dir))
-    except Exception as e:  # noqa: BLE001 - a plot that fails must not lose the tables
+    except Exception as e:
         _log(f"plots not written: {type(e).__name__}: {e}")
     return out
 

@@ -18,7 +18,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from bci_data.kinematics import midpoint  # noqa: F401 - one midpoint, re-exported for callers here
+from bci_data.kinematics import midpoint
 
 __all__ = ["AXES", "TARGET_NAMES", "HEADLINE", "midpoint", "pearson", "pcc", "pcc_per_axis", "concatenated_pcc",
            "mean_axis_pcc", "rmse", "regression_metrics", "mean_predictor_metrics", "headline_metrics",

@@ -80,7 +80,7 @@ def traced_for_inference(owner: torch.nn.Module, fn: Callable, example_shapes: S
                     err = float((got - want).abs().max()) if got.shape == want.shape else float("nan")
                     raise RuntimeError(f"the trace differs from the network by up to {err:.3g} "
                                        f"on a batch of {ex[0].shape[0]}")
-    except Exception as e:  # noqa: BLE001 - any failure: the eager network is right, only slower
+    except Exception as e:
         if log is not None:
             log(f"{type(owner).__name__}: running eager ({type(e).__name__}: {e})")
         return fn

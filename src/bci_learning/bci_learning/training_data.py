@@ -150,7 +150,7 @@ def build_window_index(records: Sequence[LiftRecord], norm: Normalisation, *, wi
     """
     if not records:
         raise ValueError("no lifts to cut windows from")
-    eegs, emgs, ys, ym, starts, lift_of, lasts = [], [], [], [], [], [], []
+    eegs, emgs, ym, starts, lift_of, lasts = [], [], [], [], [], []
     offset = 0
     for i, r in enumerate(records):
         last = window_last_samples(r.n_samples, window=window, step=step, first_sample=int(r.series_start),

@@ -15,7 +15,8 @@ For each NeuroFrame topic ``T`` (``/eeg/raw`` -> key prefix ``eeg_raw``) the fil
 With ``--diagnostics``: ``diagnostics_json`` (every status received, as JSON lines).
 
 It stops when every ``--until-samples`` count is reached (and, with ``--until-done``, a diagnostics status
-whose message starts with ``done`` or ``stopped`` arrived and nothing else for 0.5 s), after ``--idle-timeout`` s without a message
+whose message starts with ``done`` or ``stopped`` arrived and nothing else for 0.5 s), after ``--idle-timeout`` s without a
+message
 once one arrived, or after ``--timeout`` s; the exit code is 0 when the ``--until-*`` conditions were met,
 2 otherwise. Subscriptions use the publishers' QoS (reliable, deep), so nothing is lost.
 """

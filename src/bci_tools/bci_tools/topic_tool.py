@@ -290,7 +290,7 @@ def _teardown(status: int) -> None:
         for node in _to_close:
             node.destroy_node()
         rclpy.try_shutdown()
-    except Exception:  # noqa: BLE001 - the process ends anyway
+    except Exception:
         pass
     _to_close.clear()
     os._exit(status)
@@ -538,7 +538,7 @@ def main(argv=None) -> int:
         if isinstance(e.code, str):
             print(e.code, file=sys.stderr)
         rc = 1 if isinstance(e.code, str) else int(e.code or 0)
-    except Exception:  # noqa: BLE001 - the traceback, then the exit
+    except Exception:
         import traceback
 
         traceback.print_exc()

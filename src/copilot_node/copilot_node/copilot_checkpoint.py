@@ -56,7 +56,7 @@ def load_copilot(path) -> Copilot:
     try:
         label_net.load_state_dict(state["label_model"])
         critic.load_state_dict(state["critic"])
-    except Exception as e:  # noqa: BLE001 - torch raises several types for a bad file
+    except Exception as e:
         raise CopilotError(f"copilot checkpoint {path}: weights cannot be loaded into the networks in {mp.name}: "
                            f"{e}") from e
     try:

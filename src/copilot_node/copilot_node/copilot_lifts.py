@@ -124,7 +124,7 @@ def load_copilot_lifts(root, participants: Sequence[int], *, series: Sequence[in
     for p, s in tqdm(jobs, desc="load lifts", unit="series", disable=not progress, dynamic_ncols=True):
         fs = filter_series(read_series(ds, p, s), use_emg=use_emg, settings=settings)
         out += [copilot_lift(r) for r in lift_records(fs) if want is None or r.key in want]
-    return sorted(out, key=lambda l: l.key)
+    return sorted(out, key=lambda lift: lift.key)
 
 
 def recording_of_lifts(root, participant: int, series, lifts: Sequence[int] | None = None, *,

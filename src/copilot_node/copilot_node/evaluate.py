@@ -55,12 +55,12 @@ import numpy as np
 
 from bci_data.files import json_safe, write_json
 
-from .copilot import MODES, Copilot
+from .copilot import Copilot
 from .copilot_checkpoint import load_copilot
 from .copilot_lifts import CopilotLift
 from .offline_gating import GatedLift, gate_lift
 from .gating import GROUP_NAMES, Thresholds, gate, calibration_pcc, retained_by_state
-from .sensor_modes import SENSOR_MODE_LABELS, SENSOR_NONE, SENSOR_RECORDED, machine_mode_label
+from .sensor_modes import SENSOR_NONE, SENSOR_RECORDED, machine_mode_label
 from .state_machine import MODE_LABEL_MODEL, MODE_SENSORS
 from .states import N_STATES, STATE_NAMES, UNRELY
 from .training import balanced_accuracy, confusion_matrix, unrely_only_rejections
@@ -112,8 +112,8 @@ def executed_midpoints(pred_mid_m: np.ndarray, accepted: np.ndarray, lift_of: np
 def _held(pred: np.ndarray, masks: np.ndarray, lift_of: np.ndarray, start: np.ndarray) -> np.ndarray:
     """(D, N, 3): for each mask (D, N), the last kept midpoint of the lift up to each point (else start)."""
     out = np.empty((masks.shape[0],) + pred.shape)
-    for l in np.unique(lift_of):
-        idx = np.flatnonzero(lift_of == l)
+    for lift in np.unique(lift_of):
+        idx = np.flatnonzero(lift_of == lift)
         ar = np.arange(idx.size)
         last = np.maximum.accumulate(np.where(masks[:, idx], ar[None], -1), axis=1)  # (D, n_l)
         out[:, idx] = np.where((last >= 0)[..., None], pred[idx][np.maximum(last, 0)], start)
@@ -125,9 +125,9 @@ def _lift_sums(stats: np.ndarray, masks: np.ndarray, inv: np.ndarray, n_lifts: i
     out = np.zeros((masks.shape[0], n_lifts, 3, 6))
     flat = stats.reshape(stats.shape[0], -1)
     m = masks.astype(np.float64)
-    for l in range(n_lifts):
-        sel = inv == l
-        out[:, l] = (m[:, sel] @ flat[sel]).reshape(-1, 3, 6)
+    for lift in range(n_lifts):
+        sel = inv == lift
+        out[:, lift] = (m[:, sel] @ flat[sel]).reshape(-1, 3, 6)
     return out
 
 
@@ -548,21 +548,21 @@ def evaluate_copilot(copilot: Copilot, decoder, lifts: Sequence[CopilotLift], *,
     from .offline_gating import lift_windows
 
     cache = predictions if predictions is not None else {}
-    for l in lifts:  # the decoder's windows and outputs, once per lift for both modes
-        if l.key not in cache:
-            ws = lift_windows(l, copilot.window, copilot.delay_samples, copilot.step)
-            cache[l.key] = (ws, decoder.predict_m(ws.eeg, ws.emg))
+    for lift in lifts:  # the decoder's windows and outputs, once per lift for both modes
+        if lift.key not in cache:
+            ws = lift_windows(lift, copilot.window, copilot.delay_samples, copilot.step)
+            cache[lift.key] = (ws, decoder.predict_m(ws.eeg, ws.emg))
     label_id = id(copilot.label_net)
-    for l in lifts:
-        if (l.key, "labels", label_id) not in cache:
-            ws = cache[l.key][0]
-            cache[(l.key, "labels", label_id)] = copilot.label_probabilities(
+    for lift in lifts:
+        if (lift.key, "labels", label_id) not in cache:
+            ws = cache[lift.key][0]
+            cache[(lift.key, "labels", label_id)] = copilot.label_probabilities(
                 ws.eeg, ws.emg if copilot.uses_emg else None)
     modes = copilot.machine_modes
     for mode in modes:
-        gated = [gate_lift(copilot, l, pred_m=cache[l.key][1], windows=cache[l.key][0],
-                           probabilities=cache[(l.key, "labels", label_id)], use_sensors=(mode == MODE_SENSORS))
-                 for l in tqdm(lifts, desc=f"gating ({machine_mode_label(copilot.sensor_mode, mode)})", unit="lift",
+        gated = [gate_lift(copilot, lift, pred_m=cache[lift.key][1], windows=cache[lift.key][0],
+                           probabilities=cache[(lift.key, "labels", label_id)], use_sensors=(mode == MODE_SENSORS))
+                 for lift in tqdm(lifts, desc=f"gating ({machine_mode_label(copilot.sensor_mode, mode)})", unit="lift",
                                disable=not progress, dynamic_ncols=True)]
         gated_by_mode[mode] = gated
         out[mode] = summarise(gated, copilot, mode, n_draws=n_draws, n_boot=n_boot, seed=seed)

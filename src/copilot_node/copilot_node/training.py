@@ -948,7 +948,8 @@ def main(argv=None) -> int:
     settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
     lifts = load_copilot_lifts(root, sorted({k[0] for k in keys}), keys=keys, use_emg=decoder.uses_emg,
                                settings=settings, progress=not args.quiet)
-    cfg = CopilotTrainConfig(sensor_mode=args.sensor_mode, critic_data=args.critic_data, n_folds=args.folds, fold_max_time_s=args.fold_max_time_s,
+    cfg = CopilotTrainConfig(sensor_mode=args.sensor_mode, critic_data=args.critic_data, n_folds=args.folds,
+                             fold_max_time_s=args.fold_max_time_s,
                              label_max_epochs=args.label_max_epochs, critic_max_epochs=args.critic_max_epochs,
                              target_retained_fraction=args.target)
     copilot, report = train_copilot(lifts, decoder, cfg, split=split, progress=not args.quiet,

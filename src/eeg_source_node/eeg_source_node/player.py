@@ -180,7 +180,7 @@ class Player:
                 if self.exit_when_done or self.shutdown:
                     break
                 self._log(f"replay {self.state}; ~/start plays it again")
-        except Exception as e:  # noqa: BLE001 - a failure in the thread must end the replay visibly
+        except Exception as e:
             if self.shutdown:
                 return  # shutting down: whoever publishes may be gone, nothing failed
             self.failed = True

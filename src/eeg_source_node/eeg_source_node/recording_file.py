@@ -134,7 +134,7 @@ def _stream_map(path, key: str, d) -> StreamMap | None:
     if d is None:
         return None
     if not isinstance(d, dict) or not isinstance(d.get("channels", {}) or {}, dict):
-        raise RecordingError(path, f"{key}: {d!r}", f"a mapping with 'channels' (input: file channel) and 'unit'")
+        raise RecordingError(path, f"{key}: {d!r}", "a mapping with 'channels' (input: file channel) and 'unit'")
     unit = d.get("unit")
     if unit is not None and str(unit) not in UNIT_TO_UV:
         raise RecordingError(path, f"{key}.unit is {unit!r}", f"one of {sorted(UNIT_TO_UV)}")
@@ -299,7 +299,7 @@ def _read_mne(path: Path, cmap: ChannelMap):
         _check_edf_complete(path)
     try:
         raw = mne.io.read_raw(str(path), preload=True, verbose="error")
-    except Exception as e:  # noqa: BLE001 - any reader failure is a file the replay cannot play
+    except Exception as e:
         raise RecordingError(path, f"cannot be read ({type(e).__name__}: {e})",
                              "a complete file of a format MNE reads (EDF, BDF, BrainVision .vhdr, FIF, ...)") from None
     data = raw.get_data().T  # volts for EEG/EMG channels (MNE's SI units)
@@ -316,7 +316,7 @@ def _read_xdf(path: Path, cmap: ChannelMap):
 
     try:
         streams, _ = pyxdf.load_xdf(str(path), synchronize_clocks=True, dejitter_timestamps=False, verbose=False)
-    except Exception as e:  # noqa: BLE001 - any reader failure is a file the replay cannot play
+    except Exception as e:
         raise RecordingError(path, f"cannot be read as XDF ({type(e).__name__}: {e})", "a complete XDF file") from None
     sel = cmap.xdf or {}
     eeg = _xdf_stream(path, streams, sel.get("eeg") or {"type": "EEG"}, "EEG")

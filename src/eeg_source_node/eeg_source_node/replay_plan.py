@@ -51,7 +51,7 @@ from typing import Iterator
 import numpy as np
 
 # the graph's constants (sensor channels, trial event codes, the dataset's frame) are defined once there
-from bci_common.graph import (DATASET_FRAME, EVENT_CODES, EVENT_NAMES, LED_OFF, LED_ON,  # noqa: F401
+from bci_common.graph import (DATASET_FRAME, EVENT_CODES, EVENT_NAMES, LED_OFF, LED_ON,
                                MARKER_CHANNEL, SENSOR_CHANNELS, SENSOR_STREAM_CHANNELS, TRIAL_END, TRIAL_START,
                                marker_value)
 from bci_data.series import RecordedEvent

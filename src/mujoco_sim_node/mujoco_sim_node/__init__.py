@@ -1,4 +1,5 @@
-"""Franka Panda in MuJoCo driven by Pinocchio inverse kinematics, workspace mapping, trajectories, rendering and the simulator node.
+"""Franka Panda in MuJoCo driven by Pinocchio inverse kinematics, workspace mapping, trajectories,
+rendering and the simulator node.
 
 Importing this package first makes MuJoCo's offscreen OpenGL safe beside torch's CUDA build
 (:func:`mujoco_sim_node.offscreen_gl.prepare`): see that module for why.

@@ -11,7 +11,8 @@ Joint limits are enforced by clamping each iterate and by freezing, for that ite
 at a limit and is pushed further out (an active set), so the solution stays inside the limits and the
 remaining joints still converge. A solve starts from the given configuration (warm start: the current
 or last commanded configuration) or from the ready pose. A target still farther than
-``max_iterations`` (``reach_tolerance_m``, 1 mm by default) is reported as unreachable, and the closest configuration found is returned.
+``max_iterations`` (``reach_tolerance_m``, 1 mm by default) is reported as unreachable, and the closest configuration found is
+returned.
 
 The finger joints are locked (Pinocchio's reduced model): they do not move the tool centre point.
 """

@@ -25,9 +25,9 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from .workspace import SOURCE_FRAME, WorkspaceMap  # noqa: E402
+from .workspace import SOURCE_FRAME, WorkspaceMap
 
 
 def read_targets(path) -> dict:
@@ -137,7 +137,8 @@ def _replay_simulation(workspace_map: WorkspaceMap, frame_id: str, grasp_point_m
 
     scene = SceneConfig(box_min_m=tuple(workspace_map.box_min_m), box_max_m=tuple(workspace_map.box_max_m))
     if grasp_point_m is not None:
-        g = workspace_map.apply(np.asarray(grasp_point_m, float))[0] if frame_id == SOURCE_FRAME else np.asarray(grasp_point_m, float)
+        g = workspace_map.apply(np.asarray(grasp_point_m, float))[0] if frame_id == SOURCE_FRAME else np.asarray(grasp_point_m,
+                                                                                                                 float)
         scene.object_position_m = tuple(g)
     return PandaSimulation(workspace_map, SimConfig(scene=scene))
 

@@ -4,7 +4,8 @@ The replay publishes its time on /clock once per chunk (every 20 ms of signal at
 speed). :class:`FollowedClock` turns those messages into a clock the simulator can read at any moment:
 
 - between two messages (and for ``run_on_s`` of wall time after the last) it runs on at the replay's
-  measured speed (over at least a quarter of ``speed_window_s`` of messages; 1 before that), so the physics advances smoothly rather than in chunk-sized jumps, and the last targets
+  measured speed (over at least a quarter of ``speed_window_s`` of messages; 1 before that), so the physics advances smoothly
+  rather than in chunk-sized jumps, and the last targets
   of a replay are carried out after its last message;
 - it never goes backwards: a message behind the run-on estimate (the replay paused, or ran a little late)
   holds it where it is until the replay's time passes it;
