@@ -149,9 +149,10 @@ def test_prescoring_stops_ahead_of_a_decoder_that_stopped_and_restarts_with_the_
     assert v.confidence == pytest.approx(fresh.judge(_point(cop, 299)).confidence, abs=1e-6)
 
 
-def test_traced_networks_give_the_eager_features_and_confidence(bundle):
-    # what the node runs (traced:=true, the default): the label model's probabilities and the critic's
-    # window embedding and confidence as the eager networks give them, for any batch size
+@pytest.mark.parametrize("runtime", ["onnx", "torchscript"])
+def test_prepared_networks_give_the_eager_features_and_confidence(bundle, runtime):
+    # what the node runs (runtime:=onnx, the default, or torchscript): the label model's probabilities and
+    # the critic's window embedding and confidence as the eager networks give them, for any batch size
     from copilot_node.copilot_checkpoint import load_copilot
 
     cop = load_copilot(bundle.copilot_path)
@@ -163,10 +164,10 @@ def test_traced_networks_give_the_eager_features_and_confidence(bundle):
     states = np.arange(n) % 5
     probs, emb = cop.window_features(eeg, emg)
     conf = cop.confidence(eeg, emg, y, states)
-    assert not cop.traced
+    assert cop.runtime == "eager"
     told = []
-    cop.prepare_inference(log=told.append)
-    assert cop.traced and told == []
+    cop.prepare_inference(log=told.append, runtime=runtime)
+    assert cop.runtimes == {"label": runtime, "critic": runtime} and told == []
     for k in (1, n):
         p2, e2 = cop.window_features(eeg[:k], None if emg is None else emg[:k])
         np.testing.assert_allclose(p2, probs[:k], rtol=1e-4, atol=1e-6)

@@ -17,13 +17,13 @@ def test_traced_decoder_predicts_what_the_eager_one_does(make_decoder):
         eager = dec.predict_m(eeg, emg)
         assert not dec.traced
         told = []
-        dec.prepare_inference(log=told.append)
-        assert dec.traced and told == []
+        dec.prepare_inference(log=told.append, runtime="torchscript")
+        assert dec.traced and dec.runtime == "torchscript" and told == []
         for n in (1, 7):
             np.testing.assert_allclose(dec.predict_m(eeg[:n], None if emg is None else emg[:n]), eager[:n],
                                        rtol=1e-4, atol=1e-6)
         dec.to("cpu")  # moving the network drops the trace (it was made for the old device)
-        assert not dec.traced
+        assert not dec.traced and dec.runtime == "eager"
         np.testing.assert_allclose(dec.predict_m(eeg, emg), eager, rtol=1e-5, atol=1e-7)
 
 

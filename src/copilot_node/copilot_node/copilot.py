@@ -72,10 +72,11 @@ class Copilot:
         self.label_net = label_net.eval()
         self.critic_net = critic_net.eval()
         self.meta = meta
-        self._label_fn = self.label_net  # (eeg, emg or None) -> logits; prepare_inference() traces it
+        self._label_fn = self.label_net  # (eeg, emg or None) -> logits; prepare_inference() exports it
         self._embed_fn = self.critic_net.embed  # window (EEG, then EMG channels) -> embedding
         self._score_np = None  # prepare_inference(): the critic's last layers as numpy arrays
-        self.traced = False
+        #: the runtime of each network (decoder_node.runtime.RUNTIMES): 'label' model and 'critic' part
+        self.runtimes = {"label": "eager", "critic": "eager"}
         norm = meta["normalisation"]
         self.eeg_scale_uv = np.asarray(norm["eeg_scale_uv"], np.float32)
         self.uses_emg = bool(meta.get("uses_emg", False))
@@ -160,22 +161,36 @@ class Copilot:
         return out
 
     # ------------------------------------------------------------------ networks
-    def prepare_inference(self, log=None) -> "Copilot":
-        """Run the label model and the critic's window part traced and frozen with TorchScript (the
-        same outputs to float precision, in less time per window; see :mod:`decoder_node.traced`): for
-        a node, which judges a window at a time. ``log`` is told why, when a network stays eager."""
-        from decoder_node.traced import traced_eeg_emg, traced_for_inference
+    def prepare_inference(self, log=None, runtime: str | None = None) -> "Copilot":
+        """Run the label model and the critic's window part on an inference runtime (see
+        :mod:`decoder_node.runtime`: ONNX Runtime by default where it is installed, TorchScript or
+        eager; the same outputs to within 1e-5, in less CPU time per window): for a node, which judges
+        a window or a few at a time. A network whose runtime is unavailable, or would differ, falls
+        back to the next, and ``log`` is told why in one line; :attr:`runtimes` says which runs."""
+        from decoder_node.runtime import default_runtime, prepare_eeg_emg, prepare_for_inference
 
+        runtime = runtime or default_runtime()
         c, t = self.eeg_scale_uv.shape[0], self.window
         ce = self.emg_scale.shape[0] if self.uses_emg else 0
-        label = traced_eeg_emg(self.label_net, c, ce, t, log=log)
-        self._label_fn = label or self.label_net
-        self._embed_fn = traced_for_inference(self.critic_net, self.critic_net.embed, [(2, c + ce, t)], log=log)
-        self.traced = label is not None and self._embed_fn is not self.critic_net.embed
+        self._label_fn, label = prepare_eeg_emg(self.label_net, c, ce, t, runtime, log=log)
+        self._embed_fn, critic = prepare_for_inference(self.critic_net, self.critic_net.embed, [(2, c + ce, t)],
+                                                       runtime, log=log)
+        self.runtimes = {"label": label, "critic": critic}
         self._score_np = _numpy_head(self.critic_net)
         if self._score_np is None and log is not None:
             log("the critic's head is not Linear-ELU-Dropout-Linear: it runs in torch")
         return self
+
+    @property
+    def traced(self) -> bool:
+        """Whether both networks run traced with TorchScript (:meth:`prepare_inference`)."""
+        return set(self.runtimes.values()) == {"torchscript"}
+
+    @property
+    def runtime(self) -> str:
+        """The networks' runtime (:attr:`runtimes`), one name where both run on it, else e.g. ``onnx+eager``."""
+        label, critic = self.runtimes["label"], self.runtimes["critic"]
+        return label if label == critic else f"{label}+{critic}"
 
     def _inputs(self, eeg_windows: np.ndarray, emg_windows: np.ndarray | None) -> tuple:
         """Normalised network inputs: (eeg (N, C, T), emg (N, C_emg, T) or None) as tensors."""

@@ -84,8 +84,10 @@ _PARAMS = {
                              "32-channel float32 EEG)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
     "threads": (1, "torch CPU threads"),
-    "traced": (True, "run the label model and the critic traced and frozen with TorchScript (the same outputs, "
-                     "less time per window); false: eager PyTorch"),
+    "runtime": ("onnx", "inference runtime of the label model and the critic: 'onnx' (exported at start and "
+                        "served by ONNX Runtime, one thread; the least CPU per window), 'torchscript' (traced and "
+                        "frozen) or 'eager' (PyTorch); a network whose outputs differ from PyTorch's by more than "
+                        "1e-5, or a runtime not installed, falls back to the next with a warning"),
 }
 
 
@@ -135,8 +137,10 @@ class CopilotNode(Node):
                 raise ValueError(f"parameter decoder_checkpoint: {e}") from e
             copilot.check_decoder(decoder_id)  # raises DecoderMismatch naming both ids
         sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
-        if p["traced"]:
-            copilot.prepare_inference(log=lambda m: self.get_logger().warning(f"traced inference unavailable: {m}"))
+        from decoder_node.runtime import check_runtime
+
+        copilot.prepare_inference(log=lambda m: self.get_logger().warning(f"inference runtime: {m}"),
+                                  runtime=check_runtime(p["runtime"]))
         self.sensor_timeout_s = float(p["sensor_timeout_s"])
         self.match_timeout_s = float(p["window_match_timeout_s"])
         self.max_batch = int(p["max_batch"])

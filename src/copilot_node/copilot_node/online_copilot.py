@@ -573,7 +573,7 @@ class CopilotStream:
                   "table_height_m": self.machine.table_height_m if self.machine.table_height_m is not None else "",
                   "retained_fraction": (self.counters.accepted / self.counters.points) if self.counters.points else "",
                   "decoder_id": self.copilot.decoder_id, "copilot_id": self.copilot.copilot_id,
-                  "sensor_mode": self.copilot.sensor_mode, "traced": self.copilot.traced})
+                  "sensor_mode": self.copilot.sensor_mode, "runtime": self.copilot.runtime})
         for m in self.copilot.machine_modes:
             d[f"thresholds_{m}"] = " ".join(f"{k}={v:.3f}" for k, v in self.copilot.thresholds[m].to_dict().items())
         return d

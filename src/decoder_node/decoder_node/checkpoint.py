@@ -195,7 +195,8 @@ class Decoder:
     def __init__(self, net: torch.nn.Module, meta: dict):
         self.net = net.eval()
         self.meta = meta
-        self._traced = None  # prepare_inference(): the traced network predict_m runs
+        self._prepared = None  # prepare_inference(): the network predict_m runs (ONNX Runtime, TorchScript)
+        self.runtime = "eager"  # the runtime predict_m runs on (decoder_node.runtime.RUNTIMES)
         self.normalisation = Normalisation.from_dict(meta["normalisation"])
         if meta["uses_emg"] and self.normalisation.emg_scale is None:
             raise CheckpointError("checkpoint uses EMG but its normalisation has no EMG scale")
@@ -229,7 +230,7 @@ class Decoder:
         for a in range(0, x.shape[0], batch_size):
             xt = torch.from_numpy(x[a:a + batch_size]).to(device)
             et = None if xe is None else torch.from_numpy(xe[a:a + batch_size]).to(device)
-            outs.append((self._traced or self.net)(xt, et).cpu().numpy())
+            outs.append((self._prepared or self.net)(xt, et).cpu().numpy())
         y = np.concatenate(outs) if outs else np.zeros((0, 6), np.float32)
         return self.normalisation.y_m(y)
 
@@ -238,24 +239,29 @@ class Decoder:
         self.meta = json.loads(meta_path(p).read_text())
         return p
 
-    def prepare_inference(self, log=None) -> "Decoder":
-        """Run :meth:`predict_m` on the network traced and frozen with TorchScript (the same outputs to
-        float precision, in about 60 % of the time per window; see :mod:`decoder_node.traced`): for a
-        node, which decodes a window at a time. ``log`` is told why, when the eager network stays."""
-        from .traced import traced_eeg_emg
+    def prepare_inference(self, log=None, runtime: str | None = None) -> "Decoder":
+        """Run :meth:`predict_m` on an inference runtime (see :mod:`decoder_node.runtime`): the network
+        exported to ONNX and served by ONNX Runtime (``onnx``, the default where it is installed), traced
+        and frozen with TorchScript (``torchscript``) or as it is (``eager``); the same outputs to within
+        1e-5, in less CPU time per window: for a node, which decodes a window or a few at a time. A
+        runtime that is unavailable, or whose outputs would differ, falls back to the next (``onnx``,
+        ``torchscript``, ``eager``), and ``log`` is told why in one line; :attr:`runtime` says which runs."""
+        from .runtime import default_runtime, prepare_eeg_emg
 
         n_emg = len(self.meta["emg_channels"]) if self.uses_emg else 0
-        self._traced = traced_eeg_emg(self.net, len(self.meta["eeg_channels"]), n_emg, self.window, log=log)
+        fn, self.runtime = prepare_eeg_emg(self.net, len(self.meta["eeg_channels"]), n_emg, self.window,
+                                           runtime or default_runtime(), log=log)
+        self._prepared = None if self.runtime == "eager" else fn
         return self
 
     @property
     def traced(self) -> bool:
-        """Whether :meth:`predict_m` runs the traced network (:meth:`prepare_inference`)."""
-        return self._traced is not None
+        """Whether :meth:`predict_m` runs the network traced with TorchScript (:meth:`prepare_inference`)."""
+        return self.runtime == "torchscript"
 
     def to(self, device) -> "Decoder":
         self.net.to(device)
-        self._traced = None  # traced on the old device: prepare_inference again
+        self._prepared, self.runtime = None, "eager"  # prepared on the old device: prepare_inference again
         return self
 
 

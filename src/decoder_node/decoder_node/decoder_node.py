@@ -41,6 +41,7 @@ from bci_common.node import ThrottledLog
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
                                    neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
 
+_RUNTIME_LABELS = {"onnx": "ONNX Runtime", "torchscript": "TorchScript (traced)", "eager": "eager PyTorch"}
 _INLINE_MAX_WINDOWS = 4  # at most this many windows decoded in the executor's thread (a node that keeps up)
 
 _PARAMS = {
@@ -50,8 +51,10 @@ _PARAMS = {
                        "checkpoint it must agree with whether that checkpoint uses EMG"),
     "step": (0, "Hop between decoded windows, EEG samples (0 = the checkpoint's step, 50 = every 100 ms at 500 Hz)"),
     "device": ("cpu", "Torch device for inference ('cpu', 'cuda', 'cuda:0')"),
-    "traced": (True, "run the network traced and frozen with TorchScript (the same outputs, about 60 % of the "
-                     "eager time per window); false: eager PyTorch"),
+    "runtime": ("onnx", "inference runtime of the network: 'onnx' (exported at start and served by ONNX Runtime, "
+                        "one thread; the least CPU per window), 'torchscript' (traced and frozen) or 'eager' "
+                        "(PyTorch); one whose outputs differ from PyTorch's by more than 1e-5, or that is not "
+                        "installed, falls back to the next with a warning"),
     "threads": (1, "Torch CPU threads for inference (>= 1)"),
     "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind"),
     "frame_id": (DATASET_FRAME, "frame_id of the published estimates (the dataset's tracker frame)"),
@@ -71,6 +74,7 @@ class DecoderNode(Node):
 
         from .checkpoint import CheckpointError, load_decoder
         from .online_decoder import StreamingDecoder
+        from .runtime import check_runtime
 
         p = declare_parameters(self, _PARAMS)
         threads, step, max_batch = p["threads"], p["step"], p["max_batch"]
@@ -101,8 +105,8 @@ class DecoderNode(Node):
                 f"{'fuses EMG' if decoder.uses_emg else 'is EEG-only'}; set use_emg:="
                 f"{str(decoder.uses_emg).lower()} or choose another checkpoint")
         decoder.to(device)
-        if p["traced"]:
-            decoder.prepare_inference(log=lambda m: self.get_logger().warning(f"traced inference unavailable: {m}"))
+        decoder.prepare_inference(log=lambda m: self.get_logger().warning(f"inference runtime: {m}"),
+                                  runtime=check_runtime(p["runtime"]))
         self.checkpoint_path = str(path)
         self.stream = StreamingDecoder(decoder, step=step or None)
         self.decoder = decoder
@@ -136,7 +140,7 @@ class DecoderNode(Node):
         self.get_logger().info(
             f"decoding with {decoder.model_id} ({'EEG+EMG' if decoder.uses_emg else 'EEG'}; window "
             f"{decoder.window} samples, delay {decoder.meta['delay_s']:.3f} s, step {self.stream.step}) on {device}"
-            f"{', traced (TorchScript)' if decoder.traced else ', eager'}")
+            f", on {_RUNTIME_LABELS[decoder.runtime]}")
 
     # ------------------------------------------------------------------ input
     def _refuse(self, topic: str, err: Exception) -> None:
@@ -289,7 +293,7 @@ class DecoderNode(Node):
         lat = self._latency_s.percentiles((50, 99))
         values = {
             "model_id": self.decoder.model_id, "checkpoint": self.checkpoint_path,
-            "uses_emg": self.decoder.uses_emg, "traced": self.decoder.traced, "step": self.stream.step,
+            "uses_emg": self.decoder.uses_emg, "runtime": self.decoder.runtime, "step": self.stream.step,
             "windows": self._published, "windows_pending": self._outstanding,
             "inline_batches": self._inline_batches,
             "windows_nan_skipped": c.windows_nan_skipped, "windows_dropped_overflow": c.windows_dropped_overflow,

@@ -112,18 +112,37 @@ def check_inputs(
         )
 
 
+def elu(x: torch.Tensor) -> torch.Tensor:
+    """ELU (alpha 1). Exported to ONNX as ``relu(x) + (exp(min(x, 0)) - 1)``: the same values to float
+    rounding (x itself above 0), which ONNX Runtime computes with its vectorised exponential, several
+    times faster than its ``Elu`` kernel on the multi-convolution block's feature maps."""
+    if torch.onnx.is_in_onnx_export():
+        return torch.relu(x) + (torch.exp(torch.clamp(x, max=0.0)) - 1.0)
+    return nn.functional.elu(x)
+
+
+class ELU(nn.Module):
+    """:func:`elu` as a module (no parameters: a checkpoint of ``nn.ELU`` loads into it)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        return elu(x)
+
+
 def mean_pool_time(x: torch.Tensor, pool_length: int) -> torch.Tensor:
     """Average over non-overlapping runs of ``pool_length`` samples along the last axis (a partial last run
     dropped): ``nn.AvgPool2d((1, p), stride=(1, p))`` on ``(B, F, E, T)``, as a sum of ``p`` strided views.
 
     The same sums (to float rounding; exactly for p = 2 and 4) in a tenth of the time on a CPU for the
     blocks' shapes: ``avg_pool2d`` over a (1, 2) kernel runs a generic kernel per output element (the
-    default decoder's pooling after the fusion, 16 x 32 x 62 samples: 158 -> 19 us).
+    default decoder's pooling after the fusion, 16 x 32 x 62 samples: 158 -> 19 us). Exported to ONNX
+    (``decoder_node.runtime``) it is the pooling itself, which ONNX Runtime runs faster than the slices.
     """
     p = int(pool_length)
     if p == 1:
         return x
     end = (int(x.shape[-1]) // p) * p  # an int: a constant of a trace (a network's window length is fixed)
+    if torch.onnx.is_in_onnx_export():  # one AveragePool node instead of p strided slices and their sums
+        return nn.functional.avg_pool2d(x if end == int(x.shape[-1]) else x[..., :end], (1, p))
     acc = x[..., 0:end:p]
     for i in range(1, p):
         acc = acc + x[..., i:end:p]
@@ -266,7 +285,7 @@ class MultiConvBlock(nn.Module):
             raise ValueError(f"downsampling must be 'pool' or 'stride', got {downsampling!r}")
         if activation not in ("elu", "none"):
             raise ValueError(f"activation must be 'elu' or 'none', got {activation!r}")
-        self.activation = nn.ELU() if activation == "elu" else nn.Identity()
+        self.activation = ELU() if activation == "elu" else nn.Identity()
         self.input_pool_length = input_pool_length
         self.strided = downsampling == "stride" and input_pool_length > 1
         self.pool_length = pool_length
@@ -296,6 +315,13 @@ class MultiConvBlock(nn.Module):
             branches.append(branch)
         self.branches = nn.ModuleList(branches)
         self.longest_kernel = max(self.branch_kernels)
+        # the combined kernel of the parallel convolutions (see _parallel_convolutions): each branch's
+        # kernel centred in the longest one, and the input padded so that its output keeps the length
+        before_longest = (self.longest_kernel - 1) // 2
+        self.branch_kernel_padding = tuple(
+            (before_longest - (k - 1) // 2, self.longest_kernel - k - (before_longest - (k - 1) // 2))
+            for k in self.branch_kernels)
+        self.input_padding = (before_longest, self.longest_kernel - 1 - before_longest)
         n_concat = n_filters_branch * len(branch_kernels)
         self.bn_branches = nn.BatchNorm2d(n_concat)
         self.conv_fusion = nn.Conv2d(n_concat, n_filters_fusion, 1, bias=False)
@@ -310,14 +336,17 @@ class MultiConvBlock(nn.Module):
         # x: (B, F_time, E, T1) -> (B, n_branches * F_branch, E, T1)
         if self.separable:
             return torch.cat([branch(x) for branch in self.branches], dim=1)
-        longest = self.longest_kernel
-        before_longest = (longest - 1) // 2
         kernels = []
-        for branch, k in zip(self.branches, self.branch_kernels):
-            before = before_longest - (k - 1) // 2
-            kernels.append(nn.functional.pad(branch.weight, (before, longest - k - before)))
+        for branch, (before, after) in zip(self.branches, self.branch_kernel_padding):
+            w = branch.weight  # (F_branch, F_time, 1, k)
+            # zeros of static shapes around it (not a pad whose sizes an exporter cannot see)
+            kernels.append(torch.cat([w.new_zeros(w.shape[:3] + (before,)), w,
+                                      w.new_zeros(w.shape[:3] + (after,))], dim=3))
         weight = torch.cat(kernels, dim=0)  # (n_branches * F_branch, F_time, 1, longest)
-        x = nn.functional.pad(x, (before_longest, longest - 1 - before_longest))  # (B, F_time, E, T1 + longest - 1)
+        before, after = self.input_padding
+        if before == after:  # an odd longest kernel: the convolution's own zero padding
+            return nn.functional.conv2d(x, weight, padding=(0, before))  # (B, n_branches * F_branch, E, T1)
+        x = nn.functional.pad(x, self.input_padding)  # (B, F_time, E, T1 + longest - 1)
         return nn.functional.conv2d(x, weight)  # (B, n_branches * F_branch, E, T1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -385,5 +414,23 @@ class SelfAttentionBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # x: (B, L, D)
-        attended, _ = self.attention(x, x, x, need_weights=False)  # (B, L, D)
+        if torch.onnx.is_in_onnx_export():
+            attended = self._exported_attention(x)  # (B, L, D)
+        else:
+            attended, _ = self.attention(x, x, x, need_weights=False)  # (B, L, D)
         return self.norm(x + self.drop(attended))  # (B, L, D)
+
+    def _exported_attention(self, x: torch.Tensor) -> torch.Tensor:
+        """``self.attention(x, x, x)`` in eval mode written out with the module's own weights, its shapes
+        fixed but for the batch: what an ONNX export records (``nn.MultiheadAttention`` exports as
+        about seventy nodes, most of them computing shapes at run time, which cost more than the
+        attention's arithmetic for 31 tokens)."""
+        mha = self.attention
+        n_tokens, d = int(x.shape[1]), mha.embed_dim
+        heads, head_dim = mha.num_heads, mha.embed_dim // mha.num_heads
+        qkv = nn.functional.linear(x, mha.in_proj_weight, mha.in_proj_bias)  # (B, L, 3 D)
+        qkv = qkv.reshape(-1, n_tokens, 3, heads, head_dim).permute(2, 0, 3, 1, 4)  # (3, B, H, L, D / H)
+        q, k, v = qkv[0], qkv[1], qkv[2]
+        w = torch.softmax(torch.matmul(q, k.transpose(2, 3)) * (1.0 / math.sqrt(head_dim)), dim=-1)  # (B, H, L, L)
+        o = torch.matmul(w, v).transpose(1, 2).reshape(-1, n_tokens, d)  # (B, L, D)
+        return mha.out_proj(o)  # (B, L, D)

@@ -193,7 +193,7 @@ class CNNAttention(DecoderNet):
             if self.emg_se is not None:
                 m = self.emg_se(m)  # (B, F_fusion, E_emg, L)
             x = torch.cat([x, m], dim=2)  # (B, F_fusion, E_eeg + E_emg, L)
-        x = self.embedding(x).squeeze(2)  # (B, D, L)
+        x = self.embedding(x)[:, :, 0]  # (B, D, L) (an index, not squeeze(): no branch on a shape in an export)
         x = x.transpose(1, 2)  # (B, L, D): one token per time step
         if self.positional_encoding is not None:
             x = self.positional_encoding(x)  # (B, L, D)
