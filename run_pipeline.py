@@ -858,14 +858,15 @@ def _yield_cpu(niceness: int) -> None:
             pass
 
 
-def _start_monitor(niceness: int):
+def _start_monitor(niceness: int, record_dir: Path | None = None):
     """The monitor (its own rclpy context, its node, its executor spinning) from a thread that yields
     the CPU to the graph's nodes: that thread, and the DDS threads its participant starts, run at
     `niceness` more than this process (the nodes, started from the main thread, keep this process's).
     On a busy machine the monitor's bookkeeping of every message then waits rather than a node's hop (a
     message woke the monitor as often as the node it was for, on a 2-core machine between them the
     publisher's next step); the latencies it reports come from the times the messages carry, not from
-    when it got them. Returns (monitor, executor)."""
+    when it got them. Its per-window record goes to files in `record_dir` (pipeline.window_record).
+    Returns (monitor, executor)."""
     import queue as queue_mod
 
     made: queue_mod.SimpleQueue = queue_mod.SimpleQueue()
@@ -880,7 +881,7 @@ def _start_monitor(niceness: int):
             _yield_cpu(niceness)
             rclpy.init(args=["--ros-args", "--log-level", "warn"],
                        signal_handler_options=rclpy.SignalHandlerOptions.NO)
-            monitor = PipelineMonitor()
+            monitor = PipelineMonitor(record_dir=record_dir)
             executor = make_executor()
             executor.add_node(monitor)
         except BaseException as e:  # noqa: BLE001 - handed to the caller, which raises it
@@ -896,9 +897,11 @@ def _start_monitor(niceness: int):
     return got
 
 
-def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None) -> int:
+def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None = None,
+        preparation: dict | None = None) -> int:
     """Start this host's nodes; with the monitor, wait for the whole graph (on every host), start the
-    source, supervise, and report. Returns the exit code."""
+    source, supervise, and report (``preparation``: what pipeline.preparation said of its child).
+    Returns the exit code."""
     from pipeline.processes import ProcessGroup, describe_exit
     from pipeline.report import build_report, format_report, write_artifacts
 
@@ -928,7 +931,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         if not cpu_latency.acquire():
             log(f"CPU wake-up latency {cpu_latency.description}")
     if use_monitor:
-        monitor, executor = _start_monitor(MONITOR_NICENESS)
+        monitor, executor = _start_monitor(MONITOR_NICENESS, out_dir / "record")
 
     failures: list[str] = []
     exit_code = EXIT_OK
@@ -973,7 +976,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         from pipeline.monitor import Recording
 
         rec = Recording()
-    from decoder_node.checkpoint import read_decoder_meta
+    from decoder_node.checkpoint_meta import read_decoder_meta
 
     expected = None
     if prepared.get("decoder_checkpoint") and rec.eeg_samples:  # a host without the decoder expects none
@@ -986,6 +989,7 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     rep["split"] = _split_of_run(cfg, prepared)
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
+    rep["peak_rss"] = group.peak_rss_summary(preparation)
     rep["hosts"] = dict(nodes_here=nodes, monitor_here=use_monitor, discovery=cfg["ros"].get("discovery", ""))
     if cpu_latency is not None:  # asked for: held, or why not
         rep["hosts"]["cpu_wakeup_latency"] = cpu_latency.description
@@ -1007,12 +1011,12 @@ def _timing_baselines(prepared: dict, log):
     or None where its training data cannot be read here (a checkpoint trained elsewhere)."""
     if not prepared.get("decoder_checkpoint"):
         return None
-    from decoder_node.checkpoint import load_decoder
+    from decoder_node.checkpoint_meta import read_decoder_meta
     from decoder_node.timing_baselines import timing_baselines_for_decoder
 
     ckpt = Path(prepared["decoder_checkpoint"])
     try:
-        return timing_baselines_for_decoder(load_decoder(ckpt), cache_path=ckpt.with_suffix(".timing.npz"))
+        return timing_baselines_for_decoder(read_decoder_meta(ckpt), cache_path=ckpt.with_suffix(".timing.npz"))
     except (OSError, ValueError, KeyError) as e:
         log(f"no cue-locked template beside the decoded points: the decoder's training lifts cannot be read ({e})")
         return None
@@ -1024,7 +1028,7 @@ def _training_mean_midpoint(prepared: dict):
         return None
     import numpy as np
 
-    from decoder_node.checkpoint import read_decoder_meta
+    from decoder_node.checkpoint_meta import read_decoder_meta
     from decoder_node.metrics import midpoint
 
     mean = (read_decoder_meta(prepared["decoder_checkpoint"]).get("normalisation") or {}).get("target_mean_m")
@@ -1039,13 +1043,12 @@ def _split_of_run(cfg: dict, prepared: dict) -> dict | None:
         return None
     import json
 
-    from decoder_node.checkpoint import read_decoder_meta
+    from bci_data.checkpoint_files import meta_path
+    from decoder_node.checkpoint_meta import read_decoder_meta
 
     cop_meta = None
     if cfg["copilot"]["enabled"] and prepared.get("copilot_checkpoint"):
-        from copilot_node.copilot_checkpoint import copilot_meta_path
-
-        cop_meta = json.loads(copilot_meta_path(prepared["copilot_checkpoint"]).read_text())
+        cop_meta = json.loads(meta_path(prepared["copilot_checkpoint"]).read_text())
     return split_membership(prepared.get("replayed_lifts") or [], read_decoder_meta(prepared["decoder_checkpoint"]),
                             cop_meta, data_folder=prepared.get("data_folder"))
 
@@ -1443,7 +1446,9 @@ def main(argv=None) -> int:
     if not out_dir.is_absolute():
         out_dir = ROOT / out_dir
     try:
-        prepared = prepare(cfg, log, local_nodes(cfg))
+        from pipeline.preparation import prepare_in_child
+
+        prepared, preparation = prepare_in_child(cfg, local_nodes(cfg))  # torch stays out of this process
     except (FileNotFoundError, ValueError) as e:
         print(f"run_pipeline.py: {e}", file=sys.stderr)
         return EXIT_CONFIG
@@ -1453,7 +1458,7 @@ def main(argv=None) -> int:
     source_env = configure_discovery(cfg, domain, out_dir, log)
     log(f"ROS_DOMAIN_ID={domain}, discovery {cfg['ros']['discovery']}; nodes here: "
         f"{', '.join(local_nodes(cfg))}{' + monitor' if cfg['run']['monitor'] else ''}; artifacts in {out_dir}")
-    return run(cfg, prepared, out_dir, log, source_env)
+    return run(cfg, prepared, out_dir, log, source_env, preparation)
 
 
 if __name__ == "__main__":

@@ -1,12 +1,17 @@
 """pipeline_monitor: the run's own rclpy node. Watches the graph come up and records what it produced.
 
 It subscribes to the graph's outputs (and the true kinematics), so run_pipeline.py can report online
-accuracy, the copilot's retained fraction, latency and counters without touching any other node.
+accuracy, the copilot's retained fraction, latency and counters without touching any other node. Each
+decoded point, verdict and true-hand sample goes to a file as it comes (pipeline.window_record, in
+``record_dir``), not to a list in memory: the monitor's memory stays flat over a run of any length.
 """
 from __future__ import annotations
 
+import shutil
+import tempfile
 import threading
 import time
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +26,7 @@ from bci_common.ros_common import (EVENT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_
                                         time_msg_to_ns)
 
 from .sample_table import SampleTable
+from .window_record import WindowRecord
 
 MIDPOINT_CHANNELS = (("Px2", "Px3"), ("Py2", "Py3"), ("Pz2", "Pz3"))
 
@@ -38,9 +44,10 @@ class Recording:
     eeg_gap_wall_s: list = field(default_factory=list)    # (wall s of the last chunk before, of the first after)
     last_eeg_wall_s: float | None = None
     eeg_longest_silence_s: tuple = (0.0, None)            # (longest s between two chunks' arrival, wall s it ended)
+    # in a snapshot (while the monitor runs they are in its WindowRecord's files, not here):
     true_mid: SampleTable = field(default_factory=SampleTable)  # EEG sample index -> (x, y, z) m
-    hands: list = field(default_factory=list)             # one per /decoder/hand (HAND_FIELDS; dicts in a snapshot)
-    verdicts: list = field(default_factory=list)          # one per /copilot/verdict (VERDICT_FIELDS; dicts in a snapshot)
+    hands: list = field(default_factory=list)             # one dict per /decoder/hand (HAND_FIELDS)
+    verdicts: list = field(default_factory=list)          # one dict per /copilot/verdict (VERDICT_FIELDS)
     targets: int = 0
     diagnostics: dict = field(default_factory=dict)       # status name -> {key: value}
     diagnostics_level: dict = field(default_factory=dict)
@@ -48,8 +55,8 @@ class Recording:
     first_wall_s: float | None = None
 
 
-# what the monitor keeps of each /decoder/hand and /copilot/verdict, as a tuple while it runs (a third of
-# a dict's memory: an hour at 1x is 36,000 of each)
+# what the monitor records of each /decoder/hand and /copilot/verdict (a row of pipeline.window_record's
+# HAND_DTYPE and VERDICT_DTYPE, in this order)
 HAND_FIELDS = ("last", "delay_s", "mid", "index", "thumb", "latency_s", "stamp_ns", "source_wall_ns", "recv_wall_ns",
                "batch_size")
 VERDICT_FIELDS = ("last", "state", "state_name", "classifier_state", "confidence", "threshold", "accepted", "unrely",
@@ -57,10 +64,15 @@ VERDICT_FIELDS = ("last", "state", "state_name", "classifier_state", "confidence
 
 
 class PipelineMonitor(Node):
-    def __init__(self, name: str = "pipeline_monitor"):
+    """The run's monitor node; ``record_dir`` is where its per-window record goes (see
+    pipeline.window_record; default: a temporary folder, removed by :meth:`destroy_node`)."""
+
+    def __init__(self, name: str = "pipeline_monitor", record_dir: Path | str | None = None):
         super().__init__(name)
         self.rec = Recording()
         self._lock = threading.Lock()
+        self._own_record_dir = record_dir is None
+        self.record = WindowRecord(tempfile.mkdtemp(prefix="pipeline_monitor_") if record_dir is None else record_dir)
         self.matches = EndpointMatches()  # its readers' own matches (a restarted node's new writers)
         self.matches.subscription(self, NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
         self.matches.subscription(self, NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
@@ -104,7 +116,7 @@ class PipelineMonitor(Node):
         data = neuroframe_to_array(msg)
         mid = np.stack([(data[:, a] + data[:, b]) / 2.0 for a, b in cols], axis=1)
         with self._lock:
-            self.rec.true_mid.put(int(msg.first_sample), mid)
+            self.record.add_true_mid(int(msg.first_sample), mid)
 
     def _on_hand(self, msg):
         rec = (int(msg.window_last_sample), float(msg.delay_s), (msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
@@ -112,7 +124,7 @@ class PipelineMonitor(Node):
                float(msg.latency_s), time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time),
                time.time_ns(), int(msg.batch_size))
         with self._lock:
-            self.rec.hands.append(rec)
+            self.record.add_hand(rec)
 
     def _on_verdict(self, msg):
         rec = (int(msg.window_last_sample), int(msg.state), msg.state_name, int(msg.classifier_state),
@@ -125,7 +137,7 @@ class PipelineMonitor(Node):
                    msg.judge_start_time, msg.publish_time)),
                int(msg.batch_size))
         with self._lock:
-            self.rec.verdicts.append(rec)
+            self.record.add_verdict(rec)
 
     def _on_target(self, msg):
         with self._lock:
@@ -148,23 +160,28 @@ class PipelineMonitor(Node):
     def counts(self) -> dict:
         with self._lock:
             r = self.rec
-            return dict(eeg_samples=r.eeg_samples, hands=len(r.hands), verdicts=len(r.verdicts),
-                        targets=r.targets)
+            return dict(eeg_samples=r.eeg_samples, hands=self.record.hand_summary.n,
+                        verdicts=self.record.verdict_summary.n, targets=r.targets)
 
     def snapshot(self) -> Recording:
-        """A copy of what was recorded, its hands and verdicts as dicts (HAND_FIELDS, VERDICT_FIELDS)."""
+        """A copy of what was recorded, its hands and verdicts read back from the record as dicts
+        (HAND_FIELDS, VERDICT_FIELDS) and its true midpoint as a SampleTable (for the report, at the end)."""
         import copy
 
         with self._lock:
-            hands, verdicts = self.rec.hands, self.rec.verdicts
-            self.rec.hands = self.rec.verdicts = []
-            try:
-                snap = copy.deepcopy(self.rec)
-            finally:
-                self.rec.hands, self.rec.verdicts = hands, verdicts
-            snap.hands = [dict(zip(HAND_FIELDS, h)) for h in hands]
-            snap.verdicts = [dict(zip(VERDICT_FIELDS, v)) for v in verdicts]
+            snap = copy.deepcopy(self.rec)
+            snap.hands = self.record.read_hands()
+            snap.verdicts = self.record.read_verdicts()
+            snap.true_mid = self.record.read_true_mid()
             return snap
+
+    def destroy_node(self):
+        """Close the record's files (and remove them when they were in a temporary folder)."""
+        with self._lock:
+            self.record.close()
+        if self._own_record_dir:
+            shutil.rmtree(self.record.folder, ignore_errors=True)
+        return super().destroy_node()
 
     def diagnostics_value(self, status_prefix: str, key: str):
         """The latest value of `key` in the newest status whose name starts with status_prefix (or None)."""

@@ -30,6 +30,7 @@ class ManagedProcess:
     restarts: int = 0
     log_tail: list = field(default_factory=list)
     resources: list = field(default_factory=list)   # (s since start, cpu %, rss MiB)
+    peak_rss_mib: float | None = None                # its peak resident memory (with its children's), MiB
     _threads: list = field(default_factory=list)
 
     @property
@@ -44,6 +45,18 @@ _COLOURS = ["\033[36m", "\033[33m", "\033[35m", "\033[32m", "\033[34m", "\033[31
 
 
 _CHILDREN_REFRESH_S = 10.0
+
+
+def peak_rss_of(pid: int) -> float | None:
+    """The peak resident memory of process `pid` so far (Linux's VmHWM), MiB; None where it cannot be read."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 
 
 class ProcessGroup:
@@ -140,6 +153,9 @@ class ProcessGroup:
             except (psutil.NoSuchProcess, psutil.AccessDenied):
                 continue
             mp.resources.append((now - mp.started_at, cpu, rss))
+            peaks = [x for x in map(peak_rss_of, [mp.pid, *kids]) if x is not None]
+            if peaks:  # a peak only grows: the last reading holds the process's peak up to then
+                mp.peak_rss_mib = max(mp.peak_rss_mib or 0.0, sum(peaks))
         if self.self_name:
             try:
                 if self._self_proc is None:
@@ -168,6 +184,20 @@ class ProcessGroup:
                              rss_first_mib=sum(rss[:n]) / n, rss_last_mib=sum(rss[-n:]) / n, rss_max_mib=max(rss),
                              rss_timeline_mib=[[round(x[0], 1), round(x[2], 2)] for x in r[::every]])
         return out
+
+    def peak_rss_summary(self, preparation: dict | None = None) -> dict:
+        """Peak resident memory (MiB) of every process of the run: each node (its own and its children's
+        peaks, read while it ran), this process (the runner, with the monitor) and the child that
+        prepared the run (pipeline.preparation; on a first run it trained the default models), and
+        whether this process has torch loaded (it should not: the networks run in the nodes)."""
+        from .preparation import peak_rss_mib
+
+        procs = {name: None if mp.peak_rss_mib is None else round(mp.peak_rss_mib, 1) for name, mp in self.procs.items()}
+        procs["runner"] = round(peak_rss_mib(), 1)  # with the monitor, where it runs here
+        if preparation is not None:
+            procs["preparation"] = preparation.get("peak_rss_mib")
+        return dict(processes_mib=procs, runner_imports_torch="torch" in sys.modules,
+                    preparation_wall_s=(preparation or {}).get("wall_s"))
 
     def dead(self) -> list[ManagedProcess]:
         """Processes that exited."""

@@ -427,6 +427,11 @@ def format_report(rep: dict) -> str:
         for name, r in res.items():
             lines.append(f"{name:<10}{r['cpu_mean_pct']:>12.1f}{r['cpu_max_pct']:>11.1f}{r['rss_first_mib']:>15.1f}"
                          f"{r['rss_last_mib']:>14.1f}{r['rss_max_mib']:>13.1f}")
+    peak = rep.get("peak_rss") or {}
+    if peak.get("processes_mib"):
+        lines.append("peak RSS (MiB): " + ", ".join(f"{name} {_f(mib, '{:.0f}')}" for name, mib in
+                                                    peak["processes_mib"].items())
+                     + ("" if peak.get("runner_imports_torch") is False else "; the runner has torch loaded"))
     if rep.get("hosts"):
         h = rep["hosts"]
         lines.append(f"this host ran {', '.join(h['nodes_here']) or 'no node'}"

@@ -22,19 +22,12 @@ from bci_common.graph import DATASET_FRAME
 from bci_data.checkpoint_files import meta_path, read_metadata, read_weights, write_checkpoint
 from bci_data.ingest import stream_mismatches
 
+from .checkpoint_meta import _REQUIRED, FORMAT_VERSION, CheckpointError, read_decoder_id, read_decoder_meta
 from .training_data import Normalisation
 
 __all__ = ["FORMAT_VERSION", "CheckpointError", "CheckpointMismatch", "make_meta", "save_checkpoint",
            "load_checkpoint", "load_decoder", "check_stream_fits", "build_net", "Decoder", "meta_path",
            "read_metadata", "read_decoder_meta", "read_decoder_id"]
-
-FORMAT_VERSION = 1
-_REQUIRED = ("format_version", "model", "eeg_channels", "eeg_rate_hz", "window", "delay_samples", "step",
-             "normalisation", "uses_emg")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file is missing, unreadable or inconsistent."""
 
 
 class CheckpointMismatch(ValueError):
@@ -105,23 +98,6 @@ def build_net(model_config: dict) -> torch.nn.Module:
     from .models import build_model
 
     return build_model(**cfg)
-
-
-def read_decoder_meta(path) -> dict:
-    """The metadata of decoder checkpoint `path`, checked as :func:`load_checkpoint` checks it (the weights
-    are neither read nor required: the metadata alone says which decoder it is).
-
-    Raises CheckpointError naming the file and what is wrong (missing, not JSON, fields, format).
-    """
-    _, meta = read_metadata(path, required=_REQUIRED + ("model_id",), format_version=FORMAT_VERSION,
-                            error=CheckpointError, label="decoder checkpoint", meta_label="decoder metadata",
-                            weights_required=False)
-    return meta
-
-
-def read_decoder_id(path) -> str:
-    """The ``model_id`` of decoder checkpoint `path` (what a copilot of that decoder is bound to)."""
-    return str(read_decoder_meta(path)["model_id"])
 
 
 def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:

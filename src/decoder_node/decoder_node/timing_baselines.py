@@ -250,7 +250,7 @@ def load_timing_baselines(path) -> TimingBaselines:
 def timing_baselines_for_decoder(decoder, *, data_root=None, cache_path=None) -> TimingBaselines:
     """The timing baselines of a decoder's own training lifts (its checkpoint's split), fitted on the
     dataset it was trained on (``data_root``, default the one its metadata names), cached in
-    `cache_path` when given."""
+    `cache_path` when given. ``decoder``: a Decoder, or its checkpoint's metadata (a dict: no torch)."""
     from pathlib import Path
 
     from bci_data.series import load_lifts
@@ -258,7 +258,8 @@ def timing_baselines_for_decoder(decoder, *, data_root=None, cache_path=None) ->
 
     if cache_path is not None and Path(cache_path).is_file():
         return load_timing_baselines(cache_path)
-    training = decoder.meta.get("training") or {}
+    meta = decoder if isinstance(decoder, dict) else decoder.meta
+    training = meta.get("training") or {}
     split = Split.from_dict(training["split"])
     root = data_root or (training.get("data") or {}).get("root")
     if not root:
