@@ -220,7 +220,9 @@ def format_task_table(task: dict) -> list[str]:
     for lift in task.get("lifts", [])[:60]:
         key = "/".join(str(k) for k in lift["key"])
         if not lift["simulated"]:
-            lines.append(f"    lift {key:<9} not simulated (physics {100 * lift['physics_fraction']:.0f} %)")
+            frac = lift.get("physics_fraction")  # none where the lift passed without a physics step
+            lines.append(f"    lift {key:<9} not simulated (physics "
+                         f"{_f(None if frac is None else 100 * frac, '{:.0f}')} %)")
             continue
         got = " ".join(n for n in OUTCOMES if lift[n]) or "nothing reached"
         t, dt = lift.get("t_grasp_s"), lift.get("grasp_delay_s")

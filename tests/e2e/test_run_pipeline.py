@@ -132,6 +132,20 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     for f in ("report.txt", "trajectories.png", "copilot_states.png", "graph.log", "parameters.yaml"):
         assert (out / f).stat().st_size > 0, f
     assert "Run report" in r.stdout
+    # the networks ran on ONNX Runtime (exported at start, checked against PyTorch); the runner kept no
+    # torch of its own (the models were prepared in a child) and its per-window record went to files
+    dec_diag = next(d for n, d in rep["diagnostics"].items() if "decoder" in n)
+    assert dec_diag["runtime"] == "onnx" and cop_diag["runtime"] == "onnx", (dec_diag, cop_diag)
+    assert "on ONNX Runtime" in (out / "graph.log").read_text()
+    peak = rep["peak_rss"]
+    assert peak["runner_imports_torch"] is False
+    assert set(peak["processes_mib"]) == {"source", "decoder", "copilot", "sim", "recorder", "runner", "preparation"}
+    assert all(v is not None and v > 10 for v in peak["processes_mib"].values()), peak
+    assert "peak RSS (MiB): " in r.stdout and "runner " in r.stdout
+    from pipeline.window_record import HAND_DTYPE, VERDICT_DTYPE
+
+    assert (out / "record" / "hands.bin").stat().st_size == c["windows_decoded"] * HAND_DTYPE.itemsize
+    assert (out / "record" / "verdicts.bin").stat().st_size == c["verdicts"] * VERDICT_DTYPE.itemsize
 
     # the recording holds every topic of the graph, with the counts the monitor saw
     from mcap.reader import make_reader
@@ -146,6 +160,21 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     assert per_topic["/decoder/hand"] == c["windows_decoded"]
     assert per_topic["/copilot/verdict"] == c["verdicts"]
     assert per_topic["/copilot/target"] == c["targets_accepted"]
+
+
+def test_whole_graph_at_100x_decodes_and_judges_every_window(prepared_env, tmp_path):
+    # a fast replay on two cores: every window decoded, every point judged with its window, no sample lost
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, str(ROOT / "run_pipeline.py"), "--lifts", "1-4", "--speed", "100",
+                        "--out", str(out)], env=prepared_env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
+    rep = json.loads((out / "report.json").read_text())
+    c, losses = rep["counts"], rep["losses"]
+    assert c["windows_expected"] > 400
+    assert c["windows_decoded"] == c["windows_expected"], losses
+    assert c["verdicts"] == c["windows_decoded"], losses
+    assert losses["copilot_unmatched"] == 0 and losses["windows_dropped"] == 0, losses
+    assert losses["eeg_samples_lost"] == 0 and losses["gaps_seen_by_monitor"] == 0, losses
 
 
 def _fifo_allowed() -> bool:
