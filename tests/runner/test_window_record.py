@@ -114,3 +114,4 @@ def test_the_records_memory_stays_flat_however_many_windows(tmp_path):
     # in lists, ten minutes at 1x held ~20 MB (6,000 hands and verdicts, 300,000 samples)
     assert grown < 64 * 1024, f"the record grew by {grown} bytes over ten minutes of windows"
     assert (tmp_path / "true_mid.bin").stat().st_size == pytest.approx(330_000 * 20, rel=0.01)
+
