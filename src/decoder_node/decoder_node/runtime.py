@@ -72,6 +72,9 @@ class OnnxFunction:
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.log_severity_level = 3  # errors only
+        # no arena: it would keep the largest batch's buffers for good (a catching-up decoder's batch of 256
+        # grew it by ~120 MB); plain allocations cost the same time per window here
+        opts.enable_cpu_mem_arena = False
         self.session = ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
         self.input_names = [i.name for i in self.session.get_inputs()]
         if len(self.input_names) != n_inputs:
