@@ -5,7 +5,7 @@ TorchScript (the runtime before it) and eager PyTorch, interleaved in one proces
 
 The networks, at the default sizes (32 EEG channels, 5 EMG, windows of 250 samples): the decoder
 (EEG alone and EEG+EMG), the copilot's label model and the critic's window part, prepared as the nodes
-prepare them (``decoder_node.runtime``, one thread). For each batch size (1, and the batches a fast
+prepare them (``bci_learning.runtime``, one thread). For each batch size (1, and the batches a fast
 replay sends), the runtimes take turns call by call, in an order that rotates every round, so a
 shared VM's drift hits them alike; each call's process CPU time (``time.process_time``) divided by its
 batch is one sample of the CPU per window. Prints a JSON object and a table (median and p90 per window,
@@ -34,7 +34,7 @@ def networks() -> dict:
     import torch
 
     from copilot_node.networks import build_critic, build_label_model, label_model_config
-    from decoder_node.models import build_model, model_config
+    from bci_learning.models import build_model, model_config
 
     torch.manual_seed(0)
     out = {}
@@ -51,7 +51,7 @@ def networks() -> dict:
 
 def prepared(nets: dict) -> dict:
     """(network, runtime) -> the callable the node would run, and which runtime it really is."""
-    from decoder_node.runtime import prepare_for_inference
+    from bci_learning.runtime import prepare_for_inference
 
     out = {}
     for name, (owner, fn, shapes) in nets.items():

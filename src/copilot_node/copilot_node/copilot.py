@@ -75,7 +75,7 @@ class Copilot:
         self._label_fn = self.label_net  # (eeg, emg or None) -> logits; prepare_inference() exports it
         self._embed_fn = self.critic_net.embed  # window (EEG, then EMG channels) -> embedding
         self._score_np = None  # prepare_inference(): the critic's last layers as numpy arrays
-        #: the runtime of each network (decoder_node.runtime.RUNTIMES): 'label' model and 'critic' part
+        #: the runtime of each network (bci_learning.runtime.RUNTIMES): 'label' model and 'critic' part
         self.runtimes = {"label": "eager", "critic": "eager"}
         norm = meta["normalisation"]
         self.eeg_scale_uv = np.asarray(norm["eeg_scale_uv"], np.float32)
@@ -163,11 +163,11 @@ class Copilot:
     # ------------------------------------------------------------------ networks
     def prepare_inference(self, log=None, runtime: str | None = None) -> "Copilot":
         """Run the label model and the critic's window part on an inference runtime (see
-        :mod:`decoder_node.runtime`: ONNX Runtime by default where it is installed, TorchScript or
+        :mod:`bci_learning.runtime`: ONNX Runtime by default where it is installed, TorchScript or
         eager; the same outputs to within 1e-5, in less CPU time per window): for a node, which judges
         a window or a few at a time. A network whose runtime is unavailable, or would differ, falls
         back to the next, and ``log`` is told why in one line; :attr:`runtimes` says which runs."""
-        from decoder_node.runtime import default_runtime, prepare_eeg_emg, prepare_for_inference
+        from bci_learning.runtime import default_runtime, prepare_eeg_emg, prepare_for_inference
 
         runtime = runtime or default_runtime()
         c, t = self.eeg_scale_uv.shape[0], self.window

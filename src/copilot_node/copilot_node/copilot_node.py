@@ -87,7 +87,8 @@ _PARAMS = {
     "runtime": ("onnx", "inference runtime of the label model and the critic: 'onnx' (exported at start and "
                         "served by ONNX Runtime, one thread; the least CPU per window), 'torchscript' (traced and "
                         "frozen) or 'eager' (PyTorch); a network whose outputs differ from PyTorch's by more than "
-                        "1e-5, or a runtime not installed, falls back to the next with a warning"),
+                        "1e-5, or a runtime not installed, falls back to the next with a warning",
+                {"choices": ("onnx", "torchscript", "eager")}),
 }
 
 
@@ -129,7 +130,7 @@ class CopilotNode(Node):
         copilot = load_copilot(ckpt)
         copilot.check_sensor_mode(self.sensor_mode)  # raises SensorModeMismatch naming both modes
         if p["decoder_checkpoint"]:
-            from decoder_node.checkpoint import read_decoder_id
+            from bci_learning.checkpoint import read_decoder_id
 
             try:
                 decoder_id = read_decoder_id(str(p["decoder_checkpoint"]))
@@ -137,7 +138,7 @@ class CopilotNode(Node):
                 raise ValueError(f"parameter decoder_checkpoint: {e}") from e
             copilot.check_decoder(decoder_id)  # raises DecoderMismatch naming both ids
         sel = copilot.set_target_retained_fraction(float(p["target_retained_fraction"]))
-        from decoder_node.runtime import check_runtime
+        from bci_learning.runtime import check_runtime
 
         copilot.prepare_inference(log=lambda m: self.get_logger().warning(f"inference runtime: {m}"),
                                   runtime=check_runtime(p["runtime"]))

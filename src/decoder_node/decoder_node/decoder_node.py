@@ -54,7 +54,8 @@ _PARAMS = {
     "runtime": ("onnx", "inference runtime of the network: 'onnx' (exported at start and served by ONNX Runtime, "
                         "one thread; the least CPU per window), 'torchscript' (traced and frozen) or 'eager' "
                         "(PyTorch); one whose outputs differ from PyTorch's by more than 1e-5, or that is not "
-                        "installed, falls back to the next with a warning"),
+                        "installed, falls back to the next with a warning",
+                {"choices": ("onnx", "torchscript", "eager")}),
     "threads": (1, "Torch CPU threads for inference (>= 1)"),
     "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind"),
     "frame_id": (DATASET_FRAME, "frame_id of the published estimates (the dataset's tracker frame)"),
@@ -72,9 +73,9 @@ class DecoderNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
 
-        from .checkpoint import CheckpointError, load_decoder
+        from bci_learning.checkpoint import CheckpointError, load_decoder
         from .online_decoder import StreamingDecoder
-        from .runtime import check_runtime
+        from bci_learning.runtime import check_runtime
 
         p = declare_parameters(self, _PARAMS)
         threads, step, max_batch = p["threads"], p["step"], p["max_batch"]
@@ -93,7 +94,7 @@ class DecoderNode(Node):
             raise ValueError(f"parameter 'device' {p['device']!r} is not a torch device: {e}") from e
         path = p["checkpoint"]
         if not path:
-            from .default_models import ensure_default_decoder
+            from bci_learning.default_models import ensure_default_decoder
 
             self.get_logger().info(f"no checkpoint given: using the default {'EEG+EMG' if p['use_emg'] else 'EEG'} "
                                    "model (trained on the embedded stand-in on first use)")
@@ -152,7 +153,7 @@ class DecoderNode(Node):
         self.get_logger().error(f"{topic}: internal error {type(err).__name__}: {err}; streams reset")
 
     def _on_eeg(self, msg) -> None:
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         received_ns = time.time_ns()
         try:
@@ -178,7 +179,7 @@ class DecoderNode(Node):
             self._publish_diagnostics()
 
     def _on_emg(self, msg) -> None:
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         try:
             data = neuroframe_to_array(msg)
