@@ -88,6 +88,13 @@ class RecordFile:
         self._file.write(self._struct.pack(*flat))
         self.rows += 1
 
+    def append_rows(self, block: np.ndarray) -> None:
+        """Write the rows of a structured array of this file's dtype, in one piece."""
+        if block.dtype != self.dtype:
+            raise ValueError(f"rows of dtype {block.dtype} cannot go to {self.path.name}, which holds {self.dtype}")
+        self._file.write(block.tobytes())
+        self.rows += block.shape[0]
+
     def read(self) -> np.ndarray:
         """Every row written so far, as a structured array (the buffer flushed first)."""
         if not self._file.closed:
@@ -147,8 +154,7 @@ class WindowRecord:
         block = np.empty(rows.shape[0], TRUE_MID_DTYPE)
         block["sample"] = np.arange(int(first_sample), int(first_sample) + rows.shape[0])
         block["mid"] = rows
-        self.true_mid._file.write(block.tobytes())
-        self.true_mid.rows += rows.shape[0]
+        self.true_mid.append_rows(block)
 
     def read_hands(self) -> list[dict]:
         """Every hand as a dict (the report's form: pipeline.monitor.HAND_FIELDS)."""
