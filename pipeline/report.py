@@ -220,7 +220,9 @@ def format_task_table(task: dict) -> list[str]:
     for lift in task.get("lifts", [])[:60]:
         key = "/".join(str(k) for k in lift["key"])
         if not lift["simulated"]:
-            lines.append(f"    lift {key:<9} not simulated (physics {100 * lift['physics_fraction']:.0f} %)")
+            frac = lift.get("physics_fraction")  # none where the lift passed without a physics step
+            lines.append(f"    lift {key:<9} not simulated (physics "
+                         f"{_f(None if frac is None else 100 * frac, '{:.0f}')} %)")
             continue
         got = " ".join(n for n in OUTCOMES if lift[n]) or "nothing reached"
         t, dt = lift.get("t_grasp_s"), lift.get("grasp_delay_s")
@@ -427,6 +429,11 @@ def format_report(rep: dict) -> str:
         for name, r in res.items():
             lines.append(f"{name:<10}{r['cpu_mean_pct']:>12.1f}{r['cpu_max_pct']:>11.1f}{r['rss_first_mib']:>15.1f}"
                          f"{r['rss_last_mib']:>14.1f}{r['rss_max_mib']:>13.1f}")
+    peak = rep.get("peak_rss") or {}
+    if peak.get("processes_mib"):
+        lines.append("peak RSS (MiB): " + ", ".join(f"{name} {_f(mib, '{:.0f}')}" for name, mib in
+                                                    peak["processes_mib"].items())
+                     + ("" if peak.get("runner_imports_torch") is False else "; the runner has torch loaded"))
     if rep.get("hosts"):
         h = rep["hosts"]
         lines.append(f"this host ran {', '.join(h['nodes_here']) or 'no node'}"

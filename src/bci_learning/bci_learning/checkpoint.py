@@ -22,19 +22,12 @@ from bci_common.graph import DATASET_FRAME
 from bci_data.checkpoint_files import meta_path, read_metadata, read_weights, write_checkpoint
 from bci_data.ingest import stream_mismatches
 
+from .checkpoint_meta import _REQUIRED, FORMAT_VERSION, CheckpointError, read_decoder_id, read_decoder_meta
 from .training_data import Normalisation
 
 __all__ = ["FORMAT_VERSION", "CheckpointError", "CheckpointMismatch", "make_meta", "save_checkpoint",
            "load_checkpoint", "load_decoder", "check_stream_fits", "build_net", "Decoder", "meta_path",
            "read_metadata", "read_decoder_meta", "read_decoder_id"]
-
-FORMAT_VERSION = 1
-_REQUIRED = ("format_version", "model", "eeg_channels", "eeg_rate_hz", "window", "delay_samples", "step",
-             "normalisation", "uses_emg")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file is missing, unreadable or inconsistent."""
 
 
 class CheckpointMismatch(ValueError):
@@ -105,23 +98,6 @@ def build_net(model_config: dict) -> torch.nn.Module:
     from .models import build_model
 
     return build_model(**cfg)
-
-
-def read_decoder_meta(path) -> dict:
-    """The metadata of decoder checkpoint `path`, checked as :func:`load_checkpoint` checks it (the weights
-    are neither read nor required: the metadata alone says which decoder it is).
-
-    Raises CheckpointError naming the file and what is wrong (missing, not JSON, fields, format).
-    """
-    _, meta = read_metadata(path, required=_REQUIRED + ("model_id",), format_version=FORMAT_VERSION,
-                            error=CheckpointError, label="decoder checkpoint", meta_label="decoder metadata",
-                            weights_required=False)
-    return meta
-
-
-def read_decoder_id(path) -> str:
-    """The ``model_id`` of decoder checkpoint `path` (what a copilot of that decoder is bound to)."""
-    return str(read_decoder_meta(path)["model_id"])
 
 
 def load_checkpoint(path) -> tuple[torch.nn.Module, dict]:
@@ -195,7 +171,8 @@ class Decoder:
     def __init__(self, net: torch.nn.Module, meta: dict):
         self.net = net.eval()
         self.meta = meta
-        self._traced = None  # prepare_inference(): the traced network predict_m runs
+        self._prepared = None  # prepare_inference(): the network predict_m runs (ONNX Runtime, TorchScript)
+        self.runtime = "eager"  # the runtime predict_m runs on (bci_learning.runtime.RUNTIMES)
         self.normalisation = Normalisation.from_dict(meta["normalisation"])
         if meta["uses_emg"] and self.normalisation.emg_scale is None:
             raise CheckpointError("checkpoint uses EMG but its normalisation has no EMG scale")
@@ -229,7 +206,7 @@ class Decoder:
         for a in range(0, x.shape[0], batch_size):
             xt = torch.from_numpy(x[a:a + batch_size]).to(device)
             et = None if xe is None else torch.from_numpy(xe[a:a + batch_size]).to(device)
-            outs.append((self._traced or self.net)(xt, et).cpu().numpy())
+            outs.append((self._prepared or self.net)(xt, et).cpu().numpy())
         y = np.concatenate(outs) if outs else np.zeros((0, 6), np.float32)
         return self.normalisation.y_m(y)
 
@@ -238,24 +215,29 @@ class Decoder:
         self.meta = json.loads(meta_path(p).read_text())
         return p
 
-    def prepare_inference(self, log=None) -> "Decoder":
-        """Run :meth:`predict_m` on the network traced and frozen with TorchScript (the same outputs to
-        float precision, in about 60 % of the time per window; see :mod:`bci_learning.traced`): for a
-        node, which decodes a window at a time. ``log`` is told why, when the eager network stays."""
-        from .traced import traced_eeg_emg
+    def prepare_inference(self, log=None, runtime: str | None = None) -> "Decoder":
+        """Run :meth:`predict_m` on an inference runtime (see :mod:`bci_learning.runtime`): the network
+        exported to ONNX and served by ONNX Runtime (``onnx``, the default where it is installed), traced
+        and frozen with TorchScript (``torchscript``) or as it is (``eager``); the same outputs to within
+        1e-5, in less CPU time per window: for a node, which decodes a window or a few at a time. A
+        runtime that is unavailable, or whose outputs would differ, falls back to the next (``onnx``,
+        ``torchscript``, ``eager``), and ``log`` is told why in one line; :attr:`runtime` says which runs."""
+        from .runtime import default_runtime, prepare_eeg_emg
 
         n_emg = len(self.meta["emg_channels"]) if self.uses_emg else 0
-        self._traced = traced_eeg_emg(self.net, len(self.meta["eeg_channels"]), n_emg, self.window, log=log)
+        fn, self.runtime = prepare_eeg_emg(self.net, len(self.meta["eeg_channels"]), n_emg, self.window,
+                                           runtime or default_runtime(), log=log)
+        self._prepared = None if self.runtime == "eager" else fn
         return self
 
     @property
     def traced(self) -> bool:
-        """Whether :meth:`predict_m` runs the traced network (:meth:`prepare_inference`)."""
-        return self._traced is not None
+        """Whether :meth:`predict_m` runs the network traced with TorchScript (:meth:`prepare_inference`)."""
+        return self.runtime == "torchscript"
 
     def to(self, device) -> "Decoder":
         self.net.to(device)
-        self._traced = None  # traced on the old device: prepare_inference again
+        self._prepared, self.runtime = None, "eager"  # prepared on the old device: prepare_inference again
         return self
 
 
