@@ -955,11 +955,13 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         order = ["source"] + [n for n in order if n != "source"]
         codes = group.stop(order, timeout_s=float(cfg["run"]["shutdown_timeout_s"]))
         rec = None
+        integrity = None
         if monitor is not None:
             import rclpy
 
             executor.shutdown(timeout_sec=1.0)
             rec = monitor.snapshot()
+            integrity = (monitor.refusals(), list(monitor.recoveries))
             monitor.destroy_node()
             rclpy.try_shutdown()
         if cpu_latency is not None:
@@ -983,6 +985,12 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected,
                        hold_start_mid_m=_training_mean_midpoint(prepared), timing=_timing_baselines(prepared, log))
+    if integrity is not None:  # what each subscriber refused, who else published, what was sent again
+        from pipeline.integrity import integrity_section
+
+        speed = float(cfg["source"].get("speed", 1.0)) if cfg["source"]["kind"] in REPLAY_KINDS else 1.0
+        rep["stream_integrity"] = integrity_section(rec, integrity[0], integrity[1], wall_s=rep["wall_time_s"],
+                                                    speed=speed)
     rep["split"] = _split_of_run(cfg, prepared)
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
@@ -1201,6 +1209,9 @@ def _hold_replay(cfg, monitor, name: str, log):
     # and the monitor's own readers of the node's topics: each must match the node's new writer
     own = {t: monitor.reader_matches(t) for t in _recorded_topics(name)}
     mine = {t: m[1] for t, m in own.items() if m is not None}
+    from pipeline.recovery import read_windows
+
+    windows = read_windows(monitor)  # for what it is sent again once back (pipeline.recovery)
     if name in NODE_STATUS:
         monitor.forget_diagnostics(NODE_STATUS[name])  # what it said before it died no longer holds
     client = monitor.create_client(SetBool, f"/{NODE_NAMES['source']}/pause")
@@ -1211,7 +1222,7 @@ def _hold_replay(cfg, monitor, name: str, log):
             time.sleep(0.02)
         log(f"replay paused while {name} restarts")
     monitor.destroy_client(client)
-    return name, old, totals, mine, time.monotonic()
+    return name, old, totals, mine, time.monotonic(), windows
 
 
 def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
@@ -1219,7 +1230,7 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
     resumes anyway). Back: its new subscriptions are in the graph, the publishers on those topics have
     matched one more subscription than when it died (their writers deliver to it), its readers have
     matched them, and its own writers have matched the graph's subscribers."""
-    name, old, totals, mine, since = held
+    name, old, totals, mine, since, windows = held
     node = NODE_NAMES[name]
     back = all(monitor.subscription_gids(t, node) - gids for t, gids in old.items())
     if back:
@@ -1230,6 +1241,10 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
         back = not _unmatched_endpoints(monitor, set(old) | _recorded_topics(name), node=NODE_STATUS[name])
     if not back and time.monotonic() - since < timeout_s:
         return False
+    if back:  # what it missed, from the source's (and the decoder's) history, before the source goes on
+        from pipeline.recovery import resend_missed
+
+        resend_missed(monitor, name, windows, NODE_NAMES["source"], NODE_NAMES["decoder"], log)
     _call_trigger(monitor, f"/{NODE_NAMES['source']}/resume", log)
     log(f"{name} is back after {time.monotonic() - since:.1f} s; replay resumed" if back else
         f"{name} not back after {timeout_s:g} s; replay resumed without it")
@@ -1309,9 +1324,9 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
                 log(f"{p.spec.name} died ({describe_exit(p.poll())}); restarting it "
                     f"({p.restarts + 1} of {cfg['run']['max_restarts']})")
                 if p.spec.name != "source" and monitor is not None and source_here \
-                        and cfg["source"]["kind"] in REPLAY_KINDS and source_done_at is None:
-                    # hold the replay until the restarted node is back and subscribed: it misses only
-                    # what was in flight when it died
+                        and cfg["source"]["kind"] in REPLAY_KINDS + ("lsl",) and source_done_at is None:
+                    # hold the source until the restarted node is back and subscribed, then have it sent
+                    # what it missed (pipeline.recovery); a live source's inlets keep what comes meanwhile
                     held = _hold_replay(cfg, monitor, p.spec.name, log)
                 group.restart(p.spec.name)
                 if p.spec.name == "source" and monitor is not None:

@@ -269,6 +269,9 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
                             env=env, stdout=log, stderr=subprocess.STDOUT)
     rclpy.init()
     node = rclpy.create_node("copilot_benchmark_driver")
+    from bci_common.stream_lock import draw_stream_id
+
+    stream_id = draw_stream_id()  # one source: its frames carry one identity
     pubs = {"eeg": node.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_QOS),
             "sensors": node.create_publisher(NeuroFrame, "/sensors/grasp", SIGNAL_QOS),
             "events": node.create_publisher(TrialEvent, "/trial/events", EVENT_QOS),
@@ -307,7 +310,7 @@ def _node_latency(copilot, cop_path: Path, decoder, sel, pred, ws, speed: float,
                 pubs[name].publish(array_to_neuroframe(chunk.data, first_sample=chunk.first_sample,
                                                        sampling_rate=spec.rate_hz, channel_names=names,
                                                        unit=spec.unit, stamp_ns=int(chunk.first_sample * 2e6),
-                                                       source_wall_ns=wall))
+                                                       source_wall_ns=wall, stream_id=stream_id))
             for ev in step.events:
                 m = TrialEvent()
                 m.event, m.event_name, m.sample_index = ev.event, ev.event_name, ev.sample_index

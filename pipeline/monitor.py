@@ -16,9 +16,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
+from bci_common.graph import DATASET_FRAME, ROBOT_BASE_FRAME
 from bci_common.matching import EndpointMatches
-from bci_common.ros_common import (EVENT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
-                                        time_msg_to_ns)
+from bci_common.stream_lock import GateSet, HandGate, StreamGate, graph_publishers
+from bci_common.validation import check_point
+from bci_common.ros_common import (EVENT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, time_msg_to_ns)
 
 from .sample_table import SampleTable
 
@@ -62,6 +64,16 @@ class PipelineMonitor(Node):
         self.rec = Recording()
         self._lock = threading.Lock()
         self.matches = EndpointMatches()  # its readers' own matches (a restarted node's new writers)
+        # what it counts is the graph's own stream: one source per topic, every message checked first
+        self.gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
+        self.gates.add("eeg", StreamGate("/eeg/raw", publishers=graph_publishers(self)))
+        self.gates.add("kinematics", StreamGate("/kinematics/true", publishers=graph_publishers(self)))
+        self.gates.add("hand", HandGate("/decoder/hand", (DATASET_FRAME, ROBOT_BASE_FRAME),
+                                        publishers=graph_publishers(self)))
+        self.targets_refused = 0
+        self.last_hand_sample: int | None = None  # the newest window end decoded and judged (a restart's resend)
+        self.last_verdict_sample: int | None = None
+        self.recoveries: list[str] = []  # what restarted nodes were sent again (pipeline.recovery)
         self.matches.subscription(self, NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
         self.matches.subscription(self, NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
         self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_SUB_QOS)
@@ -74,10 +86,13 @@ class PipelineMonitor(Node):
     # ---- callbacks -------------------------------------------------------------------------------
     def _on_eeg(self, msg):
         with self._lock:
+            taken = self.gates["eeg"].admit(msg)
+            if taken is None:  # refused or a resend: counted by the gate
+                return
             r = self.rec
             if r.first_wall_s is None:
                 r.first_wall_s = time.time()
-            first, end = int(msg.first_sample), int(msg.first_sample) + int(msg.n_samples)
+            first, end = taken.first_sample, taken.first_sample + int(taken.data.shape[0])
             now = time.time()
             if r.eeg_next_sample is not None and first != r.eeg_next_sample:
                 r.eeg_gaps += 1
@@ -92,7 +107,7 @@ class PipelineMonitor(Node):
                 r.eeg_longest_silence_s = (now - r.last_eeg_wall_s, now)
             r.last_eeg_wall_s = now
             r.eeg_next_sample = end
-            r.eeg_samples += int(msg.n_samples)
+            r.eeg_samples += end - first
             r.eeg_chunks += 1
 
     def _on_kin(self, msg):
@@ -101,18 +116,26 @@ class PipelineMonitor(Node):
             cols = [(names.index(a), names.index(b)) for a, b in MIDPOINT_CHANNELS]
         except ValueError:
             return
-        data = neuroframe_to_array(msg)
+        with self._lock:
+            taken = self.gates["kinematics"].admit(msg)
+        if taken is None:
+            return
+        data = taken.data
         mid = np.stack([(data[:, a] + data[:, b]) / 2.0 for a, b in cols], axis=1)
         with self._lock:
-            self.rec.true_mid.put(int(msg.first_sample), mid)
+            self.rec.true_mid.put(taken.first_sample, mid)
 
     def _on_hand(self, msg):
+        with self._lock:
+            if not self.gates["hand"].admit(msg):
+                return
         rec = (int(msg.window_last_sample), float(msg.delay_s), (msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
                (msg.index.x, msg.index.y, msg.index.z), (msg.thumb.x, msg.thumb.y, msg.thumb.z),
                float(msg.latency_s), time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time),
                time.time_ns(), int(msg.batch_size))
         with self._lock:
             self.rec.hands.append(rec)
+            self.last_hand_sample = rec[0]
 
     def _on_verdict(self, msg):
         rec = (int(msg.window_last_sample), int(msg.state), msg.state_name, int(msg.classifier_state),
@@ -126,9 +149,13 @@ class PipelineMonitor(Node):
                int(msg.batch_size))
         with self._lock:
             self.rec.verdicts.append(rec)
+            self.last_verdict_sample = max(rec[0], self.last_verdict_sample or 0)
 
     def _on_target(self, msg):
         with self._lock:
+            if check_point(msg.point, msg.header.frame_id, (DATASET_FRAME, ROBOT_BASE_FRAME)) is not None:
+                self.targets_refused += 1
+                return
             self.rec.targets += 1
 
     def _on_diag(self, msg):
@@ -150,6 +177,13 @@ class PipelineMonitor(Node):
             r = self.rec
             return dict(eeg_samples=r.eeg_samples, hands=len(r.hands), verdicts=len(r.verdicts),
                         targets=r.targets)
+
+    def refusals(self) -> dict:
+        """What the monitor's own gates refused and whom they named ({key: value}, as on /diagnostics)."""
+        with self._lock:
+            values, _ = self.gates.diagnostics()
+            values["targets_refused"] = self.targets_refused
+            return values
 
     def snapshot(self) -> Recording:
         """A copy of what was recorded, its hands and verdicts as dicts (HAND_FIELDS, VERDICT_FIELDS)."""

@@ -304,7 +304,7 @@ def build_report(rec, *, config: dict, exit_codes: dict, node_failures: list[str
                     sim_rejected_wrong_frame=num(sim_diag, "rejected_wrong_frame"),
                     sim_unreachable=num(sim_diag, "unreachable"),
                     source_nan_samples=num(src_diag, "nan_samples", "flagged_samples")),
-        gaps=[dict(after_s=None if a is None else b - a) for a, b in getattr(rec, "eeg_gap_wall_s", [])],
+        gaps=[dict(after_s=None if a is None else b - a) for a, b in getattr(rec, "eeg_gap_wall_s", [])[:1000]],
         stream=dict(eeg_segments=[list(map(int, g)) for g in getattr(rec, "eeg_segments", [])[:100]],
                     longest_silence_s=getattr(rec, "eeg_longest_silence_s", (0.0, None))[0],
                     longest_silence_ended_wall_s=getattr(rec, "eeg_longest_silence_s", (0.0, None))[1]),
@@ -442,9 +442,14 @@ def format_report(rep: dict) -> str:
                      + (f" ({sch['why']})" if sch.get("why") else ""))
     if rep.get("stream"):
         lines.append(f"longest pause of /eeg/raw at the monitor: {_f(rep['stream']['longest_silence_s'], '{:.2f}')} s")
-    if rep.get("gaps"):
-        lines.append("gaps in /eeg/raw (wall s between the chunks either side): "
-                     + ", ".join(_f(g["after_s"], "{:.2f}") for g in rep["gaps"]))
+    if rep.get("gaps"):  # the first few, then a count
+        from bci_common.stream_lock import bounded_list
+
+        lines.append(f"gaps in /eeg/raw: {rep['losses']['gaps_seen_by_monitor']} (wall s between the chunks either side): "
+                     + bounded_list([_f(g["after_s"], "{:.2f}") for g in rep["gaps"]]))
+    from pipeline.integrity import format_integrity
+
+    lines += format_integrity(rep.get("stream_integrity"))
     if rep["node_failures"]:
         lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
     lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))

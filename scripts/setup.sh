@@ -98,7 +98,7 @@ fi
 
 # ---- 3. colcon workspace ----------------------------------------------------------------------
 WS="$ROOT/ros_ws"
-ws_hash="$( (cd "$WS" && find -L src cmake -type f \( -name '*.msg' -o -name 'CMakeLists.txt' -o -name 'package.xml' \
+ws_hash="$( (cd "$WS" && find -L src cmake -type f \( -name '*.msg' -o -name '*.srv' -o -name 'CMakeLists.txt' -o -name 'package.xml' \
             -o -name 'setup.py' -o -name 'setup.cfg' -o -name '*.cmake' \) -not -path '*/__pycache__/*' | sort \
             | xargs sha256sum; echo "$VENV") | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$WS/install/local_setup.sh" ] || [ "$(cat "$WS/install/.workspace.sha256" 2>/dev/null)" != "$ws_hash" ]; then

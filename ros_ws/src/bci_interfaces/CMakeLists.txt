@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TrialEvent.msg"
   "msg/HandEstimate.msg"
   "msg/CopilotVerdict.msg"
+  "srv/Resend.srv"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )
 

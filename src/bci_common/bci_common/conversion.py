@@ -42,8 +42,11 @@ def neuroframe_to_array(msg) -> np.ndarray:
 
 def array_to_neuroframe(data: np.ndarray, *, first_sample: int, sampling_rate: float,
                         channel_names: Sequence[str], unit: str, stamp_ns: int, frame_id: str = "",
-                        source_wall_ns: int | None = None):
-    """A bci_interfaces/NeuroFrame from samples (n x channels); non-finite rows are listed in flagged_samples."""
+                        source_wall_ns: int | None = None, stream_id: int = 0):
+    """A bci_interfaces/NeuroFrame from samples (n x channels); non-finite rows are listed in flagged_samples.
+
+    ``stream_id`` is the publishing source's identity (bci_common.stream_lock.draw_stream_id, drawn once
+    when the source starts); subscribers keep the source they took first."""
     from bci_interfaces.msg import NeuroFrame
 
     data = np.ascontiguousarray(data, dtype=np.float32)
@@ -64,4 +67,5 @@ def array_to_neuroframe(data: np.ndarray, *, first_sample: int, sampling_rate: f
     bad = ~np.isfinite(data).all(axis=1)
     msg.flagged_samples = np.flatnonzero(bad).astype(np.uint32).tolist()
     msg.source_wall_time = ns_to_time_msg(time.time_ns() if source_wall_ns is None else source_wall_ns)
+    msg.stream_id = int(stream_id)
     return msg

@@ -49,7 +49,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from bci_common.graph import ROBOT_BASE_FRAME, TOPICS
+from bci_common.graph import DATASET_FRAME, ROBOT_BASE_FRAME, TOPICS
+from bci_common.stream_lock import GateSet, HandGate, StreamGate, graph_publishers
 from bci_common.ros_common import array_to_neuroframe, declare_parameters, run_node, time_msg_to_ns
 from bci_tools.live_view import (RateLimiter, RobotFrames, SceneState, eeg_plot_values, frame_transforms,
                                  recorded_midpoint_m, scene_update)
@@ -111,6 +112,7 @@ class LiveViewNode(Node):
         self._subs: dict[str, object] = {}
         self._limits: dict[str, RateLimiter] = {t: RateLimiter(hz) for t, hz in self._thin.items()}
         self.counts: dict[str, int] = {}
+        self._gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
         self._scene = SceneState()
         self._tf_limit = RateLimiter(float(p["tf_max_rate_hz"]))
         self._scene_limit = RateLimiter(float(p["scene_max_rate_hz"]))
@@ -223,6 +225,19 @@ class LiveViewNode(Node):
                                           throttle_duration_sec=10.0)
 
     # ------------------------------------------------------------------ derived channels
+    def _admitted(self, role: str, topic: str, msg) -> bool:
+        """Whether a message of a drawn stream comes from the stream's source and is valid (a second
+        publisher's, or a malformed one, is not drawn; bci_common.stream_lock). No jump bound: the view
+        deserialises only while someone watches."""
+        gates = self._gates
+        if role not in gates.gates:
+            pubs = graph_publishers(self)
+            gates.add(role, HandGate(topic, (DATASET_FRAME, ROBOT_BASE_FRAME), publishers=pubs) if role == "hand"
+                      else StreamGate(topic, max_jump_s=float("inf"), publishers=pubs))
+        ok = gates[role].admit(msg)
+        gates.flush_log()
+        return bool(ok) if role == "hand" else ok is not None
+
     def _derive(self, role: str, topic: str, data: bytes, now_ns: int) -> None:
         d = self._derived
         if role == "joint_states":
@@ -232,12 +247,18 @@ class LiveViewNode(Node):
                 d["/tf"].log(frame_transforms(self.frames.root_link, poses, now_ns), log_time=now_ns)
             self._maybe_scene(now_ns)
         elif role == "eeg" and d["/live_view/eeg_plot"].has_sinks():
-            self._eeg_plot(deserialize_message(data, self._msg_types[topic]), now_ns)
+            m = deserialize_message(data, self._msg_types[topic])
+            if self._admitted(role, topic, m):
+                self._eeg_plot(m, now_ns)
         elif role == "kinematics" and (d["/live_view/recorded_midpoint"].has_sinks() or
                                        d["/live_view/scene"].has_sinks()):
-            self._recorded_hand(deserialize_message(data, self._msg_types[topic]), now_ns)
+            m = deserialize_message(data, self._msg_types[topic])
+            if self._admitted(role, topic, m):
+                self._recorded_hand(m, now_ns)
         elif role == "hand" and d["/live_view/scene"].has_sinks():
             h = deserialize_message(data, self._msg_types[topic])
+            if not self._admitted(role, topic, h):
+                return
             self._scene.decoded_index_m = self._mapped([h.index.x, h.index.y, h.index.z])
             self._scene.decoded_thumb_m = self._mapped([h.thumb.x, h.thumb.y, h.thumb.z])
             self._scene.decoded_midpoint_m = self._mapped([h.midpoint.x, h.midpoint.y, h.midpoint.z])
@@ -284,7 +305,8 @@ class LiveViewNode(Node):
                 self._mcap.close()
         finally:
             summary = ", ".join(f"{t}: {n}" for t, n in sorted(self.counts.items()))
-            print(f"live view served {summary}", flush=True)
+            refused = {k: v for k, v in self._gates.diagnostics()[0].items() if k.endswith("_refused_by_reason") and v}
+            print(f"live view served {summary}" + (f"; not drawn: {refused}" if refused else ""), flush=True)
 
 
 def _listener(node: "LiveViewNode"):

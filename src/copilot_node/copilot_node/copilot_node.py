@@ -50,11 +50,12 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
 from bci_common.diagnostics import DiagnosticsCadence, RecentSamples
-from bci_common.graph import EVENT_NAMES, TOPICS
+from bci_common.graph import DATASET_FRAME, EVENT_NAMES, ROBOT_BASE_FRAME, TOPICS
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
+from bci_common.stream_lock import GateSet, HandGate, StreamGate, graph_publishers
 from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
-                                   neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
+                                   ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot_checkpoint import load_copilot
 from .sensor_modes import (ROBOT_TOUCH_TOPIC, SENSOR_MODE_LABELS, SENSOR_MODES, SENSOR_NONE, SENSOR_ROBOT,
@@ -160,6 +161,7 @@ class CopilotNode(Node):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._arrival = (time.monotonic(), time.time_ns())
+        self.gates = self._make_gates(copilot.uses_emg)
         g = self._guard
         # the streams first: messages that wait together are taken in the order the subscriptions were made,
         # and a point's streams are published before it
@@ -192,6 +194,19 @@ class CopilotNode(Node):
         self._publisher_check = None
         if self.use_sensors:  # a start-up message while nothing publishes the sensor stream
             self._publisher_check = self.create_timer(5.0, self._check_sensor_publisher)
+
+    def _make_gates(self, uses_emg: bool) -> GateSet:
+        """One source per stream, every message checked before it touches the stream (bci_common.stream_lock);
+        points in an unknown frame or with a non-finite coordinate are refused as the simulator refuses them."""
+        T, pubs = TOPICS, graph_publishers(self)
+        gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
+        gates.add("eeg", StreamGate(T["eeg"], unit="uV", publishers=pubs))
+        if uses_emg:
+            gates.add("emg", StreamGate(T["emg"], publishers=pubs))
+        if self.use_sensors:
+            gates.add("sensors", StreamGate(T["sensors"], publishers=pubs))
+        gates.add("hand", HandGate(T["hand"], (DATASET_FRAME, ROBOT_BASE_FRAME), publishers=pubs))
+        return gates
 
     def _check_sensor_publisher(self) -> None:
         """Warn (every 5 s) while nothing publishes the sensor topic; stop looking once something does."""
@@ -287,34 +302,27 @@ class CopilotNode(Node):
         self._worker.join(timeout=2.0)
 
     def _on_eeg(self, msg: NeuroFrame) -> None:
-        try:
-            data = neuroframe_to_array(msg)
-        except ValueError as e:
-            self.core._bad(f"/eeg/raw frame at sample {msg.first_sample}: {e}")
-            return
-        self.core.push_eeg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
+        taken = self.gates["eeg"].admit(msg)  # None: refused or a resend, counted by the gate
+        if taken is not None:
+            self.core.push_eeg(taken.data, taken.first_sample, list(msg.channel_names), float(msg.sampling_rate))
 
     def _on_emg(self, msg: NeuroFrame) -> None:
-        try:
-            data = neuroframe_to_array(msg)
-        except ValueError as e:
-            self.core._bad(f"/emg/raw frame at sample {msg.first_sample}: {e}")
-            return
-        self.core.push_emg(data, int(msg.first_sample), list(msg.channel_names), float(msg.sampling_rate))
+        taken = self.gates["emg"].admit(msg)
+        if taken is not None:
+            self.core.push_emg(taken.data, taken.first_sample, list(msg.channel_names), float(msg.sampling_rate))
 
     def _on_sensors(self, msg: NeuroFrame) -> None:
-        try:
-            data = neuroframe_to_array(msg)
-        except ValueError as e:
-            self.core._bad(f"/sensors/grasp frame at sample {msg.first_sample}: {e}")
-            return
-        self.core.push_sensors(int(msg.first_sample), data, list(msg.channel_names), float(msg.sampling_rate))
+        taken = self.gates["sensors"].admit(msg)
+        if taken is not None:
+            self.core.push_sensors(taken.first_sample, taken.data, list(msg.channel_names), float(msg.sampling_rate))
 
     def _on_event(self, msg: TrialEvent) -> None:
         name = EVENT_NAMES.get(int(msg.event), msg.event_name)
         self.core.push_event(name, int(msg.sample_index))
 
     def _on_hand(self, msg: HandEstimate) -> None:
+        if not self.gates["hand"].admit(msg):  # refused (NaN, unknown frame, another decoder) or a resend
+            return
         y = np.array([msg.index.x, msg.index.y, msg.index.z, msg.thumb.x, msg.thumb.y, msg.thumb.z], np.float64)
         pt = DecodedPoint(int(msg.window_first_sample), int(msg.window_last_sample), y, str(msg.model_id),
                           time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time))
@@ -414,7 +422,10 @@ class CopilotNode(Node):
         d["pending_points"] = len(self._pending)
         d["callback_errors"] = self._callback_errors
         d["sensor_mode"] = self.sensor_mode
+        d["window"] = self.core.copilot.window
         d.update(self.matches.diagnostics())
+        gate_values, d["_gate_error"] = self.gates.diagnostics()
+        d.update(gate_values)
         for name, q in (("latency_copilot_s", self._latency_proc), ("latency_end_to_end_s", self._latency_e2e)):
             pc = q.percentiles((50, 99))
             if pc is not None:
@@ -423,6 +434,7 @@ class CopilotNode(Node):
 
     def _publish_diagnostics(self, values: tuple[dict, str]) -> None:
         d, mode = values
+        gate_error = d.pop("_gate_error", None)
         level, message = DiagnosticStatus.OK, (f"sensor mode {self.sensor_mode}: following the sensors"
                                                if self.use_sensors else
                                                "sensor mode none: EEG only, following the label model alone")
@@ -433,6 +445,8 @@ class CopilotNode(Node):
             level = DiagnosticStatus.ERROR
             message = (f"points from decoder {sorted(self._foreign_ids)} rejected: this copilot belongs to decoder "
                        f"{self.core.copilot.decoder_id}")
+        if gate_error is not None:
+            level, message = DiagnosticStatus.ERROR, gate_error
         self.pub_diag.publish(diagnostic_array(self, "copilot_node", d, level=level, message=message))
 
 

@@ -36,10 +36,12 @@ from rclpy.node import Node
 
 from bci_common.diagnostics import DiagnosticsCadence, RecentSamples
 from bci_common.graph import DATASET_FRAME, TOPICS
+from bci_common.history import EstimateHistory
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
+from bci_common.stream_lock import GateSet, StreamGate, graph_publishers
 from bci_common.ros_common import (RESULT_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
-                                   neuroframe_to_array, ns_to_time_msg, run_node, time_msg_to_ns)
+                                   ns_to_time_msg, run_node, time_msg_to_ns)
 
 _INLINE_MAX_WINDOWS = 4  # at most this many windows decoded in the executor's thread (a node that keeps up)
 
@@ -113,9 +115,22 @@ class DecoderNode(Node):
         self.hand_pub = self.matches.publisher(self, HandEstimate, TOPICS["hand"], RESULT_QOS)
         self.mid_pub = self.matches.publisher(self, PointStamped, TOPICS["midpoint"], RESULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
+        self._throttled_log = ThrottledLog(self.get_logger(), 5.0)
+        # one source per stream, every frame checked before it reaches the filters (bci_common.stream_lock)
+        self.gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
+        self.gates.add("eeg", StreamGate(TOPICS["eeg"], rate_hz=decoder.eeg_rate_hz, unit="uV",
+                                         publishers=graph_publishers(self)))
+        if decoder.uses_emg:
+            self.gates.add("emg", StreamGate(TOPICS["emg"], rate_hz=self.stream.emg_rate_hz,
+                                             publishers=graph_publishers(self)))
         self.matches.subscription(self, NeuroFrame, TOPICS["eeg"], self._on_eeg, SIGNAL_QOS)
         if decoder.uses_emg:
             self.matches.subscription(self, NeuroFrame, TOPICS["emg"], self._on_emg, SIGNAL_QOS)
+        # the estimates published lately, to publish again for a copilot that restarted (~/resend)
+        self.history = EstimateHistory(600)
+        self._publish_lock = threading.Lock()
+        from bci_interfaces.srv import Resend
+        self.create_service(Resend, "~/resend", self._srv_resend)
         self._jobs: queue.Queue = queue.Queue()
         self._outstanding = 0  # windows queued for the inference thread or held by it
         self._outstanding_lock = threading.Lock()
@@ -124,7 +139,6 @@ class DecoderNode(Node):
         self._published = 0
         self._batches = 0
         self._max_batch_seen = 0
-        self._throttled_log = ThrottledLog(self.get_logger(), 5.0)
         self._rejections_at_last_diag = 0
         self._gaps_at_last_diag = 0
         self._nan_at_last_diag = 0
@@ -151,14 +165,12 @@ class DecoderNode(Node):
         from .checkpoint import CheckpointMismatch
 
         received_ns = time.time_ns()
-        try:
-            data = neuroframe_to_array(msg)
-        except ValueError as e:
-            self.stream.reject(f"/eeg/raw: {e}")
-            self._refuse("/eeg/raw", e)
+        taken = self.gates["eeg"].admit(msg)
+        if taken is None:  # refused or a resend: counted by the gate, nothing else changes
             return
+        stamp_ns = time_msg_to_ns(msg.header.stamp) + int(round(taken.row_offset * 1e9 / float(msg.sampling_rate)))
         try:
-            jobs = self.stream.push_eeg(data, int(msg.first_sample), stamp_ns=time_msg_to_ns(msg.header.stamp),
+            jobs = self.stream.push_eeg(taken.data, taken.first_sample, stamp_ns=stamp_ns,
                                         source_wall_ns=time_msg_to_ns(msg.source_wall_time),
                                         channel_names=msg.channel_names, fs_hz=float(msg.sampling_rate),
                                         unit=msg.unit, receive_wall_ns=received_ns)
@@ -176,14 +188,11 @@ class DecoderNode(Node):
     def _on_emg(self, msg) -> None:
         from .checkpoint import CheckpointMismatch
 
-        try:
-            data = neuroframe_to_array(msg)
-        except ValueError as e:
-            self.stream.reject(f"/emg/raw: {e}")
-            self._refuse("/emg/raw", e)
+        taken = self.gates["emg"].admit(msg)
+        if taken is None:  # refused or a resend: counted by the gate, nothing else changes
             return
         try:
-            jobs = self.stream.push_emg(data, int(msg.first_sample), channel_names=msg.channel_names,
+            jobs = self.stream.push_emg(taken.data, taken.first_sample, channel_names=msg.channel_names,
                                         fs_hz=float(msg.sampling_rate), unit=msg.unit)
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/emg/raw", e)
@@ -273,10 +282,27 @@ class DecoderNode(Node):
         pt = self._PointStamped()
         pt.header = hand.header
         pt.point = hand.midpoint
-        self.hand_pub.publish(hand)
-        self.mid_pub.publish(pt)
+        with self._publish_lock:
+            self.hand_pub.publish(hand)
+            self.mid_pub.publish(pt)
+            self.history.add(j.last_sample, hand, pt)
         self._latency_s.append(latency_s)
         self._published += 1
+
+    def _srv_resend(self, request, response):
+        """Publish again the estimates held whose window ends at ``from_sample`` or later."""
+        def again(hand, pt):
+            self.hand_pub.publish(hand)
+            self.mid_pub.publish(pt)
+
+        with self._publish_lock:
+            r = self.history.resend(int(request.from_sample) - 1, again)
+        response.success = r.not_held == 0
+        response.resent_from, response.samples_not_held, response.messages_resent = r.first, r.not_held, r.messages
+        response.message = f"{r.messages} estimates sent again from window end {r.first}" + (
+            f"; {r.not_held} samples of windows before it no longer held" if r.not_held else "")
+        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {response.message}")
+        return response
 
     def _diagnostics_timer(self) -> None:
         if self._diag.due():
@@ -290,6 +316,7 @@ class DecoderNode(Node):
         values = {
             "model_id": self.decoder.model_id, "checkpoint": self.checkpoint_path,
             "uses_emg": self.decoder.uses_emg, "traced": self.decoder.traced, "step": self.stream.step,
+            "window": self.stream.window,
             "windows": self._published, "windows_pending": self._outstanding,
             "inline_batches": self._inline_batches,
             "windows_nan_skipped": c.windows_nan_skipped, "windows_dropped_overflow": c.windows_dropped_overflow,
@@ -299,8 +326,12 @@ class DecoderNode(Node):
             "latency_p99_ms": lat[1] * 1e3 if lat is not None else float("nan"),
             **self.matches.diagnostics(),
         }
+        gate_values, gate_error = self.gates.diagnostics()
+        values.update(gate_values)
         level, message = DiagnosticStatus.OK, "ok"
-        if c.rejected_frames > self._rejections_at_last_diag:
+        if gate_error is not None:
+            level, message = DiagnosticStatus.ERROR, gate_error
+        elif c.rejected_frames > self._rejections_at_last_diag:
             level, message = DiagnosticStatus.ERROR, f"frames refused: {c.last_rejection}"
         elif c.eeg_gaps + c.emg_gaps + c.stream_restarts > self._gaps_at_last_diag or c.windows_nan_skipped > self._nan_at_last_diag:
             level, message = DiagnosticStatus.WARN, "gap, restart or NaN samples in the input (see counters)"

@@ -60,7 +60,9 @@ from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirem
                                        lsl_to_wall_offset_s, resolve_stream)
 from bci_common.graph import DATASET_FRAME, EVENT_CODES as _EVENT_CODES, EVENT_NAMES, SENSOR_CHANNELS, SIGNAL_TOPICS
 from bci_common.graph import TOPICS as GRAPH_TOPICS
+from bci_common.history import FrameHistory
 from bci_common.matching import EndpointMatches
+from bci_common.stream_lock import draw_stream_id
 from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                    declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 
@@ -110,6 +112,8 @@ def parameters() -> dict:
     declare("wait_timeout_s", 0.0, "s; start anyway after this (0 = wait as long as it takes)")
     declare("start_paused", False, "Wait for ~/start before acquiring (then for the graph's subscribers)")
     declare("diagnostics_period_s", 1.0, "s between /diagnostics messages")
+    declare("history_s", 30.0, "s of signal (every stream) held to publish again on ~/resend, for a node that "
+                               "restarted")
     return params
 
 
@@ -182,8 +186,19 @@ class LslSourceNode(Node):
                           self._publish_diagnostics)
         self.offset_s = lsl_to_wall_offset_s()
         from std_srvs.srv import Trigger
+        from std_srvs.srv import SetBool
+        from bci_interfaces.srv import Resend
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
+        # a node that restarts: the runner holds the acquisition (the inlets keep what the amplifier sends, up
+        # to their 360 s) and has the frames it missed published again from the history
+        self.stream_id = draw_stream_id()
+        self.history = FrameHistory(float(g("eeg_rate_hz")), self._float(g("history_s"), "history_s", positive=True))
+        self._publish_lock = threading.Lock()
+        self._paused = threading.Event()
+        self.create_service(SetBool, "~/pause", self._srv_pause)
+        self.create_service(Trigger, "~/resume", self._srv_resume)
+        self.create_service(Resend, "~/resend", self._srv_resend)
         self.state = "waiting for ~/start" if not self._start_requested.is_set() else "waiting for subscribers"
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._run, name="lsl", daemon=True)]
@@ -196,6 +211,28 @@ class LslSourceNode(Node):
         if positive and not value > 0:
             raise ValueError(f"parameter {name!r} must be > 0, got {value}")
         return value
+
+    def _srv_pause(self, request, response):
+        """Hold (true) or resume (false) the acquisition: held, nothing is pulled from the inlets."""
+        (self._paused.set if request.data else self._paused.clear)()
+        response.success, response.message = True, "paused" if request.data else "resumed"
+        return response
+
+    def _srv_resume(self, request, response):
+        self._paused.clear()
+        response.success, response.message = True, "resumed"
+        return response
+
+    def _srv_resend(self, request, response):
+        """Publish again every frame held from EEG sample ``from_sample`` on (a restarted node's missed ones)."""
+        with self._publish_lock:
+            r = self.history.resend(int(request.from_sample), lambda kind, msg: self.streams[kind]["pub"].publish(msg))
+        response.success = r.not_held == 0
+        response.resent_from, response.samples_not_held, response.messages_resent = r.first, r.not_held, r.messages
+        response.message = (f"{r.messages} frames sent again from EEG sample {r.first}"
+                            + (f"; {r.not_held} samples before it no longer held (history_s)" if r.not_held else ""))
+        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {response.message}")
+        return response
 
     def _srv_start(self, request, response):
         response.success = not self._start_requested.is_set()
@@ -268,6 +305,9 @@ class LslSourceNode(Node):
         last_offset = time.monotonic()
         while not self._stop.is_set():
             busy = False
+            if self._paused.is_set():
+                time.sleep(0.005)
+                continue
             for kind, s in self.streams.items():
                 data, ts = s["inlet"].pull_chunk(timeout=0.0, max_samples=4096)
                 now = time.monotonic()
@@ -300,8 +340,10 @@ class LslSourceNode(Node):
         stamp_ns = int(round((chunk.first_timestamp_s + self.offset_s) * 1e9))
         msg = array_to_neuroframe(chunk.data, first_sample=chunk.first_sample, sampling_rate=lay.rate_hz,
                                   channel_names=lay.channels, unit=s["unit"], stamp_ns=stamp_ns,
-                                  frame_id=s["frame"])
-        s["pub"].publish(msg)
+                                  frame_id=s["frame"], stream_id=self.stream_id)
+        with self._publish_lock:
+            s["pub"].publish(msg)
+            self.history.add(kind, msg)
         s["samples"] += chunk.data.shape[0]
         s["chunks"] += 1
         s["flagged"] += len(msg.flagged_samples)

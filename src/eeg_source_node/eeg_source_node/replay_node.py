@@ -59,7 +59,10 @@ sample but those where events fall, which hold ``bci_common.graph.marker_value``
 (``bci_common.graph.marker_events`` reads it back; several events may share a sample).
 
 Services: ``~/start`` (Trigger: start, or start again after a stop, the sample counters continuing),
-``~/stop`` (Trigger), ``~/pause`` (SetBool: true pauses, false resumes), ``~/resume`` (Trigger).
+``~/stop`` (Trigger), ``~/pause`` (SetBool: true pauses, false resumes), ``~/resume`` (Trigger),
+``~/resend`` (bci_interfaces/Resend: publish again the frames held from an EEG sample on, for a node that
+restarted; ``history_s`` of signal is held). Every frame carries the source's ``stream_id``, drawn at
+start (bci_common.stream_lock).
 The ``speed`` parameter can be changed while the replay runs.
 
 Speed 0 plays as fast as possible without outrunning reliable delivery: every ``ack_every_chunks``
@@ -72,10 +75,12 @@ instead of the default 3 s.)
 """
 from __future__ import annotations
 
+import threading
 import time
 
 import rclpy
 from bci_interfaces.msg import NeuroFrame, TrialEvent
+from bci_interfaces.srv import Resend
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
@@ -87,7 +92,9 @@ from bci_data.dataset import WayEegGal
 from eeg_source_node.pacing import validate_speed
 from eeg_source_node.player import Player
 from bci_common.graph import SIGNAL_TOPICS, TOPICS as GRAPH_TOPICS
+from bci_common.history import FrameHistory
 from bci_common.matching import EndpointMatches
+from bci_common.stream_lock import draw_stream_id
 from bci_common.ros_common import (CLOCK_QOS, EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                    declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
 from bci_data.series import recording
@@ -128,6 +135,7 @@ _PARAMS = {
                                       "every speed"),
     "repeat": (1, "Passes over the selection (0 = forever); sample counters continue across passes"),
     "start_paused": (False, "Wait for ~/start (or ~/pause false) before streaming"),
+    "history_s": (30.0, "s of signal (every stream) held to publish again on ~/resend, for a node that restarted"),
     "wait_for_subscribers": (1, "Subscribers each topic of wait_for_topics must have matched before "
                                 "streaming starts; every published topic also waits until it has matched the "
                                 "subscribers the ROS graph shows on it (0 = do not wait)"),
@@ -252,6 +260,10 @@ class ReplayNode(Node):
                                  f"expected some of {sorted(by_topic)}")
             self._wait_pubs.append((t, by_topic[key]))
         self._all_pubs = list(by_topic.values())
+        # the source's identity (every frame carries it) and its recent frames, for a restarted node
+        self.stream_id = draw_stream_id()
+        self.history = FrameHistory(self.plan.eeg_rate_hz, _as_float("history_s", p["history_s"], 0.0))
+        self._publish_lock = threading.Lock()  # the player's thread publishes; ~/resend, in the executor's, too
 
         # the streaming thread and its state
         self.player = Player(self.plan, speed=speed, publish=self._publish_step, start_paused=self.start_paused,
@@ -276,6 +288,7 @@ class ReplayNode(Node):
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(SetBool, "~/pause", self._srv_pause)
         self.create_service(Trigger, "~/resume", self._srv_resume)
+        self.create_service(Resend, "~/resend", self._srv_resend)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(diag_period_s, self._publish_diagnostics)
 
@@ -336,6 +349,17 @@ class ReplayNode(Node):
     def _srv_resume(self, request, response):
         self.player.set_paused(False)
         response.success, response.message = True, "resumed"
+        return response
+
+    def _srv_resend(self, request, response):
+        """Publish again every frame held from EEG sample ``from_sample`` on (a restarted node's missed ones)."""
+        with self._publish_lock:
+            r = self.history.resend(int(request.from_sample), lambda stream, msg: self.pubs[stream].publish(msg))
+        response.success = r.not_held == 0
+        response.resent_from, response.samples_not_held, response.messages_resent = r.first, r.not_held, r.messages
+        response.message = (f"{r.messages} frames sent again from EEG sample {r.first}"
+                            + (f"; {r.not_held} samples before it no longer held (history_s)" if r.not_held else ""))
+        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {response.message}")
         return response
 
     def _on_set_parameters(self, params):
@@ -404,14 +428,19 @@ class ReplayNode(Node):
         rclpy.try_shutdown(context=self.context)
 
     def _publish_step(self, step) -> None:
+        with self._publish_lock:
+            self._publish_step_locked(step)
+
+    def _publish_step_locked(self, step) -> None:
         wall_ns = time.time_ns()
         for stream, chunk in step.chunks.items():
             spec = self.plan.streams[stream]
             stamp_ns = self.origin_ns + int(round(chunk.first_sample * 1e9 / spec.rate_hz))
             msg = array_to_neuroframe(chunk.data, first_sample=chunk.first_sample, sampling_rate=spec.rate_hz,
                                       channel_names=spec.channel_names, unit=spec.unit, stamp_ns=stamp_ns,
-                                      frame_id=spec.frame_id, source_wall_ns=wall_ns)
+                                      frame_id=spec.frame_id, source_wall_ns=wall_ns, stream_id=self.stream_id)
             self.pubs[stream].publish(msg)
+            self.history.add(stream, msg)
             self.counts[stream] += chunk.n_samples
             self.flagged[stream] += len(msg.flagged_samples)
         for ev in step.events:

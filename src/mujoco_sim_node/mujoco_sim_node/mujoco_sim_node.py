@@ -24,8 +24,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from bci_common.diagnostics import DiagnosticsCadence, RecentSamples
-from bci_common.graph import TOPICS
+from bci_common.graph import DATASET_FRAME, ROBOT_BASE_FRAME, TOPICS
 from bci_common.matching import EndpointMatches
+from bci_common.stream_lock import GateSet, HandGate, StreamGate, draw_stream_id, graph_publishers
 from bci_data.kinematics import midpoint
 from bci_common.qos import CLOCK_QOS
 from bci_common.ros_common import (RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
@@ -184,6 +185,15 @@ class MujocoSimNode(Node):
         self.pose_pub = self.matches.publisher(self, PoseStamped, TOPICS["ee_pose"], STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
         topic = TOPICS["target"]
+        # one source per stream, every message checked before it moves the arm (bci_common.stream_lock)
+        self.gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
+        if target_type != "point":
+            self.gates.add("target", StreamGate(topic, publishers=graph_publishers(self)))
+        if bool(P("use_hand")):
+            self.gates.add("hand", HandGate(TOPICS["hand"], (DATASET_FRAME, ROBOT_BASE_FRAME),
+                                            publishers=graph_publishers(self)))
+        if bool(P("use_true_hand")):
+            self.gates.add("kinematics", StreamGate(TOPICS["kinematics"], publishers=graph_publishers(self)))
         if target_type == "point":
             self.matches.subscription(self, PointStamped, topic, self._on_point, RESULT_SUB_QOS)
         else:
@@ -249,6 +259,7 @@ class MujocoSimNode(Node):
         self._raw_events: collections.deque = collections.deque()  # (stamp ns, name, key) not yet on the time line
         if self.task.touch:
             self.touch_pub = self.matches.publisher(self, NeuroFrame, TOPICS["robot_touch"], SIGNAL_PUB_QOS)
+            self._touch_stream_id = draw_stream_id()  # the touch stream's source identity (bci_common.stream_lock)
         if self.task.touch or self.task.score or self.task.reset_at_cue:
             self.matches.subscription(self, TrialEvent, TOPICS["events"], self._on_trial_event, EVENT_QOS)
 
@@ -419,7 +430,7 @@ class MujocoSimNode(Node):
         for k, stamp_ns, data in self.task.take_touch():
             self.touch_pub.publish(array_to_neuroframe(data, first_sample=k, sampling_rate=self.task.rate_hz,
                                                        channel_names=TOUCH_CHANNELS, unit="SI", stamp_ns=stamp_ns,
-                                                       frame_id=BASE_FRAME))
+                                                       frame_id=BASE_FRAME, stream_id=self._touch_stream_id))
 
     def _on_point(self, msg: PointStamped) -> None:
         receipt = time.time_ns()
@@ -473,17 +484,23 @@ class MujocoSimNode(Node):
 
     def _on_target_frame(self, msg) -> None:
         receipt = time.time_ns()
+        if self.gates["target"].admit(msg) is None:  # refused or a resend: counted by the gate
+            return
         r = self._frame_midpoint(msg)
         if r is not None:
             self._take_target(r[0], msg.header.frame_id, r[1], receipt)
         self._diag.work()
 
     def _on_true_frame(self, msg) -> None:
+        if self.gates["kinematics"].admit(msg) is None:
+            return
         r = self._frame_midpoint(msg)
         if r is not None:
             self.sim.set_true_hand(r[0], msg.header.frame_id)
 
     def _on_hand(self, msg) -> None:
+        if not self.gates["hand"].admit(msg):
+            return
         idx = np.array([msg.index.x, msg.index.y, msg.index.z])
         thb = np.array([msg.thumb.x, msg.thumb.y, msg.thumb.z])
         ap = float(np.linalg.norm(idx - thb))
@@ -552,6 +569,8 @@ class MujocoSimNode(Node):
         d.update(self.task.diagnostics())
         if self.writer is not None:
             d["frames_rendered"] = self.writer.frames_written
+        gate_values, gate_error = self.gates.diagnostics()
+        d.update(gate_values)
         rejected = d["rejected_nan"] + d["rejected_wrong_frame"] + d["unreachable"]
         level = DiagnosticStatus.WARN if rejected or self._stats["skipped_ahead"] else DiagnosticStatus.OK
         msg = "ok" if level == DiagnosticStatus.OK else f"{rejected} targets rejected or unreachable"
@@ -563,6 +582,8 @@ class MujocoSimNode(Node):
         elif self._stats["skipped_ahead"]:
             msg = (f"behind the clock: {self._skipped_s:.2f} s of physics skipped in {self._stats['skipped_ahead']} "
                    f"jumps (real-time factor {self.rtf:.2f})" + ("" if not rejected else f"; {msg}"))
+        if gate_error is not None:
+            level, msg = DiagnosticStatus.ERROR, f"{gate_error}; {msg}"
         self.diag_pub.publish(diagnostic_array(self, "mujoco_sim_node", d, level=level, message=msg))
 
     def _render_frame(self) -> None:

@@ -10,3 +10,4 @@ string unit                                 # unit of every value in data: "uV" 
 float32[] data                              # n_samples x len(channel_names) values, row-major (sample after sample)
 uint32[] flagged_samples                    # row indices (0-based, within this chunk) of samples holding a non-finite value; empty when all are finite
 builtin_interfaces/Time source_wall_time    # wall-clock (system) time at which the source published this chunk; for end-to-end latency
+uint64 stream_id                            # the source's identity: drawn at random when it starts (0: none given); a subscriber keeps the source it took first and refuses frames of any other (a forged id is what DDS security, SROS2, is for)
