@@ -1458,6 +1458,9 @@ def main(argv=None) -> int:
     if not out_dir.is_absolute():
         out_dir = ROOT / out_dir
     try:
+        from pipeline.agreement import check_agreement
+
+        check_agreement(cfg, local_nodes(cfg))  # checkpoints that disagree: refused before anything is trained
         prepared = prepare(cfg, log, local_nodes(cfg))
     except (FileNotFoundError, ValueError) as e:
         print(f"run_pipeline.py: {e}", file=sys.stderr)

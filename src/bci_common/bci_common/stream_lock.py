@@ -92,6 +92,7 @@ class _Lock:
         self.restart_silence_s = float(restart_silence_s)
         self.locked = None  # the identity taken
         self.lock_gids: set[bytes] = set()
+        self.lock_nodes: set[str] = set()
         self.last_taken_mono = 0.0
         self.refused: collections.Counter = collections.Counter()
         self.last_refusal = ""
@@ -118,16 +119,21 @@ class _Lock:
     def take(self, ident) -> None:
         self.locked = ident
         self._pub_cache = (0.0, [])
-        self.lock_gids = {g for _, g in self._publishers_now()}
+        pubs = self._publishers_now()
+        self.lock_gids, self.lock_nodes = {g for _, g in pubs}, {n for n, _ in pubs}
         self.last_taken_mono = time.monotonic()
 
     def is_restart(self, ident) -> bool:
-        """A new identity after the source taken went silent and one of lock time's endpoints is gone."""
+        """A new identity after the source taken went silent, and one of lock time's endpoints is gone or a
+        lock-time publisher's node has a new endpoint (the same node started again, its old endpoint not yet
+        timed out of the graph)."""
         if time.monotonic() - self.last_taken_mono < self.restart_silence_s or self.publishers is None:
             return False
         self._pub_cache = (0.0, [])
-        now = {g for _, g in self._publishers_now()}
-        return bool(self.lock_gids - now)
+        now = self._publishers_now()
+        gone = self.lock_gids - {g for _, g in now}
+        renewed = any(n in self.lock_nodes and g not in self.lock_gids for n, g in now)
+        return bool(gone) or renewed
 
     def refuse(self, reason: str, text: str) -> None:
         self.refused[reason] += 1
