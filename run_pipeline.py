@@ -1095,7 +1095,14 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
 
     timeout_s = float(cfg["run"]["startup_timeout_s"])
     deadline = time.monotonic() + timeout_s
+    said_waiting = False
     while not graph_ready() and not dead() and time.monotonic() < deadline and not interrupt.event.is_set():
+        if not said_waiting and time.monotonic() - t0 > 15.0 and want_nodes <= monitor.node_names():
+            from pipeline.bringup import waiting_lines
+
+            said_waiting = True  # every node is up, yet the graph is not: say on the console what it waits for
+            for line in waiting_lines(monitor, want_subs, NODE_NAMES):
+                log(f"graph not up yet: {line}")
         time.sleep(0.1)
     if interrupt.event.is_set():
         return EXIT_INTERRUPTED
@@ -1120,6 +1127,8 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
                             + (f" (expected from other hosts: {remote}; are they running, on ROS_DOMAIN_ID "
                                f"{os.environ.get('ROS_DOMAIN_ID')}, with --network?)" if remote else "")
                             + f"; subscriptions not matched: {unmatched or 'none'}")
+        for f in failures:  # on the console at once, not only in the report
+            log(f"graph did not come up: {f}")
         return EXIT_NODE_FAILED
     log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
     if not _start_source(monitor, log, deadline=time.monotonic() + timeout_s, interrupt=interrupt):
@@ -1461,6 +1470,11 @@ def main(argv=None) -> int:
         from pipeline.agreement import check_agreement
 
         check_agreement(cfg, local_nodes(cfg))  # checkpoints that disagree: refused before anything is trained
+        from pipeline.bringup import unpublished_inputs
+
+        problems = unpublished_inputs(cfg)  # a graph that could never come up: said at once
+        if problems:
+            raise ValueError("the graph cannot come up: " + "; ".join(problems))
         prepared = prepare(cfg, log, local_nodes(cfg))
     except (FileNotFoundError, ValueError) as e:
         print(f"run_pipeline.py: {e}", file=sys.stderr)

@@ -74,6 +74,8 @@ class PipelineMonitor(Node):
         self.last_hand_sample: int | None = None  # the newest window end decoded and judged (a restart's resend)
         self.last_verdict_sample: int | None = None
         self.recoveries: list[str] = []  # what restarted nodes were sent again (pipeline.recovery)
+        self._verdict_windows: set[int] = set()  # a verdict per window: one judged again after a restart is skipped
+        self.verdicts_repeated = 0
         self.matches.subscription(self, NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
         self.matches.subscription(self, NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
         self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_SUB_QOS)
@@ -148,6 +150,10 @@ class PipelineMonitor(Node):
                    msg.judge_start_time, msg.publish_time)),
                int(msg.batch_size))
         with self._lock:
+            if rec[0] in self._verdict_windows:
+                self.verdicts_repeated += 1
+                return
+            self._verdict_windows.add(rec[0])
             self.rec.verdicts.append(rec)
             self.last_verdict_sample = max(rec[0], self.last_verdict_sample or 0)
 
@@ -183,6 +189,7 @@ class PipelineMonitor(Node):
         with self._lock:
             values, _ = self.gates.diagnostics()
             values["targets_refused"] = self.targets_refused
+            values["verdicts_resent_skipped"] = self.verdicts_repeated
             return values
 
     def snapshot(self) -> Recording:

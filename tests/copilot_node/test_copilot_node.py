@@ -208,26 +208,27 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
 
         # ---------------------------------------------------------------- 2. a point with no matching window
         n0 = len(driver.verdicts)
-        driver.hand(0, cop.window - 1, pred[0], cop.decoder_id)  # 15 s old: left the 10 s buffer long ago
+        # 15 s old: left the 10 s buffer long ago (window 0..249 was judged already: sent again, it is skipped)
+        driver.hand(1, cop.window, pred[0], cop.decoder_id)
         assert driver.spin_until(lambda: len(driver.verdicts) > n0, 10.0)
         bad = driver.verdicts[n0]
         assert not bad.accepted and math.isnan(bad.confidence) and list(bad.state_probabilities) == []
         driver.spin(0.6)
         assert _diag(driver)[2]["unmatched_windows"] == "1"
-        assert "no EEG window 0..249" in log.read_text()
+        assert "no EEG window 1..250" in log.read_text()
 
-        # ---------------------------------------------------------------- 3. points from another decoder
+        # ---------------------------------------------------------------- 3. points from a second decoder
+        # the stream is locked to the decoder taken first: the other's points are refused, not judged
         n0 = len(driver.verdicts)
         f, l, y = points[-1]
-        driver.hand(f, l, y, FOREIGN_ID)
-        assert driver.spin_until(lambda: len(driver.verdicts) > n0, 10.0)
-        assert not driver.verdicts[n0].accepted
-        driver.spin(0.6)
+        driver.hand(f, l + 1, y, FOREIGN_ID)
+        driver.spin(1.0)
+        assert len(driver.verdicts) == n0
         level, message, d = _diag(driver)
         assert level == b"\x02" and FOREIGN_ID in message and cop.decoder_id in message
-        assert d["foreign_decoder_points"] == "1"
+        assert d["hand_refused_by_reason"] == "foreign_source=1" and FOREIGN_ID in d["hand_foreign_sources"]
         text = log.read_text()
-        assert FOREIGN_ID in text and cop.decoder_id in text
+        assert FOREIGN_ID in text and "second source" in text
 
         # ---------------------------------------------------------------- 4. sensors stop: the label model alone
         k3 = bundle.split.test[2]
@@ -256,7 +257,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, ros
         driver.spin(0.6)
         level, message, d = _diag(driver)
         assert d["mode"] == "label_model" and int(d["sensor_timeouts"]) == 1
-        assert int(d["points"]) == len(points) + 2 + len(pts3)
+        assert int(d["points"]) == len(points) + 1 + len(pts3)
         assert "sensors silent" in log.read_text() and "label model alone" in log.read_text()
 
         # ---------------------------------------------------------------- 5. sensors come back

@@ -15,7 +15,7 @@ wholly before the expected next is a resend (a source's history, sent again for 
 skipped and counted, not refused; one that overlaps the next is cut to its new rows.
 
 :class:`HandGate` does the same for /decoder/hand: valid points (finite, a known frame), one model
-(``model_id``), windows that only move forward (an earlier window again is a resend, skipped).
+(``model_id``), each window once (a window already taken is a resend, skipped).
 
 A forged identity (a peer that sends the taken source's id) is what DDS security (SROS2: authenticated
 participants, signed or encrypted topics, per-topic permissions) is for; this lock stops a misconfigured
@@ -86,8 +86,10 @@ class _Foreign:
 class _Lock:
     """The source-lock state shared by :class:`StreamGate` and :class:`HandGate`."""
 
-    def __init__(self, topic: str, publishers: Callable | None, restart_silence_s: float):
+    def __init__(self, topic: str, publishers: Callable | None, restart_silence_s: float,
+                 on_refuse: Callable[[str], None] | None = None):
         self.topic = topic
+        self.on_refuse = on_refuse
         self.publishers = publishers
         self.restart_silence_s = float(restart_silence_s)
         self.locked = None  # the identity taken
@@ -138,6 +140,8 @@ class _Lock:
     def refuse(self, reason: str, text: str) -> None:
         self.refused[reason] += 1
         self.last_refusal = f"{self.topic}: {reason}: {text}"
+        if self.on_refuse is not None:
+            self.on_refuse(self.last_refusal)
 
     def refuse_foreign(self, ident, label: str) -> None:
         self.refuse("foreign_source", f"{label} while the stream is locked to {self._label(self.locked)}")
@@ -190,15 +194,22 @@ class StreamGate:
         is never taken as a restart and nobody is named.
     max_jump_s, reanchor_s, restart_silence_s : float
         See the module docstring.
+    expect : callable, optional
+        ``expect(msg) -> None or (reason, text)``: the subscriber's own check of a well-formed frame (a
+        checkpoint's channels and rate), before the source lock.
+    on_refuse : callable, optional
+        ``on_refuse(text)`` for each refusal (a node's own counter and log).
     """
 
     def __init__(self, topic: str, *, rate_hz: float | None = None, unit: str | None = None,
                  frame_id: str | None = None, publishers: Callable | None = None, max_jump_s: float = 30.0,
-                 reanchor_s: float = 1.0, restart_silence_s: float = 0.5):
+                 reanchor_s: float = 1.0, restart_silence_s: float = 0.5, expect: Callable | None = None,
+                 on_refuse: Callable[[str], None] | None = None):
         self.topic = topic
+        self.expect = expect
         self.rate_hz, self.unit, self.frame_id = rate_hz, unit, frame_id
         self.max_jump_s, self.reanchor_s = float(max_jump_s), float(reanchor_s)
-        self.lock = _Lock(topic, publishers, restart_silence_s)
+        self.lock = _Lock(topic, publishers, restart_silence_s, on_refuse)
         self.channels: tuple | None = None
         self.next: int | None = None
         self._anchor: tuple[int, int] | None = None  # (end of the last refused jump, samples since it began)
@@ -214,6 +225,8 @@ class StreamGate:
         data = None
         if bad is None:
             data, bad = frame_array(msg)
+        if bad is None and self.expect is not None:
+            bad = self.expect(msg)
         if bad is not None:
             lk.refuse(*bad)
             return None
@@ -298,11 +311,13 @@ class HandGate:
     """The gate of /decoder/hand (see the module docstring)."""
 
     def __init__(self, topic: str, frames: Iterable[str], *, publishers: Callable | None = None,
-                 restart_silence_s: float = 0.5):
+                 restart_silence_s: float = 0.5, on_refuse: Callable[[str], None] | None = None):
         self.topic = topic
         self.frames = tuple(frames)
-        self.lock = _Lock(topic, publishers, restart_silence_s)
+        self.lock = _Lock(topic, publishers, restart_silence_s, on_refuse)
         self.last: int | None = None
+        self._seen: collections.deque = collections.deque(maxlen=4096)  # the window ends taken lately
+        self._seen_set: set[int] = set()
 
     def admit(self, msg) -> bool:
         """True when the estimate may be used; False when refused or a resend (counted)."""
@@ -321,11 +336,17 @@ class HandGate:
             lk.restarts += 1
             lk.take(ident)
             self.last = None
+            self._seen.clear()
+            self._seen_set.clear()
         last = int(msg.window_last_sample)
-        if self.last is not None and last <= self.last:
+        if last in self._seen_set:  # a window already taken: sent again for a restarted node
             lk.resent_skipped += 1
             return False
-        self.last = last
+        if len(self._seen) == self._seen.maxlen:
+            self._seen_set.discard(self._seen[0])
+        self._seen.append(last)
+        self._seen_set.add(last)
+        self.last = last if self.last is None else max(self.last, last)
         lk.last_taken_mono = time.monotonic()
         return True
 
@@ -346,6 +367,11 @@ class GateSet:
 
     def __getitem__(self, key: str):
         return self.gates[key]
+
+    @property
+    def has_foreign(self) -> bool:
+        """Whether a second source has published on any of the gates' topics."""
+        return any(g.lock.foreign or g.lock.foreign_unnamed for g in self.gates.values())
 
     def flush_log(self) -> None:
         """Log (at ERROR) each second source that joined since the last call."""
@@ -368,10 +394,10 @@ class GateSet:
             if n:
                 last = last or g.lock.last_refusal
         message = None
-        if total > self._refused_at_last:
-            foreign = [k for k, g in self.gates.items() if g.lock.foreign]
+        foreign = [k for k, g in self.gates.items() if g.lock.foreign or g.lock.foreign_unnamed]
+        if total > self._refused_at_last or foreign:  # a second source keeps the status at ERROR
             message = (f"a second source on {', '.join(foreign)}; " if foreign else "") + \
-                f"{total - self._refused_at_last} messages refused (last: {last})"
+                f"messages refused: {total - self._refused_at_last} since the last report (last: {last})"
         self._refused_at_last = total
         return values, message
 

@@ -33,6 +33,7 @@ REASONS = {
     "nonfinite_point": "a coordinate is NaN or infinite",
     "window": "window indices inconsistent",
     "foreign_source": "from another source than the one taken first",
+    "checkpoint_mismatch": "channels or rate do not fit the subscriber's checkpoint",
 }
 
 #: the largest first_sample + n_samples a stream can reach: 2^53 (exact in a double; ~570,000 years at 500 Hz)

@@ -200,11 +200,12 @@ class CopilotNode(Node):
         points in an unknown frame or with a non-finite coordinate are refused as the simulator refuses them."""
         T, pubs = TOPICS, graph_publishers(self)
         gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
-        gates.add("eeg", StreamGate(T["eeg"], unit="uV", publishers=pubs))
+        bad = self.core._bad  # a frame refused is counted and logged as the stream's own refusals are
+        gates.add("eeg", StreamGate(T["eeg"], unit="uV", publishers=pubs, on_refuse=bad))
         if uses_emg:
-            gates.add("emg", StreamGate(T["emg"], publishers=pubs))
+            gates.add("emg", StreamGate(T["emg"], publishers=pubs, on_refuse=bad))
         if self.use_sensors:
-            gates.add("sensors", StreamGate(T["sensors"], publishers=pubs))
+            gates.add("sensors", StreamGate(T["sensors"], publishers=pubs, on_refuse=bad))
         gates.add("hand", HandGate(T["hand"], (DATASET_FRAME, ROBOT_BASE_FRAME), publishers=pubs))
         return gates
 

@@ -116,13 +116,7 @@ class DecoderNode(Node):
         self.mid_pub = self.matches.publisher(self, PointStamped, TOPICS["midpoint"], RESULT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, TOPICS["diagnostics"], STATE_QOS)
         self._throttled_log = ThrottledLog(self.get_logger(), 5.0)
-        # one source per stream, every frame checked before it reaches the filters (bci_common.stream_lock)
-        self.gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
-        self.gates.add("eeg", StreamGate(TOPICS["eeg"], rate_hz=decoder.eeg_rate_hz, unit="uV",
-                                         publishers=graph_publishers(self)))
-        if decoder.uses_emg:
-            self.gates.add("emg", StreamGate(TOPICS["emg"], rate_hz=self.stream.emg_rate_hz,
-                                             publishers=graph_publishers(self)))
+        self.gates = self._make_gates()
         self.matches.subscription(self, NeuroFrame, TOPICS["eeg"], self._on_eeg, SIGNAL_QOS)
         if decoder.uses_emg:
             self.matches.subscription(self, NeuroFrame, TOPICS["emg"], self._on_emg, SIGNAL_QOS)
@@ -153,6 +147,32 @@ class DecoderNode(Node):
             f"{', traced (TorchScript)' if decoder.traced else ', eager'}")
 
     # ------------------------------------------------------------------ input
+    def _make_gates(self) -> GateSet:
+        """One source per stream, every frame checked (and against the checkpoint) before it reaches the
+        filters (bci_common.stream_lock); a refusal is counted as a rejected frame and logged."""
+        from .checkpoint import CheckpointMismatch
+
+        def fits(check):
+            def expect(msg):
+                try:
+                    check(list(msg.channel_names), float(msg.sampling_rate))
+                except (CheckpointMismatch, ValueError) as e:
+                    return "checkpoint_mismatch", str(e)
+                return None
+            return expect
+
+        def refused(text: str) -> None:
+            self.stream.reject(text)
+            self._throttled_log("error", f"frame refused: {text}")
+
+        gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
+        gates.add("eeg", StreamGate(TOPICS["eeg"], unit="uV", publishers=graph_publishers(self),
+                                    expect=fits(self.stream.check_eeg), on_refuse=refused))
+        if self.decoder.uses_emg:
+            gates.add("emg", StreamGate(TOPICS["emg"], publishers=graph_publishers(self),
+                                        expect=fits(self.stream.check_emg), on_refuse=refused))
+        return gates
+
     def _refuse(self, topic: str, err: Exception) -> None:
         self._throttled_log("error", f"{topic}: frame refused: {err}")  # one of a kind per 5 s
 
@@ -329,7 +349,7 @@ class DecoderNode(Node):
         gate_values, gate_error = self.gates.diagnostics()
         values.update(gate_values)
         level, message = DiagnosticStatus.OK, "ok"
-        if gate_error is not None:
+        if gate_error is not None and self.gates.has_foreign:
             level, message = DiagnosticStatus.ERROR, gate_error
         elif c.rejected_frames > self._rejections_at_last_diag:
             level, message = DiagnosticStatus.ERROR, f"frames refused: {c.last_rejection}"
