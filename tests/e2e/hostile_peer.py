@@ -38,7 +38,8 @@ def malformed(names: list, k: int) -> dict:
     return {"data_length": [bad_len, huge_n], "no_channels": [_frame(k, 10, [])],
             "rate": [_frame(k, 10, names, rate=r) for r in (0.0, float("nan"), -500.0)],
             "unflagged_nonfinite": [nan], "flagged_rows": [_frame(k, 10, names, flagged=[10, 99])],
-            "first_sample_range": [_frame(2 ** 63 - 5, 10, names)], "empty": [_frame(k, 0, names)]}
+            "first_sample_range": [_frame(2 ** 63 - 5, 10, names)],
+            "foreign_source": [_frame(k, 0, names)]}  # an empty frame: well formed, of another source
 
 
 def _points(k: int):
@@ -76,7 +77,10 @@ def main(seconds: float) -> dict:
     hand_pub = node.create_publisher(HandEstimate, "decoder/hand", RESULT_QOS)
     target_pub = node.create_publisher(PointStamped, "copilot/target", RESULT_QOS)
     sent = {t: {} for t in list(topics) + ["decoder/hand", "copilot/target"]}
-    time.sleep(1.0)  # discovery
+    deadline = time.monotonic() + 10.0  # discovery: until the graph's subscribers of /eeg/raw have matched it
+    while pubs["eeg/raw"].get_subscription_count() < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
     t0, k, own = time.monotonic(), 0, 0
     while time.monotonic() - t0 < seconds:
         for t, names in topics.items():
@@ -96,9 +100,9 @@ def main(seconds: float) -> dict:
             target_pub.publish(tgt)
         sent["decoder/hand"]["invalid"] = sent["decoder/hand"].get("invalid", 0) + 2
         sent["copilot/target"]["invalid"] = sent["copilot/target"].get("invalid", 0) + 2
-        if k == 5:  # one 25 MB frame (200,000 samples x 32 channels): longer than any frame may be
-            pubs["eeg/raw"].publish(_frame(0, 200_000, topics["eeg/raw"]))
-            sent["eeg/raw"]["too_long"] = 1
+        if k in (20, 30):  # frames longer than any may be: 2 MB (16,384 samples x 32 channels), then 25 MB
+            pubs["eeg/raw"].publish(_frame(0, 16_384 if k == 5 else 200_000, topics["eeg/raw"]))
+            sent["eeg/raw"]["too_long"] = sent["eeg/raw"].get("too_long", 0) + 1
         own += 10
         k += 1
         time.sleep(0.05)

@@ -33,7 +33,9 @@ def _reasons(text: str) -> dict:
 
 
 def test_a_hostile_second_publisher_moves_nothing(graph_env, runs, tmp_path):
-    run = runs(["--lifts", "1-2", "--speed", "1", "--no-sim"], graph_env, tmp_path / "run")
+    # the run on this test's domain, where the peer joins it
+    run = runs(["--lifts", "1-2", "--speed", "1", "--no-sim", "--domain-id", graph_env["ROS_DOMAIN_ID"]], graph_env,
+               tmp_path / "run")
     run.wait_for(r"/eeg_source/start: started", 240)
     time.sleep(1.0)
     peer = subprocess.run([sys.executable, str(HERE / "hostile_peer.py"), "5"], env=graph_env, capture_output=True,
@@ -55,7 +57,7 @@ def test_a_hostile_second_publisher_moves_nothing(graph_env, runs, tmp_path):
         values = _status(diag, status)
         got = _reasons(values["eeg_refused_by_reason"])
         assert set(EEG_REASONS) <= set(got), (status, got, sent["eeg/raw"])
-        assert got["foreign_source"] <= sent["eeg/raw"]["foreign_source"]
+        assert all(got[r] <= sent["eeg/raw"][r] for r in got), (status, got, sent["eeg/raw"])  # none twice
         assert "/intruder" in values["eeg_foreign_sources"], values
     cop = _reasons(_status(diag, "copilot_node")["hand_refused_by_reason"])
     assert cop.get("nonfinite_point", 0) >= 1 and cop.get("frame", 0) >= 1, cop
