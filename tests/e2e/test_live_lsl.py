@@ -62,10 +62,12 @@ def lsl_outlet(tmp_path, graph_env):
 
 
 def test_live_run_loses_no_window_and_leaves_none_unmatched(graph_env, runs, tmp_path, lsl_outlet):
+    """The README's live command with the default configuration (the copilot on EEG alone, which a live
+    amplifier supports: sensors/grasp is not needed)."""
     name, cfg = lsl_outlet
     env = dict(graph_env, LSLAPICFG=cfg)
-    run = runs(["--source", "lsl", "--set", f"source.lsl_eeg_name={name}", "--set", "copilot.sensors=none",
-                "--no-sim", "--duration", "8"], env, tmp_path / "run")
+    run = runs(["--source", "lsl", "--set", f"source.lsl_eeg_name={name}", "--no-sim", "--duration", "8"], env,
+               tmp_path / "run")
     assert run.wait(360) == 0, run.text[-4000:]
     assert "/eeg_source/start: started" in run.text
     # the run ended the acquisition at a chunk every subscriber had acknowledged, then stopped the graph
@@ -81,3 +83,4 @@ def test_live_run_loses_no_window_and_leaves_none_unmatched(graph_env, runs, tmp
     assert c["verdicts"] == c["windows_decoded"], "a decoded point got no verdict"
     assert lo["copilot_unmatched"] == 0, "the copilot's buffer began later than the decoder's"
     assert lo["gaps_seen_by_monitor"] == 0 and lo["decoder_gaps"] == 0
+    assert rep["copilot"]["sensor_mode"].startswith("none"), rep["copilot"]["sensor_mode"]
