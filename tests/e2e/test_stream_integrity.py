@@ -68,6 +68,7 @@ def test_a_hostile_second_publisher_moves_nothing(graph_env, runs, tmp_path):
     assert "a second source" in run.text and "/intruder" in run.text
     report = (tmp_path / "run" / "report.txt").read_text()
     assert "stream integrity" in report and "ERROR" in report and "/intruder" in report
+    print(json.dumps(dict(counts=c, sent=sent, integrity=integrity)))
 
 
 def _kill(run, node: str) -> None:
