@@ -91,6 +91,9 @@ class PipelineMonitor(Node):
             taken = self.gates["eeg"].admit(msg)
             if taken is None:  # refused or a resend: counted by the gate
                 return
+            if taken.kind == "restart":  # a restarted source: its windows' ends come again, as new windows
+                self.gates["hand"].forget()
+                self._verdict_windows.clear()
             r = self.rec
             if r.first_wall_s is None:
                 r.first_wall_s = time.time()

@@ -114,6 +114,8 @@ def test_hand_gate_refuses_nan_unknown_frames_other_decoders_and_skips_resends()
     assert g.admit(hand(299))
     assert dict(g.lock.refused) == {"nonfinite_point": 1, "frame": 1, "foreign_source": 1}
     assert g.lock.resent_skipped == 1
+    g.forget()  # the EEG stream restarted: the same window ends are new windows
+    assert g.admit(hand(249))
 
 
 def test_history_resends_from_a_sample_and_counts_what_it_no_longer_holds():

@@ -319,6 +319,12 @@ class HandGate:
         self._seen: collections.deque = collections.deque(maxlen=4096)  # the window ends taken lately
         self._seen_set: set[int] = set()
 
+    def forget(self) -> None:
+        """Forget the windows taken: the EEG stream restarted (its window ends come again, new windows)."""
+        self._seen.clear()
+        self._seen_set.clear()
+        self.last = None
+
     def admit(self, msg) -> bool:
         """True when the estimate may be used; False when refused or a resend (counted)."""
         lk = self.lock
@@ -335,9 +341,7 @@ class HandGate:
                 return False
             lk.restarts += 1
             lk.take(ident)
-            self.last = None
-            self._seen.clear()
-            self._seen_set.clear()
+            self.forget()
         last = int(msg.window_last_sample)
         if last in self._seen_set:  # a window already taken: sent again for a restarted node
             lk.resent_skipped += 1

@@ -304,6 +304,8 @@ class CopilotNode(Node):
 
     def _on_eeg(self, msg: NeuroFrame) -> None:
         taken = self.gates["eeg"].admit(msg)  # None: refused or a resend, counted by the gate
+        if taken is not None and taken.kind == "restart":  # a restarted source: its window ends come again
+            self.gates["hand"].forget()
         if taken is not None:
             self.core.push_eeg(taken.data, taken.first_sample, list(msg.channel_names), float(msg.sampling_rate))
 
