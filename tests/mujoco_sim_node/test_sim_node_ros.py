@@ -328,6 +328,8 @@ def _publish_lift(node, lift, stream, pubs, got):
             h.header.stamp, h.header.frame_id = stamp, "way_eeg_gal"
             h.index.x, h.index.y, h.index.z = float(mid[0] + ap / 2), float(mid[1]), float(mid[2])
             h.thumb.x, h.thumb.y, h.thumb.z = float(mid[0] - ap / 2), float(mid[1]), float(mid[2])
+            h.midpoint.x, h.midpoint.y, h.midpoint.z = (float(v) for v in mid)
+            h.window_first_sample, h.window_last_sample = 50 * i_t, 50 * i_t + 249  # one window each, as decoded
             pubs["hand"].publish(h)
             p = PointStamped()
             p.header.stamp, p.header.frame_id = stamp, "way_eeg_gal"
