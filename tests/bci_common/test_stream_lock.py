@@ -45,12 +45,13 @@ def test_malformed_frames_are_refused_by_reason_and_change_nothing():
            frame(10, unit="V"),                                  # unit
            frame(10, rate=250.0),                                # rate_mismatch
            frame(10, names=["C3", "Cz", "Pz"]),                  # channels_mismatch
+           frame(10, frame_id="map"),                            # frame (the source's is '')
            frame(2 ** 63 - 5),                                   # first_sample_range
            frame(10 + 500 * 60)]                                 # first_sample_jump
     for f in bad:
         assert g.admit(f) is None
     assert dict(g.lock.refused) == {"data_length": 2, "no_channels": 1, "rate": 3, "unflagged_nonfinite": 1,
-                                    "flagged_rows": 1, "unit": 1, "rate_mismatch": 1, "channels_mismatch": 1,
+                                    "flagged_rows": 1, "unit": 1, "rate_mismatch": 1, "channels_mismatch": 1, "frame": 1,
                                     "first_sample_range": 1, "first_sample_jump": 1}
     assert g.next == 10 and g.admit(frame(10)).kind == "contiguous"  # the stream goes on where it was
 

@@ -215,13 +215,12 @@ class StreamGate:
         self._anchor: tuple[int, int] | None = None  # (end of the last refused jump, samples since it began)
         self._source_rate: float = float(rate_hz or 0.0)
         self._source_unit: str | None = unit
+        self._source_frame: str | None = frame_id
 
     def admit(self, msg) -> Admitted | None:
         """The frame's rows when it may touch the stream's state; None when refused or a resend (counted)."""
         lk = self.lock
         bad = check_neuroframe(msg)
-        if bad is None and self.frame_id is not None and msg.header.frame_id != self.frame_id:
-            bad = ("frame", f"frame_id '{msg.header.frame_id}': expected '{self.frame_id}'")
         data = None
         if bad is None:
             data, bad = frame_array(msg)
@@ -261,8 +260,12 @@ class StreamGate:
         want_unit = self.unit if (self.unit is not None or first_take) else self._source_unit
         if want_unit is not None and msg.unit != want_unit:
             return "unit", f"unit '{msg.unit}': the stream's is '{want_unit}'"
+        frame = msg.header.frame_id
+        want_frame = self.frame_id if (self.frame_id is not None or first_take) else self._source_frame
+        if want_frame is not None and frame != want_frame:
+            return "frame", f"frame_id '{frame}': the stream's is '{want_frame}'"
         if first_take:
-            self._source_rate, self._source_unit = rate, msg.unit
+            self._source_rate, self._source_unit, self._source_frame = rate, msg.unit, frame
         return None
 
     def _place(self, msg, data: np.ndarray, kind: str | None) -> Admitted | None:
