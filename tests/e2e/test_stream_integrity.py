@@ -34,7 +34,7 @@ def _reasons(text: str) -> dict:
 
 def test_a_hostile_second_publisher_moves_nothing(graph_env, runs, tmp_path):
     # the run on this test's domain, where the peer joins it
-    run = runs(["--lifts", "1-2", "--speed", "1", "--no-sim", "--domain-id", graph_env["ROS_DOMAIN_ID"]], graph_env,
+    run = runs(["--lifts", "1-2", "--speed", "1", "--domain-id", graph_env["ROS_DOMAIN_ID"]], graph_env,
                tmp_path / "run")
     run.wait_for(r"/eeg_source/start: started", 240)
     time.sleep(1.0)
@@ -61,6 +61,10 @@ def test_a_hostile_second_publisher_moves_nothing(graph_env, runs, tmp_path):
         assert "/intruder" in values["eeg_foreign_sources"], values
     cop = _reasons(_status(diag, "copilot_node")["hand_refused_by_reason"])
     assert cop.get("nonfinite_point", 0) >= 1 and cop.get("frame", 0) >= 1, cop
+    # the simulator refused the peer's points (its aperture) and its NaN and unknown-frame targets
+    sim = _reasons(rep["stream_integrity"]["nodes"]["mujoco_sim_node"]["hand"]["refused_by_reason"])
+    assert sim.get("nonfinite_point", 0) >= 1 and sim.get("frame", 0) >= 1, sim
+    assert lo["sim_rejected_nan"] >= 1 and lo["sim_rejected_wrong_frame"] >= 1, lo
     integrity = rep["stream_integrity"]["nodes"]
     assert "foreign_source" in integrity["pipeline_monitor"]["eeg"]["refused_by_reason"], integrity
     assert rep["stream_integrity"]["eeg_samples_within_bound"]
@@ -68,7 +72,8 @@ def test_a_hostile_second_publisher_moves_nothing(graph_env, runs, tmp_path):
     assert "a second source" in run.text and "/intruder" in run.text
     report = (tmp_path / "run" / "report.txt").read_text()
     assert "stream integrity" in report and "ERROR" in report and "/intruder" in report
-    print(json.dumps(dict(counts=c, sent=sent, integrity=integrity)))
+    print(report)
+    print(json.dumps(dict(counts=c, sent=sent)))
 
 
 def _kill(run, node: str) -> None:
