@@ -84,3 +84,4 @@ def test_live_run_loses_no_window_and_leaves_none_unmatched(graph_env, runs, tmp
     assert lo["copilot_unmatched"] == 0, "the copilot's buffer began later than the decoder's"
     assert lo["gaps_seen_by_monitor"] == 0 and lo["decoder_gaps"] == 0
     assert rep["copilot"]["sensor_mode"].startswith("none"), rep["copilot"]["sensor_mode"]
+    print(json.dumps(dict(counts=c, copilot_unmatched=lo["copilot_unmatched"], gaps=lo["gaps_seen_by_monitor"])))
