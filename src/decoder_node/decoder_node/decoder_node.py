@@ -71,7 +71,7 @@ class DecoderNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
 
-        from .checkpoint import CheckpointError, load_decoder
+        from bci_learning.checkpoint import CheckpointError, load_decoder
         from .online_decoder import StreamingDecoder
 
         p = declare_parameters(self, _PARAMS)
@@ -91,7 +91,7 @@ class DecoderNode(Node):
             raise ValueError(f"parameter 'device' {p['device']!r} is not a torch device: {e}") from e
         path = p["checkpoint"]
         if not path:
-            from .default_models import ensure_default_decoder
+            from bci_learning.default_models import ensure_default_decoder
 
             self.get_logger().info(f"no checkpoint given: using the default {'EEG+EMG' if p['use_emg'] else 'EEG'} "
                                    "model (trained on the embedded stand-in on first use)")
@@ -150,7 +150,7 @@ class DecoderNode(Node):
     def _make_gates(self) -> GateSet:
         """One source per stream, every frame checked (and against the checkpoint) before it reaches the
         filters (bci_common.stream_lock); a refusal is counted as a rejected frame and logged."""
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         def fits(check):
             def expect(msg):
@@ -182,7 +182,7 @@ class DecoderNode(Node):
         self.get_logger().error(f"{topic}: internal error {type(err).__name__}: {err}; streams reset")
 
     def _on_eeg(self, msg) -> None:
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         received_ns = time.time_ns()
         taken = self.gates["eeg"].admit(msg)
@@ -206,7 +206,7 @@ class DecoderNode(Node):
             self._publish_diagnostics()
 
     def _on_emg(self, msg) -> None:
-        from .checkpoint import CheckpointMismatch
+        from bci_learning.checkpoint import CheckpointMismatch
 
         taken = self.gates["emg"].admit(msg)
         if taken is None:  # refused or a resend: counted by the gate, nothing else changes
