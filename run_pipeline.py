@@ -958,11 +958,13 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
         order = ["source"] + [n for n in order if n != "source"]
         codes = group.stop(order, timeout_s=float(cfg["run"]["shutdown_timeout_s"]))
         rec = None
+        integrity = None
         if monitor is not None:
             import rclpy
 
             executor.shutdown(timeout_sec=1.0)
             rec = monitor.snapshot()
+            integrity = (monitor.refusals(), list(monitor.recoveries))
             monitor.destroy_node()
             rclpy.try_shutdown()
         if cpu_latency is not None:
@@ -986,6 +988,12 @@ def run(cfg: dict, prepared: dict, out_dir: Path, log, source_env: dict | None =
     rep = build_report(rec, config=dict(cfg, prepared=prepared), exit_codes={k: describe_exit(v) for k, v in codes.items()},
                        node_failures=failures, wall_s=time.monotonic() - t0, expected_windows=expected,
                        hold_start_mid_m=_training_mean_midpoint(prepared), timing=_timing_baselines(prepared, log))
+    if integrity is not None:  # what each subscriber refused, who else published, what was sent again
+        from pipeline.integrity import integrity_section
+
+        speed = float(cfg["source"].get("speed", 1.0)) if cfg["source"]["kind"] in REPLAY_KINDS else 1.0
+        rep["stream_integrity"] = integrity_section(rec, integrity[0], integrity[1], wall_s=rep["wall_time_s"],
+                                                    speed=speed)
     rep["split"] = _split_of_run(cfg, prepared)
     rep["exit_code"] = exit_code
     rep["resources"] = group.resource_summary()
@@ -1090,7 +1098,14 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
 
     timeout_s = float(cfg["run"]["startup_timeout_s"])
     deadline = time.monotonic() + timeout_s
+    said_waiting = False
     while not graph_ready() and not dead() and time.monotonic() < deadline and not interrupt.event.is_set():
+        if not said_waiting and time.monotonic() - t0 > 15.0 and want_nodes <= monitor.node_names():
+            from pipeline.bringup import waiting_lines
+
+            said_waiting = True  # every node is up, yet the graph is not: say on the console what it waits for
+            for line in waiting_lines(monitor, want_subs, NODE_NAMES):
+                log(f"graph not up yet: {line}")
         time.sleep(0.1)
     if interrupt.event.is_set():
         return EXIT_INTERRUPTED
@@ -1115,6 +1130,8 @@ def _bring_up(cfg, group, monitor, interrupt, failures, log, t0) -> int:
                             + (f" (expected from other hosts: {remote}; are they running, on ROS_DOMAIN_ID "
                                f"{os.environ.get('ROS_DOMAIN_ID')}, with --network?)" if remote else "")
                             + f"; subscriptions not matched: {unmatched or 'none'}")
+        for f in failures:  # on the console at once, not only in the report
+            log(f"graph did not come up: {f}")
         return EXIT_NODE_FAILED
     log(f"graph up in {time.monotonic() - t0:.1f} s: {', '.join(sorted(want_nodes))}")
     if not _start_source(monitor, log, deadline=time.monotonic() + timeout_s, interrupt=interrupt):
@@ -1204,6 +1221,9 @@ def _hold_replay(cfg, monitor, name: str, log):
     # and the monitor's own readers of the node's topics: each must match the node's new writer
     own = {t: monitor.reader_matches(t) for t in _recorded_topics(name)}
     mine = {t: m[1] for t, m in own.items() if m is not None}
+    from pipeline.recovery import read_windows
+
+    windows = read_windows(monitor)  # for what it is sent again once back (pipeline.recovery)
     if name in NODE_STATUS:
         monitor.forget_diagnostics(NODE_STATUS[name])  # what it said before it died no longer holds
     client = monitor.create_client(SetBool, f"/{NODE_NAMES['source']}/pause")
@@ -1214,7 +1234,7 @@ def _hold_replay(cfg, monitor, name: str, log):
             time.sleep(0.02)
         log(f"replay paused while {name} restarts")
     monitor.destroy_client(client)
-    return name, old, totals, mine, time.monotonic()
+    return name, old, totals, mine, time.monotonic(), windows
 
 
 def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
@@ -1222,7 +1242,7 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
     resumes anyway). Back: its new subscriptions are in the graph, the publishers on those topics have
     matched one more subscription than when it died (their writers deliver to it), its readers have
     matched them, and its own writers have matched the graph's subscribers."""
-    name, old, totals, mine, since = held
+    name, old, totals, mine, since, windows = held
     node = NODE_NAMES[name]
     back = all(monitor.subscription_gids(t, node) - gids for t, gids in old.items())
     if back:
@@ -1233,6 +1253,10 @@ def _restarted_node_back(monitor, held, timeout_s: float, log) -> bool:
         back = not _unmatched_endpoints(monitor, set(old) | _recorded_topics(name), node=NODE_STATUS[name])
     if not back and time.monotonic() - since < timeout_s:
         return False
+    if back:  # what it missed, from the source's (and the decoder's) history, before the source goes on
+        from pipeline.recovery import resend_missed
+
+        resend_missed(monitor, name, windows, NODE_NAMES["source"], NODE_NAMES["decoder"], log)
     _call_trigger(monitor, f"/{NODE_NAMES['source']}/resume", log)
     log(f"{name} is back after {time.monotonic() - since:.1f} s; replay resumed" if back else
         f"{name} not back after {timeout_s:g} s; replay resumed without it")
@@ -1312,9 +1336,9 @@ def _supervise(cfg, group, monitor, interrupt, failures, log) -> int:
                 log(f"{p.spec.name} died ({describe_exit(p.poll())}); restarting it "
                     f"({p.restarts + 1} of {cfg['run']['max_restarts']})")
                 if p.spec.name != "source" and monitor is not None and source_here \
-                        and cfg["source"]["kind"] in REPLAY_KINDS and source_done_at is None:
-                    # hold the replay until the restarted node is back and subscribed: it misses only
-                    # what was in flight when it died
+                        and cfg["source"]["kind"] in REPLAY_KINDS + ("lsl",) and source_done_at is None:
+                    # hold the source until the restarted node is back and subscribed, then have it sent
+                    # what it missed (pipeline.recovery); a live source's inlets keep what comes meanwhile
                     held = _hold_replay(cfg, monitor, p.spec.name, log)
                 group.restart(p.spec.name)
                 if p.spec.name == "source" and monitor is not None:
@@ -1446,8 +1470,14 @@ def main(argv=None) -> int:
     if not out_dir.is_absolute():
         out_dir = ROOT / out_dir
     try:
+        from pipeline.agreement import check_agreement
+        from pipeline.bringup import unpublished_inputs
         from pipeline.preparation import prepare_in_child
 
+        check_agreement(cfg, local_nodes(cfg))  # checkpoints that disagree: refused before anything is trained
+        problems = unpublished_inputs(cfg)  # a graph that could never come up: said at once
+        if problems:
+            raise ValueError("the graph cannot come up: " + "; ".join(problems))
         prepared, preparation = prepare_in_child(cfg, local_nodes(cfg))  # torch stays out of this process
     except (FileNotFoundError, ValueError) as e:
         print(f"run_pipeline.py: {e}", file=sys.stderr)

@@ -278,6 +278,9 @@ class _LatencyDriver:
 
         rclpy.init()
         self.node = node = rclpy.create_node("copilot_benchmark_driver")
+        from bci_common.stream_lock import draw_stream_id
+
+        self.stream_id = draw_stream_id()  # one source: its frames carry one identity (bci_common.stream_lock)
         self.pubs = {"eeg": node.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_QOS),
                      "sensors": node.create_publisher(NeuroFrame, "/sensors/grasp", SIGNAL_QOS),
                      "events": node.create_publisher(TrialEvent, "/trial/events", EVENT_QOS),
@@ -344,7 +347,7 @@ def _publish_step(driver: _LatencyDriver, plan, step, wall_ns: int) -> None:
         driver.pubs[name].publish(array_to_neuroframe(chunk.data, first_sample=chunk.first_sample,
                                                       sampling_rate=spec.rate_hz, channel_names=spec.channel_names,
                                                       unit=spec.unit, stamp_ns=int(chunk.first_sample * 2e6),
-                                                      source_wall_ns=wall_ns))
+                                                      source_wall_ns=wall_ns, stream_id=driver.stream_id))
     for ev in step.events:
         m = TrialEvent()
         m.event, m.event_name, m.sample_index = ev.event, ev.event_name, ev.sample_index

@@ -7,6 +7,7 @@ decoded point, verdict and true-hand sample goes to a file as it comes (pipeline
 """
 from __future__ import annotations
 
+import collections
 import shutil
 import tempfile
 import threading
@@ -21,14 +22,39 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 
+from bci_common.graph import DATASET_FRAME, ROBOT_BASE_FRAME
 from bci_common.matching import EndpointMatches
-from bci_common.ros_common import (EVENT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, neuroframe_to_array,
-                                        time_msg_to_ns)
+from bci_common.stream_lock import GateSet, HandGate, StreamGate, graph_publishers
+from bci_common.validation import check_point
+from bci_common.ros_common import (EVENT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, time_msg_to_ns)
 
 from .sample_table import SampleTable
 from .window_record import WindowRecord
 
 MIDPOINT_CHANNELS = (("Px2", "Px3"), ("Py2", "Py3"), ("Pz2", "Pz3"))
+#: windows whose verdicts the monitor remembers, to skip one judged again after a restart (a restart
+#: resends at most the source's history, 30 s: 300 windows at 10 per second)
+VERDICT_WINDOWS_KEPT = 4096
+
+
+class RecentSet:
+    """A set of the last `size` items added (older ones forgotten): constant memory over any run."""
+
+    def __init__(self, size: int):
+        self._items: set = set()
+        self._order: collections.deque = collections.deque()
+        self._size = int(size)
+
+    def __contains__(self, item) -> bool:
+        return item in self._items
+
+    def add(self, item) -> None:
+        if item in self._items:
+            return
+        self._items.add(item)
+        self._order.append(item)
+        if len(self._order) > self._size:
+            self._items.discard(self._order.popleft())
 
 
 @dataclass
@@ -74,6 +100,19 @@ class PipelineMonitor(Node):
         self._own_record_dir = record_dir is None
         self.record = WindowRecord(tempfile.mkdtemp(prefix="pipeline_monitor_") if record_dir is None else record_dir)
         self.matches = EndpointMatches()  # its readers' own matches (a restarted node's new writers)
+        # what it counts is the graph's own stream: one source per topic, every message checked first
+        self.gates = GateSet(log=lambda _level, line: self.get_logger().error(line))
+        self.gates.add("eeg", StreamGate("/eeg/raw", publishers=graph_publishers(self)))
+        self.gates.add("kinematics", StreamGate("/kinematics/true", publishers=graph_publishers(self)))
+        self.gates.add("hand", HandGate("/decoder/hand", (DATASET_FRAME, ROBOT_BASE_FRAME),
+                                        publishers=graph_publishers(self)))
+        self.targets_refused = 0
+        self.last_hand_sample: int | None = None  # the newest window end decoded and judged (a restart's resend)
+        self.last_verdict_sample: int | None = None
+        self.recoveries: list[str] = []  # what restarted nodes were sent again (pipeline.recovery)
+        # a verdict per window: one judged again after a restart is skipped (the recent windows only: bounded)
+        self._verdict_windows = RecentSet(VERDICT_WINDOWS_KEPT)
+        self.verdicts_repeated = 0
         self.matches.subscription(self, NeuroFrame, "/eeg/raw", self._on_eeg, SIGNAL_QOS)
         self.matches.subscription(self, NeuroFrame, "/kinematics/true", self._on_kin, SIGNAL_QOS)
         self.matches.subscription(self, HandEstimate, "/decoder/hand", self._on_hand, RESULT_SUB_QOS)
@@ -86,10 +125,16 @@ class PipelineMonitor(Node):
     # ---- callbacks -------------------------------------------------------------------------------
     def _on_eeg(self, msg):
         with self._lock:
+            taken = self.gates["eeg"].admit(msg)
+            if taken is None:  # refused or a resend: counted by the gate
+                return
+            if taken.kind == "restart":  # a restarted source: its windows' ends come again, as new windows
+                self.gates["hand"].forget()
+                self._verdict_windows.clear()
             r = self.rec
             if r.first_wall_s is None:
                 r.first_wall_s = time.time()
-            first, end = int(msg.first_sample), int(msg.first_sample) + int(msg.n_samples)
+            first, end = taken.first_sample, taken.first_sample + int(taken.data.shape[0])
             now = time.time()
             if r.eeg_next_sample is not None and first != r.eeg_next_sample:
                 r.eeg_gaps += 1
@@ -104,7 +149,7 @@ class PipelineMonitor(Node):
                 r.eeg_longest_silence_s = (now - r.last_eeg_wall_s, now)
             r.last_eeg_wall_s = now
             r.eeg_next_sample = end
-            r.eeg_samples += int(msg.n_samples)
+            r.eeg_samples += end - first
             r.eeg_chunks += 1
 
     def _on_kin(self, msg):
@@ -113,18 +158,26 @@ class PipelineMonitor(Node):
             cols = [(names.index(a), names.index(b)) for a, b in MIDPOINT_CHANNELS]
         except ValueError:
             return
-        data = neuroframe_to_array(msg)
+        with self._lock:
+            taken = self.gates["kinematics"].admit(msg)
+        if taken is None:
+            return
+        data = taken.data
         mid = np.stack([(data[:, a] + data[:, b]) / 2.0 for a, b in cols], axis=1)
         with self._lock:
-            self.record.add_true_mid(int(msg.first_sample), mid)
+            self.record.add_true_mid(int(taken.first_sample), mid)
 
     def _on_hand(self, msg):
+        with self._lock:
+            if not self.gates["hand"].admit(msg):
+                return
         rec = (int(msg.window_last_sample), float(msg.delay_s), (msg.midpoint.x, msg.midpoint.y, msg.midpoint.z),
                (msg.index.x, msg.index.y, msg.index.z), (msg.thumb.x, msg.thumb.y, msg.thumb.z),
                float(msg.latency_s), time_msg_to_ns(msg.header.stamp), time_msg_to_ns(msg.source_wall_time),
                time.time_ns(), int(msg.batch_size))
         with self._lock:
             self.record.add_hand(rec)
+            self.last_hand_sample = rec[0]
 
     def _on_verdict(self, msg):
         rec = (int(msg.window_last_sample), int(msg.state), msg.state_name, int(msg.classifier_state),
@@ -137,10 +190,18 @@ class PipelineMonitor(Node):
                    msg.judge_start_time, msg.publish_time)),
                int(msg.batch_size))
         with self._lock:
+            if rec[0] in self._verdict_windows:
+                self.verdicts_repeated += 1
+                return
+            self._verdict_windows.add(rec[0])
             self.record.add_verdict(rec)
+            self.last_verdict_sample = max(rec[0], self.last_verdict_sample or 0)
 
     def _on_target(self, msg):
         with self._lock:
+            if check_point(msg.point, msg.header.frame_id, (DATASET_FRAME, ROBOT_BASE_FRAME)) is not None:
+                self.targets_refused += 1
+                return
             self.rec.targets += 1
 
     def _on_diag(self, msg):
@@ -162,6 +223,14 @@ class PipelineMonitor(Node):
             r = self.rec
             return dict(eeg_samples=r.eeg_samples, hands=self.record.hand_summary.n,
                         verdicts=self.record.verdict_summary.n, targets=r.targets)
+
+    def refusals(self) -> dict:
+        """What the monitor's own gates refused and whom they named ({key: value}, as on /diagnostics)."""
+        with self._lock:
+            values, _ = self.gates.diagnostics()
+            values["targets_refused"] = self.targets_refused
+            values["verdicts_resent_skipped"] = self.verdicts_repeated
+            return values
 
     def snapshot(self) -> Recording:
         """A copy of what was recorded, its hands and verdicts read back from the record as dicts
