@@ -884,7 +884,7 @@ def _start_monitor(niceness: int, record_dir: Path | None = None):
             monitor = PipelineMonitor(record_dir=record_dir)
             executor = make_executor()
             executor.add_node(monitor)
-        except BaseException as e:  # noqa: BLE001 - handed to the caller, which raises it
+        except BaseException as e:
             made.put(e)
             return
         made.put((monitor, executor))

@@ -46,7 +46,7 @@ from pathlib import Path
 
 from bci_data.files import json_safe
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository's pipeline package
-from pipeline.processes import stop_process  # noqa: E402
+from pipeline.processes import stop_process
 
 import numpy as np
 
@@ -162,7 +162,7 @@ def bench_tables(args) -> dict:
         settings = FilterSettings.from_dict((decoder.meta.get("filters") or {}).get("settings"))
         lifts = load_copilot_lifts(root, sorted({k[0] for k in split.train + split.val + split.test}),
                                    use_emg=decoder.uses_emg, settings=settings, progress=False)
-        by_key = {l.key: l for l in lifts}
+        by_key = {lift.key: lift for lift in lifts}
         test = [by_key[k] for k in split.test]
         entry = {"split_seed": seed, "protocol": protocol, "fold": seed, "decoder_id": decoder.model_id,
                  "decoder_checkpoint": Path(dec_path).name, "versions": {}}
@@ -227,8 +227,8 @@ def _compute_latency(copilot, decoder, sel, settings) -> tuple:
     ws = lift_windows(rec, copilot.window, copilot.delay_samples, copilot.step)
     pred = decoder.predict_m(ws.eeg, ws.emg)
     core = CopilotStream(copilot)
-    pts = [DecodedPoint(int(l - copilot.window + 1), int(l), pred[i], copilot.decoder_id)
-           for i, l in enumerate(ws.last_sample)]
+    pts = [DecodedPoint(int(lift - copilot.window + 1), int(lift), pred[i], copilot.decoder_id)
+           for i, lift in enumerate(ws.last_sample)]
     times, k = [], 0
     with torch.no_grad():
         plan = ReplayPlan(recording(*sel), chunk_samples=10)
@@ -511,7 +511,8 @@ def bench_latency(args) -> dict:
                                  for sm, t in tables.items()}, "latency_sensor_mode": args.latency_sensors,
                        "training_report": table["training_report"], "setup_seconds": table["setup_seconds"],
                        "latency": {"compute": compute, "node": node}}
-        print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}, sensor mode {args.latency_sensors}; {len(span)} lifts from a test lift on, replay at {args.speed:g}x):")
+        print(f"\nlatency ({'EEG+EMG' if use_emg else 'EEG'}, sensor mode {args.latency_sensors}; "
+              f"{len(span)} lifts from a test lift on, replay at {args.speed:g}x):")
         print(f"  compute (judge, in-process)   p50 {compute['p50_ms']:6.2f} ms  p99 {compute['p99_ms']:6.2f} ms "
               f"({compute['points']} points)")
         for name in ("node", "round_trip"):

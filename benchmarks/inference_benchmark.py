@@ -127,7 +127,7 @@ def print_table(out: dict) -> None:
                         for rt in RUNTIMES)
         print(f"{r['network']:<28}{r['batch']:>6}{cells}{r['torchscript_over_onnx']:>8.2f}x{r['eager_over_onnx']:>10.2f}x")
     print("(* the runtime fell back: see ran_on)")
-    print(f"\nthe graph's three networks per window (decoder, label model, critic; EEG), medians summed:")
+    print("\nthe graph's three networks per window (decoder, label model, critic; EEG), medians summed:")
     print(f"{'batch':>6}{'ONNX Runtime':>14}{'TorchScript':>13}{'eager':>9}{'TS/ONNX':>9}")
     for g in out["graph_per_window"]:
         print(f"{g['batch']:>6}{g['onnx_ms']:>14.3f}{g['torchscript_ms']:>13.3f}{g['eager_ms']:>9.3f}"

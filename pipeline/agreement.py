@@ -98,6 +98,6 @@ def check_agreement(cfg: dict, nodes) -> None:
     cop_emg = bool(cop.get("decoder_uses_emg", cop.get("uses_emg")))
     if cop_emg != use_emg:
         raise CheckpointDisagreement(
-            f"copilot.checkpoint {cop_path} is the copilot of a decoder that {_emg_words(cop_emg)}, but the run asks for {flag}: use a copilot of a decoder "
-            f"that {_emg_words(use_emg)}")
+            f"copilot.checkpoint {cop_path} is the copilot of a decoder that {_emg_words(cop_emg)}, but the run asks "
+            f"for {flag}: use a copilot of a decoder that {_emg_words(use_emg)}")
     _streams_fit("copilot.checkpoint", cop_path, cop, streams)

@@ -7,7 +7,6 @@ message before it touches their state (bci_common.stream_lock); their counters c
 """
 from __future__ import annotations
 
-from bci_common.stream_lock import bounded_list
 
 __all__ = ["integrity_section", "format_integrity", "samples_bound"]
 

@@ -99,7 +99,7 @@ def _child(inp: str, out: str) -> None:
     except tuple(_REFUSALS.values()) as e:
         kind = next(k for k, t in _REFUSALS.items() if isinstance(e, t))
         res = dict(error=(kind, str(e)))
-    except Exception:  # noqa: BLE001 - handed to the runner, which raises it
+    except Exception:
         res = dict(error=("crash", traceback.format_exc()))
     res["peak_rss_mib"] = peak_rss_mib()
     Path(out).write_bytes(pickle.dumps(res))

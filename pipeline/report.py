@@ -496,7 +496,7 @@ def write_artifacts(rep: dict, rec, out_dir: Path) -> list[Path]:
         written.append(write_hops_csv(rec.verdicts, out_dir / "hops.csv"))
     try:
         written += _plots(rec, out_dir)
-    except Exception as e:  # noqa: BLE001 - a plot must never lose the report
+    except Exception as e:
         (out_dir / "plot_error.txt").write_text(f"{type(e).__name__}: {e}\n")
     return written
 

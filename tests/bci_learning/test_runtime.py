@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from copilot_node.networks import build_critic, build_label_model, label_model_config
-from bci_learning.models import build_model, model_config
+from bci_learning.models import model_config
 from bci_learning.runtime import ATOL, OnnxFunction, check_runtime, prepare_eeg_emg, prepare_for_inference
 
 BATCHES = (1, 2, 3, 8, 16, 32, 64)

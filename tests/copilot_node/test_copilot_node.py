@@ -120,8 +120,8 @@ def _play(driver, plan, points, model_id, *, sensors=True, start_samples=None, p
             driver.event(ev)
         end = step.eeg_first_sample + step.eeg_n_samples
         while pi < len(points) and points[pi][1] < end:
-            f, l, y = points[pi]
-            stamps.append(driver.hand(f, l, y, model_id))
+            f, lift, y = points[pi]
+            stamps.append(driver.hand(f, lift, y, model_id))
             pi += 1
         driver.spin(pace_s)
     return stamps
@@ -141,17 +141,17 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, pyt
 
     cop = load_copilot(bundle.copilot_path)
     ds = WayEegGal(bundle.root)
-    p, s, l = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
-    span = [l, l + 1]
+    p, s, lift = next(k for k in bundle.split.test if k[1] == 1 and k[2] < 34)
+    span = [lift, lift + 1]
     rec = recording_of_lifts(ds, p, s, span, use_emg=True, settings=bundle.settings)
     ws = lift_windows(rec, cop.window, cop.delay_samples, cop.step)
     pred = bundle.decoder.predict_m(ws.eeg, ws.emg)
     offline = gate_lift(cop, rec, pred_m=pred)
-    points = [(int(l - cop.window + 1), int(l), pred[i]) for i, l in enumerate(ws.last_sample)]
+    points = [(int(lift - cop.window + 1), int(lift), pred[i]) for i, lift in enumerate(ws.last_sample)]
 
     proc, log = _start_node(python_exe, node_processes, "copilot", f"checkpoint:={bundle.copilot_path}",
-                            "sensor_mode:=recorded", "threads:=1", "max_buffer_s:=10.0", "sensor_timeout_s:=0.5", "window_match_timeout_s:=0.5",
-                            "diagnostics_period_s:=0.25")
+                            "sensor_mode:=recorded", "threads:=1", "max_buffer_s:=10.0", "sensor_timeout_s:=0.5",
+                            "window_match_timeout_s:=0.5", "diagnostics_period_s:=0.25")
     driver = _Driver()
     try:
         from bci_common.ros_common import wait_for_subscribers
@@ -207,8 +207,8 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, pyt
         # ---------------------------------------------------------------- 3. points from a second decoder
         # the stream is locked to the decoder taken first: the other's points are refused, not judged
         n0 = len(driver.verdicts)
-        f, l, y = points[-1]
-        driver.hand(f, l + 1, y, FOREIGN_ID)
+        f, lift, y = points[-1]
+        driver.hand(f, lift + 1, y, FOREIGN_ID)
         driver.spin(1.0)
         assert len(driver.verdicts) == n0
         level, message, d = _diag(driver)
@@ -227,7 +227,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, pyt
         last3 = window_last_samples(n_rec + n3, window=cop.window, step=cop.step,
                                     limit=n_rec + n3 - cop.delay_samples)
         last3 = last3[last3 >= n_rec + cop.window]  # windows inside the third lift
-        pts3 = [(int(l - cop.window + 1), int(l), pred[0]) for l in last3]
+        pts3 = [(int(lift - cop.window + 1), int(lift), pred[0]) for lift in last3]
         n0 = len(driver.verdicts)
         _play(driver, plan3, pts3, cop.decoder_id, sensors=False,
               start_samples={"eeg": n_rec, "emg": 8 * n_rec})
@@ -254,7 +254,7 @@ def test_node_verdicts_equal_offline_gating_and_failures_are_handled(bundle, pyt
         n4 = plan4.samples_per_pass()["eeg"]
         last4 = window_last_samples(n_all + n4, window=cop.window, step=cop.step,
                                     limit=n_all + n4 - cop.delay_samples)
-        pts4 = [(int(l - cop.window + 1), int(l), pred[0]) for l in last4[last4 >= n_all + cop.window]]
+        pts4 = [(int(lift - cop.window + 1), int(lift), pred[0]) for lift in last4[last4 >= n_all + cop.window]]
         n0 = len(driver.verdicts)
         _play(driver, plan4, pts4, cop.decoder_id, start_samples={"eeg": n_all, "emg": 8 * n_all})
         assert driver.spin_until(lambda: len(driver.verdicts) >= n0 + len(pts4), 60.0)

@@ -75,7 +75,7 @@ def test_whole_graph_two_lifts_fast(prepared_env, tmp_path):
     assert c["windows_decoded"] == c["windows_expected"], "a window was lost"
     assert c["verdicts"] == c["windows_decoded"], (
         f"a decoded point got no verdict: {rep['node_failures']}; the copilot's log:\n"
-        + "\n".join(l for l in (out / "graph.log").read_text().splitlines() if l.startswith("[copilot]"))[-6000:])
+        + "\n".join(lift for lift in (out / "graph.log").read_text().splitlines() if lift.startswith("[copilot]"))[-6000:])
     assert 0 < c["targets_accepted"] <= c["verdicts"]
     assert rep["arm"]["max_joint_displacement_rad"] > 0.05, "the arm did not move"
     # the arm on the replay's clock: its simulated time runs at the replay's speed (not the wall clock's),

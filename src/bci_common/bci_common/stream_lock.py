@@ -113,7 +113,7 @@ class _Lock:
         if now - t > 0.25:
             try:
                 cached = list(self.publishers(self.topic))
-            except Exception:  # noqa: BLE001 - a graph query that fails names nobody; the lock holds
+            except Exception:
                 cached = []
             self._pub_cache = (now, cached)
         return cached

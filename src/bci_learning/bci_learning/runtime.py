@@ -133,7 +133,7 @@ def exported_for_inference(owner: torch.nn.Module, fn: Callable, example_shapes:
     if why is None:
         try:
             return _export_and_check(owner, fn, example_shapes)
-        except Exception as e:  # noqa: BLE001 - any failure: the network falls back, only slower
+        except Exception as e:
             why = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
         finally:
             owner.eval()  # the exporter restores the mode it found; the owner stays in eval mode

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -218,10 +219,8 @@ def _binned_from(prefix: str, z) -> _BinnedMean:
                        np.asarray(z[f"{prefix}lifts_per_bin"]))
 
 
-def save_timing_baselines(tb: TimingBaselines, path) -> "Path":
+def save_timing_baselines(tb: TimingBaselines, path) -> Path:
     """Write `tb` to an ``.npz`` file (the templates are a few thousand bins of 6 values)."""
-    from pathlib import Path
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     keys = np.array(["P{}-S{}-L{}".format(*k) for k in tb.cue.lift_keys])

@@ -10,7 +10,7 @@ as it is.
 
 TorchScript is deprecated in PyTorch 2.x (in favour of ``torch.compile``, which on a CPU needs a C++
 compiler and tens of seconds at start-up) but still shipped and maintained; where a PyTorch no longer
-has it, the eager network runs (``traced:=false`` on the nodes chooses that anyway).
+has it, the eager network runs (``runtime:=eager`` on the nodes chooses that anyway).
 
 Offline evaluation and training keep the eager networks: the traced one is what the nodes run.
 """

@@ -220,7 +220,7 @@ class LiveViewNode(Node):
         if role is not None:
             try:
                 self._derive(role, topic, data, now_ns)
-            except Exception as e:  # noqa: BLE001 - a display's derivation must never stop the serving
+            except Exception as e:
                 self.get_logger().warning(f"live view: {topic}: {type(e).__name__}: {e}",
                                           throttle_duration_sec=10.0)
 

@@ -54,7 +54,8 @@ from bci_common.graph import DATASET_FRAME, EVENT_NAMES, ROBOT_BASE_FRAME, TOPIC
 from bci_common.matching import EndpointMatches
 from bci_common.node import ThrottledLog
 from bci_common.stream_lock import GateSet, HandGate, StreamGate, graph_publishers
-from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters, diagnostic_array,
+from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL_QOS, STATE_QOS, declare_parameters,
+                                   diagnostic_array,
                                    ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot_checkpoint import load_copilot
@@ -269,7 +270,7 @@ class CopilotNode(Node):
         """``fn(msg)`` (``fn()`` without one) and its result; None, logged and counted, when it raises."""
         try:
             return fn(msg) if msg is not None else fn()
-        except Exception as e:  # noqa: BLE001 - the node keeps running; /diagnostics counts it
+        except Exception as e:
             self._callback_errors += 1
             self._log("error", f"{what}: {type(e).__name__}: {e}")
             return None

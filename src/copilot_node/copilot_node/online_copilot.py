@@ -6,7 +6,8 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
 1. The EEG (and, for a copilot of an EEG+EMG decoder, the EMG, decimated to the EEG rate and
    aligned sample for sample) goes into :class:`bci_data.ingest.StreamIngest`, the ingestion the
    decoder uses too: filtered as it arrives with the decoder's causal preprocessing (same filter
-   settings as the decoder's checkpoint) into buffers indexed by absolute EEG sample index. A point's window is the rows ``window_first_sample ..
+   settings as the decoder's checkpoint) into buffers indexed by absolute EEG sample index. A point's window is the rows
+   ``window_first_sample ..
    window_last_sample`` of those buffers: matched by sample index, never by arrival time. A point whose
    window is not there (never received, gone from the buffer, across a gap, wrong length) or holds
    a non-finite sample is an *unmatched window*: it gets a verdict with ``accepted = False``, is

@@ -202,7 +202,7 @@ class DecoderNode(Node):
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/eeg/raw", e)
             return
-        except Exception as e:  # noqa: BLE001 - never die on one frame: report, start afresh
+        except Exception as e:
             self._internal_error("/eeg/raw", e)
             return
         if jobs:
@@ -222,7 +222,7 @@ class DecoderNode(Node):
         except (CheckpointMismatch, ValueError) as e:
             self._refuse("/emg/raw", e)
             return
-        except Exception as e:  # noqa: BLE001 - never die on one frame: report, start afresh
+        except Exception as e:
             self._internal_error("/emg/raw", e)
             return
         if jobs:
@@ -249,7 +249,7 @@ class DecoderNode(Node):
     def _infer_and_publish(self, batch: list) -> None:
         try:
             estimates = self.stream.infer(batch)
-        except Exception as e:  # noqa: BLE001 - keep the node alive, report it
+        except Exception as e:
             self.stream.reject(f"inference failed: {type(e).__name__}: {e}")
             self.get_logger().error(f"inference failed on {len(batch)} windows: {e}")
             return
@@ -358,7 +358,8 @@ class DecoderNode(Node):
             level, message = DiagnosticStatus.ERROR, gate_error
         elif c.rejected_frames > self._rejections_at_last_diag:
             level, message = DiagnosticStatus.ERROR, f"frames refused: {c.last_rejection}"
-        elif c.eeg_gaps + c.emg_gaps + c.stream_restarts > self._gaps_at_last_diag or c.windows_nan_skipped > self._nan_at_last_diag:
+        elif (c.eeg_gaps + c.emg_gaps + c.stream_restarts > self._gaps_at_last_diag
+              or c.windows_nan_skipped > self._nan_at_last_diag):
             level, message = DiagnosticStatus.WARN, "gap, restart or NaN samples in the input (see counters)"
         self._rejections_at_last_diag = c.rejected_frames
         self._gaps_at_last_diag = c.eeg_gaps + c.emg_gaps + c.stream_restarts

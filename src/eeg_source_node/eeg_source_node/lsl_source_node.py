@@ -424,7 +424,7 @@ class LslSourceNode(Node):
         for s in list(self.streams.values()) + ([self.markers] if self.markers else []):
             try:
                 s["inlet"].close_stream()
-            except Exception:  # noqa: BLE001
+            except Exception:
                 pass
 
 

@@ -124,7 +124,7 @@ def elu(x: torch.Tensor) -> torch.Tensor:
 class ELU(nn.Module):
     """:func:`elu` as a module (no parameters: a checkpoint of ``nn.ELU`` loads into it)."""
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         return elu(x)
 
 
@@ -184,7 +184,7 @@ class Conv2dWithMaxNorm(nn.Conv2d):
         super().__init__(*args, **kwargs)
         self.max_norm = float(max_norm)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:  # noqa: D102
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.training:
             with torch.no_grad():
                 self.weight.data = torch.renorm(self.weight.data, p=2, dim=0, maxnorm=self.max_norm)
