@@ -2,7 +2,7 @@
 
 Preparing the default models trains them on first use, with PyTorch; done in the runner's own process,
 that left torch and its libraries (its CUDA libraries, on a CUDA build) in the runner for the whole
-run, 1.37 GB at the first run's peak. :func:`prepare_in_child` runs ``run_pipeline.prepare`` in a
+run, 1.37 GB at the first run's peak. :func:`prepare_in_child` runs :func:`pipeline.prepare.prepare` in a
 fresh Python process instead and hands back what it prepared (the checkpoints' paths, the data folder,
 the replayed lifts) and the configuration as it left it (a recording without sensors switches the
 copilot to EEG alone), with the child's peak resident memory: the runner itself never imports torch.
@@ -35,7 +35,7 @@ def peak_rss_mib(who: int = resource.RUSAGE_SELF) -> float:
 
 
 def prepare_in_child(cfg: dict, nodes: list[str]) -> tuple[dict, dict]:
-    """``run_pipeline.prepare(cfg, log, nodes)`` in a child process.
+    """:func:`pipeline.prepare.prepare` ``(cfg, log, nodes)`` in a child process.
 
     Parameters
     ----------
@@ -92,9 +92,9 @@ def _child(inp: str, out: str) -> None:
     job = pickle.loads(Path(inp).read_bytes())
     cfg = job["cfg"]
     try:
-        import run_pipeline
+        from pipeline.prepare import prepare
 
-        prepared = run_pipeline.prepare(cfg, log, job["nodes"])
+        prepared = prepare(cfg, log, job["nodes"])
         res = dict(prepared=prepared, cfg=cfg)
     except tuple(_REFUSALS.values()) as e:
         kind = next(k for k, t in _REFUSALS.items() if isinstance(e, t))

@@ -351,43 +351,64 @@ def _f(x, fmt="{:.3f}"):
 
 
 def format_report(rep: dict) -> str:
-    c, d, a, cp, lat, lo = (rep["counts"], rep["decoded"], rep["accepted"], rep["copilot"], rep["latency"],
-                            rep["losses"])
-    lines = [
-        "=" * 72,
-        "Run report",
-        "=" * 72,
-        f"wall time {rep['wall_time_s']:.1f} s;  EEG samples {c['eeg_samples']};  windows decoded "
-        f"{c['windows_decoded']} of {c['windows_expected'] if c['windows_expected'] is not None else '?'} expected;"
-        f"  verdicts {c['verdicts']};  accepted targets {c['targets_accepted']}",
-        "",
-        f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'mean xyz':>9}{'RMSE cm':>9}"
-        f"{'floor cm':>9}{'concat.':>9}",
-    ]
-    rows = [("decoded", d), ("accepted (copilot)", a)]
-    if (rep.get("executed") or {}).get("n"):
+    """The report as the console prints it: each section in turn."""
+    lines = _accuracy_lines(rep) + _timing_lines(rep.get("timing"))
+    lines += _copilot_lines(rep) + _latency_lines(rep["latency"]) + _loss_and_arm_lines(rep)
+    if rep.get("task"):
+        lines += [""] + format_task_table(rep["task"])
+    lines += _resource_lines(rep) + _stream_lines(rep)
+    if rep["node_failures"]:
+        lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
+    lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))
+    return "\n".join(lines)
+
+
+def _accuracy_row(label: str, m: dict) -> str:
+    return (f"{label:<22}{m['n']:>6}{_f(m['pcc_x']):>9}{_f(m['pcc_y']):>9}{_f(m['pcc_z']):>9}"
+            f"{_f(m['pcc_mean_axes']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}"
+            f"{_f(m.get('floor_rmse_cm'), '{:.2f}'):>9}{_f(m['pcc_overall']):>9}")
+
+
+def _accuracy_lines(rep: dict) -> list[str]:
+    """The header, the counts, and the decoded, accepted and executed midpoint against the true one."""
+    c, d = rep["counts"], rep["decoded"]
+    expected = c["windows_expected"] if c["windows_expected"] is not None else "?"
+    lines = ["=" * 72, "Run report", "=" * 72,
+             f"wall time {rep['wall_time_s']:.1f} s;  EEG samples {c['eeg_samples']};  windows decoded "
+             f"{c['windows_decoded']} of {expected} expected;  verdicts {c['verdicts']};  accepted targets "
+             f"{c['targets_accepted']}", "",
+             f"{'midpoint vs true':<22}{'n':>6}{'PCC x':>9}{'PCC y':>9}{'PCC z':>9}{'mean xyz':>9}{'RMSE cm':>9}"
+             f"{'floor cm':>9}{'concat.':>9}"]
+    rows = [("decoded", d), ("accepted (copilot)", rep["accepted"])]
+    executed = (rep.get("executed") or {}).get("n")
+    if executed:
         rows.append(("executed (held)", rep["executed"]))
-    for label, m in rows:
-        lines.append(f"{label:<22}{m['n']:>6}{_f(m['pcc_x']):>9}{_f(m['pcc_y']):>9}{_f(m['pcc_z']):>9}"
-                     f"{_f(m['pcc_mean_axes']):>9}{_f(m['rmse_cm'], '{:.2f}'):>9}"
-                     f"{_f(m.get('floor_rmse_cm'), '{:.2f}'):>9}{_f(m['pcc_overall']):>9}")
+    lines += [_accuracy_row(label, m) for label, m in rows]
     lines.append(f"(mean xyz: the mean of the per-axis PCCs, the headline; floor: RMSE of a constant predictor, the "
                  f"{d.get('floor', 'recorded mean')}, whose PCC is 0; concat.: x, y and z concatenated, the paper's "
                  f"figure, {_f(d.get('floor_pcc_concat_paper'))} for that constant; no interval: a run holds few lifts)")
-    if (rep.get("executed") or {}).get("n"):
+    if executed:
         lines.append("(executed: at every verdict the last accepted midpoint, held until the next accepted one, as the "
                      "arm is driven; before the first, the decoder's training-mean midpoint)")
-    tc = rep.get("timing")
-    if tc:
-        t = tc["template"]
-        lines += [f"{'cue-locked template':<22}{t['n']:>6}{_f(t['pcc_x']):>9}{_f(t['pcc_y']):>9}{_f(t['pcc_z']):>9}"
-                  f"{_f(t['pcc_mean_axes']):>9}{_f(t['rmse_cm'], '{:.2f}'):>9}{_f(t.get('floor_rmse_cm'), '{:.2f}'):>9}"
-                  f"{_f(t['pcc_overall']):>9}",
-                  f"beyond timing: residual PCC (decoded minus the template against true minus it) x "
-                  f"{_f(tc['residual_pcc_x'])}, y {_f(tc['residual_pcc_y'])}, z {_f(tc['residual_pcc_z'])}, mean "
-                  f"{_f(tc['residual_pcc_mean'])}; RMSE over the template's {_f(tc['rmse_ratio_template'], '{:.2f}')}",
-                  f"(the template reads no signal: the mean midpoint of the decoder's {tc['n_lifts_fitted']} training "
-                  "lifts at each time since LED-on; the task is stereotyped, so timing alone scores high)"]
+    return lines
+
+
+def _timing_lines(tc: dict | None) -> list[str]:
+    """The cue-locked template's row and the residual PCC beyond timing."""
+    if not tc:
+        return []
+    return [_accuracy_row("cue-locked template", tc["template"]),
+            f"beyond timing: residual PCC (decoded minus the template against true minus it) x "
+            f"{_f(tc['residual_pcc_x'])}, y {_f(tc['residual_pcc_y'])}, z {_f(tc['residual_pcc_z'])}, mean "
+            f"{_f(tc['residual_pcc_mean'])}; RMSE over the template's {_f(tc['rmse_ratio_template'], '{:.2f}')}",
+            f"(the template reads no signal: the mean midpoint of the decoder's {tc['n_lifts_fitted']} training "
+            "lifts at each time since LED-on; the task is stereotyped, so timing alone scores high)"]
+
+
+def _copilot_lines(rep: dict) -> list[str]:
+    """The copilot's sensor mode, the split the lifts belong to, and its retained fraction per state."""
+    cp = rep["copilot"]
+    lines = []
     if cp.get("sensor_mode"):
         from copilot_node.sensor_modes import SENSOR_MODE_LABELS
 
@@ -397,7 +418,12 @@ def format_report(rep: dict) -> str:
     lines += ["", f"copilot retained fraction: {_f(cp['retained_fraction'])}"]
     for s, v in cp["per_state"].items():
         lines.append(f"    {s:<12} {v['accepted']:>5} / {v['points']:<5} retained {_f(v['retained_fraction'])}")
-    lines += ["", f"{'latency (wall clock)':<36}{'p50 ms':>10}{'p99 ms':>10}"]
+    return lines
+
+
+def _latency_lines(lat: dict) -> list[str]:
+    """End-to-end latency, and per hop where the verdicts carried their stamps."""
+    lines = ["", f"{'latency (wall clock)':<36}{'p50 ms':>10}{'p99 ms':>10}"]
     for k, label in (("source_to_decoder", "window's last sample -> decoded"),
                      ("source_to_copilot", "window's last sample -> verdict"),
                      ("source_to_joint_command", "window's last sample -> joint command")):
@@ -411,17 +437,27 @@ def format_report(rep: dict) -> str:
                          f"{_f(h.get('p99_ms'), '{:.2f}'):>10}")
         lines.append(f"largest batch: decoder {br.get('decoder_max_batch', 0)} windows, copilot "
                      f"{br.get('copilot_max_batch', 0)} points")
-    lines += ["", "losses and rejects: " + ", ".join(f"{k} {_f(v, '{:g}') if not isinstance(v, int) else v}"
-                                                   for k, v in lo.items())]
-    lines.append(f"arm: max joint displacement {_f(rep['arm']['max_joint_displacement_rad'])} rad, "
-                 f"tracking error at the end {_f(rep['arm']['tracking_error_cm'], '{:.2f}')} cm, "
-                 f"real-time factor {_f(rep['arm']['real_time_factor'], '{:.2f}')}"
-                 + (f" on the {rep['arm']['clock']} clock" if rep['arm'].get('clock') else "")
-                 + (f", physics for {100 * rep['arm']['physics_fraction']:.0f} % of the time (the rest on the "
-                    f"planned path)" if math.isfinite(rep['arm'].get('physics_fraction', float('nan')))
-                    and rep['arm']['physics_fraction'] < 0.995 else ""))
-    if rep.get("task"):
-        lines += [""] + format_task_table(rep["task"])
+    return lines
+
+
+def _loss_and_arm_lines(rep: dict) -> list[str]:
+    """Losses and rejects, and how the arm followed."""
+    arm = rep["arm"]
+    physics = arm.get("physics_fraction", float("nan"))
+    lines = ["", "losses and rejects: " + ", ".join(f"{k} {_f(v, '{:g}') if not isinstance(v, int) else v}"
+                                                  for k, v in rep["losses"].items())]
+    lines.append(f"arm: max joint displacement {_f(arm['max_joint_displacement_rad'])} rad, "
+                 f"tracking error at the end {_f(arm['tracking_error_cm'], '{:.2f}')} cm, "
+                 f"real-time factor {_f(arm['real_time_factor'], '{:.2f}')}"
+                 + (f" on the {arm['clock']} clock" if arm.get("clock") else "")
+                 + (f", physics for {100 * physics:.0f} % of the time (the rest on the planned path)"
+                    if math.isfinite(physics) and physics < 0.995 else ""))
+    return lines
+
+
+def _resource_lines(rep: dict) -> list[str]:
+    """Each process's CPU and memory, their peaks, where the nodes ran and how they were scheduled."""
+    lines = []
     res = rep.get("resources") or {}
     if res:
         lines += ["", f"{'node':<10}{'CPU mean %':>12}{'CPU max %':>11}{'RSS first MiB':>15}{'RSS last MiB':>14}"
@@ -447,20 +483,21 @@ def format_report(rep: dict) -> str:
             by.setdefault(how, []).append(name)
         lines.append("scheduling: " + "; ".join(f"{', '.join(n)} {how}" for how, n in by.items())
                      + (f" ({sch['why']})" if sch.get("why") else ""))
+    return lines
+
+
+def _stream_lines(rep: dict) -> list[str]:
+    """The EEG stream's pauses and gaps as the monitor saw them, and what the subscribers refused."""
+    from bci_common.stream_lock import bounded_list
+    from pipeline.integrity import format_integrity
+
+    lines = []
     if rep.get("stream"):
         lines.append(f"longest pause of /eeg/raw at the monitor: {_f(rep['stream']['longest_silence_s'], '{:.2f}')} s")
     if rep.get("gaps"):  # the first few, then a count
-        from bci_common.stream_lock import bounded_list
-
         lines.append(f"gaps in /eeg/raw: {rep['losses']['gaps_seen_by_monitor']} (wall s between the chunks either side): "
                      + bounded_list([_f(g["after_s"], "{:.2f}") for g in rep["gaps"]]))
-    from pipeline.integrity import format_integrity
-
-    lines += format_integrity(rep.get("stream_integrity"))
-    if rep["node_failures"]:
-        lines += ["", "node failures:"] + [f"    {f}" for f in rep["node_failures"]]
-    lines.append("exit codes: " + ", ".join(f"{k} {v}" for k, v in rep["exit_codes"].items()))
-    return "\n".join(lines)
+    return lines + format_integrity(rep.get("stream_integrity"))
 
 
 #: columns of hops.csv after the window's last sample: the stamps a verdict carries (wall clock, ns)

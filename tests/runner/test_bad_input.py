@@ -11,13 +11,14 @@ from pathlib import Path
 import pytest
 
 import run_pipeline as rp
+from pipeline.config import EXIT_CONFIG
 
 
 def _refused(capsys, *argv) -> str:
     # --prepare-only: should a check let the input through, the test fails instead of running a graph
     code = rp.main(["--prepare-only", *argv])
     err = capsys.readouterr().err
-    assert code == rp.EXIT_CONFIG, f"{argv} was not refused (exit {code}): {err}"
+    assert code == EXIT_CONFIG, f"{argv} was not refused (exit {code}): {err}"
     return err
 
 

@@ -5,18 +5,20 @@ from pathlib import Path
 
 import pytest
 
-import run_pipeline as rp
+from pipeline.config import build_arg_parser, load_config, parse_lifts
+from pipeline.node_specs import expected_window_count, node_parameters, node_specs, readiness, realtime_priority, sensor_topic_of
+from pipeline.prepare import _check_copilot_mode, replayed_lifts
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def _cfg(*argv):
-    return rp.load_config(rp.build_arg_parser().parse_args(list(argv)))
+    return load_config(build_arg_parser().parse_args(list(argv)))
 
 
 def test_lifts_ranges():
-    assert rp.parse_lifts("1-3,7") == [1, 2, 3, 7]
-    assert rp.parse_lifts("all") == []
+    assert parse_lifts("1-3,7") == [1, 2, 3, 7]
+    assert parse_lifts("all") == []
 
 
 def test_overrides_reach_the_config():
@@ -52,9 +54,9 @@ def test_cli_exits_2_and_names_the_problem(tmp_path):
 
 
 def test_expected_windows():
-    assert rp.expected_window_count(249, 250, 50) == 0
-    assert rp.expected_window_count(250, 250, 50) == 1
-    assert rp.expected_window_count(1000, 250, 50) == 16
+    assert expected_window_count(249, 250, 50) == 0
+    assert expected_window_count(250, 250, 50) == 1
+    assert expected_window_count(1000, 250, 50) == 16
 
 
 @pytest.mark.parametrize("argv, clock", [([], "replay"), (["--source", "lsl"], "wall"),
@@ -62,7 +64,7 @@ def test_expected_windows():
 def test_the_arm_follows_the_replays_clock_with_the_replay_source(tmp_path, argv, clock):
     cfg = _cfg(*argv)
     prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
-    sim = rp.node_parameters(cfg, prepared, tmp_path, ["sim"])["mujoco_sim"]["ros__parameters"]
+    sim = node_parameters(cfg, prepared, tmp_path, ["sim"])["mujoco_sim"]["ros__parameters"]
     assert sim["clock"] == clock
 
 
@@ -71,11 +73,11 @@ def test_a_nodes_own_parameters_pass_through(tmp_path):
     it does not have: tests/bci_common/test_parameters_and_paramdoc.py)."""
     cfg = _cfg("--set", "sim.ros_params.control_period_s=0.005", "--set", "decoder.ros_params.max_batch=4")
     prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
-    params = rp.node_parameters(cfg, prepared, tmp_path, ["sim", "decoder"])
+    params = node_parameters(cfg, prepared, tmp_path, ["sim", "decoder"])
     assert params["mujoco_sim"]["ros__parameters"]["control_period_s"] == 0.005
     assert params["decoder"]["ros__parameters"]["max_batch"] == 4
     with pytest.raises(ValueError, match="expected a mapping"):
-        rp.node_parameters(_cfg("--set", "sim.ros_params=3"), prepared, tmp_path, ["sim"])
+        node_parameters(_cfg("--set", "sim.ros_params=3"), prepared, tmp_path, ["sim"])
 
 
 def test_realtime_priority_for_the_data_path_at_the_recordings_rate(tmp_path):
@@ -88,9 +90,9 @@ def test_realtime_priority_for_the_data_path_at_the_recordings_rate(tmp_path):
                        (["--speed", "1", "--realtime-priority", "70"], 70),
                        (["--source", "lsl", "--speed", "1"], 40)):
         cfg = _cfg(*argv)
-        assert rp.realtime_priority(cfg) == want, argv
+        assert realtime_priority(cfg) == want, argv
         cfg["record"] = str(tmp_path / "x.mcap")
-        env = {s.name: s.env.get(ENV) for s in rp.node_specs(cfg, tmp_path / "p.yaml")}
+        env = {s.name: s.env.get(ENV) for s in node_specs(cfg, tmp_path / "p.yaml")}
         assert env == {"recorder": "0", "sim": str(want), "copilot": str(want), "decoder": str(want),
                        "source": str(want)}, (argv, env)
 
@@ -99,23 +101,23 @@ def test_copilot_sensor_mode_reaches_the_node_and_the_deprecated_alias_warns(tmp
     prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
 
     def copilot_of(cfg):
-        params = rp.node_parameters(cfg, prepared, tmp_path, ["copilot"])["copilot"]["ros__parameters"]
-        spec = next(s for s in rp.node_specs(cfg, tmp_path / "p.yaml", ["copilot"]) if s.name == "copilot")
+        params = node_parameters(cfg, prepared, tmp_path, ["copilot"])["copilot"]["ros__parameters"]
+        spec = next(s for s in node_specs(cfg, tmp_path / "p.yaml", ["copilot"]) if s.name == "copilot")
         return params, spec.argv
 
     cfg = _cfg()  # the default: EEG only, no sensor stream for the machine
     params, argv = copilot_of(cfg)
     assert cfg["copilot"]["sensors"] == "none" and params["sensor_mode"] == "none" and "use_sensors" not in params
-    assert rp.sensor_topic_of(cfg) is None and "/sensors/grasp" not in rp.readiness(cfg)[1]
+    assert sensor_topic_of(cfg) is None and "/sensors/grasp" not in readiness(cfg)[1]
     assert not any("robot/touch" in a for a in argv)
     cfg = _cfg("--set", "copilot.sensors=recorded")
     assert copilot_of(cfg)[0]["sensor_mode"] == "recorded"
-    assert rp.readiness(cfg)[1]["/sensors/grasp"] == {"copilot"}
+    assert readiness(cfg)[1]["/sensors/grasp"] == {"copilot"}
     # robot: the copilot's sensors/grasp is remapped to the robot's touch, and the start waits for a subscriber
     cfg = _cfg("--set", "copilot.sensors=robot")
     params, argv = copilot_of(cfg)
     assert params["sensor_mode"] == "robot" and "sensors/grasp:=robot/touch" in argv
-    assert rp.readiness(cfg)[1]["/robot/touch"] == {"copilot"} and "/sensors/grasp" not in rp.readiness(cfg)[1]
+    assert readiness(cfg)[1]["/robot/touch"] == {"copilot"} and "/sensors/grasp" not in readiness(cfg)[1]
     # the deprecated bool: true stands for recorded, false for none, with a warning naming the new key
     capsys.readouterr()
     assert _cfg("--set", "copilot.use_sensors=true")["copilot"]["sensors"] == "recorded"
@@ -140,16 +142,16 @@ def test_a_copilot_checkpoint_of_another_sensor_mode_is_refused_before_the_start
 
     (tmp_path / "c.json").write_text(json.dumps({"sensor_mode": "recorded"}))
     with pytest.raises(ValueError) as e:
-        rp._check_copilot_mode(str(tmp_path / "c.pt"), "none")
+        _check_copilot_mode(str(tmp_path / "c.pt"), "none")
     assert "sensor mode 'recorded'" in str(e.value) and "copilot.sensors is 'none'" in str(e.value)
-    rp._check_copilot_mode(str(tmp_path / "c.pt"), "recorded")
+    _check_copilot_mode(str(tmp_path / "c.pt"), "recorded")
 
 
 def test_the_report_says_which_part_of_the_split_each_replayed_lift_is():
     from pipeline.report import format_report, split_membership
 
-    assert rp.replayed_lifts(1, {3: 34}, [1, 2, 3]) == ["P1-S3-L1", "P1-S3-L2", "P1-S3-L3"]
-    assert len(rp.replayed_lifts(1, {3: 34}, [])) == 34
+    assert replayed_lifts(1, {3: 34}, [1, 2, 3]) == ["P1-S3-L1", "P1-S3-L2", "P1-S3-L3"]
+    assert len(replayed_lifts(1, {3: 34}, [])) == 34
     dmeta = {"training": {"split": {"protocol": "leave-one-series-out (series 3)", "train": ["P1-S1-L2"],
                                     "val": ["P1-S1-L1", "P1-S1-L3"], "test": ["P1-S3-L1", "P1-S3-L2"]},
                           "data": {"root": "/data"}}}

@@ -3,7 +3,7 @@ import struct
 
 import pytest
 
-import run_pipeline as rp
+from pipeline.config import build_arg_parser, load_config
 from pipeline.cpu_latency import CpuWakeupLatency
 
 
@@ -28,8 +28,8 @@ def test_a_refused_request_says_why_and_the_run_goes_on(tmp_path):
 
 
 def test_the_option_and_its_configuration():
-    args = rp.build_arg_parser().parse_args(["--low-latency"])
-    assert rp.load_config(args)["run"]["cpu_wakeup_latency_us"] == 0
-    assert rp.load_config(rp.build_arg_parser().parse_args([]))["run"]["cpu_wakeup_latency_us"] == -1
+    args = build_arg_parser().parse_args(["--low-latency"])
+    assert load_config(args)["run"]["cpu_wakeup_latency_us"] == 0
+    assert load_config(build_arg_parser().parse_args([]))["run"]["cpu_wakeup_latency_us"] == -1
     with pytest.raises(ValueError, match="run.cpu_wakeup_latency_us"):
-        rp.load_config(rp.build_arg_parser().parse_args(["--set", "run.cpu_wakeup_latency_us=fast"]))
+        load_config(build_arg_parser().parse_args(["--set", "run.cpu_wakeup_latency_us=fast"]))

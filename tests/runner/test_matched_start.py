@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-import run_pipeline as rp
+from pipeline.supervision import _our_subscriptions, _unmatched_endpoints
 
 pytestmark = pytest.mark.ros
 
@@ -40,10 +40,10 @@ def test_the_start_waits_for_every_writer_to_match_the_graphs_subscriptions(moni
 
     want = {"/eeg/raw": {"pipeline_monitor"}}
     # the monitor's own /eeg/raw subscription is in the graph: the source's writer must count it
-    assert rp._our_subscriptions(monitor, "/eeg/raw") == 1
-    assert "no matches yet" in rp._unmatched_endpoints(monitor, want)["/eeg/raw"]
+    assert _our_subscriptions(monitor, "/eeg/raw") == 1
+    assert "no matches yet" in _unmatched_endpoints(monitor, want)["/eeg/raw"]
     # no publisher yet: the monitor's own reader has matched none, whatever the source reports
-    why = rp._unmatched_endpoints(monitor, want, require_reports=False)["/eeg/raw"]
+    why = _unmatched_endpoints(monitor, want, require_reports=False)["/eeg/raw"]
     assert why == "the monitor's reader has matched no publisher"
     src = rclpy.create_node("test_source")
     src.create_publisher(NeuroFrame, "/eeg/raw", SIGNAL_PUB_QOS)
@@ -52,21 +52,21 @@ def test_the_start_waits_for_every_writer_to_match_the_graphs_subscriptions(moni
         rclpy.spin_once(monitor, timeout_sec=0.05)
     assert monitor.reader_matches("/eeg/raw") == (1, 1)
     # a publisher of a user's own that reports nothing is not waited for once the grace is over
-    assert rp._unmatched_endpoints(monitor, want, require_reports=False) == {}
+    assert _unmatched_endpoints(monitor, want, require_reports=False) == {}
     _report(monitor, "eeg_source_node: replay", {"matched /eeg/raw": "0/0"})
-    why = rp._unmatched_endpoints(monitor, want, require_reports=False)["/eeg/raw"]
+    why = _unmatched_endpoints(monitor, want, require_reports=False)["/eeg/raw"]
     assert "eeg_source_node: replay's writer has 0 of 1" in why
     _report(monitor, "eeg_source_node: replay", {"matched /eeg/raw": "1/1"})
-    assert rp._unmatched_endpoints(monitor, want) == {}
+    assert _unmatched_endpoints(monitor, want) == {}
     src.destroy_node()
 
 
 def test_a_restarted_node_is_back_only_with_its_own_endpoints_matched(monitor):
     own = {"/decoder/hand": None, "/copilot/verdict": None}
-    assert rp._unmatched_endpoints(monitor, own, node="copilot_node") == {"*": "no /diagnostics from copilot_node yet"}
+    assert _unmatched_endpoints(monitor, own, node="copilot_node") == {"*": "no /diagnostics from copilot_node yet"}
     _report(monitor, "copilot_node", {"matched_by /decoder/hand": "0/0", "matched /copilot/verdict": "0/0"})
-    why = rp._unmatched_endpoints(monitor, own, node="copilot_node")
+    why = _unmatched_endpoints(monitor, own, node="copilot_node")
     assert "copilot_node's reader has matched no publisher" in why["/decoder/hand"]
     assert "copilot_node's writer has 0 of 1" in why["/copilot/verdict"]  # the monitor's verdict reader
     _report(monitor, "copilot_node", {"matched_by /decoder/hand": "1/1", "matched /copilot/verdict": "1/1"})
-    assert rp._unmatched_endpoints(monitor, own, node="copilot_node") == {}
+    assert _unmatched_endpoints(monitor, own, node="copilot_node") == {}

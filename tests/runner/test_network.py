@@ -3,7 +3,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-import run_pipeline as rp
+from pipeline.config import build_arg_parser, graph_nodes, load_config, local_nodes
+from pipeline.node_specs import expected_window_count, expected_windows_in_segments, node_parameters, node_specs, readiness
 from pipeline.network import (FASTDDS_XMLNS, discovery_environment, discovery_mode, loopback_profile_xml,
                               parse_peers)
 
@@ -53,37 +54,37 @@ def test_bad_peers_are_named(text, message):
 
 
 def test_expected_windows_follow_the_absolute_schedule_in_each_stretch():
-    assert rp.expected_windows_in_segments([(0, 249)], 250, 50) == 0
-    assert rp.expected_windows_in_segments([(0, 250)], 250, 50) == 1
-    assert rp.expected_windows_in_segments([(0, 1000)], 250, 50) == rp.expected_window_count(1000, 250, 50) == 16
+    assert expected_windows_in_segments([(0, 249)], 250, 50) == 0
+    assert expected_windows_in_segments([(0, 250)], 250, 50) == 1
+    assert expected_windows_in_segments([(0, 1000)], 250, 50) == expected_window_count(1000, 250, 50) == 16
     # after a gap at 1003 the first window ends at 1299 (the first k >= 1003 + 249 with (k + 1) % 50 == 0)
-    assert rp.expected_windows_in_segments([(0, 1000), (1003, 1300)], 250, 50) == 16 + 1
-    assert rp.expected_windows_in_segments([(0, 1000), (0, 1000)], 250, 50) == 32  # a source restarted
+    assert expected_windows_in_segments([(0, 1000), (1003, 1300)], 250, 50) == 16 + 1
+    assert expected_windows_in_segments([(0, 1000), (0, 1000)], 250, 50) == 32  # a source restarted
 
 
 def test_a_host_starts_its_nodes_and_waits_for_the_whole_graph(tmp_path):
-    cfg = rp.load_config(rp.build_arg_parser().parse_args(["--nodes", "decoder,copilot,sim"]))
-    assert rp.local_nodes(cfg) == ["decoder", "copilot", "sim"]
-    assert rp.graph_nodes(cfg) == ["source", "decoder", "copilot", "sim"]
+    cfg = load_config(build_arg_parser().parse_args(["--nodes", "decoder,copilot,sim"]))
+    assert local_nodes(cfg) == ["decoder", "copilot", "sim"]
+    assert graph_nodes(cfg) == ["source", "decoder", "copilot", "sim"]
     prepared = {"decoder_checkpoint": "d.pt", "copilot_checkpoint": "c.pt", "data_folder": "/x"}
-    params = rp.node_parameters(cfg, prepared, tmp_path, rp.local_nodes(cfg))
+    params = node_parameters(cfg, prepared, tmp_path, local_nodes(cfg))
     assert set(params) == {"decoder", "copilot", "mujoco_sim"}
-    assert [s.name for s in rp.node_specs(cfg, tmp_path / "p.yaml", rp.local_nodes(cfg))] == ["sim", "copilot",
+    assert [s.name for s in node_specs(cfg, tmp_path / "p.yaml", local_nodes(cfg))] == ["sim", "copilot",
                                                                                               "decoder"]
-    want_nodes, want_subs = rp.readiness(cfg)
+    want_nodes, want_subs = readiness(cfg)
     assert want_nodes == {"eeg_source", "decoder", "copilot", "mujoco_sim"}
     assert want_subs["/eeg/raw"] == {"decoder", "copilot", "pipeline_monitor"}
     # the replay waits for the graph's /eeg/raw subscribers, the monitor's among them (and, in the node,
     # for every subscriber its own view of the graph shows); a source host without the monitor for fewer
-    src = rp.node_parameters(cfg, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"]
+    src = node_parameters(cfg, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"]
     assert src["wait_for_subscribers"] == len(want_subs["/eeg/raw"]) == 3 and src["start_paused"] is True
     # a recorded run starts only when the recorder has every data-path topic: its counts are the monitor's
-    rec = rp.load_config(rp.build_arg_parser().parse_args(["--record", str(tmp_path / "g.mcap")]))
-    _, rec_subs = rp.readiness(rec)
+    rec = load_config(build_arg_parser().parse_args(["--record", str(tmp_path / "g.mcap")]))
+    _, rec_subs = readiness(rec)
     for topic in ("/eeg/raw", "/emg/raw", "/sensors/grasp", "/trial/events", "/decoder/hand", "/decoder/midpoint",
                   "/copilot/verdict", "/copilot/target", "/joint_states", "/arm/ee_pose"):
         assert "mcap_recorder" in rec_subs[topic], topic
-    assert "mcap_recorder" not in rp.readiness(cfg)[1]["/eeg/raw"]
-    alone = rp.load_config(rp.build_arg_parser().parse_args(["--nodes", "source", "--no-monitor"]))
-    assert rp.node_parameters(alone, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"][
+    assert "mcap_recorder" not in readiness(cfg)[1]["/eeg/raw"]
+    alone = load_config(build_arg_parser().parse_args(["--nodes", "source", "--no-monitor"]))
+    assert node_parameters(alone, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"][
         "wait_for_subscribers"] == 2
