@@ -448,13 +448,25 @@ class CopilotStream:
         sensor samples up to each point's last sample, then that point's label), since the critic
         scores a point given the machine's state at it. ``sensors_stale`` applies to the first point.
         """
-        c = self.copilot
         points = list(points)
         if not points:
             return []
         self.counters.batches += 1
         self.counters.max_batch = max(self.counters.max_batch, len(points))
-        # 1. the windows (the buffers do not depend on the machine)
+        windows = self._batch_windows(points)  # 1. the windows (the buffers do not depend on the machine)
+        matched = [k for k, w in enumerate(windows) if isinstance(w, tuple)]
+        probs_all, emb_all = self._batch_features(points, windows, matched)
+        verdicts, steps = self._step_machine(points, windows, matched, probs_all, sensors_stale)  # 2. point by point
+        if matched:  # 3. the critic and the thresholds, in one batch
+            self._batch_decide(points, matched, probs_all, emb_all, steps, verdicts)
+        self.last_reason = verdicts[-1].reason
+        self._after_batch(points)
+        return verdicts
+
+    def _batch_windows(self, points: list[DecodedPoint]) -> list:
+        """Each point's EEG (and EMG) window from the buffers: ``(eeg, emg)``, ``"nan"`` for a window holding
+        a non-finite sample, or None (another decoder's point, or a window the buffers do not hold)."""
+        c = self.copilot
         windows: list = [None] * len(points)
         for k, pt in enumerate(points):
             first, last = int(pt.window_first_sample), int(pt.window_last_sample)
@@ -468,27 +480,34 @@ class CopilotStream:
                 windows[k] = "nan"
                 continue
             windows[k] = (win, ewin)
-        matched = [k for k, w in enumerate(windows) if isinstance(w, tuple)]
-        probs_all = emb_all = None
-        if matched:
-            # the windows' features: prescored, or computed now in one batch
-            feats = [self._features.pop(int(points[k].window_last_sample), None)
-                     if int(points[k].window_first_sample) == int(points[k].window_last_sample) - c.window + 1
-                     else None for k in matched]
-            todo = [i for i, f in enumerate(feats) if f is None]
-            self.counters.prescored_used += len(matched) - len(todo)
-            if todo:
-                x = np.ascontiguousarray(np.stack([windows[matched[i]][0].T for i in todo]))  # (n, C, T)
-                xe = None if windows[matched[todo[0]]][1] is None else \
-                    np.ascontiguousarray(np.stack([windows[matched[i]][1].T for i in todo]))  # (n, C_emg, T)
-                p_new, e_new = c.window_features(x, xe)
-                for j, i in enumerate(todo):
-                    feats[i] = (p_new[j], e_new[j])
-            probs_all = np.stack([f[0] for f in feats])
-            emb_all = np.stack([f[1] for f in feats])
-        # 2. the machine, point by point
+        return windows
+
+    def _batch_features(self, points: list[DecodedPoint], windows: list, matched: list[int]):
+        """The label model's state probabilities and the critic's window embeddings of the matched points:
+        prescored where the executor prescored them, the rest computed now in one batch."""
+        c = self.copilot
+        if not matched:
+            return None, None
+        feats = [self._features.pop(int(points[k].window_last_sample), None)
+                 if int(points[k].window_first_sample) == int(points[k].window_last_sample) - c.window + 1
+                 else None for k in matched]
+        todo = [i for i, f in enumerate(feats) if f is None]
+        self.counters.prescored_used += len(matched) - len(todo)
+        if todo:
+            x = np.ascontiguousarray(np.stack([windows[matched[i]][0].T for i in todo]))  # (n, C, T)
+            xe = None if windows[matched[todo[0]]][1] is None else \
+                np.ascontiguousarray(np.stack([windows[matched[i]][1].T for i in todo]))  # (n, C_emg, T)
+            p_new, e_new = c.window_features(x, xe)
+            for j, i in enumerate(todo):
+                feats[i] = (p_new[j], e_new[j])
+        return np.stack([f[0] for f in feats]), np.stack([f[1] for f in feats])
+
+    def _step_machine(self, points, windows, matched, probs_all, sensors_stale: bool):
+        """Step the state machine through the points in order; the verdicts of the points it cannot judge
+        (refused), and for the others the machine's state, the classifier's class and the mode at each."""
+        c = self.copilot
         verdicts: list = [None] * len(points)
-        states, classes, modes = {}, {}, {}
+        steps: dict = {}  # k -> (state, class, mode)
         for k, pt in enumerate(points):
             self.counters.points += 1
             last, first = int(pt.window_last_sample), int(pt.window_first_sample)
@@ -521,34 +540,36 @@ class CopilotStream:
                 verdicts[k] = self._reject(pt, REASON_NAN_WINDOW,
                                            f"EEG window {first}..{last} holds non-finite samples: not accepted")
             else:
-                probs = probs_all[matched.index(k)]
-                classes[k] = self.machine.on_label(last, probs)
-                states[k] = self.machine.state
-                modes[k] = self.mode
-        # 3. the critic and the thresholds, in one batch
-        if matched:
-            y = np.stack([np.asarray(points[k].y_m, np.float64).reshape(6) for k in matched])
-            st = np.array([states[k] for k in matched])
-            cls = np.array([classes[k] for k in matched])
-            conf = np.asarray(c.confidence_from_embedding(emb_all, y, st), np.float64).reshape(-1)
-            unrely, thr, acc = c.decide(conf, st, cls, [modes[k] for k in matched])
-            for i, k in enumerate(matched):
-                v = Verdict(points[k], int(st[i]), int(cls[i]), probs_all[i], bool(unrely[i]), float(conf[i]),
-                            float(thr[i]), bool(acc[i]), modes[k])
-                if v.accepted:
-                    self.counters.accepted += 1
-                else:
-                    self.counters.rejected += 1
-                verdicts[k] = v
-        self.last_reason = verdicts[-1].reason
-        # prescoring follows the points: after the newest judged one, while they lie on the schedule
+                cls = self.machine.on_label(last, probs_all[matched.index(k)])
+                steps[k] = (self.machine.state, cls, self.mode)
+        return verdicts, steps
+
+    def _batch_decide(self, points, matched, probs_all, emb_all, steps: dict, verdicts: list) -> None:
+        """The critic's confidence and the thresholds for the matched points, in one batch, into `verdicts`."""
+        c = self.copilot
+        y = np.stack([np.asarray(points[k].y_m, np.float64).reshape(6) for k in matched])
+        st = np.array([steps[k][0] for k in matched])
+        cls = np.array([steps[k][1] for k in matched])
+        conf = np.asarray(c.confidence_from_embedding(emb_all, y, st), np.float64).reshape(-1)
+        unrely, thr, acc = c.decide(conf, st, cls, [steps[k][2] for k in matched])
+        for i, k in enumerate(matched):
+            v = Verdict(points[k], int(st[i]), int(cls[i]), probs_all[i], bool(unrely[i]), float(conf[i]),
+                        float(thr[i]), bool(acc[i]), steps[k][2])
+            if v.accepted:
+                self.counters.accepted += 1
+            else:
+                self.counters.rejected += 1
+            verdicts[k] = v
+
+    def _after_batch(self, points: list[DecodedPoint]) -> None:
+        """Prescoring follows the points: after the newest judged one, while they lie on the schedule."""
+        c = self.copilot
         last = int(points[-1].window_last_sample)
         self._judged_last = last if self._judged_last is None else max(self._judged_last, last)
         self._on_schedule = (last + 1) % c.step == 0 and \
             last - int(points[-1].window_first_sample) + 1 == c.window
         for s in [s for s in self._features if s <= self._judged_last]:
             del self._features[s]
-        return verdicts
 
     def _reject(self, point: DecodedPoint, reason: str, message: str) -> Verdict:
         self.counters.rejected += 1
