@@ -267,6 +267,49 @@ def load_config(args) -> dict:
     return cfg
 
 
+def node_declarations(key: str, source_kind: str = "replay") -> dict:
+    """The parameters node `key` (source, decoder, copilot, sim) declares, as its module declares them
+    (bci_common.parameters): names, types, ranges and choices. Imports neither torch nor rclpy's runtime."""
+    if key == "source":
+        if source_kind == "lsl":
+            from eeg_source_node.lsl_source_node import parameters
+
+            return parameters()
+        from eeg_source_node.replay_node import _PARAMS as replay_params
+
+        return replay_params
+    if key == "decoder":
+        from decoder_node.decoder_node import _PARAMS as decoder_params
+
+        return decoder_params
+    if key == "copilot":
+        from copilot_node.node_parameters import PARAMS as copilot_params
+
+        return copilot_params
+    from mujoco_sim_node.mujoco_sim_node import PARAMS as sim_params
+
+    return sim_params
+
+
+def _node_parameter_problems(key: str, source_kind: str, values: dict) -> list[str]:
+    """What is wrong with the node's own parameters a run gives it (`key`.ros_params): a name it does not
+    have, a value outside its declared range or choices; each with what was expected."""
+    from bci_common.parameters import check_value, parameter_specs
+
+    specs = {spec.name: spec for spec in parameter_specs(node_declarations(key, source_kind))}
+    problems = []
+    for name, value in values.items():
+        if name not in specs:
+            problems.append(f"{key}.ros_params.{name}: the {key} node has no parameter {name!r}; its parameters: "
+                            f"{', '.join(sorted(specs))}")
+            continue
+        try:
+            check_value(specs[name], value)
+        except ValueError as e:
+            problems.append(f"{key}.ros_params.{name}: {e}")
+    return problems
+
+
 def check_config(cfg: dict) -> None:
     """Refuse a configuration the graph cannot run, before anything starts.
 
@@ -337,6 +380,8 @@ def check_config(cfg: dict) -> None:
     for key in ("source", "decoder", "copilot", "sim"):
         extra = cfg[key].get("ros_params") or {}
         need(isinstance(extra, dict), f"{key}.ros_params", extra, "a mapping of the node's parameter names to values")
+        if isinstance(extra, dict) and extra:
+            problems += _node_parameter_problems(key, s["kind"], extra)
     lat = r.setdefault("cpu_wakeup_latency_us", -1)
     need(integer(lat) and lat >= -1, "run.cpu_wakeup_latency_us", lat,
          "-1 (the CPUs' idle states left alone) or a wake-up latency in whole us >= 0 (0 = poll)")

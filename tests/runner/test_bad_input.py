@@ -49,6 +49,14 @@ def _refused(capsys, *argv) -> str:
      "e.g. 192.168.1.20"),
     (["--set", "decoder.checkpoint=/nonexistent/model.pt"], "decoder.checkpoint /nonexistent/model.pt does not "
                                                            "exist", "a checkpoint file"),
+    # a node's own parameters, checked against what the node declares before any process starts
+    (["--set", "sim.ros_params.control_period_s=0"], "sim.ros_params.control_period_s: parameter "
+                                                     "'control_period_s': 0 is out of its range", "(> 0 to 1)"),
+    (["--set", "decoder.ros_params.stpe=3"], "the decoder node has no parameter 'stpe'", "its parameters: checkpoint"),
+    (["--set", "copilot.ros_params.sensor_mode=sensors"], "'sensors' is not one of",
+     "'none', 'recorded', 'robot'"),
+    (["--set", "source.ros_params.speed=-1"], "source.ros_params.speed: parameter 'speed': -1 is out of its range",
+     "(>= 0)"),
 ])
 def test_bad_option_is_refused_naming_it_and_what_is_expected(capsys, argv, wrong, expected):
     err = _refused(capsys, *argv)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 __all__ = ["ParameterSpec", "parameter_specs", "declare_parameters", "type_name_of", "unit_of", "check_value",
-           "check_values", "check_fields"]
+           "check_values", "check_fields", "coerce_value"]
 
 _TYPES = ("bool", "integer", "double", "string", "bool[]", "integer[]", "double[]", "string[]")
 #: name suffix -> unit, for the tables (the description says more)
@@ -170,6 +170,38 @@ def check_value(spec: ParameterSpec, value) -> None:
             raise ValueError(f"parameter {spec.name!r}: {v!r} is out of its range ({spec.allowed})")
 
 
+def _coerce_one(spec: ParameterSpec, kind: str, v):
+    if kind == "bool":
+        if not isinstance(v, bool):
+            raise ValueError(f"parameter {spec.name!r} must be true or false, got {v!r}")
+        return v
+    if kind == "string":
+        return str(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        what = "an integer" if kind == "integer" else "a number"
+        raise ValueError(f"parameter {spec.name!r} must be {what}, got {v!r}")
+    if kind == "integer":
+        if int(v) != v:
+            raise ValueError(f"parameter {spec.name!r} must be an integer, got {v!r}")
+        return int(v)
+    return float(v)
+
+
+def coerce_value(spec: ParameterSpec, value):
+    """A value given to a parameter declared with dynamic typing, as its spec's type: an integer-valued
+    double for an integer, an integer for a double, one integer for a list of integers; ValueError naming
+    the parameter and what it must be otherwise."""
+    if spec.type.endswith("[]"):
+        kind = spec.type[:-2]
+        if not isinstance(value, (list, tuple)):
+            if isinstance(value, (str, bytes)) or value is None:
+                raise ValueError(f"parameter {spec.name!r} must be {'an integer' if kind == 'integer' else 'a value'} "
+                                 f"or a list of them, got {value!r}")
+            value = [value]
+        return [_coerce_one(spec, kind, v) for v in value]
+    return _coerce_one(spec, spec.type, value)
+
+
 def check_fields(obj, *, positive: Sequence[str] = (), non_negative: Sequence[str] = (),
                  at_least_one: Sequence[str] = ()) -> None:
     """The same rules for the fields of a configuration object (a dataclass of a ROS-free core): raise
@@ -251,6 +283,8 @@ def declare_parameters(node, params: Mapping[str, tuple], *, dynamic_typing: boo
             raise ValueError(f"parameter {spec.name!r} of node {node.get_name()!r}: out of its range "
                              f"({spec.allowed}): {e}") from None
         values[spec.name] = node.get_parameter(spec.name).value
+        if dynamic and values[spec.name] is not None:  # the type the spec says, or a ValueError saying so
+            values[spec.name] = coerce_value(spec, values[spec.name])
         try:
             check_value(spec, values[spec.name])
         except ValueError as e:

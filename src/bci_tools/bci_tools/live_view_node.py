@@ -73,19 +73,19 @@ DERIVED_CHANNELS = {
 PARAMS = {
     "host": ("127.0.0.1", "address the WebSocket listens on: 127.0.0.1 (this host only) or 0.0.0.0 (every "
                           "interface: run_pipeline.py --network)"),
-    "port": (8765, "TCP port of the WebSocket (0 = any free port, logged)"),
+    "port": (8765, "TCP port of the WebSocket (0 = any free port, logged)", {"range": (0, 65535)}),
     "topics": ([""], "topics to serve (full names); empty or [''] = every topic discovered"),
     "thin": ([""], "topics served at most at a rate, '/topic=HZ' each (e.g. '/emg/raw=10'); [''] = none: "
                    "every topic at the rate it comes"),
-    "discovery_period_s": (0.5, "s, how often to look for new topics"),
-    "tf_max_rate_hz": (30.0, "Hz, most /tf messages a second (from /joint_states)"),
-    "scene_max_rate_hz": (20.0, "Hz, most /live_view/scene messages a second"),
+    "discovery_period_s": (0.5, "s, how often to look for new topics", {"range": (0.01, 60.0)}),
+    "tf_max_rate_hz": (30.0, "Hz, most /tf messages a second (from /joint_states)", {"positive": True}),
+    "scene_max_rate_hz": (20.0, "Hz, most /live_view/scene messages a second", {"positive": True}),
     "eeg_plot_channels": (["C3", "Cz", "C4", "Pz"], "EEG channels of /live_view/eeg_plot"),
     "urdf_path": ("", "the robot's URDF; '' = the simulator's (example-robot-data's panda_collision.urdf)"),
     "map_file": ("", "JSON workspace map (as the simulator's map_file); overrides the source_* parameters"),
     "map_fit_dataset": ("", "WAY-EEG-GAL folder the simulator fits its map on ('' = its parameter defaults)"),
     "map_fit_participant": (1, "participant whose lifts the map is fitted on"),
-    "niceness": (10, "added to the process's niceness at start (the graph's nodes go first)"),
+    "niceness": (10, "added to the process's niceness at start (the graph's nodes go first)", {"range": (0, 19)}),
     "record_path": ("", "MCAP file to write the derived channels to (/robot_description, /tf, /live_view/*), to open "
                         "beside the run's own recording; '' = none"),
 }

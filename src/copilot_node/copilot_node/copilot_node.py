@@ -59,39 +59,13 @@ from bci_common.ros_common import (EVENT_QOS, RESULT_QOS, RESULT_SUB_QOS, SIGNAL
                                    ns_to_time_msg, run_node, time_msg_to_ns)
 
 from .copilot_checkpoint import load_copilot
-from .sensor_modes import (ROBOT_TOUCH_TOPIC, SENSOR_MODE_LABELS, SENSOR_MODES, SENSOR_NONE, SENSOR_ROBOT,
-                           check_sensor_mode, uses_sensors)
+from .node_parameters import PARAMS
+from .sensor_modes import (ROBOT_TOUCH_TOPIC, SENSOR_MODE_LABELS, SENSOR_ROBOT,
+                           uses_sensors)
 from .state_machine import MODE_LABEL_MODEL
 from .online_copilot import REASON_FOREIGN_DECODER, CopilotStream, DecodedPoint
 
-_PARAMS = {
-    "checkpoint": ("", "copilot checkpoint (.pt with its .json); empty: the embedded default copilot for the "
-                       "default decoder, trained on first use"),
-    "use_emg": (False, "with checkpoint empty: the default copilot of the EEG+EMG default decoder"),
-    "sensor_mode": (SENSOR_NONE, f"what drives the state machine besides the EEG, one of {', '.join(SENSOR_MODES)}: "
-                                 "none (EEG only: the label model alone), recorded (the participant's recorded grasp "
-                                 "on sensors/grasp and the LED events), robot (the robot's touch: sensors/grasp "
-                                 f"remapped to {ROBOT_TOUCH_TOPIC}); the checkpoint must be of this mode (empty: "
-                                 "the default copilot of the mode)"),
-    "target_retained_fraction": (0.8, "fraction (0..1] of points to keep; thresholds are re-selected from the "
-                                      "checkpoint's validation curve"),
-    "sensor_timeout_s": (0.5, "s a point waits for sensor samples up to its window before the machine falls back "
-                              "to the label model"),
-    "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched"),
-    "max_batch": (64, "most points judged in one batch (one forward pass of each network) when several are ready"),
-    "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
-                               "at start"),
-    "max_buffer_s": (120.0, "s of filtered EEG (signal time) kept for matching windows: a point whose window is older "
-                             "than this when judged is unmatched (at 50x a backlog of 2.4 s of wall time; 7.7 MB of "
-                             "32-channel float32 EEG)"),
-    "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
-    "threads": (1, "torch CPU threads"),
-    "runtime": ("onnx", "inference runtime of the label model and the critic: 'onnx' (exported at start and "
-                        "served by ONNX Runtime, one thread; the least CPU per window), 'torchscript' (traced and "
-                        "frozen) or 'eager' (PyTorch); a network whose outputs differ from PyTorch's by more than "
-                        "1e-5, or a runtime not installed, falls back to the next with a warning",
-                {"choices": ("onnx", "torchscript", "eager")}),
-}
+_PARAMS = PARAMS  # declared in copilot_node.node_parameters (importable without torch)
 
 
 _PRESCORE_WINDOWS = 4  # windows prescored between two looks at the inbox
@@ -107,18 +81,8 @@ class CopilotNode(Node):
 
     def __init__(self):
         super().__init__("copilot_node")
-        p = declare_parameters(self, _PARAMS)
-        for name in ("sensor_timeout_s", "window_match_timeout_s", "max_buffer_s", "diagnostics_period_s"):
-            if not float(p[name]) > 0:
-                raise ValueError(f"parameter {name} must be > 0 s, got {p[name]!r}")
-        if not (isinstance(p["max_batch"], int) and p["max_batch"] >= 1):
-            raise ValueError(f"parameter max_batch must be an integer >= 1, got {p['max_batch']!r}")
-        if not 0.0 < float(p["target_retained_fraction"]) <= 1.0:
-            raise ValueError(f"parameter target_retained_fraction must be in (0, 1], got "
-                             f"{p['target_retained_fraction']!r}")
-        if int(p["threads"]) < 1:
-            raise ValueError(f"parameter threads must be >= 1, got {p['threads']!r}")
-        self.sensor_mode = check_sensor_mode(p["sensor_mode"], "parameter sensor_mode")
+        p = declare_parameters(self, _PARAMS)  # types, ranges and choices checked there, naming what was given
+        self.sensor_mode = p["sensor_mode"]
         import torch
 
         torch.set_num_threads(int(p["threads"]))

@@ -51,17 +51,18 @@ _PARAMS = {
                        "model trained on the embedded stand-in (trained on first use into $BCI_CACHE_DIR/models)"),
     "use_emg": (False, "Fuse EMG (/emg/raw) with EEG: selects the default EEG+EMG model; with an explicit "
                        "checkpoint it must agree with whether that checkpoint uses EMG"),
-    "step": (0, "Hop between decoded windows, EEG samples (0 = the checkpoint's step, 50 = every 100 ms at 500 Hz)"),
+    "step": (0, "Hop between decoded windows, EEG samples (0 = the checkpoint's step, 50 = every 100 ms at 500 Hz)",
+             {"range": (0, 100_000)}),
     "device": ("cpu", "Torch device for inference ('cpu', 'cuda', 'cuda:0')"),
     "runtime": ("onnx", "inference runtime of the network: 'onnx' (exported at start and served by ONNX Runtime, "
                         "one thread; the least CPU per window), 'torchscript' (traced and frozen) or 'eager' "
                         "(PyTorch); one whose outputs differ from PyTorch's by more than 1e-5, or that is not "
                         "installed, falls back to the next with a warning",
                 {"choices": ("onnx", "torchscript", "eager")}),
-    "threads": (1, "Torch CPU threads for inference (>= 1)"),
-    "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind"),
+    "threads": (1, "Torch CPU threads for inference", {"range": (1, 256)}),
+    "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind", {"range": (1, 100_000)}),
     "frame_id": (DATASET_FRAME, "frame_id of the published estimates (the dataset's tracker frame)"),
-    "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
+    "diagnostics_period_s": (1.0, "s between /diagnostics messages", {"range": (0.01, 3600.0)}),
 }
 
 
@@ -77,19 +78,10 @@ class DecoderNode(Node):
 
         from bci_learning.checkpoint import CheckpointError, load_decoder
         from .online_decoder import StreamingDecoder
-        from bci_learning.runtime import check_runtime
 
-        p = declare_parameters(self, _PARAMS)
-        threads, step, max_batch = p["threads"], p["step"], p["max_batch"]
-        if not isinstance(threads, int) or threads < 1:
-            raise ValueError(f"parameter 'threads' must be an integer >= 1, got {threads!r}")
-        if not isinstance(step, int) or step < 0:
-            raise ValueError(f"parameter 'step' must be an integer >= 0 (0 = the checkpoint's), got {step!r}")
-        if not isinstance(max_batch, int) or max_batch < 1:
-            raise ValueError(f"parameter 'max_batch' must be an integer >= 1, got {max_batch!r}")
-        if not p["diagnostics_period_s"] > 0:
-            raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {p['diagnostics_period_s']!r}")
-        torch.set_num_threads(threads)
+        p = declare_parameters(self, _PARAMS)  # types and ranges checked there, naming what was given
+        step, max_batch = p["step"], p["max_batch"]
+        torch.set_num_threads(p["threads"])
         try:
             device = torch.device(p["device"])
         except RuntimeError as e:
@@ -109,7 +101,7 @@ class DecoderNode(Node):
                 f"{str(decoder.uses_emg).lower()} or choose another checkpoint")
         decoder.to(device)
         decoder.prepare_inference(log=lambda m: self.get_logger().warning(f"inference runtime: {m}"),
-                                  runtime=check_runtime(p["runtime"]))
+                                  runtime=p["runtime"])
         self.checkpoint_path = str(path)
         self.stream = StreamingDecoder(decoder, step=step or None)
         self.decoder = decoder

@@ -85,8 +85,10 @@ def parameters() -> dict:
     d = _defaults()
     params = {}
 
-    def declare(name, default, description, type_name=None):
-        params[name] = (default, description) if type_name is None else (default, description, {"type": type_name})
+    def declare(name, default, description, type_name=None, **options):
+        if type_name is not None:
+            options["type"] = type_name
+        params[name] = (default, description, options) if options else (default, description)
 
     for kind, (type_default, channels, rate, _, _) in d.items():
         label = kind.upper() if kind in ("eeg", "emg") else kind
@@ -98,22 +100,23 @@ def parameters() -> dict:
         declare(f"{kind}_stream_channels", [],
                 f"Labels in the LSL stream carrying {kind}_channels, in the same order ([] = the same names)",
                 "string[]")
-        declare(f"{kind}_rate_hz", rate, f"Hz; nominal rate the {label} stream must have")
+        declare(f"{kind}_rate_hz", rate, f"Hz; nominal rate the {label} stream must have", positive=True)
         declare(f"{kind}_unit_scale", 0.0, "Factor from the stream's values to the published unit "
                                           "(0 = from the channels' unit metadata: V, mV or uV to uV)")
     declare("markers_stream_name", "", "LSL name of a marker stream for /trial/events ('' = none)")
     declare("markers_stream_type", "", "LSL type of the marker stream ('' = any, when a name is given)")
     declare("participant", 0, "Participant reported on /trial/events when the markers do not say")
-    declare("resolve_timeout_s", 10.0, "s to wait for each stream to be found")
-    declare("chunk_ms", 20.0, "ms of samples per published chunk (at most; a late partial chunk goes out)")
-    declare("gap_threshold_s", 0.1, "s; a jump of the LSL timestamps by more than this is a gap")
+    declare("resolve_timeout_s", 10.0, "s to wait for each stream to be found", positive=True)
+    declare("chunk_ms", 20.0, "ms of samples per published chunk (at most; a late partial chunk goes out)",
+            positive=True, range=(None, 60_000.0))
+    declare("gap_threshold_s", 0.1, "s; a jump of the LSL timestamps by more than this is a gap", positive=True)
     declare("wait_for_subscribers", 1, "Subscribers /eeg/raw must have before acquisition starts "
-                                       "(0 = do not wait)")
-    declare("wait_timeout_s", 0.0, "s; start anyway after this (0 = wait as long as it takes)")
+                                       "(0 = do not wait)", range=(0, 1000))
+    declare("wait_timeout_s", 0.0, "s; start anyway after this (0 = wait as long as it takes)", range=(0.0, None))
     declare("start_paused", False, "Wait for ~/start before acquiring (then for the graph's subscribers)")
-    declare("diagnostics_period_s", 1.0, "s between /diagnostics messages")
+    declare("diagnostics_period_s", 1.0, "s between /diagnostics messages", range=(0.01, 3600.0))
     declare("history_s", 30.0, "s of signal (every stream) held to publish again on ~/resend, for a node that "
-                               "restarted")
+                               "restarted", positive=True, range=(None, 3600.0))
     return params
 
 
@@ -128,11 +131,11 @@ class LslSourceNode(Node):
 
         values = declare_parameters(self, parameters(), dynamic_typing=True)
         g = values.__getitem__
-        timeout_s = self._float(g("resolve_timeout_s"), "resolve_timeout_s", positive=True)
-        chunk_ms = self._float(g("chunk_ms"), "chunk_ms", positive=True)
-        gap_s = self._float(g("gap_threshold_s"), "gap_threshold_s", positive=True)
+        timeout_s = float(g("resolve_timeout_s"))
+        chunk_ms = float(g("chunk_ms"))
+        gap_s = float(g("gap_threshold_s"))
         self.min_subscribers = int(g("wait_for_subscribers"))
-        self.wait_timeout_s = self._float(g("wait_timeout_s"), "wait_timeout_s")
+        self.wait_timeout_s = float(g("wait_timeout_s"))
         self.default_participant = int(g("participant"))
         self._start_requested = threading.Event()
         if not g("start_paused"):
@@ -149,9 +152,9 @@ class LslSourceNode(Node):
                 continue
             stream_channels = tuple(c for c in (g(f"{kind}_stream_channels") or []) if c)
             req = StreamRequirement(kind=kind, name=name, type=stype, channels=tuple(g(f"{kind}_channels")),
-                                    rate_hz=self._float(g(f"{kind}_rate_hz"), f"{kind}_rate_hz", positive=True),
+                                    rate_hz=float(g(f"{kind}_rate_hz")),
                                     stream_channels=stream_channels,
-                                    unit_scale=self._float(g(f"{kind}_unit_scale"), f"{kind}_unit_scale"))
+                                    unit_scale=float(g(f"{kind}_unit_scale")))
             info = resolve_stream(req, timeout_s)
             inlet = pylsl.StreamInlet(info, max_buflen=360, recover=True, processing_flags=flags)
             layout = check_stream(inlet.info(timeout=timeout_s), req)
@@ -182,7 +185,7 @@ class LslSourceNode(Node):
         self._pending_markers: list = []  # (text, LSL time, arrival): published once the EEG reaches them
         self.event_pub = self.matches.publisher(self, TrialEvent, GRAPH_TOPICS["events"], EVENT_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, GRAPH_TOPICS["diagnostics"], STATE_QOS)
-        self.create_timer(self._float(g("diagnostics_period_s"), "diagnostics_period_s", positive=True),
+        self.create_timer(float(g("diagnostics_period_s")),
                           self._publish_diagnostics)
         self.offset_s = lsl_to_wall_offset_s()
         from std_srvs.srv import Trigger
@@ -193,7 +196,7 @@ class LslSourceNode(Node):
         # a node that restarts: the runner holds the acquisition (the inlets keep what the amplifier sends, up
         # to their 360 s) and has the frames it missed published again from the history
         self.stream_id = draw_stream_id()
-        self.history = FrameHistory(float(g("eeg_rate_hz")), self._float(g("history_s"), "history_s", positive=True))
+        self.history = FrameHistory(float(g("eeg_rate_hz")), float(g("history_s")))
         self._publish_lock = threading.Lock()
         self._paused = threading.Event()
         self.create_service(SetBool, "~/pause", self._srv_pause)
@@ -203,14 +206,6 @@ class LslSourceNode(Node):
         self._stop = threading.Event()
         self._threads = [threading.Thread(target=self._run, name="lsl", daemon=True)]
         self._threads[0].start()
-
-    def _float(self, value, name, positive=False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"parameter {name!r} must be a number, got {value!r}")
-        value = float(value)
-        if positive and not value > 0:
-            raise ValueError(f"parameter {name!r} must be > 0, got {value}")
-        return value
 
     def _srv_pause(self, request, response):
         """Hold (true) or resume (false) the acquisition: held, nothing is pulled from the inlets."""

@@ -94,6 +94,7 @@ from eeg_source_node.player import Player
 from bci_common.graph import SIGNAL_TOPICS, TOPICS as GRAPH_TOPICS
 from bci_common.history import FrameHistory
 from bci_common.matching import EndpointMatches
+from bci_common.parameters import coerce_value, parameter_specs
 from bci_common.stream_lock import draw_stream_id
 from bci_common.ros_common import (CLOCK_QOS, EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
                                    declare_parameters, diagnostic_array, ns_to_time_msg, run_node)
@@ -115,82 +116,51 @@ _PARAMS = {
                         "EMG inputs, their units, its event texts as trial events (eeg_source_node.recording_file); "
                         "'' = the inputs' own names, V from MNE, the events' own names"),
     "recording_needs_emg": (False, "Refuse a recording without the 5 EMG inputs at 4 kHz (an EEG+EMG decoder)"),
-    "participant": (1, "Participant to replay (1..12)"),
-    "series": ([1], "Series to replay, in order (integer or list, 1..9)"),
+    "participant": (1, "Participant to replay (1..12)", {"range": (1, 1000)}),
+    "series": ([1], "Series to replay, in order (integer or list, 1..9)", {"range": (1, 1000)}),
     "lifts": ([], "Consecutive lifts (1-based within each series): the series is streamed from the first one's "
                   "first sample to the last one's last, each sample once; empty = the whole series",
-              {"type": "integer[]"}),
+              {"type": "integer[]", "range": (1, 100_000)}),
     "speed": (1.0, "Speed factor: 1 = real time, 10 = ten times faster, 0.5 = half; 0 = as fast as "
-                   "possible without outrunning reliable delivery. Can be changed while running"),
+                   "possible without outrunning reliable delivery. Can be changed while running", {"range": (0.0, None)}),
     "chunk_ms": (20.0, "Chunk length, ms of signal (rounded to whole EEG samples: 20 ms = 10 samples at "
                        "500 Hz; EMG chunks hold 8 x as many samples), at speeds up to 1x; grown with the "
-                       "speed when scale_chunks_with_speed is true"),
+                       "speed when scale_chunks_with_speed is true", {"positive": True, "range": (None, 60_000.0)}),
     "max_chunk_ms": (1000.0, "Longest chunk, ms of signal (>= chunk_ms; rounded to whole EEG samples): the "
                              "cap on chunks grown with the speed, and the chunk length as fast as possible "
-                             "(speed 0). Unused when scale_chunks_with_speed is false"),
+                             "(speed 0). Unused when scale_chunks_with_speed is false",
+                     {"positive": True, "range": (None, 60_000.0)}),
     "scale_chunks_with_speed": (True, "Grow the chunks with the speed factor: chunk_ms x ceil(speed) ms of "
                                       "signal above 1x (so about 1000 / chunk_ms chunks leave per second of "
                                       "wall time at any speed), at most max_chunk_ms, and max_chunk_ms at "
                                       "speed 0; the next chunk follows a speed change. false = chunk_ms at "
                                       "every speed"),
-    "repeat": (1, "Passes over the selection (0 = forever); sample counters continue across passes"),
+    "repeat": (1, "Passes over the selection (0 = forever); sample counters continue across passes",
+               {"range": (0, None)}),
     "start_paused": (False, "Wait for ~/start (or ~/pause false) before streaming"),
-    "history_s": (30.0, "s of signal (every stream) held to publish again on ~/resend, for a node that restarted"),
+    "history_s": (30.0, "s of signal (every stream) held to publish again on ~/resend, for a node that restarted",
+                  {"range": (0.0, 3600.0)}),
     "wait_for_subscribers": (1, "Subscribers each topic of wait_for_topics must have matched before "
                                 "streaming starts; every published topic also waits until it has matched the "
-                                "subscribers the ROS graph shows on it (0 = do not wait)"),
+                                "subscribers the ROS graph shows on it (0 = do not wait)", {"range": (0, 1000)}),
     "wait_for_topics": (["eeg/raw"], "Topics whose subscribers are waited for before streaming"),
     "wait_timeout_s": (0.0, "s; stop waiting for subscribers after this and stream anyway with a warning "
-                            "(0 = wait as long as it takes)"),
+                            "(0 = wait as long as it takes)", {"range": (0.0, None)}),
     "exit_when_done": (True, "Exit (code 0) when the replay is done or stopped"),
     "start_time_s": (-1.0, "s since the epoch; replay time of the first sample (header stamps, /clock); "
                            "negative = the wall clock when streaming starts"),
     "publish_clock": (True, "Publish the replay time on /clock"),
     "ack_every_chunks": (100, "As fast as possible (speed 0): wait for the subscribers' acknowledgements "
-                             "every this many chunks"),
+                             "every this many chunks", {"range": (1, 1_000_000)}),
     "ack_timeout_s": (10.0, "s; a subscriber that has not acknowledged after this is reported on "
-                            "/diagnostics (and waited for again)"),
-    "diagnostics_period_s": (1.0, "s between /diagnostics messages"),
+                            "/diagnostics (and waited for again)", {"range": (0.0, None)}),
+    "diagnostics_period_s": (1.0, "s between /diagnostics messages", {"range": (0.01, 3600.0)}),
 }
-
-
-def _as_int(name, value, lo=None, hi=None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
-        raise ValueError(f"parameter {name!r} must be an integer, got {value!r}")
-    value = int(value)
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ValueError(f"parameter {name!r} must be in [{lo}, {hi if hi is not None else 'inf'}], "
-                         f"got {value}")
-    return value
-
-
-def _as_int_list(name, value) -> list[int]:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = [value]
-    if value is None or isinstance(value, (str, bytes)):
-        raise ValueError(f"parameter {name!r} must be an integer or a list of integers, got {value!r}")
-    return [_as_int(name, v, 1) for v in list(value)]
-
-
-def _as_float(name, value, lo=None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"parameter {name!r} must be a number, got {value!r}")
-    value = float(value)
-    if value != value or (lo is not None and value < lo):
-        raise ValueError(f"parameter {name!r} must be a number >= {lo}, got {value!r}")
-    return value
-
-
-def _as_bool(name, value) -> bool:
-    if not isinstance(value, bool):
-        raise ValueError(f"parameter {name!r} must be true or false, got {value!r}")
-    return value
 
 
 def _chunk_lengths_ms(chunk_ms, max_chunk_ms) -> tuple[float, float]:
     """Check the parameters ``chunk_ms`` (> 0 ms) and ``max_chunk_ms`` (>= chunk_ms); both in ms, finite."""
-    chunk_ms = _as_float("chunk_ms", chunk_ms, 0.0)
-    if not 0 < chunk_ms < float("inf"):
+    if isinstance(chunk_ms, bool) or not isinstance(chunk_ms, (int, float)) or not 0 < chunk_ms < float("inf"):
         raise ValueError(f"parameter 'chunk_ms' must be > 0 ms (and finite), got {chunk_ms}")
     number = not isinstance(max_chunk_ms, bool) and isinstance(max_chunk_ms, (int, float))
     if not number or not chunk_ms <= float(max_chunk_ms) < float("inf"):  # NaN fails the comparison too
@@ -200,41 +170,44 @@ def _chunk_lengths_ms(chunk_ms, max_chunk_ms) -> tuple[float, float]:
     return chunk_ms, max_chunk_ms
 
 
+#: the speed's declaration, for a change while running (``ros2 param set``)
+_SPEED_SPEC = next(s for s in parameter_specs(_PARAMS) if s.name == "speed")
+
+
 class ReplayNode(Node):
     """Streams the selected lifts; see the module docstring for topics, parameters and services."""
 
     def __init__(self):
         super().__init__("replay_node")
-        # dynamic typing: 'series' takes an integer or a list, numbers an integer or a double; checked below
+        # dynamic typing: 'series' takes an integer or a list, numbers an integer or a double; each value is
+        # brought to its declared type and checked against its declared range there, naming what was given
         p = declare_parameters(self, _PARAMS, dynamic_typing=True)
         self.data_folder = str(p["data_folder"] or "")
         self.recording_path = str(p["recording"] or "")
         self.channel_map_path = str(p["channel_map"] or "")
-        self.recording_needs_emg = _as_bool("recording_needs_emg", p["recording_needs_emg"])
-        self.participant = _as_int("participant", p["participant"], 1)
-        self.series = _as_int_list("series", p["series"])
+        self.recording_needs_emg = p["recording_needs_emg"]
+        self.participant = p["participant"]
+        self.series = p["series"]
         if not self.series:
             raise ValueError("parameter 'series' is empty: give at least one series (e.g. [1])")
-        self.lift_numbers = _as_int_list("lifts", p["lifts"]) if p["lifts"] is not None else []
+        self.lift_numbers = p["lifts"] or []
         self.chunk_ms, self.max_chunk_ms = _chunk_lengths_ms(p["chunk_ms"], p["max_chunk_ms"])
-        self.scale_chunks = _as_bool("scale_chunks_with_speed", p["scale_chunks_with_speed"])
-        self.repeat = _as_int("repeat", p["repeat"], 0)
+        self.scale_chunks = p["scale_chunks_with_speed"]
+        self.repeat = p["repeat"]
         try:
-            speed = validate_speed(_as_float("speed", p["speed"]))
+            speed = validate_speed(p["speed"])
         except ValueError as e:
             raise ValueError(f"parameter 'speed': {e}") from None
-        self.start_paused = _as_bool("start_paused", p["start_paused"])
-        self.min_subscribers = _as_int("wait_for_subscribers", p["wait_for_subscribers"], 0)
+        self.start_paused = p["start_paused"]
+        self.min_subscribers = p["wait_for_subscribers"]
         self.wait_topics = [str(t) for t in (p["wait_for_topics"] or [])]
-        self.wait_timeout_s = _as_float("wait_timeout_s", p["wait_timeout_s"], 0.0)
-        self.exit_when_done = _as_bool("exit_when_done", p["exit_when_done"])
-        self.start_time_s = _as_float("start_time_s", p["start_time_s"])
-        self.publish_clock = _as_bool("publish_clock", p["publish_clock"])
-        self.ack_every = _as_int("ack_every_chunks", p["ack_every_chunks"], 1)
-        self.ack_timeout_s = _as_float("ack_timeout_s", p["ack_timeout_s"], 0.0)
-        diag_period_s = _as_float("diagnostics_period_s", p["diagnostics_period_s"], 0.0)
-        if diag_period_s <= 0:
-            raise ValueError(f"parameter 'diagnostics_period_s' must be > 0 s, got {diag_period_s}")
+        self.wait_timeout_s = p["wait_timeout_s"]
+        self.exit_when_done = p["exit_when_done"]
+        self.start_time_s = p["start_time_s"]
+        self.publish_clock = p["publish_clock"]
+        self.ack_every = p["ack_every_chunks"]
+        self.ack_timeout_s = p["ack_timeout_s"]
+        diag_period_s = p["diagnostics_period_s"]
 
         rec = self._load_recording()
         base = chunk_samples_for(self.chunk_ms, rec.eeg_rate_hz)
@@ -262,7 +235,7 @@ class ReplayNode(Node):
         self._all_pubs = list(by_topic.values())
         # the source's identity (every frame carries it) and its recent frames, for a restarted node
         self.stream_id = draw_stream_id()
-        self.history = FrameHistory(self.plan.eeg_rate_hz, _as_float("history_s", p["history_s"], 0.0))
+        self.history = FrameHistory(self.plan.eeg_rate_hz, p["history_s"])
         self._publish_lock = threading.Lock()  # the player's thread publishes; ~/resend, in the executor's, too
 
         # the streaming thread and its state
@@ -366,7 +339,7 @@ class ReplayNode(Node):
         for prm in params:
             if prm.name == "speed":
                 try:
-                    speed = validate_speed(_as_float("speed", prm.value))
+                    speed = validate_speed(coerce_value(_SPEED_SPEC, prm.value))
                 except ValueError as e:
                     return SetParametersResult(successful=False, reason=str(e))
                 self.player.set_speed(speed)

@@ -53,14 +53,14 @@ MIDPOINT_CHANNELS = ("Px2", "Py2", "Pz2", "Px3", "Py3", "Pz3")
 PARAMS = {
     "target_type": ("point", "type of copilot/target (the topic the arm follows; remap it to follow another): "
                     "'point' (geometry_msgs/PointStamped) or 'neuroframe_midpoint' (bci_interfaces/NeuroFrame "
-                    "with Px2..Pz3: the index-thumb midpoint of its last sample)"),
+                    "with Px2..Pz3: the index-thumb midpoint of its last sample)", {"choices": ("point", "neuroframe_midpoint")}),
     "use_hand": (True, "subscribe decoder/hand (bci_interfaces/HandEstimate): gripper aperture and source wall "
                  "time"),
     "use_true_hand": (True, "subscribe kinematics/true (bci_interfaces/NeuroFrame of recorded kinematics) for the "
                       "true-hand marker and path"),
     "map_file": ("", "JSON workspace map (WorkspaceMap.save); overrides the source_* parameters"),
     "map_fit_dataset": ("", "WAY-EEG-GAL folder to fit the map on (its map_fit_participant's lifts); '' = off"),
-    "map_fit_participant": (1, "participant whose lifts the map is fitted on"),
+    "map_fit_participant": (1, "participant whose lifts the map is fitted on", {"range": (1, 1000)}),
     "source_min_m": (DEFAULT_SOURCE_MIN_M, "m, way_eeg_gal range mapped into the box (after axes and yaw)"),
     "source_max_m": (DEFAULT_SOURCE_MAX_M, "m, upper end of that range"),
     "axes": (["x", "y", "z"], "signed source axis for base x, y, z (e.g. ['-y', 'x', 'z'])"),
@@ -68,53 +68,59 @@ PARAMS = {
     "box_min_m": (list(DEFAULT_BOX_MIN_M), "m, workspace box in panda_link0 (lower corner)"),
     "box_max_m": (list(DEFAULT_BOX_MAX_M), "m, workspace box in panda_link0 (upper corner)"),
     "uniform_scale": (True, "one scale for all axes (keeps shapes)"),
-    "max_scale": (1.0, "largest map scale (base m per source m)"),
+    "max_scale": (1.0, "largest map scale (base m per source m)", {"positive": True}),
     "clamp": (True, "clamp mapped targets into the box"),
     "grasp_point_m": (DEFAULT_GRASP_POINT_M, "m, way_eeg_gal: where the object is grasped (placed on the table)"),
-    "physics_timestep_s": (0.001, "s, MuJoCo step (1 kHz or finer)"),
+    "physics_timestep_s": (0.001, "s, MuJoCo step (1 kHz or finer)", {"positive": True, "range": (None, 0.01)}),
     "control_period_s": (0.01, "s, period of the timer that steps the physics up to now (the physics itself runs at "
-                         "physics_timestep_s; a shorter period costs the node more CPU)"),
-    "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)"),
+                         "physics_timestep_s; a shorter period costs the node more CPU)",
+                         {"positive": True, "range": (None, 1.0)}),
+    "max_lag_s": (0.5, "s, a simulation further behind the clock than this skips ahead (counted)", {"positive": True}),
     "clock": ("wall", "what the physics follows: 'wall' (the wall clock, or the ROS clock with use_sim_time) or "
               "'replay' (the replay's /clock, run on between its messages at the replay's measured speed: the arm "
-              "on the replay's timeline at any replay speed, its physics within max_physics_rtf)"),
+              "on the replay's timeline at any replay speed, its physics within max_physics_rtf)",
+              {"choices": ("wall", "replay")}),
     "max_physics_rtf": (2.0, "with clock 'replay': simulated seconds of physics per wall second at most; where the "
                         "replay runs faster the arm is placed on its planned path for the rest (no dynamics there; "
-                        "counted in time_skipped_s and physics_fraction)"),
+                        "counted in time_skipped_s and physics_fraction)", {"positive": True}),
     "clock_run_on_s": (3.0, "with clock 'replay': wall seconds the clock runs on past the replay's last /clock "
-                       "message (the last targets of a replay are carried out) before it holds"),
+                       "message (the last targets of a replay are carried out) before it holds", {"range": (0.0, None)}),
     "min_plan_interval_s": (0.02, "s, targets that come sooner than this after the last plan ended (a backlog, a "
                             "fast replay) are not each planned: the newest is, on the next control tick, and the "
-                            "others are counted as superseded"),
+                            "others are counted as superseded", {"range": (0.0, 10.0)}),
     "publish_rate_hz": (100.0, "Hz, /joint_states and /arm/ee_pose (sent by every k-th control tick, so at "
-                        "most 1 / control_period_s: the state changes only there)"),
-    "diagnostics_period_s": (1.0, "s, /diagnostics"),
-    "ik_tolerance_m": (1e-4, "m, IK convergence"),
-    "ik_reach_tolerance_m": (1e-3, "m, IK error above which a target is unreachable"),
-    "ik_max_iterations": (200, "IK iteration budget"),
-    "ik_damping": (1e-3, "damped least squares damping"),
-    "ik_orientation_gain": (0.5, "hand-pointing-down secondary task gain (0 = off)"),
-    "ik_posture_gain": (0.1, "null-space pull toward the posture"),
-    "target_period_s": (0.1, "s, expected time between targets (a target not stamped in the future is due then)"),
-    "waypoint_velocity_gain": (1.0, "0 = stop at each target, 1 = pass through with the stream's velocity"),
-    "limit_fraction": (0.9, "fraction of the joint velocity/acceleration limits planned with"),
-    "aperture_closed_m": (0.04, "m, index-thumb aperture that closes the gripper"),
-    "aperture_open_m": (0.10, "m, aperture that opens it fully"),
+                        "most 1 / control_period_s: the state changes only there)",
+                        {"positive": True, "range": (None, 10_000.0)}),
+    "diagnostics_period_s": (1.0, "s, /diagnostics", {"range": (0.01, 3600.0)}),
+    "ik_tolerance_m": (1e-4, "m, IK convergence", {"positive": True}),
+    "ik_reach_tolerance_m": (1e-3, "m, IK error above which a target is unreachable", {"positive": True}),
+    "ik_max_iterations": (200, "IK iteration budget", {"range": (1, 100_000)}),
+    "ik_damping": (1e-3, "damped least squares damping", {"positive": True}),
+    "ik_orientation_gain": (0.5, "hand-pointing-down secondary task gain (0 = off)", {"range": (0.0, None)}),
+    "ik_posture_gain": (0.1, "null-space pull toward the posture", {"range": (0.0, None)}),
+    "target_period_s": (0.1, "s, expected time between targets (a target not stamped in the future is due then)",
+                        {"positive": True}),
+    "waypoint_velocity_gain": (1.0, "0 = stop at each target, 1 = pass through with the stream's velocity",
+                               {"range": (0.0, 1.0)}),
+    "limit_fraction": (0.9, "fraction of the joint velocity/acceleration limits planned with",
+                       {"positive": True, "range": (None, 1.0)}),
+    "aperture_closed_m": (0.04, "m, index-thumb aperture that closes the gripper", {"range": (0.0, None)}),
+    "aperture_open_m": (0.10, "m, aperture that opens it fully", {"positive": True}),
     "grasp_point_from_dataset": (True, "with map_fit_dataset: the object is placed where its lifts grasp it (the "
                                  "mean index-thumb midpoint at first digit touch), not at grasp_point_m"),
     "publish_touch": (True, "publish robot/touch (bci_interfaces/NeuroFrame: grip_force_n, load_force_n, "
                       "object_height_m from the simulated finger contacts) on the EEG's sample clock, once "
                       "/trial/events has given it"),
-    "touch_rate_hz": (500.0, "Hz, robot/touch sample rate: the EEG's, whose sample indices it shares"),
+    "touch_rate_hz": (500.0, "Hz, robot/touch sample rate: the EEG's, whose sample indices it shares", {"positive": True}),
     "task_outcome": (True, "score each lift (reached, grasped, lifted, replaced, dropped) from the /trial/events "
                      "lift boundaries, on /diagnostics"),
     "reset_object_at_cue": (True, "at each lift's LED-on, put the object back home unless a finger touches it"),
     **THRESHOLD_PARAMS,
     "render_path": ("", "clip written while running (.mp4 or .gif), with a PNG still beside it; '' = off"),
     "render_label": ("", "text drawn in the clip's frames (the target source, e.g. 'decoder + copilot'); '' = none"),
-    "render_fps": (10.0, "frames per second of simulation time"),
-    "render_width": (480, "pixels"),
-    "render_height": (360, "pixels"),
+    "render_fps": (10.0, "frames per second of simulation time", {"positive": True, "range": (None, 1000.0)}),
+    "render_width": (480, "pixels", {"range": (16, 8192)}),
+    "render_height": (360, "pixels", {"range": (16, 8192)}),
 }
 
 
@@ -123,11 +129,24 @@ class MujocoSimNode(Node):
 
     def __init__(self):
         super().__init__("mujoco_sim_node")
-        values = declare_parameters(self, PARAMS)
+        values = declare_parameters(self, PARAMS)  # types, ranges and choices checked there, naming what was given
         P = values.__getitem__
         target_type = str(P("target_type"))
-        if target_type not in ("point", "neuroframe_midpoint"):
-            raise ValueError(f"parameter target_type is {target_type!r}; expected 'point' or 'neuroframe_midpoint'")
+        self._make_simulation(P)
+        self._init_state(P)
+        self._init_endpoints(P, target_type)
+        self._setup_task(P)
+        self._init_timer(P)
+        self._init_render(P)
+        topic = TOPICS["target"]
+        self.get_logger().info(
+            f"following {topic} ({target_type}); map {self.map.fitted_on or 'from parameters'}: scale "
+            f"{np.round(self.map.scale, 3).tolist()}, box {self.map.box_min_m.tolist()}..{self.map.box_max_m.tolist()} m "
+            f"in {BASE_FRAME}; physics {1.0 / self.sim.dt_s:.0f} Hz" + (f"; rendering to {self.render_path}"
+                                                                        if self.render_path else ""))
+
+    def _make_simulation(self, P) -> None:
+        """The workspace map, the scene, the IK and the simulation the parameters describe."""
         self.map, self.grasp_point_m = self._make_map(P)
         grasp, _ = self.map.apply(self.grasp_point_m)
         scene = SceneConfig(timestep_s=float(P("physics_timestep_s")), box_min_m=tuple(self.map.box_min_m),
@@ -140,20 +159,17 @@ class MujocoSimNode(Node):
                         limit_fraction=float(P("limit_fraction")), aperture_closed_m=float(P("aperture_closed_m")),
                         aperture_open_m=float(P("aperture_open_m")))
         self.sim = PandaSimulation(self.map, cfg)
+
+    def _init_state(self, P) -> None:
+        """The clock, planning and latency state the node keeps between messages."""
         self.max_lag_s = float(P("max_lag_s"))
         self.clock_mode = str(P("clock"))
-        if self.clock_mode not in ("wall", "replay"):
-            raise ValueError(f"parameter clock is {self.clock_mode!r}; expected 'wall' or 'replay'")
         self.max_physics_rtf = float(P("max_physics_rtf"))
-        if not self.max_physics_rtf > 0:
-            raise ValueError(f"parameter max_physics_rtf is {self.max_physics_rtf}; expected > 0")
         self.followed = FollowedClock(run_on_s=float(P("clock_run_on_s"))) if self.clock_mode == "replay" else None
         self._last_follow_mono: float | None = None
         self._physics_budget_s = self.max_lag_s  # simulated s of physics the replay clock may use now
         self._physics_s = 0.0  # simulated time stepped with physics (the rest, with clock 'replay', jumped)
         self.min_plan_interval_s = float(P("min_plan_interval_s"))
-        if self.min_plan_interval_s < 0:
-            raise ValueError(f"parameter min_plan_interval_s is {self.min_plan_interval_s}; expected >= 0 s")
         self._pending = None  # (point, frame_id, stamp_ns, receipt_wall_ns) of a target not planned yet
         self._last_plan_mono = -1e9
         #: hook: maps a target's stamp (ns) to the wall time (ns) its source published the data; filled
@@ -179,6 +195,8 @@ class MujocoSimNode(Node):
         self._last_warn_s: dict[str, float] = {}
         self._have_aperture = False
 
+    def _init_endpoints(self, P, target_type: str) -> None:
+        """Publishers, the stream gates and the subscriptions the target type and the options ask for."""
         self.matches = EndpointMatches()  # its endpoints' own matches, on /diagnostics (bci_common.matching)
         self.js_pub = self.matches.publisher(self, JointState, TOPICS["joint_states"], STATE_QOS)
         self._js_msg = None
@@ -210,11 +228,10 @@ class MujocoSimNode(Node):
             self.matches.subscription(self, NeuroFrame, TOPICS["kinematics"], self._on_true_frame, SIGNAL_QOS)
         if self.followed is not None:
             self.create_subscription(Clock, "/clock", self._on_clock, CLOCK_QOS)
-        self._setup_task(P)
+
+    def _init_timer(self, P) -> None:
+        """One control timer: it steps the physics, then sends the state every k-th tick."""
         control_period_s, rate_hz = float(P("control_period_s")), float(P("publish_rate_hz"))
-        if not control_period_s > 0 or not rate_hz > 0:
-            raise ValueError(f"parameters control_period_s ({control_period_s}) and publish_rate_hz ({rate_hz}) "
-                             "must be > 0")
         # one timer: the tick steps the physics and then sends the state it left, every k-th tick (a timer
         # of its own cost the node a second wake-up per period for the same state); on the node's clock as
         # the tick is (the replay's time with use_sim_time)
@@ -224,6 +241,8 @@ class MujocoSimNode(Node):
         # /diagnostics from the control tick, in the graph's quiet time (no timer of their own)
         self._diag = DiagnosticsCadence(float(P("diagnostics_period_s")))
 
+    def _init_render(self, P) -> None:
+        """The clip writer, when render_path asks for one."""
         self.renderer = self.writer = None
         self.render_path = str(P("render_path"))
         if self.render_path:
@@ -234,11 +253,6 @@ class MujocoSimNode(Node):
             self.writer = ClipWriter(self.render_path, fps=float(P("render_fps")))
             self._render_dt_s = 1.0 / float(P("render_fps"))
             self._next_frame_s = 0.0
-        self.get_logger().info(
-            f"following {topic} ({target_type}); map {self.map.fitted_on or 'from parameters'}: scale "
-            f"{np.round(self.map.scale, 3).tolist()}, box {self.map.box_min_m.tolist()}..{self.map.box_max_m.tolist()} m "
-            f"in {BASE_FRAME}; physics {1.0 / self.sim.dt_s:.0f} Hz" + (f"; rendering to {self.render_path}"
-                                                                        if self.render_path else ""))
 
     # --- set-up -------------------------------------------------------------------------------
     def _setup_task(self, P) -> None:
