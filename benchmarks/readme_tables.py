@@ -436,6 +436,30 @@ def render_grid_timing(doc: dict) -> list[str]:
                   "cores or a cluster).", ""]
 
 
+def render_inference(doc: dict) -> list[str]:
+    """The networks' CPU time per window on each inference runtime (``inference_benchmark.py``'s JSON)."""
+    meta = doc.get("meta", {})
+    ref = meta.get("machine_reference_ms") or {}
+    about = {"cpus": meta.get("cpus"), "machine": meta.get("machine"), "torch": meta.get("torch"),
+             "date": meta.get("when"), "load_avg": meta.get("load_average"),
+             "reference_forward_ms_before": ref.get("before"), "reference_forward_ms_after": ref.get("after")}
+    out = ["## Inference per window", "",
+           "CPU time of one window (process time, median over the rounds) of each network on each runtime, the "
+           "runtimes interleaved in one process on one thread; the nodes run ONNX Runtime by default (`runtime`).", ""]
+    out += _about(about, "python benchmarks/inference_benchmark.py")
+    batches = meta.get("batches") or sorted({r["batch"] for r in doc["rows"]})
+    out += ["| network | batch | ONNX Runtime ms | TorchScript ms | eager ms | TorchScript / ONNX |", "|---|---|---|---|---|---|"]
+    for r in doc["rows"]:
+        if r["batch"] in (batches[0], batches[-1]):
+            out.append(f"| {r['network']} | {r['batch']} | {r['onnx']['median_ms']:.2f} | {r['torchscript']['median_ms']:.2f} | "
+                       f"{r['eager']['median_ms']:.2f} | {r['torchscript_over_onnx']:.2f}x |")
+    for g in doc.get("graph_per_window", []):
+        if g["batch"] in (batches[0], batches[-1]):
+            out.append(f"| decoder + label model + critic | {g['batch']} | {g['onnx_ms']:.2f} | {g['torchscript_ms']:.2f} | "
+                       f"{g['eager_ms']:.2f} | {g['torchscript_over_onnx']:.2f}x |")
+    return out + [""]
+
+
 def _load(results_dir: Path, name: str) -> dict | None:
     f = results_dir / name
     return json.loads(f.read_text()) if f.is_file() else None
@@ -523,7 +547,8 @@ def render_results_page(results_dir: Path) -> str:
         lines += _about(task.get("machine", {}), "python -m mujoco_sim_node.task_eval --lifts test (and --decoder "
                         "with the EEG+EMG default decoder)")
         lines += render_task(task, _load(results_dir, "task_eval_emg.json"))
-    for name, fn in (("pipeline_benchmark.json", render_pipeline), ("pipeline_soak.json", render_soak),
+    for name, fn in (("inference.json", render_inference), ("pipeline_benchmark.json", render_pipeline),
+                     ("pipeline_soak.json", render_soak),
                      ("hosts_benchmark.json", render_hosts), ("grid_benchmark.json", render_grid_timing)):
         doc = _load(results_dir, name)
         if doc:

@@ -15,7 +15,7 @@ import collections
 import time
 from typing import Callable
 
-__all__ = ["FrameHistory", "EstimateHistory", "Resent"]
+__all__ = ["FrameHistory", "EstimateHistory", "Resent", "fill_resend_response"]
 
 
 class Resent(tuple):
@@ -113,3 +113,14 @@ class EstimateHistory:
             first = last if first is None else first
         not_held = 0 if oldest is None or oldest <= int(after_sample) + 1 else oldest - int(after_sample) - 1
         return Resent(sent, int(after_sample) + 1 if first is None else first, not_held)
+
+
+def fill_resend_response(response, result) -> str:
+    """A ``bci_interfaces/srv/Resend`` response from what :meth:`FrameHistory.resend` did; its message."""
+    response.success = result.not_held == 0
+    response.resent_from, response.samples_not_held, response.messages_resent = (result.first, result.not_held,
+                                                                                 result.messages)
+    response.message = (f"{result.messages} frames sent again from EEG sample {result.first}"
+                        + (f"; {result.not_held} samples before it no longer held (history_s)" if result.not_held
+                           else ""))
+    return response.message

@@ -25,6 +25,8 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
+from .traced import _Call  # fn(*inputs) as a module: what both the tracer and the exporter take
+
 __all__ = ["RUNTIMES", "ATOL", "onnx_unavailable", "default_runtime", "check_runtime", "OnnxFunction",
            "exported_for_inference", "prepare_for_inference", "prepare_eeg_emg"]
 
@@ -89,16 +91,6 @@ class OnnxFunction:
         return torch.from_numpy(self.session.run(None, feed)[0])
 
 
-class _Call(torch.nn.Module):
-    """``fn(*inputs)`` as a module, for the exporter (a method of a network, or a call with None)."""
-
-    def __init__(self, owner: torch.nn.Module, fn: Callable):
-        super().__init__()
-        self.owner = owner
-        self._fn = fn
-
-    def forward(self, *inputs):
-        return self._fn(*inputs)
 
 
 def _examples(example_shapes: Sequence[tuple], device) -> list[tuple]:

@@ -60,7 +60,7 @@ from eeg_source_node.lsl_inlet import (LslStreamError, Rechunker, StreamRequirem
                                        lsl_to_wall_offset_s, resolve_stream)
 from bci_common.graph import DATASET_FRAME, EVENT_CODES as _EVENT_CODES, EVENT_NAMES, SENSOR_CHANNELS, SIGNAL_TOPICS
 from bci_common.graph import TOPICS as GRAPH_TOPICS
-from bci_common.history import FrameHistory
+from bci_common.history import FrameHistory, fill_resend_response
 from bci_common.matching import EndpointMatches
 from bci_common.stream_lock import draw_stream_id
 from bci_common.ros_common import (EVENT_QOS, SIGNAL_PUB_QOS, STATE_QOS, array_to_neuroframe,
@@ -222,11 +222,8 @@ class LslSourceNode(Node):
         """Publish again every frame held from EEG sample ``from_sample`` on (a restarted node's missed ones)."""
         with self._publish_lock:
             r = self.history.resend(int(request.from_sample), lambda kind, msg: self.streams[kind]["pub"].publish(msg))
-        response.success = r.not_held == 0
-        response.resent_from, response.samples_not_held, response.messages_resent = r.first, r.not_held, r.messages
-        response.message = (f"{r.messages} frames sent again from EEG sample {r.first}"
-                            + (f"; {r.not_held} samples before it no longer held (history_s)" if r.not_held else ""))
-        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {response.message}")
+        said = fill_resend_response(response, r)
+        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {said}")
         return response
 
     def _srv_start(self, request, response):

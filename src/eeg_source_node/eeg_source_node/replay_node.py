@@ -92,7 +92,7 @@ from bci_data.dataset import WayEegGal
 from eeg_source_node.pacing import validate_speed
 from eeg_source_node.player import Player
 from bci_common.graph import SIGNAL_TOPICS, TOPICS as GRAPH_TOPICS
-from bci_common.history import FrameHistory
+from bci_common.history import FrameHistory, fill_resend_response
 from bci_common.matching import EndpointMatches
 from bci_common.parameters import coerce_value, parameter_specs
 from bci_common.stream_lock import draw_stream_id
@@ -328,11 +328,8 @@ class ReplayNode(Node):
         """Publish again every frame held from EEG sample ``from_sample`` on (a restarted node's missed ones)."""
         with self._publish_lock:
             r = self.history.resend(int(request.from_sample), lambda stream, msg: self.pubs[stream].publish(msg))
-        response.success = r.not_held == 0
-        response.resent_from, response.samples_not_held, response.messages_resent = r.first, r.not_held, r.messages
-        response.message = (f"{r.messages} frames sent again from EEG sample {r.first}"
-                            + (f"; {r.not_held} samples before it no longer held (history_s)" if r.not_held else ""))
-        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {response.message}")
+        said = fill_resend_response(response, r)
+        self.get_logger().info(f"~/resend from {int(request.from_sample)}: {said}")
         return response
 
     def _on_set_parameters(self, params):
