@@ -252,6 +252,7 @@ def sweep(args) -> int:
             (r for r in whole_rows if r["lossless"]), key=lambda r: r["speed"], default=whole_rows[0])
     meta = dict(machine=platform.node(), cpus=os.cpu_count(), load_1min_after=os.getloadavg()[0],
                 lifts=args.lifts, extra_args=args.extra, date=time.strftime("%Y-%m-%d %H:%M"),
+                command=" ".join(["python", "benchmarks/pipeline_benchmark.py", *sys.argv[1:]]),
                 reference_forward_ms_before=reference_before, reference_forward_ms_after=machine_reference_ms())
     whole_ok = [r["speed"] for r in whole_rows if r["lossless"]]
     out = dict(meta=meta, sweep=rows, lossless_max_speed=lossless_max, whole_standin=whole,

@@ -48,6 +48,10 @@ class RecentSet:
     def __contains__(self, item) -> bool:
         return item in self._items
 
+    def clear(self) -> None:
+        self._items.clear()
+        self._order.clear()
+
     def add(self, item) -> None:
         if item in self._items:
             return
