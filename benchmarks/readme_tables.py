@@ -497,8 +497,12 @@ def render_headline(results_dir: Path) -> str:
     pipe = _load(results_dir, "pipeline_benchmark.json")
     if pipe:
         one = next((r for r in pipe["sweep"] if r["speed"] == 1.0), None)
-        lines.append(f"- The graph on {pipe['meta'].get('cpus', 2)} CPUs: lossless to "
-                     f"{_f(pipe.get('whole_standin_lossless_max_speed'), '{:g}')}x on the whole stand-in"
+        whole_max = pipe.get("whole_standin_lossless_max_speed")
+        tried = ", ".join(f"{r['speed']:g}x" for r in pipe.get("whole_standin_runs", []))
+        whole = (f"lossless to {whole_max:g}x on the whole stand-in" if whole_max else
+                 f"lossless to {_f(pipe.get('lossless_max_speed'), '{:g}')}x on the lifts {pipe['meta'].get('lifts')}, "
+                 f"and not lossless on the whole stand-in at {tried} (points judged without their window)")
+        lines.append(f"- The graph on {pipe['meta'].get('cpus', 2)} CPUs: {whole}"
                      + (f"; at 1x a window's last sample reaches the joint command in {one['command_p50_ms']:.1f} ms "
                         f"(p50), {one['command_p99_ms']:.1f} ms (p99)." if one else "."))
     return "\n".join(lines).rstrip() + "\n"
