@@ -35,8 +35,13 @@ def checkpoints(tmp_path):
 
 def test_checkpoints_that_agree_pass(checkpoints):
     write, dec, cop = checkpoints
-    check_agreement(_cfg(write("d", dec), write("c", cop)), NODES)
-    check_agreement(_cfg(write("d", dec), write("c", cop), kind="lsl"), NODES)
+    d, c = write("d", dec), write("c", cop)
+    assert check_agreement(_cfg(d, c), NODES) is None
+    assert check_agreement(_cfg(d, c, kind="lsl"), NODES) is None
+    # the same files were read: one field of the copilot's changed, the same call refuses
+    write("c", dict(cop, decoder_id="other"))
+    with pytest.raises(CheckpointDisagreement, match="belongs to decoder other"):
+        check_agreement(_cfg(d, c), NODES)
 
 
 def test_each_disagreement_is_refused_naming_both_sides(checkpoints):
