@@ -1,13 +1,16 @@
 """The whole graph against the replay speed, and over an hour: what is lost, how late, at what cost.
 
-    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--whole | --whole-speeds 5,10,20]
+    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--repeat 5]
+                                            [--whole | --whole-speeds 5,10,20]
     python benchmarks/pipeline_benchmark.py --soak-minutes 60
 
 Sweep: one run of run_pipeline.py per speed factor on the embedded stand-in, every node running (source,
 decoder, copilot, simulator, and the monitor), each reported by the run itself (report.json): windows
 expected and decoded, points judged and unmatched, samples lost, latency from the source's publication
 of a window's last sample to the decoded point, the verdict and the joint command (p50/p99), the
-per-hop breakdown, and mean CPU (% of one core) of every node. The lossless maximum is the highest speed
+per-hop breakdown, and mean CPU (% of one core) of every node. With --repeat N each speed runs N times and
+its row is the run with the median p99 to the joint command, every run's latencies beside it (a shared
+VM's p99 swings from run to run). The lossless maximum is the highest speed
 at which every window was decoded and every point judged with its window. With --whole the whole
 stand-in (every series and lift of the participant) then goes through the graph at that speed; with
 --whole-speeds at each of those speeds, which finds the sustained lossless maximum (the twelve lifts fit
@@ -141,6 +144,24 @@ def figures(rep: dict, speed: float) -> dict:
         scheduling=(rep.get("scheduling") or {}).get("nodes"))
 
 
+#: The latencies whose every run a repeated sweep keeps beside the median run's.
+REPEATED = ("decoded_p50_ms", "decoded_p99_ms", "verdict_p50_ms", "verdict_p99_ms", "command_p50_ms", "command_p99_ms")
+
+
+def median_run(runs: list[dict]) -> dict:
+    """The figures of several runs at one speed as one row: the run whose p99 to the joint command is the
+    median (the lower one of an even count), every run's latencies beside it (``runs``, each key's list),
+    and lossless only where every run was."""
+    if len(runs) == 1:
+        return runs[0]
+    keyed = sorted(runs, key=lambda r: (r["command_p99_ms"] is None, r["command_p99_ms"] or 0.0))
+    row = dict(keyed[(len(keyed) - 1) // 2])
+    row["repeats"] = len(runs)
+    row["runs"] = {k: [r[k] for r in runs] for k in REPEATED + ("copilot_unmatched", "lossless", "cpu_steal_pct")}
+    row["lossless"] = all(r["lossless"] for r in runs)
+    return row
+
+
 def _fmt(v, spec="{:.1f}") -> str:
     try:
         return spec.format(float(v)) if v is not None and v == v else "n/a"
@@ -227,12 +248,16 @@ def sweep(args) -> int:
     work = args.out / "pipeline_benchmark_runs"
     rows = []
     for i, sp in enumerate(speeds, 1):
-        print(f"[{i}/{len(speeds)}] speed {sp:g}, lifts {args.lifts} ...", flush=True)
-        rep = run_graph(["--lifts", args.lifts, "--speed", f"{sp:g}", *args.extra], work / f"speed_{sp:g}", 3600)
-        rows.append(figures(rep, sp))
-        r = rows[-1]
-        print(f"    {r['windows_decoded']}/{r['windows_expected']} windows, {r['copilot_unmatched']} unmatched, "
-              f"command p99 {_fmt(r['command_p99_ms'])} ms, run {r['run_wall_s']:.0f} s", flush=True)
+        runs = []
+        for k in range(1, args.repeat + 1):
+            print(f"[{i}/{len(speeds)}] speed {sp:g}, lifts {args.lifts}"
+                  + (f", run {k}/{args.repeat}" if args.repeat > 1 else "") + " ...", flush=True)
+            name = f"speed_{sp:g}" + (f"_run{k}" if args.repeat > 1 else "")
+            runs.append(figures(run_graph(["--lifts", args.lifts, "--speed", f"{sp:g}", *args.extra], work / name, 3600), sp))
+            r = runs[-1]
+            print(f"    {r['windows_decoded']}/{r['windows_expected']} windows, {r['copilot_unmatched']} unmatched, "
+                  f"command p99 {_fmt(r['command_p99_ms'])} ms, run {r['run_wall_s']:.0f} s", flush=True)
+        rows.append(median_run(runs))
     ok = [r["speed"] for r in rows if r["lossless"] and r["speed"] > 0]
     lossless_max = max(ok) if ok else None
     whole = None
@@ -271,6 +296,11 @@ def sweep(args) -> int:
         tried = ", ".join(_fmt(r["speed"], "{:g}") + "x" for r in whole_rows)
         print(f"the whole stand-in: lossless up to {_fmt(out['whole_standin_lossless_max_speed'], '{:g}')}x "
               f"(tried {tried})")
+    for r in rows:
+        if r.get("repeats"):
+            print(f"{r['speed']:g}x over {r['repeats']} runs: p99 to the joint command "
+                  + ", ".join(_fmt(v) for v in r["runs"]["command_p99_ms"])
+                  + f" ms (median {_fmt(r['command_p99_ms'])})")
     first = rows[0]
     if first["breakdown"]:
         print(f"\nper hop at {first['speed']:g}x (p50 / p99 ms):")
@@ -310,19 +340,16 @@ def latency_over_time(hops_csv: Path, bin_s: float = 120.0) -> list[list[float]]
     return out
 
 
-def soak(args) -> int:
-    minutes = float(args.soak_minutes)
-    reference_before = machine_reference_ms()
-    print(f"soak: the replay looping at 1x for {minutes:g} min (every node; machine reference "
-          f"{_fmt(reference_before, '{:.2f}')} ms) ...", flush=True)
-    rep = run_graph(["--lifts", args.lifts, "--speed", "1", "--set", "source.repeat=0",
-                     "--duration", f"{minutes * 60:g}", *args.extra], args.out / "pipeline_soak_run",
-                    minutes * 60 + 900)
+def soak_figures(rep: dict, minutes: float, hops_csv: Path, reference_before: float | None,
+                 reference_after: float | None) -> dict:
+    """The soak's JSON from its run's report: every process's RSS (the nodes' and the runner's own, the
+    monitor) as the means over the first and the last ten minutes (a third of a shorter run), their
+    growth, the simulator's bounded state, the steal time and the verdict's latency over the run."""
     window_s = min(600.0, minutes * 60 / 3)
     nodes = {}
     for name, r in (rep.get("resources") or {}).items():
         tl = r.get("rss_timeline_mib") or []
-        if not tl or name not in NODES:  # (the monitor keeps every point it saw for the report: it grows)
+        if not tl or name not in CPU_COLUMNS:
             continue
         end = tl[-1][0]
         first = [m for t, m in tl if t <= tl[0][0] + window_s]
@@ -331,12 +358,26 @@ def soak(args) -> int:
         nodes[name] = dict(rss_first_mib=f, rss_last_mib=la, growth_pct=100 * (la - f) / f,
                            within_5pct=abs(la - f) <= 0.05 * f, rss_max_mib=r["rss_max_mib"], cpu_mean_pct=r["cpu_mean_pct"])
     sim = (rep.get("diagnostics") or {}).get("mujoco_sim_node", {})
-    out = dict(meta=dict(machine=platform.node(), cpus=os.cpu_count(), minutes=minutes, window_s=window_s,
-                         date=time.strftime("%Y-%m-%d %H:%M"), reference_forward_ms_before=reference_before,
-                         reference_forward_ms_after=machine_reference_ms()),
-               nodes=nodes, run=figures(rep, 1.0), sim_diagnostics=sim,
-               cpu_steal_timeline=rep.get("_steal_timeline") or [],
-               verdict_latency_by_minute=latency_over_time(args.out / "pipeline_soak_run" / "hops.csv"))
+    return dict(meta=dict(machine=platform.node(), cpus=os.cpu_count(), minutes=minutes, window_s=window_s,
+                          date=time.strftime("%Y-%m-%d %H:%M"), reference_forward_ms_before=reference_before,
+                          reference_forward_ms_after=reference_after),
+                nodes=nodes, run=figures(rep, 1.0), sim_diagnostics=sim,
+                cpu_steal_timeline=rep.get("_steal_timeline") or [],
+                verdict_latency_by_minute=latency_over_time(hops_csv))
+
+
+def soak(args) -> int:
+    minutes = float(args.soak_minutes)
+    reference_before = machine_reference_ms()
+    print(f"soak: the replay looping at 1x for {minutes:g} min (every node; machine reference "
+          f"{_fmt(reference_before, '{:.2f}')} ms) ...", flush=True)
+    rep = run_graph(["--lifts", args.lifts, "--speed", "1", "--set", "source.repeat=0",
+                     "--duration", f"{minutes * 60:g}", *args.extra], args.out / "pipeline_soak_run",
+                    minutes * 60 + 900)
+    out = soak_figures(rep, minutes, args.out / "pipeline_soak_run" / "hops.csv", reference_before,
+                       machine_reference_ms())
+    nodes = out["nodes"]
+    window_s = out["meta"]["window_s"]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "pipeline_soak.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
@@ -396,10 +437,15 @@ def main(argv=None) -> int:
     ap.add_argument("--whole-series", default="1,2,3", help="series of the whole stand-in")
     ap.add_argument("--whole-speeds", help="the whole stand-in at each of these speeds (comma-separated) instead "
                                            "of at the lossless maximum only: its sustained lossless maximum")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs per speed of the sweep; a row is the run with the median p99 to the joint command, "
+                         "every run's latencies beside it")
     ap.add_argument("--soak-minutes", type=float, help="run the soak instead of the sweep")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     ap.add_argument("extra", nargs="*", help="more run_pipeline.py arguments (after --)")
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
     return soak(args) if args.soak_minutes else sweep(args)
 
 

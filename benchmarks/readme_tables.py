@@ -363,11 +363,18 @@ def render_pipeline(doc: dict) -> list[str]:
     out += ["| run | windows decoded | without verdict | unmatched | EEG samples lost | -> decoded | -> verdict | "
             "-> joint command | CPU % source/decoder/copilot/sim/monitor | CPU steal % | arm: RTF, physics, lead |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    out += [_speed_row(r, f"{r['speed']:g}x, lifts {meta.get('lifts', '1-12')}") for r in doc["sweep"]]
+    out += [_speed_row(r, f"{r['speed']:g}x, lifts {meta.get('lifts', '1-12')}"
+                       + (f" (median of {r['repeats']} runs)" if r.get("repeats") else "")) for r in doc["sweep"]]
     out += [_speed_row(r, f"{r['speed']:g}x, the whole stand-in") for r in doc.get("whole_standin_runs", [])]
     out += ["", f"- Lossless (every window decoded, every point judged with its window, no sample lost) up to "
             f"{_f(doc.get('lossless_max_speed'), '{:g}')}x on the lifts {meta.get('lifts', '1-12')} and up to "
             f"{_f(doc.get('whole_standin_lossless_max_speed'), '{:g}')}x on the whole stand-in."]
+    for r in doc["sweep"]:
+        if r.get("repeats"):
+            runs = ", ".join(_f(v, "{:.1f}") for v in r["runs"]["command_p99_ms"])
+            out.append(f"- {r['speed']:g}x, {r['repeats']} runs: p99 to the joint command {runs} ms; the row is the run "
+                       f"with the median, {_f(r['command_p99_ms'], '{:.1f}')} ms; "
+                       f"{sum(bool(v) for v in r['runs']['lossless'])} of {r['repeats']} runs lossless.")
     one = next((r for r in doc["sweep"] if r["speed"] == 1.0), None)
     if one and one.get("breakdown"):
         hops = ", ".join(f"{name} {_f(one['breakdown'][k]['p50_ms'], '{:.2f}')} / {_f(one['breakdown'][k]['p99_ms'], '{:.2f}')}"
@@ -504,7 +511,8 @@ def render_headline(results_dir: Path) -> str:
                  f"and not lossless on the whole stand-in at {tried} (points judged without their window)")
         lines.append(f"- The graph on {pipe['meta'].get('cpus', 2)} CPUs: {whole}"
                      + (f"; at 1x a window's last sample reaches the joint command in {one['command_p50_ms']:.1f} ms "
-                        f"(p50), {one['command_p99_ms']:.1f} ms (p99)." if one else "."))
+                        f"(p50), {one['command_p99_ms']:.1f} ms (p99"
+                        + (f", the median of {one['repeats']} runs" if one.get("repeats") else "") + ")." if one else "."))
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -54,3 +54,51 @@ def test_latency_over_time_bins_the_verdicts_by_when_their_window_was_published(
     assert bins[0][1] == pytest.approx(10.0) and bins[1][2] == pytest.approx(10.0)
     assert bins[2][1] == pytest.approx(40.0)
     assert pb.latency_over_time(tmp_path / "missing.csv") == []
+
+
+def _run_figures(p99: float, lossless: bool = True) -> dict:
+    row = {k: p99 / 2 for k in pb.REPEATED}
+    row.update(command_p99_ms=p99, copilot_unmatched=0 if lossless else 3, lossless=lossless, cpu_steal_pct=1.0,
+               speed=1.0)
+    return row
+
+
+def test_repeated_runs_are_reported_as_the_median_run_with_every_run_beside_it():
+    runs = [_run_figures(v) for v in (9.0, 4.0, 12.0, 5.0, 6.0)]
+    row = pb.median_run(runs)
+    assert row["command_p99_ms"] == 6.0 and row["repeats"] == 5
+    assert row["runs"]["command_p99_ms"] == [9.0, 4.0, 12.0, 5.0, 6.0]  # in the order they ran
+    assert row["lossless"]
+    # one run with losses makes the row lossy, whichever run is the median
+    assert not pb.median_run([_run_figures(4.0), _run_figures(5.0, lossless=False), _run_figures(6.0)])["lossless"]
+    # an even count takes the lower median; a single run is itself
+    assert pb.median_run([_run_figures(8.0), _run_figures(3.0)])["command_p99_ms"] == 3.0
+    one = _run_figures(7.0)
+    assert pb.median_run([one]) is one
+
+
+def test_a_repeat_below_one_is_refused(capsys):
+    with pytest.raises(SystemExit) as e:
+        pb.main(["--repeat", "0"])
+    assert e.value.code == 2 and "--repeat must be at least 1" in capsys.readouterr().err
+
+
+def test_the_soak_reports_every_process_the_runner_included(tmp_path):
+    def timeline(start_mib, end_mib):  # one sample a minute over 30 minutes
+        return [[60.0 * i, start_mib + (end_mib - start_mib) * i / 30] for i in range(31)]
+
+    resources = {name: dict(rss_timeline_mib=timeline(100.0, 100.0), rss_max_mib=101.0, cpu_mean_pct=10.0)
+                 for name in pb.NODES}
+    resources["monitor"] = dict(rss_timeline_mib=timeline(200.0, 260.0), rss_max_mib=261.0, cpu_mean_pct=5.0)
+    rep = dict(resources=resources, diagnostics={}, _steal_timeline=[], _command_exit=0, _command_wall_s=1800.0,
+               wall_time_s=1800.0, arm={},
+               counts=dict(windows_expected=10, windows_decoded=10, verdicts=10, eeg_samples=5000),
+               losses=dict(copilot_unmatched=0, eeg_samples_lost=0),
+               latency={k: dict(p50_ms=1.0, p99_ms=2.0) for k in ("source_to_decoder", "source_to_copilot",
+                                                                   "source_to_joint_command")})
+    out = pb.soak_figures(rep, 30.0, tmp_path / "hops.csv", 1.0, 1.1)
+    assert set(out["nodes"]) == set(pb.CPU_COLUMNS)  # the runner's own process (the monitor) as well
+    assert out["nodes"]["source"]["within_5pct"] and out["nodes"]["source"]["growth_pct"] == pytest.approx(0.0)
+    mon = out["nodes"]["monitor"]  # means over the first and the last ten minutes: 210 -> 250 MiB
+    assert mon["rss_first_mib"] == pytest.approx(210.0) and mon["rss_last_mib"] == pytest.approx(250.0)
+    assert not mon["within_5pct"]

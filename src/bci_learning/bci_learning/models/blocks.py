@@ -142,7 +142,7 @@ def mean_pool_time(x: torch.Tensor, pool_length: int) -> torch.Tensor:
         return x
     end = (int(x.shape[-1]) // p) * p  # an int: a constant of a trace (a network's window length is fixed)
     if torch.onnx.is_in_onnx_export():  # one AveragePool node instead of p strided slices and their sums
-        return nn.functional.avg_pool2d(x if end == int(x.shape[-1]) else x[..., :end], (1, p))
+        return nn.functional.avg_pool2d(x, (1, p))  # (which drops a partial last run itself)
     acc = x[..., 0:end:p]
     for i in range(1, p):
         acc = acc + x[..., i:end:p]
