@@ -83,6 +83,28 @@ def test_copilot_label_model_and_critic_on_onnx_runtime_give_pytorchs_outputs(n_
     _assert_equal_outputs(embed, critic.embed, lambda b: (torch.randn(b, 32 + n_emg, 250, generator=gen),))
 
 
+@pytest.mark.parametrize("overrides, channels_last", [
+    (dict(), True),  # the default sizes (their own tests above), here on short windows: 60 -> 15 -> 7 tokens
+    (dict(branch_kernels=(3,), kernel_length_time=5, pool_length=3), True),  # one branch, a pooling remainder
+    (dict(input_pool_length=1, branch_kernels=(5, 7), n_filters_fusion=8), True),  # the input rate kept
+    (dict(multi_conv_activation="none"), False),  # no ELU: the convolutions as they are
+    (dict(input_pool_length=1, n_samples=250), False),  # a banded matrix dearer than the convolutions
+    (dict(separable=True), False),
+], ids=["default-short", "one-branch", "no-input-pool", "linear", "full-rate", "separable"])
+def test_every_cnn_attention_variant_exports_pytorchs_function(overrides, channels_last):
+    from bci_learning.models import build_model
+    from bci_learning.models.exported import exportable_front
+
+    torch.manual_seed(0)
+    n = overrides.pop("n_samples", 60)
+    net = _with_trained_statistics(build_model(**model_config("cnn_attention", n_samples=n, **overrides)), seed=5)
+    assert exportable_front(net.eeg_multi_conv, n) is channels_last
+    fn, used = prepare_eeg_emg(net, 32, 0, n, "onnx", log=pytest.fail)
+    assert used == "onnx"
+    gen = torch.Generator().manual_seed(6)
+    _assert_equal_outputs(fn, lambda eeg: net(eeg, None), lambda b: (torch.randn(b, 32, n, generator=gen) * 3.0,))
+
+
 class _ExportsSomethingElse(torch.nn.Module):
     """A network whose ONNX graph computes something else than its PyTorch forward pass."""
 

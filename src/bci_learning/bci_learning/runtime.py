@@ -8,10 +8,11 @@ optimisation (batch norm folded into the convolutions, fused kernels, a blocked 
 batch axis free. The export is checked before it is used: on batches of 1, 2, 5 and 16 random windows
 its outputs must equal the PyTorch network's within :data:`ATOL` (absolute), or the network falls back,
 to TorchScript (:mod:`bci_learning.traced`) and then to eager PyTorch, with one line to ``log`` saying
-why. The networks' blocks export an equivalent graph that ONNX Runtime runs faster (see
-``bci_learning.models.blocks``: the pooling as one ``AveragePool``, the ELU through a vectorised
-exponential, the attention with its shapes fixed but for the batch); the PyTorch forward pass, the
-checkpoints and the training are those of the eager network.
+why. The networks export an equivalent graph that ONNX Runtime runs faster (``bci_learning.models.exported``:
+the CNN-attention network's convolutions, BatchNorms, squeeze-and-excitation and embedding as a few matrix
+products, channels last; ``bci_learning.models.blocks``: the pooling as one ``AveragePool``, the ELU
+through a vectorised exponential, the attention with its shapes fixed but for the batch); the PyTorch
+forward pass, the checkpoints and the training are those of the eager network.
 
 Runtimes (a node's ``runtime`` parameter): ``onnx`` (needs the ``onnxruntime`` and ``onnx`` packages, a
 CPU device), ``torchscript`` (traced and frozen) and ``eager``.

@@ -14,6 +14,7 @@ from .blocks import (
     SinusoidalPositionalEncoding,
     check_window_fits,
 )
+from .exported import channels_last_eeg_front, channels_last_se, embedded_tokens, exportable_front
 
 
 class CNNAttention(DecoderNet):
@@ -185,6 +186,20 @@ class CNNAttention(DecoderNet):
             ``(B, n_outputs)``.
         """
         self.check_inputs(eeg, emg)
+        if torch.onnx.is_in_onnx_export() and exportable_front(self.eeg_multi_conv, int(eeg.shape[2])):
+            x = self._exported_tokens(eeg, emg)  # (B, L, D): the same, as matrix products (models.exported)
+        else:
+            x = self._tokens(eeg, emg)  # (B, L, D)
+        if self.positional_encoding is not None:
+            x = self.positional_encoding(x)  # (B, L, D)
+        if self.attention is not None:
+            x = self.attention(x)  # (B, L, D)
+        x = self.norm(x.mean(dim=1))  # (B, D)
+        x = self.drop(nn.functional.elu(self.fc_hidden(x)))  # (B, n_hidden)
+        return self.fc_out(x)  # (B, n_outputs)
+
+    def _tokens(self, eeg: torch.Tensor, emg: torch.Tensor | None) -> torch.Tensor:
+        """The windows as tokens ``(B, L, D)``: multi-convolution, squeeze-and-excitation, embedding."""
         x = self.eeg_multi_conv(eeg.unsqueeze(1))  # (B, F_fusion, E_eeg, L)
         if self.eeg_se is not None:
             x = self.eeg_se(x)  # (B, F_fusion, E_eeg, L)
@@ -194,11 +209,17 @@ class CNNAttention(DecoderNet):
                 m = self.emg_se(m)  # (B, F_fusion, E_emg, L)
             x = torch.cat([x, m], dim=2)  # (B, F_fusion, E_eeg + E_emg, L)
         x = self.embedding(x)[:, :, 0]  # (B, D, L) (an index, not squeeze(): no branch on a shape in an export)
-        x = x.transpose(1, 2)  # (B, L, D): one token per time step
-        if self.positional_encoding is not None:
-            x = self.positional_encoding(x)  # (B, L, D)
-        if self.attention is not None:
-            x = self.attention(x)  # (B, L, D)
-        x = self.norm(x.mean(dim=1))  # (B, D)
-        x = self.drop(nn.functional.elu(self.fc_hidden(x)))  # (B, n_hidden)
-        return self.fc_out(x)  # (B, n_outputs)
+        return x.transpose(1, 2)  # (B, L, D): one token per time step
+
+    def _exported_tokens(self, eeg: torch.Tensor, emg: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`_tokens` in eval mode as an export records it: channels last, matrix products
+        (:mod:`bci_learning.models.exported`); the EMG block (strided) as it is, then channels last."""
+        x = channels_last_eeg_front(self.eeg_multi_conv, eeg.unsqueeze(1))  # (B, E_eeg, L, F_fusion)
+        if self.eeg_se is not None:
+            x = channels_last_se(self.eeg_se, x)  # (B, E_eeg, L, F_fusion)
+        if self.emg_multi_conv is not None:
+            m = self.emg_multi_conv(emg.unsqueeze(1))  # (B, F_fusion, E_emg, L)
+            if self.emg_se is not None:
+                m = self.emg_se(m)  # (B, F_fusion, E_emg, L)
+            x = torch.cat([x, m.permute(0, 2, 3, 1)], dim=1)  # (B, E_eeg + E_emg, L, F_fusion)
+        return embedded_tokens(self.embedding, x)  # (B, L, D)
