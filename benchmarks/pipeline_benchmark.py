@@ -1,6 +1,6 @@
 """The whole graph against the replay speed, and over an hour: what is lost, how late, at what cost.
 
-    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--repeat 5]
+    python benchmarks/pipeline_benchmark.py [--speeds 1,5,10,20,50,100] [--lifts 1-12] [--repeat 5 [--repeat-speeds 1]]
                                             [--whole | --whole-speeds 5,10,20]
     python benchmarks/pipeline_benchmark.py --soak-minutes 60
 
@@ -247,12 +247,14 @@ def sweep(args) -> int:
           flush=True)
     work = args.out / "pipeline_benchmark_runs"
     rows = []
+    repeated = set(speeds if args.repeat_speeds is None else [float(s) for s in args.repeat_speeds.split(",")])
     for i, sp in enumerate(speeds, 1):
         runs = []
-        for k in range(1, args.repeat + 1):
+        n_runs = args.repeat if sp in repeated else 1
+        for k in range(1, n_runs + 1):
             print(f"[{i}/{len(speeds)}] speed {sp:g}, lifts {args.lifts}"
-                  + (f", run {k}/{args.repeat}" if args.repeat > 1 else "") + " ...", flush=True)
-            name = f"speed_{sp:g}" + (f"_run{k}" if args.repeat > 1 else "")
+                  + (f", run {k}/{n_runs}" if n_runs > 1 else "") + " ...", flush=True)
+            name = f"speed_{sp:g}" + (f"_run{k}" if n_runs > 1 else "")
             runs.append(figures(run_graph(["--lifts", args.lifts, "--speed", f"{sp:g}", *args.extra], work / name, 3600), sp))
             r = runs[-1]
             print(f"    {r['windows_decoded']}/{r['windows_expected']} windows, {r['copilot_unmatched']} unmatched, "
@@ -440,6 +442,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="runs per speed of the sweep; a row is the run with the median p99 to the joint command, "
                          "every run's latencies beside it")
+    ap.add_argument("--repeat-speeds", help="the speeds (comma-separated) that --repeat applies to (default: every one)")
     ap.add_argument("--soak-minutes", type=float, help="run the soak instead of the sweep")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     ap.add_argument("extra", nargs="*", help="more run_pipeline.py arguments (after --)")
