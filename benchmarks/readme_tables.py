@@ -366,9 +366,12 @@ def render_pipeline(doc: dict) -> list[str]:
     out += [_speed_row(r, f"{r['speed']:g}x, lifts {meta.get('lifts', '1-12')}"
                        + (f" (median of {r['repeats']} runs)" if r.get("repeats") else "")) for r in doc["sweep"]]
     out += [_speed_row(r, f"{r['speed']:g}x, the whole stand-in") for r in doc.get("whole_standin_runs", [])]
+    whole_max = doc.get("whole_standin_lossless_max_speed")
+    tried = ", ".join(f"{r['speed']:g}x" for r in doc.get("whole_standin_runs", []))
     out += ["", f"- Lossless (every window decoded, every point judged with its window, no sample lost) up to "
-            f"{_f(doc.get('lossless_max_speed'), '{:g}')}x on the lifts {meta.get('lifts', '1-12')} and up to "
-            f"{_f(doc.get('whole_standin_lossless_max_speed'), '{:g}')}x on the whole stand-in."]
+            f"{_f(doc.get('lossless_max_speed'), '{:g}')}x on the lifts {meta.get('lifts', '1-12')}; "
+            + (f"up to {whole_max:g}x on the whole stand-in." if whole_max else
+               f"on the whole stand-in at none of the speeds tried ({tried or 'none'}).")]
     for r in doc["sweep"]:
         if r.get("repeats"):
             runs = ", ".join(_f(v, "{:.1f}") for v in r["runs"]["command_p99_ms"])
