@@ -214,9 +214,11 @@ class ElectrodeSqueezeExcitation(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # x: (B, F, E, L)
-        summary = x.mean(dim=(1, 3))  # (B, E)
-        gains = torch.sigmoid(self.fc_excite(torch.relu(self.fc_squeeze(summary))))  # (B, E)
-        return x * gains[:, None, :, None]  # (B, F, E, L)
+        return x * self.gains(x.mean(dim=(1, 3)))[:, None, :, None]  # (B, F, E, L)
+
+    def gains(self, summary: torch.Tensor) -> torch.Tensor:
+        """Per-electrode gains in (0, 1) ``(B, E)`` from the electrodes' mean feature maps ``(B, E)``."""
+        return torch.sigmoid(self.fc_excite(torch.relu(self.fc_squeeze(summary))))
 
 
 class MultiConvBlock(nn.Module):

@@ -43,41 +43,49 @@ def _affine(bn: nn.BatchNorm2d) -> tuple[np.ndarray, np.ndarray]:
     return a, b - mean * a
 
 
-def front_weights(block) -> dict:
-    """The matrices of :func:`channels_last_eeg_front` for a pooled-input ``MultiConvBlock`` (float64).
+def front_matrices(block, n_time: int) -> dict:
+    """The matrices of :func:`channels_last_eeg_front` for a pooled-input ``MultiConvBlock`` and a window of
+    ``n_time`` pooled samples (float64).
 
-    Returns a dict: ``kernel`` (k, F_out) and ``bias`` (F_out,) of the combined convolution (k = k_t + k_p
-    - 1), ``edge_kernels`` (2 h, k, F_out) and ``edge_bias`` (2 h, F_out) of its first and last h = (k_p -
-    1) / 2 output samples, ``fusion`` (F_out, F_fusion) and ``fusion_bias`` (F_fusion,), and ``pad``,
-    the input samples of zero padding on each side (k - 1) / 2.
+    Returns a dict: ``banded`` ``(n_time, n_time * F_out)``, column ``t * F_out + o`` the combined kernel of
+    output sample t and filter o over the input samples (zero beyond its reach), ``bias`` ``(n_time,
+    F_out)``, ``fusion`` ``(F_out, F_fusion)`` and ``fusion_bias`` ``(F_fusion,)``.
     """
     conv = block.conv_time.weight.detach().double().numpy()[:, 0, 0, :]  # (F_time, k_t)
     a_t, b_t = _affine(block.bn_time)
     par = np.concatenate([np.pad(br.weight.detach().double().numpy()[:, :, 0, :], ((0, 0), (0, 0), pad))
                           for br, pad in zip(block.branches, block.branch_kernel_padding)])  # (F_out, F_time, k_p)
     a_b, b_b = _affine(block.bn_branches)
-    k_t, k_p = conv.shape[1], par.shape[2]
-    h_p = (k_p - 1) // 2
-    k = k_t + k_p - 1
-    # kernel of output sample t over the input samples t - (k-1)/2 ... t + (k-1)/2, the intermediate's
-    # samples t + i - h_p (i < k_p) counted only where `keep` (inside the window)
+    (n_out, _, k_p), k_t = par.shape, conv.shape[1]
+    h_p, k = (k_p - 1) // 2, k_t + k_p - 1
+    pad = (k - 1) // 2
     scaled = par * a_t[None, :, None]  # (F_out, F_time, k_p)
+    kernels: dict = {}
 
     def kernel(keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        w = np.zeros((k, par.shape[0]))
-        for i in np.flatnonzero(keep):
-            w[i:i + k_t] += (scaled[:, :, i] @ conv).T  # (k_t, F_out)
-        bias = (par[:, :, keep].sum(axis=2) * b_t[None, :]).sum(axis=1)  # (F_out,)
-        return w * a_b[None, :], bias * a_b + b_b
+        """The kernel (k, F_out) and bias of an output sample over the input samples t - pad ... t + pad,
+        the intermediate's samples t + i - h_p (i < k_p) counted only where `keep` (inside the window:
+        the parallel convolutions' zero padding)."""
+        key = keep.tobytes()
+        if key not in kernels:
+            w = np.zeros((k, n_out))
+            for i in np.flatnonzero(keep):
+                w[i:i + k_t] += (scaled[:, :, i] @ conv).T  # (k_t, F_out)
+            bias = (par[:, :, keep].sum(axis=2) * b_t[None, :]).sum(axis=1)  # (F_out,)
+            kernels[key] = (w * a_b[None, :], bias * a_b + b_b)
+        return kernels[key]
 
-    inner, inner_bias = kernel(np.ones(k_p, dtype=bool))
-    edges = [kernel(np.arange(k_p) - h_p + t >= 0) for t in range(h_p)]  # the first h_p samples
-    edges += [kernel(np.arange(k_p) - h_p + t < h_p) for t in range(h_p)]  # the last h_p (t = offset from end - h_p)
+    banded = np.zeros((n_time, n_time, n_out))  # (input sample, output sample, filter)
+    bias = np.zeros((n_time, n_out))
+    for t in range(n_time):
+        inside = t + np.arange(k_p) - h_p
+        kt, bias[t] = kernel((inside >= 0) & (inside < n_time))
+        lo, hi = max(0, t - pad), min(n_time, t - pad + k)
+        banded[lo:hi, t] = kt[lo - (t - pad):hi - (t - pad)]
     fusion = block.conv_fusion.weight.detach().double().numpy()[:, :, 0, 0]  # (F_fusion, F_out)
     a_f, b_f = _affine(block.bn_fusion)
-    return dict(kernel=inner, bias=inner_bias, edge_kernels=np.stack([e[0] for e in edges]),
-                edge_bias=np.stack([e[1] for e in edges]), fusion=(fusion * a_f[:, None]).T,
-                fusion_bias=-fusion.sum(axis=1) * a_f + b_f, pad=(k - 1) // 2, half=h_p)
+    return dict(banded=banded.reshape(n_time, n_time * n_out), bias=bias, fusion=(fusion * a_f[:, None]).T,
+                fusion_bias=-fusion.sum(axis=1) * a_f + b_f)
 
 
 def exportable_front(block, n_samples: int) -> bool:
@@ -100,40 +108,17 @@ def _elu_plus_one(x: torch.Tensor) -> torch.Tensor:
     return torch.relu(x) + torch.exp(torch.clamp(x, max=0.0))
 
 
-def banded_matrix(w: dict, n_time: int) -> np.ndarray:
-    """The combined convolution of ``front_weights`` as one matrix over a window of ``n_time`` pooled
-    samples: ``(n_time, n_time * F_out)``, column ``t * F_out + o`` the kernel of output sample t and
-    filter o (its own kernel at the edges), zero beyond its reach."""
-    kernel, edges, half, pad = w["kernel"], w["edge_kernels"], w["half"], w["pad"]
-    k, n_out = kernel.shape
-    m = np.zeros((n_time, n_time, n_out))  # (input sample, output sample, filter)
-    for t in range(n_time):
-        kt = edges[t] if t < half else edges[half + t - (n_time - half)] if t >= n_time - half else kernel
-        lo, hi = max(0, t - pad), min(n_time, t - pad + k)
-        m[lo:hi, t] = kt[lo - (t - pad):hi - (t - pad)]
-    return m.reshape(n_time, n_time * n_out)
-
-
-def banded_bias(w: dict, n_time: int) -> np.ndarray:
-    """The bias of each output sample and filter of :func:`banded_matrix`: ``(n_time, F_out)``."""
-    half = w["half"]
-    b = np.tile(w["bias"], (n_time, 1))
-    b[:half], b[n_time - half:] = w["edge_bias"][:half], w["edge_bias"][half:]
-    return b
-
-
 def channels_last_eeg_front(block, x: torch.Tensor) -> torch.Tensor:
     """``block(x)`` (a pooled-input ``MultiConvBlock`` in eval mode, see :func:`exportable_front`) for x
     ``(B, 1, E, T)``, returned channels last: ``(B, E, L, F_fusion)``."""
     from .blocks import mean_pool_time
 
-    w = front_weights(block)
     x = mean_pool_time(x, block.input_pool_length)[:, 0]  # (B, E, T1)
     n_el, n_time = int(x.shape[1]), int(x.shape[2])
-    n_out = w["kernel"].shape[1]
+    w = front_matrices(block, n_time)
     # the long, the parallel convolutions and their BatchNorms: one product with a banded matrix
-    y = torch.matmul(x, _constant(banded_matrix(w, n_time)))  # (B, E, T1 * F_out)
-    y = y.reshape(-1, n_el, n_time, n_out) + _constant(banded_bias(w, n_time))  # (B, E, T1, F_out)
+    y = torch.matmul(x, _constant(w["banded"]))  # (B, E, T1 * F_out)
+    y = y.reshape(-1, n_el, n_time, w["bias"].shape[1]) + _constant(w["bias"])  # (B, E, T1, F_out)
     y = torch.matmul(_elu_plus_one(y), _constant(w["fusion"])) + _constant(w["fusion_bias"])  # (B, E, T1, F)
     y = _elu_plus_one(y) - 1.0
     p = block.pool_length
@@ -144,8 +129,7 @@ def channels_last_eeg_front(block, x: torch.Tensor) -> torch.Tensor:
 
 def channels_last_se(se, x: torch.Tensor) -> torch.Tensor:
     """``ElectrodeSqueezeExcitation`` on channels-last ``(B, E, L, F)``."""
-    gains = torch.sigmoid(se.fc_excite(torch.relu(se.fc_squeeze(x.mean(dim=(2, 3))))))  # (B, E)
-    return x * gains[:, :, None, None]
+    return x * se.gains(x.mean(dim=(2, 3)))[:, :, None, None]
 
 
 def embedded_tokens(embedding: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
