@@ -92,8 +92,6 @@ class OnnxFunction:
         return torch.from_numpy(self.session.run(None, feed)[0])
 
 
-
-
 def _examples(example_shapes: Sequence[tuple], device) -> list[tuple]:
     """Random float32 inputs of every check batch size, seeded (the same on every start)."""
     gen = torch.Generator().manual_seed(0)
