@@ -61,7 +61,7 @@ run:
   duration_s: 0            # s; end the run after this (0 = when the source ends, or Ctrl-C for a live source)
   max_restarts: 2
   startup_timeout_s: 60    # s to wait for every node to come up and be discovered
-  drain_timeout_s: 20      # s to wait after the source ends for the last windows to pass the graph
+  drain_timeout_s: 120     # s at most to wait after the source ends while the graph still drains (a backlog with nothing new for 5 s ends it sooner)
   shutdown_timeout_s: 4    # s each node gets to exit after SIGINT before it is terminated
   cpu_wakeup_latency_us: -1  # -1 = leave the CPUs' idle states alone; 0 = hold them polling while the graph runs (--low-latency; /dev/cpu_dma_latency, needs root)
   realtime_priority: 40     # SCHED_FIFO priority of source, decoder, copilot and sim at 1x (or below) and with a live source; 0 = time-shared; refused without root or an rtprio limit (the report says)

@@ -25,6 +25,11 @@ from pathlib import Path
 
 FASTDDS_XMLNS = "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"
 PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+#: The shared-memory transport's segment per participant (bytes) and listening port (messages).
+SHM_SEGMENT_BYTES = 8 * 1024 * 1024
+SHM_PORT_QUEUE = 4096
+#: The most messages a subscription's queue holds (its ROS depth applies below that); memory only while behind.
+READER_MAX_SAMPLES = 40000
 _LABEL = r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
 _HOSTNAME_RE = re.compile(rf"^(?=.{{1,253}}$){_LABEL}(\.{_LABEL})*$")
 
@@ -84,6 +89,10 @@ def loopback_profile_xml(writer_profiles_xml: str | None = None) -> str:
     shm = ET.SubElement(descs, q("transport_descriptor"))
     ET.SubElement(shm, q("transport_id")).text = "bci_shm"
     ET.SubElement(shm, q("type")).text = "SHM"
+    # room for a fast replay: the default 512 kB segment holds four of the 100x replay's EEG chunks (128 kB)
+    # and a port 512 messages, so a subscriber a second behind lost samples to the slow reliable repair
+    ET.SubElement(shm, q("segment_size")).text = str(SHM_SEGMENT_BYTES)
+    ET.SubElement(shm, q("port_queue_capacity")).text = str(SHM_PORT_QUEUE)
     part = ET.SubElement(root, q("participant"), profile_name="bci_loopback_participant",
                          is_default_profile="true")
     rtps = ET.SubElement(part, q("rtps"))
@@ -91,6 +100,13 @@ def loopback_profile_xml(writer_profiles_xml: str | None = None) -> str:
     for tid in ("bci_shm", "bci_udpv4_loopback"):
         ET.SubElement(user, q("transport_id")).text = tid
     ET.SubElement(rtps, q("useBuiltinTransports")).text = "false"
+    # every reader may hold a backlog of READER_MAX_SAMPLES messages: Fast DDS's default of 5000 caps a
+    # subscription's queue below its ROS depth (a copilot 7000 points behind at 100x lost the rest)
+    reader = ET.SubElement(root, q("data_reader"), profile_name="bci_reader", is_default_profile="true")
+    limits = ET.SubElement(ET.SubElement(reader, q("topic")), q("resourceLimitsQos"))
+    for tag, value in (("max_samples", READER_MAX_SAMPLES), ("max_instances", 1),
+                       ("max_samples_per_instance", READER_MAX_SAMPLES), ("allocated_samples", 100)):
+        ET.SubElement(limits, q(tag)).text = str(value)
     if writer_profiles_xml:
         other = ET.fromstring(writer_profiles_xml)
         for child in other:

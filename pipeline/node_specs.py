@@ -147,7 +147,7 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
         return env
 
     def argv(module, name, remaps=()):
-        a = [py, "-m", module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
+        a = [py, "-O", "-m", module, "--ros-args", "-r", f"__node:={name}", "--params-file", str(params_file)]
         for r in remaps:
             a += ["-r", r]
         return a

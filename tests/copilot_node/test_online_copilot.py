@@ -142,7 +142,7 @@ def test_prescoring_stops_ahead_of_a_decoder_that_stopped_and_restarts_with_the_
     scored = sum(core.prescore() for _ in range(10))
     assert scored == 64 and len(core._features) == 64  # max_ahead windows past the newest judged point
     _push(core, cop, eeg[:300], 0)  # the stream starts over: what was scored belongs to the old one
-    assert core._features == {} and core.prescore() == 0
+    assert len(core._features) == 0 and core.prescore() == 0
     v = core.judge(_point(cop, 299))
     fresh = CopilotStream(cop, use_sensors=False)
     _push(fresh, cop, eeg[:300], 0)
@@ -174,3 +174,34 @@ def test_prepared_networks_give_the_eager_features_and_confidence(bundle, runtim
         np.testing.assert_allclose(e2, emb[:k], rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(cop.label_probabilities(eeg, emg), probs, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(cop.confidence(eeg, emg, y, states), conf, rtol=1e-4, atol=1e-6)
+
+
+def test_a_point_that_comes_after_its_window_left_the_buffer_is_judged_with_its_window(cop):
+    """A decoder far behind (a fast replay): every window about to leave a 2 s buffer is scored before it goes,
+    and its point, 10 s late, gets the verdict it would have got on time; past max_backlog_s it is unmatched."""
+    eeg = _eeg(cop, 6000, 8)
+    lasts = _lasts(cop, cop.window - 1, 6000)
+    ys = np.random.default_rng(9).normal([0.0, 0.3, 0.05, -0.02, 0.3, 0.05], 0.02, (len(lasts), 6))
+    points = [DecodedPoint(last - cop.window + 1, last, ys[i], cop.decoder_id) for i, last in enumerate(lasts)]
+    on_time = CopilotStream(cop, use_sensors=False, max_buffer_s=60.0)
+    _push(on_time, cop, eeg, 0)
+    want = [on_time.judge(pt) for pt in points]
+    late, short = (CopilotStream(cop, use_sensors=False, max_buffer_s=2.0, max_backlog_s=s) for s in (3600.0, 4.0))
+    for core in (late, short):
+        _push(core, cop, eeg[:lasts[0] + 1], 0)
+        assert core.judge(points[0]).reason == REASON_OK  # the schedule is known from here on
+        _push(core, cop, eeg[lasts[0] + 1:], lasts[0] + 1)  # 11.5 s of EEG before the next point comes
+        assert core.ingest.buffered_start > lasts[len(lasts) // 2]  # most windows have left the buffer
+    got = [want[0]] + [late.judge(pt) for pt in points[1:]]
+    assert late.counters.unmatched_windows == 0 and late.counters.scored_before_eviction > len(lasts) // 2
+    assert [v.reason for v in got] == [REASON_OK] * len(points)
+    assert [v.state for v in got] == [v.state for v in want]
+    assert [v.accepted for v in got] == [v.accepted for v in want]
+    assert np.allclose([v.confidence for v in got], [v.confidence for v in want], atol=1e-5)
+    # a backlog of 4 s: the windows more than 4 s of signal behind the newest scored one were forgotten
+    cut = [short.judge(pt) for pt in points[1:]]
+    kept = int(4.0 * cop.eeg_rate_hz) // cop.step
+    assert short.counters.backlog_dropped > 0 and short.counters.unmatched_windows == short.counters.backlog_dropped
+    assert all(v.reason == REASON_UNMATCHED for v in cut[:short.counters.backlog_dropped])
+    assert all(v.reason == REASON_OK for v in cut[short.counters.backlog_dropped:])
+    assert len(cut) - short.counters.backlog_dropped >= kept

@@ -88,3 +88,48 @@ def test_a_host_starts_its_nodes_and_waits_for_the_whole_graph(tmp_path):
     alone = load_config(build_arg_parser().parse_args(["--nodes", "source", "--no-monitor"]))
     assert node_parameters(alone, prepared, tmp_path, ["source"])["eeg_source"]["ros__parameters"][
         "wait_for_subscribers"] == 2
+
+
+_BACKLOG_SCRIPT = r"""
+import os, sys, time, rclpy
+from rclpy.node import Node
+from bci_common.qos import RESULT_QOS, RESULT_SUB_QOS
+from bci_interfaces.msg import HandEstimate
+rclpy.init()
+pub_node, sub_node = Node("backlog_pub"), Node("backlog_sub")
+got = []
+sub_node.create_subscription(HandEstimate, "/backlog/hand", lambda m: got.append(m.window_last_sample), RESULT_SUB_QOS)
+pub = pub_node.create_publisher(HandEstimate, "/backlog/hand", RESULT_QOS)
+t0 = time.monotonic()
+while pub.get_subscription_count() < 1 and time.monotonic() - t0 < 20:
+    rclpy.spin_once(pub_node, timeout_sec=0.05)
+time.sleep(0.5)
+m = HandEstimate()
+n = int(sys.argv[1])
+for i in range(n):  # the subscriber takes nothing meanwhile: n messages wait in its queue
+    m.window_last_sample = i
+    pub.publish(m)
+    if i % 200 == 0:
+        time.sleep(0.002)
+t0 = time.monotonic()
+while len(got) < n and time.monotonic() - t0 < 30:
+    rclpy.spin_once(sub_node, timeout_sec=0.2)
+print(len(got), len(set(got)))
+"""
+
+
+def test_a_subscriber_8000_messages_behind_gets_every_one_of_them(tmp_path):
+    """Fast DDS caps a reader's queue at 5000 samples whatever its ROS depth: the loopback profile lifts the cap,
+    so a copilot thousands of points behind the decoder at a fast replay still takes them all."""
+    import os
+    import subprocess
+    import sys
+
+    profile = tmp_path / "loopback.xml"
+    profile.write_text(loopback_profile_xml())
+    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(profile))
+    out = subprocess.run([sys.executable, "-c", _BACKLOG_SCRIPT, "8000"], env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["8000", "8000"], out.stdout

@@ -22,12 +22,13 @@ SIGNAL_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=D
 #: reliable, keep last 1000 (2 s of windows at 50x kept for retransmission).
 RESULT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
                         history=HistoryPolicy.KEEP_LAST, depth=1000)
-#: The same outputs, for subscriptions: keep last 5000 (10 s of windows at 50x, 500 s at 1x), memory used
-#: only while the subscriber is behind. A copilot on a saturated machine falls more than 1000 points
-#: behind the decoder at 50x: at depth 1000 its queue dropped the oldest (47-1581 of the whole stand-in's
-#: 11862 points in a run); at 5000 it takes them all once it catches up.
+#: The same outputs, for subscriptions: keep last 20000 (20 s of windows at 100x, 2000 s at 1x; a few
+#: MB), memory used only while the subscriber is behind. A copilot on a saturated machine falls thousands
+#: of points behind the decoder at a fast replay: at depth 1000 its queue dropped the oldest at 50x
+#: (47-1581 of the whole stand-in's 11862 points in a run), at 5000 it dropped 2497 at 100x once it judged
+#: every point (max_backlog_s); at 20000 it takes them all once it catches up.
 RESULT_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
-                            history=HistoryPolicy.KEEP_LAST, depth=5000)
+                            history=HistoryPolicy.KEEP_LAST, depth=20000)
 #: /trial/events: reliable, and latched (transient local) so a late joiner gets the recent events.
 EVENT_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                        history=HistoryPolicy.KEEP_LAST, depth=100)

@@ -114,7 +114,7 @@ class CopilotNode(Node):
         self.use_sensors = uses_sensors(self.sensor_mode)
         self._throttled_log = ThrottledLog(self.get_logger(), 2.0)
         self.core = CopilotStream(copilot, use_sensors=self.use_sensors, max_buffer_s=float(p["max_buffer_s"]),
-                                  log=self._log)
+                                  max_backlog_s=float(p["max_backlog_s"]), log=self._log)
         self._pending: collections.deque = collections.deque()
         self._latency_e2e = RecentSamples(1000)
         self._latency_proc = RecentSamples(1000)

@@ -22,13 +22,19 @@ PARAMS = {
                               "to the label model", {"positive": True, "range": (None, 600.0)}),
     "window_match_timeout_s": (1.0, "s a point waits for the EEG of its window before it is judged unmatched",
                                {"positive": True, "range": (None, 600.0)}),
-    "max_batch": (64, "most points judged in one batch (one forward pass of each network) when several are ready",
+    "max_batch": (32, "most points judged in one batch (one forward pass of each network) when several are ready "
+                      "(past about 64 a point costs more, not less: the batch's buffers no longer fit the caches)",
                   {"range": (1, 100_000)}),
     "decoder_checkpoint": ("", "optional: the decoder checkpoint in use; a copilot of another decoder is refused "
                                "at start"),
     "max_buffer_s": (120.0, "s of filtered EEG (signal time) kept for matching windows: a point whose window is older "
-                             "than this when judged is unmatched (at 50x a backlog of 2.4 s of wall time; 7.7 MB of "
-                             "32-channel float32 EEG)", {"positive": True, "range": (None, 3600.0)}),
+                             "than this when judged is judged with the window's features scored before it left "
+                             "(max_backlog_s), or unmatched off the schedule (7.7 MB of 32-channel float32 EEG)",
+                     {"positive": True, "range": (None, 3600.0)}),
+    "max_backlog_s": (3600.0, "s of signal a point may come after its window and still be judged: a scheduled "
+                              "window about to leave the EEG buffer is scored first and its features (about 200 bytes) "
+                              "kept this long, so a decoder that falls behind costs latency, not verdicts",
+                      {"range": (0.0, 86_400.0)}),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages", {"range": (0.01, 3600.0)}),
     "threads": (1, "torch CPU threads", {"range": (1, 256)}),
     "runtime": ("onnx", "inference runtime of the label model and the critic: 'onnx' (exported at start and "

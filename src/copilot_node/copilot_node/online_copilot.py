@@ -37,6 +37,10 @@ Chunks of /eeg/raw, /sensors/grasp and /trial/events go in as they arrive; decod
    whose window was not prescored is scored when judged, with the same result. The state machine's part
    that needs only the streams does not wait either: :meth:`CopilotStream.catch_up` feeds it the events
    and sensor samples up to the next scheduled point's last sample, so judging applies the label alone.
+   A scheduled window about to leave the EEG buffer (``max_buffer_s``) before its point came is scored
+   then, whatever the bound on prescoring: its features are kept (``max_backlog_s`` of signal, a few
+   hundred bytes a window) and its point, however late, is judged with them. A decoder that falls
+   behind at a fast replay therefore costs latency, not verdicts.
 
 A point from another decoder than the copilot's is not judged: verdict not accepted, counted.
 The ingestion's one policy applies: a gap in first_sample resets that stream's filter and buffer (no
@@ -68,6 +72,7 @@ __all__ = ["DecodedPoint", "Verdict", "CopilotCounters", "CopilotStream", "REASO
 
 REASON_OK = "ok"
 REASON_UNMATCHED = "unmatched_window"
+_PRESCORED = (None, None)  # a point's window that left the buffer after it was scored: its features stand for it
 REASON_NAN_WINDOW = "nan_window"
 REASON_FOREIGN_DECODER = "foreign_decoder"
 
@@ -146,7 +151,59 @@ class CopilotCounters(IngestCounters):
     max_batch: int = 0
     points_in_label_mode: int = 0
     windows_prescored: int = 0        # windows scored ahead of their point (prescore)
+    scored_before_eviction: int = 0   # ... of them, scored as their EEG was about to leave the buffer
+    backlog_dropped: int = 0          # prescored windows forgotten unjudged (more than max_backlog_s behind)
     prescored_used: int = 0           # points judged with their window's features prescored
+
+
+class _FeatureStore:
+    """The prescored windows' features, oldest first: one preallocated ring of rows, filled in ascending order
+    of last sample and emptied from the oldest end. (A row per window kept as its own small array would pin
+    the heap among the networks' large temporary buffers: glibc could not give it back, and a backlog of
+    ten thousand windows held gigabytes.)"""
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self._slot: dict[int, int] = {}  # last sample -> row
+        self._order: collections.deque = collections.deque()  # last samples, ascending
+        self._probs: np.ndarray | None = None
+        self._emb: np.ndarray | None = None
+        self._next = 0
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def __contains__(self, last: int) -> bool:
+        return last in self._slot
+
+    def put(self, last: int, probs: np.ndarray, emb: np.ndarray) -> bool:
+        """Keep the features of the window ending at ``last`` (newer than any kept); True when the oldest
+        had to go to make room."""
+        if self._probs is None:
+            self._probs = np.empty((self.capacity, probs.shape[-1]), np.float64)
+            self._emb = np.empty((self.capacity, emb.shape[-1]), np.float32)
+        dropped = len(self._order) >= self.capacity
+        if dropped:
+            self.pop_oldest()
+        row = self._next
+        self._next = (row + 1) % self.capacity
+        self._probs[row], self._emb[row] = probs, emb
+        self._slot[last] = row
+        self._order.append(last)
+        return dropped
+
+    def get(self, last: int):
+        """(probabilities, embedding) of the window ending at ``last`` (copies), or None."""
+        row = self._slot.get(last)
+        return None if row is None else (self._probs[row].copy(), self._emb[row].copy())
+
+    def pop_oldest(self) -> None:
+        del self._slot[self._order.popleft()]
+
+    def drop_through(self, last: int) -> None:
+        """Forget every window ending at or before ``last``."""
+        while self._order and self._order[0] <= last:
+            self.pop_oldest()
 
 
 class CopilotStream:
@@ -159,13 +216,17 @@ class CopilotStream:
         Drive the state machine with /sensors/grasp and the LED events; False: label model alone.
         Default: as the copilot's sensor mode (``Copilot.sensor_mode``: ``none`` takes no sensors).
     max_buffer_s : float
-        EEG kept for matching windows (s); a point older than that is unmatched.
+        EEG kept for matching windows (s of signal).
+    max_backlog_s : float
+        Features of the scheduled windows kept for points still to come (s of signal): a window about to
+        leave the EEG buffer is scored first, so a point is unmatched only when it comes more than this
+        after its window (or off the schedule and older than ``max_buffer_s``).
     log : callable(level, message), optional
         'info' / 'warn' / 'error' messages (the node passes its logger).
     """
 
     def __init__(self, copilot: Copilot, *, use_sensors: bool | None = None, max_buffer_s: float = 10.0,
-                 log: Callable[[str, str], None] | None = None):
+                 max_backlog_s: float = 3600.0, log: Callable[[str, str], None] | None = None):
         from bci_data.preprocessing import FilterSettings
 
         if not isinstance(copilot, Copilot):
@@ -173,12 +234,17 @@ class CopilotStream:
         if not (isinstance(max_buffer_s, (int, float)) and max_buffer_s * copilot.eeg_rate_hz > copilot.window):
             raise ValueError(f"max_buffer_s must hold at least one window ({copilot.window} samples), "
                              f"got {max_buffer_s!r}")
+        if not (isinstance(max_backlog_s, (int, float)) and max_backlog_s >= 0):
+            raise ValueError(f"max_backlog_s must be >= 0 s, got {max_backlog_s!r}")
         self.copilot = copilot
         self.use_sensors = uses_sensors(copilot.sensor_mode) if use_sensors is None else bool(use_sensors)
         self._log = log or (lambda level, msg: None)
         settings = FilterSettings.from_dict((copilot.meta.get("filters") or {}).get("settings"))
         self.uses_emg = copilot.uses_emg
         self._max_rows = int(max_buffer_s * copilot.eeg_rate_hz)
+        self._max_features = max(1, int(max_backlog_s * copilot.eeg_rate_hz) // copilot.step)
+        # a window is scored before eviction once it is this close to the buffer's start (more than a chunk)
+        self._evict_margin = min(self._max_rows // 4, int(10 * copilot.eeg_rate_hz))
         self.counters = CopilotCounters()
         self.ingest = StreamIngest(copilot.eeg_channels, copilot.eeg_rate_hz, settings,
                                    emg_channels=copilot.emg_channels if self.uses_emg else (),
@@ -187,7 +253,8 @@ class CopilotStream:
                                    expected_by="copilot")
         self.ingest.counters = self.counters  # one set of counters
         self.last_reason = ""
-        self._features: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # last sample -> (probs, embedding)
+        self._features = _FeatureStore(self._max_features)  # last sample -> (probs, embedding)
+        self._scored_last: int | None = None  # the newest prescored window's last sample
         self._judged_last: int | None = None   # the newest judged point's last sample
         self._on_schedule = False              # ... and it lay on the schedule (prescoring pays)
         self._reset_state()
@@ -237,6 +304,8 @@ class CopilotStream:
             self._reset_state()
         elif kind == GAP:
             self._log("warn", f"EEG gap before sample {first_sample}: filter and buffer reset")
+        if kind is not None:
+            self._score_before_eviction()
 
     def push_emg(self, data: np.ndarray, first_sample: int, channel_names: Sequence[str] | None = None,
                  rate_hz: float | None = None) -> None:
@@ -253,6 +322,8 @@ class CopilotStream:
             self._reset_state()
         elif kind not in (None, CONTIGUOUS, START):
             self._log("warn", f"EMG {kind} at sample {first_sample}: EMG filter and buffer reset")
+        if kind is not None:
+            self._score_before_eviction()
 
     def _take(self, push, data, first_sample, channel_names, rate_hz) -> str | None:
         """Push a chunk into the ingestion; None (logged; counted there) when it is refused."""
@@ -267,7 +338,8 @@ class CopilotStream:
         return kind
 
     def _forget_features(self) -> None:
-        self._features = {}
+        self._features = _FeatureStore(self._max_features)
+        self._scored_last = None
         self._judged_last, self._on_schedule = None, False
 
     # ------------------------------------------------------------------ prescoring
@@ -285,15 +357,46 @@ class CopilotStream:
             return 0
         c = self.copilot
         ing = self.ingest
-        nxt = max(self._judged_last + c.step, ing.buffered_start + c.window - 1)
-        if self._features:
-            nxt = max(nxt, max(self._features) + c.step)
-        nxt = first_scheduled_last_sample(nxt, c.step)
+        nxt = self._next_unscored()
         lasts = []
         horizon = self._judged_last + max_ahead * c.step
         while nxt < ing.end and nxt <= horizon and len(lasts) < max_windows:
             lasts.append(nxt)
             nxt += c.step
+        return self._score(lasts)
+
+    def _next_unscored(self) -> int:
+        """The last sample of the oldest scheduled window after the newest judged point that is neither
+        prescored nor gone from the buffer."""
+        c, ing = self.copilot, self.ingest
+        nxt = max(self._judged_last + c.step, ing.buffered_start + c.window - 1)
+        if self._scored_last is not None:
+            nxt = max(nxt, self._scored_last + c.step)
+        return first_scheduled_last_sample(nxt, c.step)
+
+    def _score_before_eviction(self, batch: int = 32) -> None:
+        """Score the scheduled windows (after the newest judged point) that are about to leave the EEG
+        buffer, whatever the bound on prescoring, so that their points are judged however late they come
+        (the store keeps ``max_backlog_s`` of them: the oldest go first)."""
+        if not self._on_schedule or self._judged_last is None:
+            return
+        c, ing = self.copilot, self.ingest
+        # a window leaves once a stream holds max_rows rows past its first sample: score those within the margin
+        newest = ing.eeg.buf.end if ing.emg is None else max(ing.eeg.buf.end, ing.emg.buf.end)
+        bound = newest + self._evict_margin - self._max_rows + c.window - 2
+        nxt = self._next_unscored()
+        while nxt <= bound and nxt < ing.end:
+            lasts = []
+            while nxt <= bound and nxt < ing.end and len(lasts) < batch:
+                lasts.append(nxt)
+                nxt += c.step
+            self.counters.scored_before_eviction += self._score(lasts)
+
+    def _score(self, lasts: list[int]) -> int:
+        """Score the windows ending at ``lasts`` (ascending) into the features; returns how many were scored."""
+        c, ing = self.copilot, self.ingest
+        if lasts:  # (a non-finite window is not scored: judged, and counted, when its point comes)
+            self._scored_last = lasts[-1]
         wins = []
         for last in lasts:
             got = ing.window(last - c.window + 1, last)
@@ -307,7 +410,8 @@ class CopilotStream:
         xe = None if wins[0][1][1] is None else np.ascontiguousarray(np.stack([w[1].T for _, w in wins]))
         probs, emb = c.window_features(x, xe)
         for i, (last, _) in enumerate(wins):
-            self._features[last] = (probs[i], emb[i])
+            if self._features.put(last, probs[i], emb[i]):
+                self.counters.backlog_dropped += 1  # more than max_backlog_s behind: its point will be unmatched
         self.counters.windows_prescored += len(wins)
         return len(wins)
 
@@ -474,6 +578,8 @@ class CopilotStream:
                 continue
             got = self.ingest.window(first, last) if last - first + 1 == c.window else None
             if got is None or got[0] is None:
+                if last - first + 1 == c.window and last in self._features:
+                    windows[k] = _PRESCORED  # gone from the buffer, scored before it went
                 continue
             win, ewin = got
             if not np.isfinite(win).all() or (ewin is not None and not np.isfinite(ewin).all()):
@@ -488,7 +594,7 @@ class CopilotStream:
         c = self.copilot
         if not matched:
             return None, None
-        feats = [self._features.pop(int(points[k].window_last_sample), None)
+        feats = [self._features.get(int(points[k].window_last_sample))
                  if int(points[k].window_first_sample) == int(points[k].window_last_sample) - c.window + 1
                  else None for k in matched]
         todo = [i for i, f in enumerate(feats) if f is None]
@@ -533,8 +639,8 @@ class CopilotStream:
                 verdicts[k] = self._reject(pt, REASON_UNMATCHED,
                                            f"no EEG window {first}..{last} ({last - first + 1} samples; copilot "
                                            f"window {c.window}) in the EEG{'/EMG' if self.uses_emg else ''} buffer "
-                                           f"[{self.ingest.eeg_buffer.start}, {self.ingest.eeg_buffer.end}): not "
-                                           "accepted")
+                                           f"[{self.ingest.eeg_buffer.start}, {self.ingest.eeg_buffer.end}) and "
+                                           "none scored before it left: not accepted")
             elif isinstance(w, str):
                 self.counters.nan_windows += 1
                 verdicts[k] = self._reject(pt, REASON_NAN_WINDOW,
@@ -568,8 +674,7 @@ class CopilotStream:
         self._judged_last = last if self._judged_last is None else max(self._judged_last, last)
         self._on_schedule = (last + 1) % c.step == 0 and \
             last - int(points[-1].window_first_sample) + 1 == c.window
-        for s in [s for s in self._features if s <= self._judged_last]:
-            del self._features[s]
+        self._features.drop_through(self._judged_last)
 
     def _reject(self, point: DecodedPoint, reason: str, message: str) -> Verdict:
         self.counters.rejected += 1

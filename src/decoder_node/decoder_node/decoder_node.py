@@ -60,7 +60,9 @@ _PARAMS = {
                         "installed, falls back to the next with a warning",
                 {"choices": ("onnx", "torchscript", "eager")}),
     "threads": (1, "Torch CPU threads for inference", {"range": (1, 256)}),
-    "max_batch": (256, "Most windows run in one inference batch when the node has fallen behind", {"range": (1, 100_000)}),
+    "max_batch": (32, "Most windows run in one inference batch when the node has fallen behind (past about 64 a "
+                      "window costs more, not less: the batch's buffers no longer fit the caches)",
+                  {"range": (1, 100_000)}),
     "frame_id": (DATASET_FRAME, "frame_id of the published estimates (the dataset's tracker frame)"),
     "diagnostics_period_s": (1.0, "s between /diagnostics messages", {"range": (0.01, 3600.0)}),
 }
