@@ -344,6 +344,16 @@ def _speed_row(r: dict, label: str) -> str:
             f"{_lat(r, 'command')} | {cpu} | {_f(r.get('cpu_steal_pct'), '{:.1f}')} | {arm} |")
 
 
+def _sustained(r: dict) -> float | None:
+    """The replay speed a run of the whole stand-in sustained, where its verdicts came with a backlog (a p99
+    over 1 s): its signal's duration over the time to the p99 verdict; None without a backlog."""
+    lag = (r.get("verdict_p99_ms") or 0) / 1000
+    if lag <= 1.0 or not r.get("eeg_samples"):
+        return None
+    signal_s = r["eeg_samples"] / 500.0
+    return signal_s / (signal_s / r["speed"] + lag)
+
+
 def render_pipeline(doc: dict) -> list[str]:
     """The whole graph against the replay speed (``pipeline_benchmark.py``'s JSON)."""
     meta = doc.get("meta", {})
@@ -354,7 +364,7 @@ def render_pipeline(doc: dict) -> list[str]:
            "stand-in (participant 1, series 1-3); at 1x the data path under SCHED_FIFO 40 where the machine allows it, "
            "faster replays time-shared. Latency in ms from the source's publication of a window's last sample, "
            "p50 / p99. *Without verdict*: decoded points the copilot never answered; *unmatched*: points judged "
-           "without their window's EEG (it fell too far behind). CPU in % of one core per process (the monitor is "
+           "without their window (gone from the copilot's buffer, unscored). CPU in % of one core per process (the monitor is "
            "the runner's own). The arm: its real-time factor on the replay's clock, the share of that time simulated "
            "with physics (the rest placed on the planned path above `max_physics_rtf`, 2x) and the targets' lead "
            "(due time minus the arm's time when planned).", ""]
@@ -372,6 +382,12 @@ def render_pipeline(doc: dict) -> list[str]:
             f"{_f(doc.get('lossless_max_speed'), '{:g}')}x on the lifts {meta.get('lifts', '1-12')}; "
             + (f"up to {whole_max:g}x on the whole stand-in." if whole_max else
                f"on the whole stand-in at none of the speeds tried ({tried or 'none'}).")]
+    for r in doc.get("whole_standin_runs", []):
+        if _sustained(r):  # a backlog: what the graph sustained, not what it was sent
+            lag, signal_s = r["verdict_p99_ms"] / 1000, r["eeg_samples"] / 500.0
+            out.append(f"- {r['speed']:g}x, the whole stand-in: a verdict p99 of {lag:.1f} s is a backlog, not a "
+                       f"delay per window; {signal_s:.0f} s of signal in {signal_s / r['speed']:.1f} s, judged "
+                       f"(to the p99) {lag:.1f} s later: the graph sustained about {_sustained(r):.0f}x.")
     for r in doc["sweep"]:
         if r.get("repeats"):
             runs = ", ".join(_f(v, "{:.1f}") for v in r["runs"]["command_p99_ms"])
@@ -512,6 +528,9 @@ def render_headline(results_dir: Path) -> str:
         whole = (f"lossless to {whole_max:g}x on the whole stand-in" if whole_max else
                  f"lossless to {_f(pipe.get('lossless_max_speed'), '{:g}')}x on the lifts {pipe['meta'].get('lifts')}, "
                  f"and not lossless on the whole stand-in at {tried} (points judged without their window)")
+        sustained = [_sustained(r) for r in pipe.get("whole_standin_runs", []) if _sustained(r)]
+        if whole_max and sustained:
+            whole += f" (faster than about {min(sustained):.0f}x it finishes with a backlog)"
         lines.append(f"- The graph on {pipe['meta'].get('cpus', 2)} CPUs: {whole}"
                      + (f"; at 1x a window's last sample reaches the joint command in {one['command_p50_ms']:.1f} ms "
                         f"(p50), {one['command_p99_ms']:.1f} ms (p99"
