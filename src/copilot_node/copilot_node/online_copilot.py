@@ -164,14 +164,13 @@ class _FeatureStore:
 
     def __init__(self, capacity: int):
         self.capacity = int(capacity)
-        self._slot: dict[int, int] = {}  # last sample -> row
-        self._order: collections.deque = collections.deque()  # last samples, ascending
+        self._slot: dict[int, int] = {}  # last sample -> row, in ascending order of last sample
         self._probs: np.ndarray | None = None
         self._emb: np.ndarray | None = None
         self._next = 0
 
     def __len__(self) -> int:
-        return len(self._order)
+        return len(self._slot)
 
     def __contains__(self, last: int) -> bool:
         return last in self._slot
@@ -182,14 +181,13 @@ class _FeatureStore:
         if self._probs is None:
             self._probs = np.empty((self.capacity, probs.shape[-1]), np.float64)
             self._emb = np.empty((self.capacity, emb.shape[-1]), np.float32)
-        dropped = len(self._order) >= self.capacity
+        dropped = len(self._slot) >= self.capacity
         if dropped:
             self.pop_oldest()
         row = self._next
         self._next = (row + 1) % self.capacity
         self._probs[row], self._emb[row] = probs, emb
         self._slot[last] = row
-        self._order.append(last)
         return dropped
 
     def get(self, last: int):
@@ -198,11 +196,11 @@ class _FeatureStore:
         return None if row is None else (self._probs[row].copy(), self._emb[row].copy())
 
     def pop_oldest(self) -> None:
-        del self._slot[self._order.popleft()]
+        del self._slot[next(iter(self._slot))]
 
     def drop_through(self, last: int) -> None:
         """Forget every window ending at or before ``last``."""
-        while self._order and self._order[0] <= last:
+        while self._slot and next(iter(self._slot)) <= last:
             self.pop_oldest()
 
 
