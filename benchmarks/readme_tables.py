@@ -361,7 +361,8 @@ def render_pipeline(doc: dict) -> list[str]:
     whole = ",".join(f"{r['speed']:g}" for r in doc.get("whole_standin_runs", []))
     out = ["## The whole graph against the replay speed", "",
            f"Every node in its own process, the lifts {meta.get('lifts', '1-12')} of participant 1 series 1 and the whole "
-           "stand-in (participant 1, series 1-3); at 1x the data path under SCHED_FIFO 40 where the machine allows it, "
+           "stand-in (participant 1, series 1-3); at 1x the data path under SCHED_FIFO 40-43 (source, simulator, "
+           "copilot, decoder) where the machine allows it, "
            "faster replays time-shared. Latency in ms from the source's publication of a window's last sample, "
            "p50 / p99. *Without verdict*: decoded points the copilot never answered; *unmatched*: points judged "
            "without their window (gone from the copilot's buffer, unscored). CPU in % of one core per process (the monitor is "

@@ -64,4 +64,4 @@ run:
   drain_timeout_s: 120     # s at most to wait after the source ends while the graph still drains (a backlog with nothing new for 5 s ends it sooner)
   shutdown_timeout_s: 4    # s each node gets to exit after SIGINT before it is terminated
   cpu_wakeup_latency_us: -1  # -1 = leave the CPUs' idle states alone; 0 = hold them polling while the graph runs (--low-latency; /dev/cpu_dma_latency, needs root)
-  realtime_priority: 40     # SCHED_FIFO priority of source, decoder, copilot and sim at 1x (or below) and with a live source; 0 = time-shared; refused without root or an rtprio limit (the report says)
+  realtime_priority: 40     # SCHED_FIFO priority of the source at 1x (or below) and with a live source, sim +1, copilot +2, decoder +3; 0 = time-shared; refused without root or an rtprio limit (the report says)

@@ -138,9 +138,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                    help="hold the CPUs out of their idle states while the graph runs (/dev/cpu_dma_latency at 0 us: "
                         "lower latency, the CPUs never idle; needs write access to the device, e.g. root)")
     p.add_argument("--realtime-priority", type=str, metavar="N",
-                   help="SCHED_FIFO priority of the source, decoder, copilot and simulator at 1x and with a live "
-                        "source (default 40; 0 = time-shared); refused without the right (root, or an rtprio "
-                        "limit), said in the report, and the graph runs time-shared")
+                   help="SCHED_FIFO priority of the source at 1x and with a live source; the simulator, the "
+                        "copilot and the decoder run 1, 2 and 3 above it (default 40; 0 = time-shared); refused "
+                        "without the right (root, or an rtprio limit), said in the report, and the graph runs "
+                        "time-shared")
     p.add_argument("--prepare-only", action="store_true",
                    help="generate the stand-in and train the default models, then exit")
     return p

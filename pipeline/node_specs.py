@@ -98,6 +98,22 @@ def node_parameters(cfg: dict, prepared: dict, out_dir: Path, nodes: list[str] |
     return {name: {"ros__parameters": p} for name, p in params.items()}
 
 
+#: SCHED_FIFO priority of each data-path node above ``run.realtime_priority``. Equal priorities never
+#: preempt one another, so a node woken on a point's path waited for whichever peer held the CPU: the
+#: copilot scoring the same window, or the simulator stepping its physics (a tick of about 2 ms every
+#: 10 ms on two cores). In the order a point travels: the decoder takes the CPU from every peer, the
+#: copilot (which scores the window while the decoder decodes it, then judges) from the simulator and the
+#: source, the simulator from the source. The simulator above the copilot instead (its physics ticks then
+#: preempt the copilot's scoring) put the decoder's point 2 ms later into the copilot.
+PRIORITY_OFFSETS = {"source": 0, "sim": 1, "copilot": 2, "decoder": 3}
+
+
+def node_priority(cfg: dict, node: str) -> int:
+    """The SCHED_FIFO priority ``node`` runs at in this run (0: time-shared); see :data:`PRIORITY_OFFSETS`."""
+    prio = realtime_priority(cfg)
+    return min(99, prio + PRIORITY_OFFSETS.get(node, 0)) if prio else 0
+
+
 def realtime_priority(cfg: dict) -> int:
     """The SCHED_FIFO priority the data path's nodes ask for in this run: ``run.realtime_priority`` where
     the graph runs at the recording's rate (a live source, or a replay at 1x or slower), else 0. Faster
@@ -139,7 +155,8 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
 
     py = sys.executable
     nodes = graph_nodes(cfg) if nodes is None else nodes
-    prio = str(realtime_priority(cfg))
+    def prio(node: str) -> str:
+        return str(node_priority(cfg, node))
 
     def env_of(base: dict | None, priority: str) -> dict:
         env = dict(os.environ if base is None else base)
@@ -163,19 +180,19 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
     if cfg["sim"]["enabled"] and "sim" in nodes:
         remap = () if cfg["copilot"]["enabled"] else ("/copilot/target:=/decoder/midpoint",)
         specs.append(NodeSpec("sim", argv("mujoco_sim_node.mujoco_sim_node", NODE_NAMES["sim"], remap),
-                              env=env_of(None, prio)))
+                              env=env_of(None, prio("sim"))))
     if cfg["copilot"]["enabled"] and "copilot" in nodes:
         # robot: the copilot's sensor stream is the simulated robot's touch, on the same channels and clock
         remap = ("sensors/grasp:=robot/touch",) if cfg["copilot"]["sensors"] == "robot" else ()
         specs.append(NodeSpec("copilot", argv("copilot_node.copilot_node", NODE_NAMES["copilot"], remap),
-                              env=env_of(None, prio)))
+                              env=env_of(None, prio("copilot"))))
     if "decoder" in nodes:
         specs.append(NodeSpec("decoder", argv("decoder_node.decoder_node", NODE_NAMES["decoder"]),
-                              env=env_of(None, prio)))
+                              env=env_of(None, prio("decoder"))))
     if "source" in nodes:
         module = ("eeg_source_node.replay_node" if cfg["source"]["kind"] in REPLAY_KINDS
                   else "eeg_source_node.lsl_source_node")
-        specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), env=env_of(source_env, prio),
+        specs.append(NodeSpec("source", argv(module, NODE_NAMES["source"]), env=env_of(source_env, prio("source")),
                               finishes=cfg["source"]["kind"] in REPLAY_KINDS))
     return specs
 

@@ -196,11 +196,15 @@ def _policies(pid: int) -> dict:
     return out
 
 
+#: the data path's SCHED_FIFO priorities at 1x (run.realtime_priority 40 and the stages above it)
+PRIO = {"source": 40, "sim": 41, "copilot": 42, "decoder": 43}
+
+
 def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
     proc = _start(["--lifts", "1-3", "--speed", "1"], prepared_env, tmp_path / "run")
     try:
         seen = _read_until(proc, r"graph up in", 120)
-        # at 1x the data path's nodes run under SCHED_FIFO 40, every thread of them (the executor's, the
+        # at 1x the data path's nodes run under SCHED_FIFO 40-43, every thread of them (the executor's, the
         # workers', the DDS threads), where the system allows it; the runner (and its monitor) time-shared
         started = dict(re.findall(r"started (\w+) \(pid (\d+)\)", seen))
         assert set(started) == {"source", "decoder", "copilot", "sim"}, seen
@@ -208,7 +212,7 @@ def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
             for name, pid in started.items():
                 pol = _policies(int(pid))
                 assert set(pol) == {os.SCHED_FIFO}, (name, pol)
-                assert os.sched_getparam(int(pid)).sched_priority == 40
+                assert os.sched_getparam(int(pid)).sched_priority == PRIO[name]
         assert os.sched_getscheduler(proc.pid) == os.SCHED_OTHER
         time.sleep(3.0)
         t0 = time.monotonic()
@@ -228,7 +232,7 @@ def test_ctrl_c_stops_every_process_within_seconds(prepared_env, tmp_path):
     sch = json.loads((tmp_path / "run" / "report.json").read_text())["scheduling"]
     assert sch["asked"] == "SCHED_FIFO 40"
     if _fifo_allowed():
-        assert sch["nodes"] == {n: "SCHED_FIFO 40" for n in ("sim", "copilot", "decoder", "source")}, sch
+        assert sch["nodes"] == {n: f"SCHED_FIFO {p}" for n, p in PRIO.items()}, sch
 
 
 def test_a_refused_realtime_priority_is_said_and_the_graph_runs_time_shared(prepared_env, tmp_path, without_sys_nice):

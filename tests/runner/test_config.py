@@ -81,8 +81,9 @@ def test_a_nodes_own_parameters_pass_through(tmp_path):
 
 
 def test_realtime_priority_for_the_data_path_at_the_recordings_rate(tmp_path):
-    """SCHED_FIFO (run.realtime_priority, default 40) for source, decoder, copilot and sim at 1x or
-    slower and with a live source; at any other speed, and for the recorder, time-shared."""
+    """SCHED_FIFO (run.realtime_priority, default 40, and above it along a point's path) for source,
+    sim, copilot and decoder at 1x or slower and with a live source; at any other speed, and for the
+    recorder, time-shared."""
     from bci_common.realtime import ENV
 
     for argv, want in ((["--speed", "1"], 40), (["--speed", "0.5"], 40), (["--speed", "20"], 0),
@@ -93,8 +94,13 @@ def test_realtime_priority_for_the_data_path_at_the_recordings_rate(tmp_path):
         assert realtime_priority(cfg) == want, argv
         cfg["record"] = str(tmp_path / "x.mcap")
         env = {s.name: s.env.get(ENV) for s in node_specs(cfg, tmp_path / "p.yaml")}
-        assert env == {"recorder": "0", "sim": str(want), "copilot": str(want), "decoder": str(want),
-                       "source": str(want)}, (argv, env)
+        # in the order a point travels, the later stage never waits for the earlier one's other work
+        # (pipeline.node_specs.PRIORITY_OFFSETS): decoder > copilot > sim > source
+        up = (lambda k: str(want + k)) if want else (lambda k: "0")
+        assert env == {"recorder": "0", "sim": up(1), "copilot": up(2), "decoder": up(3),
+                       "source": up(0)}, (argv, env)
+    cfg = _cfg("--speed", "1", "--realtime-priority", "98")  # never above the kernel's 99
+    assert {s.name: s.env.get(ENV) for s in node_specs(cfg, tmp_path / "p.yaml")}["decoder"] == "99"
 
 
 def test_copilot_sensor_mode_reaches_the_node_and_the_deprecated_alias_warns(tmp_path, capsys):

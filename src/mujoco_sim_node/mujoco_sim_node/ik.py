@@ -209,6 +209,7 @@ class PandaIK:
         best_q, best_err = q.copy(), np.inf
         it = 0
         mark_it, mark_err = 0, np.inf  # for stagnation: the best error 20 iterations ago
+        last_step = np.inf  # the largest joint change of the last iteration, rad
         for it in range(1, max_iterations + 1):
             pin.computeJointJacobians(model, data, q)
             pin.updateFramePlacements(model, data)
@@ -217,6 +218,8 @@ class PandaIK:
             err = math.sqrt(float(e_pos @ e_pos))
             if err < best_err or err <= cfg.tolerance_m:
                 best_err, best_q = err, q.copy()
+            if err <= cfg.tolerance_m and last_step < 1e-3:
+                break  # position reached, and the last step settled the secondary tasks: no step to compute
             if orientation_gain > 0 and it - mark_it >= 20:
                 if best_err > cfg.tolerance_m and best_err > 0.9 * mark_err:
                     break  # the secondary task holds the position back: let the caller drop it
@@ -270,7 +273,6 @@ class PandaIK:
             if step > cfg.max_step_rad:
                 dq = dq * (cfg.max_step_rad / step)
                 step = cfg.max_step_rad
-            if err <= cfg.tolerance_m and step < 1e-3:
-                break  # position reached and the secondary tasks have settled
+            last_step = step
             q = np.clip(q + dq, self.lower_rad, self.upper_rad)
         return best_q, best_err, it

@@ -22,6 +22,33 @@ import numpy as np
 from .robot import JOINT_ACCELERATION_LIMIT_RAD_S2, JOINT_VELOCITY_LIMIT_RAD_S
 
 _SAMPLES = np.linspace(0.0, 1.0, 41)
+_GRID = 1.15 ** np.arange(21)  # the stretch search's durations, in multiples of the one asked for
+_GRID_CHUNKS = ((0, 1), (1, 21))  # checked a chunk at a time: most segments fit as asked
+
+
+def _quintic_coeffs(T, p0, v0, a0, p1, v1, a1=None) -> np.ndarray:
+    """Coefficients c0..c5 (k, 6, n) of the quintics of durations ``T`` (k,) matching position, velocity
+    and acceleration at both ends (``a1`` zero when omitted); the ends are (n,) arrays."""
+    T = np.asarray(T, float)[:, None]
+    T2, T3, T4, T5 = T * T, T ** 3, T ** 4, T ** 5
+    da = -a0 if a1 is None else a1 - a0
+    dp = p1 - p0 - v0 * T - 0.5 * a0 * T2
+    dv = v1 - v0 - a0 * T
+    c3 = (10 * dp - 4 * dv * T + 0.5 * da * T2) / T3
+    c4 = (-15 * dp + 7 * dv * T - da * T2) / T4
+    c5 = (6 * dp - 3 * dv * T + 0.5 * da * T2) / T5
+    return np.stack([np.broadcast_to(p0, c3.shape), np.broadcast_to(v0, c3.shape),
+                     np.broadcast_to(0.5 * a0, c3.shape), c3, c4, c5], axis=1)
+
+
+def _peaks(c: np.ndarray, T) -> tuple[np.ndarray, np.ndarray]:
+    """Largest |velocity| and |acceleration| per joint (k, n) of the quintics ``c`` (k, 6, n) of durations
+    ``T`` (k,), over 41 points of each."""
+    t = (np.asarray(T, float)[:, None] * _SAMPLES)[:, :, None]  # (k, 41, 1)
+    c1, c2, c3, c4, c5 = (c[:, i, None, :] for i in range(1, 6))
+    vel = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
+    acc = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
+    return np.abs(vel).max(axis=1), np.abs(acc).max(axis=1)
 
 
 @dataclass
@@ -35,17 +62,8 @@ class QuinticSegment:
     @classmethod
     def plan(cls, t0_s: float, duration_s: float, p0, v0, a0, p1, v1, a1) -> "QuinticSegment":
         """The quintic matching position, velocity and acceleration at both ends."""
-        T = float(duration_s)
         p0, v0, a0, p1, v1, a1 = (np.asarray(x, float) for x in (p0, v0, a0, p1, v1, a1))
-        T2, T3, T4, T5 = T * T, T ** 3, T ** 4, T ** 5
-        c0, c1, c2 = p0, v0, 0.5 * a0
-        dp = p1 - p0 - v0 * T - 0.5 * a0 * T2
-        dv = v1 - v0 - a0 * T
-        da = a1 - a0
-        c3 = (10 * dp - 4 * dv * T + 0.5 * da * T2) / T3
-        c4 = (-15 * dp + 7 * dv * T - da * T2) / T4
-        c5 = (6 * dp - 3 * dv * T + 0.5 * da * T2) / T5
-        return cls(float(t0_s), T, np.stack([c0, c1, c2, c3, c4, c5]))
+        return cls(float(t0_s), float(duration_s), _quintic_coeffs([duration_s], p0, v0, a0, p1, v1, a1)[0])
 
     @property
     def t_end_s(self) -> float:
@@ -70,12 +88,8 @@ class QuinticSegment:
 
     def peaks(self) -> tuple[np.ndarray, np.ndarray]:
         """Largest |velocity| and |acceleration| per joint over the segment."""
-        tau = _SAMPLES * self.duration_s
-        c = self.coeffs
-        T = tau[:, None]
-        v = c[1] + T * (2 * c[2] + T * (3 * c[3] + T * (4 * c[4] + T * 5 * c[5])))
-        a = 2 * c[2] + T * (6 * c[3] + T * (12 * c[4] + T * 20 * c[5]))
-        return np.abs(v).max(axis=0), np.abs(a).max(axis=0)
+        vpk, apk = _peaks(self.coeffs[None], [self.duration_s])
+        return vpk[0], apk[0]
 
 
 class JointTrajectory:
@@ -190,24 +204,30 @@ class JointTrajectory:
         The start state is given, so a longer segment is not always slower (an initial acceleration
         keeps acting); when no duration on the grid fits, the pass-through velocity is dropped and the
         duration with the smallest excess is taken. A limit the start state already exceeds (it never
-        should) is taken as the start's own value.
+        should) is taken as the start's own value. The grid's durations are planned and checked a chunk at a
+        time, each in one vectorised pass (a loop over them cost the simulator's command about 0.5 ms a
+        target).
         """
         z = np.zeros(self.n)
+        p, v, a = (np.asarray(x, float) for x in (p, v, a))
         vlim = np.maximum(self.vmax, np.abs(v) * 1.001)
         alim = np.maximum(self.amax, np.abs(a) * 1.001)
         best = None
         for v_end in (vg, z) if np.any(vg) else (z,):
-            for k in range(21):
-                Tk = T * 1.15 ** k
-                seg = QuinticSegment.plan(t0, Tk, p, v, a, qg, v_end, z)
-                vpk, apk = seg.peaks()
-                ratio = max(float(np.max(vpk / vlim)), float(np.max(apk / alim)))
-                if ratio <= 1.0:
-                    self.stretched_count += int(k > 0)
-                    self.segment = seg
-                    return seg
-                if best is None or ratio < best[0]:
-                    best = (ratio, seg)
+            for first, end in _GRID_CHUNKS:
+                Tk = float(T) * _GRID[first:end]
+                c = _quintic_coeffs(Tk, p, v, a, qg, v_end)  # (k, 6, n)
+                vpk, apk = _peaks(c, Tk)
+                ratio = np.maximum((vpk / vlim).max(axis=1), (apk / alim).max(axis=1))
+                fits = np.flatnonzero(ratio <= 1.0)
+                if fits.size:
+                    k = int(fits[0])
+                    self.stretched_count += int(first + k > 0)
+                    self.segment = QuinticSegment(float(t0), float(Tk[k]), c[k].copy())
+                    return self.segment
+                k = int(np.argmin(ratio))
+                if best is None or ratio[k] < best[0]:
+                    best = (float(ratio[k]), QuinticSegment(float(t0), float(Tk[k]), c[k].copy()))
         self.stretched_count += 1
         self.segment = best[1]
         return best[1]
