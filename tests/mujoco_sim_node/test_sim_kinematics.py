@@ -146,6 +146,36 @@ def test_trajectory_retarget_early_has_no_jump_and_keeps_limits():
     assert tr.stretched_count > 0  # such goals are too fast: segments were stretched to keep the limits
 
 
+def test_a_stretched_segment_is_the_shortest_on_the_grid_that_keeps_the_limits():
+    """The stretch search (vectorised) picks what trying the grid's durations one by one picks: the first
+    of T * 1.15^k (k = 0..20) within the limits, with the pass-through velocity if any fits, else without."""
+    rng = np.random.default_rng(5)
+    zero = np.zeros(7)
+    for case in range(60):
+        tr = JointTrajectory(READY_POSE_RAD)
+        p, v, a = READY_POSE_RAD + rng.normal(0, 0.2, 7), rng.normal(0, 0.5, 7), rng.normal(0, 2.0, 7)
+        qg, vg = p + rng.normal(0, 0.4, 7), (rng.normal(0, 0.5, 7) if case % 2 else zero)
+        T = 3.0 if case % 3 == 0 else 0.05 + 0.3 * rng.random()  # a third slow enough to fit as asked
+        seg = tr._plan_limited(0.0, T, p, v, a, qg, vg)
+        vlim, alim = np.maximum(tr.vmax, np.abs(v) * 1.001), np.maximum(tr.amax, np.abs(a) * 1.001)
+        want = None
+        for v_end in ((vg, zero) if np.any(vg) else (zero,)):
+            for k in range(21):
+                s = QuinticSegment.plan(0.0, T * 1.15 ** k, p, v, a, qg, v_end, zero)
+                vpk, apk = s.peaks()
+                if max(np.max(vpk / vlim), np.max(apk / alim)) <= 1.0:
+                    want = s
+                    break
+            if want is not None:
+                break
+        if want is None:  # nothing fits: the duration with the smallest excess
+            continue
+        assert seg.duration_s == pytest.approx(want.duration_s, rel=1e-12), case
+        np.testing.assert_allclose(seg.coeffs, want.coeffs, rtol=1e-9, atol=1e-12)
+        vpk, apk = seg.peaks()
+        assert np.all(vpk <= vlim * (1 + 1e-9)) and np.all(apk <= alim * (1 + 1e-9))
+
+
 def test_a_stream_that_ends_moving_leaves_the_arm_at_rest_on_its_last_goal():
     q0 = READY_POSE_RAD.copy()
     tr = JointTrajectory(q0)
