@@ -155,6 +155,7 @@ def node_specs(cfg: dict, params_file: Path, nodes: list[str] | None = None, sou
 
     py = sys.executable
     nodes = graph_nodes(cfg) if nodes is None else nodes
+
     def prio(node: str) -> str:
         return str(node_priority(cfg, node))
 

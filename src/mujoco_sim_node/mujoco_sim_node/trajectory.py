@@ -205,8 +205,8 @@ class JointTrajectory:
         keeps acting); when no duration on the grid fits, the pass-through velocity is dropped and the
         duration with the smallest excess is taken. A limit the start state already exceeds (it never
         should) is taken as the start's own value. The grid's durations are planned and checked a chunk at a
-        time, each in one vectorised pass (a loop over them cost the simulator's command about 0.5 ms a
-        target).
+        time (the duration asked for, then the other 20), each chunk in one vectorised pass: a loop over
+        them cost a stretched segment 1-4 ms of the simulator's time.
         """
         z = np.zeros(self.n)
         p, v, a = (np.asarray(x, float) for x in (p, v, a))
