@@ -250,8 +250,8 @@ def test_a_refused_realtime_priority_is_said_and_the_graph_runs_time_shared(prep
     assert "SCHED_FIFO priority 40 refused (Operation not permitted)" in sch["why"], sch
     assert "rtprio" in sch["why"] and "SYS_NICE" in sch["why"]
     log = (out / "graph.log").read_text()
-    for node in ("source", "decoder", "copilot", "sim"):  # each node said it once, in its own words
-        assert f"[{node}] real-time scheduling: time-shared: SCHED_FIFO priority 40 refused" in log, node
+    for node, prio in PRIO.items():  # each node said it once, in its own words, with its own priority
+        assert f"[{node}] real-time scheduling: time-shared: SCHED_FIFO priority {prio} refused" in log, node
     assert "scheduling: " in r.stdout and "refused" in r.stdout
 
 
