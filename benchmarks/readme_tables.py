@@ -403,6 +403,34 @@ def render_pipeline(doc: dict) -> list[str]:
     return out + [""]
 
 
+def render_path_floor(doc: dict) -> list[str]:
+    """The latency floor of four processes passing a point on (``path_floor.py``'s JSON)."""
+    meta = doc.get("meta", {})
+    work = ", ".join(f"{k} {v:g} ms" for k, v in (meta.get("work_ms") or {}).items())
+    out = ["## The path's floor", "",
+           "Four processes that only pass a stamped point on, source -> decoder -> copilot -> simulator, on the "
+           "graph's executor, QoS, Fast DDS profile and SCHED_FIFO priorities, at a 1x replay's rate of windows "
+           f"({meta.get('rate_hz', 10):g} a second); each row adds one part of what the nodes do: the decoder and "
+           f"the copilot handing the point to a worker thread, a busy loop as long as each hop's compute on a warm "
+           f"CPU ({work}), the simulator's physics tick ({meta.get('tick_ms', 2):g} ms every 10 ms). Nothing "
+           "but less compute, or fewer processes on the path, gets the graph's p99 below the last row's.", ""]
+    out += _about(meta, "python benchmarks/path_floor.py")
+    steps = doc["steps"]
+    hops = list(steps[0]["hops"]) if steps else []
+    out += ["| step | messages | path p50 / p99 ms | " + " | ".join(hops) + " |", "|---" * (3 + len(hops)) + "|"]
+    for r in steps:
+        cells = " | ".join(f"{r['hops'][h]['p50_ms']:.2f} / {r['hops'][h]['p99_ms']:.2f}" for h in hops)
+        out.append(f"| {r['step']} | {r['messages']} | {r['path_p50_ms']:.2f} / {r['path_p99_ms']:.2f} | {cells} |")
+    if steps:
+        last = steps[-1]
+        worst = max(last["hops"], key=lambda h: last["hops"][h]["p99_ms"] - last["hops"][h]["p50_ms"])
+        out += ["", f"- With every part ({last['step']}): p99 {last['path_p99_ms']:.2f} ms from the source's publish "
+                f"to the simulator's command; the widest tail is {worst} "
+                f"({last['hops'][worst]['p50_ms']:.2f} / {last['hops'][worst]['p99_ms']:.2f} ms). The graph adds the "
+                "window's cut and copy, and its compute runs on CPUs that woke up cold."]
+    return out + [""]
+
+
 def render_soak(doc: dict) -> list[str]:
     """The one-hour soak at 1x (``pipeline_benchmark.py --soak-minutes``'s JSON)."""
     meta, run = doc.get("meta", {}), doc["run"]
@@ -583,7 +611,7 @@ def render_results_page(results_dir: Path) -> str:
                         "with the EEG+EMG default decoder)")
         lines += render_task(task, _load(results_dir, "task_eval_emg.json"))
     for name, fn in (("inference.json", render_inference), ("pipeline_benchmark.json", render_pipeline),
-                     ("pipeline_soak.json", render_soak),
+                     ("path_floor.json", render_path_floor), ("pipeline_soak.json", render_soak),
                      ("hosts_benchmark.json", render_hosts), ("grid_benchmark.json", render_grid_timing)):
         doc = _load(results_dir, name)
         if doc:
