@@ -21,7 +21,8 @@ one part of what the graph's nodes do:
 
 The p99 of the last step is the floor under the graph's 1x p99 from a window's last sample to the joint
 command, less the window's own cut and the copy of the samples: what is left on this machine with every
-node's compute as fast as on a warm CPU. Only less compute, or fewer processes on the path, gets below it. Prints a JSON object and a table; writes path_floor.json and .png into --out.
+node's compute as fast as on a warm CPU. Only less compute, or fewer processes on the path, gets below it.
+Prints a JSON object and a table; writes path_floor.json and .png into --out.
 """
 from __future__ import annotations
 
