@@ -196,3 +196,44 @@ def test_drawn_paths_keep_the_last_samples_in_order_in_fixed_memory():
     assert got[:, 0].tolist() == [6.0, 7.0, 8.0, 9.0]  # the newest four, oldest first
     assert got[-1].tolist() == [9.0, 9.1, 9.2, 9.3]
     assert ring._a.nbytes == 4 * 4 * 8  # one array, allocated at start, whatever was appended
+
+
+def test_a_target_taken_between_two_physics_steps_moves_the_arm_as_one_taken_after_a_shorter_step():
+    """The node takes a target that comes during a tick between two of its physics steps (its
+    ``between_steps`` hook): the steps after it follow the new plan, exactly as a tick that ended there and a
+    new one after the target would."""
+    path = synthetic_lift()
+    wm = WorkspaceMap.fit(np.concatenate([path.index_m, path.thumb_m, path.midpoint_m]))
+    first, second = path.midpoint_m[0], path.midpoint_m[len(path.midpoint_m) // 2]
+
+    def make():
+        sim = PandaSimulation(wm)
+        sim.submit_target(first, stamp_s=0.3)
+        sim.step(200)
+        return sim
+
+    split = make()
+    split.step(3)
+    split.submit_target(second)
+    split.step(197)
+
+    hooked, calls = make(), []
+
+    def take():
+        calls.append(hooked.counters["physics_steps"])
+        if len(calls) == 3:  # the target arrives after the third step
+            hooked.submit_target(second)
+
+    hooked.between_steps, hooked.between_steps_period_s = take, 0.0
+    hooked.step(200)
+    assert calls[:3] == [201, 202, 203] and len(calls) == 199  # after every step but the last
+    np.testing.assert_array_equal(hooked.arm_q_rad, split.arm_q_rad)
+    np.testing.assert_array_equal(hooked.q_goal_rad, split.q_goal_rad)
+    assert hooked.counters["physics_steps"] == split.counters["physics_steps"] == 400
+
+    idle = make()
+    idle.between_steps, idle.between_steps_period_s = lambda: None, 0.0
+    idle.step(200)
+    plain = make()
+    plain.step(200)
+    np.testing.assert_array_equal(idle.arm_q_rad, plain.arm_q_rad)  # a hook that takes nothing changes nothing

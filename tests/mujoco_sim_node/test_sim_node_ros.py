@@ -120,6 +120,7 @@ def test_node_follows_targets_and_counts_bad_ones(node_processes, python_exe):
         assert _spin_until(node, burst_counted, 10.0), _diag_values(got["diag"][-1])
         d = _diag_values(got["diag"][-1])
         assert int(d["targets_superseded"]) > 0, d
+        assert 0 <= int(d["targets_taken_in_tick"]) <= int(d["targets_received"]) + int(d["targets_superseded"])
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

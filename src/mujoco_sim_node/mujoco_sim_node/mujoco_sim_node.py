@@ -178,7 +178,8 @@ class MujocoSimNode(Node):
         self._source_wall: collections.OrderedDict[int, int] = collections.OrderedDict()
         self._t0_ns: int | None = None
         self._last_clock_ns: int | None = None
-        self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0, targets_superseded=0)
+        self._stats = collections.Counter(skipped_ahead=0, bad_messages=0, clock_resets=0, targets_superseded=0,
+                                          targets_taken_in_tick=0)
         self._skipped_s = 0.0  # simulated time given up to stay with the clock
         # the newest 20,000 (p50/p99/max on /diagnostics) and the whole run's (run_p50/run_p99/run_max)
         self._cmd_latency_s = RecentSamples(20000, whole_run=True)
@@ -213,10 +214,13 @@ class MujocoSimNode(Node):
         if bool(P("use_true_hand")):
             self.gates.add("kinematics", StreamGate(TOPICS["kinematics"], publishers=graph_publishers(self)))
         if target_type == "point":
-            self.matches.subscription(self, PointStamped, topic, self._on_point, RESULT_SUB_QOS)
+            self._target_sub = self.matches.subscription(self, PointStamped, topic, self._on_point, RESULT_SUB_QOS)
         else:
             from bci_interfaces.msg import NeuroFrame
-            self.matches.subscription(self, NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
+            self._target_sub = self.matches.subscription(self, NeuroFrame, topic, self._on_target_frame, SIGNAL_QOS)
+        # a target that comes while the control tick steps the physics (about 1 ms of a 10 ms tick) is taken
+        # between two steps, not after the tick: the command leaves up to a millisecond sooner
+        self.sim.between_steps = self._take_waiting_target
         if bool(P("use_hand")):
             from bci_interfaces.msg import HandEstimate
             self.matches.subscription(self, HandEstimate, TOPICS["hand"], self._on_hand, RESULT_SUB_QOS)
@@ -445,6 +449,17 @@ class MujocoSimNode(Node):
             self.touch_pub.publish(array_to_neuroframe(data, first_sample=k, sampling_rate=self.task.rate_hz,
                                                        channel_names=TOUCH_CHANNELS, unit="SI", stamp_ns=stamp_ns,
                                                        frame_id=BASE_FRAME, stream_id=self._touch_stream_id))
+
+    def _take_waiting_target(self) -> None:
+        """Take the targets waiting on the target topic, as the executor would (from inside the control
+        tick, between two physics steps); the executor's next wake-up then finds them taken."""
+        sub = self._target_sub
+        for _ in range(8):  # as many as the executor takes per wake-up
+            info = sub.handle.take_message(sub.msg_type, sub.raw)
+            if info is None:
+                return
+            self._stats["targets_taken_in_tick"] += 1
+            sub.callback(info[0])
 
     def _on_point(self, msg: PointStamped) -> None:
         receipt = time.time_ns()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -184,6 +185,10 @@ class PandaSimulation:
         self.history = {k: PathRing(n_hist) for k in ("target", "true", "ee")}
         self._record_every = max(1, int(round(self.config.record_period_s / self.dt_s)))
         self.step_wall_s = 0.0  # wall time spent stepping physics
+        #: called between two physics steps of :meth:`step` (at most every between_steps_period_s of wall
+        #: time): the node takes a target there that came during a long step
+        self.between_steps: Callable[[], None] | None = None
+        self.between_steps_period_s = 2e-4
         self.touch = RobotTouch(self.scene)
         self._touch_period_s: float | None = None  # the touch stream (enable_touch_stream), off by default
         self._touch_next_s = self._touch_next_index = 0
@@ -411,21 +416,14 @@ class PandaSimulation:
         self._touch_next_s += n * self._touch_period_s
 
     # --- stepping ---------------------------------------------------------------------------------
-    def step(self, n_steps: int = 1) -> None:
-        """Advance the physics by ``n_steps`` steps of ``dt_s``.
-
-        The commands of the ``n_steps`` steps are sampled from the trajectory at once (it does not change
-        between targets); the velocity safety net then clips them one by one only where one would move a
-        joint faster than its limit.
-        """
-        n = int(n_steps)
-        if n <= 0:
-            return
-        m, d, sc = self.model, self.data, self.scene
+    def _commands(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The next ``n`` steps' joint commands from the trajectory: (positions (n, 7), actuator controls
+        (n, 7)). They are sampled at once (the trajectory does not change between targets); the velocity
+        safety net then clips them one by one, from the last command sent, only where one would move a
+        joint faster than its limit."""
         vlim = JOINT_VELOCITY_LIMIT_RAD_S
-        t0 = time.perf_counter()
         step_max = vlim * self.dt_s
-        q_d, qd_d = self.traj.sample_many(d.time + self.dt_s * np.arange(1, n + 1))
+        q_d, qd_d = self.traj.sample_many(self.data.time + self.dt_s * np.arange(1, n + 1))
         dq = np.diff(np.vstack([self._q_cmd, q_d]), axis=0)
         if np.any(np.abs(dq) > step_max):  # safety net: the command never moves faster than the limits
             q_prev = self._q_cmd
@@ -436,28 +434,60 @@ class PandaSimulation:
                     qd_d[k] = np.clip(qd_d[k], -vlim, vlim)
                     self.counters["rate_limited_steps"] += 1
                 q_prev = q_d[k]
-        self._q_cmd = q_d[-1].copy()
-        ctrl = q_d + self._ff * qd_d
+        return q_d, q_d + self._ff * qd_d
+
+    def step(self, n_steps: int = 1) -> None:
+        """Advance the physics by ``n_steps`` steps of ``dt_s``.
+
+        With a :attr:`between_steps` hook, it is called between two steps once at least
+        :attr:`between_steps_period_s` of wall time has passed since the last call (or the start): a node
+        takes a target that came meanwhile there, so the target does not wait for the rest of the tick.
+        When the hook submitted a target, the remaining steps follow the new trajectory.
+        """
+        n = int(n_steps)
+        if n <= 0:
+            return
+        m, d, sc = self.model, self.data, self.scene
+        t0 = time.perf_counter()
+        q_d, ctrl = self._commands(n)
         arm_ids, arm_dof = sc.arm_actuator_ids, sc.arm_dof_adr
         d.ctrl[sc.gripper_actuator_id] = self.finger_command_m
         speed = np.empty((n, arm_dof.size))
         steps = self.counters["physics_steps"]
         touch = self._touch_period_s is not None
-        for k in range(n):
+        hook, next_call = self.between_steps, t0 + self.between_steps_period_s
+        k = 0  # the step's row in q_d / ctrl (from 0 again after a new target)
+        hooked_s = 0.0
+        for done in range(n):
             d.ctrl[arm_ids] = ctrl[k]
-            mujoco.mj_step(m, d)
-            speed[k] = d.qvel[arm_dof]
+            mujoco.mj_step(m, d)  # (without the GIL: another thread of the node runs meanwhile)
+            speed[done] = d.qvel[arm_dof]
+            k += 1
             if touch:
                 self._touch_due()
             steps += 1
             if steps % self._record_every == 0:
                 self._record()
+            if hook is not None and done < n - 1 and time.perf_counter() >= next_call:
+                submitted = self.counters["targets_received"]
+                self.counters["physics_steps"] = steps
+                called = time.perf_counter()
+                hook()
+                next_call = time.perf_counter()
+                hooked_s += next_call - called  # (not physics: kept out of step_wall_s)
+                next_call += self.between_steps_period_s
+                if self.counters["targets_received"] != submitted:
+                    self._q_cmd = q_d[k - 1].copy()
+                    q_d, ctrl = self._commands(n - done - 1)
+                    d.ctrl[sc.gripper_actuator_id] = self.finger_command_m
+                    k = 0
+        self._q_cmd = q_d[k - 1].copy()
         self.counters["physics_steps"] = steps
-        r = float(np.max(np.abs(speed) / vlim))
+        r = float(np.max(np.abs(speed) / JOINT_VELOCITY_LIMIT_RAD_S))
         if r > self.max_speed_ratio:
             self.max_speed_ratio = r
         self._note_displacement()
-        self.step_wall_s += time.perf_counter() - t0
+        self.step_wall_s += time.perf_counter() - t0 - hooked_s
 
     def advance_to(self, t_s: float, max_steps: int | None = None) -> int:
         """Step until the simulation time reaches ``t_s`` (at most ``max_steps``); returns the steps taken."""
