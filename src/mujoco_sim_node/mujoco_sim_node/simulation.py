@@ -186,9 +186,9 @@ class PandaSimulation:
         self._record_every = max(1, int(round(self.config.record_period_s / self.dt_s)))
         self.step_wall_s = 0.0  # wall time spent stepping physics
         #: called between two physics steps of :meth:`step` (at most every between_steps_period_s of wall
-        #: time): the node takes a target there that came during a long step
+        #: time, about every step at 1x): the node takes a target there that came during the tick's physics
         self.between_steps: Callable[[], None] | None = None
-        self.between_steps_period_s = 2e-4
+        self.between_steps_period_s = 5e-5
         self.touch = RobotTouch(self.scene)
         self._touch_period_s: float | None = None  # the touch stream (enable_touch_stream), off by default
         self._touch_next_s = self._touch_next_index = 0
