@@ -9,7 +9,7 @@ node on bci_common's executor, the graph's QoS and loopback Fast DDS profile, an
 priorities (``pipeline.node_specs.PRIORITY_OFFSETS`` above --priority; 0: time-shared). The source
 publishes a stamped message --rate times a second (10: a window every 50 samples at 500 Hz), each at a
 random point of its period (a window's end has no fixed phase against the simulator's tick); each stage
-takes it and passes it on; the simulator's pass-on (its work done) ends the path. Measured in four steps, each adding
+takes it and passes it on; the simulator's pass-on (its work done) ends the path. Measured in five steps, each adding
 one part of what the graph's nodes do:
 
 - ``bare``: each stage republishes from its subscription callback;
@@ -17,7 +17,10 @@ one part of what the graph's nodes do:
   nodes do: inference and judging run beside the executor);
 - ``hot work``: each stage also computes for --work-ms before passing it on (a busy loop: the time the
   decoder's inference, the copilot's judging and the simulator's IK take on a warm CPU, their floor);
-- ``physics tick``: the simulator also steps for --tick-ms every 10 ms in its executor (its physics).
+- ``physics tick``: the simulator also steps for --tick-ms every 10 ms in its executor (its physics), and
+  a point that comes meanwhile waits for the tick's end;
+- ``tick, taken between steps``: the same tick, looking for a waiting point every 50 us and passing it
+  on from inside the tick, as the simulator node does between two physics steps.
 
 The p99 of the last step is the floor under the graph's 1x p99 from a window's last sample to the joint
 command, less the window's own cut and the copy of the samples: what is left on this machine with every
@@ -41,7 +44,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 STAGES = ("source", "decoder", "copilot", "sim")
-STEPS = ("bare", "handoff", "hot work", "physics tick")
+STEPS = ("bare", "handoff", "hot work", "physics tick", "tick, taken between steps")
+TICKS = STEPS[3:]
 WARMUP = 20  # messages dropped at the start (discovery settling, first allocations)
 
 
@@ -69,7 +73,7 @@ def _stage(name: str, index: int, step: str, args: dict, out) -> None:
     node = rclpy.create_node(f"path_floor_{name}")
     last = index == len(STAGES) - 1
     pub = None if last else node.create_publisher(Int64MultiArray, f"path/hop{index}", RESULT_QOS)
-    work_ms = args["work_ms"].get(name, 0.0) if step in ("hot work", "physics tick") else 0.0
+    work_ms = args["work_ms"].get(name, 0.0) if step in ("hot work", *TICKS) else 0.0
     clock = time.monotonic_ns
 
     def pass_on(msg) -> None:
@@ -101,10 +105,19 @@ def _stage(name: str, index: int, step: str, args: dict, out) -> None:
         else:
             pass_on(msg)
 
-    if index:
-        node.create_subscription(Int64MultiArray, f"path/hop{index - 1}", take, RESULT_SUB_QOS)
+    sub = node.create_subscription(Int64MultiArray, f"path/hop{index - 1}", take, RESULT_SUB_QOS) if index else None
     if name == "sim" and step == "physics tick":
         node.create_timer(0.010, lambda: _busy(args["tick_ms"]))
+    if name == "sim" and step == "tick, taken between steps":
+        def tick() -> None:
+            end = time.perf_counter() + args["tick_ms"] / 1e3
+            while time.perf_counter() < end:
+                _busy(0.05)
+                info = sub.handle.take_message(sub.msg_type, sub.raw)
+                if info is not None:
+                    take(info[0])
+
+        node.create_timer(0.010, tick)
     ex = make_executor()
     ex.add_node(node)
     if name == "source":
@@ -203,7 +216,7 @@ def plot(result: dict, path: Path) -> None:
     ax.bar([i - 0.2 for i in x], [s["path_p50_ms"] for s in steps], 0.4, label="p50")
     ax.bar([i + 0.2 for i in x], [s["path_p99_ms"] for s in steps], 0.4, label="p99")
     ax.axhline(5.0, color="k", lw=0.8, ls="--", label="5 ms")
-    ax.set_xticks(list(x), [s["step"] for s in steps])
+    ax.set_xticks(list(x), [s["step"].replace(", ", ",\n") for s in steps], fontsize=8)
     ax.set_ylabel("source publish -> simulator, ms")
     ax.set_title(f"Path floor, four processes, {result['meta']['rate_hz']:g} Hz ({result['meta']['machine']})", fontsize=9)
     ax.legend(fontsize=8)

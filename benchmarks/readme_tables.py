@@ -412,7 +412,8 @@ def render_path_floor(doc: dict) -> list[str]:
            "graph's executor, QoS, Fast DDS profile and SCHED_FIFO priorities, at a 1x replay's rate of windows "
            f"({meta.get('rate_hz', 10):g} a second); each row adds one part of what the nodes do: the decoder and "
            f"the copilot handing the point to a worker thread, a busy loop as long as each hop's compute on a warm "
-           f"CPU ({work}), the simulator's physics tick ({meta.get('tick_ms', 2):g} ms every 10 ms). Nothing "
+           f"CPU ({work}), the simulator's physics tick ({meta.get('tick_ms', 2):g} ms every 10 ms), then the tick "
+           "taking a point that comes meanwhile between two of its steps, as the simulator node does. Nothing "
            "but less compute, or fewer processes on the path, gets the graph's p99 below the last row's.", ""]
     out += _about(meta, "python benchmarks/path_floor.py")
     steps = doc["steps"]
