@@ -19,8 +19,8 @@ one part of what the graph's nodes do:
   decoder's inference, the copilot's judging and the simulator's IK take on a warm CPU, their floor);
 - ``physics tick``: the simulator also steps for --tick-ms every 10 ms in its executor (its physics), and
   a point that comes meanwhile waits for the tick's end;
-- ``tick, taken between steps``: the same tick, looking for a waiting point every 50 us and passing it
-  on from inside the tick, as the simulator node does between two physics steps.
+- ``taken in the tick``: the same tick, looking for a waiting point every 50 us and passing it on from
+  inside the tick, as the simulator node does between two physics steps.
 
 The p99 of the last step is the floor under the graph's 1x p99 from a window's last sample to the joint
 command, less the window's own cut and the copy of the samples: what is left on this machine with every
@@ -44,7 +44,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 STAGES = ("source", "decoder", "copilot", "sim")
-STEPS = ("bare", "handoff", "hot work", "physics tick", "tick, taken between steps")
+STEPS = ("bare", "handoff", "hot work", "physics tick", "taken in the tick")
 TICKS = STEPS[3:]
 WARMUP = 20  # messages dropped at the start (discovery settling, first allocations)
 
@@ -108,7 +108,7 @@ def _stage(name: str, index: int, step: str, args: dict, out) -> None:
     sub = node.create_subscription(Int64MultiArray, f"path/hop{index - 1}", take, RESULT_SUB_QOS) if index else None
     if name == "sim" and step == "physics tick":
         node.create_timer(0.010, lambda: _busy(args["tick_ms"]))
-    if name == "sim" and step == "tick, taken between steps":
+    if name == "sim" and step == "taken in the tick":
         def tick() -> None:
             end = time.perf_counter() + args["tick_ms"] / 1e3
             while time.perf_counter() < end:

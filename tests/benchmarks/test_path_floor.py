@@ -15,13 +15,13 @@ import path_floor  # noqa: E402
 
 
 def test_the_floor_benchmark_times_every_hop_of_every_message(tmp_path, capsys):
-    args = ["--seconds", "1", "--rate", "40", "--steps", "tick, taken between steps", "--work-ms", "decoder=0.5",
+    args = ["--seconds", "1", "--rate", "40", "--steps", "taken in the tick", "--work-ms", "decoder=0.5",
             "--priority", "0", "--out", str(tmp_path)]
     assert path_floor.main(args) == 0
     res = json.loads((tmp_path / "path_floor.json").read_text())
     (step,) = res["steps"]
     # every point, the ones that came during the simulator's tick too (the warm-up ones dropped)
-    assert step["step"] == "tick, taken between steps" and step["messages"] == 40
+    assert step["step"] == "taken in the tick" and step["messages"] == 40
     hops = step["hops"]
     assert list(hops) == ["-> decoder", "decoder work", "-> copilot", "copilot work", "-> sim", "sim work"]
     assert hops["decoder work"]["p50_ms"] >= 0.5  # the busy loop asked for, and the hand-off to its thread
@@ -29,7 +29,7 @@ def test_the_floor_benchmark_times_every_hop_of_every_message(tmp_path, capsys):
     assert 0 < step["path_p50_ms"] <= step["path_p99_ms"] <= step["path_max_ms"]
     assert sum(h["p50_ms"] for h in hops.values()) == pytest.approx(step["path_p50_ms"], rel=0.5)
     assert (tmp_path / "path_floor.png").stat().st_size > 0
-    assert "tick, taken between steps" in capsys.readouterr().out
+    assert "taken in the tick" in capsys.readouterr().out
 
 
 def test_an_unknown_stage_or_step_is_named():
